@@ -1,0 +1,815 @@
+"""The paper's control laws, one pure function per equation.
+
+Every function is vectorised numpy over arbitrary leading batch dimensions:
+scalar quantities are ``(...)`` arrays, vectors carry their components in the
+last axis (``(..., 2)`` for velocities/torques, ``(..., 3)`` for the kinematic
+error ``e``). There is no loop over robots or environments and no matmul /
+einsum: the 2x2 algebra is written out and the one reduction over the NN
+input axis is accumulated term by term (so results are bit-identical whatever
+the batch size, docs/CONVENTIONS.md).
+
+Equation numbers refer to Dierks & Jagannathan, "Neural Network Control of
+Mobile Robot Formations Using RISE Feedback", IEEE TSMC-B 39(2), 2009. The
+geometry shared with the environment -- the kinematic error (7), the
+reference-heading rate (8) and ``wrap_angle`` -- is imported from
+:mod:`rise_formation_env.formation`, never re-implemented here.
+
+Contents
+--------
+Kinematic (outer) loop
+    :func:`follower_error_rate` (9), :func:`follower_control_velocity` (10),
+    :func:`follower_control_velocity_rate` (``v̇_c`` from (9)-(10), ``v̇_i = 0``),
+    :func:`second_backward_difference` (18), :func:`velocity_tracking_error`
+    (11)/(34), :func:`leader_error_rate` (32), :func:`leader_control_velocity`
+    (33), :func:`leader_control_velocity_rate`,
+    :func:`leader_control_velocity_second_rate`.
+Torque (inner) loop
+    :func:`sigmoid`, :func:`nn_hidden` / :func:`nn_output` (19),
+    :func:`nn_weight_rate` (31, opt-in sigma-/e-modification),
+    :func:`rise_sign`, :func:`rise_integrand`, :func:`rise_integral_step`,
+    :func:`rise_feedback` (21), :func:`rise_torque` (20)/(35),
+    :func:`beta1_gain` (30), :func:`alpha_gain` (Section IV),
+    :func:`nn_comparison_torque` (the controller of [15]),
+    :func:`computed_torque` (true-model reference, not in the paper).
+Obstacle avoidance (Section III)
+    :func:`avoidance_side`, :func:`shifted_setpoint` (37),
+    :func:`avoidance_error` (38), :func:`distance_rate_estimate` (``ŝ̇``),
+    :func:`setpoint_rate` (41), :func:`setpoint_motion` (44, ``Ĵ``),
+    :func:`avoidance_drift` (45, ``H``; ``E = diag(1, d)``),
+    :func:`avoidance_integral_step`, :func:`avoidance_control_velocity` (46).
+Actuation
+    :func:`wheel_torques` (``τ = B̄⁻¹ τ̄``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+
+__all__ = [
+    "follower_error_rate",
+    "follower_control_velocity",
+    "follower_control_velocity_rate",
+    "second_backward_difference",
+    "velocity_tracking_error",
+    "leader_error_rate",
+    "leader_control_velocity",
+    "leader_control_velocity_rate",
+    "leader_control_velocity_second_rate",
+    "sigmoid",
+    "nn_hidden",
+    "nn_output",
+    "nn_weight_rate",
+    "rise_sign",
+    "rise_integrand",
+    "rise_integral_step",
+    "rise_feedback",
+    "rise_torque",
+    "beta1_gain",
+    "alpha_gain",
+    "nn_comparison_torque",
+    "computed_torque",
+    "avoidance_side",
+    "shifted_setpoint",
+    "avoidance_error",
+    "distance_rate_estimate",
+    "setpoint_rate",
+    "setpoint_motion",
+    "avoidance_drift",
+    "avoidance_integral_step",
+    "avoidance_control_velocity",
+    "wheel_torques",
+    "vector_norm",
+    "frobenius_norm",
+]
+
+ArrayLike = np.ndarray | float
+
+
+def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    a, b = np.broadcast_arrays(a, b)
+    return np.stack((a, b), axis=-1)
+
+
+def vector_norm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm over the last axis, accumulated term by term.
+
+    ``x``: ``(..., k)`` -> ``(...)``.
+    """
+    acc = x[..., 0] * x[..., 0]
+    for a in range(1, x.shape[-1]):
+        acc = acc + x[..., a] * x[..., a]
+    return np.sqrt(acc)
+
+
+def frobenius_norm(W: np.ndarray) -> np.ndarray:
+    """Frobenius norm of ``(..., n, m)`` matrices -> ``(...)`` (term by term)."""
+    return vector_norm(W.reshape(W.shape[:-2] + (W.shape[-2] * W.shape[-1],)))
+
+
+# ---------------------------------------------------------------------------
+# Follower kinematic loop, eqs. (9)-(11), (18)
+# ---------------------------------------------------------------------------
+
+
+def follower_error_rate(
+    v_j: ArrayLike,
+    omega_j: ArrayLike,
+    v_i: ArrayLike,
+    omega_i: ArrayLike,
+    L_d: ArrayLike,
+    psi_d: ArrayLike,
+    theta_ij: ArrayLike,
+    theta_ijr: ArrayLike,
+    e: np.ndarray,
+    d: ArrayLike,
+    k2: ArrayLike,
+) -> np.ndarray:
+    """Formation error dynamics ``ė_j`` of eq. (9) (constant ``L_d``, ``Ψ_d``).
+
+    ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d sin(Ψ_d + θ_ij)``
+    ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d cos(Ψ_d + θ_ij)``
+    ``ė3 = θ̇_jr - ω_j`` with ``θ̇_jr`` of eq. (8).
+
+    Args:
+        v_j, omega_j: follower's (measured) linear/angular velocity, ``(...)``.
+        v_i, omega_i: leader's (broadcast) velocities, ``(...)``.
+        L_d, psi_d: desired separation (m) / bearing (rad), ``(...)``.
+        theta_ij: ``θ_i - θ_j``; theta_ijr: ``θ_i - θ_jr`` (rad), ``(...)``.
+        e: ``(..., 3)`` kinematic error of eq. (7).
+        d: follower's front distance ``d_j`` (m); k2: gain ``k_j2``.
+
+    Returns:
+        ``(..., 3)`` error rate.
+    """
+    e1, e2 = e[..., 0], e[..., 1]
+    c = np.cos(psi_d + theta_ij)
+    s = np.sin(psi_d + theta_ij)
+    de1 = -v_j + v_i * np.cos(theta_ij) + omega_j * e2 - omega_i * L_d * s
+    de2 = -omega_j * e1 + v_i * np.sin(theta_ij) - d * omega_j + omega_i * L_d * c
+    dth_jr = reference_heading_rate(v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e2, d, k2)
+    de3 = dth_jr - omega_j
+    de1, de2, de3 = np.broadcast_arrays(de1, de2, de3)
+    return np.stack((de1, de2, de3), axis=-1)
+
+
+def follower_control_velocity(
+    v_i: ArrayLike,
+    omega_i: ArrayLike,
+    L_d: ArrayLike,
+    psi_d: ArrayLike,
+    theta_ij: ArrayLike,
+    theta_ijr: ArrayLike,
+    e: np.ndarray,
+    d: ArrayLike,
+    k1: ArrayLike,
+    k2: ArrayLike,
+    k3: ArrayLike,
+) -> np.ndarray:
+    """Follower kinematic control velocity ``v_jc`` of eq. (10).
+
+    ``v_c1 = v_i cos θ_ij + k1 e1 - ω_i L_d sin(Ψ_d + θ_ij)``
+    ``v_c2 = (ω_i L_d cos(Ψ_d + θ_ij) + v_i sin θ_ijr + k2 e2 + k3 e3) / d``
+
+    Args: as :func:`follower_error_rate` (``theta_ijr`` is wrapped here);
+    ``k1, k2, k3`` the gains ``K_j``.
+
+    Returns:
+        ``(..., 2)`` ``(v_c, ω_c)`` in (m/s, rad/s).
+    """
+    e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
+    c = np.cos(psi_d + theta_ij)
+    s = np.sin(psi_d + theta_ij)
+    vc1 = v_i * np.cos(theta_ij) + k1 * e1 - omega_i * L_d * s
+    vc2 = (omega_i * L_d * c + v_i * np.sin(wrap_angle(theta_ijr)) + k2 * e2 + k3 * e3) / d
+    return _stack2(vc1, vc2)
+
+
+def follower_control_velocity_rate(
+    v_j: ArrayLike,
+    omega_j: ArrayLike,
+    v_i: ArrayLike,
+    omega_i: ArrayLike,
+    L_d: ArrayLike,
+    psi_d: ArrayLike,
+    theta_ij: ArrayLike,
+    theta_ijr: ArrayLike,
+    e: np.ndarray,
+    d: ArrayLike,
+    k1: ArrayLike,
+    k2: ArrayLike,
+    k3: ArrayLike,
+) -> np.ndarray:
+    """Analytic ``v̇_jc`` of eq. (10) under ``v̇_i = ω̇_i = 0`` (Section II-C).
+
+    Differentiates (10) along the error dynamics (9) evaluated with the given
+    (measured) velocities, with ``θ̇_ij = ω_i - ω_j`` and
+    ``θ̇_ijr = ω_i - θ̇_jr`` (``θ̇_jr`` of eq. (8)):
+
+    ``v̇_c1 = -(v_i sin θ_ij + ω_i L_d cos(Ψ_d+θ_ij)) θ̇_ij + k1 ė1``
+    ``v̇_c2 = (-ω_i L_d sin(Ψ_d+θ_ij) θ̇_ij + v_i cos θ_ijr θ̇_ijr + k2 ė2 + k3 ė3) / d``
+
+    The leader-acceleration terms omitted here are what the NN inputs
+    ``v̄_i, τ_i, θ_i`` are meant to compensate (eq. 17).
+
+    Args: as :func:`follower_control_velocity` plus the follower's velocities.
+
+    Returns:
+        ``(..., 2)`` in (m/s², rad/s²).
+    """
+    de = follower_error_rate(v_j, omega_j, v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e, d, k2)
+    c = np.cos(psi_d + theta_ij)
+    s = np.sin(psi_d + theta_ij)
+    dth_ij = omega_i - omega_j
+    dth_jr = de[..., 2] + omega_j
+    dth_ijr = omega_i - dth_jr
+    dvc1 = -(v_i * np.sin(theta_ij) + omega_i * L_d * c) * dth_ij + k1 * de[..., 0]
+    dvc2 = (
+        -omega_i * L_d * s * dth_ij
+        + v_i * np.cos(theta_ijr) * dth_ijr
+        + k2 * de[..., 1]
+        + k3 * de[..., 2]
+    ) / d
+    return _stack2(dvc1, dvc2)
+
+
+def second_backward_difference(
+    x: np.ndarray,
+    x_prev: np.ndarray,
+    x_prev2: np.ndarray,
+    dt: float = 1.0,
+    divide_by_dt2: bool = False,
+) -> np.ndarray:
+    """Second-order backward difference of eq. (18) (any shape).
+
+    As printed (default): ``x(t) - 2 x(t-Δt) + x(t-2Δt)`` -- *not* divided by
+    ``Δt²``, so it is ``Δt² ẍ`` rather than ``ẍ``. With
+    ``divide_by_dt2=True`` the result is divided by ``dt**2`` (a true
+    second-derivative estimate). MODEL.md: the printed form is the default.
+    """
+    out = x - 2.0 * x_prev + x_prev2
+    if divide_by_dt2:
+        out = out / (dt * dt)
+    return out
+
+
+def velocity_tracking_error(v_c: np.ndarray, v: ArrayLike, omega: ArrayLike) -> np.ndarray:
+    """Velocity tracking error ``e_c = v_c - v̄`` of eqs. (11)/(34).
+
+    ``v_c``: ``(..., 2)``; ``v, omega``: ``(...)``. Returns ``(..., 2)``.
+    """
+    return v_c - _stack2(v, omega)
+
+
+# ---------------------------------------------------------------------------
+# Leader kinematic loop, eqs. (32)-(33)
+# ---------------------------------------------------------------------------
+
+
+def leader_error_rate(
+    v: ArrayLike, omega: ArrayLike, v_r: ArrayLike, omega_r: ArrayLike, e: np.ndarray
+) -> np.ndarray:
+    """Leader tracking-error dynamics ``ė_i`` of eq. (32).
+
+    ``ė1 = -v + v_r cos e3 + ω e2``, ``ė2 = -ω e1 + v_r sin e3``,
+    ``ė3 = ω_r - ω``.
+
+    Args:
+        v, omega: leader's (measured) velocities, ``(...)``.
+        v_r, omega_r: virtual reference velocities, ``(...)``.
+        e: ``(..., 3)`` tracking error ``e_i`` (reference w.r.t. the axle
+            centre, in the leader's frame).
+
+    Returns:
+        ``(..., 3)``.
+    """
+    e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
+    de1 = -v + v_r * np.cos(e3) + omega * e2
+    de2 = -omega * e1 + v_r * np.sin(e3)
+    de3 = omega_r - omega
+    de1, de2, de3 = np.broadcast_arrays(de1, de2, de3)
+    return np.stack((de1, de2, de3), axis=-1)
+
+
+def leader_control_velocity(
+    v_r: ArrayLike, omega_r: ArrayLike, e: np.ndarray, k1: ArrayLike, k2: ArrayLike, k3: ArrayLike
+) -> np.ndarray:
+    """Leader control velocity ``v_ic`` of eq. (33).
+
+    ``v_c1 = v_r cos e3 + k1 e1``, ``v_c2 = ω_r + k2 v_r e2 + k3 k2 sin e3``
+    (the printed ``k3 k2`` product, consistent with (A30)).
+
+    Returns ``(..., 2)``.
+    """
+    e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
+    return _stack2(v_r * np.cos(e3) + k1 * e1, omega_r + k2 * v_r * e2 + k3 * k2 * np.sin(e3))
+
+
+def leader_control_velocity_rate(
+    v: ArrayLike,
+    omega: ArrayLike,
+    v_r: ArrayLike,
+    omega_r: ArrayLike,
+    dv_r: ArrayLike,
+    domega_r: ArrayLike,
+    e: np.ndarray,
+    k1: ArrayLike,
+    k2: ArrayLike,
+    k3: ArrayLike,
+) -> np.ndarray:
+    """``v̇_ic``: derivative of eq. (33) along eq. (32) (exact; needs no ``v̇_i``).
+
+    ``v̇_c1 = v̇_r cos e3 - v_r sin e3 ė3 + k1 ė1``
+    ``v̇_c2 = ω̇_r + k2 (v̇_r e2 + v_r ė2) + k3 k2 cos e3 ė3``
+
+    Returns ``(..., 2)``.
+    """
+    de = leader_error_rate(v, omega, v_r, omega_r, e)
+    e2, e3 = e[..., 1], e[..., 2]
+    dvc1 = dv_r * np.cos(e3) - v_r * np.sin(e3) * de[..., 2] + k1 * de[..., 0]
+    dvc2 = domega_r + k2 * (dv_r * e2 + v_r * de[..., 1]) + k3 * k2 * np.cos(e3) * de[..., 2]
+    return _stack2(dvc1, dvc2)
+
+
+def leader_control_velocity_second_rate(
+    v: ArrayLike,
+    omega: ArrayLike,
+    v_r: ArrayLike,
+    omega_r: ArrayLike,
+    dv_r: ArrayLike,
+    domega_r: ArrayLike,
+    ddv_r: ArrayLike,
+    ddomega_r: ArrayLike,
+    e: np.ndarray,
+    k1: ArrayLike,
+    k2: ArrayLike,
+    k3: ArrayLike,
+) -> np.ndarray:
+    """``v̈_ic`` of eq. (33) under ``v̇_i = ω̇_i = 0`` (Section II-D).
+
+    With ``ė`` of (32) and, for ``v̇ = ω̇ = 0``,
+    ``ë1 = v̇_r cos e3 - v_r sin e3 ė3 + ω ė2``,
+    ``ë2 = -ω ė1 + v̇_r sin e3 + v_r cos e3 ė3``, ``ë3 = ω̇_r``:
+
+    ``v̈_c1 = v̈_r cos e3 - 2 v̇_r sin e3 ė3 - v_r (cos e3 ė3² + sin e3 ë3) + k1 ë1``
+    ``v̈_c2 = ω̈_r + k2 (v̈_r e2 + 2 v̇_r ė2 + v_r ë2) + k3 k2 (cos e3 ë3 - sin e3 ė3²)``
+
+    Returns ``(..., 2)``.
+    """
+    de = leader_error_rate(v, omega, v_r, omega_r, e)
+    e2, e3 = e[..., 1], e[..., 2]
+    de1, de2, de3 = de[..., 0], de[..., 1], de[..., 2]
+    c3, s3 = np.cos(e3), np.sin(e3)
+    dde1 = dv_r * c3 - v_r * s3 * de3 + omega * de2
+    dde2 = -omega * de1 + dv_r * s3 + v_r * c3 * de3
+    dde3 = domega_r
+    ddvc1 = ddv_r * c3 - 2.0 * dv_r * s3 * de3 - v_r * (c3 * de3 * de3 + s3 * dde3) + k1 * dde1
+    ddvc2 = ddomega_r + k2 * (ddv_r * e2 + 2.0 * dv_r * de2 + v_r * dde2) + k3 * k2 * (
+        c3 * dde3 - s3 * de3 * de3
+    )
+    return _stack2(ddvc1, ddvc2)
+
+
+# ---------------------------------------------------------------------------
+# Neural network, eqs. (19), (31)
+# ---------------------------------------------------------------------------
+
+
+def sigmoid(x: np.ndarray) -> np.ndarray:
+    """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe, any shape)."""
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def nn_hidden(V: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Hidden-layer output ``σ̂ = σ(Vᵀ x̂)`` of eq. (19).
+
+    Args:
+        V: ``(..., n_in, N_h)`` fixed input weights.
+        x: ``(..., n_in)`` NN input ``x̂``.
+
+    Returns:
+        ``(..., N_h)``; the sum over ``n_in`` is accumulated term by term.
+    """
+    n_in = V.shape[-2]
+    if x.shape[-1] != n_in:
+        raise ValueError(f"x: last axis must have {n_in} inputs, got {x.shape[-1]}")
+    acc = V[..., 0, :] * x[..., 0, None]
+    for a in range(1, n_in):
+        acc = acc + V[..., a, :] * x[..., a, None]
+    return sigmoid(acc)
+
+
+def nn_output(W: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """NN estimate ``f̂ = Ŵᵀ σ̂`` of eq. (19).
+
+    Args:
+        W: ``(..., N_h, 2)`` tunable output weights ``Ŵ``.
+        sigma: ``(..., N_h)`` hidden output of :func:`nn_hidden`.
+
+    Returns:
+        ``(..., 2)``.
+    """
+    acc = W[..., 0, :] * sigma[..., 0, None]
+    for h in range(1, W.shape[-2]):
+        acc = acc + W[..., h, :] * sigma[..., h, None]
+    return acc
+
+
+def nn_weight_rate(
+    sigma: np.ndarray,
+    e_c: np.ndarray,
+    F: ArrayLike,
+    W: np.ndarray | None = None,
+    sigma_mod: ArrayLike = 0.0,
+    kappa_e: ArrayLike = 0.0,
+) -> np.ndarray:
+    """Weight tuning law (31) ``Ŵ̇ = F σ̂ e_cᵀ``, with opt-in leakage.
+
+    Printed law: ``F σ̂ e_cᵀ`` (``F = F_j I``, a scalar gain here).
+    sigma-modification adds ``-σ_mod F Ŵ``; e-modification adds
+    ``-κ_e F ‖e_c‖ Ŵ`` (both need ``W``; both zero by default = printed law).
+
+    Args:
+        sigma: ``(..., N_h)``; e_c: ``(..., 2)``; F: scalar or ``(...)``;
+        W: ``(..., N_h, 2)`` current weights (needed only with leakage).
+
+    Returns:
+        ``(..., N_h, 2)``.
+    """
+    F = np.asarray(F)[..., None, None]
+    rate = F * sigma[..., :, None] * e_c[..., None, :]
+    sm = np.asarray(sigma_mod)
+    ke = np.asarray(kappa_e)
+    if np.any(sm != 0) or np.any(ke != 0):
+        if W is None:
+            raise ValueError("W: required when sigma_mod or kappa_e is non-zero")
+        leak = sm[..., None, None] + ke[..., None, None] * vector_norm(e_c)[..., None, None]
+        rate = rate - F * leak * W
+    return rate
+
+
+# ---------------------------------------------------------------------------
+# RISE feedback, eqs. (20)-(21), gains (30) and Section IV
+# ---------------------------------------------------------------------------
+
+
+def rise_sign(e_c: np.ndarray, boundary_layer: ArrayLike | None = None) -> np.ndarray:
+    """``sgn(e_c)`` of eq. (21), or ``sat(e_c / φ)`` with a boundary layer ``φ > 0``.
+
+    ``sgn(0) = 0`` (numpy convention). Any shape.
+    """
+    if boundary_layer is None:
+        return np.sign(e_c)
+    return np.clip(e_c / boundary_layer, -1.0, 1.0)
+
+
+def rise_integrand(
+    e_c: np.ndarray,
+    alpha: ArrayLike,
+    beta1: ArrayLike,
+    beta2: ArrayLike,
+    k_s: ArrayLike,
+    boundary_layer: ArrayLike | None = None,
+) -> np.ndarray:
+    """Integrand of eq. (21): ``(k_s+1) α e_c + (β1 + β2) sgn(e_c)``.
+
+    ``e_c``: ``(..., 2)``; ``alpha, beta1``: ``(...)`` (time-varying, per
+    robot); ``beta2, k_s``: scalars or ``(...)``. Returns ``(..., 2)``.
+    """
+    alpha = np.asarray(alpha)[..., None]
+    b = (np.asarray(beta1) + np.asarray(beta2))[..., None]
+    ks1 = np.asarray(k_s)[..., None] + 1.0
+    return ks1 * alpha * e_c + b * rise_sign(e_c, boundary_layer)
+
+
+def rise_integral_step(
+    integral: np.ndarray,
+    e_c: np.ndarray,
+    alpha: ArrayLike,
+    beta1: ArrayLike,
+    beta2: ArrayLike,
+    k_s: ArrayLike,
+    dt: float,
+    boundary_layer: ArrayLike | None = None,
+) -> np.ndarray:
+    """One control sample of the RISE integral state of eq. (21).
+
+    Forward Euler: ``I(t+Δt) = I(t) + Δt · integrand(t)`` (:func:`rise_integrand`),
+    so ``μ(t)`` computed with ``I(t)`` is causal and ``μ(0) = 0``.
+    Returns the new ``(..., 2)`` state.
+    """
+    return integral + dt * rise_integrand(e_c, alpha, beta1, beta2, k_s, boundary_layer)
+
+
+def rise_feedback(
+    e_c: np.ndarray, e_c0: np.ndarray, integral: np.ndarray, k_s: ArrayLike
+) -> np.ndarray:
+    """RISE term ``μ`` of eq. (21).
+
+    ``μ = (k_s + 1)(e_c(t) - e_c(0)) + ∫_0^t [(k_s+1) α e_c + (β1+β2) sgn(e_c)]``,
+    with the integral supplied as the state of :func:`rise_integral_step`.
+    Its rate is ``μ̇ = (k_s+1) r + (β1+β2) sgn(e_c)`` with ``r = ė_c + α e_c``
+    (eq. 13). All ``(..., 2)``; returns ``(..., 2)``.
+    """
+    return (np.asarray(k_s)[..., None] + 1.0) * (e_c - e_c0) + integral
+
+
+def rise_torque(f_hat: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """NN/RISE torque ``τ̄ = f̂ + μ`` of eqs. (20)/(35). ``(..., 2)``."""
+    return f_hat + mu
+
+
+def beta1_gain(
+    W_norm: ArrayLike,
+    e_norm: ArrayLike,
+    ec_norm: ArrayLike,
+    K_beta: float = 15.0,
+    K_W: float = 8.0,
+    K_e: float = 15.0,
+    K_We: float = 8.0,
+    K_ec: float = 10.0,
+    beta1_max: float | None = None,
+) -> np.ndarray:
+    """Time-varying RISE gain ``β1(t)`` of eq. (30), taken with equality.
+
+    ``β1 = K_β + K_W ‖Ŵ‖_F + K_e ‖e‖ + K_We ‖e‖ ‖Ŵ‖_F + K_ec ‖e_c‖``;
+    defaults are the Section IV constants. ``beta1_max`` (variant
+    ``bounded_beta``) clips the result from above. Shapes ``(...)``.
+    """
+    W_norm, e_norm, ec_norm = np.asarray(W_norm), np.asarray(e_norm), np.asarray(ec_norm)
+    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
+    if beta1_max is not None:
+        b = np.minimum(b, beta1_max)
+    return b
+
+
+def alpha_gain(
+    ec_norm: ArrayLike,
+    e_norm: ArrayLike,
+    W_term: ArrayLike,
+    F: float = 10.0,
+    N_h: int = 5,
+    beta2: float = 20.0,
+    alpha0: float = 5.0,
+    K_W: float = 8.0,
+    K_e: float = 15.0,
+    K_We: float = 8.0,
+    K_ec: float = 10.0,
+    time_varying: bool = True,
+) -> np.ndarray:
+    """Filtered-error gain ``α(t) = α0 + α1(t)`` as printed in Section IV.
+
+    ``α = α0 + (1/β2) ( K_W √N_h F ‖e_c‖ + K_ec (10 + 2.5‖e‖) + K_e (8 + 2.5‖e‖)
+    + K_We ((8 + 2.5‖e‖) W_term + F √N_h ‖e_c‖ ‖e‖) )``
+
+    where ``W_term`` is ``‖Ŵ̇‖_F`` as printed (MODEL.md default) or ``‖Ŵ‖_F``
+    (the switch). At zero error and ``W_term = 0`` this is
+    ``5 + (10·10 + 15·8)/20 = 16``. ``time_varying=False`` gives the
+    ``constant_alpha`` variant ``α ≡ α0``. Shapes ``(...)``.
+    """
+    ec_norm, e_norm, W_term = np.asarray(ec_norm), np.asarray(e_norm), np.asarray(W_term)
+    if not time_varying:
+        return np.broadcast_to(np.asarray(alpha0, dtype=float), np.broadcast_shapes(
+            ec_norm.shape, e_norm.shape, W_term.shape)).copy()
+    sq = np.sqrt(N_h)
+    g = 2.5 * e_norm
+    a1 = (
+        K_W * sq * F * ec_norm
+        + K_ec * (10.0 + g)
+        + K_e * (8.0 + g)
+        + K_We * ((8.0 + g) * W_term + F * sq * ec_norm * e_norm)
+    ) / beta2
+    return alpha0 + a1
+
+
+def nn_comparison_torque(f_hat: np.ndarray, e_c: np.ndarray, k_s: ArrayLike) -> np.ndarray:
+    """Torque of the comparison NN controller of [15] (Section IV).
+
+    ``τ̄ = Ŵᵀ σ(Vᵀ x̂) + (k_s + 1) e_c`` (``f_hat`` from :func:`nn_output`).
+    All ``(..., 2)``.
+    """
+    return f_hat + (np.asarray(k_s)[..., None] + 1.0) * e_c
+
+
+def computed_torque(
+    M: np.ndarray,
+    Vm: np.ndarray,
+    friction: np.ndarray,
+    v_c: np.ndarray,
+    v_c_dot: np.ndarray,
+    e_c: np.ndarray,
+    K: ArrayLike,
+) -> np.ndarray:
+    """Computed-torque velocity tracking with the TRUE model (not in the paper).
+
+    ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``. With the true ``M̄, V̄m, F̄``
+    and no disturbance this gives ``M̄ ė_c = -M̄ K e_c - V̄m e_c`` (and
+    ``e_cᵀ V̄m e_c = 0``), i.e. exponential velocity tracking: an *upper bound*
+    on what exact model knowledge buys, not a controller the paper proposes.
+
+    Args:
+        M, Vm: ``(..., 2, 2)`` inertia and Coriolis matrices.
+        friction: ``(..., 2)`` ``F̄(v̄)`` at the measured velocity.
+        v_c, v_c_dot, e_c: ``(..., 2)``.
+        K: scalar or ``(..., 2)`` diagonal velocity-error gain (1/s).
+
+    Returns:
+        ``(..., 2)`` ``τ̄``.
+    """
+    a = v_c_dot + np.asarray(K) * e_c
+    t1 = M[..., 0, 0] * a[..., 0] + M[..., 0, 1] * a[..., 1]
+    t2 = M[..., 1, 0] * a[..., 0] + M[..., 1, 1] * a[..., 1]
+    t1 = t1 + Vm[..., 0, 0] * v_c[..., 0] + Vm[..., 0, 1] * v_c[..., 1]
+    t2 = t2 + Vm[..., 1, 0] * v_c[..., 0] + Vm[..., 1, 1] * v_c[..., 1]
+    return _stack2(t1, t2) + friction
+
+
+# ---------------------------------------------------------------------------
+# Obstacle avoidance, Section III, eqs. (37)-(46)
+# ---------------------------------------------------------------------------
+
+
+def avoidance_side(
+    theta_js: ArrayLike,
+    psi_d: ArrayLike,
+    prev_side: ArrayLike | None = None,
+    hysteresis: float = 0.0,
+) -> np.ndarray:
+    """Side choice ``sgn(θ_js Ψ_d)`` of eq. (37), optionally with hysteresis.
+
+    Printed (``prev_side=None`` or ``hysteresis=0``): ``sgn(θ_js Ψ_d)``
+    (0 when the obstacle is dead ahead, which cancels the shift).
+    With hysteresis ``h > 0`` rad: the previous side is kept while
+    ``|θ_js| <= h`` (the obstacle is near dead ahead) and ``prev_side != 0``;
+    a new encounter (``prev_side == 0``) with ``θ_js == 0`` picks
+    ``sgn(Ψ_d)`` so the side is never 0. Shapes ``(...)``; returns ``±1/0``.
+    """
+    theta_js = np.asarray(theta_js, dtype=float)
+    psi_d = np.asarray(psi_d, dtype=float)
+    raw = np.sign(theta_js * psi_d)
+    if prev_side is None or hysteresis <= 0.0:
+        return raw
+    prev = np.asarray(prev_side, dtype=float)
+    fresh = np.where(raw != 0, raw, np.where(np.sign(psi_d) != 0, np.sign(psi_d), 1.0))
+    keep = (np.abs(theta_js) <= hysteresis) & (prev != 0)
+    return np.where(keep, prev, fresh)
+
+
+def shifted_setpoint(
+    L_d: ArrayLike,
+    psi_d: ArrayLike,
+    s: ArrayLike,
+    side: ArrayLike,
+    s_d: float = 1.5,
+    K_L: float = 0.9,
+    K_psi: float = 1.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Obstacle-shifted desired separation and bearing of eq. (37).
+
+    ``L_d(t) = L_d - ½ K_L (1/s - 1/s_d)² sgn(θ_js Ψ_d)``
+    ``Ψ_d(t) = Ψ_d + ½ K_Ψ (1/s - 1/s_d)² ξ``, ``ξ = sgn(Ψ_d) sgn(θ_js Ψ_d)``
+
+    applied only while ``s < s_d`` (unshifted otherwise; at ``s = s_d`` the
+    shift vanishes continuously).
+
+    Args:
+        L_d, psi_d: constant desired separation (m) / bearing (rad), ``(...)``.
+        s: distance to the nearest obstacle edge (m, > 0), ``(...)``.
+        side: ``sgn(θ_js Ψ_d)`` from :func:`avoidance_side`, ``(...)``.
+
+    Returns:
+        ``(L_d(t), Ψ_d(t))``, each ``(...)``.
+    """
+    L_d, psi_d, s, side = (np.asarray(a, dtype=float) for a in (L_d, psi_d, s, side))
+    active = s < s_d
+    g = np.where(active, 1.0 / s - 1.0 / s_d, 0.0)
+    g2 = 0.5 * g * g
+    xi = np.sign(psi_d) * side
+    return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi
+
+
+def avoidance_error(
+    L_dt: ArrayLike, psi_dt: ArrayLike, L: ArrayLike, psi: ArrayLike, theta_ij: ArrayLike
+) -> np.ndarray:
+    """Avoidance position error ``e_jo`` of eq. (38): the first two rows of
+    the kinematic error (7) about the shifted set point. Returns ``(..., 2)``."""
+    return kinematic_error(L_dt, psi_dt, L, psi, theta_ij, 0.0)[..., :2]
+
+
+def distance_rate_estimate(s: ArrayLike, s_prev: ArrayLike, dt: float) -> np.ndarray:
+    """Backward-difference estimate ``ŝ̇ = (s(t) - s(t-Δt)) / Δt``.
+
+    The paper prints ``s(t) - s(t-Δt)`` without the division; MODEL.md
+    settles on dividing by ``Δt``. Shapes ``(...)``.
+    """
+    return (np.asarray(s) - np.asarray(s_prev)) / dt
+
+
+def setpoint_rate(
+    s: ArrayLike,
+    s_dot: ArrayLike,
+    psi_d: ArrayLike,
+    side: ArrayLike,
+    s_d: float = 1.5,
+    K_L: float = 0.9,
+    K_psi: float = 1.5,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Estimated set-point rates of eq. (41) (zero while ``s >= s_d``).
+
+    ``L̇_d = sgn(θ_js Ψ_d) K_L (1/s - 1/s_d) ŝ̇ / s²``,
+    ``Ψ̇_d = -ξ K_Ψ (1/s - 1/s_d) ŝ̇ / s²``. Shapes ``(...)``.
+    """
+    s, s_dot, psi_d, side = (np.asarray(a, dtype=float) for a in (s, s_dot, psi_d, side))
+    g = np.where(s < s_d, (1.0 / s - 1.0 / s_d) * s_dot / (s * s), 0.0)
+    xi = np.sign(psi_d) * side
+    return side * K_L * g, -xi * K_psi * g
+
+
+def setpoint_motion(
+    L_dt: ArrayLike, psi_dt: ArrayLike, theta_ij: ArrayLike, dL_d: ArrayLike, dpsi_d: ArrayLike
+) -> np.ndarray:
+    """``Ĵ_j`` of eq. (44): the set-point-motion part of ``ė_jo`` (eq. 40).
+
+    ``Ĵ = [L̇_d cos(Ψ_d(t)+θ_ij) - Ψ̇_d L_d(t) sin(..), L̇_d sin(..) + Ψ̇_d L_d(t) cos(..)]``
+    with the rates of :func:`setpoint_rate` (built from ``ŝ̇``). Expanding the
+    rates reproduces the printed (44). Returns ``(..., 2)``.
+    """
+    c = np.cos(psi_dt + theta_ij)
+    s = np.sin(psi_dt + theta_ij)
+    return _stack2(dL_d * c - dpsi_d * L_dt * s, dL_d * s + dpsi_d * L_dt * c)
+
+
+def avoidance_drift(
+    v_i: ArrayLike,
+    omega_i: ArrayLike,
+    omega_j: ArrayLike,
+    L_dt: ArrayLike,
+    psi_dt: ArrayLike,
+    theta_ij: ArrayLike,
+    e_o: np.ndarray,
+) -> np.ndarray:
+    """``H_j`` of eq. (45) (``E_j = diag(1, d_j)``).
+
+    ``H = [v_i cos θ_ij - ω_i L_d(t) sin(Ψ_d(t)+θ_ij) + e_o2 ω_j,
+           v_i sin θ_ij + ω_i L_d(t) cos(Ψ_d(t)+θ_ij) - e_o1 ω_j]``.
+    Note the follower's own ``ω_j``: in (46) it enters ``ω_c`` as
+    ``-e_o1 ω_j / d`` (MODEL.md hazard). Returns ``(..., 2)``.
+    """
+    c = np.cos(psi_dt + theta_ij)
+    s = np.sin(psi_dt + theta_ij)
+    h1 = v_i * np.cos(theta_ij) - omega_i * L_dt * s + e_o[..., 1] * omega_j
+    h2 = v_i * np.sin(theta_ij) + omega_i * L_dt * c - e_o[..., 0] * omega_j
+    return _stack2(h1, h2)
+
+
+def avoidance_integral_step(
+    integral: np.ndarray,
+    e_o: np.ndarray,
+    dt: float,
+    G: float = 3.0,
+    kappa: float = 2.0,
+    beta_o: float = 0.5,
+) -> np.ndarray:
+    """Forward-Euler step of the integral in eq. (46):
+    ``I += Δt (G κ e_o + β_o sgn(e_o))``. ``(..., 2)``."""
+    return integral + dt * (G * kappa * e_o + beta_o * np.sign(e_o))
+
+
+def avoidance_control_velocity(
+    H: np.ndarray,
+    J_hat: np.ndarray,
+    e_o: np.ndarray,
+    integral: np.ndarray,
+    d: ArrayLike,
+    G: float = 3.0,
+    kappa: float = 2.0,
+) -> np.ndarray:
+    """Obstacle-avoidance control velocity ``v_jco`` of eq. (46).
+
+    ``v_co = E⁻¹ (H + Ĵ + (G + κ) e_o + ∫ (G κ e_o + β_o sgn e_o))``,
+    ``E = diag(1, d)``; ``integral`` is the state of
+    :func:`avoidance_integral_step`. All ``(..., 2)``; returns ``(..., 2)``.
+    """
+    u = H + J_hat + (G + kappa) * e_o + integral
+    return _stack2(u[..., 0], u[..., 1] / d)
+
+
+# ---------------------------------------------------------------------------
+# Actuation
+# ---------------------------------------------------------------------------
+
+
+def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray:
+    """Wheel torques ``τ = B̄⁻¹ τ̄`` for ``B̄ = (1/r) [[1, 1], [R, -R]]``.
+
+    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``.
+    ``tau_bar``: ``(..., 2)``; returns ``(..., 2)`` ``(τ_R, τ_L)``.
+
+    Prefer :func:`rise_formation_env.dynamics.wheel_torques` when it exists
+    (the policies do); this is the local fallback with the same algebra.
+    """
+    a = tau_bar[..., 0]
+    b = tau_bar[..., 1] / R
+    half_r = 0.5 * np.asarray(r)
+    return _stack2(half_r * (a + b), half_r * (a - b))
