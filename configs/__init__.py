@@ -1,0 +1,1 @@
+"""Scenario files shipped with rise-formation-env (loaded by name with ``load_scenario``)."""

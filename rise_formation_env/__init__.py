@@ -1,0 +1,45 @@
+"""rise-formation-env: leader-follower formation control with NN/RISE feedback.
+
+A PettingZoo environment of the formation of Dierks & Jagannathan, *Neural
+Network Control of Mobile Robot Formations Using RISE Feedback*, IEEE TSMC-B
+39(2), 2009, with the paper's controllers as reference policies.
+
+>>> import rise_formation_env as rfe
+>>> env = rfe.parallel_env("paper_scenario1")
+"""
+
+from .config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
+from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
+from .env import FormationParallelEnv, env, parallel_env, raw_env
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConfigError",
+    "ScenarioConfig",
+    "available_scenarios",
+    "load_scenario",
+    "OBSERVATION_FIELDS",
+    "FormationCore",
+    "observation_layout",
+    "FormationParallelEnv",
+    "env",
+    "parallel_env",
+    "raw_env",
+]
+
+
+def __getattr__(name):  # lazy faces that pull heavier modules
+    if name == "evaluate":
+        from .evaluation import evaluate
+
+        return evaluate
+    if name == "make_single_agent_env":
+        from .vector import make_single_agent_env
+
+        return make_single_agent_env
+    if name in ("vector", "controllers", "metrics", "evaluation"):
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'rise_formation_env' has no attribute {name!r}")

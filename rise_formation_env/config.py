@@ -1,0 +1,582 @@
+"""Scenario configuration: YAML -> validated frozen dataclasses.
+
+A scenario file is loaded with ``yaml.safe_load`` and converted, field by
+field, into the frozen dataclasses below (and those owned by the modules they
+configure: :class:`~rise_formation_env.formation.FormationConfig`,
+:class:`~rise_formation_env.reference.ReferenceConfig`,
+:class:`~rise_formation_env.obstacles.ObstacleField`). Validation happens once,
+at construction:
+
+* an unknown key is an error that names it (dotted path) and lists the allowed keys;
+* a value of the wrong type or out of range is an error that names the field,
+  the allowed range and the value.
+
+A scenario may start from another one with ``base: <name>``; its keys are then
+merged over the base, recursively. Named scenarios are the YAML files of the
+``configs/`` folder, shipped as package data (``load_scenario("paper_scenario1")``).
+
+Overrides: :func:`load_scenario` takes keyword overrides with dotted names
+(``{"formation.separation": 1.5}``) and the short aliases of :data:`ALIASES`
+(``noise=False``, ``dt=0.002`` ...).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import importlib.resources
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Union
+
+import numpy as np
+import yaml
+
+from .formation import FollowerSpec, FormationConfig  # noqa: F401  (re-exported types)
+from .obstacles import CircleObstacle, ObstacleField, Wall  # noqa: F401
+from .reference import ReferenceConfig, Turn  # noqa: F401
+
+__all__ = [
+    "ConfigError",
+    "SimConfig",
+    "RobotConfig",
+    "RobotOverride",
+    "EffectsConfig",
+    "ActionConfig",
+    "RewardConfig",
+    "TerminationConfig",
+    "InitConfig",
+    "ControllerConfig",
+    "ScenarioConfig",
+    "load_scenario",
+    "available_scenarios",
+    "from_dict",
+    "to_dict",
+    "ALIASES",
+]
+
+
+class ConfigError(ValueError):
+    """An invalid scenario configuration (names the field and what is allowed)."""
+
+
+def _finite_pos(name: str, x: float, *, allow_zero: bool = False) -> None:
+    ok = np.isfinite(x) and (x >= 0 if allow_zero else x > 0)
+    if not ok:
+        raise ValueError(f"{name}: {'>= 0' if allow_zero else '> 0'}, got {x}")
+
+
+# ---------------------------------------------------------------------------
+# Sections
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Integration and episode length.
+
+    Attributes:
+        dt: physics step, s, in (0, 0.1] (MODEL.md: 0.001, RK4 with zero-order hold).
+        physics_steps_per_action: physics steps per env step (control sample
+            = ``dt * physics_steps_per_action``), integer >= 1.
+        max_cycles: env steps before truncation, integer >= 1 (Scenario I: 40 s).
+    """
+
+    dt: float = 0.001
+    physics_steps_per_action: int = 1
+    max_cycles: int = 40000
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.dt) or not 0 < self.dt <= 0.1:
+            raise ValueError(f"dt: in (0, 0.1] s, got {self.dt}")
+        if self.physics_steps_per_action < 1:
+            raise ValueError(f"physics_steps_per_action: >= 1, got {self.physics_steps_per_action}")
+        if self.max_cycles < 1:
+            raise ValueError(f"max_cycles: >= 1, got {self.max_cycles}")
+
+
+TABLE_I = {
+    "L": (0.5, 0.75, 0.25, 0.03),
+    "F1": (0.05, 0.75, 0.025, 0.30),
+    "F2": (0.01, 0.65, 0.025, 0.20),
+    "F3": (0.015, 0.15, 0.05, 0.25),
+    "F4": (0.025, 0.50, 0.015, 0.03),
+}
+#: Column mean of F1-F4 (MODEL.md): F5 and every robot not in Table I.
+TABLE_I_MEAN = (0.025, 0.5125, 0.02875, 0.195)
+
+
+@dataclass(frozen=True)
+class RobotOverride:
+    """Per-robot parameter overrides (``robots: {F1: {...}}``); ``null`` keeps the default.
+
+    Attributes:
+        friction: ``(mu1, mu2, mu3, mu4)``, each >= 0 (N, N s/m, N m, N m s).
+        mass: kg, > 0.
+        inertia: kg m^2, > 0.
+    """
+
+    friction: tuple[float, float, float, float] | None = None
+    mass: float | None = None
+    inertia: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.friction is not None and any((not np.isfinite(m)) or m < 0 for m in self.friction):
+            raise ValueError(f"friction: four coefficients >= 0, got {self.friction}")
+        if self.mass is not None:
+            _finite_pos("mass", self.mass)
+        if self.inertia is not None:
+            _finite_pos("inertia", self.inertia)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Physical parameters shared by every robot (Section IV, MODEL.md).
+
+    Attributes:
+        mass: ``m``, kg, > 0 (5).
+        inertia: ``I`` (3-3 entry of ``M``), kg m^2, > 0 (3); with ``com_offset = 0``
+            the reduced inertia ``I - m d^2`` must be > 0.
+        axle_half_length: ``R``, m, > 0 (0.175).
+        wheel_radius: ``r``, m, > 0 (0.08).
+        front_distance: ``d``, m, > 0 (0.4).
+        com_offset: ``a``, m, >= 0: centre of mass ahead of the axle (MODEL.md
+            switch; 0 = Fierro-Lewis, ``Vm = 0``).
+        com_inertia: ``I_c`` about the centre of mass, kg m^2, > 0; used when
+            ``com_offset > 0`` (``Mbar = diag(m, I_c + m a^2)``).
+        body_radius: collision disc radius, m, > 0 (0.35).
+        body_offset: disc centre behind the front point, m, >= 0 (0.2).
+        tau_max: wheel torque bound (action space), N m, > 0.
+        friction_table: Table I coefficients by robot name.
+        friction_default: coefficients for robots not in the table (F1-F4 mean).
+    """
+
+    mass: float = 5.0
+    inertia: float = 3.0
+    axle_half_length: float = 0.175
+    wheel_radius: float = 0.08
+    front_distance: float = 0.4
+    com_offset: float = 0.0
+    com_inertia: float = 1.0
+    body_radius: float = 0.35
+    body_offset: float = 0.2
+    tau_max: float = 10.0
+    friction_table: dict[str, tuple[float, float, float, float]] = field(
+        default_factory=lambda: dict(TABLE_I)
+    )
+    friction_default: tuple[float, float, float, float] = TABLE_I_MEAN
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "inertia", "axle_half_length", "wheel_radius", "front_distance",
+                     "com_inertia", "body_radius", "tau_max"):
+            _finite_pos(name, getattr(self, name))
+        _finite_pos("com_offset", self.com_offset, allow_zero=True)
+        _finite_pos("body_offset", self.body_offset, allow_zero=True)
+        if self.com_offset == 0 and self.inertia - self.mass * self.front_distance**2 <= 0:
+            raise ValueError(
+                f"inertia: I - m d^2 must be > 0 (Mbar positive definite), got "
+                f"I={self.inertia}, m={self.mass}, d={self.front_distance}: "
+                f"I - m d^2 = {self.inertia - self.mass * self.front_distance ** 2:.4g}"
+            )
+        for k, mu in list(self.friction_table.items()) + [("friction_default", self.friction_default)]:
+            if any((not np.isfinite(m)) or m < 0 for m in mu):
+                raise ValueError(f"friction_table: {k}: four coefficients >= 0, got {mu}")
+
+
+@dataclass(frozen=True)
+class EffectsConfig:
+    """Unmodelled effects of Section IV (switches and magnitudes).
+
+    Attributes:
+        friction: apply Table I friction.
+        disturbance: apply ``tau_d``: each component ``disturbance_std * N(0,1)``,
+            drawn per robot per control sample, held over the sample.
+        noise: add sensor noise (per control sample) to measurements.
+        disturbance_std: N (force) / N m (moment), >= 0 (2).
+        noise_velocity: std of ``v``, ``omega`` noise (own and broadcast), >= 0 (0.25).
+        noise_separation: std of ``L`` noise, m, >= 0 (0.1).
+        noise_bearing: std of ``Psi`` noise, rad, >= 0 (0.05).
+    """
+
+    friction: bool = True
+    disturbance: bool = True
+    noise: bool = True
+    disturbance_std: float = 2.0
+    noise_velocity: float = 0.25
+    noise_separation: float = 0.1
+    noise_bearing: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("disturbance_std", "noise_velocity", "noise_separation", "noise_bearing"):
+            _finite_pos(name, getattr(self, name), allow_zero=True)
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    """What an agent's action means.
+
+    Attributes:
+        mode: ``torque`` (wheel torques ``(tau_R, tau_L)`` in N m) or
+            ``velocity`` (commanded ``(v_c, omega_c)``, tracked by a built-in PI loop).
+        v_max: bound of ``v_c`` in velocity mode, m/s, > 0.
+        omega_max: bound of ``omega_c`` in velocity mode, rad/s, > 0.
+        inner_kp: PI proportional gain of the velocity loop, 1/s, > 0
+            (``tau_bar = Mbar (kp e + ki int e)``, nominal ``Mbar``).
+        inner_ki: PI integral gain, 1/s^2, >= 0.
+    """
+
+    mode: str = "torque"
+    v_max: float = 10.0
+    omega_max: float = 10.0
+    inner_kp: float = 40.0
+    inner_ki: float = 400.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("torque", "velocity"):
+            raise ValueError(f"mode: 'torque' or 'velocity', got {self.mode!r}")
+        for name in ("v_max", "omega_max", "inner_kp"):
+            _finite_pos(name, getattr(self, name))
+        _finite_pos("inner_ki", self.inner_ki, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms (each term is reported in ``infos``).
+
+    ``reward = -formation * formation_error - effort * effort_cost - collision * collided``
+
+    Attributes:
+        formation: weight of the formation error, >= 0. Followers:
+            ``|L_d - L| + |wrap(Psi_d - Psi)|`` (true geometry); the root: the
+            norm of its position error to the virtual reference plus ``|e_i3|``.
+        effort: weight of ``||tau||^2 / tau_max^2``, >= 0.
+        collision: penalty for a step in collision, >= 0.
+    """
+
+    formation: float = 1.0
+    effort: float = 0.01
+    collision: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("formation", "effort", "collision"):
+            _finite_pos(name, getattr(self, name), allow_zero=True)
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """When an episode ends (besides truncation at ``sim.max_cycles``).
+
+    Attributes:
+        on_collision: terminate when any robot collides.
+        max_speed: runaway threshold on ``|v|``, m/s, > 0.
+        max_omega: runaway threshold on ``|omega|``, rad/s, > 0.
+        max_error_factor: runaway when a follower's separation error exceeds
+            this many times its ``L_d`` (or the root is this many ``L_d`` of the
+            first edge away from its reference), > 0.
+    """
+
+    on_collision: bool = True
+    max_speed: float = 50.0
+    max_omega: float = 50.0
+    max_error_factor: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed", "max_omega", "max_error_factor"):
+            _finite_pos(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class InitConfig:
+    """Initial state (MODEL.md, Scenario I).
+
+    Attributes:
+        offset: maximum initial position offset of every follower from its
+            desired slot, m, >= 0 (uniform in a disc of this radius; 0.2).
+        speed: initial speed of every robot, m/s; ``null`` = the reference's ``v_r``.
+        heading_offset_deg: maximum initial heading error of each follower, degrees, >= 0.
+    """
+
+    offset: float = 0.2
+    speed: float | None = None
+    heading_offset_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite_pos("offset", self.offset, allow_zero=True)
+        _finite_pos("heading_offset_deg", self.heading_offset_deg, allow_zero=True)
+        if self.speed is not None and not np.isfinite(self.speed):
+            raise ValueError(f"speed: finite m/s or null, got {self.speed}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Reference policy that drives the robots not handed to the user, and the
+    default of ``rise-formation evaluate``.
+
+    Attributes:
+        name: registered controller name (``rise_formation_env.controllers.available()``).
+        variant: controller variant (``paper`` = the printed laws).
+        params: gain overrides by name (validated by the controller).
+    """
+
+    name: str = "nn_rise"
+    variant: str = "paper"
+    params: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """A complete scenario.
+
+    Attributes:
+        name: scenario name.
+        description: free text.
+        sim, robot, robots, effects, action, reward, termination, init,
+        formation, reference, obstacles, controller: the sections above.
+        controlled: names of the robots handed to the user as agents; ``null`` = all.
+    """
+
+    name: str = "custom"
+    description: str = ""
+    sim: SimConfig = field(default_factory=SimConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    robots: dict[str, RobotOverride] = field(default_factory=dict)
+    effects: EffectsConfig = field(default_factory=EffectsConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    formation: FormationConfig = field(default_factory=FormationConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    obstacles: ObstacleField = field(default_factory=ObstacleField)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    controlled: tuple[str, ...] | None = None
+
+    def __post_init__(self) -> None:
+        from .formation import build_graph
+
+        names = build_graph(self.formation).names
+        for k in self.robots:
+            if k not in names:
+                raise ValueError(f"robots: unknown robot {k!r}; robots are {list(names)}")
+        for k, o in self.robots.items():
+            m = o.mass if o.mass is not None else self.robot.mass
+            inertia = o.inertia if o.inertia is not None else self.robot.inertia
+            if self.robot.com_offset == 0 and inertia - m * self.robot.front_distance**2 <= 0:
+                raise ValueError(
+                    f"robots: {k}: I - m d^2 must be > 0, got I={inertia}, m={m}, d={self.robot.front_distance}"
+                )
+        if self.controlled is not None:
+            if len(self.controlled) == 0:
+                raise ValueError("controlled: at least one robot (or null for all)")
+            for k in self.controlled:
+                if k not in names:
+                    raise ValueError(f"controlled: unknown robot {k!r}; robots are {list(names)}")
+            if len(set(self.controlled)) != len(self.controlled):
+                raise ValueError(f"controlled: duplicate names in {list(self.controlled)}")
+
+
+# ---------------------------------------------------------------------------
+# Generic dict -> dataclass conversion
+# ---------------------------------------------------------------------------
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp: Any, value: Any, path: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        non_none = [a for a in args if a is not type(None)]
+        errors = []
+        for a in non_none:
+            try:
+                return _convert(a, value, path)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: none of {non_none} accepts {value!r}")
+    if tp is Any:
+        return value
+    if dataclasses.is_dataclass(tp):
+        if isinstance(value, tp):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{path}: a mapping of {_type_name(tp)} fields, got {value!r}")
+        return from_dict(tp, value, path)
+    if origin is tuple:
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{path}[{k}]") for k, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{path}: a list of {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{path}[{k}]") for k, (a, v) in enumerate(zip(args, value)))
+    if origin is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{path}: a mapping, got {value!r}")
+        kt, vt = args
+        return {_convert(kt, k, path): _convert(vt, v, f"{path}.{k}") for k, v in value.items()}
+    if tp is bool:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ConfigError(f"{path}: true or false, got {value!r}")
+        return bool(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            raise ConfigError(f"{path}: an integer, got {value!r}")
+        return int(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ConfigError(f"{path}: a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: a string, got {value!r}")
+        return value
+    raise ConfigError(f"{path}: unsupported type {tp}")  # pragma: no cover
+
+
+def from_dict(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
+    """Build the frozen dataclass ``cls`` from a mapping, validating every field.
+
+    Unknown keys raise :class:`ConfigError` naming the dotted key and the
+    allowed keys; errors raised by ``__post_init__`` are prefixed with ``path``.
+    """
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = [k for k in data if k not in names]
+    if unknown:
+        where = f"{path}." if path else ""
+        raise ConfigError(
+            f"unknown key {where}{unknown[0]!s}; allowed keys{' of ' + path if path else ''}: {names}"
+        )
+    kwargs = {k: _convert(hints[k], v, f"{path}.{k}" if path else k) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:
+        prefix = f"{path}." if path else ""
+        raise ConfigError(f"{prefix}{exc}") from None
+
+
+def to_dict(obj: Any) -> Any:
+    """Inverse of :func:`from_dict` (plain lists/dicts, suitable for YAML/JSON)."""
+    if dataclasses.is_dataclass(obj):
+        return {f.name: to_dict(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    if isinstance(obj, dict):
+        return {k: to_dict(v) for k, v in obj.items()}
+    return obj
+
+
+# ---------------------------------------------------------------------------
+# Loading scenarios
+# ---------------------------------------------------------------------------
+
+#: Short keyword overrides of ``parallel_env`` and their dotted config fields.
+ALIASES = {
+    "noise": "effects.noise",
+    "disturbance": "effects.disturbance",
+    "friction": "effects.friction",
+    "dt": "sim.dt",
+    "max_cycles": "sim.max_cycles",
+    "action_mode": "action.mode",
+    "physics_steps_per_action": "sim.physics_steps_per_action",
+}
+
+
+def available_scenarios() -> list[str]:
+    """Names of the scenarios shipped in ``configs/``."""
+    root = importlib.resources.files("rise_formation_env.configs")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+
+
+def _read_raw(name_or_path: str | os.PathLike, _seen: tuple[str, ...] = ()) -> dict:
+    s = os.fspath(name_or_path)
+    if s.endswith((".yaml", ".yml")) or os.sep in s or os.path.exists(s):
+        if not os.path.exists(s):
+            raise ConfigError(f"scenario: no such file {s!r}")
+        with open(s, encoding="utf-8") as fh:
+            text = fh.read()
+        base_dir = os.path.dirname(os.path.abspath(s))
+    else:
+        res = importlib.resources.files("rise_formation_env.configs") / f"{s}.yaml"
+        if not res.is_file():
+            raise ConfigError(f"scenario: unknown scenario {s!r}; available: {available_scenarios()}")
+        text = res.read_text(encoding="utf-8")
+        base_dir = None
+    data = yaml.safe_load(text) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"scenario {s!r}: the file must hold a mapping")
+    base = data.pop("base", None)
+    if base is not None:
+        if base in _seen:
+            raise ConfigError(f"base: circular scenario inheritance {' -> '.join(_seen + (base,))}")
+        if base_dir is not None and not os.path.isabs(base) and base.endswith((".yaml", ".yml")):
+            base = os.path.join(base_dir, base)
+        data = _deep_merge(_read_raw(base, _seen + (s,)), data)
+    return data
+
+
+def _deep_merge(base: dict, over: Mapping) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict) and k not in ("robots",):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _set_dotted(data: dict, dotted: str, value: Any) -> None:
+    parts = dotted.split(".")
+    cur = data
+    for p in parts[:-1]:
+        nxt = cur.get(p)
+        if nxt is None:
+            nxt = cur[p] = {}
+        if not isinstance(nxt, dict):
+            raise ConfigError(f"override {dotted!r}: {p!r} is not a section")
+        cur = nxt
+    cur[parts[-1]] = value
+
+
+def load_scenario(
+    scenario: str | os.PathLike | ScenarioConfig | Mapping = "paper_scenario1", **overrides: Any
+) -> ScenarioConfig:
+    """Load and validate a scenario.
+
+    Args:
+        scenario: a shipped scenario name (see :func:`available_scenarios`), a
+            path to a YAML file, a mapping, or an existing :class:`ScenarioConfig`.
+        **overrides: dotted field names (``**{"formation.separation": 1.5}``)
+            or the aliases of :data:`ALIASES`; ``None`` values of aliases are ignored.
+
+    Raises:
+        ConfigError: unknown scenario, unknown key, or invalid value (the
+            message names the dotted field and the allowed range).
+    """
+    if isinstance(scenario, ScenarioConfig):
+        data = to_dict(scenario)
+    elif isinstance(scenario, Mapping):
+        data = copy.deepcopy(dict(scenario))
+        base = data.pop("base", None)
+        if base is not None:
+            data = _deep_merge(_read_raw(base), data)
+    else:
+        data = _read_raw(scenario)
+    for key, value in overrides.items():
+        if key in ALIASES:
+            if value is None:
+                continue
+            key = ALIASES[key]
+        _set_dotted(data, key, value)
+    return from_dict(ScenarioConfig, data)

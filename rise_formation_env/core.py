@@ -1,0 +1,438 @@
+"""The batched formation simulator: one core, several faces.
+
+:class:`FormationCore` owns the state arrays of ``num_envs`` copies of a
+scenario, shaped ``(num_envs, n_robots, ...)``, and one :meth:`FormationCore.step`
+that composes the pure functions of the other modules:
+
+1. actions -> wheel torques (clipped to ``tau_max``; in ``velocity`` mode a PI
+   inner loop turns ``(v_c, omega_c)`` into torques at every physics step);
+2. disturbances ``tau_d`` drawn per robot per control sample (held);
+3. RK4 of the plant (2)-(3) (:mod:`.dynamics`) and of the virtual reference (4);
+4. true geometry (5)-(7) (:mod:`.formation`) and obstacle sensing (:mod:`.obstacles`);
+5. sensor noise, observations, named reward terms, termination and divergence.
+
+The PettingZoo :class:`~rise_formation_env.env.FormationParallelEnv` is this
+core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
+with many. No face holds physics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import rng
+from .config import ScenarioConfig
+from .formation import FormationGraph, build_graph, desired_positions, wrap_angle
+from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
+from .reference import ReferenceProfile, compile_reference
+
+__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult"]
+
+#: ``(name, size, unit, description)`` of every observation field, in order.
+OBSERVATION_FIELDS: tuple[tuple[str, int, str, str], ...] = (
+    ("separation", 1, "m", "noisy separation L_ij to own leader (eq. 6); 0 for the root"),
+    ("bearing", 1, "rad", "noisy bearing Psi_ij to own leader; 0 for the root"),
+    ("separation_d", 1, "m", "desired separation L_ijd"),
+    ("bearing_d", 1, "rad", "desired bearing Psi_ijd"),
+    ("v", 1, "m/s", "own linear velocity (noisy)"),
+    ("omega", 1, "rad/s", "own angular velocity (noisy)"),
+    ("theta", 1, "rad", "own heading, wrapped to [-pi, pi]"),
+    ("leader_v", 1, "m/s", "leader's broadcast linear velocity (its noisy measurement); 0 for the root"),
+    ("leader_omega", 1, "rad/s", "leader's broadcast angular velocity; 0 for the root"),
+    ("leader_theta", 1, "rad", "leader's broadcast heading; own heading for the root"),
+    ("leader_tau", 2, "N m", "leader's last wheel torques (tau_R, tau_L), one sample late"),
+    ("obstacle_distance", 1, "m", "s_j: disc centre to nearest obstacle edge (robots count)"),
+    ("obstacle_angle", 1, "rad", "theta_js: bearing of that edge point from own heading"),
+    ("ref_error", 3, "m, m, rad", "root only: e_i of eq. (32) w.r.t. the virtual reference"),
+    ("ref_velocity", 2, "m/s, rad/s", "(v_r, omega_r) of the virtual reference"),
+    ("ref_acceleration", 2, "m/s^2, rad/s^2", "(dv_r/dt, domega_r/dt)"),
+    ("ref_jerk", 2, "m/s^3, rad/s^3", "(d2v_r/dt2, d2omega_r/dt2)"),
+    ("is_root", 1, "", "1 for the formation leader, else 0"),
+)
+
+
+def observation_layout() -> dict[str, slice]:
+    """Name -> slice into an agent's flat observation vector."""
+    out, k = {}, 0
+    for name, size, _, _ in OBSERVATION_FIELDS:
+        out[name] = slice(k, k + size)
+        k += size
+    return out
+
+
+OBS_DIM = sum(f[1] for f in OBSERVATION_FIELDS)
+_LAYOUT = observation_layout()
+
+
+@dataclass
+class StepResult:
+    """Arrays returned by :meth:`FormationCore.step` / :meth:`FormationCore.reset`.
+
+    ``obs``: ``(E, N, OBS_DIM)``; ``reward``: ``(E, N)``; ``terminated``,
+    ``truncated``: ``(E,)`` (an episode ends for the whole formation);
+    ``info``: dict of ``(E, N, ...)`` / ``(E,)`` arrays (see :meth:`FormationCore.info_arrays`).
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    info: dict
+
+
+class FormationCore:
+    """``num_envs`` copies of a scenario stepped in single array operations.
+
+    Args:
+        config: the validated scenario.
+        num_envs: batch size, >= 1.
+    """
+
+    def __init__(self, config: ScenarioConfig, num_envs: int = 1):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: an integer >= 1, got {num_envs!r}")
+        self.config = config
+        self.num_envs = E = int(num_envs)
+        self.graph: FormationGraph = build_graph(config.formation)
+        N = self.n_robots = self.graph.n_robots
+        self.names = self.graph.names
+        rc = config.robot
+        self.dt = config.sim.dt
+        self.substeps = config.sim.physics_steps_per_action
+        self.dt_control = self.dt * self.substeps
+        self.max_cycles = config.sim.max_cycles
+        # -- per-robot plant parameters (eq. 3)
+        m = np.full(N, rc.mass)
+        inertia = np.full(N, rc.inertia)
+        mu = np.zeros((N, 4))
+        for k, name in enumerate(self.names):
+            o = config.robots.get(name)
+            if o is not None and o.mass is not None:
+                m[k] = o.mass
+            if o is not None and o.inertia is not None:
+                inertia[k] = o.inertia
+            fr = (o.friction if o is not None and o.friction is not None else None) or rc.friction_table.get(
+                name, rc.friction_default
+            )
+            mu[k] = fr
+        d = np.full(N, rc.front_distance)
+        a = np.full(N, rc.com_offset)
+        m22 = inertia - m * d**2 if rc.com_offset == 0 else rc.com_inertia + m * a**2
+        if np.any(m22 <= 0):
+            raise ValueError(f"robot.inertia: the reduced inertia must be > 0, got {m22}")
+        self.true_friction = mu.copy()
+        self.params = dyn.PlantParams(
+            m=m, m22=m22, a=a, d=d, R=np.full(N, rc.axle_half_length), r=np.full(N, rc.wheel_radius),
+            mu=mu if config.effects.friction else np.zeros_like(mu),
+        )
+        self.tau_max = rc.tau_max
+        self.body_radius = rc.body_radius
+        self.body_offset = rc.body_offset
+        # -- formation graph arrays
+        self.parent = self.graph.parent
+        self.parent_safe = np.where(self.parent < 0, 0, self.parent)
+        self.is_root = self.parent < 0
+        self.sep_d = self.graph.separation
+        self.brg_d = self.graph.bearing
+        # -- reference and obstacles
+        horizon = self.max_cycles * self.dt_control
+        self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
+        self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
+        # -- controlled robots
+        ctl = config.controlled if config.controlled is not None else self.names
+        self.controlled = np.array([self.names.index(n) for n in self.names if n in ctl], dtype=np.int64)
+        self.uncontrolled = np.array([k for k in range(N) if k not in set(self.controlled)], dtype=np.int64)
+        self.velocity_mode = config.action.mode == "velocity"
+        self.action_high = (
+            np.array([config.action.v_max, config.action.omega_max])
+            if self.velocity_mode
+            else np.array([self.tau_max, self.tau_max])
+        )
+        # -- state
+        self.q = np.zeros((E, N, 3))
+        self.vel = np.zeros((E, N, 2))
+        self.ref_pose = np.zeros((E, 3))
+        self.t = np.zeros(E)
+        self.steps = np.zeros(E, dtype=np.int64)
+        self.last_tau = np.zeros((E, N, 2))
+        self.pi_int = np.zeros((E, N, 2))
+        self.keys = np.zeros(E, dtype=np.uint64)
+        self.done = np.ones(E, dtype=bool)
+        self.diverged_at = np.full(E, np.nan)
+        self.saturated_steps = np.zeros((E, N), dtype=np.int64)
+        self.obs = np.zeros((E, N, OBS_DIM))
+        self.last_info: dict = {}
+        self._seeded = np.zeros(E, dtype=bool)
+
+    # ------------------------------------------------------------------
+    # Reset
+    # ------------------------------------------------------------------
+    def reset(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> StepResult:
+        """Reset the environments selected by ``mask`` (all by default).
+
+        Args:
+            mask: ``(E,)`` bool; environments to reset.
+            seeds: one seed per selected environment (or ``None`` to continue
+                that environment's key sequence; a never-seeded environment
+                then draws OS entropy).
+        """
+        E, N = self.num_envs, self.n_robots
+        mask = np.ones(E, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        idx = np.flatnonzero(mask)
+        seeds = [None] * len(idx) if seeds is None else list(seeds)
+        if len(seeds) != len(idx):
+            raise ValueError(f"seeds: one per reset environment ({len(idx)}), got {len(seeds)}")
+        for k, s in zip(idx, seeds):  # reset-time only, not the step hot path
+            if s is not None or not self._seeded[k]:
+                self.keys[k] = rng.seed_key(s)
+                self._seeded[k] = True
+            else:
+                self.keys[k] = rng.next_key(self.keys[k : k + 1])[0]
+        keys = self.keys[idx]
+        ref0 = np.broadcast_to(self.reference.start, (len(idx), 3)).copy()
+        root_front = ref0.copy()
+        d = self.params.d
+        root_front[:, 0] += d[0] * np.cos(ref0[:, 2])
+        root_front[:, 1] += d[0] * np.sin(ref0[:, 2])
+        q = desired_positions(self.graph, root_front, d)
+        u = rng.uniform(keys, np.zeros(len(idx), dtype=np.uint64), rng.STREAM_RESET, 3 * N).reshape(-1, N, 3)
+        radius = self.config.init.offset * np.sqrt(u[..., 0])
+        ang = 2.0 * np.pi * u[..., 1]
+        off = np.stack((radius * np.cos(ang), radius * np.sin(ang)), axis=-1)
+        off[:, self.is_root] = 0.0
+        q[..., :2] += off
+        hdg = np.deg2rad(self.config.init.heading_offset_deg) * (2.0 * u[..., 2] - 1.0)
+        hdg[:, self.is_root] = 0.0
+        q[..., 2] += hdg
+        speed = self.config.init.speed if self.config.init.speed is not None else self.reference.v
+        self.q[idx] = q
+        self.vel[idx] = 0.0
+        self.vel[idx, :, 0] = speed
+        self.ref_pose[idx] = ref0
+        self.t[idx] = 0.0
+        self.steps[idx] = 0
+        self.last_tau[idx] = 0.0
+        self.pi_int[idx] = 0.0
+        self.done[idx] = False
+        self.diverged_at[idx] = np.nan
+        self.saturated_steps[idx] = 0
+        res = self._observe(mask, np.zeros((E, N, 2)))
+        res.reward[:] = 0.0
+        return res
+
+    # ------------------------------------------------------------------
+    # Step
+    # ------------------------------------------------------------------
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Clip finite actions to the action space (documented behaviour)."""
+        return np.clip(actions, -self.action_high, self.action_high)
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every environment by one control sample.
+
+        Args:
+            actions: ``(E, N, 2)`` actions of all robots (finite; clipped here).
+                Environments whose episode is over are stepped anyway (their
+                result is meaningless and a face must reset them).
+        """
+        p, dt = self.params, self.dt
+        a = self.clip_actions(np.asarray(actions, dtype=np.float64))
+        E, N = self.num_envs, self.n_robots
+        if self.config.effects.disturbance and self.config.effects.disturbance_std > 0:
+            tau_d = self.config.effects.disturbance_std * rng.normal(
+                self.keys, self.steps, rng.STREAM_DISTURBANCE, 2 * N
+            ).reshape(E, N, 2)
+        else:
+            tau_d = np.zeros((E, N, 2))
+        q, vel, ref, t = self.q, self.vel, self.ref_pose, self.t
+        tau = a
+        saturated = np.zeros((E, N), dtype=bool)
+        for _ in range(self.substeps):
+            if self.velocity_mode:
+                tau, sat = self._inner_loop(a, vel)
+                saturated |= sat
+            else:
+                saturated |= np.any(np.abs(tau) >= self.tau_max, axis=-1)
+            tau_bar = dyn.input_transform(tau, p.R, p.r)
+            q, vel = dyn.rk4_step(q, vel, tau_bar, tau_d, p, dt)
+            ref = self._reference_rk4(ref, t, dt)
+            t = t + dt
+        self.q, self.vel, self.ref_pose, self.t = q, vel, ref, t
+        self.last_tau = tau
+        self.steps = self.steps + 1
+        self.saturated_steps += saturated
+        return self._observe(~self.done, tau, saturated)
+
+    def _inner_loop(self, vc: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Built-in PI velocity loop of ``action.mode: velocity``.
+
+        ``tau_bar = Mbar (kp e + ki int e)`` with ``e = v_c - vbar`` and the
+        nominal ``Mbar``; wheel torques are clipped to ``tau_max`` and the
+        integrator does not wind up while saturated.
+        """
+        p, ac = self.params, self.config.action
+        e = vc - vel
+        cmd = ac.inner_kp * e + ac.inner_ki * (self.pi_int + e * self.dt)
+        tau_bar = np.stack((p.m * cmd[..., 0], p.m22 * cmd[..., 1]), axis=-1)
+        tau = dyn.wheel_torques(tau_bar, p.R, p.r)
+        sat = np.any(np.abs(tau) > self.tau_max, axis=-1)
+        self.pi_int = np.where(sat[..., None], self.pi_int, self.pi_int + e * self.dt)
+        return np.clip(tau, -self.tau_max, self.tau_max), sat
+
+    def _reference_rk4(self, ref: np.ndarray, t: np.ndarray, dt: float) -> np.ndarray:
+        """RK4 of the virtual unicycle (4): ``(v_r cos th, v_r sin th, omega_r)``."""
+        v0 = self.reference.velocities(t)
+        vh = self.reference.velocities(t + 0.5 * dt)
+        v1 = self.reference.velocities(t + dt)
+
+        def f(r, vv):
+            return np.stack((vv[:, 0] * np.cos(r[:, 2]), vv[:, 0] * np.sin(r[:, 2]), vv[:, 1]), axis=-1)
+
+        k1 = f(ref, v0)
+        k2 = f(ref + 0.5 * dt * k1, vh)
+        k3 = f(ref + 0.5 * dt * k2, vh)
+        k4 = f(ref + dt * k3, v1)
+        return ref + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    # ------------------------------------------------------------------
+    # Measurement, observation, reward, termination
+    # ------------------------------------------------------------------
+    def _observe(self, active: np.ndarray, tau: np.ndarray, saturated: np.ndarray | None = None) -> StepResult:
+        E, N = self.num_envs, self.n_robots
+        cfg = self.config
+        p = self.params
+        q, vel = self.q, self.vel
+        th = q[..., 2]
+        # true separation / bearing to own leader, eqs. (5)-(6)
+        lq = q[:, self.parent_safe]
+        dl = p.d[self.parent_safe]
+        lth = lq[..., 2]
+        dx = q[..., 0] - (lq[..., 0] - dl * np.cos(lth))
+        dy = q[..., 1] - (lq[..., 1] - dl * np.sin(lth))
+        L = np.hypot(dx, dy)
+        psi = wrap_angle(np.arctan2(dy, dx) - lth)
+        L = np.where(self.is_root, 0.0, L)
+        psi = np.where(self.is_root, 0.0, psi)
+        sep_err = np.where(self.is_root, 0.0, self.sep_d - L)
+        brg_err = np.where(self.is_root, 0.0, wrap_angle(self.brg_d - psi))
+        # leader error to the virtual reference (eq. 32), at the axle centre
+        rth = th[:, 0]
+        ax = q[:, 0, 0] - p.d[0] * np.cos(rth)
+        ay = q[:, 0, 1] - p.d[0] * np.sin(rth)
+        ex, ey = self.ref_pose[:, 0] - ax, self.ref_pose[:, 1] - ay
+        c, s = np.cos(rth), np.sin(rth)
+        ref_err = np.stack((c * ex + s * ey, -s * ex + c * ey, wrap_angle(self.ref_pose[:, 2] - rth)), axis=-1)
+        # obstacle sensing
+        centers = np.stack(
+            (q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), axis=-1
+        )
+        cpos = circle_positions(self.obstacles, self.t)
+        near = nearest_obstacle(centers, th, self.body_radius, cpos, self.obstacles)
+        # noise, per control sample
+        if cfg.effects.noise:
+            z = rng.normal(self.keys, self.steps, rng.STREAM_NOISE, 4 * N).reshape(E, N, 4)
+            ef = cfg.effects
+            v_m = vel[..., 0] + ef.noise_velocity * z[..., 0]
+            w_m = vel[..., 1] + ef.noise_velocity * z[..., 1]
+            L_m = np.where(self.is_root, 0.0, L + ef.noise_separation * z[..., 2])
+            psi_m = np.where(self.is_root, 0.0, psi + ef.noise_bearing * z[..., 3])
+        else:
+            v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
+        refv = self.reference.velocities(self.t)  # (E, 6)
+        obs = np.empty((E, N, OBS_DIM))
+        lay = _LAYOUT
+        obs[..., lay["separation"]] = L_m[..., None]
+        obs[..., lay["bearing"]] = psi_m[..., None]
+        obs[..., lay["separation_d"]] = self.sep_d[:, None]
+        obs[..., lay["bearing_d"]] = self.brg_d[:, None]
+        obs[..., lay["v"]] = v_m[..., None]
+        obs[..., lay["omega"]] = w_m[..., None]
+        thw = wrap_angle(th)
+        obs[..., lay["theta"]] = thw[..., None]
+        obs[..., lay["leader_v"]] = np.where(self.is_root, 0.0, v_m[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_omega"]] = np.where(self.is_root, 0.0, w_m[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_theta"]] = np.where(self.is_root, thw, thw[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_tau"]] = np.where(self.is_root[:, None], 0.0, tau[:, self.parent_safe])
+        obs[..., lay["obstacle_distance"]] = near.distance[..., None]
+        obs[..., lay["obstacle_angle"]] = near.angle[..., None]
+        obs[..., lay["ref_error"]] = 0.0
+        obs[:, 0, lay["ref_error"]] = ref_err
+        obs[..., lay["ref_velocity"]] = refv[:, None, 0:2]
+        obs[..., lay["ref_acceleration"]] = refv[:, None, 2:4]
+        obs[..., lay["ref_jerk"]] = refv[:, None, 4:6]
+        obs[..., lay["is_root"]] = self.is_root[:, None]
+        # reward terms
+        form = np.abs(sep_err) + np.abs(brg_err)
+        form[:, 0] = np.hypot(ref_err[:, 0], ref_err[:, 1]) + np.abs(ref_err[:, 2])
+        effort = np.sum(tau * tau, axis=-1) / self.tau_max**2
+        collided = near.collision
+        rw = cfg.reward
+        reward = -rw.formation * form - rw.effort * effort - rw.collision * collided
+        # divergence
+        tc = cfg.termination
+        finite = np.all(np.isfinite(q), axis=(-1, -2)) & np.all(np.isfinite(vel), axis=(-1, -2))
+        runaway_v = np.any(np.abs(vel[..., 0]) > tc.max_speed, axis=-1)
+        runaway_w = np.any(np.abs(vel[..., 1]) > tc.max_omega, axis=-1)
+        scale = tc.max_error_factor * np.where(self.is_root, np.max(self.sep_d) if N > 1 else 1.0, self.sep_d)
+        runaway_e = np.any(np.abs(sep_err) > scale, axis=-1) | (np.hypot(ref_err[:, 0], ref_err[:, 1]) > scale[0])
+        cause = np.where(
+            ~finite, "non-finite state",
+            np.where(runaway_v, f"|v| > {tc.max_speed} m/s",
+                     np.where(runaway_w, f"|omega| > {tc.max_omega} rad/s",
+                              np.where(runaway_e, f"formation error > {tc.max_error_factor} L_d", ""))),
+        )
+        diverged = (cause != "") & active
+        newly = diverged & np.isnan(self.diverged_at)
+        self.diverged_at = np.where(newly, self.t, self.diverged_at)
+        if np.any(~np.isfinite(obs)):
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+            reward = np.nan_to_num(reward, nan=-1e6, posinf=-1e6, neginf=-1e6)
+        any_collision = np.any(collided, axis=-1)
+        terminated = active & (diverged | (tc.on_collision & any_collision))
+        truncated = active & ~terminated & (self.steps >= self.max_cycles)
+        self.done = self.done | terminated | truncated
+        self.obs = obs
+        sat = np.zeros((E, N), dtype=bool) if saturated is None else saturated
+        info = {
+            "t": self.t.copy(),
+            "separation_error": sep_err,
+            "bearing_error": brg_err,
+            "ref_error": ref_err,
+            "pose": q.copy(),
+            "velocity": vel.copy(),
+            "tau": np.asarray(tau, dtype=np.float64).copy(),
+            "clearance_obstacles": near.clearance_obstacles,
+            "clearance_robots": near.clearance_robots,
+            "collision": collided,
+            "saturated": sat,
+            "diverged": diverged,
+            "divergence_cause": np.where(diverged, cause, ""),
+            "reward_formation": -rw.formation * form,
+            "reward_effort": -rw.effort * effort,
+            "reward_collision": -rw.collision * collided.astype(np.float64),
+        }
+        self.last_info = info
+        return StepResult(obs, reward, terminated, truncated, info)
+
+    # ------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """Global state for centralised training, ``(E, N*5 + 3 + 1)``:
+        every robot's ``(x, y, theta, v, omega)``, the virtual reference pose and time."""
+        E = self.num_envs
+        return np.concatenate(
+            (np.concatenate((self.q, self.vel), axis=-1).reshape(E, -1), self.ref_pose, self.t[:, None]), axis=-1
+        )
+
+    @property
+    def state_dim(self) -> int:
+        return self.n_robots * 5 + 4
+
+    def body_centers(self) -> np.ndarray:
+        """``(E, N, 2)`` disc centres (``body_offset`` behind the front point)."""
+        th = self.q[..., 2]
+        return np.stack(
+            (self.q[..., 0] - self.body_offset * np.cos(th), self.q[..., 1] - self.body_offset * np.sin(th)), -1
+        )

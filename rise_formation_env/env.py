@@ -1,0 +1,344 @@
+"""PettingZoo faces of the formation simulator.
+
+=====================  ==========================================================
+Import                 ``from rise_formation_env import parallel_env, env``
+Agents                 the robots: ``L, F1 .. F5`` in the paper wedge (Fig. 4)
+Parallel API           yes (``parallel_env``; ``env`` is the AEC version)
+Action space           ``Box(-tau_max, tau_max, (2,), float32)``: wheel torques
+                       ``(tau_R, tau_L)`` in N m; ``action_mode="velocity"``:
+                       ``(v_c, omega_c)`` in ``[-v_max, v_max] x [-omega_max, omega_max]``
+Observation space      ``Box(-inf, inf, (24,), float64)``, named fields in
+                       ``env.observation_layout`` (see :class:`FormationParallelEnv`)
+State space            ``Box(-inf, inf, (5 N + 4,), float64)``
+=====================  ==========================================================
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from .config import ScenarioConfig, load_scenario
+from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
+
+__all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action"]
+
+
+def validate_action(agent: str, action: Any) -> np.ndarray:
+    """Check one agent's action: shape ``(2,)``, real floating dtype, finite.
+
+    Raises ``ValueError``/``TypeError`` naming the agent and what is allowed.
+    """
+    if isinstance(action, np.ndarray):
+        if action.dtype.kind != "f":
+            raise TypeError(f"action of agent {agent!r}: dtype must be floating (float32 or float64), got {action.dtype}")
+        arr = action
+    else:
+        try:
+            arr = np.asarray(action)
+        except Exception as exc:  # pragma: no cover
+            raise TypeError(f"action of agent {agent!r}: not array-like ({exc})") from None
+        if arr.dtype.kind not in "fi" or any(isinstance(x, (bool, np.bool_)) for x in np.ravel(arr).tolist()):
+            raise TypeError(f"action of agent {agent!r}: a sequence of 2 real numbers, got {action!r}")
+    if arr.shape != (2,):
+        raise ValueError(f"action of agent {agent!r}: shape must be (2,), got {arr.shape}")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"action of agent {agent!r}: must be finite, got {arr.tolist()}")
+    return arr
+
+
+class FormationParallelEnv(ParallelEnv):
+    """Leader-follower formation of differential-drive robots (Dierks & Jagannathan 2009).
+
+    **Plant.** ``N+1`` robots with front-point kinematics (2) and torque-level
+    dynamics (3): inertia ``Mbar``, Coriolis ``Vm``, Table I friction, bounded
+    disturbances and sensor noise (MODEL.md), integrated with RK4 at ``dt``
+    (1 ms) with zero-order-hold inputs. The formation leader (the root of the
+    formation tree) tracks a virtual reference robot (4), (32); every follower
+    keeps a separation ``L_ijd`` and bearing ``Psi_ijd`` to its leader (1), (5)-(7).
+
+    **Agents.** The robots named in ``controlled`` (default: all), in the
+    formation's topological order (root first). Other robots are driven by the
+    built-in reference policy ``config.controller`` on their own observations.
+
+    **Action space.** ``action_mode="torque"``: wheel torques ``(tau_R, tau_L)``,
+    N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``tau_max`` = 10 N m by
+    default). ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` tracked
+    by a PI inner loop. Finite out-of-bounds actions are clipped to the box;
+    wrong shapes, non-floating dtypes and NaN/inf raise an error naming the agent.
+
+    **Observation space.** ``Box(-inf, inf, (24,), float64)``; read fields by
+    name: ``obs[env.observation_layout["separation"]]``.
+
+    ======================  ====  =============  ==============================================
+    field                   size  unit           content
+    ======================  ====  =============  ==============================================
+    separation              1     m              noisy ``L_ij`` to own leader (0 for the root)
+    bearing                 1     rad            noisy ``Psi_ij`` to own leader
+    separation_d            1     m              desired ``L_ijd``
+    bearing_d               1     rad            desired ``Psi_ijd``
+    v, omega                1+1   m/s, rad/s     own velocities (noisy)
+    theta                   1     rad            own heading, wrapped
+    leader_v, leader_omega  1+1   m/s, rad/s     leader's broadcast velocities (Remark 3)
+    leader_theta            1     rad            leader's heading
+    leader_tau              2     N m            leader's last wheel torques (one sample late)
+    obstacle_distance       1     m              ``s_j`` to the nearest obstacle edge
+    obstacle_angle          1     rad            ``theta_js`` relative to own heading
+    ref_error               3     m, m, rad      root: ``e_i`` of (32); followers: 0
+    ref_velocity            2     m/s, rad/s     virtual reference ``(v_r, omega_r)``
+    ref_acceleration        2                    ``(v_r', omega_r')``
+    ref_jerk                2                    ``(v_r'', omega_r'')``
+    is_root                 1                    1 for the formation leader
+    ======================  ====  =============  ==============================================
+
+    **Rewards.** ``-w_f * formation_error - w_e * ||tau||^2/tau_max^2 - w_c * collided``
+    with weights from ``config.reward``; the terms are in ``infos[agent]``
+    (``reward_formation``, ``reward_effort``, ``reward_collision``).
+    Followers' formation error is ``|L_d - L| + |wrap(Psi_d - Psi)|`` from the
+    true geometry; the root's is its distance and heading error to the reference.
+
+    **Starting state.** The desired formation with every follower's front point
+    offset uniformly within ``init.offset`` (0.2 m), zero heading error, all
+    robots moving at ``v_r`` (MODEL.md, Scenario I).
+
+    **Episode end.** Termination (all agents at once) on a collision
+    (``termination.on_collision``) or on divergence: a non-finite state,
+    ``|v| > max_speed``, ``|omega| > max_omega`` or a formation error above
+    ``max_error_factor * L_d``; ``infos[agent]["diverged"]`` and
+    ``["divergence_cause"]``, ``["divergence_time"]`` say so and the
+    observation is never NaN. Truncation after ``max_cycles`` steps.
+
+    **Infos.** ``separation_error`` (m), ``bearing_error`` (rad) (true
+    ``L_d - L``, ``wrap(Psi_d - Psi)``), ``ref_error``, ``pose``, ``velocity``,
+    ``tau``, ``clearance`` (m, to obstacles and robots), ``collision``,
+    ``saturated``, ``diverged``, the reward terms and ``t`` (s).
+
+    **Arguments.** ``scenario`` (name, path, mapping or ``ScenarioConfig``),
+    ``render_mode`` (``None``, ``"human"``, ``"rgb_array"``), and overrides:
+    ``noise``, ``disturbance``, ``friction`` (bools), ``dt``, ``max_cycles``,
+    ``action_mode`` or any field by dotted name, e.g.
+    ``parallel_env("paper_scenario1", **{"formation.separation": 1.5})``.
+
+    Example::
+
+        import rise_formation_env as rfe
+        env = rfe.parallel_env("paper_scenario1", max_cycles=1000)
+        obs, infos = env.reset(seed=0)
+        while env.agents:
+            actions = {a: env.action_space(a).sample() for a in env.agents}
+            obs, rewards, terms, truncs, infos = env.step(actions)
+    """
+
+    metadata = {
+        "name": "rise_formation_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 30,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: str | ScenarioConfig | dict = "paper_scenario1",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
+        self.config: ScenarioConfig = load_scenario(scenario, **overrides)
+        self.render_mode = render_mode
+        self.core = FormationCore(self.config, num_envs=1)
+        self.graph = self.core.graph
+        self.robots: tuple[str, ...] = self.core.names
+        self.possible_agents = [self.robots[k] for k in self.core.controlled]
+        self.agents: list[str] = []
+        self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
+        self.observation_layout = observation_layout()
+        self.observation_fields = OBSERVATION_FIELDS
+        self.dt_control = self.core.dt_control
+        self.dt = self.core.dt
+        obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+        hi = self.core.action_high.astype(np.float32)
+        act_space = spaces.Box(-hi, hi, (2,), np.float32)
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: act_space for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float64)
+        self._builtin = None
+        self._builtin_robots = tuple(self.robots[k] for k in self.core.uncontrolled)
+        self._reset_called = False
+        self._renderer = None
+        self._trails: deque = deque(maxlen=400)
+        self._ref_trail: deque = deque(maxlen=400)
+        self._actions = np.zeros((1, self.core.n_robots, 2))
+
+    # -- spaces -------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent_name(agent)
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        self._check_agent_name(agent)
+        return self.action_spaces[agent]
+
+    def _check_agent_name(self, agent: str) -> None:
+        if agent not in self._agent_index:
+            raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+
+    # -- API ----------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``seed`` makes the whole episode reproducible bit for bit."""
+        res = self.core.reset(seeds=[seed])
+        self._reset_called = True
+        self.agents = list(self.possible_agents)
+        if self._builtin_robots:
+            self._builtin_policy().reset(seed=seed)
+        self._trails.clear()
+        self._ref_trail.clear()
+        self._record_trail()
+        obs = self._agent_obs(res.obs)
+        infos = self._infos(res.info)
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def step(self, actions: dict[str, Any]):
+        if not self._reset_called:
+            raise RuntimeError("step() called before reset(); call env.reset(seed=...) first")
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call env.reset()")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions: a dict agent -> action, got {type(actions).__name__}")
+        for a in actions:
+            if a not in self._agent_index:
+                raise KeyError(f"actions: unknown agent {a!r}; agents are {self.possible_agents}")
+            if a not in self.agents:
+                raise KeyError(f"actions: agent {a!r} is done; live agents are {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"actions: missing actions for agents {missing}")
+        act = self._actions
+        for a in self.agents:
+            act[0, self._agent_index[a]] = validate_action(a, actions[a])
+        if self._builtin_robots:
+            pol = self._builtin_policy()
+            ob = {r: self.core.obs[0, self.robots.index(r)] for r in self._builtin_robots}
+            bi = pol.act(ob)
+            for r in self._builtin_robots:
+                act[0, self.robots.index(r)] = bi[r]
+        res = self.core.step(act)
+        self._record_trail()
+        obs = self._agent_obs(res.obs)
+        infos = self._infos(res.info)
+        r = res.reward[0]
+        rewards = {a: float(r[self._agent_index[a]]) for a in self.agents}
+        term, trunc = bool(res.terminated[0]), bool(res.truncated[0])
+        terms = {a: term for a in self.agents}
+        truncs = {a: trunc for a in self.agents}
+        if term or trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms, truncs, infos
+
+    def state(self) -> np.ndarray:
+        """Global state ``(x, y, theta, v, omega)`` of every robot, the reference pose and time."""
+        return self.core.state()[0]
+
+    # -- helpers ------------------------------------------------------------
+    def _builtin_policy(self):
+        if self._builtin is None:
+            from . import controllers
+
+            c = self.config.controller
+            self._builtin = controllers.make(c.name, self, variant=c.variant, robots=self._builtin_robots, **c.params)
+        return self._builtin
+
+    def _agent_obs(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        return {a: obs[0, k].copy() for a, k in self._agent_index.items() if a in self.agents}
+
+    def _infos(self, info: dict) -> dict[str, dict]:
+        out = {}
+        d_at = self.core.diverged_at[0]
+        for a in self.agents:
+            k = self._agent_index[a]
+            out[a] = {
+                "t": float(info["t"][0]),
+                "separation_error": float(info["separation_error"][0, k]),
+                "bearing_error": float(info["bearing_error"][0, k]),
+                "ref_error": info["ref_error"][0].copy() if k == 0 else np.zeros(3),
+                "pose": info["pose"][0, k],
+                "velocity": info["velocity"][0, k],
+                "tau": info["tau"][0, k],
+                "clearance": float(min(info["clearance_obstacles"][0, k], info["clearance_robots"][0, k])),
+                "clearance_obstacles": float(info["clearance_obstacles"][0, k]),
+                "clearance_robots": float(info["clearance_robots"][0, k]),
+                "collision": bool(info["collision"][0, k]),
+                "saturated": bool(info["saturated"][0, k]),
+                "diverged": bool(info["diverged"][0]),
+                "divergence_cause": str(info["divergence_cause"][0]),
+                "divergence_time": None if np.isnan(d_at) else float(d_at),
+                "reward_formation": float(info["reward_formation"][0, k]),
+                "reward_effort": float(info["reward_effort"][0, k]),
+                "reward_collision": float(info["reward_collision"][0, k]),
+            }
+        return out
+
+    def _record_trail(self) -> None:
+        if self.render_mode is not None:
+            self._trails.append(self.core.q[0, :, :2].copy())
+            self._ref_trail.append(self.core.ref_pose[0, :2].copy())
+
+    # -- rendering ------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        from .obstacles import circle_positions
+        from .rendering import FormationRenderer, RenderSnapshot
+
+        if self._renderer is None:
+            self._renderer = FormationRenderer(self.render_mode)
+        core = self.core
+        trails = np.stack(list(self._trails), axis=1) if self._trails else np.zeros((core.n_robots, 0, 2))
+        snap = RenderSnapshot(
+            t=float(core.t[0]),
+            names=self.robots,
+            front=core.q[0, :, :2],
+            heading=core.q[0, :, 2],
+            body_center=core.body_centers()[0],
+            body_radius=core.body_radius,
+            parent=tuple(int(p) for p in core.parent),
+            circles=circle_positions(core.obstacles, core.t[:1])[0],
+            circle_radius=core.obstacles.radius,
+            walls=core.obstacles.walls,
+            reference=core.ref_pose[0].copy(),
+            trails=trails,
+            collided=core.last_info["collision"][0] if core.last_info else np.zeros(core.n_robots, bool),
+            reference_trail=np.array(list(self._ref_trail)) if self._ref_trail else None,
+        )
+        return self._renderer.render(snap)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+raw_env = FormationParallelEnv
+
+
+def parallel_env(scenario: str | ScenarioConfig | dict = "paper_scenario1", render_mode: str | None = None, **overrides):
+    """The formation as a PettingZoo ``ParallelEnv`` (see :class:`FormationParallelEnv`)."""
+    return FormationParallelEnv(scenario, render_mode=render_mode, **overrides)
+
+
+def env(scenario: str | ScenarioConfig | dict = "paper_scenario1", render_mode: str | None = None, **overrides):
+    """The AEC version (``parallel_to_aec`` with PettingZoo's order-enforcing wrapper)."""
+    return parallel_to_aec(parallel_env(scenario, render_mode=render_mode, **overrides))

@@ -1,0 +1,415 @@
+"""Formation geometry: the separation-bearing graph and eqs. (1), (5)-(8).
+
+The formation is a tree: every follower ``j`` names its leader ``i``, a desired
+separation ``L_ijd`` (m) and a desired bearing ``Psi_ijd`` (rad). Separation and
+bearing are measured from the leader's *rear* (axle centre) to the follower's
+*front point*, the bearing counter-clockwise from the leader's heading
+(eqs. 5-6, Fig. 1).
+
+All geometry functions are pure numpy, vectorised over arbitrary leading batch
+dimensions, so the same code serves one environment or thousands, and the
+reference controllers import exactly the functions the environment uses to
+measure errors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "FollowerSpec",
+    "FormationConfig",
+    "FormationGraph",
+    "build_graph",
+    "wrap_angle",
+    "axle_centre",
+    "separation_bearing",
+    "reference_position",
+    "kinematic_error",
+    "reference_heading_rate",
+    "desired_positions",
+    "PRESETS",
+]
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to ``[-pi, pi]`` (element-wise; any shape)."""
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+# ---------------------------------------------------------------------------
+# Configuration of the graph
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FollowerSpec:
+    """One edge of the formation tree.
+
+    Attributes:
+        name: follower's agent name (non-empty, unique).
+        leader: name of the robot it follows (must exist; no cycles).
+        separation: desired separation ``L_ijd`` in m, > 0.
+        bearing_deg: desired bearing ``Psi_ijd`` in degrees, in (-180, 180].
+    """
+
+    name: str
+    leader: str
+    separation: float
+    bearing_deg: float
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name: a non-empty string, got {self.name!r}")
+        if not isinstance(self.leader, str) or not self.leader:
+            raise ValueError(f"leader: a non-empty robot name, got {self.leader!r}")
+        if not np.isfinite(self.separation) or self.separation <= 0:
+            raise ValueError(f"separation: > 0 m, got {self.separation}")
+        if not np.isfinite(self.bearing_deg) or not -180.0 < self.bearing_deg <= 180.0:
+            raise ValueError(f"bearing_deg: in (-180, 180] degrees, got {self.bearing_deg}")
+
+
+@dataclass(frozen=True)
+class FormationConfig:
+    """The formation graph (a tree rooted at the leader).
+
+    Attributes:
+        preset: ``"wedge"`` (the paper's Fig. 4 with ``L, F1 .. F5``),
+            ``"column"``, ``"line"``, ``"diamond"`` or ``"custom"`` (then
+            ``followers`` lists every edge).
+        n_followers: number of followers for the ``column``, ``line`` and
+            ``diamond`` presets (>= 1; the wedge preset accepts 1-5 to take a
+            prefix of ``F1 .. F5``, or more to extend the wedge's two arms).
+        separation: desired separation of every preset edge, m, > 0.
+        bearing_deg: magnitude of the wedge/diamond bearing, degrees, in (90, 180).
+        leader_name: the root's agent name.
+        followers: explicit edges for ``preset: custom``.
+    """
+
+    preset: str = "wedge"
+    n_followers: int = 5
+    separation: float = 2.0
+    bearing_deg: float = 120.0
+    leader_name: str = "L"
+    followers: tuple[FollowerSpec, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS and self.preset != "custom":
+            raise ValueError(
+                f"preset: one of {sorted(PRESETS) + ['custom']}, got {self.preset!r}"
+            )
+        if isinstance(self.n_followers, bool) or not isinstance(self.n_followers, int) or self.n_followers < 1:
+            raise ValueError(f"n_followers: an integer >= 1, got {self.n_followers!r}")
+        if not np.isfinite(self.separation) or self.separation <= 0:
+            raise ValueError(f"separation: > 0 m, got {self.separation}")
+        if not 90.0 < self.bearing_deg < 180.0:
+            raise ValueError(f"bearing_deg: in (90, 180) degrees, got {self.bearing_deg}")
+        if not self.leader_name:
+            raise ValueError("leader_name: a non-empty string")
+        if self.preset == "custom" and not self.followers:
+            raise ValueError("followers: at least one edge is required with preset 'custom'")
+        if self.preset != "custom" and self.followers:
+            raise ValueError("followers: only allowed with preset 'custom'")
+        build_graph(self)  # validates the tree (root, cycles, names)
+
+    def edges(self) -> tuple[FollowerSpec, ...]:
+        """The follower edges of this formation (preset expanded)."""
+        if self.preset == "custom":
+            return self.followers
+        return PRESETS[self.preset](self)
+
+
+def _wedge(cfg: FormationConfig) -> tuple[FollowerSpec, ...]:
+    """Fig. 4 of the paper: F1/F2 follow L at +/-b, F3 follows F1 at +b, F4
+    follows F2 at -b, F5 follows F2 at +b (the slot behind L). With more than
+    five followers the two outer arms are extended (F6 follows F3 at +b, F7
+    follows F4 at -b, ...)."""
+    b, s, L = cfg.bearing_deg, cfg.separation, cfg.leader_name
+    base = [
+        ("F1", L, +b),
+        ("F2", L, -b),
+        ("F3", "F1", +b),
+        ("F4", "F2", -b),
+        ("F5", "F2", +b),
+    ]
+    n = cfg.n_followers
+    edges = base[: min(n, 5)]
+    left, right = "F3", "F4"
+    k = 6
+    while len(edges) < n:
+        edges.append((f"F{k}", left, +b))
+        left = f"F{k}"
+        k += 1
+        if len(edges) < n:
+            edges.append((f"F{k}", right, -b))
+            right = f"F{k}"
+            k += 1
+    return tuple(FollowerSpec(nm, ld, s, br) for nm, ld, br in edges)
+
+
+def _column(cfg: FormationConfig) -> tuple[FollowerSpec, ...]:
+    """A single file: F1 follows L, F2 follows F1, ... all at bearing 180 deg."""
+    names = [cfg.leader_name] + [f"F{k}" for k in range(1, cfg.n_followers + 1)]
+    return tuple(
+        FollowerSpec(names[k + 1], names[k], cfg.separation, 180.0) for k in range(cfg.n_followers)
+    )
+
+
+def _line(cfg: FormationConfig) -> tuple[FollowerSpec, ...]:
+    """A line abreast: odd followers extend to the left (+90 deg), even ones to
+    the right (-90 deg); each follows its inner neighbour.
+
+    The bearing is measured from the leader's *axle centre*, so a follower at
+    +/-90 deg sits level with its leader's rear, ``d`` behind its front point.
+    """
+    edges = []
+    left = right = cfg.leader_name
+    for k in range(1, cfg.n_followers + 1):
+        name = f"F{k}"
+        if k % 2:
+            edges.append(FollowerSpec(name, left, cfg.separation, 90.0))
+            left = name
+        else:
+            edges.append(FollowerSpec(name, right, cfg.separation, -90.0))
+            right = name
+    return tuple(edges)
+
+
+def _diamond(cfg: FormationConfig) -> tuple[FollowerSpec, ...]:
+    """Diamond lattice: F1/F2 follow L at +/-b, then every further follower
+    closes a diamond behind the previous pair (the tail robot follows the left
+    one at -b, the next pair follows the tail at +/-b, ...)."""
+    b, s = cfg.bearing_deg, cfg.separation
+    edges: list[FollowerSpec] = []
+    apex = cfg.leader_name
+    k = 1
+    while len(edges) < cfg.n_followers:
+        left, right = f"F{k}", f"F{k + 1}"
+        edges.append(FollowerSpec(left, apex, s, +b))
+        if len(edges) < cfg.n_followers:
+            edges.append(FollowerSpec(right, apex, s, -b))
+        if len(edges) < cfg.n_followers:
+            tail = f"F{k + 2}"
+            edges.append(FollowerSpec(tail, left, s, -b))
+            apex = tail
+        k += 3
+    return tuple(edges)
+
+
+PRESETS = {"wedge": _wedge, "column": _column, "line": _line, "diamond": _diamond}
+
+
+@dataclass(frozen=True)
+class FormationGraph:
+    """The validated tree, as index arrays (robots in topological order).
+
+    Attributes:
+        names: robot names; ``names[0]`` is the root (formation leader).
+        parent: ``(N,)`` int index of each robot's leader, ``-1`` for the root.
+        separation: ``(N,)`` desired separations ``L_ijd`` (m); 0 for the root.
+        bearing: ``(N,)`` desired bearings ``Psi_ijd`` (rad); 0 for the root.
+        depth: ``(N,)`` number of edges between each robot and the root.
+    """
+
+    names: tuple[str, ...]
+    parent: np.ndarray
+    separation: np.ndarray
+    bearing: np.ndarray
+    depth: np.ndarray = field(repr=False)
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"unknown robot {name!r}; robots are {list(self.names)}") from None
+
+
+def build_graph(cfg: FormationConfig) -> FormationGraph:
+    """Validate the edges of ``cfg`` as a tree and order it topologically.
+
+    Raises ``ValueError`` naming the offending robot for: duplicate names, a
+    follower named like the root, an unknown leader, a cycle, or robots not
+    connected to the root.
+    """
+    edges = cfg.edges()
+    root = cfg.leader_name
+    by_name: dict[str, FollowerSpec] = {}
+    for e in edges:
+        if e.name == root:
+            raise ValueError(f"followers: {e.name!r} is the formation leader and cannot follow {e.leader!r}")
+        if e.name in by_name:
+            raise ValueError(f"followers: duplicate follower name {e.name!r}")
+        by_name[e.name] = e
+    for e in edges:
+        if e.leader != root and e.leader not in by_name:
+            raise ValueError(
+                f"followers: {e.name!r} follows unknown robot {e.leader!r}; known robots: "
+                f"{[root] + list(by_name)}"
+            )
+    # Detect cycles by walking up from every follower.
+    for e in edges:
+        seen = [e.name]
+        cur = e.leader
+        while cur != root:
+            if cur in seen:
+                raise ValueError(f"followers: cycle in the formation graph: {' -> '.join(seen + [cur])}")
+            seen.append(cur)
+            cur = by_name[cur].leader
+    # Topological (breadth-first) order from the root.
+    names = [root]
+    depth = [0]
+    frontier = [root]
+    while frontier:
+        nxt = []
+        for ld in frontier:
+            for e in edges:
+                if e.leader == ld:
+                    names.append(e.name)
+                    depth.append(depth[names.index(ld)] + 1)
+                    nxt.append(e.name)
+        frontier = nxt
+    parent = np.array([-1] + [names.index(by_name[n].leader) for n in names[1:]], dtype=np.int64)
+    sep = np.array([0.0] + [by_name[n].separation for n in names[1:]])
+    brg = np.array([0.0] + [np.deg2rad(by_name[n].bearing_deg) for n in names[1:]])
+    return FormationGraph(tuple(names), parent, sep, brg, np.array(depth, dtype=np.int64))
+
+
+# ---------------------------------------------------------------------------
+# Geometry, eqs. (5)-(8)
+# ---------------------------------------------------------------------------
+
+
+def axle_centre(q: np.ndarray, d: np.ndarray | float) -> np.ndarray:
+    """Axle-centre position of robots with front-point pose ``q``.
+
+    Args:
+        q: ``(..., N, 3)`` front-point poses ``(x, y, theta)``.
+        d: front-point distance ``d`` (m), scalar or ``(N,)``.
+
+    Returns:
+        ``(..., N, 2)``: ``(x - d cos theta, y - d sin theta)`` (the rear point
+        of eq. 5).
+    """
+    th = q[..., 2]
+    return np.stack((q[..., 0] - d * np.cos(th), q[..., 1] - d * np.sin(th)), axis=-1)
+
+
+def separation_bearing(
+    leader_q: np.ndarray, follower_q: np.ndarray, d_leader: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Actual separation ``L_ij`` and bearing ``Psi_ij`` by inverting eq. (6).
+
+    Args:
+        leader_q: ``(..., 3)`` leader front-point pose.
+        follower_q: ``(..., 3)`` follower front-point pose.
+        d_leader: leader's front-point distance ``d_i`` (m), broadcastable.
+
+    Returns:
+        ``L`` (m) and ``Psi`` (rad, wrapped to [-pi, pi]), both ``(...)``: the
+        distance from the leader's rear to the follower's front and its angle
+        counter-clockwise from the leader's heading.
+    """
+    th = leader_q[..., 2]
+    dx = follower_q[..., 0] - (leader_q[..., 0] - d_leader * np.cos(th))
+    dy = follower_q[..., 1] - (leader_q[..., 1] - d_leader * np.sin(th))
+    L = np.hypot(dx, dy)
+    psi = wrap_angle(np.arctan2(dy, dx) - th)
+    return L, psi
+
+
+def reference_position(
+    leader_q: np.ndarray, d_leader: np.ndarray | float, L_d: np.ndarray, psi_d: np.ndarray
+) -> np.ndarray:
+    """Follower reference position of eq. (5).
+
+    Args:
+        leader_q: ``(..., 3)`` leader front-point pose.
+        d_leader: leader's ``d_i`` (m).
+        L_d, psi_d: ``(...)`` desired separation (m) and bearing (rad).
+
+    Returns:
+        ``(..., 2)``: ``x_i - d_i cos th_i + L_d cos(psi_d + th_i)``, likewise ``y``.
+    """
+    th = leader_q[..., 2]
+    x = leader_q[..., 0] - d_leader * np.cos(th) + L_d * np.cos(psi_d + th)
+    y = leader_q[..., 1] - d_leader * np.sin(th) + L_d * np.sin(psi_d + th)
+    return np.stack((x, y), axis=-1)
+
+
+def kinematic_error(
+    L_d: np.ndarray,
+    psi_d: np.ndarray,
+    L: np.ndarray,
+    psi: np.ndarray,
+    theta_ij: np.ndarray,
+    theta_jr_minus_theta_j: np.ndarray,
+) -> np.ndarray:
+    """Leader-follower kinematic error ``e_j`` of eq. (7).
+
+    Args (all broadcastable ``(...)``):
+        L_d, psi_d: desired separation (m) and bearing (rad).
+        L, psi: measured separation (m) and bearing (rad).
+        theta_ij: ``theta_i - theta_j`` (rad).
+        theta_jr_minus_theta_j: ``theta_jr - theta_j`` (rad); wrapped here.
+
+    Returns:
+        ``(..., 3)``: ``[L_d cos(psi_d + th_ij) - L cos(psi + th_ij),
+        L_d sin(psi_d + th_ij) - L sin(psi + th_ij), wrap(theta_jr - theta_j)]``.
+    """
+    e1 = L_d * np.cos(psi_d + theta_ij) - L * np.cos(psi + theta_ij)
+    e2 = L_d * np.sin(psi_d + theta_ij) - L * np.sin(psi + theta_ij)
+    e3 = wrap_angle(theta_jr_minus_theta_j)
+    e1, e2, e3 = np.broadcast_arrays(e1, e2, e3)
+    return np.stack((e1, e2, e3), axis=-1)
+
+
+def reference_heading_rate(
+    v_i: np.ndarray,
+    omega_i: np.ndarray,
+    L_d: np.ndarray,
+    psi_d: np.ndarray,
+    theta_ij: np.ndarray,
+    theta_ijr: np.ndarray,
+    e2: np.ndarray,
+    d_j: np.ndarray | float,
+    k2: np.ndarray | float,
+) -> np.ndarray:
+    """Reference-heading rate ``dtheta_jr/dt`` of eq. (8).
+
+    ``(1/d_j) (omega_i L_d cos(psi_d + theta_ij) + v_i sin(theta_ijr) + k_j2 e_j2)``
+    with ``theta_ijr = theta_i - theta_jr`` wrapped to [-pi, pi] (done here).
+    All arguments broadcastable ``(...)``; returns ``(...)`` in rad/s.
+    """
+    return (omega_i * L_d * np.cos(psi_d + theta_ij) + v_i * np.sin(wrap_angle(theta_ijr)) + k2 * e2) / d_j
+
+
+def desired_positions(
+    graph: FormationGraph, root_q: np.ndarray, d: np.ndarray
+) -> np.ndarray:
+    """Front-point poses of the whole formation in its desired shape.
+
+    Every robot takes its leader's heading and sits at the reference position
+    (5) of its leader (robots are processed in the graph's topological order).
+
+    Args:
+        graph: the formation tree.
+        root_q: ``(..., 3)`` pose of the root's front point.
+        d: ``(N,)`` front-point distances.
+
+    Returns:
+        ``(..., N, 3)`` poses.
+    """
+    n = graph.n_robots
+    q = np.zeros(root_q.shape[:-1] + (n, 3))
+    q[..., 0, :] = root_q
+    for k in range(1, n):  # set-up only (reset), not the step hot path
+        p = graph.parent[k]
+        q[..., k, :2] = reference_position(q[..., p, :], d[p], graph.separation[k], graph.bearing[k])
+        q[..., k, 2] = q[..., p, 2]
+    return q

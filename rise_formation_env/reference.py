@@ -1,0 +1,238 @@
+"""The virtual reference robot of the formation leader (eqs. 4 and 32).
+
+The leader tracks a virtual unicycle ``(x_r, y_r, theta_r)`` driven by
+``v_r(t)``, ``omega_r(t)`` (eq. 4 with the subscript ``ir``). Its velocity
+profile is a closed-form function of time, twice differentiable as Section II-D
+requires, so the laws that need ``omega_r_dot`` and ``omega_r_ddot`` (the
+derivative of (33)) get them exactly.
+
+Profiles (``ReferenceConfig.kind``):
+
+* ``constant``: ``v_r = v``, ``omega_r = omega``.
+* ``bump_turns``: straight runs joined by C^2 bump turns (MODEL.md):
+  ``omega_r = dtheta * 140 u^3 (1-u)^3 / T``, ``u = (t - t0)/T`` on ``[0, 1]``,
+  which turns the heading by exactly ``dtheta`` over ``T``.
+* ``circle``: constant ``omega_r = v / radius`` (counter-clockwise for a
+  positive radius).
+* ``sinusoid``: ``omega_r = omega + amplitude sin(2 pi t / period + phase)``.
+* ``figure_eight``: alternating full left and right bump turns, each of
+  duration ``period / 2``.
+* ``waypoints``: straight segments between the waypoints at speed ``v``, every
+  corner replaced by a bump turn of ``turn_duration`` centred on the corner
+  (the path cuts the corners smoothly). The run starts at the first waypoint
+  heading for the second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Turn", "ReferenceConfig", "ReferenceProfile", "compile_reference", "bump_turn_rate"]
+
+KINDS = ("constant", "bump_turns", "circle", "sinusoid", "figure_eight", "waypoints")
+
+
+@dataclass(frozen=True)
+class Turn:
+    """One C^2 bump turn of the reference heading.
+
+    Attributes:
+        t0: start time, s, >= 0.
+        duration: ``T_turn``, s, > 0.
+        angle_deg: total heading change, degrees (positive: left/counter-clockwise).
+    """
+
+    t0: float
+    duration: float
+    angle_deg: float
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.t0) or self.t0 < 0:
+            raise ValueError(f"t0: >= 0 s, got {self.t0}")
+        if not np.isfinite(self.duration) or self.duration <= 0:
+            raise ValueError(f"duration: > 0 s, got {self.duration}")
+        if not np.isfinite(self.angle_deg):
+            raise ValueError(f"angle_deg: finite degrees, got {self.angle_deg}")
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Velocity profile and start pose of the virtual reference robot.
+
+    Attributes:
+        kind: one of ``constant, bump_turns, circle, sinusoid, figure_eight, waypoints``.
+        v: linear speed ``v_r``, m/s, in (0, 20] (the paper: 5).
+        omega: constant angular velocity part, rad/s, |omega| <= 5.
+        turns: bump turns for ``bump_turns`` (Scenario I: one -90 deg turn at 22 s over 4 s).
+        radius: circle radius for ``circle``, m, non-zero (sign: turning direction).
+        amplitude: sinusoid amplitude, rad/s, >= 0.
+        period: sinusoid period or figure-eight period, s, > 0.
+        phase: sinusoid phase, rad.
+        waypoints: ``((x, y), ...)`` in m for ``waypoints`` (at least two).
+        turn_duration: corner turn duration for ``waypoints``, s, > 0.
+        x0, y0: start of the reference (its axle-centre point), m.
+        theta0_deg: start heading, degrees (ignored for ``waypoints``).
+    """
+
+    kind: str = "bump_turns"
+    v: float = 5.0
+    omega: float = 0.0
+    turns: tuple[Turn, ...] = (Turn(22.0, 4.0, -90.0),)
+    radius: float = 10.0
+    amplitude: float = 0.3
+    period: float = 20.0
+    phase: float = 0.0
+    waypoints: tuple[tuple[float, float], ...] = ()
+    turn_duration: float = 2.0
+    x0: float = 0.0
+    y0: float = 0.0
+    theta0_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"kind: one of {list(KINDS)}, got {self.kind!r}")
+        if not np.isfinite(self.v) or not 0 < self.v <= 20:
+            raise ValueError(f"v: in (0, 20] m/s, got {self.v}")
+        if not np.isfinite(self.omega) or abs(self.omega) > 5:
+            raise ValueError(f"omega: in [-5, 5] rad/s, got {self.omega}")
+        if self.kind == "circle" and (not np.isfinite(self.radius) or self.radius == 0):
+            raise ValueError(f"radius: non-zero m, got {self.radius}")
+        if not np.isfinite(self.amplitude) or self.amplitude < 0:
+            raise ValueError(f"amplitude: >= 0 rad/s, got {self.amplitude}")
+        if not np.isfinite(self.period) or self.period <= 0:
+            raise ValueError(f"period: > 0 s, got {self.period}")
+        if not np.isfinite(self.turn_duration) or self.turn_duration <= 0:
+            raise ValueError(f"turn_duration: > 0 s, got {self.turn_duration}")
+        if self.kind == "waypoints":
+            if len(self.waypoints) < 2:
+                raise ValueError(f"waypoints: at least two (x, y) points, got {len(self.waypoints)}")
+            pts = np.asarray(self.waypoints, dtype=float)
+            if pts.shape[1:] != (2,) or not np.all(np.isfinite(pts)):
+                raise ValueError("waypoints: a list of finite (x, y) pairs in m")
+            if np.any(np.hypot(*np.diff(pts, axis=0).T) == 0):
+                raise ValueError("waypoints: consecutive waypoints must differ")
+        for name in ("x0", "y0", "theta0_deg", "phase"):
+            if not np.isfinite(getattr(self, name)):
+                raise ValueError(f"{name}: finite, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class ReferenceProfile:
+    """Compiled profile: start pose and the arrays of its terms."""
+
+    v: float
+    omega: float
+    turn_t0: np.ndarray  # (K,)
+    turn_T: np.ndarray  # (K,)
+    turn_angle: np.ndarray  # (K,) rad
+    amplitude: float
+    period: float
+    phase: float
+    start: np.ndarray  # (3,) x0, y0, theta0
+
+    def velocities(self, t: np.ndarray) -> np.ndarray:
+        """``(v_r, omega_r, v_r', omega_r', v_r'', omega_r'')`` at times ``t``.
+
+        Args:
+            t: ``(...)`` times in s.
+
+        Returns:
+            ``(..., 6)``; ``v_r`` is constant, so its derivatives are 0.
+        """
+        t = np.asarray(t, dtype=float)
+        w, wd, wdd = bump_turn_rate(t, self.turn_t0, self.turn_T, self.turn_angle)
+        w = w + self.omega
+        if self.amplitude:
+            k = 2.0 * np.pi / self.period
+            arg = k * t + self.phase
+            w = w + self.amplitude * np.sin(arg)
+            wd = wd + self.amplitude * k * np.cos(arg)
+            wdd = wdd - self.amplitude * k * k * np.sin(arg)
+        v = np.full_like(t, self.v)
+        z = np.zeros_like(t)
+        return np.stack((v, w, z, wd, z, wdd), axis=-1)
+
+
+def bump_turn_rate(
+    t: np.ndarray, t0: np.ndarray, T: np.ndarray, angle: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sum of C^2 bump turns (MODEL.md, Scenario I) and its two derivatives.
+
+    ``omega = angle * 140 u^3 (1-u)^3 / T`` for ``u = (t - t0)/T`` in ``[0, 1]``,
+    zero outside; ``int omega dt = angle`` exactly.
+
+    Args:
+        t: ``(...)`` times (s); t0, T, angle: ``(K,)`` turn starts (s), durations (s), angles (rad).
+
+    Returns:
+        ``omega, omega_dot, omega_ddot``, each ``(...)``.
+    """
+    if t0.size == 0:
+        z = np.zeros_like(t)
+        return z, z.copy(), z.copy()
+    u = (t[..., None] - t0) / T
+    inside = (u > 0.0) & (u < 1.0)
+    u = np.where(inside, u, 0.0)
+    w1 = 1.0 - u
+    c = 140.0 * angle
+    w = np.where(inside, c * u**3 * w1**3 / T, 0.0)
+    wd = np.where(inside, c * (3 * u**2 * w1**3 - 3 * u**3 * w1**2) / T**2, 0.0)
+    wdd = np.where(inside, c * (6 * u * w1**3 - 18 * u**2 * w1**2 + 6 * u**3 * w1) / T**3, 0.0)
+    return w.sum(-1), wd.sum(-1), wdd.sum(-1)
+
+
+def compile_reference(cfg: ReferenceConfig, horizon: float) -> ReferenceProfile:
+    """Turn a :class:`ReferenceConfig` into a :class:`ReferenceProfile`.
+
+    Args:
+        cfg: the validated configuration.
+        horizon: the longest run that will be simulated, s (figure-eight turns
+            are generated up to it).
+    """
+    start = np.array([cfg.x0, cfg.y0, np.deg2rad(cfg.theta0_deg)])
+    omega, amplitude = cfg.omega, 0.0
+    t0: list[float] = []
+    T: list[float] = []
+    ang: list[float] = []
+    if cfg.kind == "bump_turns":
+        for tr in cfg.turns:
+            t0.append(tr.t0)
+            T.append(tr.duration)
+            ang.append(np.deg2rad(tr.angle_deg))
+    elif cfg.kind == "circle":
+        omega = cfg.omega + cfg.v / cfg.radius
+    elif cfg.kind == "sinusoid":
+        amplitude = cfg.amplitude
+    elif cfg.kind == "figure_eight":
+        half = 0.5 * cfg.period
+        k = 0
+        while k * half < horizon + cfg.period:
+            t0.append(k * half)
+            T.append(half)
+            ang.append(2.0 * np.pi if k % 2 == 0 else -2.0 * np.pi)
+            k += 1
+    elif cfg.kind == "waypoints":
+        pts = np.asarray(cfg.waypoints, dtype=float)
+        seg = np.diff(pts, axis=0)
+        heading = np.arctan2(seg[:, 1], seg[:, 0])
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        arrive = np.cumsum(lengths) / cfg.v
+        start = np.array([pts[0, 0], pts[0, 1], heading[0]])
+        for k in range(1, len(heading)):
+            dth = np.arctan2(np.sin(heading[k] - heading[k - 1]), np.cos(heading[k] - heading[k - 1]))
+            t0.append(max(arrive[k - 1] - 0.5 * cfg.turn_duration, 0.0))
+            T.append(cfg.turn_duration)
+            ang.append(dth)
+    return ReferenceProfile(
+        v=cfg.v,
+        omega=omega,
+        turn_t0=np.asarray(t0, dtype=float),
+        turn_T=np.asarray(T, dtype=float),
+        turn_angle=np.asarray(ang, dtype=float),
+        amplitude=amplitude,
+        period=cfg.period,
+        phase=cfg.phase,
+        start=start,
+    )
