@@ -21,9 +21,13 @@ obstacles:
     # static: in the paths of F1 (left arm, y ~ +1.7) and F4 (right outer, y ~ -3.5)
     - {center: [22.0, 2.3], radius: 0.6}
     - {center: [40.0, -3.9], radius: 0.7}
-    # moving: crossing the left outer arm (F3, y ~ +3.5) and the right arm (F2, y ~ -1.7)
-    - {center: [55.0, 8.0], radius: 0.5, path: [[55.0, 8.0], [55.0, 1.0]], speed: 1.0, path_mode: pingpong}
-    - {center: [70.0, -8.0], radius: 0.5, velocity: [0.0, 0.8]}
+    # moving: one sweeps down across the left arm (F1 at y ~ +1.7, F3 at y ~ +3.5)
+    # and reaches y ~ 2.5 as the formation passes x = 55 (t ~ 11 s); the other
+    # climbs across the right outer arm (F4, y ~ -3.5) as the formation passes
+    # x = 70 (t ~ 14 s). Neither comes within 2 m of the leader's path while
+    # the leader is near.
+    - {center: [55.0, 8.0], radius: 0.5, path: [[55.0, 8.0], [55.0, 1.5]], speed: 0.5, path_mode: pingpong}
+    - {center: [70.0, -12.0], radius: 0.5, velocity: [0.0, 0.6]}
 controller:
   name: nn_rise
   variant: paper
