@@ -15,12 +15,17 @@ Profiles (``ReferenceConfig.kind``):
 * ``circle``: constant ``omega_r = v / radius`` (counter-clockwise for a
   positive radius).
 * ``sinusoid``: ``omega_r = omega + amplitude sin(2 pi t / period + phase)``.
-* ``figure_eight``: alternating full left and right bump turns, each of
-  duration ``period / 2``.
+* ``figure_eight``: alternating full left and right loops, each of duration
+  ``period / 2`` and made of two back-to-back bump half-turns of 180 deg (two
+  congruent halves rotated by 180 deg, so every loop closes exactly and the
+  path is a figure-eight through the start point, not a drifting chain of loops).
 * ``waypoints``: straight segments between the waypoints at speed ``v``, every
-  corner replaced by a bump turn of ``turn_duration`` centred on the corner
-  (the path cuts the corners smoothly). The run starts at the first waypoint
-  heading for the second.
+  corner replaced by a bump turn of ``turn_duration`` placed so that its entry
+  and exit tangents meet at the corner (the path runs exactly along each
+  segment's line away from the corners and cuts the corners smoothly). The
+  run starts at the first waypoint heading for the second. A segment must be
+  long enough for the turns at its ends, and a corner cannot reverse the
+  direction (180 deg).
 """
 
 from __future__ import annotations
@@ -29,7 +34,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Turn", "ReferenceConfig", "ReferenceProfile", "compile_reference", "bump_turn_rate"]
+__all__ = [
+    "Turn",
+    "ReferenceConfig",
+    "ReferenceProfile",
+    "compile_reference",
+    "bump_turn_rate",
+    "bump_corner_distance",
+]
 
 KINDS = ("constant", "bump_turns", "circle", "sinusoid", "figure_eight", "waypoints")
 
@@ -113,6 +125,7 @@ class ReferenceConfig:
                 raise ValueError("waypoints: a list of finite (x, y) pairs in m")
             if np.any(np.hypot(*np.diff(pts, axis=0).T) == 0):
                 raise ValueError("waypoints: consecutive waypoints must differ")
+            _waypoint_schedule(pts, self.v, self.turn_duration)  # segment lengths vs turns
         for name in ("x0", "y0", "theta0_deg", "phase"):
             if not np.isfinite(getattr(self, name)):
                 raise ValueError(f"{name}: finite, got {getattr(self, name)}")
@@ -183,6 +196,71 @@ def bump_turn_rate(
     return w.sum(-1), wd.sum(-1), wdd.sum(-1)
 
 
+# Gauss-Legendre nodes on [0, 1] and the normalised heading of a bump turn,
+# B(u) = int_0^u 140 s^3 (1-s)^3 ds = 35u^4 - 84u^5 + 70u^6 - 20u^7.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(64)
+_GL_U = 0.5 * (_GL_X + 1.0)
+_GL_W = 0.5 * _GL_W
+_GL_B = 35 * _GL_U**4 - 84 * _GL_U**5 + 70 * _GL_U**6 - 20 * _GL_U**7
+
+
+def bump_corner_distance(angle: np.ndarray | float, v: float, T: float) -> np.ndarray:
+    """Distance from a bump turn's entry point to the intersection of its entry
+    and exit tangents (equal to the distance from there to the exit point, by
+    symmetry), in m.
+
+    A turn of ``angle`` rad over ``T`` s at speed ``v`` displaces the unicycle
+    by ``v T int_0^1 (cos, sin)(angle B(u)) du``; its tangents meet at
+    ``D = dx - dy cot(angle)`` ahead of the entry point (``v T / 2`` for a
+    vanishing angle, infinite for a reversal).
+    """
+    angle = np.atleast_1d(np.asarray(angle, dtype=float))
+    ph = angle[:, None] * _GL_B
+    dx = np.sum(_GL_W * np.cos(ph), axis=-1)
+    dy = np.sum(_GL_W * np.sin(ph), axis=-1)
+    s = np.sin(angle)
+    small = np.abs(angle) < 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        D = np.where(small, 0.5, np.where(np.abs(s) < 1e-12, np.inf, dx - dy * np.cos(angle) / s))
+    return v * T * D
+
+
+def _waypoint_schedule(pts: np.ndarray, v: float, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Segment headings, turn start times and turn angles of a waypoint path.
+
+    The turn at corner ``k`` starts when the unicycle is ``D_k`` (see
+    :func:`bump_corner_distance`) before the corner, so that it leaves the turn
+    ``D_k`` after the corner on the next segment's line.
+
+    Raises ``ValueError`` naming the segment if it is shorter than the turns at
+    its ends need (or a corner reverses the direction).
+    """
+    seg = np.diff(pts, axis=0)
+    heading = np.arctan2(seg[:, 1], seg[:, 0])
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    dth = np.arctan2(np.sin(np.diff(heading)), np.cos(np.diff(heading)))
+    D = bump_corner_distance(dth, v, T) if dth.size else np.zeros(0)
+    need = np.zeros_like(lengths)
+    need[:-1] += D
+    need[1:] += D
+    for k in range(len(lengths)):
+        if not lengths[k] >= need[k]:
+            raise ValueError(
+                f"waypoints: segment {k} from {tuple(pts[k])} to {tuple(pts[k + 1])} is "
+                f"{lengths[k]:.4g} m long but its corner turns need {need[k]:.4g} m at v = {v} m/s "
+                f"and turn_duration = {T} s (a 180 deg reversal is never possible); "
+                f"lower turn_duration or v, or move the waypoints apart"
+            )
+    t0 = np.zeros(len(dth))
+    t = 0.0  # time at the start of the straight part of segment k
+    entry = 0.0  # distance already covered on segment k when its straight part starts
+    for k in range(len(dth)):
+        t0[k] = t + (lengths[k] - entry - D[k]) / v
+        t = t0[k] + T
+        entry = D[k]
+    return heading, t0, dth
+
+
 def compile_reference(cfg: ReferenceConfig, horizon: float) -> ReferenceProfile:
     """Turn a :class:`ReferenceConfig` into a :class:`ReferenceProfile`.
 
@@ -206,25 +284,22 @@ def compile_reference(cfg: ReferenceConfig, horizon: float) -> ReferenceProfile:
     elif cfg.kind == "sinusoid":
         amplitude = cfg.amplitude
     elif cfg.kind == "figure_eight":
-        half = 0.5 * cfg.period
+        # Each loop (period / 2) is two bump half-turns of +/-pi: the second half
+        # is the first rotated by pi, so the loop closes exactly.
+        quarter = 0.25 * cfg.period
         k = 0
-        while k * half < horizon + cfg.period:
-            t0.append(k * half)
-            T.append(half)
-            ang.append(2.0 * np.pi if k % 2 == 0 else -2.0 * np.pi)
+        while k * quarter < horizon + cfg.period:
+            t0.append(k * quarter)
+            T.append(quarter)
+            ang.append(np.pi if (k // 2) % 2 == 0 else -np.pi)
             k += 1
     elif cfg.kind == "waypoints":
         pts = np.asarray(cfg.waypoints, dtype=float)
-        seg = np.diff(pts, axis=0)
-        heading = np.arctan2(seg[:, 1], seg[:, 0])
-        lengths = np.hypot(seg[:, 0], seg[:, 1])
-        arrive = np.cumsum(lengths) / cfg.v
+        heading, t_start, dth = _waypoint_schedule(pts, cfg.v, cfg.turn_duration)
         start = np.array([pts[0, 0], pts[0, 1], heading[0]])
-        for k in range(1, len(heading)):
-            dth = np.arctan2(np.sin(heading[k] - heading[k - 1]), np.cos(heading[k] - heading[k - 1]))
-            t0.append(max(arrive[k - 1] - 0.5 * cfg.turn_duration, 0.0))
-            T.append(cfg.turn_duration)
-            ang.append(dth)
+        t0.extend(t_start.tolist())
+        T.extend([cfg.turn_duration] * len(t_start))
+        ang.extend(dth.tolist())
     return ReferenceProfile(
         v=cfg.v,
         omega=omega,
