@@ -104,6 +104,9 @@ TABLE_I = {
     "F3": (0.015, 0.15, 0.05, 0.25),
     "F4": (0.025, 0.50, 0.015, 0.03),
 }
+#: Upper bound of ``robot.tau_max`` (N m): far above any wheel torque, and small
+#: enough for the float32 action space and ``tau_max**2``.
+TAU_MAX_LIMIT = 1.0e6
 #: Column mean of F1-F4 (MODEL.md): F5 and every robot not in Table I.
 TABLE_I_MEAN = (0.025, 0.5125, 0.02875, 0.195)
 
@@ -148,7 +151,8 @@ class RobotConfig:
             ``com_offset > 0`` (``Mbar = diag(m, I_c + m a^2)``).
         body_radius: collision disc radius, m, > 0 (0.35).
         body_offset: disc centre behind the front point, m, >= 0 (0.2).
-        tau_max: wheel torque bound (action space), N m, > 0.
+        tau_max: wheel torque bound (action space), N m, in (0, 1e6] (the bound
+            must fit the float32 action space and its square a float).
         friction_table: Table I coefficients by robot name.
         friction_default: coefficients for robots not in the table (F1-F4 mean).
     """
@@ -172,6 +176,8 @@ class RobotConfig:
         for name in ("mass", "inertia", "axle_half_length", "wheel_radius", "front_distance",
                      "com_inertia", "body_radius", "tau_max"):
             _finite_pos(name, getattr(self, name))
+        if not self.tau_max <= TAU_MAX_LIMIT:
+            raise ValueError(f"tau_max: in (0, {TAU_MAX_LIMIT:g}] N m, got {self.tau_max}")
         _finite_pos("com_offset", self.com_offset, allow_zero=True)
         _finite_pos("body_offset", self.body_offset, allow_zero=True)
         if self.com_offset == 0 and self.inertia - self.mass * self.front_distance**2 <= 0:
