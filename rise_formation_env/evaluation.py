@@ -1,0 +1,634 @@
+"""Evaluate a policy on whole episodes: the Table II benchmark.
+
+>>> from rise_formation_env import evaluate
+>>> res = evaluate("nn_rise", "paper_scenario1_ideal", seeds=[0, 1], variant="stabilised")
+>>> res.per_follower["F1"]["separation_error_m"]          # doctest: +SKIP
+>>> open("result.json", "w").write(res.to_json())         # doctest: +SKIP
+
+:func:`evaluate` runs one episode per seed (environment and policy reset with
+that seed), records the true geometry the env reports in ``infos``, and
+reduces it with :mod:`rise_formation_env.metrics`. Seeds run together in the
+batched env (:mod:`rise_formation_env.vector`) when the policy has
+``act_batch`` and the vector env is available, otherwise one after another in
+the PettingZoo ``ParallelEnv``; both give the same numbers (same seeds, same
+per-environment random streams, bit-identical batched arithmetic).
+
+JSON layout of :meth:`EvaluationResult.to_json` (``null`` stands for "not
+defined": no completed seed, or nothing to collide with):
+
+==========================  ===================================================
+key                         content
+==========================  ===================================================
+``scenario``                scenario name
+``controller``              controller name
+``variant``                 controller variant (``paper`` = the printed laws)
+``seeds``                   list of seeds, one episode each
+``overrides``               env overrides passed to :func:`evaluate`
+``params``                  controller parameter overrides
+``per_follower``            follower -> ``separation_error_m``,
+                            ``separation_error_m_std``, ``bearing_error_rad``,
+                            ``bearing_error_rad_std`` (mean / sample std over the
+                            completed seeds; std 0 with one seed), ``n_seeds``
+``leader``                  ``position_error_m``, ``heading_error_rad`` to the
+                            virtual reference (steady state, means over seeds)
+``collisions``              ``total`` (collision onsets, all robots and seeds),
+                            ``per_seed``, ``per_robot``, ``steps_in_collision``
+``min_clearance_m``         ``obstacles``, ``robots``: minima over robots, time
+                            and seeds; ``per_robot`` -> the same per robot
+``diverged``                ``count``, ``seeds`` (the diverged ones), ``per_seed``:
+                            list of ``{seed, diverged, time_s, cause, ended}``
+``completed_seeds``         seeds that ran the whole horizon (errors defined)
+``saturation_time_s``       robot -> mean seconds at the torque bound
+``control_effort``          ``rms_wheel_torque_Nm`` and ``integral_N2m2s``:
+                            robot -> mean over seeds
+``per_seed``                list of the per-episode metrics
+``steady_state_fraction``   0.5 (the last half of the run)
+``horizon_s``               nominal run length of an episode, s
+``sim_time_s``              simulated seconds, summed over seeds
+``wall_time_s``             wall-clock seconds of the evaluation
+``batched``                 whether the seeds ran in the batched env
+==========================  ===================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .metrics import (
+    STEADY_STATE_FRACTION,
+    EpisodeHistory,
+    EpisodeMetrics,
+    HistoryRecorder,
+    episode_metrics,
+)
+
+__all__ = ["EvaluationResult", "evaluate", "parse_seeds", "ProgressFn"]
+
+#: ``progress(done_episode_steps, total_episode_steps, message)``.
+ProgressFn = Callable[[int, int, str], None]
+
+_NONFINITE_ACTION = "policy returned a non-finite action"
+
+
+# ---------------------------------------------------------------------------
+# JSON helpers
+# ---------------------------------------------------------------------------
+
+
+def _clean(x: Any) -> Any:
+    """Plain JSON values: numpy scalars -> Python, non-finite floats -> ``None``."""
+    if isinstance(x, Mapping):
+        return {str(k): _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
+
+
+def _mean_std(values: Sequence[float]) -> tuple[float | None, float | None]:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return None, None
+    std = float(np.std(v, ddof=1)) if v.size > 1 else 0.0
+    return float(np.mean(v)), std
+
+
+def parse_seeds(spec: str | int | Iterable[int]) -> list[int]:
+    """Seeds from ``"0-9"`` (inclusive range), ``"0,3,7"``, ``"5"``, an int or an iterable.
+
+    Raises:
+        ValueError: malformed text, negative seeds or an empty list.
+    """
+    if isinstance(spec, (bool, np.bool_)):
+        raise ValueError(f"seeds: integers >= 0, got {spec!r}")
+    if isinstance(spec, (int, np.integer)):
+        out = [int(spec)]
+    elif isinstance(spec, str):
+        out = []
+        for part in spec.replace(" ", "").split(","):
+            if not part:
+                continue
+            if "-" in part[1:]:
+                a, b = part.split("-", 1)
+                try:
+                    lo, hi = int(a), int(b)
+                except ValueError:
+                    raise ValueError(f"seeds: 'A-B', 'A,B,C' or 'A' with integers, got {spec!r}") from None
+                if hi < lo:
+                    raise ValueError(f"seeds: range {part!r} is empty (end before start)")
+                out.extend(range(lo, hi + 1))
+            else:
+                try:
+                    out.append(int(part))
+                except ValueError:
+                    raise ValueError(f"seeds: 'A-B', 'A,B,C' or 'A' with integers, got {spec!r}") from None
+    else:
+        out = []
+        for s in spec:
+            if isinstance(s, (bool, np.bool_)) or not isinstance(s, (int, np.integer)):
+                raise ValueError(f"seeds: integers >= 0, got {s!r}")
+            out.append(int(s))
+    if not out:
+        raise ValueError(f"seeds: at least one seed, got {spec!r}")
+    if any(s < 0 for s in out):
+        raise ValueError(f"seeds: integers >= 0, got {out}")
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Result
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class EvaluationResult:
+    """Aggregated metrics of :func:`evaluate` (JSON layout in the module docstring).
+
+    Every field holds JSON-native values (``None`` for undefined numbers), so
+    ``EvaluationResult.from_json(r.to_json()) == r``. :attr:`histories` (the
+    recorded :class:`~rise_formation_env.metrics.EpisodeHistory` of each seed,
+    for figures) is not serialised and not compared.
+    """
+
+    scenario: str
+    controller: str
+    variant: str | None
+    seeds: list[int]
+    per_follower: dict[str, dict[str, Any]]
+    leader: dict[str, Any]
+    collisions: dict[str, Any]
+    min_clearance_m: dict[str, Any]
+    diverged: dict[str, Any]
+    completed_seeds: list[int]
+    saturation_time_s: dict[str, Any]
+    control_effort: dict[str, Any]
+    per_seed: list[dict[str, Any]]
+    sim_time_s: float
+    wall_time_s: float
+    horizon_s: float
+    steady_state_fraction: float = STEADY_STATE_FRACTION
+    batched: bool = False
+    overrides: dict[str, Any] = field(default_factory=dict)
+    params: dict[str, Any] = field(default_factory=dict)
+    histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
+
+    # -- serialisation ---------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object (plain dict; no histories)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "histories"}
+        return _clean(d)
+
+    def to_json(self, path: str | os.PathLike | None = None, indent: int = 2) -> str:
+        """The result as JSON text; also written to ``path`` if given."""
+        text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+        if path is not None:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+        return text
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "EvaluationResult":
+        names = {f.name for f in dataclasses.fields(cls)} - {"histories"}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"EvaluationResult: unknown key(s) {unknown}; allowed: {sorted(names)}")
+        return cls(**{k: v for k, v in data.items()})
+
+    @classmethod
+    def from_json(cls, text_or_path: str | os.PathLike) -> "EvaluationResult":
+        """Load from JSON text or a path to a JSON file."""
+        s = os.fspath(text_or_path)
+        if not s.lstrip().startswith("{"):
+            with open(s, encoding="utf-8") as fh:
+                s = fh.read()
+        return cls.from_dict(json.loads(s))
+
+    # -- convenience -------------------------------------------------------
+    @property
+    def followers(self) -> list[str]:
+        return list(self.per_follower)
+
+    def table(self, reference: Mapping[str, Mapping[str, float]] | None = None, title: str | None = None) -> str:
+        """A Table-II-like text table (see :func:`format_table`)."""
+        return format_table(self, reference=reference, title=title)
+
+
+# ---------------------------------------------------------------------------
+# Aggregation
+# ---------------------------------------------------------------------------
+
+
+def _aggregate(
+    metrics: list[EpisodeMetrics],
+    seeds: list[int],
+    robots: Sequence[str],
+    followers: Sequence[str],
+) -> dict[str, Any]:
+    done = [m.completed for m in metrics]
+    per_follower = {}
+    for f in followers:
+        s_mean, s_std = _mean_std([m.separation_error_m[f] for m, ok in zip(metrics, done) if ok])
+        b_mean, b_std = _mean_std([m.bearing_error_rad[f] for m, ok in zip(metrics, done) if ok])
+        per_follower[f] = {
+            "separation_error_m": s_mean,
+            "separation_error_m_std": s_std,
+            "bearing_error_rad": b_mean,
+            "bearing_error_rad_std": b_std,
+            "n_seeds": int(sum(done)),
+        }
+        for key in ("peak_separation", "final_separation", "previous_separation",
+                    "peak_bearing", "final_bearing", "previous_bearing"):
+            unit = "_m" if "separation" in key else "_rad"
+            per_follower[f][key + "_error" + unit] = _mean_std(
+                [m.convergence[key][f] for m, ok in zip(metrics, done) if ok])[0]
+    lp, lp_std = _mean_std([m.leader_position_error_m for m, ok in zip(metrics, done) if ok])
+    lh, lh_std = _mean_std([m.leader_heading_error_rad for m, ok in zip(metrics, done) if ok])
+    leader = {"position_error_m": lp, "position_error_m_std": lp_std,
+              "heading_error_rad": lh, "heading_error_rad_std": lh_std}
+    coll_per_seed = [int(sum(m.collisions.values())) for m in metrics]
+    collisions = {
+        "total": int(sum(coll_per_seed)),
+        "per_seed": coll_per_seed,
+        "per_robot": {r: int(sum(m.collisions[r] for m in metrics)) for r in robots},
+        "steps_in_collision": int(sum(sum(m.collision_steps.values()) for m in metrics)),
+    }
+
+    def _min(vals):
+        v = [x for x in vals if x is not None and math.isfinite(x)]
+        return float(min(v)) if v else None
+
+    per_robot_cl = {
+        r: {"obstacles": _min([m.min_clearance_obstacles_m[r] for m in metrics]),
+            "robots": _min([m.min_clearance_robots_m[r] for m in metrics])}
+        for r in robots
+    }
+    min_clear = {
+        "obstacles": _min([v["obstacles"] for v in per_robot_cl.values()]),
+        "robots": _min([v["robots"] for v in per_robot_cl.values()]),
+        "per_robot": per_robot_cl,
+    }
+    div_rows = [
+        {"seed": s, "diverged": m.diverged, "time_s": m.divergence_time_s, "cause": m.divergence_cause,
+         "ended": m.ended}
+        for s, m in zip(seeds, metrics)
+    ]
+    diverged = {"count": int(sum(m.diverged for m in metrics)),
+                "seeds": [s for s, m in zip(seeds, metrics) if m.diverged],
+                "per_seed": div_rows}
+    sat = {r: float(np.mean([m.saturation_time_s[r] for m in metrics])) for r in robots}
+    effort = {
+        "rms_wheel_torque_Nm": {r: float(np.mean([m.effort_rms_Nm[r] for m in metrics])) for r in robots},
+        "integral_N2m2s": {r: float(np.mean([m.effort_integral[r] for m in metrics])) for r in robots},
+    }
+    per_seed = []
+    for s, m in zip(seeds, metrics):
+        row = dataclasses.asdict(m)
+        per_seed.append({"seed": s, **row})
+    return dict(
+        per_follower=per_follower,
+        leader=leader,
+        collisions=collisions,
+        min_clearance_m=min_clear,
+        diverged=diverged,
+        completed_seeds=[s for s, ok in zip(seeds, done) if ok],
+        saturation_time_s=sat,
+        control_effort=effort,
+        per_seed=per_seed,
+        sim_time_s=float(sum(m.sim_time_s for m in metrics)),
+    )
+
+
+# ---------------------------------------------------------------------------
+# Runners
+# ---------------------------------------------------------------------------
+
+
+def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapping[str, Any]) -> Any:
+    if isinstance(policy_or_name, str):
+        from . import controllers
+
+        return controllers.make(policy_or_name, env, variant=variant or "paper", **params)
+    if hasattr(policy_or_name, "act"):
+        if params:
+            raise ValueError("params: only with a controller name (the policy object is already built)")
+        return policy_or_name
+    if callable(policy_or_name):
+        return policy_or_name(env)
+    raise TypeError(
+        f"policy_or_name: a controller name, a policy with act()/reset(), or a callable env -> policy; "
+        f"got {type(policy_or_name).__name__}"
+    )
+
+
+def _names(policy_or_name: Any, policy: Any, variant: str | None) -> tuple[str, str | None]:
+    if isinstance(policy_or_name, str):
+        return policy_or_name, variant or "paper"
+    name = getattr(policy, "name", None) or type(policy).__name__
+    return str(name), variant if variant is not None else getattr(policy, "variant", None)
+
+
+def _recorder(env: Any, pose_stride: int) -> HistoryRecorder:
+    agents = list(env.possible_agents)
+    parent = env.graph.parent
+    names = list(env.graph.names)
+    root = names[0] if parent[0] < 0 and names[0] in agents else None
+    followers = [a for a in agents if parent[names.index(a)] >= 0]
+    cfg = env.config
+    return HistoryRecorder(
+        agents, root, followers, env.dt_control, cfg.sim.max_cycles * env.dt_control,
+        capacity=cfg.sim.max_cycles + 1, pose_stride=pose_stride,
+    )
+
+
+def _probe(rec_list, probe, policy, t, live=None) -> None:
+    vals = probe(policy)
+    for e, rec in enumerate(rec_list):
+        if live is None or live[e]:
+            rec.append_extra(t[e], {k: np.asarray(v)[e] for k, v in vals.items()})
+
+
+def _run_sequential(env, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100):
+    """One episode per seed in the PettingZoo ParallelEnv."""
+    out = []
+    total = len(seeds) * env.config.sim.max_cycles
+    done_steps = 0
+    tick = max(1, env.config.sim.max_cycles // 20)
+    for seed in seeds:
+        rec = _recorder(env, pose_stride)
+        obs, infos = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        rec.append_infos(infos)
+        n = 0
+        terms = {}
+        while env.agents:
+            actions = policy.act(obs)
+            bad = [a for a in env.agents if not np.all(np.isfinite(np.asarray(actions.get(a, 0.0), dtype=float)))]
+            if bad:
+                rec.mark_diverged(infos[env.agents[0]]["t"], f"{_NONFINITE_ACTION} for {bad}", ended="policy")
+                break
+            obs, _, terms, truncs, infos = env.step(actions)
+            rec.append_infos(infos)
+            n += 1
+            if probe is not None and n % probe_stride == 0:
+                _probe([rec], probe, policy, [infos[env.possible_agents[0]]["t"]])
+            if progress is not None and n % tick == 0:
+                progress(done_steps + n, total, label)
+        if not rec.diverged:
+            collided = any(i["collision"] for i in infos.values())
+            rec.mark_ended("collision" if any(terms.values()) and collided else "horizon")
+        done_steps += env.config.sim.max_cycles
+        if progress is not None:
+            progress(done_steps, total, label)
+        out.append(rec.history())
+    return out
+
+
+def _vector_module():
+    try:
+        from . import vector  # noqa: F401
+    except ImportError:
+        return None
+    return vector if hasattr(vector, "make") else None
+
+
+def _run_batched(venv, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100):
+    """All seeds at once in the batched env; each env is recorded until its
+    first episode ends (the vector env's auto-reset is ignored after that)."""
+    from .vector import batch_infos  # the vector env's (E, N) info arrays
+
+    E = len(seeds)
+    agents = list(venv.possible_agents)
+    all_names = list(venv.graph.names)
+    cols = np.array([all_names.index(a) for a in agents])
+    recs = [_recorder(venv, pose_stride) for _ in seeds]
+    obs, info = venv.reset(seed=list(seeds))
+    policy.reset_batch(np.ones(E, dtype=bool), list(seeds), num_envs=E)
+    live = np.ones(E, dtype=bool)
+
+    def record(info, live_mask, ended_mask=None):
+        ia = batch_infos(info)
+        for e in np.flatnonzero(live_mask):
+            r = recs[e]
+            r.append_arrays(
+                t=ia["t"][e],
+                separation_error=ia["separation_error"][e, cols],
+                bearing_error=ia["bearing_error"][e, cols],
+                ref_error=ia["ref_error"][e],
+                clearance_obstacles=ia["clearance_obstacles"][e, cols],
+                clearance_robots=ia["clearance_robots"][e, cols],
+                collision=ia["collision"][e, cols],
+                saturated=ia["saturated"][e, cols],
+                tau=ia["tau"][e, cols],
+                pose=ia["pose"][e, cols],
+            )
+            if ia["diverged"][e] and not r.diverged:
+                t_div = ia["divergence_time"][e]
+                r.mark_diverged(None if not np.isfinite(t_div) else float(t_div), str(ia["divergence_cause"][e]))
+
+    record(info, live)
+    max_cycles = venv.config.sim.max_cycles
+    tick = max(1, max_cycles // 20)
+    n = 0
+    while np.any(live):
+        act = policy.act_batch(obs)
+        bad = ~np.all(np.isfinite(act), axis=(1, 2)) & live
+        for e in np.flatnonzero(bad):
+            recs[e].mark_diverged(float(batch_infos(info)["t"][e]), _NONFINITE_ACTION, ended="policy")
+        live &= ~bad
+        act = np.where(np.isfinite(act), act, 0.0)
+        obs, _, term, trunc, info = venv.step(act)
+        record(info, live)
+        ia = batch_infos(info)
+        ended = live & (np.asarray(term) | np.asarray(trunc))
+        for e in np.flatnonzero(ended):
+            if not recs[e].diverged:
+                recs[e].mark_ended("collision" if term[e] and np.any(ia["collision"][e]) else "horizon")
+        n += 1
+        if probe is not None and n % probe_stride == 0:
+            _probe(recs, probe, policy, batch_infos(info)["t"], live)
+        live &= ~ended
+        if progress is not None and n % tick == 0:
+            progress(n * E, max_cycles * E, label)
+    if progress is not None:
+        progress(max_cycles * E, max_cycles * E, label)
+    return [r.history() for r in recs]
+
+
+# ---------------------------------------------------------------------------
+# evaluate
+# ---------------------------------------------------------------------------
+
+
+def evaluate(
+    policy_or_name: Any,
+    scenario: Any = "paper_scenario1",
+    seeds: str | int | Iterable[int] = (0,),
+    variant: str | None = None,
+    *,
+    params: Mapping[str, Any] | None = None,
+    batched: bool | str = "auto",
+    progress: ProgressFn | None = None,
+    keep_histories: bool = True,
+    pose_stride: int = 10,
+    probe: Callable[[Any], Mapping[str, np.ndarray]] | None = None,
+    probe_stride: int = 100,
+    **overrides: Any,
+) -> EvaluationResult:
+    """Run one whole episode per seed and return the Table II metrics.
+
+    Args:
+        policy_or_name: a controller name of :func:`rise_formation_env.controllers.available`
+            (``nn_rise``, ``nn``, ``computed_torque``), a policy object with
+            ``reset(seed)`` and ``act(obs_dict)`` (plus ``reset_batch``/``act_batch``
+            for the batched path), or a callable ``env -> policy``.
+        scenario: scenario name, YAML path, mapping or ``ScenarioConfig``.
+        seeds: seeds (``"0-9"``, ``[0, 1, 2]``, ``5``); one episode each.
+        variant: controller variant (default ``paper``; for a policy object,
+            its ``variant`` attribute).
+        params: controller parameter overrides (only with a name).
+        batched: ``"auto"`` (the vector env when it exists and the policy has
+            ``act_batch``), ``True`` (require it) or ``False`` (ParallelEnv loop).
+        progress: ``progress(steps_done, steps_total, label)`` callback.
+        keep_histories: keep each seed's :class:`EpisodeHistory` in
+            :attr:`EvaluationResult.histories` (for figures).
+        pose_stride: poses are kept every this many samples.
+        probe: optional ``probe(policy) -> {name: (E, ...) array}`` called every
+            ``probe_stride`` control samples (``E = 1`` in the sequential
+            path); the values land in ``histories[i].extra`` (diagnostics such
+            as NN weight norms; not part of the JSON).
+        **overrides: env overrides (``max_cycles=2000``, ``noise=False``,
+            dotted config fields).
+
+    Returns:
+        :class:`EvaluationResult`. A diverging run is reported in
+        ``diverged`` (time and cause) and excluded from the error means; it
+        never raises.
+    """
+    from .env import parallel_env
+
+    seeds = parse_seeds(seeds)
+    params = dict(params or {})
+    t0 = time.perf_counter()
+    vec = _vector_module() if batched in ("auto", True) else None
+    if batched is True and vec is None:
+        raise RuntimeError("batched=True: rise_formation_env.vector is not available")
+    env = parallel_env(scenario, **overrides)
+    policy = None
+    use_batch = False
+    if vec is not None and (len(seeds) > 1 or batched is True):
+        venv = vec.make(env.config, num_envs=len(seeds))
+        policy = _policy_for(policy_or_name, venv, variant, params)
+        use_batch = hasattr(policy, "act_batch") and hasattr(policy, "reset_batch")
+        if not use_batch and batched is True:
+            raise RuntimeError("batched=True: the policy has no act_batch/reset_batch")
+    if use_batch:
+        label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
+        histories = _run_batched(venv, policy, seeds, pose_stride, progress, label, probe, probe_stride)
+    else:
+        policy = _policy_for(policy_or_name, env, variant, params)
+        label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
+        histories = _run_sequential(env, policy, seeds, pose_stride, progress, label, probe, probe_stride)
+    wall = time.perf_counter() - t0
+    name, var = _names(policy_or_name, policy, variant)
+    metrics = [episode_metrics(h) for h in histories]
+    agg = _aggregate(metrics, seeds, histories[0].robots, histories[0].followers)
+    res = EvaluationResult(
+        scenario=env.config.name,
+        controller=name,
+        variant=var,
+        seeds=list(seeds),
+        wall_time_s=float(wall),
+        horizon_s=float(env.config.sim.max_cycles * env.dt_control),
+        batched=bool(use_batch),
+        overrides=_clean({k: v for k, v in overrides.items()}),
+        params=_clean(params),
+        histories=histories if keep_histories else [],
+        **agg,
+    )
+    for k in ("per_follower", "leader", "collisions", "min_clearance_m", "diverged", "saturation_time_s",
+              "control_effort", "per_seed"):
+        setattr(res, k, _clean(getattr(res, k)))
+    env.close()
+    return res
+
+
+# ---------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------
+
+
+def _fmt(x: Any, width: int = 8, digits: int = 4) -> str:
+    if x is None:
+        return "—".rjust(width)
+    if isinstance(x, float):
+        return f"{x:.{digits}f}".rjust(width)
+    return str(x).rjust(width)
+
+
+def format_table(
+    res: EvaluationResult,
+    reference: Mapping[str, Mapping[str, float]] | None = None,
+    title: str | None = None,
+) -> str:
+    """A text table like Table II: rows separation / bearing error, one column per follower.
+
+    Args:
+        res: the result.
+        reference: optional ``{"separation_error_m": {F1: ...}, "bearing_error_rad": {...}}``
+            printed as extra rows labelled ``paper`` (e.g. Table II's values).
+        title: first line (default: controller, variant, scenario, seeds).
+    """
+    fol = res.followers
+    lines = []
+    seeds = res.seeds
+    seed_txt = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 1 \
+        else ",".join(map(str, seeds))
+    lines.append(title or f"{res.controller} [{res.variant}] on {res.scenario}, seeds {seed_txt} "
+                          f"({len(res.completed_seeds)}/{len(seeds)} completed)")
+    head = "  " + "average steady-state error".ljust(32) + "".join(f.rjust(9) for f in fol)
+    lines.append(head)
+    lines.append("  " + "-" * (len(head) - 2))
+    for key, label in (("separation_error_m", "separation (m)"), ("bearing_error_rad", "bearing (rad)")):
+        lines.append("  " + f"{label:15}measured".ljust(32)
+                     + "".join(" " + _fmt(res.per_follower[f][key]) for f in fol))
+        lines.append("  " + f"{'':15}± std".ljust(32)
+                     + "".join(" " + _fmt(res.per_follower[f][key + "_std"]) for f in fol))
+        if reference is not None and key in reference:
+            lines.append("  " + f"{'':15}paper, Table II".ljust(32)
+                         + "".join(" " + _fmt(reference[key].get(f)) for f in fol))
+    d = res.diverged
+    if d["count"]:
+        rows = [r for r in d["per_seed"] if r["diverged"]]
+        first = min((r["time_s"] for r in rows if r["time_s"] is not None), default=None)
+        causes = sorted({r["cause"] for r in rows})
+        lines.append(f"  diverged: {d['count']}/{len(seeds)} seeds"
+                     + (f", first at t = {first:.3f} s" if first is not None else "")
+                     + f" ({'; '.join(causes)})")
+    else:
+        lines.append(f"  diverged: 0/{len(seeds)} seeds")
+    mc = res.min_clearance_m
+    lines.append(f"  collisions: {res.collisions['total']}   min clearance: obstacles "
+                 f"{_fmt(mc['obstacles'], 0, 3).strip()} m, robots {_fmt(mc['robots'], 0, 3).strip()} m")
+    sat = res.saturation_time_s
+    eff = res.control_effort["rms_wheel_torque_Nm"]
+    lines.append("  saturation (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sat.items()))
+    lines.append("  RMS wheel torque (N m): " + ", ".join(f"{k} {v:.2f}" for k, v in eff.items()))
+    lines.append(f"  simulated {res.sim_time_s:.1f} s in {res.wall_time_s:.1f} s wall"
+                 f" ({'batched' if res.batched else 'sequential'})")
+    return "\n".join(lines)

@@ -1,0 +1,523 @@
+"""Table II metrics of one episode, as pure functions of its recorded history.
+
+Every quantity is computed from the **true** (noise-free) geometry the
+environment reports in ``infos`` (MODEL.md: a controller sees the noisy
+measurements, the metrics never do):
+
+=========================  ==========================================================
+metric                     definition
+=========================  ==========================================================
+steady state               the samples with ``t >= t_end - 0.5 (t_end - t_0)``: the
+                           last 50 % of the run (MODEL.md, Scenario I)
+separation error (m)       time average over the steady state of ``|L_d - L|``,
+                           per follower (Table II, first row)
+bearing error (rad)        time average over the steady state of
+                           ``|wrap(Psi_d - Psi)|``, per follower (Table II, second row)
+collisions                 number of collision *onsets* per robot (a robot's
+                           clearance going from > 0 to <= 0), and steps in collision
+min clearance (m)          smallest disc-to-obstacle-edge and disc-to-disc gap of
+                           each robot over the whole run (``inf`` when there is
+                           nothing to hit)
+saturation time (s)        control samples in which any wheel torque of the robot
+                           was at ``tau_max`` times the control sample
+control effort             RMS wheel torque ``sqrt(mean_t (tau_R^2 + tau_L^2) / 2)``
+                           (N m) and ``int ||tau||^2 dt`` (N^2 m^2 s), whole run
+=========================  ==========================================================
+
+The samples are the ones the environment returns: the reset observation at
+``t_0`` and one per control sample after it, uniformly spaced, so a time
+average is the arithmetic mean of the samples in the window.
+
+A run that ends before its horizon (divergence, or a collision with
+``termination.on_collision``) has no steady state: its errors are ``nan`` and
+:attr:`EpisodeMetrics.completed` is ``False``; its clearance, collisions,
+saturation and effort are still reported over the part that ran.
+
+:class:`HistoryRecorder` turns the per-step ``infos`` of a ParallelEnv loop (or
+the ``(E, N)`` info arrays of a batched env) into an :class:`EpisodeHistory`.
+"""
+
+from __future__ import annotations
+
+import math
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .formation import wrap_angle
+
+__all__ = [
+    "STEADY_STATE_FRACTION",
+    "EpisodeHistory",
+    "EpisodeMetrics",
+    "HistoryRecorder",
+    "steady_state_mask",
+    "steady_state_errors",
+    "collision_events",
+    "min_clearance",
+    "saturation_time",
+    "control_effort",
+    "convergence_summary",
+    "episode_metrics",
+]
+
+#: Length of the final window of :func:`convergence_summary`, s.
+FINAL_WINDOW_S = 5.0
+
+#: Fraction of the run, counted from its end, that is the steady state (MODEL.md).
+STEADY_STATE_FRACTION = 0.5
+
+
+# ---------------------------------------------------------------------------
+# Pure functions on arrays
+# ---------------------------------------------------------------------------
+
+
+def steady_state_mask(t: np.ndarray, fraction: float = STEADY_STATE_FRACTION) -> np.ndarray:
+    """Samples in the last ``fraction`` of the run.
+
+    Args:
+        t: ``(T,)`` sample times, s, non-decreasing; ``t[0]`` is the start.
+        fraction: in (0, 1].
+
+    Returns:
+        ``(T,)`` bool, true where ``t >= t[-1] - fraction (t[-1] - t[0])``.
+    """
+    t = np.asarray(t, dtype=float)
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction: in (0, 1], got {fraction}")
+    if t.ndim != 1 or t.size == 0:
+        raise ValueError(f"t: a non-empty (T,) array, got shape {t.shape}")
+    start = t[-1] - fraction * (t[-1] - t[0])
+    # a tolerance of a nanosecond keeps t = 20.000000000001 vs 20 from dropping a sample
+    return t >= start - 1e-9
+
+
+def steady_state_errors(
+    t: np.ndarray,
+    separation_error: np.ndarray,
+    bearing_error: np.ndarray,
+    fraction: float = STEADY_STATE_FRACTION,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Average steady-state formation errors of Table II.
+
+    Args:
+        t: ``(T,)`` sample times, s.
+        separation_error: ``(T, F)`` true ``L_d - L`` per follower, m.
+        bearing_error: ``(T, F)`` true ``Psi_d - Psi`` per follower, rad (wrapped here again).
+        fraction: steady-state fraction of the run.
+
+    Returns:
+        ``(F,)`` mean ``|L_d - L|`` (m) and ``(F,)`` mean ``|wrap(Psi_d - Psi)|`` (rad)
+        over the samples of :func:`steady_state_mask`.
+    """
+    mask = steady_state_mask(t, fraction)
+    sep = np.abs(np.asarray(separation_error, dtype=float)[mask])
+    brg = np.abs(wrap_angle(np.asarray(bearing_error, dtype=float)[mask]))
+    return sep.mean(axis=0), brg.mean(axis=0)
+
+
+def collision_events(collision: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Collision onsets and steps in collision.
+
+    Args:
+        collision: ``(T, N)`` bool, robot in contact at each sample.
+
+    Returns:
+        ``(N,)`` int number of onsets (a sample in contact whose predecessor was
+        not; a contact at the first sample counts as one) and ``(N,)`` int
+        number of samples in contact.
+    """
+    c = np.asarray(collision, dtype=bool)
+    if c.shape[0] == 0:
+        z = np.zeros(c.shape[1:], dtype=np.int64)
+        return z, z
+    prev = np.concatenate((np.zeros((1,) + c.shape[1:], dtype=bool), c[:-1]), axis=0)
+    return np.sum(c & ~prev, axis=0).astype(np.int64), np.sum(c, axis=0).astype(np.int64)
+
+
+def min_clearance(clearance: np.ndarray) -> np.ndarray:
+    """``(N,)`` smallest clearance of each robot over ``(T, N)`` samples (``inf`` if none)."""
+    c = np.asarray(clearance, dtype=float)
+    if c.shape[0] == 0:
+        return np.full(c.shape[1:], np.inf)
+    return np.min(c, axis=0)
+
+
+def saturation_time(saturated: np.ndarray, dt_control: float) -> np.ndarray:
+    """``(N,)`` seconds each robot spent with a wheel torque at its bound.
+
+    Args:
+        saturated: ``(T, N)`` bool per control sample.
+        dt_control: control sample, s.
+    """
+    return np.sum(np.asarray(saturated, dtype=bool), axis=0) * float(dt_control)
+
+
+def control_effort(tau: np.ndarray, dt_control: float) -> tuple[np.ndarray, np.ndarray]:
+    """Control effort of each robot.
+
+    Args:
+        tau: ``(T, N, 2)`` applied wheel torques ``(tau_R, tau_L)``, N m, one
+            row per control sample.
+        dt_control: control sample, s.
+
+    Returns:
+        ``(N,)`` RMS wheel torque ``sqrt(mean_t (tau_R^2 + tau_L^2) / 2)`` (N m) and
+        ``(N,)`` ``sum_t ||tau||^2 dt`` (N^2 m^2 s).
+    """
+    tau = np.asarray(tau, dtype=float)
+    if tau.shape[0] == 0:
+        z = np.zeros(tau.shape[1:-1])
+        return z, z
+    sq = tau[..., 0] ** 2 + tau[..., 1] ** 2
+    return np.sqrt(np.mean(sq, axis=0) / 2.0), np.sum(sq, axis=0) * float(dt_control)
+
+
+def convergence_summary(
+    t: np.ndarray,
+    separation_error: np.ndarray,
+    bearing_error: np.ndarray,
+    window_s: float = FINAL_WINDOW_S,
+) -> dict[str, np.ndarray]:
+    """How the errors evolve: peak, last window and the window before it.
+
+    Used to check the asymptotic-convergence claim (Theorems 1-3): the error
+    should fall well below its peak and not grow at the end of the run.
+
+    Args:
+        t: ``(T,)`` sample times, s.
+        separation_error, bearing_error: ``(T, F)`` true errors (m, rad).
+        window_s: window length, s.
+
+    Returns:
+        ``(F,)`` arrays ``peak_separation``, ``final_separation`` (mean ``|L_d - L|``
+        over ``t > t_end - window_s``), ``previous_separation`` (mean over the
+        window before it), and the same three for the bearing (``|wrap(.)|``).
+    """
+    t = np.asarray(t, dtype=float)
+    sep = np.abs(np.asarray(separation_error, dtype=float))
+    brg = np.abs(wrap_angle(np.asarray(bearing_error, dtype=float)))
+    end = t[-1]
+    final = t > end - window_s + 1e-9
+    prev = (t > end - 2 * window_s + 1e-9) & ~final
+    out = {}
+    for key, a in (("separation", sep), ("bearing", brg)):
+        out[f"peak_{key}"] = np.max(a, axis=0)
+        out[f"final_{key}"] = np.mean(a[final], axis=0)
+        out[f"previous_{key}"] = np.mean(a[prev], axis=0) if np.any(prev) else np.full(a.shape[1], np.nan)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# One episode
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class EpisodeHistory:
+    """The recorded infos of one episode (true geometry), as arrays.
+
+    Attributes:
+        robots: names of the recorded robots (columns), root first if recorded.
+        followers: the recorded robots that follow a leader (Table II columns).
+        dt_control: control sample, s.
+        horizon_s: the scenario's nominal run length, s (``max_cycles * dt_control``).
+        t: ``(T,)`` sample times, s (reset sample first).
+        separation_error, bearing_error: ``(T, N)`` true ``L_d - L`` (m),
+            ``wrap(Psi_d - Psi)`` (rad); 0 for the root.
+        ref_error: ``(T, 3)`` the root's ``e_i`` of (32) (zeros if the root is not recorded).
+        clearance_obstacles, clearance_robots: ``(T, N)`` m.
+        collision, saturated: ``(T, N)`` bool.
+        tau: ``(T, N, 2)`` applied wheel torques, N m (the reset sample's are 0).
+        pose: ``(P, N, 3)`` front-point poses every ``pose_stride`` samples (and the last).
+        pose_t: ``(P,)`` their times.
+        diverged: whether the env flagged divergence; ``divergence_time`` (s)
+            and ``divergence_cause`` say when and why.
+        ended: ``"horizon"`` (truncated at ``max_cycles``), ``"diverged"``,
+            ``"collision"`` (terminated on collision) or ``"policy"`` (the policy
+            returned a non-finite action, which ends the run as a divergence).
+    """
+
+    robots: tuple[str, ...]
+    followers: tuple[str, ...]
+    dt_control: float
+    horizon_s: float
+    t: np.ndarray
+    separation_error: np.ndarray
+    bearing_error: np.ndarray
+    ref_error: np.ndarray
+    clearance_obstacles: np.ndarray
+    clearance_robots: np.ndarray
+    collision: np.ndarray
+    saturated: np.ndarray
+    tau: np.ndarray
+    pose: np.ndarray
+    pose_t: np.ndarray
+    diverged: bool = False
+    divergence_time: float | None = None
+    divergence_cause: str = ""
+    ended: str = "horizon"
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def follower_columns(self) -> list[int]:
+        return [self.robots.index(f) for f in self.followers]
+
+    def downsample(self, stride: int) -> "EpisodeHistory":
+        """A copy keeping every ``stride``-th sample (and the last), for figures.
+
+        Per-sample arrays are thinned; ``pose`` and ``extra`` are kept as they are.
+        """
+        stride = max(1, int(stride))
+        n = len(self.t)
+        idx = np.unique(np.r_[np.arange(0, n, stride), n - 1]) if n else np.arange(0)
+        kw = {f: getattr(self, f)[idx] for f in (
+            "t", "separation_error", "bearing_error", "ref_error", "clearance_obstacles",
+            "clearance_robots", "collision", "saturated", "tau")}
+        return dataclasses.replace(self, **kw)
+
+
+@dataclass
+class EpisodeMetrics:
+    """Metrics of one episode (see the module docstring for the definitions).
+
+    Per-robot values are dicts keyed by robot name; errors only for followers.
+    """
+
+    separation_error_m: dict[str, float]
+    bearing_error_rad: dict[str, float]
+    collisions: dict[str, int]
+    collision_steps: dict[str, int]
+    min_clearance_obstacles_m: dict[str, float]
+    min_clearance_robots_m: dict[str, float]
+    saturation_time_s: dict[str, float]
+    effort_rms_Nm: dict[str, float]
+    effort_integral: dict[str, float]
+    leader_position_error_m: float
+    leader_heading_error_rad: float
+    sim_time_s: float
+    completed: bool
+    ended: str
+    diverged: bool
+    divergence_time_s: float | None
+    divergence_cause: str
+    convergence: dict[str, dict[str, float]] = field(default_factory=dict)
+
+
+def episode_metrics(h: EpisodeHistory, fraction: float = STEADY_STATE_FRACTION) -> EpisodeMetrics:
+    """All metrics of one recorded episode."""
+    completed = h.ended == "horizon" and not h.diverged
+    cols = h.follower_columns()
+    if completed and len(h.t) > 0:
+        sep, brg = steady_state_errors(h.t, h.separation_error[:, cols], h.bearing_error[:, cols], fraction)
+        mask = steady_state_mask(h.t, fraction)
+        lead_pos = float(np.mean(np.hypot(h.ref_error[mask, 0], h.ref_error[mask, 1])))
+        lead_hdg = float(np.mean(np.abs(wrap_angle(h.ref_error[mask, 2]))))
+        conv = convergence_summary(h.t, h.separation_error[:, cols], h.bearing_error[:, cols])
+    else:
+        sep = brg = np.full(len(cols), np.nan)
+        lead_pos = lead_hdg = math.nan
+        conv = {}
+    onsets, steps = collision_events(h.collision)
+    # the first row of tau/saturated belongs to the reset sample (nothing applied yet)
+    sat = saturation_time(h.saturated[1:], h.dt_control)
+    rms, integ = control_effort(h.tau[1:], h.dt_control)
+    cl_o = min_clearance(h.clearance_obstacles)
+    cl_r = min_clearance(h.clearance_robots)
+
+    def per(values, names=h.robots, cast=float):
+        return {n: cast(v) for n, v in zip(names, values)}
+
+    return EpisodeMetrics(
+        separation_error_m=per(sep, h.followers),
+        bearing_error_rad=per(brg, h.followers),
+        collisions=per(onsets, cast=int),
+        collision_steps=per(steps, cast=int),
+        min_clearance_obstacles_m=per(cl_o),
+        min_clearance_robots_m=per(cl_r),
+        saturation_time_s=per(sat),
+        effort_rms_Nm=per(rms),
+        effort_integral=per(integ),
+        leader_position_error_m=lead_pos,
+        leader_heading_error_rad=lead_hdg,
+        sim_time_s=float(h.t[-1] - h.t[0]) if len(h.t) else 0.0,
+        completed=completed,
+        ended=h.ended,
+        diverged=bool(h.diverged),
+        divergence_time_s=h.divergence_time,
+        divergence_cause=h.divergence_cause,
+        convergence={k: {f: float(x) for f, x in zip(h.followers, v)} for k, v in conv.items()},
+    )
+
+
+# ---------------------------------------------------------------------------
+# Recording
+# ---------------------------------------------------------------------------
+
+
+class HistoryRecorder:
+    """Collects the per-sample infos of one episode into an :class:`EpisodeHistory`.
+
+    Args:
+        robots: names of the robots to record (columns), e.g. ``env.possible_agents``.
+        root: name of the formation leader (its ``ref_error`` is recorded), or ``None``.
+        followers: the recorded robots that follow a leader.
+        dt_control: control sample, s.
+        horizon_s: nominal run length, s.
+        capacity: expected number of samples (``max_cycles + 1``); grows if exceeded.
+        pose_stride: keep every ``pose_stride``-th pose (for figures); errors,
+            clearances and torques are kept at every sample.
+    """
+
+    _FIELDS = (
+        ("separation_error", (), float), ("bearing_error", (), float),
+        ("clearance_obstacles", (), float), ("clearance_robots", (), float),
+        ("collision", (), bool), ("saturated", (), bool), ("tau", (2,), float),
+    )
+
+    def __init__(
+        self,
+        robots: Sequence[str],
+        root: str | None,
+        followers: Sequence[str],
+        dt_control: float,
+        horizon_s: float,
+        capacity: int = 1024,
+        pose_stride: int = 10,
+    ):
+        self.robots = tuple(robots)
+        self.root = root
+        self.followers = tuple(followers)
+        self.dt_control = float(dt_control)
+        self.horizon_s = float(horizon_s)
+        self.pose_stride = max(1, int(pose_stride))
+        n, cap = len(self.robots), max(1, int(capacity))
+        self._t = np.zeros(cap)
+        self._ref = np.zeros((cap, 3))
+        self._a = {k: np.zeros((cap, n) + shp, dtype=dt) for k, shp, dt in self._FIELDS}
+        self._pose: list[np.ndarray] = []
+        self._pose_t: list[float] = []
+        self._last_pose: tuple[float, np.ndarray] | None = None
+        self._n = 0
+        self.diverged = False
+        self.divergence_time: float | None = None
+        self.divergence_cause = ""
+        self.ended = "horizon"
+        self._extra: dict[str, list] = {}
+        self._extra_t: list[float] = []
+
+    def append_extra(self, t: float, values: Mapping[str, Any]) -> None:
+        """Record diagnostic values (e.g. a policy's NN weight norm) at time ``t``;
+        they end up in :attr:`EpisodeHistory.extra` as ``name -> (P, ...)`` arrays
+        plus ``"t"``."""
+        self._extra_t.append(float(t))
+        for k, v in values.items():
+            self._extra.setdefault(k, []).append(np.array(v, dtype=float))
+
+    def _grow(self) -> None:
+        cap = 2 * len(self._t)
+        self._t = np.resize(self._t, cap)
+        self._ref = np.resize(self._ref, (cap, 3))
+        for k, arr in self._a.items():
+            new = np.zeros((cap,) + arr.shape[1:], dtype=arr.dtype)
+            new[: len(arr)] = arr
+            self._a[k] = new
+
+    # -- one sample ------------------------------------------------------
+    def append_arrays(
+        self,
+        t: float,
+        separation_error: np.ndarray,
+        bearing_error: np.ndarray,
+        ref_error: np.ndarray,
+        clearance_obstacles: np.ndarray,
+        clearance_robots: np.ndarray,
+        collision: np.ndarray,
+        saturated: np.ndarray,
+        tau: np.ndarray,
+        pose: np.ndarray,
+    ) -> None:
+        """Append one sample given as ``(N,)`` / ``(N, 2)`` / ``(N, 3)`` arrays over :attr:`robots`."""
+        k = self._n
+        if k >= len(self._t):
+            self._grow()
+        a = self._a
+        self._t[k] = t
+        self._ref[k] = ref_error
+        a["separation_error"][k] = separation_error
+        a["bearing_error"][k] = bearing_error
+        a["clearance_obstacles"][k] = clearance_obstacles
+        a["clearance_robots"][k] = clearance_robots
+        a["collision"][k] = collision
+        a["saturated"][k] = saturated
+        a["tau"][k] = tau
+        if k % self.pose_stride == 0:
+            self._pose.append(np.array(pose, dtype=float))
+            self._pose_t.append(float(t))
+            self._last_pose = None
+        else:
+            self._last_pose = (float(t), pose)
+        self._n = k + 1
+
+    def append_infos(self, infos: Mapping[str, Mapping[str, Any]]) -> None:
+        """Append one sample from a ParallelEnv ``infos`` dict (agent -> info)."""
+        rows = [infos[a] for a in self.robots]
+        i0 = rows[0]
+        ref = infos[self.root]["ref_error"] if self.root is not None and self.root in infos else 0.0
+        self.append_arrays(
+            t=i0["t"],
+            separation_error=[i["separation_error"] for i in rows],
+            bearing_error=[i["bearing_error"] for i in rows],
+            ref_error=ref,
+            clearance_obstacles=[i["clearance_obstacles"] for i in rows],
+            clearance_robots=[i["clearance_robots"] for i in rows],
+            collision=[i["collision"] for i in rows],
+            saturated=[i["saturated"] for i in rows],
+            tau=[i["tau"] for i in rows],
+            pose=[i["pose"] for i in rows],
+        )
+        if i0.get("diverged") and not self.diverged:
+            self.mark_diverged(i0.get("divergence_time"), i0.get("divergence_cause", ""))
+
+    def mark_diverged(self, time: float | None, cause: str, ended: str = "diverged") -> None:
+        """Flag the episode as diverged at ``time`` (s) for ``cause``."""
+        self.diverged = True
+        self.divergence_time = None if time is None else float(time)
+        self.divergence_cause = str(cause)
+        self.ended = ended
+
+    def mark_ended(self, ended: str) -> None:
+        """Record why the episode ended (``horizon``, ``collision``), unless it diverged."""
+        if not self.diverged:
+            self.ended = ended
+
+    def __len__(self) -> int:
+        return self._n
+
+    # -- result ------------------------------------------------------------
+    def history(self) -> EpisodeHistory:
+        n, n_rob = self._n, len(self.robots)
+        pose, pose_t = list(self._pose), list(self._pose_t)
+        if self._last_pose is not None:
+            pose_t.append(self._last_pose[0])
+            pose.append(np.array(self._last_pose[1], dtype=float))
+        a = {k: v[:n].copy() for k, v in self._a.items()}
+        return EpisodeHistory(
+            robots=self.robots,
+            followers=self.followers,
+            dt_control=self.dt_control,
+            horizon_s=self.horizon_s,
+            t=self._t[:n].copy(),
+            ref_error=self._ref[:n].copy(),
+            pose=np.array(pose, dtype=float).reshape((len(pose), n_rob, 3)),
+            pose_t=np.array(pose_t, dtype=float),
+            diverged=self.diverged,
+            divergence_time=self.divergence_time,
+            divergence_cause=self.divergence_cause,
+            ended=self.ended,
+            extra=({"t": np.array(self._extra_t)} | {k: np.array(v) for k, v in self._extra.items()})
+            if self._extra_t else {},
+            **a,
+        )
