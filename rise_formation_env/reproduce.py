@@ -1,0 +1,998 @@
+"""``rise-formation reproduce``: the paper's Section IV, re-run and checked.
+
+:func:`reproduce` runs the plan of :func:`plan` (Scenario I with and without
+noise and disturbances for NN/RISE as printed and every stabilised variant,
+the NN controller of [15] and the computed-torque bound; Scenario II with
+static, moving and both kinds of obstacles; a sweep of a constant ``α``),
+writes the figures (like Figs. 5-7, plus diagnostics), one JSON with every
+number, and the reproduction report (``docs/reproduction.md`` is this report,
+regenerated with ``rise-formation reproduce --report docs/reproduction.md``).
+
+The report's verdicts are computed here from the measured numbers (the
+criteria are printed in the report); no number in it is typed in, except the
+paper's own Table II (:data:`PAPER_TABLE_II`), which is labelled as the paper's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from .evaluation import EvaluationResult, evaluate, parse_seeds
+
+__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report"]
+
+#: Table II of the paper, as printed ("average steady-state formation errors").
+#: These are the PAPER's numbers, not measurements of this implementation.
+#: The NN controller's F4 separation error is printed as 0.077, ten times the
+#: other entries of its row (possibly a misprint of 0.0077); it is copied as printed.
+PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
+    "nn_rise": {
+        "separation_error_m": {"F1": 0.0048, "F2": 0.0117, "F3": 0.0029, "F4": 0.0066, "F5": 0.0442},
+        "bearing_error_rad": {"F1": 0.0030, "F2": 0.0069, "F3": 0.0037, "F4": 0.0049, "F5": 0.0449},
+    },
+    "nn": {
+        "separation_error_m": {"F1": 0.0094, "F2": 0.0179, "F3": 0.0048, "F4": 0.077, "F5": 0.0462},
+        "bearing_error_rad": {"F1": 0.0036, "F2": 0.0089, "F3": 0.0041, "F4": 0.0093, "F5": 0.0467},
+    },
+}
+
+#: Default seeds: chosen so that the whole plan finishes within 10 minutes on a
+#: 2-core machine (see the timing section of the report).
+DEFAULT_SEEDS_I = "0-3"
+DEFAULT_SEEDS_II = "0-3"
+
+#: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
+ALPHA_SWEEP = (5.0, 8.0, 12.0, 16.0, 20.0)
+SWEEP_HORIZON_S = 10.0
+
+#: Convergence criterion of the report: final-window error below this fraction of its peak ...
+CONVERGENCE_RATIO = 0.1
+#: ... and not growing: final window at most this factor times the window before it.
+CONVERGENCE_GROWTH = 1.0
+
+
+@dataclass(frozen=True)
+class Run:
+    """One evaluation of the plan.
+
+    Attributes:
+        key: unique id (``group/controller/variant[+tag]``).
+        group: ``I_noisy``, ``I_ideal``, ``II_static``, ``II_moving``, ``II_both``, ``alpha_sweep``.
+        scenario: scenario name.
+        controller, variant: as for :func:`rise_formation_env.controllers.make`.
+        params: controller parameter overrides.
+        overrides: env overrides.
+        seeds: seed list.
+        label: human-readable name.
+        history: keep the first seed's history (figures).
+        probe: record NN/RISE internals (weight norm, ``α``, ``β1``).
+    """
+
+    key: str
+    group: str
+    scenario: str
+    controller: str
+    variant: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    seeds: tuple[int, ...] = (0,)
+    label: str = ""
+    history: bool = False
+    probe: bool = False
+
+    def command(self) -> str:
+        """The ``rise-formation evaluate`` command that reproduces this run alone."""
+        s = self.seeds
+        seeds = f"{s[0]}-{s[-1]}" if len(s) > 1 and list(s) == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
+        parts = ["rise-formation evaluate", f"--scenario {self.scenario}", f"--controller {self.controller}",
+                 f"--variant {self.variant}", f"--seeds {seeds}"]
+        for k, v in self.params.items():
+            parts.append(f"--param {k}={json.dumps(v) if not isinstance(v, str) else v}")
+        for k, v in self.overrides.items():
+            if k == "obstacles.circles":
+                continue
+            parts.append(f"--set {k}={json.dumps(v)}")
+        if "obstacles.circles" in self.overrides:
+            parts.append(f"--obstacles {self.group.split('_', 1)[1]}")
+        return " ".join(parts)
+
+    def cost(self) -> float:
+        """Relative cost (simulated steps), for scheduling and the progress estimate."""
+        from .config import load_scenario
+
+        cfg = load_scenario(self.scenario, **self.overrides)
+        return float(cfg.sim.max_cycles) * (1.0 + 0.15 * len(self.seeds))
+
+
+def _variants(controller: str) -> list[str]:
+    from . import controllers
+
+    return list(controllers.available()[controller])
+
+
+def obstacle_subset(scenario: str, which: str) -> list[dict]:
+    """The circles of ``scenario`` that are ``static``, ``moving`` or ``both``."""
+    from .config import load_scenario, to_dict
+
+    circles = to_dict(load_scenario(scenario).obstacles.circles)
+    if which == "both":
+        return circles
+
+    def moving(c):
+        return bool(c.get("path")) or any(abs(x) > 0 for x in c.get("velocity", (0, 0)))
+
+    return [c for c in circles if moving(c) == (which == "moving")]
+
+
+def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequence[int] = DEFAULT_SEEDS_II,
+         max_cycles: int | None = None) -> list[Run]:
+    """The runs of ``rise-formation reproduce``.
+
+    Args:
+        seeds_i: seeds of Scenario I; seeds_ii: seeds of Scenario II.
+        max_cycles: shorten every run to this many control samples (smoke tests only).
+    """
+    s1 = tuple(parse_seeds(seeds_i))
+    s2 = tuple(parse_seeds(seeds_ii))
+    mc = {} if max_cycles is None else {"max_cycles": int(max_cycles)}
+    runs: list[Run] = []
+    for group, scen, noise in (("I_noisy", "paper_scenario1", "with noise and disturbances"),
+                               ("I_ideal", "paper_scenario1_ideal", "without noise and disturbances")):
+        for ctrl, variants in (("nn_rise", _variants("nn_rise")), ("nn", ["paper", "stabilised"]),
+                               ("computed_torque", ["paper"])):
+            for var in variants:
+                runs.append(Run(
+                    key=f"{group}/{ctrl}/{var}", group=group, scenario=scen, controller=ctrl, variant=var,
+                    overrides=dict(mc), seeds=s1, label=f"{ctrl} [{var}], Scenario I {noise}",
+                    history=(var in ("paper", "stabilised")), probe=ctrl in ("nn_rise", "nn"),
+                ))
+    for which in ("static", "moving", "both"):
+        group = f"II_{which}"
+        ov = dict(mc)
+        ov["obstacles.circles"] = obstacle_subset("paper_scenario2", which)
+        for var, params, tag in (("paper", {}, ""), ("stabilised", {}, ""),
+                                 ("stabilised", {"avoidance": "shifted_setpoint"}, "+shifted_setpoint"),
+                                 ("stabilised", {"side_hysteresis": 0.2}, "+hysteresis")):
+            runs.append(Run(
+                key=f"{group}/nn_rise/{var}{tag}", group=group, scenario="paper_scenario2", controller="nn_rise",
+                variant=var, params=params, overrides=ov, seeds=s2,
+                label=f"nn_rise [{var}{tag}], Scenario II, {which} obstacles",
+                history=(which == "both") or (var == "paper"),
+            ))
+    sweep_cycles = int(round(SWEEP_HORIZON_S / 0.001)) if max_cycles is None else int(max_cycles)
+    for a0 in ALPHA_SWEEP:
+        runs.append(Run(
+            key=f"alpha_sweep/nn_rise/constant_alpha[{a0:g}]", group="alpha_sweep",
+            scenario="paper_scenario1_ideal", controller="nn_rise", variant="constant_alpha",
+            params={"alpha0": a0}, overrides={"max_cycles": sweep_cycles}, seeds=(s1[0],),
+            label=f"nn_rise, constant alpha = {a0:g}, Scenario I without noise, {SWEEP_HORIZON_S:g} s",
+        ))
+    return runs
+
+
+# ---------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------
+
+
+def _probe(policy) -> dict[str, np.ndarray]:
+    from .controllers import laws
+
+    out = {"W_norm": laws.frobenius_norm(policy.W)}
+    for name in ("last_alpha", "last_beta1"):
+        v = getattr(policy, name, None)
+        if v is not None:
+            out[name[5:]] = np.asarray(v)
+    return out
+
+
+def execute(run: Run) -> EvaluationResult:
+    """Evaluate one run (in a worker process); keep a thinned first-seed history if asked."""
+    res = evaluate(run.controller, run.scenario, list(run.seeds), run.variant, params=dict(run.params),
+                   probe=_probe if run.probe else None, probe_stride=100, pose_stride=20,
+                   **dict(run.overrides))
+    res.histories = [res.histories[0].downsample(20)] if run.history and res.histories else []
+    return res
+
+
+def run_plan(runs: Sequence[Run], workers: int = 2,
+             progress: Callable[[str], None] | None = None) -> dict[str, EvaluationResult]:
+    """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
+
+    Results do not depend on ``workers`` (each run is deterministic given its seeds).
+    """
+    order = sorted(runs, key=lambda r: -r.cost())
+    total = sum(r.cost() for r in runs)
+    done_cost = 0.0
+    results: dict[str, EvaluationResult] = {}
+    t0 = time.perf_counter()
+
+    def report(r: Run, res: EvaluationResult) -> None:
+        nonlocal done_cost
+        done_cost += r.cost()
+        if progress is not None:
+            el = time.perf_counter() - t0
+            eta = el * (total - done_cost) / max(done_cost, 1e-9)
+            div = res.diverged["count"]
+            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} {res.wall_time_s:6.1f} s"
+                     f"{'  diverged ' + str(div) + '/' + str(len(r.seeds)) if div else ''}"
+                     f"   (about {eta:.0f} s left)")
+
+    if workers <= 1:
+        for r in order:
+            results[r.key] = execute(r)
+            report(r, results[r.key])
+        return results
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pending = {pool.submit(execute, r): r for r in order}
+        last_beat = time.perf_counter()
+        while pending:
+            done, _ = wait(pending, timeout=15.0, return_when=FIRST_COMPLETED)
+            for fut in done:
+                r = pending.pop(fut)
+                results[r.key] = fut.result()
+                report(r, results[r.key])
+            if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
+                progress(f"      {time.perf_counter() - t0:6.1f} s  ... {len(pending)} runs left")
+            last_beat = time.perf_counter() if done else last_beat
+    return {r.key: results[r.key] for r in runs}
+
+
+# ---------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    return Figure
+
+
+def _trajectories(h) -> dict[str, np.ndarray]:
+    return {n: h.pose[:, k, :2] for k, n in enumerate(h.robots)}
+
+
+def _parents(graph_names, parent) -> dict[str, str | None]:
+    return {n: (graph_names[p] if p >= 0 else None) for n, p in zip(graph_names, parent)}
+
+
+def _graph(scenario: str):
+    from .config import load_scenario
+    from .formation import build_graph
+
+    return build_graph(load_scenario(scenario).formation)
+
+
+def plot_errors(ax_sep, ax_brg, h, title: str = "") -> None:
+    """Fig. 6-style error histories of one episode: ``L_d - L`` and ``Psi_d - Psi`` per follower."""
+    from .rendering import robot_color
+
+    for f in h.followers:
+        k = h.robots.index(f)
+        c = robot_color(k)
+        ax_sep.plot(h.t, h.separation_error[:, k], color=c, lw=0.8, label=f)
+        ax_brg.plot(h.t, h.bearing_error[:, k], color=c, lw=0.8, label=f)
+    ax_sep.set_ylabel("separation error (m)")
+    ax_brg.set_ylabel("bearing error (rad)")
+    ax_brg.set_xlabel("t (s)")
+    if h.diverged and h.divergence_time is not None:
+        for ax in (ax_sep, ax_brg):
+            ax.axvline(h.divergence_time, color="k", ls="--", lw=0.8)
+        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], " diverged", va="top", fontsize=7)
+    ax_sep.set_title(title, fontsize=9)
+    for ax in (ax_sep, ax_brg):
+        ax.grid(True, color="#e6e6e6", lw=0.6)
+    ax_sep.legend(fontsize=7, ncol=5, loc="upper right")
+
+
+def _save(fig, path: str) -> str:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def plot_evaluation(res: EvaluationResult, path: str) -> str:
+    """Trajectories and error histories of the first recorded seed of ``res`` (``evaluate --plot``)."""
+    from .rendering import plot_trajectories
+
+    Figure = _mpl()
+    h = res.histories[0]
+    fig = Figure(figsize=(12, 5), layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=(1.1, 1))
+    ax = fig.add_subplot(gs[:, 0])
+    g = _graph_from_result(res)
+    circles, radius = _circles_for(res, h)
+    plot_trajectories(ax, _trajectories(h), _parents(g.names, g.parent), circles=circles, circle_radius=radius,
+                      title=f"{res.controller} [{res.variant}] on {res.scenario}, seed {res.seeds[0]}")
+    plot_errors(fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 1]), h)
+    return _save(fig, path)
+
+
+def _graph_from_result(res: EvaluationResult):
+    from .config import load_scenario
+    from .formation import build_graph
+
+    return build_graph(load_scenario(res.scenario, **_json_overrides(res.overrides)).formation)
+
+
+def _json_overrides(ov: Mapping[str, Any]) -> dict[str, Any]:
+    return dict(ov)
+
+
+def _circles_for(res: EvaluationResult, h):
+    from .config import load_scenario
+    from .obstacles import circle_positions, compile_obstacles
+
+    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    arrs = compile_obstacles(cfg.obstacles)
+    if arrs.n_circles == 0:
+        return None, None
+    pos = circle_positions(arrs, np.asarray(h.pose_t, dtype=float))  # (P, M, 2)
+    return pos, arrs.radius
+
+
+def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict[str, str]:
+    """Write the PNG figures; returns ``name -> path``."""
+    from .rendering import plot_trajectories
+
+    Figure = _mpl()
+    os.makedirs(out_dir, exist_ok=True)
+    out: dict[str, str] = {}
+    g = _graph("paper_scenario1")
+    parents = _parents(g.names, g.parent)
+
+    def hist(key):
+        r = results.get(key)
+        return r.histories[0] if r is not None and r.histories else None
+
+    # Fig. 5: trajectories, Scenario I with noise
+    panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised]"),
+                                      ("I_noisy/nn/paper", "NN [15] [paper]"),
+                                      ("I_noisy/nn_rise/paper", "NN/RISE [paper, as printed]")) if hist(k) is not None]
+    if panels:
+        fig = Figure(figsize=(5.2 * len(panels), 5.2), layout="constrained")
+        for i, (k, lab) in enumerate(panels):
+            h = hist(k)
+            ax = fig.add_subplot(1, len(panels), i + 1)
+            extra = f", diverged at {h.divergence_time:.2f} s" if h.diverged and h.divergence_time is not None else ""
+            plot_trajectories(ax, _trajectories(h), parents, title=f"{lab}, seed {results[k].seeds[0]}{extra}")
+        fig.suptitle("Formation trajectories, Scenario I with noise and disturbances (cf. Fig. 5)")
+        out["fig5_trajectories"] = _save(fig, os.path.join(out_dir, "fig5_trajectories.png"))
+
+    # Fig. 6: error histories
+    panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"),
+                                      ("I_noisy/nn/paper", "NN [15] [paper], noise on"),
+                                      ("I_ideal/nn_rise/stabilised", "NN/RISE [stabilised], noise off"),
+                                      ("I_ideal/nn/paper", "NN [15] [paper], noise off")) if hist(k) is not None]
+    if panels:
+        fig = Figure(figsize=(4.6 * len(panels), 5.5), layout="constrained")
+        gs = fig.add_gridspec(2, len(panels))
+        for i, (k, lab) in enumerate(panels):
+            plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
+                        f"{lab}, seed {results[k].seeds[0]}")
+        fig.suptitle("Formation errors, Scenario I (cf. Fig. 6); true geometry")
+        out["fig6_errors"] = _save(fig, os.path.join(out_dir, "fig6_errors.png"))
+
+    # Fig. 6b: the printed laws
+    panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/paper", "NN/RISE [paper], noise on"),
+                                      ("I_ideal/nn_rise/paper", "NN/RISE [paper], noise off"),
+                                      ("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"))
+              if hist(k) is not None]
+    if panels:
+        fig = Figure(figsize=(4.6 * len(panels), 5.5), layout="constrained")
+        gs = fig.add_gridspec(2, len(panels))
+        for i, (k, lab) in enumerate(panels):
+            plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
+                        f"{lab}, seed {results[k].seeds[0]}")
+        fig.suptitle("The printed NN/RISE laws vs the stabilised variant, Scenario I")
+        out["fig6b_errors_paper_laws"] = _save(fig, os.path.join(out_dir, "fig6b_errors_paper_laws.png"))
+
+    # Fig. 7: obstacle avoidance
+    keys = [k for k in ("II_both/nn_rise/paper", "II_both/nn_rise/stabilised",
+                        "II_both/nn_rise/stabilised+shifted_setpoint", "II_both/nn_rise/stabilised+hysteresis")
+            if hist(k) is not None]
+    if keys:
+        fig = Figure(figsize=(12, 3.4 * len(keys)), layout="constrained")
+        for i, k in enumerate(keys):
+            h, res = hist(k), results[k]
+            ax = fig.add_subplot(len(keys), 1, i + 1)
+            circles, radius = _circles_for(res, h)
+            n_col = res.collisions["total"]
+            mc = res.min_clearance_m
+            plot_trajectories(
+                ax, _trajectories(h), parents, circles=circles, circle_radius=radius,
+                title=f"{k.split('/', 1)[1]}, seed {res.seeds[0]}: {n_col} collisions over {len(res.seeds)} seeds, "
+                      f"min clearance {_num(mc['obstacles'], 3)} m to obstacles, {_num(mc['robots'], 3)} m to robots")
+        fig.suptitle("Scenario II: static and moving obstacles (cf. Fig. 7)")
+        out["fig7_avoidance"] = _save(fig, os.path.join(out_dir, "fig7_avoidance.png"))
+
+    # Diagnostics: alpha, beta1, ||W|| of the printed law and of the stabilised variant
+    diag = [(k, lab) for k, lab in (("I_noisy/nn_rise/paper", "NN/RISE [paper], noise on"),
+                                    ("I_ideal/nn_rise/paper", "NN/RISE [paper], noise off"),
+                                    ("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"),
+                                    ("I_noisy/nn/paper", "NN [15] [paper], noise on"))
+            if hist(k) is not None and hist(k).extra]
+    if diag:
+        from .rendering import robot_color
+
+        fig = Figure(figsize=(4.6 * len(diag), 7), layout="constrained")
+        gs = fig.add_gridspec(3, len(diag))
+        for i, (k, lab) in enumerate(diag):
+            h = hist(k)
+            ex = h.extra
+            for row, (name, ylabel) in enumerate((("alpha", "α(t)"), ("beta1", "β1(t)"), ("W_norm", "‖Ŵ‖_F"))):
+                ax = fig.add_subplot(gs[row, i])
+                if name in ex:
+                    for j, rn in enumerate(h.robots):
+                        ax.plot(ex["t"], ex[name][:, j], color=robot_color(j), lw=0.8, label=rn)
+                else:
+                    ax.text(0.5, 0.5, "not used by this controller", ha="center", va="center",
+                            transform=ax.transAxes, fontsize=8)
+                ax.set_ylabel(ylabel)
+                ax.grid(True, color="#e6e6e6", lw=0.6)
+                if row == 0:
+                    ax.set_title(lab, fontsize=9)
+                    ax.legend(fontsize=6, ncol=3)
+                if row == 2:
+                    ax.set_xlabel("t (s)")
+        fig.suptitle("Controller internals (sampled every 0.1 s), first seed")
+        out["fig_diagnostics"] = _save(fig, os.path.join(out_dir, "fig_diagnostics.png"))
+
+    # alpha sweep
+    sweep = sorted(((k, r) for k, r in results.items() if k.startswith("alpha_sweep/")),
+                   key=lambda kr: kr[1].params.get("alpha0", 0))
+    if sweep:
+        fig = Figure(figsize=(6, 3.5), layout="constrained")
+        ax = fig.add_subplot(1, 1, 1)
+        a = [r.params["alpha0"] for _, r in sweep]
+        tdiv = [(r.diverged["per_seed"][0]["time_s"] if r.diverged["count"] else r.horizon_s) for _, r in sweep]
+        colors = ["#c0392b" if r.diverged["count"] else "#2e86c1" for _, r in sweep]
+        ax.bar([f"{x:g}" for x in a], tdiv, color=colors)
+        ax.set_xlabel("constant α")
+        ax.set_ylabel("time to divergence (s) / run length")
+        ax.set_title("NN/RISE with constant α, Scenario I without noise (red: diverged)", fontsize=9)
+        out["fig_alpha_sweep"] = _save(fig, os.path.join(out_dir, "fig_alpha_sweep.png"))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------
+
+
+def _num(x: Any, digits: int = 4) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return str(x)
+    x = float(x)
+    if not math.isfinite(x):
+        return "∞" if x > 0 else "—"
+    return f"{x:.{digits}f}"
+
+
+def _seed_text(seeds: Sequence[int]) -> str:
+    s = list(seeds)
+    if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
+        return f"{s[0]}-{s[-1]}"
+    return ",".join(map(str, s))
+
+
+def _div_text(res: EvaluationResult) -> str:
+    d = res.diverged
+    n = len(res.seeds)
+    if not d["count"]:
+        return f"0/{n}"
+    times = [r["time_s"] for r in d["per_seed"] if r["diverged"] and r["time_s"] is not None]
+    causes = sorted({r["cause"] for r in d["per_seed"] if r["diverged"]})
+    t = f" at {min(times):.2f}–{max(times):.2f} s" if times else ""
+    return f"**{d['count']}/{n}**{t} ({'; '.join(causes)})"
+
+
+def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str, followers: Sequence[str],
+                   paper_rows: Sequence[tuple[str, Mapping[str, float]]] = ()) -> str:
+    """A markdown table: one row per (label, result), columns = followers, mean ± std."""
+    unit = "m" if key.startswith("separation") else "rad"
+    head = f"| {key.split('_')[0]} error ({unit}) | " + " | ".join(followers) + " | diverged |"
+    lines = [head, "|" + "---|" * (len(followers) + 2)]
+    for label, vals in paper_rows:
+        lines.append(f"| *paper, Table II: {label}* | " + " | ".join(f"*{_num(vals.get(f))}*" for f in followers)
+                     + " | |")
+    for label, res in rows:
+        if res is None:
+            continue
+        cells = []
+        for f in followers:
+            pf = res.per_follower.get(f, {})
+            m, s = pf.get(key), pf.get(key + "_std")
+            cells.append("—" if m is None else f"{_num(m)} ± {_num(s)}")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_div_text(res)} |")
+    return "\n".join(lines)
+
+
+def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
+    """(``holds``/``fails``, explanation) for the asymptotic-convergence criterion."""
+    n = len(res.seeds)
+    if res.diverged["count"]:
+        return "fails", f"diverged in {_div_text(res)} seeds"
+    if len(res.completed_seeds) < n:
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end (collision)"
+    bad: dict[str, float] = {}
+    grew: list[str] = []
+    worst = 0.0
+    for f, pf in res.per_follower.items():
+        for q in ("separation", "bearing"):
+            u = "_m" if q == "separation" else "_rad"
+            peak, fin, prev = (pf.get(f"{p}_{q}_error{u}") for p in ("peak", "final", "previous"))
+            if peak is None or fin is None:
+                continue
+            ratio = fin / peak if peak > 0 else 0.0
+            worst = max(worst, ratio)
+            if ratio > CONVERGENCE_RATIO:
+                bad[f] = max(bad.get(f, 0.0), ratio)
+            if prev is not None and fin > CONVERGENCE_GROWTH * prev:
+                grew.append(f"{f} {q[:3]}.")
+    if bad or grew:
+        parts = []
+        if bad:
+            parts.append(f"{', '.join(bad)} stay above {CONVERGENCE_RATIO * 100:.0f} % of the peak "
+                         f"(last 5 s / peak up to {max(bad.values()) * 100:.0f} %)")
+        if grew:
+            parts.append(f"growing in the last 5 s: {', '.join(grew)}")
+        return "fails", "; ".join(parts)
+    return "holds", f"every error falls to ≤ {worst * 100:.1f} % of its peak and does not grow in the last 5 s"
+
+
+def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, list[str], list[str]]:
+    """Is ``a`` (NN/RISE) below ``b`` (NN) for every follower, both errors?
+
+    Returns (``holds``/``fails``/``undefined``, the followers where it fails,
+    the ones where the difference exceeds two standard errors in ``a``'s favour).
+    """
+    if not a.completed_seeds or not b.completed_seeds:
+        return "undefined", [], []
+    fails, sig = [], []
+    for f in a.per_follower:
+        ok_all = True
+        sig_all = True
+        for key in ("separation_error_m", "bearing_error_rad"):
+            ma, mb = a.per_follower[f][key], b.per_follower[f][key]
+            sa, sb = a.per_follower[f][key + "_std"] or 0.0, b.per_follower[f][key + "_std"] or 0.0
+            if ma is None or mb is None:
+                ok_all = sig_all = False
+                continue
+            if not ma < mb:
+                ok_all = False
+            se = math.sqrt(sa**2 / max(len(a.completed_seeds), 1) + sb**2 / max(len(b.completed_seeds), 1))
+            if not (mb - ma) > 2 * se:
+                sig_all = False
+        if not ok_all:
+            fails.append(f)
+        if ok_all and sig_all:
+            sig.append(f)
+    return ("holds" if not fails else "fails"), fails, sig
+
+
+def avoidance_verdict(res: EvaluationResult, s_d: float = 1.5) -> tuple[str, str]:
+    mc = res.min_clearance_m
+    n_col = res.collisions["total"]
+    engaged = mc["obstacles"] is not None and mc["obstacles"] < s_d
+    if res.diverged["count"]:
+        return "fails", f"diverged in {_div_text(res)} seeds"
+    if n_col:
+        return "fails", f"{n_col} collisions"
+    if not engaged:
+        return "vacuous", "no robot came within s_d of an obstacle"
+    return "holds", "no collision; every robot kept a positive clearance"
+
+
+def _variant_docs() -> dict[str, str]:
+    """The "Variants" part of each controller's docstring (the controllers engineer's
+    own account of what each variant changes and why), as markdown."""
+    import inspect
+
+    from . import controllers
+
+    out: dict[str, str] = {}
+    for name, cls in (("nn_rise", controllers.NNRISEPolicy), ("nn", controllers.NNPolicy),
+                      ("computed_torque", controllers.ComputedTorquePolicy)):
+        doc = inspect.cleandoc(cls.__doc__ or "")
+        k = doc.find("Variants")
+        text = (doc[k:] if k >= 0 else doc).replace("``", "`")
+        paras: list[str] = []
+        cur = ""
+        for ln in text.splitlines():
+            st = ln.strip()
+            if not st:
+                if cur:
+                    paras.append(cur)
+                cur = ""
+            elif re.fullmatch(r"`[^`]+`( / `[^`]+`)*", st):
+                if cur:
+                    paras.append(cur)
+                cur = f"**{st}** — "
+            else:
+                cur = (cur + " " + st) if cur and not cur.endswith("— ") else cur + st
+        if cur:
+            paras.append(cur)
+        out[name] = "\n\n".join(paras)
+    return out
+
+
+def controllers_available() -> dict[str, list[str]]:
+    from . import controllers
+
+    return controllers.available()
+
+
+def _git_commit() -> str:
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
+                           timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+        return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "") if r.returncode == 0 else "unknown"
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def _alpha_at_zero() -> float:
+    from .controllers import laws
+
+    return float(laws.alpha_gain(0.0, 0.0, 0.0))
+
+
+def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], figures: Mapping[str, str],
+                  report_dir: str, meta: Mapping[str, Any]) -> str:
+    """The markdown reproduction report (numbers and verdicts from ``results``)."""
+    R = results
+    fol = list(next(iter(R.values())).per_follower) if R else []
+    runs_by_key = {r.key: r for r in runs}
+    nn_rise_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn_rise"]
+    docs = _variant_docs()
+    out: list[str] = []
+    w = out.append
+
+    def cmd(key):
+        return f"`{runs_by_key[key].command()}`" if key in runs_by_key else ""
+
+    def fig(name, caption):
+        if name in figures:
+            rel = os.path.relpath(figures[name], report_dir)
+            w(f"![{caption}]({rel.replace(os.sep, '/')})\n\n*{caption}* (`{os.path.basename(figures[name])}`)\n")
+
+    s1 = R.get("I_noisy/nn_rise/paper")
+    seeds_i = _seed_text(s1.seeds) if s1 else "?"
+    s2 = R.get("II_both/nn_rise/paper")
+    seeds_ii = _seed_text(s2.seeds) if s2 else "?"
+    w("# Reproduction of Dierks & Jagannathan (2009), Section IV\n")
+    w("<!-- Generated by `rise-formation reproduce`; do not edit by hand. -->\n")
+    w(f"This report is **generated**: every measured number below comes from the run that wrote it, "
+      f"`{meta['command']}`, at commit {meta['commit']} "
+      f"({meta['wall_time_s']:.0f} s wall on {meta['cpus']} CPU(s), {len(runs)} evaluations, "
+      f"{meta['workers']} worker process(es)). The only typed-in numbers are the paper's own Table II, always "
+      "labelled *paper*. Each table row can be regenerated alone with the `rise-formation evaluate` command "
+      "given next to it. All numbers are also in `reproduce.json`.\n")
+    w("## What is measured\n")
+    w(f"* **Scenario I** (`paper_scenario1`, MODEL.md): the wedge of Fig. 4 (L, F1–F5, `L_d = 2 m`, "
+      f"`Ψ_d = ±120°`) behind a virtual robot at 5 m/s with a 90° right turn at 22–26 s, 40 s at 1 ms, "
+      f"friction of Table I, disturbances `2·N(0,1)` and sensor noise on (as for Table II); "
+      f"`paper_scenario1_ideal` is the same without disturbances and noise. Seeds {seeds_i}.")
+    w(f"* **Scenario II** (`paper_scenario2`): 20 s straight run at 5 m/s with two static obstacles in the "
+      f"followers' paths and two moving obstacles crossing them, evaluated with the static ones only, the moving "
+      f"ones only, and both. Seeds {seeds_ii}.")
+    w("* **Metrics** (`rise_formation_env.metrics`), from the true geometry in the env's `infos`, never from the "
+      "noisy measurements: average steady-state separation error `|L_d − L|` (m) and bearing error "
+      "`|wrap(Ψ_d − Ψ)|` (rad) per follower = time average over the last 50 % of the run (Table II); "
+      "mean ± sample standard deviation over the seeds that ran to the end. A diverged run (non-finite or "
+      "runaway state, flagged by the env) has no steady state: it is counted under *diverged* and left out of "
+      "the means.")
+    w("* **Controllers**: `nn_rise` is this paper's NN/RISE controller; `[paper]` is every law as printed "
+      "(MODEL.md defaults), the other variants each change one documented equation (see the last section); "
+      "`nn` is the NN controller of [15] the paper compares with; `computed_torque` is given the true model "
+      "(an upper bound on what model knowledge buys, not a controller of the paper).\n")
+
+    # ---------------- Table II
+    w("## Table II: average steady-state formation errors\n")
+    w("Scenario I **with** noise and disturbances (the paper's conditions). Paper rows in italics.\n")
+    rows = [(f"NN/RISE [{v}]", R.get(f"I_noisy/nn_rise/{v}")) for v in nn_rise_vars]
+    rows += [("NN [15] [paper]", R.get("I_noisy/nn/paper")), ("NN [15] [stabilised]", R.get("I_noisy/nn/stabilised")),
+             ("computed torque (true model)", R.get("I_noisy/computed_torque/paper"))]
+    paper_rows = [("NN/RISE", PAPER_TABLE_II["nn_rise"]), ("NN", PAPER_TABLE_II["nn"])]
+    for key in ("separation_error_m", "bearing_error_rad"):
+        w(error_table_md(rows, key, fol, [(lab, v[key]) for lab, v in paper_rows]) + "\n")
+    w("The paper's NN row prints F4's separation error as 0.077, ten times its neighbours (possibly 0.0077); "
+      "it is copied as printed.\n")
+    w("Scenario I **without** noise and disturbances:\n")
+    rows_i = [(f"NN/RISE [{v}]", R.get(f"I_ideal/nn_rise/{v}")) for v in nn_rise_vars]
+    rows_i += [("NN [15] [paper]", R.get("I_ideal/nn/paper")), ("NN [15] [stabilised]", R.get("I_ideal/nn/stabilised")),
+               ("computed torque (true model)", R.get("I_ideal/computed_torque/paper"))]
+    for key in ("separation_error_m", "bearing_error_rad"):
+        w(error_table_md(rows_i, key, fol) + "\n")
+    w("Commands, one per row (Scenario I with noise; replace `paper_scenario1` by `paper_scenario1_ideal` for the "
+      "second pair of tables):\n")
+    for v in nn_rise_vars:
+        w(f"* NN/RISE [{v}]: {cmd(f'I_noisy/nn_rise/{v}')}")
+    w(f"* NN [15] [paper]: {cmd('I_noisy/nn/paper')}")
+    w(f"* NN [15] [stabilised]: {cmd('I_noisy/nn/stabilised')}")
+    w(f"* computed torque: {cmd('I_noisy/computed_torque/paper')}\n")
+
+    # saturation
+    w("Time at the wheel-torque bound (`robot.tau_max` = "
+      f"{meta.get('tau_max', '?')} N m; the paper states no actuator limit), seconds per episode, mean over seeds:\n")
+    names = list(next(iter(R.values())).saturation_time_s) if R else []
+    w("| run | " + " | ".join(names) + " |")
+    w("|" + "---|" * (len(names) + 1))
+    for group in ("I_noisy", "I_ideal"):
+        for lab, k in [(f"NN/RISE [{v}]", f"{group}/nn_rise/{v}") for v in ("paper", "stabilised")] + [
+                ("NN [15] [paper]", f"{group}/nn/paper"), ("computed torque", f"{group}/computed_torque/paper")]:
+            r = R.get(k)
+            if r is not None:
+                w(f"| {lab}, {'noise on' if group == 'I_noisy' else 'noise off'} | "
+                  + " | ".join(_num(r.saturation_time_s[n], 2) for n in names) + " |")
+    w("")
+
+    # ---------------- Claim 1
+    w("## Claim 1: asymptotic convergence of the formation errors (Theorems 1–3)\n")
+    w(f"*Criterion*: the run does not diverge, and for every follower the mean error over the last 5 s is below "
+      f"{CONVERGENCE_RATIO * 100:.0f} % of its peak over the run and not above the mean over the 5 s before "
+      f"(no growth). Without noise and disturbances this is what asymptotic stability predicts; with them the "
+      f"theorems still claim asymptotic tracking (Theorem 1 covers bounded disturbances), but measurement noise "
+      f"puts a floor under any error, so the noisy rows are shown for completeness.\n")
+    w("| controller | noise off | noise on |")
+    w("|---|---|---|")
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", ["paper", "stabilised"]), ("computed_torque", ["paper"])):
+        for v in variants:
+            cells = []
+            for group in ("I_ideal", "I_noisy"):
+                r = R.get(f"{group}/{ctrl}/{v}")
+                if r is None:
+                    cells.append("—")
+                    continue
+                verdict, why = convergence_verdict(r)
+                cells.append(f"**{verdict}**: {why}")
+            w(f"| {ctrl} [{v}] | " + " | ".join(cells) + " |")
+    w("")
+    a16 = _alpha_at_zero()
+    w("### Why the printed law fails (where it does)\n")
+    p_ideal, p_noisy = R.get("I_ideal/nn_rise/paper"), R.get("I_noisy/nn_rise/paper")
+    if p_ideal is not None and p_noisy is not None:
+        w(f"* The printed NN/RISE law diverged in {_div_text(p_ideal)} seeds without noise and "
+          f"{_div_text(p_noisy)} with noise.")
+    w(f"* The printed `α(t)` of Section IV is {a16:g} at zero error and zero weight rate "
+      "(`5 + (K_ec·10 + K_e·8)/β2`, `rise_formation_env.controllers.laws.alpha_gain(0, 0, 0)`), and it grows "
+      "with `‖e_c‖`, `‖e‖` and `‖Ŵ̇‖`; the RISE integral gain is `(k_s+1)·α`.")
+    sweep = sorted(((r.params["alpha0"], r) for k, r in R.items() if k.startswith("alpha_sweep/")),
+                   key=lambda ar: ar[0])
+    if sweep:
+        cells = []
+        for a0, r in sweep:
+            if r.diverged["count"]:
+                t = r.diverged["per_seed"][0]["time_s"]
+                cells.append(f"α = {a0:g}: diverged at {_num(t, 2)} s")
+            else:
+                cells.append(f"α = {a0:g}: ran {r.horizon_s:g} s")
+        w("* Constant-`α` sweep (variant `constant_alpha` with `--param alpha0=A`, Scenario I without noise, "
+          f"{SWEEP_HORIZON_S:g} s, seed {sweep[0][1].seeds[0]}): " + "; ".join(cells) + ".")
+        stable = [a0 for a0, r in sweep if not r.diverged["count"]]
+        unstable = [a0 for a0, r in sweep if r.diverged["count"]]
+        if stable and unstable:
+            w(f"  The loop ran with α ≤ {max(stable):g} and diverged from α = {min(unstable):g}"
+              + (f", so the printed α ≥ {a16:g} sits in the unstable range." if min(unstable) <= a16 else "."))
+    for k in ("I_noisy/nn_rise/paper", "I_noisy/nn_rise/stabilised", "I_noisy/nn/paper"):
+        r = R.get(k)
+        if r is not None and r.histories and r.histories[0].extra:
+            ex = r.histories[0].extra
+            parts = []
+            for name, lab in (("alpha", "α"), ("beta1", "β1"), ("W_norm", "‖Ŵ‖_F")):
+                if name in ex and len(ex[name]):
+                    arr = ex[name]
+                    parts.append(f"{lab} from {_num(float(np.nanmax(arr[0])), 2)} (first sample) to "
+                                 f"{_num(float(np.nanmax(arr[-1])), 2)} (last), max {_num(float(np.nanmax(arr)), 2)}")
+            h = r.histories[0]
+            w(f"* {k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, sampled every 0.1 s "
+              f"until t = {ex['t'][-1]:.1f} s{' (diverged)' if h.diverged else ''}: " + "; ".join(parts) + ".")
+    w("")
+    fig("fig6b_errors_paper_laws", "Errors of the printed NN/RISE laws and of the stabilised variant")
+    fig("fig_diagnostics", "α(t), β1(t) and ‖Ŵ‖ per robot")
+    fig("fig_alpha_sweep", "Time to divergence with a constant α")
+
+    # ---------------- Claim 2
+    w("## Claim 2: NN/RISE below NN [15] for every follower (Table II)\n")
+    w("*Criterion*: both the mean separation and the mean bearing error of NN/RISE are below those of NN [15] "
+      "for every follower (the paper's claim, stated for its single run). *Significant* = the difference exceeds "
+      "two standard errors over the seeds.\n")
+    w("In the paper's Table II itself the claim holds for every follower: " + ", ".join(
+        f"{f} ({'yes' if all(PAPER_TABLE_II['nn_rise'][k][f] < PAPER_TABLE_II['nn'][k][f] for k in ('separation_error_m', 'bearing_error_rad')) else 'no'})"
+        for f in fol) + ".\n")
+    w("| NN/RISE variant | vs NN [15] | noise on | noise off |")
+    w("|---|---|---|---|")
+    for v in nn_rise_vars:
+        for nv in ("paper", "stabilised"):
+            cells = []
+            for group in ("I_noisy", "I_ideal"):
+                a, b = R.get(f"{group}/nn_rise/{v}"), R.get(f"{group}/nn/{nv}")
+                if a is None or b is None:
+                    cells.append("—")
+                    continue
+                verdict, fails, sig = comparison_verdict(a, b)
+                if verdict == "undefined":
+                    why = "undefined: " + ("NN/RISE diverged" if not a.completed_seeds else "NN diverged")
+                elif verdict == "holds":
+                    why = "**holds**" + (f" (significant for {', '.join(sig)})" if sig else " (none significant)")
+                else:
+                    why = f"**fails** for {', '.join(fails)}" + (f"; significant wins for {', '.join(sig)}" if sig else "")
+                cells.append(why if verdict != "undefined" else f"**{why}**")
+            w(f"| [{v}] | [{nv}] | " + " | ".join(cells) + " |")
+    w("")
+    fig("fig5_trajectories", "Formation trajectories, Scenario I with noise (cf. Fig. 5)")
+    fig("fig6_errors", "Formation errors, Scenario I (cf. Fig. 6)")
+
+    # ---------------- Claim 3
+    w("## Claim 3: collision-free avoidance of static and moving obstacles (Theorem 4, Fig. 7)\n")
+    w("*Criterion*: no collision (robot disc touching an obstacle or another robot) in any seed, no divergence, "
+      "and the avoidance actually engaged (some robot came within `s_d = 1.5 m` of an obstacle; otherwise the "
+      "check is *vacuous*). The leader does not avoid (Remark 6); the obstacles are off its path.\n")
+    w("| controller | obstacles | verdict | collisions | min clearance to obstacles (m) | to robots (m) | "
+      "sep. error F1…F5 (m) | command |")
+    w("|---|---|---|---|---|---|---|---|")
+    for which in ("static", "moving", "both"):
+        for k in sorted(k for k in R if k.startswith(f"II_{which}/")):
+            r = R[k]
+            verdict, why = avoidance_verdict(r)
+            errs = ", ".join(_num(r.per_follower[f]["separation_error_m"], 3) for f in fol)
+            w(f"| {k.split('/', 1)[1]} | {which} | **{verdict}**: {why} | {r.collisions['total']} | "
+              f"{_num(r.min_clearance_m['obstacles'], 3)} | {_num(r.min_clearance_m['robots'], 3)} | {errs} | "
+              f"{cmd(k)} |")
+    w("")
+    fig("fig7_avoidance", "Scenario II, static and moving obstacles (cf. Fig. 7)")
+
+    # ---------------- Variants
+    w("## The variants (from the controllers' docstrings)\n")
+    w("Each variant is opt-in by name and changes the equation its docstring names; `paper` is the printed "
+      "law. `stabilised` combines the single changes. Text quoted from "
+      "`rise_formation_env.controllers.NNRISEPolicy` / `NNPolicy`:\n")
+    for ctrl, text in docs.items():
+        w(f"**`{ctrl}`**, variants " + ", ".join(f"`{v}`" for v in controllers_available().get(ctrl, [])) + ":\n")
+        w("\n".join("> " + ln if ln.strip() else ">" for ln in text.splitlines()))
+        w("")
+    w("")
+    w("Scenario II adds two avoidance switches to `stabilised`: `--param avoidance=shifted_setpoint` "
+      "(law (10) about the shifted set point (37) instead of (46)) and `--param side_hysteresis=0.2` "
+      "(hysteresis, rad, on the side choice `sgn(θ_js Ψ_d)`).\n")
+
+    # ---------------- Timing
+    w("## Running it\n")
+    w(f"`{meta['command']}` took {meta['wall_time_s']:.0f} s wall on this machine ({meta['cpus']} CPU(s), "
+      f"{meta['workers']} worker processes; {meta['platform']}). Seeds: Scenario I {seeds_i}, Scenario II "
+      f"{seeds_ii} — chosen so the whole plan fits in 10 minutes on a 2-core machine; more seeds with "
+      "`--seeds-i/--seeds-ii`. Per evaluation (wall seconds, batched = all seeds in one vector env):\n")
+    w("| evaluation | seeds | simulated (s) | wall (s) | batched |")
+    w("|---|---|---|---|---|")
+    for r in runs:
+        res = R.get(r.key)
+        if res is not None:
+            w(f"| {r.key} | {_seed_text(res.seeds)} | {res.sim_time_s:.1f} | {res.wall_time_s:.1f} | "
+              f"{'yes' if res.batched else 'no'} |")
+    w("")
+    return "\n".join(out) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# Entry point
+# ---------------------------------------------------------------------------
+
+
+def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
+              seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
+              progress: Callable[[str], None] | None = None, command: str | None = None) -> dict[str, Any]:
+    """Run the plan, write figures, ``reproduce.json`` and the report.
+
+    Args:
+        out_dir: output folder (figures, JSON, the report unless ``report`` is given).
+        report: report path (default ``<out_dir>/reproduction.md``). Figures are
+            linked relative to it; if it lies outside ``out_dir`` they are copied
+            to ``<report dir>/figures/``.
+        seeds_i, seeds_ii: seeds of Scenario I and II.
+        workers: parallel processes (default: the number of CPUs, at most 2... 4).
+        max_cycles: shorten every run (smoke tests only; the report then says so).
+        progress: line printer.
+        command: the command line to quote in the report.
+
+    Returns:
+        ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
+    """
+    t0 = time.perf_counter()
+    os.makedirs(out_dir, exist_ok=True)
+    cpus = os.cpu_count() or 1
+    workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
+    runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles)
+    if progress:
+        progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
+                 f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
+    results = run_plan(runs, workers=workers, progress=progress)
+    if progress:
+        progress(f"writing figures to {out_dir}")
+    figures = write_figures(results, out_dir)
+    report_path = report or os.path.join(out_dir, "reproduction.md")
+    report_dir = os.path.dirname(os.path.abspath(report_path))
+    os.makedirs(report_dir, exist_ok=True)
+    if os.path.abspath(report_dir) != os.path.abspath(out_dir):
+        fig_dir = os.path.join(report_dir, "figures")
+        os.makedirs(fig_dir, exist_ok=True)
+        figures_for_report = {}
+        for k, p in figures.items():
+            dst = os.path.join(fig_dir, os.path.basename(p))
+            shutil.copyfile(p, dst)
+            figures_for_report[k] = dst
+    else:
+        figures_for_report = dict(figures)
+    from .config import load_scenario
+
+    wall = time.perf_counter() - t0
+    meta = {
+        "command": command or "rise-formation reproduce",
+        "commit": _git_commit(),
+        "wall_time_s": wall,
+        "cpus": cpus,
+        "workers": workers,
+        "platform": f"Python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}",
+        "tau_max": load_scenario("paper_scenario1").robot.tau_max,
+        "max_cycles_override": max_cycles,
+    }
+    text = render_report(results, runs, figures_for_report, report_dir, meta)
+    if max_cycles is not None:
+        text = text.replace("\n## What is measured", f"\n> **Smoke run**: every episode was cut to {max_cycles} "
+                            "control samples; these numbers do not reproduce the paper.\n\n## What is measured", 1)
+    with open(report_path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    verdicts = {}
+    for k, r in results.items():
+        if k.startswith("I_"):
+            verdicts[k] = {"convergence": convergence_verdict(r)[0]}
+        elif k.startswith("II_"):
+            verdicts[k] = {"avoidance": avoidance_verdict(r)[0]}
+    for group in ("I_noisy", "I_ideal"):
+        for k in [k for k in results if k.startswith(f"{group}/nn_rise/")]:
+            b = results.get(f"{group}/nn/paper")
+            if b is not None:
+                verdicts[k]["below_nn_paper"] = comparison_verdict(results[k], b)[0]
+    blob = {
+        "paper_table_ii": PAPER_TABLE_II,
+        "meta": meta,
+        "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(), **results[r.key].to_dict()}
+                 for r in runs},
+        "verdicts": verdicts,
+        "figures": {k: os.path.basename(p) for k, p in figures.items()},
+    }
+    json_path = os.path.join(out_dir, "reproduce.json")
+    with open(json_path, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, indent=1, allow_nan=False)
+    if progress:
+        progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
+    return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,
+            "runs": runs, "verdicts": verdicts}
