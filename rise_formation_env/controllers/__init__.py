@@ -1,0 +1,139 @@
+"""Reference policies: the paper's analytic controllers, runnable in the env.
+
+==================  =============================================================
+name                controller
+==================  =============================================================
+``nn_rise``         this paper: leader (32)-(33)+(35), followers (7)-(10) with
+                    (13), (19)-(21), (30), (31) (:class:`NNRISEPolicy`)
+``nn``              the comparison NN controller of [15]:
+                    ``τ̄ = Ŵᵀσ(Vᵀx̂) + (k_s+1) e_c`` (:class:`NNPolicy`)
+``computed_torque`` computed torque with the TRUE model (reads ``env.config``):
+                    an upper bound, not in the paper (:class:`ComputedTorquePolicy`)
+==================  =============================================================
+
+Obstacle avoidance (Section III) is an option of the follower laws of every
+controller: ``avoidance="paper"`` (eq. 46), ``"shifted_setpoint"`` ((10) about
+the shifted set point (37)) or ``None``; the default ``"auto"`` is ``"paper"``
+when the scenario has circles or walls and ``None`` otherwise.
+
+Usage::
+
+    import rise_formation_env as rfe
+    from rise_formation_env import controllers
+
+    env = rfe.parallel_env("paper_scenario1_ideal")
+    pol = controllers.make("nn_rise", env, variant="stabilised")
+    obs, infos = env.reset(seed=0)
+    pol.reset(seed=0)
+    while env.agents:
+        obs, rew, term, trunc, infos = env.step(pol.act(obs))
+
+Gains default to Section IV; they are overridden, in this order, by the
+variant, by ``env.config.controller.params`` (when ``env.config.controller``
+names the same controller) and by ``make(..., **params)``. Unknown names raise
+``ValueError`` naming them. The pure laws are in :mod:`.laws`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from . import laws
+from .policies import (
+    AVOIDANCE_GAINS,
+    CT_GAINS,
+    KINEMATIC_GAINS,
+    NN_GAINS,
+    RISE_GAINS,
+    ComputedTorquePolicy,
+    FormationPolicy,
+    NNPolicy,
+    NNRISEPolicy,
+)
+
+__all__ = [
+    "make",
+    "available",
+    "VARIANTS",
+    "FormationPolicy",
+    "NNRISEPolicy",
+    "NNPolicy",
+    "ComputedTorquePolicy",
+    "laws",
+    "KINEMATIC_GAINS",
+    "AVOIDANCE_GAINS",
+    "NN_GAINS",
+    "RISE_GAINS",
+    "CT_GAINS",
+]
+
+_REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": ComputedTorquePolicy}
+
+_STABLE_RISE = {
+    "alpha_mode": "constant",
+    "beta1_max": 30.0,
+    "sigma_mod": 0.1,
+    "boundary_layer": 0.5,
+    "anti_windup": True,
+}
+
+#: variant name -> parameter overrides, per controller (documented in the class docstrings).
+VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
+    "nn_rise": {
+        "paper": {},
+        "alpha_w_norm": {"alpha_weight_term": "W"},
+        "constant_alpha": {"alpha_mode": "constant"},
+        "bounded_beta": {"beta1_max": 30.0},
+        "sigma_mod": {"sigma_mod": 0.1},
+        "e_mod": {"kappa_e": 0.1},
+        "boundary_layer": {"boundary_layer": 0.5},
+        "anti_windup": {"anti_windup": True},
+        "stabilised": dict(_STABLE_RISE),
+        "stabilised_high_gain": dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0),
+    },
+    "nn": {
+        "paper": {},
+        "sigma_mod": {"sigma_mod": 0.1},
+        "e_mod": {"kappa_e": 0.1},
+        "stabilised": {"sigma_mod": 0.1, "anti_windup": True},
+        "stabilised_high_gain": {"sigma_mod": 0.1, "anti_windup": True, "k_s": 100.0, "leader_k_s": 100.0},
+    },
+    "computed_torque": {"paper": {}},
+}
+
+
+def available() -> dict[str, list[str]]:
+    """Registered controller names and their variants."""
+    return {name: list(v) for name, v in VARIANTS.items()}
+
+
+def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:
+    """Build a reference policy for ``env``.
+
+    Args:
+        name: one of :func:`available`.
+        env: the env face (PettingZoo ``parallel_env`` or a vector env) whose
+            ``observation_layout``, ``graph``, ``config`` and ``dt_control`` it uses.
+        variant: a variant of that controller (``paper`` = as printed).
+        robots: names of the robots to drive (default: ``env.possible_agents``).
+        **params: gain/switch overrides by name.
+
+    Returns:
+        A policy with ``reset(seed)``, ``act(obs_dict)``, ``reset_batch(mask, seeds)``
+        and ``act_batch(obs (E, K, obs_dim))``. Call ``reset`` after ``env.reset``.
+
+    Raises:
+        ValueError: unknown name, variant or parameter (named in the message).
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}")
+    if variant not in VARIANTS[name]:
+        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}")
+    merged: dict[str, Any] = dict(VARIANTS[name][variant])
+    cc = getattr(getattr(env, "config", None), "controller", None)
+    if cc is not None and cc.name == name and cc.params:
+        merged.update(cc.params)
+    merged.update(params)
+    pol = _REGISTRY[name](env, robots=robots, variant=variant, **merged)
+    pol.reset()
+    return pol

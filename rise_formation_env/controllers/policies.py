@@ -1,0 +1,606 @@
+"""Stateful, batched reference policies built from :mod:`.laws`.
+
+A policy drives ``K`` robots (``policy.agents``) of ``E`` environments. It
+reads observation fields *by name* through ``env.observation_layout`` and the
+static configuration the interface allows (the formation graph, ``d``, ``R``,
+``r``, the control sample ``env.dt_control``, the action bounds, gains from
+``env.config.controller.params``); it never reads the simulator state. Only
+:class:`ComputedTorquePolicy` reads the *true* plant parameters from
+``env.config`` (it is a model-knowledge upper bound, not one of the paper's
+controllers).
+
+Per robot the policy keeps (arrays shaped ``(E, K, ...)``, reset with the
+episode): the NN output weights ``Ŵ`` (``Ŵ(0) = 0``) and the fixed input
+weights ``V`` (drawn per robot from the policy's own seeded
+``np.random.Generator``, ``U(-1, 1)/√n_in``), the RISE integral and
+``e_c(0)``, the reference heading ``θ_jr`` (``θ_jr(0) = θ_i(0)``, integrated
+with eq. (8) every control sample, wrapped), the two previous ``v_c`` for the
+backward difference (18), and the obstacle-avoidance state (integral of (46),
+previous ``s_j``/``θ_js``, the side, whether avoidance was active).
+
+One control sample (followers; the root uses (32)-(33) instead of (7)-(10)):
+
+1. ``θ_ij``, ``e_j`` (7) from the measured ``L``, ``Ψ`` and ``θ_jr``;
+2. ``v_c`` of (10) -- or, while ``s_j < s_d`` with avoidance on, (46) or (10)
+   about the shifted set point (37);
+3. ``v̇_c`` analytically with ``v̇_i = 0``, ``v̈_c`` by (18);
+4. NN ``f̂ = Ŵᵀσ(Vᵀx̂)`` (19) with ``x̂ = [1, v_c, v̇_c, v̈_c, θ_j, v̄_i, τ_i, θ_i, e_j]``
+   (followers, 16) or ``[1, v_c, v̇_c, v̈_c, θ_i, v̄_i]`` (leader, 10; zero padded);
+5. torque law: ``τ̄ = f̂ + μ`` (20)-(21) [``nn_rise``], ``τ̄ = f̂ + (k_s+1) e_c``
+   [``nn``] or computed torque [``computed_torque``];
+6. state updates (forward Euler over ``Δt``): ``Ŵ`` by (31), the RISE
+   integral, ``θ_jr`` by (8), the avoidance integral;
+7. ``τ = B̄⁻¹ τ̄``, clipped to the action space (non-finite values become 0
+   so that a diverging law never hands the env an invalid action; the env
+   then reports the divergence in its infos).
+
+In ``action_mode: velocity`` the policy returns the kinematic control
+velocity ``v_c`` instead (clipped), and the env's inner loop tracks it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+
+from . import laws
+
+from rise_formation_env import dynamics as _dyn
+
+_wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques is the identical local copy)
+
+__all__ = [
+    "FormationPolicy",
+    "NNRISEPolicy",
+    "NNPolicy",
+    "ComputedTorquePolicy",
+    "KINEMATIC_GAINS",
+    "AVOIDANCE_GAINS",
+    "NN_GAINS",
+    "RISE_GAINS",
+    "CT_GAINS",
+]
+
+N_IN_FOLLOWER = 16
+N_IN_LEADER = 10
+
+#: Section IV kinematic gains; ``seed`` seeds the policy's generator.
+KINEMATIC_GAINS: dict[str, Any] = {
+    "leader_k1": 10.0,
+    "leader_k2": 5.0,
+    "leader_k3": 4.0,
+    "k1": 5.0,
+    "k2": 5.0,
+    "k3": 16.5,
+    # v_ddot of (18): as printed (no division by dt^2) by default (MODEL.md)
+    "vddot_divide_by_dt2": False,
+    # the leader's v_ddot: "analytic" (Section II-D: from (33) with v_i_dot = 0,
+    # using the reference jerk) or "difference" ((18) as for the followers)
+    "leader_vddot": "analytic",
+    "seed": 0,
+}
+
+#: Section III / IV-B obstacle avoidance.
+AVOIDANCE_GAINS: dict[str, Any] = {
+    # None (obstacle-free), "paper" (eq. 46) or "shifted_setpoint" ((10) about (37));
+    # "auto" = "paper" when the scenario has circles or walls, else None
+    "avoidance": "auto",
+    "K_L": 0.9,
+    "K_psi": 1.5,
+    "beta_o": 0.5,
+    "kappa": 2.0,
+    "G": 3.0,
+    "s_d": 1.5,
+    # hysteresis (rad) on the side choice sgn(theta_js Psi_d); 0 = printed
+    "side_hysteresis": 0.0,
+    # a jump of s_j (m) or theta_js (rad) in one sample = a new nearest obstacle
+    # (s_hat_dot and the avoidance state restart)
+    "obstacle_jump_distance": 0.2,
+    "obstacle_jump_angle": 0.5,
+}
+
+#: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
+NN_GAINS: dict[str, Any] = {
+    "k_s": 35.0,
+    "leader_k_s": 35.0,
+    "F": 10.0,
+    "N_h": 5,
+    "sigma_mod": 0.0,
+    "kappa_e": 0.0,
+    # conditional integration: freeze the integral states (RISE integral, W_hat)
+    # of a robot while its wheel torque exceeds the action bound (not in the paper)
+    "anti_windup": False,
+}
+
+#: RISE (21), beta1 (30), alpha (Section IV).
+RISE_GAINS: dict[str, Any] = {
+    "beta2": 20.0,
+    "K_beta": 15.0,
+    "K_W": 8.0,
+    "K_e": 15.0,
+    "K_We": 8.0,
+    "K_ec": 10.0,
+    "alpha0": 5.0,
+    # "printed" (Section IV formula) or "constant" (alpha = alpha0)
+    "alpha_mode": "printed",
+    # the formula's ||W_dot||_F as printed ("W_dot") or ||W_hat||_F ("W")
+    "alpha_weight_term": "W_dot",
+    # upper bound of beta1 (None = unbounded, as printed)
+    "beta1_max": None,
+    # boundary layer phi of sgn -> sat(e/phi) (None = sgn, as printed)
+    "boundary_layer": None,
+}
+
+#: Computed torque with the true model (not in the paper).
+CT_GAINS: dict[str, Any] = {
+    "K_ct": 20.0,  # 1/s, velocity-error gain (both channels)
+}
+
+_CHOICES = {
+    "leader_vddot": ("analytic", "difference"),
+    "avoidance": ("auto", None, "paper", "shifted_setpoint"),
+    "alpha_mode": ("printed", "constant"),
+    "alpha_weight_term": ("W_dot", "W"),
+}
+
+
+def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"{controller}: unknown gain/parameter name(s) {unknown}; allowed: {sorted(allowed)}"
+        )
+    out = dict(allowed)
+    out.update(params)
+    for k, choices in _CHOICES.items():
+        if k in out and out[k] not in choices:
+            raise ValueError(f"{controller}: {k}: one of {list(choices)}, got {out[k]!r}")
+    for k, v in out.items():
+        if k in _CHOICES or k in ("vddot_divide_by_dt2", "anti_windup"):
+            continue
+        if v is None and k in ("beta1_max", "boundary_layer"):
+            continue
+        if k == "seed":
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
+                raise ValueError(f"{controller}: seed: an integer or None, got {v!r}")
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+            raise ValueError(f"{controller}: {k}: a finite number, got {v!r}")
+        if k not in ("side_hysteresis", "sigma_mod", "kappa_e") and v <= 0:
+            raise ValueError(f"{controller}: {k}: > 0, got {v!r}")
+        if v < 0:
+            raise ValueError(f"{controller}: {k}: >= 0, got {v!r}")
+    if "N_h" in out and (int(out["N_h"]) != out["N_h"] or out["N_h"] < 1):
+        raise ValueError(f"{controller}: N_h: an integer >= 1, got {out['N_h']!r}")
+    for k in ("vddot_divide_by_dt2", "anti_windup"):
+        if not isinstance(out.get(k, False), (bool, np.bool_)):
+            raise ValueError(f"{controller}: {k}: true or false, got {out[k]!r}")
+    return out
+
+
+class FormationPolicy:
+    """Shared kinematic loop (7)-(10), (32)-(33), (37)-(46) and NN bookkeeping.
+
+    Subclasses choose the torque law (:meth:`_torque`). Construct through
+    :func:`rise_formation_env.controllers.make`.
+
+    Args:
+        env: a face with ``observation_layout``, ``graph``, ``config``,
+            ``dt_control`` (the PettingZoo env or a vector env).
+        robots: names of the robots to drive (default ``env.possible_agents``).
+        variant: the variant name (recorded; its parameter overrides are
+            applied by ``make``).
+        **params: gains/switches (validated against the class's tables).
+
+    Attributes:
+        agents: the driven robot names, in order (``K = len(agents)``).
+        params: the effective gains.
+    """
+
+    name = "base"
+    uses_nn = True
+    gain_tables: tuple[Mapping[str, Any], ...] = (KINEMATIC_GAINS, AVOIDANCE_GAINS)
+
+    def __init__(self, env: Any, robots: Sequence[str] | None = None, variant: str = "paper", **params: Any):
+        allowed: dict[str, Any] = {}
+        for t in self.gain_tables:
+            allowed.update(t)
+        self.params = p = _check_params(self.name, allowed, params)
+        self.variant = variant
+        self.layout: dict[str, slice] = dict(env.observation_layout)
+        self.graph = env.graph
+        cfg = env.config
+        self.config = cfg
+        self.dt = float(env.dt_control)
+        names = tuple(self.graph.names)
+        self.agents: tuple[str, ...] = tuple(robots) if robots is not None else tuple(env.possible_agents)
+        for a in self.agents:
+            if a not in names:
+                raise ValueError(f"robots: unknown robot {a!r}; robots are {list(names)}")
+        self.index = np.array([names.index(a) for a in self.agents], dtype=np.int64)
+        self.K = K = len(self.agents)
+        self.is_root = self.graph.parent[self.index] < 0  # (K,)
+        rc = cfg.robot
+        self.d = float(rc.front_distance)
+        self.R = float(rc.axle_half_length)
+        self.r = float(rc.wheel_radius)
+        self.velocity_mode = cfg.action.mode == "velocity"
+        if self.velocity_mode:
+            self.action_high = np.array([cfg.action.v_max, cfg.action.omega_max])
+        else:
+            self.action_high = np.array([rc.tau_max, rc.tau_max])
+        av = p["avoidance"]
+        if av == "auto":
+            av = "paper" if (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0 else None
+        self.avoidance = av
+        # per-robot gains (K,)
+        root = self.is_root
+        self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
+        self.N_h = int(p.get("N_h", 5))
+        self.n_in = np.where(root, N_IN_LEADER, N_IN_FOLLOWER)
+        self.E = 0
+        self._seed = p["seed"]
+        self._gens: list[np.random.Generator] = []
+
+    # ------------------------------------------------------------------
+    # State
+    # ------------------------------------------------------------------
+    def _allocate(self, E: int) -> None:
+        K, Nh = self.K, self.N_h
+        self.E = E
+        z2 = lambda: np.zeros((E, K, 2))
+        self.W = np.zeros((E, K, Nh, 2))
+        self.V = np.zeros((E, K, N_IN_FOLLOWER, Nh))
+        self.rise_int = z2()
+        self.ec0 = z2()
+        self.theta_jr = np.zeros((E, K))
+        self.vc_prev = z2()
+        self.vc_prev2 = z2()
+        self.av_int = z2()
+        self.av_active = np.zeros((E, K), dtype=bool)
+        self.av_side = np.zeros((E, K))
+        self.s_prev = np.zeros((E, K))
+        self.ths_prev = np.zeros((E, K))
+        self.fresh = np.ones(E, dtype=bool)
+        self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
+
+    def reset_batch(self, mask: np.ndarray | None = None, seeds: Sequence[int | None] | None = None,
+                    num_envs: int | None = None) -> None:
+        """Reset the state of the environments selected by ``mask``.
+
+        Args:
+            mask: ``(E,)`` bool (all by default).
+            seeds: one per selected environment; a seed re-seeds that
+                environment's generator (so ``V`` is reproducible), ``None``
+                continues it (new ``V`` each episode).
+            num_envs: (re)allocate for this many environments first.
+        """
+        if num_envs is not None and num_envs != self.E:
+            self._allocate(int(num_envs))
+        if self.E == 0:
+            self._allocate(1 if mask is None else len(mask))
+        mask = np.ones(self.E, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if mask.shape != (self.E,):
+            raise ValueError(f"mask: shape ({self.E},), got {mask.shape}")
+        idx = np.flatnonzero(mask)
+        seeds = [None] * len(idx) if seeds is None else list(seeds)
+        if len(seeds) != len(idx):
+            raise ValueError(f"seeds: one per reset environment ({len(idx)}), got {len(seeds)}")
+        for e, s in zip(idx, seeds):  # reset-time only
+            if s is not None:
+                self._gens[e] = np.random.default_rng(int(s))
+            V = np.zeros((self.K, N_IN_FOLLOWER, self.N_h))
+            for k in range(self.K):
+                n = int(self.n_in[k])
+                V[k, :n] = self._gens[e].uniform(-1.0, 1.0, (n, self.N_h)) / np.sqrt(n)
+            self.V[e] = V
+        for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
+                    self.av_side, self.s_prev, self.ths_prev):
+            arr[idx] = 0.0
+        self.av_active[idx] = False
+        self.fresh[idx] = True
+
+    def reset(self, seed: int | None = None) -> None:
+        """Reset for one environment (``E = 1``)."""
+        self.reset_batch(np.ones(1, dtype=bool), [seed], num_envs=1)
+
+    # ------------------------------------------------------------------
+    # Acting
+    # ------------------------------------------------------------------
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """One control sample for one environment: ``{robot: obs}`` -> ``{robot: action}``."""
+        missing = [a for a in self.agents if a not in observations]
+        if missing:
+            raise KeyError(f"observations: missing robots {missing}; this policy drives {list(self.agents)}")
+        obs = np.stack([np.asarray(observations[a], dtype=np.float64) for a in self.agents])[None]
+        out = self.act_batch(obs)
+        return {a: out[0, k] for k, a in enumerate(self.agents)}
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """One control sample for ``E`` environments: ``(E, K, obs_dim)`` -> ``(E, K, 2)`` float32."""
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 3 or obs.shape[1] != self.K:
+            raise ValueError(f"obs: shape (E, {self.K}, obs_dim), got {obs.shape}")
+        if obs.shape[0] != self.E:
+            self.reset_batch(num_envs=obs.shape[0])
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            u = self._step(obs)
+        hi = self.action_high
+        u = np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.clip(u, -hi, hi).astype(np.float32)
+
+    def _field(self, obs: np.ndarray, name: str) -> np.ndarray:
+        sl = self.layout[name]
+        x = obs[..., sl]
+        return x[..., 0] if sl.stop - sl.start == 1 else x
+
+    def _kinematics(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Steps 1-3: errors, ``v_c``, ``v̇_c``, ``v̈_c`` for every driven robot."""
+        p, dt, d = self.params, self.dt, self.d
+        f = lambda n: self._field(obs, n)
+        fresh = self.fresh[:, None]
+        root = self.is_root
+        L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
+        v, w, th = f("v"), f("omega"), f("theta")
+        v_i, w_i, th_i = f("leader_v"), f("leader_omega"), f("leader_theta")
+        k1, k2, k3 = p["k1"], p["k2"], p["k3"]
+        # --- follower, (7)-(10): theta_jr(0) = theta_i(0)
+        self.theta_jr = np.where(fresh, th_i, self.theta_jr)
+        th_jr = self.theta_jr
+        th_ij = wrap_angle(th_i - th)
+        th_ijr = wrap_angle(th_i - th_jr)
+        e_f = kinematic_error(L_d, psi_d, L, psi, th_ij, th_jr - th)
+        vc_f = laws.follower_control_velocity(v_i, w_i, L_d, psi_d, th_ij, th_ijr, e_f, d, k1, k2, k3)
+        L_ds, psi_ds, e_s = L_d, psi_d, e_f
+        if self.avoidance is not None:
+            vc_f, e_f, L_ds, psi_ds, e_s = self._avoid(obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh)
+        vcd_f = laws.follower_control_velocity_rate(v, w, v_i, w_i, L_ds, psi_ds, th_ij, th_ijr, e_s, d, k1, k2, k3)
+        # theta_jr update by (8) (about the shifted set point while avoiding)
+        dth_jr = reference_heading_rate(v_i, w_i, L_ds, psi_ds, th_ij, th_ijr, e_s[..., 1], d, k2)
+        # --- leader, (32)-(33)
+        e_l = f("ref_error")
+        vr, ar, jr = f("ref_velocity"), f("ref_acceleration"), f("ref_jerk")
+        lk = (p["leader_k1"], p["leader_k2"], p["leader_k3"])
+        vc_l = laws.leader_control_velocity(vr[..., 0], vr[..., 1], e_l, *lk)
+        vcd_l = laws.leader_control_velocity_rate(v, w, vr[..., 0], vr[..., 1], ar[..., 0], ar[..., 1], e_l, *lk)
+        r2 = root[:, None]
+        v_c = np.where(r2, vc_l, vc_f)
+        vcd = np.where(r2, vcd_l, vcd_f)
+        e = np.where(r2, e_l, e_f)
+        # --- (18)
+        prev1 = np.where(fresh[..., None], v_c, self.vc_prev)
+        prev2 = np.where(fresh[..., None], v_c, self.vc_prev2)
+        vcdd = laws.second_backward_difference(v_c, prev1, prev2, dt, bool(p["vddot_divide_by_dt2"]))
+        if p["leader_vddot"] == "analytic" and np.any(root):
+            vcdd_l = laws.leader_control_velocity_second_rate(
+                v, w, vr[..., 0], vr[..., 1], ar[..., 0], ar[..., 1], jr[..., 0], jr[..., 1], e_l, *lk
+            )
+            vcdd = np.where(r2, vcdd_l, vcdd)
+        self.vc_prev2 = prev1
+        self.vc_prev = v_c
+        self.theta_jr = np.where(root, th, wrap_angle(th_jr + dt * dth_jr))
+        return dict(v=v, w=w, th=th, v_i=v_i, w_i=w_i, th_i=th_i, tau_i=f("leader_tau"),
+                    e=e, v_c=v_c, vcd=vcd, vcdd=vcdd)
+
+    def _avoid(self, obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh):
+        """Section III for the followers: returns the follower ``v_c`` and the
+        error/set point used for ``v̇_c``, (8) and the NN input."""
+        p, dt, d = self.params, self.dt, self.d
+        f = lambda n: self._field(obs, n)
+        L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
+        w, th, v_i, w_i = f("omega"), f("theta"), f("leader_v"), f("leader_omega")
+        s, ths = f("obstacle_distance"), f("obstacle_angle")
+        active = (s < p["s_d"]) & ~self.is_root
+        jumped = (np.abs(s - self.s_prev) > p["obstacle_jump_distance"]) | (
+            np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
+        )
+        start = active & (~self.av_active | fresh | jumped)
+        prev_side = np.where(start, 0.0, self.av_side)
+        side = laws.avoidance_side(ths, psi_d, prev_side, float(p["side_hysteresis"]))
+        side = np.where(active, side, 0.0)
+        L_dt, psi_dt = laws.shifted_setpoint(L_d, psi_d, s, side, p["s_d"], p["K_L"], p["K_psi"])
+        e_s = kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th)
+        if self.avoidance == "paper":
+            s_dot = np.where(start, 0.0, laws.distance_rate_estimate(s, self.s_prev, dt))
+            dL, dP = laws.setpoint_rate(s, s_dot, psi_d, side, p["s_d"], p["K_L"], p["K_psi"])
+            e_o = e_s[..., :2]
+            J = laws.setpoint_motion(L_dt, psi_dt, th_ij, dL, dP)
+            H = laws.avoidance_drift(v_i, w_i, w, L_dt, psi_dt, th_ij, e_o)
+            I = np.where(start[..., None], 0.0, self.av_int)
+            v_co = laws.avoidance_control_velocity(H, J, e_o, I, d, p["G"], p["kappa"])
+            I = laws.avoidance_integral_step(I, e_o, dt, p["G"], p["kappa"], p["beta_o"])
+            self.av_int = np.where(active[..., None], I, 0.0)
+            vc = np.where(active[..., None], v_co, vc_f)
+        else:  # "shifted_setpoint": (10) about L_d(t), Psi_d(t)
+            vc = laws.follower_control_velocity(
+                v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"]
+            )
+        self.av_active = active
+        self.av_side = side
+        self.s_prev = s
+        self.ths_prev = ths
+        return vc, e_s, L_dt, psi_dt, e_s
+
+    def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""
+        E, K = self.E, self.K
+        x = np.zeros((E, K, N_IN_FOLLOWER))
+        x[..., 0] = 1.0
+        x[..., 1:3] = k["v_c"]
+        x[..., 3:5] = k["vcd"]
+        x[..., 5:7] = k["vcdd"]
+        x[..., 7] = k["th"]
+        root = self.is_root
+        x[..., 8] = np.where(root, k["v"], k["v_i"])
+        x[..., 9] = np.where(root, k["w"], k["w_i"])
+        x[..., 10:12] = np.where(root[:, None], 0.0, k["tau_i"])
+        x[..., 12] = np.where(root, 0.0, k["th_i"])
+        x[..., 13:16] = np.where(root[:, None], 0.0, k["e"])
+        sigma = laws.nn_hidden(self.V, x)
+        return sigma, laws.nn_output(self.W, sigma)
+
+    def _step(self, obs: np.ndarray) -> np.ndarray:
+        k = self._kinematics(obs)
+        e_c = laws.velocity_tracking_error(k["v_c"], k["v"], k["w"])
+        self.ec0 = np.where(self.fresh[:, None, None], e_c, self.ec0)
+        if self.velocity_mode:
+            self.fresh[:] = False
+            return k["v_c"]
+        tau_bar = self._torque(k, e_c)
+        self.fresh[:] = False
+        return _wheel_torques(tau_bar, self.R, self.r)
+
+    def _torque(self, k: dict[str, np.ndarray], e_c: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def _hold(self, tau_bar: np.ndarray) -> np.ndarray:
+        """``(E, K, 1)`` bool: integral states to hold this sample (anti-windup)."""
+        if self.velocity_mode or not self.params.get("anti_windup", False):
+            return np.zeros(tau_bar.shape[:-1] + (1,), dtype=bool)
+        tau = _wheel_torques(tau_bar, self.R, self.r)
+        return np.any(np.abs(tau) > self.action_high, axis=-1)[..., None]
+
+    def _tune(self, sigma: np.ndarray, e_c: np.ndarray) -> np.ndarray:
+        p = self.params
+        Wdot = laws.nn_weight_rate(sigma, e_c, p["F"], self.W, p["sigma_mod"], p["kappa_e"])
+        return Wdot
+
+
+class NNRISEPolicy(FormationPolicy):
+    """The paper's NN/RISE controller (this paper).
+
+    Leader: (32)-(33) + (35); followers: (7)-(10) + (13), (19)-(21), (30),
+    (31); ``τ̄ = Ŵᵀσ(Vᵀx̂) + μ`` with the RISE term (21),
+    ``β1(t)`` of (30) taken with equality and ``α(t)`` of Section IV.
+
+    Variants (``make("nn_rise", env, variant=...)``; each is only a change of
+    the switches below, which can also be set one by one):
+
+    ``paper``
+        Every law as printed with the MODEL.md defaults: ``α(t)`` of Section
+        IV with ``‖Ŵ̇‖`` (≈ 16 at zero error), unbounded ``β1`` (30), (31)
+        without leakage, ``sgn`` in (21), (18) without ``/Δt²``.
+    ``alpha_w_norm``
+        MODEL.md switch: the ``α(t)`` formula with ``‖Ŵ‖_F`` instead of ``‖Ŵ̇‖_F``.
+    ``constant_alpha``
+        ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV): the printed ``α``
+        puts the integral gain ``(k_s+1)α`` of (21) at ≥ 576, which with the
+        noise-driven error terms of ``α1`` destabilises the heading loop.
+    ``bounded_beta``
+        ``β1(t)`` of (30) clipped at ``beta1_max = 30`` (``≥ K_β``): (30)
+        grows with ``‖Ŵ‖`` and ``‖e‖``; unbounded it drives the ``sgn`` term
+        into large chattering.
+    ``sigma_mod`` / ``e_mod``
+        (31) with leakage ``-σ F Ŵ`` (``sigma_mod = 0.1``) or
+        ``-κ_e F ‖e_c‖ Ŵ`` (``kappa_e = 0.1``): (31) has no leakage, so with
+        noise the weights drift.
+    ``boundary_layer``
+        ``sgn(e_c)`` of (21) replaced by ``sat(e_c/φ)``, ``φ = 0.05``.
+    ``stabilised``
+        ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` + ``boundary_layer``.
+    """
+
+    name = "nn_rise"
+    gain_tables = (KINEMATIC_GAINS, AVOIDANCE_GAINS, NN_GAINS, RISE_GAINS)
+
+    def _torque(self, k, e_c):
+        p, dt = self.params, self.dt
+        sigma, f_hat = self._nn(k)
+        Wdot = self._tune(sigma, e_c)
+        W_norm = laws.frobenius_norm(self.W)
+        e_norm = laws.vector_norm(k["e"])
+        ec_norm = laws.vector_norm(e_c)
+        W_term = laws.frobenius_norm(Wdot) if p["alpha_weight_term"] == "W_dot" else W_norm
+        alpha = laws.alpha_gain(
+            ec_norm, e_norm, W_term, p["F"], self.N_h, p["beta2"], p["alpha0"], p["K_W"], p["K_e"], p["K_We"],
+            p["K_ec"], time_varying=p["alpha_mode"] == "printed",
+        )
+        beta1 = laws.beta1_gain(W_norm, e_norm, ec_norm, p["K_beta"], p["K_W"], p["K_e"], p["K_We"], p["K_ec"],
+                                p["beta1_max"])
+        mu = laws.rise_feedback(e_c, self.ec0, self.rise_int, self.k_s)
+        tau_bar = laws.rise_torque(f_hat, mu)
+        hold = self._hold(tau_bar)
+        I_next = laws.rise_integral_step(self.rise_int, e_c, alpha, beta1, p["beta2"], self.k_s, dt,
+                                         p["boundary_layer"])
+        self.rise_int = np.where(hold, self.rise_int, I_next)
+        self.W = np.where(hold[..., None], self.W, self.W + dt * Wdot)
+        self.last_alpha, self.last_beta1 = alpha, beta1
+        return tau_bar
+
+
+class NNPolicy(FormationPolicy):
+    """The comparison NN controller of [15] (Section IV).
+
+    Same kinematic laws and NN as ``nn_rise``; torque
+    ``τ̄ = Ŵᵀσ(Vᵀx̂) + (k_s+1) e_c`` with tuning law (31).
+
+    Variants: ``paper`` (as printed), ``sigma_mod`` (``-0.1 F Ŵ`` leakage in
+    (31)), ``e_mod`` (``-0.1 F ‖e_c‖ Ŵ``), ``stabilised`` (= ``sigma_mod``).
+    """
+
+    name = "nn"
+    gain_tables = (KINEMATIC_GAINS, AVOIDANCE_GAINS, NN_GAINS)
+
+    def _torque(self, k, e_c):
+        sigma, f_hat = self._nn(k)
+        Wdot = self._tune(sigma, e_c)
+        tau_bar = laws.nn_comparison_torque(f_hat, e_c, self.k_s)
+        hold = self._hold(tau_bar)
+        self.W = np.where(hold[..., None], self.W, self.W + self.dt * Wdot)
+        return tau_bar
+
+
+class ComputedTorquePolicy(FormationPolicy):
+    """Computed-torque velocity tracking with the TRUE plant model.
+
+    ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)`` (:func:`.laws.computed_torque`)
+    around the same kinematic laws, with ``M̄``, ``V̄m`` and the Table I
+    friction (if ``effects.friction``) read from ``env.config`` -- the only
+    policy allowed to. It ignores the disturbance and uses the analytic
+    ``v̇_c`` (``v̇_i = 0``) and the measured ``v̄``: an upper bound on what
+    exact model knowledge buys, not a controller of the paper.
+
+    Variants: ``paper`` (the only one; ``K_ct`` = 20 1/s).
+    """
+
+    name = "computed_torque"
+    uses_nn = False
+    gain_tables = (KINEMATIC_GAINS, AVOIDANCE_GAINS, CT_GAINS)
+
+    def __init__(self, env, robots=None, variant="paper", **params):
+        super().__init__(env, robots, variant, **params)
+        cfg = self.config
+        rc = cfg.robot
+        names = tuple(self.graph.names)
+        m = np.full(self.K, rc.mass)
+        inertia = np.full(self.K, rc.inertia)
+        mu = np.zeros((self.K, 4))
+        for j, k in enumerate(self.index):
+            nm = names[k]
+            o = cfg.robots.get(nm)
+            if o is not None and o.mass is not None:
+                m[j] = o.mass
+            if o is not None and o.inertia is not None:
+                inertia[j] = o.inertia
+            fr = o.friction if (o is not None and o.friction is not None) else rc.friction_table.get(
+                nm, rc.friction_default)
+            mu[j] = fr if cfg.effects.friction else (0.0, 0.0, 0.0, 0.0)
+        a = rc.com_offset
+        m22 = inertia - m * rc.front_distance**2 if a == 0 else rc.com_inertia + m * a * a
+        K = self.K
+        self.plant = _dyn.PlantParams(
+            m=m, m22=m22, a=np.full(K, a), d=np.full(K, rc.front_distance), R=np.full(K, rc.axle_half_length),
+            r=np.full(K, rc.wheel_radius), mu=mu,
+        )
+        self.M = np.zeros((K, 2, 2))
+        self.M[:, 0, 0] = m
+        self.M[:, 1, 1] = m22
+
+    def _torque(self, k, e_c):
+        vel = np.stack((k["v"], k["w"]), -1)
+        Vm = _dyn.coriolis_matrix(vel, self.plant)
+        fr = _dyn.friction_force(vel, self.plant.mu)
+        return laws.computed_torque(self.M, Vm, fr, k["v_c"], k["vcd"], e_c, self.params["K_ct"])
