@@ -14,22 +14,44 @@ that composes the pure functions of the other modules:
 The PettingZoo :class:`~rise_formation_env.env.FormationParallelEnv` is this
 core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
 with many. No face holds physics.
+
+Backends: the numpy functions composed here are the readable reference
+(``backend="numpy"``). ``backend="numba"`` (the default when numba imports)
+runs the same computation as one fused compiled kernel per environment
+(:mod:`.kernels`); both agree to ~1e-12 and, within a backend, environment
+``k`` of a batch is bit-identical to a single environment with the same seed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
+
+import os
 
 import numpy as np
 
 from . import dynamics as dyn
-from . import rng
+from . import kernels, rng
 from .config import ScenarioConfig
 from .formation import FormationGraph, build_graph, desired_positions, wrap_angle
 from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference
 
-__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult"]
+__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
+           "BACKENDS", "default_backend"]
+
+#: simulation backends of :class:`FormationCore`.
+BACKENDS = ("numba", "numpy")
+
+
+def default_backend() -> str:
+    """``$RISE_FORMATION_BACKEND`` if set, else ``"numba"`` when numba imports, else ``"numpy"``."""
+    env = os.environ.get("RISE_FORMATION_BACKEND")
+    if env:
+        return env
+    return "numba" if kernels.HAVE_NUMBA else "numpy"
+
 
 #: ``(name, size, unit, description)`` of every observation field, in order.
 OBSERVATION_FIELDS: tuple[tuple[str, int, str, str], ...] = (
@@ -83,17 +105,62 @@ class StepResult:
     info: dict
 
 
+#: the float per-robot info fields packed in :attr:`RawStep.fr`, in order.
+RAW_FLOAT_FIELDS = (
+    "separation_error",
+    "bearing_error",
+    "clearance_obstacles",
+    "clearance_robots",
+    "reward_formation",
+    "reward_effort",
+    "reward_collision",
+)
+
+
+class RawStep(NamedTuple):
+    """Packed arrays of a step or reset (:meth:`FormationCore.step_raw`).
+
+    ``obs`` ``(E, N, OBS_DIM)``; ``reward`` ``(E, N)``; ``fr`` ``(7, E, N)``
+    float fields :data:`RAW_FLOAT_FIELDS`; ``br`` ``(2, E, N)`` bool
+    ``(collision, saturated)``; ``pose`` ``(E, N, 3)``; ``velocity``, ``tau``
+    ``(E, N, 2)``; ``t`` ``(E,)``; ``ref_error`` ``(E, 3)``; ``be`` ``(3, E)``
+    bool ``(diverged, terminated, truncated)``; ``cause`` ``(E,)`` int8 index
+    of the divergence cause (:meth:`FormationCore.cause_name`; 0 = none).
+    Fresh arrays every step.
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    fr: np.ndarray
+    br: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    tau: np.ndarray
+    t: np.ndarray
+    ref_error: np.ndarray
+    be: np.ndarray
+    cause: np.ndarray
+
+
 class FormationCore:
     """``num_envs`` copies of a scenario stepped in single array operations.
 
     Args:
         config: the validated scenario.
         num_envs: batch size, >= 1.
+        backend: ``"numba"`` (fused compiled kernel) or ``"numpy"`` (the
+            readable reference); ``None``: :func:`default_backend`.
     """
 
-    def __init__(self, config: ScenarioConfig, num_envs: int = 1):
+    def __init__(self, config: ScenarioConfig, num_envs: int = 1, backend: str | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: an integer >= 1, got {num_envs!r}")
+        backend = default_backend() if backend is None else backend
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: one of {list(BACKENDS)}, got {backend!r}")
+        if backend == "numba" and not kernels.HAVE_NUMBA:
+            raise ValueError("backend: 'numba' needs the numba package (pip install numba), or use backend='numpy'")
+        self.backend = backend
         self.config = config
         self.num_envs = E = int(num_envs)
         self.graph: FormationGraph = build_graph(config.formation)
@@ -164,8 +231,17 @@ class FormationCore:
         self.diverged_at = np.full(E, np.nan)
         self.saturated_steps = np.zeros((E, N), dtype=np.int64)
         self.obs = np.zeros((E, N, OBS_DIM))
-        self.last_info: dict = {}
+        self._last_raw: RawStep | None = None
+        self.last_info = {}
         self._seeded = np.zeros(E, dtype=bool)
+        tc = config.termination
+        self._cause_names = np.array(
+            ["", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
+             f"formation error > {tc.max_error_factor} L_d"]
+        )
+        self._cause_sorter = np.argsort(self._cause_names)
+        if backend == "numba":
+            self._init_numba()
 
     # ------------------------------------------------------------------
     # Reset
@@ -219,6 +295,8 @@ class FormationCore:
         self.done[idx] = False
         self.diverged_at[idx] = np.nan
         self.saturated_steps[idx] = 0
+        if self.backend == "numba":
+            return self._reset_observe_numba(mask)
         res = self._observe(mask, np.zeros((E, N, 2)))
         res.reward[:] = 0.0
         return res
@@ -238,6 +316,9 @@ class FormationCore:
                 Environments whose episode is over are stepped anyway (their
                 result is meaningless and a face must reset them).
         """
+        if self.backend == "numba":
+            out = self._step_numba(actions)
+            return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
         p, dt = self.params, self.dt
         a = self.clip_actions(np.asarray(actions, dtype=np.float64))
         E, N = self.num_envs, self.n_robots
@@ -416,6 +497,136 @@ class FormationCore:
         }
         self.last_info = info
         return StepResult(obs, reward, terminated, truncated, info)
+
+    # ------------------------------------------------------------------
+    # Raw outputs (what the faces consume; cheap to produce)
+    # ------------------------------------------------------------------
+    def step_raw(self, actions: np.ndarray) -> RawStep:
+        """:meth:`step` returning the packed :class:`RawStep` arrays (no info dict is built).
+
+        ``core.last_info`` is still available (built on first access).
+        """
+        if self.backend == "numba":
+            return self._step_numba(actions)
+        return self._raw_from_result(self.step(actions))
+
+    def reset_raw(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> RawStep:
+        """:meth:`reset` returning the packed :class:`RawStep` arrays (rows of the
+        environments not in ``mask`` are meaningless)."""
+        if self.backend == "numba":
+            self._raw_reset = True
+            try:
+                self.reset(mask, seeds)
+            finally:
+                self._raw_reset = False
+            return self._last_raw
+        return self._raw_from_result(self.reset(mask, seeds))
+
+    @property
+    def last_info(self) -> dict:
+        """Info dict of the last step or reset (see :meth:`_observe`)."""
+        if self._last_info is None:
+            self._last_info = self._info_from_raw(self._last_raw)
+        return self._last_info
+
+    @last_info.setter
+    def last_info(self, value: dict) -> None:
+        self._last_info = value
+        self._last_raw = None
+
+    def _raw_from_result(self, res: StepResult) -> RawStep:
+        i = res.info
+        fr = np.stack([i[k] for k in RAW_FLOAT_FIELDS])
+        br = np.stack((i["collision"], i["saturated"]))
+        be = np.stack((i["diverged"], res.terminated, res.truncated))
+        cause = np.searchsorted(self._cause_names, i["divergence_cause"], sorter=self._cause_sorter)
+        cause = self._cause_sorter[np.minimum(cause, len(self._cause_names) - 1)].astype(np.int8)
+        return RawStep(res.obs, res.reward, fr, br, i["pose"], i["velocity"], i["tau"], i["t"], i["ref_error"],
+                       be, cause)
+
+    def _info_from_raw(self, raw: RawStep) -> dict:
+        fr, br = raw.fr, raw.br
+        info = {
+            "t": raw.t,
+            "separation_error": fr[0],
+            "bearing_error": fr[1],
+            "ref_error": raw.ref_error,
+            "pose": raw.pose,
+            "velocity": raw.velocity,
+            "tau": raw.tau,
+            "clearance_obstacles": fr[2],
+            "clearance_robots": fr[3],
+            "collision": br[0],
+            "saturated": br[1],
+            "diverged": raw.be[0],
+            "divergence_cause": self._cause_names[raw.cause],
+            "reward_formation": fr[4],
+            "reward_effort": fr[5],
+            "reward_collision": fr[6],
+        }
+        return info
+
+    def cause_name(self, code: int) -> str:
+        """Divergence cause string of a :attr:`RawStep.cause` code."""
+        return str(self._cause_names[code])
+
+    # ------------------------------------------------------------------
+    # Compiled backend (same computation as step/_observe above, fused)
+    # ------------------------------------------------------------------
+    def _init_numba(self) -> None:
+        E, N = self.num_envs, self.n_robots
+        self._kp = kernels.pack_params(self)
+        self._kparams = tuple(self._kp[k] for k in ("P", "parent", "sc", "turns", "circ", "ppts", "pcum", "pdir", "walls"))
+        self._order = np.tile(np.arange(N, dtype=np.int64), (E, 1))
+        self._axis = np.zeros(E, dtype=np.int64)
+        self._work = np.zeros((E, N, kernels.W_N))
+        self._cwork = np.zeros((E, self.obstacles.n_circles, 2))
+        self._parallel = E >= kernels.PARALLEL_MIN_ENVS
+        self._raw_reset = False
+
+    def _new_outputs(self) -> RawStep:
+        E, N = self.num_envs, self.n_robots
+        empty = np.empty
+        return RawStep(
+            empty((E, N, OBS_DIM)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
+            empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
+            empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
+        )
+
+    def _state_arrays(self) -> tuple:
+        return (self.q, self.vel, self.ref_pose, self.t, self.steps, self.last_tau, self.pi_int, self.keys,
+                self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
+
+    def _finish_numba(self, out: RawStep) -> None:
+        self.obs = out.obs
+        self._last_info = None
+        self._last_raw = out
+
+    def _step_numba(self, actions: np.ndarray) -> RawStep:
+        E, N = self.num_envs, self.n_robots
+        a = np.ascontiguousarray(actions, dtype=np.float64)
+        if a.shape != (E, N, 2):
+            raise ValueError(f"actions: shape ({E}, {N}, 2), got {a.shape}")
+        out = self._new_outputs()
+        kernels.step_batch(self._parallel, a, *self._state_arrays(), *self._kparams, *out)
+        self._finish_numba(out)
+        return out
+
+    def _reset_observe_numba(self, mask: np.ndarray) -> StepResult:
+        """Observation after a reset of the ``mask`` environments. Rows of the
+        other environments keep their last observation; their reward and info
+        rows are zeros (the numpy reference recomputes them with zero leader
+        torques; a face uses only the reset rows)."""
+        out = self._new_outputs()
+        for o in out[1:]:
+            o[...] = 0
+        out.obs[...] = self.obs
+        kernels.observe_batch(np.ascontiguousarray(mask, dtype=bool), *self._state_arrays(), *self._kparams, *out)
+        out.reward[...] = 0.0
+        self._finish_numba(out)
+        if self._raw_reset:
+            return None
+        return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
 
     # ------------------------------------------------------------------
     def state(self) -> np.ndarray:
