@@ -140,7 +140,8 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
-                    workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd)
+                    workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
+                    overrides=dict(args.set or []))
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -201,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help=f"Scenario II seeds (default {DEFAULT_SEEDS_II})")
     r.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs)")
     r.add_argument("--max-cycles", type=int, default=None, help="cut every episode (smoke test only)")
+    r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
+                   help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     sub.add_parser("list", help="scenarios, controllers and variants")

@@ -138,21 +138,29 @@ def obstacle_subset(scenario: str, which: str) -> list[dict]:
     return [c for c in circles if moving(c) == (which == "moving")]
 
 
+#: NN [15] variants run beside NN/RISE (NN/RISE variants: all of them).
+NN_VARIANTS = ("paper", "stabilised", "stabilised_high_gain")
+
+
 def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequence[int] = DEFAULT_SEEDS_II,
-         max_cycles: int | None = None) -> list[Run]:
+         max_cycles: int | None = None, overrides: Mapping[str, Any] | None = None) -> list[Run]:
     """The runs of ``rise-formation reproduce``.
 
     Args:
         seeds_i: seeds of Scenario I; seeds_ii: seeds of Scenario II.
         max_cycles: shorten every run to this many control samples (smoke tests only).
+        overrides: env overrides applied to every run (``--set`` of ``reproduce``).
     """
     s1 = tuple(parse_seeds(seeds_i))
     s2 = tuple(parse_seeds(seeds_ii))
-    mc = {} if max_cycles is None else {"max_cycles": int(max_cycles)}
+    mc = dict(overrides or {})
+    if max_cycles is not None:
+        mc["max_cycles"] = int(max_cycles)
     runs: list[Run] = []
     for group, scen, noise in (("I_noisy", "paper_scenario1", "with noise and disturbances"),
                                ("I_ideal", "paper_scenario1_ideal", "without noise and disturbances")):
-        for ctrl, variants in (("nn_rise", _variants("nn_rise")), ("nn", ["paper", "stabilised"]),
+        nn_vars = [v for v in NN_VARIANTS if v in _variants("nn")]
+        for ctrl, variants in (("nn_rise", _variants("nn_rise")), ("nn", nn_vars),
                                ("computed_torque", ["paper"])):
             for var in variants:
                 runs.append(Run(
@@ -178,7 +186,7 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
         runs.append(Run(
             key=f"alpha_sweep/nn_rise/constant_alpha[{a0:g}]", group="alpha_sweep",
             scenario="paper_scenario1_ideal", controller="nn_rise", variant="constant_alpha",
-            params={"alpha0": a0}, overrides={"max_cycles": sweep_cycles}, seeds=(s1[0],),
+            params={"alpha0": a0}, overrides={**dict(overrides or {}), "max_cycles": sweep_cycles}, seeds=(s1[0],),
             label=f"nn_rise, constant alpha = {a0:g}, Scenario I without noise, {SWEEP_HORIZON_S:g} s",
         ))
     return runs
@@ -673,6 +681,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     fol = list(next(iter(R.values())).per_follower) if R else []
     runs_by_key = {r.key: r for r in runs}
     nn_rise_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn_rise"]
+    nn_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn"]
     docs = _variant_docs()
     out: list[str] = []
     w = out.append
@@ -720,8 +729,8 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     w("## Table II: average steady-state formation errors\n")
     w("Scenario I **with** noise and disturbances (the paper's conditions). Paper rows in italics.\n")
     rows = [(f"NN/RISE [{v}]", R.get(f"I_noisy/nn_rise/{v}")) for v in nn_rise_vars]
-    rows += [("NN [15] [paper]", R.get("I_noisy/nn/paper")), ("NN [15] [stabilised]", R.get("I_noisy/nn/stabilised")),
-             ("computed torque (true model)", R.get("I_noisy/computed_torque/paper"))]
+    rows += [(f"NN [15] [{v}]", R.get(f"I_noisy/nn/{v}")) for v in nn_vars]
+    rows += [("computed torque (true model)", R.get("I_noisy/computed_torque/paper"))]
     paper_rows = [("NN/RISE", PAPER_TABLE_II["nn_rise"]), ("NN", PAPER_TABLE_II["nn"])]
     for key in ("separation_error_m", "bearing_error_rad"):
         w(error_table_md(rows, key, fol, [(lab, v[key]) for lab, v in paper_rows]) + "\n")
@@ -729,32 +738,49 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
       "it is copied as printed.\n")
     w("Scenario I **without** noise and disturbances:\n")
     rows_i = [(f"NN/RISE [{v}]", R.get(f"I_ideal/nn_rise/{v}")) for v in nn_rise_vars]
-    rows_i += [("NN [15] [paper]", R.get("I_ideal/nn/paper")), ("NN [15] [stabilised]", R.get("I_ideal/nn/stabilised")),
-               ("computed torque (true model)", R.get("I_ideal/computed_torque/paper"))]
+    rows_i += [(f"NN [15] [{v}]", R.get(f"I_ideal/nn/{v}")) for v in nn_vars]
+    rows_i += [("computed torque (true model)", R.get("I_ideal/computed_torque/paper"))]
     for key in ("separation_error_m", "bearing_error_rad"):
         w(error_table_md(rows_i, key, fol) + "\n")
     w("Commands, one per row (Scenario I with noise; replace `paper_scenario1` by `paper_scenario1_ideal` for the "
       "second pair of tables):\n")
     for v in nn_rise_vars:
         w(f"* NN/RISE [{v}]: {cmd(f'I_noisy/nn_rise/{v}')}")
-    w(f"* NN [15] [paper]: {cmd('I_noisy/nn/paper')}")
-    w(f"* NN [15] [stabilised]: {cmd('I_noisy/nn/stabilised')}")
+    for v in nn_vars:
+        w(f"* NN [15] [{v}]: {cmd(f'I_noisy/nn/{v}')}")
     w(f"* computed torque: {cmd('I_noisy/computed_torque/paper')}\n")
 
-    # saturation
-    w("Time at the wheel-torque bound (`robot.tau_max` = "
-      f"{meta.get('tau_max', '?')} N m; the paper states no actuator limit), seconds per episode, mean over seeds:\n")
-    names = list(next(iter(R.values())).saturation_time_s) if R else []
-    w("| run | " + " | ".join(names) + " |")
-    w("|" + "---|" * (len(names) + 1))
-    for group in ("I_noisy", "I_ideal"):
-        for lab, k in [(f"NN/RISE [{v}]", f"{group}/nn_rise/{v}") for v in ("paper", "stabilised")] + [
-                ("NN [15] [paper]", f"{group}/nn/paper"), ("computed torque", f"{group}/computed_torque/paper")]:
-            r = R.get(k)
-            if r is not None:
-                w(f"| {lab}, {'noise on' if group == 'I_noisy' else 'noise off'} | "
-                  + " | ".join(_num(r.saturation_time_s[n], 2) for n in names) + " |")
+    # saturation and effort
+    w("### Actuator use\n")
+    w(f"Wheel-torque bound `robot.tau_max` = {meta.get('tau_max', '?')} N m (the paper states no actuator "
+      "limit; MODEL.md asks for a default large enough that the stabilised controllers do not saturate in "
+      "Scenario I). Per episode, mean over seeds, largest over the robots; a diverged episode counts up to its "
+      "end:\n")
+    w("| controller | time at the bound (s), noise on | noise off | RMS wheel torque (N m), noise on | noise off |")
+    w("|---|---|---|---|---|")
+    sat_runs = []
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
+        for v in variants:
+            cells_s, cells_e = [], []
+            for group in ("I_noisy", "I_ideal"):
+                r = R.get(f"{group}/{ctrl}/{v}")
+                if r is None:
+                    cells_s.append("—")
+                    cells_e.append("—")
+                    continue
+                smax = max(r.saturation_time_s.values())
+                if smax > 0.05 * r.horizon_s:
+                    sat_runs.append(f"{group}/{ctrl}/{v}")
+                cells_s.append(_num(smax, 2))
+                cells_e.append(_num(max(r.control_effort["rms_wheel_torque_Nm"].values()), 1))
+            w(f"| {ctrl} [{v}] | " + " | ".join(cells_s) + " | " + " | ".join(cells_e) + " |")
     w("")
+    if sat_runs:
+        w(f"**{len(sat_runs)} of these runs spent more than 5 % of the episode at the torque bound** "
+          f"({', '.join(sat_runs)}): there the controllers do not act as designed and the numbers measure the "
+          "bound as much as the laws.\n")
+    else:
+        w("No run spent more than 5 % of the episode at the torque bound.\n")
 
     # ---------------- Claim 1
     w("## Claim 1: asymptotic convergence of the formation errors (Theorems 1–3)\n")
@@ -765,7 +791,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
       f"puts a floor under any error, so the noisy rows are shown for completeness.\n")
     w("| controller | noise off | noise on |")
     w("|---|---|---|")
-    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", ["paper", "stabilised"]), ("computed_torque", ["paper"])):
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
         for v in variants:
             cells = []
             for group in ("I_ideal", "I_noisy"):
@@ -832,7 +858,9 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     w("| NN/RISE variant | vs NN [15] | noise on | noise off |")
     w("|---|---|---|---|")
     for v in nn_rise_vars:
-        for nv in ("paper", "stabilised"):
+        for nv in dict.fromkeys(["paper", v if v in nn_vars else "stabilised"]):
+            if nv not in nn_vars:
+                continue
             cells = []
             for group in ("I_noisy", "I_ideal"):
                 a, b = R.get(f"{group}/nn_rise/{v}"), R.get(f"{group}/nn/{nv}")
@@ -909,7 +937,8 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
-              progress: Callable[[str], None] | None = None, command: str | None = None) -> dict[str, Any]:
+              progress: Callable[[str], None] | None = None, command: str | None = None,
+              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -918,8 +947,9 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
             linked relative to it; if it lies outside ``out_dir`` they are copied
             to ``<report dir>/figures/``.
         seeds_i, seeds_ii: seeds of Scenario I and II.
-        workers: parallel processes (default: the number of CPUs, at most 2... 4).
+        workers: parallel processes (default: the number of CPUs, at most 4).
         max_cycles: shorten every run (smoke tests only; the report then says so).
+        overrides: env overrides for every run (e.g. ``{"robot.tau_max": 100.0}``).
         progress: line printer.
         command: the command line to quote in the report.
 
@@ -930,7 +960,7 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     os.makedirs(out_dir, exist_ok=True)
     cpus = os.cpu_count() or 1
     workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
-    runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles)
+    runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles, overrides=overrides)
     if progress:
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
@@ -961,7 +991,8 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         "cpus": cpus,
         "workers": workers,
         "platform": f"Python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}",
-        "tau_max": load_scenario("paper_scenario1").robot.tau_max,
+        "tau_max": load_scenario("paper_scenario1", **dict(overrides or {})).robot.tau_max,
+        "overrides": dict(overrides or {}),
         "max_cycles_override": max_cycles,
     }
     text = render_report(results, runs, figures_for_report, report_dir, meta)
