@@ -422,6 +422,16 @@ def test_shifted_setpoint_hand_values():
     assert p_t == pytest.approx(2 * np.pi / 3 - 1.5 / 18)
 
 
+def test_shift_cap():
+    # s = 0.5: (1/2)(2 - 2/3)^2 = 0.8889 > cap 0.3 -> L_d(t) = 2 - 0.9*0.3*side, no set-point motion
+    L_t, p_t = laws.shifted_setpoint(2.0, 2.0, 0.5, 1.0, shift_max=0.3)
+    assert L_t == pytest.approx(2.0 - 0.27) and p_t == pytest.approx(2.0 + 1.5 * 0.3)
+    assert laws.setpoint_rate(0.5, -3.0, 2.0, 1.0, shift_max=0.3) == (0.0, -0.0)
+    # below the cap: unchanged
+    np.testing.assert_allclose(laws.shifted_setpoint(2.0, 2.0, 1.2, 1.0, shift_max=0.3),
+                               laws.shifted_setpoint(2.0, 2.0, 1.2, 1.0))
+
+
 def test_setpoint_rate_matches_finite_difference_of_eq37():
     # s goes 1.005 -> 1.000 in 0.01 s: s_dot_hat = -0.5 m/s.
     # L_d_dot = side K_L (1/s - 1/s_d) s_dot / s^2 = (-1)(0.9)(1/3)(-0.5)/1 = 0.15

@@ -59,7 +59,7 @@ def test_available_lists_names_and_variants():
     assert set(av) == {"nn_rise", "nn", "computed_torque"}
     assert av["nn_rise"][0] == "paper"
     for v in ("constant_alpha", "bounded_beta", "sigma_mod", "e_mod", "boundary_layer", "alpha_w_norm",
-              "anti_windup", "stabilised"):
+              "anti_windup", "stabilised", "stabilised_high_gain"):
         assert v in av["nn_rise"]
     assert "paper" in av["nn"] and "paper" in av["computed_torque"]
 
@@ -97,6 +97,8 @@ def test_avoidance_default_follows_the_scenario():
     assert controllers.make("nn_rise", _env()).avoidance is None
     assert controllers.make("nn_rise", _env("paper_scenario2")).avoidance == "paper"
     assert controllers.make("nn_rise", _env("paper_scenario2"), avoidance=None).avoidance is None
+    assert controllers.make("nn_rise", _env(), variant="stabilised").avoidance is None
+    assert controllers.make("nn_rise", _env("paper_scenario2"), variant="stabilised").avoidance == "shifted_setpoint"
 
 
 # ---------------------------------------------------------------------------
@@ -304,3 +306,40 @@ def test_builtin_policy_drives_uncontrolled_robots():
     while env.agents:
         obs, _, _, _, infos = env.step(pol.act(obs))
     assert not infos or not infos["L"]["diverged"]
+
+
+# ---------------------------------------------------------------------------
+# Obstacle avoidance (Scenario II, noise off)
+# ---------------------------------------------------------------------------
+
+
+def _scenario2_run(name, variant, T, **params):
+    env = _env("paper_scenario2", T=T, noise=False, disturbance=False, **BIG_TAU)
+    pol = controllers.make(name, env, variant=variant, **params)
+    clearance, active = [], []
+
+    def rec(p, infos):
+        clearance.append([infos[a]["clearance"] for a in env.possible_agents])
+        active.append(p.av_active[0].copy())
+
+    ts, errs, lead, last = _rollout(env, pol, on_step=rec)
+    return env, ts, np.array(clearance), np.array(active), last
+
+
+def test_printed_avoidance_runs_and_reports():
+    # The printed (37)-(46) law: whatever happens (MODEL.md hazard: F3 diverges
+    # here, with every torque law), the run ends cleanly and the infos say why.
+    env, ts, clr, act, last = _scenario2_run("computed_torque", "paper", T=6.0)
+    assert act[:, env.possible_agents.index("F1")].any()  # the avoidance law was engaged
+    if ts[-1] < 6.0 - 1e-9:
+        assert last["L"]["diverged"] or any(last[a]["collision"] for a in last)
+        if last["L"]["diverged"]:
+            assert last["L"]["divergence_cause"] and last["L"]["divergence_time"] is not None
+
+
+def test_stabilised_avoidance_clears_the_first_obstacle():
+    # F1 meets the static obstacle at (22, 2.3) at ~4.4 s; F3 follows it through.
+    env, ts, clr, act, last = _scenario2_run("nn_rise", "stabilised_high_gain", T=7.0)
+    assert ts[-1] == pytest.approx(7.0) and not last["L"]["diverged"]
+    k1 = env.possible_agents.index("F1")
+    assert act[:, k1].any() and clr[:, k1].min() > 0.05

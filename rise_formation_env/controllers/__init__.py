@@ -69,12 +69,16 @@ __all__ = [
 
 _REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": ComputedTorquePolicy}
 
+#: obstacle-avoidance stabilisers of the stabilised variants (only act near obstacles)
+_STABLE_AVOID = {"avoidance": "auto_shifted", "shift_max": 0.3, "side_hysteresis": 0.3}
+
 _STABLE_RISE = {
     "alpha_mode": "constant",
     "beta1_max": 30.0,
     "sigma_mod": 0.1,
     "boundary_layer": 0.5,
     "anti_windup": True,
+    **_STABLE_AVOID,
 }
 
 #: variant name -> parameter overrides, per controller (documented in the class docstrings).
@@ -95,10 +99,11 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "paper": {},
         "sigma_mod": {"sigma_mod": 0.1},
         "e_mod": {"kappa_e": 0.1},
-        "stabilised": {"sigma_mod": 0.1, "anti_windup": True},
-        "stabilised_high_gain": {"sigma_mod": 0.1, "anti_windup": True, "k_s": 100.0, "leader_k_s": 100.0},
+        "stabilised": {"sigma_mod": 0.1, "anti_windup": True, **_STABLE_AVOID},
+        "stabilised_high_gain": {"sigma_mod": 0.1, "anti_windup": True, "k_s": 100.0, "leader_k_s": 100.0,
+                                 **_STABLE_AVOID},
     },
-    "computed_torque": {"paper": {}},
+    "computed_torque": {"paper": {}, "stabilised": dict(_STABLE_AVOID)},
 }
 
 

@@ -664,6 +664,7 @@ def shifted_setpoint(
     s_d: float = 1.5,
     K_L: float = 0.9,
     K_psi: float = 1.5,
+    shift_max: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Obstacle-shifted desired separation and bearing of eq. (37).
 
@@ -671,7 +672,8 @@ def shifted_setpoint(
     ``Ψ_d(t) = Ψ_d + ½ K_Ψ (1/s - 1/s_d)² ξ``, ``ξ = sgn(Ψ_d) sgn(θ_js Ψ_d)``
 
     applied only while ``s < s_d`` (unshifted otherwise; at ``s = s_d`` the
-    shift vanishes continuously).
+    shift vanishes continuously). ``shift_max`` (not in the paper) caps the
+    factor ``½ (1/s - 1/s_d)²``, which is unbounded as ``s -> 0``.
 
     Args:
         L_d, psi_d: constant desired separation (m) / bearing (rad), ``(...)``.
@@ -685,6 +687,8 @@ def shifted_setpoint(
     active = s < s_d
     g = np.where(active, 1.0 / s - 1.0 / s_d, 0.0)
     g2 = 0.5 * g * g
+    if shift_max is not None:
+        g2 = np.minimum(g2, shift_max)
     xi = np.sign(psi_d) * side
     return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi
 
@@ -714,14 +718,20 @@ def setpoint_rate(
     s_d: float = 1.5,
     K_L: float = 0.9,
     K_psi: float = 1.5,
+    shift_max: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Estimated set-point rates of eq. (41) (zero while ``s >= s_d``).
 
     ``L̇_d = sgn(θ_js Ψ_d) K_L (1/s - 1/s_d) ŝ̇ / s²``,
-    ``Ψ̇_d = -ξ K_Ψ (1/s - 1/s_d) ŝ̇ / s²``. Shapes ``(...)``.
+    ``Ψ̇_d = -ξ K_Ψ (1/s - 1/s_d) ŝ̇ / s²``; zero where the ``shift_max`` cap
+    of :func:`shifted_setpoint` is active. Shapes ``(...)``.
     """
     s, s_dot, psi_d, side = (np.asarray(a, dtype=float) for a in (s, s_dot, psi_d, side))
-    g = np.where(s < s_d, (1.0 / s - 1.0 / s_d) * s_dot / (s * s), 0.0)
+    h = 1.0 / s - 1.0 / s_d
+    live = s < s_d
+    if shift_max is not None:
+        live = live & (0.5 * h * h < shift_max)
+    g = np.where(live, h * s_dot / (s * s), 0.0)
     xi = np.sign(psi_d) * side
     return side * K_L * g, -xi * K_psi * g
 

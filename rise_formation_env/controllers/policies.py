@@ -86,7 +86,8 @@ KINEMATIC_GAINS: dict[str, Any] = {
 #: Section III / IV-B obstacle avoidance.
 AVOIDANCE_GAINS: dict[str, Any] = {
     # None (obstacle-free), "paper" (eq. 46) or "shifted_setpoint" ((10) about (37));
-    # "auto" = "paper" when the scenario has circles or walls, else None
+    # "auto" = "paper" when the scenario has circles or walls, else None;
+    # "auto_shifted" = "shifted_setpoint" when it has, else None
     "avoidance": "auto",
     "K_L": 0.9,
     "K_psi": 1.5,
@@ -100,6 +101,10 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     # (s_hat_dot and the avoidance state restart)
     "obstacle_jump_distance": 0.2,
     "obstacle_jump_angle": 0.5,
+    # cap of the shift factor (1/2)(1/s - 1/s_d)^2 of (37) (None = as printed,
+    # unbounded as s -> 0); where the cap is active the set point does not move
+    # with s, so the rates (41) are zero
+    "shift_max": None,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -141,10 +146,13 @@ CT_GAINS: dict[str, Any] = {
 
 _CHOICES = {
     "leader_vddot": ("analytic", "difference"),
-    "avoidance": ("auto", None, "paper", "shifted_setpoint"),
+    "avoidance": ("auto", "auto_shifted", None, "paper", "shifted_setpoint"),
     "alpha_mode": ("printed", "constant"),
     "alpha_weight_term": ("W_dot", "W"),
 }
+
+
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup")
 
 
 def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
@@ -159,9 +167,9 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
         if k in out and out[k] not in choices:
             raise ValueError(f"{controller}: {k}: one of {list(choices)}, got {out[k]!r}")
     for k, v in out.items():
-        if k in _CHOICES or k in ("vddot_divide_by_dt2", "anti_windup"):
+        if k in _CHOICES or k in _BOOLS:
             continue
-        if v is None and k in ("beta1_max", "boundary_layer"):
+        if v is None and k in ("beta1_max", "boundary_layer", "shift_max"):
             continue
         if k == "seed":
             if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
@@ -175,7 +183,7 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
             raise ValueError(f"{controller}: {k}: >= 0, got {v!r}")
     if "N_h" in out and (int(out["N_h"]) != out["N_h"] or out["N_h"] < 1):
         raise ValueError(f"{controller}: N_h: an integer >= 1, got {out['N_h']!r}")
-    for k in ("vddot_divide_by_dt2", "anti_windup"):
+    for k in _BOOLS:
         if not isinstance(out.get(k, False), (bool, np.bool_)):
             raise ValueError(f"{controller}: {k}: true or false, got {out[k]!r}")
     return out
@@ -233,8 +241,9 @@ class FormationPolicy:
         else:
             self.action_high = np.array([rc.tau_max, rc.tau_max])
         av = p["avoidance"]
-        if av == "auto":
-            av = "paper" if (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0 else None
+        if av in ("auto", "auto_shifted"):
+            has = (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0
+            av = ("paper" if av == "auto" else "shifted_setpoint") if has else None
         self.avoidance = av
         # per-robot gains (K,)
         root = self.is_root
@@ -401,11 +410,11 @@ class FormationPolicy:
         prev_side = np.where(start, 0.0, self.av_side)
         side = laws.avoidance_side(ths, psi_d, prev_side, float(p["side_hysteresis"]))
         side = np.where(active, side, 0.0)
-        L_dt, psi_dt = laws.shifted_setpoint(L_d, psi_d, s, side, p["s_d"], p["K_L"], p["K_psi"])
+        L_dt, psi_dt = laws.shifted_setpoint(L_d, psi_d, s, side, p["s_d"], p["K_L"], p["K_psi"], p["shift_max"])
         e_s = kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th)
         if self.avoidance == "paper":
             s_dot = np.where(start, 0.0, laws.distance_rate_estimate(s, self.s_prev, dt))
-            dL, dP = laws.setpoint_rate(s, s_dot, psi_d, side, p["s_d"], p["K_L"], p["K_psi"])
+            dL, dP = laws.setpoint_rate(s, s_dot, psi_d, side, p["s_d"], p["K_L"], p["K_psi"], p["shift_max"])
             e_o = e_s[..., :2]
             J = laws.setpoint_motion(L_dt, psi_dt, th_ij, dL, dP)
             H = laws.avoidance_drift(v_i, w_i, w, L_dt, psi_dt, th_ij, e_o)
@@ -481,27 +490,47 @@ class NNRISEPolicy(FormationPolicy):
 
     ``paper``
         Every law as printed with the MODEL.md defaults: ``α(t)`` of Section
-        IV with ``‖Ŵ̇‖`` (≈ 16 at zero error), unbounded ``β1`` (30), (31)
-        without leakage, ``sgn`` in (21), (18) without ``/Δt²``.
+        IV with ``‖Ŵ̇‖`` (exactly 16 at zero error), unbounded ``β1`` (30),
+        (31) without leakage, ``sgn`` in (21), (18) without ``/Δt²``, Section
+        IV gains (``k_s = 35``). Diverges within ~0.1 s in Scenario I.
     ``alpha_w_norm``
         MODEL.md switch: the ``α(t)`` formula with ``‖Ŵ‖_F`` instead of ``‖Ŵ̇‖_F``.
     ``constant_alpha``
-        ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV): the printed ``α``
-        puts the integral gain ``(k_s+1)α`` of (21) at ≥ 576, which with the
-        noise-driven error terms of ``α1`` destabilises the heading loop.
+        ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV). Linearising the
+        follower heading loop ((8), (10), (21) with ``k_s = 35``,
+        ``M̄22 = 2.2``) gives a pole pair at ~31 rad/s that crosses into the
+        right half plane at ``α = 16.5``; the printed ``α`` is 16 at zero error
+        and grows with every error term, so it is unstable at once.
     ``bounded_beta``
         ``β1(t)`` of (30) clipped at ``beta1_max = 30`` (``≥ K_β``): (30)
-        grows with ``‖Ŵ‖`` and ``‖e‖``; unbounded it drives the ``sgn`` term
-        into large chattering.
+        grows with ``‖Ŵ‖`` and ``‖e‖``, and (31) lets ``‖Ŵ‖`` drift.
     ``sigma_mod`` / ``e_mod``
         (31) with leakage ``-σ F Ŵ`` (``sigma_mod = 0.1``) or
-        ``-κ_e F ‖e_c‖ Ŵ`` (``kappa_e = 0.1``): (31) has no leakage, so with
-        noise the weights drift.
+        ``-κ_e F ‖e_c‖ Ŵ`` (``kappa_e = 0.1``): (31) has no leakage.
     ``boundary_layer``
-        ``sgn(e_c)`` of (21) replaced by ``sat(e_c/φ)``, ``φ = 0.05``.
+        ``sgn(e_c)`` of (21) replaced by ``sat(e_c/φ)``, ``φ = 0.5``. The
+        integrated ``(β1+β2) sgn`` is an infinite-gain integral action: it
+        drives the lightly damped heading mode (ζ ≈ 0.13 at ``α = 5``) into a
+        5 Hz limit cycle, amplified ~7x by each tier of the chain. With
+        ``φ = 0.5`` the small-signal integral gain ``(β1+β2)/φ ≤ 100`` stays
+        below the ``36·(16.5 - α0)`` margin.
+    ``anti_windup``
+        Conditional integration (not in the paper): the RISE integral and
+        ``Ŵ`` are held while the wheel torque exceeds the action bound.
     ``stabilised``
-        ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` + ``boundary_layer``.
-    """
+        ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` + ``boundary_layer``
+        + ``anti_windup``, and near obstacles ``avoidance = "shifted_setpoint"``
+        (law (10) about the set point (37)) with the shift of (37) capped at
+        ``shift_max = 0.3`` and a 0.3 rad hysteresis on ``sgn(θ_js Ψ_d)``.
+        Section IV gains. Converges from the Scenario I start, but the heading
+        mode stays lightly damped (ζ ≈ 0.13): a sharp leader manoeuvre rings
+        through the chain and can make the second tier diverge.
+    ``stabilised_high_gain``
+        ``stabilised`` with ``k_s = 100`` (leader and followers, Section IV:
+        35): heading-mode damping ζ ≈ 0.41 instead of 0.13; robust to leader
+        manoeuvres, lower second-tier errors with noise, about 2-3x the
+        noise-driven torque.
+        """
 
     name = "nn_rise"
     gain_tables = (KINEMATIC_GAINS, AVOIDANCE_GAINS, NN_GAINS, RISE_GAINS)
@@ -537,8 +566,18 @@ class NNPolicy(FormationPolicy):
     Same kinematic laws and NN as ``nn_rise``; torque
     ``τ̄ = Ŵᵀσ(Vᵀx̂) + (k_s+1) e_c`` with tuning law (31).
 
-    Variants: ``paper`` (as printed), ``sigma_mod`` (``-0.1 F Ŵ`` leakage in
-    (31)), ``e_mod`` (``-0.1 F ‖e_c‖ Ŵ``), ``stabilised`` (= ``sigma_mod``).
+    Variants:
+
+    ``paper``
+        As printed, Section IV gains (``k_s = 35``, ``F = 10``).
+    ``sigma_mod`` / ``e_mod``
+        (31) with ``-0.1 F Ŵ`` or ``-0.1 F ‖e_c‖ Ŵ`` leakage.
+    ``stabilised``
+        ``sigma_mod`` + anti-windup (``Ŵ`` held while the torque saturates),
+        and near obstacles the stabilised avoidance of ``nn_rise``'s
+        ``stabilised``.
+    ``stabilised_high_gain``
+        ``stabilised`` with ``k_s = 100``.
     """
 
     name = "nn"
@@ -563,7 +602,12 @@ class ComputedTorquePolicy(FormationPolicy):
     ``v̇_c`` (``v̇_i = 0``) and the measured ``v̄``: an upper bound on what
     exact model knowledge buys, not a controller of the paper.
 
-    Variants: ``paper`` (the only one; ``K_ct`` = 20 1/s).
+    Variants:
+
+    ``paper``
+        ``K_ct = 20`` 1/s, the printed avoidance law near obstacles.
+    ``stabilised``
+        The stabilised avoidance of ``nn_rise``'s ``stabilised`` near obstacles.
     """
 
     name = "computed_torque"
