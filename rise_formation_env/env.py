@@ -146,13 +146,14 @@ class FormationParallelEnv(ParallelEnv):
         self,
         scenario: str | ScenarioConfig | dict = "paper_scenario1",
         render_mode: str | None = None,
+        backend: str | None = None,
         **overrides: Any,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
         self.config: ScenarioConfig = load_scenario(scenario, **overrides)
         self.render_mode = render_mode
-        self.core = FormationCore(self.config, num_envs=1)
+        self.core = FormationCore(self.config, num_envs=1, backend=backend)
         self.graph = self.core.graph
         self.robots: tuple[str, ...] = self.core.names
         self.possible_agents = [self.robots[k] for k in self.core.controlled]
@@ -175,6 +176,12 @@ class FormationParallelEnv(ParallelEnv):
         self._trails: deque = deque(maxlen=400)
         self._ref_trail: deque = deque(maxlen=400)
         self._actions = np.zeros((1, self.core.n_robots, 2))
+        # step() fast path: robot indices of the agents / built-in robots, the live set
+        self._ctrl = np.asarray(self.core.controlled, dtype=np.int64)
+        self._ctrl_all = len(self._ctrl) == self.core.n_robots
+        self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
+        self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
+        self._live: set[str] = set()
 
     # -- spaces -------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -192,16 +199,17 @@ class FormationParallelEnv(ParallelEnv):
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode; ``seed`` makes the whole episode reproducible bit for bit."""
-        res = self.core.reset(seeds=[seed])
+        raw = self.core.reset_raw(seeds=[seed])
         self._reset_called = True
         self.agents = list(self.possible_agents)
+        self._live = set(self.agents)
         if self._builtin_robots:
             self._builtin_policy().reset(seed=seed)
         self._trails.clear()
         self._ref_trail.clear()
         self._record_trail()
-        obs = self._agent_obs(res.obs)
-        infos = self._infos(res.info)
+        obs = self._agent_obs(raw.obs)
+        infos = self._infos(raw)
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -213,34 +221,50 @@ class FormationParallelEnv(ParallelEnv):
             raise RuntimeError("step() called after the episode ended; call env.reset()")
         if not isinstance(actions, dict):
             raise TypeError(f"actions: a dict agent -> action, got {type(actions).__name__}")
-        for a in actions:
-            if a not in self._agent_index:
-                raise KeyError(f"actions: unknown agent {a!r}; agents are {self.possible_agents}")
-            if a not in self.agents:
-                raise KeyError(f"actions: agent {a!r} is done; live agents are {self.agents}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise KeyError(f"actions: missing actions for agents {missing}")
+        if actions.keys() != self._live:  # slow path only to name what is wrong
+            for a in actions:
+                if a not in self._agent_index:
+                    raise KeyError(f"actions: unknown agent {a!r}; agents are {self.possible_agents}")
+                if a not in self.agents:
+                    raise KeyError(f"actions: agent {a!r} is done; live agents are {self.agents}")
+            missing = [a for a in self.agents if a not in actions]
+            if missing:
+                raise KeyError(f"actions: missing actions for agents {missing}")
         act = self._actions
-        for a in self.agents:
-            act[0, self._agent_index[a]] = validate_action(a, actions[a])
+        row = act[0]
+        idx = self._agent_index
+        ndarray = np.ndarray
+        fast = True
+        for a in self.agents:  # fast path: float ndarrays of shape (2,), finiteness checked at once
+            x = actions[a]
+            if type(x) is ndarray and x.shape == (2,) and x.dtype.kind == "f":
+                row[idx[a]] = x
+            else:
+                fast = False
+                break
+        if fast:
+            s = row.sum()
+            fast = s - s == 0.0  # False if some entry is NaN/inf (or the sum overflowed)
+        if not fast:  # the reference check, agent by agent, names the first offending agent
+            for a in self.agents:
+                row[idx[a]] = validate_action(a, actions[a])
         if self._builtin_robots:
             pol = self._builtin_policy()
-            ob = {r: self.core.obs[0, self.robots.index(r)] for r in self._builtin_robots}
-            bi = pol.act(ob)
-            for r in self._builtin_robots:
-                act[0, self.robots.index(r)] = bi[r]
-        res = self.core.step(act)
+            bi = pol.act_batch(self.core.obs[:, self._builtin_idx])
+            act[0, self._builtin_idx] = bi[0]
+        raw = self.core.step_raw(act)
         self._record_trail()
-        obs = self._agent_obs(res.obs)
-        infos = self._infos(res.info)
-        r = res.reward[0]
-        rewards = {a: float(r[self._agent_index[a]]) for a in self.agents}
-        term, trunc = bool(res.terminated[0]), bool(res.truncated[0])
-        terms = {a: term for a in self.agents}
-        truncs = {a: trunc for a in self.agents}
+        obs = self._agent_obs(raw.obs)
+        infos = self._infos(raw)
+        r = raw.reward[0]
+        rewards = dict(zip(self.agents, (r if self._ctrl_all else r[self._ctrl]).tolist()))
+        be = raw.be
+        term, trunc = bool(be[1, 0]), bool(be[2, 0])
+        terms = dict.fromkeys(self.agents, term)
+        truncs = dict.fromkeys(self.agents, trunc)
         if term or trunc:
             self.agents = []
+            self._live = set()
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
@@ -259,32 +283,51 @@ class FormationParallelEnv(ParallelEnv):
         return self._builtin
 
     def _agent_obs(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        return {a: obs[0, k].copy() for a, k in self._agent_index.items() if a in self.agents}
+        # one copy of the agents' rows (the core's array is not handed out), one row per agent
+        rows = obs[0].copy() if self._ctrl_all else obs[0, self._ctrl]
+        return dict(zip(self.agents, rows))
 
-    def _infos(self, info: dict) -> dict[str, dict]:
+    def _infos(self, raw) -> dict[str, dict]:
+        """Per-agent info dicts from the core's packed arrays (:class:`~rise_formation_env.core.RawStep`)."""
+        if not self.agents:
+            return {}
+        ci = self._ctrl
+        fr = raw.fr[:, 0] if self._ctrl_all else raw.fr[:, 0][:, ci]
+        sep, brg, c_obs, c_rob, r_form, r_eff, r_col = fr.tolist()
+        coll, sat = (raw.br[:, 0] if self._ctrl_all else raw.br[:, 0][:, ci]).tolist()
+        poses = raw.pose[0, ci]
+        vels = raw.velocity[0, ci]
+        taus = raw.tau[0, ci]
+        ref_errs = np.zeros((len(ci), 3))
+        if self._root_pos >= 0:
+            ref_errs[self._root_pos] = raw.ref_error[0]
+        t = float(raw.t[0])
+        diverged = bool(raw.be[0, 0])
+        cause = self.core.cause_name(raw.cause[0]) if diverged else ""
+        d_at = float(self.core.diverged_at[0])
+        d_at = None if d_at != d_at else d_at
         out = {}
-        d_at = self.core.diverged_at[0]
-        for a in self.agents:
-            k = self._agent_index[a]
+        for i, (a, pose, vel, tau, ref_err) in enumerate(zip(self.agents, poses, vels, taus, ref_errs)):
+            co, cr = c_obs[i], c_rob[i]
             out[a] = {
-                "t": float(info["t"][0]),
-                "separation_error": float(info["separation_error"][0, k]),
-                "bearing_error": float(info["bearing_error"][0, k]),
-                "ref_error": info["ref_error"][0].copy() if k == 0 else np.zeros(3),
-                "pose": info["pose"][0, k],
-                "velocity": info["velocity"][0, k],
-                "tau": info["tau"][0, k],
-                "clearance": float(min(info["clearance_obstacles"][0, k], info["clearance_robots"][0, k])),
-                "clearance_obstacles": float(info["clearance_obstacles"][0, k]),
-                "clearance_robots": float(info["clearance_robots"][0, k]),
-                "collision": bool(info["collision"][0, k]),
-                "saturated": bool(info["saturated"][0, k]),
-                "diverged": bool(info["diverged"][0]),
-                "divergence_cause": str(info["divergence_cause"][0]),
-                "divergence_time": None if np.isnan(d_at) else float(d_at),
-                "reward_formation": float(info["reward_formation"][0, k]),
-                "reward_effort": float(info["reward_effort"][0, k]),
-                "reward_collision": float(info["reward_collision"][0, k]),
+                "t": t,
+                "separation_error": sep[i],
+                "bearing_error": brg[i],
+                "ref_error": ref_err,
+                "pose": pose,
+                "velocity": vel,
+                "tau": tau,
+                "clearance": min(co, cr),
+                "clearance_obstacles": co,
+                "clearance_robots": cr,
+                "collision": coll[i],
+                "saturated": sat[i],
+                "diverged": diverged,
+                "divergence_cause": cause,
+                "divergence_time": d_at,
+                "reward_formation": r_form[i],
+                "reward_effort": r_eff[i],
+                "reward_collision": r_col[i],
             }
         return out
 
