@@ -499,3 +499,20 @@ def test_avoidance_side_hysteresis():
     # hysteresis 0.1: 1st keeps prev (-1, |theta| small); 2nd flips (|theta| large);
     # 3rd, 4th are fresh encounters dead ahead -> sgn(psi_d) = (+1, -1)
     np.testing.assert_array_equal(laws.avoidance_side(theta_js, psd, prev, 0.1), [-1, -1, 1, -1])
+
+
+def test_heading_loop_analysis_backs_the_variants():
+    # MODEL.md hazard: printed alpha = 16 at zero error, "close to where the
+    # linearised heading loop with k_s = 35 loses stability".
+    from rise_formation_env.controllers import analysis
+
+    a_crit = analysis.critical_alpha()
+    assert 16.0 < a_crit < 17.0                       # found: 16.5
+    assert np.max(analysis.heading_loop_poles(16.0).real) > -0.5   # marginal at the printed value
+    p5 = analysis.heading_loop_poles(5.0)
+    osc = p5[np.abs(p5.imag) > 1]
+    zeta = -osc.real / np.abs(osc)
+    assert np.all((zeta > 0.1) & (zeta < 0.15))       # constant alpha: stable, lightly damped (0.13)
+    p100 = analysis.heading_loop_poles(5.0, k_s=100.0)
+    osc = p100[np.abs(p100.imag) > 1]
+    assert np.all(-osc.real / np.abs(osc) > 0.35)     # k_s = 100: zeta 0.41

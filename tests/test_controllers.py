@@ -215,8 +215,10 @@ def test_stabilised_controllers_reduce_every_follower_error_tenfold(name, varian
 
 
 def test_rise_beats_the_uub_comparison_controller():
-    # Theorem 1 vs [15]: without noise the NN/RISE errors go to ~0 (AS), the
-    # comparison controller's stay at a friction-induced residual (UUB).
+    # Theorem 1 vs [15], both with the same stabilisers: without noise the
+    # NN/RISE errors go to ~0 (the RISE integral removes the residual), the
+    # comparison controller's stay at a residual (friction, and the bias of the
+    # sigma-modification leakage; nn/paper without leakage gets ~3x closer).
     res = {}
     for name in ("nn_rise", "nn"):
         env = _env(T=5.0, **BIG_TAU)
