@@ -296,9 +296,19 @@ class FormationCore:
         self.diverged_at[idx] = np.nan
         self.saturated_steps[idx] = 0
         if self.backend == "numba":
-            return self._reset_observe_numba(mask)
-        res = self._observe(mask, np.zeros((E, N, 2)))
-        res.reward[:] = 0.0
+            res = self._reset_observe_numba(mask)
+        else:
+            res = self._observe(mask, np.zeros((E, N, 2)))
+            res.reward[:] = 0.0
+        # A reset never ends an episode: a start in collision or beyond the
+        # divergence limits is reported by the first step.
+        self.done[idx] = False
+        self.diverged_at[idx] = np.nan
+        if self._last_raw is not None:
+            self._last_raw.be[1:, idx] = False
+        if res is not None:
+            res.terminated[idx] = False
+            res.truncated[idx] = False
         return res
 
     # ------------------------------------------------------------------

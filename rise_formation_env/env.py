@@ -218,7 +218,8 @@ class FormationParallelEnv(ParallelEnv):
         if not self._reset_called:
             raise RuntimeError("step() called before reset(); call env.reset(seed=...) first")
         if not self.agents:
-            raise RuntimeError("step() called after the episode ended; call env.reset()")
+            named = f" (actions given for finished agents {sorted(actions)})" if isinstance(actions, dict) and actions else ""
+            raise RuntimeError(f"step() called after the episode ended{named}; call env.reset()")
         if not isinstance(actions, dict):
             raise TypeError(f"actions: a dict agent -> action, got {type(actions).__name__}")
         if actions.keys() != self._live:  # slow path only to name what is wrong

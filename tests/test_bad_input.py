@@ -107,9 +107,6 @@ def test_step_after_the_episode_ended_is_an_error(make_env):
     e.step({a: np.zeros(2, np.float32) for a in e.agents})
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "env bug (minor): an action for a finished agent raises RuntimeError('step() called after the "
-    "episode ended; call env.reset()') without naming the agent; issue 2 asks for an error naming it"))
 def test_action_for_a_finished_agent_names_the_agent(make_env):
     e = make_env(max_cycles=3)
     e.reset(seed=0)

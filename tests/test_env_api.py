@@ -262,10 +262,6 @@ def test_collision_counted_but_not_terminal_when_switched_off():
     assert rew["F1"] <= -env.config.reward.collision
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core/env bug: FormationCore.reset() evaluates termination (_observe with active=mask) and sets "
-    "core.done=True when the initial state is in collision; env.reset() ignores it, and every later "
-    "step has active=False, so terminated/truncated are never reported"))
 def test_start_in_collision_terminates_on_the_first_step():
     env = _column(True, 0.2)  # separation 0.2 m: body discs 0.6 m apart < 0.7 m, overlapping from the start
     _, infos = env.reset(seed=0)
@@ -274,9 +270,6 @@ def test_start_in_collision_terminates_on_the_first_step():
     assert all(term.values()) and env.agents == []
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "core/env bug: an episode that is terminal at reset (initial collision) never ends, not even by "
-    "truncation at max_cycles, because core.done is already True and truncated requires an active env"))
 def test_every_episode_ends_by_max_cycles():
     env = _column(True, 0.2, max_cycles=5)
     env.reset(seed=0)
