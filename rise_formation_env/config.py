@@ -152,7 +152,15 @@ class RobotConfig:
         body_radius: collision disc radius, m, > 0 (0.35).
         body_offset: disc centre behind the front point, m, >= 0 (0.2).
         tau_max: wheel torque bound (action space), N m, in (0, 1e6] (the bound
-            must fit the float32 action space and its square a float).
+            must fit the float32 action space and its square a float). The
+            paper states none; the default, 300 N m, is chosen (MODEL.md) so
+            that the stabilised NN/RISE variants do not saturate in Scenario I
+            with the paper's sensor noise, whose feedback through ``k_s = 35``
+            alone asks for wheel torques of tens of N m (measured: 99th
+            percentile 35-115 N m, transient peaks near 250 N m; regenerate with
+            ``python -m rise_formation_env.controllers.analysis``). The time
+            each robot spends saturated is reported by ``evaluate``. For
+            learning, prefer ``action.mode: velocity`` or a smaller bound.
         friction_table: Table I coefficients by robot name.
         friction_default: coefficients for robots not in the table (F1-F4 mean).
     """
@@ -166,7 +174,7 @@ class RobotConfig:
     com_inertia: float = 1.0
     body_radius: float = 0.35
     body_offset: float = 0.2
-    tau_max: float = 10.0
+    tau_max: float = 300.0
     friction_table: dict[str, tuple[float, float, float, float]] = field(
         default_factory=lambda: dict(TABLE_I)
     )

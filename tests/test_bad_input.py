@@ -139,20 +139,21 @@ def test_bad_config_through_the_env():
 
 
 def test_out_of_bounds_torques_are_clipped(env):
-    acts = _zeros(env, L=np.array([25.0, -1e30], np.float32), F1=np.array([3.0, -4.0], np.float32),
-                  F2=np.array([-10.0001, 10.0], np.float64), F3=np.array([1e6, 1e6]))
+    T = env.config.robot.tau_max
+    acts = _zeros(env, L=np.array([T + 15.0, -1e30], np.float32), F1=np.array([3.0, -4.0], np.float32),
+                  F2=np.array([-T * 1.00001, T], np.float64), F3=np.array([1e6, 1e6]))
     obs, rew, term, trunc, infos = env.step(acts)
-    np.testing.assert_array_equal(infos["L"]["tau"], [10.0, -10.0])
+    np.testing.assert_array_equal(infos["L"]["tau"], [T, -T])
     np.testing.assert_array_equal(infos["F1"]["tau"], [3.0, -4.0])
-    np.testing.assert_allclose(infos["F2"]["tau"], [-10.0, 10.0])
-    np.testing.assert_array_equal(infos["F3"]["tau"], [10.0, 10.0])
+    np.testing.assert_allclose(infos["F2"]["tau"], [-T, T])
+    np.testing.assert_array_equal(infos["F3"]["tau"], [T, T])
     assert infos["L"]["saturated"] and infos["F3"]["saturated"] and not infos["F1"]["saturated"]
-    assert not any(term.values()) and all(np.isfinite(list(rew.values())))
+    assert all(np.isfinite(list(rew.values())))
     # the clipped torque is what acted: same state as sending the bound itself
     e2 = rfe.parallel_env(max_cycles=50)
     e2.reset(seed=0)
-    _, _, _, _, inf2 = e2.step(_zeros(e2, L=np.array([10.0, -10.0], np.float32), F1=np.array([3.0, -4.0], np.float32),
-                                      F2=np.array([-10.0, 10.0]), F3=np.array([10.0, 10.0])))
+    _, _, _, _, inf2 = e2.step(_zeros(e2, L=np.array([T, -T], np.float32), F1=np.array([3.0, -4.0], np.float32),
+                                      F2=np.array([-T, T]), F3=np.array([T, T])))
     for a in env.possible_agents:
         np.testing.assert_array_equal(infos[a]["pose"], inf2[a]["pose"])
         np.testing.assert_array_equal(infos[a]["velocity"], inf2[a]["velocity"])

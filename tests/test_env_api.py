@@ -111,8 +111,8 @@ def test_metadata_agents_and_spaces(make_env):
         o, act = env.observation_space(a), env.action_space(a)
         assert isinstance(o, spaces.Box) and o.shape == (24,) and o.dtype == np.float64
         assert isinstance(act, spaces.Box) and act.shape == (2,) and act.dtype == np.float32
-        np.testing.assert_array_equal(act.high, [10.0, 10.0])
-        np.testing.assert_array_equal(act.low, [-10.0, -10.0])
+        np.testing.assert_array_equal(act.high, [env.config.robot.tau_max] * 2)
+        np.testing.assert_array_equal(act.low, [-env.config.robot.tau_max] * 2)
         assert env.observation_space(a) is o and env.action_space(a) is act
     assert env.dt_control == pytest.approx(0.001)
     assert env.config.robot.front_distance == 0.4
@@ -193,7 +193,7 @@ def test_infos_rewards_and_state(make_env):
         assert inf["t"] == pytest.approx(0.001)
         parts = inf["reward_formation"] + inf["reward_effort"] + inf["reward_collision"]
         assert rew[a] == pytest.approx(parts, abs=1e-12)
-        assert inf["reward_effort"] == pytest.approx(-w.effort * 5.0 / 100.0)  # ||(1, 2)||^2 / 10^2
+        assert inf["reward_effort"] == pytest.approx(-w.effort * 5.0 / env.config.robot.tau_max**2)  # ||(1, 2)||^2 / tau_max^2
         if a != "L":
             expect = -w.formation * (abs(inf["separation_error"]) + abs(inf["bearing_error"]))
             assert inf["reward_formation"] == pytest.approx(expect, abs=1e-12)

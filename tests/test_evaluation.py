@@ -209,7 +209,7 @@ def test_evaluate_metrics_match_the_env_infos():
 def test_divergence_is_reported_not_raised():
     # full forward torque on every robot: runaway within ~2 s
     res = evaluate(lambda env: ConstantTorque(env, (10.0, 10.0)), "paper_scenario1_ideal", seeds=[0],
-                   max_cycles=3000, batched=False)
+                   max_cycles=3000, batched=False, **{"robot.tau_max": 10.0})
     d = res.diverged
     assert d["count"] == 1 and d["seeds"] == [0]
     row = d["per_seed"][0]
