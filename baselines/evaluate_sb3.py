@@ -1,0 +1,62 @@
+"""Score a saved SB3 model on the benchmark (Table II metrics), beside a reference controller.
+
+Example::
+
+    python baselines/evaluate_sb3.py runs/ppo --algo ppo --seeds 0-4 --compare nn_rise:stabilised_high_gain
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("run", help="folder written by train_sb3.py (model.zip, vecnormalize.pkl)")
+    p.add_argument("--algo", default="ppo")
+    p.add_argument("--scenario", default="rl_followers")
+    p.add_argument("--seeds", default="0-4")
+    p.add_argument("--max-cycles", type=int, default=None)
+    p.add_argument("--compare", default="nn_rise:stabilised_high_gain",
+                   help="reference controller NAME[:VARIANT] run on the same scenario and seeds ('' for none)")
+    p.add_argument("--json", default=None, help="write both results to this JSON file")
+    args = p.parse_args(argv)
+
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import rise_formation_env as rfe
+    from rise_formation_env.vector import make_sb3_vec_env
+
+    from baselines.sb3_policy import SB3Policy
+
+    model = getattr(sb3, args.algo.upper()).load(os.path.join(args.run, "model"), device="cpu")
+    norm = None
+    stats = os.path.join(args.run, "vecnormalize.pkl")
+    if os.path.exists(stats):
+        norm = VecNormalize.load(stats, make_sb3_vec_env(args.scenario, num_envs=1))
+        norm.training = False
+    kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+    out = {"sb3": json.loads(rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario,
+                                          seeds=args.seeds, **kw).to_json())}
+    print(f"SB3 {args.algo} ({args.run}):")
+    print(rfe.evaluation.EvaluationResult.from_json(json.dumps(out["sb3"])).table())
+    if args.compare:
+        name, _, variant = args.compare.partition(":")
+        ref = rfe.evaluate(name, args.scenario, seeds=args.seeds, variant=variant or None, **kw)
+        print(f"reference {args.compare}:")
+        print(ref.table())
+        out["reference"] = json.loads(ref.to_json())
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(out, fh, indent=2)
+    return out
+
+
+if __name__ == "__main__":
+    main()
