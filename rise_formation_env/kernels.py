@@ -168,10 +168,10 @@ if HAVE_NUMBA:
     _INF = np.inf
 
     _jit = njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
-    # Helpers that take arrays are inlined at numba-IR level: a call with array
-    # arguments costs an atomic incref/decref per array (and, under prange, a
-    # cache line shared by all threads), which dominated the step.
-    _jit_inline = njit(cache=True, nogil=True, error_model="numpy", boundscheck=False, inline="always")
+    # No helper takes an array: a call with array arguments (even inlined) costs
+    # an atomic incref/decref per array, and under prange every thread hits the
+    # same reference count (a shared cache line). The kernel indexes its arrays
+    # itself; helpers get scalars.
 
     # ------------------------------------------------------------------
     # Random streams (rng.py, replicated)
@@ -193,10 +193,36 @@ if HAVE_NUMBA:
     def _uniform(base, i):
         return (np.float64(_mix(base + np.uint64(i) * _GOLDEN) >> _S11) + 0.5) * _TWO_POW_M53
 
+    # fdlibm's __kernel_sin / __kernel_cos polynomials on [-pi/4, pi/4]
+    _S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+    _S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+    _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+    _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+
+    @_jit
+    def _cos_2pi(u):
+        """``cos(2 pi u)`` for ``u`` in ``[0, 1]``, branch-free.
+
+        The argument is reduced exactly in ``u`` (``r = u - k/4``), then fdlibm's
+        kernels: within 1e-15 of numpy's ``cos(2 * pi * u)`` (which rounds
+        ``2 pi u`` first) and ~5x cheaper than libm on random arguments.
+        """
+        kf = math.floor(4.0 * u + 0.5)
+        x = _TWO_PI * (u - 0.25 * kf)
+        k = int(kf)
+        z = x * x
+        sn = x + z * x * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+        cr = z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+        hz = 0.5 * z
+        w = 1.0 - hz
+        cs = w + (((1.0 - w) - hz) + cr)
+        v = sn if (k & 1) else cs
+        return -v if ((k + 1) & 2) else v
+
     @_jit
     def _normal(base, n, i):
         """Normal ``i`` of ``rng.normal(..., n)`` (Box-Muller of uniforms ``i`` and ``n + i``)."""
-        return math.sqrt(-2.0 * math.log(_uniform(base, i))) * math.cos(_TWO_PI * _uniform(base, n + i))
+        return math.sqrt(-2.0 * math.log(_uniform(base, i))) * _cos_2pi(_uniform(base, n + i))
 
     # ------------------------------------------------------------------
     # Small helpers
@@ -224,61 +250,63 @@ if HAVE_NUMBA:
             return -1.0
         return x  # 0.0, -0.0 or nan, as np.sign
 
-    @_jit_inline
-    def _ref_velocity(t, sc, turns):
-        """``ReferenceProfile.velocities(t)``: ``(v_r, omega_r, omega_r', omega_r'')``."""
-        w = 0.0
-        wd = 0.0
-        wdd = 0.0
-        for k in range(turns.shape[0]):
-            t0, T, ang = turns[k, 0], turns[k, 1], turns[k, 2]
-            u = (t - t0) / T
-            if u > 0.0 and u < 1.0:
-                w1 = 1.0 - u
-                c = 140.0 * ang
-                u2, u3 = u * u, u * u * u
-                w12, w13 = w1 * w1, w1 * w1 * w1
-                w += c * u3 * w13 / T
-                wd += c * (3 * u2 * w13 - 3 * u3 * w12) / (T * T)
-                wdd += c * (6 * u * w13 - 18 * u2 * w12 + 6 * u3 * w1) / (T * T * T)
-        w = w + sc[S_REF_W]
-        amp = sc[S_AMP]
+    @_jit
+    def _bump_terms(t, t0, T, ang):
+        """One C^2 bump turn of ``reference.bump_turn_rate``: ``(omega, omega', omega'')`` at ``t``."""
+        u = (t - t0) / T
+        if u > 0.0 and u < 1.0:
+            w1 = 1.0 - u
+            c = 140.0 * ang
+            u2, u3 = u * u, u * u * u
+            w12, w13 = w1 * w1, w1 * w1 * w1
+            return (c * u3 * w13 / T, c * (3 * u2 * w13 - 3 * u3 * w12) / (T * T),
+                    c * (6 * u * w13 - 18 * u2 * w12 + 6 * u3 * w1) / (T * T * T))
+        return 0.0, 0.0, 0.0
+
+    @_jit
+    def _sine_terms(t, w, wd, wdd, omega, amp, period, phase):
+        """Constant and sinusoidal parts of ``ReferenceProfile.velocities`` added to the bump sums."""
+        w = w + omega
         if amp != 0.0:
-            kk = _TWO_PI / sc[S_PERIOD]
-            arg = kk * t + sc[S_PHASE]
+            kk = _TWO_PI / period
+            arg = kk * t + phase
             sa = math.sin(arg)
             w = w + amp * sa
             wd = wd + amp * kk * math.cos(arg)
             wdd = wdd - amp * kk * kk * sa
-        return sc[S_REF_V], w, wd, wdd
+        return w, wd, wdd
 
-    @_jit_inline
-    def _circle_pos(circ, ppts, pcum, pdir, m, t):
-        """``circle_positions`` of circle ``m`` at time ``t``."""
-        if circ[m, C_HAS_PATH] == 0.0:
-            return circ[m, C_X] + circ[m, C_VX] * t, circ[m, C_Y] + circ[m, C_VY] * t
-        length = circ[m, C_LEN]
-        period = circ[m, C_PERIOD]
-        s_raw = (circ[m, C_SPEED] * t) % period
-        back = circ[m, C_LOOP] == 0.0 and s_raw >= length
+    @_jit
+    def _path_position(s_raw, length, loop, seg, cum0, p0x, p0y, dx, dy):
+        """Position on a path polyline (``obstacles._path_state``) given the segment data."""
+        back = (not loop) and s_raw >= length
         s = 2.0 * length - s_raw if back else s_raw
         s = _clip(s, 0.0, length)
-        P = pcum.shape[1]
-        cnt = 0
-        for i in range(1, P):
-            c = pcum[m, i]
-            if (c < s) if back else (c <= s):
-                cnt += 1
-        seg = int(_clip(cnt, 0, int(circ[m, C_NPTS]) - 2))
-        ds = s - pcum[m, seg]
-        return ppts[m, seg, 0] + ds * pdir[m, seg, 0], ppts[m, seg, 1] + ds * pdir[m, seg, 1]
+        ds = s - cum0
+        return p0x + ds * dx, p0y + ds * dy
 
     # ------------------------------------------------------------------
     # Plant: one robot, one RK4 step (dynamics.rk4_step)
     # ------------------------------------------------------------------
     @_jit
-    def _rhs(th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3):
-        c, s = math.cos(th), math.sin(th)
+    def _rotate(s, c, th, th2):
+        """``(sin th2, cos th2)`` from ``(sin th, cos th)`` when ``th2`` is close to ``th``.
+
+        ``d = th2 - th`` is exact for nearby angles, so this is ``sin``/``cos`` of the
+        same ``th2`` the numpy reference uses, by the angle-addition formulas with
+        short Taylor series of ``sin d``, ``cos d`` (|d| < 0.05: truncation < 1e-18);
+        libm otherwise. Saves three of the four ``sincos`` of an RK4 step.
+        """
+        d = th2 - th
+        if abs(d) < 0.05:
+            d2 = d * d
+            sd = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+            cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
+            return s * cd + c * sd, c * cd - s * sd
+        return math.sin(th2), math.cos(th2)
+
+    @_jit
+    def _rhs(s, c, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3):
         dx = v * c - d * w * s
         dy = v * s + d * w * c
         cc = m * a * w
@@ -286,15 +314,20 @@ if HAVE_NUMBA:
         r1 = tb1 - td1 - (cc * v) - (mu2 * _sign(w) + mu3 * w)
         return dx, dy, w, r0 / m, r1 / m22
 
-    @_jit_inline
-    def _rk4_robot(x, y, th, v, w, tb0, tb1, td0, td1, P, j, dt):
-        m, m22, a, d = P[j, P_M], P[j, P_M22], P[j, P_A], P[j, P_D]
-        mu0, mu1, mu2, mu3 = P[j, P_MU0], P[j, P_MU1], P[j, P_MU2], P[j, P_MU3]
+    @_jit
+    def _rk4_robot(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3, dt):
         h = 0.5 * dt
-        a1, b1, c1, e1, f1 = _rhs(th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
-        a2, b2, c2, e2, f2 = _rhs(th + h * c1, v + h * e1, w + h * f1, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
-        a3, b3, c3, e3, f3 = _rhs(th + h * c2, v + h * e2, w + h * f2, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
-        a4, b4, c4, e4, f4 = _rhs(th + dt * c3, v + dt * e3, w + dt * f3, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
+        s1, k1 = math.sin(th), math.cos(th)
+        a1, b1, c1, e1, f1 = _rhs(s1, k1, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
+        t2 = th + h * c1
+        s2, k2 = _rotate(s1, k1, th, t2)
+        a2, b2, c2, e2, f2 = _rhs(s2, k2, v + h * e1, w + h * f1, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
+        t3 = th + h * c2
+        s3, k3 = _rotate(s1, k1, th, t3)
+        a3, b3, c3, e3, f3 = _rhs(s3, k3, v + h * e2, w + h * f2, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
+        t4 = th + dt * c3
+        s4, k4 = _rotate(s1, k1, th, t4)
+        a4, b4, c4, e4, f4 = _rhs(s4, k4, v + dt * e3, w + dt * f3, tb0, tb1, td0, td1, m, m22, a, d, mu0, mu1, mu2, mu3)
         s = dt / 6.0
         return (
             x + s * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
@@ -303,84 +336,6 @@ if HAVE_NUMBA:
             v + s * (e1 + 2.0 * e2 + 2.0 * e3 + e4),
             w + s * (f1 + 2.0 * f2 + 2.0 * f3 + f4),
         )
-
-    # ------------------------------------------------------------------
-    # Robot-robot nearest edge (exact, ties to the lowest index)
-    # ------------------------------------------------------------------
-    @_jit_inline
-    def _nearest_robot_brute(work, e, i, N, rb):
-        best = _INF
-        bk = -1
-        xi, yi = work[e, i, W_CX], work[e, i, W_CY]
-        for k in range(N):
-            if k == i:
-                continue
-            dx = work[e, k, W_CX] - xi
-            dy = work[e, k, W_CY] - yi
-            edge = math.sqrt(dx * dx + dy * dy) - rb
-            if edge < best:
-                best = edge
-                bk = k
-        return best, bk
-
-    @_jit_inline
-    def _sort_sweep(work, e, order, axis, N):
-        """Choose the sweep axis (with hysteresis) and insertion-sort ``order[e]`` along it."""
-        xmin, xmax, ymin, ymax = _INF, -_INF, _INF, -_INF
-        for j in range(N):
-            cx, cy = work[e, j, W_CX], work[e, j, W_CY]
-            xmin, xmax = min(xmin, cx), max(xmax, cx)
-            ymin, ymax = min(ymin, cy), max(ymax, cy)
-        ex, ey = xmax - xmin, ymax - ymin
-        ax = axis[e]
-        if ax == 0 and ey > 1.5 * ex:
-            ax = 1
-        elif ax == 1 and ex > 1.5 * ey:
-            ax = 0
-        axis[e] = ax
-        col = W_CX if ax == 0 else W_CY
-        for j in range(N):
-            work[e, j, W_KEY] = work[e, j, col]
-        for p in range(1, N):  # nearly sorted from the previous step: O(N)
-            k = order[e, p]
-            key = work[e, k, W_KEY]
-            q = p - 1
-            while q >= 0 and work[e, order[e, q], W_KEY] > key:
-                order[e, q + 1] = order[e, q]
-                q -= 1
-            order[e, q + 1] = k
-        for p in range(N):
-            work[e, order[e, p], W_RANK] = p
-
-    @_jit_inline
-    def _nearest_robot_sweep(work, e, order, i, N, rb):
-        best = _INF
-        bk = -1
-        xi, yi = work[e, i, W_CX], work[e, i, W_CY]
-        ki = work[e, i, W_KEY]
-        r = int(work[e, i, W_RANK])
-        for p in range(r + 1, N):
-            k = order[e, p]
-            if work[e, k, W_KEY] - ki - rb > best:
-                break
-            dx = work[e, k, W_CX] - xi
-            dy = work[e, k, W_CY] - yi
-            edge = math.sqrt(dx * dx + dy * dy) - rb
-            if edge < best or (edge == best and k < bk):
-                best = edge
-                bk = k
-        for p in range(r - 1, -1, -1):
-            k = order[e, p]
-            if ki - work[e, k, W_KEY] - rb > best:
-                break
-            dx = work[e, k, W_CX] - xi
-            dy = work[e, k, W_CY] - yi
-            edge = math.sqrt(dx * dx + dy * dy) - rb
-            if edge < best or (edge == best and k < bk):
-                best = edge
-                bk = k
-        return best, bk
-
 
     # ------------------------------------------------------------------
     # The fused step / observe kernel
@@ -427,6 +382,8 @@ if HAVE_NUMBA:
                         x, y, th = q[e, j, 0], q[e, j, 1], q[e, j, 2]
                         v, w = vel[e, j, 0], vel[e, j, 1]
                         R, r = P[j, P_R], P[j, P_RW]
+                        m_j, m22_j, a_j, d_j = P[j, P_M], P[j, P_M22], P[j, P_A], P[j, P_D]
+                        mu0_j, mu1_j, mu2_j, mu3_j = P[j, P_MU0], P[j, P_MU1], P[j, P_MU2], P[j, P_MU3]
                         sat = False
                         tau0, tau1 = a0, a1
                         pi0, pi1 = pi_int[e, j, 0], pi_int[e, j, 1]
@@ -451,7 +408,8 @@ if HAVE_NUMBA:
                                 sat = sat or abs(tau0) >= tau_max or abs(tau1) >= tau_max
                             tb0 = (tau0 + tau1) / r
                             tb1 = R * (tau0 - tau1) / r
-                            x, y, th, v, w = _rk4_robot(x, y, th, v, w, tb0, tb1, td0, td1, P, j, dt)
+                            x, y, th, v, w = _rk4_robot(x, y, th, v, w, tb0, tb1, td0, td1, m_j, m22_j, a_j, d_j,
+                                                        mu0_j, mu1_j, mu2_j, mu3_j, dt)
                         q[e, j, 0], q[e, j, 1], q[e, j, 2] = x, y, th
                         vel[e, j, 0], vel[e, j, 1] = v, w
                         pi_int[e, j, 0], pi_int[e, j, 1] = pi0, pi1
@@ -465,17 +423,33 @@ if HAVE_NUMBA:
                     tt = te0
                     h = 0.5 * dt
                     s6 = dt / 6.0
+                    ref_v = sc[S_REF_V]
                     for _ in range(n_sub):
-                        v0, w0, _a, _b = _ref_velocity(tt, sc, turns)
-                        vh, wh, _a, _b = _ref_velocity(tt + 0.5 * dt, sc, turns)
-                        v1, w1, _a, _b = _ref_velocity(tt + dt, sc, turns)
-                        k1x, k1y, k1t = v0 * math.cos(rth), v0 * math.sin(rth), w0
+                        # ReferenceProfile.velocities at t, t + dt/2, t + dt
+                        w0 = 0.0
+                        wh = 0.0
+                        w1 = 0.0
+                        for k in range(turns.shape[0]):
+                            t0k, Tk, ak = turns[k, 0], turns[k, 1], turns[k, 2]
+                            w0 += _bump_terms(tt, t0k, Tk, ak)[0]
+                            wh += _bump_terms(tt + 0.5 * dt, t0k, Tk, ak)[0]
+                            w1 += _bump_terms(tt + dt, t0k, Tk, ak)[0]
+                        w0 = _sine_terms(tt, w0, 0.0, 0.0, sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE])[0]
+                        wh = _sine_terms(tt + 0.5 * dt, wh, 0.0, 0.0, sc[S_REF_W], sc[S_AMP], sc[S_PERIOD],
+                                         sc[S_PHASE])[0]
+                        w1 = _sine_terms(tt + dt, w1, 0.0, 0.0, sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE])[0]
+                        v0 = vh = v1 = ref_v
+                        sr1, cr1 = math.sin(rth), math.cos(rth)
+                        k1x, k1y, k1t = v0 * cr1, v0 * sr1, w0
                         t2 = rth + h * k1t
-                        k2x, k2y, k2t = vh * math.cos(t2), vh * math.sin(t2), wh
+                        sr, cr = _rotate(sr1, cr1, rth, t2)
+                        k2x, k2y, k2t = vh * cr, vh * sr, wh
                         t3 = rth + h * k2t
-                        k3x, k3y, k3t = vh * math.cos(t3), vh * math.sin(t3), wh
+                        sr, cr = _rotate(sr1, cr1, rth, t3)
+                        k3x, k3y, k3t = vh * cr, vh * sr, wh
                         t4 = rth + dt * k3t
-                        k4x, k4y, k4t = v1 * math.cos(t4), v1 * math.sin(t4), w1
+                        sr, cr = _rotate(sr1, cr1, rth, t4)
+                        k4x, k4y, k4t = v1 * cr, v1 * sr, w1
                         rx = rx + s6 * (k1x + 2 * k2x + 2 * k3x + k4x)
                         ry = ry + s6 * (k1y + 2 * k2y + 2 * k3y + k4y)
                         rth = rth + s6 * (k1t + 2 * k2t + 2 * k3t + k4t)
@@ -513,16 +487,66 @@ if HAVE_NUMBA:
                 re1 = -s0 * ex + c0 * ey
                 re2 = _wrap(ref[e, 2] - q[e, 0, 2])
                 ref_dist = math.sqrt(re0 * re0 + re1 * re1)
-                rv, rw_, rwd, rwdd = _ref_velocity(te, sc, turns)
-                # obstacles
+                rv = sc[S_REF_V]
+                rw_ = 0.0
+                rwd = 0.0
+                rwdd = 0.0
+                for k in range(turns.shape[0]):
+                    bw, bwd, bwdd = _bump_terms(te, turns[k, 0], turns[k, 1], turns[k, 2])
+                    rw_ += bw
+                    rwd += bwd
+                    rwdd += bwdd
+                rw_, rwd, rwdd = _sine_terms(te, rw_, rwd, rwdd, sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE])
+                # obstacles: circle centres at t (obstacles.circle_positions)
                 M = circ.shape[0]
                 Wn = walls.shape[0]
                 for m in range(M):
-                    cwork[e, m, 0], cwork[e, m, 1] = _circle_pos(circ, ppts, pcum, pdir, m, te)
+                    if circ[m, C_HAS_PATH] == 0.0:
+                        cwork[e, m, 0] = circ[m, C_X] + circ[m, C_VX] * te
+                        cwork[e, m, 1] = circ[m, C_Y] + circ[m, C_VY] * te
+                    else:
+                        length = circ[m, C_LEN]
+                        s_raw = (circ[m, C_SPEED] * te) % circ[m, C_PERIOD]
+                        back = circ[m, C_LOOP] == 0.0 and s_raw >= length
+                        s_p = _clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
+                        cnt = 0
+                        for i in range(1, pcum.shape[1]):
+                            if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
+                                cnt += 1
+                        seg = int(_clip(cnt, 0, int(circ[m, C_NPTS]) - 2))
+                        cwork[e, m, 0], cwork[e, m, 1] = _path_position(
+                            s_raw, length, circ[m, C_LOOP] != 0.0, seg, pcum[m, seg], ppts[m, seg, 0], ppts[m, seg, 1],
+                            pdir[m, seg, 0], pdir[m, seg, 1])
                 robots_obs = sc[S_ROBOTS_OBS] != 0.0
                 sweep = N > BRUTE_FORCE_MAX
                 if sweep:
-                    _sort_sweep(work, e, order, axis, N)
+                    # sort-and-sweep: choose the longer axis (with hysteresis) and insertion-sort
+                    # the persistent, nearly sorted order along it (O(N) per step)
+                    xmin, xmax, ymin, ymax = _INF, -_INF, _INF, -_INF
+                    for j in range(N):
+                        cx, cy = work[e, j, W_CX], work[e, j, W_CY]
+                        xmin, xmax = min(xmin, cx), max(xmax, cx)
+                        ymin, ymax = min(ymin, cy), max(ymax, cy)
+                    ex_, ey_ = xmax - xmin, ymax - ymin
+                    ax = axis[e]
+                    if ax == 0 and ey_ > 1.5 * ex_:
+                        ax = 1
+                    elif ax == 1 and ex_ > 1.5 * ey_:
+                        ax = 0
+                    axis[e] = ax
+                    col = W_CX if ax == 0 else W_CY
+                    for j in range(N):
+                        work[e, j, W_KEY] = work[e, j, col]
+                    for p_ in range(1, N):
+                        k = order[e, p_]
+                        key = work[e, k, W_KEY]
+                        q_ = p_ - 1
+                        while q_ >= 0 and work[e, order[e, q_], W_KEY] > key:
+                            order[e, q_ + 1] = order[e, q_]
+                            q_ -= 1
+                        order[e, q_ + 1] = k
+                    for p_ in range(N):
+                        work[e, order[e, p_], W_RANK] = p_
                 rng_ = sc[S_RANGE]
                 wf, we, wc = sc[S_WF], sc[S_WE], sc[S_WC]
                 finite = True
@@ -580,10 +604,43 @@ if HAVE_NUMBA:
                             best, bvx, bvy = edge, vx, vy
                     clr_obs = best - rb if M + Wn > 0 else _INF
                     if N > 1:
+                        # nearest other robot's edge, exact, ties to the lowest index
+                        redge = _INF
+                        rk = -1
                         if sweep:
-                            redge, rk = _nearest_robot_sweep(work, e, order, j, N, rb)
+                            # scan outward in sort order; stop once the axis gap alone exceeds the best edge
+                            # (|d_axis| <= centre distance, and the rounding is monotone)
+                            ki = work[e, j, W_KEY]
+                            r0 = int(work[e, j, W_RANK])
+                            for p_ in range(r0 + 1, N):
+                                k = order[e, p_]
+                                if work[e, k, W_KEY] - ki - rb > redge:
+                                    break
+                                vx = work[e, k, W_CX] - px
+                                vy = work[e, k, W_CY] - py
+                                edge = math.sqrt(vx * vx + vy * vy) - rb
+                                if edge < redge or (edge == redge and k < rk):
+                                    redge = edge
+                                    rk = k
+                            for p_ in range(r0 - 1, -1, -1):
+                                k = order[e, p_]
+                                if ki - work[e, k, W_KEY] - rb > redge:
+                                    break
+                                vx = work[e, k, W_CX] - px
+                                vy = work[e, k, W_CY] - py
+                                edge = math.sqrt(vx * vx + vy * vy) - rb
+                                if edge < redge or (edge == redge and k < rk):
+                                    redge = edge
+                                    rk = k
                         else:
-                            redge, rk = _nearest_robot_brute(work, e, j, N, rb)
+                            for k in range(N):
+                                if k != j:
+                                    vx = work[e, k, W_CX] - px
+                                    vy = work[e, k, W_CY] - py
+                                    edge = math.sqrt(vx * vx + vy * vy) - rb
+                                    if edge < redge:
+                                        redge = edge
+                                        rk = k
                         clr_rob = redge - rb
                         if robots_obs and redge < best:
                             best = redge
