@@ -120,7 +120,9 @@ class FormationParallelEnv(ParallelEnv):
     ``saturated``, ``diverged``, the reward terms and ``t`` (s).
 
     **Arguments.** ``scenario`` (name, path, mapping or ``ScenarioConfig``),
-    ``render_mode`` (``None``, ``"human"``, ``"rgb_array"``), and overrides:
+    ``render_mode`` (``None``, ``"human"``, ``"rgb_array"``), ``backend``
+    (``"numba"``: the fused compiled step, the default when numba imports;
+    ``"numpy"``: the readable reference; see :mod:`rise_formation_env.core`), and overrides:
     ``noise``, ``disturbance``, ``friction`` (bools), ``dt``, ``max_cycles``,
     ``action_mode`` or any field by dotted name, e.g.
     ``parallel_env("paper_scenario1", **{"formation.separation": 1.5})``.

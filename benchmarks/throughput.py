@@ -1,0 +1,405 @@
+"""Throughput of rise-formation-env beside its peers, on this machine, in one invocation.
+
+Runs every configuration in its own subprocess (so that peak memory is that
+configuration's own: RSS high-water mark minus the RSS after imports and a
+small warm-up run, which also loads or compiles the numba kernels), and prints
+a table of env-steps/s, agent-steps/s, peak memory and the ratios ours/peer.
+
+Ours (rise-formation-env):
+  * ``parallel``: the PettingZoo ParallelEnv, paper wedge (6 robots), torque
+    actions, obstacles on (``paper_scenario2``: 4 circles, 2 moving, robots
+    sense each other), noise and disturbances on, one RK4 physics step of
+    1 ms per env step, random torques from a pre-drawn pool;
+  * ``batched``: ``rise_formation_env.vector`` with the same scenario at
+    1, 32, 1024 and 4096 environments (numba kernel, ``prange`` over the
+    environments on all cores from 64 environments; also 4096 on one thread).
+
+Peers (``pip install "rise-formation-env[bench]"`` = mpe2, vmas):
+  * PettingZoo MPE2 ``simple_spread_v3``, 6 agents, continuous actions;
+  * VMAS on the CPU, 6 ``DiffDrive`` agents and 2 circle obstacles (the small
+    scenario below), ``torch.set_num_threads(1)``, same batch sizes.
+
+**The steps are not the same work.** Ours: torque-level dynamics (3) with
+friction, disturbances and sensor noise, RK4 at dt = 1 ms, formation geometry,
+nearest-obstacle sensing and named reward terms. MPE2: holonomic point masses,
+Euler at dt = 0.1 s. VMAS: DiffDrive (kinematic unicycle, RK4) plus VMAS's
+collision physics at dt = 0.1 s. One of our steps covers 1 ms of simulated
+time, one of theirs 100 ms.
+
+A robots-per-environment scaling measurement (6 -> 200 robots per env, wedge
+formation, same obstacles) reports the cost per robot-step of the batched env.
+
+Usage::
+
+    python benchmarks/throughput.py               # full run (a few minutes)
+    python benchmarks/throughput.py --quick       # short run
+    python benchmarks/throughput.py --json results/throughput.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+BATCH_SIZES = (1, 32, 1024, 4096)
+SCALING_ROBOTS = (6, 12, 25, 50, 100, 200)
+SCENARIO = "paper_scenario2"
+N_AGENTS = 6
+
+
+# ---------------------------------------------------------------------------
+# Worker side (one configuration per process)
+# ---------------------------------------------------------------------------
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def _peak_rss_bytes() -> int:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _timed(step, seconds: float, min_steps: int) -> tuple[int, float]:
+    """Call ``step()`` until ``seconds`` have passed (and at least ``min_steps`` times)."""
+    n = 0
+    t0 = time.perf_counter()
+    deadline = t0 + seconds
+    while True:
+        for _ in range(min_steps):
+            step()
+        n += min_steps
+        t = time.perf_counter()
+        if t >= deadline:
+            return n, t - t0
+
+
+def _ours_parallel(seconds: float, **_):
+    import numpy as np
+
+    import rise_formation_env as rfe
+
+    def make():
+        return rfe.parallel_env(SCENARIO)
+
+    w = make()  # warm-up: numba kernels loaded/compiled
+    w.reset(seed=0)
+    w.step({a: np.zeros(2, np.float32) for a in w.agents})
+    base = _rss_bytes()
+    env = make()
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    hi = env.action_space("L").high
+    pool = [{a: rng.uniform(-hi, hi).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
+    k = [0]
+
+    def step():
+        env.step(pool[k[0] & 63])
+        k[0] += 1
+        if not env.agents:
+            env.reset()
+
+    for _ in range(200):
+        step()
+    n, dt = _timed(step, seconds, 200)
+    return dict(steps=n, seconds=dt, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+
+
+def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_robots: int = 6, **_):
+    import numpy as np
+
+    if threads is not None:
+        import numba
+
+        numba.set_num_threads(threads)
+    from rise_formation_env import vector
+
+    over = {} if n_robots == 6 else {"formation.n_followers": n_robots - 1}
+    w = vector.make(SCENARIO, max(num_envs, 64) if num_envs >= 64 else num_envs, **over)  # warm-up, same kernels
+    w.reset(seed=0)
+    w.step(np.zeros((w.num_envs, w.n_agents, 2), np.float32))
+    del w
+    base = _rss_bytes()
+    venv = vector.make(SCENARIO, num_envs, **over)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    hi = venv.single_action_space.high
+    pool = [rng.uniform(-hi, hi, (num_envs, venv.n_agents, 2)).astype(np.float32) for _ in range(4)]
+    k = [0]
+
+    def step():
+        venv.step(pool[k[0] & 3])
+        k[0] += 1
+
+    for _ in range(5):
+        step()
+    per_call = max(1, int(2000 // max(1, num_envs)))
+    n, dt = _timed(step, seconds, per_call)
+    import numba
+
+    return dict(steps=n * num_envs, seconds=dt, num_envs=num_envs, agents=venv.n_agents, rss_base=base,
+                robots=venv.core.n_robots, threads=numba.get_num_threads(), backend=venv.backend)
+
+
+def _mpe2(seconds: float, **_):
+    import numpy as np
+    from mpe2 import simple_spread_v3
+
+    def make():
+        return simple_spread_v3.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=25)
+
+    w = make()
+    w.reset(seed=0)
+    base = _rss_bytes()
+    env = make()
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    sp = env.action_space(env.possible_agents[0])
+    pool = [{a: rng.uniform(sp.low, sp.high).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
+    k = [0]
+
+    def step():
+        env.step(pool[k[0] & 63])
+        k[0] += 1
+        if not env.agents:
+            env.reset()
+
+    for _ in range(50):
+        step()
+    n, dt = _timed(step, seconds, 50)
+    return dict(steps=n, seconds=dt, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+
+
+def _vmas_scenario():
+    import torch
+    from vmas.simulator.core import Agent, Landmark, Sphere, World
+    from vmas.simulator.dynamics.diff_drive import DiffDrive
+    from vmas.simulator.scenario import BaseScenario
+
+    class SixDiffDriveTwoObstacles(BaseScenario):
+        """6 DiffDrive agents and 2 circle obstacles; reward: minus the distance to the origin."""
+
+        def make_world(self, batch_dim, device, **kwargs):
+            world = World(batch_dim, device)  # dt = 0.1 s, 1 substep
+            for i in range(N_AGENTS):
+                world.add_agent(Agent(name=f"agent_{i}", collide=True, shape=Sphere(0.1),
+                                      u_range=[1.0, 1.0], u_multiplier=[1.0, 1.0],
+                                      dynamics=DiffDrive(world, integration="rk4")))
+            for i in range(2):
+                world.add_landmark(Landmark(name=f"obstacle_{i}", collide=True, movable=False, shape=Sphere(0.3)))
+            return world
+
+        def reset_world_at(self, env_index=None):
+            for i, agent in enumerate(self.world.agents):
+                pos = torch.tensor([-1.5 + 0.6 * i, -1.0], device=self.world.device)
+                agent.set_pos(pos if env_index is not None else pos.expand(self.world.batch_dim, 2),
+                              batch_index=env_index)
+                rot = torch.zeros(1, device=self.world.device)
+                agent.set_rot(rot if env_index is not None else rot.expand(self.world.batch_dim, 1),
+                              batch_index=env_index)
+            for i, lm in enumerate(self.world.landmarks):
+                pos = torch.tensor([-0.6 + 1.2 * i, 0.5], device=self.world.device)
+                lm.set_pos(pos if env_index is not None else pos.expand(self.world.batch_dim, 2),
+                           batch_index=env_index)
+
+        def observation(self, agent):
+            rel = [lm.state.pos - agent.state.pos for lm in self.world.landmarks]
+            return torch.cat([agent.state.pos, agent.state.vel, agent.state.rot] + rel, dim=-1)
+
+        def reward(self, agent):
+            return -torch.linalg.vector_norm(agent.state.pos, dim=-1)
+
+    return SixDiffDriveTwoObstacles
+
+
+def _vmas(seconds: float, num_envs: int, **_):
+    import torch
+
+    torch.set_num_threads(1)
+    import vmas
+
+    Scn = _vmas_scenario()
+
+    def make(n):
+        return vmas.make_env(Scn(), num_envs=n, device="cpu", continuous_actions=True, seed=0)
+
+    w = make(num_envs)
+    w.reset()
+    w.step([torch.zeros(num_envs, 2) for _ in w.agents])
+    del w
+    base = _rss_bytes()
+    env = make(num_envs)
+    env.reset()
+    g = torch.Generator().manual_seed(0)
+    pool = [[torch.rand(num_envs, 2, generator=g) * 2 - 1 for _ in env.agents] for _ in range(4)]
+    k = [0]
+
+    def step():
+        env.step(pool[k[0] & 3])
+        k[0] += 1
+
+    for _ in range(3):
+        step()
+    per_call = max(1, int(200 // max(1, num_envs)))
+    n, dt = _timed(step, seconds, per_call)
+    return dict(steps=n * num_envs, seconds=dt, num_envs=num_envs, agents=N_AGENTS, rss_base=base,
+                threads=torch.get_num_threads())
+
+
+WORKERS = {"ours_parallel": _ours_parallel, "ours_batched": _ours_batched, "mpe2": _mpe2, "vmas": _vmas}
+
+
+def _worker(spec: dict) -> dict:
+    fn = WORKERS[spec["kind"]]
+    out = fn(**spec)
+    out["peak_rss"] = _peak_rss_bytes()
+    out["mem_bytes"] = max(0, out["peak_rss"] - out.pop("rss_base"))
+    out["env_steps_per_s"] = out["steps"] / out["seconds"]
+    out["agent_steps_per_s"] = out["env_steps_per_s"] * out["agents"]
+    if "robots" in out:
+        out["ns_per_robot_step"] = 1e9 / (out["env_steps_per_s"] * out["robots"])
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Driver
+# ---------------------------------------------------------------------------
+
+
+def _run(spec: dict, timeout: float) -> dict:
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return {"error": f"timeout after {timeout:.0f} s"}
+    if p.returncode != 0:
+        lines = (p.stderr or p.stdout).strip().splitlines()
+        return {"error": lines[-1] if lines else f"exit code {p.returncode}"}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _fmt_rate(x) -> str:
+    return "-" if x is None else f"{x:,.0f}"
+
+
+def _fmt_mem(b) -> str:
+    return "-" if b is None else f"{b / 2**20:,.1f} MiB"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="short measurements (about 0.5 s per configuration)")
+    p.add_argument("--seconds", type=float, default=None, help="measuring time per configuration (default 3, quick 0.5)")
+    p.add_argument("--json", default=None, help="write the results to this JSON file")
+    p.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
+    p.add_argument("--no-scaling", action="store_true", help="skip the robots-per-env scaling measurement")
+    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.worker is not None:
+        print(json.dumps(_worker(json.loads(args.worker))))
+        return 0
+
+    seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
+    timeout = 600.0
+    rows: list[tuple[str, dict, dict]] = []
+
+    def run(label, spec):
+        spec = dict(spec, seconds=seconds)
+        print(f"  running {label} ...", file=sys.stderr, flush=True)
+        r = _run(spec, timeout)
+        rows.append((label, spec, r))
+        return r
+
+    print(f"rise-formation-env throughput on {platform.node()} ({os.cpu_count()} CPUs, {platform.processor() or platform.machine()}),"
+          f" load average before: {os.getloadavg()[0]:.2f}", file=sys.stderr)
+    res = {"ours": {}, "mpe2": None, "vmas": {}, "scaling": []}
+    res["ours"]["parallel"] = run("ours ParallelEnv", {"kind": "ours_parallel"})
+    for E in BATCH_SIZES:
+        res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E})
+    res["ours"]["batched_4096_1thread"] = run("ours batched 4096, 1 thread",
+                                              {"kind": "ours_batched", "num_envs": 4096, "threads": 1})
+    if not args.no_peers:
+        res["mpe2"] = run("mpe2 simple_spread", {"kind": "mpe2"})
+        for E in BATCH_SIZES:
+            res["vmas"][str(E)] = run(f"vmas {E}", {"kind": "vmas", "num_envs": E})
+    if not args.no_scaling:
+        for n in SCALING_ROBOTS:
+            E = max(8, int(round(24576 / n)))
+            r = run(f"scaling {n} robots x {E} envs", {"kind": "ours_batched", "num_envs": E, "n_robots": n})
+            res["scaling"].append({"robots": n, "num_envs": E, **r})
+
+    # -- table
+    def ratio(a, b):
+        if not a or not b or "error" in a or "error" in b:
+            return None
+        return a["env_steps_per_s"] / b["env_steps_per_s"]
+
+    lines = []
+    hdr = f"{'configuration':34s} {'envs':>5s} {'env-steps/s':>14s} {'agent-steps/s':>14s} {'peak mem':>12s} {'ours/peer':>18s}"
+    lines += [hdr, "-" * len(hdr)]
+
+    def line(label, r, num_envs, rat=None, peer=""):
+        if r is None:
+            return
+        if "error" in r:
+            lines.append(f"{label:34s} {num_envs:>5} {'error: ' + r['error'][:60]}")
+            return
+        rs = "" if rat is None else f"{rat:,.1f}x {peer}"
+        lines.append(f"{label:34s} {num_envs:>5} {_fmt_rate(r['env_steps_per_s']):>14s} "
+                     f"{_fmt_rate(r['agent_steps_per_s']):>14s} {_fmt_mem(r['mem_bytes']):>12s} {rs:>18s}")
+
+    line("ours ParallelEnv (6 robots)", res["ours"]["parallel"], 1, ratio(res["ours"]["parallel"], res["mpe2"]), "vs mpe2")
+    for E in BATCH_SIZES:
+        r = res["ours"][f"batched_{E}"]
+        th = f", {r.get('threads', '?')} thr" if "error" not in r else ""
+        line(f"ours batched{th}", r, E, ratio(r, res["vmas"].get(str(E))), "vs vmas")
+    r = res["ours"]["batched_4096_1thread"]
+    line("ours batched, 1 thread", r, 4096, ratio(r, res["vmas"].get("4096")), "vs vmas")
+    if res["mpe2"] is not None:
+        line("mpe2 simple_spread (6 agents)", res["mpe2"], 1)
+    for E in BATCH_SIZES:
+        if str(E) in res["vmas"]:
+            line("vmas 6 DiffDrive + 2 obstacles", res["vmas"][str(E)], E)
+    if res["scaling"]:
+        lines += ["", f"{'robots/env':>10s} {'envs':>6s} {'env-steps/s':>14s} {'ns per robot-step':>18s} {'vs 6 robots':>12s}"]
+        base = next((s["ns_per_robot_step"] for s in res["scaling"] if "error" not in s), None)
+        for s in res["scaling"]:
+            if "error" in s:
+                lines.append(f"{s['robots']:>10} {s['num_envs']:>6} error: {s['error'][:60]}")
+                continue
+            lines.append(f"{s['robots']:>10} {s['num_envs']:>6} {_fmt_rate(s['env_steps_per_s']):>14s} "
+                         f"{s['ns_per_robot_step']:>18.1f} {s['ns_per_robot_step'] / base:>11.2f}x")
+    note = ("Peers do different work per step: MPE2 holonomic point masses and VMAS kinematic DiffDrive, both at "
+            "dt = 0.1 s; ours: torque-level dynamics with friction, disturbances and sensor noise, RK4 at dt = 1 ms, "
+            "obstacle and robot sensing. Peak memory: RSS high-water mark of the configuration's own process minus "
+            "its RSS after imports and warm-up.")
+    lines += ["", note, f"load average after: {os.getloadavg()[0]:.2f} (other processes on the machine skew wall-clock rates)"]
+    print("\n".join(lines))
+    res["meta"] = dict(machine=platform.node(), cpus=os.cpu_count(), python=platform.python_version(),
+                       seconds_per_config=seconds, scenario=SCENARIO, note=note,
+                       loadavg_end=os.getloadavg()[0], time=time.strftime("%Y-%m-%d %H:%M:%S"))
+    res["ratios"] = {
+        "parallel_vs_mpe2": ratio(res["ours"]["parallel"], res["mpe2"]),
+        **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in BATCH_SIZES},
+    }
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+        print(f"wrote {args.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
