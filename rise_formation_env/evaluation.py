@@ -64,6 +64,7 @@ import numpy as np
 
 from .metrics import (
     STEADY_STATE_FRACTION,
+    BatchHistoryRecorder,
     EpisodeHistory,
     EpisodeMetrics,
     HistoryRecorder,
@@ -415,59 +416,40 @@ def _run_batched(venv, policy, seeds, pose_stride, progress, label, probe=None, 
     E = len(seeds)
     agents = list(venv.possible_agents)
     all_names = list(venv.graph.names)
-    cols = np.array([all_names.index(a) for a in agents])
-    recs = [_recorder(venv, pose_stride) for _ in seeds]
+    cols = [all_names.index(a) for a in agents]
+    one = _recorder(venv, pose_stride)
+    rec = BatchHistoryRecorder(E, one.robots, one.root, one.followers, one.dt_control, one.horizon_s, cols,
+                               capacity=venv.config.sim.max_cycles + 1, pose_stride=pose_stride)
     obs, info = venv.reset(seed=list(seeds))
     policy.reset_batch(np.ones(E, dtype=bool), list(seeds), num_envs=E)
-    live = np.ones(E, dtype=bool)
-
-    def record(info, live_mask, ended_mask=None):
-        ia = batch_infos(info)
-        for e in np.flatnonzero(live_mask):
-            r = recs[e]
-            r.append_arrays(
-                t=ia["t"][e],
-                separation_error=ia["separation_error"][e, cols],
-                bearing_error=ia["bearing_error"][e, cols],
-                ref_error=ia["ref_error"][e],
-                clearance_obstacles=ia["clearance_obstacles"][e, cols],
-                clearance_robots=ia["clearance_robots"][e, cols],
-                collision=ia["collision"][e, cols],
-                saturated=ia["saturated"][e, cols],
-                tau=ia["tau"][e, cols],
-                pose=ia["pose"][e, cols],
-            )
-            if ia["diverged"][e] and not r.diverged:
-                t_div = ia["divergence_time"][e]
-                r.mark_diverged(None if not np.isfinite(t_div) else float(t_div), str(ia["divergence_cause"][e]))
-
-    record(info, live)
+    ia = batch_infos(info)
+    rec.append(ia)
     max_cycles = venv.config.sim.max_cycles
     tick = max(1, max_cycles // 20)
     n = 0
-    while np.any(live):
+    while np.any(rec.live):
         act = policy.act_batch(obs)
-        bad = ~np.all(np.isfinite(act), axis=(1, 2)) & live
-        for e in np.flatnonzero(bad):
-            recs[e].mark_diverged(float(batch_infos(info)["t"][e]), _NONFINITE_ACTION, ended="policy")
-        live &= ~bad
-        act = np.where(np.isfinite(act), act, 0.0)
+        finite = np.all(np.isfinite(act), axis=(1, 2))
+        if not np.all(finite):
+            for e in np.flatnonzero(~finite & rec.live):
+                rec.mark_diverged(e, float(ia["t"][e]), _NONFINITE_ACTION, ended="policy")
+                rec.end(e, "policy")
+            act = np.where(np.isfinite(act), act, 0.0)
         obs, _, term, trunc, info = venv.step(act)
-        record(info, live)
         ia = batch_infos(info)
-        ended = live & (np.asarray(term) | np.asarray(trunc))
-        for e in np.flatnonzero(ended):
-            if not recs[e].diverged:
-                recs[e].mark_ended("collision" if term[e] and np.any(ia["collision"][e]) else "horizon")
+        rec.append(ia)
+        term = np.asarray(term).reshape(E, -1).any(axis=1)
+        trunc = np.asarray(trunc).reshape(E, -1).any(axis=1)
         n += 1
         if probe is not None and n % probe_stride == 0:
-            _probe(recs, probe, policy, batch_infos(info)["t"], live)
-        live &= ~ended
+            rec.append_extra(ia["t"], probe(policy))
+        for e in np.flatnonzero(rec.live & (term | trunc)):
+            rec.end(e, "collision" if term[e] and np.any(ia["collision"][e]) else "horizon")
         if progress is not None and n % tick == 0:
             progress(n * E, max_cycles * E, label)
     if progress is not None:
         progress(max_cycles * E, max_cycles * E, label)
-    return [r.history() for r in recs]
+    return [rec.history(e) for e in range(E)]
 
 
 # ---------------------------------------------------------------------------

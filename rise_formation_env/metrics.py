@@ -53,6 +53,7 @@ __all__ = [
     "EpisodeHistory",
     "EpisodeMetrics",
     "HistoryRecorder",
+    "BatchHistoryRecorder",
     "steady_state_mask",
     "steady_state_errors",
     "collision_events",
@@ -520,4 +521,134 @@ class HistoryRecorder:
             extra=({"t": np.array(self._extra_t)} | {k: np.array(v) for k, v in self._extra.items()})
             if self._extra_t else {},
             **a,
+        )
+
+
+class BatchHistoryRecorder:
+    """Records ``E`` episodes that run side by side (a batched env), one array write per field and step.
+
+    Every environment is recorded at every step; environment ``e`` keeps the
+    samples up to the end of its first episode (:meth:`end`), so
+    :meth:`history` of ``e`` equals what a :class:`HistoryRecorder` fed
+    with that environment's infos alone would give.
+
+    Args:
+        num_envs: ``E``.
+        robots, root, followers, dt_control, horizon_s, capacity, pose_stride:
+            as for :class:`HistoryRecorder`.
+        columns: indices of :attr:`robots` in the batched info arrays (which
+            cover every robot of the formation).
+    """
+
+    _FIELDS = HistoryRecorder._FIELDS
+
+    def __init__(self, num_envs: int, robots: Sequence[str], root: str | None, followers: Sequence[str],
+                 dt_control: float, horizon_s: float, columns: Sequence[int], capacity: int = 1024,
+                 pose_stride: int = 10):
+        E, n = int(num_envs), len(robots)
+        self.E = E
+        self.robots = tuple(robots)
+        self.root = root
+        self.followers = tuple(followers)
+        self.dt_control = float(dt_control)
+        self.horizon_s = float(horizon_s)
+        self.cols = np.asarray(columns, dtype=np.int64)
+        self._all_cols = bool(np.array_equal(self.cols, np.arange(len(self.cols))))
+        self.pose_stride = max(1, int(pose_stride))
+        cap = max(1, int(capacity))
+        self._t = np.zeros((cap, E))
+        self._ref = np.zeros((cap, E, 3))
+        self._a = {k: np.zeros((cap, E, n) + shp, dtype=dt) for k, shp, dt in self._FIELDS}
+        self._pose: list[np.ndarray] = []
+        self._pose_k: list[int] = []
+        self._last_pose = np.zeros((E, n, 3))
+        self._n = 0
+        self.length = np.zeros(E, dtype=np.int64)  # valid samples per env
+        self.live = np.ones(E, dtype=bool)
+        self.diverged = np.zeros(E, dtype=bool)
+        self.divergence_time: list[float | None] = [None] * E
+        self.divergence_cause = [""] * E
+        self.ended = ["horizon"] * E
+        self._extra: list[dict[str, list]] = [{} for _ in range(E)]
+        self._extra_t: list[list[float]] = [[] for _ in range(E)]
+
+    def _grow(self) -> None:
+        cap = 2 * self._t.shape[0]
+
+        def grow(a):
+            new = np.zeros((cap,) + a.shape[1:], dtype=a.dtype)
+            new[: a.shape[0]] = a
+            return new
+
+        self._t, self._ref = grow(self._t), grow(self._ref)
+        self._a = {k: grow(v) for k, v in self._a.items()}
+
+    def append(self, ia: Mapping[str, np.ndarray]) -> None:
+        """Append one step of batched infos over all robots (``vector.batch_infos``)."""
+        k = self._n
+        if k >= self._t.shape[0]:
+            self._grow()
+        c = None if self._all_cols else self.cols
+        self._t[k] = ia["t"]
+        self._ref[k] = ia["ref_error"]
+        for name in ("separation_error", "bearing_error", "clearance_obstacles", "clearance_robots",
+                     "collision", "saturated", "tau"):
+            v = ia[name]
+            self._a[name][k] = v if c is None else v[:, c]
+        pose = ia["pose"] if c is None else ia["pose"][:, c]
+        if k % self.pose_stride == 0:
+            self._pose.append(np.array(pose, dtype=float))
+            self._pose_k.append(k)
+        live = self.live
+        self._last_pose[live] = pose[live]
+        self.length[live] = k + 1
+        new_div = live & np.asarray(ia["diverged"], dtype=bool) & ~self.diverged
+        for e in np.flatnonzero(new_div):
+            t_div = float(ia["divergence_time"][e])
+            self.mark_diverged(e, t_div if np.isfinite(t_div) else None, str(ia["divergence_cause"][e]))
+        self._n = k + 1
+
+    def mark_diverged(self, e: int, time: float | None, cause: str, ended: str = "diverged") -> None:
+        self.diverged[e] = True
+        self.divergence_time[e] = time
+        self.divergence_cause[e] = cause
+        self.ended[e] = ended
+
+    def end(self, e: int, ended: str) -> None:
+        """Environment ``e``'s first episode is over (``horizon``/``collision`` unless it diverged)."""
+        self.live[e] = False
+        if not self.diverged[e]:
+            self.ended[e] = ended
+
+    def append_extra(self, t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
+        """Diagnostics for every live environment: ``values[name]`` is ``(E, ...)``."""
+        for e in np.flatnonzero(self.live):
+            self._extra_t[e].append(float(t[e]))
+            for name, v in values.items():
+                self._extra[e].setdefault(name, []).append(np.array(np.asarray(v)[e], dtype=float))
+
+    def history(self, e: int) -> EpisodeHistory:
+        n = int(self.length[e])
+        poses = [p[e] for p, k in zip(self._pose, self._pose_k) if k < n]
+        pose_t = [float(self._t[k, e]) for k in self._pose_k if k < n]
+        if n and (not self._pose_k or (n - 1) not in self._pose_k):
+            poses.append(self._last_pose[e].copy())
+            pose_t.append(float(self._t[n - 1, e]))
+        ex = self._extra[e]
+        return EpisodeHistory(
+            robots=self.robots,
+            followers=self.followers,
+            dt_control=self.dt_control,
+            horizon_s=self.horizon_s,
+            t=self._t[:n, e].copy(),
+            ref_error=self._ref[:n, e].copy(),
+            pose=np.array(poses, dtype=float).reshape((len(poses), len(self.robots), 3)),
+            pose_t=np.array(pose_t, dtype=float),
+            diverged=bool(self.diverged[e]),
+            divergence_time=self.divergence_time[e],
+            divergence_cause=self.divergence_cause[e],
+            ended=self.ended[e],
+            extra=({"t": np.array(self._extra_t[e])} | {k: np.array(v) for k, v in ex.items()})
+            if self._extra_t[e] else {},
+            **{k: v[:n, e].copy() for k, v in self._a.items()},
         )

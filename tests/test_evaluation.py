@@ -246,3 +246,24 @@ def test_batched_and_sequential_give_identical_numbers():
     assert b.batched and not a.batched
     assert a.per_follower == b.per_follower
     assert a.per_seed == b.per_seed
+
+
+def test_batched_equals_sequential_with_a_diverging_reference_controller():
+    """Histories (errors, poses, diagnostics) and metrics agree bit for bit, divergence included."""
+    vec = pytest.importorskip("rise_formation_env.vector")
+    ctl = pytest.importorskip("rise_formation_env.controllers")
+    if not hasattr(vec, "make") or not hasattr(ctl, "make"):
+        pytest.skip("vector env or controllers not there yet")
+    probe = lambda pol: {"W_norm": ctl.laws.frobenius_norm(pol.W)}  # noqa: E731
+    kw = dict(seeds=[0, 1, 2], max_cycles=1500, probe=probe, probe_stride=50, pose_stride=7)
+    a = evaluate("nn_rise", "paper_scenario1", variant="paper", batched=False, **kw)
+    b = evaluate("nn_rise", "paper_scenario1", variant="paper", batched=True, **kw)
+    assert b.batched and not a.batched
+    assert a.per_seed == b.per_seed and a.diverged == b.diverged
+    for ha, hb in zip(a.histories, b.histories):
+        for name in ("t", "separation_error", "bearing_error", "tau", "pose", "pose_t", "clearance_robots"):
+            np.testing.assert_array_equal(getattr(ha, name), getattr(hb, name), err_msg=name)
+        assert ha.extra.keys() == hb.extra.keys()
+        for k in ha.extra:
+            np.testing.assert_array_equal(ha.extra[k], hb.extra[k])
+        assert (ha.ended, ha.diverged, ha.divergence_time) == (hb.ended, hb.diverged, hb.divergence_time)
