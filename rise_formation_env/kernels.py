@@ -7,14 +7,20 @@ divergence and termination. It computes exactly what the numpy functions of
 :mod:`.dynamics`, :mod:`.formation`, :mod:`.obstacles`, :mod:`.reference` and
 :meth:`FormationCore._observe` compute; those stay the readable reference and
 ``tests/test_kernels.py`` checks that both backends agree (to ~1e-12, not bit
-for bit: the two use different ``sin``/``cos``/``log`` implementations and the
-kernel wraps angles already in ``[-pi, pi]`` as the identity, where the numpy
-reference goes through ``atan2(sin, cos)``).
+for bit). The differences are rounding-level and deliberate: numpy's SIMD
+``sin``/``cos``/``log`` differ from libm in the last bit; the kernel wraps
+angles already in ``[-pi, pi]`` as the identity (the reference goes through
+``atan2(sin, cos)``); the Box-Muller ``cos(2 pi u)`` is evaluated with an exact
+reduction in ``u`` and fdlibm's polynomials (branch-free, ~5x cheaper than
+libm; within 1e-15 of ``cos(2 * pi * u)``); and the three later RK4 stages get
+``sin``/``cos`` of their heading from the first stage's by angle addition
+(the stage angle ``th2`` is the reference's, ``th2 - th`` is exact). The
+random *bits* (SplitMix64 of :mod:`.rng`) are replicated exactly.
 
 Within this backend the result for one environment is **bit-identical whatever
 the batch size**: every environment is computed by the same scalar code from
 its own state and its own counter-based random stream (:mod:`.rng`'s
-SplitMix64 + Box-Muller, replicated here), with no reduction across
+SplitMix64 + Box-Muller), with no reduction across
 environments; large batches run the same per-environment function under
 ``prange`` on all cores.
 
