@@ -770,8 +770,19 @@ if HAVE_NUMBA:
 
 
 def step_batch(parallel: bool, *args) -> None:
-    """One control sample of every environment (``prange`` over environments if ``parallel``)."""
-    (_kernel_parallel if parallel else _kernel_serial)(0, _NO_MASK, *args)
+    """One control sample of every environment (``prange`` over environments if ``parallel``).
+
+    The parallel loop is scheduled in chunks of about 1/8 of a thread's share,
+    handed out dynamically, so that a core slowed by another process does not
+    hold the whole step back.
+    """
+    if parallel:
+        E = args[0].shape[0]
+        chunk = max(16, E // (8 * numba.get_num_threads()))
+        with numba.parallel_chunksize(chunk):
+            _kernel_parallel(0, _NO_MASK, *args)
+    else:
+        _kernel_serial(0, _NO_MASK, *args)
 
 
 def observe_batch(mask, *args) -> None:
