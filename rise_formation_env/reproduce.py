@@ -52,11 +52,11 @@ PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
 
 #: Default seeds: chosen so that the whole plan finishes within 10 minutes on a
 #: 2-core machine (see the timing section of the report).
-DEFAULT_SEEDS_I = "0-3"
-DEFAULT_SEEDS_II = "0-3"
+DEFAULT_SEEDS_I = "0-7"
+DEFAULT_SEEDS_II = "0-7"
 
 #: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
-ALPHA_SWEEP = (5.0, 8.0, 12.0, 16.0, 20.0)
+ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
 SWEEP_HORIZON_S = 10.0
 
 #: Convergence criterion of the report: final-window error below this fraction of its peak ...
@@ -138,8 +138,21 @@ def obstacle_subset(scenario: str, which: str) -> list[dict]:
     return [c for c in circles if moving(c) == (which == "moving")]
 
 
-#: NN [15] variants run beside NN/RISE (NN/RISE variants: all of them).
+#: NN [15] variants run beside NN/RISE (NN/RISE: every variant with noise, the paper's conditions).
 NN_VARIANTS = ("paper", "stabilised", "stabilised_high_gain")
+#: NN/RISE variants also run without noise and disturbances (the convergence check); the other
+#: single-switch variants run only with noise, to keep the plan within 10 minutes on 2 cores.
+IDEAL_NN_RISE_VARIANTS = ("paper", "alpha_w_norm", "constant_alpha", "stabilised", "stabilised_high_gain")
+#: Scenario II: (variant, params, tag, obstacle sets).
+#: ``stabilised`` avoids with law (10) about the capped shifted set point; ``+law46`` puts the printed
+#: avoidance law (46) back; ``+no_avoidance`` switches avoidance off (are the obstacles in the way at all?).
+SCENARIO_II_RUNS = (
+    ("paper", {}, "", ("static", "moving", "both")),
+    ("stabilised", {}, "", ("static", "moving", "both")),
+    ("stabilised", {"avoidance": "paper"}, "+law46", ("both",)),
+    ("stabilised_high_gain", {}, "", ("both",)),
+    ("stabilised", {"avoidance": None}, "+no_avoidance", ("both",)),
+)
 
 
 def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequence[int] = DEFAULT_SEEDS_II,
@@ -160,7 +173,9 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
     for group, scen, noise in (("I_noisy", "paper_scenario1", "with noise and disturbances"),
                                ("I_ideal", "paper_scenario1_ideal", "without noise and disturbances")):
         nn_vars = [v for v in NN_VARIANTS if v in _variants("nn")]
-        for ctrl, variants in (("nn_rise", _variants("nn_rise")), ("nn", nn_vars),
+        rise_vars = _variants("nn_rise") if group == "I_noisy" else [
+            v for v in _variants("nn_rise") if v in IDEAL_NN_RISE_VARIANTS]
+        for ctrl, variants in (("nn_rise", rise_vars), ("nn", nn_vars),
                                ("computed_torque", ["paper"])):
             for var in variants:
                 runs.append(Run(
@@ -172,9 +187,9 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
         group = f"II_{which}"
         ov = dict(mc)
         ov["obstacles.circles"] = obstacle_subset("paper_scenario2", which)
-        for var, params, tag in (("paper", {}, ""), ("stabilised", {}, ""),
-                                 ("stabilised", {"avoidance": "shifted_setpoint"}, "+shifted_setpoint"),
-                                 ("stabilised", {"side_hysteresis": 0.2}, "+hysteresis")):
+        for var, params, tag, sets in SCENARIO_II_RUNS:
+            if which not in sets:
+                continue
             runs.append(Run(
                 key=f"{group}/nn_rise/{var}{tag}", group=group, scenario="paper_scenario2", controller="nn_rise",
                 variant=var, params=params, overrides=ov, seeds=s2,
@@ -419,8 +434,9 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         out["fig6b_errors_paper_laws"] = _save(fig, os.path.join(out_dir, "fig6b_errors_paper_laws.png"))
 
     # Fig. 7: obstacle avoidance
-    keys = [k for k in ("II_both/nn_rise/paper", "II_both/nn_rise/stabilised",
-                        "II_both/nn_rise/stabilised+shifted_setpoint", "II_both/nn_rise/stabilised+hysteresis")
+    keys = [k for k in ("II_both/nn_rise/stabilised", "II_both/nn_rise/stabilised_high_gain",
+                        "II_both/nn_rise/stabilised+law46", "II_both/nn_rise/stabilised+no_avoidance",
+                        "II_both/nn_rise/paper")
             if hist(k) is not None]
     if keys:
         fig = Figure(figsize=(12, 3.4 * len(keys)), layout="constrained")
@@ -463,7 +479,8 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
                 ax.grid(True, color="#e6e6e6", lw=0.6)
                 if row == 0:
                     ax.set_title(lab, fontsize=9)
-                    ax.legend(fontsize=6, ncol=3)
+                    if ax.lines:
+                        ax.legend(fontsize=6, ncol=3)
                 if row == 2:
                     ax.set_xlabel("t (s)")
         fig.suptitle("Controller internals (sampled every 0.1 s), first seed")
@@ -476,12 +493,12 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         fig = Figure(figsize=(6, 3.5), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
         a = [r.params["alpha0"] for _, r in sweep]
-        tdiv = [(r.diverged["per_seed"][0]["time_s"] if r.diverged["count"] else r.horizon_s) for _, r in sweep]
-        colors = ["#c0392b" if r.diverged["count"] else "#2e86c1" for _, r in sweep]
+        tdiv = [r.per_seed[0]["sim_time_s"] for _, r in sweep]
+        colors = ["#2e86c1" if r.completed_seeds else "#c0392b" for _, r in sweep]
         ax.bar([f"{x:g}" for x in a], tdiv, color=colors)
         ax.set_xlabel("constant α")
-        ax.set_ylabel("time to divergence (s) / run length")
-        ax.set_title("NN/RISE with constant α, Scenario I without noise (red: diverged)", fontsize=9)
+        ax.set_ylabel("time until the run ended (s)")
+        ax.set_title("NN/RISE with constant α, Scenario I without noise (red: ended early)", fontsize=9)
         out["fig_alpha_sweep"] = _save(fig, os.path.join(out_dir, "fig_alpha_sweep.png"))
     return out
 
@@ -510,21 +527,38 @@ def _seed_text(seeds: Sequence[int]) -> str:
 
 
 def _div_text(res: EvaluationResult) -> str:
-    d = res.diverged
+    """How many seeds ended early and why: ``0/4`` or ``**diverged 1/4** at 2.8 s (cause); **collision ...**``."""
     n = len(res.seeds)
-    if not d["count"]:
-        return f"0/{n}"
-    times = [r["time_s"] for r in d["per_seed"] if r["diverged"] and r["time_s"] is not None]
-    causes = sorted({r["cause"] for r in d["per_seed"] if r["diverged"]})
-    t = f" at {min(times):.2f}–{max(times):.2f} s" if times else ""
-    return f"**{d['count']}/{n}**{t} ({'; '.join(causes)})"
+    rows = res.diverged["per_seed"]
+    parts = []
+    for kind in ("diverged", "policy", "collision"):
+        sel = [(r, ps) for r, ps in zip(rows, res.per_seed) if r["ended"] == kind]
+        if not sel:
+            continue
+        times = [(r["time_s"] if r["time_s"] is not None else ps["sim_time_s"]) for r, ps in sel]
+        times = [t for t in times if t is not None]
+        t = (f" at {min(times):.2f} s" if min(times) == max(times) else f" at {min(times):.2f}–{max(times):.2f} s") \
+            if times else ""
+        causes = sorted({r["cause"] for r, _ in sel if r["cause"]})
+        label = {"diverged": "diverged", "policy": "non-finite action", "collision": "collision"}[kind]
+        parts.append(f"**{label} {len(sel)}/{n}**{t}" + (f" ({'; '.join(causes)})" if causes else ""))
+    return "; ".join(parts) if parts else f"0/{n}"
+
+
+def _cell(pf: Mapping[str, Any], key: str, n_total: int) -> str:
+    m, s, k = pf.get(key), pf.get(key + "_std"), pf.get("n_seeds", 0)
+    if m is None:
+        return "—"
+    if k == 1:
+        return f"{_num(m)} (1 seed)" if n_total > 1 else _num(m)
+    return f"{_num(m)} ± {_num(s)}"
 
 
 def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str, followers: Sequence[str],
                    paper_rows: Sequence[tuple[str, Mapping[str, float]]] = ()) -> str:
     """A markdown table: one row per (label, result), columns = followers, mean ± std."""
     unit = "m" if key.startswith("separation") else "rad"
-    head = f"| {key.split('_')[0]} error ({unit}) | " + " | ".join(followers) + " | diverged |"
+    head = f"| {key.split('_')[0]} error ({unit}) | " + " | ".join(followers) + " | ended early |"
     lines = [head, "|" + "---|" * (len(followers) + 2)]
     for label, vals in paper_rows:
         lines.append(f"| *paper, Table II: {label}* | " + " | ".join(f"*{_num(vals.get(f))}*" for f in followers)
@@ -532,25 +566,27 @@ def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str
     for label, res in rows:
         if res is None:
             continue
-        cells = []
-        for f in followers:
-            pf = res.per_follower.get(f, {})
-            m, s = pf.get(key), pf.get(key + "_std")
-            cells.append("—" if m is None else f"{_num(m)} ± {_num(s)}")
+        cells = [_cell(res.per_follower.get(f, {}), key, len(res.seeds)) for f in followers]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {_div_text(res)} |")
     return "\n".join(lines)
 
 
 def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
-    """(``holds``/``fails``, explanation) for the asymptotic-convergence criterion."""
+    """Verdict on asymptotic convergence, with the numbers behind it.
+
+    ``converges``: every follower's error over the last 5 s is below
+    :data:`CONVERGENCE_RATIO` of its peak and still falling (below 0.9 x the
+    5 s before); ``residual``: below that fraction of the peak but flat (a
+    floor; the largest one is quoted); ``fails``: an episode ended early, an
+    error stays above the fraction, or grows by more than 10 % at the end.
+    """
     n = len(res.seeds)
-    if res.diverged["count"]:
-        return "fails", f"diverged in {_div_text(res)} seeds"
     if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end (collision)"
-    bad: dict[str, float] = {}
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+    high: dict[str, float] = {}
     grew: list[str] = []
-    worst = 0.0
+    flat: list[str] = []
+    worst, floor_sep, floor_brg = 0.0, 0.0, 0.0
     for f, pf in res.per_follower.items():
         for q in ("separation", "bearing"):
             u = "_m" if q == "separation" else "_rad"
@@ -559,19 +595,29 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
                 continue
             ratio = fin / peak if peak > 0 else 0.0
             worst = max(worst, ratio)
+            if q == "separation":
+                floor_sep = max(floor_sep, fin)
+            else:
+                floor_brg = max(floor_brg, fin)
             if ratio > CONVERGENCE_RATIO:
-                bad[f] = max(bad.get(f, 0.0), ratio)
-            if prev is not None and fin > CONVERGENCE_GROWTH * prev:
+                high[f] = max(high.get(f, 0.0), ratio)
+            if prev is not None and fin > 1.1 * prev:
                 grew.append(f"{f} {q[:3]}.")
-    if bad or grew:
+            elif prev is not None and fin > 0.9 * prev:
+                flat.append(f)
+    levels = f"last-5-s mean up to {_num(floor_sep)} m / {_num(floor_brg)} rad"
+    if high or grew:
         parts = []
-        if bad:
-            parts.append(f"{', '.join(bad)} stay above {CONVERGENCE_RATIO * 100:.0f} % of the peak "
-                         f"(last 5 s / peak up to {max(bad.values()) * 100:.0f} %)")
+        if high:
+            parts.append(f"{', '.join(high)} stay above {CONVERGENCE_RATIO * 100:.0f} % of the peak "
+                         f"(last 5 s / peak up to {max(high.values()) * 100:.0f} %)")
         if grew:
-            parts.append(f"growing in the last 5 s: {', '.join(grew)}")
-        return "fails", "; ".join(parts)
-    return "holds", f"every error falls to ≤ {worst * 100:.1f} % of its peak and does not grow in the last 5 s"
+            parts.append(f"growing > 10 % in the last 5 s: {', '.join(grew)}")
+        return "fails", "; ".join(parts) + f"; {levels}"
+    if flat:
+        return "residual", (f"falls to ≤ {worst * 100:.2g} % of the peak, then flat (±10 %) in the last 10 s "
+                            f"for {', '.join(dict.fromkeys(flat))}: {levels}")
+    return "converges", f"falls to ≤ {worst * 100:.2g} % of the peak and still falling: {levels}"
 
 
 def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, list[str], list[str]]:
@@ -605,16 +651,20 @@ def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, l
 
 
 def avoidance_verdict(res: EvaluationResult, s_d: float = 1.5) -> tuple[str, str]:
+    """``holds`` / ``fails`` / ``vacuous`` (nothing came near) / ``control`` (avoidance off), with the numbers."""
     mc = res.min_clearance_m
-    n_col = res.collisions["total"]
-    engaged = mc["obstacles"] is not None and mc["obstacles"] < s_d
+    n, n_col = len(res.seeds), res.collisions["total"]
+    hit = sum(1 for c in res.collisions["per_seed"] if c)
+    clear = f"closest {_num(mc['obstacles'], 2)} m to an obstacle, {_num(mc['robots'], 2)} m to a robot"
+    if "avoidance" in res.params and res.params["avoidance"] is None:
+        return "control", f"avoidance off: {hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if res.diverged["count"]:
-        return "fails", f"diverged in {_div_text(res)} seeds"
+        return "fails", _div_text(res) + (f"; {hit}/{n} seeds collide" if n_col else "")
     if n_col:
-        return "fails", f"{n_col} collisions"
-    if not engaged:
-        return "vacuous", "no robot came within s_d of an obstacle"
-    return "holds", "no collision; every robot kept a positive clearance"
+        return "fails", f"{hit}/{n} seeds collide ({n_col} contacts; {clear})"
+    if mc["obstacles"] is None or mc["obstacles"] >= s_d:
+        return "vacuous", f"no robot came within s_d = {s_d:g} m of an obstacle ({clear})"
+    return "holds", f"no collision in {n} seeds ({clear})"
 
 
 def _variant_docs() -> dict[str, str]:
@@ -725,6 +775,40 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
       "`nn` is the NN controller of [15] the paper compares with; `computed_torque` is given the true model "
       "(an upper bound on what model knowledge buys, not a controller of the paper).\n")
 
+    # ---------------- Summary
+    w("## At a glance\n")
+    w("Verdicts computed from the tables below (criteria stated with each claim).\n")
+    w("**Claim 1, asymptotic convergence (Theorems 1–3), Scenario I without noise:**\n")
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
+        for v in variants:
+            r = R.get(f"I_ideal/{ctrl}/{v}")
+            if r is not None:
+                verdict, why = convergence_verdict(r)
+                w(f"* `{ctrl}` [{v}]: **{verdict}** — {why}")
+    w("")
+    w("**Claim 2, NN/RISE below NN [15] for every follower (Table II), Scenario I with noise, against NN [15] "
+      "[paper]:**\n")
+    b = R.get("I_noisy/nn/paper")
+    for v in nn_rise_vars:
+        a = R.get(f"I_noisy/nn_rise/{v}")
+        if a is None or b is None:
+            continue
+        verdict, fails, sig = comparison_verdict(a, b)
+        if verdict == "undefined":
+            w(f"* [{v}]: **undefined** — NN/RISE {_div_text(a)}")
+        elif verdict == "holds":
+            w(f"* [{v}]: **holds**" + (f" (significant for {', '.join(sig)})" if sig else ""))
+        else:
+            w(f"* [{v}]: **fails** for {', '.join(fails)}"
+              + (f" (NN/RISE significantly lower for {', '.join(sig)})" if sig else ""))
+    w("")
+    w("**Claim 3, collision-free avoidance of static and moving obstacles (Theorem 4), Scenario II:**\n")
+    for which in ("static", "moving", "both"):
+        for k in sorted(k for k in R if k.startswith(f"II_{which}/")):
+            verdict, why = avoidance_verdict(R[k])
+            w(f"* `{k.split('/', 1)[1]}`, {which} obstacles: **{verdict}** — {why}")
+    w("")
+
     # ---------------- Table II
     w("## Table II: average steady-state formation errors\n")
     w("Scenario I **with** noise and disturbances (the paper's conditions). Paper rows in italics.\n")
@@ -784,11 +868,15 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 
     # ---------------- Claim 1
     w("## Claim 1: asymptotic convergence of the formation errors (Theorems 1–3)\n")
-    w(f"*Criterion*: the run does not diverge, and for every follower the mean error over the last 5 s is below "
-      f"{CONVERGENCE_RATIO * 100:.0f} % of its peak over the run and not above the mean over the 5 s before "
-      f"(no growth). Without noise and disturbances this is what asymptotic stability predicts; with them the "
-      f"theorems still claim asymptotic tracking (Theorem 1 covers bounded disturbances), but measurement noise "
-      f"puts a floor under any error, so the noisy rows are shown for completeness.\n")
+    w(f"*Criterion* (per follower, separation and bearing, means over seeds): **converges** = every seed runs to "
+      f"the end, the mean error over the last 5 s is below {CONVERGENCE_RATIO * 100:.0f} % of its peak over "
+      f"the run and still falling (below 0.9 × the 5 s before); **residual** = below {CONVERGENCE_RATIO * 100:.0f} "
+      f"% of the peak but flat — a floor, the size of which is quoted (a 40 s run at 1 ms cannot tell a tiny "
+      f"floor from slow asymptotic decay; a floor well above the integration accuracy is bounded, not "
+      f"asymptotic, convergence); **fails** = a seed ends early, an error stays above "
+      f"{CONVERGENCE_RATIO * 100:.0f} % of its peak, or grows by more than 10 % in the last 5 s. The paper's "
+      f"theorems assume bounded disturbances and exact measurements, so the noise-off column is the test; "
+      f"measurement noise puts a floor under any controller's error (noise-on column, for completeness).\n")
     w("| controller | noise off | noise on |")
     w("|---|---|---|")
     for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
@@ -807,28 +895,46 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     w("### Why the printed law fails (where it does)\n")
     p_ideal, p_noisy = R.get("I_ideal/nn_rise/paper"), R.get("I_noisy/nn_rise/paper")
     if p_ideal is not None and p_noisy is not None:
-        w(f"* The printed NN/RISE law diverged in {_div_text(p_ideal)} seeds without noise and "
-          f"{_div_text(p_noisy)} with noise.")
+        w(f"* The printed NN/RISE law (`paper`), Scenario I without noise: {_div_text(p_ideal)}; with noise: "
+          f"{_div_text(p_noisy)}.")
     w(f"* The printed `α(t)` of Section IV is {a16:g} at zero error and zero weight rate "
       "(`5 + (K_ec·10 + K_e·8)/β2`, `rise_formation_env.controllers.laws.alpha_gain(0, 0, 0)`), and it grows "
       "with `‖e_c‖`, `‖e‖` and `‖Ŵ̇‖`; the RISE integral gain is `(k_s+1)·α`.")
+    try:
+        from .controllers import analysis
+
+        a_crit = analysis.critical_alpha()
+        p5 = analysis.heading_loop_poles(5.0)
+        p_pr = analysis.heading_loop_poles(a16)
+        w(f"* Linearised follower heading loop (eqs. (8)-(10) with the RISE term as a PI law on "
+          f"`M̄22 ω̇ = τ̄2`; `rise_formation_env.controllers.analysis`, the controllers' evidence): it loses "
+          f"stability at α = {a_crit:.2f} with k_s = 35. Largest pole real part: {np.max(p5.real):.2f} 1/s at "
+          f"α = 5, {np.max(p_pr.real):+.2f} 1/s at the printed α = {a16:g} (zero error); the printed α only "
+          f"grows from there.")
+    except ImportError:  # pragma: no cover
+        pass
     sweep = sorted(((r.params["alpha0"], r) for k, r in R.items() if k.startswith("alpha_sweep/")),
                    key=lambda ar: ar[0])
     if sweep:
         cells = []
         for a0, r in sweep:
-            if r.diverged["count"]:
-                t = r.diverged["per_seed"][0]["time_s"]
-                cells.append(f"α = {a0:g}: diverged at {_num(t, 2)} s")
+            row, ps = r.diverged["per_seed"][0], r.per_seed[0]
+            if row["ended"] == "horizon":
+                cells.append(f"α = {a0:g}: ran the {r.horizon_s:g} s")
             else:
-                cells.append(f"α = {a0:g}: ran {r.horizon_s:g} s")
+                t = row["time_s"] if row["time_s"] is not None else ps["sim_time_s"]
+                cells.append(f"α = {a0:g}: {'diverged' if row['diverged'] else row['ended']} at {_num(t, 2)} s")
         w("* Constant-`α` sweep (variant `constant_alpha` with `--param alpha0=A`, Scenario I without noise, "
           f"{SWEEP_HORIZON_S:g} s, seed {sweep[0][1].seeds[0]}): " + "; ".join(cells) + ".")
-        stable = [a0 for a0, r in sweep if not r.diverged["count"]]
-        unstable = [a0 for a0, r in sweep if r.diverged["count"]]
+        stable = [a0 for a0, r in sweep if r.completed_seeds]
+        unstable = [a0 for a0, r in sweep if not r.completed_seeds]
         if stable and unstable:
-            w(f"  The loop ran with α ≤ {max(stable):g} and diverged from α = {min(unstable):g}"
-              + (f", so the printed α ≥ {a16:g} sits in the unstable range." if min(unstable) <= a16 else "."))
+            if max(stable) < min(unstable):
+                w(f"  The loop ran with α ≤ {max(stable):g} and failed from α = {min(unstable):g}"
+                  + (f", so the printed α ≥ {a16:g} sits in the failing range." if min(unstable) <= a16 else "."))
+            else:
+                w(f"  No clean threshold: ran with α = {', '.join(f'{a:g}' for a in stable)}; failed with α = "
+                  f"{', '.join(f'{a:g}' for a in unstable)}.")
     for k in ("I_noisy/nn_rise/paper", "I_noisy/nn_rise/stabilised", "I_noisy/nn/paper"):
         r = R.get(k)
         if r is not None and r.histories and r.histories[0].extra:
@@ -858,7 +964,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     w("| NN/RISE variant | vs NN [15] | noise on | noise off |")
     w("|---|---|---|---|")
     for v in nn_rise_vars:
-        for nv in dict.fromkeys(["paper", v if v in nn_vars else "stabilised"]):
+        for nv in dict.fromkeys(["paper"] + ([v] if v in nn_vars else [])):
             if nv not in nn_vars:
                 continue
             cells = []
