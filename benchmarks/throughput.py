@@ -9,7 +9,9 @@ Ours (rise-formation-env):
   * ``parallel``: the PettingZoo ParallelEnv, paper wedge (6 robots), torque
     actions, obstacles on (``paper_scenario2``: 4 circles, 2 moving, robots
     sense each other), noise and disturbances on, one RK4 physics step of
-    1 ms per env step, random torques from a pre-drawn pool;
+    1 ms per env step, random torques uniform over the action space (a
+    pre-drawn pool of 64, cycled; the peers get the same treatment), finished
+    episodes reset;
   * ``batched``: ``rise_formation_env.vector`` with the same scenario at
     1, 32, 1024 and 4096 environments (numba kernel, ``prange`` over the
     environments on all cores from 64 environments; also 4096 on one thread).
@@ -50,6 +52,7 @@ BATCH_SIZES = (1, 32, 1024, 4096)
 SCALING_ROBOTS = (6, 12, 25, 50, 100, 200)
 SCENARIO = "paper_scenario2"
 N_AGENTS = 6
+POOL = 64  # pre-drawn random action batches, cycled (drawn before the memory baseline)
 
 
 # ---------------------------------------------------------------------------
@@ -71,18 +74,29 @@ def _peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def _timed(step, seconds: float, min_steps: int) -> tuple[int, float]:
-    """Call ``step()`` until ``seconds`` have passed (and at least ``min_steps`` times)."""
-    n = 0
-    t0 = time.perf_counter()
-    deadline = t0 + seconds
-    while True:
-        for _ in range(min_steps):
-            step()
-        n += min_steps
-        t = time.perf_counter()
-        if t >= deadline:
-            return n, t - t0
+ROUNDS = 3
+
+
+def _timed(step, seconds: float, min_steps: int) -> tuple[int, float, float]:
+    """Call ``step()`` for ``ROUNDS`` rounds of ``seconds / ROUNDS`` each (at least
+    ``min_steps`` calls per round); return the best round's ``(steps, wall s, CPU s)``
+    (best of rounds: other processes on a shared machine only ever slow a round down)."""
+    best = None
+    for _ in range(ROUNDS):
+        n = 0
+        t0, c0 = time.perf_counter(), time.process_time()
+        deadline = t0 + seconds / ROUNDS
+        while True:
+            for _ in range(min_steps):
+                step()
+            n += min_steps
+            t = time.perf_counter()
+            if t >= deadline:
+                break
+        r = (n, t - t0, time.process_time() - c0)
+        if best is None or r[0] / r[1] > best[0] / best[1]:
+            best = r
+    return best
 
 
 def _ours_parallel(seconds: float, **_):
@@ -96,24 +110,24 @@ def _ours_parallel(seconds: float, **_):
     w = make()  # warm-up: numba kernels loaded/compiled
     w.reset(seed=0)
     w.step({a: np.zeros(2, np.float32) for a in w.agents})
+    rng = np.random.default_rng(0)
+    hi = w.action_space("L").high
+    pool = [{a: rng.uniform(-hi, hi).astype(np.float32) for a in w.possible_agents} for _ in range(POOL)]
     base = _rss_bytes()
     env = make()
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    hi = env.action_space("L").high
-    pool = [{a: rng.uniform(-hi, hi).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
     k = [0]
 
     def step():
-        env.step(pool[k[0] & 63])
+        env.step(pool[k[0] % POOL])
         k[0] += 1
         if not env.agents:
             env.reset()
 
     for _ in range(200):
         step()
-    n, dt = _timed(step, seconds, 200)
-    return dict(steps=n, seconds=dt, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+    n, dt, cpu = _timed(step, seconds, 200)
+    return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base)
 
 
 def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_robots: int = 6, **_):
@@ -129,26 +143,26 @@ def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_r
     w = vector.make(SCENARIO, max(num_envs, 64) if num_envs >= 64 else num_envs, **over)  # warm-up, same kernels
     w.reset(seed=0)
     w.step(np.zeros((w.num_envs, w.n_agents, 2), np.float32))
+    rng = np.random.default_rng(0)
+    hi = w.single_action_space.high
+    pool = [rng.uniform(-hi, hi, (num_envs, w.n_agents, 2)).astype(np.float32) for _ in range(POOL)]
     del w
     base = _rss_bytes()
     venv = vector.make(SCENARIO, num_envs, **over)
     venv.reset(seed=0)
-    rng = np.random.default_rng(0)
-    hi = venv.single_action_space.high
-    pool = [rng.uniform(-hi, hi, (num_envs, venv.n_agents, 2)).astype(np.float32) for _ in range(4)]
     k = [0]
 
     def step():
-        venv.step(pool[k[0] & 3])
+        venv.step(pool[k[0] % POOL])
         k[0] += 1
 
     for _ in range(5):
         step()
     per_call = max(1, int(2000 // max(1, num_envs)))
-    n, dt = _timed(step, seconds, per_call)
+    n, dt, cpu = _timed(step, seconds, per_call)
     import numba
 
-    return dict(steps=n * num_envs, seconds=dt, num_envs=num_envs, agents=venv.n_agents, rss_base=base,
+    return dict(steps=n * num_envs, seconds=dt, cpu_seconds=cpu, num_envs=num_envs, agents=venv.n_agents, rss_base=base,
                 robots=venv.core.n_robots, threads=numba.get_num_threads(), backend=venv.backend)
 
 
@@ -161,24 +175,24 @@ def _mpe2(seconds: float, **_):
 
     w = make()
     w.reset(seed=0)
+    rng = np.random.default_rng(0)
+    sp = w.action_space(w.possible_agents[0])
+    pool = [{a: rng.uniform(sp.low, sp.high).astype(np.float32) for a in w.possible_agents} for _ in range(POOL)]
     base = _rss_bytes()
     env = make()
     env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    sp = env.action_space(env.possible_agents[0])
-    pool = [{a: rng.uniform(sp.low, sp.high).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
     k = [0]
 
     def step():
-        env.step(pool[k[0] & 63])
+        env.step(pool[k[0] % POOL])
         k[0] += 1
         if not env.agents:
             env.reset()
 
     for _ in range(50):
         step()
-    n, dt = _timed(step, seconds, 50)
-    return dict(steps=n, seconds=dt, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+    n, dt, cpu = _timed(step, seconds, 50)
+    return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base)
 
 
 def _vmas_scenario():
@@ -238,22 +252,22 @@ def _vmas(seconds: float, num_envs: int, **_):
     w.reset()
     w.step([torch.zeros(num_envs, 2) for _ in w.agents])
     del w
+    g = torch.Generator().manual_seed(0)
+    pool = [[torch.rand(num_envs, 2, generator=g) * 2 - 1 for _ in range(N_AGENTS)] for _ in range(POOL)]
     base = _rss_bytes()
     env = make(num_envs)
     env.reset()
-    g = torch.Generator().manual_seed(0)
-    pool = [[torch.rand(num_envs, 2, generator=g) * 2 - 1 for _ in env.agents] for _ in range(4)]
     k = [0]
 
     def step():
-        env.step(pool[k[0] & 3])
+        env.step(pool[k[0] % POOL])
         k[0] += 1
 
     for _ in range(3):
         step()
     per_call = max(1, int(200 // max(1, num_envs)))
-    n, dt = _timed(step, seconds, per_call)
-    return dict(steps=n * num_envs, seconds=dt, num_envs=num_envs, agents=N_AGENTS, rss_base=base,
+    n, dt, cpu = _timed(step, seconds, per_call)
+    return dict(steps=n * num_envs, seconds=dt, cpu_seconds=cpu, num_envs=num_envs, agents=N_AGENTS, rss_base=base,
                 threads=torch.get_num_threads())
 
 
@@ -266,6 +280,7 @@ def _worker(spec: dict) -> dict:
     out["peak_rss"] = _peak_rss_bytes()
     out["mem_bytes"] = max(0, out["peak_rss"] - out.pop("rss_base"))
     out["env_steps_per_s"] = out["steps"] / out["seconds"]
+    out["env_steps_per_cpu_s"] = out["steps"] / max(out["cpu_seconds"], 1e-9)
     out["agent_steps_per_s"] = out["env_steps_per_s"] * out["agents"]
     if "robots" in out:
         out["ns_per_robot_step"] = 1e9 / (out["env_steps_per_s"] * out["robots"])
@@ -321,18 +336,20 @@ def main(argv=None) -> int:
         rows.append((label, spec, r))
         return r
 
+    load0 = os.getloadavg()[0]
     print(f"rise-formation-env throughput on {platform.node()} ({os.cpu_count()} CPUs, {platform.processor() or platform.machine()}),"
-          f" load average before: {os.getloadavg()[0]:.2f}", file=sys.stderr)
+          f" load average before: {load0:.2f}", file=sys.stderr)
     res = {"ours": {}, "mpe2": None, "vmas": {}, "scaling": []}
+    # ours and the peer at the same batch size back to back (a shared machine drifts)
     res["ours"]["parallel"] = run("ours ParallelEnv", {"kind": "ours_parallel"})
-    for E in BATCH_SIZES:
-        res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E})
-    res["ours"]["batched_4096_1thread"] = run("ours batched 4096, 1 thread",
-                                              {"kind": "ours_batched", "num_envs": 4096, "threads": 1})
     if not args.no_peers:
         res["mpe2"] = run("mpe2 simple_spread", {"kind": "mpe2"})
-        for E in BATCH_SIZES:
+    for E in BATCH_SIZES:
+        res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E})
+        if not args.no_peers:
             res["vmas"][str(E)] = run(f"vmas {E}", {"kind": "vmas", "num_envs": E})
+    res["ours"]["batched_4096_1thread"] = run("ours batched 4096, 1 thread",
+                                              {"kind": "ours_batched", "num_envs": 4096, "threads": 1})
     if not args.no_scaling:
         for n in SCALING_ROBOTS:
             E = max(8, int(round(24576 / n)))
@@ -346,7 +363,8 @@ def main(argv=None) -> int:
         return a["env_steps_per_s"] / b["env_steps_per_s"]
 
     lines = []
-    hdr = f"{'configuration':34s} {'envs':>5s} {'env-steps/s':>14s} {'agent-steps/s':>14s} {'peak mem':>12s} {'ours/peer':>18s}"
+    hdr = (f"{'configuration':34s} {'envs':>5s} {'env-steps/s':>14s} {'agent-steps/s':>14s} {'per CPU-s':>12s} "
+           f"{'peak mem':>12s} {'ours/peer':>16s}")
     lines += [hdr, "-" * len(hdr)]
 
     def line(label, r, num_envs, rat=None, peer=""):
@@ -357,7 +375,8 @@ def main(argv=None) -> int:
             return
         rs = "" if rat is None else f"{rat:,.1f}x {peer}"
         lines.append(f"{label:34s} {num_envs:>5} {_fmt_rate(r['env_steps_per_s']):>14s} "
-                     f"{_fmt_rate(r['agent_steps_per_s']):>14s} {_fmt_mem(r['mem_bytes']):>12s} {rs:>18s}")
+                     f"{_fmt_rate(r['agent_steps_per_s']):>14s} {_fmt_rate(r['env_steps_per_cpu_s']):>12s} "
+                     f"{_fmt_mem(r['mem_bytes']):>12s} {rs:>16s}")
 
     line("ours ParallelEnv (6 robots)", res["ours"]["parallel"], 1, ratio(res["ours"]["parallel"], res["mpe2"]), "vs mpe2")
     for E in BATCH_SIZES:
@@ -384,11 +403,14 @@ def main(argv=None) -> int:
             "dt = 0.1 s; ours: torque-level dynamics with friction, disturbances and sensor noise, RK4 at dt = 1 ms, "
             "obstacle and robot sensing. Peak memory: RSS high-water mark of the configuration's own process minus "
             "its RSS after imports and warm-up.")
-    lines += ["", note, f"load average after: {os.getloadavg()[0]:.2f} (other processes on the machine skew wall-clock rates)"]
+    lines += ["", note,
+              "env-steps/s: wall clock, best of 3 rounds; per CPU-s: env-steps per second of CPU time of the process "
+              "(all its threads), steadier when other processes share the machine.",
+              f"load average before: {load0:.2f}, after: {os.getloadavg()[0]:.2f} (other processes skew wall-clock rates)"]
     print("\n".join(lines))
     res["meta"] = dict(machine=platform.node(), cpus=os.cpu_count(), python=platform.python_version(),
                        seconds_per_config=seconds, scenario=SCENARIO, note=note,
-                       loadavg_end=os.getloadavg()[0], time=time.strftime("%Y-%m-%d %H:%M:%S"))
+                       loadavg_start=load0, loadavg_end=os.getloadavg()[0], time=time.strftime("%Y-%m-%d %H:%M:%S"))
     res["ratios"] = {
         "parallel_vs_mpe2": ratio(res["ours"]["parallel"], res["mpe2"]),
         **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in BATCH_SIZES},

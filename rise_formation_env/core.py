@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import os
+import time
 
 import numpy as np
 
@@ -140,6 +141,37 @@ class RawStep(NamedTuple):
     ref_error: np.ndarray
     be: np.ndarray
     cause: np.ndarray
+
+
+class _VariantTuner:
+    """Picks the serial or the ``prange`` kernel for a large batch by measuring both.
+
+    Both give bit-identical results; which is faster depends on the batch and
+    on how busy the machine's cores are (on a shared machine a parallel step
+    waits for its slowest thread). Each variant's time per call is tracked as
+    a moving average; the other one is re-measured every ``probe_every`` calls.
+    """
+
+    def __init__(self, probe_every: int = 64):
+        self.probe_every = probe_every
+        self.avg: dict[bool, float | None] = {False: None, True: None}
+        self.seen = {False: 0, True: 0}
+        self.calls = 0
+
+    def choose(self) -> bool:
+        self.calls += 1
+        c = self.calls
+        if c <= 6:  # alternate serial / parallel to start with
+            return c % 2 == 0
+        best = self.avg[True] <= self.avg[False]
+        return (not best) if c % self.probe_every == 0 else best
+
+    def record(self, variant: bool, seconds: float) -> None:
+        self.seen[variant] += 1
+        if self.seen[variant] == 1:  # the first call may include compilation / cold caches
+            return
+        a = self.avg[variant]
+        self.avg[variant] = seconds if a is None else 0.75 * a + 0.25 * seconds
 
 
 class FormationCore:
@@ -261,12 +293,13 @@ class FormationCore:
         seeds = [None] * len(idx) if seeds is None else list(seeds)
         if len(seeds) != len(idx):
             raise ValueError(f"seeds: one per reset environment ({len(idx)}), got {len(seeds)}")
-        for k, s in zip(idx, seeds):  # reset-time only, not the step hot path
-            if s is not None or not self._seeded[k]:
+        cont = np.array([s is None for s in seeds], dtype=bool) & self._seeded[idx]
+        for k, s, c in zip(idx, seeds, cont):  # reset-time only, not the step hot path
+            if not c:
                 self.keys[k] = rng.seed_key(s)
                 self._seeded[k] = True
-            else:
-                self.keys[k] = rng.next_key(self.keys[k : k + 1])[0]
+        if cont.any():  # continue those environments' key sequences (element-wise, batched)
+            self.keys[idx[cont]] = rng.next_key(self.keys[idx[cont]])
         keys = self.keys[idx]
         ref0 = np.broadcast_to(self.reference.start, (len(idx), 3)).copy()
         root_front = ref0.copy()
@@ -522,7 +555,8 @@ class FormationCore:
 
     def reset_raw(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> RawStep:
         """:meth:`reset` returning the packed :class:`RawStep` arrays (rows of the
-        environments not in ``mask`` are meaningless)."""
+        environments not in ``mask`` are meaningless; with the numba backend they
+        are not even computed, and a partial reset leaves ``core.obs`` alone)."""
         if self.backend == "numba":
             self._raw_reset = True
             try:
@@ -592,6 +626,7 @@ class FormationCore:
         self._work = np.zeros((E, N, kernels.W_N))
         self._cwork = np.zeros((E, self.obstacles.n_circles, 2))
         self._parallel = E >= kernels.PARALLEL_MIN_ENVS
+        self._tuner = _VariantTuner() if self._parallel else None
         self._raw_reset = False
 
     def _new_outputs(self) -> RawStep:
@@ -618,24 +653,43 @@ class FormationCore:
         if a.shape != (E, N, 2):
             raise ValueError(f"actions: shape ({E}, {N}, 2), got {a.shape}")
         out = self._new_outputs()
-        kernels.step_batch(self._parallel, a, *self._state_arrays(), *self._kparams, *out)
+        if self._tuner is None:
+            kernels.step_batch(False, a, *self._state_arrays(), *self._kparams, *out)
+        else:
+            par = self._tuner.choose()
+            t0 = time.perf_counter()
+            kernels.step_batch(par, a, *self._state_arrays(), *self._kparams, *out)
+            self._tuner.record(par, time.perf_counter() - t0)
         self._finish_numba(out)
         return out
 
-    def _reset_observe_numba(self, mask: np.ndarray) -> StepResult:
-        """Observation after a reset of the ``mask`` environments. Rows of the
-        other environments keep their last observation; their reward and info
-        rows are zeros (the numpy reference recomputes them with zero leader
-        torques; a face uses only the reset rows)."""
+    def _reset_observe_numba(self, mask: np.ndarray) -> StepResult | None:
+        """Observation after a reset of the ``mask`` environments.
+
+        :meth:`reset`: rows of the other environments keep their last
+        observation; their reward and info rows are zeros (the numpy reference
+        recomputes them with zero leader torques; a face uses only the reset
+        rows). :meth:`reset_raw` (the faces' auto-reset path) skips that
+        copying: the other rows of its outputs are undefined, and after a
+        partial reset ``core.obs`` is left as it was (the face merges the reset
+        rows it needs and may assign ``core.obs``).
+        """
+        mask = np.ascontiguousarray(mask, dtype=bool)
         out = self._new_outputs()
-        for o in out[1:]:
-            o[...] = 0
-        out.obs[...] = self.obs
-        kernels.observe_batch(np.ascontiguousarray(mask, dtype=bool), *self._state_arrays(), *self._kparams, *out)
-        out.reward[...] = 0.0
-        self._finish_numba(out)
+        full = mask.all()
+        if not self._raw_reset and not full:
+            for o in out[1:]:
+                o[...] = 0
+            out.obs[...] = self.obs
+        kernels.observe_batch(mask, *self._state_arrays(), *self._kparams, *out)
+        out.reward[mask] = 0.0
         if self._raw_reset:
+            prev = self.obs
+            self._finish_numba(out)
+            if not full:
+                self.obs = prev  # not updated: the face merges the reset rows it needs
             return None
+        self._finish_numba(out)
         return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
 
     # ------------------------------------------------------------------

@@ -284,12 +284,12 @@ class FormationVectorEnv:
             idx = np.flatnonzero(mask)
             full = self._obs_full.copy()
             full[idx] = raw.obs[idx]
-            self._obs_full = full
+            self._obs_full = self.core.obs = full
             obs = self._agent_obs(full.copy())
             last = self._last_infos
             infos = {k: v.copy() for k, v in last.items() if k not in _FINAL_KEYS and k != "robots"}
             infos["robots"] = {k: v.copy() for k, v in last["robots"].items()}
-            _overwrite_rows(infos, self._infos(raw), idx)
+            _overwrite_rows(infos, self._infos(raw, idx), idx)
         self._reset_called = True
         self._needs_reset[mask] = False
         if self._builtin_robots:
@@ -345,9 +345,10 @@ class FormationVectorEnv:
         final_info = _rows_copy(infos, idx)
         rr = self.core.reset_raw(mask=done, seeds=[None] * len(idx))
         raw.obs[idx] = rr.obs[idx]  # = self._obs_full (and obs itself when every robot is an agent)
+        self.core.obs = raw.obs
         if not self._ctrl_all:
             obs[idx] = rr.obs[idx][:, self._ctrl]
-        _overwrite_rows(infos, self._infos(rr), idx)
+        _overwrite_rows(infos, self._infos(rr, idx), idx)
         if self._builtin_robots:
             self._builtin_policy().reset_batch(done, [None] * len(idx))
         infos["final_obs"] = infos["final_observation"] = final_obs
@@ -359,15 +360,21 @@ class FormationVectorEnv:
         # every robot an agent: the core's fresh array itself
         return obs if self._ctrl_all else obs[:, self._ctrl]
 
-    def _infos(self, raw: RawStep) -> dict:
-        E, A = self.num_envs, self.n_agents
+    def _infos(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
+        """The info dict of :meth:`step` from the core's arrays (only environments
+        ``rows``, compacted, when given: the auto-reset path)."""
+        if rows is not None:
+            raw = RawStep(raw.obs[rows], raw.reward[rows], raw.fr[:, rows], raw.br[:, rows], raw.pose[rows],
+                          raw.velocity[rows], raw.tau[rows], raw.t[rows], raw.ref_error[rows], raw.be[:, rows],
+                          raw.cause[rows])
+        E, A = raw.t.shape[0], self.n_agents
         ci, all_ = self._ctrl, self._ctrl_all
         fr = raw.fr if all_ else raw.fr[:, :, ci]
         br = raw.br if all_ else raw.br[:, :, ci]
         ref_err = np.zeros((E, A, 3))
         if self._root_pos >= 0:
             ref_err[:, self._root_pos] = raw.ref_error
-        d_at = self.core.diverged_at.copy()
+        d_at = self.core.diverged_at.copy() if rows is None else self.core.diverged_at[rows]
         cause = self.core._cause_names[raw.cause]
         info = {
             "t": raw.t,
@@ -425,11 +432,12 @@ def _rows_copy(infos: dict, idx: np.ndarray) -> dict:
 
 
 def _overwrite_rows(dst: dict, src: dict, idx: np.ndarray) -> None:
+    """``dst[k][idx] = src[k]`` (``src`` compacted to the rows ``idx``)."""
     for k, v in src.items():
         if k == "robots":
             _overwrite_rows(dst[k], v, idx)
         elif k in dst:
-            dst[k][idx] = v[idx]
+            dst[k][idx] = v
 
 
 def make(scenario: str | ScenarioConfig | dict = "paper_scenario1", num_envs: int = 1, **overrides: Any
