@@ -226,7 +226,7 @@ def _probe(policy) -> dict[str, np.ndarray]:
 def execute(run: Run) -> EvaluationResult:
     """Evaluate one run (in a worker process); keep a thinned first-seed history if asked."""
     res = evaluate(run.controller, run.scenario, list(run.seeds), run.variant, params=dict(run.params),
-                   probe=_probe if run.probe else None, probe_stride=100, pose_stride=20,
+                   probe=_probe if run.probe else None, probe_stride=10, pose_stride=20,
                    **dict(run.overrides))
     res.histories = [res.histories[0].downsample(20)] if run.history and res.histories else []
     return res
@@ -377,6 +377,31 @@ def _circles_for(res: EvaluationResult, h):
     return pos, arrs.radius
 
 
+def _turn_inset(ax, h, names: Sequence[str], half_width: float = 4.0) -> None:
+    """Enlarge the paths of ``names`` around the middle of the scenario's first turn (as Fig. 5 does)."""
+    from .config import load_scenario
+    from .rendering import robot_color
+
+    turns = load_scenario("paper_scenario1").reference.turns
+    cols = [h.robots.index(n) for n in names if n in h.robots]
+    if not turns or not cols or len(h.pose_t) < 2:
+        return
+    tm = turns[0].t0 + 0.5 * turns[0].duration
+    if h.pose_t[-1] < tm:
+        return
+    i = int(np.searchsorted(h.pose_t, tm))
+    cx, cy = h.pose[i, cols, 0].mean(), h.pose[i, cols, 1].mean()
+    ins = ax.inset_axes([0.08, 0.08, 0.4, 0.4])
+    for c in cols:
+        ins.plot(h.pose[:, c, 0], h.pose[:, c, 1], color=robot_color(c), lw=1.0)
+    ins.set_xlim(cx - half_width, cx + half_width)
+    ins.set_ylim(cy - half_width, cy + half_width)
+    ins.set_aspect("equal", adjustable="box")
+    ins.tick_params(labelsize=6)
+    ins.set_title(", ".join(names) + f" near t = {tm:g} s", fontsize=7)
+    ax.indicate_inset_zoom(ins, edgecolor="#808080")
+
+
 def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict[str, str]:
     """Write the PNG figures; returns ``name -> path``."""
     from .rendering import plot_trajectories
@@ -402,7 +427,9 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
             ax = fig.add_subplot(1, len(panels), i + 1)
             extra = f", diverged at {h.divergence_time:.2f} s" if h.diverged and h.divergence_time is not None else ""
             plot_trajectories(ax, _trajectories(h), parents, title=f"{lab}, seed {results[k].seeds[0]}{extra}")
-        fig.suptitle("Formation trajectories, Scenario I with noise and disturbances (cf. Fig. 5)")
+            _turn_inset(ax, h, ("F2", "F5"))
+        fig.suptitle("Trajectories, Scenario I with noise and disturbances (cf. Fig. 5); "
+                     "inset: F2 and F5 on the inside of the turn")
         out["fig5_trajectories"] = _save(fig, os.path.join(out_dir, "fig5_trajectories.png"))
 
     # Fig. 6: error histories
@@ -483,7 +510,7 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
                         ax.legend(fontsize=6, ncol=3)
                 if row == 2:
                     ax.set_xlabel("t (s)")
-        fig.suptitle("Controller internals (sampled every 0.1 s), first seed")
+        fig.suptitle("Controller internals (sampled every 10 ms), first seed")
         out["fig_diagnostics"] = _save(fig, os.path.join(out_dir, "fig_diagnostics.png"))
 
     # alpha sweep
@@ -517,6 +544,14 @@ def _num(x: Any, digits: int = 4) -> str:
     if not math.isfinite(x):
         return "∞" if x > 0 else "—"
     return f"{x:.{digits}f}"
+
+
+def _sci(x: Any) -> str:
+    """Small numbers in scientific notation (error floors), others as :func:`_num`."""
+    if x is None or not math.isfinite(float(x)):
+        return _num(x)
+    x = float(x)
+    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else _num(x)
 
 
 def _seed_text(seeds: Sequence[int]) -> str:
@@ -605,7 +640,7 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
                 grew.append(f"{f} {q[:3]}.")
             elif prev is not None and fin > 0.9 * prev:
                 flat.append(f)
-    levels = f"last-5-s mean up to {_num(floor_sep)} m / {_num(floor_brg)} rad"
+    levels = f"last-5-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
     if high or grew:
         parts = []
         if high:
@@ -656,6 +691,9 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = 1.5) -> tuple[str, str
     n, n_col = len(res.seeds), res.collisions["total"]
     hit = sum(1 for c in res.collisions["per_seed"] if c)
     clear = f"closest {_num(mc['obstacles'], 2)} m to an obstacle, {_num(mc['robots'], 2)} m to a robot"
+    who = [f"{r} {c}" for r, c in res.collisions["per_robot"].items() if c]
+    if who:
+        clear += "; contacts by robot: " + ", ".join(who)
     if "avoidance" in res.params and res.params["avoidance"] is None:
         return "control", f"avoidance off: {hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if res.diverged["count"]:
@@ -935,7 +973,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
             else:
                 w(f"  No clean threshold: ran with α = {', '.join(f'{a:g}' for a in stable)}; failed with α = "
                   f"{', '.join(f'{a:g}' for a in unstable)}.")
-    for k in ("I_noisy/nn_rise/paper", "I_noisy/nn_rise/stabilised", "I_noisy/nn/paper"):
+    for k in ("I_noisy/nn_rise/paper", "I_noisy/nn_rise/stabilised", "I_noisy/nn/paper", "I_noisy/nn/stabilised"):
         r = R.get(k)
         if r is not None and r.histories and r.histories[0].extra:
             ex = r.histories[0].extra
@@ -946,8 +984,23 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
                     parts.append(f"{lab} from {_num(float(np.nanmax(arr[0])), 2)} (first sample) to "
                                  f"{_num(float(np.nanmax(arr[-1])), 2)} (last), max {_num(float(np.nanmax(arr)), 2)}")
             h = r.histories[0]
-            w(f"* {k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, sampled every 0.1 s "
-              f"until t = {ex['t'][-1]:.1f} s{' (diverged)' if h.diverged else ''}: " + "; ".join(parts) + ".")
+            w(f"* {k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, sampled every 10 ms "
+              f"until t = {ex['t'][-1]:.2f} s{' (diverged)' if h.diverged else ''}: " + "; ".join(parts) + ".")
+    drift = []
+    for k in ("I_noisy/nn/paper", "I_noisy/nn/stabilised", "I_noisy/nn_rise/stabilised", "I_ideal/nn/paper"):
+        r = R.get(k)
+        if r is None or not r.histories or "W_norm" not in r.histories[0].extra:
+            continue
+        ex = r.histories[0].extra
+        t, Wn = ex["t"], np.max(ex["W_norm"], axis=1)
+        if len(t) < 2 or t[-1] < 10.0:
+            continue
+        i5 = int(np.searchsorted(t, 5.0))
+        drift.append(f"{k.split('/', 1)[1]} ({'noise on' if k.startswith('I_noisy') else 'noise off'}) "
+                     f"{Wn[i5]:.1f} at t = 5 s → {Wn[-1]:.1f} at t = {t[-1]:.0f} s")
+    if drift:
+        w("* Weight drift (MODEL.md hazard: (31) has no leakage). Largest `‖Ŵ‖_F` over the robots, first seed: "
+          + "; ".join(drift) + ". Steady growth under noise is the drift; σ-modification bounds it.")
     w("")
     fig("fig6b_errors_paper_laws", "Errors of the printed NN/RISE laws and of the stabilised variant")
     fig("fig_diagnostics", "α(t), β1(t) and ‖Ŵ‖ per robot")
