@@ -69,7 +69,7 @@ def _batched(scenario: str, controller: str, variant: str, seeds: list[int], max
     ended = 0
     for _ in range(max_cycles):
         obs, _, term, trunc, _ = venv.step(pol.act_batch(obs))
-        done = np.asarray(term) | np.asarray(trunc)
+        done = (np.asarray(term) | np.asarray(trunc)).reshape(len(seeds), -1).any(axis=1)
         if np.any(done):  # the vector env auto-resets; the policy state follows
             ended += int(np.sum(done))
             pol.reset_batch(done, [None] * int(np.sum(done)))
