@@ -57,7 +57,7 @@ DEFAULT_SEEDS_II = "0-7"
 
 #: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
 ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
-SWEEP_HORIZON_S = 10.0
+SWEEP_HORIZON_S = 5.0
 
 #: Convergence criterion of the report: final-window error below this fraction of its peak ...
 CONVERGENCE_RATIO = 0.1
@@ -140,6 +140,8 @@ def obstacle_subset(scenario: str, which: str) -> list[dict]:
 
 #: NN [15] variants run beside NN/RISE (NN/RISE: every variant with noise, the paper's conditions).
 NN_VARIANTS = ("paper", "stabilised", "stabilised_high_gain")
+#: ... of which these also without noise (σ-modification, ``stabilised``, only matters under noise).
+IDEAL_NN_VARIANTS = ("paper", "stabilised_high_gain")
 #: NN/RISE variants also run without noise and disturbances (the convergence check); the other
 #: single-switch variants run only with noise, to keep the plan within 10 minutes on 2 cores.
 IDEAL_NN_RISE_VARIANTS = ("paper", "alpha_w_norm", "constant_alpha", "stabilised", "stabilised_high_gain")
@@ -172,7 +174,7 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
     runs: list[Run] = []
     for group, scen, noise in (("I_noisy", "paper_scenario1", "with noise and disturbances"),
                                ("I_ideal", "paper_scenario1_ideal", "without noise and disturbances")):
-        nn_vars = [v for v in NN_VARIANTS if v in _variants("nn")]
+        nn_vars = [v for v in NN_VARIANTS if v in _variants("nn") and (group == "I_noisy" or v in IDEAL_NN_VARIANTS)]
         rise_vars = _variants("nn_rise") if group == "I_noisy" else [
             v for v in _variants("nn_rise") if v in IDEAL_NN_RISE_VARIANTS]
         for ctrl, variants in (("nn_rise", rise_vars), ("nn", nn_vars),
@@ -1036,6 +1038,27 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
                 cells.append(why if verdict != "undefined" else f"**{why}**")
             w(f"| [{v}] | [{nv}] | " + " | ".join(cells) + " |")
     w("")
+    b = R.get("I_noisy/nn/paper")
+    if b is not None:
+        def fol_rms(r):
+            e = r.control_effort["rms_wheel_torque_Nm"]
+            return np.mean([e[f] for f in fol if f in e])
+
+        lines, more_torque = [], []
+        for v in nn_rise_vars:
+            a = R.get(f"I_noisy/nn_rise/{v}")
+            if a is not None and a.completed_seeds:
+                ratios = [a.per_follower[f]["separation_error_m"] / b.per_follower[f]["separation_error_m"]
+                          for f in fol if a.per_follower[f]["separation_error_m"] is not None
+                          and b.per_follower[f]["separation_error_m"]]
+                lines.append(f"[{v}] separation error {min(ratios):.2f}–{max(ratios):.2f} × NN's, "
+                             f"RMS follower wheel torque {fol_rms(a):.1f} N m vs {fol_rms(b):.1f} N m")
+                more_torque.append(fol_rms(a) > fol_rms(b))
+        if lines:
+            w("With noise (completed NN/RISE variants vs NN [15] [paper], per-follower ratio range): "
+              + "; ".join(lines) + "."
+              + (" Every one of them spends more torque than NN [15]: the RISE terms act on the measured `e_c`, "
+                 "which carries the velocity noise." if all(more_torque) else "") + "\n")
     fig("fig5_trajectories", "Formation trajectories, Scenario I with noise (cf. Fig. 5)")
     fig("fig6_errors", "Formation errors, Scenario I (cf. Fig. 6)")
 
