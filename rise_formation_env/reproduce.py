@@ -393,7 +393,7 @@ def _turn_inset(ax, h, names: Sequence[str], half_width: float = 4.0) -> None:
         return
     i = int(np.searchsorted(h.pose_t, tm))
     cx, cy = h.pose[i, cols, 0].mean(), h.pose[i, cols, 1].mean()
-    ins = ax.inset_axes([0.08, 0.08, 0.4, 0.4])
+    ins = ax.inset_axes([0.36, 0.1, 0.4, 0.45])
     for c in cols:
         ins.plot(h.pose[:, c, 0], h.pose[:, c, 1], color=robot_color(c), lw=1.0)
     ins.set_xlim(cx - half_width, cx + half_width)
