@@ -19,6 +19,7 @@ whatever the controller does. Prints a summary and writes JSON::
 from __future__ import annotations
 
 import argparse
+import builtins
 import json
 import os
 import platform
@@ -87,7 +88,14 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=4, help="number of seeds for the batched comparison")
     p.add_argument("--json", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
                                                   "reference_controllers.json"))
+    p.add_argument("--readme", default=None, help="also write the summary into this README's controllers block")
     args = p.parse_args(argv)
+    lines: list[str] = []
+
+    def print(msg: str) -> None:  # noqa: A001  (echo and keep for --readme)
+        lines.append(msg)
+        builtins.print(msg, flush=True)
+
     T = args.max_cycles
     horizon = T * rfe.load_scenario(args.scenario).sim.dt
     seeds = list(range(args.seeds))
@@ -122,7 +130,14 @@ def main(argv=None) -> int:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(out, fh, indent=2)
-        print(f"wrote {args.json}")
+        builtins.print(f"wrote {args.json}")
+    if args.readme:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from readme_block import write_block
+
+        cmd = "python benchmarks/reference_controllers.py " + " ".join(argv if argv is not None else sys.argv[1:])
+        write_block(args.readme, "controllers", "\n".join(lines), cmd.strip())
+        builtins.print(f"updated {args.readme}")
     return 0
 
 

@@ -319,6 +319,7 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="write the results to this JSON file")
     p.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
     p.add_argument("--no-scaling", action="store_true", help="skip the robots-per-env scaling measurement")
+    p.add_argument("--readme", default=None, help="also write the table into this README's throughput block")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker is not None:
@@ -420,6 +421,13 @@ def main(argv=None) -> int:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=2)
         print(f"wrote {args.json}", file=sys.stderr)
+    if args.readme:
+        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+        from readme_block import write_block
+
+        cmd = "python benchmarks/throughput.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:]))
+        write_block(args.readme, "throughput", "\n".join(lines), cmd.strip())
+        print(f"updated {args.readme}", file=sys.stderr)
     return 0
 
 
