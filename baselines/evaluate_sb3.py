@@ -25,6 +25,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--compare", default="nn_rise:stabilised_high_gain",
                    help="reference controller NAME[:VARIANT] run on the same scenario and seeds ('' for none)")
     p.add_argument("--json", default=None, help="write both results to this JSON file")
+    p.add_argument("--readme", default=None, help="also write both tables into this README's baselines block")
     args = p.parse_args(argv)
 
     import stable_baselines3 as sb3
@@ -42,16 +43,21 @@ def main(argv: list[str] | None = None) -> dict:
         norm = VecNormalize.load(stats, make_sb3_vec_env(args.scenario, num_envs=1))
         norm.training = False
     kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
-    out = {"sb3": json.loads(rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario,
-                                          seeds=args.seeds, **kw).to_json())}
-    print(f"SB3 {args.algo} ({args.run}):")
-    print(rfe.evaluation.EvaluationResult.from_json(json.dumps(out["sb3"])).table())
+    res = rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario, seeds=args.seeds, **kw)
+    out = {"sb3": json.loads(res.to_json())}
+    text = [f"SB3 {args.algo} ({os.path.basename(os.path.normpath(args.run))}):", res.table()]
     if args.compare:
         name, _, variant = args.compare.partition(":")
         ref = rfe.evaluate(name, args.scenario, seeds=args.seeds, variant=variant or None, **kw)
-        print(f"reference {args.compare}:")
-        print(ref.table())
+        text += ["", f"reference {args.compare}:", ref.table()]
         out["reference"] = json.loads(ref.to_json())
+    print("\n".join(text))
+    if args.readme:
+        sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+        from readme_block import write_block
+
+        write_block(args.readme, "baselines", "\n".join(text),
+                    "python baselines/evaluate_sb3.py " + " ".join(argv if argv is not None else sys.argv[1:]))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(out, fh, indent=2)
