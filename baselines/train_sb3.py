@@ -27,6 +27,26 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 ALGOS = ("ppo", "sac", "td3", "a2c")
 
 
+def _alive_bonus_class():
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class AliveBonus(VecEnvWrapper):
+        """Adds a constant to every training reward (a training choice; evaluation uses Table II metrics)."""
+
+        def __init__(self, venv, bonus: float):
+            super().__init__(venv)
+            self.bonus = bonus
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_wait(self):
+            obs, rew, done, infos = self.venv.step_wait()
+            return obs, rew + self.bonus, done, infos
+
+    return AliveBonus
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default="rl_followers", help="scenario name or YAML path (default: rl_followers)")
@@ -38,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (env steps)")
     p.add_argument("--out", default="runs/sb3", help="output folder (model, normaliser, metrics JSON)")
     p.add_argument("--no-normalize", action="store_true", help="do not normalise observations/rewards")
+    p.add_argument("--alive-bonus", type=float, default=1.0,
+                   help="reward added per step during training only (the env's reward is a negative error, "
+                        "so without it ending an episode early by colliding or diverging pays)")
     return p
 
 
@@ -54,9 +77,12 @@ def main(argv: list[str] | None = None) -> dict:
 
     from baselines.sb3_policy import SB3Policy
 
+    AliveBonus = _alive_bonus_class()
     os.makedirs(args.out, exist_ok=True)
     venv = make_sb3_vec_env(args.scenario, num_envs=args.num_envs)
     venv.seed(args.seed)
+    if args.alive_bonus:
+        venv = AliveBonus(venv, args.alive_bonus)
     venv = VecMonitor(venv)
     norm = None
     if not args.no_normalize:
