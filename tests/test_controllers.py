@@ -98,7 +98,8 @@ def test_avoidance_default_follows_the_scenario():
     assert controllers.make("nn_rise", _env("paper_scenario2")).avoidance == "paper"
     assert controllers.make("nn_rise", _env("paper_scenario2"), avoidance=None).avoidance is None
     assert controllers.make("nn_rise", _env(), variant="stabilised").avoidance is None
-    assert controllers.make("nn_rise", _env("paper_scenario2"), variant="stabilised").avoidance == "shifted_setpoint"
+    assert controllers.make("nn_rise", _env("paper_scenario2"), variant="stabilised").avoidance == "stabilised"
+    assert controllers.make("nn_rise", _env("paper_scenario2"), avoidance="auto_shifted").avoidance == "shifted_setpoint"
 
 
 # ---------------------------------------------------------------------------

@@ -12,9 +12,16 @@ name                controller
 ==================  =============================================================
 
 Obstacle avoidance (Section III) is an option of the follower laws of every
-controller: ``avoidance="paper"`` (eq. 46), ``"shifted_setpoint"`` ((10) about
-the shifted set point (37)) or ``None``; the default ``"auto"`` is ``"paper"``
-when the scenario has circles or walls and ``None`` otherwise.
+controller: ``avoidance="paper"`` ((37)-(46) as printed), ``"shifted_setpoint"``
+((10) about the shifted set point (37), optionally capped / with side
+hysteresis), ``"stabilised"`` (a bounded lateral set-point shift with a kept
+side, (10) about it and a safety term on ``v_c``;
+``FormationPolicy._avoid_stabilised``) or ``None``; the default ``"auto"`` is
+``"paper"`` when the scenario has circles or walls and ``None`` otherwise
+(``"auto_shifted"`` / ``"auto_stabilised"`` likewise). The ``stabilised*``
+variants use ``"auto_stabilised"``; the earlier capped/hysteretic
+``shifted_setpoint`` avoidance is still available as
+``make(..., avoidance="auto_shifted", shift_max=0.3, side_hysteresis=0.3)``.
 
 Usage::
 
@@ -69,8 +76,9 @@ __all__ = [
 
 _REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": ComputedTorquePolicy}
 
-#: obstacle-avoidance stabilisers of the stabilised variants (only act near obstacles)
-_STABLE_AVOID = {"avoidance": "auto_shifted", "shift_max": 0.3, "side_hysteresis": 0.3}
+#: obstacle avoidance of the stabilised variants (FormationPolicy._avoid_stabilised;
+#: identical to law (10) away from obstacles and robots)
+_STABLE_AVOID = {"avoidance": "auto_stabilised"}
 
 _STABLE_RISE = {
     "alpha_mode": "constant",

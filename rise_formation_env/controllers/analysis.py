@@ -10,6 +10,13 @@
 2. one closed-loop run per controller/variant on a scenario (time to
    divergence, per-follower errors, peak wheel torque).
 
+``python -m rise_formation_env.controllers.analysis --scenario2`` instead runs
+Scenario II (``paper_scenario2``) for several seeds at once (batched env), with
+the scenario's noise and disturbances and without them, and prints per seed the
+least clearance to obstacles and between robots, divergence, and the followers'
+errors at the end (:func:`scenario2_summary`), for the stabilised avoidance and
+for the printed law (37)-(46).
+
 Not used by the policies; it is the evidence behind the variants' docstrings.
 """
 
@@ -23,7 +30,15 @@ import numpy as np
 
 from . import laws
 
-__all__ = ["heading_loop_matrix", "heading_loop_poles", "critical_alpha", "closed_loop_summary", "main"]
+__all__ = [
+    "heading_loop_matrix",
+    "heading_loop_poles",
+    "critical_alpha",
+    "closed_loop_summary",
+    "scenario2_summary",
+    "SCENARIO2_RUNS",
+    "main",
+]
 
 
 def heading_loop_matrix(
@@ -129,14 +144,128 @@ def closed_loop_summary(
     }
 
 
+#: default runs of ``--scenario2``: ``name/variant`` or ``name/variant:key=value,...``
+SCENARIO2_RUNS = (
+    "nn_rise/stabilised_high_gain",
+    "nn_rise/stabilised",
+    "nn/stabilised_high_gain",
+    "nn/stabilised",
+    "computed_torque/stabilised",
+    "computed_torque/paper",
+    "nn_rise/stabilised_high_gain:avoidance=paper",
+)
+
+
+def _parse_run(spec: str) -> tuple[str, str, dict[str, Any]]:
+    head, _, tail = spec.partition(":")
+    name, variant = head.split("/")
+    params: dict[str, Any] = {}
+    for kv in filter(None, tail.split(",")):
+        k, v = kv.split("=")
+        try:
+            params[k] = float(v)
+        except ValueError:
+            params[k] = None if v == "None" else v
+    return name, variant, params
+
+
+def scenario2_summary(
+    name: str, variant: str, seeds: tuple[int, ...] = (0, 1, 2, 3, 4), noise: bool = True, T: float = 20.0,
+    scenario: str = "paper_scenario2", overrides: dict | None = None, **params: Any,
+) -> dict[str, Any]:
+    """Run ``name/variant`` on Scenario II for ``seeds`` in one batched env.
+
+    ``noise=False`` switches sensor noise and disturbances off (the scenario
+    file has both on). Environment ``k`` is seeded ``seeds[k]`` (bit-identical
+    to a ParallelEnv reset with that seed) and so is the policy. Per seed:
+    ``clear_obstacles`` / ``clear_robots`` = least clearance (m, disc edge to
+    obstacle edge / between discs, true geometry) over the run and the robot
+    and time where the obstacle one occurred, ``collision`` (any clearance
+    <= 0), ``diverged`` with the time and cause, ``err_end`` = the largest
+    follower error ``|L_d - L| + |wrap(Ψ_d - Ψ)|`` over the last second, and
+    ``t_end``.
+    """
+    from rise_formation_env import vector
+
+    from . import make
+
+    over = dict(overrides or {})
+    if not noise:
+        over.update(noise=False, disturbance=False)
+    E = len(seeds)
+    venv = vector.make(scenario, num_envs=E, max_cycles=int(round(T / 0.001)), **over)
+    pol = make(name, venv, variant=variant, **params)
+    obs, _ = venv.reset(seed=list(seeds))
+    pol.reset_batch(np.ones(E, dtype=bool), list(seeds), num_envs=E)
+    agents = list(venv.agents)
+    fol = np.array([a != agents[0] for a in agents])
+    n_steps = int(round(T / venv.dt_control))
+    co = np.full((E, len(agents)), np.inf)
+    cr = np.full(E, np.inf)
+    t_co = np.zeros((E, len(agents)))
+    alive = np.ones(E, dtype=bool)
+    t_end = np.full(E, T)
+    div_t = np.full(E, np.nan)
+    cause: list[str | None] = [None] * E
+    err_end = np.zeros(E)
+    t0 = time.time()
+    for _ in range(n_steps):
+        obs, _, term, trunc, infos = venv.step(pol.act_batch(obs))
+        bi = vector.batch_infos(infos)
+        t = bi["t"]
+        c_o = np.where(alive[:, None], bi["clearance_obstacles"], np.inf)
+        t_co = np.where(c_o < co, t[:, None], t_co)
+        co = np.minimum(co, c_o)
+        cr = np.minimum(cr, np.where(alive, np.min(bi["clearance_robots"], axis=1), np.inf))
+        err = np.abs(bi["separation_error"]) + np.abs(bi["bearing_error"])
+        late = alive & (t > T - 1.0 + 1e-9)
+        err_end = np.where(late, np.maximum(err_end, np.max(err[:, fol], axis=1)), err_end)
+        new_div = alive & bi["diverged"]
+        for e in np.flatnonzero(new_div):
+            div_t[e] = float(t[e])
+            cause[e] = str(bi["divergence_cause"][e])
+        done = term[:, 0] | trunc[:, 0]
+        t_end = np.where(alive & done, t, t_end)
+        alive &= ~done
+        if not alive.any():
+            break
+    worst = np.argmin(co, axis=1)
+    clear_o = co[np.arange(E), worst]
+    return {
+        "scenario": scenario, "controller": f"{name}/{variant}", "params": params, "noise": noise,
+        "seeds": list(seeds),
+        "clear_obstacles": np.round(clear_o, 3).tolist(),
+        "at": [(agents[int(k)], round(float(t_co[e, k]), 2)) for e, k in enumerate(worst)],
+        "clear_robots": np.round(cr, 3).tolist(),
+        "collision": ((clear_o <= 0.0) | (cr <= 0.0)).tolist(),
+        "diverged": [c is not None for c in cause],
+        "divergence": [None if c is None else (round(float(div_t[e]), 3), c) for e, c in enumerate(cause)],
+        "err_end": np.round(np.where(np.isnan(div_t), err_end, np.nan), 3).tolist(),
+        "t_end": np.round(t_end, 3).tolist(),
+        "wall_s": round(time.time() - t0, 1),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper_scenario1_ideal")
     ap.add_argument("--T", type=float, default=10.0, help="episode length, s")
     ap.add_argument("--tau-max", type=float, default=None, help="override robot.tau_max (N m)")
-    ap.add_argument("--runs", nargs="*", default=["nn_rise/paper", "nn_rise/constant_alpha", "nn_rise/stabilised",
-                                                    "nn_rise/stabilised_high_gain", "nn/paper", "computed_torque/paper"])
+    ap.add_argument("--runs", nargs="*", default=None,
+                    help="name/variant[:key=value,...] (defaults differ with --scenario2)")
+    ap.add_argument("--scenario2", action="store_true",
+                    help="Scenario II obstacle runs, noise on and off, batched over --seeds")
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2, 3, 4])
     a = ap.parse_args(argv)
+    if a.scenario2:
+        for r in a.runs or SCENARIO2_RUNS:
+            name, variant, params = _parse_run(r)
+            for noise in (True, False):
+                print(scenario2_summary(name, variant, tuple(a.seeds), noise=noise, **params), flush=True)
+        return
+    if a.runs is None:
+        a.runs = ["nn_rise/paper", "nn_rise/constant_alpha", "nn_rise/stabilised", "nn_rise/stabilised_high_gain",
+                  "nn/paper", "computed_torque/paper"]
     print("alpha(t) of Section IV at zero error:", float(laws.alpha_gain(0.0, 0.0, 0.0)))
     for a_ in (5.0, 16.0, 16.5, 20.0):
         p = heading_loop_poles(a_)

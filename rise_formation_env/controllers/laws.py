@@ -37,6 +37,14 @@ Obstacle avoidance (Section III)
     :func:`setpoint_rate` (41), :func:`setpoint_motion` (44, ``Ĵ``),
     :func:`avoidance_drift` (45, ``H``; ``E = diag(1, d)``),
     :func:`avoidance_integral_step`, :func:`avoidance_control_velocity` (46).
+Stabilised obstacle avoidance (not in the paper; replaces (37), (41), (44)
+and (46) in ``avoidance="stabilised"``, see each docstring)
+    :func:`edge_point_leader_frame`, :func:`body_point_velocity`,
+    :func:`formation_relative_velocity`, :func:`lowpass_step`,
+    :func:`predicted_distance`, :func:`smoothstep`, :func:`threat_level`,
+    :func:`passing_side`, :func:`keep_side`, :func:`lateral_shift_step`,
+    :func:`laterally_shifted_setpoint`, :func:`saturate_position_error`,
+    :func:`safe_velocity_projection`, :func:`safe_speed_limit`.
 Actuation
     :func:`wheel_torques` (``τ = B̄⁻¹ τ̄``).
 """
@@ -79,6 +87,20 @@ __all__ = [
     "avoidance_drift",
     "avoidance_integral_step",
     "avoidance_control_velocity",
+    "edge_point_leader_frame",
+    "body_point_velocity",
+    "formation_relative_velocity",
+    "lowpass_step",
+    "predicted_distance",
+    "smoothstep",
+    "threat_level",
+    "passing_side",
+    "keep_side",
+    "lateral_shift_step",
+    "laterally_shifted_setpoint",
+    "safe_velocity_projection",
+    "saturate_position_error",
+    "safe_speed_limit",
     "wheel_torques",
     "vector_norm",
     "frobenius_norm",
@@ -803,6 +825,253 @@ def avoidance_control_velocity(
     """
     u = H + J_hat + (G + kappa) * e_o + integral
     return _stack2(u[..., 0], u[..., 1] / d)
+
+
+# ---------------------------------------------------------------------------
+# Stabilised obstacle avoidance (not in the paper)
+# ---------------------------------------------------------------------------
+#
+# The printed scheme (37)-(46) diverges in Scenario II (see the policies'
+# docstring): the shift of (37) moves the set point in the leader's *polar*
+# frame (L, Psi), so for a follower on a wedge arm it can point toward the
+# obstacle; sgn(theta_js Psi_d) flips with the bearing; the shift is
+# unbounded as s -> 0; and the feed-forward J_hat of (44) scales with the
+# closing speed s_dot, which the follower's own motion changes (positive
+# feedback). The functions below replace those pieces one by one. All are
+# pure, elementwise numpy over arbitrary leading dimensions.
+
+
+def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLike) -> np.ndarray:
+    """Nearest obstacle edge point relative to the follower's disc centre, in
+    axes aligned with the leader's heading (the formation's direction of travel).
+
+    The bearing of the edge point from the leader's heading is
+    ``phi = wrap(theta_js - theta_ij)`` (``theta_js`` is measured from the
+    follower's heading, ``theta_ij = theta_i - theta_j``), so
+    ``p = s (cos phi, sin phi)``: ``p_x > 0`` ahead, ``p_y > 0`` on the left.
+    Built from the observations ``obstacle_distance``, ``obstacle_angle``,
+    ``theta`` and ``leader_theta`` only. Returns ``(..., 2)``.
+    """
+    phi = wrap_angle(np.asarray(theta_js) - np.asarray(theta_ij))
+    s = np.asarray(s)
+    return _stack2(s * np.cos(phi), s * np.sin(phi))
+
+
+def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
+    """Velocity of the robot point ``ahead`` m in front of the axle (the
+    collision disc centre: ``d - body_offset``), in axes rotated by
+    ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
+    leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
+    Shapes ``(...)`` -> ``(..., 2)``."""
+    c, s = np.cos(heading), np.sin(heading)
+    return _stack2(v * c - ahead * omega * s, v * s + ahead * omega * c)
+
+
+def formation_relative_velocity(
+    p: np.ndarray, p_prev: np.ndarray, dt: float, omega_i: ArrayLike, u_j: np.ndarray, v_i: ArrayLike
+) -> np.ndarray:
+    """Velocity of the sensed edge point relative to the formation, in the
+    leader-aligned axes (one backward difference; the caller low-passes it).
+
+    ``p`` is relative to the follower in axes that turn with the leader
+    (:func:`edge_point_leader_frame`), so its inertial rate is
+    ``(p - p_prev)/Δt + ω_i × p``; adding the follower's own velocity ``u_j``
+    (:func:`body_point_velocity`) gives the point's ground velocity, and
+    subtracting the leader's ``(v_i, 0)`` its velocity relative to a frame
+    travelling with the formation: ``(-v_i, 0)`` for a static obstacle,
+    ``≈ 0`` for a neighbour holding its slot. Removing ``u_j`` makes the
+    estimate independent of the follower's own avoidance manoeuvre (no
+    feedback of the manoeuvre into its own side choice / threat, the loop
+    that the raw ``ŝ̇`` of (41) closes). The leader's rotation is not
+    propagated to the slot (a swerving leader would otherwise make every
+    obstacle look fast). Shapes ``(..., 2)``, scalars ``(...)``.
+    """
+    w = np.asarray(omega_i)
+    rot = _stack2(-w * p[..., 1], w * p[..., 0])
+    return (p - p_prev) / dt + rot + u_j - _stack2(v_i, 0.0 * np.asarray(v_i))
+
+
+def lowpass_step(x_f: np.ndarray, x: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """One sample of the first-order low pass ``ẋ_f = (x - x_f)/τ`` (exact
+    discretisation, ``a = 1 - exp(-Δt/τ)``): ``x_f + a (x - x_f)``. Any shape."""
+    a = 1.0 - np.exp(-dt / tau)
+    return x_f + a * (np.asarray(x) - x_f)
+
+
+def predicted_distance(p: np.ndarray, p_dot: np.ndarray, horizon: float) -> np.ndarray:
+    """Least distance over the look-ahead ``[0, T_p]``: ``s_p = |p + ṗ τ*|``,
+    ``τ* = clip(-p·ṗ / |ṗ|², 0, T_p)`` (replaces ``s`` in (37)).
+
+    ``p`` is the nearest edge point relative to the follower
+    (:func:`edge_point_leader_frame`) and ``ṗ`` its estimated relative
+    velocity; the relative motion is extrapolated at constant velocity. The
+    printed shift (37) is zero until ``s < s_d``; at the formation's 5 m/s a
+    static obstacle then leaves ~0.2 s to react. ``s_p <= s`` engages an
+    obstacle on a collision course up to ``|ṗ| T_p`` earlier, but not one that
+    will pass wide (its closest approach stays above ``s_d``), nor the
+    neighbours of an undisturbed formation (``ṗ ≈ 0``: ``s_p = s ≈ 1.65 m >
+    s_d``). For a circle the edge point slides round it as the bearing
+    changes, so this slightly overestimates the closest approach far away and
+    becomes exact as the obstacle comes near. Shapes ``(..., 2)`` -> ``(...)``.
+    """
+    px, py = p[..., 0], p[..., 1]
+    vx, vy = p_dot[..., 0], p_dot[..., 1]
+    vv = vx * vx + vy * vy
+    tau = np.clip(-(px * vx + py * vy) / np.where(vv > 0.0, vv, 1.0), 0.0, horizon)
+    qx, qy = px + vx * tau, py + vy * tau
+    return np.sqrt(qx * qx + qy * qy)
+
+
+def smoothstep(x: ArrayLike) -> np.ndarray:
+    """``S(x) = x² (3 - 2x)`` on ``[0, 1]``, clipped outside: C¹, ``S(0) = 0``, ``S(1) = 1``."""
+    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def threat_level(s_p: ArrayLike, s_on: float, s_full: float) -> np.ndarray:
+    """Bounded, smooth replacement of the factor ``½ (1/s - 1/s_d)²`` of (37).
+
+    ``λ = S((s_on - s_p)/(s_on - s_full))`` with :func:`smoothstep` ``S``: 0
+    for ``s_p >= s_on`` (outside the safety zone), rising smoothly (C¹) as
+    the look-ahead distance ``s_p`` falls, 1 for ``s_p <= s_full``. The
+    printed factor is unbounded as ``s -> 0`` (a singular set point). Shapes ``(...)``.
+    """
+    return smoothstep((s_on - np.asarray(s_p)) / (s_on - s_full))
+
+
+def passing_side(p: np.ndarray, psi_d: ArrayLike, tie: float = 0.1) -> np.ndarray:
+    """Side to push the set point when an encounter starts, ``σ = ±1``
+    (+1 = left of the direction of travel); replaces ``sgn(θ_js Ψ_d)`` of (37).
+
+    The follower passes the obstacle on the side away from it:
+    ``σ = -sgn(p_y)``, ``p`` the nearest edge point relative to the follower
+    in the leader-aligned axes (:func:`edge_point_leader_frame`). For a circle
+    ``p_y`` has the sign of the centre's lateral offset whatever the distance
+    (the edge point lies on the line of centres), so the choice does not
+    drift as the follower approaches. Within ``|p_y| < tie`` (m, dead ahead)
+    the follower moves outward, ``σ = sgn(Ψ_d)``, away from its neighbours
+    (where the printed ``sgn(θ_js Ψ_d)`` is 0 or flips with noise). Never 0.
+    The caller keeps the side for the encounter (:func:`keep_side`). Shapes:
+    ``p (..., 2)``; returns ``(...)``.
+    """
+    py = p[..., 1]
+    out = np.where(np.sign(np.asarray(psi_d)) != 0, np.sign(psi_d), 1.0)
+    return np.where(np.abs(py) < tie, out, -np.sign(py))
+
+
+def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.ndarray:
+    """Side hysteresis for the rest of an encounter: keep ``σ`` unless the
+    obstacle's edge point has moved across the follower's path to the side
+    it is heading for, ``σ p_y > flip_margin`` (m); then flip. For a circle
+    ``p_y`` keeps the sign of the centre's lateral offset at any distance (the
+    edge point lies on the line of centres), so a static obstacle never
+    flips the side: it is kept until the obstacle leaves the safety zone.
+    Shapes ``(...)``, ``p (..., 2)``.
+    """
+    return np.where(side * p[..., 1] > flip_margin, -side, side)
+
+
+def lateral_shift_step(
+    delta: np.ndarray, target: np.ndarray, dt: float, tau_attack: float, tau_release: float,
+    rate_max: float | None = None,
+) -> np.ndarray:
+    """One sample of the lateral set-point shift ``δ`` following its target.
+
+    First-order lag with a fast time constant ``τ_a`` while ``|target|``
+    exceeds ``|δ|`` in the same direction (or ``δ = 0``) and a slow one
+    ``τ_r`` otherwise (release, or reversal). The set point therefore moves
+    smoothly and its rate is bounded by ``|target - δ|/τ`` and by ``rate_max``
+    (m/s, if given) -- the printed (37) moves as fast as ``s`` changes, and
+    every swerve of a robot is amplified along the chain of followers behind
+    it (their set points hang on its heading) -- and after the encounter it
+    returns to the constant ``L_d``, ``Ψ_d`` with time constant ``τ_r``
+    (Remark 10). Shapes ``(...)``.
+    """
+    grow = (np.sign(target) == np.sign(delta)) & (np.abs(target) > np.abs(delta)) | (delta == 0.0)
+    tau = np.where(grow, tau_attack, tau_release)
+    step = (1.0 - np.exp(-dt / tau)) * (target - delta)
+    if rate_max is not None:
+        step = np.clip(step, -rate_max * dt, rate_max * dt)
+    return delta + step
+
+
+def laterally_shifted_setpoint(L_d: ArrayLike, psi_d: ArrayLike, delta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Set point shifted by ``δ`` perpendicular to the direction of travel;
+    replaces (37).
+
+    The slot of (5), ``L_d (cos Ψ_d, sin Ψ_d)`` in the leader's frame, moves
+    by ``(0, δ)`` (``δ > 0``: left of the leader's heading), expressed again as
+    a separation and bearing: ``L_d(t) = |P|``, ``Ψ_d(t) = atan2(P_y, P_x)``,
+    ``P = (L_d cos Ψ_d, L_d sin Ψ_d + δ)``. Unlike (37), whose shift acts
+    along ``L`` and ``Ψ`` and so points in a direction that depends on the
+    slot (for a wedge arm it has a component along the direction of travel
+    and can point toward the obstacle), this moves the follower straight
+    sideways, away from the obstacle. Shapes ``(...)``.
+    """
+    L_d, psi_d, delta = (np.asarray(a, dtype=float) for a in (L_d, psi_d, delta))
+    Px = L_d * np.cos(psi_d)
+    Py = L_d * np.sin(psi_d) + delta
+    return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+
+
+def safe_velocity_projection(
+    v_c: np.ndarray, s: ArrayLike, theta_js: ArrayLike, ahead: float, k_v: float, s_stop: float
+) -> np.ndarray:
+    """Safety term on the control velocity (not in the paper): remove the part
+    of ``v_c = (v_c1, ω_c)`` that would close on the nearest obstacle faster
+    than a first-order barrier allows.
+
+    The disc centre (``ahead`` m in front of the axle) moves at
+    ``u = (v, ahead·ω)`` in body axes, so a static obstacle in direction
+    ``n = (cos θ_js, sin θ_js)`` gets closer at ``u·n``. Requiring
+    ``u·n <= k_v (s - s_stop)`` (``s`` can approach ``s_stop`` only
+    exponentially; above it only a fast approach is cut, below it the robot
+    backs off) and changing ``u`` as little as possible gives the projection
+    ``u' = u - λ n``, ``λ = max(0, u·n - k_v (s - s_stop))``: the approaching
+    component is removed and the tangential one kept (part of the correction
+    is a turn away from the obstacle), so a follower whose set point lies
+    beyond the obstacle slides round it instead of stopping in front of it (a
+    speed cap alone, :func:`safe_speed_limit`, leaves it stuck there).
+    ``v_c (..., 2)``, ``s, theta_js (...)``; returns ``(..., 2)``.
+    """
+    nx, ny = np.cos(np.asarray(theta_js)), np.sin(np.asarray(theta_js))
+    lam = np.maximum(v_c[..., 0] * nx + ahead * v_c[..., 1] * ny - k_v * (np.asarray(s) - s_stop), 0.0)
+    return _stack2(v_c[..., 0] - lam * nx, v_c[..., 1] - lam * ny / ahead)
+
+
+def saturate_position_error(e: np.ndarray, max_along: float, max_across: float) -> np.ndarray:
+    """Kinematic error (7) with its position part clipped, ``e1 ∈ [-a, a]``,
+    ``e2 ∈ [-b, b]`` (``e3`` unchanged), for law (10) (not in the paper).
+
+    (10) feeds ``k1 e1`` and ``k2 e2 / d`` straight into ``v_c``, ``ω_c``: a
+    follower held back by an obstacle (or the safety term of
+    :func:`safe_speed_limit`) for a second is metres behind its slot and
+    would then race back at ``v_i + k1 e1`` (runaway speeds) along a line
+    that cuts through the obstacle. With the errors clipped the catch-up is
+    at most ``k1 a`` above the leader's speed and a set point far ahead no
+    longer drowns the lateral (avoiding) part of the error. Inside the box the
+    law is exactly (10). Shapes ``(..., 3)``.
+    """
+    return np.stack(
+        (np.clip(e[..., 0], -max_along, max_along), np.clip(e[..., 1], -max_across, max_across), e[..., 2]),
+        axis=-1,
+    )
+
+
+def safe_speed_limit(s: ArrayLike, theta_js: ArrayLike, k_v: float, s_stop: float) -> np.ndarray:
+    """Forward-speed bound of the safety term (not in the paper).
+
+    For a static obstacle the distance falls at ``-ṡ ≈ v cos θ_js`` (disc
+    centre, rotation term neglected). Requiring ``-ṡ <= k_v (s - s_stop)``
+    (a first-order barrier: ``s`` can approach ``s_stop`` only exponentially)
+    bounds ``v <= k_v (s - s_stop)⁺ / cos θ_js`` while the obstacle is ahead
+    (``cos θ_js > 0``); behind or abeam there is no bound (``+inf``). The
+    caller takes ``v_c1 = min(v_c1, bound)``. Shapes ``(...)``.
+    """
+    c = np.cos(np.asarray(theta_js))
+    gap = k_v * np.maximum(np.asarray(s) - s_stop, 0.0)
+    ahead = c > 1e-9
+    return np.where(ahead, gap / np.where(ahead, c, 1.0), np.inf)
 
 
 # ---------------------------------------------------------------------------

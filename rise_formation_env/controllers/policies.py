@@ -16,13 +16,17 @@ weights ``V`` (drawn per robot from the policy's own seeded
 ``e_c(0)``, the reference heading ``θ_jr`` (``θ_jr(0) = θ_i(0)``, integrated
 with eq. (8) every control sample, wrapped), the two previous ``v_c`` for the
 backward difference (18), and the obstacle-avoidance state (integral of (46),
-previous ``s_j``/``θ_js``, the side, whether avoidance was active).
+previous ``s_j``/``θ_js``, the side, whether avoidance was active; for
+``avoidance="stabilised"`` also the lateral shift ``av_shift``, the latched
+threat level, the extra shift grown while held back, the edge point and its
+filtered velocity).
 
 One control sample (followers; the root uses (32)-(33) instead of (7)-(10)):
 
 1. ``θ_ij``, ``e_j`` (7) from the measured ``L``, ``Ψ`` and ``θ_jr``;
-2. ``v_c`` of (10) -- or, while ``s_j < s_d`` with avoidance on, (46) or (10)
-   about the shifted set point (37);
+2. ``v_c`` of (10) -- or, with avoidance on, while ``s_j < s_d`` (46) or (10)
+   about the shifted set point (37), or (``"stabilised"``) (10) about a
+   laterally shifted set point plus a safety term (``_avoid_stabilised``);
 3. ``v̇_c`` analytically with ``v̇_i = 0``, ``v̈_c`` by (18);
 4. NN ``f̂ = Ŵᵀσ(Vᵀx̂)`` (19) with ``x̂ = [1, v_c, v̇_c, v̈_c, θ_j, v̄_i, τ_i, θ_i, e_j]``
    (followers, 16) or ``[1, v_c, v̇_c, v̈_c, θ_i, v̄_i]`` (leader, 10; zero padded);
@@ -85,9 +89,11 @@ KINEMATIC_GAINS: dict[str, Any] = {
 
 #: Section III / IV-B obstacle avoidance.
 AVOIDANCE_GAINS: dict[str, Any] = {
-    # None (obstacle-free), "paper" (eq. 46) or "shifted_setpoint" ((10) about (37));
-    # "auto" = "paper" when the scenario has circles or walls, else None;
-    # "auto_shifted" = "shifted_setpoint" when it has, else None
+    # None (obstacle-free), "paper" (eq. 46), "shifted_setpoint" ((10) about (37))
+    # or "stabilised" ((10) about a bounded lateral set-point shift + a safety term
+    # on v_c, FormationPolicy._avoid_stabilised); "auto" = "paper" when the scenario has
+    # circles or walls, else None; "auto_shifted" / "auto_stabilised" likewise
+    # with "shifted_setpoint" / "stabilised"
     "avoidance": "auto",
     "K_L": 0.9,
     "K_psi": 1.5,
@@ -105,6 +111,42 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     # unbounded as s -> 0); where the cap is active the set point does not move
     # with s, so the rates (41) are zero
     "shift_max": None,
+    # --- avoidance="stabilised" only (FormationPolicy._avoid_stabilised; s_d above
+    # is its safety distance too) ---
+    # look-ahead T_p (s) of the predicted least distance s_p (laws.predicted_distance)
+    "look_ahead": 0.5,
+    # threat level (laws.threat_level): 0 at s_p >= s_d, 1 at s_p <= s_full (m)
+    "s_full": 0.5,
+    # lateral set-point shift (m, perpendicular to the direction of travel) at
+    # threat level 1; while the safety term holds the follower back it grows
+    # further at shift_block_rate (m/s) up to shift_lateral_cap (m)
+    "shift_lateral_max": 1.2,
+    "shift_block_rate": 2.0,
+    "shift_lateral_cap": 3.0,
+    # the shift's time constants (s), growing / releasing (the return to the
+    # slot, Remark 10), and its rate bound (m/s) (laws.lateral_shift_step)
+    "shift_tau_attack": 0.05,
+    "shift_tau_release": 0.6,
+    "shift_rate_max": 5.0,
+    # low-pass time constant (s) of the edge point's velocity estimate
+    "rate_tau": 0.02,
+    # passing side (laws.passing_side / keep_side): away from the obstacle,
+    # outward within side_tie (m) of dead ahead; kept for the encounter unless
+    # the obstacle has crossed the path by more than side_flip_margin (m)
+    "side_tie": 0.1,
+    "side_flip_margin": 0.4,
+    # law (10) with the position error clipped to |e1| <= error_max_along,
+    # |e2| <= error_max_across (m) (laws.saturate_position_error) and, with
+    # no_reverse, its forward speed floored at 0
+    "error_max_along": 1.0,
+    "error_max_across": 1.5,
+    "no_reverse": True,
+    # safety term on v_c: "projection" (laws.safe_velocity_projection, default)
+    # or "speed_cap" (laws.safe_speed_limit); barrier gain speed_k (1/s), stop
+    # distance s_stop = body_radius + speed_margin (m, from the disc centre)
+    "safety": "projection",
+    "speed_k": 6.0,
+    "speed_margin": 0.15,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -146,13 +188,18 @@ CT_GAINS: dict[str, Any] = {
 
 _CHOICES = {
     "leader_vddot": ("analytic", "difference"),
-    "avoidance": ("auto", "auto_shifted", None, "paper", "shifted_setpoint"),
+    "avoidance": ("auto", "auto_shifted", "auto_stabilised", None, "paper", "shifted_setpoint", "stabilised"),
+    "safety": ("projection", "speed_cap"),
     "alpha_mode": ("printed", "constant"),
     "alpha_weight_term": ("W_dot", "W"),
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse")
+
+#: parameters that may be 0 (all others must be > 0)
+_ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
+            "side_flip_margin", "speed_margin")
 
 
 def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
@@ -177,7 +224,7 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
             raise ValueError(f"{controller}: {k}: a finite number, got {v!r}")
-        if k not in ("side_hysteresis", "sigma_mod", "kappa_e") and v <= 0:
+        if k not in _ZERO_OK and v <= 0:
             raise ValueError(f"{controller}: {k}: > 0, got {v!r}")
         if v < 0:
             raise ValueError(f"{controller}: {k}: >= 0, got {v!r}")
@@ -233,6 +280,8 @@ class FormationPolicy:
         self.is_root = self.graph.parent[self.index] < 0  # (K,)
         rc = cfg.robot
         self.d = float(rc.front_distance)
+        self.body_radius = float(rc.body_radius)
+        self.body_ahead = float(rc.front_distance - rc.body_offset)  # disc centre ahead of the axle
         self.R = float(rc.axle_half_length)
         self.r = float(rc.wheel_radius)
         self.velocity_mode = cfg.action.mode == "velocity"
@@ -241,10 +290,16 @@ class FormationPolicy:
         else:
             self.action_high = np.array([rc.tau_max, rc.tau_max])
         av = p["avoidance"]
-        if av in ("auto", "auto_shifted"):
+        if av in ("auto", "auto_shifted", "auto_stabilised"):
             has = (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0
-            av = ("paper" if av == "auto" else "shifted_setpoint") if has else None
+            av = {"auto": "paper", "auto_shifted": "shifted_setpoint", "auto_stabilised": "stabilised"}[av] \
+                if has else None
         self.avoidance = av
+        if av == "stabilised" and p["shift_lateral_cap"] < p["shift_lateral_max"]:
+            raise ValueError(f"{self.name}: shift_lateral_cap ({p['shift_lateral_cap']!r}) must be >= "
+                             f"shift_lateral_max ({p['shift_lateral_max']!r})")
+        if av == "stabilised" and not p["s_full"] < p["s_d"]:
+            raise ValueError(f"{self.name}: s_full ({p['s_full']!r}) must be < s_d ({p['s_d']!r})")
         # per-robot gains (K,)
         root = self.is_root
         self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
@@ -273,6 +328,12 @@ class FormationPolicy:
         self.av_side = np.zeros((E, K))
         self.s_prev = np.zeros((E, K))
         self.ths_prev = np.zeros((E, K))
+        self.av_shift = np.zeros((E, K))
+        self.av_level = np.zeros((E, K))
+        self.av_extra = np.zeros((E, K))
+        self.av_block = np.zeros((E, K))
+        self.av_p_prev = z2()
+        self.av_pdot = z2()
         self.fresh = np.ones(E, dtype=bool)
         self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
 
@@ -307,7 +368,8 @@ class FormationPolicy:
                 V[k, :n] = self._gens[e].uniform(-1.0, 1.0, (n, self.N_h)) / np.sqrt(n)
             self.V[e] = V
         for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
-                    self.av_side, self.s_prev, self.ths_prev):
+                    self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
+                    self.av_block, self.av_p_prev, self.av_pdot):
             arr[idx] = 0.0
         self.av_active[idx] = False
         self.fresh[idx] = True
@@ -397,6 +459,8 @@ class FormationPolicy:
     def _avoid(self, obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh):
         """Section III for the followers: returns the follower ``v_c`` and the
         error/set point used for ``v̇_c``, (8) and the NN input."""
+        if self.avoidance == "stabilised":
+            return self._avoid_stabilised(obs, th_ij, th_ijr, th_jr, fresh)
         p, dt, d = self.params, self.dt, self.d
         f = lambda n: self._field(obs, n)
         L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
@@ -429,6 +493,133 @@ class FormationPolicy:
             )
         self.av_active = active
         self.av_side = side
+        self.s_prev = s
+        self.ths_prev = ths
+        return vc, e_s, L_dt, psi_dt, e_s
+
+    def _avoid_stabilised(self, obs, th_ij, th_ijr, th_jr, fresh):
+        """``avoidance="stabilised"``: the follower obstacle avoidance of the
+        ``stabilised*`` variants (not in the paper; replaces (37)-(46), keeps
+        their structure: a shifted set point tracked by the kinematic law).
+        Observations only (``obstacle_distance``, ``obstacle_angle``, own and
+        leader's velocities and headings, ``separation``/``bearing``). Per
+        control sample, for every follower:
+
+        1. the nearest edge point ``p`` in the leader-aligned axes
+           (:func:`.laws.edge_point_leader_frame`) and its velocity ``ṗ``
+           relative to the formation (:func:`.laws.formation_relative_velocity`,
+           low pass ``rate_tau``; restarted from 0 -- moving with the formation,
+           as the neighbours do -- when the nearest obstacle changes). Replaces the raw
+           backward difference ``ŝ̇`` of (41): the follower's own motion is
+           removed, so its manoeuvre does not feed back into the estimate.
+        2. threat level ``λ = S((s_d - s_p)/(s_d - s_full))``
+           (:func:`.laws.threat_level`) of the least distance ``s_p`` predicted
+           over ``look_ahead`` (:func:`.laws.predicted_distance`): the bounded,
+           C¹ replacement of the factor ``½ (1/s - 1/s_d)²`` of (37), which is
+           unbounded as ``s -> 0``. Neighbours holding their slots
+           (``s ≈ 1.65-1.9 m > s_d``, ``ṗ ≈ 0``) do not engage it.
+        3. side ``σ`` (:func:`.laws.passing_side`): away from the obstacle's
+           edge point, outward when it is dead ahead; chosen when the encounter
+           starts and kept until it ends (the obstacle leaves the safety zone
+           or another becomes the nearest), unless the obstacle crosses the
+           path toward that side (:func:`.laws.keep_side`). Replaces
+           ``sgn(θ_js Ψ_d)`` of (37), which is 0 or flips with noise when the
+           obstacle is dead ahead and, with (37)'s polar shift, can point the
+           set point toward it.
+        4. shift ``δ``: follows ``σ (shift_lateral_max · λ_latched + extra)``
+           with the attack/release lag and rate bound of
+           :func:`.laws.lateral_shift_step` (the printed set point moves as
+           fast as ``s`` changes); ``λ`` is latched (not decreasing) while the
+           obstacle is ahead and coming back along the formation, so the
+           follower does not drift back toward it before it has passed;
+           ``extra`` grows at ``shift_block_rate`` while the safety term holds
+           the follower back (to ``shift_lateral_cap``), so a follower stuck in
+           front of an obstacle is pushed round it. After the encounter ``δ``
+           decays to 0 with ``shift_tau_release``: the follower returns to its
+           slot (Remark 10).
+        5. set point ``L_d(t), Ψ_d(t)`` = the slot moved by ``δ`` perpendicular
+           to the leader's heading (:func:`.laws.laterally_shifted_setpoint`,
+           replaces (37)), tracked with law (10) about it, with the position
+           error clipped (:func:`.laws.saturate_position_error`) and, with
+           ``no_reverse``, ``v_c1 >= 0``. Replaces (46): no ``Ĵ`` feed-forward
+           (44), whose gain grows with the closing speed (with the raw ``ŝ̇``
+           a positive feedback), no ``-e_o1 ω_j / d`` of (45) and no integral.
+           ``θ_jr`` of (8) is integrated about the same set point and error.
+        6. safety term (not in the paper): the part of ``v_c`` that closes on
+           the nearest obstacle or robot faster than ``k_v (s - s_stop)`` is
+           removed (:func:`.laws.safe_velocity_projection`; ``safety =
+           "speed_cap"``: only the forward speed is capped,
+           :func:`.laws.safe_speed_limit`). A barrier on ``s`` for static
+           obstacles, whatever the shift does.
+
+        In an undisturbed formation (nothing within ``s_d``, errors inside the
+        clip box) this is exactly law (10). The leader never avoids (Remark 6).
+        """
+        p, dt, d = self.params, self.dt, self.d
+        f = lambda n: self._field(obs, n)
+        L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
+        v, w, th, v_i, w_i = f("v"), f("omega"), f("theta"), f("leader_v"), f("leader_omega")
+        s, ths = f("obstacle_distance"), f("obstacle_angle")
+        follower = ~self.is_root
+        jumped = fresh | (np.abs(s - self.s_prev) > p["obstacle_jump_distance"]) | (
+            np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
+        )
+        # 1. edge point and its velocity relative to the formation
+        pe = laws.edge_point_leader_frame(s, ths, th_ij)
+        u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
+        raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
+        # a new nearest object is first taken to move with the formation (as the
+        # neighbours do); the estimate then settles within a few rate_tau
+        pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+        # 2. threat level
+        s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
+        lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
+        engaged = lam > 0.0
+        start = engaged & (~self.av_active | jumped)
+        # 3. side: chosen when the encounter starts, kept for the rest of it
+        side_new = laws.passing_side(pe, psi_d, p["side_tie"])
+        side_kept = laws.keep_side(self.av_side, pe, p["side_flip_margin"])
+        side = np.where(start | (self.av_side == 0.0), side_new, side_kept)
+        side = np.where(engaged, side, 0.0)
+        # 4. latched level and lateral shift
+        coming = (pe[..., 0] > 0.0) & (pdot[..., 0] < 0.0)  # ahead and coming back along the formation
+        level = np.where(start | ~coming, lam, np.maximum(self.av_level, lam))
+        level = np.where(engaged, level, 0.0)
+        # while the safety term holds the follower back, the shift keeps growing
+        # (up to shift_lateral_cap) so that it is pushed round the obstacle
+        same = engaged & ~start & (side == self.av_side)
+        extra = np.where(same, self.av_extra + dt * p["shift_block_rate"] * self.av_block, 0.0)
+        extra = np.minimum(extra, p["shift_lateral_cap"] - p["shift_lateral_max"])
+        target = side * (p["shift_lateral_max"] * level + extra)
+        delta = laws.lateral_shift_step(self.av_shift, target, dt, p["shift_tau_attack"], p["shift_tau_release"],
+                                        p["shift_rate_max"])
+        delta = np.where(follower, delta, 0.0)
+        # 5. law (10) about the laterally shifted set point
+        L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
+        e_s = laws.saturate_position_error(kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th),
+                                           p["error_max_along"], p["error_max_across"])
+        vc = laws.follower_control_velocity(v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"])
+        if p["no_reverse"]:  # a follower ahead of its slot waits for it rather than backing into it
+            vc = laws._stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
+        # 6. safety term
+        s_stop = self.body_radius + p["speed_margin"]
+        if p["safety"] == "projection":
+            vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
+        else:
+            vc_safe = laws._stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
+                                   vc[..., 1])
+        vc_safe = np.where(follower[..., None], vc_safe, vc)
+        cut = vc[..., 0] - vc_safe[..., 0]
+        block = np.where(cut > 0.0, cut / np.maximum(np.abs(vc[..., 0]), 1e-6), 0.0)
+        vc = vc_safe
+        self.av_block = np.where(engaged, np.clip(block, 0.0, 1.0), 0.0)
+        self.av_extra = extra
+        self.av_active = engaged
+        self.av_side = side
+        self.av_level = level
+        self.av_shift = delta
+        self.av_p_prev = pe
+        self.av_pdot = pdot
         self.s_prev = s
         self.ths_prev = ths
         return vc, e_s, L_dt, psi_dt, e_s
@@ -519,17 +710,25 @@ class NNRISEPolicy(FormationPolicy):
         ``Ŵ`` are held while the wheel torque exceeds the action bound.
     ``stabilised``
         ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` + ``boundary_layer``
-        + ``anti_windup``, and near obstacles ``avoidance = "shifted_setpoint"``
-        (law (10) about the set point (37)) with the shift of (37) capped at
-        ``shift_max = 0.3`` and a 0.3 rad hysteresis on ``sgn(θ_js Ψ_d)``.
+        + ``anti_windup``, and where the scenario has obstacles
+        ``avoidance = "stabilised"`` (:meth:`FormationPolicy._avoid_stabilised`:
+        bounded lateral set-point shift with a kept side instead of (37),
+        law (10) about it instead of (46), a safety term on ``v_c``).
         Section IV gains. Converges from the Scenario I start, but the heading
         mode stays lightly damped (ζ ≈ 0.13): a sharp leader manoeuvre rings
-        through the chain and can make the second tier diverge.
+        through the chain and can make the second tier diverge. Scenario II,
+        seeds 0-9, noise on and off: no collision, no divergence, followers
+        back in formation (least obstacle clearance 0.057 m with noise --
+        F3, whose leader F1 swerves just ahead of it --, 0.14 m without;
+        ``python -m rise_formation_env.controllers.analysis --scenario2``).
     ``stabilised_high_gain``
         ``stabilised`` with ``k_s = 100`` (leader and followers, Section IV:
         35): heading-mode damping ζ ≈ 0.41 instead of 0.13; robust to leader
         manoeuvres, lower second-tier errors with noise, about 2-3x the
-        noise-driven torque.
+        noise-driven torque. The recommended variant for Scenario II: seeds
+        0-9, noise on and off, least obstacle clearance 0.14 m (the safety
+        term's margin), robots >= 0.69 m apart, end errors at the
+        obstacle-free noise floor.
         """
 
     name = "nn_rise"
@@ -574,8 +773,8 @@ class NNPolicy(FormationPolicy):
         (31) with ``-0.1 F Ŵ`` or ``-0.1 F ‖e_c‖ Ŵ`` leakage.
     ``stabilised``
         ``sigma_mod`` + anti-windup (``Ŵ`` held while the torque saturates),
-        and near obstacles the stabilised avoidance of ``nn_rise``'s
-        ``stabilised``.
+        and where the scenario has obstacles ``avoidance = "stabilised"`` as in
+        ``nn_rise``'s ``stabilised``.
     ``stabilised_high_gain``
         ``stabilised`` with ``k_s = 100``.
     """
@@ -607,7 +806,8 @@ class ComputedTorquePolicy(FormationPolicy):
     ``paper``
         ``K_ct = 20`` 1/s, the printed avoidance law near obstacles.
     ``stabilised``
-        The stabilised avoidance of ``nn_rise``'s ``stabilised`` near obstacles.
+        ``avoidance = "stabilised"`` where the scenario has obstacles, as in
+        ``nn_rise``'s ``stabilised``.
     """
 
     name = "computed_torque"
