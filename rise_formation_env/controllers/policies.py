@@ -50,6 +50,7 @@ import numpy as np
 
 from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
 
+from . import kernels as _kernels
 from . import laws
 
 from rise_formation_env import dynamics as _dyn
@@ -259,7 +260,8 @@ class FormationPolicy:
     uses_nn = True
     gain_tables: tuple[Mapping[str, Any], ...] = (KINEMATIC_GAINS, AVOIDANCE_GAINS)
 
-    def __init__(self, env: Any, robots: Sequence[str] | None = None, variant: str = "paper", **params: Any):
+    def __init__(self, env: Any, robots: Sequence[str] | None = None, variant: str = "paper",
+                 backend: str | None = None, **params: Any):
         allowed: dict[str, Any] = {}
         for t in self.gain_tables:
             allowed.update(t)
@@ -305,9 +307,22 @@ class FormationPolicy:
         self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
         self.N_h = int(p.get("N_h", 5))
         self.n_in = np.where(root, N_IN_LEADER, N_IN_FOLLOWER)
+        self._set_backend(backend)
         self.E = 0
         self._seed = p["seed"]
         self._gens: list[np.random.Generator] = []
+
+    def _set_backend(self, backend: str | None) -> None:
+        """``backend``: ``"numba"`` (:mod:`.kernels`, default when numba imports) or ``"numpy"`` (these laws).
+        A configuration the kernel does not cover runs on numpy (``backend_reason`` says why)."""
+        if backend is not None and backend not in _kernels.BACKENDS:
+            raise ValueError(f"{self.name}: backend: one of {list(_kernels.BACKENDS)} or None, got {backend!r}")
+        why = _kernels.unsupported(self) if (backend or _kernels.default_backend()) == "numba" else None
+        if backend == "numba" and why is not None:
+            raise ValueError(f"{self.name}: backend 'numba': {why}; use backend='numpy'")
+        self.backend = "numpy" if why is not None else (backend or _kernels.default_backend())
+        self.backend_reason = why
+        self._kernel = None
 
     # ------------------------------------------------------------------
     # State
@@ -336,6 +351,10 @@ class FormationPolicy:
         self.av_pdot = z2()
         self.fresh = np.ones(E, dtype=bool)
         self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
+        if self.backend == "numba":  # the state attributes become views into the kernel's packed buffers
+            if self._kernel is None:
+                self._kernel = _kernels.PolicyKernel(self)
+            self._kernel.allocate(self, E)
 
     def reset_batch(self, mask: np.ndarray | None = None, seeds: Sequence[int | None] | None = None,
                     num_envs: int | None = None) -> None:
@@ -383,6 +402,8 @@ class FormationPolicy:
     # ------------------------------------------------------------------
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One control sample for one environment: ``{robot: obs}`` -> ``{robot: action}``."""
+        if self._kernel is not None:
+            return self._kernel.act(self, observations)
         missing = [a for a in self.agents if a not in observations]
         if missing:
             raise KeyError(f"observations: missing robots {missing}; this policy drives {list(self.agents)}")
@@ -392,6 +413,8 @@ class FormationPolicy:
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """One control sample for ``E`` environments: ``(E, K, obs_dim)`` -> ``(E, K, 2)`` float32."""
+        if self._kernel is not None:
+            return self._kernel.act_batch(self, obs)
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim != 3 or obs.shape[1] != self.K:
             raise ValueError(f"obs: shape (E, {self.K}, obs_dim), got {obs.shape}")
