@@ -129,7 +129,9 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
             ``observation_layout``, ``graph``, ``config`` and ``dt_control`` it uses.
         variant: a variant of that controller (``paper`` = as printed).
         robots: names of the robots to drive (default: ``env.possible_agents``).
-        **params: gain/switch overrides by name.
+        **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
+            picks the implementation of the control sample (default numba,
+            :mod:`.kernels`; both agree to rounding).
 
     Returns:
         A policy with ``reset(seed)``, ``act(obs_dict)``, ``reset_batch(mask, seeds)``

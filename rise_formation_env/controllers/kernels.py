@@ -2,38 +2,57 @@
 
 :class:`~rise_formation_env.controllers.policies.FormationPolicy` computes one
 control sample from the pure numpy laws of :mod:`.laws` (the readable
-reference). This module computes exactly the same sample -- steps 1-7 of the
-policies' module docstring, for ``nn_rise``, ``nn`` and ``computed_torque``,
-every variant and switch -- as one scalar loop per environment and robot
-(:func:`step_batch`), ``@njit(cache=True)``. ``tests/test_controller_kernels.py``
-checks that both backends agree (actions to ``rtol = 1e-9`` over thousands of
-samples), not bit for bit: numpy's SIMD ``sin``/``cos``/``tanh`` differ from
-libm in the last bit. The expressions are otherwise the laws', term for term
-and in the same order (no ``fastmath``, ``error_model="numpy"``: a division by
-zero gives ``inf``/``nan`` as in numpy).
+reference, ``backend="numpy"``). This module computes the same sample -- steps
+1-7 of the policies' module docstring, for ``nn_rise``, ``nn`` and
+``computed_torque`` -- as one scalar loop per environment and robot
+(:func:`step_batch`, ``@njit(cache=True)``); it is the policies' default
+backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
+overrides the default as for the env core).
+
+The expressions are the laws', term for term and in the same order (no
+``fastmath``; ``error_model="numpy"``: a division by zero gives ``inf``/``nan``
+as in numpy, ``nan`` propagates through min/max/clip as in numpy).
+``tests/test_controller_kernels.py`` checks that both backends agree (actions
+and float64 states to ``rtol = 1e-9`` over thousands of samples, noise on,
+obstacle avoidance engaged), not bit for bit. The differences are
+rounding-level and deliberate: libm's ``sin``/``cos`` may differ from numpy's
+SIMD ones in the last bit; ``wrap_angle`` of an angle already in
+``[-pi, pi]`` is the identity (the reference goes through
+``atan2(sin, cos)``, which returns it to within an ulp); the sigmoid
+``0.5 (1 + tanh(x/2))`` is evaluated as ``1 / (1 + exp(-x))`` (libm's tanh
+costs ~3 exps).
 
 Within this backend the result for one environment is **bit-identical whatever
-the batch size**: every (environment, robot) pair is computed by the same
-scalar code from its own state, with no reduction across environments; large
-batches run the same per-environment code under ``prange``.
+the batch size** (and between ``act`` and ``act_batch``): every (environment,
+robot) pair is computed by the same scalar code from its own state, with no
+reduction across environments; large batches may run the same code under
+``prange`` (chosen by measurement, as the env core does).
 
-The state lives in two packed buffers per policy (one float64
-``(E, K, n_state)``, one bool ``(E, K + 1)``) so that a control sample is one
-call with six array arguments (numba's dispatch costs ~0.3 us per argument);
-the policy's state attributes (``W``, ``V``, ``rise_int``, ``theta_jr``,
-``fresh``, ``av_active``, ... and ``last_alpha``/``last_beta1``) are *views*
-into them (:meth:`PolicyKernel.allocate`), so ``reset_batch`` and every reader
-of those attributes work unchanged. Gains and switches are packed once per
-policy (:func:`pack_params`); their layout is private to this module.
+The state lives in two packed buffers per policy (float64 ``(E, K, n_state)``,
+bool ``(E, K + 1)``) so that a control sample is one call with six array
+arguments (numba's dispatch costs ~0.15 us per argument); the policy's state
+attributes (``W``, ``V``, ``rise_int``, ``ec0``, ``theta_jr``, ``vc_prev``,
+``av_*``, ``s_prev``, ``fresh``, ``last_alpha``/``last_beta1`` ...) are
+*views* into them (:meth:`PolicyKernel.allocate`), so ``reset_batch`` and every
+reader of those attributes work unchanged. :meth:`PolicyKernel.act` (the
+ParallelEnv path) hands the tuple of per-robot observation vectors straight to
+the kernel, which gathers them (no stacking in Python). Gains and switches are
+packed when the state is allocated (:func:`pack_params`; their layout is
+private to this module): change gains through ``make(..., **params)``, not by
+editing ``policy.params`` afterwards.
 
-Coverage: all controllers, variants and switches of :mod:`.policies`
-(avoidance ``None``/``"paper"``/``"shifted_setpoint"``/``"stabilised"``, both
-``safety`` modes, ``shift_max``, hysteresis, boundary layer, anti-windup,
-sigma-/e-modification, ``alpha_mode``, ``alpha_weight_term``, ``beta1_max``,
-``vddot_divide_by_dt2``, ``leader_vddot``, torque and velocity action modes).
-:func:`unsupported` names any configuration this backend does not cover; the
-policies then fall back to numpy explicitly (``policy.backend == "numpy"``,
-reason in ``policy.backend_reason``).
+Coverage: every controller, variant and switch of :mod:`.policies` --
+avoidance ``None``/``"paper"``/``"shifted_setpoint"``/``"stabilised"``
+(with ``shift_max``, ``side_hysteresis``, both ``safety`` modes,
+``no_reverse``), ``alpha_mode``, ``alpha_weight_term``, ``beta1_max``,
+``boundary_layer``, ``anti_windup``, sigma-/e-modification, ``N_h``,
+``vddot_divide_by_dt2``, ``leader_vddot``, the leader laws, torque and
+velocity action modes. :func:`unsupported` names a configuration this backend
+does not cover (a controller or avoidance mode it does not know, or any
+parameter not in its list -- a switch added to the policies later is never
+ignored silently); the policies then run on numpy (``policy.backend ==
+"numpy"``, the reason in ``policy.backend_reason``), and ``backend="numba"``
+asked for explicitly raises.
 """
 
 from __future__ import annotations
@@ -857,6 +876,7 @@ class PolicyKernel:
         self.S: np.ndarray | None = None
         self.B: np.ndarray | None = None
         self._tuner = None
+        self._fast = True
 
     def allocate(self, policy: Any, E: int) -> None:
         """Pack ``policy``'s state (already allocated by numpy, all zeros) into two buffers and
@@ -924,17 +944,16 @@ class PolicyKernel:
         if policy.E != 1:
             policy.reset_batch(num_envs=1)
         out = np.empty((self.K, 2), dtype=np.float32)
-        fast = True
-        for r in rows:  # float64 vectors: gathered inside the kernel (no stacking in Python)
-            if type(r) is not _NDARRAY or r.dtype is not _F64:
-                fast = False
-                break
-        if fast and self.K and rows[0].shape[0] >= self.obs_min:
+        # fast path: float64 vectors, gathered inside the kernel (no stacking in Python); rows of
+        # another kind (lists, other ranks) take the checked path below
+        r0 = rows[0] if self.K else None
+        if (self._fast and type(r0) is _NDARRAY and r0.dtype is _F64 and r0.ndim == 1
+                and r0.shape[0] >= self.obs_min):
             try:  # False (state untouched) if the rows differ in length
                 if _act_rows(rows, self.S, self.B, self.P, self.I, out):
                     return dict(zip(self.agents, out))
-            except _TypingError:  # e.g. rows of another rank: the checks below name the problem
-                pass
+            except _TypingError:  # e.g. a mix of arrays and lists: not again
+                self._fast = False
         obs = np.array([rows], dtype=np.float64)
         if obs.ndim != 3 or obs.shape[2] < self.obs_min:
             raise ValueError(f"observations: one vector of obs_dim >= {self.obs_min} per robot, "

@@ -249,6 +249,9 @@ class FormationPolicy:
         robots: names of the robots to drive (default ``env.possible_agents``).
         variant: the variant name (recorded; its parameter overrides are
             applied by ``make``).
+        backend: ``"numba"`` (the compiled control sample of :mod:`.kernels`;
+            the default when numba imports) or ``"numpy"`` (these laws); see
+            ``backend``/``backend_reason`` after construction.
         **params: gains/switches (validated against the class's tables).
 
     Attributes:
