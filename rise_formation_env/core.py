@@ -106,16 +106,8 @@ class StepResult:
     info: dict
 
 
-#: the float per-robot info fields packed in :attr:`RawStep.fr`, in order.
-RAW_FLOAT_FIELDS = (
-    "separation_error",
-    "bearing_error",
-    "clearance_obstacles",
-    "clearance_robots",
-    "reward_formation",
-    "reward_effort",
-    "reward_collision",
-)
+#: the float per-robot info fields packed in :attr:`RawStep.fr`, in order (the kernel's output order).
+RAW_FLOAT_FIELDS = kernels.FR_FIELDS
 
 
 class RawStep(NamedTuple):
