@@ -15,6 +15,7 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from typing import Any
 
@@ -247,7 +248,7 @@ class FormationParallelEnv(ParallelEnv):
                 break
         if fast:
             s = row.sum()
-            fast = s - s == 0.0  # False if some entry is NaN/inf (or the sum overflowed)
+            fast = math.isfinite(s)  # False if some entry is NaN/inf (or the sum overflowed)
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
