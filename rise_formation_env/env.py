@@ -69,8 +69,8 @@ class FormationParallelEnv(ParallelEnv):
     built-in reference policy ``config.controller`` on their own observations.
 
     **Action space.** ``action_mode="torque"``: wheel torques ``(tau_R, tau_L)``,
-    N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``tau_max`` = 10 N m by
-    default). ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` tracked
+    N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``robot.tau_max``, 300 N m by
+    default: see :class:`~rise_formation_env.config.RobotConfig`). ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` tracked
     by a PI inner loop. Finite out-of-bounds actions are clipped to the box;
     wrong shapes, non-floating dtypes and NaN/inf raise an error naming the agent.
 
