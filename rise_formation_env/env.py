@@ -27,7 +27,27 @@ from pettingzoo.utils.conversions import parallel_to_aec
 from .config import ScenarioConfig, load_scenario
 from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
 
-__all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action"]
+__all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
+
+
+def real_array(value: Any, what: str) -> np.ndarray:
+    """``value`` as an array of real numbers, or a ``TypeError`` naming ``what``.
+
+    An ``ndarray`` must have a floating dtype (float32 or float64); another
+    array-like must hold real numbers, not bools. Shape and finiteness are the
+    caller's checks (:func:`validate_action`, ``vector.validate_batch_actions``).
+    """
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind != "f":
+            raise TypeError(f"{what}: dtype must be floating (float32 or float64), got {value.dtype}")
+        return value
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # pragma: no cover
+        raise TypeError(f"{what}: not array-like ({exc})") from None
+    if arr.dtype.kind not in "fi" or any(isinstance(x, (bool, np.bool_)) for x in np.ravel(arr).tolist()):
+        raise TypeError(f"{what}: real numbers (not bools) are required, got {value!r}")
+    return arr
 
 
 def validate_action(agent: str, action: Any) -> np.ndarray:
@@ -35,22 +55,13 @@ def validate_action(agent: str, action: Any) -> np.ndarray:
 
     Raises ``ValueError``/``TypeError`` naming the agent and what is allowed.
     """
-    if isinstance(action, np.ndarray):
-        if action.dtype.kind != "f":
-            raise TypeError(f"action of agent {agent!r}: dtype must be floating (float32 or float64), got {action.dtype}")
-        arr = action
-    else:
-        try:
-            arr = np.asarray(action)
-        except Exception as exc:  # pragma: no cover
-            raise TypeError(f"action of agent {agent!r}: not array-like ({exc})") from None
-        if arr.dtype.kind not in "fi" or any(isinstance(x, (bool, np.bool_)) for x in np.ravel(arr).tolist()):
-            raise TypeError(f"action of agent {agent!r}: a sequence of 2 real numbers, got {action!r}")
+    what = f"action of agent {agent!r}"
+    arr = real_array(action, what)
     if arr.shape != (2,):
-        raise ValueError(f"action of agent {agent!r}: shape must be (2,), got {arr.shape}")
+        raise ValueError(f"{what}: shape must be (2,), got {arr.shape}")
     arr = arr.astype(np.float64)
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"action of agent {agent!r}: must be finite, got {arr.tolist()}")
+        raise ValueError(f"{what}: must be finite, got {arr.tolist()}")
     return arr
 
 

@@ -435,32 +435,28 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         out["fig5_trajectories"] = _save(fig, os.path.join(out_dir, "fig5_trajectories.png"))
 
     # Fig. 6: error histories
-    panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"),
-                                      ("I_noisy/nn/paper", "NN [15] [paper], noise on"),
-                                      ("I_ideal/nn_rise/stabilised", "NN/RISE [stabilised], noise off"),
-                                      ("I_ideal/nn/paper", "NN [15] [paper], noise off")) if hist(k) is not None]
-    if panels:
+    def error_panels(choices, title, name):
+        panels = [(k, lab) for k, lab in choices if hist(k) is not None]
+        if not panels:
+            return
         fig = Figure(figsize=(4.6 * len(panels), 5.5), layout="constrained")
         gs = fig.add_gridspec(2, len(panels))
         for i, (k, lab) in enumerate(panels):
             plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
                         f"{lab}, seed {results[k].seeds[0]}")
-        fig.suptitle("Formation errors, Scenario I (cf. Fig. 6); true geometry")
-        out["fig6_errors"] = _save(fig, os.path.join(out_dir, "fig6_errors.png"))
+        fig.suptitle(title)
+        out[name] = _save(fig, os.path.join(out_dir, f"{name}.png"))
 
+    error_panels((("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"),
+                  ("I_noisy/nn/paper", "NN [15] [paper], noise on"),
+                  ("I_ideal/nn_rise/stabilised", "NN/RISE [stabilised], noise off"),
+                  ("I_ideal/nn/paper", "NN [15] [paper], noise off")),
+                 "Formation errors, Scenario I (cf. Fig. 6); true geometry", "fig6_errors")
     # Fig. 6b: the printed laws
-    panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/paper", "NN/RISE [paper], noise on"),
-                                      ("I_ideal/nn_rise/paper", "NN/RISE [paper], noise off"),
-                                      ("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on"))
-              if hist(k) is not None]
-    if panels:
-        fig = Figure(figsize=(4.6 * len(panels), 5.5), layout="constrained")
-        gs = fig.add_gridspec(2, len(panels))
-        for i, (k, lab) in enumerate(panels):
-            plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
-                        f"{lab}, seed {results[k].seeds[0]}")
-        fig.suptitle("The printed NN/RISE laws vs the stabilised variant, Scenario I")
-        out["fig6b_errors_paper_laws"] = _save(fig, os.path.join(out_dir, "fig6b_errors_paper_laws.png"))
+    error_panels((("I_noisy/nn_rise/paper", "NN/RISE [paper], noise on"),
+                  ("I_ideal/nn_rise/paper", "NN/RISE [paper], noise off"),
+                  ("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised], noise on")),
+                 "The printed NN/RISE laws vs the stabilised variant, Scenario I", "fig6b_errors_paper_laws")
 
     # Fig. 7: obstacle avoidance
     keys = [k for k in ("II_both/nn_rise/stabilised", "II_both/nn_rise/stabilised_high_gain",

@@ -64,7 +64,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import ScenarioConfig, load_scenario
-from .env import validate_action
+from .env import real_array, validate_action
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
 
 __all__ = [
@@ -109,17 +109,7 @@ def validate_batch_actions(actions: Any, num_envs: int, agents: Sequence[str]) -
     by the core, as documented.
     """
     A = len(agents)
-    if isinstance(actions, np.ndarray):
-        if actions.dtype.kind != "f":
-            raise TypeError(f"actions: dtype must be floating (float32 or float64), got {actions.dtype}")
-        arr = actions
-    else:
-        try:
-            arr = np.asarray(actions)
-        except Exception as exc:  # pragma: no cover
-            raise TypeError(f"actions: not array-like ({exc})") from None
-        if arr.dtype.kind not in "fi":
-            raise TypeError(f"actions: an array of real numbers shaped ({num_envs}, {A}, 2), got dtype {arr.dtype}")
+    arr = real_array(actions, "actions")
     if arr.shape != (num_envs, A, 2):
         raise ValueError(
             f"actions: shape must be (num_envs, n_agents, 2) = ({num_envs}, {A}, 2) for agents {list(agents)}, "
