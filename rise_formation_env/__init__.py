@@ -10,7 +10,7 @@ Network Control of Mobile Robot Formations Using RISE Feedback*, IEEE TSMC-B
 
 from .config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
 from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
-from .env import FormationParallelEnv, env, parallel_env, raw_env
+from .environment import FormationParallelEnv, env, parallel_env, raw_env
 
 __version__ = "0.1.0"
 

@@ -11,7 +11,7 @@ that composes the pure functions of the other modules:
 4. true geometry (5)-(7) (:mod:`.formation`) and obstacle sensing (:mod:`.obstacles`);
 5. sensor noise, observations, named reward terms, termination and divergence.
 
-The PettingZoo :class:`~rise_formation_env.env.FormationParallelEnv` is this
+The PettingZoo :class:`~rise_formation_env.environment.FormationParallelEnv` is this
 core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
 with many. No face holds physics.
 

@@ -502,7 +502,7 @@ def evaluate(
         ``diverged`` (time and cause) and excluded from the error means; it
         never raises.
     """
-    from .env import parallel_env
+    from .environment import parallel_env
 
     seeds = parse_seeds(seeds)
     params = dict(params or {})

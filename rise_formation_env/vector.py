@@ -64,7 +64,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import ScenarioConfig, load_scenario
-from .env import real_array, validate_action
+from .environment import real_array, validate_action
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
 
 __all__ = [
@@ -102,7 +102,7 @@ def _autoreset_enum(mode: str):
 def validate_batch_actions(actions: Any, num_envs: int, agents: Sequence[str]) -> np.ndarray:
     """Check a batch of actions: shape ``(num_envs, n_agents, 2)``, real floating dtype, finite.
 
-    The batched form of :func:`rise_formation_env.env.validate_action`: an
+    The batched form of :func:`rise_formation_env.environment.validate_action`: an
     ``ndarray`` must have a floating dtype; other array-likes must hold real
     numbers (not bools). Raises ``TypeError``/``ValueError`` naming the
     environment index and the agent. Finite out-of-bounds actions are clipped
