@@ -73,9 +73,8 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install 'rise-formation-env[rl]'") from None
 
     import rise_formation_env as rfe
+    from rise_formation_env.learned import ObservationNormalizer, SB3Policy, meta_for, write_meta
     from rise_formation_env.vector import make_sb3_vec_env
-
-    from baselines.sb3_policy import SB3Policy
 
     AliveBonus = _alive_bonus_class()
     os.makedirs(args.out, exist_ok=True)
@@ -99,7 +98,16 @@ def main(argv: list[str] | None = None) -> dict:
     model.save(os.path.join(args.out, "model"))
     if norm is not None:
         norm.save(os.path.join(args.out, "vecnormalize.pkl"))
+        ObservationNormalizer.from_vecnormalize(norm).save(os.path.join(args.out, "normalizer.npz"))
         norm.training = False
+    probe = rfe.parallel_env(args.scenario)
+    write_meta(args.out, meta_for(
+        probe, name=os.path.basename(os.path.normpath(args.out)), kind="sb3", algorithm=args.algo,
+        scenario=args.scenario, observation="raw", observation_dim=int(venv.observation_space.shape[0]),
+        agent_steps=int(model.num_timesteps), train_wall_time_s=train_s, train_seeds=f"training seed {args.seed}",
+        command="python baselines/train_sb3.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        extra={"num_envs": args.num_envs, "alive_bonus": args.alive_bonus, "normalize": not args.no_normalize}))
+    probe.close()
 
     overrides = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
     result = rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario, seeds=args.eval_seeds,
