@@ -169,6 +169,29 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError, run_sweep
+
+    prog = _Progress(enabled=not args.quiet)
+    try:
+        out = run_sweep(args.spec, args.out, engine=args.engine, address=args.address, workers=args.workers,
+                        retry_errors=args.retry_errors, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation sweep: {exc}", file=sys.stderr)
+        return 2
+    print(out["table"])
+    print(f"results: {out['results']}\nsummary: {out['summary']}\nwall time: {out['wall_time_s']:.1f} s")
+    return 0
+
+
+def _add_engine_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: this machine's cores (process pool); ray: Ray tasks (extra 'ray')")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (e.g. auto or HEAD_IP:6379; default: start a local Ray instance)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rise-formation", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -206,6 +229,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable")
+    w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")
+    w.add_argument("--out", default=None, help="output folder (default sweep_out/NAME); the same folder resumes")
+    _add_engine_options(w)
+    w.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray (default: CPUs)")
+    w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
+    w.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     sub.add_parser("list", help="scenarios, controllers and variants")
     return p
 
@@ -218,6 +249,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_evaluate(args)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
     return _cmd_list(args)
 
 
