@@ -136,12 +136,23 @@ def _cmd_evaluate(args) -> int:
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
     from .reproduce import PAPER_TABLE_II, reproduce
+    from .sweep import ExtraMissingError, require_extra
+
+    if args.address is not None and args.engine != "ray":
+        print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
+        return 2
+    if args.engine == "ray":
+        try:
+            require_extra("ray", "ray", "rise-formation reproduce --engine ray")
+        except ExtraMissingError as exc:
+            print(f"rise-formation reproduce: {exc}", file=sys.stderr)
+            return 2
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                     workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
-                    overrides=dict(args.set or []))
+                    overrides=dict(args.set or []), engine=args.engine, address=args.address)
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -228,6 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
                    help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_engine_options(r)
 
     w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable")
     w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")

@@ -235,10 +235,14 @@ def execute(run: Run) -> EvaluationResult:
 
 
 def run_plan(runs: Sequence[Run], workers: int = 2,
-             progress: Callable[[str], None] | None = None) -> dict[str, EvaluationResult]:
+             progress: Callable[[str], None] | None = None, engine: str = "local",
+             address: str | None = None) -> dict[str, EvaluationResult]:
     """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
 
-    Results do not depend on ``workers`` (each run is deterministic given its seeds).
+    Results do not depend on ``workers`` or ``engine`` (each run is deterministic
+    given its seeds). ``engine="ray"`` submits the runs as Ray tasks through
+    :func:`rise_formation_env.sweep.run_tasks` (``address``: a running cluster;
+    default a local Ray instance with ``workers`` CPUs).
     """
     order = sorted(runs, key=lambda r: -r.cost())
     total = sum(r.cost() for r in runs)
@@ -257,6 +261,15 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                      f"{'  diverged ' + str(div) + '/' + str(len(r.seeds)) if div else ''}"
                      f"   (about {eta:.0f} s left)")
 
+    if engine != "local":
+        from .sweep import run_tasks
+
+        for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers):
+            if isinstance(res, BaseException):
+                raise res
+            results[order[i].key] = res
+            report(order[i], res)
+        return {r.key: results[r.key] for r in runs}
     if workers <= 1:
         for r in order:
             results[r.key] = execute(r)
@@ -1116,7 +1129,8 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              overrides: Mapping[str, Any] | None = None, engine: str = "local",
+              address: str | None = None) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -1130,6 +1144,7 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         overrides: env overrides for every run (e.g. ``{"robot.tau_max": 100.0}``).
         progress: line printer.
         command: the command line to quote in the report.
+        engine, address: where the runs execute (:func:`run_plan`); the numbers do not depend on it.
 
     Returns:
         ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
@@ -1142,7 +1157,7 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     if progress:
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
-    results = run_plan(runs, workers=workers, progress=progress)
+    results = run_plan(runs, workers=workers, progress=progress, engine=engine, address=address)
     if progress:
         progress(f"writing figures to {out_dir}")
     figures = write_figures(results, out_dir)

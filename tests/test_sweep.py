@@ -282,3 +282,30 @@ def test_cli_sweep_local_writes_results_and_summary(tmp_path, capsys):
     lines = read_results(out / "results.jsonl")[0]
     assert len(lines) == 2 and all(d["status"] == "ok" for d in lines)
     assert (out / "summary.txt").read_text().count("cells ok") == 1
+
+
+@needs_ray
+def test_reproduce_plan_on_ray_gives_the_local_numbers(ray_local):
+    import numpy as np
+
+    from rise_formation_env.reproduce import plan, run_plan
+
+    runs = plan("0-1", "0", max_cycles=80)
+    runs = [r for r in runs if r.group in ("I_noisy", "II_both")][:6]
+    local = run_plan(runs, workers=2)
+    remote = run_plan(runs, workers=2, engine="ray")
+    assert list(local) == list(remote) == [r.key for r in runs]
+    for k in local:
+        assert strip_timing(local[k].to_dict()) == strip_timing(remote[k].to_dict())
+        assert len(local[k].histories) == len(remote[k].histories)
+        for ha, hb in zip(local[k].histories, remote[k].histories):
+            for name in ("t", "separation_error", "bearing_error", "tau", "pose"):
+                np.testing.assert_array_equal(getattr(ha, name), getattr(hb, name))
+
+
+def test_cli_reproduce_engine_ray_without_extra_exits_2(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    from rise_formation_env.cli import main
+
+    assert main(["reproduce", "--engine", "ray", "--quiet", "--max-cycles", "10"]) == 2
+    assert "rise-formation-env[ray]" in capsys.readouterr().err
