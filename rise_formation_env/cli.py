@@ -196,6 +196,46 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_tune(args, argv: Sequence[str] | None) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError
+
+    prog = _Progress(enabled=not args.quiet)
+    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    try:
+        from . import tune as tn
+
+        if args.report:
+            path = tn.tuning_report(args.report, trials=args.trials or tn.REPORT_TRIALS, engine=args.engine,
+                                    address=args.address, workers=args.workers,
+                                    out_dir=args.out or "tune_out/report", progress=prog.line)
+            print(f"wrote {path}")
+            return 0
+        missing = [n for n in ("controller", "variant", "scenario", "params", "trials") if getattr(args, n) is None]
+        if missing:
+            print(f"rise-formation tune: missing {', '.join('--' + m for m in missing)} (or --report PATH)",
+                  file=sys.stderr)
+            return 2
+        overrides = dict(args.set or [])
+        if args.max_cycles is not None:
+            overrides["max_cycles"] = args.max_cycles
+        res = tn.tune(args.controller, args.variant, args.scenario, args.params, args.trials, seeds=args.seeds,
+                      overrides=overrides, params=dict(args.param or []), engine=args.engine, address=args.address,
+                      workers=args.workers, batch=args.batch, sampler_seed=args.sampler_seed,
+                      out_dir=args.out or "tune_out", command=cmd, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation tune: {exc}", file=sys.stderr)
+        return 2
+    if res.best_params:
+        print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
+              + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
+    else:
+        print(f"every one of the {len(res.trials)} trials diverged or collided")
+    for k, p in res.paths.items():
+        print(f"{k}: {p}")
+    return 0
+
+
 def _add_engine_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local: this machine's cores (process pool); ray: Ray tasks (extra 'ray')")
@@ -249,6 +289,25 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
     w.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')")
+    t.add_argument("--controller", default=None, help="nn_rise, nn or computed_torque")
+    t.add_argument("--variant", default=None, help="controller variant")
+    t.add_argument("--scenario", default=None, help="scenario name or YAML path")
+    t.add_argument("--params", default=None, metavar="NAME=LOW:HIGH[:log][:int],...", help="the tuned gains")
+    t.add_argument("--trials", type=int, default=None, help="number of trials")
+    t.add_argument("--seeds", default="0-1", help="seeds of every trial (default 0-1)")
+    t.add_argument("--max-cycles", type=int, default=None, help="episode length of a trial in control samples")
+    t.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE", help="env override of every trial")
+    t.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="fixed controller parameter")
+    t.add_argument("--batch", type=int, default=None, help="trials per round (default: workers or CPUs)")
+    t.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler (default 0)")
+    t.add_argument("--out", default=None, help="output folder (default tune_out)")
+    t.add_argument("--report", default=None, metavar="PATH",
+                   help="run the fixed comparison of docs/tuning.md and write it to PATH")
+    _add_engine_options(t)
+    t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
+    t.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     sub.add_parser("list", help="scenarios, controllers and variants")
     return p
 
@@ -263,6 +322,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_reproduce(args, argv)
     if args.command == "sweep":
         return _cmd_sweep(args)
+    if args.command == "tune":
+        return _cmd_tune(args, argv)
     return _cmd_list(args)
 
 
