@@ -10,7 +10,8 @@ file                   content
                        (scenario, observation and action interface, agents), budget
                        (agent-steps, wall time), provenance (version, commit, command)
 ``model.zip``          the network, in the format of ``meta.kind`` (an SB3 model for
-                       ``sb3``; see :data:`POLICY_BUILDERS`)
+                       ``sb3``; see :data:`POLICY_BUILDERS`; ``rllib``: an RLlib
+                       checkpoint folder instead, at ``meta.extra["module"]``)
 ``normalizer.npz``     optional observation normaliser (``mean``, ``var``, ``clip``,
                        ``epsilon``; SB3 ``VecNormalize`` statistics without the pickle)
 =====================  ============================================================
@@ -391,8 +392,62 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
                      transform=observation_transform(env, meta))
 
 
+def _rllib_predict(module: Any, low: np.ndarray, high: np.ndarray, normalize_actions: bool,
+                   clip_actions: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``(B, F) -> (B, A)``: the RLModule's deterministic action (the mean of its action
+    distribution), mapped to the env's bounds as RLlib's env runners do
+    (``normalize_actions``: ``low + (a + 1)(high - low)/2``, clipped; ``clip_actions``: clipped)."""
+    import torch
+
+    dist_cls = module.get_inference_action_dist_cls()
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            out = module.forward_inference({"obs": torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))})
+            logits = out["action_dist_inputs"]
+            act = dist_cls.from_logits(logits).to_deterministic().sample().numpy().astype(np.float64)
+        if normalize_actions:
+            act = np.clip(low + (act + 1.0) * (high - low) / 2.0, low, high)
+        elif clip_actions:
+            act = np.clip(act, low, high)
+        return act
+
+    return predict
+
+
+def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
+    """An RLlib (new API stack) RLModule checkpoint: ``meta.extra["module"]`` is its path in the folder
+    (``checkpoint/learner_group/learner/rl_module/<policy id>``, written by ``baselines/train_rllib.py``)."""
+    try:
+        from ray.rllib.core.rl_module.rl_module import RLModule
+    except ImportError:
+        raise ImportError("loading an RLlib model needs the 'ray' extra: pip install \"rise-formation-env[ray]\"") \
+            from None
+    rel = meta.extra.get("module")
+    if not isinstance(rel, str) or not rel:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.module (the RLModule checkpoint path) "
+                             "missing")
+    path = os.path.join(folder, rel)
+    if not os.path.isdir(path):
+        raise ModelFileError(f"{path}: missing (the RLModule checkpoint of meta.extra.module)")
+    try:
+        module = RLModule.from_checkpoint(os.path.abspath(path))
+    except Exception as exc:  # noqa: BLE001 - RLlib raises many types for a bad checkpoint
+        raise ModelFileError(f"{path}: cannot be loaded as an RLlib RLModule ({type(exc).__name__}: {exc})") from None
+    module.eval()
+    agents = list(getattr(env, "possible_agents", None) or env.agents)
+    space = env.action_space(agents[0])
+    predict = _rllib_predict(module, np.asarray(space.low, np.float64), np.asarray(space.high, np.float64),
+                             bool(meta.extra.get("normalize_actions", True)), bool(meta.extra.get("clip_actions",
+                                                                                                   False)))
+    policy = LearnedPolicy(predict, env, observation_transform(env, meta), load_normalizer(folder))
+    policy.variant = "rllib"
+    policy.module = module
+    return policy
+
+
 #: ``kind -> builder(folder, meta, env) -> policy``.
-POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3}
+POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3, "rllib": _build_rllib}
 
 
 def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:

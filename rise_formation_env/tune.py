@@ -383,7 +383,7 @@ def plot_trials(res: TuneResult, path: str) -> str:
 #: the comparison of docs/tuning.md (budget for ~5-10 min on 2 cores).
 REPORT_SCENARIO = "paper_scenario1"
 REPORT_VARIANTS = ("paper", "constant_alpha", "stabilised")
-REPORT_SPACE = "k_s=10:200:log,beta2=1:60:log,K_beta=1:60:log,alpha0=1:30:log"
+REPORT_SPACE = "k_s=10:500:log,beta2=1:60:log,K_beta=1:60:log,alpha0=1:30:log"
 REPORT_TRIALS = 30
 REPORT_TUNE_SEEDS = "0-1"
 REPORT_TUNE_CYCLES = 20000   # 20 s of the 40 s episode
@@ -444,13 +444,13 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
     def row(label: str, key: str) -> str:
         c = cells.get(key)
         if c is None:
-            return f"| {label} | — | no successful trial | | | | |"
+            return f"| {label} | — | — | — | — | no tuned gains (every trial failed) |"
         line = recs[c.id].line
         value, status = objective(line)
         sep, brg = _follower_means(line)
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.params.items()) or "defaults"
-        return (f"| {label} | {gains} | {_fmt(sep)} | {_fmt(brg)} | "
-                f"{_fmt(value) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
+        return (f"| {label} | {gains} | {_fmt(sep, 5)} | {_fmt(brg, 5)} | "
+                f"{_fmt(value, 5) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
 
     L = [
         "# Gain tuning: NN/RISE variants vs NN [15] at equal gains",

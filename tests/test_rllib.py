@@ -1,0 +1,101 @@
+"""RLlib on the formation: the registered ParallelPettingZooEnv, one PPO iteration with an env
+runner as a Ray worker, and the checkpoint evaluated with rise_formation_env.evaluate.
+
+Needs the ``ray`` extra (and torch); skipped without it. One local Ray instance
+(``ray.init(num_cpus=2)``) for the module.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray", reason="the 'ray' extra is not installed (pip install \"rise-formation-env[ray]\")")
+pytest.importorskip("ray.rllib", reason="the 'ray' extra (ray[rllib]) is not installed")
+pytest.importorskip("torch", reason="RLlib's PPO needs torch (pip install torch==2.13.0)")
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from baselines import train_rllib  # noqa: E402
+
+import rise_formation_env as rfe  # noqa: E402
+from rise_formation_env import learned  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def ray_local():
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    yield ray
+    ray.shutdown()
+
+
+def test_registered_env_is_the_parallel_env_of_the_followers():
+    from ray.rllib.env.multi_agent_env import MultiAgentEnv
+    from ray.tune.registry import ENV_CREATOR, _global_registry
+
+    name = train_rllib.register()
+    creator = _global_registry.get(ENV_CREATOR, name)
+    env = creator({"overrides": {"max_cycles": 5}})
+    assert isinstance(env, MultiAgentEnv)
+    ref = rfe.parallel_env("rl_followers", max_cycles=5)
+    assert sorted(env.possible_agents) == ref.possible_agents == ["F1", "F2", "F3", "F4", "F5"]
+    obs, _ = env.reset(seed=3)
+    ref_obs, _ = ref.reset(seed=3)
+    for a in ref.possible_agents:  # the wrapper adds nothing: same observation bit for bit
+        np.testing.assert_array_equal(obs[a], ref_obs[a])
+    acts = {a: env.action_space[a].sample() * 0 for a in env.agents}
+    obs, rew, term, trunc, _ = env.step(acts)
+    ref_obs, ref_rew, *_ = ref.step(acts)
+    assert rew == ref_rew and "__all__" in term and "__all__" in trunc
+    with pytest.raises(ValueError, match="unknown key"):
+        train_rllib.make_env({"scenaro": "rl_followers"})
+    env.close()
+    ref.close()
+
+
+def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
+    args = train_rllib.build_parser().parse_args([
+        "--iterations", "1", "--env-runners", "1", "--train-batch", "200", "--minibatch", "100", "--epochs", "1",
+        "--max-cycles", "40", "--eval-seeds", "1000-1001", "--eval-max-cycles", "30", "--out", str(tmp_path / "m"),
+        "--quiet"])
+    out = train_rllib.train(args, command="pytest")
+    assert len(out["history"]) == 1 and out["history"][0]["agent_steps"] >= 200 * 5
+    meta = learned.read_meta(tmp_path / "m")
+    assert meta.kind == "rllib" and meta.algorithm == "ppo" and meta.agents == ("F1", "F2", "F3", "F4", "F5")
+    assert meta.action_mode == "velocity" and meta.observation_dim == 24
+    res = out["result"]
+    assert res.seeds == [1000, 1001] and set(res.per_follower) == {"F1", "F2", "F3", "F4", "F5"}
+    assert json.loads((tmp_path / "m" / "eval.json").read_text())["seeds"] == [1000, 1001]
+    # the policy of the folder: deterministic, inside the action bounds, batched == single
+    env = rfe.parallel_env("rl_followers", max_cycles=30)
+    pol = learned.load_policy(tmp_path / "m")(env)
+    obs, _ = env.reset(seed=1000)
+    a1 = pol.act(obs)
+    a2 = pol.act(obs)
+    batch = pol.act_batch(np.stack([obs[a] for a in env.possible_agents])[None])
+    for k, a in enumerate(env.possible_agents):
+        np.testing.assert_array_equal(a1[a], a2[a])
+        np.testing.assert_allclose(batch[0, k], a1[a], rtol=1e-6, atol=1e-6)
+        sp = env.action_space(a)
+        assert np.all(a1[a] >= sp.low) and np.all(a1[a] <= sp.high)
+    # the same evaluate call as for the reference controllers reproduces eval.json
+    again = rfe.evaluate(learned.load_policy(tmp_path / "m"), "rl_followers", "1000-1001", max_cycles=30,
+                         keep_histories=False)
+    assert again.per_follower == res.per_follower
+    env.close()
+
+
+def test_loading_an_rllib_folder_without_its_checkpoint_names_the_file(tmp_path):
+    env = rfe.parallel_env("rl_followers", max_cycles=5)
+    meta = learned.meta_for(env, name="x", kind="rllib", algorithm="ppo", scenario="rl_followers",
+                            observation="raw", observation_dim=24, agent_steps=0, train_wall_time_s=0.0,
+                            extra={"module": "checkpoint/learner_group/learner/rl_module/follower"})
+    learned.write_meta(tmp_path, meta)
+    with pytest.raises(learned.ModelFileError, match="rl_module/follower: missing"):
+        learned.load_policy(tmp_path)(env)
+    env.close()
+
+
