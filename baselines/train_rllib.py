@@ -140,7 +140,7 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
 
     ray = require_extra("ray", "ray", "baselines/train_rllib.py")
     require_extra("ray.rllib", "ray", "baselines/train_rllib.py")
-    import torch
+    torch = require_extra("torch", "rl", "baselines/train_rllib.py (RLlib's PPO learner is torch)")
 
     import rise_formation_env as rfe
     from rise_formation_env import learned

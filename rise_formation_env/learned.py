@@ -423,6 +423,11 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     except ImportError:
         raise ImportError("loading an RLlib model needs the 'ray' extra: pip install \"rise-formation-env[ray]\"") \
             from None
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise ImportError("loading an RLlib model needs torch (the 'rl' extra): pip install \"rise-formation-env[rl]\"") \
+            from None
     rel = meta.extra.get("module")
     if not isinstance(rel, str) or not rel:
         raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.module (the RLModule checkpoint path) "

@@ -95,6 +95,9 @@ __all__ = [
     "read_results",
     "summary_table",
     "run_sweep",
+    "strip_timing",
+    "ray_session",
+    "WorkerDiedError",
 ]
 
 #: engine names accepted by :func:`run_tasks` / ``--engine``.
