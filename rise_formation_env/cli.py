@@ -16,6 +16,15 @@
         rise-formation reproduce --out reproduce_out
         rise-formation reproduce --report docs/reproduction.md   # the repo's report
 
+``rise-formation evaluate ... --video OUT.mp4|OUT.gif`` / ``--json RUN.json --record``
+    Watch an evaluated episode: a video or GIF of one seed (``--video-seed``,
+    ``--fps``, ``--speed``, ``--camera follow|path``; needs the ``video``
+    extra), or keep the sampled episodes in the JSON for the replay page.
+
+``rise-formation replay RUN.json --out replay.html``
+    One self-contained HTML page (time slider, play/pause, per-robot toggles,
+    error plots) of a result written with ``evaluate --json RUN.json --record``.
+
 ``rise-formation list``
     Scenarios, controllers and their variants.
 
@@ -114,22 +123,104 @@ def _cmd_evaluate(args) -> int:
     except ConfigError as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
+    watch = _check_watch_args(args, seeds)
+    if watch:
+        return watch
     prog = _Progress(enabled=not args.quiet)
+    want_poses = args.video is not None or args.record
     try:
         res = evaluate(args.controller, args.scenario, seeds, args.variant, params=dict(args.param or []),
                        batched=False if args.sequential else "auto", progress=prog.steps,
-                       keep_histories=args.plot is not None, **overrides)
+                       keep_histories=args.plot is not None or want_poses,
+                       pose_stride=1 if want_poses else 10, **overrides)
     except (ConfigError, ValueError, KeyError) as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
     if args.json:
-        res.to_json(args.json)
+        if args.record:
+            import json
+
+            from .config import load_scenario
+            from .replay import RECORDING_KEY, record_episodes
+
+            blob = res.to_dict()
+            blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds,
+                                                  load_scenario(args.scenario, **overrides),
+                                                  rate_hz=args.record_rate)
+            with open(args.json, "w", encoding="utf-8") as fh:
+                json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
+                fh.write("\n")
+        else:
+            res.to_json(args.json)
         print(f"wrote {args.json}")
+    if args.video:
+        code = _write_video(args, res, overrides, prog)
+        if code:
+            return code
     if args.plot:
         plot_evaluation(res, args.plot)
         print(f"wrote {args.plot}")
+    return 0
+
+
+def _check_watch_args(args, seeds) -> int:
+    """Exit status 2 (with a message) for bad --video/--record options, else 0."""
+    err = None
+    if args.record and not args.json:
+        err = "--record: keeps the episodes in the JSON result; give --json PATH too"
+    elif args.video is not None:
+        from .rendering import CAMERAS, VIDEO_FORMATS
+
+        suffix = args.video.lower().rsplit(".", 1)[-1] if "." in args.video else ""
+        if "." + suffix not in VIDEO_FORMATS:
+            err = f"--video: a file ending in one of {list(VIDEO_FORMATS)}, got {args.video!r}"
+        elif args.video_seed is not None and args.video_seed not in seeds:
+            err = f"--video-seed: one of the evaluated seeds {seeds}, got {args.video_seed}"
+        elif not (args.fps > 0 and args.speed > 0):
+            err = f"--fps, --speed: positive numbers, got {args.fps}, {args.speed}"
+        elif args.camera not in CAMERAS:
+            err = f"--camera: one of {list(CAMERAS)}, got {args.camera!r}"
+        else:
+            from .rendering import _require_video
+
+            try:
+                _require_video("." + suffix)
+            except ImportError as exc:
+                err = str(exc)
+    if args.record and not (args.record_rate > 0):
+        err = f"--record-rate: a positive number of samples per second, got {args.record_rate}"
+    if err:
+        print(f"rise-formation evaluate: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _write_video(args, res, overrides, prog) -> int:
+    from .config import load_scenario
+    from .rendering import animate
+
+    seed = res.seeds[0] if args.video_seed is None else args.video_seed
+    h = res.histories[res.seeds.index(seed)]
+    title = f"{res.controller} [{res.variant}] on {res.scenario}, seed {seed}"
+    out = animate(h, args.video, load_scenario(args.scenario, **overrides), fps=args.fps, speed=args.speed,
+                  camera=args.camera, title=title,
+                  progress=lambda done, total, label: prog.steps(done, total, label))
+    print(f"wrote {out.path} ({out.n_frames} frames, {out.width}x{out.height}, {out.fps:g} fps, "
+          f"seed {seed}, {out.wall_time_s:.1f} s)")
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from .replay import write_replay
+
+    try:
+        out = write_replay(args.run, args.out, title=args.title)
+    except (OSError, ValueError) as exc:
+        print(f"rise-formation replay: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
     return 0
 
 
@@ -191,6 +282,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--paper", action="store_true", help="print the paper's Table II values beside the result")
     e.add_argument("--sequential", action="store_true", help="run seeds one after another in the ParallelEnv")
     e.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    # watching an episode (video / replay page)
+    e.add_argument("--video", default=None, metavar="OUT.mp4|OUT.gif",
+                   help='write a video of one seed (needs pip install "rise-formation-env[video]")')
+    e.add_argument("--video-seed", type=int, default=None, metavar="K", help="seed of the video (default: the first)")
+    e.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")
+    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    e.add_argument("--camera", default="follow", choices=("follow", "path"),
+                   help="follow the formation or show the whole path (default follow)")
+    e.add_argument("--record", action="store_true",
+                   help="keep the sampled episodes in the --json result (for rise-formation replay)")
+    from .replay import DEFAULT_RECORD_RATE_HZ
+
+    e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
+                   help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
 
     r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report")
     r.add_argument("--out", default="reproduce_out", help="output folder (default reproduce_out)")
@@ -206,6 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
+    rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
+    rp.add_argument("--out", default="replay.html", help="output HTML file (default replay.html)")
+    rp.add_argument("--title", default=None, help="page title (default: controller, variant, scenario)")
+
     sub.add_parser("list", help="scenarios, controllers and variants")
     return p
 
@@ -218,6 +328,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_evaluate(args)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
+    if args.command == "replay":
+        return _cmd_replay(args)
     return _cmd_list(args)
 
 

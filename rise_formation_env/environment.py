@@ -152,7 +152,7 @@ class FormationParallelEnv(ParallelEnv):
     metadata = {
         "name": "rise_formation_v0",
         "render_modes": ["human", "rgb_array"],
-        "render_fps": 30,
+        "render_fps": 1000.0,  # the default 1 ms control sample; each instance states its own
         "is_parallelizable": True,
     }
 
@@ -177,6 +177,8 @@ class FormationParallelEnv(ParallelEnv):
         self.observation_fields = OBSERVATION_FIELDS
         self.dt_control = self.core.dt_control
         self.dt = self.core.dt
+        # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
         obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
         hi = self.core.action_high.astype(np.float32)
         act_space = spaces.Box(-hi, hi, (2,), np.float32)
@@ -358,29 +360,11 @@ class FormationParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        from .obstacles import circle_positions
-        from .rendering import FormationRenderer, RenderSnapshot
+        from .rendering import FormationRenderer, snapshot_from_core
 
         if self._renderer is None:
             self._renderer = FormationRenderer(self.render_mode)
-        core = self.core
-        trails = np.stack(list(self._trails), axis=1) if self._trails else np.zeros((core.n_robots, 0, 2))
-        snap = RenderSnapshot(
-            t=float(core.t[0]),
-            names=self.robots,
-            front=core.q[0, :, :2],
-            heading=core.q[0, :, 2],
-            body_center=core.body_centers()[0],
-            body_radius=core.body_radius,
-            parent=tuple(int(p) for p in core.parent),
-            circles=circle_positions(core.obstacles, core.t[:1])[0],
-            circle_radius=core.obstacles.radius,
-            walls=core.obstacles.walls,
-            reference=core.ref_pose[0].copy(),
-            trails=trails,
-            collided=core.last_info["collision"][0] if core.last_info else np.zeros(core.n_robots, bool),
-            reference_trail=np.array(list(self._ref_trail)) if self._ref_trail else None,
-        )
+        snap = snapshot_from_core(self.core, self._trails, self._ref_trail)
         return self._renderer.render(snap)
 
     def close(self) -> None:

@@ -47,6 +47,10 @@ key                         content
 ``sim_time_s``              simulated seconds, summed over seeds
 ``wall_time_s``             wall-clock seconds of the evaluation
 ``batched``                 whether the seeds ran in the batched env
+``recording``               optional (``evaluate --record``): the sampled
+                            episodes of the replay page, see
+                            :mod:`rise_formation_env.replay`; ignored by
+                            :meth:`EvaluationResult.from_dict`
 ==========================  ===================================================
 """
 
@@ -206,6 +210,7 @@ class EvaluationResult:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "EvaluationResult":
         names = {f.name for f in dataclasses.fields(cls)} - {"histories"}
+        data = {k: v for k, v in data.items() if k != "recording"}  # evaluate --record (replay page data)
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"EvaluationResult: unknown key(s) {unknown}; allowed: {sorted(names)}")

@@ -58,6 +58,8 @@ its reference controller (``config.controller``) in batched form
 
 from __future__ import annotations
 
+from collections import deque
+
 from typing import Any, Sequence
 
 import numpy as np
@@ -639,15 +641,18 @@ class SingleAgentFormationEnv(_gym_env_base()):
     Args:
         scenario: as for :func:`rise_formation_env.parallel_env`.
         agent: the learning robot (default ``"F1"``).
+        render_mode: ``None``, ``"rgb_array"`` (frames for Gymnasium's ``RecordVideo``) or
+            ``"human"``; ``metadata["render_fps"]`` is one frame per control sample,
+            ``1 / (dt * physics_steps_per_action)``.
         backend, **overrides: as for :class:`FormationVectorEnv`.
     """
 
-    metadata = {"render_modes": [], "render_fps": 30}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 1000.0}
 
     def __init__(self, scenario: str | ScenarioConfig | dict = "paper_scenario1", agent: str = "F1",
                  render_mode: str | None = None, backend: str | None = None, **overrides: Any):
-        if render_mode is not None:
-            raise ValueError("render_mode: None (render with rise_formation_env.parallel_env(render_mode=...))")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
         cfg = load_scenario(scenario, **overrides)
         from .formation import build_graph
 
@@ -661,17 +666,49 @@ class SingleAgentFormationEnv(_gym_env_base()):
         self.observation_layout = self.venv.observation_layout
         self.observation_space = self.venv.single_observation_space
         self.action_space = self.venv.single_action_space
-        self.render_mode = None
+        self.render_mode = render_mode
+        # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
+        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.venv.dt_control}
+        self._renderer = None
+        self._trails: deque = deque(maxlen=400)
+        self._ref_trail: deque = deque(maxlen=400)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         obs, infos = self.venv.reset(seed=None if seed is None else [seed])
+        self._trails.clear()
+        self._ref_trail.clear()
+        self._record_trail()
+        if self.render_mode == "human":
+            self.render()
         return obs[0, 0].copy(), self._info(infos)
 
     def step(self, action):
         a = validate_action(self.agent, action)[None, None]
         obs, rew, term, trunc, infos = self.venv.step(a)
+        self._record_trail()
+        if self.render_mode == "human":
+            self.render()
         return obs[0, 0].copy(), float(rew[0, 0]), bool(term[0, 0]), bool(trunc[0, 0]), self._info(infos)
+
+    def _record_trail(self) -> None:
+        if self.render_mode is not None:
+            core = self.venv.core
+            self._trails.append(core.q[0, :, :2].copy())
+            self._ref_trail.append(core.ref_pose[0, :2].copy())
+
+    def render(self):
+        """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        from .rendering import FormationRenderer, snapshot_from_core
+
+        if self._renderer is None:
+            self._renderer = FormationRenderer(self.render_mode)
+        return self._renderer.render(snapshot_from_core(self.venv.core, self._trails, self._ref_trail))
 
     def _info(self, infos: dict) -> dict:
         out = {}
@@ -686,6 +723,9 @@ class SingleAgentFormationEnv(_gym_env_base()):
         return out
 
     def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
         self.venv.close()
 
 
