@@ -423,7 +423,8 @@ _TEMPLATE = r"""<!DOCTYPE html>
     c.beginPath(); c.moveTo(L, Y(0)); c.lineTo(L + pw, Y(0)); c.stroke();
     c.fillStyle = "#555"; c.font = "10px sans-serif";
     c.fillText(lim.toPrecision(2), 2, T + 8); c.fillText("0", 30, Y(0) + 3); c.fillText((-lim).toPrecision(2), 2, T + ph);
-    c.fillText(t0.toFixed(0) + " s", L, H - 6); c.fillText(t1.toFixed(0) + " s", L + pw - 24, H - 6);
+    const dig = t1 - t0 < 10 ? 1 : 0;
+    c.fillText(t0.toFixed(dig) + " s", L, H - 6); c.fillText(t1.toFixed(dig) + " s", L + pw - 30, H - 6);
     const current = {};
     folIdx.forEach(function (ri, f) {
       if (!state.visible[ri]) return;
