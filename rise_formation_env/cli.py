@@ -230,9 +230,13 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
-    out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
-                    workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
-                    overrides=dict(args.set or []))
+    try:
+        out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
+                        workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
+                        overrides=dict(args.set or []), videos=args.videos)
+    except ImportError as exc:  # --videos without the 'video' extra
+        print(f"rise-formation reproduce: {exc}", file=sys.stderr)
+        return 2
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -256,6 +260,8 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     for k, v in out["verdicts"].items():
         print(f"  {k}: " + ", ".join(f"{a} {b}" for a, b in v.items()))
     print(f"\nfigures: {', '.join(sorted(out['figures'].values()))}")
+    if out.get("videos"):
+        print(f"videos: {', '.join(out['videos'].values())}")
     print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
     return 0
 
@@ -310,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
                    help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    r.add_argument("--videos", action="store_true",
+                   help='also write MP4s of the main runs into OUT/videos and link them from the report '
+                        '(needs pip install "rise-formation-env[video]")')
 
     rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
     rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")

@@ -33,7 +33,7 @@ import numpy as np
 
 from .evaluation import EvaluationResult, evaluate, parse_seeds
 
-__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report"]
+__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report", "write_videos"]
 
 #: Table II of the paper, as printed ("average steady-state formation errors").
 #: These are the PAPER's numbers, not measurements of this implementation.
@@ -1113,10 +1113,46 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 # ---------------------------------------------------------------------------
 
 
+#: runs whose first seed ``reproduce --videos`` writes as a video (``<out>/videos/``).
+VIDEO_RUNS = ("I_noisy/nn_rise/stabilised_high_gain", "I_noisy/nn_rise/paper", "I_noisy/nn/paper",
+              "II_both/nn_rise/stabilised_high_gain")
+
+
+def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], out_dir: str,
+                 progress: Callable[[str], None] | None = None) -> dict[str, str]:
+    """MP4 of the first seed of each :data:`VIDEO_RUNS` run (25 fps at 2x speed) into ``out_dir/videos``."""
+    from .config import load_scenario
+    from .rendering import animate
+
+    by_key = {r.key: r for r in runs}
+    out = {}
+    for key in VIDEO_RUNS:
+        r, res = by_key.get(key), results.get(key)
+        if r is None or res is None or not res.histories:
+            continue
+        path = os.path.join(out_dir, "videos", key.replace("/", "_") + ".mp4")
+        v = animate(res.histories[0], path, load_scenario(r.scenario, **dict(r.overrides)), fps=25.0, speed=2.0,
+                    title=f"{r.label}, seed {res.seeds[0]} (2x)")
+        out[key] = v.path
+        if progress:
+            progress(f"video {v.path}: {v.n_frames} frames in {v.wall_time_s:.0f} s")
+    return out
+
+
+def _videos_section(videos: Mapping[str, str], runs: Sequence[Run], report_dir: str) -> str:
+    labels = {r.key: r.label for r in runs}
+    lines = ["\n## Videos\n", "The first seed of the main runs, drawn from the recorded episode at twice real time "
+             "(`rise-formation reproduce --videos`; written beside the report's output, not into the repository):\n"]
+    for key, p in videos.items():
+        rel = os.path.relpath(p, report_dir).replace(os.sep, "/")
+        lines.append(f"* [{labels.get(key, key)}]({rel}) (`{key}`)")
+    return "\n".join(lines) + "\n"
+
+
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              overrides: Mapping[str, Any] | None = None, videos: bool = False) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -1130,6 +1166,8 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         overrides: env overrides for every run (e.g. ``{"robot.tau_max": 100.0}``).
         progress: line printer.
         command: the command line to quote in the report.
+        videos: also write MP4s of the :data:`VIDEO_RUNS` into ``<out_dir>/videos/`` and link them
+            from the report (needs the ``video`` extra).
 
     Returns:
         ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
@@ -1139,6 +1177,11 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     cpus = os.cpu_count() or 1
     workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
     runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles, overrides=overrides)
+    if videos:
+        from .rendering import _require_video
+
+        _require_video(".mp4")  # fail before the runs, naming the 'video' extra
+        runs = [dataclasses.replace(r, history=True) if r.key in VIDEO_RUNS else r for r in runs]
     if progress:
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
@@ -1174,6 +1217,9 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         "max_cycles_override": max_cycles,
     }
     text = render_report(results, runs, figures_for_report, report_dir, meta)
+    video_paths = write_videos(results, runs, out_dir, progress) if videos else {}
+    if video_paths:
+        text = text.rstrip("\n") + "\n" + _videos_section(video_paths, runs, report_dir)
     if max_cycles is not None:
         text = text.replace("\n## What is measured", f"\n> **Smoke run**: every episode was cut to {max_cycles} "
                             "control samples; these numbers do not reproduce the paper.\n\n## What is measured", 1)
@@ -1204,4 +1250,4 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     if progress:
         progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
     return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,
-            "runs": runs, "verdicts": verdicts}
+            "runs": runs, "verdicts": verdicts, "videos": video_paths}

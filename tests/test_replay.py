@@ -159,14 +159,17 @@ def test_page_in_headless_chromium(run_json, tmp_path, browser):
     assert "F3" not in after["robots"] and "F2" in after["robots"]
     browser.find_element("id", "robot-F3").click()
     # play advances the clock, pause stops it
+    from selenium.webdriver.support.ui import Select
+
+    Select(browser.find_element("id", "speed")).select_by_value("0.25")   # 12.5 samples per second
     browser.execute_script("window.replay.setFrame(0)")
     browser.find_element("id", "play").click()
     import time
 
-    time.sleep(0.5)
+    time.sleep(0.6)
     browser.find_element("id", "play").click()
     played = browser.execute_script("return window.replay.drawn()")["frame"]
-    assert played > 0
+    assert 0 < played < k
     time.sleep(0.3)
     assert browser.execute_script("return window.replay.drawn()")["frame"] == played
 

@@ -72,7 +72,7 @@ def test_mp4_has_the_frame_count_and_size(history, tmp_path):
 
 
 def test_error_panel_shows_the_metrics_time_series_at_the_frames(history, tmp_path):
-    fps, speed = 30.0, 0.1
+    fps, speed = 30.0, 0.2
     out = animate(history, tmp_path / "p.gif", SCEN, fps=fps, speed=speed, width=256, height=144)
     _, idx = _expected_frames(history, fps, speed)
     cols = [history.robots.index(f) for f in history.followers]
@@ -221,3 +221,24 @@ def test_pettingzoo_loop_collects_rgb_frames():
     assert len(frames) == 7
     assert all(f.shape == (480, 640, 3) and f.dtype == np.uint8 for f in frames)
     assert np.any(frames[0] != frames[-1])             # the formation moved (0.12 s at 5 m/s)
+
+
+def test_reproduce_videos_go_to_out_and_are_linked(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra (imageio-ffmpeg) is not installed")
+    from rise_formation_env import reproduce as rp
+    from rise_formation_env.reproduce import VIDEO_RUNS
+
+    full_plan = rp.plan
+    monkeypatch.setattr(rp, "plan", lambda *a, **k: [r for r in full_plan(*a, **k) if r.key in VIDEO_RUNS])
+
+    out, rep = tmp_path / "out", tmp_path / "docs" / "reproduction.md"
+    rc = cli.main(["reproduce", "--out", str(out), "--report", str(rep), "--max-cycles", "100", "--seeds-i", "0",
+                   "--seeds-ii", "0", "--workers", "1", "--quiet", "--videos"])
+    assert rc == 0
+    report = rep.read_text()
+    assert "## Videos" in report
+    for key in VIDEO_RUNS:
+        mp4 = out / "videos" / (key.replace("/", "_") + ".mp4")
+        assert mp4.exists() and mp4.stat().st_size > 0
+        assert f"(../out/videos/{mp4.name})" in report       # relative to the report
+    assert not (rep.parent / "videos").exists()               # nothing copied beside the report
