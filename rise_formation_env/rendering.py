@@ -869,10 +869,11 @@ class FormationAnimator:
         ax.add_collection(self._grid, autolim=False)
 
         walls = _finite_walls(_as_points(fr.walls, 4))
+        static_walls = []
         if len(walls):
-            ax.add_collection(PatchCollection(
+            static_walls.append(ax.add_collection(PatchCollection(
                 [Rectangle((w[0], w[2]), w[1] - w[0], w[3] - w[2]) for w in walls],
-                facecolor=_WALL_COLOR, edgecolor=_WALL_COLOR, linewidth=0.5, zorder=1), autolim=False)
+                facecolor=_WALL_COLOR, edgecolor=_WALL_COLOR, linewidth=0.5, zorder=1), autolim=False))
         self._obstacles = []
         for r in fr.circle_radius:
             c = Circle((0.0, 0.0), float(r), facecolor=_OBSTACLE_COLOR, edgecolor="#404040", linewidth=0.6,
@@ -959,8 +960,8 @@ class FormationAnimator:
         self._center = None
         # -- blitting: everything that moves is 'animated' and drawn over a cached background
         self._world_artists = sorted(
-            [a for a in ax.get_children() if a not in (ax.patch,) and not a in ax.spines.values()
-             and a not in (ax.xaxis, ax.yaxis, ax.title, ax._left_title, ax._right_title)],
+            [self._grid, *static_walls, *self._obstacles, self._trails, self._ref_line, self._links, self._ghosts,
+             *self._discs, self._heading, self._fronts, self._ref_marker, *self._labels, self._clock],
             key=lambda a: a.get_zorder())
         for a in self._world_artists:
             a.set_animated(True)

@@ -180,6 +180,7 @@ def test_render_fps_is_the_control_sample(overrides, fps):
     penv.close()
 
 
+@pytest.mark.filterwarnings("ignore:.*(Box|spec).*:UserWarning")  # the checker's advice on spaces / gym.make
 def test_record_video_writes_the_episode(tmp_path):
     pytest.importorskip("moviepy", reason="the 'video' extra (moviepy) is not installed")
     ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra (imageio-ffmpeg) is not installed")
@@ -202,6 +203,11 @@ def test_record_video_writes_the_episode(tmp_path):
         done = term or trunc
     env.close()
     files = glob.glob(f"{folder}/*.mp4")
+    from gymnasium.utils.env_checker import check_env
+
+    checked = rfe.make_single_agent_env("paper_scenario1", render_mode="rgb_array", max_cycles=steps)
+    check_env(checked, skip_render_check=False)      # Gymnasium's checker, render included
+    checked.close()
     assert len(files) == 1
     frames, _ = ffmpeg.count_frames_and_secs(files[0])
     assert n == steps and frames == steps + 1        # the reset frame and one per step
