@@ -14,6 +14,22 @@ from .environment import FormationParallelEnv, env, parallel_env, raw_env
 
 __version__ = "0.1.0"
 
+#: Gymnasium id of the single-agent face (:class:`rise_formation_env.vector.SingleAgentFormationEnv`):
+#: ``gymnasium.make(SINGLE_AGENT_ENV_ID, scenario="rl_followers", agent="F1")``.
+SINGLE_AGENT_ENV_ID = "RiseFormation-SingleFollower-v0"
+
+
+def _register_gymnasium() -> None:
+    """Register the single-agent env with Gymnasium (an entry-point string: nothing heavy is imported)."""
+    import gymnasium
+
+    if SINGLE_AGENT_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.vector:SingleAgentFormationEnv",
+                           disable_env_checker=False)
+
+
+_register_gymnasium()
+
 __all__ = [
     "ConfigError",
     "ScenarioConfig",
@@ -26,6 +42,7 @@ __all__ = [
     "env",
     "parallel_env",
     "raw_env",
+    "SINGLE_AGENT_ENV_ID",
 ]
 
 

@@ -169,44 +169,109 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rise-formation", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the examples' line breaks and appends ``(default: X)`` to options that have a default."""
 
-    e = sub.add_parser("evaluate", help="evaluate one controller on one scenario (Table II metrics)")
-    e.add_argument("--scenario", default="paper_scenario1", help="scenario name or YAML path")
-    e.add_argument("--controller", default="nn_rise", help="nn_rise, nn or computed_torque")
-    e.add_argument("--variant", default=None, help="controller variant (default: paper = as printed)")
-    e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5' (default 0)")
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if ("%(default)" not in text and "default:" not in text and action.option_strings
+                and d is not argparse.SUPPRESS and d is not None and d is not False):
+            text += " (default: %(default)s)"
+        return text
+
+
+def _version() -> str:
+    """The installed distribution's version (``importlib.metadata``), else ``rise_formation_env.__version__``."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("rise-formation-env")
+    except PackageNotFoundError:  # pragma: no cover  (running from a source tree without metadata)
+        from . import __version__
+
+        return __version__
+
+
+_EVALUATE_EXAMPLES = """examples:
+  rise-formation evaluate --scenario paper_scenario1 --controller nn_rise --variant stabilised --seeds 0-7 --paper
+  rise-formation evaluate --scenario paper_scenario2 --controller nn_rise --variant stabilised \\
+      --obstacles moving --seeds 0-3 --json out/moving.json --plot out/moving.png
+  rise-formation evaluate --scenario paper_scenario1_ideal --controller nn_rise --variant constant_alpha \\
+      --param alpha0=10 --max-cycles 5000
+"""
+
+_REPRODUCE_EXAMPLES = """examples:
+  rise-formation reproduce --out reproduce_out                 # the full plan (minutes; see docs/reproduction.md)
+  rise-formation reproduce --seeds-i 0-3 --seeds-ii 0-1 --out quick_out
+  rise-formation reproduce --max-cycles 300 --out smoke_out   # smoke test: every episode cut to 0.3 s
+"""
+
+_LIST_EXAMPLES = """examples:
+  rise-formation list
+  python -c "import rise_formation_env as rfe; print(rfe.available_scenarios())"
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rise-formation", formatter_class=_HelpFormatter,
+        description="Leader-follower formation control with NN/RISE feedback (Dierks & Jagannathan 2009):\n"
+                    "evaluate the paper's controllers on its metrics, or re-run its Section IV.",
+        epilog="examples:\n  rise-formation list\n"
+               "  rise-formation evaluate --controller nn_rise --variant stabilised --seeds 0-3 --paper\n"
+               "  rise-formation reproduce --out reproduce_out\n\n"
+               "run 'rise-formation COMMAND --help' for a command's options, defaults and examples")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    e = sub.add_parser("evaluate", help="evaluate one controller on one scenario (Table II metrics)",
+                       description="Evaluate one controller on one scenario over some seeds and print a table\n"
+                                   "like Table II (errors from the true geometry), with the verdict the\n"
+                                   "reproduction report applies to such a run.",
+                       formatter_class=_HelpFormatter, epilog=_EVALUATE_EXAMPLES)
+    e.add_argument("--scenario", default="paper_scenario1", help="scenario name (see 'list') or YAML path")
+    e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
+    e.add_argument("--variant", default=None, help="controller variant, see 'list' (default: paper = as printed)")
+    e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5'")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     e.add_argument("--plot", default=None, metavar="PATH", help="write a PNG of the first seed")
-    e.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="controller parameter")
+    e.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE",
+                   help="controller parameter, repeatable (e.g. k_s=100)")
     e.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
-                   help="env override by dotted config field or alias (max_cycles, noise, dt ...)")
-    e.add_argument("--max-cycles", type=int, default=None, help="episode length in control samples")
+                   help="env override by dotted config field or alias (max_cycles, noise, dt ...), repeatable")
+    e.add_argument("--max-cycles", type=int, default=None,
+                   help="episode length in control samples (default: the scenario's)")
     e.add_argument("--no-noise", action="store_true", help="sensor noise off")
     e.add_argument("--no-disturbance", action="store_true", help="disturbances off")
     e.add_argument("--obstacles", choices=("static", "moving", "both"), default=None,
-                   help="keep only the scenario's static or moving circles")
+                   help="keep only the scenario's static or moving circles (default: all)")
     e.add_argument("--paper", action="store_true", help="print the paper's Table II values beside the result")
-    e.add_argument("--sequential", action="store_true", help="run seeds one after another in the ParallelEnv")
+    e.add_argument("--sequential", action="store_true",
+                   help="run seeds one after another in the ParallelEnv (default: batched)")
     e.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
-    r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report")
-    r.add_argument("--out", default="reproduce_out", help="output folder (default reproduce_out)")
-    r.add_argument("--report", default=None, metavar="PATH",
-                   help="report path (default OUT/reproduction.md; the repo's is docs/reproduction.md)")
+    r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report",
+                       description="Re-run the paper's Section IV (Scenario I and II, printed and stabilised\n"
+                                   "laws, NN [15], computed torque): tables beside Table II, figures like\n"
+                                   "Figs. 5-7, reproduce.json and the reproduction report.",
+                       formatter_class=_HelpFormatter, epilog=_REPRODUCE_EXAMPLES)
+    r.add_argument("--out", default="reproduce_out", help="output folder")
+    r.add_argument("--report", default=None, metavar="PATH", help="report path (default: OUT/reproduction.md)")
     from .reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
 
-    r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help=f"Scenario I seeds (default {DEFAULT_SEEDS_I})")
-    r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help=f"Scenario II seeds (default {DEFAULT_SEEDS_II})")
-    r.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs)")
-    r.add_argument("--max-cycles", type=int, default=None, help="cut every episode (smoke test only)")
+    r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help="Scenario I seeds")
+    r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help="Scenario II seeds")
+    r.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs, at most 4)")
+    r.add_argument("--max-cycles", type=int, default=None,
+                   help="cut every episode (smoke test only; default: the scenarios' lengths)")
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
-                   help="env override for every run, e.g. robot.tau_max=100")
+                   help="env override for every run, e.g. robot.tau_max=100, repeatable")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
-    sub.add_parser("list", help="scenarios, controllers and variants")
+    sub.add_parser("list", help="scenarios, controllers and variants",
+                   description="List the shipped scenarios and the controllers with their variants.",
+                   formatter_class=_HelpFormatter, epilog=_LIST_EXAMPLES)
     return p
 
 

@@ -55,11 +55,26 @@ __all__ = [
     "from_dict",
     "to_dict",
     "ALIASES",
+    "did_you_mean",
 ]
 
 
 class ConfigError(ValueError):
     """An invalid scenario configuration (names the field and what is allowed)."""
+
+
+def did_you_mean(name: Any, valid: Any) -> str:
+    """``" (did you mean 'x'?)"`` for the closest entries of ``valid`` to ``name`` (difflib), or ``""``.
+
+    Used by every "unknown name" error (scenarios, controllers, variants, config keys).
+    """
+    import difflib
+
+    options = {str(v).lower(): str(v) for v in valid}  # case-insensitive: "NN_RISE" -> "nn_rise"
+    close = [options[c] for c in difflib.get_close_matches(str(name).lower(), list(options), n=2, cutoff=0.6)]
+    if not close:
+        return ""
+    return " (did you mean " + " or ".join(repr(c) for c in close) + "?)"
 
 
 def _finite_pos(name: str, x: float, *, allow_zero: bool = False) -> None:
@@ -468,7 +483,8 @@ def from_dict(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
     if unknown:
         where = f"{path}." if path else ""
         raise ConfigError(
-            f"unknown key {where}{unknown[0]!s}; allowed keys{' of ' + path if path else ''}: {names}"
+            f"unknown key {where}{unknown[0]!s}{did_you_mean(unknown[0], names)}; "
+            f"allowed keys{' of ' + path if path else ''}: {names}"
         )
     kwargs = {k: _convert(hints[k], v, f"{path}.{k}" if path else k) for k, v in data.items()}
     try:
@@ -524,7 +540,8 @@ def _read_raw(name_or_path: str | os.PathLike, _seen: tuple[str, ...] = ()) -> d
     else:
         res = importlib.resources.files("rise_formation_env.configs") / f"{s}.yaml"
         if not res.is_file():
-            raise ConfigError(f"scenario: unknown scenario {s!r}; available: {available_scenarios()}")
+            avail = available_scenarios()
+            raise ConfigError(f"scenario: unknown scenario {s!r}{did_you_mean(s, avail)}; available: {avail}")
         text = res.read_text(encoding="utf-8")
         base_dir = None
     data = yaml.safe_load(text) or {}

@@ -68,85 +68,149 @@ def validate_action(agent: str, action: Any) -> np.ndarray:
 class FormationParallelEnv(ParallelEnv):
     """Leader-follower formation of differential-drive robots (Dierks & Jagannathan 2009).
 
-    **Plant.** ``N+1`` robots with front-point kinematics (2) and torque-level
-    dynamics (3): inertia ``Mbar``, Coriolis ``Vm``, Table I friction, bounded
-    disturbances and sensor noise (MODEL.md), integrated with RK4 at ``dt``
-    (1 ms) with zero-order-hold inputs. The formation leader (the root of the
-    formation tree) tracks a virtual reference robot (4), (32); every follower
-    keeps a separation ``L_ijd`` and bearing ``Psi_ijd`` to its leader (1), (5)-(7).
+    ## Description
 
-    **Agents.** The robots named in ``controlled`` (default: all), in the
-    formation's topological order (root first). Other robots are driven by the
-    built-in reference policy ``config.controller`` on their own observations.
+    ``N+1`` mobile robots keep a formation while their leader follows a
+    virtual reference robot: the setting of T. Dierks and S. Jagannathan,
+    *Neural Network Control of Mobile Robot Formations Using RISE Feedback*,
+    IEEE TSMC-B 39(2), 2009. Each robot has front-point kinematics (2) and
+    torque-level dynamics (3): inertia ``Mbar``, Coriolis ``Vm``, Table I
+    friction, bounded disturbances and sensor noise (``docs/MODEL.md``),
+    integrated with RK4 at ``dt`` = 1 ms with zero-order-hold inputs. The
+    formation leader (the root of the formation tree) tracks the virtual
+    reference (4), (32); every follower keeps a separation ``L_ijd`` and a
+    bearing ``Psi_ijd`` to its own leader (1), (5)-(7). The shipped scenarios
+    (:func:`rise_formation_env.available_scenarios`) are the paper's wedge of
+    Fig. 4 with a 90-degree turn (``paper_scenario1``), the same without noise
+    and disturbances (``paper_scenario1_ideal``), static and moving obstacles
+    (``paper_scenario2``), larger formations and an RL scenario.
 
-    **Action space.** ``action_mode="torque"``: wheel torques ``(tau_R, tau_L)``,
-    N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``robot.tau_max``, 300 N m by
-    default: see :class:`~rise_formation_env.config.RobotConfig`). ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` tracked
-    by a PI inner loop. Finite out-of-bounds actions are clipped to the box;
-    wrong shapes, non-floating dtypes and NaN/inf raise an error naming the agent.
+    ## Agents
 
-    **Observation space.** ``Box(-inf, inf, (24,), float64)``; read fields by
-    name: ``obs[env.observation_layout["separation"]]``.
+    The robots named in ``controlled`` (default: all), in the formation's
+    topological order (root first): ``L, F1, F2, F3, F4, F5`` in the paper
+    wedge. The other robots are driven by the built-in reference policy
+    ``config.controller`` on their own observations.
 
-    ======================  ====  =============  ==============================================
-    field                   size  unit           content
-    ======================  ====  =============  ==============================================
-    separation              1     m              noisy ``L_ij`` to own leader (0 for the root)
-    bearing                 1     rad            noisy ``Psi_ij`` to own leader
-    separation_d            1     m              desired ``L_ijd``
-    bearing_d               1     rad            desired ``Psi_ijd``
-    v, omega                1+1   m/s, rad/s     own velocities (noisy)
-    theta                   1     rad            own heading, wrapped
-    leader_v, leader_omega  1+1   m/s, rad/s     leader's broadcast velocities (Remark 3)
-    leader_theta            1     rad            leader's heading
-    leader_tau              2     N m            leader's last wheel torques (one sample late)
-    obstacle_distance       1     m              ``s_j`` to the nearest obstacle edge
-    obstacle_angle          1     rad            ``theta_js`` relative to own heading
-    ref_error               3     m, m, rad      root: ``e_i`` of (32); followers: 0
-    ref_velocity            2     m/s, rad/s     virtual reference ``(v_r, omega_r)``
-    ref_acceleration        2                    ``(v_r', omega_r')``
-    ref_jerk                2                    ``(v_r'', omega_r'')``
-    is_root                 1                    1 for the formation leader
-    ======================  ====  =============  ==============================================
+    ## Action Space
 
-    **Rewards.** ``-w_f * formation_error - w_e * ||tau||^2/tau_max^2 - w_c * collided``
-    with weights from ``config.reward``; the terms are in ``infos[agent]``
-    (``reward_formation``, ``reward_effort``, ``reward_collision``).
-    Followers' formation error is ``|L_d - L| + |wrap(Psi_d - Psi)|`` from the
-    true geometry; the root's is its distance and heading error to the reference.
+    ``action_mode="torque"`` (default): wheel torques ``(tau_R, tau_L)`` in
+    N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``robot.tau_max``, 300 N m
+    by default: see :class:`~rise_formation_env.config.RobotConfig`).
+    ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` in m/s and rad/s,
+    ``Box([-v_max, -omega_max], [v_max, omega_max])`` (10 m/s, 10 rad/s by
+    default), tracked by a PI inner loop. Finite out-of-bounds actions are
+    clipped to the box; wrong shapes, non-floating dtypes and NaN/inf raise
+    an error naming the agent.
 
-    **Starting state.** The desired formation with every follower's front point
-    offset uniformly within ``init.offset`` (0.2 m), zero heading error, all
-    robots moving at ``v_r`` (MODEL.md, Scenario I).
+    ## Observation Space
 
-    **Episode end.** Termination (all agents at once) on a collision
-    (``termination.on_collision``) or on divergence: a non-finite state,
-    ``|v| > max_speed``, ``|omega| > max_omega`` or a formation error above
-    ``max_error_factor * L_d``; ``infos[agent]["diverged"]`` and
-    ``["divergence_cause"]``, ``["divergence_time"]`` say so and the
-    observation is never NaN. Truncation after ``max_cycles`` steps.
+    ``Box(-inf, inf, (24,), float64)``; read fields by name,
+    ``obs[env.observation_layout["separation"]]`` (the same table is
+    :data:`rise_formation_env.OBSERVATION_FIELDS`). Measured fields carry
+    Gaussian noise when ``noise=True`` (std 0.1 m on ``L``, 0.05 rad on
+    ``Psi``, 0.25 on ``v``/``omega``), so they can leave the nominal range.
 
-    **Infos.** ``separation_error`` (m), ``bearing_error`` (rad) (true
-    ``L_d - L``, ``wrap(Psi_d - Psi)``), ``ref_error``, ``pose``, ``velocity``,
-    ``tau``, ``clearance`` (m, to obstacles and robots), ``collision``,
-    ``saturated``, ``diverged``, the reward terms and ``t`` (s).
+    ======================  ====  ==============  ===================  ==========================================
+    field                   size  unit            range                content
+    ======================  ====  ==============  ===================  ==========================================
+    separation              1     m               [0, inf) + noise     noisy ``L_ij`` to own leader (0 for root)
+    bearing                 1     rad             [-pi, pi] + noise    noisy ``Psi_ij`` to own leader (0 for root)
+    separation_d            1     m               (0, inf)             desired ``L_ijd``
+    bearing_d               1     rad             [-pi, pi]            desired ``Psi_ijd``
+    v, omega                1+1   m/s, rad/s      +-max_speed/omega    own velocities (noisy)
+    theta                   1     rad             [-pi, pi]            own heading, wrapped
+    leader_v, leader_omega  1+1   m/s, rad/s      +-max_speed/omega    leader's broadcast velocities (Remark 3)
+    leader_theta            1     rad             [-pi, pi]            leader's heading (own for the root)
+    leader_tau              2     N m             [-tau_max, tau_max]  leader's last wheel torques (one sample late)
+    obstacle_distance       1     m               [0.05, 5]            ``s_j`` to the nearest obstacle edge
+                                                                       (``sensing_range`` = 5 m if none sensed)
+    obstacle_angle          1     rad             [-pi, pi]            ``theta_js`` relative to own heading
+    ref_error               3     m, m, rad       R^2 x [-pi, pi]      root: ``e_i`` of (32); followers: 0
+    ref_velocity            2     m/s, rad/s      R^2                  virtual reference ``(v_r, omega_r)``
+    ref_acceleration        2     m/s^2, rad/s^2  R^2                  ``(v_r', omega_r')``
+    ref_jerk                2     m/s^3, rad/s^3  R^2                  ``(v_r'', omega_r'')``
+    is_root                 1     --              {0, 1}               1 for the formation leader
+    ======================  ====  ==============  ===================  ==========================================
 
-    **Arguments.** ``scenario`` (name, path, mapping or ``ScenarioConfig``),
-    ``render_mode`` (``None``, ``"human"``, ``"rgb_array"``), ``backend``
-    (``"numba"``: the fused compiled step, the default when numba imports;
-    ``"numpy"``: the readable reference; see :mod:`rise_formation_env.core`), and overrides:
-    ``noise``, ``disturbance``, ``friction`` (bools), ``dt``, ``max_cycles``,
-    ``action_mode`` or any field by dotted name, e.g.
+    ``state()`` is the global state ``Box(-inf, inf, (5 (N+1) + 4,), float64)``:
+    ``(x, y, theta, v, omega)`` of every robot, the reference pose and ``t``.
+
+    ## Rewards
+
+    ``-w_f * formation_error - w_e * ||tau||^2 / tau_max^2 - w_c * collided``
+    per agent and step, with ``config.reward`` weights ``w_f = 1``,
+    ``w_e = 0.01``, ``w_c = 10`` by default. A follower's formation error is
+    ``|L_d - L| + |wrap(Psi_d - Psi)|`` (m + rad) from the true geometry; the
+    root's is its distance plus heading error to the virtual reference. The
+    three terms are in ``infos[agent]`` (``reward_formation``,
+    ``reward_effort``, ``reward_collision``). The paper's own metrics (Table
+    II) are computed by :func:`rise_formation_env.evaluate`.
+
+    ## Starting State
+
+    The desired formation (MODEL.md, Scenario I), every follower's front
+    point offset uniformly within a disc of radius ``init.offset``
+    (0.2 m), heading errors up to ``init.heading_offset_deg`` (0), all robots
+    moving at the reference speed ``v_r`` (5 m/s in Scenario I; MODEL.md).
+
+    ## Episode End
+
+    *Termination* (all agents at once, ``terms[agent] = True``): a collision
+    of a robot disc with an obstacle or another robot
+    (``termination.on_collision``), or divergence: a non-finite state,
+    ``|v| > max_speed`` (50 m/s), ``|omega| > max_omega`` (50 rad/s) or a
+    formation error above ``max_error_factor * L_d`` (5). Then
+    ``infos[agent]["diverged"]``, ``["divergence_cause"]`` and
+    ``["divergence_time"]`` say so, and the observation is never NaN.
+    *Truncation* (``truncs[agent] = True``): after ``max_cycles`` steps
+    (40000 = 40 s in Scenario I). After either, ``env.agents`` is empty.
+
+    ## Infos
+
+    ``separation_error`` (m), ``bearing_error`` (rad) (true ``L_d - L``,
+    ``wrap(Psi_d - Psi)``), ``ref_error``, ``pose``, ``velocity``, ``tau``,
+    ``clearance`` (m, to obstacles and robots), ``collision``, ``saturated``,
+    ``diverged``, ``divergence_cause``, ``divergence_time``, the reward terms
+    and ``t`` (s).
+
+    ## Arguments
+
+    ``scenario`` (a name from :func:`~rise_formation_env.available_scenarios`,
+    a YAML path, a mapping or a ``ScenarioConfig``; default
+    ``"paper_scenario1"``), ``render_mode`` (``None``, ``"human"``,
+    ``"rgb_array"``), ``backend`` (``"numba"``: the fused compiled step, the
+    default when numba imports; ``"numpy"``: the readable reference; see
+    :mod:`rise_formation_env.core`), and overrides: ``noise``,
+    ``disturbance``, ``friction`` (bools), ``dt`` (s), ``max_cycles``,
+    ``action_mode`` (``"torque"``/``"velocity"``), ``controlled`` (robot
+    names), or any config field by dotted name, e.g.
     ``parallel_env("paper_scenario1", **{"formation.separation": 1.5})``.
+    ``reset(seed=s)`` makes the episode reproducible bit for bit.
 
-    Example::
+    ## Example
+
+    Random torques for 0.2 s of Scenario I (seeded, so the printout repeats)::
 
         import rise_formation_env as rfe
-        env = rfe.parallel_env("paper_scenario1", max_cycles=1000)
+        env = rfe.parallel_env("paper_scenario1", max_cycles=200)
         obs, infos = env.reset(seed=0)
+        for i, a in enumerate(env.possible_agents):
+            env.action_space(a).seed(i)
         while env.agents:
             actions = {a: env.action_space(a).sample() for a in env.agents}
             obs, rewards, terms, truncs, infos = env.step(actions)
+        print(f"t = {infos['F1']['t']:.3f} s, F1 separation error {infos['F1']['separation_error']:+.4f} m")
+
+    The paper's controllers act on the same observation dicts:
+    ``rise_formation_env.controllers.make("nn_rise", env, variant="stabilised")``.
+
+    ## Version History
+
+    * ``rise_formation_v0`` (package 0.1.0): initial release; the single-agent
+      Gymnasium face is registered as ``RiseFormation-SingleFollower-v0``.
+      A change that alters trajectories for the same seed and scenario (physics,
+      observations, rewards, termination) bumps the version.
     """
 
     metadata = {
@@ -393,10 +457,22 @@ raw_env = FormationParallelEnv
 
 
 def parallel_env(scenario: str | ScenarioConfig | dict = "paper_scenario1", render_mode: str | None = None, **overrides):
-    """The formation as a PettingZoo ``ParallelEnv`` (see :class:`FormationParallelEnv`)."""
     return FormationParallelEnv(scenario, render_mode=render_mode, **overrides)
 
 
 def env(scenario: str | ScenarioConfig | dict = "paper_scenario1", render_mode: str | None = None, **overrides):
-    """The AEC version (``parallel_to_aec`` with PettingZoo's order-enforcing wrapper)."""
     return parallel_to_aec(parallel_env(scenario, render_mode=render_mode, **overrides))
+
+
+def _class_doc() -> str:
+    import inspect
+
+    return inspect.cleandoc(FormationParallelEnv.__doc__ or "")
+
+
+# PettingZoo convention: the factories carry the environment's documentation (help(parallel_env)).
+parallel_env.__doc__ = ("The formation as a PettingZoo ``ParallelEnv``: ``FormationParallelEnv(scenario, "
+                        "render_mode, **overrides)``\n(also ``raw_env``); ``env()`` is the AEC version.\n\n"
+                        + _class_doc())
+env.__doc__ = ("The formation as a PettingZoo AEC env: ``parallel_to_aec(parallel_env(...))`` with "
+               "PettingZoo's\norder-enforcing wrapper; same arguments as ``parallel_env``.\n\n" + _class_doc())

@@ -86,3 +86,89 @@ def test_reproduce_smoke(tmp_path, capsys):
     for name in ("fig5_trajectories.png", "fig6_errors.png", "fig7_avoidance.png"):
         assert (out / name).exists() and (rep.parent / "figures" / name).exists()
         assert f"figures/{name}" in report
+
+
+# -- point 5 of issue 8: --version, help with defaults and examples, "did you mean" -----------------
+
+def test_version(capsys):
+    from importlib.metadata import version
+
+    import rise_formation_env
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out.strip()
+    assert out == f"rise-formation {version('rise-formation-env')}"
+    assert out.split()[1].startswith(rise_formation_env.__version__.split("+")[0])
+
+
+def _subparsers():
+    import argparse
+
+    from rise_formation_env.cli import build_parser
+
+    p = build_parser()
+    act = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    return p, act.choices
+
+
+@pytest.mark.parametrize("command", ["evaluate", "reproduce", "list"])
+def test_help_shows_defaults_and_runnable_examples(command, capsys):
+    import shlex
+
+    from rise_formation_env import available_scenarios
+
+    parser, subs = _subparsers()
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = capsys.readouterr().out
+    assert "examples:" in text
+    sub = subs[command]
+    for a in sub._actions:  # every option with a real default states it
+        if a.option_strings and a.default not in (None, False, "==SUPPRESS=="):
+            assert f"(default: {a.default})" in " ".join(text.split()), (command, a.dest)
+    examples = sub.epilog.split("examples:", 1)[1].replace("\\\n", " ").strip().splitlines()
+    cli_examples = [ln.split("#")[0].strip() for ln in examples if ln.strip().startswith("rise-formation")]
+    assert len(examples) >= 2 and cli_examples
+    for ln in cli_examples:  # each example parses, and names only real scenarios / controllers / variants
+        args = parser.parse_args(shlex.split(ln)[1:])
+        assert args.command == command
+        if command == "evaluate":
+            assert args.scenario in available_scenarios()
+            assert args.variant in controllers.available()[args.controller]
+
+
+def test_top_level_help_lists_examples(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert "--version" in text and "examples:" in text and "rise-formation reproduce" in text
+
+
+@pytest.mark.parametrize("argv, expect", [
+    (["--scenario", "paper_scenaro1"], "did you mean 'paper_scenario1'"),
+    (["--controller", "nn_rse"], "controller: unknown controller 'nn_rse' (did you mean 'nn_rise'?)"),
+    (["--controller", "nn_rise", "--variant", "stabilized"], "did you mean 'stabilised'"),
+    (["--controller", "computed_torq"], "did you mean 'computed_torque'"),
+])
+def test_unknown_names_suggest_the_closest(argv, expect, capsys):
+    assert main(["evaluate", *argv, "--max-cycles", "5", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert expect in err and "name:" not in err
+
+
+def test_library_errors_suggest_the_closest_too():
+    import rise_formation_env as rfe
+    from rise_formation_env.config import ConfigError, did_you_mean
+
+    with pytest.raises(ConfigError, match=r"did you mean 'paper_scenario2'"):
+        rfe.load_scenario("paper_scenario_2")
+    with pytest.raises(ConfigError, match=r"unknown key formation\.seperation \(did you mean 'separation'\?\)"):
+        rfe.load_scenario("paper_scenario1", **{"formation.seperation": 1.0})
+    env = rfe.parallel_env("paper_scenario1", max_cycles=5)
+    with pytest.raises(ValueError, match=r"did you mean 'nn_rise'"):
+        controllers.make("NN_RISE", env)
+    with pytest.raises(ValueError, match=r"variant: unknown variant 'sigmamod' of controller 'nn'.*'sigma_mod'"):
+        controllers.make("nn", env, variant="sigmamod")
+    assert did_you_mean("zzzz", ["paper", "stabilised"]) == ""  # no suggestion when nothing is close

@@ -66,7 +66,7 @@ def test_available_lists_names_and_variants():
 
 def test_unknown_name_variant_and_gain_raise():
     env = _env()
-    with pytest.raises(ValueError, match="name"):
+    with pytest.raises(ValueError, match="controller: unknown controller 'pid'"):
         controllers.make("pid", env)
     with pytest.raises(ValueError, match="variant"):
         controllers.make("nn_rise", env, variant="nope")

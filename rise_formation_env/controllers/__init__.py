@@ -45,6 +45,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..config import did_you_mean
 from . import laws
 from .policies import (
     AVOIDANCE_GAINS,
@@ -138,12 +139,15 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
         and ``act_batch(obs (E, K, obs_dim))``. Call ``reset`` after ``env.reset``.
 
     Raises:
-        ValueError: unknown name, variant or parameter (named in the message).
+        ValueError: unknown controller, variant or parameter (named in the message,
+            with the closest valid name when there is one).
     """
     if name not in _REGISTRY:
-        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}")
+        raise ValueError(f"controller: unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; "
+                         f"one of {sorted(_REGISTRY)}")
     if variant not in VARIANTS[name]:
-        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}")
+        raise ValueError(f"variant: unknown variant {variant!r} of controller {name!r}"
+                         f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
     merged: dict[str, Any] = dict(VARIANTS[name][variant])
     cc = getattr(getattr(env, "config", None), "controller", None)
     if cc is not None and cc.name == name and cc.params:
