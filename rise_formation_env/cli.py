@@ -94,7 +94,7 @@ def _cmd_list(args) -> int:
 def _cmd_evaluate(args) -> int:
     from .config import ConfigError
     from .evaluation import evaluate, parse_seeds
-    from .reproduce import PAPER_TABLE_II, obstacle_subset, plot_evaluation
+    from .reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -124,6 +124,8 @@ def _cmd_evaluate(args) -> int:
         return 2
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
+    print()
+    print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
     if args.json:
         res.to_json(args.json)
         print(f"wrote {args.json}")
@@ -135,7 +137,7 @@ def _cmd_evaluate(args) -> int:
 
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
-    from .reproduce import PAPER_TABLE_II, reproduce
+    from .reproduce import PAPER_TABLE_II, format_verdicts, reproduce
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
@@ -161,9 +163,8 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
         d = R[key].diverged
         print(f"  {key}: " + (f"diverged at {d['per_seed'][0]['time_s']} s ({d['per_seed'][0]['cause']})"
                                 if d["count"] else f"ran {R[key].horizon_s:g} s"))
-    print("\n=== verdicts ===")
-    for k, v in out["verdicts"].items():
-        print(f"  {k}: " + ", ".join(f"{a} {b}" for a, b in v.items()))
+    print("\n=== verdicts (the report's criteria) ===")
+    print(format_verdicts(out["verdicts"]))
     print(f"\nfigures: {', '.join(sorted(out['figures'].values()))}")
     print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
     return 0

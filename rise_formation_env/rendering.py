@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RenderSnapshot", "FormationRenderer", "plot_trajectories", "RENDER_MODES"]
+__all__ = ["RenderSnapshot", "FormationRenderer", "plot_trajectories", "trajectory_legend_handles", "RENDER_MODES"]
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -399,6 +399,7 @@ def plot_trajectories(
     circle_radius=None,
     walls=None,
     title: str = "",
+    legend: str | None = "outside",
 ) -> None:
     """Static Fig. 5 / Fig. 7-style plot of the formation paths on ``ax``.
 
@@ -413,15 +414,23 @@ def plot_trajectories(
     circle_radius : (M,) or scalar radii (m); default 0.5 m.
     walls : (W, 4) rectangles xmin, xmax, ymin, ymax.
     title : axes title.
+    legend : ``"outside"`` (right of the axes, off the data; default), ``"best"``
+        (inside, matplotlib's placement) or ``None`` (no legend; build a figure-level one
+        with :func:`trajectory_legend_handles`).
 
-    Start points are marked with circles, end points with squares, in the robot's colour.
+    Start points are marked with open circles, end points with filled squares, in the
+    robot's colour; the legend explains both markers and, when drawn, the obstacles and
+    the moving obstacles' paths.
     """
     _require_matplotlib()
     from matplotlib.collections import LineCollection, PatchCollection
     from matplotlib.patches import Circle, Rectangle
 
+    if legend not in ("outside", "best", None):
+        raise ValueError(f"legend: 'outside', 'best' or None, got {legend!r}")
     names = list(trajectories)
     paths = {k: np.asarray(v, float).reshape(-1, 2) for k, v in trajectories.items()}
+    drawn = {"obstacle": False, "moving": False, "links": False}
 
     if walls is not None:
         w = _finite_walls(_as_points(walls, 4))
@@ -436,6 +445,7 @@ def plot_trajectories(
             if c.ndim == 3:  # (T, M, 2) moving obstacles
                 final = c[-1]
                 if c.shape[0] >= 2:
+                    drawn["moving"] = bool(np.any(np.ptp(c, axis=0) > 0))
                     ax.add_collection(LineCollection(
                         [c[:, j] for j in range(c.shape[1])], colors=_OBSTACLE_COLOR,
                         linewidths=0.8, alpha=0.35, zorder=1))
@@ -453,6 +463,7 @@ def plot_trajectories(
                     p.set_radius(r)
                 ax.add_collection(PatchCollection(start, facecolor=_OBSTACLE_COLOR, alpha=0.2,
                                                   edgecolor="none", zorder=1))
+            drawn["obstacle"] = m > 0
             ax.add_collection(PatchCollection(
                 [Circle(tuple(p), r) for p, r in zip(final, rad)],
                 facecolor=_OBSTACLE_COLOR, edgecolor="#404040", linewidth=0.6, zorder=2))
@@ -467,6 +478,7 @@ def plot_trajectories(
                 if len(a) and len(b):
                     segs.append((a[idx], b[idx]))
             if segs:
+                drawn["links"] = True
                 ax.add_collection(LineCollection(segs, colors="#9a9a9a", linewidths=0.6,
                                                  linestyles=":", zorder=2))
 
@@ -485,6 +497,32 @@ def plot_trajectories(
     ax.set_ylabel("y (m)")
     if title:
         ax.set_title(title)
-    if names:
-        ax.legend(loc="best", fontsize=8, framealpha=0.8)
+    handles = trajectory_legend_handles(names, obstacles=drawn["obstacle"], moving=drawn["moving"],
+                                        links=drawn["links"]) if names else []
+    if handles and legend == "outside":
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9,
+                  borderaxespad=0.0)
+    elif handles and legend == "best":
+        ax.legend(handles=handles, loc="best", fontsize=8, framealpha=0.8)
     ax.grid(True, color="#e6e6e6", linewidth=0.6)
+
+
+def trajectory_legend_handles(names, obstacles: bool = False, moving: bool = False, links: bool = False) -> list:
+    """Legend handles of :func:`plot_trajectories`: one line per robot, the start (open circle)
+    and end (filled square) markers, and, if drawn, the formation links, the obstacles and the
+    moving obstacles' paths. Proxy artists: they are not added to any axes."""
+    _require_matplotlib()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    h = [Line2D([], [], color=robot_color(i), lw=1.2, label=n) for i, n in enumerate(names)]
+    h.append(Line2D([], [], ls="none", marker="o", mfc="none", mec="#404040", ms=5, label="start"))
+    h.append(Line2D([], [], ls="none", marker="s", color="#404040", ms=5, label="end"))
+    if links:
+        h.append(Line2D([], [], color="#9a9a9a", lw=0.6, ls=":", label="formation links (start, end)"))
+    if obstacles:
+        h.append(Patch(facecolor=_OBSTACLE_COLOR, edgecolor="#404040", label="obstacle (final position)"))
+    if moving:
+        h.append(Line2D([], [], color=_OBSTACLE_COLOR, lw=0.8, alpha=0.6, label="moving obstacle path"))
+        h.append(Patch(facecolor=_OBSTACLE_COLOR, alpha=0.2, edgecolor="none", label="moving obstacle start"))
+    return h

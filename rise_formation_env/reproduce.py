@@ -32,8 +32,10 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .evaluation import EvaluationResult, evaluate, parse_seeds
+from .metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
-__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report"]
+__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report",
+           "CRITERIA", "Criterion", "Verdict", "run_verdicts", "verdicts_for", "format_verdicts"]
 
 #: Table II of the paper, as printed ("average steady-state formation errors").
 #: These are the PAPER's numbers, not measurements of this implementation.
@@ -61,8 +63,15 @@ SWEEP_HORIZON_S = 5.0
 
 #: Convergence criterion of the report: final-window error below this fraction of its peak ...
 CONVERGENCE_RATIO = 0.1
-#: ... and not growing: final window at most this factor times the window before it.
-CONVERGENCE_GROWTH = 1.0
+#: ... and still falling: final window below this factor times the window before it ("flat" otherwise) ...
+CONVERGENCE_FALLING = 0.9
+#: ... and never growing by more than this factor over the window before it (Claim 1 and boundedness).
+CONVERGENCE_GROWTH_MAX = 1.1
+#: Runs with noise (boundedness): the final window at most this factor times the window before it. Looser
+#: than :data:`CONVERGENCE_GROWTH_MAX`: the noise floor's 5 s mean itself wanders from window to window.
+BOUNDED_GROWTH_MAX = 1.5
+#: Obstacle distance ``s_d`` (m) below which avoidance is engaged (Claim 3 is vacuous otherwise).
+AVOIDANCE_S_D = 1.5
 
 
 @dataclass(frozen=True)
@@ -309,26 +318,112 @@ def _graph(scenario: str):
     return build_graph(load_scenario(scenario).formation)
 
 
-def plot_errors(ax_sep, ax_brg, h, title: str = "") -> None:
-    """Fig. 6-style error histories of one episode: ``L_d - L`` and ``Psi_d - Psi`` per follower."""
+def plot_errors(ax_sep, ax_brg, h, title: str = "", legend: bool = True, smooth: bool = False) -> None:
+    """Fig. 6-style error histories of one episode: ``L_d - L`` and ``Psi_d - Psi`` per follower.
+
+    Traces are drawn largest first (the follower with the largest RMS error at the bottom). With
+    ``smooth`` (runs with sensor noise), the raw samples are faint and a running mean over
+    :data:`SMOOTH_WINDOW_S` is drawn on top, so that each follower stays readable. ``legend``: one legend
+    above the separation panel, off the data (``False``: build a figure-level one with
+    :func:`error_legend_handles`).
+    """
     from .rendering import robot_color
 
-    for f in h.followers:
+    noisy = smooth
+    order = sorted(h.followers, key=lambda f: -float(np.sqrt(np.nanmean(h.separation_error[:, h.robots.index(f)] ** 2))))
+    n_win = max(1, int(round(SMOOTH_WINDOW_S / float(np.median(np.diff(h.t))))) if len(h.t) > 1 else 1)
+    for z, f in enumerate(order):
         k = h.robots.index(f)
         c = robot_color(k)
-        ax_sep.plot(h.t, h.separation_error[:, k], color=c, lw=0.8, label=f)
-        ax_brg.plot(h.t, h.bearing_error[:, k], color=c, lw=0.8, label=f)
+        for ax, e in ((ax_sep, h.separation_error[:, k]), (ax_brg, h.bearing_error[:, k])):
+            if noisy:
+                ax.plot(h.t, e, color=c, lw=0.4, alpha=0.3, zorder=2)
+                ax.plot(h.t, running_mean(e, n_win), color=c, lw=1.1, label=f, zorder=10 + z)
+            else:
+                ax.plot(h.t, e, color=c, lw=0.9, label=f, zorder=2 + z)
     ax_sep.set_ylabel("separation error (m)")
     ax_brg.set_ylabel("bearing error (rad)")
     ax_brg.set_xlabel("t (s)")
     if h.diverged and h.divergence_time is not None:
         for ax in (ax_sep, ax_brg):
             ax.axvline(h.divergence_time, color="k", ls="--", lw=0.8)
-        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], " diverged", va="top", fontsize=7)
+        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], f" diverged at {h.divergence_time:.2f} s", va="top",
+                    fontsize=7)
     ax_sep.set_title(title, fontsize=9)
     for ax in (ax_sep, ax_brg):
         ax.grid(True, color="#e6e6e6", lw=0.6)
-    ax_sep.legend(fontsize=7, ncol=5, loc="upper right")
+    if legend:
+        ax_sep.legend(handles=error_legend_handles(h, smooth), fontsize=7, ncol=4, loc="lower center",
+                      bbox_to_anchor=(0.5, 1.0 if not title else 1.12), frameon=False)
+
+
+#: Running-mean window (s) drawn over noisy error traces (figures only; metrics use the raw samples).
+SMOOTH_WINDOW_S = 0.5
+
+
+def running_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Centred running mean of ``x`` (T,) over ``n`` samples (shorter windows at the ends)."""
+    x = np.asarray(x, float)
+    if n <= 1 or len(x) < 2:
+        return x.copy()
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    i = np.arange(len(x))
+    lo = np.clip(i - n // 2, 0, len(x))
+    hi = np.clip(i - n // 2 + n, 0, len(x))
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def error_legend_handles(h, smoothed: bool = False) -> list:
+    """One legend entry per follower of ``h`` (proxy lines in the robots' colours), and the raw /
+    running-mean styles of :func:`plot_errors` when ``smoothed``."""
+    from matplotlib.lines import Line2D
+
+    from .rendering import robot_color
+
+    out = [Line2D([], [], color=robot_color(h.robots.index(f)), lw=1.2, label=f) for f in h.followers]
+    if smoothed:
+        out.append(Line2D([], [], color="#606060", lw=0.4, alpha=0.4, label="noise on: raw samples (faint)"))
+        out.append(Line2D([], [], color="#606060", lw=1.1, label=f"{SMOOTH_WINDOW_S:g} s running mean"))
+    return out
+
+
+def followers_inside_turn(h, t0: float, t1: float, tol: float = 0.25) -> tuple[str, list[str]]:
+    """Which followers fly on the inside of the turn between ``t0`` and ``t1`` (s), from the trajectory.
+
+    The turn direction is the sign of the root's heading change over ``[t0, t1]``; a follower is
+    inside when, at ``t0``, its lateral offset from the root (left of the root's heading positive, m)
+    points towards the turn by more than ``tol``. Returns (``"left"``/``"right"``, the inside followers,
+    innermost first). Needs the root in ``h.robots`` (it is recorded first).
+    """
+    if not len(h.pose_t) or h.robots[0] in h.followers:
+        return "", []
+    i0 = int(min(np.searchsorted(h.pose_t, t0), len(h.pose_t) - 1))
+    i1 = int(min(np.searchsorted(h.pose_t, t1), len(h.pose_t) - 1))
+    th = np.unwrap(h.pose[i0:i1 + 1, 0, 2])
+    turn = float(th[-1] - th[0]) if len(th) > 1 else 0.0
+    if abs(turn) < 1e-3:
+        return "", []
+    sign = 1.0 if turn > 0 else -1.0
+    c, s_ = np.cos(h.pose[i0, 0, 2]), np.sin(h.pose[i0, 0, 2])
+    inward = {}
+    for f in h.followers:
+        k = h.robots.index(f)
+        dx, dy = h.pose[i0, k, 0] - h.pose[i0, 0, 0], h.pose[i0, k, 1] - h.pose[i0, 0, 1]
+        inward[f] = sign * (-s_ * dx + c * dy)
+    inside = sorted((f for f, d in inward.items() if d > tol), key=lambda f: -inward[f])
+    return ("left" if sign > 0 else "right"), inside
+
+
+def _names_text(names: Sequence[str]) -> str:
+    names = list(names)
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
+def _inside_caption(direction: str, inside: Sequence[str], tm: float) -> str:
+    if not inside:
+        return ""
+    who = f"{inside[0]} (innermost)" + (f" and {_names_text(inside[1:])}" if len(inside) > 1 else "")
+    return f"{who} on the inside of the {direction} turn, near t = {tm:g} s"
 
 
 def _save(fig, path: str) -> str:
@@ -352,7 +447,7 @@ def plot_evaluation(res: EvaluationResult, path: str) -> str:
     circles, radius = _circles_for(res, h)
     plot_trajectories(ax, _trajectories(h), _parents(g.names, g.parent), circles=circles, circle_radius=radius,
                       title=f"{res.controller} [{res.variant}] on {res.scenario}, seed {res.seeds[0]}")
-    plot_errors(fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 1]), h)
+    plot_errors(fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 1]), h, smooth=_noisy(res))
     return _save(fig, path)
 
 
@@ -379,18 +474,28 @@ def _circles_for(res: EvaluationResult, h):
     return pos, arrs.radius
 
 
-def _turn_inset(ax, h, names: Sequence[str], half_width: float = 4.0) -> None:
-    """Enlarge the paths of ``names`` around the middle of the scenario's first turn (as Fig. 5 does)."""
+def _first_turn(scenario: str = "paper_scenario1"):
     from .config import load_scenario
+
+    turns = load_scenario(scenario).reference.turns
+    return turns[0] if turns else None
+
+
+def _turn_inset(ax, h, half_width: float = 4.0, scenario: str = "paper_scenario1") -> str:
+    """Enlarge the paths of the followers inside the scenario's first turn around its middle (as Fig. 5
+    does); returns the inset's caption (computed from the trajectory, ``""`` if there is no inset)."""
     from .rendering import robot_color
 
-    turns = load_scenario("paper_scenario1").reference.turns
-    cols = [h.robots.index(n) for n in names if n in h.robots]
-    if not turns or not cols or len(h.pose_t) < 2:
-        return
-    tm = turns[0].t0 + 0.5 * turns[0].duration
-    if h.pose_t[-1] < tm:
-        return
+    turn = _first_turn(scenario)
+    if turn is None or len(h.pose_t) < 2:
+        return ""
+    tm = turn.t0 + 0.5 * turn.duration
+    if h.pose_t[-1] < turn.t0 + turn.duration:
+        return ""
+    direction, inside = followers_inside_turn(h, turn.t0, turn.t0 + turn.duration)
+    cols = [h.robots.index(n) for n in inside]
+    if not cols:
+        return ""
     i = int(np.searchsorted(h.pose_t, tm))
     cx, cy = h.pose[i, cols, 0].mean(), h.pose[i, cols, 1].mean()
     ins = ax.inset_axes([0.36, 0.1, 0.4, 0.45])
@@ -400,8 +505,38 @@ def _turn_inset(ax, h, names: Sequence[str], half_width: float = 4.0) -> None:
     ins.set_ylim(cy - half_width, cy + half_width)
     ins.set_aspect("equal", adjustable="box")
     ins.tick_params(labelsize=6)
-    ins.set_title(", ".join(names) + f" near t = {tm:g} s", fontsize=7)
+    caption = _inside_caption(direction, inside, tm)
+    ins.set_title(f"{_names_text(inside)}, t ≈ {tm:g} s", fontsize=7)
     ax.indicate_inset_zoom(ins, edgecolor="#808080")
+    return caption
+
+
+def _seed_shown(res: EvaluationResult) -> str:
+    return f"seed {res.seeds[0]}"
+
+
+def _n_seeds(res: EvaluationResult) -> str:
+    n = len(res.seeds)
+    return f"{n} seed{'s' if n != 1 else ''}"
+
+
+def _avoidance_title(key: str, res: EvaluationResult, h) -> str:
+    """Fig. 7 panel title: what the shown seed did (diverged, collided or ran) and the verdict over all seeds."""
+    name = key.split("/", 1)[1]
+    if h.diverged:
+        t = f" at {h.divergence_time:.2f} s" if h.divergence_time is not None else ""
+        shown = f"diverged{t}" + (f" ({h.divergence_cause})" if h.divergence_cause else "")
+    elif getattr(h, "ended", "horizon") == "collision" or bool(np.any(h.collision)):
+        shown = f"collided (first at {h.t[int(np.argmax(np.any(h.collision, axis=1)))]:.2f} s)"
+    else:
+        shown = f"ran {h.t[-1]:.0f} s"
+    vd = verdicts_for(res).get("avoidance")
+    mc = res.min_clearance_m
+    stats = (f"{res.collisions['total']} collisions, min clearance {_num(mc['obstacles'], 3)} m to obstacles, "
+             f"{_num(mc['robots'], 3)} m to robots") if not res.diverged["count"] else \
+        _div_text(res).replace("**", "")
+    verdict = f" — {vd.verdict}" if vd is not None else ""
+    return f"{name}: {_seed_shown(res)} {shown}; over {_n_seeds(res)}: {stats}{verdict}"
 
 
 def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict[str, str]:
@@ -419,19 +554,26 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         return r.histories[0] if r is not None and r.histories else None
 
     # Fig. 5: trajectories, Scenario I with noise
+    from .rendering import trajectory_legend_handles
+
     panels = [(k, lab) for k, lab in (("I_noisy/nn_rise/stabilised", "NN/RISE [stabilised]"),
                                       ("I_noisy/nn/paper", "NN [15] [paper]"),
                                       ("I_noisy/nn_rise/paper", "NN/RISE [paper, as printed]")) if hist(k) is not None]
     if panels:
-        fig = Figure(figsize=(5.2 * len(panels), 5.2), layout="constrained")
+        fig = Figure(figsize=(5.2 * len(panels) + 1.4, 5.4), layout="constrained")
+        captions = []
         for i, (k, lab) in enumerate(panels):
             h = hist(k)
             ax = fig.add_subplot(1, len(panels), i + 1)
             extra = f", diverged at {h.divergence_time:.2f} s" if h.diverged and h.divergence_time is not None else ""
-            plot_trajectories(ax, _trajectories(h), parents, title=f"{lab}, seed {results[k].seeds[0]}{extra}")
-            _turn_inset(ax, h, ("F2", "F5"))
-        fig.suptitle("Trajectories, Scenario I with noise and disturbances (cf. Fig. 5); "
-                     "inset: F2 and F5 on the inside of the turn")
+            plot_trajectories(ax, _trajectories(h), parents, legend=None,
+                              title=f"{lab}, {_seed_shown(results[k])}{extra}")
+            cap = _turn_inset(ax, h)
+            if cap:
+                captions.append(cap)
+        fig.legend(handles=trajectory_legend_handles(g.names, links=True), loc="outside right upper", fontsize=8)
+        fig.suptitle("Trajectories, Scenario I with noise and disturbances (cf. Fig. 5)"
+                     + (f"; inset: {captions[0]}" if captions else ""))
         out["fig5_trajectories"] = _save(fig, os.path.join(out_dir, "fig5_trajectories.png"))
 
     # Fig. 6: error histories
@@ -439,11 +581,14 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         panels = [(k, lab) for k, lab in choices if hist(k) is not None]
         if not panels:
             return
-        fig = Figure(figsize=(4.6 * len(panels), 5.5), layout="constrained")
+        fig = Figure(figsize=(4.6 * len(panels), 5.8), layout="constrained")
         gs = fig.add_gridspec(2, len(panels))
         for i, (k, lab) in enumerate(panels):
             plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
-                        f"{lab}, seed {results[k].seeds[0]}")
+                        f"{lab}, {_seed_shown(results[k])}", legend=False, smooth=_noisy(results[k]))
+        h0 = hist(panels[0][0])
+        handles = error_legend_handles(h0, smoothed=any(_noisy(results[k]) for k, _ in panels))
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
         fig.suptitle(title)
         out[name] = _save(fig, os.path.join(out_dir, f"{name}.png"))
 
@@ -464,18 +609,16 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
                         "II_both/nn_rise/paper")
             if hist(k) is not None]
     if keys:
-        fig = Figure(figsize=(12, 3.4 * len(keys)), layout="constrained")
+        fig = Figure(figsize=(13, 3.5 * len(keys)), layout="constrained")
         for i, k in enumerate(keys):
             h, res = hist(k), results[k]
             ax = fig.add_subplot(len(keys), 1, i + 1)
             circles, radius = _circles_for(res, h)
-            n_col = res.collisions["total"]
-            mc = res.min_clearance_m
-            plot_trajectories(
-                ax, _trajectories(h), parents, circles=circles, circle_radius=radius,
-                title=f"{k.split('/', 1)[1]}, seed {res.seeds[0]}: {n_col} collisions over {len(res.seeds)} seeds, "
-                      f"min clearance {_num(mc['obstacles'], 3)} m to obstacles, {_num(mc['robots'], 3)} m to robots")
-        fig.suptitle("Scenario II: static and moving obstacles (cf. Fig. 7)")
+            plot_trajectories(ax, _trajectories(h), parents, circles=circles, circle_radius=radius,
+                              title=_avoidance_title(k, res, h))
+            ax.title.set_fontsize(9)
+        fig.suptitle("Scenario II: static and moving obstacles (cf. Fig. 7); paths of the seed shown, "
+                     "statistics over all seeds")
         out["fig7_avoidance"] = _save(fig, os.path.join(out_dir, "fig7_avoidance.png"))
 
     # Diagnostics: alpha, beta1, ||W|| of the printed law and of the stabilised variant
@@ -508,7 +651,7 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
                         ax.legend(fontsize=6, ncol=3)
                 if row == 2:
                     ax.set_xlabel("t (s)")
-        fig.suptitle("Controller internals (sampled every 10 ms), first seed")
+        fig.suptitle(f"Controller internals (sampled every 10 ms), {_seed_shown(results[diag[0][0]])}")
         out["fig_diagnostics"] = _save(fig, os.path.join(out_dir, "fig_diagnostics.png"))
 
     # alpha sweep
@@ -523,7 +666,8 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         ax.bar([f"{x:g}" for x in a], tdiv, color=colors)
         ax.set_xlabel("constant α")
         ax.set_ylabel("time until the run ended (s)")
-        ax.set_title("NN/RISE with constant α, Scenario I without noise (red: ended early)", fontsize=9)
+        ax.set_title(f"NN/RISE with constant α, Scenario I without noise, {_seed_shown(sweep[0][1])} "
+                     "(red: ended early)", fontsize=9)
         out["fig_alpha_sweep"] = _save(fig, os.path.join(out_dir, "fig_alpha_sweep.png"))
     return out
 
@@ -604,18 +748,9 @@ def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str
     return "\n".join(lines)
 
 
-def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
-    """Verdict on asymptotic convergence, with the numbers behind it.
-
-    ``converges``: every follower's error over the last 5 s is below
-    :data:`CONVERGENCE_RATIO` of its peak and still falling (below 0.9 x the
-    5 s before); ``residual``: below that fraction of the peak but flat (a
-    floor; the largest one is quoted); ``fails``: an episode ended early, an
-    error stays above the fraction, or grows by more than 10 % at the end.
-    """
-    n = len(res.seeds)
-    if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_MAX) -> dict[str, Any]:
+    """Per follower and error: last-window / peak ratio, growth and flatness of the last window
+    (:func:`rise_formation_env.metrics.convergence_summary`, means over seeds)."""
     high: dict[str, float] = {}
     grew: list[str] = []
     flat: list[str] = []
@@ -634,11 +769,29 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
                 floor_brg = max(floor_brg, fin)
             if ratio > CONVERGENCE_RATIO:
                 high[f] = max(high.get(f, 0.0), ratio)
-            if prev is not None and fin > 1.1 * prev:
+            if prev is not None and fin > growth_max * prev:
                 grew.append(f"{f} {q[:3]}.")
-            elif prev is not None and fin > 0.9 * prev:
+            elif prev is not None and fin > CONVERGENCE_FALLING * prev:
                 flat.append(f)
-    levels = f"last-5-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
+    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
+    return {"high": high, "grew": grew, "flat": flat, "worst": worst, "levels": levels}
+
+
+def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
+    """Claim 1 on one run: ``converges`` / ``residual`` / ``fails``, with the numbers behind it.
+
+    ``converges``: every follower's error over the last 5 s is below
+    :data:`CONVERGENCE_RATIO` of its peak and still falling (below 0.9 x the
+    5 s before); ``residual``: below that fraction of the peak but flat (a
+    floor; the largest one is quoted); ``fails``: an episode ended early, an
+    error stays above the fraction, or grows by more than 10 % at the end.
+    The report applies it to noise-free runs (:data:`CRITERIA` ``"convergence"``).
+    """
+    n = len(res.seeds)
+    if len(res.completed_seeds) < n:
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+    w = _window_scan(res)
+    high, grew, flat, levels = w["high"], w["grew"], w["flat"], w["levels"]
     if high or grew:
         parts = []
         if high:
@@ -648,9 +801,26 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
             parts.append(f"growing > 10 % in the last 5 s: {', '.join(grew)}")
         return "fails", "; ".join(parts) + f"; {levels}"
     if flat:
-        return "residual", (f"falls to ≤ {worst * 100:.2g} % of the peak, then flat (±10 %) in the last 10 s "
+        return "residual", (f"falls to ≤ {w['worst'] * 100:.2g} % of the peak, then flat (±10 %) in the last 10 s "
                             f"for {', '.join(dict.fromkeys(flat))}: {levels}")
-    return "converges", f"falls to ≤ {worst * 100:.2g} % of the peak and still falling: {levels}"
+    return "converges", f"falls to ≤ {w['worst'] * 100:.2g} % of the peak and still falling: {levels}"
+
+
+def boundedness_verdict(res: EvaluationResult) -> tuple[str, str]:
+    """Runs with measurement noise: ``bounded`` (every seed ran to the end and no error's last-5-s
+    mean exceeds :data:`BOUNDED_GROWTH_MAX` times the 5 s before; the floor is quoted) or ``fails``.
+
+    Noise puts a floor under any controller's error, so the asymptotic criterion of Claim 1
+    (:func:`convergence_verdict`) is not applied to these runs (:data:`CRITERIA` ``"boundedness"``).
+    """
+    n = len(res.seeds)
+    if len(res.completed_seeds) < n:
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+    w = _window_scan(res, BOUNDED_GROWTH_MAX)
+    if w["grew"]:
+        return "fails", (f"growing > {_pct(BOUNDED_GROWTH_MAX - 1)} in the last 5 s: {', '.join(w['grew'])}; "
+                         f"{w['levels']}")
+    return "bounded", f"ran to the end, not growing: {w['levels']}"
 
 
 def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, list[str], list[str]]:
@@ -683,7 +853,7 @@ def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, l
     return ("holds" if not fails else "fails"), fails, sig
 
 
-def avoidance_verdict(res: EvaluationResult, s_d: float = 1.5) -> tuple[str, str]:
+def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tuple[str, str]:
     """``holds`` / ``fails`` / ``vacuous`` (nothing came near) / ``control`` (avoidance off), with the numbers."""
     mc = res.min_clearance_m
     n, n_col = len(res.seeds), res.collisions["total"]
@@ -701,6 +871,153 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = 1.5) -> tuple[str, str
     if mc["obstacles"] is None or mc["obstacles"] >= s_d:
         return "vacuous", f"no robot came within s_d = {s_d:g} m of an obstacle ({clear})"
     return "holds", f"no collision in {n} seeds ({clear})"
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """How one verdict is decided: the claim, the runs it applies to, the rule and its thresholds."""
+
+    key: str
+    claim: str
+    applies_to: str
+    text: str
+    thresholds: Mapping[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"claim": self.claim, "applies_to": self.applies_to, "text": self.text,
+                "thresholds": dict(self.thresholds)}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One verdict on one run: ``verdict`` (a word), ``detail`` (the numbers behind it) and its criterion."""
+
+    criterion: Criterion
+    verdict: str
+    detail: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form: the verdict, its detail and the criterion (text and thresholds)."""
+        return {"verdict": self.verdict, "detail": self.detail.replace("**", ""), "criterion": self.criterion.to_dict()}
+
+    def line(self) -> str:
+        return f"{self.verdict} — {self.detail}" if self.detail else self.verdict
+
+
+def _pct(x: float) -> str:
+    return f"{x * 100:.0f} %"
+
+
+#: The criteria of the report, by key (one text for the report, stdout and ``reproduce.json``).
+CRITERIA: dict[str, Criterion] = {
+    "convergence": Criterion(
+        "convergence", "Claim 1, asymptotic convergence of the formation errors (Theorems 1–3)",
+        "runs without sensor noise and disturbances: Scenario I ideal",
+        f"per follower, separation and bearing, means over seeds: **converges** = every seed runs to the end, "
+        f"the mean error over the last {FINAL_WINDOW_S:g} s is below {_pct(CONVERGENCE_RATIO)} of its peak over "
+        f"the run and still falling (below {CONVERGENCE_FALLING:g} × the {FINAL_WINDOW_S:g} s before); "
+        f"**residual** = below {_pct(CONVERGENCE_RATIO)} of the peak but flat — a floor, the size of which is "
+        f"quoted (a 40 s run at 1 ms cannot tell a tiny floor from slow asymptotic decay; a floor well above the "
+        f"integration accuracy is bounded, not asymptotic, convergence); **fails** = a seed ends early, an error "
+        f"stays above {_pct(CONVERGENCE_RATIO)} of its peak, or grows by more than "
+        f"{_pct(CONVERGENCE_GROWTH_MAX - 1)} in the last {FINAL_WINDOW_S:g} s",
+        {"final_window_s": FINAL_WINDOW_S, "max_final_to_peak": CONVERGENCE_RATIO,
+         "falling_factor": CONVERGENCE_FALLING, "max_growth_factor": CONVERGENCE_GROWTH_MAX}),
+    "boundedness": Criterion(
+        "boundedness", "Claim 1 under measurement noise: bounded errors (not a claim of asymptotic convergence)",
+        "runs with sensor noise or disturbances, which the theorems exclude",
+        f"**bounded** = every seed runs to the end and no follower's mean error grows by more than "
+        f"{_pct(BOUNDED_GROWTH_MAX - 1)} over the last {FINAL_WINDOW_S:g} s against the {FINAL_WINDOW_S:g} s "
+        f"before (a drift, not the window-to-window wander of the noise floor; the floor is quoted); "
+        f"**fails** otherwise",
+        {"final_window_s": FINAL_WINDOW_S, "max_growth_factor": BOUNDED_GROWTH_MAX}),
+    "below_nn_paper": Criterion(
+        "below_nn_paper", "Claim 2, NN/RISE below NN [15] for every follower (Table II)",
+        "NN/RISE runs of Scenario I, against NN [15] [paper] on the same scenario and seeds",
+        "both the mean separation and the mean bearing error of NN/RISE are below those of NN [15] for every "
+        "follower (the paper's claim, stated for its single run); **undefined** when either has no completed "
+        "seed. *Significant* = the difference exceeds two standard errors over the seeds",
+        {"significance_standard_errors": 2.0}),
+    "avoidance": Criterion(
+        "avoidance", "Claim 3, collision-free avoidance of static and moving obstacles (Theorem 4, Fig. 7)",
+        "runs with obstacles (Scenario II)",
+        f"**holds** = no collision (robot disc touching an obstacle or another robot) in any seed, no "
+        f"divergence, and the avoidance actually engaged (some robot came within `s_d = {AVOIDANCE_S_D:g} m` of "
+        f"an obstacle; otherwise the check is **vacuous**); **control** = avoidance switched off (the "
+        f"comparison run); **fails** otherwise",
+        {"s_d_m": AVOIDANCE_S_D, "max_collisions": 0}),
+}
+
+
+def _has_obstacles(res: EvaluationResult) -> bool:
+    from .config import load_scenario
+
+    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
+
+
+def _noisy(res: EvaluationResult) -> bool:
+    from .config import load_scenario
+
+    ef = load_scenario(res.scenario, **_json_overrides(res.overrides)).effects
+    return bool(ef.noise or ef.disturbance)
+
+
+def verdicts_for(res: EvaluationResult) -> dict[str, Verdict]:
+    """The verdicts the report applies to a run like ``res`` (decided from its scenario):
+    obstacles -> ``avoidance``; else noise or disturbances on -> ``boundedness``; else ``convergence``."""
+    if _has_obstacles(res):
+        key, fn = "avoidance", avoidance_verdict
+    elif _noisy(res):
+        key, fn = "boundedness", boundedness_verdict
+    else:
+        key, fn = "convergence", convergence_verdict
+    v, why = fn(res)
+    return {key: Verdict(CRITERIA[key], v, why)}
+
+
+def comparison_verdict_obj(a: EvaluationResult, b: EvaluationResult) -> Verdict:
+    """Claim 2 (:func:`comparison_verdict`) as a :class:`Verdict` with its detail text."""
+    verdict, fails, sig = comparison_verdict(a, b)
+    if verdict == "undefined":
+        why = "NN/RISE " + _div_text(a) if not a.completed_seeds else "NN [15] " + _div_text(b)
+    elif verdict == "holds":
+        why = f"significant for {', '.join(sig)}" if sig else "none significant"
+    else:
+        why = f"for {', '.join(fails)}" + (f"; NN/RISE significantly lower for {', '.join(sig)}" if sig else "")
+    return Verdict(CRITERIA["below_nn_paper"], verdict, why.replace("**", ""))
+
+
+def run_verdicts(results: Mapping[str, EvaluationResult]) -> dict[str, dict[str, Verdict]]:
+    """Every verdict of the reproduction, by run key then criterion key: the single source of the
+    report, the ``verdicts`` of ``reproduce.json`` and the verdicts ``rise-formation reproduce`` prints."""
+    out: dict[str, dict[str, Verdict]] = {}
+    for k, r in results.items():
+        if k.startswith(("I_", "II_")):
+            out[k] = verdicts_for(r)
+    for group in ("I_noisy", "I_ideal"):
+        b = results.get(f"{group}/nn/paper")
+        if b is None:
+            continue
+        for k in results:
+            if k.startswith(f"{group}/nn_rise/"):
+                out.setdefault(k, {})["below_nn_paper"] = comparison_verdict_obj(results[k], b)
+    return out
+
+
+def format_verdicts(verdicts: Mapping[str, Mapping[str, Verdict]]) -> str:
+    """Plain-text verdicts grouped by criterion, each criterion stated once (stdout of the CLI)."""
+    lines: list[str] = []
+    for ck, crit in CRITERIA.items():
+        rows = [(k, v[ck]) for k, v in verdicts.items() if ck in v]
+        if not rows:
+            continue
+        lines.append(f"{crit.claim}; applies to {crit.applies_to}.")
+        lines.append("  criterion: " + crit.text.replace("**", "").replace("*", "").replace("`", ""))
+        for k, v in rows:
+            lines.append(f"  {k}: {v.line().replace('**', '')}")
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
 
 
 def _variant_docs() -> dict[str, str]:
@@ -769,6 +1086,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     nn_rise_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn_rise"]
     nn_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn"]
     docs = _variant_docs()
+    V = run_verdicts(R)
     out: list[str] = []
     w = out.append
 
@@ -817,32 +1135,22 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     w("**Claim 1, asymptotic convergence (Theorems 1–3), Scenario I without noise:**\n")
     for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
         for v in variants:
-            r = R.get(f"I_ideal/{ctrl}/{v}")
-            if r is not None:
-                verdict, why = convergence_verdict(r)
-                w(f"* `{ctrl}` [{v}]: **{verdict}** — {why}")
+            vd = V.get(f"I_ideal/{ctrl}/{v}", {}).get("convergence")
+            if vd is not None:
+                w(f"* `{ctrl}` [{v}]: **{vd.verdict}** — {vd.detail}")
     w("")
     w("**Claim 2, NN/RISE below NN [15] for every follower (Table II), Scenario I with noise, against NN [15] "
       "[paper]:**\n")
-    b = R.get("I_noisy/nn/paper")
     for v in nn_rise_vars:
-        a = R.get(f"I_noisy/nn_rise/{v}")
-        if a is None or b is None:
-            continue
-        verdict, fails, sig = comparison_verdict(a, b)
-        if verdict == "undefined":
-            w(f"* [{v}]: **undefined** — NN/RISE {_div_text(a)}")
-        elif verdict == "holds":
-            w(f"* [{v}]: **holds**" + (f" (significant for {', '.join(sig)})" if sig else ""))
-        else:
-            w(f"* [{v}]: **fails** for {', '.join(fails)}"
-              + (f" (NN/RISE significantly lower for {', '.join(sig)})" if sig else ""))
+        vd = V.get(f"I_noisy/nn_rise/{v}", {}).get("below_nn_paper")
+        if vd is not None:
+            w(f"* [{v}]: **{vd.verdict}** — {vd.detail}")
     w("")
     w("**Claim 3, collision-free avoidance of static and moving obstacles (Theorem 4), Scenario II:**\n")
     for which in ("static", "moving", "both"):
         for k in sorted(k for k in R if k.startswith(f"II_{which}/")):
-            verdict, why = avoidance_verdict(R[k])
-            w(f"* `{k.split('/', 1)[1]}`, {which} obstacles: **{verdict}** — {why}")
+            vd = V[k]["avoidance"]
+            w(f"* `{k.split('/', 1)[1]}`, {which} obstacles: **{vd.verdict}** — {vd.detail}")
     w("")
 
     # ---------------- Table II
@@ -904,27 +1212,18 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 
     # ---------------- Claim 1
     w("## Claim 1: asymptotic convergence of the formation errors (Theorems 1–3)\n")
-    w(f"*Criterion* (per follower, separation and bearing, means over seeds): **converges** = every seed runs to "
-      f"the end, the mean error over the last 5 s is below {CONVERGENCE_RATIO * 100:.0f} % of its peak over "
-      f"the run and still falling (below 0.9 × the 5 s before); **residual** = below {CONVERGENCE_RATIO * 100:.0f} "
-      f"% of the peak but flat — a floor, the size of which is quoted (a 40 s run at 1 ms cannot tell a tiny "
-      f"floor from slow asymptotic decay; a floor well above the integration accuracy is bounded, not "
-      f"asymptotic, convergence); **fails** = a seed ends early, an error stays above "
-      f"{CONVERGENCE_RATIO * 100:.0f} % of its peak, or grows by more than 10 % in the last 5 s. The paper's "
-      f"theorems assume bounded disturbances and exact measurements, so the noise-off column is the test; "
-      f"measurement noise puts a floor under any controller's error (noise-on column, for completeness).\n")
+    w(f"*Criterion* ({CRITERIA['convergence'].applies_to}): {CRITERIA['convergence'].text}. The paper's "
+      f"theorems assume bounded disturbances and exact measurements, so the noise-off column is the test. "
+      f"Measurement noise puts a floor under any controller's error, so the noise-on column applies a weaker "
+      f"check, *{CRITERIA['boundedness'].claim}*: {CRITERIA['boundedness'].text}.\n")
     w("| controller | noise off | noise on |")
     w("|---|---|---|")
     for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
         for v in variants:
             cells = []
-            for group in ("I_ideal", "I_noisy"):
-                r = R.get(f"{group}/{ctrl}/{v}")
-                if r is None:
-                    cells.append("—")
-                    continue
-                verdict, why = convergence_verdict(r)
-                cells.append(f"**{verdict}**: {why}")
+            for group, ck in (("I_ideal", "convergence"), ("I_noisy", "boundedness")):
+                vd = V.get(f"{group}/{ctrl}/{v}", {}).get(ck)
+                cells.append("—" if vd is None else f"**{vd.verdict}**: {vd.detail}")
             w(f"| {ctrl} [{v}] | " + " | ".join(cells) + " |")
     w("")
     a16 = _alpha_at_zero()
@@ -1006,9 +1305,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 
     # ---------------- Claim 2
     w("## Claim 2: NN/RISE below NN [15] for every follower (Table II)\n")
-    w("*Criterion*: both the mean separation and the mean bearing error of NN/RISE are below those of NN [15] "
-      "for every follower (the paper's claim, stated for its single run). *Significant* = the difference exceeds "
-      "two standard errors over the seeds.\n")
+    w(f"*Criterion*: {CRITERIA['below_nn_paper'].text}.\n")
     w("In the paper's Table II itself the claim holds for every follower: " + ", ".join(
         f"{f} ({'yes' if all(PAPER_TABLE_II['nn_rise'][k][f] < PAPER_TABLE_II['nn'][k][f] for k in ('separation_error_m', 'bearing_error_rad')) else 'no'})"
         for f in fol) + ".\n")
@@ -1024,14 +1321,8 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
                 if a is None or b is None:
                     cells.append("—")
                     continue
-                verdict, fails, sig = comparison_verdict(a, b)
-                if verdict == "undefined":
-                    why = "undefined: " + ("NN/RISE diverged" if not a.completed_seeds else "NN diverged")
-                elif verdict == "holds":
-                    why = "**holds**" + (f" (significant for {', '.join(sig)})" if sig else " (none significant)")
-                else:
-                    why = f"**fails** for {', '.join(fails)}" + (f"; significant wins for {', '.join(sig)}" if sig else "")
-                cells.append(why if verdict != "undefined" else f"**{why}**")
+                vd = V[f"{group}/nn_rise/{v}"]["below_nn_paper"] if nv == "paper" else comparison_verdict_obj(a, b)
+                cells.append(f"**{vd.verdict}**: {vd.detail}")
             w(f"| [{v}] | [{nv}] | " + " | ".join(cells) + " |")
     w("")
     b = R.get("I_noisy/nn/paper")
@@ -1060,16 +1351,16 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 
     # ---------------- Claim 3
     w("## Claim 3: collision-free avoidance of static and moving obstacles (Theorem 4, Fig. 7)\n")
-    w("*Criterion*: no collision (robot disc touching an obstacle or another robot) in any seed, no divergence, "
-      "and the avoidance actually engaged (some robot came within `s_d = 1.5 m` of an obstacle; otherwise the "
-      "check is *vacuous*). The leader does not avoid (Remark 6); the obstacles are off its path.\n")
+    w(f"*Criterion*: {CRITERIA['avoidance'].text}. The leader does not avoid (Remark 6); the obstacles are off "
+      "its path.\n")
     w("| controller | obstacles | verdict | collisions | min clearance to obstacles (m) | to robots (m) | "
       "sep. error F1…F5 (m) | command |")
     w("|---|---|---|---|---|---|---|---|")
     for which in ("static", "moving", "both"):
         for k in sorted(k for k in R if k.startswith(f"II_{which}/")):
             r = R[k]
-            verdict, why = avoidance_verdict(r)
+            vd = V[k]["avoidance"]
+            verdict, why = vd.verdict, vd.detail
             errs = ", ".join(_num(r.per_follower[f]["separation_error_m"], 3) for f in fol)
             w(f"| {k.split('/', 1)[1]} | {which} | **{verdict}**: {why} | {r.collisions['total']} | "
               f"{_num(r.min_clearance_m['obstacles'], 3)} | {_num(r.min_clearance_m['robots'], 3)} | {errs} | "
@@ -1179,23 +1470,14 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
                             "control samples; these numbers do not reproduce the paper.\n\n## What is measured", 1)
     with open(report_path, "w", encoding="utf-8") as fh:
         fh.write(text)
-    verdicts = {}
-    for k, r in results.items():
-        if k.startswith("I_"):
-            verdicts[k] = {"convergence": convergence_verdict(r)[0]}
-        elif k.startswith("II_"):
-            verdicts[k] = {"avoidance": avoidance_verdict(r)[0]}
-    for group in ("I_noisy", "I_ideal"):
-        for k in [k for k in results if k.startswith(f"{group}/nn_rise/")]:
-            b = results.get(f"{group}/nn/paper")
-            if b is not None:
-                verdicts[k]["below_nn_paper"] = comparison_verdict(results[k], b)[0]
+    verdicts = run_verdicts(results)
     blob = {
         "paper_table_ii": PAPER_TABLE_II,
         "meta": meta,
         "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(), **results[r.key].to_dict()}
                  for r in runs},
-        "verdicts": verdicts,
+        "verdicts": {k: {ck: v.to_dict() for ck, v in vs.items()} for k, vs in verdicts.items()},
+        "criteria": {ck: c.to_dict() for ck, c in CRITERIA.items()},
         "figures": {k: os.path.basename(p) for k, p in figures.items()},
     }
     json_path = os.path.join(out_dir, "reproduce.json")

@@ -44,6 +44,9 @@ def test_evaluate_paper_reference_rows(capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "paper, Table II" in out and "0.0094" in out  # NN's F1 separation error in Table II
+    # a noisy run is judged like the report judges it (bounded), never on Claim 1
+    assert "Claim 1 under measurement noise" in out and "nn [paper] on paper_scenario1: " in out
+    assert "Claim 1, asymptotic convergence" not in out
 
 
 def test_bad_arguments_exit_2(capsys):
@@ -83,6 +86,19 @@ def test_reproduce_smoke(tmp_path, capsys):
     assert "I_noisy/nn_rise/paper" in blob["runs"] and "II_both/nn_rise/paper" in blob["runs"]
     report = rep.read_text()
     assert "Smoke run" in report and "Claim 1" in report and "Claim 2" in report and "Claim 3" in report
+    # one source for the verdicts: each JSON verdict carries its criterion, and stdout and the report agree
+    from rise_formation_env.reproduce import CRITERIA
+
+    assert set(blob["criteria"]) == set(CRITERIA)
+    for key, vs in blob["verdicts"].items():
+        assert key.startswith(("I_", "II_"))
+        if key.startswith("I_noisy/"):
+            assert "convergence" not in vs and "boundedness" in vs  # Claim 1 is for noise-free runs only
+        for ck, v in vs.items():
+            assert v["criterion"]["text"] == CRITERIA[ck].text and v["criterion"]["thresholds"]
+            assert f"{key}: {v['verdict']}" in text
+    ideal = blob["verdicts"]["I_ideal/computed_torque/paper"]["convergence"]
+    assert f"`computed_torque` [paper]: **{ideal['verdict']}**" in report
     for name in ("fig5_trajectories.png", "fig6_errors.png", "fig7_avoidance.png"):
         assert (out / name).exists() and (rep.parent / "figures" / name).exists()
         assert f"figures/{name}" in report
