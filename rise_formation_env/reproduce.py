@@ -322,14 +322,15 @@ def plot_errors(ax_sep, ax_brg, h, title: str = "", legend: bool = True, smooth:
     """Fig. 6-style error histories of one episode: ``L_d - L`` and ``Psi_d - Psi`` per follower.
 
     Traces are drawn largest first (the follower with the largest RMS error at the bottom). With
-    ``smooth`` (runs with sensor noise), the raw samples are faint and a running mean over
-    :data:`SMOOTH_WINDOW_S` is drawn on top, so that each follower stays readable. ``legend``: one legend
+    ``smooth`` (runs with sensor noise) and a run of at least 20 windows, the raw samples are faint and
+    a running mean over :data:`SMOOTH_WINDOW_S` is drawn on top, so that each follower stays readable. ``legend``: one legend
     above the separation panel, off the data (``False``: build a figure-level one with
     :func:`error_legend_handles`).
     """
     from .rendering import robot_color
 
-    noisy = smooth
+    # a run shorter than 20 windows (a divergence within seconds) is drawn raw: a mean would hide it
+    noisy = smooth and len(h.t) > 1 and float(h.t[-1] - h.t[0]) >= 20 * SMOOTH_WINDOW_S
     order = sorted(h.followers, key=lambda f: -float(np.sqrt(np.nanmean(h.separation_error[:, h.robots.index(f)] ** 2))))
     n_win = max(1, int(round(SMOOTH_WINDOW_S / float(np.median(np.diff(h.t))))) if len(h.t) > 1 else 1)
     for z, f in enumerate(order):
@@ -347,13 +348,17 @@ def plot_errors(ax_sep, ax_brg, h, title: str = "", legend: bool = True, smooth:
     if h.diverged and h.divergence_time is not None:
         for ax in (ax_sep, ax_brg):
             ax.axvline(h.divergence_time, color="k", ls="--", lw=0.8)
-        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], f" diverged at {h.divergence_time:.2f} s", va="top",
-                    fontsize=7)
+        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], f"diverged at {h.divergence_time:.2f} s ", va="top",
+                    ha="right", fontsize=7)
     ax_sep.set_title(title, fontsize=9)
     for ax in (ax_sep, ax_brg):
         ax.grid(True, color="#e6e6e6", lw=0.6)
     if legend:
-        ax_sep.legend(handles=error_legend_handles(h, smooth), fontsize=7, ncol=4, loc="lower center",
+        handles = error_legend_handles(h, noisy)
+        cols = min(len(handles), len(h.followers))
+        rows = -(-len(handles) // cols)
+        handles = [handles[r * cols + c] for c in range(cols) for r in range(rows) if r * cols + c < len(handles)]
+        ax_sep.legend(handles=handles, fontsize=7, ncol=cols, loc="lower center",
                       bbox_to_anchor=(0.5, 1.0 if not title else 1.12), frameon=False)
 
 
@@ -382,7 +387,7 @@ def error_legend_handles(h, smoothed: bool = False) -> list:
 
     out = [Line2D([], [], color=robot_color(h.robots.index(f)), lw=1.2, label=f) for f in h.followers]
     if smoothed:
-        out.append(Line2D([], [], color="#606060", lw=0.4, alpha=0.4, label="noise on: raw samples (faint)"))
+        out.append(Line2D([], [], color="#606060", lw=0.4, alpha=0.4, label="raw samples"))
         out.append(Line2D([], [], color="#606060", lw=1.1, label=f"{SMOOTH_WINDOW_S:g} s running mean"))
     return out
 
@@ -744,7 +749,7 @@ def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str
         if res is None:
             continue
         cells = [_cell(res.per_follower.get(f, {}), key, len(res.seeds)) for f in followers]
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_div_text(res)} |")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_md_cell(_div_text(res))} |")
     return "\n".join(lines)
 
 
@@ -883,8 +888,13 @@ class Criterion:
     text: str
     thresholds: Mapping[str, float]
 
+    @property
+    def plain_text(self) -> str:
+        """:attr:`text` without the markdown emphasis (stdout, JSON)."""
+        return self.text.replace("**", "").replace("*", "").replace("`", "")
+
     def to_dict(self) -> dict[str, Any]:
-        return {"claim": self.claim, "applies_to": self.applies_to, "text": self.text,
+        return {"claim": self.claim, "applies_to": self.applies_to, "text": self.plain_text,
                 "thresholds": dict(self.thresholds)}
 
 
@@ -902,6 +912,11 @@ class Verdict:
 
     def line(self) -> str:
         return f"{self.verdict} — {self.detail}" if self.detail else self.verdict
+
+
+def _md_cell(text: str) -> str:
+    """``text`` safe inside a markdown table cell (``|omega|`` would split the cell)."""
+    return text.replace("|", "\\|")
 
 
 def _pct(x: float) -> str:
@@ -1013,7 +1028,7 @@ def format_verdicts(verdicts: Mapping[str, Mapping[str, Verdict]]) -> str:
         if not rows:
             continue
         lines.append(f"{crit.claim}; applies to {crit.applies_to}.")
-        lines.append("  criterion: " + crit.text.replace("**", "").replace("*", "").replace("`", ""))
+        lines.append("  criterion: " + crit.plain_text)
         for k, v in rows:
             lines.append(f"  {k}: {v.line().replace('**', '')}")
         lines.append("")
@@ -1216,14 +1231,14 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
       f"theorems assume bounded disturbances and exact measurements, so the noise-off column is the test. "
       f"Measurement noise puts a floor under any controller's error, so the noise-on column applies a weaker "
       f"check, *{CRITERIA['boundedness'].claim}*: {CRITERIA['boundedness'].text}.\n")
-    w("| controller | noise off | noise on |")
+    w("| controller | noise off: Claim 1 | noise on: bounded errors |")
     w("|---|---|---|")
     for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
         for v in variants:
             cells = []
             for group, ck in (("I_ideal", "convergence"), ("I_noisy", "boundedness")):
                 vd = V.get(f"{group}/{ctrl}/{v}", {}).get(ck)
-                cells.append("—" if vd is None else f"**{vd.verdict}**: {vd.detail}")
+                cells.append("—" if vd is None else f"**{vd.verdict}**: {_md_cell(vd.detail)}")
             w(f"| {ctrl} [{v}] | " + " | ".join(cells) + " |")
     w("")
     a16 = _alpha_at_zero()
@@ -1322,7 +1337,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
                     cells.append("—")
                     continue
                 vd = V[f"{group}/nn_rise/{v}"]["below_nn_paper"] if nv == "paper" else comparison_verdict_obj(a, b)
-                cells.append(f"**{vd.verdict}**: {vd.detail}")
+                cells.append(f"**{vd.verdict}**: {_md_cell(vd.detail)}")
             w(f"| [{v}] | [{nv}] | " + " | ".join(cells) + " |")
     w("")
     b = R.get("I_noisy/nn/paper")
@@ -1362,7 +1377,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
             vd = V[k]["avoidance"]
             verdict, why = vd.verdict, vd.detail
             errs = ", ".join(_num(r.per_follower[f]["separation_error_m"], 3) for f in fol)
-            w(f"| {k.split('/', 1)[1]} | {which} | **{verdict}**: {why} | {r.collisions['total']} | "
+            w(f"| {k.split('/', 1)[1]} | {which} | **{verdict}**: {_md_cell(why)} | {r.collisions['total']} | "
               f"{_num(r.min_clearance_m['obstacles'], 3)} | {_num(r.min_clearance_m['robots'], 3)} | {errs} | "
               f"{cmd(k)} |")
     w("")

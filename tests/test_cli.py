@@ -95,7 +95,7 @@ def test_reproduce_smoke(tmp_path, capsys):
         if key.startswith("I_noisy/"):
             assert "convergence" not in vs and "boundedness" in vs  # Claim 1 is for noise-free runs only
         for ck, v in vs.items():
-            assert v["criterion"]["text"] == CRITERIA[ck].text and v["criterion"]["thresholds"]
+            assert v["criterion"]["text"] == CRITERIA[ck].plain_text and v["criterion"]["thresholds"]
             assert f"{key}: {v['verdict']}" in text
     ideal = blob["verdicts"]["I_ideal/computed_torque/paper"]["convergence"]
     assert f"`computed_torque` [paper]: **{ideal['verdict']}**" in report

@@ -79,7 +79,7 @@ def test_json_verdicts_carry_their_criterion():
         for ck, v in vs.items():
             d = v.to_dict()
             assert d["verdict"] == v.verdict and "**" not in d["detail"]
-            assert d["criterion"]["text"] == rp.CRITERIA[ck].text and d["criterion"]["thresholds"]
+            assert d["criterion"]["text"] == rp.CRITERIA[ck].plain_text and d["criterion"]["thresholds"]
     th = rp.CRITERIA["convergence"].thresholds
     assert th["max_final_to_peak"] == rp.CONVERGENCE_RATIO and th["final_window_s"] == 5.0
     assert rp.CRITERIA["boundedness"].thresholds["max_growth_factor"] == rp.BOUNDED_GROWTH_MAX
@@ -180,3 +180,27 @@ def test_noisy_error_panel_draws_raw_faint_and_mean_on_top_largest_first():
     assert np.std(labelled[0].get_ydata()) < 0.5 * np.std(sep[:, 1])  # the mean is smoother than the raw trace
     legend_texts = [tx.get_text() for tx in a1.get_legend().get_texts()]
     assert "0.5 s running mean" in legend_texts
+
+
+def test_short_diverged_run_is_drawn_raw_even_with_noise():
+    t = np.linspace(0, 0.4, 21)
+    names = ("L", "F1")
+    sep = np.c_[np.zeros_like(t), -t**2]
+    h = SimpleNamespace(robots=names, followers=names[1:], t=t, separation_error=sep, bearing_error=sep.copy(),
+                        diverged=True, divergence_time=0.4)
+    fig = Figure()
+    a1, a2 = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
+    rp.plot_errors(a1, a2, h, "diverged", smooth=True)
+    curves = [ln for ln in a1.lines if ln.get_label() == "F1"]
+    assert len(curves) == 1 and np.array_equal(curves[0].get_ydata(), sep[:, 1])  # raw, not averaged
+    assert any("diverged at 0.40 s" in tx.get_text() for tx in a1.texts)
+
+
+def test_report_table_cells_escape_pipes():
+    import re
+
+    res = _fake("paper_scenario1", n=4, diverged=2)  # cause "|omega| > 50.0 rad/s" holds pipes
+    table = rp.error_table_md([("x", res)], "separation_error_m", list(FOL))
+    head, _, row = table.splitlines()
+    n_cols = len(re.findall(r"(?<!\\)\|", head))
+    assert "\\|omega\\|" in row and len(re.findall(r"(?<!\\)\|", row)) == n_cols
