@@ -205,8 +205,10 @@ def test_record_video_writes_the_episode(tmp_path):
     files = glob.glob(f"{folder}/*.mp4")
     from gymnasium.utils.env_checker import check_env
 
-    checked = rfe.make_single_agent_env("paper_scenario1", render_mode="rgb_array", max_cycles=steps)
-    check_env(checked, skip_render_check=False)      # Gymnasium's checker, render included
+    import gymnasium
+
+    checked = gymnasium.make(rfe.SINGLE_AGENT_ENV_ID, render_mode="rgb_array", max_cycles=steps)
+    check_env(checked.unwrapped, skip_render_check=False)      # Gymnasium's checker, render included
     checked.close()
     assert len(files) == 1
     frames, _ = ffmpeg.count_frames_and_secs(files[0])
