@@ -229,13 +229,25 @@ def _cmd_replay(args) -> int:
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
     from .reproduce import PAPER_TABLE_II, format_verdicts, reproduce
+    from .sweep import ExtraMissingError, require_extra
+
+    if args.address is not None and args.engine != "ray":
+        print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
+        return 2
+    if args.engine == "ray":
+        try:
+            require_extra("ray", "ray", "rise-formation reproduce --engine ray")
+        except ExtraMissingError as exc:
+            print(f"rise-formation reproduce: {exc}", file=sys.stderr)
+            return 2
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     try:
         out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                         workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
-                        overrides=dict(args.set or []), videos=args.videos)
+                        overrides=dict(args.set or []), videos=args.videos, engine=args.engine,
+                        address=args.address)
     except ImportError as exc:  # --videos without the 'video' extra
         print(f"rise-formation reproduce: {exc}", file=sys.stderr)
         return 2
@@ -265,6 +277,69 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
         print(f"videos: {', '.join(out['videos'].values())}")
     print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
     return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError, run_sweep
+
+    prog = _Progress(enabled=not args.quiet)
+    try:
+        out = run_sweep(args.spec, args.out, engine=args.engine, address=args.address, workers=args.workers,
+                        retry_errors=args.retry_errors, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation sweep: {exc}", file=sys.stderr)
+        return 2
+    print(out["table"])
+    print(f"results: {out['results']}\nsummary: {out['summary']}\nwall time: {out['wall_time_s']:.1f} s")
+    return 0
+
+
+def _cmd_tune(args, argv: Sequence[str] | None) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError
+
+    prog = _Progress(enabled=not args.quiet)
+    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    try:
+        from . import tune as tn
+
+        if args.report:
+            path = tn.tuning_report(args.report, trials=args.trials or tn.REPORT_TRIALS, engine=args.engine,
+                                    address=args.address, workers=args.workers,
+                                    out_dir=args.out or "tune_out/report", progress=prog.line)
+            print(f"wrote {path}")
+            return 0
+        missing = [n for n in ("controller", "variant", "scenario", "params", "trials") if getattr(args, n) is None]
+        if missing:
+            print(f"rise-formation tune: missing {', '.join('--' + m for m in missing)} (or --report PATH)",
+                  file=sys.stderr)
+            return 2
+        overrides = dict(args.set or [])
+        if args.max_cycles is not None:
+            overrides["max_cycles"] = args.max_cycles
+        res = tn.tune(args.controller, args.variant, args.scenario, args.params, args.trials, seeds=args.seeds,
+                      overrides=overrides, params=dict(args.param or []), engine=args.engine, address=args.address,
+                      workers=args.workers, batch=args.batch, sampler_seed=args.sampler_seed,
+                      out_dir=args.out or "tune_out", command=cmd, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation tune: {exc}", file=sys.stderr)
+        return 2
+    if res.best_params:
+        print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
+              + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
+    else:
+        print(f"every one of the {len(res.trials)} trials diverged or collided")
+    for k, p in res.paths.items():
+        print(f"{k}: {p}")
+    return 0
+
+
+def _add_engine_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: this machine's cores (process pool); ray: Ray tasks (extra 'ray')")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (e.g. auto or HEAD_IP:6379; default: start a local Ray instance)")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -383,6 +458,49 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--videos", action="store_true",
                    help='also write MP4s of the main runs into OUT/videos and link them from the report '
                         '(needs pip install "rise-formation-env[video]")')
+    _add_engine_options(r)
+
+    w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
+                       description="Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
+                                   "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
+                                   "from it (rise_formation_env.sweep).",
+                       formatter_class=_HelpFormatter,
+                       epilog="examples:\n  rise-formation sweep configs/sweeps/example.yaml --out sweep_out/local\n"
+                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --out sweep_out/ray\n"
+                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --address HEAD_IP:6379")
+    w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")
+    w.add_argument("--out", default=None, help="output folder (default: sweep_out/NAME); the same folder resumes")
+    _add_engine_options(w)
+    w.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray (default: all CPUs)")
+    w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
+    w.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
+                       description="Optuna TPE over a controller's gains; objective = mean separation + mean\n"
+                                   "bearing error over the followers, diverged/colliding trials penalised\n"
+                                   "(rise_formation_env.tune). Writes best.json, trials.csv and tune.png.",
+                       formatter_class=_HelpFormatter,
+                       epilog="examples:\n  rise-formation tune --controller nn_rise --variant stabilised "
+                              "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
+                              "--trials 30 --max-cycles 20000 --out tune_out\n"
+                              "  rise-formation tune --report docs/tuning.md")
+    t.add_argument("--controller", default=None, help="nn_rise, nn or computed_torque")
+    t.add_argument("--variant", default=None, help="controller variant")
+    t.add_argument("--scenario", default=None, help="scenario name or YAML path")
+    t.add_argument("--params", default=None, metavar="NAME=LOW:HIGH[:log][:int],...", help="the tuned gains")
+    t.add_argument("--trials", type=int, default=None, help="number of trials")
+    t.add_argument("--seeds", default="0-1", help="seeds of every trial")
+    t.add_argument("--max-cycles", type=int, default=None, help="episode length of a trial in control samples")
+    t.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE", help="env override of every trial")
+    t.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="fixed controller parameter")
+    t.add_argument("--batch", type=int, default=None, help="trials per round (default: workers or CPUs)")
+    t.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler")
+    t.add_argument("--out", default=None, help="output folder (default: tune_out; tune_out/report with --report)")
+    t.add_argument("--report", default=None, metavar="PATH",
+                   help="run the fixed comparison of docs/tuning.md and write it to PATH")
+    _add_engine_options(t)
+    t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
+    t.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
     rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
@@ -403,6 +521,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_evaluate(args)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
+    if args.command == "tune":
+        return _cmd_tune(args, argv)
     if args.command == "replay":
         return _cmd_replay(args)
     return _cmd_list(args)
