@@ -1,30 +1,220 @@
-"""Train a Stable-Baselines3 agent on the formation and score it on Table II's metrics.
+"""Train a Stable-Baselines3 agent (PPO or SAC, from scratch or as a residual) and write a model folder.
 
 Every (environment, follower) pair is one SB3 environment of
 ``rise_formation_env.vector.make_sb3_vec_env`` (parameter sharing across the
-followers); the leader is driven by the scenario's reference policy. After
-training, the policy is evaluated with ``rise_formation_env.evaluate`` on the
-same scenario and seeds as the reference controllers, so the numbers compare
-directly.
+followers); the leader is driven by the scenario's reference policy. The
+learner acts in ``[-1, 1]^2``: the action is ``u_max * a`` (from scratch) or,
+with ``residual:``, the reference law's command plus ``bound * a``
+(:mod:`rise_formation_env.residual`). After training the model folder
+(``meta.json``, ``model.zip``, ``normalizer.npz``, ``progress.csv``) is scored
+through :func:`rise_formation_env.learned.load_policy` on ``eval_scenario`` and
+the evaluation seeds (``metrics.json``, the schema of ``rise-formation evaluate --json``).
 
-Example (about 1-2 minutes on 2 cores)::
+Hyper-parameters come from a YAML file (``--config configs/train/<name>.yaml``,
+keys of :class:`TrainConfig`; unknown keys are errors); command-line flags
+override it. Example (about a minute on 2 cores)::
 
-    python baselines/train_sb3.py --algo ppo --timesteps 200000 --out runs/ppo
+    python baselines/train_sb3.py --config configs/train/residual.yaml --timesteps 100000 --out runs/residual
 
-Needs the ``rl`` extra (``pip install "rise-formation-env[rl]"``).
+Seeds. Training resets environment ``e`` of the batch with seed
+``TRAIN_SEED_BASE + 1000 * seed + e`` (auto-resets continue each environment's
+key sequence); evaluation seeds (default ``100-104``, those of the leaderboard)
+must lie outside that range, which is checked.
+
+Threads. ``torch.set_num_threads(torch_threads)``, default 1: with torch's
+default (one thread per core) SB3's small MLPs run about 10x slower on a 2-core
+machine, the threads fighting the simulator for the cores.
+
+Needs the ``rl`` extra (``pip install "rise-formation-env[rl]"``); the progress
+bar needs ``tqdm`` and ``rich`` (in the ``rl`` extra), TensorBoard logs are
+written when ``tensorboard`` is installed.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import shlex
+import shutil
 import sys
 import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-ALGOS = ("ppo", "sac", "td3", "a2c")
+ALGOS = ("ppo", "sac")
+#: first training reset seed; evaluation seeds (leaderboard: 100-104) stay far below it.
+TRAIN_SEED_BASE = 1_000_000
+#: reset seeds of one training run: ``TRAIN_SEED_BASE + SEED_STRIDE * seed + e``, ``e < num_envs``.
+SEED_STRIDE = 1000
+DEFAULT_EVAL_SEEDS = "100-104"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (the keys of ``configs/train/*.yaml``).
+
+    Attributes:
+        algorithm: ``"ppo"`` or ``"sac"``.
+        scenario: training scenario (name or YAML path).
+        eval_scenario: scenario the finished model is scored on.
+        observation: network observation, a key of ``learned.OBSERVATION_TRANSFORMS``.
+        residual: ``None`` (learn the whole action) or ``{controller, variant, bound: [dv, domega]}``.
+        timesteps: training budget in agent-steps, >= 1.
+        num_envs: formations simulated in one batch (SB3 sees ``num_envs * n_agents`` envs).
+        seed: run seed (model initialisation and the training reset seeds), in ``[0, 999]``.
+        alive_bonus: constant added to every training reward (the env's reward is a
+            negative error, so without it ending an episode early pays).
+        normalize: ``VecNormalize`` of observations and rewards.
+        torch_threads: ``torch.set_num_threads``, >= 1.
+        algo_kwargs: keyword arguments of the SB3 algorithm (``learning_rate``, ``n_steps`` ...).
+        policy_kwargs: SB3 ``policy_kwargs`` (``net_arch``, ``log_std_init``,
+            ``activation_fn: tanh|relu``).
+        reward: training-only reward weights (``formation``, ``effort``, ``collision``
+            of the scenario's ``reward:``).
+        eval_seeds: evaluation seeds (never training seeds).
+        checkpoint_every: agent-steps between checkpoints (0: a tenth of the budget).
+    """
+
+    algorithm: str = "ppo"
+    scenario: str = "rl_followers"
+    eval_scenario: str = "rl_followers"
+    observation: str = "raw"
+    residual: Mapping[str, Any] | None = None
+    timesteps: int = 200_000
+    num_envs: int = 8
+    seed: int = 0
+    alive_bonus: float = 1.0
+    normalize: bool = True
+    torch_threads: int = 1
+    algo_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    policy_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    reward: Mapping[str, Any] = field(default_factory=dict)
+    eval_seeds: str = DEFAULT_EVAL_SEEDS
+    checkpoint_every: int = 0
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGOS:
+            raise ValueError(f"algorithm: one of {list(ALGOS)}, got {self.algorithm!r}")
+        for name, lo in (("timesteps", 1), ("num_envs", 1), ("torch_threads", 1), ("checkpoint_every", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name}: an integer >= {lo}, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < SEED_STRIDE:
+            raise ValueError(f"seed: an integer in [0, {SEED_STRIDE - 1}], got {self.seed!r}")
+        if self.num_envs > SEED_STRIDE:
+            raise ValueError(f"num_envs: at most {SEED_STRIDE}, got {self.num_envs}")
+        if isinstance(self.alive_bonus, bool) or not isinstance(self.alive_bonus, (int, float)):
+            raise ValueError(f"alive_bonus: a number, got {self.alive_bonus!r}")
+        if not isinstance(self.normalize, bool):
+            raise ValueError(f"normalize: true or false, got {self.normalize!r}")
+        for name in ("algo_kwargs", "policy_kwargs", "reward"):
+            if not isinstance(getattr(self, name), Mapping):
+                raise ValueError(f"{name}: a mapping, got {getattr(self, name)!r}")
+        if self.residual is not None and not isinstance(self.residual, Mapping):
+            raise ValueError(f"residual: null or a mapping {{controller, variant, bound}}, got {self.residual!r}")
+        from rise_formation_env.evaluation import parse_seeds
+        from rise_formation_env.learned import OBSERVATION_TRANSFORMS
+        from rise_formation_env.residual import ResidualSpec
+
+        if self.observation not in OBSERVATION_TRANSFORMS:
+            raise ValueError(f"observation: one of {sorted(OBSERVATION_TRANSFORMS)}, got {self.observation!r}")
+        if self.residual is not None:
+            ResidualSpec.from_dict(self.residual)
+        clash = sorted(set(parse_seeds(self.eval_seeds)) & set(self.train_seeds()))
+        if clash:
+            raise ValueError(f"eval_seeds: {clash} are training seeds ({self.train_seed_text()})")
+
+    def train_seeds(self) -> range:
+        """The reset seeds of the training batch (environment ``e``: ``start + e``)."""
+        start = TRAIN_SEED_BASE + SEED_STRIDE * self.seed
+        return range(start, start + self.num_envs)
+
+    def train_seed_text(self) -> str:
+        s = self.train_seeds()
+        return (f"reset seeds {s.start}-{s.stop - 1} (environment e of the batch: {s.start} + e; auto-resets "
+                f"continue each environment's key sequence); evaluation seeds {self.eval_seeds} never used")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], where: str = "config") -> "TrainConfig":
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {unknown}; allowed: {names}")
+        return cls(**dict(d))
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        for k in ("algo_kwargs", "policy_kwargs", "reward"):
+            d[k] = dict(d[k])
+        if d["residual"] is not None:
+            d["residual"] = dict(d["residual"])
+        return d
+
+
+def load_config(path: str | None, overrides: Mapping[str, Any]) -> TrainConfig:
+    """``TrainConfig`` from the YAML file ``path`` (or the defaults) with ``overrides`` on top."""
+    import yaml
+
+    data: dict = {}
+    if path is not None:
+        if not os.path.isfile(path):
+            raise SystemExit(f"train_sb3: --config: no such file {path!r}")
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh) or {}
+        if not isinstance(data, dict):
+            raise SystemExit(f"train_sb3: {path}: a mapping of training keys expected")
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    try:
+        return TrainConfig.from_dict(data, where=path or "config")
+    except ValueError as exc:
+        raise SystemExit(f"train_sb3: {path or 'config'}: {exc}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--config", default=None, help="YAML of TrainConfig keys (configs/train/*.yaml)")
+    p.add_argument("--algo", dest="algorithm", default=None, choices=ALGOS)
+    p.add_argument("--scenario", default=None, help="training scenario (default rl_followers)")
+    p.add_argument("--eval-scenario", default=None, help="scenario the model is scored on (default rl_followers)")
+    p.add_argument("--observation", default=None, help="network observation: raw or features")
+    p.add_argument("--timesteps", type=int, default=None, help="training budget in agent-steps")
+    p.add_argument("--num-envs", type=int, default=None, help="formations simulated in one batch")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--alive-bonus", type=float, default=None, help="reward added per training step")
+    p.add_argument("--no-normalize", dest="normalize", action="store_const", const=False, default=None,
+                   help="do not normalise observations/rewards")
+    p.add_argument("--torch-threads", type=int, default=None, help="torch threads (default 1)")
+    p.add_argument("--eval-seeds", default=None, help=f"evaluation seeds (default {DEFAULT_EVAL_SEEDS})")
+    p.add_argument("--checkpoint-every", type=int, default=None, help="agent-steps between checkpoints")
+    p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (smoke tests)")
+    p.add_argument("--out", default="runs/sb3", help="model folder (meta.json, model.zip, normalizer.npz, logs)")
+    p.add_argument("--work-dir", default=None,
+                   help="checkpoints, TensorBoard events and vecnormalize.pkl (default OUT/work)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _policy_kwargs(d: Mapping[str, Any]) -> dict:
+    out = dict(d)
+    if "activation_fn" in out:
+        import torch
+
+        acts = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
+        if out["activation_fn"] not in acts:
+            raise SystemExit(f"train_sb3: policy_kwargs.activation_fn: one of {sorted(acts)}, "
+                             f"got {out['activation_fn']!r}")
+        out["activation_fn"] = acts[out["activation_fn"]]
+    return out
+
+
+def _have(*modules: str) -> bool:
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in modules)
 
 
 def _alive_bonus_class():
@@ -47,78 +237,108 @@ def _alive_bonus_class():
     return AliveBonus
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--scenario", default="rl_followers", help="scenario name or YAML path (default: rl_followers)")
-    p.add_argument("--algo", default="ppo", choices=ALGOS)
-    p.add_argument("--timesteps", type=int, default=200_000, help="total agent-steps of training")
-    p.add_argument("--num-envs", type=int, default=8, help="formations simulated in one batch")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--eval-seeds", default="0-4", help="evaluation seeds, e.g. 0-4")
-    p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (env steps)")
-    p.add_argument("--out", default="runs/sb3", help="output folder (model, normaliser, metrics JSON)")
-    p.add_argument("--no-normalize", action="store_true", help="do not normalise observations/rewards")
-    p.add_argument("--alive-bonus", type=float, default=1.0,
-                   help="reward added per step during training only (the env's reward is a negative error, "
-                        "so without it ending an episode early by colliding or diverging pays)")
-    return p
-
-
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
+    overrides = {k: getattr(args, k) for k in ("algorithm", "scenario", "eval_scenario", "observation", "timesteps",
+                                                "num_envs", "seed", "alive_bonus", "normalize", "torch_threads",
+                                                "eval_seeds", "checkpoint_every")}
+    cfg = load_config(args.config, overrides)
     try:
         import stable_baselines3 as sb3
+        import torch
+        from stable_baselines3.common.callbacks import CheckpointCallback
+        from stable_baselines3.common.logger import configure
         from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
     except ImportError as exc:  # pragma: no cover
         raise SystemExit(f"{exc}: pip install 'rise-formation-env[rl]'") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.learned import ObservationNormalizer, SB3Policy, meta_for, write_meta
+    from rise_formation_env.learned import (ObservationNormalizer, load_policy, meta_for, observation_transform,
+                                            write_meta)
+    from rise_formation_env.residual import ResidualSpec, learner_vec_env
     from rise_formation_env.vector import make_sb3_vec_env
 
-    AliveBonus = _alive_bonus_class()
-    os.makedirs(args.out, exist_ok=True)
-    venv = make_sb3_vec_env(args.scenario, num_envs=args.num_envs)
-    venv.seed(args.seed)
-    if args.alive_bonus:
-        venv = AliveBonus(venv, args.alive_bonus)
+    torch.set_num_threads(cfg.torch_threads)
+    out = args.out
+    work = args.work_dir or os.path.join(out, "work")
+    os.makedirs(out, exist_ok=True)
+    os.makedirs(work, exist_ok=True)
+    command = "python baselines/train_sb3.py " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+
+    env_over = {f"reward.{k}": v for k, v in cfg.reward.items()}
+    base = make_sb3_vec_env(cfg.scenario, num_envs=cfg.num_envs, **env_over)
+    inner = base.venv
+    name = os.path.basename(os.path.normpath(out))
+    spec = ResidualSpec.from_dict(cfg.residual) if cfg.residual is not None else None
+    probe_meta = meta_for(inner, name=name, kind="residual" if spec else "sb3", algorithm=cfg.algorithm,
+                          scenario=cfg.scenario, observation=cfg.observation, observation_dim=0, agent_steps=0,
+                          train_wall_time_s=0.0)
+    transform = observation_transform(inner, probe_meta)
+    venv = learner_vec_env(base, transform, spec)
+    venv.seed(cfg.train_seeds().start)
+    if cfg.alive_bonus:
+        venv = _alive_bonus_class()(venv, cfg.alive_bonus)
     venv = VecMonitor(venv)
     norm = None
-    if not args.no_normalize:
-        venv = norm = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0)
-    cls = getattr(sb3, args.algo.upper())
-    kwargs = dict(seed=args.seed, verbose=0, device="cpu")
-    if args.algo == "ppo":
-        n_steps = max(16, 2048 // venv.num_envs)
-        kwargs.update(n_steps=n_steps, batch_size=max(16, n_steps * venv.num_envs // 8))
-    model = cls("MlpPolicy", venv, **kwargs)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps)
-    train_s = time.perf_counter() - t0
-    model.save(os.path.join(args.out, "model"))
-    if norm is not None:
-        norm.save(os.path.join(args.out, "vecnormalize.pkl"))
-        ObservationNormalizer.from_vecnormalize(norm).save(os.path.join(args.out, "normalizer.npz"))
-        norm.training = False
-    probe = rfe.parallel_env(args.scenario)
-    write_meta(args.out, meta_for(
-        probe, name=os.path.basename(os.path.normpath(args.out)), kind="sb3", algorithm=args.algo,
-        scenario=args.scenario, observation="raw", observation_dim=int(venv.observation_space.shape[0]),
-        agent_steps=int(model.num_timesteps), train_wall_time_s=train_s, train_seeds=f"training seed {args.seed}",
-        command="python baselines/train_sb3.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        extra={"num_envs": args.num_envs, "alive_bonus": args.alive_bonus, "normalize": not args.no_normalize}))
-    probe.close()
+    if cfg.normalize:
+        venv = norm = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=float(
+            cfg.algo_kwargs.get("gamma", 0.99)))
 
-    overrides = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
-    result = rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario, seeds=args.eval_seeds,
-                          **overrides)
+    algo_kwargs = dict(cfg.algo_kwargs)
+    if cfg.algorithm == "ppo":
+        algo_kwargs.setdefault("n_steps", max(16, 2048 // venv.num_envs))
+        algo_kwargs.setdefault("batch_size", max(16, algo_kwargs["n_steps"] * venv.num_envs // 8))
+    cls = getattr(sb3, cfg.algorithm.upper())
+    model = cls("MlpPolicy", venv, seed=cfg.seed, verbose=0, device="cpu",
+                policy_kwargs=_policy_kwargs(cfg.policy_kwargs), **algo_kwargs)
+    formats = ["csv"] + (["tensorboard"] if _have("tensorboard") else [])
+    logger = configure(work, formats)
+    model.set_logger(logger)
+    every = cfg.checkpoint_every or max(1, cfg.timesteps // 10)
+    callbacks = [CheckpointCallback(save_freq=max(1, every // venv.num_envs), save_path=os.path.join(work, "checkpoints"),
+                                    name_prefix=name, save_vecnormalize=cfg.normalize)]
+    progress = not args.no_progress and _have("tqdm", "rich")
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=cfg.timesteps, callback=callbacks, progress_bar=progress)
+    train_s = time.perf_counter() - t0
+    logger.close()
+
+    model.save(os.path.join(out, "model"))
+    if norm is not None:
+        norm.save(os.path.join(work, "vecnormalize.pkl"))
+        ObservationNormalizer.from_vecnormalize(norm).save(os.path.join(out, "normalizer.npz"))
+    elif os.path.exists(os.path.join(out, "normalizer.npz")):
+        os.remove(os.path.join(out, "normalizer.npz"))
+    if os.path.exists(os.path.join(work, "progress.csv")):
+        shutil.copyfile(os.path.join(work, "progress.csv"), os.path.join(out, "progress.csv"))
+    extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.single_action_space.high],
+             "eval_seeds": cfg.eval_seeds, "machine": _machine()}
+    if spec is not None:
+        extra["residual"] = spec.to_dict()
+    write_meta(out, meta_for(
+        inner, name=name, kind="residual" if spec else "sb3", algorithm=cfg.algorithm, scenario=cfg.scenario,
+        observation=cfg.observation, observation_dim=int(venv.observation_space.shape[0]),
+        agent_steps=int(model.num_timesteps), train_wall_time_s=train_s, train_seeds=cfg.train_seed_text(),
+        command=command, extra=extra))
+    venv.close()
+
+    ev = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
+    result = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **ev)
     print(result.table())
-    out = json.loads(result.to_json())
-    out.update(controller=f"sb3_{args.algo}", variant=f"{args.timesteps}_steps", train_wall_time_s=train_s)
-    with open(os.path.join(args.out, "metrics.json"), "w", encoding="utf-8") as fh:
-        json.dump(out, fh, indent=2)
-    print(f"trained {args.timesteps} agent-steps in {train_s:.1f} s; wrote {args.out}/model.zip, metrics.json")
-    return out
+    result.to_json(os.path.join(out, "metrics.json"))
+    print(f"trained {model.num_timesteps} agent-steps in {train_s:.1f} s; wrote {out}/meta.json, model.zip, "
+          "metrics.json")
+    return json.loads(result.to_json())
+
+
+def _machine() -> str:
+    try:
+        load = os.getloadavg()
+    except OSError:  # pragma: no cover
+        load = (float("nan"),) * 3
+    return (f"{os.cpu_count()} CPUs, load average at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
+            "(shared machine: other jobs ran during training, so the wall time is an upper bound)")
 
 
 if __name__ == "__main__":

@@ -59,6 +59,7 @@ __all__ = [
     "read_meta",
     "check_compatible",
     "load_policy",
+    "meta_for",
     "source_commit",
 ]
 
@@ -386,13 +387,73 @@ def observation_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], n
     return builder(env, meta)
 
 
+def _action_scale(meta: ModelMeta) -> np.ndarray | None:
+    """``meta.extra["action_scale"]`` ``(A,)``: the network acts in ``[-1, 1]`` and the action is ``scale * a``."""
+    s = meta.extra.get("action_scale")
+    if s is None:
+        return None
+    s = np.asarray(s, dtype=np.float64)
+    if s.shape != (meta.action_dim,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ModelFileError(f"meta.json: extra.action_scale: {meta.action_dim} finite numbers > 0, got "
+                             f"{meta.extra.get('action_scale')!r}")
+    return s
+
+
+def _check_input_dim(meta: ModelMeta, transform: Callable[[np.ndarray], np.ndarray], env: Any, extra: int = 0) -> None:
+    raw_dim = env.observation_space(env.possible_agents[0]).shape[0]
+    dim = int(transform(np.zeros((1, raw_dim))).shape[-1]) + extra
+    if dim != meta.observation_dim:
+        raise ModelMismatchError(f"model {meta.name!r}: observation {meta.observation!r} gives {dim} network inputs "
+                                 f"on this env, the model was trained with {meta.observation_dim}")
+
+
 def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
-    return SB3Policy(_load_sb3(folder, meta), env, load_normalizer(folder),
-                     transform=observation_transform(env, meta))
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env)
+    model = _load_sb3(folder, meta)
+    scale = _action_scale(meta)
+    pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
+    if scale is not None:
+        pol._predict_fn = _scaled(pol._predict_fn, scale)
+    return pol
+
+
+def _scaled(predict: Callable[[np.ndarray], np.ndarray], scale: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    def f(x: np.ndarray) -> np.ndarray:
+        return scale * np.clip(np.asarray(predict(x), np.float64), -1.0, 1.0)
+
+    return f
+
+
+def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
+    """A :class:`~rise_formation_env.residual.ResidualPolicy`: ``meta.extra["residual"]``'s reference
+    law plus the SB3 correction in ``model.zip`` (input :func:`~rise_formation_env.residual.correction_input`)."""
+    from .residual import ResidualPolicy, ResidualSpec, correction_input
+
+    try:
+        spec = ResidualSpec.from_dict(meta.extra["residual"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.residual: {exc}") from None
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env, extra=2)
+    model = _load_sb3(folder, meta)
+    norm = load_normalizer(folder)
+    high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
+    predict = _sb3_predict(model)
+
+    def correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
+        x = correction_input(transform(raw), u_ref, high)
+        if norm is not None:
+            x = norm(x)
+        return np.asarray(predict(np.asarray(x, dtype=np.float32)), dtype=np.float64)
+
+    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high)
+    pol.model = model
+    return pol
 
 
 #: ``kind -> builder(folder, meta, env) -> policy``.
-POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3}
+POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3, "residual": _build_residual}
 
 
 def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
@@ -414,6 +475,9 @@ def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
         check_compatible(meta, env)
         policy = POLICY_BUILDERS[meta.kind](folder, meta, env)
         policy.meta = meta
+        # what evaluate()'s result calls it: the model's name and kind/algorithm
+        policy.name = meta.name
+        policy.variant = f"{meta.kind}/{meta.algorithm}"
         return policy
 
     factory.meta = meta  # type: ignore[attr-defined]

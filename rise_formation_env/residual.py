@@ -1,0 +1,235 @@
+"""Residual policies: a reference law's command plus a bounded learned correction.
+
+=====================  ===============================================================
+action                 ``u = clip(u_ref(o) + b ⊙ clip(c(x), -1, 1), -u_max, u_max)``
+``u_ref``              a reference policy of :func:`rise_formation_env.controllers.make`
+                       acting on the same observations (stateful; reset with the episode)
+``c``                  the learned correction, ``(B, F') -> (B, 2)`` in ``[-1, 1]``
+``b``                  the bound ``(Δv, Δω)`` (m/s, rad/s), :attr:`ResidualPolicy.bound`
+``x``                  :func:`correction_input`: the network's observation ``(B, F)``
+                       followed by the reference command scaled by ``u_max`` ``(B, 2)``
+=====================  ===============================================================
+
+With ``c ≡ 0`` the policy is the reference policy bit for bit (``u_ref`` is
+already clipped to the action space, and ``u_ref + 0`` is exact in float32).
+
+The same composition serves training and evaluation:
+
+* :class:`ResidualPolicy` is a benchmark policy (``reset``/``act`` and the batched
+  ``reset_batch``/``act_batch``) for :func:`rise_formation_env.evaluate`;
+* :func:`learner_vec_env` wraps the SB3 ``VecEnv`` of
+  :func:`rise_formation_env.vector.make_sb3_vec_env` so that the learner sees
+  ``x`` and commands ``c`` in ``[-1, 1]`` (the reference runs inside the env step,
+  reset with each auto-reset), i.e. SB3 learns only the correction. Without a
+  residual it just rescales the action (``u = u_max ⊙ a``) and applies the
+  observation transform.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = ["ResidualPolicy", "ResidualSpec", "correction_input", "learner_vec_env"]
+
+
+def correction_input(x: np.ndarray, u_ref: np.ndarray, action_high: np.ndarray) -> np.ndarray:
+    """The correction network's input: ``[x, u_ref / u_max]``.
+
+    Args:
+        x: ``(..., F)`` network observation (transformed raw observation).
+        u_ref: ``(..., 2)`` reference command.
+        action_high: ``(2,)`` action bound ``u_max``.
+
+    Returns:
+        ``(..., F + 2)`` float64.
+    """
+    return np.concatenate([np.asarray(x, np.float64), np.asarray(u_ref, np.float64) / action_high], axis=-1)
+
+
+class ResidualSpec:
+    """Which reference law a residual wraps and how far the correction may move it.
+
+    Args:
+        controller: reference controller name (``controllers.available()``).
+        variant: its variant.
+        bound: ``(Δv, Δω)`` > 0, the largest correction (action units: m/s, rad/s
+            in velocity mode).
+    """
+
+    def __init__(self, controller: str, variant: str, bound: Sequence[float]):
+        from . import controllers
+
+        avail = controllers.available()
+        if controller not in avail:
+            raise ValueError(f"residual.controller: one of {sorted(avail)}, got {controller!r}")
+        if variant not in avail[controller]:
+            raise ValueError(f"residual.variant: one of {avail[controller]} for {controller}, got {variant!r}")
+        b = np.asarray(bound, dtype=np.float64)
+        if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
+            raise ValueError(f"residual.bound: two finite numbers > 0 (dv, domega), got {bound!r}")
+        self.controller, self.variant, self.bound = controller, variant, b
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "ResidualSpec":
+        allowed = {"controller", "variant", "bound"}
+        unknown = sorted(set(d) - allowed)
+        if unknown:
+            raise ValueError(f"residual: unknown keys {unknown}; allowed: {sorted(allowed)}")
+        missing = sorted(allowed - set(d))
+        if missing:
+            raise ValueError(f"residual: missing keys {missing}")
+        return cls(d["controller"], d["variant"], d["bound"])
+
+    def to_dict(self) -> dict:
+        return {"controller": self.controller, "variant": self.variant, "bound": [float(x) for x in self.bound]}
+
+    def make_reference(self, env: Any) -> Any:
+        """The reference policy for ``env`` (its agents), built by ``controllers.make``."""
+        from . import controllers
+
+        return controllers.make(self.controller, env, variant=self.variant)
+
+
+class ResidualPolicy:
+    """``u = clip(u_ref + bound ⊙ clip(correction(x), -1, 1))`` as a benchmark policy.
+
+    Args:
+        reference: the reference policy (``reset``/``act``/``reset_batch``/``act_batch``),
+            e.g. ``controllers.make("nn_rise", env, variant="stabilised_high_gain")``.
+        correction: ``(raw obs (B, D), u_ref (B, 2)) -> (B, 2)`` in ``[-1, 1]`` (values
+            outside are clipped).
+        bound: ``(2,)`` largest correction per action channel.
+        action_high: ``(2,)`` action-space bound (the result is clipped to it).
+
+    The reference sees exactly the observations handed to the policy; resets are
+    forwarded to it, so its episode state (``θ_jr``, ...) is the one it would have alone.
+    """
+
+    name = "residual"
+
+    def __init__(self, reference: Any, correction: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                 bound: Sequence[float], action_high: Sequence[float]):
+        self.reference = reference
+        self.correction = correction
+        self.bound = np.asarray(bound, dtype=np.float64)
+        self.action_high = np.asarray(action_high, dtype=np.float64)
+        self.agents = list(reference.agents)
+        self.variant = f"{getattr(reference, 'name', 'reference')}/{getattr(reference, 'variant', '')}"
+
+    def reset(self, seed: int | None = None) -> None:
+        self.reference.reset(seed=seed)
+
+    def reset_batch(self, mask: np.ndarray | None = None, seeds: Any = None, num_envs: int | None = None) -> None:
+        self.reference.reset_batch(mask, seeds, num_envs=num_envs)
+
+    def compose(self, u_ref: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """``(..., 2)`` reference command and raw correction -> the action (float32)."""
+        corr = self.bound * np.clip(np.asarray(c, np.float64), -1.0, 1.0)
+        u = np.asarray(u_ref, np.float64) + corr
+        return np.clip(u, -self.action_high, self.action_high).astype(np.float32)
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        """``(E, K, D)`` -> ``(E, K, 2)``."""
+        u_ref = self.reference.act_batch(obs)
+        E, K, D = obs.shape
+        c = self.correction(np.asarray(obs, np.float64).reshape(E * K, D), u_ref.reshape(E * K, -1))
+        return self.compose(u_ref, np.asarray(c).reshape(E, K, -1))
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        u_ref = self.reference.act(observations)
+        names = [a for a in self.agents if a in u_ref]
+        raw = np.stack([np.asarray(observations[a], np.float64) for a in names])
+        ref = np.stack([u_ref[a] for a in names])
+        out = self.compose(ref, self.correction(raw, ref))
+        return {a: out[k] for k, a in enumerate(names)}
+
+
+def zero_correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
+    """The correction ``c ≡ 0`` (``(B, D), (B, 2) -> (B, 2)``): the hold-the-reference baseline."""
+    return np.zeros((raw.shape[0], 2))
+
+
+def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
+                    residual: ResidualSpec | None = None) -> Any:
+    """Wrap a :func:`~rise_formation_env.vector.make_sb3_vec_env` ``VecEnv`` for learning.
+
+    The learner's observation is ``transform(raw)`` ``(F,)`` (followed, with a
+    residual, by the reference command ``/ u_max``, :func:`correction_input`);
+    its action ``a`` in ``[-1, 1]^2`` becomes ``u_max ⊙ a`` or, with a residual,
+    ``clip(u_ref + bound ⊙ a)``. The reference policy is built on the batched env
+    (every agent of every environment), acts on the raw observations inside
+    ``step_async`` and is reset for each environment that auto-resets.
+
+    ``infos[i]["terminal_observation"]`` is transformed too; with a residual its
+    reference part is the last command (the reference's state cannot be advanced
+    for a terminal observation without corrupting it; the value is only used for
+    bootstrapping on truncation).
+
+    Args:
+        venv: the SB3 ``VecEnv`` (its ``venv`` attribute is the batched
+            :class:`~rise_formation_env.vector.FormationVectorEnv`).
+        transform: raw ``(..., D)`` -> ``(..., F)``.
+        residual: the reference and bound, or ``None`` (learn the whole action).
+    """
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class LearnerVecEnv(VecEnvWrapper):
+        def __init__(self):
+            inner = venv.venv
+            self.batched = inner
+            self.E, self.K = inner.num_envs, inner.n_agents
+            self.action_high = np.asarray(inner.single_action_space.high, np.float64)
+            self.residual = residual
+            self.reference = residual.make_reference(inner) if residual is not None else None
+            probe = transform(np.zeros((1, inner.single_observation_space.shape[0])))
+            F = probe.shape[-1] + (2 if residual is not None else 0)
+            obs_space = spaces.Box(-np.inf, np.inf, (F,), np.float64)
+            act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+            super().__init__(venv, observation_space=obs_space, action_space=act_space)
+            self._raw: np.ndarray | None = None
+            self._u_ref: np.ndarray | None = None
+
+        def _ref(self, raw: np.ndarray) -> np.ndarray:
+            return self.reference.act_batch(raw.reshape(self.E, self.K, -1)).reshape(self.E * self.K, -1)
+
+        def _obs(self, raw: np.ndarray, u_ref: np.ndarray | None) -> np.ndarray:
+            x = transform(raw)
+            return x if u_ref is None else correction_input(x, u_ref, self.action_high)
+
+        def reset(self) -> np.ndarray:
+            raw = self.venv.reset()
+            self._raw = raw
+            if self.reference is not None:
+                self.reference.reset_batch(np.ones(self.E, dtype=bool), None, num_envs=self.E)
+                self._u_ref = self._ref(raw)
+            return self._obs(raw, self._u_ref)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            a = np.clip(np.asarray(actions, np.float64).reshape(self.E * self.K, 2), -1.0, 1.0)
+            if self.reference is None:
+                u = (self.action_high * a).astype(np.float32)
+            else:
+                u = np.clip(self._u_ref + self.residual.bound * a, -self.action_high,
+                            self.action_high).astype(np.float32)
+            self.venv.step_async(u)
+
+        def step_wait(self):
+            raw, rew, dones, infos = self.venv.step_wait()
+            last_ref = self._u_ref
+            if self.reference is not None:
+                done_env = dones.reshape(self.E, self.K).any(axis=1)
+                if done_env.any():
+                    self.reference.reset_batch(done_env, [None] * int(done_env.sum()))
+                self._u_ref = self._ref(raw)
+            for i in np.flatnonzero(dones):
+                term = infos[i].get("terminal_observation")
+                if term is not None:
+                    infos[i]["terminal_observation"] = self._obs(
+                        term[None], None if last_ref is None else last_ref[i:i + 1])[0]
+            self._raw = raw
+            return self._obs(raw, self._u_ref), rew, dones, infos
+
+    return LearnerVecEnv()
