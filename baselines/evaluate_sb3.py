@@ -1,14 +1,23 @@
-"""Score a saved SB3 model on the benchmark (Table II metrics), beside a reference controller.
+"""Score a learned model folder on the benchmark (Table II metrics), beside a reference controller.
+
+The model folder is the one ``train_sb3.py`` / ``train_bc.py`` write and
+``baselines/models/<name>/`` ships (``meta.json``, ``model.zip``, optional
+``normalizer.npz``); it is loaded by :func:`rise_formation_env.learned.load_policy`,
+which checks the scenario's observation layout, action mode and agents against
+``meta.json``. ``--json`` writes the schema of ``rise-formation evaluate --json``
+(``controller`` = the model's name, ``variant`` = ``kind/algorithm``); with
+``--compare`` the reference run is written beside it as ``OUT`` with the suffix
+``.reference.json``.
 
 Example::
 
-    python baselines/evaluate_sb3.py runs/ppo --algo ppo --seeds 0-4 --compare nn_rise:stabilised_high_gain
+    python baselines/evaluate_sb3.py baselines/models/residual --scenario rl_followers --seeds 100-104 \\
+        --json residual.json --compare nn_rise:stabilised_high_gain
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 
@@ -17,51 +26,41 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run", help="folder written by train_sb3.py (model.zip, vecnormalize.pkl)")
-    p.add_argument("--algo", default="ppo")
-    p.add_argument("--scenario", default="rl_followers")
-    p.add_argument("--seeds", default="0-4")
-    p.add_argument("--max-cycles", type=int, default=None)
-    p.add_argument("--compare", default="nn_rise:stabilised_high_gain",
-                   help="reference controller NAME[:VARIANT] run on the same scenario and seeds ('' for none)")
-    p.add_argument("--json", default=None, help="write both results to this JSON file")
-    p.add_argument("--readme", default=None, help="also write both tables into this README's baselines block")
+    p.add_argument("model", help="model folder (meta.json, model.zip, normalizer.npz)")
+    p.add_argument("--scenario", default=None, help="scenario (default: the model's eval scenario, or rl_followers)")
+    p.add_argument("--seeds", default="100-104", help="evaluation seeds (default 100-104, never training seeds)")
+    p.add_argument("--max-cycles", type=int, default=None, help="shorter episodes (smoke tests)")
+    p.add_argument("--compare", default="",
+                   help="also run a reference controller NAME[:VARIANT] on the same scenario and seeds")
+    p.add_argument("--json", default=None, help="write the result (schema of rise-formation evaluate --json)")
     args = p.parse_args(argv)
 
-    import stable_baselines3 as sb3
-    from stable_baselines3.common.vec_env import VecNormalize
-
     import rise_formation_env as rfe
-    from rise_formation_env.vector import make_sb3_vec_env
+    from rise_formation_env.learned import ModelFileError, ModelMismatchError, load_policy
 
-    from baselines.sb3_policy import SB3Policy
-
-    model = getattr(sb3, args.algo.upper()).load(os.path.join(args.run, "model"), device="cpu")
-    norm = None
-    stats = os.path.join(args.run, "vecnormalize.pkl")
-    if os.path.exists(stats):
-        norm = VecNormalize.load(stats, make_sb3_vec_env(args.scenario, num_envs=1))
-        norm.training = False
-    kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
-    res = rfe.evaluate(lambda env: SB3Policy(model, env, norm), args.scenario, seeds=args.seeds, **kw)
-    out = {"sb3": json.loads(res.to_json())}
-    text = [f"SB3 {args.algo} ({os.path.basename(os.path.normpath(args.run))}):", res.table()]
+    try:
+        factory = load_policy(args.model)
+        scenario = args.scenario or factory.meta.extra.get("config", {}).get("eval_scenario", "rl_followers")
+        kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+        res = rfe.evaluate(factory, scenario, seeds=args.seeds, **kw)
+    except (ModelFileError, ModelMismatchError, ImportError) as exc:
+        raise SystemExit(f"evaluate_sb3: {exc}") from None
+    text = [res.table()]
+    if args.json:
+        res.to_json(args.json)
+        text.append(f"wrote {args.json}")
     if args.compare:
         name, _, variant = args.compare.partition(":")
-        ref = rfe.evaluate(name, args.scenario, seeds=args.seeds, variant=variant or None, **kw)
-        text += ["", f"reference {args.compare}:", ref.table()]
-        out["reference"] = json.loads(ref.to_json())
+        ref = rfe.evaluate(name, scenario, seeds=args.seeds, variant=variant or None, **kw)
+        text += ["", ref.table()]
+        if args.json:
+            path = os.path.splitext(args.json)[0] + ".reference.json"
+            ref.to_json(path)
+            text.append(f"wrote {path}")
     print("\n".join(text))
-    if args.readme:
-        sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
-        from readme_block import write_block
+    import json
 
-        write_block(args.readme, "baselines", "\n".join(text),
-                    "python baselines/evaluate_sb3.py " + " ".join(argv if argv is not None else sys.argv[1:]))
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(out, fh, indent=2)
-    return out
+    return json.loads(res.to_json())
 
 
 if __name__ == "__main__":

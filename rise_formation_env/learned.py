@@ -10,7 +10,9 @@ file                   content
                        (scenario, observation and action interface, agents), budget
                        (agent-steps, wall time), provenance (version, commit, command)
 ``model.zip``          the network, in the format of ``meta.kind`` (an SB3 model for
-                       ``sb3``; see :data:`POLICY_BUILDERS`)
+                       ``sb3`` and ``residual``; see :data:`POLICY_BUILDERS`)
+``model.pt``           instead, for kind ``bc``: the behaviour-cloning MLP
+                       (:mod:`rise_formation_env.imitation`)
 ``normalizer.npz``     optional observation normaliser (``mean``, ``var``, ``clip``,
                        ``epsilon``; SB3 ``VecNormalize`` statistics without the pickle)
 =====================  ============================================================
@@ -31,7 +33,13 @@ Extension points (small registries, so that each kind of model is defined once):
 * :data:`OBSERVATION_TRANSFORMS`: ``name -> builder(env, meta) -> f(obs (..., D)) -> (..., F)``,
   the observation the network consumes, computed from the agent's raw observation
   only (``"raw"``: identity).
-* :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``.
+* :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``: ``"sb3"``
+  (an SB3 model on the whole action), ``"residual"`` (a reference law plus an SB3
+  correction, :mod:`rise_formation_env.residual`), ``"bc"`` (a behaviour-cloned MLP,
+  :mod:`rise_formation_env.imitation`).
+
+Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
+bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
 """
 
 from __future__ import annotations
@@ -452,8 +460,36 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
     return pol
 
 
+def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
+    """A behaviour-cloned MLP (:mod:`rise_formation_env.imitation`): ``model.pt`` + ``normalizer.npz``."""
+    from .imitation import bc_predict, load_bc
+
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env)
+    path = os.path.join(folder, "model.pt")
+    if not os.path.isfile(path):
+        raise ModelFileError(f"{path}: missing")
+    try:
+        net = load_bc(path)
+    except ImportError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
+        raise ModelFileError(f"{path}: cannot be loaded as a behaviour-cloning MLP "
+                             f"({type(exc).__name__}: {exc})") from None
+    if net[0].in_features != meta.observation_dim:
+        raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
+                             f"observation_dim {meta.observation_dim}")
+    scale = _action_scale(meta)
+    if scale is None:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.action_scale missing (kind 'bc')")
+    pol = LearnedPolicy(_scaled(bc_predict(net), scale), env, transform, load_normalizer(folder))
+    pol.model = net
+    return pol
+
+
 #: ``kind -> builder(folder, meta, env) -> policy``.
-POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3, "residual": _build_residual}
+POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {
+    "sb3": _build_sb3, "residual": _build_residual, "bc": _build_bc}
 
 
 def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
