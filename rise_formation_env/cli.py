@@ -16,6 +16,12 @@
         rise-formation reproduce --out reproduce_out
         rise-formation reproduce --report docs/reproduction.md   # the repo's report
 
+``rise-formation demos``
+    Expert rollouts of a controller exported as a Minari dataset (the
+    ``demos`` extra)::
+
+        rise-formation demos --controller nn_rise --variant stabilised_high_gain --episodes 10 --out demos
+
 ``rise-formation list``
     Scenarios, controllers and their variants.
 
@@ -115,11 +121,24 @@ def _cmd_evaluate(args) -> int:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
     prog = _Progress(enabled=not args.quiet)
+    target, errors = args.controller, (ConfigError, ValueError, KeyError)
+    if args.policy is not None:  # a learned model folder (rise_formation_env.learned)
+        from .learned import ModelFileError, load_policy
+
+        if args.param or args.variant:
+            print("rise-formation evaluate: --param/--variant apply to --controller, not to --policy", file=sys.stderr)
+            return 2
+        errors = errors + (ModelFileError, ImportError)
+        try:
+            target = load_policy(args.policy)
+        except errors as exc:
+            print(f"rise-formation evaluate: {exc}", file=sys.stderr)
+            return 2
     try:
-        res = evaluate(args.controller, args.scenario, seeds, args.variant, params=dict(args.param or []),
+        res = evaluate(target, args.scenario, seeds, args.variant, params=dict(args.param or []),
                        batched=False if args.sequential else "auto", progress=prog.steps,
                        keep_histories=args.plot is not None, **overrides)
-    except (ConfigError, ValueError, KeyError) as exc:
+    except errors as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
@@ -169,6 +188,39 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     return 0
 
 
+#: first reset seed of ``rise-formation demos`` (evaluation seeds, e.g. 100-104, stay far below).
+DEMO_SEED_START = 2_000_000
+
+
+def _cmd_demos(args, argv: Sequence[str] | None) -> int:
+    from .config import ConfigError
+    from .imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
+
+    try:
+        import minari  # noqa: F401
+    except ImportError:
+        print(f"rise-formation demos: {DEMOS_HINT}", file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print(f"rise-formation demos: --episodes: >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    over = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    seeds = list(range(args.seed_start, args.seed_start + args.episodes))
+    try:
+        demos = collect_expert(args.scenario, args.controller, args.variant, seeds, args.action_noise, **over)
+        ds_id = export_minari(demos, args.out, args.dataset_id, command=cmd)
+    except (ConfigError, ValueError, KeyError, FileExistsError) as exc:
+        print(f"rise-formation demos: {exc}", file=sys.stderr)
+        return 2
+    ds = load_minari(args.out, ds_id)
+    print(f"wrote Minari dataset {ds_id!r} in {args.out}: {ds.total_episodes} episodes ({args.episodes} rollouts x "
+          f"{len(demos.agents)} agents), {ds.total_steps} steps")
+    print(f"load it with: MINARI_DATASETS_PATH={args.out} python -c \"import minari; "
+          f"print(minari.load_dataset('{ds_id}'))\"")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="rise-formation", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -176,6 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="evaluate one controller on one scenario (Table II metrics)")
     e.add_argument("--scenario", default="paper_scenario1", help="scenario name or YAML path")
     e.add_argument("--controller", default="nn_rise", help="nn_rise, nn or computed_torque")
+    e.add_argument("--policy", default=None, metavar="MODEL_DIR",
+                   help="evaluate a learned model folder (meta.json, model.zip ...) instead of --controller")
     e.add_argument("--variant", default=None, help="controller variant (default: paper = as printed)")
     e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5' (default 0)")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
@@ -206,6 +260,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="env override for every run, e.g. robot.tau_max=100")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    dm = sub.add_parser("demos", help="expert rollouts of a controller as a Minari dataset (the 'demos' extra)")
+    dm.add_argument("--controller", default="nn_rise", help="the expert: nn_rise, nn or computed_torque")
+    dm.add_argument("--variant", default="stabilised_high_gain", help="its variant (default stabilised_high_gain)")
+    dm.add_argument("--scenario", default="rl_followers", help="scenario (default rl_followers)")
+    dm.add_argument("--episodes", type=int, default=10, help="rollouts (one Minari episode per rollout and agent)")
+    dm.add_argument("--seed-start", type=int, default=DEMO_SEED_START,
+                    help=f"rollout n uses reset seed SEED_START + n (default {DEMO_SEED_START}, far from the "
+                         "evaluation seeds)")
+    dm.add_argument("--action-noise", type=float, nargs=2, default=(0.0, 0.0), metavar=("SIGMA_V", "SIGMA_OMEGA"),
+                    help="Gaussian noise on the executed command (labels stay the expert's)")
+    dm.add_argument("--max-cycles", type=int, default=None, help="episode length in control samples")
+    dm.add_argument("--out", required=True, metavar="DIR", help="datasets folder (MINARI_DATASETS_PATH for loading)")
+    dm.add_argument("--dataset-id", default=None,
+                    help="Minari dataset id (default rise-formation/SCENARIO/CONTROLLER-VARIANT-v0)")
+
     sub.add_parser("list", help="scenarios, controllers and variants")
     return p
 
@@ -218,6 +287,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_evaluate(args)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
+    if args.command == "demos":
+        return _cmd_demos(args, argv)
     return _cmd_list(args)
 
 
