@@ -266,9 +266,20 @@ class ObservationNormalizer:
             raise ModelFileError(f"{path}: corrupt normaliser ({exc})") from None
 
 
+def _features_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], np.ndarray]:
+    """:func:`rise_formation_env.features.formation_features` for ``env``'s robots."""
+    from .features import FEATURE_DIM, FeatureTransform
+
+    if meta.observation_dim != FEATURE_DIM:
+        raise ModelMismatchError(f"model {meta.name!r}: observation 'features' has {FEATURE_DIM} values, "
+                                 f"meta.json says observation_dim {meta.observation_dim}")
+    return FeatureTransform.for_env(env)
+
+
 #: ``name -> builder(env, meta) -> transform(obs (..., D)) -> (..., F)``.
 OBSERVATION_TRANSFORMS: dict[str, Callable[[Any, ModelMeta], Callable[[np.ndarray], np.ndarray]]] = {
     "raw": lambda env, meta: (lambda obs: obs),
+    "features": _features_transform,
 }
 
 
