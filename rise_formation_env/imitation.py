@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
@@ -206,10 +207,12 @@ def export_minari(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id:
         path = os.path.join(os.environ["MINARI_DATASETS_PATH"], dataset_id)
         if os.path.exists(path):
             raise FileExistsError(f"{path}: a dataset {dataset_id!r} exists already; choose another --out or id")
-        minari.create_dataset_from_buffers(
-            dataset_id, buffers, observation_space=obs_space, action_space=act_space,
-            algorithm_name=f"{demos.controller}/{demos.variant}", code_permalink=command or None,
-            author="rise-formation-env", description=desc, data_format="hdf5")
+        with warnings.catch_warnings():  # Minari's advice about absent e-mail / env spec (none exists here)
+            warnings.filterwarnings("ignore", message=r".*(author_email|eval_env|env_spec)", category=UserWarning)
+            minari.create_dataset_from_buffers(
+                dataset_id, buffers, observation_space=obs_space, action_space=act_space,
+                algorithm_name=f"{demos.controller}/{demos.variant}", code_permalink=command or None,
+                author="rise-formation-env", description=desc, data_format="hdf5")
     return dataset_id
 
 

@@ -1,37 +1,243 @@
-"""The SB3 baselines: a tiny training run writes a model and Table II metrics that
-``evaluate_sb3`` reproduces from the saved files."""
+"""The learned baselines (issue 7): residual policies, behaviour cloning, the Minari export, the
+training scripts end to end, and the model folder's loading errors."""
 
 import json
 import os
+import shutil
 import sys
 
 import numpy as np
 import pytest
 
-pytest.importorskip("stable_baselines3")
+import rise_formation_env as rfe
+from rise_formation_env import controllers, vector
+from rise_formation_env.learned import ModelFileError, ModelMismatchError, SB3Policy, load_policy
+from rise_formation_env.residual import ResidualPolicy, zero_correction
+
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "train")
 
-from baselines import evaluate_sb3, train_sb3  # noqa: E402
-from baselines.sb3_policy import SB3Policy  # noqa: E402
+REF = ("nn_rise", "stabilised_high_gain")
 
 
-def test_train_then_evaluate_roundtrip(tmp_path):
-    out = train_sb3.main(["--timesteps", "600", "--num-envs", "2", "--eval-seeds", "0-1",
-                          "--eval-max-cycles", "60", "--out", str(tmp_path)])
-    assert (tmp_path / "model.zip").exists() and (tmp_path / "vecnormalize.pkl").exists()
-    saved = json.loads((tmp_path / "metrics.json").read_text())
-    assert saved["controller"] == "sb3_ppo" and saved["seeds"] == [0, 1]
+def _zero_residual(env):
+    ref = controllers.make(*REF[:1], env, variant=REF[1])
+    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
+
+
+# ---------------------------------------------------------------------------
+# residual: a zero correction is the reference, bit for bit
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("batched", [True, False])
+def test_zero_residual_equals_reference_through_evaluate(batched):
+    kw = dict(seeds=[3, 4], batched=batched, max_cycles=80)
+    a = rfe.evaluate(REF[0], "rl_followers", variant=REF[1], **kw)
+    b = rfe.evaluate(_zero_residual, "rl_followers", **kw)
+    assert b.controller == "residual"
+    for ha, hb in zip(a.histories, b.histories):
+        np.testing.assert_array_equal(ha.separation_error, hb.separation_error)
+        np.testing.assert_array_equal(ha.bearing_error, hb.bearing_error)
+    assert a.per_follower == b.per_follower
+
+
+def test_zero_correction_in_the_training_env_equals_reference_steps():
+    """learner_vec_env with a = 0 steps exactly the reference's trajectory, across an auto-reset."""
+    pytest.importorskip("stable_baselines3")
+    from rise_formation_env.residual import ResidualSpec, learner_vec_env
+
+    E, T = 2, 25
+    base = vector.make_sb3_vec_env("rl_followers", num_envs=E, max_cycles=T)
+    env = learner_vec_env(base, lambda x: x, ResidualSpec(*REF, (0.3, 0.5)))
+    env.seed(7)
+    x = env.reset()
+    venv = vector.make("rl_followers", num_envs=E, max_cycles=T)
+    ref = controllers.make(REF[0], venv, variant=REF[1])
+    obs, _ = venv.reset(seed=7)
+    ref.reset_batch(np.ones(E, bool), None, num_envs=E)
+    K = venv.n_agents
+    for t in range(2 * T + 5):  # two episode ends (auto-resets)
+        np.testing.assert_array_equal(x[:, :obs.shape[-1]], obs.reshape(E * K, -1))
+        act = ref.act_batch(obs)
+        x, rew, dones, _ = env.step(np.zeros((E * K, 2), np.float32))
+        obs, r, te, tr, _ = venv.step(act)
+        np.testing.assert_array_equal(rew, r.reshape(-1).astype(np.float32))
+        done = (te | tr).any(axis=1)
+        if done.any():
+            ref.reset_batch(done, [None] * int(done.sum()))
+    # the correction moves the action by at most the bound, and by exactly it before clipping
+    pol = ResidualPolicy(controllers.make(REF[0], venv, variant=REF[1]), lambda o, u: np.full((len(o), 2), 5.0),
+                         (0.3, 0.5), venv.single_action_space.high)
+    u_ref = np.array([[1.0, 0.2], [9.9, -4.9]], np.float32)
+    np.testing.assert_allclose(pol.compose(u_ref, np.array([[5.0, 5.0], [1.0, -1.0]])),
+                               [[1.3, 0.7], [10.0, -5.0]], rtol=1e-6)
+
+
+# ---------------------------------------------------------------------------
+# behaviour cloning and the Minari dataset
+# ---------------------------------------------------------------------------
+
+
+def test_bc_few_seconds_gets_closer_to_the_expert_than_zero_action():
+    pytest.importorskip("torch")
+    from rise_formation_env.imitation import bc_predict, collect_expert, load_bc, save_bc, train_bc
+    from rise_formation_env.learned import ObservationNormalizer
+
+    train = collect_expert("rl_followers", *REF, seeds=[1000, 1001], action_noise=(0.3, 0.3), max_cycles=150)
+    test = collect_expert("rl_followers", *REF, seeds=[2000], max_cycles=150)
+    X, Y = train.pairs()
+    assert X.shape == (2 * 5 * 150, 24) and Y.shape == (2 * 5 * 150, 2)
+    # the labels are the expert's: with noise the executed actions differ, without they are the labels
+    assert not np.array_equal(train.actions, train.expert_actions)
+    np.testing.assert_array_equal(test.actions, test.expert_actions)
+    norm = ObservationNormalizer(X.mean(0), X.var(0))
+    hi = train.action_high
+    net = train_bc(norm(X), Y / hi, hidden=(32, 32), epochs=30, batch_size=256, learning_rate=3e-3)
+    Xt, Yt = test.pairs()
+    pred = bc_predict(net)(norm(Xt)) * hi
+    assert np.mean((pred - Yt) ** 2) < 0.5 * np.mean(Yt ** 2)
+
+
+def test_minari_round_trip(tmp_path):
+    pytest.importorskip("minari", reason="the Minari export needs the 'demos' extra")
+    from rise_formation_env.cli import main
+    from rise_formation_env.imitation import load_minari
+
+    assert main(["demos", "--episodes", "2", "--max-cycles", "40", "--out", str(tmp_path / "ds"),
+                 "--dataset-id", "rf/test-v0"]) == 0
+    assert os.environ.get("MINARI_DATASETS_PATH") is None or str(tmp_path) not in os.environ["MINARI_DATASETS_PATH"]
+    ds = load_minari(tmp_path / "ds", "rf/test-v0")
+    assert ds.total_episodes == 2 * 5 and ds.total_steps == 2 * 5 * 40
+    ep = next(ds.iterate_episodes())
+    assert ep.observations.shape == (41, 24) and ep.actions.shape == (40, 2) and ep.rewards.shape == (40,)
+    assert ep.truncations[-1] and not ep.terminations.any()
+    np.testing.assert_array_equal(ep.infos["expert_action"][:40], ep.actions)
+    # a second export to the same id refuses to overwrite
+    assert main(["demos", "--episodes", "1", "--max-cycles", "10", "--out", str(tmp_path / "ds"),
+                 "--dataset-id", "rf/test-v0"]) == 2
+
+
+# ---------------------------------------------------------------------------
+# training scripts end to end, the model folder and its errors
+# ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def residual_model(tmp_path_factory):
+    pytest.importorskip("stable_baselines3")
+    from baselines import train_sb3
+
+    out = tmp_path_factory.mktemp("models") / "res"
+    res = train_sb3.main(["--config", os.path.join(CONFIGS, "residual.yaml"), "--timesteps", "500",
+                          "--num-envs", "2", "--eval-seeds", "100-101", "--eval-max-cycles", "30",
+                          "--out", str(out), "--no-progress"])
+    return out, res
+
+
+def test_train_sb3_end_to_end_with_config(residual_model):
+    out, res = residual_model
+    for f in ("meta.json", "model.zip", "normalizer.npz", "progress.csv", "metrics.json"):
+        assert (out / f).is_file(), f
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["kind"] == "residual" and meta["algorithm"] == "ppo" and meta["agent_steps"] >= 500
+    assert meta["extra"]["residual"] == {"controller": "nn_rise", "variant": "stabilised_high_gain",
+                                         "bound": [0.3, 0.5]}
+    assert "--config" in meta["command"] and "1000000-1000001" in meta["train_seeds"]
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved["controller"] == "res" and saved["seeds"] == [100, 101] == res["seeds"]
     assert set(saved["per_follower"]) == {"F1", "F2", "F3", "F4", "F5"}
-    again = evaluate_sb3.main([str(tmp_path), "--seeds", "0-1", "--max-cycles", "60", "--compare", ""])
-    # deterministic policy + same seeds: the saved model reproduces the numbers
-    for f, row in saved["per_follower"].items():
-        assert again["sb3"]["per_follower"][f]["separation_error_m"] == pytest.approx(row["separation_error_m"])
-    assert out["per_follower"] == saved["per_follower"]
+
+
+def test_saved_model_reloads_with_identical_actions_and_evaluate_paths_agree(residual_model, tmp_path):
+    out, res = residual_model
+    venv = vector.make("rl_followers", num_envs=2)
+    obs, _ = venv.reset(seed=5)
+    acts = []
+    for _ in range(2):
+        pol = load_policy(out)(venv)
+        pol.reset_batch(np.ones(2, bool), [5, 6], num_envs=2)
+        acts.append(pol.act_batch(obs))
+    np.testing.assert_array_equal(acts[0], acts[1])
+    # evaluate_sb3 and `rise-formation evaluate --policy` write the schema of `evaluate --json`, same numbers
+    from baselines import evaluate_sb3
+    from rise_formation_env.cli import main
+
+    a = evaluate_sb3.main([str(out), "--scenario", "rl_followers", "--seeds", "100-101", "--max-cycles", "30",
+                           "--json", str(tmp_path / "a.json")])
+    assert main(["evaluate", "--policy", str(out), "--scenario", "rl_followers", "--seeds", "100-101",
+                 "--max-cycles", "30", "--json", str(tmp_path / "b.json"), "--quiet"]) == 0
+    b = json.loads((tmp_path / "b.json").read_text())
+    ref = json.loads(rfe.evaluate("nn_rise", "rl_followers", seeds="100-101", max_cycles=30).to_json())
+    assert set(a) == set(b) == set(ref)
+    assert a["per_follower"] == b["per_follower"] == res["per_follower"]
+    assert (a["controller"], a["variant"]) == (b["controller"], b["variant"]) == ("res", "residual/ppo")
+
+
+def test_model_folder_errors(residual_model, tmp_path):
+    out, _ = residual_model
+    fac = load_policy(out)
+    with pytest.raises(ModelMismatchError, match="action mode: model 'velocity', env 'torque'"):
+        fac(rfe.parallel_env("paper_scenario1"))
+    with pytest.raises(ModelMismatchError, match="agents: model"):
+        fac(rfe.parallel_env("rl_followers", controlled=["F1", "F2"]))
+    bad = tmp_path / "m"
+    shutil.copytree(out, bad)
+    meta = json.loads((bad / "meta.json").read_text())
+    meta["raw_layout"][0][1] = 2
+    (bad / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelMismatchError, match="observation layout differs"):
+        load_policy(bad)(rfe.parallel_env("rl_followers"))
+    shutil.copy(out / "meta.json", bad / "meta.json")
+    (bad / "model.zip").write_bytes(b"not a zip")
+    with pytest.raises(ModelFileError, match="model.zip: cannot be loaded"):
+        load_policy(bad)(rfe.parallel_env("rl_followers"))
+    (bad / "model.zip").unlink()
+    with pytest.raises(ModelFileError, match="model.zip: missing"):
+        load_policy(bad)(rfe.parallel_env("rl_followers"))
+    (bad / "meta.json").write_text("{ not json")
+    with pytest.raises(ModelFileError, match="meta.json: corrupt"):
+        load_policy(bad)
+    with pytest.raises(ModelFileError, match="does not exist"):
+        load_policy(tmp_path / "nowhere")
+    from rise_formation_env.cli import main
+
+    assert main(["evaluate", "--policy", str(out), "--scenario", "paper_scenario1", "--seeds", "0",
+                 "--quiet"]) == 2
+
+
+def test_train_configs_are_validated(tmp_path):
+    from baselines import train_sb3
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("algorithm: ppo\ntimestep: 10\n")
+    with pytest.raises(SystemExit, match=r"unknown keys \['timestep'\]"):
+        train_sb3.main(["--config", str(cfg)])
+    with pytest.raises(SystemExit, match="eval_seeds"):
+        train_sb3.main(["--config", os.path.join(CONFIGS, "residual.yaml"), "--eval-seeds", "1000000"])
+    for name in sorted(os.listdir(CONFIGS)):  # every shipped config is valid
+        if name.endswith(".yaml"):
+            import yaml
+
+            data = yaml.safe_load(open(os.path.join(CONFIGS, name)))
+            (train_sb3.TrainConfig if "algorithm" in data else __import__(
+                "baselines.train_bc", fromlist=["BCConfig"]).BCConfig)(**data)
+
+
+def test_shipped_bc_model_loads_and_matches_its_meta():
+    folder = os.path.join(os.path.dirname(CONFIGS), "..", "baselines", "models", "bc")
+    if not os.path.isdir(folder):
+        pytest.skip("no shipped bc model")
+    pytest.importorskip("torch")
+    fac = load_policy(folder)
+    assert fac.meta.kind == "bc" and fac.meta.agent_steps > 0
+    venv = vector.make("rl_followers", num_envs=1)
+    obs, _ = venv.reset(seed=100)
+    a = fac(venv).act_batch(obs)
+    assert a.shape == (1, 5, 2) and np.all(np.abs(a) <= venv.single_action_space.high)
 
 
 def test_sb3_policy_batched_equals_dict_form():
-    import rise_formation_env as rfe
-
     class Linear:  # a stand-in model with SB3's predict signature
         def predict(self, obs, deterministic=True):
             return np.tanh(obs[:, :2] * 0.1), None
