@@ -276,12 +276,13 @@ class ObservationNormalizer:
 
 
 def _features_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], np.ndarray]:
-    """:func:`rise_formation_env.features.formation_features` for ``env``'s robots."""
-    from .features import FEATURE_DIM, FeatureTransform
+    """:func:`rise_formation_env.features.formation_features` for ``env``'s robots.
 
-    if meta.observation_dim != FEATURE_DIM:
-        raise ModelMismatchError(f"model {meta.name!r}: observation 'features' has {FEATURE_DIM} values, "
-                                 f"meta.json says observation_dim {meta.observation_dim}")
+    The network-input size (``FEATURE_DIM``, plus what a model kind appends, e.g. the
+    residual's reference command) is checked against ``meta.observation_dim`` by the
+    policy builders (:func:`_check_input_dim`), which raise :class:`ModelMismatchError`."""
+    from .features import FeatureTransform
+
     return FeatureTransform.for_env(env)
 
 
@@ -423,7 +424,7 @@ def _check_input_dim(meta: ModelMeta, transform: Callable[[np.ndarray], np.ndarr
     dim = int(transform(np.zeros((1, raw_dim))).shape[-1]) + extra
     if dim != meta.observation_dim:
         raise ModelMismatchError(f"model {meta.name!r}: observation {meta.observation!r} gives {dim} network inputs "
-                                 f"on this env, the model was trained with {meta.observation_dim}")
+                                 f"on this env, meta.json says observation_dim {meta.observation_dim}")
 
 
 def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:

@@ -31,7 +31,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["ResidualPolicy", "ResidualSpec", "correction_input", "learner_vec_env"]
+__all__ = ["ResidualPolicy", "ResidualSpec", "HoldLeaderPolicy", "correction_input", "learner_vec_env", "zero_correction"]
 
 
 def correction_input(x: np.ndarray, u_ref: np.ndarray, action_high: np.ndarray) -> np.ndarray:
@@ -233,3 +233,31 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
             return self._obs(raw, self._u_ref), rew, dones, infos
 
     return LearnerVecEnv()
+
+
+class HoldLeaderPolicy:
+    """The no-feedback baseline of velocity mode: every follower commands its leader's broadcast
+    ``(v_i, ω_i)`` (observation fields ``leader_v``, ``leader_omega``), i.e. holds the leader's motion
+    without correcting any formation error. Shapes as :class:`ResidualPolicy`."""
+
+    name = "hold_leader"
+    variant = "leader_velocity"
+
+    def __init__(self, env: Any):
+        if str(env.config.action.mode) != "velocity":
+            raise ValueError(f"HoldLeaderPolicy: action.mode 'velocity' needed, got {env.config.action.mode!r}")
+        lay = env.observation_layout
+        self._v, self._w = lay["leader_v"].start, lay["leader_omega"].start
+        self.agents = list(env.possible_agents)
+
+    def reset(self, seed: int | None = None) -> None:
+        """Stateless."""
+
+    def reset_batch(self, mask: np.ndarray | None = None, seeds: Any = None, num_envs: int | None = None) -> None:
+        """Stateless."""
+
+    def act_batch(self, obs: np.ndarray) -> np.ndarray:
+        return np.stack([obs[..., self._v], obs[..., self._w]], axis=-1).astype(np.float32)
+
+    def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {a: self.act_batch(np.asarray(o)[None])[0] for a, o in observations.items()}

@@ -1,0 +1,317 @@
+"""The leaderboard: analytic controllers and every shipped learned policy on the same metrics.
+
+One maintainer command regenerates ``docs/leaderboard.md``, the learning-curve
+figure and (with ``--readme``) the README's generated ``leaderboard`` block::
+
+    python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md
+
+Rows: the analytic controllers (``nn_rise`` stabilised and stabilised_high_gain,
+``nn``, ``computed_torque``), the zero-correction residual (the reference it
+wraps, through the residual code path), a no-feedback baseline (every follower
+holds its leader's velocity) and every model folder under ``baselines/models/``.
+All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
+``100-104``), which training never used (checked against each model's
+``meta.json``). The issue-7 targets are evaluated from these numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shlex
+import sys
+import time
+from typing import Any
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+HERE = os.path.dirname(os.path.abspath(__file__))
+MODELS = os.path.join(HERE, "models")
+
+#: (label, controller, variant) of the analytic rows.
+ANALYTIC = (
+    ("nn_rise/stabilised", "nn_rise", "stabilised"),
+    ("nn_rise/stabilised_high_gain", "nn_rise", "stabilised_high_gain"),
+    ("nn/stabilised_high_gain", "nn", "stabilised_high_gain"),
+    ("computed_torque/stabilised", "computed_torque", "stabilised"),
+)
+#: the reference the targets compare with.
+REFERENCE = "nn_rise/stabilised_high_gain"
+#: training budget of a headline model (issue 7), s.
+WALL_LIMIT_S = 30 * 60
+
+
+def _zero_residual(env):
+    from rise_formation_env import controllers
+    from rise_formation_env.residual import ResidualPolicy, zero_correction
+
+    ref = controllers.make("nn_rise", env, variant="stabilised_high_gain")
+    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
+
+
+def _hold(env):
+    from rise_formation_env.residual import HoldLeaderPolicy
+
+    return HoldLeaderPolicy(env)
+
+
+def _fmt(m: float | None, s: float | None = None, digits: int = 4) -> str:
+    if m is None:
+        return "—"
+    return f"{m:.{digits}f}" if s is None else f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+def _mean_sep(r: dict) -> float | None:
+    vals = [r["per_follower"][f]["separation_error_m"] for f in sorted(r["per_follower"])]
+    return None if any(v is None for v in vals) else float(sum(vals) / len(vals))
+
+
+def _completed(r: dict) -> int:
+    return len(r["seeds"]) - int(r["diverged"]["count"])
+
+
+def _models() -> list[str]:
+    if not os.path.isdir(MODELS):
+        return []
+    return sorted(os.path.join(MODELS, d) for d in os.listdir(MODELS)
+                  if os.path.isfile(os.path.join(MODELS, d, "meta.json")))
+
+
+def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=print) -> list[dict]:
+    """Every row's evaluation (the JSON of ``EvaluationResult``) plus ``label``, ``kind`` and ``meta``."""
+    import rise_formation_env as rfe
+    from rise_formation_env.evaluation import parse_seeds
+    from rise_formation_env.learned import load_policy, read_meta
+
+    kw = {} if max_cycles is None else {"max_cycles": max_cycles}
+    rows = []
+    for label, name, variant in ANALYTIC:
+        progress(f"  {label}")
+        r = json.loads(rfe.evaluate(name, scenario, seeds=seeds, variant=variant, keep_histories=False,
+                                    **kw).to_json())
+        rows.append(dict(r, label=label, kind="analytic", meta=None))
+    for label, fac, kind in (("residual, zero correction", _zero_residual, "baseline"),
+                             ("hold leader velocity (no feedback)", _hold, "baseline")):
+        progress(f"  {label}")
+        r = json.loads(rfe.evaluate(fac, scenario, seeds=seeds, keep_histories=False, **kw).to_json())
+        rows.append(dict(r, label=label, kind=kind, meta=None))
+    used = set(parse_seeds(seeds))
+    for folder in _models():
+        meta = read_meta(folder)
+        clash = _train_seed_clash(meta, used)
+        if clash:
+            raise SystemExit(f"leaderboard: {folder}: evaluation seeds {sorted(clash)} were training seeds")
+        progress(f"  {meta.name} ({meta.kind}/{meta.algorithm})")
+        r = json.loads(rfe.evaluate(load_policy(folder), scenario, seeds=seeds, keep_histories=False,
+                                    **kw).to_json())
+        rows.append(dict(r, label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder))
+    return rows
+
+
+def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
+    """Evaluation seeds inside the training seed range written in ``meta.train_seeds``."""
+    import re
+
+    m = re.search(r"seeds (\d+)-(\d+)", meta.train_seeds)
+    if not m:
+        return set()
+    lo, hi = int(m.group(1)), int(m.group(2))
+    return {s for s in used if lo <= s <= hi}
+
+
+def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
+    """The issue-7 targets: ``(target, met, evidence)``, computed from the rows."""
+    by = {r["label"]: r for r in rows}
+    ref = by[REFERENCE]
+    ref_sep = {f: v["separation_error_m"] for f, v in ref["per_follower"].items()}
+    ref_mean = _mean_sep(ref)
+    learned = [r for r in rows if r["meta"] is not None]
+    out = []
+    scratch = [r for r in learned if r["kind"] == "sb3"]
+    if not scratch:
+        out.append(("from-scratch PPO/SAC: 5/5 complete, separation <= 3x the reference for every follower",
+                    False, "no from-scratch model is shipped"))
+    for r in scratch:
+        n = len(r["seeds"])
+        ratios = {f: (None if v["separation_error_m"] is None else v["separation_error_m"] / ref_sep[f])
+                  for f, v in r["per_follower"].items()}
+        ok = _completed(r) == n and all(x is not None and x <= 3.0 for x in ratios.values())
+        ev = f"{_completed(r)}/{n} complete; separation / reference: " + ", ".join(
+            f"{f} {'—' if x is None else f'{x:.2f}x'}" for f, x in sorted(ratios.items()))
+        out.append((f"from-scratch `{r['label']}`: 5/5 complete, separation <= 3x the reference for every follower",
+                    ok, ev))
+    for r in [r for r in learned if r["kind"] == "residual"]:
+        n, m = len(r["seeds"]), _mean_sep(r)
+        ratio = None if m is None else m / ref_mean
+        ok = _completed(r) == n and ratio is not None and ratio <= 0.9
+        out.append((f"residual `{r['label']}`: 5/5 complete, mean separation over F1..F5 <= 0.9x the reference",
+                    ok, f"{_completed(r)}/{n} complete; mean separation {_fmt(m)} m vs {_fmt(ref_mean)} m = "
+                        f"{'—' if ratio is None else f'{ratio:.3f}x'}"))
+    if not any(r["kind"] == "residual" for r in learned):
+        out.append(("residual: 5/5 complete, mean separation <= 0.9x the reference", False, "no residual model"))
+    bcs = [r for r in learned if r["kind"] == "bc"]
+    for r in bcs:
+        n = len(r["seeds"])
+        out.append((f"behaviour-cloned `{r['label']}`: 5/5 complete", _completed(r) == n,
+                    f"{_completed(r)}/{n} complete"))
+    if not bcs:
+        out.append(("behaviour-cloned: 5/5 complete", False, "no bc model"))
+    for r in learned:
+        w = r["meta"]["train_wall_time_s"]
+        out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
+                    f"{w:.0f} s = {w / 60:.1f} min"))
+    return out
+
+
+def tables(rows: list[dict], seeds: str) -> dict[str, str]:
+    """Markdown tables: ``summary``, ``separation``, ``bearing``, ``targets``."""
+    followers = sorted(rows[0]["per_follower"])
+    ref_mean = _mean_sep(next(r for r in rows if r["label"] == REFERENCE))
+    head = ("| policy | kind | completed | diverged (first at) | collisions | mean separation (m) | vs reference "
+            "| training budget |\n|---|---|---|---|---|---|---|---|")
+    lines = [head]
+    for r in rows:
+        n, d = len(r["seeds"]), r["diverged"]
+        first = min((p["time_s"] for p in d["per_seed"] if p["diverged"] and p["time_s"] is not None), default=None)
+        m = _mean_sep(r)
+        if r["meta"]:
+            mt = r["meta"]
+            budget = f"{mt['agent_steps']:,} agent-steps, {mt['train_wall_time_s'] / 60:.1f} min"
+        else:
+            budget = "— (analytic)"
+        lines.append(f"| {r['label']} | {r['kind'] if not r['meta'] else r['kind'] + '/' + r['meta']['algorithm']} "
+                     f"| {_completed(r)}/{n} | {d['count']}/{n}"
+                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | {_fmt(m)} "
+                     f"| {'—' if m is None else f'{m / ref_mean:.2f}x'} | {budget} |")
+    out = {"summary": "\n".join(lines)}
+    for key, name, unit in (("separation", "separation_error_m", "m"), ("bearing", "bearing_error_rad", "rad")):
+        t = [f"| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
+        for r in rows:
+            pf = r["per_follower"]
+            t.append(f"| {r['label']} | " + " | ".join(_fmt(pf[f][name], pf[f][name + "_std"]) for f in followers)
+                     + " |")
+        out[key] = "\n".join(t)
+    tg = ["| target | met | measured |", "|---|---|---|"]
+    for what, ok, ev in targets(rows):
+        tg.append(f"| {what} | {'**met**' if ok else '**missed**'} | {ev} |")
+    out["targets"] = "\n".join(tg)
+    return out
+
+
+def learning_curves(rows: list[dict], path: str) -> str | None:
+    """One panel per shipped model from its ``progress.csv``: episode return vs agent-steps (RL),
+    training loss vs epoch (behaviour cloning)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    learned = [r for r in rows if r["meta"] is not None and os.path.isfile(os.path.join(r["folder"], "progress.csv"))]
+    if not learned:
+        return None
+    fig, axes = plt.subplots(1, len(learned), figsize=(4.2 * len(learned), 3.2), squeeze=False)
+    for ax, r in zip(axes[0], learned):
+        with open(os.path.join(r["folder"], "progress.csv"), newline="", encoding="utf-8") as fh:
+            data = list(csv.DictReader(fh))
+        if r["kind"] == "bc":
+            x = [int(d["epoch"]) for d in data]
+            y = [float(d["train/loss"]) for d in data]
+            ax.semilogy(x, y, "o-", ms=3)
+            ax.set_xlabel("epoch")
+            ax.set_ylabel("MSE of the scaled command")
+        else:
+            pts = [(int(float(d["time/total_timesteps"])), float(d["rollout/ep_rew_mean"])) for d in data
+                   if d.get("rollout/ep_rew_mean") not in (None, "")]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts])
+            ax.set_xlabel("agent-steps")
+            ax.set_ylabel("training episode return")
+        mt = r["meta"]
+        ax.set_title(f"{r['label']} ({mt['kind']}/{mt['algorithm']}, {mt['train_wall_time_s'] / 60:.1f} min)",
+                     fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_readme_block(path: str, text: str) -> None:
+    begin, end = "<!-- leaderboard:begin -->", "<!-- leaderboard:end -->"
+    with open(path, encoding="utf-8") as fh:
+        doc = fh.read()
+    if begin not in doc or end not in doc:
+        raise SystemExit(f"{path}: no {begin} ... {end} markers")
+    head, rest = doc.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(head + begin + "\n" + text.rstrip() + "\n" + end + tail)
+
+
+def main(argv: list[str] | None = None) -> str:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", default="docs/leaderboard.md", help="the leaderboard file (default docs/leaderboard.md)")
+    p.add_argument("--figure", default=None, help="learning-curve PNG (default: figures/learning_curves.png beside --out)")
+    p.add_argument("--readme", default=None, help="also rewrite this README's leaderboard block")
+    p.add_argument("--scenario", default="rl_followers")
+    p.add_argument("--seeds", default="100-104", help="evaluation seeds (never training seeds; default 100-104)")
+    p.add_argument("--max-cycles", type=int, default=None, help="shorter episodes (smoke tests only)")
+    args = p.parse_args(argv)
+    from rise_formation_env.learned import source_commit
+
+    t0 = time.perf_counter()
+    command = "python baselines/leaderboard.py " + " ".join(
+        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    commit = source_commit(HERE)
+    print(f"leaderboard: {args.scenario}, seeds {args.seeds}")
+    rows = evaluate_rows(args.scenario, args.seeds, args.max_cycles)
+    t = tables(rows, args.seeds)
+    fig = args.figure or os.path.join(os.path.dirname(os.path.abspath(args.out)), "figures", "learning_curves.png")
+    fig_written = learning_curves(rows, fig)
+    rel_fig = os.path.relpath(fig, os.path.dirname(os.path.abspath(args.out))) if fig_written else None
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    header = (f"*Generated by `{command}` at source commit `{commit}` on {stamp} ({os.cpu_count()} CPUs); "
+              "do not edit by hand.*")
+    seeds_note = (f"Scenario `{args.scenario}`, evaluation seeds {args.seeds}: training never used them "
+                  "(each model's training seeds are in its `meta.json` and in the table below). Errors: "
+                  "steady-state means (last half of the run) over the seeds, ± the standard deviation over "
+                  "seeds; a diverged seed has no errors and is excluded from the means.")
+    velocity_note = ("In velocity mode (`rl_followers`) every analytic controller returns the kinematic "
+                     "command `v_c` of eq. (10) and the env's PI loop tracks it; the torque laws (NN/RISE, NN, "
+                     "computed torque) are not used, so the analytic rows agree up to their avoidance settings.")
+    budgets = ["| model | trained on | training seeds | agent-steps | wall time | command |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["meta"]:
+            m = r["meta"]
+            budgets.append(f"| {m['name']} | {m['scenario']} | {m['train_seeds']} | {m['agent_steps']:,} | "
+                           f"{m['train_wall_time_s']:.0f} s | `{m['command']}` |")
+    machine = ("Wall times were measured on a 2-core machine shared with other jobs, so they are upper bounds "
+               "(each `meta.json` records the load average at the end of training).")
+    doc = "\n\n".join([
+        "# Leaderboard: learned policies against the analytic controllers", header, seeds_note, velocity_note,
+        "## Targets (issue 7)", t["targets"],
+        "## Summary", t["summary"],
+        "## Separation error per follower (m)", t["separation"],
+        "## Bearing error per follower (rad)", t["bearing"],
+        "## Training budgets", "\n".join(budgets), machine,
+        ("## Learning curves\n\n" + f"![learning curves]({rel_fig})\n\nFrom each model's `progress.csv` "
+         "(SB3's CSV log; for behaviour cloning the training loss per epoch).") if rel_fig else "",
+        f"Regenerate: `{command}` ({time.perf_counter() - t0:.0f} s).",
+    ]).rstrip() + "\n"
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w", encoding="utf-8") as fh:
+        fh.write(doc)
+    print(f"wrote {args.out}" + (f", {fig}" if fig_written else ""))
+    if args.readme:
+        block = "\n\n".join([header, seeds_note, t["targets"], t["summary"],
+                             f"Per-follower errors, budgets and learning curves: "
+                             f"[{os.path.relpath(args.out, os.path.dirname(os.path.abspath(args.readme)))}]"
+                             f"({os.path.relpath(args.out, os.path.dirname(os.path.abspath(args.readme)))})."])
+        write_readme_block(args.readme, block)
+        print(f"wrote the leaderboard block of {args.readme}")
+    return doc
+
+
+if __name__ == "__main__":
+    main()
