@@ -7,7 +7,7 @@ scenario: rl_followers
 eval_scenario: rl_followers
 observation: raw
 residual: {controller: nn_rise, variant: stabilised_high_gain, bound: [0.3, 0.5]}
-timesteps: 1500000
+timesteps: 3000000
 num_envs: 16
 seed: 0
 alive_bonus: 0.0
