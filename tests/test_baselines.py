@@ -250,3 +250,28 @@ def test_sb3_policy_batched_equals_dict_form():
     batched = pol.act_batch(stacked)[0]
     for k, a in enumerate(env.possible_agents):
         np.testing.assert_array_equal(by_dict[a], batched[k])
+
+
+def test_leaderboard_targets_are_computed_from_the_rows():
+    from baselines import leaderboard
+
+    def row(label, kind, seps, diverged=0, wall=None):
+        pf = {f"F{k + 1}": {"separation_error_m": s} for k, s in enumerate(seps)}
+        meta = None if wall is None else {"train_wall_time_s": wall, "algorithm": "ppo"}
+        return {"label": label, "kind": kind, "per_follower": pf, "seeds": [100, 101, 102, 103, 104],
+                "diverged": {"count": diverged}, "meta": meta}
+
+    ref = row(leaderboard.REFERENCE, "analytic", [0.1, 0.1, 0.2, 0.2, 0.2])
+    rows = [ref, row("res", "residual", [0.09, 0.09, 0.18, 0.18, 0.16], wall=100.0),     # 0.14 / 0.16 = 0.875x: met
+            row("bc", "bc", [0.1] * 5, diverged=1, wall=2000.0),                      # 4/5, 33 min: missed
+            row("scr", "sb3", [0.29, 0.31, 0.5, 0.5, 0.5], wall=60.0)]                # F2 3.1x: missed
+    got = {what: (ok, ev) for what, ok, ev in leaderboard.targets(rows)}
+    res = next(v for k, v in got.items() if k.startswith("residual"))
+    assert res[0] and "0.875x" in res[1]
+    assert not next(v for k, v in got.items() if k.startswith("behaviour"))[0]
+    scr = next(v for k, v in got.items() if k.startswith("from-scratch"))
+    assert not scr[0] and "F2 3.10x" in scr[1] and "F1 2.90x" in scr[1]
+    walls = {k: v[0] for k, v in got.items() if "30 min" in k}
+    assert walls == {"`res` trains in <= 30 min wall (meta.json)": True,
+                     "`bc` trains in <= 30 min wall (meta.json)": False,
+                     "`scr` trains in <= 30 min wall (meta.json)": True}
