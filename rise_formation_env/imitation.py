@@ -19,6 +19,11 @@ of kind ``"bc"``: ``model.pt`` (the MLP's ``state_dict`` and shape) and
 ``normalizer.npz``; :func:`rise_formation_env.learned.load_policy` builds it.
 Datasets are written only where the caller says (``out_dir``): Minari's
 ``MINARI_DATASETS_PATH`` is set to it for the call and restored afterwards.
+
+Why plain torch and not the ``imitation`` library: ``imitation`` 1.0.1 (the latest)
+pins ``gymnasium~=0.29`` and ``stable-baselines3~=2.2``, so installing it would
+downgrade the package's ``gymnasium>=1.0`` (``pip install --dry-run imitation``
+says so); the cloning here is one supervised regression and needs none of it.
 """
 
 from __future__ import annotations
