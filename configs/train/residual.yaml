@@ -1,7 +1,7 @@
 # Residual RL on top of nn_rise/stabilised_high_gain in velocity mode (issue 7, point 3):
 # the action is the reference law's command plus a learned correction bounded by
 # (0.3 m/s, 0.5 rad/s); with a zero correction the policy is the reference.
-#   python baselines/train_sb3.py --config configs/train/residual.yaml --out baselines/models/residual
+#   python baselines/train_sb3.py --config configs/train/residual.yaml --out runs/residual
 algorithm: ppo
 scenario: rl_followers
 eval_scenario: rl_followers
