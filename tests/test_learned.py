@@ -88,9 +88,12 @@ def test_trained_folder_loads_and_acts_like_the_model(tmp_path):
     from rise_formation_env.vector import make_sb3_vec_env
 
     model = sb3.PPO.load(tmp_path / "model", device="cpu")
-    vn = VecNormalize.load(tmp_path / "vecnormalize.pkl", make_sb3_vec_env("rl_followers", num_envs=1))
+    vn = VecNormalize.load(tmp_path / "work" / "vecnormalize.pkl", make_sb3_vec_env("rl_followers", num_envs=1))
     flat = np.stack([obs[a] for a in env.possible_agents])
     want, _ = model.predict(vn.normalize_obs(flat), deterministic=True)
+    # train_sb3 lets the network act in [-1, 1]; the action is the bound times it (meta extra.action_scale)
+    assert meta.extra["action_scale"] == [10.0, 5.0]
+    want = np.asarray(meta.extra["action_scale"]) * np.clip(want, -1.0, 1.0)
     got = pol.act(obs)
     for k, a in enumerate(env.possible_agents):
         np.testing.assert_allclose(got[a], want[k], rtol=0, atol=1e-6)
