@@ -49,6 +49,12 @@ __all__ = [
     "TerminationConfig",
     "InitConfig",
     "ControllerConfig",
+    "RandomizeConfig",
+    "RandomizeReference",
+    "RandomizeInit",
+    "RandomizeFormation",
+    "RandomizePlant",
+    "RandomizeObstacles",
     "ScenarioConfig",
     "load_scenario",
     "available_scenarios",
@@ -339,6 +345,231 @@ class ControllerConfig:
     params: dict[str, Any] = field(default_factory=dict)
 
 
+# ---------------------------------------------------------------------------
+# Per-reset randomisation (``randomize:``; sampled by rise_formation_env.randomization)
+# ---------------------------------------------------------------------------
+
+Span = tuple[float, float]
+
+
+def _span(name: str, r: Span | None, lo: float, hi: float, unit: str, *, open_lo: bool = False) -> None:
+    """``r = (low, high)`` finite, ``low <= high``, inside ``[lo, hi]`` (``(lo, hi]`` if ``open_lo``)."""
+    if r is None:
+        return
+    a, b = r
+    if not (np.isfinite(a) and np.isfinite(b)) or a > b:
+        raise ValueError(f"{name}: [low, high] with low <= high, got {list(r)}")
+    if (a <= lo if open_lo else a < lo) or b > hi:
+        left = "(" if open_lo else "["
+        raise ValueError(f"{name}: inside {left}{lo:g}, {hi:g}] {unit}, got {list(r)}")
+
+
+@dataclass(frozen=True)
+class RandomizeReference:
+    """Random bump-turn reference profile, one per episode (``reference.kind`` must be
+    ``bump_turns`` or ``constant``; the drawn turns replace the configured ones).
+
+    Attributes:
+        turns: ``[min, max]`` number of turns (integers, 0 <= min <= max <= 20); ``null``
+            keeps the configured turns (only ``speed`` is drawn).
+        first_turn: ``[low, high]`` start time of the first turn, s, >= 0.
+        gap: ``[low, high]`` time from the end of a turn to the start of the next, s, >= 0.
+        duration: ``[low, high]`` turn duration ``T``, s, > 0.
+        angle_deg: ``[low, high]`` magnitude of each turn's heading change, degrees, in (0, 180].
+        direction: ``both`` (each turn left or right with probability 1/2), ``left`` or ``right``.
+        speed: ``[low, high]`` reference speed ``v_r``, m/s, in (0, 20]; ``null`` keeps ``reference.v``.
+    """
+
+    turns: tuple[int, int] | None = None
+    first_turn: Span = (2.0, 10.0)
+    gap: Span = (2.0, 8.0)
+    duration: Span = (2.0, 6.0)
+    angle_deg: Span = (30.0, 120.0)
+    direction: str = "both"
+    speed: Span | None = None
+
+    def __post_init__(self) -> None:
+        if self.turns is not None:
+            a, b = self.turns
+            if not 0 <= a <= b <= 20:
+                raise ValueError(f"turns: [min, max] integers with 0 <= min <= max <= 20, got {list(self.turns)}")
+        _span("first_turn", self.first_turn, 0.0, np.inf, "s")
+        _span("gap", self.gap, 0.0, np.inf, "s")
+        _span("duration", self.duration, 0.0, np.inf, "s", open_lo=True)
+        _span("angle_deg", self.angle_deg, 0.0, 180.0, "deg", open_lo=True)
+        _span("speed", self.speed, 0.0, 20.0, "m/s", open_lo=True)
+        if self.direction not in ("both", "left", "right"):
+            raise ValueError(f"direction: 'both', 'left' or 'right', got {self.direction!r}")
+
+
+@dataclass(frozen=True)
+class RandomizeInit:
+    """Random initial-state spread, one bound per episode.
+
+    Attributes:
+        offset: ``[low, high]`` bound of the followers' initial position offsets, m, >= 0
+            (replaces ``init.offset`` for that episode).
+        heading_offset_deg: ``[low, high]`` bound of the followers' initial heading errors,
+            degrees, in [0, 180] (replaces ``init.heading_offset_deg``).
+    """
+
+    offset: Span | None = None
+    heading_offset_deg: Span | None = None
+
+    def __post_init__(self) -> None:
+        _span("offset", self.offset, 0.0, np.inf, "m")
+        _span("heading_offset_deg", self.heading_offset_deg, 0.0, 180.0, "deg")
+
+
+@dataclass(frozen=True)
+class RandomizeFormation:
+    """Random formation shape: every edge's desired separation and bearing, per episode.
+
+    Attributes:
+        separation: ``[low, high]`` ``L_d`` of each edge, m, > 0 (replaces the preset's).
+        bearing_deg: ``[low, high]`` magnitude of each edge's ``Psi_d``, degrees, in (0, 180];
+            each edge keeps the sign of its configured bearing.
+    """
+
+    separation: Span | None = None
+    bearing_deg: Span | None = None
+
+    def __post_init__(self) -> None:
+        _span("separation", self.separation, 0.0, np.inf, "m", open_lo=True)
+        _span("bearing_deg", self.bearing_deg, 0.0, 180.0, "deg", open_lo=True)
+
+
+@dataclass(frozen=True)
+class RandomizePlant:
+    """Random plant parameters of every robot, per episode: each value is its
+    configured one times ``1 + x/100 * U(-1, 1)`` (independently per robot).
+
+    Attributes:
+        mass_pct: ``x`` for the mass, %, in [0, 100).
+        inertia_pct: ``x`` for the inertia ``I``, %, in [0, 100); the worst case
+            ``I (1 - x_I) - m (1 + x_m) d^2`` must stay > 0 (checked at load).
+        friction_pct: ``x`` for the four friction coefficients (one factor per robot), %, in [0, 100).
+    """
+
+    mass_pct: float = 0.0
+    inertia_pct: float = 0.0
+    friction_pct: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("mass_pct", "inertia_pct", "friction_pct"):
+            x = getattr(self, name)
+            if not (np.isfinite(x) and 0.0 <= x < 100.0):
+                raise ValueError(f"{name}: in [0, 100) %, got {x}")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.mass_pct or self.inertia_pct or self.friction_pct)
+
+
+@dataclass(frozen=True)
+class RandomizeObstacles:
+    """Random circular obstacles added to the configured ones, per episode.
+
+    Positions are in the frame of the reference's start pose (``x`` ahead along
+    the start heading, ``y`` to its left). A candidate closer than
+    ``clear_start`` (edge to the centre of any robot's start disc) is redrawn,
+    up to ``tries`` times; then that obstacle is left out of the episode.
+
+    Attributes:
+        count: ``[min, max]`` number of obstacles (integers, 0 <= min <= max <= 64).
+        radius: ``[low, high]`` radii, m, > 0.
+        x: ``[low, high]`` along-track position, m.
+        y: ``[low, high]`` cross-track position, m.
+        moving: probability that an obstacle moves (constant velocity), in [0, 1].
+        speed: ``[low, high]`` speed of a moving obstacle, m/s, in [0, 20].
+        heading_deg: ``[low, high]`` direction of motion relative to the start heading, degrees,
+            in [-360, 360].
+        clear_start: m, >= 0 (see above).
+        lane: half-width of a lane along the start heading (``|y| < lane``) kept free of
+            obstacle discs (edge included), m, >= 0 (e.g. the leader's path, Remark 6:
+            the leader does not avoid); a candidate inside it is redrawn too.
+        tries: draws per obstacle, integer in [1, 32].
+    """
+
+    count: tuple[int, int] = (0, 0)
+    radius: Span = (0.3, 0.8)
+    x: Span = (10.0, 150.0)
+    y: Span = (-6.0, 6.0)
+    moving: float = 0.0
+    speed: Span = (0.0, 1.0)
+    heading_deg: Span = (-180.0, 180.0)
+    clear_start: float = 3.0
+    lane: float = 0.0
+    tries: int = 8
+
+    def __post_init__(self) -> None:
+        a, b = self.count
+        if not 0 <= a <= b <= 64:
+            raise ValueError(f"count: [min, max] integers with 0 <= min <= max <= 64, got {list(self.count)}")
+        _span("radius", self.radius, 0.0, np.inf, "m", open_lo=True)
+        _span("x", self.x, -np.inf, np.inf, "m")
+        _span("y", self.y, -np.inf, np.inf, "m")
+        if not (np.isfinite(self.moving) and 0.0 <= self.moving <= 1.0):
+            raise ValueError(f"moving: a probability in [0, 1], got {self.moving}")
+        _span("speed", self.speed, 0.0, 20.0, "m/s")
+        _span("heading_deg", self.heading_deg, -360.0, 360.0, "deg")
+        _finite_pos("clear_start", self.clear_start, allow_zero=True)
+        _finite_pos("lane", self.lane, allow_zero=True)
+        if not 1 <= self.tries <= 32:
+            raise ValueError(f"tries: an integer in [1, 32], got {self.tries}")
+
+
+@dataclass(frozen=True)
+class RandomizeConfig:
+    """What is drawn anew at every ``reset`` (from the env's seeded generator;
+    :mod:`rise_formation_env.randomization`). Every subsection is optional; an
+    empty section randomises nothing and the scenario runs exactly as without it.
+
+    Attributes:
+        reference, init, formation, plant, obstacles: the subsections above (``null`` = off).
+    """
+
+    reference: RandomizeReference | None = None
+    init: RandomizeInit | None = None
+    formation: RandomizeFormation | None = None
+    plant: RandomizePlant | None = None
+    obstacles: RandomizeObstacles | None = None
+
+    @property
+    def active(self) -> bool:
+        """Anything to draw at reset."""
+        return any(x is not None for x in (self.reference, self.init, self.formation, self.obstacles)) or (
+            self.plant is not None and self.plant.active)
+
+
+def _check_randomize(cfg: "ScenarioConfig") -> None:
+    """Cross-section checks of ``randomize`` against the rest of the scenario (dotted field names)."""
+    rz = cfg.randomize
+    if rz.reference is not None and rz.reference.turns is not None and cfg.reference.kind not in (
+            "bump_turns", "constant"):
+        raise ConfigError(f"randomize.reference.turns: needs reference.kind 'bump_turns' or 'constant', "
+                          f"got {cfg.reference.kind!r}")
+    if rz.reference is not None and rz.reference.speed is not None and cfg.reference.kind in (
+            "circle", "waypoints"):
+        raise ConfigError(f"randomize.reference.speed: not with reference.kind {cfg.reference.kind!r} (its "
+                          "geometry depends on v)")
+    pl = rz.plant
+    if pl is not None and pl.active:
+        rc = cfg.robot
+        if rc.com_offset == 0:
+            for name in ("default",) + tuple(cfg.robots):
+                o = cfg.robots.get(name)
+                m = o.mass if o is not None and o.mass is not None else rc.mass
+                inertia = o.inertia if o is not None and o.inertia is not None else rc.inertia
+                worst = inertia * (1 - pl.inertia_pct / 100) - m * (1 + pl.mass_pct / 100) * rc.front_distance**2
+                if worst <= 0:
+                    raise ConfigError(
+                        f"randomize.plant.inertia_pct: I - m d^2 must stay > 0 over the ranges, but "
+                        f"I (1 - {pl.inertia_pct:g}%) - m (1 + {pl.mass_pct:g}%) d^2 = {worst:.4g} for "
+                        f"{'robot.' if name == 'default' else 'robots.' + name + ': '}I = {inertia}, m = {m}, "
+                        f"d = {rc.front_distance}")
+
+
 @dataclass(frozen=True)
 class ScenarioConfig:
     """A complete scenario.
@@ -349,6 +580,7 @@ class ScenarioConfig:
         sim, robot, robots, effects, action, reward, termination, init,
         formation, reference, obstacles, controller: the sections above.
         controlled: names of the robots handed to the user as agents; ``null`` = all.
+        randomize: what is drawn anew at every reset (:class:`RandomizeConfig`; default: nothing).
     """
 
     name: str = "custom"
@@ -366,6 +598,7 @@ class ScenarioConfig:
     obstacles: ObstacleField = field(default_factory=ObstacleField)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     controlled: tuple[str, ...] | None = None
+    randomize: RandomizeConfig = field(default_factory=RandomizeConfig)
 
     def __post_init__(self) -> None:
         from .formation import build_graph
@@ -389,6 +622,7 @@ class ScenarioConfig:
                     raise ValueError(f"controlled: unknown robot {k!r}; robots are {list(names)}")
             if len(set(self.controlled)) != len(self.controlled):
                 raise ValueError(f"controlled: duplicate names in {list(self.controlled)}")
+        _check_randomize(self)
 
 
 # ---------------------------------------------------------------------------

@@ -33,11 +33,12 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import kernels, rng
+from . import kernels, randomization, rng
 from .config import ScenarioConfig
-from .formation import FormationGraph, build_graph, desired_positions, wrap_angle
+from .formation import FormationGraph, build_graph, desired_positions, reference_position, wrap_angle
 from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference
+import dataclasses
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
            "BACKENDS", "default_backend"]
@@ -232,6 +233,7 @@ class FormationCore:
         horizon = self.max_cycles * self.dt_control
         self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
+        self._init_randomize()
         # -- controlled robots
         ctl = config.controlled if config.controlled is not None else self.names
         self.controlled = np.array([self.names.index(n) for n in self.names if n in ctl], dtype=np.int64)
@@ -298,20 +300,32 @@ class FormationCore:
         d = self.params.d
         root_front[:, 0] += d[0] * np.cos(ref0[:, 2])
         root_front[:, 1] += d[0] * np.sin(ref0[:, 2])
-        q = desired_positions(self.graph, root_front, d)
+        if self.randomized:
+            init_offset, init_heading = self._randomize_reset(idx, keys)
+            q = self._desired_positions_env(idx, root_front)
+        else:
+            init_offset, init_heading = self.config.init.offset, self.config.init.heading_offset_deg
+            q = desired_positions(self.graph, root_front, d)
+        if self._rand_obstacles:
+            self._randomize_obstacles(idx, keys, ref0, q)
         u = rng.uniform(keys, np.zeros(len(idx), dtype=np.uint64), rng.STREAM_RESET, 3 * N).reshape(-1, N, 3)
-        radius = self.config.init.offset * np.sqrt(u[..., 0])
+        radius = np.reshape(init_offset, (-1, 1)) * np.sqrt(u[..., 0])
         ang = 2.0 * np.pi * u[..., 1]
         off = np.stack((radius * np.cos(ang), radius * np.sin(ang)), axis=-1)
         off[:, self.is_root] = 0.0
         q[..., :2] += off
-        hdg = np.deg2rad(self.config.init.heading_offset_deg) * (2.0 * u[..., 2] - 1.0)
+        hdg = np.deg2rad(np.reshape(init_heading, (-1, 1))) * (2.0 * u[..., 2] - 1.0)
         hdg[:, self.is_root] = 0.0
         q[..., 2] += hdg
-        speed = self.config.init.speed if self.config.init.speed is not None else self.reference.v
+        if self.config.init.speed is not None:
+            speed = self.config.init.speed
+        else:
+            speed = self.reference.v[idx][:, None] if np.ndim(self.reference.v) else self.reference.v
         self.q[idx] = q
         self.vel[idx] = 0.0
         self.vel[idx, :, 0] = speed
+        if self.randomized and self.backend == "numba":
+            self._pack_kernel_params()
         self.ref_pose[idx] = ref0
         self.t[idx] = 0.0
         self.steps[idx] = 0
@@ -462,8 +476,8 @@ class FormationCore:
         lay = _LAYOUT
         obs[..., lay["separation"]] = L_m[..., None]
         obs[..., lay["bearing"]] = psi_m[..., None]
-        obs[..., lay["separation_d"]] = self.sep_d[:, None]
-        obs[..., lay["bearing_d"]] = self.brg_d[:, None]
+        obs[..., lay["separation_d"]] = self.sep_d[..., None]
+        obs[..., lay["bearing_d"]] = self.brg_d[..., None]
         obs[..., lay["v"]] = v_m[..., None]
         obs[..., lay["omega"]] = w_m[..., None]
         thw = wrap_angle(th)
@@ -492,8 +506,9 @@ class FormationCore:
         finite = np.all(np.isfinite(q), axis=(-1, -2)) & np.all(np.isfinite(vel), axis=(-1, -2))
         runaway_v = np.any(np.abs(vel[..., 0]) > tc.max_speed, axis=-1)
         runaway_w = np.any(np.abs(vel[..., 1]) > tc.max_omega, axis=-1)
-        scale = tc.max_error_factor * np.where(self.is_root, np.max(self.sep_d) if N > 1 else 1.0, self.sep_d)
-        runaway_e = np.any(np.abs(sep_err) > scale, axis=-1) | (np.hypot(ref_err[:, 0], ref_err[:, 1]) > scale[0])
+        scale = tc.max_error_factor * np.where(
+            self.is_root, np.max(self.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, self.sep_d)
+        runaway_e = np.any(np.abs(sep_err) > scale, axis=-1) | (np.hypot(ref_err[:, 0], ref_err[:, 1]) > scale[..., 0])
         cause = np.where(
             ~finite, "non-finite state",
             np.where(runaway_v, f"|v| > {tc.max_speed} m/s",
@@ -611,8 +626,7 @@ class FormationCore:
     # ------------------------------------------------------------------
     def _init_numba(self) -> None:
         E, N = self.num_envs, self.n_robots
-        self._kp = kernels.pack_params(self)
-        self._kparams = tuple(self._kp[k] for k in ("P", "parent", "sc", "turns", "circ", "ppts", "pcum", "pdir", "walls"))
+        self._pack_kernel_params()
         self._order = np.tile(np.arange(N, dtype=np.int64), (E, 1))
         self._axis = np.zeros(E, dtype=np.int64)
         self._work = np.zeros((E, N, kernels.W_N))
@@ -620,6 +634,117 @@ class FormationCore:
         self._parallel = E >= kernels.PARALLEL_MIN_ENVS
         self._tuner = _VariantTuner() if self._parallel else None
         self._raw_reset = False
+
+    def _pack_kernel_params(self) -> None:
+        self._kp = kernels.pack_params(self)
+        self._kparams = tuple(self._kp[k] for k in ("P", "parent", "sc", "ev", "turns", "circ", "ppts", "pcum", "pdir",
+                                                     "walls"))
+
+    # ------------------------------------------------------------------
+    # Per-reset randomisation (config ``randomize``; the draws: :mod:`.randomization`)
+    # ------------------------------------------------------------------
+    def _init_randomize(self) -> None:
+        """Per-environment parameter arrays for what ``config.randomize`` draws at reset.
+
+        Without a ``randomize`` section nothing changes: the plant, formation,
+        reference and obstacle parameters stay the per-robot / global arrays
+        above, shared by every environment. With it, the randomised ones get a
+        leading environment axis (``params.m``, ``params.m22``, ``params.mu``:
+        ``(E, N)``, ``(E, N)``, ``(E, N, 4)``; ``sep_d``, ``brg_d``: ``(E, N)``;
+        ``reference``: a :class:`ReferenceProfile` whose ``v`` is ``(E,)`` and turns
+        ``(E, K)``; ``obstacles``: circles ``(E, M, ...)``, the random ones after
+        the configured ones), filled row by row at every reset.
+        """
+        rz = self.config.randomize
+        self.randomized = rz.active
+        self._rand_obstacles = rz.obstacles is not None and rz.obstacles.count[1] > 0
+        if not self.randomized:
+            return
+        E, N = self.num_envs, self.n_robots
+        rc = self.config.robot
+        p = self.params
+        self._base_mass = p.m.copy()
+        self._base_inertia = (p.m22 + p.m * p.d**2) if rc.com_offset == 0 else np.full(N, rc.com_inertia)
+        self._base_mu = p.mu.copy()
+        self.params = dataclasses.replace(p, m=np.broadcast_to(p.m, (E, N)).copy(),
+                                          m22=np.broadcast_to(p.m22, (E, N)).copy(),
+                                          mu=np.broadcast_to(p.mu, (E, N, 4)).copy())
+        self.sep_d = np.broadcast_to(self.graph.separation, (E, N)).copy()
+        self.brg_d = np.broadcast_to(self.graph.bearing, (E, N)).copy()
+        ref = self.reference
+        self._base_reference = ref
+        K = randomization.max_turns(self.config, len(ref.turn_t0))
+        t0 = np.full((E, K), np.inf)
+        T = np.ones((E, K))
+        ang = np.zeros((E, K))
+        k0 = min(K, len(ref.turn_t0))
+        t0[:, :k0], T[:, :k0], ang[:, :k0] = ref.turn_t0[:k0], ref.turn_T[:k0], ref.turn_angle[:k0]
+        self.reference = dataclasses.replace(ref, v=np.full(E, ref.v), turn_t0=t0, turn_T=T, turn_angle=ang)
+        if self._rand_obstacles:
+            ob = self.obstacles
+            self._n_fixed_circles = M0 = ob.n_circles
+            M = M0 + randomization.max_random_obstacles(self.config)
+            pad = M - M0
+
+            def grow(a: np.ndarray, fill: float) -> np.ndarray:
+                return np.concatenate((a, np.full((pad,) + a.shape[1:], fill, dtype=a.dtype)), axis=0)
+
+            path_points = np.concatenate((ob.path_points, np.zeros((pad,) + ob.path_points.shape[1:])), axis=0)
+            path_cum = np.concatenate((ob.path_cum, np.full((pad, ob.path_cum.shape[1]), np.inf)), axis=0)
+            path_cum[M0:, 0] = 0.0
+            self.obstacles = dataclasses.replace(
+                ob,
+                centre0=np.broadcast_to(grow(ob.centre0, 0.0), (E, M, 2)).copy(),
+                velocity=np.broadcast_to(grow(ob.velocity, 0.0), (E, M, 2)).copy(),
+                radius=np.broadcast_to(grow(ob.radius, -np.inf), (E, M)).copy(),
+                has_path=grow(ob.has_path, False), loop=grow(ob.loop, False), path_points=path_points,
+                path_cum=path_cum, path_seg_len=grow(ob.path_seg_len, 0.0), path_seg_dir=grow(ob.path_seg_dir, 0.0),
+                path_n_points=grow(ob.path_n_points, 2), path_length=grow(ob.path_length, 0.0),
+                path_period=grow(ob.path_period, 1.0), speed=grow(ob.speed, 0.0))
+
+    def _randomize_reset(self, idx: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Draw the randomised parameters of the environments ``idx``; returns their init bounds."""
+        rz, cfg = self.config.randomize, self.config
+        p = self.params
+        if rz.reference is not None:
+            b = self._base_reference
+            dr = randomization.draw_reference(rz.reference, keys, b.v, b.turn_t0, b.turn_T, b.turn_angle)
+            self.reference.v[idx] = dr.v
+            self.reference.turn_t0[idx] = dr.turn_t0
+            self.reference.turn_T[idx] = dr.turn_T
+            self.reference.turn_angle[idx] = dr.turn_angle
+        if rz.formation is not None:
+            sep, brg = randomization.draw_formation(cfg, keys, self.graph.separation, self.graph.bearing, self.is_root)
+            self.sep_d[idx], self.brg_d[idx] = sep, brg
+        if rz.plant is not None and rz.plant.active:
+            dp = randomization.draw_plant(cfg, keys, self._base_mass, self._base_inertia, self._base_mu)
+            p.m[idx] = dp.mass
+            p.m22[idx] = dp.inertia - dp.mass * p.d**2 if cfg.robot.com_offset == 0 else \
+                cfg.robot.com_inertia + dp.mass * p.a**2
+            p.mu[idx] = dp.friction  # the base is zeros with friction off
+        return randomization.draw_init(cfg, keys)
+
+    def _desired_positions_env(self, idx: np.ndarray, root_front: np.ndarray) -> np.ndarray:
+        """:func:`~rise_formation_env.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
+        N = self.n_robots
+        sep, brg, d = self.sep_d[idx], self.brg_d[idx], self.params.d
+        q = np.zeros((len(idx), N, 3))
+        q[:, 0] = root_front
+        for k in range(1, N):  # reset-time only, topological order
+            pk = self.graph.parent[k]
+            q[:, k, :2] = reference_position(q[:, pk], d[pk], sep[:, k], brg[:, k])
+            q[:, k, 2] = q[:, pk, 2]
+        return q
+
+    def _randomize_obstacles(self, idx: np.ndarray, keys: np.ndarray, ref0: np.ndarray, q: np.ndarray) -> None:
+        th = q[..., 2]
+        centres = np.stack((q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), -1)
+        dr = randomization.draw_obstacles(self.config.randomize.obstacles, keys, ref0, centres, self.body_radius)
+        M0 = self._n_fixed_circles
+        ob = self.obstacles
+        ob.centre0[idx, M0:] = dr.center
+        ob.velocity[idx, M0:] = dr.velocity
+        ob.radius[idx, M0:] = dr.radius
 
     def _new_outputs(self) -> RawStep:
         E, N = self.num_envs, self.n_robots

@@ -107,7 +107,7 @@ def friction_force(vel: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """
     v, w = vel[..., 0], vel[..., 1]
     return np.stack(
-        (mu[:, 0] * np.sign(v) + mu[:, 1] * v, mu[:, 2] * np.sign(w) + mu[:, 3] * w), axis=-1
+        (mu[..., 0] * np.sign(v) + mu[..., 1] * v, mu[..., 2] * np.sign(w) + mu[..., 3] * w), axis=-1
     )
 
 

@@ -365,6 +365,10 @@ class FormationParallelEnv(ParallelEnv):
             self._renderer = FormationRenderer(self.render_mode)
         core = self.core
         trails = np.stack(list(self._trails), axis=1) if self._trails else np.zeros((core.n_robots, 0, 2))
+        circles = circle_positions(core.obstacles, core.t[:1])[0]
+        radius = core.obstacles.radius
+        radius = radius[0] if radius.ndim > 1 else radius  # per-env layouts (config ``randomize.obstacles``)
+        live = np.isfinite(radius)  # unused random slots have radius -inf
         snap = RenderSnapshot(
             t=float(core.t[0]),
             names=self.robots,
@@ -373,8 +377,8 @@ class FormationParallelEnv(ParallelEnv):
             body_center=core.body_centers()[0],
             body_radius=core.body_radius,
             parent=tuple(int(p) for p in core.parent),
-            circles=circle_positions(core.obstacles, core.t[:1])[0],
-            circle_radius=core.obstacles.radius,
+            circles=circles[live],
+            circle_radius=radius[live],
             walls=core.obstacles.walls,
             reference=core.ref_pose[0].copy(),
             trails=trails,

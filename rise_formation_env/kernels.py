@@ -84,9 +84,11 @@ CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3,
 (S_DT, S_SUBSTEPS, S_TAU_MAX, S_VELMODE, S_KP, S_KI, S_DIST_ON, S_DIST_STD, S_NOISE_ON, S_NV, S_NS, S_NB,
  S_BODY_R, S_BODY_OFF, S_ROBOTS_OBS, S_RANGE, S_MIN_DIST, S_WF, S_WE, S_WC, S_MAX_V, S_MAX_W, S_ON_COLL,
  S_MAX_CYCLES, S_HIGH0, S_HIGH1, S_REF_V, S_REF_W, S_AMP, S_PERIOD, S_PHASE, S_TAU_MAX_SQ, S_N_SC) = range(33)
-# -- packed per-robot parameters (columns of ``P``)
+# -- packed per-robot parameters (columns of ``P``, shape ``(E, N, P_N)``)
 (P_M, P_M22, P_A, P_D, P_R, P_RW, P_MU0, P_MU1, P_MU2, P_MU3, P_SEP, P_BRG, P_ROOT, P_SCALE, P_N) = range(15)
-# -- packed circle data (columns of ``circ``)
+# -- packed per-environment scalars (columns of ``ev``, shape ``(E, EV_N)``)
+(EV_REF_V, EV_N) = range(2)
+# -- packed circle data (columns of ``circ``, shape ``(E, M, C_N)``)
 (C_X, C_Y, C_RAD, C_VX, C_VY, C_HAS_PATH, C_LOOP, C_NPTS, C_LEN, C_PERIOD, C_SPEED, C_N) = range(12)
 # -- per-environment work columns (``work[e, j, :]``)
 (W_CX, W_CY, W_COS, W_SIN, W_VM, W_WM, W_THW, W_KEY, W_RANK, W_TAU0, W_TAU1, W_N) = range(12)
@@ -108,11 +110,13 @@ def pack_params(core) -> dict:
     p = core.params
     N = core.n_robots
     tc, ef, rw, ac = cfg.termination, cfg.effects, cfg.reward, cfg.action
-    P = np.zeros((N, P_N))
-    P[:, P_M], P[:, P_M22], P[:, P_A], P[:, P_D], P[:, P_R], P[:, P_RW] = p.m, p.m22, p.a, p.d, p.R, p.r
-    P[:, P_MU0:P_MU3 + 1] = p.mu
-    P[:, P_SEP], P[:, P_BRG], P[:, P_ROOT] = core.sep_d, core.brg_d, core.is_root
-    P[:, P_SCALE] = tc.max_error_factor * np.where(core.is_root, np.max(core.sep_d) if N > 1 else 1.0, core.sep_d)
+    E = core.num_envs
+    P = np.zeros((E, N, P_N))  # per environment: randomised scenarios draw plant / formation values at reset
+    P[..., P_M], P[..., P_M22], P[..., P_A], P[..., P_D], P[..., P_R], P[..., P_RW] = p.m, p.m22, p.a, p.d, p.R, p.r
+    P[..., P_MU0:P_MU3 + 1] = p.mu
+    P[..., P_SEP], P[..., P_BRG], P[..., P_ROOT] = core.sep_d, core.brg_d, core.is_root
+    P[..., P_SCALE] = tc.max_error_factor * np.where(
+        core.is_root, np.max(core.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, core.sep_d)
     sc = np.zeros(S_N_SC)
     sc[S_DT], sc[S_SUBSTEPS], sc[S_TAU_MAX] = core.dt, core.substeps, core.tau_max
     sc[S_VELMODE], sc[S_KP], sc[S_KI] = core.velocity_mode, ac.inner_kp, ac.inner_ki
@@ -126,21 +130,27 @@ def pack_params(core) -> dict:
     sc[S_MAX_V], sc[S_MAX_W], sc[S_ON_COLL], sc[S_MAX_CYCLES] = tc.max_speed, tc.max_omega, tc.on_collision, core.max_cycles
     sc[S_HIGH0], sc[S_HIGH1] = core.action_high
     ref = core.reference
-    sc[S_REF_V], sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE] = ref.v, ref.omega, ref.amplitude, ref.period, ref.phase
+    sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE] = ref.omega, ref.amplitude, ref.period, ref.phase
+    sc[S_REF_V] = np.ravel(ref.v)[0]  # per environment in ev[:, EV_REF_V]; kept for the layout
     sc[S_TAU_MAX_SQ] = core.tau_max**2
-    turns = np.ascontiguousarray(np.stack((ref.turn_t0, ref.turn_T, ref.turn_angle), axis=-1).reshape(-1, 3))
+    ev = np.zeros((E, EV_N))
+    ev[:, EV_REF_V] = ref.v
+    K = np.shape(ref.turn_t0)[-1]
+    turns = np.zeros((E, K, 3))
+    turns[..., 0], turns[..., 1], turns[..., 2] = ref.turn_t0, ref.turn_T, ref.turn_angle
     M = ob.n_circles
-    circ = np.zeros((M, C_N))
-    circ[:, C_X:C_Y + 1] = ob.centre0
-    circ[:, C_RAD] = ob.radius
-    circ[:, C_VX:C_VY + 1] = ob.velocity
-    circ[:, C_HAS_PATH], circ[:, C_LOOP], circ[:, C_NPTS] = ob.has_path, ob.loop, ob.path_n_points
-    circ[:, C_LEN], circ[:, C_PERIOD], circ[:, C_SPEED] = ob.path_length, ob.path_period, ob.speed
+    circ = np.zeros((E, M, C_N))
+    circ[..., C_X:C_Y + 1] = ob.centre0
+    circ[..., C_RAD] = ob.radius
+    circ[..., C_VX:C_VY + 1] = ob.velocity
+    circ[..., C_HAS_PATH], circ[..., C_LOOP], circ[..., C_NPTS] = ob.has_path, ob.loop, ob.path_n_points
+    circ[..., C_LEN], circ[..., C_PERIOD], circ[..., C_SPEED] = ob.path_length, ob.path_period, ob.speed
     return dict(
         P=np.ascontiguousarray(P),
         parent=np.ascontiguousarray(core.parent_safe, dtype=np.int64),
         sc=sc,
-        turns=turns,
+        ev=ev,
+        turns=np.ascontiguousarray(turns),
         circ=np.ascontiguousarray(circ),
         ppts=np.array(ob.path_points, dtype=np.float64, order="C"),
         pcum=np.array(ob.path_cum, dtype=np.float64, order="C"),
@@ -347,7 +357,7 @@ if HAVE_NUMBA:
     # The fused step / observe kernel
     # ------------------------------------------------------------------
     def _kernel_impl(mode, mask, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps,
-                     order, axis, work, cwork, P, parent, sc, turns, circ, ppts, pcum, pdir, walls,
+                     order, axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls,
                      obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause):
         """The fused kernel. ``mode == 0``: one control sample of every environment
         (``FormationCore.step``); ``mode == 1``: observation of the ``mask`` environments
@@ -387,9 +397,9 @@ if HAVE_NUMBA:
                             td1 = 0.0
                         x, y, th = q[e, j, 0], q[e, j, 1], q[e, j, 2]
                         v, w = vel[e, j, 0], vel[e, j, 1]
-                        R, r = P[j, P_R], P[j, P_RW]
-                        m_j, m22_j, a_j, d_j = P[j, P_M], P[j, P_M22], P[j, P_A], P[j, P_D]
-                        mu0_j, mu1_j, mu2_j, mu3_j = P[j, P_MU0], P[j, P_MU1], P[j, P_MU2], P[j, P_MU3]
+                        R, r = P[e, j, P_R], P[e, j, P_RW]
+                        m_j, m22_j, a_j, d_j = P[e, j, P_M], P[e, j, P_M22], P[e, j, P_A], P[e, j, P_D]
+                        mu0_j, mu1_j, mu2_j, mu3_j = P[e, j, P_MU0], P[e, j, P_MU1], P[e, j, P_MU2], P[e, j, P_MU3]
                         sat = False
                         tau0, tau1 = a0, a1
                         pi0, pi1 = pi_int[e, j, 0], pi_int[e, j, 1]
@@ -399,8 +409,8 @@ if HAVE_NUMBA:
                                 e1 = a1 - w
                                 cmd0 = kp * e0 + ki * (pi0 + e0 * dt)
                                 cmd1 = kp * e1 + ki * (pi1 + e1 * dt)
-                                f = P[j, P_M] * cmd0
-                                n = P[j, P_M22] * cmd1
+                                f = P[e, j, P_M] * cmd0
+                                n = P[e, j, P_M22] * cmd1
                                 u0 = 0.5 * r * (f + n / R)
                                 u1 = 0.5 * r * (f - n / R)
                                 s_ = abs(u0) > tau_max or abs(u1) > tau_max
@@ -429,14 +439,14 @@ if HAVE_NUMBA:
                     tt = te0
                     h = 0.5 * dt
                     s6 = dt / 6.0
-                    ref_v = sc[S_REF_V]
+                    ref_v = ev[e, EV_REF_V]
                     for _ in range(n_sub):
                         # ReferenceProfile.velocities at t, t + dt/2, t + dt
                         w0 = 0.0
                         wh = 0.0
                         w1 = 0.0
-                        for k in range(turns.shape[0]):
-                            t0k, Tk, ak = turns[k, 0], turns[k, 1], turns[k, 2]
+                        for k in range(turns.shape[1]):
+                            t0k, Tk, ak = turns[e, k, 0], turns[e, k, 1], turns[e, k, 2]
                             w0 += _bump_terms(tt, t0k, Tk, ak)[0]
                             wh += _bump_terms(tt + 0.5 * dt, t0k, Tk, ak)[0]
                             w1 += _bump_terms(tt + dt, t0k, Tk, ak)[0]
@@ -485,7 +495,7 @@ if HAVE_NUMBA:
                         work[e, j, W_VM] = vel[e, j, 0]
                         work[e, j, W_WM] = vel[e, j, 1]
                 # leader error to the virtual reference (eq. 32)
-                d0 = P[0, P_D]
+                d0 = P[e, 0, P_D]
                 c0, s0 = work[e, 0, W_COS], work[e, 0, W_SIN]
                 ex = ref[e, 0] - (q[e, 0, 0] - d0 * c0)
                 ey = ref[e, 1] - (q[e, 0, 1] - d0 * s0)
@@ -493,35 +503,35 @@ if HAVE_NUMBA:
                 re1 = -s0 * ex + c0 * ey
                 re2 = _wrap(ref[e, 2] - q[e, 0, 2])
                 ref_dist = math.sqrt(re0 * re0 + re1 * re1)
-                rv = sc[S_REF_V]
+                rv = ev[e, EV_REF_V]
                 rw_ = 0.0
                 rwd = 0.0
                 rwdd = 0.0
-                for k in range(turns.shape[0]):
-                    bw, bwd, bwdd = _bump_terms(te, turns[k, 0], turns[k, 1], turns[k, 2])
+                for k in range(turns.shape[1]):
+                    bw, bwd, bwdd = _bump_terms(te, turns[e, k, 0], turns[e, k, 1], turns[e, k, 2])
                     rw_ += bw
                     rwd += bwd
                     rwdd += bwdd
                 rw_, rwd, rwdd = _sine_terms(te, rw_, rwd, rwdd, sc[S_REF_W], sc[S_AMP], sc[S_PERIOD], sc[S_PHASE])
                 # obstacles: circle centres at t (obstacles.circle_positions)
-                M = circ.shape[0]
+                M = circ.shape[1]
                 Wn = walls.shape[0]
                 for m in range(M):
-                    if circ[m, C_HAS_PATH] == 0.0:
-                        cwork[e, m, 0] = circ[m, C_X] + circ[m, C_VX] * te
-                        cwork[e, m, 1] = circ[m, C_Y] + circ[m, C_VY] * te
+                    if circ[e, m, C_HAS_PATH] == 0.0:
+                        cwork[e, m, 0] = circ[e, m, C_X] + circ[e, m, C_VX] * te
+                        cwork[e, m, 1] = circ[e, m, C_Y] + circ[e, m, C_VY] * te
                     else:
-                        length = circ[m, C_LEN]
-                        s_raw = (circ[m, C_SPEED] * te) % circ[m, C_PERIOD]
-                        back = circ[m, C_LOOP] == 0.0 and s_raw >= length
+                        length = circ[e, m, C_LEN]
+                        s_raw = (circ[e, m, C_SPEED] * te) % circ[e, m, C_PERIOD]
+                        back = circ[e, m, C_LOOP] == 0.0 and s_raw >= length
                         s_p = _clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
                         cnt = 0
                         for i in range(1, pcum.shape[1]):
                             if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
                                 cnt += 1
-                        seg = int(_clip(cnt, 0, int(circ[m, C_NPTS]) - 2))
+                        seg = int(_clip(cnt, 0, int(circ[e, m, C_NPTS]) - 2))
                         cwork[e, m, 0], cwork[e, m, 1] = _path_position(
-                            s_raw, length, circ[m, C_LOOP] != 0.0, seg, pcum[m, seg], ppts[m, seg, 0], ppts[m, seg, 1],
+                            s_raw, length, circ[e, m, C_LOOP] != 0.0, seg, pcum[m, seg], ppts[m, seg, 0], ppts[m, seg, 1],
                             pdir[m, seg, 0], pdir[m, seg, 1])
                 robots_obs = sc[S_ROBOTS_OBS] != 0.0
                 sweep = N > BRUTE_FORCE_MAX
@@ -558,15 +568,15 @@ if HAVE_NUMBA:
                 finite = True
                 run_v = False
                 run_w = False
-                run_e = ref_dist > P[0, P_SCALE]
+                run_e = ref_dist > P[e, 0, P_SCALE]
                 any_coll = False
                 nonfinite_obs = False
                 for j in range(N):
                     th = q[e, j, 2]
-                    root = P[j, P_ROOT] != 0.0
+                    root = P[e, j, P_ROOT] != 0.0
                     pj = parent[j]
                     # true separation / bearing, eqs. (5)-(6)
-                    dl = P[pj, P_D]
+                    dl = P[e, pj, P_D]
                     dx = q[e, j, 0] - (q[e, pj, 0] - dl * work[e, pj, W_COS])
                     dy = q[e, j, 1] - (q[e, pj, 1] - dl * work[e, pj, W_SIN])
                     if root:
@@ -577,8 +587,8 @@ if HAVE_NUMBA:
                     else:
                         L = math.sqrt(dx * dx + dy * dy)
                         psi = _wrap(math.atan2(dy, dx) - q[e, pj, 2])
-                        sep_err = P[j, P_SEP] - L
-                        brg_err = _wrap(P[j, P_BRG] - psi)
+                        sep_err = P[e, j, P_SEP] - L
+                        brg_err = _wrap(P[e, j, P_BRG] - psi)
                     # nearest obstacle edge: circles, walls, then robots (first minimum wins)
                     px, py = work[e, j, W_CX], work[e, j, W_CY]
                     best = _INF
@@ -587,7 +597,7 @@ if HAVE_NUMBA:
                     for m in range(M):
                         vx = cwork[e, m, 0] - px
                         vy = cwork[e, m, 1] - py
-                        edge = math.sqrt(vx * vx + vy * vy) - circ[m, C_RAD]
+                        edge = math.sqrt(vx * vx + vy * vy) - circ[e, m, C_RAD]
                         if edge < best:
                             best, bvx, bvy = edge, vx, vy
                     for w_ in range(Wn):
@@ -672,8 +682,8 @@ if HAVE_NUMBA:
                     # observation row
                     obs[e, j, 0] = L_m
                     obs[e, j, 1] = psi_m
-                    obs[e, j, 2] = P[j, P_SEP]
-                    obs[e, j, 3] = P[j, P_BRG]
+                    obs[e, j, 2] = P[e, j, P_SEP]
+                    obs[e, j, 3] = P[e, j, P_BRG]
                     obs[e, j, 4] = work[e, j, W_VM]
                     obs[e, j, 5] = work[e, j, W_WM]
                     obs[e, j, 6] = work[e, j, W_THW]
@@ -696,7 +706,7 @@ if HAVE_NUMBA:
                     else:
                         obs[e, j, 14], obs[e, j, 15], obs[e, j, 16] = 0.0, 0.0, 0.0
                     obs[e, j, 17], obs[e, j, 18], obs[e, j, 19], obs[e, j, 20], obs[e, j, 21], obs[e, j, 22] = rv, rw_, 0.0, rwd, 0.0, rwdd
-                    obs[e, j, 23] = P[j, P_ROOT]
+                    obs[e, j, 23] = P[e, j, P_ROOT]
                     # reward terms
                     if j == 0:
                         form = ref_dist + abs(re2)
@@ -731,7 +741,7 @@ if HAVE_NUMBA:
                         run_v = True
                     if abs(vel[e, j, 1]) > sc[S_MAX_W]:
                         run_w = True
-                    if abs(sep_err) > P[j, P_SCALE]:
+                    if abs(sep_err) > P[e, j, P_SCALE]:
                         run_e = True
                 if nonfinite_obs:  # never a NaN observation (np.nan_to_num of the reference)
                     for j in range(N):

@@ -250,6 +250,9 @@ class ObstacleArrays:
         centre0: (M, 2) initial centres, m.
         radius: (M,) radii, m.
         velocity: (M, 2) constant velocities, m/s (zero for path obstacles).
+        (A core with randomised obstacle layouts holds per-environment
+        ``centre0`` (E, M, 2), ``velocity`` (E, M, 2) and ``radius`` (E, M), an
+        unused slot having radius ``-inf``; the path arrays stay per circle.)
         has_path: (M,) bool, the obstacle follows ``path_points``.
         loop: (M,) bool, closed path (``"loop"``) rather than ``"pingpong"``.
         path_points: (M, P, 2) waypoints, m; for loops the closing point
@@ -290,8 +293,8 @@ class ObstacleArrays:
 
     @property
     def n_circles(self) -> int:
-        """Number of circular obstacles ``M``."""
-        return int(self.radius.shape[0])
+        """Number of circular obstacles ``M`` (per-environment arrays: ``radius`` ``(E, M)``)."""
+        return int(self.radius.shape[-1])
 
     @property
     def n_walls(self) -> int:
@@ -550,7 +553,7 @@ def nearest_obstacle(
     # Circles: (..., N, M)
     cvx = cpos[..., None, :, 0] - px[..., :, None]
     cvy = cpos[..., None, :, 1] - py[..., :, None]
-    c_edge = np.sqrt(cvx * cvx + cvy * cvy) - arrs.radius
+    c_edge = np.sqrt(cvx * cvx + cvy * cvy) - (arrs.radius if arrs.radius.ndim == 1 else arrs.radius[..., None, :])
 
     # Walls: (..., N, W)
     xmin, xmax, ymin, ymax = (arrs.walls[:, i] for i in range(4))

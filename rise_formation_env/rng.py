@@ -12,18 +12,19 @@ normals — so that:
 * a compiled kernel can reproduce the draws exactly.
 
 ``counter`` is the environment's step index; ``stream`` separates the uses
-(disturbances, sensor noise, initial state).
+(disturbances, sensor noise, initial state, per-reset randomisation).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "seed_key", "next_key", "uniform", "normal"]
+__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "seed_key", "next_key", "uniform", "normal"]
 
 STREAM_RESET = 1
 STREAM_DISTURBANCE = 2
 STREAM_NOISE = 3
+STREAM_RANDOMIZE = 4  # per-reset randomisation (rise_formation_env.randomization), counter = section
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
