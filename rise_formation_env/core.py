@@ -11,6 +11,11 @@ that composes the pure functions of the other modules:
 4. true geometry (5)-(7) (:mod:`.formation`) and obstacle sensing (:mod:`.obstacles`);
 5. sensor noise, observations, named reward terms, termination and divergence.
 
+A scenario's ``randomize:`` section is drawn at every reset, per environment,
+from the environment's own key (:mod:`.randomization`); the parameters it
+touches (plant, formation, reference, obstacles) then carry a leading
+environment axis. Without the section they are shared and nothing changes.
+
 The PettingZoo :class:`~rise_formation_env.environment.FormationParallelEnv` is this
 core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
 with many. No face holds physics.
@@ -24,6 +29,7 @@ runs the same computation as one fused compiled kernel per environment
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -38,7 +44,6 @@ from .config import ScenarioConfig
 from .formation import FormationGraph, build_graph, desired_positions, reference_position, wrap_angle
 from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference
-import dataclasses
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
            "BACKENDS", "default_backend"]
@@ -280,6 +285,9 @@ class FormationCore:
             seeds: one seed per selected environment (or ``None`` to continue
                 that environment's key sequence; a never-seeded environment
                 then draws OS entropy).
+
+        With a ``randomize`` section, each reset environment first draws its
+        episode's parameters from its key (:meth:`_randomize_reset`).
         """
         E, N = self.num_envs, self.n_robots
         mask = np.ones(E, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)

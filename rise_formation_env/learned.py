@@ -30,7 +30,7 @@ Extension points (small registries, so that each kind of model is defined once):
 
 * :data:`OBSERVATION_TRANSFORMS`: ``name -> builder(env, meta) -> f(obs (..., D)) -> (..., F)``,
   the observation the network consumes, computed from the agent's raw observation
-  only (``"raw"``: identity).
+  only (``"raw"``: identity; ``"features"``: :func:`rise_formation_env.features.formation_features`).
 * :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``.
 """
 
