@@ -32,7 +32,7 @@ Extension points (small registries, so that each kind of model is defined once):
 
 * :data:`OBSERVATION_TRANSFORMS`: ``name -> builder(env, meta) -> f(obs (..., D)) -> (..., F)``,
   the observation the network consumes, computed from the agent's raw observation
-  only (``"raw"``: identity).
+  only (``"raw"``: identity; ``"features"``: :func:`rise_formation_env.features.formation_features`).
 * :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``: ``"sb3"``
   (an SB3 model on the whole action), ``"residual"`` (a reference law plus an SB3
   correction, :mod:`rise_formation_env.residual`), ``"bc"`` (a behaviour-cloned MLP,
