@@ -179,7 +179,7 @@ def tables(rows: list[dict], seeds: str) -> dict[str, str]:
             mt = r["meta"]
             budget = f"{mt['agent_steps']:,} agent-steps, {mt['train_wall_time_s'] / 60:.1f} min"
         else:
-            budget = "— (analytic)"
+            budget = "— (analytic)" if r["kind"] == "analytic" else "— (no training)"
         lines.append(f"| {r['label']} | {r['kind'] if not r['meta'] else r['kind'] + '/' + r['meta']['algorithm']} "
                      f"| {_completed(r)}/{n} | {d['count']}/{n}"
                      f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | {_fmt(m)} "
@@ -235,6 +235,30 @@ def learning_curves(rows: list[dict], path: str) -> str | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def curve_notes(rows: list[dict]) -> str:
+    """One computed sentence per RL model: the training return and episode length at the end vs the best."""
+    out = []
+    for r in rows:
+        if r["meta"] is None or r["kind"] == "bc" or not os.path.isfile(os.path.join(r["folder"], "progress.csv")):
+            continue
+        with open(os.path.join(r["folder"], "progress.csv"), newline="", encoding="utf-8") as fh:
+            data = [d for d in csv.DictReader(fh) if d.get("rollout/ep_rew_mean") not in (None, "")]
+        if not data:
+            continue
+        best = max(data, key=lambda d: float(d["rollout/ep_rew_mean"]))
+        last = data[-1]
+        out.append(f"`{r['label']}`: training episode return {float(last['rollout/ep_rew_mean']):.1f} and length "
+                   f"{float(last['rollout/ep_len_mean']):.0f} samples at the end "
+                   f"({int(float(last['time/total_timesteps'])):,} agent-steps); best "
+                   f"{float(best['rollout/ep_rew_mean']):.1f} (length {float(best['rollout/ep_len_mean']):.0f}) at "
+                   f"{int(float(best['time/total_timesteps'])):,} agent-steps.")
+    if not out:
+        return ""
+    return ("Training episodes are stochastic (exploration noise) and end early when they diverge, so a falling "
+            "return with a shorter length means more training episodes ended early; the tables score the "
+            "deterministic policy of the final model.\n\n" + "\n".join(f"- {x}" for x in out))
 
 
 def write_readme_block(path: str, text: str) -> None:
@@ -296,7 +320,8 @@ def main(argv: list[str] | None = None) -> str:
         "## Bearing error per follower (rad)", t["bearing"],
         "## Training budgets", "\n".join(budgets), machine,
         ("## Learning curves\n\n" + f"![learning curves]({rel_fig})\n\nFrom each model's `progress.csv` "
-         "(SB3's CSV log; for behaviour cloning the training loss per epoch).") if rel_fig else "",
+         "(SB3's CSV log; for behaviour cloning the training loss per epoch).\n\n" + curve_notes(rows))
+        if rel_fig else "",
         f"Regenerate: `{command}` ({time.perf_counter() - t0:.0f} s).",
     ]).rstrip() + "\n"
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
