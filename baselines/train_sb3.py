@@ -70,7 +70,8 @@ class TrainConfig:
             negative error, so without it ending an episode early pays).
         normalize: ``VecNormalize`` of observations and rewards.
         torch_threads: ``torch.set_num_threads``, >= 1.
-        algo_kwargs: keyword arguments of the SB3 algorithm (``learning_rate``, ``n_steps`` ...).
+        algo_kwargs: keyword arguments of the SB3 algorithm (``learning_rate``, ``n_steps`` ...);
+            ``{linear: x}`` for ``learning_rate``/``clip_range`` is a linear decay from ``x`` to 0.
         policy_kwargs: SB3 ``policy_kwargs`` (``net_arch``, ``log_std_init``,
             ``activation_fn: tanh|relu``).
         reward: training-only reward weights (``formation``, ``effort``, ``collision``
@@ -211,6 +212,17 @@ def _policy_kwargs(d: Mapping[str, Any]) -> dict:
     return out
 
 
+def _schedule(key: str, value: Any) -> Any:
+    """``{linear: x}`` -> SB3 schedule ``progress_remaining -> x * progress_remaining`` (decays to 0);
+    anything else unchanged."""
+    if not isinstance(value, Mapping):
+        return value
+    if set(value) != {"linear"} or isinstance(value["linear"], bool) or not isinstance(value["linear"], (int, float)):
+        raise SystemExit(f"train_sb3: algo_kwargs.{key}: a number or {{linear: <initial value>}}, got {value!r}")
+    x0 = float(value["linear"])
+    return lambda progress_remaining: x0 * progress_remaining
+
+
 def _have(*modules: str) -> bool:
     import importlib.util
 
@@ -285,7 +297,7 @@ def main(argv: list[str] | None = None) -> dict:
         venv = norm = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=float(
             cfg.algo_kwargs.get("gamma", 0.99)))
 
-    algo_kwargs = dict(cfg.algo_kwargs)
+    algo_kwargs = {k: _schedule(k, v) for k, v in cfg.algo_kwargs.items()}
     if cfg.algorithm == "ppo":
         algo_kwargs.setdefault("n_steps", max(16, 2048 // venv.num_envs))
         algo_kwargs.setdefault("batch_size", max(16, algo_kwargs["n_steps"] * venv.num_envs // 8))
