@@ -109,6 +109,38 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
     return rows
 
 
+def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | None) -> str:
+    """The reference and every shipped model on further unseen seeds: completed episodes and mean separation."""
+    import rise_formation_env as rfe
+    from rise_formation_env.evaluation import parse_seeds
+    from rise_formation_env.learned import load_policy
+
+    kw = {} if max_cycles is None else {"max_cycles": max_cycles}
+    used = set(parse_seeds(seeds))
+    t = [f"| policy | completed on seeds {seeds} | diverged (first at) | mean separation (m) | vs reference |",
+         "|---|---|---|---|---|"]
+    ref_mean = None
+    for r in [next(r for r in rows if r["label"] == REFERENCE)] + [r for r in rows if r["meta"] is not None]:
+        from rise_formation_env.learned import read_meta
+
+        if r["meta"] is None:
+            res = rfe.evaluate("nn_rise", scenario, seeds=seeds, variant="stabilised_high_gain", keep_histories=False,
+                               **kw)
+        else:
+            if _train_seed_clash(read_meta(r["folder"]), used):
+                raise SystemExit(f"leaderboard: {r['folder']}: robustness seeds overlap its training seeds")
+            res = rfe.evaluate(load_policy(r["folder"]), scenario, seeds=seeds, keep_histories=False, **kw)
+        d = json.loads(res.to_json())
+        m = _mean_sep(d)
+        ref_mean = m if ref_mean is None else ref_mean
+        first = min((p["time_s"] for p in d["diverged"]["per_seed"] if p["diverged"] and p["time_s"] is not None),
+                    default=None)
+        t.append(f"| {r['label']} | {_completed(d)}/{len(d['seeds'])} | {d['diverged']['count']}"
+                 f"{'' if first is None else f' ({first:.1f} s)'} | {_fmt(m)} | "
+                 f"{'—' if m is None or ref_mean is None else f'{m / ref_mean:.2f}x'} |")
+    return "\n".join(t)
+
+
 def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
     """Evaluation seeds inside the training seed range written in ``meta.train_seeds``."""
     import re
@@ -281,6 +313,8 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--scenario", default="rl_followers")
     p.add_argument("--seeds", default="100-104", help="evaluation seeds (never training seeds; default 100-104)")
     p.add_argument("--max-cycles", type=int, default=None, help="shorter episodes (smoke tests only)")
+    p.add_argument("--robustness-seeds", default="105-119",
+                   help="further unseen seeds for the reference and the learned models ('' for none)")
     args = p.parse_args(argv)
     from rise_formation_env.learned import source_commit
 
@@ -291,6 +325,7 @@ def main(argv: list[str] | None = None) -> str:
     print(f"leaderboard: {args.scenario}, seeds {args.seeds}")
     rows = evaluate_rows(args.scenario, args.seeds, args.max_cycles)
     t = tables(rows, args.seeds)
+    robust = robustness(rows, args.scenario, args.robustness_seeds, args.max_cycles) if args.robustness_seeds else ""
     fig = args.figure or os.path.join(os.path.dirname(os.path.abspath(args.out)), "figures", "learning_curves.png")
     fig_written = learning_curves(rows, fig)
     rel_fig = os.path.relpath(fig, os.path.dirname(os.path.abspath(args.out))) if fig_written else None
@@ -318,6 +353,9 @@ def main(argv: list[str] | None = None) -> str:
         "## Summary", t["summary"],
         "## Separation error per follower (m)", t["separation"],
         "## Bearing error per follower (rad)", t["bearing"],
+        *(["## Robustness: further unseen seeds",
+            f"The reference and the learned models on seeds {args.robustness_seeds} (not training seeds either; "
+            "the targets above use the leaderboard seeds only).", robust] if robust else []),
         "## Training budgets", "\n".join(budgets), machine,
         ("## Learning curves\n\n" + f"![learning curves]({rel_fig})\n\nFrom each model's `progress.csv` "
          "(SB3's CSV log; for behaviour cloning the training loss per epoch).\n\n" + curve_notes(rows))
