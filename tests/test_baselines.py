@@ -224,6 +224,16 @@ def test_train_configs_are_validated(tmp_path):
                 "baselines.train_bc", fromlist=["BCConfig"]).BCConfig)(**data)
 
 
+def test_linear_schedules_in_algo_kwargs():
+    from baselines import train_sb3
+
+    f = train_sb3._schedule("learning_rate", {"linear": 3e-4})
+    assert f(1.0) == 3e-4 and f(0.5) == 1.5e-4 and f(0.0) == 0.0
+    assert train_sb3._schedule("n_steps", 128) == 128
+    with pytest.raises(SystemExit, match="algo_kwargs.clip_range"):
+        train_sb3._schedule("clip_range", {"cosine": 0.2})
+
+
 def test_shipped_bc_model_loads_and_matches_its_meta():
     folder = os.path.join(os.path.dirname(CONFIGS), "..", "baselines", "models", "bc")
     if not os.path.isdir(folder):
