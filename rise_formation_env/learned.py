@@ -10,8 +10,10 @@ file                   content
                        (scenario, observation and action interface, agents), budget
                        (agent-steps, wall time), provenance (version, commit, command)
 ``model.zip``          the network, in the format of ``meta.kind`` (an SB3 model for
-                       ``sb3``; see :data:`POLICY_BUILDERS`; ``rllib``: an RLlib
-                       checkpoint folder instead, at ``meta.extra["module"]``)
+                       ``sb3`` and ``residual``; see :data:`POLICY_BUILDERS`; ``rllib``:
+                       an RLlib checkpoint folder instead, at ``meta.extra["module"]``)
+``model.pt``           instead, for kind ``bc``: the behaviour-cloning MLP
+                       (:mod:`rise_formation_env.imitation`)
 ``normalizer.npz``     optional observation normaliser (``mean``, ``var``, ``clip``,
                        ``epsilon``; SB3 ``VecNormalize`` statistics without the pickle)
 =====================  ============================================================
@@ -31,8 +33,14 @@ Extension points (small registries, so that each kind of model is defined once):
 
 * :data:`OBSERVATION_TRANSFORMS`: ``name -> builder(env, meta) -> f(obs (..., D)) -> (..., F)``,
   the observation the network consumes, computed from the agent's raw observation
-  only (``"raw"``: identity).
-* :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``.
+  only (``"raw"``: identity; ``"features"``: :func:`rise_formation_env.features.formation_features`).
+* :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``: ``"sb3"``
+  (an SB3 model on the whole action), ``"residual"`` (a reference law plus an SB3
+  correction, :mod:`rise_formation_env.residual`), ``"bc"`` (a behaviour-cloned MLP,
+  :mod:`rise_formation_env.imitation`).
+
+Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
+bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
 """
 
 from __future__ import annotations
@@ -60,6 +68,7 @@ __all__ = [
     "read_meta",
     "check_compatible",
     "load_policy",
+    "meta_for",
     "source_commit",
 ]
 
@@ -267,9 +276,21 @@ class ObservationNormalizer:
             raise ModelFileError(f"{path}: corrupt normaliser ({exc})") from None
 
 
+def _features_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], np.ndarray]:
+    """:func:`rise_formation_env.features.formation_features` for ``env``'s robots.
+
+    The network-input size (``FEATURE_DIM``, plus what a model kind appends, e.g. the
+    residual's reference command) is checked against ``meta.observation_dim`` by the
+    policy builders (:func:`_check_input_dim`), which raise :class:`ModelMismatchError`."""
+    from .features import FeatureTransform
+
+    return FeatureTransform.for_env(env)
+
+
 #: ``name -> builder(env, meta) -> transform(obs (..., D)) -> (..., F)``.
 OBSERVATION_TRANSFORMS: dict[str, Callable[[Any, ModelMeta], Callable[[np.ndarray], np.ndarray]]] = {
     "raw": lambda env, meta: (lambda obs: obs),
+    "features": _features_transform,
 }
 
 
@@ -387,9 +408,96 @@ def observation_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], n
     return builder(env, meta)
 
 
+def _action_scale(meta: ModelMeta) -> np.ndarray | None:
+    """``meta.extra["action_scale"]`` ``(A,)``: the network acts in ``[-1, 1]`` and the action is ``scale * a``."""
+    s = meta.extra.get("action_scale")
+    if s is None:
+        return None
+    s = np.asarray(s, dtype=np.float64)
+    if s.shape != (meta.action_dim,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+        raise ModelFileError(f"meta.json: extra.action_scale: {meta.action_dim} finite numbers > 0, got "
+                             f"{meta.extra.get('action_scale')!r}")
+    return s
+
+
+def _check_input_dim(meta: ModelMeta, transform: Callable[[np.ndarray], np.ndarray], env: Any, extra: int = 0) -> None:
+    raw_dim = env.observation_space(env.possible_agents[0]).shape[0]
+    dim = int(transform(np.zeros((1, raw_dim))).shape[-1]) + extra
+    if dim != meta.observation_dim:
+        raise ModelMismatchError(f"model {meta.name!r}: observation {meta.observation!r} gives {dim} network inputs "
+                                 f"on this env, meta.json says observation_dim {meta.observation_dim}")
+
+
 def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
-    return SB3Policy(_load_sb3(folder, meta), env, load_normalizer(folder),
-                     transform=observation_transform(env, meta))
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env)
+    model = _load_sb3(folder, meta)
+    scale = _action_scale(meta)
+    pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
+    if scale is not None:
+        pol._predict_fn = _scaled(pol._predict_fn, scale)
+    return pol
+
+
+def _scaled(predict: Callable[[np.ndarray], np.ndarray], scale: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    def f(x: np.ndarray) -> np.ndarray:
+        return scale * np.clip(np.asarray(predict(x), np.float64), -1.0, 1.0)
+
+    return f
+
+
+def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
+    """A :class:`~rise_formation_env.residual.ResidualPolicy`: ``meta.extra["residual"]``'s reference
+    law plus the SB3 correction in ``model.zip`` (input :func:`~rise_formation_env.residual.correction_input`)."""
+    from .residual import ResidualPolicy, ResidualSpec, correction_input
+
+    try:
+        spec = ResidualSpec.from_dict(meta.extra["residual"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.residual: {exc}") from None
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env, extra=2)
+    model = _load_sb3(folder, meta)
+    norm = load_normalizer(folder)
+    high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
+    predict = _sb3_predict(model)
+
+    def correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
+        x = correction_input(transform(raw), u_ref, high)
+        if norm is not None:
+            x = norm(x)
+        return np.asarray(predict(np.asarray(x, dtype=np.float32)), dtype=np.float64)
+
+    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high)
+    pol.model = model
+    return pol
+
+
+def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
+    """A behaviour-cloned MLP (:mod:`rise_formation_env.imitation`): ``model.pt`` + ``normalizer.npz``."""
+    from .imitation import bc_predict, load_bc
+
+    transform = observation_transform(env, meta)
+    _check_input_dim(meta, transform, env)
+    path = os.path.join(folder, "model.pt")
+    if not os.path.isfile(path):
+        raise ModelFileError(f"{path}: missing")
+    try:
+        net = load_bc(path)
+    except ImportError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for a bad file
+        raise ModelFileError(f"{path}: cannot be loaded as a behaviour-cloning MLP "
+                             f"({type(exc).__name__}: {exc})") from None
+    if net[0].in_features != meta.observation_dim:
+        raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
+                             f"observation_dim {meta.observation_dim}")
+    scale = _action_scale(meta)
+    if scale is None:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.action_scale missing (kind 'bc')")
+    pol = LearnedPolicy(_scaled(bc_predict(net), scale), env, transform, load_normalizer(folder))
+    pol.model = net
+    return pol
 
 
 def _rllib_predict(module: Any, low: np.ndarray, high: np.ndarray, normalize_actions: bool,
@@ -452,7 +560,8 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
 
 
 #: ``kind -> builder(folder, meta, env) -> policy``.
-POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {"sb3": _build_sb3, "rllib": _build_rllib}
+POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {
+    "sb3": _build_sb3, "residual": _build_residual, "bc": _build_bc, "rllib": _build_rllib}
 
 
 def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
@@ -474,6 +583,9 @@ def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
         check_compatible(meta, env)
         policy = POLICY_BUILDERS[meta.kind](folder, meta, env)
         policy.meta = meta
+        # what evaluate()'s result calls it: the model's name and kind/algorithm
+        policy.name = meta.name
+        policy.variant = f"{meta.kind}/{meta.algorithm}"
         return policy
 
     factory.meta = meta  # type: ignore[attr-defined]

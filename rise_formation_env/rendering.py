@@ -562,6 +562,10 @@ def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) 
     tr = [pick(x, 2) for x in trails]
     rt = [pick(x, 1) for x in reference_trail]
     info = core.last_info
+    circles = circle_positions(core.obstacles, core.t)[e]      # per-env layouts (config ``randomize.obstacles``)
+    radius = core.obstacles.radius
+    radius = radius[e] if radius.ndim > 1 else radius
+    live = np.isfinite(radius)                                 # unused random slots have radius -inf
     return RenderSnapshot(
         t=float(core.t[e]),
         names=tuple(core.names),
@@ -570,8 +574,8 @@ def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) 
         body_center=core.body_centers()[e],
         body_radius=core.body_radius,
         parent=tuple(int(p) for p in core.parent),
-        circles=circle_positions(core.obstacles, core.t[e:e + 1])[0],
-        circle_radius=core.obstacles.radius,
+        circles=circles[live],
+        circle_radius=radius[live],
         walls=core.obstacles.walls,
         reference=core.ref_pose[e].copy(),
         trails=np.stack(tr, axis=1) if tr else np.zeros((core.n_robots, 0, 2)),
