@@ -64,6 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command(args) -> str:
+    """The training command with its whole budget (defaults spelled out); recorded in metrics.json."""
+    cmd = (f"python baselines/train_sb3.py --scenario {args.scenario} --algo {args.algo} "
+           f"--timesteps {args.timesteps} --num-envs {args.num_envs} --seed {args.seed} "
+           f"--alive-bonus {args.alive_bonus:g} --eval-seeds {args.eval_seeds}")
+    if args.eval_max_cycles is not None:
+        cmd += f" --eval-max-cycles {args.eval_max_cycles}"
+    if args.no_normalize:
+        cmd += " --no-normalize"
+    return cmd + f" --out {args.out}"
+
+
 def main(argv: list[str] | None = None) -> dict:
     args = build_parser().parse_args(argv)
     try:
@@ -106,7 +118,8 @@ def main(argv: list[str] | None = None) -> dict:
                           **overrides)
     print(result.table())
     out = json.loads(result.to_json())
-    out.update(controller=f"sb3_{args.algo}", variant=f"{args.timesteps}_steps", train_wall_time_s=train_s)
+    out.update(controller=f"sb3_{args.algo}", variant=f"{args.timesteps}_steps", train_wall_time_s=train_s,
+               train_command=_command(args), train_provenance=rfe.provenance())
     with open(os.path.join(args.out, "metrics.json"), "w", encoding="utf-8") as fh:
         json.dump(out, fh, indent=2)
     print(f"trained {args.timesteps} agent-steps in {train_s:.1f} s; wrote {args.out}/model.zip, metrics.json")

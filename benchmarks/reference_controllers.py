@@ -13,7 +13,11 @@ Each measured run steps exactly ``max_cycles`` control samples per seed
 whatever the controller does. Prints a summary and writes JSON::
 
     python benchmarks/reference_controllers.py                 # full: 40 000 samples
-    python benchmarks/reference_controllers.py --max-cycles 4000 --seeds 4 --json out.json
+    python benchmarks/reference_controllers.py --max-cycles 4000 --seeds 4 --json out/controllers.json
+
+Nothing is written unless ``--json`` is given (missing folders are created);
+``--readme`` (the README's block) is for the maintainer step of
+``docs/MAINTAINING.md`` only.
 """
 
 from __future__ import annotations
@@ -79,6 +83,12 @@ def _batched(scenario: str, controller: str, variant: str, seeds: list[int], max
             "us_per_step": 1e6 * wall / (max_cycles * len(seeds))}
 
 
+def _command(args) -> str:
+    """The command that measures this, with its whole budget (defaults spelled out)."""
+    return (f"python benchmarks/reference_controllers.py --scenario {args.scenario} --controller {args.controller} "
+            f"--variant {args.variant} --max-cycles {args.max_cycles} --seeds {args.seeds}")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--scenario", default="paper_scenario1")
@@ -86,9 +96,9 @@ def main(argv=None) -> int:
     p.add_argument("--variant", default="stabilised")
     p.add_argument("--max-cycles", type=int, default=40000, help="control samples per episode (40 000 = 40 s)")
     p.add_argument("--seeds", type=int, default=4, help="number of seeds for the batched comparison")
-    p.add_argument("--json", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results",
-                                                  "reference_controllers.json"))
-    p.add_argument("--readme", default=None, help="also write the summary into this README's controllers block")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the results as JSON to PATH")
+    p.add_argument("--readme", default=None, metavar="PATH",
+                   help="maintainers: also write the summary into this README's controllers block")
     args = p.parse_args(argv)
     lines: list[str] = []
 
@@ -125,6 +135,8 @@ def main(argv=None) -> int:
         "speedup_batched": None if bat is None else seq["wall_s"] / bat["wall_s"],
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                     "platform": platform.platform()},
+        "provenance": rfe.provenance(),
+        "command": _command(args),
     }
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
@@ -135,8 +147,7 @@ def main(argv=None) -> int:
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         from readme_block import write_block
 
-        cmd = "python benchmarks/reference_controllers.py " + " ".join(argv if argv is not None else sys.argv[1:])
-        write_block(args.readme, "controllers", "\n".join(lines), cmd.strip())
+        write_block(args.readme, "controllers", "\n".join(lines), _command(args))
         builtins.print(f"updated {args.readme}")
     return 0
 

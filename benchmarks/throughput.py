@@ -16,8 +16,11 @@ Ours (rise-formation-env):
     1, 32, 1024 and 4096 environments (numba kernel, ``prange`` over the
     environments on all cores from 64 environments; also 4096 on one thread).
 
-Peers (``pip install "rise-formation-env[bench]"`` = mpe2, vmas):
-  * PettingZoo MPE2 ``simple_spread_v3``, 6 agents, continuous actions;
+Peers (``pip install "rise-formation-env[bench]"`` = mpe2, vmas, pinned in
+``pyproject.toml`` to the releases this script was run against):
+  * PettingZoo MPE2 ``simple_spread``, 6 agents, continuous actions, in the
+    newest version the installed MPE2 ships (``simple_spread_v4`` in MPE2 1.2,
+    ``simple_spread_v3`` in 1.1; :func:`latest_env_module`);
   * VMAS on the CPU, 6 ``DiffDrive`` agents and 2 circle obstacles (the small
     scenario below), ``torch.set_num_threads(1)``, same batch sizes.
 
@@ -34,21 +37,28 @@ formation, same obstacles) reports the cost per robot-step of the batched env.
 Usage::
 
     python benchmarks/throughput.py               # full run (a few minutes)
-    python benchmarks/throughput.py --quick       # short run
-    python benchmarks/throughput.py --json results/throughput.json
+    python benchmarks/throughput.py --quick       # about a minute: 0.5 s each, 1 and 32 envs, no scaling
+    python benchmarks/throughput.py --json out/throughput.json
+
+Nothing is written unless ``--json`` is given (missing folders are created);
+``--readme`` (the README's block) is for the maintainer step of
+``docs/MAINTAINING.md`` only.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import time
 
 BATCH_SIZES = (1, 32, 1024, 4096)
+QUICK_BATCH_SIZES = (1, 32)
 SCALING_ROBOTS = (6, 12, 25, 50, 100, 200)
 SCENARIO = "paper_scenario2"
 N_AGENTS = 6
@@ -166,12 +176,39 @@ def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_r
                 robots=venv.core.n_robots, threads=numba.get_num_threads(), backend=venv.backend)
 
 
+def latest_env_module(package: str, base: str, names: list[str] | None = None) -> str:
+    """Name of the newest ``<base>_v<N>`` module of ``package`` (``names``: its module names, for tests).
+
+    PettingZoo-style packages bump the suffix when an environment changes
+    (MPE2 1.1 ships ``simple_spread_v3``, 1.2 ``simple_spread_v4``).
+    """
+    if names is None:
+        import pkgutil
+
+        names = [m.name for m in pkgutil.iter_modules(importlib.import_module(package).__path__)]
+    found = [(int(m.group(1)), n) for n in names if (m := re.fullmatch(rf"{re.escape(base)}_v(\d+)", n))]
+    if not found:
+        raise ImportError(f"{package} has no {base}_v<N> module (found: {', '.join(sorted(names)) or 'none'})")
+    return f"{package}.{max(found)[1]}"
+
+
+def _version(dist: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return None
+
+
 def _mpe2(seconds: float, **_):
     import numpy as np
-    from mpe2 import simple_spread_v3
+
+    name = latest_env_module("mpe2", "simple_spread")
+    simple_spread = importlib.import_module(name)
 
     def make():
-        return simple_spread_v3.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=25)
+        return simple_spread.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=25)
 
     w = make()
     w.reset(seed=0)
@@ -192,7 +229,8 @@ def _mpe2(seconds: float, **_):
     for _ in range(50):
         step()
     n, dt, cpu = _timed(step, seconds, 50)
-    return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+    return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base,
+                env_module=name, peer_version=_version("mpe2"))
 
 
 def _vmas_scenario():
@@ -268,7 +306,7 @@ def _vmas(seconds: float, num_envs: int, **_):
     per_call = max(1, int(200 // max(1, num_envs)))
     n, dt, cpu = _timed(step, seconds, per_call)
     return dict(steps=n * num_envs, seconds=dt, cpu_seconds=cpu, num_envs=num_envs, agents=N_AGENTS, rss_base=base,
-                threads=torch.get_num_threads())
+                threads=torch.get_num_threads(), peer_version=_version("vmas"))
 
 
 WORKERS = {"ours_parallel": _ours_parallel, "ours_batched": _ours_batched, "mpe2": _mpe2, "vmas": _vmas}
@@ -314,12 +352,14 @@ def _fmt_mem(b) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="short measurements (about 0.5 s per configuration)")
+    p.add_argument("--quick", action="store_true",
+                   help="short run: 0.5 s per configuration, batches of 1 and 32 envs, no scaling measurement")
     p.add_argument("--seconds", type=float, default=None, help="measuring time per configuration (default 3, quick 0.5)")
-    p.add_argument("--json", default=None, help="write the results to this JSON file")
+    p.add_argument("--json", default=None, metavar="PATH", help="write the results to this JSON file")
     p.add_argument("--no-peers", action="store_true", help="skip mpe2 and VMAS")
     p.add_argument("--no-scaling", action="store_true", help="skip the robots-per-env scaling measurement")
-    p.add_argument("--readme", default=None, help="also write the table into this README's throughput block")
+    p.add_argument("--readme", default=None, metavar="PATH",
+                   help="maintainers: also write the table into this README's throughput block")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker is not None:
@@ -327,6 +367,11 @@ def main(argv=None) -> int:
         return 0
 
     seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
+    batch_sizes = QUICK_BATCH_SIZES if args.quick else BATCH_SIZES
+    scaling = not (args.no_scaling or args.quick)
+    big = batch_sizes[-1]
+    command = ("python benchmarks/throughput.py" + (" --quick" if args.quick else "") + f" --seconds {seconds:g}"
+               + (" --no-peers" if args.no_peers else "") + (" --no-scaling" if args.no_scaling else ""))
     timeout = 600.0
     rows: list[tuple[str, dict, dict]] = []
 
@@ -345,13 +390,13 @@ def main(argv=None) -> int:
     res["ours"]["parallel"] = run("ours ParallelEnv", {"kind": "ours_parallel"})
     if not args.no_peers:
         res["mpe2"] = run("mpe2 simple_spread", {"kind": "mpe2"})
-    for E in BATCH_SIZES:
+    for E in batch_sizes:
         res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E})
         if not args.no_peers:
             res["vmas"][str(E)] = run(f"vmas {E}", {"kind": "vmas", "num_envs": E})
-    res["ours"]["batched_4096_1thread"] = run("ours batched 4096, 1 thread",
-                                              {"kind": "ours_batched", "num_envs": 4096, "threads": 1})
-    if not args.no_scaling:
+    res["ours"][f"batched_{big}_1thread"] = run(f"ours batched {big}, 1 thread",
+                                                {"kind": "ours_batched", "num_envs": big, "threads": 1})
+    if scaling:
         for n in SCALING_ROBOTS:
             E = max(8, int(round(24576 / n)))
             r = run(f"scaling {n} robots x {E} envs", {"kind": "ours_batched", "num_envs": E, "n_robots": n})
@@ -364,7 +409,7 @@ def main(argv=None) -> int:
         return a["env_steps_per_s"] / b["env_steps_per_s"]
 
     lines = []
-    hdr = (f"{'configuration':34s} {'envs':>5s} {'env-steps/s':>14s} {'agent-steps/s':>14s} {'per CPU-s':>12s} "
+    hdr = (f"{'configuration':36s} {'envs':>5s} {'env-steps/s':>14s} {'agent-steps/s':>14s} {'per CPU-s':>12s} "
            f"{'peak mem':>12s} {'ours/peer':>16s}")
     lines += [hdr, "-" * len(hdr)]
 
@@ -372,25 +417,26 @@ def main(argv=None) -> int:
         if r is None:
             return
         if "error" in r:
-            lines.append(f"{label:34s} {num_envs:>5} {'error: ' + r['error'][:60]}")
+            lines.append(f"{label:36s} {num_envs:>5} {'error: ' + r['error'][:60]}")
             return
         rs = "" if rat is None else f"{rat:,.1f}x {peer}"
-        lines.append(f"{label:34s} {num_envs:>5} {_fmt_rate(r['env_steps_per_s']):>14s} "
+        lines.append(f"{label:36s} {num_envs:>5} {_fmt_rate(r['env_steps_per_s']):>14s} "
                      f"{_fmt_rate(r['agent_steps_per_s']):>14s} {_fmt_rate(r['env_steps_per_cpu_s']):>12s} "
                      f"{_fmt_mem(r['mem_bytes']):>12s} {rs:>16s}")
 
     line("ours ParallelEnv (6 robots)", res["ours"]["parallel"], 1, ratio(res["ours"]["parallel"], res["mpe2"]), "vs mpe2")
-    for E in BATCH_SIZES:
+    for E in batch_sizes:
         r = res["ours"][f"batched_{E}"]
         th = f", {r.get('threads', '?')} thr" if "error" not in r else ""
         line(f"ours batched{th}", r, E, ratio(r, res["vmas"].get(str(E))), "vs vmas")
-    r = res["ours"]["batched_4096_1thread"]
-    line("ours batched, 1 thread", r, 4096, ratio(r, res["vmas"].get("4096")), "vs vmas")
+    r = res["ours"][f"batched_{big}_1thread"]
+    line("ours batched, 1 thread", r, big, ratio(r, res["vmas"].get(str(big))), "vs vmas")
     if res["mpe2"] is not None:
-        line("mpe2 simple_spread (6 agents)", res["mpe2"], 1)
-    for E in BATCH_SIZES:
+        m = res["mpe2"]
+        line(f"mpe2 {m.get('peer_version', '?')} {m.get('env_module', 'simple_spread').split('.')[-1]}, 6 ag.", m, 1)
+    for E in batch_sizes:
         if str(E) in res["vmas"]:
-            line("vmas 6 DiffDrive + 2 obstacles", res["vmas"][str(E)], E)
+            line(f"vmas {res['vmas'][str(E)].get('peer_version', '?')} 6 DiffDrive + 2 obst.", res["vmas"][str(E)], E)
     if res["scaling"]:
         lines += ["", f"{'robots/env':>10s} {'envs':>6s} {'env-steps/s':>14s} {'ns per robot-step':>18s} {'vs 6 robots':>12s}"]
         base = next((s["ns_per_robot_step"] for s in res["scaling"] if "error" not in s), None)
@@ -409,12 +455,16 @@ def main(argv=None) -> int:
               "(all its threads), steadier when other processes share the machine.",
               f"load average before: {load0:.2f}, after: {os.getloadavg()[0]:.2f} (other processes skew wall-clock rates)"]
     print("\n".join(lines))
+    from rise_formation_env import provenance
+
     res["meta"] = dict(machine=platform.node(), cpus=os.cpu_count(), python=platform.python_version(),
+                       command=command, provenance=provenance(),
+                       peers={"mpe2": _version("mpe2"), "vmas": _version("vmas")},
                        seconds_per_config=seconds, scenario=SCENARIO, note=note,
                        loadavg_start=load0, loadavg_end=os.getloadavg()[0], time=time.strftime("%Y-%m-%d %H:%M:%S"))
     res["ratios"] = {
         "parallel_vs_mpe2": ratio(res["ours"]["parallel"], res["mpe2"]),
-        **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in BATCH_SIZES},
+        **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in batch_sizes},
     }
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
@@ -425,8 +475,7 @@ def main(argv=None) -> int:
         sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
         from readme_block import write_block
 
-        cmd = "python benchmarks/throughput.py " + " ".join(a for a in (argv if argv is not None else sys.argv[1:]))
-        write_block(args.readme, "throughput", "\n".join(lines), cmd.strip())
+        write_block(args.readme, "throughput", "\n".join(lines), command)
         print(f"updated {args.readme}", file=sys.stderr)
     return 0
 

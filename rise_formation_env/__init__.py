@@ -12,7 +12,8 @@ from .config import ConfigError, ScenarioConfig, available_scenarios, load_scena
 from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
 from .environment import FormationParallelEnv, env, parallel_env, raw_env
 
-__version__ = "0.1.0"
+from ._provenance import provenance
+from ._version import __version__
 
 __all__ = [
     "ConfigError",
@@ -26,6 +27,7 @@ __all__ = [
     "env",
     "parallel_env",
     "raw_env",
+    "provenance",
 ]
 
 

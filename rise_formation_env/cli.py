@@ -14,7 +14,7 @@
     like Figs. 5-7, ``reproduce.json`` and the report::
 
         rise-formation reproduce --out reproduce_out
-        rise-formation reproduce --report docs/reproduction.md   # the repo's report
+        rise-formation reproduce --quick --out check_out   # a one-minute check of an install
 
 ``rise-formation list``
     Scenarios, controllers and their variants.
@@ -115,10 +115,13 @@ def _cmd_evaluate(args) -> int:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
     prog = _Progress(enabled=not args.quiet)
+    from ._numba_cache import reporting_compilation
+
     try:
-        res = evaluate(args.controller, args.scenario, seeds, args.variant, params=dict(args.param or []),
-                       batched=False if args.sequential else "auto", progress=prog.steps,
-                       keep_histories=args.plot is not None, **overrides)
+        with reporting_compilation(None if args.quiet else prog.line):
+            res = evaluate(args.controller, args.scenario, seeds, args.variant, params=dict(args.param or []),
+                           batched=False if args.sequential else "auto", progress=prog.steps,
+                           keep_histories=args.plot is not None, **overrides)
     except (ConfigError, ValueError, KeyError) as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
@@ -141,7 +144,7 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                     workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
-                    overrides=dict(args.set or []))
+                    overrides=dict(args.set or []), quick=args.quick)
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -159,13 +162,17 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     print("=== constant-alpha sweep ===")
     for key in [r.key for r in out["runs"] if r.group == "alpha_sweep"]:
         d = R[key].diverged
-        print(f"  {key}: " + (f"diverged at {d['per_seed'][0]['time_s']} s ({d['per_seed'][0]['cause']})"
+        t = d["per_seed"][0]["time_s"] if d["count"] else None
+        print(f"  {key}: " + (f"diverged at {'?' if t is None else f'{t:.3f}'} s ({d['per_seed'][0]['cause']})"
                                 if d["count"] else f"ran {R[key].horizon_s:g} s"))
     print("\n=== verdicts ===")
     for k, v in out["verdicts"].items():
         print(f"  {k}: " + ", ".join(f"{a} {b}" for a, b in v.items()))
     print(f"\nfigures: {', '.join(sorted(out['figures'].values()))}")
-    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
+    meta = out["meta"]
+    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s\n"
+          f"rise-formation-env {meta['version']}, commit {meta['commit']}, "
+          f"physics fingerprint {meta['physics_fingerprint']}")
     return 0
 
 
@@ -195,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report")
     r.add_argument("--out", default="reproduce_out", help="output folder (default reproduce_out)")
     r.add_argument("--report", default=None, metavar="PATH",
-                   help="report path (default OUT/reproduction.md; the repo's is docs/reproduction.md)")
+                   help="report path (default OUT/reproduction.md; figures are copied beside it)")
     from .reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
 
     r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help=f"Scenario I seeds (default {DEFAULT_SEEDS_I})")
@@ -204,6 +211,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-cycles", type=int, default=None, help="cut every episode (smoke test only)")
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
                    help="env override for every run, e.g. robot.tau_max=100")
+    r.add_argument("--quick", action="store_true",
+                   help="smoke run to check an install (about a minute): seed 0 of both scenarios, episodes cut "
+                        "to 5 s; replaces --seeds-i/--seeds-ii; not a reproduction")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
     sub.add_parser("list", help="scenarios, controllers and variants")

@@ -47,6 +47,7 @@ key                         content
 ``sim_time_s``              simulated seconds, summed over seeds
 ``wall_time_s``             wall-clock seconds of the evaluation
 ``batched``                 whether the seeds ran in the batched env
+``provenance``              ``version`` and ``commit`` of the package that ran it
 ==========================  ===================================================
 """
 
@@ -62,6 +63,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ._provenance import provenance as _provenance
 from .metrics import (
     STEADY_STATE_FRACTION,
     BatchHistoryRecorder,
@@ -187,6 +189,7 @@ class EvaluationResult:
     batched: bool = False
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -196,9 +199,10 @@ class EvaluationResult:
         return _clean(d)
 
     def to_json(self, path: str | os.PathLike | None = None, indent: int = 2) -> str:
-        """The result as JSON text; also written to ``path`` if given."""
+        """The result as JSON text; also written to ``path`` if given (missing parent folders are created)."""
         text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
         if path is not None:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             with open(path, "w", encoding="utf-8") as fh:
                 fh.write(text + "\n")
         return text
@@ -540,6 +544,7 @@ def evaluate(
         batched=bool(use_batch),
         overrides=_clean({k: v for k, v in overrides.items()}),
         params=_clean(params),
+        provenance=_provenance(),
         histories=histories if keep_histories else [],
         **agg,
     )

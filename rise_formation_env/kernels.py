@@ -32,6 +32,13 @@ same ties-to-the-lowest-index rule as the numpy reference.
 
 The layout of the packed parameter arrays is private to this module and
 :class:`FormationCore` (see :func:`pack_params`).
+
+Compile cache: the kernels are compiled on first use (about a minute on a
+fresh install) and cached on disk, never inside the installed package: in
+``$NUMBA_CACHE_DIR`` if set, else in the per-user cache folder
+``~/.cache/rise-formation-env/numba`` (``$XDG_CACHE_HOME`` if set;
+``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows); see
+:mod:`rise_formation_env._numba_cache`. Deleting that folder is always safe.
 """
 
 from __future__ import annotations
@@ -42,7 +49,9 @@ import numpy as np
 
 try:  # numba is a core dependency, but keep the numpy reference usable without it
     import numba
-    from numba import njit, prange
+    from numba import prange
+
+    from ._numba_cache import cached_njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -173,7 +182,7 @@ if HAVE_NUMBA:
     _PI = np.pi
     _INF = np.inf
 
-    _jit = njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)
+    _jit = cached_njit(nogil=True, error_model="numpy", boundscheck=False)
     # No helper takes an array: a call with array arguments (even inlined) costs
     # an atomic incref/decref per array, and under prange every thread hits the
     # same reference count (a shared cache line). The kernel indexes its arrays
@@ -762,8 +771,8 @@ if HAVE_NUMBA:
                 cause[e] = code if diverged else CAUSE_NONE
 
 
-    _kernel_serial = njit(cache=True, nogil=True, error_model="numpy", boundscheck=False)(_kernel_impl)
-    _kernel_parallel = njit(cache=True, nogil=True, parallel=True, error_model="numpy", boundscheck=False)(
+    _kernel_serial = cached_njit(nogil=True, error_model="numpy", boundscheck=False)(_kernel_impl)
+    _kernel_parallel = cached_njit(nogil=True, parallel=True, error_model="numpy", boundscheck=False)(
         _renamed(_kernel_impl, "_kernel_impl_parallel")
     )
 

@@ -5,8 +5,17 @@ noise and disturbances for NN/RISE as printed and every stabilised variant,
 the NN controller of [15] and the computed-torque bound; Scenario II with
 static, moving and both kinds of obstacles; a sweep of a constant ``α``),
 writes the figures (like Figs. 5-7, plus diagnostics), one JSON with every
-number, and the reproduction report (``docs/reproduction.md`` is this report,
-regenerated with ``rise-formation reproduce --report docs/reproduction.md``).
+number, and the reproduction report (``docs/reproduction.md`` is this report;
+regenerating it is a maintainer step, ``docs/MAINTAINING.md``).
+``reproduce(quick=True)`` (``rise-formation reproduce --quick``) runs the same
+plan on seed 0 with every episode cut to :data:`QUICK_MAX_CYCLES` control
+samples: a check that an install works end to end, not a reproduction.
+
+Progress: the kernels are compiled (or loaded from the disk cache) once in
+this process before the plan starts, with a ``compiling numba kernels``
+message while numba compiles; the time estimate is then computed from the
+finished evaluations only. Every report and JSON carries the package version,
+the source commit and the physics fingerprint (:mod:`._provenance`).
 
 The report's verdicts are computed here from the measured numbers (the
 criteria are printed in the report); no number in it is typed in, except the
@@ -22,7 +31,6 @@ import os
 import platform
 import re
 import shutil
-import subprocess
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -54,6 +62,10 @@ PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
 #: 2-core machine (see the timing section of the report).
 DEFAULT_SEEDS_I = "0-7"
 DEFAULT_SEEDS_II = "0-7"
+
+#: ``--quick``: seeds of both scenarios and the episode length (control samples, 5 s) of the smoke run.
+QUICK_SEEDS = "0"
+QUICK_MAX_CYCLES = 5000
 
 #: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
 ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
@@ -234,6 +246,37 @@ def execute(run: Run) -> EvaluationResult:
     return res
 
 
+def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
+    """``about N s left``, extrapolated from the finished work only (``estimating`` before any finished)."""
+    if done_cost <= 0:
+        return "estimating the time left"
+    left = elapsed_s * max(total_cost - done_cost, 0.0) / done_cost
+    return f"about {left:.0f} s left"
+
+
+def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) -> float:
+    """Compile (or load from the disk cache) every kernel the runs use, in this process; returns the wall seconds.
+
+    One two-sample evaluation per distinct (controller, scenario, batch or single
+    seed); with the ``fork`` start method the worker processes inherit the
+    compiled kernels, otherwise they load them from the cache written here.
+    While numba compiles, ``progress`` gets ``compiling numba kernels ...``.
+    """
+    from ._numba_cache import reporting_compilation
+
+    t0 = time.perf_counter()
+    seen: set[tuple[str, str, bool]] = set()
+    with reporting_compilation(progress):
+        for r in runs:
+            key = (r.controller, r.scenario, len(r.seeds) > 1)
+            if key in seen:
+                continue
+            seen.add(key)
+            evaluate(r.controller, r.scenario, list(r.seeds[:2]), r.variant, params=dict(r.params),
+                     **{**dict(r.overrides), "max_cycles": 2})
+    return time.perf_counter() - t0
+
+
 def run_plan(runs: Sequence[Run], workers: int = 2,
              progress: Callable[[str], None] | None = None) -> dict[str, EvaluationResult]:
     """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
@@ -244,18 +287,17 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
     total = sum(r.cost() for r in runs)
     done_cost = 0.0
     results: dict[str, EvaluationResult] = {}
+    warm_up(runs, progress)  # compile before the clock: the estimate below sees finished work only
     t0 = time.perf_counter()
 
     def report(r: Run, res: EvaluationResult) -> None:
         nonlocal done_cost
         done_cost += r.cost()
         if progress is not None:
-            el = time.perf_counter() - t0
-            eta = el * (total - done_cost) / max(done_cost, 1e-9)
-            div = res.diverged["count"]
-            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} {res.wall_time_s:6.1f} s"
-                     f"{'  diverged ' + str(div) + '/' + str(len(r.seeds)) if div else ''}"
-                     f"   (about {eta:.0f} s left)")
+            progress(f"[{len(results):2d}/{len(runs)}] {time.perf_counter() - t0:6.1f} s  {r.key:<55s} "
+                     f"{res.wall_time_s:6.1f} s"
+                     f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
+                     f"   ({eta_text(time.perf_counter() - t0, done_cost, total)})")
 
     if workers <= 1:
         for r in order:
@@ -275,7 +317,8 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                 results[r.key] = fut.result()
                 report(r, results[r.key])
             if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
-                progress(f"      {time.perf_counter() - t0:6.1f} s  ... {len(pending)} runs left")
+                progress(f"      {time.perf_counter() - t0:6.1f} s  ... {len(pending)} runs left "
+                         f"({eta_text(time.perf_counter() - t0, done_cost, total)})")
             last_beat = time.perf_counter() if done else last_beat
     return {r.key: results[r.key] for r in runs}
 
@@ -335,6 +378,7 @@ def _save(fig, path: str) -> str:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
 
@@ -742,18 +786,6 @@ def controllers_available() -> dict[str, list[str]]:
     return controllers.available()
 
 
-def _git_commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
-                           timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "") if r.returncode == 0 else "unknown"
-    except Exception:  # pragma: no cover
-        return "unknown"
-
-
 def _alpha_at_zero() -> float:
     from .controllers import laws
 
@@ -785,13 +817,21 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     s2 = R.get("II_both/nn_rise/paper")
     seeds_ii = _seed_text(s2.seeds) if s2 else "?"
     w("# Reproduction of Dierks & Jagannathan (2009), Section IV\n")
-    w("<!-- Generated by `rise-formation reproduce`; do not edit by hand. -->\n")
+    w(f"<!-- Generated by `{meta['command']}`; do not edit by hand. "
+      f"physics-fingerprint: {meta.get('physics_fingerprint', '?')} -->\n")
+    budget = (f"Scenario I seeds {meta.get('seeds_i', seeds_i)}, Scenario II seeds {meta.get('seeds_ii', seeds_ii)}, "
+              + (f"episodes cut to {meta['max_cycles_override']} control samples"
+                 if meta.get("max_cycles_override") is not None else "full-length episodes"))
     w(f"This report is **generated**: every measured number below comes from the run that wrote it, "
-      f"`{meta['command']}`, at commit {meta['commit']} "
+      f"`{meta['command']}` (budget: {budget}), with rise-formation-env {meta.get('version', '?')} at commit "
+      f"{meta['commit']}, physics fingerprint `{meta.get('physics_fingerprint', '?')}` "
       f"({meta['wall_time_s']:.0f} s wall on {meta['cpus']} CPU(s), {len(runs)} evaluations, "
       f"{meta['workers']} worker process(es)). The only typed-in numbers are the paper's own Table II, always "
       "labelled *paper*. Each table row can be regenerated alone with the `rise-formation evaluate` command "
-      "given next to it. All numbers are also in `reproduce.json`.\n")
+      "given next to it. All numbers are also in `reproduce.json`. The fingerprint is a sha256 over the code "
+      "of the plant, the laws, the RNG and the metrics and over the scenarios "
+      "(`rise_formation_env._provenance`); `tests/test_provenance.py` fails when it no longer matches the "
+      "current sources.\n")
     w("## What is measured\n")
     w(f"* **Scenario I** (`paper_scenario1`, MODEL.md): the wedge of Fig. 4 (L, F1–F5, `L_d = 2 m`, "
       f"`Ψ_d = ±120°`) behind a virtual robot at 5 m/s with a 90° right turn at 22–26 s, 40 s at 1 ms, "
@@ -1116,7 +1156,7 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              overrides: Mapping[str, Any] | None = None, quick: bool = False) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -1130,11 +1170,17 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         overrides: env overrides for every run (e.g. ``{"robot.tau_max": 100.0}``).
         progress: line printer.
         command: the command line to quote in the report.
+        quick: smoke run: both scenarios on seed :data:`QUICK_SEEDS` only, every
+            episode cut to :data:`QUICK_MAX_CYCLES` samples unless ``max_cycles``
+            is given (``seeds_i``/``seeds_ii`` are then ignored).
 
     Returns:
         ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
     """
     t0 = time.perf_counter()
+    if quick:
+        seeds_i = seeds_ii = QUICK_SEEDS
+        max_cycles = QUICK_MAX_CYCLES if max_cycles is None else max_cycles
     os.makedirs(out_dir, exist_ok=True)
     cpus = os.cpu_count() or 1
     workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
@@ -1159,12 +1205,17 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
             figures_for_report[k] = dst
     else:
         figures_for_report = dict(figures)
+    from ._provenance import physics_fingerprint, provenance
     from .config import load_scenario
 
     wall = time.perf_counter() - t0
     meta = {
         "command": command or "rise-formation reproduce",
-        "commit": _git_commit(),
+        **provenance(),
+        "physics_fingerprint": physics_fingerprint(),
+        "seeds_i": seeds_i,
+        "seeds_ii": seeds_ii,
+        "quick": bool(quick),
         "wall_time_s": wall,
         "cpus": cpus,
         "workers": workers,
@@ -1175,8 +1226,9 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     }
     text = render_report(results, runs, figures_for_report, report_dir, meta)
     if max_cycles is not None:
-        text = text.replace("\n## What is measured", f"\n> **Smoke run**: every episode was cut to {max_cycles} "
-                            "control samples; these numbers do not reproduce the paper.\n\n## What is measured", 1)
+        text = text.replace("\n## What is measured", f"\n> **Smoke run**{' (`--quick`)' if quick else ''}: every "
+                            f"episode was cut to {max_cycles} control samples; these numbers do not reproduce the "
+                            "paper.\n\n## What is measured", 1)
     with open(report_path, "w", encoding="utf-8") as fh:
         fh.write(text)
     verdicts = {}
@@ -1204,4 +1256,4 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     if progress:
         progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
     return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,
-            "runs": runs, "verdicts": verdicts}
+            "runs": runs, "verdicts": verdicts, "meta": meta}

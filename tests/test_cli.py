@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -72,7 +73,7 @@ def test_console_script_list():
 @needs_controllers
 def test_reproduce_smoke(tmp_path, capsys):
     """The whole pipeline on 30-sample episodes: tables, JSON, figures, report."""
-    out, rep = tmp_path / "out", tmp_path / "docs" / "reproduction.md"
+    out, rep = tmp_path / "new" / "out", tmp_path / "docs" / "reproduction.md"
     rc = main(["reproduce", "--out", str(out), "--report", str(rep), "--max-cycles", "30", "--seeds-i", "0",
                "--seeds-ii", "0", "--workers", "1", "--quiet"])
     assert rc == 0
@@ -83,6 +84,14 @@ def test_reproduce_smoke(tmp_path, capsys):
     assert "I_noisy/nn_rise/paper" in blob["runs"] and "II_both/nn_rise/paper" in blob["runs"]
     report = rep.read_text()
     assert "Smoke run" in report and "Claim 1" in report and "Claim 2" in report and "Claim 3" in report
+    # provenance (issue 8.4) and rounded times in messages (8.9)
+    import rise_formation_env as rfe
+    from rise_formation_env._provenance import physics_fingerprint
+
+    assert {k: blob["meta"][k] for k in ("version", "commit")} == rfe.provenance()
+    assert blob["meta"]["physics_fingerprint"] == physics_fingerprint()
+    assert f"physics-fingerprint: {physics_fingerprint()}" in report and rfe.provenance()["commit"] in report
+    assert not re.search(r"\d\.\d{5,} s\b", text), "unrounded time in a message"
     for name in ("fig5_trajectories.png", "fig6_errors.png", "fig7_avoidance.png"):
         assert (out / name).exists() and (rep.parent / "figures" / name).exists()
         assert f"figures/{name}" in report

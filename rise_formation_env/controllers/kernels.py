@@ -5,7 +5,8 @@ control sample from the pure numpy laws of :mod:`.laws` (the readable
 reference, ``backend="numpy"``). This module computes the same sample -- steps
 1-7 of the policies' module docstring, for ``nn_rise``, ``nn`` and
 ``computed_torque`` -- as one scalar loop per environment and robot
-(:func:`step_batch`, ``@njit(cache=True)``); it is the policies' default
+(:func:`step_batch`, compiled with ``cache=True`` into the per-user cache folder
+of :mod:`rise_formation_env._numba_cache`, never inside the package); it is the policies' default
 backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
 overrides the default as for the env core).
 
@@ -68,8 +69,10 @@ import numpy as np
 from rise_formation_env.core import _VariantTuner  # the env core's serial/prange chooser
 
 try:
-    from numba import njit, prange
+    from numba import prange
     from numba.core.errors import TypingError as _TypingError
+
+    from rise_formation_env._numba_cache import cached_njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -249,7 +252,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------
 
 if HAVE_NUMBA:
-    _jit = njit(cache=True, error_model="numpy")
+    _jit = cached_njit(error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
         return f
@@ -827,7 +830,7 @@ def _step_serial(obs, S, B, P, I, out):
 
 
 if HAVE_NUMBA:
-    @njit(cache=True, error_model="numpy", parallel=True)
+    @cached_njit(error_model="numpy", parallel=True)
     def _step_parallel(obs, S, B, P, I, out):
         for e in prange(obs.shape[0]):
             _env_step(obs, S, B, P, I, out, e)

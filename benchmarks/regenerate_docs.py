@@ -1,0 +1,84 @@
+"""Maintainer step: regenerate every tracked generated document (see docs/MAINTAINING.md).
+
+Runs, in order, the commands that write the tracked results:
+
+* ``reproduction``: ``docs/reproduction.md`` and ``docs/figures/`` (``rise-formation reproduce``);
+* ``throughput``: the README's throughput block and ``benchmarks/results/throughput.json``;
+* ``controllers``: the README's controllers block and ``benchmarks/results/reference_controllers.json``;
+* ``baselines``: trains PPO (5M agent-steps, about 10 min on 2 cores) and writes the README's baselines
+  block (only when named: it is not in the default set).
+
+Usage::
+
+    python benchmarks/regenerate_docs.py                         # reproduction, throughput, controllers
+    python benchmarks/regenerate_docs.py reproduction            # only the report
+    python benchmarks/regenerate_docs.py baselines               # train + the baselines block
+    python benchmarks/regenerate_docs.py --dry-run all           # print the commands only
+
+Run it from the repository root of a clean checkout (the report and the blocks
+record the commit; a dirty tree is marked "with uncommitted changes"), with the
+package installed editable (``pip install -e ".[rl,test,bench]"``). Commit
+the changed files afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+#: name -> the commands that regenerate it (run from the repository root, ``python`` = this interpreter).
+STEPS: dict[str, list[str]] = {
+    "reproduction": [
+        "python -m rise_formation_env.cli reproduce --out reproduce_out --report docs/reproduction.md",
+    ],
+    "throughput": [
+        "python benchmarks/throughput.py --seconds 3 --json benchmarks/results/throughput.json --readme README.md",
+    ],
+    "controllers": [
+        "python benchmarks/reference_controllers.py --max-cycles 40000 --seeds 4 "
+        "--json benchmarks/results/reference_controllers.json --readme README.md",
+    ],
+    "baselines": [
+        "python baselines/train_sb3.py --algo ppo --timesteps 5000000 --num-envs 8 --seed 0 --out runs/ppo",
+        "python baselines/evaluate_sb3.py runs/ppo --algo ppo --seeds 0-4 --compare nn_rise:stabilised_high_gain "
+        "--readme README.md",
+    ],
+}
+DEFAULT = ("reproduction", "throughput", "controllers")
+
+
+def commands(names: list[str]) -> list[str]:
+    """The commands of the named steps, in order (``all`` = every step)."""
+    if "all" in names:
+        names = list(STEPS)
+    unknown = [n for n in names if n not in STEPS]
+    if unknown:
+        raise SystemExit(f"regenerate_docs: unknown step(s) {unknown}; choose from {list(STEPS)} or 'all'")
+    return [c for n in names for c in STEPS[n]]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("steps", nargs="*", help=f"steps to run (default: {' '.join(DEFAULT)}; 'all' adds baselines)")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    args = p.parse_args(argv)
+    for cmd in commands(args.steps or list(DEFAULT)):
+        print(f"$ {cmd}", flush=True)
+        if args.dry_run:
+            continue
+        argv_ = shlex.split(cmd)
+        argv_[0] = sys.executable
+        r = subprocess.run(argv_, cwd=ROOT)
+        if r.returncode != 0:
+            print(f"regenerate_docs: failed ({r.returncode}): {cmd}", file=sys.stderr)
+            return r.returncode
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""Generated documents: user commands never rewrite tracked files; blocks name their full command;
+output paths create their folders; progress messages; the benchmark scripts' peers."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import sys
+
+import pytest
+
+import rise_formation_env as rfe
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+
+import readme_block  # noqa: E402
+import reference_controllers  # noqa: E402
+import regenerate_docs  # noqa: E402
+import throughput  # noqa: E402
+
+
+def _read(*parts: str) -> str:
+    with open(os.path.join(ROOT, *parts), encoding="utf-8") as fh:
+        return fh.read()
+
+
+def _sha(*parts: str) -> str:
+    with open(os.path.join(ROOT, *parts), "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def test_readme_commands_never_rewrite_tracked_files():
+    text = re.sub(r"<!-- (\w+):begin -->.*?<!-- \1:end -->", "", _read("README.md"), flags=re.S)
+    shell = "\n".join(re.findall(r"```bash\n(.*?)```", text, re.S))
+    assert "rise-formation reproduce --out reproduce_out" in shell
+    assert "--readme" not in shell
+    assert "docs/" not in shell and "benchmarks/results" not in shell
+    assert "--report docs/reproduction.md" not in text  # not even as "the main job"
+
+
+def test_maintainer_steps_are_documented_in_one_place():
+    doc = _read("docs", "MAINTAINING.md")
+    for cmd in regenerate_docs.commands(["all"]):
+        shown = cmd.replace("python -m rise_formation_env.cli ", "rise-formation ")
+        assert shown in doc, f"docs/MAINTAINING.md does not show {shown!r}"
+    assert "python benchmarks/regenerate_docs.py" in doc
+    with pytest.raises(SystemExit):
+        regenerate_docs.commands(["nope"])
+
+
+def _readme_with_block(tmp_path, name: str):
+    p = tmp_path / "README.md"
+    p.write_text(f"intro\n<!-- {name}:begin -->\nold\n<!-- {name}:end -->\nend\n", encoding="utf-8")
+    return p
+
+
+def test_block_header_names_command_version_and_commit(tmp_path):
+    p = _readme_with_block(tmp_path, "x")
+    readme_block.write_block(str(p), "x", "numbers", "python benchmarks/foo.py --budget 7")
+    text = p.read_text()
+    prov = rfe.provenance()
+    assert "`python benchmarks/foo.py --budget 7`" in text and "numbers" in text and "old" not in text
+    assert f"rise-formation-env {prov['version']} at commit {prov['commit']}" in text
+    assert text.startswith("intro\n") and text.endswith("end\n")
+
+
+def test_reference_controllers_json_in_new_folder_with_budget(tmp_path, capsys):
+    tracked = _sha("benchmarks", "results", "reference_controllers.json")
+    js = tmp_path / "a" / "b" / "rc.json"
+    readme = _readme_with_block(tmp_path, "controllers")
+    assert reference_controllers.main(["--max-cycles", "20", "--seeds", "2", "--json", str(js),
+                                       "--readme", str(readme)]) == 0
+    data = json.loads(js.read_text())
+    assert data["provenance"] == rfe.provenance()
+    assert "--max-cycles 20 --seeds 2" in data["command"] and data["command"] in readme.read_text()
+    assert _sha("benchmarks", "results", "reference_controllers.json") == tracked
+
+
+def _fake_run(spec, timeout):
+    rate = 1000.0 * (1 + spec.get("num_envs", 1))
+    return {"env_steps_per_s": rate, "agent_steps_per_s": 6 * rate, "env_steps_per_cpu_s": rate,
+            "mem_bytes": 0, "threads": 1, "peer_version": "9.9", "env_module": "mpe2.simple_spread_v4",
+            "ns_per_robot_step": 1.0}
+
+
+def test_throughput_json_in_new_folder_with_budget_and_peers(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(throughput, "_run", _fake_run)
+    js = tmp_path / "x" / "tp.json"
+    readme = _readme_with_block(tmp_path, "throughput")
+    assert throughput.main(["--quick", "--json", str(js), "--readme", str(readme)]) == 0
+    data = json.loads(js.read_text())
+    assert data["meta"]["provenance"] == rfe.provenance()
+    assert data["meta"]["command"] == "python benchmarks/throughput.py --quick --seconds 0.5"
+    assert set(data["vmas"]) == {"1", "32"} and data["scaling"] == []
+    assert "mpe2 9.9 simple_spread_v4" in readme.read_text()
+
+
+def test_latest_peer_env_version_is_detected():
+    names = ["simple_v3", "simple_spread_v3", "simple_spread_v4", "simple_spread_v10x", "_mpe_utils"]
+    assert throughput.latest_env_module("mpe2", "simple_spread", names) == "mpe2.simple_spread_v4"
+    assert throughput.latest_env_module("mpe2", "simple_spread", ["simple_spread_v3"]) == "mpe2.simple_spread_v3"
+    with pytest.raises(ImportError, match="simple_spread_v<N>"):
+        throughput.latest_env_module("mpe2", "simple_spread", ["simple_v3"])
+
+
+def test_installed_mpe2_provides_a_simple_spread():
+    pytest.importorskip("mpe2")
+    import importlib
+
+    mod = importlib.import_module(throughput.latest_env_module("mpe2", "simple_spread"))
+    env = mod.parallel_env(N=6, continuous_actions=True, max_cycles=3)
+    env.reset(seed=0)
+    assert len(env.agents) == 6
+
+
+def test_sb3_block_header_carries_the_training_budget(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    from baselines import evaluate_sb3, train_sb3
+
+    run = tmp_path / "runs" / "ppo"
+    train_sb3.main(["--timesteps", "256", "--num-envs", "2", "--eval-seeds", "0", "--eval-max-cycles", "20",
+                    "--out", str(run)])
+    readme = _readme_with_block(tmp_path, "baselines")
+    js = tmp_path / "eval" / "deep" / "e.json"
+    out = evaluate_sb3.main([str(run), "--seeds", "0-1", "--max-cycles", "20", "--compare", "",
+                             "--json", str(js), "--readme", str(readme)])
+    header = readme.read_text().split("\n")[2]
+    assert "--timesteps 256 --num-envs 2 --seed 0" in header
+    assert f"python baselines/evaluate_sb3.py {run} --algo ppo --scenario rl_followers --seeds 0-1" in header
+    assert "--readme" not in header
+    assert json.loads(js.read_text())["provenance"] == rfe.provenance() == out["provenance"]
+
+
+def test_compile_messages_and_time_estimate():
+    numba = pytest.importorskip("numba")
+    from rise_formation_env._numba_cache import reporting_compilation
+    from rise_formation_env.reproduce import eta_text
+
+    said: list[str] = []
+
+    @numba.njit
+    def inc(x):
+        return x + 1
+
+    with reporting_compilation(said.append) as rec:
+        assert inc(1) == 2
+        assert inc(2) == 3            # compiled already: no message
+    assert len(said) == 2 and said[0].startswith("compiling numba kernels") and said[1].startswith("compiled in")
+    assert rec.count == 1 and rec.seconds > 0
+    assert eta_text(10.0, 0.0, 100.0) == "estimating the time left"
+    assert eta_text(10.0, 25.0, 100.0) == "about 30 s left"
+    assert eta_text(10.0, 100.0, 100.0) == "about 0 s left"
