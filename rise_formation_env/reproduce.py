@@ -257,8 +257,9 @@ def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
 def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) -> float:
     """Compile (or load from the disk cache) every kernel the runs use, in this process; returns the wall seconds.
 
-    One two-sample evaluation per distinct (controller, scenario, batch or single
-    seed); with the ``fork`` start method the worker processes inherit the
+    One eight-sample evaluation per distinct (controller, scenario, batch or single
+    seed), on the run's seeds (large batches also compile the ``prange`` kernels,
+    which the serial/parallel tuner tries in its first samples); with the ``fork`` start method the worker processes inherit the
     compiled kernels, otherwise they load them from the cache written here.
     While numba compiles, ``progress`` gets ``compiling numba kernels ...``.
     """
@@ -272,8 +273,8 @@ def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) 
             if key in seen:
                 continue
             seen.add(key)
-            evaluate(r.controller, r.scenario, list(r.seeds[:2]), r.variant, params=dict(r.params),
-                     **{**dict(r.overrides), "max_cycles": 2})
+            evaluate(r.controller, r.scenario, list(r.seeds), r.variant, params=dict(r.params),
+                     **{**dict(r.overrides), "max_cycles": 8})
     return time.perf_counter() - t0
 
 
