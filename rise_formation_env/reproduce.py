@@ -247,7 +247,12 @@ def execute(run: Run) -> EvaluationResult:
 
 
 def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
-    """``about N s left``, extrapolated from the finished work only (``estimating`` before any finished)."""
+    """``about N s left``, extrapolated from the finished work only (``estimating`` before any finished).
+
+    ``done_cost``: the work the finished runs did (compilation excluded: the
+    kernels are compiled before the clock starts); ``total_cost``: that plus the
+    unfinished runs' work if they all run to the end, so the estimate errs long.
+    """
     if done_cost <= 0:
         return "estimating the time left"
     left = elapsed_s * max(total_cost - done_cost, 0.0) / done_cost
@@ -285,20 +290,23 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
     Results do not depend on ``workers`` (each run is deterministic given its seeds).
     """
     order = sorted(runs, key=lambda r: -r.cost())
-    total = sum(r.cost() for r in runs)
-    done_cost = 0.0
+    left_cost = sum(r.cost() for r in runs)  # of the unfinished runs, as if they all ran to the end
+    done_work = 0.0  # cost of what the finished runs actually simulated (a diverged batch stops early)
     results: dict[str, EvaluationResult] = {}
     warm_up(runs, progress)  # compile before the clock: the estimate below sees finished work only
     t0 = time.perf_counter()
 
     def report(r: Run, res: EvaluationResult) -> None:
-        nonlocal done_cost
-        done_cost += r.cost()
+        nonlocal done_work, left_cost
+        left_cost -= r.cost()
+        ran = max((ps.get("sim_time_s") or 0.0 for ps in res.per_seed), default=0.0)
+        done_work += r.cost() * min(1.0, ran / res.horizon_s) if res.horizon_s > 0 else r.cost()
         if progress is not None:
-            progress(f"[{len(results):2d}/{len(runs)}] {time.perf_counter() - t0:6.1f} s  {r.key:<55s} "
+            el = time.perf_counter() - t0
+            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} "
                      f"{res.wall_time_s:6.1f} s"
                      f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
-                     f"   ({eta_text(time.perf_counter() - t0, done_cost, total)})")
+                     f"   ({eta_text(el, done_work, done_work + left_cost)})")
 
     if workers <= 1:
         for r in order:
@@ -318,8 +326,9 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                 results[r.key] = fut.result()
                 report(r, results[r.key])
             if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
-                progress(f"      {time.perf_counter() - t0:6.1f} s  ... {len(pending)} runs left "
-                         f"({eta_text(time.perf_counter() - t0, done_cost, total)})")
+                el = time.perf_counter() - t0
+                progress(f"      {el:6.1f} s  ... {len(pending)} runs left "
+                         f"({eta_text(el, done_work, done_work + left_cost)})")
             last_beat = time.perf_counter() if done else last_beat
     return {r.key: results[r.key] for r in runs}
 
