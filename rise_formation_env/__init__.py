@@ -15,6 +15,22 @@ from .environment import FormationParallelEnv, env, parallel_env, raw_env
 from ._provenance import provenance
 from ._version import __version__
 
+#: Gymnasium id of the single-agent face (:class:`rise_formation_env.vector.SingleAgentFormationEnv`):
+#: ``gymnasium.make(SINGLE_AGENT_ENV_ID, scenario="rl_followers", agent="F1")``.
+SINGLE_AGENT_ENV_ID = "RiseFormation-SingleFollower-v0"
+
+
+def _register_gymnasium() -> None:
+    """Register the single-agent env with Gymnasium (an entry-point string: nothing heavy is imported)."""
+    import gymnasium
+
+    if SINGLE_AGENT_ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.vector:SingleAgentFormationEnv",
+                           disable_env_checker=False)
+
+
+_register_gymnasium()
+
 __all__ = [
     "ConfigError",
     "ScenarioConfig",
@@ -28,6 +44,7 @@ __all__ = [
     "parallel_env",
     "raw_env",
     "provenance",
+    "SINGLE_AGENT_ENV_ID",
 ]
 
 
