@@ -141,15 +141,23 @@ def physics_fingerprint(package_dir: str | None = None) -> str:
         package_dir: read the modules from this copy of the package folder
             (default: the running package); the scenarios are always the running package's.
     """
-    from .config import load_scenario, to_dict
-
     root = _HERE if package_dir is None else os.fspath(package_dir)
     h = hashlib.sha256()
     for rel in FINGERPRINT_MODULES:
         with open(os.path.join(root, *rel.split("/")), encoding="utf-8") as fh:
             code = _code_only(fh.read())
         h.update(f"{rel}\0{code}\0".encode())
+    h.update(_scenarios_text().encode())
+    return h.hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def _scenarios_text() -> str:
+    """The resolved :data:`FINGERPRINT_SCENARIOS` as canonical JSON (read once per process)."""
+    from .config import load_scenario, to_dict
+
+    parts = []
     for name in FINGERPRINT_SCENARIOS:
         cfg: Any = to_dict(load_scenario(name))
-        h.update(f"{name}\0{json.dumps(cfg, sort_keys=True, default=str)}\0".encode())
-    return h.hexdigest()[:16]
+        parts.append(f"{name}\0{json.dumps(cfg, sort_keys=True, default=str)}\0")
+    return "".join(parts)
