@@ -5,12 +5,13 @@ Runs, in order, the commands that write the tracked results:
 * ``reproduction``: ``docs/reproduction.md`` and ``docs/figures/`` (``rise-formation reproduce``);
 * ``throughput``: the README's throughput block and ``benchmarks/results/throughput.json``;
 * ``controllers``: the README's controllers block and ``benchmarks/results/reference_controllers.json``;
+* ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``baselines``: trains PPO (5M agent-steps, about 10 min on 2 cores) and writes the README's baselines
   block (only when named: it is not in the default set).
 
 Usage::
 
-    python benchmarks/regenerate_docs.py                         # reproduction, throughput, controllers
+    python benchmarks/regenerate_docs.py                         # reproduction, gif, throughput, controllers
     python benchmarks/regenerate_docs.py reproduction            # only the report
     python benchmarks/regenerate_docs.py baselines               # train + the baselines block
     python benchmarks/regenerate_docs.py --dry-run all           # print the commands only
@@ -43,13 +44,16 @@ STEPS: dict[str, list[str]] = {
         "python benchmarks/reference_controllers.py --max-cycles 40000 --seeds 4 "
         "--json benchmarks/results/reference_controllers.json --readme README.md",
     ],
+    "gif": [
+        "python benchmarks/make_readme_gif.py",
+    ],
     "baselines": [
         "python baselines/train_sb3.py --algo ppo --timesteps 5000000 --num-envs 8 --seed 0 --out runs/ppo",
         "python baselines/evaluate_sb3.py runs/ppo --algo ppo --seeds 0-4 --compare nn_rise:stabilised_high_gain "
         "--readme README.md",
     ],
 }
-DEFAULT = ("reproduction", "throughput", "controllers")
+DEFAULT = ("reproduction", "gif", "throughput", "controllers")
 
 
 def commands(names: list[str]) -> list[str]:

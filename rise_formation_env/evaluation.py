@@ -48,6 +48,10 @@ key                         content
 ``wall_time_s``             wall-clock seconds of the evaluation
 ``batched``                 whether the seeds ran in the batched env
 ``provenance``              ``version`` and ``commit`` of the package that ran it
+``recording``               optional (``evaluate --record``): the sampled
+                            episodes of the replay page, see
+                            :mod:`rise_formation_env.replay`; ignored by
+                            :meth:`EvaluationResult.from_dict`
 ==========================  ===================================================
 """
 
@@ -210,6 +214,7 @@ class EvaluationResult:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "EvaluationResult":
         names = {f.name for f in dataclasses.fields(cls)} - {"histories"}
+        data = {k: v for k, v in data.items() if k != "recording"}  # evaluate --record (replay page data)
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"EvaluationResult: unknown key(s) {unknown}; allowed: {sorted(names)}")
