@@ -5,6 +5,8 @@ Runs, in order, the commands that write the tracked results:
 * ``reproduction``: ``docs/reproduction.md`` and ``docs/figures/`` (``rise-formation reproduce``);
 * ``throughput``: the README's throughput block and ``benchmarks/results/throughput.json``;
 * ``controllers``: the README's controllers block and ``benchmarks/results/reference_controllers.json``;
+* ``tuning``: ``docs/tuning.md`` (``rise-formation tune --report``; needs the ``tune`` extra; not in the
+  default set);
 * ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``baselines``: trains PPO (5M agent-steps, about 10 min on 2 cores) and writes the README's baselines
   block (only when named: it is not in the default set).
@@ -43,6 +45,9 @@ STEPS: dict[str, list[str]] = {
     "controllers": [
         "python benchmarks/reference_controllers.py --max-cycles 40000 --seeds 4 "
         "--json benchmarks/results/reference_controllers.json --readme README.md",
+    ],
+    "tuning": [
+        "python -m rise_formation_env.cli tune --report docs/tuning.md",
     ],
     "gif": [
         "python benchmarks/make_readme_gif.py",
