@@ -12,7 +12,8 @@ from .config import ConfigError, ScenarioConfig, available_scenarios, load_scena
 from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
 from .environment import FormationParallelEnv, env, parallel_env, raw_env
 
-__version__ = "0.1.0"
+from ._provenance import provenance
+from ._version import __version__
 
 #: Gymnasium id of the single-agent face (:class:`rise_formation_env.vector.SingleAgentFormationEnv`):
 #: ``gymnasium.make(SINGLE_AGENT_ENV_ID, scenario="rl_followers", agent="F1")``.
@@ -42,6 +43,7 @@ __all__ = [
     "env",
     "parallel_env",
     "raw_env",
+    "provenance",
     "SINGLE_AGENT_ENV_ID",
 ]
 

@@ -14,7 +14,7 @@
     like Figs. 5-7, ``reproduce.json`` and the report::
 
         rise-formation reproduce --out reproduce_out
-        rise-formation reproduce --report docs/reproduction.md   # the repo's report
+        rise-formation reproduce --quick --out check_out   # a one-minute check of an install
 
 ``rise-formation evaluate ... --video OUT.mp4|OUT.gif`` / ``--json RUN.json --record``
     Watch an evaluated episode: a video or GIF of one seed (``--video-seed``,
@@ -147,11 +147,14 @@ def _cmd_evaluate(args) -> int:
         except errors as exc:
             print(f"rise-formation evaluate: {exc}", file=sys.stderr)
             return 2
+    from ._numba_cache import reporting_compilation
+
     try:
-        res = evaluate(target, args.scenario, seeds, args.variant, params=dict(args.param or []),
-                       batched=False if args.sequential else "auto", progress=prog.steps,
-                       keep_histories=args.plot is not None or want_poses,
-                       pose_stride=1 if want_poses else 10, **overrides)
+        with reporting_compilation(None if args.quiet else prog.line):
+            res = evaluate(target, args.scenario, seeds, args.variant, params=dict(args.param or []),
+                           batched=False if args.sequential else "auto", progress=prog.steps,
+                           keep_histories=args.plot is not None or want_poses,
+                           pose_stride=1 if want_poses else 10, **overrides)
     except errors as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
@@ -266,7 +269,7 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
         out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                         workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
                         overrides=dict(args.set or []), videos=args.videos, engine=args.engine,
-                        address=args.address)
+                        address=args.address, quick=args.quick)
     except ImportError as exc:  # --videos without the 'video' extra
         print(f"rise-formation reproduce: {exc}", file=sys.stderr)
         return 2
@@ -287,14 +290,18 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     print("=== constant-alpha sweep ===")
     for key in [r.key for r in out["runs"] if r.group == "alpha_sweep"]:
         d = R[key].diverged
-        print(f"  {key}: " + (f"diverged at {d['per_seed'][0]['time_s']} s ({d['per_seed'][0]['cause']})"
+        t = d["per_seed"][0]["time_s"] if d["count"] else None
+        print(f"  {key}: " + (f"diverged at {'?' if t is None else f'{t:.3f}'} s ({d['per_seed'][0]['cause']})"
                                 if d["count"] else f"ran {R[key].horizon_s:g} s"))
     print("\n=== verdicts (the report's criteria) ===")
     print(format_verdicts(out["verdicts"]))
     print(f"\nfigures: {', '.join(sorted(out['figures'].values()))}")
     if out.get("videos"):
         print(f"videos: {', '.join(out['videos'].values())}")
-    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
+    meta = out["meta"]
+    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s\n"
+          f"rise-formation-env {meta['version']}, commit {meta['commit']}, "
+          f"physics fingerprint {meta['physics_fingerprint']}")
     return 0
 
 
@@ -428,6 +435,7 @@ _EVALUATE_EXAMPLES = """examples:
 
 _REPRODUCE_EXAMPLES = """examples:
   rise-formation reproduce --out reproduce_out                 # the full plan (minutes; see docs/reproduction.md)
+  rise-formation reproduce --quick --out check_out             # one-minute check that an install works
   rise-formation reproduce --seeds-i 0-3 --seeds-ii 0-1 --out quick_out
   rise-formation reproduce --max-cycles 300 --out smoke_out   # smoke test: every episode cut to 0.3 s
 """
@@ -508,6 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cut every episode (smoke test only; default: the scenarios' lengths)")
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
                    help="env override for every run, e.g. robot.tau_max=100, repeatable")
+    r.add_argument("--quick", action="store_true",
+                   help="smoke run to check an install (about a minute): seed 0 of both scenarios, episodes cut "
+                        "to 5 s; replaces --seeds-i/--seeds-ii; not a reproduction")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     r.add_argument("--videos", action="store_true",
                    help='also write MP4s of the main runs into OUT/videos and link them from the report '
