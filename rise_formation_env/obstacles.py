@@ -453,7 +453,7 @@ def circle_velocities(arrs: ObstacleArrays, t: np.ndarray) -> np.ndarray:
     tt = np.asarray(t, dtype=float)
     if arrs.n_circles == 0:
         return np.zeros(tt.shape + (0, 2))
-    lin = np.broadcast_to(arrs.velocity, tt.shape + arrs.velocity.shape)
+    lin = np.broadcast_to(arrs.velocity, tt.shape + arrs.velocity.shape[-2:])
     _, vel = _path_state(arrs, tt)
     return np.where(arrs.has_path[:, None], vel, lin)
 

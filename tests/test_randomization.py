@@ -132,6 +132,19 @@ def test_random_obstacles_are_sensed_and_clear_of_the_start():
     gap = np.linalg.norm(centres[:, None, :] - c.obstacles.centre0[0][None, live], axis=-1) - 0.5 - c.body_radius
     np.testing.assert_allclose(info["clearance_obstacles"][0], gap.min(axis=1), atol=1e-12)
     assert gap.min() >= 0.2 - 1e-12
+    # moving ones: constant velocity of the drawn speed, heading relative to the start heading
+    from rise_formation_env.obstacles import circle_positions, circle_velocities
+
+    mv = dict(over)
+    mv["randomize.obstacles"] = {"count": [2, 2], "x": [20.0, 30.0], "moving": 1.0, "speed": [1.0, 1.0],
+                                 "heading_deg": [90.0, 90.0]}
+    env = rfe.parallel_env("rl_followers", **mv)
+    env.reset(seed=2)
+    ob = env.core.obstacles
+    live = np.isfinite(ob.radius[0])
+    vel = circle_velocities(ob, env.core.t)[0, live]
+    np.testing.assert_allclose(vel, np.tile([0.0, 1.0], (live.sum(), 1)), atol=1e-12)  # start heading 0: +y
+    np.testing.assert_allclose(circle_positions(ob, np.array([2.0]))[0, live], ob.centre0[0, live] + 2.0 * vel)
     frame = rfe.parallel_env("rl_followers", render_mode="rgb_array", **over)
     frame.reset(seed=4)
     img = frame.render()
