@@ -13,14 +13,16 @@ piece                          what it does (and why)
                                ``[-v_max, v_max] x [-omega_max, omega_max]`` (or ``tau_max``).
                                SB3's Gaussian policies start at mean 0 with a fixed std per
                                dimension; in the env's units the cruise command (5 m/s) is
-                               then several stds away and PPO's clipped updates take of the
-                               order of a million steps to move the mean there -- the
-                               episodes of a raw-action PPO end within ~2 s for most of
-                               its budget (measured, see ``/work/notes``-free README section)
+                               then several stds away and PPO's clipped updates move the
+                               mean there slowly: measured on rl_followers, a PPO that
+                               completes 5/5 episodes at 1M agent-steps with scaled actions
+                               completes 0/5 at 1M and 2M with the raw ones and SB3's
+                               default initial std (it diverges at the turn or collides),
+                               the other hyper-parameters equal
 :func:`fold_action_scale`      after training: multiply the policy's last layer (and shift
                                its log-std) by the scale, set the model's action space to the
-                               env's; the model then acts in the env's units, bit for bit the
-                               scaled actions of the normalised one (up to float rounding)
+                               env's; the model then acts in the env's units: the scaled
+                               actions of the normalised one, equal to float rounding
 :func:`alive_bonus`            a constant added to every training reward (the env's reward is
                                a negative error: without it, ending an episode early pays)
 =============================  ==================================================================
