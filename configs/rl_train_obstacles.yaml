@@ -4,6 +4,10 @@
 # 0.2-1 m/s in any direction. A 1.2 m lane along the leader's path is kept free
 # (Remark 6: the leader does not avoid obstacles), and no obstacle starts within
 # 3 m of a robot. Drawn anew at every reset from the env's seeded generator.
+# A moving obstacle may still drift into the leader's lane before the formation
+# passes: such an episode ends on the leader's collision (`rise-formation evaluate
+# --scenario rl_train_obstacles --controller nn_rise --variant stabilised_high_gain
+# --seeds 0-4`: 4/5 complete with 0 follower collisions, seed 4 ends so at 16.4 s).
 base: rl_followers
 name: rl_train_obstacles
 description: "Learning: straight run at 4-6 m/s with 2-8 random static/moving obstacles off the leader's lane, drawn per reset."

@@ -296,7 +296,8 @@ class FormationPolicy:
             self.action_high = np.array([rc.tau_max, rc.tau_max])
         av = p["avoidance"]
         if av in ("auto", "auto_shifted", "auto_stabilised"):
-            has = (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0
+            ro = getattr(getattr(cfg, "randomize", None), "obstacles", None)  # random layouts count too
+            has = (len(cfg.obstacles.circles) + len(cfg.obstacles.walls)) > 0 or (ro is not None and ro.count[1] > 0)
             av = {"auto": "paper", "auto_shifted": "shifted_setpoint", "auto_stabilised": "stabilised"}[av] \
                 if has else None
         self.avoidance = av
