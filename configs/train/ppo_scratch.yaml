@@ -6,9 +6,9 @@
 #   python baselines/train_sb3.py --config configs/train/ppo_scratch.yaml --out runs/ppo_scratch
 # Measured (issue 7 research runs, SB3 + these wrappers, seed 0): 5/5 complete on rl_followers 100-104 at
 # every checkpoint from 0.5M agent-steps; separation errors within 3x nn_rise/stabilised_high_gain from 1M.
-# Why the scaled actions: with the raw Box [-10, 10] x [-5, 5] the same run completes 0/5 at 1M and 2M
-# agent-steps (SB3's Gaussian starts at v_c = 0 m/s with std 1, PPO's clipped updates move its mean
-# toward the 5 m/s cruise and the turn's 8-9 m/s outer-slot speeds slowly; the turn is learned last).
+# Why the scaled actions: with the raw Box [-10, 10] x [-5, 5] (SB3's default initial std) and everything
+# else equal, the run completes 0/5 at 0.5M (diverging at ~2.5 s: SB3's Gaussian starts at v_c = 0 m/s and
+# has not learned to cruise yet) and 0/5 at 1M (all five diverge at 25.6 s, in the turn), 5/5 from 1.5M.
 algorithm: ppo
 scenario: rl_train_turns
 eval_scenario: rl_followers
