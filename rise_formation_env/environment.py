@@ -217,8 +217,8 @@ class FormationParallelEnv(ParallelEnv):
         self._reset_called = True
         self.agents = list(self.possible_agents)
         self._live = set(self.agents)
-        if self._builtin_robots:
-            self._builtin_policy().reset(seed=seed)
+        if self._builtin_robots:  # its random draws continue the env's seeded stream (the episode key)
+            self._builtin_policy().reset(seed=int(self.core.keys[0]))
         self._trails.clear()
         self._ref_trail.clear()
         self._record_trail()
@@ -350,6 +350,17 @@ class FormationParallelEnv(ParallelEnv):
         if self.render_mode is not None:
             self._trails.append(self.core.q[0, :, :2].copy())
             self._ref_trail.append(self.core.ref_pose[0, :2].copy())
+
+    # -- copies and pickles ----------------------------------------------------
+    def __getstate__(self) -> dict:
+        """Everything but the renderer (a matplotlib figure: not copyable, recreated by the next
+        :meth:`render`); the built-in policy and the core copy bit for bit."""
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
 
     # -- rendering ------------------------------------------------------------
     def render(self):

@@ -282,8 +282,8 @@ class FormationVectorEnv:
             _overwrite_rows(infos, self._infos(raw, idx), idx)
         self._reset_called = True
         self._needs_reset[mask] = False
-        if self._builtin_robots:
-            self._builtin_policy().reset_batch(mask, seeds, num_envs=E)
+        if self._builtin_robots:  # its random draws continue the env's seeded stream (the episode keys)
+            self._builtin_policy().reset_batch(mask, self._episode_keys(mask), num_envs=E)
         self._last_infos = infos
         return obs, infos
 
@@ -340,11 +340,16 @@ class FormationVectorEnv:
             obs[idx] = rr.obs[idx][:, self._ctrl]
         _overwrite_rows(infos, self._infos(rr, idx), idx)
         if self._builtin_robots:
-            self._builtin_policy().reset_batch(done, [None] * len(idx))
+            self._builtin_policy().reset_batch(done, self._episode_keys(done))
         infos["final_obs"] = infos["final_observation"] = final_obs
         infos["_final_obs"] = infos["_final_observation"] = done
         infos["final_info"] = final_info
         infos["_final_info"] = done
+
+    def _episode_keys(self, mask: np.ndarray) -> list[int]:
+        """Seeds of the built-in policy for the environments just reset: their episode keys, so
+        that its random draws follow the env's seeded stream (seeded or continued, in any copy)."""
+        return [int(k) for k in self.core.keys[np.asarray(mask, dtype=bool)]]
 
     def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
         # every robot an agent: the core's fresh array itself
@@ -539,7 +544,14 @@ def _sb3_class():
             return obs.reshape(self.num_envs, -1)
 
         def step_async(self, actions: np.ndarray) -> None:
-            self._actions = np.asarray(actions).reshape(self.venv.num_envs, self.venv.n_agents, -1)
+            arr = real_array(actions, "actions")
+            n = self.num_envs
+            if arr.shape not in ((n, 2), (n * 2,)):
+                raise ValueError(
+                    f"actions: shape (num_envs, 2) = ({n}, 2) for {self.venv.num_envs} environments x "
+                    f"{self.venv.n_agents} agents, got {arr.shape}"
+                )
+            self._actions = arr.reshape(self.venv.num_envs, self.venv.n_agents, 2)
 
         def step_wait(self):
             v = self.venv
@@ -599,8 +611,18 @@ def _sb3_class():
         def get_images(self):
             raise NotImplementedError("FormationSB3VecEnv does not render; use parallel_env(render_mode=...)")
 
+    # a module-level name (rise_formation_env.vector.FormationSB3VecEnv, resolved by the module's
+    # __getattr__), so that instances pickle; the class is built on first use so that SB3 stays optional
+    FormationSB3VecEnv.__module__ = __name__
+    FormationSB3VecEnv.__qualname__ = "FormationSB3VecEnv"
     _SB3_CLASS = FormationSB3VecEnv
     return FormationSB3VecEnv
+
+
+def __getattr__(name: str):
+    if name == "FormationSB3VecEnv":  # built lazily: importing vector does not import SB3
+        return _sb3_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_sb3_vec_env(scenario: str | ScenarioConfig | dict = "paper_scenario1", num_envs: int = 1,
@@ -669,6 +691,8 @@ class SingleAgentFormationEnv(_gym_env_base()):
         return obs[0, 0].copy(), self._info(infos)
 
     def step(self, action):
+        if self.venv._needs_reset[0]:
+            raise RuntimeError("step() called after the episode ended (terminated or truncated); call env.reset()")
         a = validate_action(self.agent, action)[None, None]
         obs, rew, term, trunc, infos = self.venv.step(a)
         return obs[0, 0].copy(), float(rew[0, 0]), bool(term[0, 0]), bool(trunc[0, 0]), self._info(infos)

@@ -864,6 +864,10 @@ def step_batch(obs: np.ndarray, S: np.ndarray, B: np.ndarray, P: np.ndarray, I: 
     return out
 
 
+def _no_rows(observations: Any) -> tuple:
+    return ()
+
+
 class PolicyKernel:
     """The numba backend of one policy: packed parameters, packed state, ``act``/``act_batch``."""
 
@@ -872,7 +876,7 @@ class PolicyKernel:
         self.K = policy.K
         self.agents = policy.agents
         self.obs_min = max(policy.layout[n].stop for n in OBS_FIELDS)
-        self._rows = operator.itemgetter(*policy.agents) if self.K else (lambda o: ())
+        self._rows = operator.itemgetter(*policy.agents) if self.K else _no_rows
         self.S: np.ndarray | None = None
         self.B: np.ndarray | None = None
         self._tuner = None
@@ -881,10 +885,39 @@ class PolicyKernel:
     def allocate(self, policy: Any, E: int) -> None:
         """Pack ``policy``'s state (already allocated by numpy, all zeros) into two buffers and
         replace the state attributes by views into them."""
-        K, Nh, I = self.K, policy.N_h, self.I
-        self.S = S = np.zeros((E, K, int(I[I_NS])))
-        self.B = B = np.zeros((E, K + 1), dtype=bool)
+        K, I = self.K, self.I
+        self.S = np.zeros((E, K, int(I[I_NS])))
+        self.B = np.zeros((E, K + 1), dtype=bool)
+        old = {name: getattr(policy, name, None) for name in self.state_names(policy)}
+        self.bind(policy)
+        for name, value in old.items():
+            view = getattr(policy, name)
+            if isinstance(value, np.ndarray) and value.shape == view.shape:
+                view[...] = value
+        # large batches: serial or prange, whichever is measured faster (as the env core)
+        self._tuner = _VariantTuner() if E * K >= PARALLEL_MIN_ROBOTS else None
+
+    @staticmethod
+    def state_names(policy: Any) -> tuple[str, ...]:
+        """Names of ``policy``'s attributes that are views into :attr:`S` / :attr:`B`."""
+        skip = policy.name != "nn_rise" or policy.velocity_mode  # only nn_rise's torque law sets them
+        names = tuple(n for n, _ in _STATE if not (skip and n in ("last_alpha", "last_beta1")))
+        return names + ("av_active", "fresh")
+
+    def bind(self, policy: Any) -> None:
+        """Point ``policy``'s state attributes at views into this kernel's buffers.
+
+        Called by :meth:`allocate` and after a copy or an unpickling
+        (``FormationPolicy.__setstate__``): a copied policy's attributes must
+        alias the copy's own buffers, or a ``reset_batch`` of the copy would
+        reset arrays the kernel no longer reads.
+        """
+        S, B, I, K, Nh = self.S, self.B, self.I, self.K, policy.N_h
+        E = S.shape[0]
+        names = self.state_names(policy)
         for j, (name, width) in enumerate(_STATE):
+            if name not in names:
+                continue
             o = int(I[I_SW + j])
             if name == "W":
                 view = S[:, :, o:o + 2 * Nh].reshape(E, K, Nh, 2)
@@ -896,18 +929,9 @@ class PolicyKernel:
                 view = S[:, :, o:o + width]
             if not np.shares_memory(view, S):  # pragma: no cover
                 raise RuntimeError(f"state {name}: not a view")
-            if name in ("last_alpha", "last_beta1") and (policy.name != "nn_rise" or policy.velocity_mode):
-                continue  # as the numpy policies: only nn_rise's torque law sets them
-            old = getattr(policy, name, None)
-            if isinstance(old, np.ndarray) and old.shape == view.shape:
-                view[...] = old
             setattr(policy, name, view)
-        B[:, :K] = policy.av_active
-        B[:, K] = policy.fresh
         policy.av_active = B[:, :K]
         policy.fresh = B[:, K]
-        # large batches: serial or prange, whichever is measured faster (as the env core)
-        self._tuner = _VariantTuner() if E * K >= PARALLEL_MIN_ROBOTS else None
 
     def act_batch(self, policy: Any, obs: np.ndarray) -> np.ndarray:
         obs = np.ascontiguousarray(obs, dtype=np.float64)

@@ -359,6 +359,19 @@ class FormationPolicy:
                 self._kernel = _kernels.PolicyKernel(self)
             self._kernel.allocate(self, E)
 
+    # -- copies and pickles: the numba state attributes are views into the kernel's buffers --
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        if self._kernel is not None and self._kernel.S is not None:
+            for name in self._kernel.state_names(self):  # re-derived from the buffers on load
+                state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if self._kernel is not None and self._kernel.S is not None:
+            self._kernel.bind(self)
+
     def reset_batch(self, mask: np.ndarray | None = None, seeds: Sequence[int | None] | None = None,
                     num_envs: int | None = None) -> None:
         """Reset the state of the environments selected by ``mask``.
