@@ -9,7 +9,14 @@ at construction:
 
 * an unknown key is an error that names it (dotted path) and lists the allowed keys;
 * a value of the wrong type or out of range is an error that names the field,
-  the allowed range and the value.
+  the allowed range and the value;
+* every number must be finite with ``|x| <= NUMBER_LIMIT`` (1e12; the fields'
+  own ranges are tighter), so that no value near the float range (``1e308``,
+  or an integer such as ``10**400``) reaches the simulator;
+* the controller section is validated with the controller's own tables
+  (name, variant, every gain finite and in range);
+* a file that is not valid YAML is a :class:`ConfigError` with the file,
+  line and column.
 
 A scenario may start from another one with ``base: <name>``; its keys are then
 merged over the base, recursively. Named scenarios are the YAML files of the
@@ -62,6 +69,15 @@ class ConfigError(ValueError):
     """An invalid scenario configuration (names the field and what is allowed)."""
 
 
+#: Largest magnitude of any number in a scenario (the fields' own ranges are tighter): far
+#: beyond any physical value, and small enough that no product of two of them overflows.
+NUMBER_LIMIT = 1.0e12
+#: Upper bound of ``sim.physics_steps_per_action`` (a control sample of 1e5 physics steps).
+MAX_PHYSICS_STEPS_PER_ACTION = 100_000
+#: Upper bound of ``sim.max_cycles`` (float64 represents every step count up to it exactly).
+MAX_CYCLES_LIMIT = 10**15
+
+
 def _finite_pos(name: str, x: float, *, allow_zero: bool = False) -> None:
     ok = np.isfinite(x) and (x >= 0 if allow_zero else x > 0)
     if not ok:
@@ -80,8 +96,8 @@ class SimConfig:
     Attributes:
         dt: physics step, s, in (0, 0.1] (MODEL.md: 0.001, RK4 with zero-order hold).
         physics_steps_per_action: physics steps per env step (control sample
-            = ``dt * physics_steps_per_action``), integer >= 1.
-        max_cycles: env steps before truncation, integer >= 1 (Scenario I: 40 s).
+            = ``dt * physics_steps_per_action``), integer in [1, 100000].
+        max_cycles: env steps before truncation, integer in [1, 10**15] (Scenario I: 40 s).
     """
 
     dt: float = 0.001
@@ -91,10 +107,11 @@ class SimConfig:
     def __post_init__(self) -> None:
         if not np.isfinite(self.dt) or not 0 < self.dt <= 0.1:
             raise ValueError(f"dt: in (0, 0.1] s, got {self.dt}")
-        if self.physics_steps_per_action < 1:
-            raise ValueError(f"physics_steps_per_action: >= 1, got {self.physics_steps_per_action}")
-        if self.max_cycles < 1:
-            raise ValueError(f"max_cycles: >= 1, got {self.max_cycles}")
+        if not 1 <= self.physics_steps_per_action <= MAX_PHYSICS_STEPS_PER_ACTION:
+            raise ValueError(f"physics_steps_per_action: an integer in [1, {MAX_PHYSICS_STEPS_PER_ACTION}], "
+                             f"got {self.physics_steps_per_action}")
+        if not 1 <= self.max_cycles <= MAX_CYCLES_LIMIT:
+            raise ValueError(f"max_cycles: an integer in [1, 10**15], got {self.max_cycles}")
 
 
 TABLE_I = {
@@ -338,6 +355,11 @@ class ControllerConfig:
     variant: str = "paper"
     params: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        from .controllers import validate_controller  # the controller's own tables (lazy: no cycle)
+
+        validate_controller(self.name, self.variant, self.params)
+
 
 @dataclass(frozen=True)
 class ScenarioConfig:
@@ -371,9 +393,10 @@ class ScenarioConfig:
         from .formation import build_graph
 
         names = build_graph(self.formation).names
+        known = set(names)
         for k in self.robots:
-            if k not in names:
-                raise ValueError(f"robots: unknown robot {k!r}; robots are {list(names)}")
+            if k not in known:
+                raise ValueError(f"robots: unknown robot {k!r}; robots are {list(names)[:20]}")
         for k, o in self.robots.items():
             m = o.mass if o.mass is not None else self.robot.mass
             inertia = o.inertia if o.inertia is not None else self.robot.inertia
@@ -381,12 +404,18 @@ class ScenarioConfig:
                 raise ValueError(
                     f"robots: {k}: I - m d^2 must be > 0, got I={inertia}, m={m}, d={self.robot.front_distance}"
                 )
+        from .reference import check_horizon
+
+        try:  # a figure_eight precomputes its turns up to the horizon: bounded
+            check_horizon(self.reference, self.sim.max_cycles * self.sim.dt * self.sim.physics_steps_per_action)
+        except ValueError as exc:
+            raise ValueError(f"reference.{exc}") from None
         if self.controlled is not None:
             if len(self.controlled) == 0:
                 raise ValueError("controlled: at least one robot (or null for all)")
             for k in self.controlled:
-                if k not in names:
-                    raise ValueError(f"controlled: unknown robot {k!r}; robots are {list(names)}")
+                if k not in known:
+                    raise ValueError(f"controlled: unknown robot {k!r}; robots are {list(names)[:20]}")
             if len(set(self.controlled)) != len(self.controlled):
                 raise ValueError(f"controlled: duplicate names in {list(self.controlled)}")
 
@@ -415,6 +444,7 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
                 errors.append(str(exc))
         raise ConfigError(errors[0] if len(errors) == 1 else f"{path}: none of {non_none} accepts {value!r}")
     if tp is Any:
+        _check_numbers(value, path)
         return value
     if dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
@@ -448,12 +478,40 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
             raise ConfigError(f"{path}: a number, got {value!r}")
-        return float(value)
+        return _bounded_number(value, path)
     if tp is str:
         if not isinstance(value, str):
             raise ConfigError(f"{path}: a string, got {value!r}")
         return value
     raise ConfigError(f"{path}: unsupported type {tp}")  # pragma: no cover
+
+
+def _bounded_number(value: Any, path: str) -> float:
+    """``float(value)`` if finite with ``|x| <= NUMBER_LIMIT``, else a :class:`ConfigError` naming ``path``."""
+    try:
+        x = float(value)
+    except OverflowError:  # an int beyond the float range (10**400)
+        digits = len(str(abs(int(value))))
+        raise ConfigError(f"{path}: a finite number with |x| <= {NUMBER_LIMIT:g}, got an integer of {digits} "
+                          f"digits") from None
+    if not abs(x) <= NUMBER_LIMIT:  # also NaN and +-inf
+        raise ConfigError(f"{path}: a finite number with |x| <= {NUMBER_LIMIT:g}, got {value!r}")
+    return x
+
+
+def _check_numbers(value: Any, path: str) -> None:
+    """:func:`_bounded_number` on every number of a free-form value (``Any`` fields), recursively."""
+    if isinstance(value, (bool, np.bool_, str)) or value is None:
+        return
+    if isinstance(value, (float, np.floating)):  # integers (seeds, sizes) are the owner's to check
+        _bounded_number(value, path)
+        return
+    if isinstance(value, Mapping):
+        for k, v in value.items():
+            _check_numbers(v, f"{path}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for k, v in enumerate(value):
+            _check_numbers(v, f"{path}[{k}]")
 
 
 def from_dict(cls: type, data: Mapping[str, Any], path: str = "") -> Any:
@@ -527,7 +585,13 @@ def _read_raw(name_or_path: str | os.PathLike, _seen: tuple[str, ...] = ()) -> d
             raise ConfigError(f"scenario: unknown scenario {s!r}; available: {available_scenarios()}")
         text = res.read_text(encoding="utf-8")
         base_dir = None
-    data = yaml.safe_load(text) or {}
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        where = f", line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"scenario {s!r}: not valid YAML{where}: {what}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"scenario {s!r}: the file must hold a mapping")
     base = data.pop("base", None)

@@ -27,7 +27,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import os
 import time
 
 import numpy as np
@@ -40,18 +39,27 @@ from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, near
 from .reference import ReferenceProfile, compile_reference
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
-           "BACKENDS", "default_backend"]
+           "BACKENDS", "default_backend", "MAX_ROBOT_SLOTS", "memory_estimate"]
 
-#: simulation backends of :class:`FormationCore`.
-BACKENDS = ("numba", "numpy")
+# simulation backends of :class:`FormationCore` and their default: one definition for the core
+# and the policies (:mod:`.backends`, which also picks numba's fork-safe threading layer)
+from .backends import BACKENDS, check_backend, default_backend  # noqa: E402
 
 
-def default_backend() -> str:
-    """``$RISE_FORMATION_BACKEND`` if set, else ``"numba"`` when numba imports, else ``"numpy"``."""
-    env = os.environ.get("RISE_FORMATION_BACKEND")
-    if env:
-        return env
-    return "numba" if kernels.HAVE_NUMBA else "numpy"
+#: Largest batch, in (environment, robot) slots (``num_envs * n_robots``): beyond it the core
+#: refuses to allocate (:func:`memory_estimate` says how much it would need). Together with
+#: ``formation.MAX_FOLLOWERS`` this bounds construction; time and memory are linear below it.
+MAX_ROBOT_SLOTS = 2**24
+#: float64 values held per (environment, robot) slot: the core's state (13), its observation
+#: and kernel work rows (OBS_DIM + 12), a step's packed outputs (OBS_DIM + 17) and a face's
+#: copies of observations and infos (OBS_DIM + 20); see :func:`memory_estimate`.
+_FLOATS_PER_SLOT = 13 + 12 + 17 + 20
+
+
+def memory_estimate(num_envs: int, n_robots: int) -> int:
+    """Approximate bytes a face over ``num_envs`` environments of ``n_robots`` robots holds while
+    stepping (state, observations, one step's outputs and the face's infos; 24-float observations)."""
+    return 8 * int(num_envs) * int(n_robots) * (_FLOATS_PER_SLOT + 3 * 24)
 
 
 #: ``(name, size, unit, description)`` of every observation field, in order.
@@ -179,16 +187,18 @@ class FormationCore:
     def __init__(self, config: ScenarioConfig, num_envs: int = 1, backend: str | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: an integer >= 1, got {num_envs!r}")
-        backend = default_backend() if backend is None else backend
-        if backend not in BACKENDS:
-            raise ValueError(f"backend: one of {list(BACKENDS)}, got {backend!r}")
-        if backend == "numba" and not kernels.HAVE_NUMBA:
-            raise ValueError("backend: 'numba' needs the numba package (pip install numba), or use backend='numpy'")
+        backend = default_backend() if backend is None else check_backend(backend)
         self.backend = backend
         self.config = config
         self.num_envs = E = int(num_envs)
         self.graph: FormationGraph = build_graph(config.formation)
         N = self.n_robots = self.graph.n_robots
+        if E * N > MAX_ROBOT_SLOTS:
+            raise ValueError(
+                f"num_envs: num_envs x robots = {E} x {N} = {E * N} exceeds the limit of {MAX_ROBOT_SLOTS} "
+                f"(environment, robot) slots; this batch would need about "
+                f"{memory_estimate(E, N) / 2**30:.1f} GiB. Use fewer environments (or robots) per batch"
+            )
         self.names = self.graph.names
         rc = config.robot
         self.dt = config.sim.dt
@@ -234,8 +244,9 @@ class FormationCore:
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
         # -- controlled robots
         ctl = config.controlled if config.controlled is not None else self.names
-        self.controlled = np.array([self.names.index(n) for n in self.names if n in ctl], dtype=np.int64)
-        self.uncontrolled = np.array([k for k in range(N) if k not in set(self.controlled)], dtype=np.int64)
+        ctl = set(ctl)  # (sets: construction stays linear in robots)
+        self.controlled = np.array([k for k, n in enumerate(self.names) if n in ctl], dtype=np.int64)
+        self.uncontrolled = np.array([k for k, n in enumerate(self.names) if n not in ctl], dtype=np.int64)
         self.velocity_mode = config.action.mode == "velocity"
         self.action_high = (
             np.array([config.action.v_max, config.action.omega_max])
@@ -257,6 +268,9 @@ class FormationCore:
         self.obs = np.zeros((E, N, OBS_DIM))
         self._last_raw: RawStep | None = None
         self.last_info = {}
+        # the last finite (pose, velocity, fr) of every environment (see _hold_last_finite)
+        self._finite_ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._finite_overlay: list = []
         self._seeded = np.zeros(E, dtype=bool)
         tc = config.termination
         self._cause_names = np.array(
@@ -334,6 +348,12 @@ class FormationCore:
         if res is not None:
             res.terminated[idx] = False
             res.truncated[idx] = False
+        if self.backend == "numba":
+            raw = self._last_raw
+            self._remember_reset(mask, raw.pose, raw.velocity, raw.fr)
+        else:
+            i = res.info
+            self._remember_reset(mask, i["pose"], i["velocity"], np.stack([i[k] for k in RAW_FLOAT_FIELDS]))
         return res
 
     # ------------------------------------------------------------------
@@ -542,8 +562,73 @@ class FormationCore:
         ``core.last_info`` is still available (built on first access).
         """
         if self.backend == "numba":
-            return self._step_numba(actions)
-        return self._raw_from_result(self.step(actions))
+            out = self._step_numba(actions)
+        else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                out = self._raw_from_result(self.step(actions))
+        if out.be[0].any():  # some environment diverged: rare, never the hot path
+            self._hold_last_finite(out)
+        self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
+        self._finite_overlay = []
+        return out
+
+    def _remember_reset(self, mask: np.ndarray, pose: np.ndarray, vel: np.ndarray, fr: np.ndarray) -> None:
+        """After a reset: the reset rows' state is the last finite one of those environments."""
+        if mask.all():
+            self._finite_ref = (pose, vel, fr)
+            self._finite_overlay = []
+        elif self._finite_ref is not None:  # copies of the reset rows only
+            idx = np.flatnonzero(mask)
+            self._finite_overlay.append((idx, pose[idx].copy(), vel[idx].copy(), fr[:, idx].copy()))
+
+    def _last_finite(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(pose, velocity, fr)`` of ``rows`` before the step just taken (``None`` if unknown)."""
+        if self._finite_ref is None:
+            return None
+        p0, v0, f0 = self._finite_ref
+        pose, vel, fr = p0[rows], v0[rows], f0[:, rows]  # (fancy indexing: copies)
+        for idx, p, v, f in self._finite_overlay:
+            where = np.searchsorted(idx, rows)
+            hit = (where < len(idx)) & (idx[np.minimum(where, len(idx) - 1)] == rows)
+            pose[hit], vel[hit], fr[:, hit] = p[where[hit]], v[where[hit]], f[:, where[hit]]
+        return pose, vel, fr
+
+    def _hold_last_finite(self, out: RawStep) -> None:
+        """Environments whose state became non-finite keep their last finite state.
+
+        Their episode has ended (``diverged``, cause ``"non-finite state"``,
+        terminated); the state (:meth:`state`), ``pose``/``velocity`` and the
+        float per-robot outputs ``fr`` of this step are those before it (the
+        last finite state), and any remaining non-finite output is 0, as the
+        observations already are. The divergence stays flagged in ``be`` and
+        ``cause``.
+        """
+        bad = np.flatnonzero(out.be[0] & (out.cause == kernels.CAUSE_NONFINITE))
+        if bad.size == 0:
+            return
+        last = self._last_finite(bad)
+        if last is not None:
+            pose, vel, fr = last
+            ok = np.isfinite(pose).all(axis=(-1, -2)) & np.isfinite(vel).all(axis=(-1, -2))
+            keep = bad[ok]
+            out.pose[keep] = pose[ok]
+            out.velocity[keep] = vel[ok]
+            out.fr[:, keep] = fr[:, ok]
+            self.q[keep] = pose[ok]
+            self.vel[keep] = vel[ok]
+        for a in (out.fr, out.pose, out.velocity, out.tau, out.ref_error, out.reward):
+            sub = a[:, bad] if a is out.fr else a[bad]
+            if not np.isfinite(sub).all():
+                fixed = np.nan_to_num(sub, nan=0.0, posinf=0.0, neginf=0.0)
+                if a is out.fr:
+                    a[:, bad] = fixed
+                else:
+                    a[bad] = fixed
+        for a in (self.q, self.vel):
+            if not np.isfinite(a[bad]).all():
+                a[bad] = np.nan_to_num(a[bad], nan=0.0, posinf=0.0, neginf=0.0)
+        if self._last_raw is None:  # numpy backend: the info dict the faces may read
+            self._last_info = self._info_from_raw(out)
 
     def reset_raw(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> RawStep:
         """:meth:`reset` returning the packed :class:`RawStep` arrays (rows of the

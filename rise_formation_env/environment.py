@@ -15,37 +15,64 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .config import ScenarioConfig, load_scenario
 from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
+from .rng import check_seed
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
 
+def _has_bool(value: Any) -> bool:
+    """Whether a (nested) list/tuple holds a bool anywhere (``np.asarray`` would turn it into a number)."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, (bool, np.bool_)):
+            return True
+        if isinstance(v, (list, tuple)):
+            stack.extend(v)
+        elif isinstance(v, np.ndarray) and v.dtype.kind in "bO":
+            return True
+    return False
+
+
 def real_array(value: Any, what: str) -> np.ndarray:
-    """``value`` as an array of real numbers, or a ``TypeError`` naming ``what``.
+    """``value`` as an array of real numbers, or a ``TypeError``/``ValueError`` naming ``what``.
 
     An ``ndarray`` must have a floating dtype (float32 or float64); another
-    array-like must hold real numbers, not bools. Shape and finiteness are the
-    caller's checks (:func:`validate_action`, ``vector.validate_batch_actions``).
+    array-like (list, tuple, scalar) must hold real numbers and no bool
+    anywhere (``[1.0, True]`` is refused, not read as ``[1.0, 1.0]``). A
+    masked array is refused if any entry is masked (the simulator has no use
+    for a masked value), else read as its data; other ``ndarray`` subclasses
+    are read as plain arrays. Shape and finiteness are the caller's checks
+    (:func:`validate_action`, ``vector.validate_batch_actions``).
     """
     if isinstance(value, np.ndarray):
+        if type(value) is not np.ndarray:
+            if isinstance(value, np.ma.MaskedArray):
+                if np.ma.getmaskarray(value).any():
+                    raise ValueError(f"{what}: masked entries are not allowed (fill them first), got {value!r}")
+                value = value.data
+            value = np.asarray(value)
         if value.dtype.kind != "f":
             raise TypeError(f"{what}: dtype must be floating (float32 or float64), got {value.dtype}")
         return value
+    if _has_bool(value):
+        raise TypeError(f"{what}: real numbers (not bools) are required, got {value!r}")
     try:
         arr = np.asarray(value)
-    except Exception as exc:  # pragma: no cover
-        raise TypeError(f"{what}: not array-like ({exc})") from None
-    if arr.dtype.kind not in "fi" or any(isinstance(x, (bool, np.bool_)) for x in np.ravel(arr).tolist()):
+    except Exception as exc:  # ragged nesting, objects numpy cannot convert
+        raise TypeError(f"{what}: not an array of real numbers ({exc})") from None
+    if arr.dtype.kind not in "fi":
         raise TypeError(f"{what}: real numbers (not bools) are required, got {value!r}")
     return arr
 
@@ -212,8 +239,9 @@ class FormationParallelEnv(ParallelEnv):
 
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode; ``seed`` makes the whole episode reproducible bit for bit."""
-        raw = self.core.reset_raw(seeds=[seed])
+        """Start an episode; ``seed`` (an integer >= 0, or ``None`` to continue the key sequence)
+        makes the whole episode reproducible bit for bit."""
+        raw = self.core.reset_raw(seeds=[check_seed(seed)])
         self._reset_called = True
         self.agents = list(self.possible_agents)
         self._live = set(self.agents)
@@ -257,9 +285,8 @@ class FormationParallelEnv(ParallelEnv):
             else:
                 fast = False
                 break
-        if fast:
-            s = row.sum()
-            fast = math.isfinite(s)  # False if some entry is NaN/inf (or the sum overflowed)
+        if fast:  # (not a sum: huge finite actions would overflow it with a RuntimeWarning)
+            fast = bool(np.isfinite(row).all())
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
@@ -408,6 +435,24 @@ def parallel_env(scenario: str | ScenarioConfig | dict = "paper_scenario1", rend
     return FormationParallelEnv(scenario, render_mode=render_mode, **overrides)
 
 
+class FormationAECWrapper(parallel_to_aec_wrapper):
+    """PettingZoo's ``parallel_to_aec_wrapper`` that checks each action at its agent's own turn.
+
+    The plain wrapper stores every action until the last agent of the cycle
+    has acted and only then calls the ParallelEnv, so a bad action of ``L``
+    was reported on ``F5``'s turn and every retry failed until ``reset()``.
+    Here :meth:`step` validates the action of ``agent_selection`` first
+    (:func:`validate_action`); a bad one raises naming that agent and changes
+    nothing: the same agent can step again with a valid action.
+    """
+
+    def step(self, action):
+        agent = self.agent_selection
+        if action is not None or not (self.terminations.get(agent) or self.truncations.get(agent)):
+            action = validate_action(agent, action)
+        super().step(action)
+
+
 def env(scenario: str | ScenarioConfig | dict = "paper_scenario1", render_mode: str | None = None, **overrides):
-    """The AEC version (``parallel_to_aec`` with PettingZoo's order-enforcing wrapper)."""
-    return parallel_to_aec(parallel_env(scenario, render_mode=render_mode, **overrides))
+    """The AEC version (:class:`FormationAECWrapper` inside PettingZoo's order-enforcing wrapper)."""
+    return OrderEnforcingWrapper(FormationAECWrapper(parallel_env(scenario, render_mode=render_mode, **overrides)))

@@ -80,12 +80,12 @@ class FormationConfig:
             ``"column"``, ``"line"``, ``"diamond"`` or ``"custom"`` (then
             ``followers`` lists every edge).
         n_followers: number of followers for the ``column``, ``line`` and
-            ``diamond`` presets (>= 1; the wedge preset accepts 1-5 to take a
+            ``diamond`` presets (1 to ``MAX_FOLLOWERS`` = 10000; the wedge preset accepts 1-5 to take a
             prefix of ``F1 .. F5``, or more to extend the wedge's two arms).
         separation: desired separation of every preset edge, m, > 0.
         bearing_deg: magnitude of the wedge/diamond bearing, degrees, in (90, 180).
         leader_name: the root's agent name.
-        followers: explicit edges for ``preset: custom``.
+        followers: explicit edges for ``preset: custom`` (at most ``MAX_FOLLOWERS``).
     """
 
     preset: str = "wedge"
@@ -102,6 +102,11 @@ class FormationConfig:
             )
         if isinstance(self.n_followers, bool) or not isinstance(self.n_followers, int) or self.n_followers < 1:
             raise ValueError(f"n_followers: an integer >= 1, got {self.n_followers!r}")
+        if self.n_followers > MAX_FOLLOWERS and self.preset != "custom":
+            raise ValueError(f"n_followers: at most {MAX_FOLLOWERS} (formation size limit), got {self.n_followers}")
+        if len(self.followers) > MAX_FOLLOWERS:
+            raise ValueError(f"followers: at most {MAX_FOLLOWERS} edges (formation size limit), got "
+                             f"{len(self.followers)}")
         if not np.isfinite(self.separation) or self.separation <= 0:
             raise ValueError(f"separation: > 0 m, got {self.separation}")
         if not 90.0 < self.bearing_deg < 180.0:
@@ -200,6 +205,19 @@ def _diamond(cfg: FormationConfig) -> tuple[FollowerSpec, ...]:
 
 PRESETS = {"wedge": _wedge, "column": _column, "line": _line, "diamond": _diamond}
 
+#: Largest formation (followers, i.e. robots - 1) a scenario may hold. The simulator's
+#: memory and time per step grow linearly in robots (robot-robot sensing uses a sorted
+#: sweep beyond 16 robots); the batch size is bounded separately by
+#: ``core.MAX_ROBOT_SLOTS`` (environments x robots).
+MAX_FOLLOWERS = 10_000
+
+
+def _name_list(names: list[str], limit: int = 20) -> str:
+    """``names`` for an error message, shortened beyond ``limit`` entries."""
+    if len(names) <= limit:
+        return str(names)
+    return f"{names[:limit]} ... ({len(names)} robots)"
+
 
 @dataclass(frozen=True)
 class FormationGraph:
@@ -246,35 +264,41 @@ def build_graph(cfg: FormationConfig) -> FormationGraph:
         if e.name in by_name:
             raise ValueError(f"followers: duplicate follower name {e.name!r}")
         by_name[e.name] = e
+    children: dict[str, list[str]] = {root: []}
     for e in edges:
         if e.leader != root and e.leader not in by_name:
             raise ValueError(
                 f"followers: {e.name!r} follows unknown robot {e.leader!r}; known robots: "
-                f"{[root] + list(by_name)}"
+                f"{_name_list([root] + list(by_name))}"
             )
-    # Detect cycles by walking up from every follower.
-    for e in edges:
-        seen = [e.name]
-        cur = e.leader
-        while cur != root:
-            if cur in seen:
-                raise ValueError(f"followers: cycle in the formation graph: {' -> '.join(seen + [cur])}")
-            seen.append(cur)
-            cur = by_name[cur].leader
-    # Topological (breadth-first) order from the root.
+        children.setdefault(e.leader, []).append(e.name)
+    # Topological (breadth-first) order from the root, children in the order of the edges:
+    # O(N) with the children lists (every robot is visited once).
     names = [root]
     depth = [0]
-    frontier = [root]
-    while frontier:
-        nxt = []
-        for ld in frontier:
-            for e in edges:
-                if e.leader == ld:
-                    names.append(e.name)
-                    depth.append(depth[names.index(ld)] + 1)
-                    nxt.append(e.name)
-        frontier = nxt
-    parent = np.array([-1] + [names.index(by_name[n].leader) for n in names[1:]], dtype=np.int64)
+    pos = {root: 0}
+    head = 0
+    while head < len(names):
+        ld = names[head]
+        for c in children.get(ld, ()):
+            pos[c] = len(names)
+            names.append(c)
+            depth.append(depth[head] + 1)
+        head += 1
+    if len(names) != len(edges) + 1:
+        # every leader exists, so a robot the root does not reach hangs off a cycle: name it
+        # (walking up from the first such follower, as an explicit search would)
+        for e in edges:
+            if e.name in pos:
+                continue
+            seen, on = [e.name], {e.name}
+            cur = e.leader
+            while cur not in on:
+                seen.append(cur)
+                on.add(cur)
+                cur = by_name[cur].leader
+            raise ValueError(f"followers: cycle in the formation graph: {' -> '.join(seen + [cur])}")
+    parent = np.array([-1] + [pos[by_name[n].leader] for n in names[1:]], dtype=np.int64)
     sep = np.array([0.0] + [by_name[n].separation for n in names[1:]])
     brg = np.array([0.0] + [np.deg2rad(by_name[n].bearing_deg) for n in names[1:]])
     return FormationGraph(tuple(names), parent, sep, brg, np.array(depth, dtype=np.int64))

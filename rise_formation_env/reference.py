@@ -30,6 +30,7 @@ Profiles (``ReferenceConfig.kind``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,9 +42,39 @@ __all__ = [
     "compile_reference",
     "bump_turn_rate",
     "bump_corner_distance",
+    "MAX_REFERENCE_TURNS",
+    "check_horizon",
 ]
 
 KINDS = ("constant", "bump_turns", "circle", "sinusoid", "figure_eight", "waypoints")
+
+#: Most bump turns a profile holds. Every physics step sums the terms of all of them (the
+#: compiled step loops over the array), so construction and the step stay bounded: a
+#: ``figure_eight`` generates four turns per period up to the horizon (``sim.max_cycles``
+#: control samples) and is refused beyond this many (raise ``reference.period`` or lower
+#: ``sim.max_cycles``); ``turns`` and ``waypoints`` lists are bounded alike.
+MAX_REFERENCE_TURNS = 4096
+
+
+def figure_eight_turn_count(period: float, horizon: float) -> int:
+    """Number of bump turns :func:`compile_reference` generates for a ``figure_eight`` of ``period``
+    (s) over ``horizon`` (s): four per period, up to ``horizon + period``."""
+    return int(math.ceil((horizon + period) / (0.25 * period)))
+
+
+def check_horizon(cfg: "ReferenceConfig", horizon: float) -> None:
+    """``ValueError`` naming ``period`` if a ``figure_eight`` needs more than :data:`MAX_REFERENCE_TURNS`
+    turns over ``horizon`` s (with the memory and the per-step work it would take)."""
+    if cfg.kind != "figure_eight":
+        return
+    n = figure_eight_turn_count(cfg.period, horizon)
+    if n > MAX_REFERENCE_TURNS:
+        raise ValueError(
+            f"period: a figure_eight of period {cfg.period:g} s over the episode horizon {horizon:g} s "
+            f"(sim.max_cycles x control sample) needs {n:.3g} bump turns, more than the {MAX_REFERENCE_TURNS} "
+            f"a reference profile holds (about {24 * n / 2**20:.3g} MiB, and every physics step sums them all); "
+            f"raise reference.period to >= {4 * horizon / (MAX_REFERENCE_TURNS - 4):.3g} s or lower sim.max_cycles"
+        )
 
 
 @dataclass(frozen=True)
@@ -117,6 +148,10 @@ class ReferenceConfig:
             raise ValueError(f"period: > 0 s, got {self.period}")
         if not np.isfinite(self.turn_duration) or self.turn_duration <= 0:
             raise ValueError(f"turn_duration: > 0 s, got {self.turn_duration}")
+        if len(self.turns) > MAX_REFERENCE_TURNS:
+            raise ValueError(f"turns: at most {MAX_REFERENCE_TURNS}, got {len(self.turns)}")
+        if len(self.waypoints) > MAX_REFERENCE_TURNS + 1:
+            raise ValueError(f"waypoints: at most {MAX_REFERENCE_TURNS + 1}, got {len(self.waypoints)}")
         if self.kind == "waypoints":
             if len(self.waypoints) < 2:
                 raise ValueError(f"waypoints: at least two (x, y) points, got {len(self.waypoints)}")
@@ -286,6 +321,7 @@ def compile_reference(cfg: ReferenceConfig, horizon: float) -> ReferenceProfile:
     elif cfg.kind == "figure_eight":
         # Each loop (period / 2) is two bump half-turns of +/-pi: the second half
         # is the first rotated by pi, so the loop closes exactly.
+        check_horizon(cfg, horizon)  # bounded: at most MAX_REFERENCE_TURNS
         quarter = 0.25 * cfg.period
         k = 0
         while k * quarter < horizon + cfg.period:

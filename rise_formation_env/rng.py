@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "seed_key", "next_key", "uniform", "normal"]
+__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "check_seed", "seed_key", "next_key", "uniform", "normal"]
 
 STREAM_RESET = 1
 STREAM_DISTURBANCE = 2
@@ -42,10 +42,26 @@ def _mix(z: np.ndarray) -> np.ndarray:
     return z ^ (z >> _S31)
 
 
+def check_seed(seed: object, what: str = "seed") -> int | None:
+    """``seed`` as a Python ``int`` (or ``None``), else an error naming ``what``.
+
+    Allowed: ``None`` or an integer >= 0 (``int`` or a numpy integer), as
+    Gymnasium's and PettingZoo's ``reset(seed: int | None)``. A float -- even
+    an integral one such as ``3.0`` --, a bool, a string or a list is refused
+    with a ``TypeError``; a negative integer with a ``ValueError``.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{what}: an integer >= 0 or None, got {seed!r} ({type(seed).__name__})")
+    if seed < 0:
+        raise ValueError(f"{what}: an integer >= 0 or None, got {seed!r}")
+    return int(seed)
+
+
 def seed_key(seed: int | None) -> np.uint64:
-    """64-bit key of an environment from an integer seed (``None``: OS entropy)."""
-    if seed is not None and (isinstance(seed, bool) or int(seed) != seed or seed < 0):
-        raise ValueError(f"seed: a non-negative integer or None, got {seed!r}")
+    """64-bit key of an environment from an integer seed (``None``: OS entropy); see :func:`check_seed`."""
+    seed = check_seed(seed)
     return np.uint64(np.random.SeedSequence(seed).generate_state(1, np.uint64)[0])
 
 

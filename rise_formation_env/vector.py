@@ -65,6 +65,7 @@ from gymnasium import spaces
 
 from .config import ScenarioConfig, load_scenario
 from .environment import real_array, validate_action
+from .rng import check_seed
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
 
 __all__ = [
@@ -233,11 +234,15 @@ class FormationVectorEnv:
         if seed is None:
             return [None] * n
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            return [int(seed) + k for k in range(n)]
+            base = check_seed(seed)
+            return [base + k for k in range(n)]
+        if isinstance(seed, (str, bytes, dict)) or not hasattr(seed, "__len__"):
+            raise TypeError(f"seed: an integer >= 0, None, or a sequence of {n} of them (one per reset "
+                            f"environment), got {seed!r} ({type(seed).__name__})")
         seeds = list(seed)
         if len(seeds) != n:
             raise ValueError(f"seed: an int, None, or one seed per reset environment ({n}), got {len(seeds)}")
-        return [None if s is None else s for s in seeds]
+        return [check_seed(s, f"seed[{k}]") for k, s in enumerate(seeds)]
 
     def reset(self, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
         """Reset every environment (or those of ``options["reset_mask"]``).
@@ -528,6 +533,7 @@ def _sb3_class():
 
         # -- core API
         def seed(self, seed: int | None = None) -> list[int | None]:
+            seed = check_seed(seed)
             self._batch_seed = seed
             A = self.venv.n_agents
             return [None if seed is None else seed + i // A for i in range(self.num_envs)]
@@ -686,6 +692,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
         self.render_mode = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        seed = check_seed(seed)
         super().reset(seed=seed)
         obs, infos = self.venv.reset(seed=None if seed is None else [seed])
         return obs[0, 0].copy(), self._info(infos)

@@ -43,8 +43,10 @@ names the same controller) and by ``make(..., **params)``. Unknown names raise
 
 from __future__ import annotations
 
-from typing import Any
+import difflib
+from typing import Any, Mapping
 
+from . import kernels as _kernels
 from . import laws
 from .policies import (
     AVOIDANCE_GAINS,
@@ -56,11 +58,13 @@ from .policies import (
     FormationPolicy,
     NNPolicy,
     NNRISEPolicy,
+    _check_params,
 )
 
 __all__ = [
     "make",
     "available",
+    "validate_controller",
     "VARIANTS",
     "FormationPolicy",
     "NNRISEPolicy",
@@ -120,6 +124,40 @@ def available() -> dict[str, list[str]]:
     return {name: list(v) for name, v in VARIANTS.items()}
 
 
+def _suggest(value: Any, choices) -> str:
+    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, Any] | None = None,
+                        field: str = "params") -> dict[str, Any]:
+    """Check a controller choice without an env (``ScenarioConfig.controller`` does, at construction).
+
+    ``name`` and ``variant`` against :data:`VARIANTS` (an unknown one gets a
+    close-match suggestion), every parameter against the controller's gain
+    tables (known name, finite, in range; ``backend`` one of ``numba``,
+    ``numpy``). Returns the merged parameters (variant, then ``params``).
+
+    Raises:
+        ValueError: naming ``name``, ``variant`` or ``<field>.<parameter>`` and what is allowed.
+    """
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}{_suggest(name, _REGISTRY)}")
+    if not isinstance(variant, str) or variant not in VARIANTS[name]:
+        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}"
+                         f"{_suggest(variant, VARIANTS[name])}")
+    params = dict(params or {})
+    backend = params.pop("backend", None)
+    if backend is not None and backend not in _kernels.BACKENDS:
+        raise ValueError(f"{field}.backend: one of {list(_kernels.BACKENDS)} or null, got {backend!r}")
+    merged = dict(VARIANTS[name][variant])
+    merged.update(params)
+    allowed: dict[str, Any] = {}
+    for t in _REGISTRY[name].gain_tables:
+        allowed.update(t)
+    return _check_params(name, allowed, merged, field=field)
+
+
 def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:
     """Build a reference policy for ``env``.
 
@@ -141,9 +179,10 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
         ValueError: unknown name, variant or parameter (named in the message).
     """
     if name not in _REGISTRY:
-        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}")
+        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}{_suggest(name, _REGISTRY)}")
     if variant not in VARIANTS[name]:
-        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}")
+        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}"
+                         f"{_suggest(variant, VARIANTS[name])}")
     merged: dict[str, Any] = dict(VARIANTS[name][variant])
     cc = getattr(getattr(env, "config", None), "controller", None)
     if cc is not None and cc.name == name and cc.params:

@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import math
 import operator
-import os
 import time
 from typing import Any
 
@@ -92,7 +91,7 @@ __all__ = [
     "PolicyKernel",
 ]
 
-BACKENDS = ("numba", "numpy")
+from rise_formation_env.backends import BACKENDS, default_backend  # noqa: E402  (one selection for env and policies)
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -163,14 +162,6 @@ _KNOWN_PARAMS = frozenset(_P_NAMES) | {
 P_ROBOT = len(_P_NAMES)  # then per robot: root, k_s, m, m22, a, mu1..mu4
 R_ROOT, R_KS, R_M, R_M22, R_A, R_MU = 0, 1, 2, 3, 4, 5
 N_R = 9
-
-
-def default_backend() -> str:
-    """``$RISE_FORMATION_BACKEND`` if set (as the env core), else ``"numba"`` when numba imports, else ``"numpy"``."""
-    b = os.environ.get("RISE_FORMATION_BACKEND")
-    if b in BACKENDS:
-        return b
-    return "numba" if HAVE_NUMBA else "numpy"
 
 
 def unsupported(policy: Any) -> str | None:

@@ -49,6 +49,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+from rise_formation_env.rng import check_seed
 
 from . import kernels as _kernels
 from . import laws
@@ -203,37 +204,66 @@ _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_bloc
             "side_flip_margin", "speed_margin")
 
 
-def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any]) -> dict[str, Any]:
+#: upper bound of every numeric gain/parameter (far above any useful value; keeps products finite)
+GAIN_LIMIT = 1.0e6
+#: upper bound of the NN's hidden-layer size ``N_h``
+N_H_MAX = 1000
+
+
+def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any],
+                  field: str | None = None) -> dict[str, Any]:
+    """``allowed`` updated by ``params``, every value checked; a ``ValueError`` names the parameter
+    (as ``"<controller>: <name>"``, or ``"<field>.<name>"`` when ``field`` is given: the config path)."""
+    label = (lambda k: f"{field}.{k}") if field else (lambda k: f"{controller}: {k}")
+    short = lambda v: f"an integer of {len(str(abs(v)))} digits" if isinstance(v, int) and abs(v) > 10**15 \
+        else repr(v)  # noqa: E731
     unknown = sorted(set(params) - set(allowed))
     if unknown:
+        import difflib
+
+        close = difflib.get_close_matches(str(unknown[0]), list(allowed), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        where = f"{field}: " if field else f"{controller}: "
         raise ValueError(
-            f"{controller}: unknown gain/parameter name(s) {unknown}; allowed: {sorted(allowed)}"
+            f"{where}unknown gain/parameter name(s) {unknown} of {controller!r}{hint}; allowed: {sorted(allowed)}"
         )
     out = dict(allowed)
     out.update(params)
     for k, choices in _CHOICES.items():
         if k in out and out[k] not in choices:
-            raise ValueError(f"{controller}: {k}: one of {list(choices)}, got {out[k]!r}")
+            raise ValueError(f"{label(k)}: one of {list(choices)}, got {out[k]!r}")
     for k, v in out.items():
         if k in _CHOICES or k in _BOOLS:
             continue
         if v is None and k in ("beta1_max", "boundary_layer", "shift_max"):
             continue
         if k == "seed":
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer))):
-                raise ValueError(f"{controller}: seed: an integer or None, got {v!r}")
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0):
+                raise ValueError(f"{label(k)}: an integer >= 0 or None, got {v!r}")
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
-            raise ValueError(f"{controller}: {k}: a finite number, got {v!r}")
-        if k not in _ZERO_OK and v <= 0:
-            raise ValueError(f"{controller}: {k}: > 0, got {v!r}")
-        if v < 0:
-            raise ValueError(f"{controller}: {k}: >= 0, got {v!r}")
-    if "N_h" in out and (int(out["N_h"]) != out["N_h"] or out["N_h"] < 1):
-        raise ValueError(f"{controller}: N_h: an integer >= 1, got {out['N_h']!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{label(k)}: a finite number, got {v!r}")
+        try:
+            fv = float(v)
+        except OverflowError:
+            fv = float("inf")
+        if not np.isfinite(fv):
+            raise ValueError(f"{label(k)}: a finite number in [0, {GAIN_LIMIT:g}], got {short(v)}")
+        if k not in _ZERO_OK and fv <= 0:
+            raise ValueError(f"{label(k)}: in (0, {GAIN_LIMIT:g}], got {v!r}")
+        if not 0 <= fv <= GAIN_LIMIT:
+            raise ValueError(f"{label(k)}: in [0, {GAIN_LIMIT:g}], got {short(v)}")
+    if "N_h" in out and (int(out["N_h"]) != out["N_h"] or not 1 <= out["N_h"] <= N_H_MAX):
+        raise ValueError(f"{label('N_h')}: an integer in [1, {N_H_MAX}], got {out['N_h']!r}")
     for k in _BOOLS:
         if not isinstance(out.get(k, False), (bool, np.bool_)):
-            raise ValueError(f"{controller}: {k}: true or false, got {out[k]!r}")
+            raise ValueError(f"{label(k)}: true or false, got {out[k]!r}")
+    if out.get("avoidance") in ("stabilised", "auto_stabilised"):
+        if "shift_lateral_cap" in out and out["shift_lateral_cap"] < out["shift_lateral_max"]:
+            raise ValueError(f"{label('shift_lateral_cap')}: >= shift_lateral_max ({out['shift_lateral_max']!r}), "
+                             f"got {out['shift_lateral_cap']!r}")
+        if "s_full" in out and not out["s_full"] < out["s_d"]:
+            raise ValueError(f"{label('s_full')}: < s_d ({out['s_d']!r}), got {out['s_full']!r}")
     return out
 
 
@@ -277,10 +307,11 @@ class FormationPolicy:
         self.dt = float(env.dt_control)
         names = tuple(self.graph.names)
         self.agents: tuple[str, ...] = tuple(robots) if robots is not None else tuple(env.possible_agents)
+        pos = {n: k for k, n in enumerate(names)}
         for a in self.agents:
-            if a not in names:
+            if a not in pos:
                 raise ValueError(f"robots: unknown robot {a!r}; robots are {list(names)}")
-        self.index = np.array([names.index(a) for a in self.agents], dtype=np.int64)
+        self.index = np.array([pos[a] for a in self.agents], dtype=np.int64)
         self.K = K = len(self.agents)
         self.is_root = self.graph.parent[self.index] < 0  # (K,)
         rc = cfg.robot
@@ -396,7 +427,7 @@ class FormationPolicy:
             raise ValueError(f"seeds: one per reset environment ({len(idx)}), got {len(seeds)}")
         for e, s in zip(idx, seeds):  # reset-time only
             if s is not None:
-                self._gens[e] = np.random.default_rng(int(s))
+                self._gens[e] = np.random.default_rng(check_seed(s, "seeds"))
             V = np.zeros((self.K, N_IN_FOLLOWER, self.N_h))
             for k in range(self.K):
                 n = int(self.n_in[k])
