@@ -594,28 +594,35 @@ class FormationCore:
         return pose, vel, fr
 
     def _hold_last_finite(self, out: RawStep) -> None:
-        """Environments whose state became non-finite keep their last finite state.
+        """Diverged environments with a non-finite state or output keep their last finite state.
 
-        Their episode has ended (``diverged``, cause ``"non-finite state"``,
-        terminated); the state (:meth:`state`), ``pose``/``velocity`` and the
-        float per-robot outputs ``fr`` of this step are those before it (the
-        last finite state), and any remaining non-finite output is 0, as the
-        observations already are. The divergence stays flagged in ``be`` and
-        ``cause``.
+        Their episode has ended (``diverged``, terminated). Where the state or
+        one of this step's pose/velocity/error outputs is not finite (a
+        ``"non-finite state"``, or a runaway so large that its errors overflow),
+        the state (:meth:`state`), ``pose``/``velocity`` and the float
+        per-robot outputs ``fr`` are those before the step (the last finite
+        state); any remaining non-finite output of a diverged environment is 0,
+        as the observations already are. The divergence stays flagged in
+        ``be`` and ``cause``.
         """
-        bad = np.flatnonzero(out.be[0] & (out.cause == kernels.CAUSE_NONFINITE))
+        div = np.flatnonzero(out.be[0])
+        fin = lambda a, axes: np.isfinite(a).all(axis=axes)  # noqa: E731
+        sick = ~(fin(self.q[div], (-1, -2)) & fin(self.vel[div], (-1, -2)) & fin(out.pose[div], (-1, -2))
+                 & fin(out.velocity[div], (-1, -2)) & fin(out.fr[:, div], (0, -1)))
+        bad = div[sick]
         if bad.size == 0:
             return
         last = self._last_finite(bad)
         if last is not None:
             pose, vel, fr = last
-            ok = np.isfinite(pose).all(axis=(-1, -2)) & np.isfinite(vel).all(axis=(-1, -2))
+            ok = fin(pose, (-1, -2)) & fin(vel, (-1, -2)) & fin(fr, (0, -1))
             keep = bad[ok]
             out.pose[keep] = pose[ok]
             out.velocity[keep] = vel[ok]
             out.fr[:, keep] = fr[:, ok]
             self.q[keep] = pose[ok]
             self.vel[keep] = vel[ok]
+        bad = div
         for a in (out.fr, out.pose, out.velocity, out.tau, out.ref_error, out.reward):
             sub = a[:, bad] if a is out.fr else a[bad]
             if not np.isfinite(sub).all():

@@ -103,10 +103,11 @@ class FormationConfig:
         if isinstance(self.n_followers, bool) or not isinstance(self.n_followers, int) or self.n_followers < 1:
             raise ValueError(f"n_followers: an integer >= 1, got {self.n_followers!r}")
         if self.n_followers > MAX_FOLLOWERS and self.preset != "custom":
-            raise ValueError(f"n_followers: at most {MAX_FOLLOWERS} (formation size limit), got {self.n_followers}")
+            raise ValueError(f"n_followers: at most {MAX_FOLLOWERS} (formation size limit), got {self.n_followers} "
+                             f"({_memory_note(self.n_followers + 1)})")
         if len(self.followers) > MAX_FOLLOWERS:
             raise ValueError(f"followers: at most {MAX_FOLLOWERS} edges (formation size limit), got "
-                             f"{len(self.followers)}")
+                             f"{len(self.followers)} ({_memory_note(len(self.followers) + 1)})")
         if not np.isfinite(self.separation) or self.separation <= 0:
             raise ValueError(f"separation: > 0 m, got {self.separation}")
         if not 90.0 < self.bearing_deg < 180.0:
@@ -210,6 +211,15 @@ PRESETS = {"wedge": _wedge, "column": _column, "line": _line, "diamond": _diamon
 #: sweep beyond 16 robots); the batch size is bounded separately by
 #: ``core.MAX_ROBOT_SLOTS`` (environments x robots).
 MAX_FOLLOWERS = 10_000
+
+
+#: bytes a face holds per robot and environment while stepping (= core.memory_estimate(1, 1)).
+_BYTES_PER_ROBOT = 8 * (62 + 3 * 24)
+
+
+def _memory_note(n_robots: int) -> str:
+    """The memory an environment of ``n_robots`` robots would take, for a refusal message."""
+    return f"{n_robots} robots would take about {n_robots * _BYTES_PER_ROBOT / 2**20:.3g} MiB per environment"
 
 
 def _name_list(names: list[str], limit: int = 20) -> str:

@@ -175,7 +175,10 @@ def test_size_limits_refuse_with_a_memory_estimate():
     from rise_formation_env.core import MAX_ROBOT_SLOTS
     from rise_formation_env.formation import MAX_FOLLOWERS
 
-    with pytest.raises(ConfigError, match=rf"^formation\.n_followers: at most {MAX_FOLLOWERS}"):
+    from rise_formation_env import core, formation
+
+    assert formation._BYTES_PER_ROBOT == core.memory_estimate(1, 1)  # one estimate
+    with pytest.raises(ConfigError, match=rf"^formation\.n_followers: at most {MAX_FOLLOWERS}.*MiB per environment"):
         load_scenario("paper_scenario1", **{"formation.preset": "column", "formation.n_followers": 10**9})
     with pytest.raises(ValueError, match=rf"num_envs: .* exceeds the limit of {MAX_ROBOT_SLOTS}.*GiB"):
         vector.make("paper_scenario1", MAX_ROBOT_SLOTS // 6 + 1)

@@ -5,13 +5,14 @@ OpenMP as numba's threading layer, a ``fork()``-ed child that then ran a
 parallel region was killed (``Terminating: fork() called from a process
 already using GNU OpenMP, this is unsafe``). :mod:`rise_formation_env.backends`
 asks numba for its fork-safe layer; these tests run the parallel kernel in the
-parent first, then in children started by ``fork``, ``forkserver`` and
-``spawn`` (raw ``multiprocessing`` and SB3's ``SubprocVecEnv``), and check that
-the children's trajectories are those of the parent, bit for bit.
+parent first, then in a ``fork``-ed child (raw ``multiprocessing``), and run
+SB3's ``SubprocVecEnv`` under ``fork``, ``forkserver`` and ``spawn``, checking
+that the children's trajectories are the parent's, bit for bit.
 """
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
 
 import numpy as np
@@ -56,9 +57,10 @@ def test_threading_layer_is_fork_safe(parent_obs):
     assert layer in ("tbb", "workqueue") or (layer == "omp" and not sys.platform.startswith("linux")), layer
 
 
-@pytest.mark.parametrize("method", METHODS)
-def test_child_runs_the_parallel_kernel_after_the_parent(method, parent_obs):
-    ctx = mp.get_context(method)
+@pytest.mark.skipif("fork" not in METHODS, reason="no fork on this platform")
+def test_forked_child_runs_the_parallel_kernel_after_the_parent(parent_obs):
+    """The defect: the child of a fork after the parent's parallel region runs one itself."""
+    ctx = mp.get_context("fork")
     q = ctx.Queue()
     p = ctx.Process(target=_child, args=(q,))
     p.start()
@@ -68,9 +70,11 @@ def test_child_runs_the_parallel_kernel_after_the_parent(method, parent_obs):
     np.testing.assert_array_equal(got, parent_obs[::17])
 
 
-def _single_agent_after_batch(seed: int):
-    """SubprocVecEnv's env factory: runs the parallel kernel in the worker first."""
-    _run_parallel_kernel(steps=4)
+def _single_agent_env(seed: int, batch_first: bool):
+    """SubprocVecEnv's env factory; ``batch_first``: run the parallel kernel in the worker first
+    (a forked worker inherits the parent's threading state; forkserver/spawn workers start fresh)."""
+    if batch_first:
+        _run_parallel_kernel(steps=4)
     env = vector.make_single_agent_env("paper_scenario1", agent="F1", max_cycles=30,
                                        **{"controller.variant": "stabilised"})
     env.reset(seed=seed)
@@ -90,7 +94,8 @@ def test_subproc_vec_env_all_start_methods(parent_obs):
         venv.close()
         return np.array(out)
 
-    ref = run(DummyVecEnv([lambda: _single_agent_after_batch(0)]))
+    ref = run(DummyVecEnv([functools.partial(_single_agent_env, 0, False)]))
     for method in METHODS:
-        got = run(SubprocVecEnv([lambda: _single_agent_after_batch(0)], start_method=method))
+        fn = functools.partial(_single_agent_env, 0, method == "fork")
+        got = run(SubprocVecEnv([fn], start_method=method))
         np.testing.assert_array_equal(got, ref, err_msg=method)
