@@ -281,3 +281,23 @@ def test_sb3_wrong_size_action_names_the_expected_shape():
         venv.step(np.zeros((11, 2), np.float32))
     obs, *_ = venv.step(np.zeros((12, 2), np.float32))  # still usable
     assert obs.shape == (12, 24)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_extreme_accepted_config_keeps_infos_finite(backend):
+    """A wheel radius of 1e-300 m is accepted (> 0) and makes the robots run away so fast that
+    their errors overflow: the diverged step's infos still hold the last finite values."""
+    env = rfe.parallel_env("paper_scenario1", backend=backend, max_cycles=100, **{"robot.wheel_radius": 1e-300})
+    env.reset(seed=0)
+    ended = 0
+    for k in range(100):
+        if not env.agents:
+            env.reset()
+            ended += 1
+        obs, rew, term, trunc, infos = env.step({a: np.full(2, 5.0 * (-1) ** k) for a in env.agents})
+        assert np.isfinite(env.state()).all()
+        for a, info in infos.items():
+            for key, v in info.items():
+                if isinstance(v, (float, np.ndarray)) and key != "clearance_obstacles":
+                    assert np.all(np.isfinite(v)), (k, a, key, v)
+    assert ended > 0  # it did diverge
