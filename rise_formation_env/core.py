@@ -118,6 +118,10 @@ class StepResult:
 RAW_FLOAT_FIELDS = kernels.FR_FIELDS
 
 
+_FR_CLEARANCE = np.array([RAW_FLOAT_FIELDS.index("clearance_obstacles"), RAW_FLOAT_FIELDS.index("clearance_robots")])
+_FR_FINITE = np.array([k for k in range(len(RAW_FLOAT_FIELDS)) if k not in _FR_CLEARANCE])
+
+
 class RawStep(NamedTuple):
     """Packed arrays of a step or reset (:meth:`FormationCore.step_raw`).
 
@@ -607,15 +611,20 @@ class FormationCore:
         """
         div = np.flatnonzero(out.be[0])
         fin = lambda a, axes: np.isfinite(a).all(axis=axes)  # noqa: E731
+
+        def fin_fr(fr):  # the clearances are +inf when there is nothing to be near: finite enough
+            return fin(fr[_FR_FINITE], (0, -1)) & ((fr[_FR_CLEARANCE] == np.inf) | np.isfinite(fr[_FR_CLEARANCE])
+                                                   ).all(axis=(0, -1))
+
         sick = ~(fin(self.q[div], (-1, -2)) & fin(self.vel[div], (-1, -2)) & fin(out.pose[div], (-1, -2))
-                 & fin(out.velocity[div], (-1, -2)) & fin(out.fr[:, div], (0, -1)))
+                 & fin(out.velocity[div], (-1, -2)) & fin_fr(out.fr[:, div]))
         bad = div[sick]
         if bad.size == 0:
             return
         last = self._last_finite(bad)
         if last is not None:
             pose, vel, fr = last
-            ok = fin(pose, (-1, -2)) & fin(vel, (-1, -2)) & fin(fr, (0, -1))
+            ok = fin(pose, (-1, -2)) & fin(vel, (-1, -2)) & fin_fr(fr)
             keep = bad[ok]
             out.pose[keep] = pose[ok]
             out.velocity[keep] = vel[ok]
@@ -623,12 +632,16 @@ class FormationCore:
             self.q[keep] = pose[ok]
             self.vel[keep] = vel[ok]
         bad = div
+        clear = out.fr[_FR_CLEARANCE][:, bad]
+        if not fin_fr(out.fr[:, bad]).all():  # unknown clearance: nothing known to be near
+            out.fr[_FR_CLEARANCE[0]:_FR_CLEARANCE[-1] + 1, bad] = np.nan_to_num(clear, nan=np.inf, neginf=np.inf,
+                                                                                   posinf=np.inf)
         for a in (out.fr, out.pose, out.velocity, out.tau, out.ref_error, out.reward):
-            sub = a[:, bad] if a is out.fr else a[bad]
+            sub = a[_FR_FINITE][:, bad] if a is out.fr else a[bad]
             if not np.isfinite(sub).all():
                 fixed = np.nan_to_num(sub, nan=0.0, posinf=0.0, neginf=0.0)
                 if a is out.fr:
-                    a[:, bad] = fixed
+                    a[_FR_FINITE[:, None], bad] = fixed
                 else:
                     a[bad] = fixed
         for a in (self.q, self.vel):

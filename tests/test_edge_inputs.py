@@ -220,7 +220,10 @@ def test_non_finite_state_end_keeps_state_and_infos_finite(backend):
     np.testing.assert_array_equal(i["pose"], last_pose)  # the last finite state is kept
     for a, info in infos.items():
         for k, v in info.items():
-            if isinstance(v, (float, np.ndarray)) and k != "clearance_obstacles":  # +inf: no obstacles
+            if k.startswith("clearance"):  # +inf: no obstacles (documented); kept as such
+                assert k != "clearance_obstacles" or v == np.inf, (a, k, v)
+                assert not np.isnan(v) and v > 0, (a, k, v)
+            elif isinstance(v, (float, np.ndarray)):
                 assert np.all(np.isfinite(v)), (a, k, v)
         assert env.observation_space(a).contains(obs[a]) and np.isfinite(rew[a])
     # the batched face: the ending step's infos are finite too
@@ -298,6 +301,8 @@ def test_extreme_accepted_config_keeps_infos_finite(backend):
         assert np.isfinite(env.state()).all()
         for a, info in infos.items():
             for key, v in info.items():
-                if isinstance(v, (float, np.ndarray)) and key != "clearance_obstacles":
+                if key.startswith("clearance"):  # +inf: no obstacle in Scenario I (documented), never NaN
+                    assert not np.isnan(v) and v > 0, (k, a, key, v)
+                elif isinstance(v, (float, np.ndarray)):
                     assert np.all(np.isfinite(v)), (k, a, key, v)
     assert ended > 0  # it did diverge
