@@ -53,7 +53,18 @@ holds the core's arrays over *all* robots, ``(E, N, ...)`` (see
 
 Robots that the scenario does not hand out (``controlled:``) are driven by
 its reference controller (``config.controller``) in batched form
-(``act_batch``) on their own observations.
+(``act_batch``) on their own observations; its random draws (the NN input
+weights) are seeded, episode by episode, by the environment's episode key, so
+they continue the env's seeded stream through unseeded and partial resets.
+
+**Copies and processes.** ``copy.deepcopy`` and ``pickle`` of every face
+(this batched env, the SB3 adapter, the single-agent env, the ParallelEnv --
+also after it rendered -- and the reference policies) give objects that
+continue bit for bit, ``reset()`` included. The SB3 adapter class is
+``rise_formation_env.vector.FormationSB3VecEnv`` (built on first use, so that
+SB3 stays optional). SB3's ``SubprocVecEnv`` works under the ``fork``,
+``forkserver`` and ``spawn`` start methods (numba's fork-safe threading layer:
+:mod:`rise_formation_env.backends`).
 """
 
 from __future__ import annotations

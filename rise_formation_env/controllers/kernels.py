@@ -34,7 +34,9 @@ arguments (numba's dispatch costs ~0.15 us per argument); the policy's state
 attributes (``W``, ``V``, ``rise_int``, ``ec0``, ``theta_jr``, ``vc_prev``,
 ``av_*``, ``s_prev``, ``fresh``, ``last_alpha``/``last_beta1`` ...) are
 *views* into them (:meth:`PolicyKernel.allocate`), so ``reset_batch`` and every
-reader of those attributes work unchanged. :meth:`PolicyKernel.act` (the
+reader of those attributes work unchanged; a copied or unpickled policy
+re-derives its views from its own buffers (:meth:`PolicyKernel.bind`, called by
+``FormationPolicy.__setstate__``), so that a copy continues bit for bit. :meth:`PolicyKernel.act` (the
 ParallelEnv path) hands the tuple of per-robot observation vectors straight to
 the kernel, which gathers them (no stacking in Python). Gains and switches are
 packed when the state is allocated (:func:`pack_params`; their layout is
