@@ -40,7 +40,7 @@ import rise_formation_env as rfe  # noqa: E402
 from rise_formation_env import ConfigError  # noqa: E402
 from rise_formation_env.config import load_scenario, to_dict  # noqa: E402
 
-settings.register_profile("ci", max_examples=50, deadline=None, derandomize=True,
+settings.register_profile("ci", max_examples=50, deadline=None, derandomize=True, database=None,
                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 settings.register_profile("campaign", max_examples=3000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
