@@ -88,7 +88,7 @@ def test_huge_finite_actions_are_clipped_without_warnings():
 @pytest.mark.parametrize(
     "override,pattern",
     [
-        ({"controller.name": "bogus"}, r"^controller\.name: one of .*'nn_rise'"),
+        ({"controller.name": "bogus"}, r"^controller\.name: unknown controller 'bogus'; one of .*'nn_rise'"),
         ({"controller.name": "nn_rse"}, r"^controller\.name: .*did you mean 'nn_rise'"),
         ({"controller.variant": "stabilized"}, r"^controller\.variant: .*did you mean 'stabilised'"),
         ({"controller.params": {"k_s": -1}}, r"^controller\.params\.k_s: in \(0, "),

@@ -43,10 +43,10 @@ names the same controller) and by ``make(..., **params)``. Unknown names raise
 
 from __future__ import annotations
 
-import difflib
 from typing import Any, Mapping
 
 from . import kernels as _kernels
+from ..config import did_you_mean
 from . import laws
 from .policies import (
     AVOIDANCE_GAINS,
@@ -124,11 +124,6 @@ def available() -> dict[str, list[str]]:
     return {name: list(v) for name, v in VARIANTS.items()}
 
 
-def _suggest(value: Any, choices) -> str:
-    close = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, Any] | None = None,
                         field: str = "params") -> dict[str, Any]:
     """Check a controller choice without an env (``ScenarioConfig.controller`` does, at construction).
@@ -142,10 +137,10 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
         ValueError: naming ``name``, ``variant`` or ``<field>.<parameter>`` and what is allowed.
     """
     if not isinstance(name, str) or name not in _REGISTRY:
-        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}{_suggest(name, _REGISTRY)}")
+        raise ValueError(f"name: unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; one of {sorted(_REGISTRY)}")
     if not isinstance(variant, str) or variant not in VARIANTS[name]:
-        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}"
-                         f"{_suggest(variant, VARIANTS[name])}")
+        raise ValueError(f"variant: unknown variant {variant!r} of controller {name!r}"
+                         f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
     params = dict(params or {})
     backend = params.pop("backend", None)
     if backend is not None and backend not in _kernels.BACKENDS:
@@ -176,13 +171,15 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
         and ``act_batch(obs (E, K, obs_dim))``. Call ``reset`` after ``env.reset``.
 
     Raises:
-        ValueError: unknown name, variant or parameter (named in the message).
+        ValueError: unknown controller, variant or parameter (named in the message,
+            with the closest valid name when there is one).
     """
     if name not in _REGISTRY:
-        raise ValueError(f"name: one of {sorted(_REGISTRY)}, got {name!r}{_suggest(name, _REGISTRY)}")
+        raise ValueError(f"controller: unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; "
+                         f"one of {sorted(_REGISTRY)}")
     if variant not in VARIANTS[name]:
-        raise ValueError(f"variant: one of {list(VARIANTS[name])} for {name!r}, got {variant!r}"
-                         f"{_suggest(variant, VARIANTS[name])}")
+        raise ValueError(f"variant: unknown variant {variant!r} of controller {name!r}"
+                         f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
     merged: dict[str, Any] = dict(VARIANTS[name][variant])
     cc = getattr(getattr(env, "config", None), "controller", None)
     if cc is not None and cc.name == name and cc.params:

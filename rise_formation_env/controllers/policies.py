@@ -219,10 +219,9 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
         else repr(v)  # noqa: E731
     unknown = sorted(set(params) - set(allowed))
     if unknown:
-        import difflib
+        from rise_formation_env.config import did_you_mean
 
-        close = difflib.get_close_matches(str(unknown[0]), list(allowed), n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        hint = did_you_mean(unknown[0], allowed)
         where = f"{field}: " if field else f"{controller}: "
         raise ValueError(
             f"{where}unknown gain/parameter name(s) {unknown} of {controller!r}{hint}; allowed: {sorted(allowed)}"
