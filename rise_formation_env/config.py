@@ -11,8 +11,9 @@ at construction:
 * a value of the wrong type or out of range is an error that names the field,
   the allowed range and the value;
 * every number must be finite with ``|x| <= NUMBER_LIMIT`` (1e12; the fields'
-  own ranges are tighter), so that no value near the float range (``1e308``,
-  or an integer such as ``10**400``) reaches the simulator;
+  own ranges are tighter) and be 0 or ``|x| >= NUMBER_TINY`` (1e-100), so that
+  no value near the float range (``1e308``, an integer such as ``10**400``,
+  a subnormal such as ``5e-324``) reaches the simulator;
 * the controller section is validated with the controller's own tables
   (name, variant, every gain finite and in range);
 * a file that is not valid YAML is a :class:`ConfigError` with the file,
@@ -87,6 +88,9 @@ def did_you_mean(name: Any, valid: Any) -> str:
 #: Largest magnitude of any number in a scenario (the fields' own ranges are tighter): far
 #: beyond any physical value, and small enough that no product of two of them overflows.
 NUMBER_LIMIT = 1.0e12
+#: Smallest magnitude of a non-zero number in a scenario: squares and reciprocals of the
+#: numbers stay normal floats (``5e-324`` as a torque bound made ``tau**2 / tau_max**2`` NaN).
+NUMBER_TINY = 1.0e-100
 #: Upper bound of ``sim.physics_steps_per_action`` (a control sample of 1e5 physics steps).
 MAX_PHYSICS_STEPS_PER_ACTION = 100_000
 #: Upper bound of ``sim.max_cycles`` (float64 represents every step count up to it exactly).
@@ -511,6 +515,8 @@ def _bounded_number(value: Any, path: str) -> float:
                           f"digits") from None
     if not abs(x) <= NUMBER_LIMIT:  # also NaN and +-inf
         raise ConfigError(f"{path}: a finite number with |x| <= {NUMBER_LIMIT:g}, got {value!r}")
+    if x != 0 and abs(x) < NUMBER_TINY:
+        raise ConfigError(f"{path}: 0 or a number with {NUMBER_TINY:g} <= |x| <= {NUMBER_LIMIT:g}, got {value!r}")
     return x
 
 

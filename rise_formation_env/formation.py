@@ -219,6 +219,8 @@ _BYTES_PER_ROBOT = 8 * (62 + 3 * 24)
 
 def _memory_note(n_robots: int) -> str:
     """The memory an environment of ``n_robots`` robots would take, for a refusal message."""
+    if n_robots > 10**15:  # beyond any machine (and beyond a float's exact range)
+        return f"a formation of {len(str(n_robots))} digits of robots would take more memory than any machine has"
     return f"{n_robots} robots would take about {n_robots * _BYTES_PER_ROBOT / 2**20:.3g} MiB per environment"
 
 

@@ -109,6 +109,7 @@ def test_huge_finite_actions_are_clipped_without_warnings():
         ({"termination.max_speed": 1e308}, r"^termination\.max_speed: a finite number"),
         ({"init.speed": -1e308}, r"^init\.speed: a finite number"),
         ({"robot.friction_default": [0.0, 0.0, 1e308, 0.0]}, r"^robot\.friction_default\[2\]: a finite number"),
+        ({"robot.tau_max": 5e-324}, r"^robot\.tau_max: 0 or a number with 1e-100 <= \|x\|"),  # found by the campaign
     ],
 )
 def test_bad_values_fail_at_construction(override, pattern):
@@ -180,6 +181,8 @@ def test_size_limits_refuse_with_a_memory_estimate():
     assert formation._BYTES_PER_ROBOT == core.memory_estimate(1, 1)  # one estimate
     with pytest.raises(ConfigError, match=rf"^formation\.n_followers: at most {MAX_FOLLOWERS}.*MiB per environment"):
         load_scenario("paper_scenario1", **{"formation.preset": "column", "formation.n_followers": 10**9})
+    with pytest.raises(ConfigError, match=r"^formation\.n_followers: at most .*more memory than any machine"):
+        load_scenario("paper_scenario1", **{"formation.preset": "column", "formation.n_followers": 10**400})
     with pytest.raises(ValueError, match=rf"num_envs: .* exceeds the limit of {MAX_ROBOT_SLOTS}.*GiB"):
         vector.make("paper_scenario1", MAX_ROBOT_SLOTS // 6 + 1)
 
@@ -288,9 +291,9 @@ def test_sb3_wrong_size_action_names_the_expected_shape():
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_extreme_accepted_config_keeps_infos_finite(backend):
-    """A wheel radius of 1e-300 m is accepted (> 0) and makes the robots run away so fast that
-    their errors overflow: the diverged step's infos still hold the last finite values."""
-    env = rfe.parallel_env("paper_scenario1", backend=backend, max_cycles=100, **{"robot.wheel_radius": 1e-300})
+    """The smallest accepted wheel radius (1e-100 m) makes the robots run away at once: every
+    episode diverges, and state and infos stay finite (clearances: +inf or > 0, never NaN)."""
+    env = rfe.parallel_env("paper_scenario1", backend=backend, max_cycles=100, **{"robot.wheel_radius": 1e-100})
     env.reset(seed=0)
     ended = 0
     for k in range(100):
@@ -306,3 +309,24 @@ def test_extreme_accepted_config_keeps_infos_finite(backend):
                 elif isinstance(v, (float, np.ndarray)):
                     assert np.all(np.isfinite(v)), (k, a, key, v)
     assert ended > 0  # it did diverge
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_overflowing_outputs_of_a_finite_state_keep_the_last_finite_values(backend):
+    """A state at the edge of the float range (finite) whose errors overflow to inf: the
+    diverged step reports the last finite state and errors (a wheel radius of 1e-300 m did this
+    before such radii were refused at construction)."""
+    env = rfe.parallel_env("paper_scenario1", backend=backend, max_cycles=50)
+    env.reset(seed=0)
+    obs, rew, term, trunc, infos = env.step(_zeros(env))
+    last = {a: (i["pose"].copy(), i["separation_error"]) for a, i in infos.items()}
+    env.core.q[0, 2, :2] = 1.7e308
+    obs, rew, term, trunc, infos = env.step(_zeros(env))
+    assert all(term.values()) and infos["F2"]["diverged"]
+    assert np.isfinite(env.state()).all() and env.state_space.contains(env.state())
+    for a, info in infos.items():
+        for key, v in info.items():
+            if not key.startswith("clearance") and isinstance(v, (float, np.ndarray)):
+                assert np.all(np.isfinite(v)), (a, key, v)
+    np.testing.assert_array_equal(infos["F2"]["pose"], last["F2"][0])
+    assert infos["F2"]["separation_error"] == last["F2"][1]
