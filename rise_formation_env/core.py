@@ -183,7 +183,7 @@ class FormationCore:
 
     Args:
         config: the validated scenario.
-        num_envs: batch size, >= 1.
+        num_envs: batch size, >= 1, with ``num_envs * n_robots <= MAX_ROBOT_SLOTS``.
         backend: ``"numba"`` (fused compiled kernel) or ``"numpy"`` (the
             readable reference); ``None``: :func:`default_backend`.
     """

@@ -142,7 +142,8 @@ class FormationVectorEnv:
 
     Args:
         scenario: name, path, mapping or :class:`~rise_formation_env.config.ScenarioConfig`.
-        num_envs: batch size ``E`` >= 1.
+        num_envs: batch size ``E`` >= 1, with ``E x robots <= core.MAX_ROBOT_SLOTS`` (2**24; beyond it
+            construction refuses with a memory estimate).
         backend: ``"numba"`` / ``"numpy"`` / ``None`` (default of
             :class:`~rise_formation_env.core.FormationCore`).
         autoreset_mode: ``"same_step"`` (default) or ``"disabled"``.
