@@ -8,6 +8,7 @@ Runs, in order, the commands that write the tracked results:
 * ``tuning``: ``docs/tuning.md`` (``rise-formation tune --report``; needs the ``tune`` extra; not in the
   default set);
 * ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
+* ``soak``: the README's soak block (10^6 steps per setup, a few minutes; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
   leaderboard block, from the shipped models in ``baselines/models/`` (about a minute; retraining a
   model is its own step, with the command in its ``meta.json``).
@@ -52,6 +53,9 @@ STEPS: dict[str, list[str]] = {
     ],
     "gif": [
         "python benchmarks/make_readme_gif.py",
+    ],
+    "soak": [
+        "python benchmarks/soak.py --readme README.md",
     ],
     "leaderboard": [
         "python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md",
