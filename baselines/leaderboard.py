@@ -294,15 +294,11 @@ def curve_notes(rows: list[dict]) -> str:
 
 
 def write_readme_block(path: str, text: str) -> None:
-    begin, end = "<!-- leaderboard:begin -->", "<!-- leaderboard:end -->"
-    with open(path, encoding="utf-8") as fh:
-        doc = fh.read()
-    if begin not in doc or end not in doc:
-        raise SystemExit(f"{path}: no {begin} ... {end} markers")
-    head, rest = doc.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(head + begin + "\n" + text.rstrip() + "\n" + end + tail)
+    """Replace the README's ``leaderboard`` block with ``text`` (its header already names the command)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benchmarks"))
+    from readme_block import replace_block
+
+    replace_block(path, "leaderboard", text)
 
 
 def main(argv: list[str] | None = None) -> str:

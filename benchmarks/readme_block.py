@@ -24,8 +24,8 @@ def block_header(command: str) -> str:
             "`python benchmarks/regenerate_docs.py` (docs/MAINTAINING.md); do not edit by hand.*")
 
 
-def write_block(path: str, name: str, text: str, command: str) -> None:
-    """Replace the ``name`` block of ``path`` with ``text`` (a fenced block) under :func:`block_header`."""
+def replace_block(path: str, name: str, body: str) -> None:
+    """Replace what lies between ``<!-- name:begin -->`` and ``<!-- name:end -->`` in ``path`` with ``body``."""
     begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
     with open(path, encoding="utf-8") as fh:
         doc = fh.read()
@@ -33,6 +33,19 @@ def write_block(path: str, name: str, text: str, command: str) -> None:
         raise SystemExit(f"{path}: no {begin} ... {end} markers")
     head, rest = doc.split(begin, 1)
     _, tail = rest.split(end, 1)
-    body = f"{begin}\n{block_header(command)}\n\n```text\n{text.rstrip()}\n```\n{end}"
     with open(path, "w", encoding="utf-8") as fh:
-        fh.write(head + body + tail)
+        fh.write(f"{head}{begin}\n{body.rstrip()}\n{end}{tail}")
+
+
+def write_block(path: str, name: str, text: str, command: str) -> None:
+    """Replace the ``name`` block of ``path`` with ``text`` (a fenced block) under :func:`block_header`."""
+    replace_block(path, name, f"{block_header(command)}\n\n```text\n{text.rstrip()}\n```")
+
+
+def write_json(path: str, obj: dict) -> None:
+    """Write a benchmark's result ``obj`` as indented JSON to ``path`` (creating its folder)."""
+    import json
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(obj, fh, indent=2)

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import builtins
-import json
 import os
 import platform
 import sys
@@ -138,14 +137,13 @@ def main(argv=None) -> int:
         "provenance": rfe.provenance(),
         "command": _command(args),
     }
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from readme_block import write_block, write_json
+
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(out, fh, indent=2)
+        write_json(args.json, out)
         builtins.print(f"wrote {args.json}")
     if args.readme:
-        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-        from readme_block import write_block
 
         write_block(args.readme, "controllers", "\n".join(lines), _command(args))
         builtins.print(f"updated {args.readme}")

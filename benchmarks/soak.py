@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import builtins
-import json
 import os
 import platform
 import sys
@@ -170,14 +169,13 @@ def main(argv=None) -> int:
            "results": results, "flat": ok,
            "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                        "platform": platform.platform()}}
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from readme_block import write_block, write_json
+
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(out, fh, indent=2)
+        write_json(args.json, out)
         builtins.print(f"wrote {args.json}")
     if args.readme:
-        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-        from readme_block import write_block
 
         cmd = "python benchmarks/soak.py " + " ".join(argv if argv is not None else sys.argv[1:])
         write_block(args.readme, "soak", "\n".join(lines), cmd.strip())

@@ -466,14 +466,13 @@ def main(argv=None) -> int:
         "parallel_vs_mpe2": ratio(res["ours"]["parallel"], res["mpe2"]),
         **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in batch_sizes},
     }
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from readme_block import write_block, write_json
+
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=2)
+        write_json(args.json, res)
         print(f"wrote {args.json}", file=sys.stderr)
     if args.readme:
-        sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-        from readme_block import write_block
 
         write_block(args.readme, "throughput", "\n".join(lines), command)
         print(f"updated {args.readme}", file=sys.stderr)

@@ -457,17 +457,9 @@ class FormationParallelEnv(ParallelEnv):
 
     # -- rendering ------------------------------------------------------------
     def render(self):
-        if self.render_mode is None:
-            import gymnasium
+        from .rendering import render_face
 
-            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        from .rendering import FormationRenderer, snapshot_from_core
-
-        if self._renderer is None:
-            self._renderer = FormationRenderer(self.render_mode)
-        snap = snapshot_from_core(self.core, self._trails, self._ref_trail)
-        return self._renderer.render(snap)
+        return render_face(self, self.core, self._trails, self._ref_trail)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -541,6 +541,22 @@ def trajectory_legend_handles(names, obstacles: bool = False, moving: bool = Fal
 # ===========================================================================
 
 
+def render_face(face, core, trails=(), reference_trail=()):
+    """``render()`` of an env face (ParallelEnv, single-agent env) over ``core``'s environment 0.
+
+    Warns (Gymnasium's convention) and returns ``None`` without a ``render_mode``; the
+    face's ``_renderer`` (a :class:`FormationRenderer`) is created on first use.
+    """
+    if face.render_mode is None:
+        import gymnasium
+
+        gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
+        return None
+    if face._renderer is None:
+        face._renderer = FormationRenderer(face.render_mode)
+    return face._renderer.render(snapshot_from_core(core, trails, reference_trail))
+
+
 def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) -> RenderSnapshot:
     """The :class:`RenderSnapshot` of environment ``env_index`` of a live
     :class:`~rise_formation_env.core.FormationCore`.

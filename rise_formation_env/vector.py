@@ -742,16 +742,9 @@ class SingleAgentFormationEnv(_gym_env_base()):
 
     def render(self):
         """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
-        if self.render_mode is None:
-            import gymnasium
+        from .rendering import render_face
 
-            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        from .rendering import FormationRenderer, snapshot_from_core
-
-        if self._renderer is None:
-            self._renderer = FormationRenderer(self.render_mode)
-        return self._renderer.render(snapshot_from_core(self.venv.core, self._trails, self._ref_trail))
+        return render_face(self, self.venv.core, self._trails, self._ref_trail)
 
     def _info(self, infos: dict) -> dict:
         out = {}
