@@ -11,6 +11,7 @@ Network Control of Mobile Robot Formations Using RISE Feedback*, IEEE TSMC-B
 from .config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
 from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
 from .environment import FormationParallelEnv, env, parallel_env, raw_env
+from .numeric_infos import DIVERGENCE_CAUSES, divergence_cause
 
 __version__ = "0.1.0"
 
@@ -43,6 +44,8 @@ __all__ = [
     "parallel_env",
     "raw_env",
     "SINGLE_AGENT_ENV_ID",
+    "DIVERGENCE_CAUSES",
+    "divergence_cause",
 ]
 
 

@@ -45,6 +45,7 @@ __all__ = [
     "RobotOverride",
     "EffectsConfig",
     "ActionConfig",
+    "InfoConfig",
     "RewardConfig",
     "TerminationConfig",
     "InitConfig",
@@ -271,6 +272,31 @@ class ActionConfig:
 
 
 @dataclass(frozen=True)
+class InfoConfig:
+    """What the info dicts hold.
+
+    Attributes:
+        mode: ``default`` (Python scalars, ``divergence_cause`` a string,
+            ``divergence_time`` ``None`` until divergence) or ``numeric``
+            (every value a fixed-shape numpy array, the same keys every step:
+            bools as int8 0/1, the cause as an int8 code of
+            :data:`rise_formation_env.DIVERGENCE_CAUSES`, ``divergence_time``
+            NaN until divergence; what TorchRL/BenchMARL read). Also the
+            ``info_mode=`` keyword of ``parallel_env`` / ``vector.make``.
+    """
+
+    mode: str = "default"
+
+    def __post_init__(self) -> None:
+        if self.mode not in INFO_MODES:
+            raise ValueError(f"mode: one of {list(INFO_MODES)}, got {self.mode!r}")
+
+
+#: Allowed values of ``info.mode``.
+INFO_MODES = ("default", "numeric")
+
+
+@dataclass(frozen=True)
 class RewardConfig:
     """Weights of the named reward terms (each term is reported in ``infos``).
 
@@ -362,13 +388,14 @@ class ScenarioConfig:
         name: scenario name.
         description: free text.
         sim, robot, robots, effects, action, reward, termination, init,
-        formation, reference, obstacles, controller: the sections above.
+        formation, reference, obstacles, controller, info: the sections above.
         controlled: names of the robots handed to the user as agents; ``null`` = all.
     """
 
     name: str = "custom"
     description: str = ""
     sim: SimConfig = field(default_factory=SimConfig)
+    info: InfoConfig = field(default_factory=InfoConfig)
     robot: RobotConfig = field(default_factory=RobotConfig)
     robots: dict[str, RobotOverride] = field(default_factory=dict)
     effects: EffectsConfig = field(default_factory=EffectsConfig)
@@ -519,6 +546,7 @@ ALIASES = {
     "dt": "sim.dt",
     "max_cycles": "sim.max_cycles",
     "action_mode": "action.mode",
+    "info_mode": "info.mode",
     "physics_steps_per_action": "sim.physics_steps_per_action",
 }
 

@@ -26,6 +26,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from .config import ScenarioConfig, load_scenario
 from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
+from .numeric_infos import numeric_agent_infos
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
@@ -173,6 +174,11 @@ class FormationParallelEnv(ParallelEnv):
     ``clearance`` (m, to obstacles and robots), ``collision``, ``saturated``,
     ``diverged``, ``divergence_cause``, ``divergence_time``, the reward terms
     and ``t`` (s).
+    ``info_mode="numeric"`` (config ``info.mode``): the same keys, every value
+    a fixed-shape numpy array (bools as 0/1, the cause as a code of
+    :data:`rise_formation_env.DIVERGENCE_CAUSES`, ``divergence_time`` NaN until
+    divergence), as TorchRL and BenchMARL read them
+    (:mod:`rise_formation_env.numeric_infos`).
 
     ## Arguments
 
@@ -183,7 +189,8 @@ class FormationParallelEnv(ParallelEnv):
     default when numba imports; ``"numpy"``: the readable reference; see
     :mod:`rise_formation_env.core`), and overrides: ``noise``,
     ``disturbance``, ``friction`` (bools), ``dt`` (s), ``max_cycles``,
-    ``action_mode`` (``"torque"``/``"velocity"``), ``controlled`` (robot
+    ``action_mode`` (``"torque"``/``"velocity"``), ``info_mode``
+    (``"default"``/``"numeric"``), ``controlled`` (robot
     names), or any config field by dotted name, e.g.
     ``parallel_env("paper_scenario1", **{"formation.separation": 1.5})``.
     ``reset(seed=s)`` makes the episode reproducible bit for bit.
@@ -260,6 +267,7 @@ class FormationParallelEnv(ParallelEnv):
         self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
         self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
         self._live: set[str] = set()
+        self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
 
     # -- spaces -------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -370,6 +378,8 @@ class FormationParallelEnv(ParallelEnv):
         """Per-agent info dicts from the core's packed arrays (:class:`~rise_formation_env.core.RawStep`)."""
         if not self.agents:
             return {}
+        if self.info_mode == "numeric":
+            return numeric_agent_infos(raw, self.agents, self._ctrl, self._root_pos, self.core.diverged_at[0])
         ci = self._ctrl
         fr = raw.fr[:, 0] if self._ctrl_all else raw.fr[:, 0][:, ci]
         sep, brg, c_obs, c_rob, r_form, r_eff, r_col = fr.tolist()

@@ -66,6 +66,7 @@ from gymnasium import spaces
 from .config import ScenarioConfig, load_scenario
 from .environment import real_array, validate_action
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
+from .numeric_infos import numeric_batch_infos
 
 __all__ = [
     "FormationVectorEnv",
@@ -393,6 +394,8 @@ class FormationVectorEnv:
             divergence_time=d_at,
         )
         info["robots"] = robots
+        if self.config.info.mode == "numeric":
+            numeric_batch_infos(info, raw.cause)
         return info
 
     # -- misc ------------------------------------------------------------------
