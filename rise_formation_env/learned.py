@@ -430,3 +430,13 @@ def meta_for(env: Any, **fields: Any) -> ModelMeta:
                 version=__version__, commit=source_commit())
     base.update(fields)
     return ModelMeta(**base)
+
+
+def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
+    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor in ``policy.pt`` (:mod:`rise_formation_env.benchmarl_policy`)."""
+    from .benchmarl_policy import build_benchmarl_policy
+
+    return build_benchmarl_policy(folder, meta, env)
+
+
+POLICY_BUILDERS["benchmarl"] = _build_benchmarl
