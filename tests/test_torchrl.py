@@ -99,3 +99,12 @@ def test_missing_extra_names_it(monkeypatch):
     with pytest.raises(ImportError, match=r'pip install "rise-formation-env\[torchrl\]"'):
         importlib.import_module("rise_formation_env.torchrl_env")
     monkeypatch.delitem(sys.modules, "rise_formation_env.torchrl_env", raising=False)
+
+
+def test_missing_benchmarl_names_its_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "benchmarl", None)
+    monkeypatch.setitem(sys.modules, "benchmarl.environments.common", None)
+    monkeypatch.delitem(sys.modules, "rise_formation_env.benchmarl_task", raising=False)
+    with pytest.raises(ImportError, match=r'pip install "rise-formation-env\[benchmarl\]"'):
+        importlib.import_module("rise_formation_env.benchmarl_task")
+    monkeypatch.delitem(sys.modules, "rise_formation_env.benchmarl_task", raising=False)
