@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--minibatch-iters", type=int, default=None, help="on-policy: optimiser passes (default 10)")
     p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--max-steps", type=int, default=None, help="episode length in steps (default: the task's)")
+    p.add_argument("--alive-bonus", type=float, default=None,
+                   help="reward per agent and step while the episode runs (default: the task's, 1.0)")
     p.add_argument("--seed", type=int, default=0, help="training seed (formation k gets seed + k)")
     p.add_argument("--eval-seeds", default="100-104", help="evaluation seeds (default 100-104)")
     p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (env steps)")
@@ -96,6 +98,8 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "benchmarl", args.algorithm)
     fields = {} if args.max_steps is None else {"max_steps": args.max_steps}
+    if args.alive_bonus is not None:
+        fields["alive_bonus"] = args.alive_bonus
     task = make_task(args.task, **fields)
     task_cfg = task._cfg()
     scenario = task_cfg.scenario_config()
