@@ -128,7 +128,8 @@ def main(argv: list[str] | None = None) -> dict:
         scenario=scenario.name, observation="raw", observation_dim=int(probe.observation_space(
             probe.possible_agents[0]).shape[0]),
         agent_steps=frames * n_agents, train_wall_time_s=train_s,
-        train_seeds=f"training seed {args.seed} (formation k of {args.num_envs}: seed + k, then their key sequences)",
+        train_seeds=f"training seeds {args.seed}-{args.seed + args.num_envs - 1} (formation k: seed + k, then "
+                    "its continuing key sequence)",
         command=cmd,
         extra={"task": args.task, "task_config": json.loads(json.dumps(task.config)), "frames": frames,
                "num_envs": args.num_envs, "n_agents": n_agents, "group": "agents", "share_policy_params": True,

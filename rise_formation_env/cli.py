@@ -14,7 +14,22 @@
     like Figs. 5-7, ``reproduce.json`` and the report::
 
         rise-formation reproduce --out reproduce_out
-        rise-formation reproduce --report docs/reproduction.md   # the repo's report
+        rise-formation reproduce --quick --out check_out   # a one-minute check of an install
+
+``rise-formation evaluate ... --video OUT.mp4|OUT.gif`` / ``--json RUN.json --record``
+    Watch an evaluated episode: a video or GIF of one seed (``--video-seed``,
+    ``--fps``, ``--speed``, ``--camera follow|path``; needs the ``video``
+    extra), or keep the sampled episodes in the JSON for the replay page.
+
+``rise-formation replay RUN.json --out replay.html``
+    One self-contained HTML page (time slider, play/pause, per-robot toggles,
+    error plots) of a result written with ``evaluate --json RUN.json --record``.
+
+``rise-formation demos``
+    Expert rollouts of a controller exported as a Minari dataset (the
+    ``demos`` extra)::
+
+        rise-formation demos --controller nn_rise --variant stabilised_high_gain --episodes 10 --out demos
 
 ``rise-formation list``
     Scenarios, controllers and their variants.
@@ -114,12 +129,33 @@ def _cmd_evaluate(args) -> int:
     except ConfigError as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
+    watch = _check_watch_args(args, seeds)
+    if watch:
+        return watch
     prog = _Progress(enabled=not args.quiet)
+    want_poses = args.video is not None or args.record
+    target, errors = args.controller, (ConfigError, ValueError, KeyError)
+    if args.policy is not None:  # a learned model folder (rise_formation_env.learned)
+        from .learned import ModelFileError, load_policy
+
+        if args.param or args.variant:
+            print("rise-formation evaluate: --param/--variant apply to --controller, not to --policy", file=sys.stderr)
+            return 2
+        errors = errors + (ModelFileError, ImportError)
+        try:
+            target = load_policy(args.policy)
+        except errors as exc:
+            print(f"rise-formation evaluate: {exc}", file=sys.stderr)
+            return 2
+    from ._numba_cache import reporting_compilation
+
     try:
-        res = evaluate(args.controller, args.scenario, seeds, args.variant, params=dict(args.param or []),
-                       batched=False if args.sequential else "auto", progress=prog.steps,
-                       keep_histories=args.plot is not None, **overrides)
-    except (ConfigError, ValueError, KeyError) as exc:
+        with reporting_compilation(None if args.quiet else prog.line):
+            res = evaluate(target, args.scenario, seeds, args.variant, params=dict(args.param or []),
+                           batched=False if args.sequential else "auto", progress=prog.steps,
+                           keep_histories=args.plot is not None or want_poses,
+                           pose_stride=1 if want_poses else 10, **overrides)
+    except errors as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
@@ -127,23 +163,116 @@ def _cmd_evaluate(args) -> int:
     print()
     print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
     if args.json:
-        res.to_json(args.json)
+        if args.record:
+            import json
+
+            from .config import load_scenario
+            from .replay import RECORDING_KEY, record_episodes
+
+            blob = res.to_dict()
+            blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds,
+                                                  load_scenario(args.scenario, **overrides),
+                                                  rate_hz=args.record_rate)
+            with open(args.json, "w", encoding="utf-8") as fh:
+                json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
+                fh.write("\n")
+        else:
+            res.to_json(args.json)
         print(f"wrote {args.json}")
+    if args.video:
+        code = _write_video(args, res, overrides, prog)
+        if code:
+            return code
     if args.plot:
         plot_evaluation(res, args.plot)
         print(f"wrote {args.plot}")
     return 0
 
 
+def _check_watch_args(args, seeds) -> int:
+    """Exit status 2 (with a message) for bad --video/--record options, else 0."""
+    err = None
+    if args.record and not args.json:
+        err = "--record: keeps the episodes in the JSON result; give --json PATH too"
+    elif args.video is not None:
+        from .rendering import CAMERAS, VIDEO_FORMATS
+
+        suffix = args.video.lower().rsplit(".", 1)[-1] if "." in args.video else ""
+        if "." + suffix not in VIDEO_FORMATS:
+            err = f"--video: a file ending in one of {list(VIDEO_FORMATS)}, got {args.video!r}"
+        elif args.video_seed is not None and args.video_seed not in seeds:
+            err = f"--video-seed: one of the evaluated seeds {seeds}, got {args.video_seed}"
+        elif not (args.fps > 0 and args.speed > 0):
+            err = f"--fps, --speed: positive numbers, got {args.fps}, {args.speed}"
+        elif args.camera not in CAMERAS:
+            err = f"--camera: one of {list(CAMERAS)}, got {args.camera!r}"
+        else:
+            from .rendering import _require_video
+
+            try:
+                _require_video("." + suffix)
+            except ImportError as exc:
+                err = str(exc)
+    if args.record and not (args.record_rate > 0):
+        err = f"--record-rate: a positive number of samples per second, got {args.record_rate}"
+    if err:
+        print(f"rise-formation evaluate: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _write_video(args, res, overrides, prog) -> int:
+    from .config import load_scenario
+    from .rendering import animate
+
+    seed = res.seeds[0] if args.video_seed is None else args.video_seed
+    h = res.histories[res.seeds.index(seed)]
+    title = f"{res.controller} [{res.variant}] on {res.scenario}, seed {seed}"
+    out = animate(h, args.video, load_scenario(args.scenario, **overrides), fps=args.fps, speed=args.speed,
+                  camera=args.camera, title=title,
+                  progress=lambda done, total, label: prog.steps(done, total, label))
+    print(f"wrote {out.path} ({out.n_frames} frames, {out.width}x{out.height}, {out.fps:g} fps, "
+          f"seed {seed}, {out.wall_time_s:.1f} s)")
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from .replay import write_replay
+
+    try:
+        out = write_replay(args.run, args.out, title=args.title)
+    except (OSError, ValueError) as exc:
+        print(f"rise-formation replay: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
     from .reproduce import PAPER_TABLE_II, format_verdicts, reproduce
+    from .sweep import ExtraMissingError, require_extra
+
+    if args.address is not None and args.engine != "ray":
+        print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
+        return 2
+    if args.engine == "ray":
+        try:
+            require_extra("ray", "ray", "rise-formation reproduce --engine ray")
+        except ExtraMissingError as exc:
+            print(f"rise-formation reproduce: {exc}", file=sys.stderr)
+            return 2
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
-    out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
-                    workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
-                    overrides=dict(args.set or []))
+    try:
+        out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
+                        workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
+                        overrides=dict(args.set or []), videos=args.videos, engine=args.engine,
+                        address=args.address, quick=args.quick)
+    except ImportError as exc:  # --videos without the 'video' extra
+        print(f"rise-formation reproduce: {exc}", file=sys.stderr)
+        return 2
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -161,13 +290,115 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     print("=== constant-alpha sweep ===")
     for key in [r.key for r in out["runs"] if r.group == "alpha_sweep"]:
         d = R[key].diverged
-        print(f"  {key}: " + (f"diverged at {d['per_seed'][0]['time_s']} s ({d['per_seed'][0]['cause']})"
+        t = d["per_seed"][0]["time_s"] if d["count"] else None
+        print(f"  {key}: " + (f"diverged at {'?' if t is None else f'{t:.3f}'} s ({d['per_seed'][0]['cause']})"
                                 if d["count"] else f"ran {R[key].horizon_s:g} s"))
     print("\n=== verdicts (the report's criteria) ===")
     print(format_verdicts(out["verdicts"]))
     print(f"\nfigures: {', '.join(sorted(out['figures'].values()))}")
-    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s")
+    if out.get("videos"):
+        print(f"videos: {', '.join(out['videos'].values())}")
+    meta = out["meta"]
+    print(f"json: {out['json']}\nreport: {out['report']}\nwall time: {out['wall_time_s']:.0f} s\n"
+          f"rise-formation-env {meta['version']}, commit {meta['commit']}, "
+          f"physics fingerprint {meta['physics_fingerprint']}")
     return 0
+
+
+#: first reset seed of ``rise-formation demos`` (evaluation seeds, e.g. 100-104, stay far below).
+DEMO_SEED_START = 2_000_000
+
+
+def _cmd_demos(args, argv: Sequence[str] | None) -> int:
+    from .config import ConfigError
+    from .imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
+
+    try:
+        import minari  # noqa: F401
+    except ImportError:
+        print(f"rise-formation demos: {DEMOS_HINT}", file=sys.stderr)
+        return 2
+    if args.episodes < 1:
+        print(f"rise-formation demos: --episodes: >= 1, got {args.episodes}", file=sys.stderr)
+        return 2
+    over = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    seeds = list(range(args.seed_start, args.seed_start + args.episodes))
+    try:
+        demos = collect_expert(args.scenario, args.controller, args.variant, seeds, args.action_noise, **over)
+        ds_id = export_minari(demos, args.out, args.dataset_id, command=cmd)
+    except (ConfigError, ValueError, KeyError, FileExistsError) as exc:
+        print(f"rise-formation demos: {exc}", file=sys.stderr)
+        return 2
+    ds = load_minari(args.out, ds_id)
+    print(f"wrote Minari dataset {ds_id!r} in {args.out}: {ds.total_episodes} episodes ({args.episodes} rollouts x "
+          f"{len(demos.agents)} agents), {ds.total_steps} steps")
+    print(f"load it with: MINARI_DATASETS_PATH={args.out} python -c \"import minari; "
+          f"print(minari.load_dataset('{ds_id}'))\"")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError, run_sweep
+
+    prog = _Progress(enabled=not args.quiet)
+    try:
+        out = run_sweep(args.spec, args.out, engine=args.engine, address=args.address, workers=args.workers,
+                        retry_errors=args.retry_errors, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation sweep: {exc}", file=sys.stderr)
+        return 2
+    print(out["table"])
+    print(f"results: {out['results']}\nsummary: {out['summary']}\nwall time: {out['wall_time_s']:.1f} s")
+    return 0
+
+
+def _cmd_tune(args, argv: Sequence[str] | None) -> int:
+    from .config import ConfigError
+    from .sweep import ExtraMissingError
+
+    prog = _Progress(enabled=not args.quiet)
+    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    try:
+        from . import tune as tn
+
+        if args.report:
+            path = tn.tuning_report(args.report, trials=args.trials or tn.REPORT_TRIALS, engine=args.engine,
+                                    address=args.address, workers=args.workers,
+                                    out_dir=args.out or "tune_out/report", progress=prog.line)
+            print(f"wrote {path}")
+            return 0
+        missing = [n for n in ("controller", "variant", "scenario", "params", "trials") if getattr(args, n) is None]
+        if missing:
+            print(f"rise-formation tune: missing {', '.join('--' + m for m in missing)} (or --report PATH)",
+                  file=sys.stderr)
+            return 2
+        overrides = dict(args.set or [])
+        if args.max_cycles is not None:
+            overrides["max_cycles"] = args.max_cycles
+        res = tn.tune(args.controller, args.variant, args.scenario, args.params, args.trials, seeds=args.seeds,
+                      overrides=overrides, params=dict(args.param or []), engine=args.engine, address=args.address,
+                      workers=args.workers, batch=args.batch, sampler_seed=args.sampler_seed,
+                      out_dir=args.out or "tune_out", command=cmd, progress=prog.line)
+    except (ConfigError, ExtraMissingError, ValueError) as exc:
+        print(f"rise-formation tune: {exc}", file=sys.stderr)
+        return 2
+    if res.best_params:
+        print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
+              + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
+    else:
+        print(f"every one of the {len(res.trials)} trials diverged or collided")
+    for k, p in res.paths.items():
+        print(f"{k}: {p}")
+    return 0
+
+
+def _add_engine_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: this machine's cores (process pool); ray: Ray tasks (extra 'ray')")
+    p.add_argument("--address", default=None,
+                   help="Ray cluster address (e.g. auto or HEAD_IP:6379; default: start a local Ray instance)")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -204,6 +435,7 @@ _EVALUATE_EXAMPLES = """examples:
 
 _REPRODUCE_EXAMPLES = """examples:
   rise-formation reproduce --out reproduce_out                 # the full plan (minutes; see docs/reproduction.md)
+  rise-formation reproduce --quick --out check_out             # one-minute check that an install works
   rise-formation reproduce --seeds-i 0-3 --seeds-ii 0-1 --out quick_out
   rise-formation reproduce --max-cycles 300 --out smoke_out   # smoke test: every episode cut to 0.3 s
 """
@@ -233,6 +465,8 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=_HelpFormatter, epilog=_EVALUATE_EXAMPLES)
     e.add_argument("--scenario", default="paper_scenario1", help="scenario name (see 'list') or YAML path")
     e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
+    e.add_argument("--policy", default=None, metavar="MODEL_DIR",
+                   help="evaluate a learned model folder (meta.json, model.zip ...) instead of --controller")
     e.add_argument("--variant", default=None, help="controller variant, see 'list' (default: paper = as printed)")
     e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5'")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
@@ -251,6 +485,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--sequential", action="store_true",
                    help="run seeds one after another in the ParallelEnv (default: batched)")
     e.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    # watching an episode (video / replay page)
+    e.add_argument("--video", default=None, metavar="OUT.mp4|OUT.gif",
+                   help='write a video of one seed (needs pip install "rise-formation-env[video]")')
+    e.add_argument("--video-seed", type=int, default=None, metavar="K", help="seed of the video (default: the first)")
+    e.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")
+    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    e.add_argument("--camera", default="follow", choices=("follow", "path"),
+                   help="follow the formation or show the whole path (default follow)")
+    e.add_argument("--record", action="store_true",
+                   help="keep the sampled episodes in the --json result (for rise-formation replay)")
+    from .replay import DEFAULT_RECORD_RATE_HZ
+
+    e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
+                   help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
 
     r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report",
                        description="Re-run the paper's Section IV (Scenario I and II, printed and stabilised\n"
@@ -268,7 +516,84 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cut every episode (smoke test only; default: the scenarios' lengths)")
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
                    help="env override for every run, e.g. robot.tau_max=100, repeatable")
+    r.add_argument("--quick", action="store_true",
+                   help="smoke run to check an install (about a minute): seed 0 of both scenarios, episodes cut "
+                        "to 5 s; replaces --seeds-i/--seeds-ii; not a reproduction")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    r.add_argument("--videos", action="store_true",
+                   help='also write MP4s of the main runs into OUT/videos and link them from the report '
+                        '(needs pip install "rise-formation-env[video]")')
+    _add_engine_options(r)
+
+    w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
+                       description="Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
+                                   "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
+                                   "from it (rise_formation_env.sweep).",
+                       formatter_class=_HelpFormatter,
+                       epilog="examples:\n  rise-formation sweep configs/sweeps/example.yaml --out sweep_out/local\n"
+                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --out sweep_out/ray\n"
+                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --address HEAD_IP:6379")
+    w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")
+    w.add_argument("--out", default=None, help="output folder (default: sweep_out/NAME); the same folder resumes")
+    _add_engine_options(w)
+    w.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray (default: all CPUs)")
+    w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
+    w.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
+                       description="Optuna TPE over a controller's gains; objective = mean separation + mean\n"
+                                   "bearing error over the followers, diverged/colliding trials penalised\n"
+                                   "(rise_formation_env.tune). Writes best.json, trials.csv and tune.png.",
+                       formatter_class=_HelpFormatter,
+                       epilog="examples:\n  rise-formation tune --controller nn_rise --variant stabilised "
+                              "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
+                              "--trials 30 --max-cycles 20000 --out tune_out\n"
+                              "  rise-formation tune --report docs/tuning.md")
+    t.add_argument("--controller", default=None, help="nn_rise, nn or computed_torque")
+    t.add_argument("--variant", default=None, help="controller variant")
+    t.add_argument("--scenario", default=None, help="scenario name or YAML path")
+    t.add_argument("--params", default=None, metavar="NAME=LOW:HIGH[:log][:int],...", help="the tuned gains")
+    t.add_argument("--trials", type=int, default=None, help="number of trials")
+    t.add_argument("--seeds", default="0-1", help="seeds of every trial")
+    t.add_argument("--max-cycles", type=int, default=None, help="episode length of a trial in control samples")
+    t.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE", help="env override of every trial")
+    t.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="fixed controller parameter")
+    t.add_argument("--batch", type=int, default=None, help="trials per round (default: workers or CPUs)")
+    t.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler")
+    t.add_argument("--out", default=None, help="output folder (default: tune_out; tune_out/report with --report)")
+    t.add_argument("--report", default=None, metavar="PATH",
+                   help="run the fixed comparison of docs/tuning.md and write it to PATH")
+    _add_engine_options(t)
+    t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
+    t.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+    rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
+    rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
+    rp.add_argument("--out", default="replay.html", help="output HTML file (default replay.html)")
+    rp.add_argument("--title", default=None, help="page title (default: controller, variant, scenario)")
+
+    dm = sub.add_parser("demos", help="expert rollouts of a controller as a Minari dataset (the 'demos' extra)",
+                        description="Roll out a reference controller and export the episodes as a Minari dataset\n"
+                                    "(one episode per rollout and agent; rise_formation_env.imitation).",
+                        formatter_class=_HelpFormatter,
+                        epilog="examples:\n  rise-formation demos --episodes 10 --out demos\n"
+                               "  rise-formation demos --controller nn_rise --variant stabilised_high_gain "
+                               "--episodes 20 \\\n      --action-noise 0.2 0.2 --out demos\n"
+                               "  MINARI_DATASETS_PATH=demos python -c \"import minari; print(minari.list_local_datasets())\"")
+    dm.add_argument("--controller", default="nn_rise", help="the expert: nn_rise, nn or computed_torque")
+    dm.add_argument("--variant", default="stabilised_high_gain", help="its variant (default stabilised_high_gain)")
+    dm.add_argument("--scenario", default="rl_followers", help="scenario (default rl_followers)")
+    dm.add_argument("--episodes", type=int, default=10, help="rollouts (one Minari episode per rollout and agent)")
+    dm.add_argument("--seed-start", type=int, default=DEMO_SEED_START,
+                    help=f"rollout n uses reset seed SEED_START + n (default {DEMO_SEED_START}, far from the "
+                         "evaluation seeds)")
+    dm.add_argument("--action-noise", type=float, nargs=2, default=(0.0, 0.0), metavar=("SIGMA_V", "SIGMA_OMEGA"),
+                    help="Gaussian noise on the executed command (labels stay the expert's)")
+    dm.add_argument("--max-cycles", type=int, default=None, help="episode length in control samples")
+    dm.add_argument("--out", required=True, metavar="DIR", help="datasets folder (MINARI_DATASETS_PATH for loading)")
+    dm.add_argument("--dataset-id", default=None,
+                    help="Minari dataset id (default rise-formation/SCENARIO/CONTROLLER-VARIANT-v0)")
+
 
     sub.add_parser("list", help="scenarios, controllers and variants",
                    description="List the shipped scenarios and the controllers with their variants.",
@@ -284,6 +609,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_evaluate(args)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
+    if args.command == "sweep":
+        return _cmd_sweep(args)
+    if args.command == "tune":
+        return _cmd_tune(args, argv)
+    if args.command == "replay":
+        return _cmd_replay(args)
+    if args.command == "demos":
+        return _cmd_demos(args, argv)
     return _cmd_list(args)
 
 

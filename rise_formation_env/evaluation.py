@@ -47,6 +47,11 @@ key                         content
 ``sim_time_s``              simulated seconds, summed over seeds
 ``wall_time_s``             wall-clock seconds of the evaluation
 ``batched``                 whether the seeds ran in the batched env
+``provenance``              ``version`` and ``commit`` of the package that ran it
+``recording``               optional (``evaluate --record``): the sampled
+                            episodes of the replay page, see
+                            :mod:`rise_formation_env.replay`; ignored by
+                            :meth:`EvaluationResult.from_dict`
 ==========================  ===================================================
 """
 
@@ -62,6 +67,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from ._provenance import provenance as _provenance
 from .metrics import (
     STEADY_STATE_FRACTION,
     BatchHistoryRecorder,
@@ -187,6 +193,7 @@ class EvaluationResult:
     batched: bool = False
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -196,9 +203,10 @@ class EvaluationResult:
         return _clean(d)
 
     def to_json(self, path: str | os.PathLike | None = None, indent: int = 2) -> str:
-        """The result as JSON text; also written to ``path`` if given."""
+        """The result as JSON text; also written to ``path`` if given (missing parent folders are created)."""
         text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
         if path is not None:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
             with open(path, "w", encoding="utf-8") as fh:
                 fh.write(text + "\n")
         return text
@@ -206,6 +214,7 @@ class EvaluationResult:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "EvaluationResult":
         names = {f.name for f in dataclasses.fields(cls)} - {"histories"}
+        data = {k: v for k, v in data.items() if k != "recording"}  # evaluate --record (replay page data)
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"EvaluationResult: unknown key(s) {unknown}; allowed: {sorted(names)}")
@@ -540,6 +549,7 @@ def evaluate(
         batched=bool(use_batch),
         overrides=_clean({k: v for k, v in overrides.items()}),
         params=_clean(params),
+        provenance=_provenance(),
         histories=histories if keep_histories else [],
         **agg,
     )

@@ -5,8 +5,17 @@ noise and disturbances for NN/RISE as printed and every stabilised variant,
 the NN controller of [15] and the computed-torque bound; Scenario II with
 static, moving and both kinds of obstacles; a sweep of a constant ``α``),
 writes the figures (like Figs. 5-7, plus diagnostics), one JSON with every
-number, and the reproduction report (``docs/reproduction.md`` is this report,
-regenerated with ``rise-formation reproduce --report docs/reproduction.md``).
+number, and the reproduction report (``docs/reproduction.md`` is this report;
+regenerating it is a maintainer step, ``docs/MAINTAINING.md``).
+``reproduce(quick=True)`` (``rise-formation reproduce --quick``) runs the same
+plan on seed 0 with every episode cut to :data:`QUICK_MAX_CYCLES` control
+samples: a check that an install works end to end, not a reproduction.
+
+Progress: the kernels are compiled (or loaded from the disk cache) once in
+this process before the plan starts, with a ``compiling numba kernels``
+message while numba compiles; the time estimate is then computed from the
+finished evaluations only. Every report and JSON carries the package version,
+the source commit and the physics fingerprint (:mod:`._provenance`).
 
 The report's verdicts are computed here from the measured numbers (the
 criteria are printed in the report); no number in it is typed in, except the
@@ -22,7 +31,6 @@ import os
 import platform
 import re
 import shutil
-import subprocess
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -35,7 +43,7 @@ from .evaluation import EvaluationResult, evaluate, parse_seeds
 from .metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
 __all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "reproduce", "write_figures", "render_report",
-           "CRITERIA", "Criterion", "Verdict", "run_verdicts", "verdicts_for", "format_verdicts"]
+           "CRITERIA", "Criterion", "Verdict", "run_verdicts", "verdicts_for", "format_verdicts", "write_videos"]
 
 #: Table II of the paper, as printed ("average steady-state formation errors").
 #: These are the PAPER's numbers, not measurements of this implementation.
@@ -56,6 +64,10 @@ PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
 #: 2-core machine (see the timing section of the report).
 DEFAULT_SEEDS_I = "0-7"
 DEFAULT_SEEDS_II = "0-7"
+
+#: ``--quick``: seeds of both scenarios and the episode length (control samples, 5 s) of the smoke run.
+QUICK_SEEDS = "0"
+QUICK_MAX_CYCLES = 5000
 
 #: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
 ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
@@ -243,29 +255,81 @@ def execute(run: Run) -> EvaluationResult:
     return res
 
 
+def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
+    """``about N s left``, extrapolated from the finished work only (``estimating`` before any finished).
+
+    ``done_cost``: the work the finished runs did (compilation excluded: the
+    kernels are compiled before the clock starts); ``total_cost``: that plus the
+    unfinished runs' work if they all run to the end, so the estimate errs long.
+    """
+    if done_cost <= 0:
+        return "estimating the time left"
+    left = elapsed_s * max(total_cost - done_cost, 0.0) / done_cost
+    return f"about {left:.0f} s left"
+
+
+def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) -> float:
+    """Compile (or load from the disk cache) every kernel the runs use, in this process; returns the wall seconds.
+
+    One eight-sample evaluation per distinct (controller, scenario, batch or single
+    seed), on the run's seeds (large batches also compile the ``prange`` kernels,
+    which the serial/parallel tuner tries in its first samples); with the ``fork`` start method the worker processes inherit the
+    compiled kernels, otherwise they load them from the cache written here.
+    While numba compiles, ``progress`` gets ``compiling numba kernels ...``.
+    """
+    from ._numba_cache import reporting_compilation
+
+    t0 = time.perf_counter()
+    seen: set[tuple[str, str, bool]] = set()
+    with reporting_compilation(progress):
+        for r in runs:
+            key = (r.controller, r.scenario, len(r.seeds) > 1)
+            if key in seen:
+                continue
+            seen.add(key)
+            evaluate(r.controller, r.scenario, list(r.seeds), r.variant, params=dict(r.params),
+                     **{**dict(r.overrides), "max_cycles": 8})
+    return time.perf_counter() - t0
+
+
 def run_plan(runs: Sequence[Run], workers: int = 2,
-             progress: Callable[[str], None] | None = None) -> dict[str, EvaluationResult]:
+             progress: Callable[[str], None] | None = None, engine: str = "local",
+             address: str | None = None) -> dict[str, EvaluationResult]:
     """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
 
-    Results do not depend on ``workers`` (each run is deterministic given its seeds).
+    Results do not depend on ``workers`` or ``engine`` (each run is deterministic
+    given its seeds). ``engine="ray"`` submits the runs as Ray tasks through
+    :func:`rise_formation_env.sweep.run_tasks` (``address``: a running cluster;
+    default a local Ray instance with ``workers`` CPUs).
     """
     order = sorted(runs, key=lambda r: -r.cost())
-    total = sum(r.cost() for r in runs)
-    done_cost = 0.0
+    left_cost = sum(r.cost() for r in runs)  # of the unfinished runs, as if they all ran to the end
+    done_work = 0.0  # cost of what the finished runs actually simulated (a diverged batch stops early)
     results: dict[str, EvaluationResult] = {}
+    warm_up(runs, progress)  # compile before the clock: the estimate below sees finished work only
     t0 = time.perf_counter()
 
     def report(r: Run, res: EvaluationResult) -> None:
-        nonlocal done_cost
-        done_cost += r.cost()
+        nonlocal done_work, left_cost
+        left_cost -= r.cost()
+        ran = max((ps.get("sim_time_s") or 0.0 for ps in res.per_seed), default=0.0)
+        done_work += r.cost() * min(1.0, ran / res.horizon_s) if res.horizon_s > 0 else r.cost()
         if progress is not None:
             el = time.perf_counter() - t0
-            eta = el * (total - done_cost) / max(done_cost, 1e-9)
-            div = res.diverged["count"]
-            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} {res.wall_time_s:6.1f} s"
-                     f"{'  diverged ' + str(div) + '/' + str(len(r.seeds)) if div else ''}"
-                     f"   (about {eta:.0f} s left)")
+            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} "
+                     f"{res.wall_time_s:6.1f} s"
+                     f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
+                     f"   ({eta_text(el, done_work, done_work + left_cost)})")
 
+    if engine != "local":
+        from .sweep import run_tasks
+
+        for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers):
+            if isinstance(res, BaseException):
+                raise res
+            results[order[i].key] = res
+            report(order[i], res)
+        return {r.key: results[r.key] for r in runs}
     if workers <= 1:
         for r in order:
             results[r.key] = execute(r)
@@ -284,7 +348,9 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                 results[r.key] = fut.result()
                 report(r, results[r.key])
             if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
-                progress(f"      {time.perf_counter() - t0:6.1f} s  ... {len(pending)} runs left")
+                el = time.perf_counter() - t0
+                progress(f"      {el:6.1f} s  ... {len(pending)} runs left "
+                         f"({eta_text(el, done_work, done_work + left_cost)})")
             last_beat = time.perf_counter() if done else last_beat
     return {r.key: results[r.key] for r in runs}
 
@@ -435,6 +501,7 @@ def _save(fig, path: str) -> str:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
 
@@ -1074,18 +1141,6 @@ def controllers_available() -> dict[str, list[str]]:
     return controllers.available()
 
 
-def _git_commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, capture_output=True, text=True,
-                           timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, timeout=5).stdout.strip()
-        return r.stdout.strip() + (" (with uncommitted changes)" if dirty else "") if r.returncode == 0 else "unknown"
-    except Exception:  # pragma: no cover
-        return "unknown"
-
-
 def _alpha_at_zero() -> float:
     from .controllers import laws
 
@@ -1118,13 +1173,21 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     s2 = R.get("II_both/nn_rise/paper")
     seeds_ii = _seed_text(s2.seeds) if s2 else "?"
     w("# Reproduction of Dierks & Jagannathan (2009), Section IV\n")
-    w("<!-- Generated by `rise-formation reproduce`; do not edit by hand. -->\n")
+    w(f"<!-- Generated by `{meta['command']}`; do not edit by hand. "
+      f"physics-fingerprint: {meta.get('physics_fingerprint', '?')} -->\n")
+    budget = (f"Scenario I seeds {meta.get('seeds_i', seeds_i)}, Scenario II seeds {meta.get('seeds_ii', seeds_ii)}, "
+              + (f"episodes cut to {meta['max_cycles_override']} control samples"
+                 if meta.get("max_cycles_override") is not None else "full-length episodes"))
     w(f"This report is **generated**: every measured number below comes from the run that wrote it, "
-      f"`{meta['command']}`, at commit {meta['commit']} "
+      f"`{meta['command']}` (budget: {budget}), with rise-formation-env {meta.get('version', '?')} at commit "
+      f"{meta['commit']}, physics fingerprint `{meta.get('physics_fingerprint', '?')}` "
       f"({meta['wall_time_s']:.0f} s wall on {meta['cpus']} CPU(s), {len(runs)} evaluations, "
       f"{meta['workers']} worker process(es)). The only typed-in numbers are the paper's own Table II, always "
       "labelled *paper*. Each table row can be regenerated alone with the `rise-formation evaluate` command "
-      "given next to it. All numbers are also in `reproduce.json`.\n")
+      "given next to it. All numbers are also in `reproduce.json`. The fingerprint is a sha256 over the code "
+      "of the plant, the laws, the RNG and the metrics and over the scenarios "
+      "(`rise_formation_env._provenance`); `tests/test_provenance.py` fails when it no longer matches the "
+      "current sources.\n")
     w("## What is measured\n")
     w(f"* **Scenario I** (`paper_scenario1`, MODEL.md): the wedge of Fig. 4 (L, F1–F5, `L_d = 2 m`, "
       f"`Ψ_d = ±120°`) behind a virtual robot at 5 m/s with a 90° right turn at 22–26 s, 40 s at 1 ms, "
@@ -1419,10 +1482,47 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
 # ---------------------------------------------------------------------------
 
 
+#: runs whose first seed ``reproduce --videos`` writes as a video (``<out>/videos/``).
+VIDEO_RUNS = ("I_noisy/nn_rise/stabilised_high_gain", "I_noisy/nn_rise/paper", "I_noisy/nn/paper",
+              "II_both/nn_rise/stabilised_high_gain")
+
+
+def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], out_dir: str,
+                 progress: Callable[[str], None] | None = None) -> dict[str, str]:
+    """MP4 of the first seed of each :data:`VIDEO_RUNS` run (25 fps at 2x speed) into ``out_dir/videos``."""
+    from .config import load_scenario
+    from .rendering import animate
+
+    by_key = {r.key: r for r in runs}
+    out = {}
+    for key in VIDEO_RUNS:
+        r, res = by_key.get(key), results.get(key)
+        if r is None or res is None or not res.histories:
+            continue
+        path = os.path.join(out_dir, "videos", key.replace("/", "_") + ".mp4")
+        v = animate(res.histories[0], path, load_scenario(r.scenario, **dict(r.overrides)), fps=25.0, speed=2.0,
+                    title=f"{r.label}, seed {res.seeds[0]} (2x)")
+        out[key] = v.path
+        if progress:
+            progress(f"video {v.path}: {v.n_frames} frames in {v.wall_time_s:.0f} s")
+    return out
+
+
+def _videos_section(videos: Mapping[str, str], runs: Sequence[Run], report_dir: str) -> str:
+    labels = {r.key: r.label for r in runs}
+    lines = ["\n## Videos\n", "The first seed of the main runs, drawn from the recorded episode at twice real time "
+             "(`rise-formation reproduce --videos`; written beside the report's output, not into the repository):\n"]
+    for key, p in videos.items():
+        rel = os.path.relpath(p, report_dir).replace(os.sep, "/")
+        lines.append(f"* [{labels.get(key, key)}]({rel}) (`{key}`)")
+    return "\n".join(lines) + "\n"
+
+
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
-              overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+              overrides: Mapping[str, Any] | None = None, quick: bool = False, videos: bool = False,
+              engine: str = "local", address: str | None = None) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -1436,19 +1536,33 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         overrides: env overrides for every run (e.g. ``{"robot.tau_max": 100.0}``).
         progress: line printer.
         command: the command line to quote in the report.
+        quick: smoke run: both scenarios on seed :data:`QUICK_SEEDS` only, every
+            episode cut to :data:`QUICK_MAX_CYCLES` samples unless ``max_cycles``
+            is given (``seeds_i``/``seeds_ii`` are then ignored).
+        videos: also write MP4s of the :data:`VIDEO_RUNS` into ``<out_dir>/videos/`` and link them
+            from the report (needs the ``video`` extra).
+        engine, address: where the runs execute (:func:`run_plan`); the numbers do not depend on it.
 
     Returns:
         ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
     """
     t0 = time.perf_counter()
+    if quick:
+        seeds_i = seeds_ii = QUICK_SEEDS
+        max_cycles = QUICK_MAX_CYCLES if max_cycles is None else max_cycles
     os.makedirs(out_dir, exist_ok=True)
     cpus = os.cpu_count() or 1
     workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
     runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles, overrides=overrides)
+    if videos:
+        from .rendering import _require_video
+
+        _require_video(".mp4")  # fail before the runs, naming the 'video' extra
+        runs = [dataclasses.replace(r, history=True) if r.key in VIDEO_RUNS else r for r in runs]
     if progress:
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
-    results = run_plan(runs, workers=workers, progress=progress)
+    results = run_plan(runs, workers=workers, progress=progress, engine=engine, address=address)
     if progress:
         progress(f"writing figures to {out_dir}")
     figures = write_figures(results, out_dir)
@@ -1465,12 +1579,17 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
             figures_for_report[k] = dst
     else:
         figures_for_report = dict(figures)
+    from ._provenance import physics_fingerprint, provenance
     from .config import load_scenario
 
     wall = time.perf_counter() - t0
     meta = {
         "command": command or "rise-formation reproduce",
-        "commit": _git_commit(),
+        **provenance(),
+        "physics_fingerprint": physics_fingerprint(),
+        "seeds_i": seeds_i,
+        "seeds_ii": seeds_ii,
+        "quick": bool(quick),
         "wall_time_s": wall,
         "cpus": cpus,
         "workers": workers,
@@ -1480,9 +1599,13 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         "max_cycles_override": max_cycles,
     }
     text = render_report(results, runs, figures_for_report, report_dir, meta)
+    video_paths = write_videos(results, runs, out_dir, progress) if videos else {}
+    if video_paths:
+        text = text.rstrip("\n") + "\n" + _videos_section(video_paths, runs, report_dir)
     if max_cycles is not None:
-        text = text.replace("\n## What is measured", f"\n> **Smoke run**: every episode was cut to {max_cycles} "
-                            "control samples; these numbers do not reproduce the paper.\n\n## What is measured", 1)
+        text = text.replace("\n## What is measured", f"\n> **Smoke run**{' (`--quick`)' if quick else ''}: every "
+                            f"episode was cut to {max_cycles} control samples; these numbers do not reproduce the "
+                            "paper.\n\n## What is measured", 1)
     with open(report_path, "w", encoding="utf-8") as fh:
         fh.write(text)
     verdicts = run_verdicts(results)
@@ -1501,4 +1624,4 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     if progress:
         progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
     return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,
-            "runs": runs, "verdicts": verdicts}
+            "runs": runs, "verdicts": verdicts, "videos": video_paths, "meta": meta}
