@@ -80,6 +80,7 @@ from .config import ScenarioConfig, load_scenario
 from .environment import real_array, validate_action
 from .rng import check_seed
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
+from .numeric_infos import numeric_batch_infos
 
 __all__ = [
     "FormationVectorEnv",
@@ -417,6 +418,8 @@ class FormationVectorEnv:
             divergence_time=d_at,
         )
         info["robots"] = robots
+        if self.config.info.mode == "numeric":
+            numeric_batch_infos(info, raw.cause)
         return info
 
     # -- misc ------------------------------------------------------------------
