@@ -144,7 +144,7 @@ _P_NAMES = (
     "obstacle_jump_angle", "shift_max",
     "look_ahead", "s_full", "shift_lateral_max", "shift_block_rate", "shift_lateral_cap", "error_max_along",
     "error_max_across", "shift_tau_attack", "shift_tau_release", "shift_rate_max", "rate_tau", "side_tie",
-    "side_flip_margin", "speed_k", "speed_margin",
+    "side_flip_margin", "speed_k", "speed_margin", "shift_rate_speed",
     "F", "sigma_mod", "kappa_e", "beta2", "K_beta", "K_W", "K_e", "K_We", "K_ec", "alpha0", "beta1_max",
     "boundary_layer", "K_ct",
 )
@@ -152,7 +152,7 @@ _P_NAMES = (
  P_K1, P_K2, P_K3, P_LK1, P_LK2, P_LK3,
  P_KL, P_KPSI, P_BETA_O, P_KAPPA, P_G, P_SD, P_HYST, P_JUMP_D, P_JUMP_A, P_SHIFTMAX,
  P_LOOK, P_SFULL, P_SHLAT, P_SHBLOCK, P_SHCAP, P_EMAXA, P_EMAXX, P_TAU_ATT, P_TAU_REL, P_SHRATE, P_RATE_TAU,
- P_TIE, P_FLIP, P_SPEED_K, P_SPEED_MARGIN,
+ P_TIE, P_FLIP, P_SPEED_K, P_SPEED_MARGIN, P_SHRSPD,
  P_F, P_SIGMA_MOD, P_KAPPA_E, P_BETA2, P_KBETA, P_KW, P_KE, P_KWE, P_KEC, P_ALPHA0, P_B1MAX, P_PHI,
  P_KCT) = range(len(_P_NAMES))
 #: every policy parameter the kernel implements (the others make :func:`unsupported` say so)
@@ -498,7 +498,7 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
         grow = ((_sign(target) == _sign(dl)) and (abs(target) > abs(dl))) or (dl == 0.0)
         tau_l = P[P_TAU_ATT] if grow else P[P_TAU_REL]
         stp = (1.0 - math.exp(-dt / tau_l)) * (target - dl)
-        rdt = P[P_SHRATE] * dt
+        rdt = _minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i)) * dt  # |delta_dot| <= min(max, ratio |v_i|)
         stp = _clip(stp, -rdt, rdt)
         delta = dl + stp if follower else 0.0
         # 5. law (10) about the laterally shifted set point, saturated position error

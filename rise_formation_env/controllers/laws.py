@@ -973,7 +973,7 @@ def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.n
 
 def lateral_shift_step(
     delta: np.ndarray, target: np.ndarray, dt: float, tau_attack: float, tau_release: float,
-    rate_max: float | None = None,
+    rate_max: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """One sample of the lateral set-point shift ``δ`` following its target.
 

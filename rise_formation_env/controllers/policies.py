@@ -129,6 +129,10 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "shift_tau_attack": 0.05,
     "shift_tau_release": 0.6,
     "shift_rate_max": 5.0,
+    # ... and at most shift_rate_speed times the leader's speed |v_i| (a follower
+    # can follow a sideways-moving set point only at a bounded angle to its
+    # path; issue 11: without it the shift diverged at 1-3 m/s)
+    "shift_rate_speed": 1.0,
     # low-pass time constant (s) of the edge point's velocity estimate
     "rate_tau": 0.02,
     # passing side (laws.passing_side / keep_side): away from the obstacle,
@@ -559,6 +563,10 @@ class FormationPolicy:
            fast as ``s`` changes); ``λ`` is latched (not decreasing) while the
            obstacle is ahead and coming back along the formation, so the
            follower does not drift back toward it before it has passed;
+           the shift's rate is also bounded by ``shift_rate_speed |v_i|`` (a
+           sideways set-point motion the follower can follow at its speed, at
+           most ``atan(shift_rate_speed)`` off its path; issue 11, see the
+           ``stabilised`` variant of :class:`NNRISEPolicy`);
            ``extra`` grows at ``shift_block_rate`` while the safety term holds
            the follower back (to ``shift_lateral_cap``), so a follower stuck in
            front of an obstacle is pushed round it. After the encounter ``δ``
@@ -618,8 +626,9 @@ class FormationPolicy:
         extra = np.where(same, self.av_extra + dt * p["shift_block_rate"] * self.av_block, 0.0)
         extra = np.minimum(extra, p["shift_lateral_cap"] - p["shift_lateral_max"])
         target = side * (p["shift_lateral_max"] * level + extra)
+        rate = np.minimum(p["shift_rate_max"], p["shift_rate_speed"] * np.abs(v_i))  # |delta_dot| bound
         delta = laws.lateral_shift_step(self.av_shift, target, dt, p["shift_tau_attack"], p["shift_tau_release"],
-                                        p["shift_rate_max"])
+                                        rate)
         delta = np.where(follower, delta, 0.0)
         # 5. law (10) about the laterally shifted set point
         L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
@@ -748,6 +757,31 @@ class NNRISEPolicy(FormationPolicy):
         back in formation (least obstacle clearance 0.057 m with noise --
         F3, whose leader F1 swerves just ahead of it --, 0.14 m without;
         ``python -m rise_formation_env.controllers.analysis --scenario2``).
+
+        *Low-speed divergence with any obstacle (issue 11, fixed).* Before the
+        fix ``stabilised`` diverged (``|ω| > 50 rad/s``, before 2.3 s) in 1-2
+        of 8 seeds at 1-3 m/s whenever the scenario had an obstacle, even one
+        200 m away, and never without one: only with an obstacle is
+        ``avoidance = "stabilised"`` switched on, and the robots count as
+        obstacles in the paper's sensing. Cause: in the start-up transient
+        (``Ŵ(0) = 0``, the RISE term building up) the robots wiggle at several
+        rad/s, so a neighbour's disc edge moves at 1-4 m/s relative to the
+        formation (``|ṗ|`` mean 1.4-2 m/s for F1/F2 over the first 1.3 s,
+        0.1-0.3 m/s later); extrapolated over ``look_ahead = 0.5 s`` it
+        brings the predicted distance ``s_p`` of the neighbours (1.65-1.9 m)
+        below ``s_d`` and engages the threat level (F1/F2 engaged ~30 % of
+        the first 1.3 s, at 5 m/s too). The lateral shift ``δ`` then moved at
+        up to ``shift_rate_max = 5 m/s`` whatever the speed: a set point
+        moving sideways at ``δ̇`` while the slot moves forward at ``v_i``
+        asks the nonholonomic follower to drive at ``atan(δ̇/v_i)`` to its
+        path, 68-79 deg at 1-2 m/s (45 deg at 5 m/s), and (8) winds ``θ_jr``
+        at ``k2 e2/d``; the chain behind the shifted follower (F3, F4) spun up.
+        Fix: ``|δ̇| <= min(shift_rate_max, shift_rate_speed |v_i|)`` with
+        ``shift_rate_speed = 1`` (at most 45 deg off the path; identical at
+        5 m/s up to the noise of the measured ``v_i``). With no shift
+        (avoidance inactive) nothing changes. Regression test:
+        ``tests/test_avoidance_low_speed.py``. The neighbours' engagement in
+        the start-up transient remains (it is harmless with the bound).
     ``stabilised_high_gain``
         ``stabilised`` with ``k_s = 100`` (leader and followers, Section IV:
         35): heading-mode damping ζ ≈ 0.41 instead of 0.13; robust to leader
