@@ -295,6 +295,40 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+def _cmd_stress(args) -> int:
+    from .evaluation import parse_seeds
+    from .stress import FAMILIES, plot_heatmap, run_stress
+    from .sweep import ExtraMissingError
+
+    fams = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else list(FAMILIES)
+    bad = [f for f in fams if f not in FAMILIES]
+    try:
+        if bad:
+            raise ValueError(f"--families: unknown {bad}; one of {list(FAMILIES)}")
+        try:
+            speeds = [float(v) for v in args.speeds.split(",")]
+        except ValueError:
+            raise ValueError(f"--speeds: comma-separated m/s in (0, 20], got {args.speeds!r}") from None
+        if args.layouts < 1:
+            raise ValueError(f"--layouts: >= 1, got {args.layouts}")
+        prog = _Progress(enabled=not args.quiet)
+        rep = run_stress(args.controller, args.variant, fams, speeds, args.layouts, parse_seeds(args.seeds),
+                         layout_seed=args.layout_seed, params=dict(args.param or []), engine=args.engine,
+                         address=args.address, workers=args.workers,
+                         progress=lambda d, n: prog.steps(d, n, "layouts"))
+    except (ValueError, ExtraMissingError) as exc:
+        print(f"rise-formation stress: {exc}", file=sys.stderr)
+        return 2
+    print(rep.table())
+    if args.json:
+        rep.to_json(args.json)
+        print(f"json: {args.json}")
+    if args.plot:
+        plot_heatmap(rep, args.plot)
+        print(f"heatmap: {args.plot}")
+    return 0
+
+
 def _cmd_tune(args, argv: Sequence[str] | None) -> int:
     from .config import ConfigError
     from .sweep import ExtraMissingError
@@ -502,6 +536,29 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
     t.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+    st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed (issue 11)",
+                        description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.stress):\n"
+                                    "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
+                                    "stalls (formation error > 5 L_d) and least clearances; optional JSON and heatmap.",
+                        formatter_class=_HelpFormatter,
+                        epilog="examples:\n  rise-formation stress --controller nn_rise --variant stabilised_high_gain "
+                               "--layouts 2 --plot stress.png\n"
+                               "  rise-formation stress --controller computed_torque --variant stabilised "
+                               "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json")
+    st.add_argument("--controller", required=True, help="nn_rise, nn or computed_torque")
+    st.add_argument("--variant", default="paper", help="controller variant")
+    st.add_argument("--families", default=None, help="comma-separated families (default: all)")
+    st.add_argument("--speeds", default="1,2,3,5", help="reference speeds, m/s")
+    st.add_argument("--layouts", type=int, default=2, help="layouts per family and speed")
+    st.add_argument("--layout-seed", type=int, default=0, help="seed of the layout generator")
+    st.add_argument("--seeds", default="0-7", help="evaluation seeds of every layout")
+    st.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="controller parameter")
+    st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
+    st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
+    _add_engine_options(st)
+    st.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
+    st.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
     rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
     rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
     rp.add_argument("--out", default="replay.html", help="output HTML file (default replay.html)")
@@ -525,6 +582,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _cmd_sweep(args)
     if args.command == "tune":
         return _cmd_tune(args, argv)
+    if args.command == "stress":
+        return _cmd_stress(args)
     if args.command == "replay":
         return _cmd_replay(args)
     return _cmd_list(args)
