@@ -313,6 +313,7 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
         "min_clearance_obstacles_m": r.min_clearance_m["obstacles"],
         "min_clearance_robots_m": r.min_clearance_m["robots"],
         "causes": sorted(set(causes)),
+        "divergence_times_s": [p["time_s"] for p in per if p["diverged"]],
         # some robot came within s_d of an obstacle (otherwise "no collision" is vacuous)
         "engaged": bool(r.min_clearance_m["obstacles"] is not None and r.min_clearance_m["obstacles"] < ENGAGED_M),
     }
