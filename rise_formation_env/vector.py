@@ -53,7 +53,18 @@ holds the core's arrays over *all* robots, ``(E, N, ...)`` (see
 
 Robots that the scenario does not hand out (``controlled:``) are driven by
 its reference controller (``config.controller``) in batched form
-(``act_batch``) on their own observations.
+(``act_batch``) on their own observations; its random draws (the NN input
+weights) are seeded, episode by episode, by the environment's episode key, so
+they continue the env's seeded stream through unseeded and partial resets.
+
+**Copies and processes.** ``copy.deepcopy`` and ``pickle`` of every face
+(this batched env, the SB3 adapter, the single-agent env, the ParallelEnv --
+also after it rendered -- and the reference policies) give objects that
+continue bit for bit, ``reset()`` included. The SB3 adapter class is
+``rise_formation_env.vector.FormationSB3VecEnv`` (built on first use, so that
+SB3 stays optional). SB3's ``SubprocVecEnv`` works under the ``fork``,
+``forkserver`` and ``spawn`` start methods (numba's fork-safe threading layer:
+:mod:`rise_formation_env.backends`).
 """
 
 from __future__ import annotations
@@ -67,6 +78,7 @@ from gymnasium import spaces
 
 from .config import ScenarioConfig, load_scenario
 from .environment import real_array, validate_action
+from .rng import check_seed
 from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
 
 __all__ = [
@@ -130,7 +142,8 @@ class FormationVectorEnv:
 
     Args:
         scenario: name, path, mapping or :class:`~rise_formation_env.config.ScenarioConfig`.
-        num_envs: batch size ``E`` >= 1.
+        num_envs: batch size ``E`` >= 1, with ``E x robots <= core.MAX_ROBOT_SLOTS`` (2**24; beyond it
+            construction refuses with a memory estimate).
         backend: ``"numba"`` / ``"numpy"`` / ``None`` (default of
             :class:`~rise_formation_env.core.FormationCore`).
         autoreset_mode: ``"same_step"`` (default) or ``"disabled"``.
@@ -235,11 +248,15 @@ class FormationVectorEnv:
         if seed is None:
             return [None] * n
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            return [int(seed) + k for k in range(n)]
+            base = check_seed(seed)
+            return [base + k for k in range(n)]
+        if isinstance(seed, (str, bytes, dict)) or not hasattr(seed, "__len__"):
+            raise TypeError(f"seed: an integer >= 0, None, or a sequence of {n} of them (one per reset "
+                            f"environment), got {seed!r} ({type(seed).__name__})")
         seeds = list(seed)
         if len(seeds) != n:
             raise ValueError(f"seed: an int, None, or one seed per reset environment ({n}), got {len(seeds)}")
-        return [None if s is None else s for s in seeds]
+        return [check_seed(s, f"seed[{k}]") for k, s in enumerate(seeds)]
 
     def reset(self, seed: int | Sequence[int | None] | None = None, options: dict | None = None):
         """Reset every environment (or those of ``options["reset_mask"]``).
@@ -284,8 +301,8 @@ class FormationVectorEnv:
             _overwrite_rows(infos, self._infos(raw, idx), idx)
         self._reset_called = True
         self._needs_reset[mask] = False
-        if self._builtin_robots:
-            self._builtin_policy().reset_batch(mask, seeds, num_envs=E)
+        if self._builtin_robots:  # its random draws continue the env's seeded stream (the episode keys)
+            self._builtin_policy().reset_batch(mask, self._episode_keys(mask), num_envs=E)
         self._last_infos = infos
         return obs, infos
 
@@ -342,11 +359,16 @@ class FormationVectorEnv:
             obs[idx] = rr.obs[idx][:, self._ctrl]
         _overwrite_rows(infos, self._infos(rr, idx), idx)
         if self._builtin_robots:
-            self._builtin_policy().reset_batch(done, [None] * len(idx))
+            self._builtin_policy().reset_batch(done, self._episode_keys(done))
         infos["final_obs"] = infos["final_observation"] = final_obs
         infos["_final_obs"] = infos["_final_observation"] = done
         infos["final_info"] = final_info
         infos["_final_info"] = done
+
+    def _episode_keys(self, mask: np.ndarray) -> list[int]:
+        """Seeds of the built-in policy for the environments just reset: their episode keys, so
+        that its random draws follow the env's seeded stream (seeded or continued, in any copy)."""
+        return [int(k) for k in self.core.keys[np.asarray(mask, dtype=bool)]]
 
     def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
         # every robot an agent: the core's fresh array itself
@@ -525,6 +547,7 @@ def _sb3_class():
 
         # -- core API
         def seed(self, seed: int | None = None) -> list[int | None]:
+            seed = check_seed(seed)
             self._batch_seed = seed
             A = self.venv.n_agents
             return [None if seed is None else seed + i // A for i in range(self.num_envs)]
@@ -541,7 +564,14 @@ def _sb3_class():
             return obs.reshape(self.num_envs, -1)
 
         def step_async(self, actions: np.ndarray) -> None:
-            self._actions = np.asarray(actions).reshape(self.venv.num_envs, self.venv.n_agents, -1)
+            arr = real_array(actions, "actions")
+            n = self.num_envs
+            if arr.shape not in ((n, 2), (n * 2,)):
+                raise ValueError(
+                    f"actions: shape (num_envs, 2) = ({n}, 2) for {self.venv.num_envs} environments x "
+                    f"{self.venv.n_agents} agents, got {arr.shape}"
+                )
+            self._actions = arr.reshape(self.venv.num_envs, self.venv.n_agents, 2)
 
         def step_wait(self):
             v = self.venv
@@ -601,8 +631,18 @@ def _sb3_class():
         def get_images(self):
             raise NotImplementedError("FormationSB3VecEnv does not render; use parallel_env(render_mode=...)")
 
+    # a module-level name (rise_formation_env.vector.FormationSB3VecEnv, resolved by the module's
+    # __getattr__), so that instances pickle; the class is built on first use so that SB3 stays optional
+    FormationSB3VecEnv.__module__ = __name__
+    FormationSB3VecEnv.__qualname__ = "FormationSB3VecEnv"
     _SB3_CLASS = FormationSB3VecEnv
     return FormationSB3VecEnv
+
+
+def __getattr__(name: str):
+    if name == "FormationSB3VecEnv":  # built lazily: importing vector does not import SB3
+        return _sb3_class()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_sb3_vec_env(scenario: str | ScenarioConfig | dict = "paper_scenario1", num_envs: int = 1,
@@ -674,6 +714,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
         self._ref_trail: deque = deque(maxlen=400)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        seed = check_seed(seed)
         super().reset(seed=seed)
         obs, infos = self.venv.reset(seed=None if seed is None else [seed])
         self._trails.clear()
@@ -684,6 +725,8 @@ class SingleAgentFormationEnv(_gym_env_base()):
         return obs[0, 0].copy(), self._info(infos)
 
     def step(self, action):
+        if self.venv._needs_reset[0]:
+            raise RuntimeError("step() called after the episode ended (terminated or truncated); call env.reset()")
         a = validate_action(self.agent, action)[None, None]
         obs, rew, term, trunc, infos = self.venv.step(a)
         self._record_trail()
@@ -699,16 +742,9 @@ class SingleAgentFormationEnv(_gym_env_base()):
 
     def render(self):
         """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
-        if self.render_mode is None:
-            import gymnasium
+        from .rendering import render_face
 
-            gymnasium.logger.warn("render() called without render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        from .rendering import FormationRenderer, snapshot_from_core
-
-        if self._renderer is None:
-            self._renderer = FormationRenderer(self.render_mode)
-        return self._renderer.render(snapshot_from_core(self.venv.core, self._trails, self._ref_trail))
+        return render_face(self, self.venv.core, self._trails, self._ref_trail)
 
     def _info(self, infos: dict) -> dict:
         out = {}

@@ -43,8 +43,9 @@ names the same controller) and by ``make(..., **params)``. Unknown names raise
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Mapping
 
+from . import kernels as _kernels
 from ..config import did_you_mean
 from . import laws
 from .policies import (
@@ -57,11 +58,13 @@ from .policies import (
     FormationPolicy,
     NNPolicy,
     NNRISEPolicy,
+    _check_params,
 )
 
 __all__ = [
     "make",
     "available",
+    "validate_controller",
     "VARIANTS",
     "FormationPolicy",
     "NNRISEPolicy",
@@ -119,6 +122,35 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
 def available() -> dict[str, list[str]]:
     """Registered controller names and their variants."""
     return {name: list(v) for name, v in VARIANTS.items()}
+
+
+def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, Any] | None = None,
+                        field: str = "params") -> dict[str, Any]:
+    """Check a controller choice without an env (``ScenarioConfig.controller`` does, at construction).
+
+    ``name`` and ``variant`` against :data:`VARIANTS` (an unknown one gets a
+    close-match suggestion), every parameter against the controller's gain
+    tables (known name, finite, in range; ``backend`` one of ``numba``,
+    ``numpy``). Returns the merged parameters (variant, then ``params``).
+
+    Raises:
+        ValueError: naming ``name``, ``variant`` or ``<field>.<parameter>`` and what is allowed.
+    """
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise ValueError(f"name: unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; one of {sorted(_REGISTRY)}")
+    if not isinstance(variant, str) or variant not in VARIANTS[name]:
+        raise ValueError(f"variant: unknown variant {variant!r} of controller {name!r}"
+                         f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
+    params = dict(params or {})
+    backend = params.pop("backend", None)
+    if backend is not None and backend not in _kernels.BACKENDS:
+        raise ValueError(f"{field}.backend: one of {list(_kernels.BACKENDS)} or null, got {backend!r}")
+    merged = dict(VARIANTS[name][variant])
+    merged.update(params)
+    allowed: dict[str, Any] = {}
+    for t in _REGISTRY[name].gain_tables:
+        allowed.update(t)
+    return _check_params(name, allowed, merged, field=field)
 
 
 def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:
