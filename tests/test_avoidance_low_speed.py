@@ -23,7 +23,7 @@ def test_far_obstacle_low_speed_does_not_diverge(backend):
 
 def test_unbounded_shift_rate_reproduces_the_divergence():
     # the bound off (the behaviour before the fix): the same run diverges
-    r = rfe.evaluate("nn_rise", FAR, seeds=[SEED], variant="stabilised", params={"shift_rate_speed": 1e9},
+    r = rfe.evaluate("nn_rise", FAR, seeds=[SEED], variant="stabilised", params={"shift_rate_speed": 1e6},
                      keep_histories=False)
     assert r.diverged["count"] == 1
     assert r.diverged["per_seed"][0]["time_s"] < 1.5
