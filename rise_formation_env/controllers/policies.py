@@ -797,7 +797,7 @@ class NNRISEPolicy(FormationPolicy):
         mode stays lightly damped (ζ ≈ 0.13): a sharp leader manoeuvre rings
         through the chain and can make the second tier diverge. Scenario II,
         seeds 0-9, noise on and off: no collision, no divergence, followers
-        back in formation (least obstacle clearance 0.057 m with noise --
+        back in formation (least obstacle clearance 0.065 m with noise --
         F3, whose leader F1 swerves just ahead of it --, 0.14 m without;
         ``python -m rise_formation_env.controllers.analysis --scenario2``).
 
