@@ -68,7 +68,8 @@ def _mean_sep(r: dict) -> float | None:
 
 
 def _completed(r: dict) -> int:
-    return len(r["seeds"]) - int(r["diverged"]["count"])
+    """Seeds that ran the whole horizon (an episode ended early by a collision or divergence did not)."""
+    return len(r["completed_seeds"])
 
 
 def _models() -> list[str]:
