@@ -265,15 +265,16 @@ def test_sb3_policy_batched_equals_dict_form():
 def test_leaderboard_targets_are_computed_from_the_rows():
     from baselines import leaderboard
 
-    def row(label, kind, seps, diverged=0, wall=None):
+    def row(label, kind, seps, diverged=0, wall=None, collided=0):
         pf = {f"F{k + 1}": {"separation_error_m": s} for k, s in enumerate(seps)}
         meta = None if wall is None else {"train_wall_time_s": wall, "algorithm": "ppo"}
-        return {"label": label, "kind": kind, "per_follower": pf, "seeds": [100, 101, 102, 103, 104],
-                "diverged": {"count": diverged}, "meta": meta}
+        seeds = [100, 101, 102, 103, 104]
+        return {"label": label, "kind": kind, "per_follower": pf, "seeds": seeds,
+                "completed_seeds": seeds[diverged + collided:], "diverged": {"count": diverged}, "meta": meta}
 
     ref = row(leaderboard.REFERENCE, "analytic", [0.1, 0.1, 0.2, 0.2, 0.2])
     rows = [ref, row("res", "residual", [0.09, 0.09, 0.18, 0.18, 0.16], wall=100.0),     # 0.14 / 0.16 = 0.875x: met
-            row("bc", "bc", [0.1] * 5, diverged=1, wall=2000.0),                      # 4/5, 33 min: missed
+            row("bc", "bc", [0.1] * 5, collided=1, wall=2000.0),                      # 4/5 (a collision ended one), 33 min: missed
             row("scr", "sb3", [0.29, 0.31, 0.5, 0.5, 0.5], wall=60.0)]                # F2 3.1x: missed
     got = {what: (ok, ev) for what, ok, ev in leaderboard.targets(rows)}
     res = next(v for k, v in got.items() if k.startswith("residual"))
