@@ -1424,6 +1424,10 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
               + "; ".join(lines) + "."
               + (" Every one of them spends more torque than NN [15]: the RISE terms act on the measured `e_c`, "
                  "which carries the velocity noise." if all(more_torque) else "") + "\n")
+    w("Gains: this comparison uses the paper's gains and the variants' own. The best gains that "
+      "`rise-formation tune` finds for the NN/RISE variants, with NN [15] at the same gains, are in "
+      "`docs/tuning.md` ([tuning.md](tuning.md) beside this report in the repository), a separate "
+      "maintainer step (`rise-formation tune --report docs/tuning.md`).\n")
     fig("fig5_trajectories", "Formation trajectories, Scenario I with noise (cf. Fig. 5)")
     fig("fig6_errors", "Formation errors, Scenario I (cf. Fig. 6)")
 
