@@ -172,14 +172,14 @@ def main(argv=None) -> int:
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from readme_block import write_block, write_json
 
-    if args.json:
-        write_json(args.json, out)
-        builtins.print(f"wrote {args.json}")
+    out["provenance"] = rfe.provenance()   # before anything is written: the tree is still the one measured
     if args.readme:
-
         cmd = "python benchmarks/soak.py " + " ".join(argv if argv is not None else sys.argv[1:])
         write_block(args.readme, "soak", "\n".join(lines), cmd.strip())
         builtins.print(f"updated {args.readme}")
+    if args.json:
+        write_json(args.json, out)
+        builtins.print(f"wrote {args.json}")
     return 0 if ok else 1
 
 
