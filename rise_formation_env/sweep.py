@@ -78,7 +78,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .config import ConfigError
+from .config import ConfigError, did_you_mean
 
 __all__ = [
     "ENGINES",
@@ -165,6 +165,16 @@ def cell_id(scenario: str, controller: str, variant: str, seeds: Sequence[int], 
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
+def _check_keys(cls: type, data: Any, where: str) -> None:
+    """``data`` is a mapping whose keys are fields of the dataclass ``cls``, else a :class:`ConfigError` naming them."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{where}: a mapping with keys {names}, got {type(data).__name__}")
+    unknown = sorted(map(str, set(data) - set(names)))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {unknown}{did_you_mean(unknown[0], names)}; allowed: {names}")
+
+
 @dataclass(frozen=True)
 class Cell:
     """One evaluation of a sweep: ``evaluate(controller, scenario, seeds, variant, params=..., **overrides)``.
@@ -219,12 +229,7 @@ class Cell:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], where: str = "cell") -> "Cell":
-        names = [f.name for f in dataclasses.fields(cls)]
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"{where}: a mapping with keys {names}, got {type(data).__name__}")
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {unknown}; allowed: {names}")
+        _check_keys(cls, data, where)
         return cls(**dict(data))
 
 
@@ -357,12 +362,7 @@ class SweepSpec:
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any], base_dir: str | None = None) -> "SweepSpec":
-        names = [f.name for f in dataclasses.fields(cls)]
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"sweep: a mapping with keys {names}, got {type(data).__name__}")
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise ConfigError(f"sweep: unknown key(s) {unknown}; allowed: {names}")
+        _check_keys(cls, data, "sweep")
         d = dict(data)
         if base_dir is not None:  # scenario YAML paths relative to the sweep file
             def fix(s):

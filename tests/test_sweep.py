@@ -309,3 +309,12 @@ def test_cli_reproduce_engine_ray_without_extra_exits_2(monkeypatch, capsys):
 
     assert main(["reproduce", "--engine", "ray", "--quiet", "--max-cycles", "10"]) == 2
     assert "rise-formation-env[ray]" in capsys.readouterr().err
+
+
+def test_unknown_keys_suggest_the_close_field():
+    from rise_formation_env.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"cell: unknown key\(s\) \['seedz'\] \(did you mean 'seeds'\?\)"):
+        sweep.Cell.from_mapping({"scenario": "paper_scenario1", "controller": "nn_rise", "seedz": "0"})
+    with pytest.raises(ConfigError, match=r"sweep: a mapping"):
+        sweep.SweepSpec.from_mapping(["not", "a", "mapping"])
