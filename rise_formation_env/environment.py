@@ -25,8 +25,9 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from .config import ScenarioConfig, load_scenario
+from .builtin_policy import BuiltinPolicyMixin
 from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
-from .numeric_infos import numeric_agent_infos
+from .infos import InfoBuilder
 from .rng import check_seed
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
@@ -93,7 +94,7 @@ def validate_action(agent: str, action: Any) -> np.ndarray:
     return arr
 
 
-class FormationParallelEnv(ParallelEnv):
+class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     """Leader-follower formation of differential-drive robots (Dierks & Jagannathan 2009).
 
     ## Description
@@ -297,6 +298,7 @@ class FormationParallelEnv(ParallelEnv):
         self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
         self._live: set[str] = set()
         self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
+        self._info_builder = InfoBuilder(self.core, self._ctrl, self._root_pos, self.info_mode)
 
     # -- spaces -------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -319,8 +321,7 @@ class FormationParallelEnv(ParallelEnv):
         self._reset_called = True
         self.agents = list(self.possible_agents)
         self._live = set(self.agents)
-        if self._builtin_robots:  # its random draws continue the env's seeded stream (the episode key)
-            self._builtin_policy().reset(seed=int(self.core.keys[0]))
+        self._reset_builtin(np.ones(1, dtype=bool), num_envs=1)
         self._trails.clear()
         self._ref_trail.clear()
         self._record_trail()
@@ -364,10 +365,7 @@ class FormationParallelEnv(ParallelEnv):
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
-        if self._builtin_robots:
-            pol = self._builtin_policy()
-            bi = pol.act_batch(self.core.obs[:, self._builtin_idx])
-            act[0, self._builtin_idx] = bi[0]
+        self._builtin_actions(act, self.core.obs)
         raw = self.core.step_raw(act)
         self._record_trail()
         obs = self._agent_obs(raw.obs)
@@ -390,64 +388,14 @@ class FormationParallelEnv(ParallelEnv):
         return self.core.state()[0]
 
     # -- helpers ------------------------------------------------------------
-    def _builtin_policy(self):
-        if self._builtin is None:
-            from . import controllers
-
-            c = self.config.controller
-            self._builtin = controllers.make(c.name, self, variant=c.variant, robots=self._builtin_robots, **c.params)
-        return self._builtin
-
     def _agent_obs(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         # one copy of the agents' rows (the core's array is not handed out), one row per agent
         rows = obs[0].copy() if self._ctrl_all else obs[0, self._ctrl]
         return dict(zip(self.agents, rows))
 
     def _infos(self, raw) -> dict[str, dict]:
-        """Per-agent info dicts from the core's packed arrays (:class:`~rise_formation_env.core.RawStep`)."""
-        if not self.agents:
-            return {}
-        if self.info_mode == "numeric":
-            return numeric_agent_infos(raw, self.agents, self._ctrl, self._root_pos, self.core.diverged_at[0])
-        ci = self._ctrl
-        fr = raw.fr[:, 0] if self._ctrl_all else raw.fr[:, 0][:, ci]
-        sep, brg, c_obs, c_rob, r_form, r_eff, r_col = fr.tolist()
-        coll, sat = (raw.br[:, 0] if self._ctrl_all else raw.br[:, 0][:, ci]).tolist()
-        poses = raw.pose[0, ci]
-        vels = raw.velocity[0, ci]
-        taus = raw.tau[0, ci]
-        ref_errs = np.zeros((len(ci), 3))
-        if self._root_pos >= 0:
-            ref_errs[self._root_pos] = raw.ref_error[0]
-        t = float(raw.t[0])
-        diverged = bool(raw.be[0, 0])
-        cause = self.core.cause_name(raw.cause[0]) if diverged else ""
-        d_at = float(self.core.diverged_at[0])
-        d_at = None if d_at != d_at else d_at
-        out = {}
-        for i, (a, pose, vel, tau, ref_err) in enumerate(zip(self.agents, poses, vels, taus, ref_errs)):
-            co, cr = c_obs[i], c_rob[i]
-            out[a] = {
-                "t": t,
-                "separation_error": sep[i],
-                "bearing_error": brg[i],
-                "ref_error": ref_err,
-                "pose": pose,
-                "velocity": vel,
-                "tau": tau,
-                "clearance": min(co, cr),
-                "clearance_obstacles": co,
-                "clearance_robots": cr,
-                "collision": coll[i],
-                "saturated": sat[i],
-                "diverged": diverged,
-                "divergence_cause": cause,
-                "divergence_time": d_at,
-                "reward_formation": r_form[i],
-                "reward_effort": r_eff[i],
-                "reward_collision": r_col[i],
-            }
-        return out
+        """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.infos`)."""
+        return self._info_builder.agent_dicts(raw, self.agents)
 
     def _record_trail(self) -> None:
         if self.render_mode is not None:

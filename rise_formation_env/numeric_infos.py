@@ -22,19 +22,18 @@ reward_*                   ()         float64   the reward terms
 =========================  =========  ========  ================================================
 
 The batched face (:func:`rise_formation_env.vector.make`) gives the same keys
-as arrays ``(E, n_agents, ...)`` / ``(E,)`` with the same dtypes.
+as arrays ``(E, n_agents, ...)`` / ``(E,)`` with the same dtypes. Both faces
+build them in :class:`rise_formation_env.infos.InfoBuilder`.
 :func:`divergence_cause` turns a code back into the default-mode string.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import numpy as np
 
 from .kernels import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED
 
-__all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_agent_infos", "numeric_batch_infos", "INFO_DTYPES"]
+__all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_batch_infos", "INFO_DTYPES"]
 
 #: Code table of ``infos[agent]["divergence_cause"]`` in numeric mode: code -> what diverged.
 #: The default-mode string (with the scenario's thresholds) is ``divergence_cause(code, config)``.
@@ -75,53 +74,6 @@ def divergence_cause(code: int, config=None) -> str:
     tc = config.termination
     return ("", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
             f"formation error > {tc.max_error_factor} L_d")[c]
-
-
-def numeric_agent_infos(raw, agents: Sequence[str], ctrl: np.ndarray, root_pos: int,
-                        diverged_at: float) -> dict[str, dict[str, np.ndarray]]:
-    """Per-agent numeric info dicts of environment 0 of a packed step.
-
-    Args:
-        raw: the core's :class:`~rise_formation_env.core.RawStep` (``fr (7, E, N)``,
-            ``br (2, E, N)``, ``pose (E, N, 3)``, ``be (3, E)``, ``cause (E,)``, ...).
-        agents: names of the agents, in the order of ``ctrl``.
-        ctrl: robot index of each agent, ``(A,)`` int.
-        root_pos: position of the formation root among ``agents`` (-1: not an agent).
-        diverged_at: time of divergence of environment 0, s (NaN: not diverged).
-
-    Returns:
-        ``{agent: {key: ndarray}}`` with the keys, shapes and dtypes of the module
-        table; fresh arrays (nothing aliases the core's buffers).
-    """
-    A = len(agents)
-    fr = raw.fr[:, 0][:, ctrl]  # (7, A), a copy
-    br = raw.br[:, 0][:, ctrl].astype(np.int8)  # (2, A)
-    ref_err = np.zeros((A, 3))
-    if root_pos >= 0:
-        ref_err[root_pos] = raw.ref_error[0]
-    diverged = bool(raw.be[0, 0])
-    cols = {
-        "t": np.full(A, float(raw.t[0])),
-        "separation_error": fr[0],
-        "bearing_error": fr[1],
-        "ref_error": ref_err,
-        "pose": raw.pose[0, ctrl],
-        "velocity": raw.velocity[0, ctrl],
-        "tau": raw.tau[0, ctrl],
-        "clearance": np.minimum(fr[2], fr[3]),
-        "clearance_obstacles": fr[2],
-        "clearance_robots": fr[3],
-        "collision": br[0],
-        "saturated": br[1],
-        "diverged": np.full(A, diverged, np.int8),
-        "divergence_cause": np.full(A, int(raw.cause[0]) if diverged else CAUSE_NONE, np.int8),
-        "divergence_time": np.full(A, float(diverged_at)),
-        "reward_formation": fr[4],
-        "reward_effort": fr[5],
-        "reward_collision": fr[6],
-    }
-    # row i of each column: 0-d (scalars) or (k,) (vectors) views of fresh arrays
-    return {a: {k: v[i, ...] for k, v in cols.items()} for i, a in enumerate(agents)}
 
 
 def numeric_batch_infos(info: dict, cause: np.ndarray) -> dict:

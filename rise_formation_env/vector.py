@@ -76,11 +76,12 @@ from typing import Any, Sequence
 import numpy as np
 from gymnasium import spaces
 
+from .builtin_policy import BuiltinPolicyMixin
 from .config import ScenarioConfig, load_scenario
+from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, RawStep, observation_layout
 from .environment import real_array, validate_action
+from .infos import AGENT_INFO_KEYS, ENV_INFO_KEYS, InfoBuilder
 from .rng import check_seed
-from .core import OBS_DIM, OBSERVATION_FIELDS, RAW_FLOAT_FIELDS, FormationCore, RawStep, observation_layout
-from .numeric_infos import numeric_batch_infos
 
 __all__ = [
     "FormationVectorEnv",
@@ -93,14 +94,6 @@ __all__ = [
     "ENV_INFO_KEYS",
 ]
 
-#: info keys with one value per agent, ``(E, n_agents, ...)``.
-AGENT_INFO_KEYS = (
-    "separation_error", "bearing_error", "ref_error", "pose", "velocity", "tau", "clearance",
-    "clearance_obstacles", "clearance_robots", "collision", "saturated",
-    "reward_formation", "reward_effort", "reward_collision",
-)
-#: info keys with one value per environment, ``(E,)``.
-ENV_INFO_KEYS = ("t", "diverged", "divergence_cause", "divergence_time")
 _FINAL_KEYS = ("final_obs", "_final_obs", "final_observation", "_final_observation", "final_info", "_final_info")
 
 _RL_HINT = 'pip install "rise-formation-env[rl]"'
@@ -138,7 +131,7 @@ def validate_batch_actions(actions: Any, num_envs: int, agents: Sequence[str]) -
     return arr
 
 
-class FormationVectorEnv:
+class FormationVectorEnv(BuiltinPolicyMixin):
     """``num_envs`` copies of a formation scenario, stepped together (see the module docstring).
 
     Args:
@@ -201,10 +194,11 @@ class FormationVectorEnv:
         self.action_spaces = {a: self.single_action_space for a in self.possible_agents}
         self._ctrl = np.asarray(core.controlled, dtype=np.int64)
         self._ctrl_all = len(self._ctrl) == core.n_robots
-        self._unc = np.asarray(core.uncontrolled, dtype=np.int64)
-        self._builtin_robots = tuple(self.robots[k] for k in self._unc)
+        self._builtin_idx = np.asarray(core.uncontrolled, dtype=np.int64)
+        self._builtin_robots = tuple(self.robots[k] for k in self._builtin_idx)
         self._builtin = None
         self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self.possible_agents else -1
+        self._info_builder = InfoBuilder(core, self._ctrl, self._root_pos, self.config.info.mode)
         self._act_full = np.zeros((E, core.n_robots, 2))
         self._obs_full: np.ndarray | None = None
         self._reset_called = False
@@ -224,25 +218,6 @@ class FormationVectorEnv:
     def _check_agent(self, agent: str) -> None:
         if agent not in self.observation_spaces:
             raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
-
-    # -- built-in reference policy ----------------------------------------------
-    def _builtin_policy(self):
-        if self._builtin is None:
-            try:
-                from . import controllers
-            except ImportError as exc:  # pragma: no cover - controllers ship with the package
-                raise RuntimeError(
-                    f"robots {list(self._builtin_robots)} are not controlled (config 'controlled') and must be driven "
-                    f"by the reference controller, but rise_formation_env.controllers is unavailable: {exc}"
-                ) from None
-            if not hasattr(controllers, "make"):  # pragma: no cover
-                raise RuntimeError(
-                    f"robots {list(self._builtin_robots)} need a built-in reference policy, but "
-                    "rise_formation_env.controllers has no make(); list every robot in 'controlled'"
-                )
-            c = self.config.controller
-            self._builtin = controllers.make(c.name, self, variant=c.variant, robots=self._builtin_robots, **c.params)
-        return self._builtin
 
     # -- API -----------------------------------------------------------------
     def _seeds(self, seed: Any, n: int) -> list[int | None]:
@@ -302,8 +277,7 @@ class FormationVectorEnv:
             _overwrite_rows(infos, self._infos(raw, idx), idx)
         self._reset_called = True
         self._needs_reset[mask] = False
-        if self._builtin_robots:  # its random draws continue the env's seeded stream (the episode keys)
-            self._builtin_policy().reset_batch(mask, self._episode_keys(mask), num_envs=E)
+        self._reset_builtin(mask, num_envs=E)
         self._last_infos = infos
         return obs, infos
 
@@ -328,8 +302,7 @@ class FormationVectorEnv:
         else:
             full = self._act_full
             full[:, self._ctrl] = a
-            if self._builtin_robots:
-                full[:, self._unc] = self._builtin_policy().act_batch(self._obs_full[:, self._unc])
+            self._builtin_actions(full, self._obs_full)
         raw = self.core.step_raw(full)
         term = raw.be[1].copy()
         trunc = raw.be[2].copy()
@@ -359,17 +332,11 @@ class FormationVectorEnv:
         if not self._ctrl_all:
             obs[idx] = rr.obs[idx][:, self._ctrl]
         _overwrite_rows(infos, self._infos(rr, idx), idx)
-        if self._builtin_robots:
-            self._builtin_policy().reset_batch(done, self._episode_keys(done))
+        self._reset_builtin(done)
         infos["final_obs"] = infos["final_observation"] = final_obs
         infos["_final_obs"] = infos["_final_observation"] = done
         infos["final_info"] = final_info
         infos["_final_info"] = done
-
-    def _episode_keys(self, mask: np.ndarray) -> list[int]:
-        """Seeds of the built-in policy for the environments just reset: their episode keys, so
-        that its random draws follow the env's seeded stream (seeded or continued, in any copy)."""
-        return [int(k) for k in self.core.keys[np.asarray(mask, dtype=bool)]]
 
     def _agent_obs(self, obs: np.ndarray) -> np.ndarray:
         # every robot an agent: the core's fresh array itself
@@ -377,50 +344,8 @@ class FormationVectorEnv:
 
     def _infos(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
         """The info dict of :meth:`step` from the core's arrays (only environments
-        ``rows``, compacted, when given: the auto-reset path)."""
-        if rows is not None:
-            raw = RawStep(raw.obs[rows], raw.reward[rows], raw.fr[:, rows], raw.br[:, rows], raw.pose[rows],
-                          raw.velocity[rows], raw.tau[rows], raw.t[rows], raw.ref_error[rows], raw.be[:, rows],
-                          raw.cause[rows])
-        E, A = raw.t.shape[0], self.n_agents
-        ci, all_ = self._ctrl, self._ctrl_all
-        fr = raw.fr if all_ else raw.fr[:, :, ci]
-        br = raw.br if all_ else raw.br[:, :, ci]
-        ref_err = np.zeros((E, A, 3))
-        if self._root_pos >= 0:
-            ref_err[:, self._root_pos] = raw.ref_error
-        d_at = self.core.diverged_at.copy() if rows is None else self.core.diverged_at[rows]
-        cause = self.core._cause_names[raw.cause]
-        info = {
-            "t": raw.t,
-            "separation_error": fr[0],
-            "bearing_error": fr[1],
-            "ref_error": ref_err,
-            "pose": raw.pose if all_ else raw.pose[:, ci],
-            "velocity": raw.velocity if all_ else raw.velocity[:, ci],
-            "tau": raw.tau if all_ else raw.tau[:, ci],
-            "clearance": np.minimum(fr[2], fr[3]),
-            "clearance_obstacles": fr[2],
-            "clearance_robots": fr[3],
-            "collision": br[0],
-            "saturated": br[1],
-            "diverged": raw.be[0],
-            "divergence_cause": cause,
-            "divergence_time": d_at,
-            "reward_formation": fr[4],
-            "reward_effort": fr[5],
-            "reward_collision": fr[6],
-        }
-        robots = {k: raw.fr[i] for i, k in enumerate(RAW_FLOAT_FIELDS)}
-        robots.update(
-            t=raw.t, ref_error=raw.ref_error, pose=raw.pose, velocity=raw.velocity, tau=raw.tau,
-            collision=raw.br[0], saturated=raw.br[1], diverged=raw.be[0], divergence_cause=cause,
-            divergence_time=d_at,
-        )
-        info["robots"] = robots
-        if self.config.info.mode == "numeric":
-            numeric_batch_infos(info, raw.cause)
-        return info
+        ``rows``, compacted, when given: the auto-reset path; :mod:`rise_formation_env.infos`)."""
+        return self._info_builder.batch(raw, rows)
 
     # -- misc ------------------------------------------------------------------
     def state(self) -> np.ndarray:

@@ -1,0 +1,233 @@
+"""Infos of every face, built once from the core's packed step.
+
+The ParallelEnv (:mod:`rise_formation_env.environment`), the batched env and
+the single-agent env (:mod:`rise_formation_env.vector`) all read the same
+:class:`~rise_formation_env.core.RawStep` through one :class:`InfoBuilder`:
+:meth:`InfoBuilder.select` picks the agents' columns (the one place that maps
+the core's packed fields to info keys), and the faces only package them:
+
+* :meth:`InfoBuilder.batch`: a dict of arrays ``(E, n_agents, ...)`` /
+  ``(E,)`` plus ``infos["robots"]`` over all robots (the batched face);
+* :meth:`InfoBuilder.agent_dicts`: ``{agent: {key: value}}`` of environment 0
+  with Python scalars, ``(k,)`` arrays, the cause string and ``None`` (the
+  ParallelEnv), or numpy values of a fixed shape in ``info_mode="numeric"``
+  (:mod:`rise_formation_env.numeric_infos`).
+
+The keys and their meaning are documented on
+:class:`~rise_formation_env.environment.FormationParallelEnv` (Infos) and in
+:mod:`rise_formation_env.vector`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from .core import RAW_FLOAT_FIELDS, RawStep
+from .numeric_infos import CAUSE_NONE, numeric_batch_infos
+
+__all__ = ["AGENT_INFO_KEYS", "ENV_INFO_KEYS", "AgentColumns", "InfoBuilder", "rows_of"]
+
+#: info keys with one value per agent, ``(E, n_agents, ...)`` in the batched face.
+AGENT_INFO_KEYS = (
+    "separation_error", "bearing_error", "ref_error", "pose", "velocity", "tau", "clearance",
+    "clearance_obstacles", "clearance_robots", "collision", "saturated",
+    "reward_formation", "reward_effort", "reward_collision",
+)
+#: info keys with one value per environment, ``(E,)`` in the batched face.
+ENV_INFO_KEYS = ("t", "diverged", "divergence_cause", "divergence_time")
+
+# rows of RawStep.fr (packed float fields) by info key
+_SEP, _BRG, _CO, _CR, _RF, _RE, _RC = (RAW_FLOAT_FIELDS.index(k) for k in (
+    "separation_error", "bearing_error", "clearance_obstacles", "clearance_robots",
+    "reward_formation", "reward_effort", "reward_collision"))
+
+
+# the per-agent dicts unpack these 7 rows in this order (a fancy index only if the packed layout differs)
+_FR_ORDER = None if (_SEP, _BRG, _CO, _CR, _RF, _RE, _RC) == tuple(range(len(RAW_FLOAT_FIELDS))) else np.array(
+    [_SEP, _BRG, _CO, _CR, _RF, _RE, _RC])
+
+
+class AgentColumns(NamedTuple):
+    """The agents' columns of a packed step: ``fr (7, E, A)``, ``br (2, E, A)``,
+    ``pose (E, A, 3)``, ``velocity``, ``tau (E, A, 2)``, ``ref_error (E, A, 3)``
+    (the root's ``e_i`` of (32) in its column, zeros elsewhere)."""
+
+    fr: np.ndarray
+    br: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    tau: np.ndarray
+    ref_error: np.ndarray
+
+
+def rows_of(raw: RawStep, rows: np.ndarray) -> RawStep:
+    """The environments ``rows`` of a packed step, compacted (the auto-reset and partial-reset paths)."""
+    return RawStep(raw.obs[rows], raw.reward[rows], raw.fr[:, rows], raw.br[:, rows], raw.pose[rows],
+                   raw.velocity[rows], raw.tau[rows], raw.t[rows], raw.ref_error[rows], raw.be[:, rows],
+                   raw.cause[rows])
+
+
+class InfoBuilder:
+    """Info building of one face over a :class:`~rise_formation_env.core.FormationCore`.
+
+    Args:
+        core: the face's core (its ``diverged_at`` and cause names are read).
+        controlled: robot index of each agent, ``(A,)``, in the order of the face's agents.
+        root_pos: position of the formation root among the agents (-1: not an agent).
+        mode: ``"default"`` or ``"numeric"`` (config ``info.mode``).
+    """
+
+    def __init__(self, core, controlled: Sequence[int], root_pos: int, mode: str = "default"):
+        self.core = core
+        self.ctrl = np.asarray(controlled, dtype=np.int64)
+        self.all = len(self.ctrl) == core.n_robots and bool(np.array_equal(self.ctrl, np.arange(core.n_robots)))
+        self.root_pos = int(root_pos)
+        self.mode = mode
+
+    # -- the one mapping from packed fields to per-agent columns -----------------
+    def select(self, raw: RawStep, env: int | None = None) -> AgentColumns:
+        """The agents' columns of ``raw``: ``(.., E, A, ..)`` arrays (views of ``raw``'s when every
+        robot is an agent), or with ``env`` those of that environment alone, ``(.., A, ..)``, as fresh
+        copies (the single-environment dicts hand them out)."""
+        ci, a = self.ctrl, self.all
+        if env is None:
+            if a:
+                fr, br, pose, vel, tau = raw.fr, raw.br, raw.pose, raw.velocity, raw.tau
+            else:
+                fr, br = raw.fr[:, :, ci], raw.br[:, :, ci]
+                pose, vel, tau = raw.pose[:, ci], raw.velocity[:, ci], raw.tau[:, ci]
+            ref_err = np.zeros(pose.shape[:2] + (3,))
+            if self.root_pos >= 0:
+                ref_err[:, self.root_pos] = raw.ref_error
+        else:
+            if a:  # packed blocks as views (they are read once, by tolist); the handed-out rows copied
+                fr, br = raw.fr[:, env], raw.br[:, env]
+                pose, vel, tau = raw.pose[env].copy(), raw.velocity[env].copy(), raw.tau[env].copy()
+            else:
+                fr, br = raw.fr[:, env, ci], raw.br[:, env, ci]
+                pose, vel, tau = raw.pose[env, ci], raw.velocity[env, ci], raw.tau[env, ci]
+            ref_err = np.zeros((len(ci), 3))
+            if self.root_pos >= 0:
+                ref_err[self.root_pos] = raw.ref_error[env]
+        return AgentColumns(fr, br, pose, vel, tau, ref_err)
+
+    # -- batched face ---------------------------------------------------------------
+    def batch(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
+        """The batched info dict (only environments ``rows``, compacted, when given).
+
+        Returns:
+            the :data:`AGENT_INFO_KEYS` as ``(E, A, ...)`` arrays, the
+            :data:`ENV_INFO_KEYS` as ``(E,)`` arrays and ``"robots"``: the same
+            keys over all robots ``(E, N, ...)``; numeric mode as
+            :func:`~rise_formation_env.numeric_infos.numeric_batch_infos`.
+        """
+        core = self.core
+        if rows is not None:
+            raw = rows_of(raw, rows)
+        c = self.select(raw)
+        fr, br = c.fr, c.br
+        d_at = core.diverged_at.copy() if rows is None else core.diverged_at[rows]
+        cause = core._cause_names[raw.cause]
+        info = {
+            "t": raw.t,
+            "separation_error": fr[_SEP],
+            "bearing_error": fr[_BRG],
+            "ref_error": c.ref_error,
+            "pose": c.pose,
+            "velocity": c.velocity,
+            "tau": c.tau,
+            "clearance": np.minimum(fr[_CO], fr[_CR]),
+            "clearance_obstacles": fr[_CO],
+            "clearance_robots": fr[_CR],
+            "collision": br[0],
+            "saturated": br[1],
+            "diverged": raw.be[0],
+            "divergence_cause": cause,
+            "divergence_time": d_at,
+            "reward_formation": fr[_RF],
+            "reward_effort": fr[_RE],
+            "reward_collision": fr[_RC],
+        }
+        robots = {k: raw.fr[i] for i, k in enumerate(RAW_FLOAT_FIELDS)}
+        robots.update(
+            t=raw.t, ref_error=raw.ref_error, pose=raw.pose, velocity=raw.velocity, tau=raw.tau,
+            collision=raw.br[0], saturated=raw.br[1], diverged=raw.be[0], divergence_cause=cause,
+            divergence_time=d_at,
+        )
+        info["robots"] = robots
+        if self.mode == "numeric":
+            numeric_batch_infos(info, raw.cause)
+        return info
+
+    # -- single-environment face -------------------------------------------------------
+    def agent_dicts(self, raw: RawStep, agents: Sequence[str]) -> dict[str, dict]:
+        """``{agent: info}`` of environment 0 of ``raw`` for the live ``agents`` (in the order of
+        ``controlled``); every value is fresh (nothing aliases the core's buffers)."""
+        if not agents:
+            return {}
+        c = self.select(raw, 0)
+        if self.mode == "numeric":
+            return self._numeric_dicts(raw, c, agents)
+        # one tolist per packed block, then one dict display per agent (the hot path of step())
+        frl = (c.fr if _FR_ORDER is None else c.fr[_FR_ORDER]).T.tolist()
+        brl = c.br.T.tolist()
+        t = float(raw.t[0])
+        diverged = bool(raw.be[0, 0])
+        cause = self.core.cause_name(raw.cause[0]) if diverged else ""
+        d_at = float(self.core.diverged_at[0])
+        d_at = None if d_at != d_at else d_at
+        out = {}
+        for a, (sep, brg, co, cr, rf, re_, rc), (coll, sat), pose, vel, tau, ref_err in zip(
+                agents, frl, brl, c.pose, c.velocity, c.tau, c.ref_error):
+            out[a] = {
+                "t": t,
+                "separation_error": sep,
+                "bearing_error": brg,
+                "ref_error": ref_err,
+                "pose": pose,
+                "velocity": vel,
+                "tau": tau,
+                "clearance": co if co < cr else cr,
+                "clearance_obstacles": co,
+                "clearance_robots": cr,
+                "collision": coll,
+                "saturated": sat,
+                "diverged": diverged,
+                "divergence_cause": cause,
+                "divergence_time": d_at,
+                "reward_formation": rf,
+                "reward_effort": re_,
+                "reward_collision": rc,
+            }
+        return out
+
+    def _numeric_dicts(self, raw: RawStep, c: AgentColumns, agents: Sequence[str]) -> dict[str, dict]:
+        """Numeric mode of :meth:`agent_dicts`: 0-d / ``(k,)`` numpy values (numeric_infos.py)."""
+        A = len(agents)
+        fr = np.array(c.fr)  # fresh: the scalars are views of it
+        br = c.br.astype(np.int8)
+        diverged = bool(raw.be[0, 0])
+        cols = {
+            "t": np.full(A, float(raw.t[0])),
+            "separation_error": fr[_SEP],
+            "bearing_error": fr[_BRG],
+            "ref_error": c.ref_error,
+            "pose": c.pose,
+            "velocity": c.velocity,
+            "tau": c.tau,
+            "clearance": np.minimum(fr[_CO], fr[_CR]),
+            "clearance_obstacles": fr[_CO],
+            "clearance_robots": fr[_CR],
+            "collision": br[0],
+            "saturated": br[1],
+            "diverged": np.full(A, diverged, np.int8),
+            "divergence_cause": np.full(A, int(raw.cause[0]) if diverged else CAUSE_NONE, np.int8),
+            "divergence_time": np.full(A, float(self.core.diverged_at[0])),
+            "reward_formation": fr[_RF],
+            "reward_effort": fr[_RE],
+            "reward_collision": fr[_RC],
+        }
+        # row i of each column: 0-d (scalars) or (k,) (vectors) views of fresh arrays
+        return {a: {k: v[i, ...] for k, v in cols.items()} for i, a in enumerate(agents)}
