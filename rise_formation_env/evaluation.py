@@ -70,14 +70,14 @@ import numpy as np
 from ._provenance import provenance as _provenance
 from .metrics import (
     STEADY_STATE_FRACTION,
-    BatchHistoryRecorder,
     EpisodeHistory,
     EpisodeMetrics,
     HistoryRecorder,
     episode_metrics,
+    info_arrays,
 )
 
-__all__ = ["EvaluationResult", "evaluate", "parse_seeds", "ProgressFn"]
+__all__ = ["EvaluationResult", "evaluate", "parse_seeds", "ProgressFn", "record_episodes"]
 
 #: ``progress(done_episode_steps, total_episode_steps, message)``.
 ProgressFn = Callable[[int, int, str], None]
@@ -353,7 +353,9 @@ def _names(policy_or_name: Any, policy: Any, variant: str | None) -> tuple[str, 
     return str(name), variant if variant is not None else getattr(policy, "variant", None)
 
 
-def _recorder(env: Any, pose_stride: int) -> HistoryRecorder:
+def _recorder(env: Any, pose_stride: int, num_envs: int, columns: Sequence[int] | None) -> HistoryRecorder:
+    """A recorder of the agents of ``env`` (a ParallelEnv or a batched env): the formation root
+    (if an agent) and the followers among them."""
     agents = list(env.possible_agents)
     parent = env.graph.parent
     names = list(env.graph.names)
@@ -362,49 +364,140 @@ def _recorder(env: Any, pose_stride: int) -> HistoryRecorder:
     cfg = env.config
     return HistoryRecorder(
         agents, root, followers, env.dt_control, cfg.sim.max_cycles * env.dt_control,
-        capacity=cfg.sim.max_cycles + 1, pose_stride=pose_stride,
+        capacity=cfg.sim.max_cycles + 1, pose_stride=pose_stride, num_envs=num_envs, columns=columns,
     )
 
 
-def _probe(rec_list, probe, policy, t, live=None) -> None:
-    vals = probe(policy)
-    for e, rec in enumerate(rec_list):
-        if live is None or live[e]:
-            rec.append_extra(t[e], {k: np.asarray(v)[e] for k, v in vals.items()})
+def _bad_agents(act: np.ndarray, agents: Sequence[str]) -> list[list[str]]:
+    """Per environment, the agents whose action ``(E, A, 2)`` is not finite."""
+    finite = np.isfinite(act).all(axis=-1)
+    return [[agents[i] for i in np.flatnonzero(~row)] for row in finite]
 
 
-def _run_sequential(env, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100):
-    """One episode per seed in the PettingZoo ParallelEnv."""
+class _ParallelFace:
+    """A ParallelEnv and a policy with ``act(obs_dict)`` as a batch of one environment
+    (the seeds run one after another)."""
+
+    def __init__(self, env: Any, policy: Any):
+        self.env, self.policy = env, policy
+        self.columns = None  # its infos cover exactly the agents
+        self.num_envs = 1
+
+    def reset(self, seeds: Sequence[int], rec: HistoryRecorder) -> None:
+        self.obs, infos = self.env.reset(seed=seeds[0])
+        self.policy.reset(seed=seeds[0])
+        self._append(infos, rec)
+
+    def _append(self, infos: Mapping[str, Any], rec: HistoryRecorder) -> None:
+        self.ia = info_arrays(infos, rec.robots, rec.root)
+        rec.append(self.ia)
+
+    def act(self) -> tuple[Any, list[list[str]]]:
+        env = self.env
+        actions = self.policy.act(self.obs)
+        bad = [a for a in env.agents if not np.all(np.isfinite(np.asarray(actions.get(a, 0.0), dtype=float)))]
+        return actions, [bad]
+
+    def step(self, actions: Any, rec: HistoryRecorder) -> tuple[np.ndarray, np.ndarray]:
+        self.obs, _, terms, truncs, infos = self.env.step(actions)
+        self._append(infos, rec)
+        term = any(terms.values())
+        return np.array([term]), np.array([term or any(truncs.values())])
+
+
+class _BatchFace:
+    """A batched env and a policy with ``act_batch``/``reset_batch``: all seeds at once; each
+    environment is recorded until its first episode ends (the auto-reset is ignored after that)."""
+
+    def __init__(self, venv: Any, policy: Any, num_envs: int):
+        self.venv, self.policy, self.num_envs = venv, policy, num_envs
+        names = list(venv.graph.names)
+        self.columns = [names.index(a) for a in venv.possible_agents]  # batch_infos covers all robots
+
+    def reset(self, seeds: Sequence[int], rec: HistoryRecorder) -> None:
+        from .vector import batch_infos  # the vector env's (E, N) info arrays
+
+        self._batch_infos = batch_infos
+        self.obs, info = self.venv.reset(seed=list(seeds))
+        self.policy.reset_batch(np.ones(len(seeds), dtype=bool), list(seeds), num_envs=len(seeds))
+        self.ia = batch_infos(info)
+        rec.append(self.ia)
+
+    def act(self) -> tuple[np.ndarray, list[list[str]]]:
+        act = self.policy.act_batch(self.obs)
+        bad = _bad_agents(act, self.venv.possible_agents)
+        if any(bad):
+            act = np.where(np.isfinite(act), act, 0.0)  # the others continue; those envs are recorded no further
+        return act, bad
+
+    def step(self, act: np.ndarray, rec: HistoryRecorder) -> tuple[np.ndarray, np.ndarray]:
+        E = self.num_envs
+        self.obs, _, term, trunc, info = self.venv.step(act)
+        self.ia = self._batch_infos(info)
+        rec.append(self.ia)
+        term = np.asarray(term).reshape(E, -1).any(axis=1)
+        trunc = np.asarray(trunc).reshape(E, -1).any(axis=1)
+        return term, term | trunc
+
+
+def _record(face: Any, rec: HistoryRecorder, seeds: Sequence[int], progress: ProgressFn | None, label: str,
+            probe: Callable | None, probe_stride: int, done_steps: int, total: int, max_cycles: int) -> None:
+    """Run ``face`` (seeds ``seeds`` side by side) until every environment's first episode ended."""
+    tick = max(1, max_cycles // 20)
+    E = rec.E
+    face.reset(seeds, rec)
+    n = 0
+    while np.any(rec.live):
+        act, bad = face.act()
+        for e in np.flatnonzero([bool(b) for b in bad] & rec.live):
+            rec.mark_diverged(float(face.ia["t"][e]), f"{_NONFINITE_ACTION} for {bad[e]}", ended="policy", e=e)
+            rec.end("policy", e)
+        if not rec.live.any():
+            break
+        term, done = face.step(act, rec)
+        n += 1
+        if probe is not None and n % probe_stride == 0:
+            rec.append_extra(face.ia["t"], probe(face.policy))
+        for e in np.flatnonzero(rec.live & done):
+            rec.end("collision" if term[e] and np.any(face.ia["collision"][e]) else "horizon", e)
+        if progress is not None and n % tick == 0:
+            progress(done_steps + n * E, total, label)
+    if progress is not None:
+        progress(done_steps + max_cycles * E, total, label)
+
+
+def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: bool = False, pose_stride: int = 10,
+                    progress: ProgressFn | None = None, label: str = "", probe: Callable | None = None,
+                    probe_stride: int = 100) -> list[EpisodeHistory]:
+    """The recorded history of one episode per seed: the one evaluation path.
+
+    Args:
+        env: a ParallelEnv (``batched=False``: the seeds run one after another,
+            ``policy.reset(seed)`` / ``policy.act(obs_dict)``) or a batched env
+            with ``num_envs == len(seeds)`` (``batched=True``: all at once,
+            ``policy.reset_batch`` / ``policy.act_batch``).
+        policy: the policy, built for ``env``.
+        seeds: one episode each (environment and policy reset with that seed).
+        pose_stride, progress, label, probe, probe_stride: as for :func:`evaluate`
+            (``label`` is the progress message).
+
+    Returns:
+        one :class:`~rise_formation_env.metrics.EpisodeHistory` per seed, in order.
+        A policy's non-finite action ends that episode as a divergence
+        (``ended="policy"``).
+    """
+    max_cycles = env.config.sim.max_cycles
+    total = len(seeds) * max_cycles
+    if batched:
+        face = _BatchFace(env, policy, len(seeds))
+        rec = _recorder(env, pose_stride, len(seeds), face.columns)
+        _record(face, rec, seeds, progress, label, probe, probe_stride, 0, total, max_cycles)
+        return [rec.history(e) for e in range(len(seeds))]
     out = []
-    total = len(seeds) * env.config.sim.max_cycles
-    done_steps = 0
-    tick = max(1, env.config.sim.max_cycles // 20)
-    for seed in seeds:
-        rec = _recorder(env, pose_stride)
-        obs, infos = env.reset(seed=seed)
-        policy.reset(seed=seed)
-        rec.append_infos(infos)
-        n = 0
-        terms = {}
-        while env.agents:
-            actions = policy.act(obs)
-            bad = [a for a in env.agents if not np.all(np.isfinite(np.asarray(actions.get(a, 0.0), dtype=float)))]
-            if bad:
-                rec.mark_diverged(infos[env.agents[0]]["t"], f"{_NONFINITE_ACTION} for {bad}", ended="policy")
-                break
-            obs, _, terms, truncs, infos = env.step(actions)
-            rec.append_infos(infos)
-            n += 1
-            if probe is not None and n % probe_stride == 0:
-                _probe([rec], probe, policy, [infos[env.possible_agents[0]]["t"]])
-            if progress is not None and n % tick == 0:
-                progress(done_steps + n, total, label)
-        if not rec.diverged:
-            collided = any(i["collision"] for i in infos.values())
-            rec.mark_ended("collision" if any(terms.values()) and collided else "horizon")
-        done_steps += env.config.sim.max_cycles
-        if progress is not None:
-            progress(done_steps, total, label)
+    for k, seed in enumerate(seeds):
+        rec = _recorder(env, pose_stride, 1, None)
+        _record(_ParallelFace(env, policy), rec, [seed], progress, label, probe, probe_stride, k * max_cycles, total,
+                max_cycles)
         out.append(rec.history())
     return out
 
@@ -415,50 +508,6 @@ def _vector_module():
     except ImportError:
         return None
     return vector if hasattr(vector, "make") else None
-
-
-def _run_batched(venv, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100):
-    """All seeds at once in the batched env; each env is recorded until its
-    first episode ends (the vector env's auto-reset is ignored after that)."""
-    from .vector import batch_infos  # the vector env's (E, N) info arrays
-
-    E = len(seeds)
-    agents = list(venv.possible_agents)
-    all_names = list(venv.graph.names)
-    cols = [all_names.index(a) for a in agents]
-    one = _recorder(venv, pose_stride)
-    rec = BatchHistoryRecorder(E, one.robots, one.root, one.followers, one.dt_control, one.horizon_s, cols,
-                               capacity=venv.config.sim.max_cycles + 1, pose_stride=pose_stride)
-    obs, info = venv.reset(seed=list(seeds))
-    policy.reset_batch(np.ones(E, dtype=bool), list(seeds), num_envs=E)
-    ia = batch_infos(info)
-    rec.append(ia)
-    max_cycles = venv.config.sim.max_cycles
-    tick = max(1, max_cycles // 20)
-    n = 0
-    while np.any(rec.live):
-        act = policy.act_batch(obs)
-        finite = np.all(np.isfinite(act), axis=(1, 2))
-        if not np.all(finite):
-            for e in np.flatnonzero(~finite & rec.live):
-                rec.mark_diverged(e, float(ia["t"][e]), _NONFINITE_ACTION, ended="policy")
-                rec.end(e, "policy")
-            act = np.where(np.isfinite(act), act, 0.0)
-        obs, _, term, trunc, info = venv.step(act)
-        ia = batch_infos(info)
-        rec.append(ia)
-        term = np.asarray(term).reshape(E, -1).any(axis=1)
-        trunc = np.asarray(trunc).reshape(E, -1).any(axis=1)
-        n += 1
-        if probe is not None and n % probe_stride == 0:
-            rec.append_extra(ia["t"], probe(policy))
-        for e in np.flatnonzero(rec.live & (term | trunc)):
-            rec.end(e, "collision" if term[e] and np.any(ia["collision"][e]) else "horizon")
-        if progress is not None and n % tick == 0:
-            progress(n * E, max_cycles * E, label)
-    if progress is not None:
-        progress(max_cycles * E, max_cycles * E, label)
-    return [rec.history(e) for e in range(E)]
 
 
 # ---------------------------------------------------------------------------
@@ -530,11 +579,13 @@ def evaluate(
             raise RuntimeError("batched=True: the policy has no act_batch/reset_batch")
     if use_batch:
         label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
-        histories = _run_batched(venv, policy, seeds, pose_stride, progress, label, probe, probe_stride)
+        histories = record_episodes(venv, policy, seeds, batched=True, pose_stride=pose_stride, progress=progress,
+                                    label=label, probe=probe, probe_stride=probe_stride)
     else:
         policy = _policy_for(policy_or_name, env, variant, params)
         label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
-        histories = _run_sequential(env, policy, seeds, pose_stride, progress, label, probe, probe_stride)
+        histories = record_episodes(env, policy, seeds, pose_stride=pose_stride, progress=progress, label=label,
+                                    probe=probe, probe_stride=probe_stride)
     wall = time.perf_counter() - t0
     name, var = _names(policy_or_name, policy, variant)
     metrics = [episode_metrics(h) for h in histories]

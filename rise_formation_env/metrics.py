@@ -34,7 +34,8 @@ A run that ends before its horizon (divergence, or a collision with
 saturation and effort are still reported over the part that ran.
 
 :class:`HistoryRecorder` turns the per-step ``infos`` of a ParallelEnv loop (or
-the ``(E, N)`` info arrays of a batched env) into an :class:`EpisodeHistory`.
+the ``(E, N)`` info arrays of a batched env: ``E`` episodes side by side) into
+:class:`EpisodeHistory` objects.
 """
 
 from __future__ import annotations
@@ -53,7 +54,6 @@ __all__ = [
     "EpisodeHistory",
     "EpisodeMetrics",
     "HistoryRecorder",
-    "BatchHistoryRecorder",
     "steady_state_mask",
     "steady_state_errors",
     "collision_events",
@@ -358,8 +358,34 @@ def episode_metrics(h: EpisodeHistory, fraction: float = STEADY_STATE_FRACTION) 
 # ---------------------------------------------------------------------------
 
 
+_PER_ROBOT = ("separation_error", "bearing_error", "clearance_obstacles", "clearance_robots", "collision",
+              "saturated", "tau")
+
+
+def info_arrays(infos: Mapping[str, Mapping[str, Any]], robots: Sequence[str], root: str | None) -> dict:
+    """A ParallelEnv ``infos`` dict (agent -> info) as the batched info arrays of one
+    environment over ``robots``: ``(1, N, ...)`` / ``(1,)`` (what :meth:`HistoryRecorder.append` reads)."""
+    rows = [infos[a] for a in robots]
+    i0 = rows[0]
+    ref = infos[root]["ref_error"] if root is not None and root in infos else np.zeros(3)
+    d_at = i0.get("divergence_time")
+    out = {k: np.array([[i[k] for i in rows]]) for k in _PER_ROBOT + ("pose",)}
+    out.update(t=np.array([i0["t"]], dtype=float), ref_error=np.array([ref], dtype=float),
+               diverged=np.array([bool(i0.get("diverged"))]),
+               divergence_time=np.array([math.nan if d_at is None else d_at], dtype=float),
+               divergence_cause=np.array([str(i0.get("divergence_cause", ""))]))
+    return out
+
+
 class HistoryRecorder:
-    """Collects the per-sample infos of one episode into an :class:`EpisodeHistory`.
+    """Records ``E`` episodes that run side by side, one array write per field and step.
+
+    ``E = 1`` records a ParallelEnv loop (:meth:`append_infos` with its
+    ``infos`` dicts); ``E > 1`` a batched env (:meth:`append` with the
+    ``(E, N, ...)`` arrays of ``vector.batch_infos``). Every environment is
+    recorded at every step; environment ``e`` keeps the samples up to the end of
+    its first episode (:meth:`end`), so :meth:`history` of ``e`` is what a
+    recorder fed with that environment's infos alone gives.
 
     Args:
         robots: names of the robots to record (columns), e.g. ``env.possible_agents``.
@@ -370,181 +396,14 @@ class HistoryRecorder:
         capacity: expected number of samples (``max_cycles + 1``); grows if exceeded.
         pose_stride: keep every ``pose_stride``-th pose (for figures); errors,
             clearances and torques are kept at every sample.
-    """
-
-    _FIELDS = (
-        ("separation_error", (), float), ("bearing_error", (), float),
-        ("clearance_obstacles", (), float), ("clearance_robots", (), float),
-        ("collision", (), bool), ("saturated", (), bool), ("tau", (2,), float),
-    )
-
-    def __init__(
-        self,
-        robots: Sequence[str],
-        root: str | None,
-        followers: Sequence[str],
-        dt_control: float,
-        horizon_s: float,
-        capacity: int = 1024,
-        pose_stride: int = 10,
-    ):
-        self.robots = tuple(robots)
-        self.root = root
-        self.followers = tuple(followers)
-        self.dt_control = float(dt_control)
-        self.horizon_s = float(horizon_s)
-        self.pose_stride = max(1, int(pose_stride))
-        n, cap = len(self.robots), max(1, int(capacity))
-        self._t = np.zeros(cap)
-        self._ref = np.zeros((cap, 3))
-        self._a = {k: np.zeros((cap, n) + shp, dtype=dt) for k, shp, dt in self._FIELDS}
-        self._pose: list[np.ndarray] = []
-        self._pose_t: list[float] = []
-        self._last_pose: tuple[float, np.ndarray] | None = None
-        self._n = 0
-        self.diverged = False
-        self.divergence_time: float | None = None
-        self.divergence_cause = ""
-        self.ended = "horizon"
-        self._extra: dict[str, list] = {}
-        self._extra_t: list[float] = []
-
-    def append_extra(self, t: float, values: Mapping[str, Any]) -> None:
-        """Record diagnostic values (e.g. a policy's NN weight norm) at time ``t``;
-        they end up in :attr:`EpisodeHistory.extra` as ``name -> (P, ...)`` arrays
-        plus ``"t"``."""
-        self._extra_t.append(float(t))
-        for k, v in values.items():
-            self._extra.setdefault(k, []).append(np.array(v, dtype=float))
-
-    def _grow(self) -> None:
-        cap = 2 * len(self._t)
-        self._t = np.resize(self._t, cap)
-        self._ref = np.resize(self._ref, (cap, 3))
-        for k, arr in self._a.items():
-            new = np.zeros((cap,) + arr.shape[1:], dtype=arr.dtype)
-            new[: len(arr)] = arr
-            self._a[k] = new
-
-    # -- one sample ------------------------------------------------------
-    def append_arrays(
-        self,
-        t: float,
-        separation_error: np.ndarray,
-        bearing_error: np.ndarray,
-        ref_error: np.ndarray,
-        clearance_obstacles: np.ndarray,
-        clearance_robots: np.ndarray,
-        collision: np.ndarray,
-        saturated: np.ndarray,
-        tau: np.ndarray,
-        pose: np.ndarray,
-    ) -> None:
-        """Append one sample given as ``(N,)`` / ``(N, 2)`` / ``(N, 3)`` arrays over :attr:`robots`."""
-        k = self._n
-        if k >= len(self._t):
-            self._grow()
-        a = self._a
-        self._t[k] = t
-        self._ref[k] = ref_error
-        a["separation_error"][k] = separation_error
-        a["bearing_error"][k] = bearing_error
-        a["clearance_obstacles"][k] = clearance_obstacles
-        a["clearance_robots"][k] = clearance_robots
-        a["collision"][k] = collision
-        a["saturated"][k] = saturated
-        a["tau"][k] = tau
-        if k % self.pose_stride == 0:
-            self._pose.append(np.array(pose, dtype=float))
-            self._pose_t.append(float(t))
-            self._last_pose = None
-        else:
-            self._last_pose = (float(t), pose)
-        self._n = k + 1
-
-    def append_infos(self, infos: Mapping[str, Mapping[str, Any]]) -> None:
-        """Append one sample from a ParallelEnv ``infos`` dict (agent -> info)."""
-        rows = [infos[a] for a in self.robots]
-        i0 = rows[0]
-        ref = infos[self.root]["ref_error"] if self.root is not None and self.root in infos else 0.0
-        self.append_arrays(
-            t=i0["t"],
-            separation_error=[i["separation_error"] for i in rows],
-            bearing_error=[i["bearing_error"] for i in rows],
-            ref_error=ref,
-            clearance_obstacles=[i["clearance_obstacles"] for i in rows],
-            clearance_robots=[i["clearance_robots"] for i in rows],
-            collision=[i["collision"] for i in rows],
-            saturated=[i["saturated"] for i in rows],
-            tau=[i["tau"] for i in rows],
-            pose=[i["pose"] for i in rows],
-        )
-        if i0.get("diverged") and not self.diverged:
-            self.mark_diverged(i0.get("divergence_time"), i0.get("divergence_cause", ""))
-
-    def mark_diverged(self, time: float | None, cause: str, ended: str = "diverged") -> None:
-        """Flag the episode as diverged at ``time`` (s) for ``cause``."""
-        self.diverged = True
-        self.divergence_time = None if time is None else float(time)
-        self.divergence_cause = str(cause)
-        self.ended = ended
-
-    def mark_ended(self, ended: str) -> None:
-        """Record why the episode ended (``horizon``, ``collision``), unless it diverged."""
-        if not self.diverged:
-            self.ended = ended
-
-    def __len__(self) -> int:
-        return self._n
-
-    # -- result ------------------------------------------------------------
-    def history(self) -> EpisodeHistory:
-        n, n_rob = self._n, len(self.robots)
-        pose, pose_t = list(self._pose), list(self._pose_t)
-        if self._last_pose is not None:
-            pose_t.append(self._last_pose[0])
-            pose.append(np.array(self._last_pose[1], dtype=float))
-        a = {k: v[:n].copy() for k, v in self._a.items()}
-        return EpisodeHistory(
-            robots=self.robots,
-            followers=self.followers,
-            dt_control=self.dt_control,
-            horizon_s=self.horizon_s,
-            t=self._t[:n].copy(),
-            ref_error=self._ref[:n].copy(),
-            pose=np.array(pose, dtype=float).reshape((len(pose), n_rob, 3)),
-            pose_t=np.array(pose_t, dtype=float),
-            diverged=self.diverged,
-            divergence_time=self.divergence_time,
-            divergence_cause=self.divergence_cause,
-            ended=self.ended,
-            extra=({"t": np.array(self._extra_t)} | {k: np.array(v) for k, v in self._extra.items()})
-            if self._extra_t else {},
-            **a,
-        )
-
-
-class BatchHistoryRecorder:
-    """Records ``E`` episodes that run side by side (a batched env), one array write per field and step.
-
-    Every environment is recorded at every step; environment ``e`` keeps the
-    samples up to the end of its first episode (:meth:`end`), so
-    :meth:`history` of ``e`` equals what a :class:`HistoryRecorder` fed
-    with that environment's infos alone would give.
-
-    Args:
         num_envs: ``E``.
-        robots, root, followers, dt_control, horizon_s, capacity, pose_stride:
-            as for :class:`HistoryRecorder`.
-        columns: indices of :attr:`robots` in the batched info arrays (which
-            cover every robot of the formation).
+        columns: indices of :attr:`robots` in the arrays given to :meth:`append`
+            (default: the arrays hold exactly :attr:`robots`, in order).
     """
 
-    _FIELDS = HistoryRecorder._FIELDS
-
-    def __init__(self, num_envs: int, robots: Sequence[str], root: str | None, followers: Sequence[str],
-                 dt_control: float, horizon_s: float, columns: Sequence[int], capacity: int = 1024,
-                 pose_stride: int = 10):
+    def __init__(self, robots: Sequence[str], root: str | None, followers: Sequence[str], dt_control: float,
+                 horizon_s: float, capacity: int = 1024, pose_stride: int = 10, num_envs: int = 1,
+                 columns: Sequence[int] | None = None):
         E, n = int(num_envs), len(robots)
         self.E = E
         self.robots = tuple(robots)
@@ -552,13 +411,14 @@ class BatchHistoryRecorder:
         self.followers = tuple(followers)
         self.dt_control = float(dt_control)
         self.horizon_s = float(horizon_s)
-        self.cols = np.asarray(columns, dtype=np.int64)
+        self.cols = np.arange(n) if columns is None else np.asarray(columns, dtype=np.int64)
         self._all_cols = bool(np.array_equal(self.cols, np.arange(len(self.cols))))
         self.pose_stride = max(1, int(pose_stride))
         cap = max(1, int(capacity))
         self._t = np.zeros((cap, E))
         self._ref = np.zeros((cap, E, 3))
-        self._a = {k: np.zeros((cap, E, n) + shp, dtype=dt) for k, shp, dt in self._FIELDS}
+        self._a = {k: np.zeros((cap, E, n) + ((2,) if k == "tau" else ()),
+                               dtype=bool if k in ("collision", "saturated") else float) for k in _PER_ROBOT}
         self._pose: list[np.ndarray] = []
         self._pose_k: list[int] = []
         self._last_pose = np.zeros((E, n, 3))
@@ -583,16 +443,16 @@ class BatchHistoryRecorder:
         self._t, self._ref = grow(self._t), grow(self._ref)
         self._a = {k: grow(v) for k, v in self._a.items()}
 
+    # -- one sample ------------------------------------------------------
     def append(self, ia: Mapping[str, np.ndarray]) -> None:
-        """Append one step of batched infos over all robots (``vector.batch_infos``)."""
+        """Append one step of batched info arrays (``(E, N, ...)`` over :attr:`cols`, ``(E,)``)."""
         k = self._n
         if k >= self._t.shape[0]:
             self._grow()
         c = None if self._all_cols else self.cols
         self._t[k] = ia["t"]
         self._ref[k] = ia["ref_error"]
-        for name in ("separation_error", "bearing_error", "clearance_obstacles", "clearance_robots",
-                     "collision", "saturated", "tau"):
+        for name in _PER_ROBOT:
             v = ia[name]
             self._a[name][k] = v if c is None else v[:, c]
         pose = ia["pose"] if c is None else ia["pose"][:, c]
@@ -605,29 +465,41 @@ class BatchHistoryRecorder:
         new_div = live & np.asarray(ia["diverged"], dtype=bool) & ~self.diverged
         for e in np.flatnonzero(new_div):
             t_div = float(ia["divergence_time"][e])
-            self.mark_diverged(e, t_div if np.isfinite(t_div) else None, str(ia["divergence_cause"][e]))
+            self.mark_diverged(t_div if np.isfinite(t_div) else None, str(ia["divergence_cause"][e]), e=e)
         self._n = k + 1
 
-    def mark_diverged(self, e: int, time: float | None, cause: str, ended: str = "diverged") -> None:
-        self.diverged[e] = True
-        self.divergence_time[e] = time
-        self.divergence_cause[e] = cause
-        self.ended[e] = ended
+    def append_infos(self, infos: Mapping[str, Mapping[str, Any]]) -> None:
+        """Append one sample from a ParallelEnv ``infos`` dict (agent -> info); ``E = 1``."""
+        self.append(info_arrays(infos, self.robots, self.root))
 
-    def end(self, e: int, ended: str) -> None:
-        """Environment ``e``'s first episode is over (``horizon``/``collision`` unless it diverged)."""
-        self.live[e] = False
-        if not self.diverged[e]:
-            self.ended[e] = ended
-
-    def append_extra(self, t: np.ndarray, values: Mapping[str, np.ndarray]) -> None:
-        """Diagnostics for every live environment: ``values[name]`` is ``(E, ...)``."""
+    def append_extra(self, t: Sequence[float], values: Mapping[str, Any]) -> None:
+        """Diagnostics (e.g. a policy's NN weight norm) of every live environment at times ``t``
+        ``(E,)``: ``values[name]`` is ``(E, ...)``; they end up in :attr:`EpisodeHistory.extra`
+        as ``name -> (P, ...)`` arrays plus ``"t"``."""
         for e in np.flatnonzero(self.live):
             self._extra_t[e].append(float(t[e]))
             for name, v in values.items():
                 self._extra[e].setdefault(name, []).append(np.array(np.asarray(v)[e], dtype=float))
 
-    def history(self, e: int) -> EpisodeHistory:
+    def mark_diverged(self, time: float | None, cause: str, ended: str = "diverged", e: int = 0) -> None:
+        """Flag environment ``e``'s episode as diverged at ``time`` (s) for ``cause``."""
+        self.diverged[e] = True
+        self.divergence_time[e] = None if time is None else float(time)
+        self.divergence_cause[e] = str(cause)
+        self.ended[e] = ended
+
+    def end(self, ended: str, e: int = 0) -> None:
+        """Environment ``e``'s first episode is over (``horizon``/``collision``, unless it diverged)."""
+        self.live[e] = False
+        if not self.diverged[e]:
+            self.ended[e] = ended
+
+    def __len__(self) -> int:
+        return self._n
+
+    # -- result ------------------------------------------------------------
+    def history(self, e: int = 0) -> EpisodeHistory:
+        """The recorded episode of environment ``e``."""
         n = int(self.length[e])
         poses = [p[e] for p, k in zip(self._pose, self._pose_k) if k < n]
         pose_t = [float(self._t[k, e]) for k in self._pose_k if k < n]

@@ -604,8 +604,8 @@ def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) 
 # Animation of a recorded episode (video / GIF)
 # ===========================================================================
 #
-# An episode is drawn from its recorded EpisodeHistory (metrics.HistoryRecorder /
-# BatchHistoryRecorder), never by re-simulating: frame k shows the recorded
+# An episode is drawn from its recorded EpisodeHistory (metrics.HistoryRecorder),
+# never by re-simulating: frame k shows the recorded
 # sample nearest to t_0 + k * speed / fps. The static parts of the world the
 # history does not hold (formation tree, desired geometry, obstacle motion, robot
 # size) come from the scenario (AnimationScene.from_config).

@@ -227,6 +227,18 @@ def test_non_finite_policy_action_is_a_divergence():
     assert row["diverged"] and row["ended"] == "policy" and "non-finite" in row["cause"]
 
 
+def test_non_finite_policy_action_is_the_same_divergence_in_both_paths():
+    """One evaluation path: the batched and the one-by-one runs report the same cause, time and end."""
+    kw = dict(seeds=[0, 1], max_cycles=100)
+    a = evaluate(lambda env: ConstantTorque(env, nan_after=20), "paper_scenario1_ideal", batched=False, **kw)
+    b = evaluate(lambda env: ConstantTorque(env, nan_after=20), "paper_scenario1_ideal", batched=True, **kw)
+    assert b.batched and not a.batched
+    assert a.diverged == b.diverged and a.per_seed == b.per_seed
+    row = b.diverged["per_seed"][1]
+    assert row["ended"] == "policy" and row["cause"].endswith("['L', 'F1', 'F2', 'F3', 'F4', 'F5']")
+    assert row["time_s"] == pytest.approx(20 * 0.001)
+
+
 def test_reference_controller_by_name_if_available():
     ctl = pytest.importorskip("rise_formation_env.controllers")
     if not hasattr(ctl, "make"):
