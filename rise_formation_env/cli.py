@@ -480,18 +480,8 @@ _LIST_EXAMPLES = """examples:
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="rise-formation", formatter_class=_HelpFormatter,
-        description="Leader-follower formation control with NN/RISE feedback (Dierks & Jagannathan 2009):\n"
-                    "evaluate the paper's controllers on its metrics, or re-run its Section IV.",
-        epilog="examples:\n  rise-formation list\n"
-               "  rise-formation evaluate --controller nn_rise --variant stabilised --seeds 0-3 --paper\n"
-               "  rise-formation reproduce --out reproduce_out\n\n"
-               "run 'rise-formation COMMAND --help' for a command's options, defaults and examples")
-    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
+def _add_evaluate_parser(sub) -> None:
+    """The ``evaluate`` subcommand (one controller on one scenario)."""
     e = sub.add_parser("evaluate", help="evaluate one controller on one scenario (Table II metrics)",
                        description="Evaluate one controller on one scenario over some seeds and print a table\n"
                                    "like Table II (errors from the true geometry), with the verdict the\n"
@@ -534,6 +524,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
                    help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
 
+
+def _add_reproduce_parser(sub) -> None:
+    """The ``reproduce`` subcommand (Section IV re-run)."""
     r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report",
                        description="Re-run the paper's Section IV (Scenario I and II, printed and stabilised\n"
                                    "laws, NN [15], computed torque): tables beside Table II, figures like\n"
@@ -559,6 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
                         '(needs pip install "rise-formation-env[video]")')
     _add_engine_options(r)
 
+
+def _add_sweep_parser(sub) -> None:
+    """The ``sweep`` subcommand (a sweep file's grid)."""
     w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
                        description="Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
                                    "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
@@ -574,6 +570,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
     w.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+
+def _add_tune_parser(sub) -> None:
+    """The ``tune`` subcommand (gain tuning)."""
     t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
                        description="Optuna TPE over a controller's gains; objective = mean separation + mean\n"
                                    "bearing error over the followers, diverged/colliding trials penalised\n"
@@ -601,6 +600,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
     t.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+
+def _add_stress_parser(sub) -> None:
+    """The ``stress`` subcommand (the obstacle stress suite)."""
     st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed (issue 11)",
                         description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.stress):\n"
                                     "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
@@ -624,11 +626,17 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
     st.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
+
+def _add_replay_parser(sub) -> None:
+    """The ``replay`` subcommand (the HTML replay page)."""
     rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
     rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
     rp.add_argument("--out", default="replay.html", help="output HTML file (default replay.html)")
     rp.add_argument("--title", default=None, help="page title (default: controller, variant, scenario)")
 
+
+def _add_demos_parser(sub) -> None:
+    """The ``demos`` subcommand (expert demonstrations)."""
     dm = sub.add_parser("demos", help="expert rollouts of a controller as a Minari dataset (the 'demos' extra)",
                         description="Roll out a reference controller and export the episodes as a Minari dataset\n"
                                     "(one episode per rollout and agent; rise_formation_env.imitation).",
@@ -652,9 +660,33 @@ def build_parser() -> argparse.ArgumentParser:
                     help="Minari dataset id (default rise-formation/SCENARIO/CONTROLLER-VARIANT-v0)")
 
 
+def _add_list_parser(sub) -> None:
+    """The ``list`` subcommand (the listing)."""
     sub.add_parser("list", help="scenarios, controllers and variants",
                    description="List the shipped scenarios and the controllers with their variants.",
                    formatter_class=_HelpFormatter, epilog=_LIST_EXAMPLES)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rise-formation", formatter_class=_HelpFormatter,
+        description="Leader-follower formation control with NN/RISE feedback (Dierks & Jagannathan 2009):\n"
+                    "evaluate the paper's controllers on its metrics, or re-run its Section IV.",
+        epilog="examples:\n  rise-formation list\n"
+               "  rise-formation evaluate --controller nn_rise --variant stabilised --seeds 0-3 --paper\n"
+               "  rise-formation reproduce --out reproduce_out\n\n"
+               "run 'rise-formation COMMAND --help' for a command's options, defaults and examples")
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    _add_evaluate_parser(sub)
+    _add_reproduce_parser(sub)
+    _add_sweep_parser(sub)
+    _add_tune_parser(sub)
+    _add_stress_parser(sub)
+    _add_replay_parser(sub)
+    _add_demos_parser(sub)
+    _add_list_parser(sub)
     return p
 
 
