@@ -1,0 +1,322 @@
+"""The runs of ``rise-formation reproduce``: the paper's Section IV as a plan of evaluations.
+
+:func:`plan` lists the :class:`Run` objects (Scenario I with and without noise
+for every controller variant, Scenario II with static, moving and both kinds of
+obstacles, a constant-``α`` sweep); :func:`run_plan` executes them on local
+worker processes or Ray (:func:`execute` is one run). The paper's own Table II
+(:data:`PAPER_TABLE_II`) lives here too, labelled as the paper's.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from .evaluation import EvaluationResult, evaluate, parse_seeds
+
+__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "execute", "warm_up", "eta_text", "obstacle_subset",
+           "DEFAULT_SEEDS_I", "DEFAULT_SEEDS_II", "QUICK_SEEDS", "QUICK_MAX_CYCLES", "ALPHA_SWEEP",
+           "SWEEP_HORIZON_S"]
+
+
+#: Table II of the paper, as printed ("average steady-state formation errors").
+#: These are the PAPER's numbers, not measurements of this implementation.
+#: The NN controller's F4 separation error is printed as 0.077, ten times the
+#: other entries of its row (possibly a misprint of 0.0077); it is copied as printed.
+PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
+    "nn_rise": {
+        "separation_error_m": {"F1": 0.0048, "F2": 0.0117, "F3": 0.0029, "F4": 0.0066, "F5": 0.0442},
+        "bearing_error_rad": {"F1": 0.0030, "F2": 0.0069, "F3": 0.0037, "F4": 0.0049, "F5": 0.0449},
+    },
+    "nn": {
+        "separation_error_m": {"F1": 0.0094, "F2": 0.0179, "F3": 0.0048, "F4": 0.077, "F5": 0.0462},
+        "bearing_error_rad": {"F1": 0.0036, "F2": 0.0089, "F3": 0.0041, "F4": 0.0093, "F5": 0.0467},
+    },
+}
+
+#: Default seeds: chosen so that the whole plan finishes within 10 minutes on a
+#: 2-core machine (see the timing section of the report).
+DEFAULT_SEEDS_I = "0-7"
+DEFAULT_SEEDS_II = "0-7"
+
+#: ``--quick``: seeds of both scenarios and the episode length (control samples, 5 s) of the smoke run.
+QUICK_SEEDS = "0"
+QUICK_MAX_CYCLES = 5000
+
+#: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
+ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
+SWEEP_HORIZON_S = 5.0
+
+
+@dataclass(frozen=True)
+class Run:
+    """One evaluation of the plan.
+
+    Attributes:
+        key: unique id (``group/controller/variant[+tag]``).
+        group: ``I_noisy``, ``I_ideal``, ``II_static``, ``II_moving``, ``II_both``, ``alpha_sweep``.
+        scenario: scenario name.
+        controller, variant: as for :func:`rise_formation_env.controllers.make`.
+        params: controller parameter overrides.
+        overrides: env overrides.
+        seeds: seed list.
+        label: human-readable name.
+        history: keep the first seed's history (figures).
+        probe: record NN/RISE internals (weight norm, ``α``, ``β1``).
+    """
+
+    key: str
+    group: str
+    scenario: str
+    controller: str
+    variant: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    seeds: tuple[int, ...] = (0,)
+    label: str = ""
+    history: bool = False
+    probe: bool = False
+
+    def command(self) -> str:
+        """The ``rise-formation evaluate`` command that reproduces this run alone."""
+        s = self.seeds
+        seeds = f"{s[0]}-{s[-1]}" if len(s) > 1 and list(s) == list(range(s[0], s[-1] + 1)) else ",".join(map(str, s))
+        parts = ["rise-formation evaluate", f"--scenario {self.scenario}", f"--controller {self.controller}",
+                 f"--variant {self.variant}", f"--seeds {seeds}"]
+        for k, v in self.params.items():
+            parts.append(f"--param {k}={json.dumps(v) if not isinstance(v, str) else v}")
+        for k, v in self.overrides.items():
+            if k == "obstacles.circles":
+                continue
+            parts.append(f"--set {k}={json.dumps(v)}")
+        if "obstacles.circles" in self.overrides:
+            parts.append(f"--obstacles {self.group.split('_', 1)[1]}")
+        return " ".join(parts)
+
+    def cost(self) -> float:
+        """Relative cost (simulated steps), for scheduling and the progress estimate."""
+        from .config import load_scenario
+
+        cfg = load_scenario(self.scenario, **self.overrides)
+        return float(cfg.sim.max_cycles) * (1.0 + 0.15 * len(self.seeds))
+
+
+def _variants(controller: str) -> list[str]:
+    from . import controllers
+
+    return list(controllers.available()[controller])
+
+
+def obstacle_subset(scenario: str, which: str) -> list[dict]:
+    """The circles of ``scenario`` that are ``static``, ``moving`` or ``both``."""
+    from .config import load_scenario, to_dict
+
+    circles = to_dict(load_scenario(scenario).obstacles.circles)
+    if which == "both":
+        return circles
+
+    def moving(c):
+        return bool(c.get("path")) or any(abs(x) > 0 for x in c.get("velocity", (0, 0)))
+
+    return [c for c in circles if moving(c) == (which == "moving")]
+
+
+#: NN [15] variants run beside NN/RISE (NN/RISE: every variant with noise, the paper's conditions).
+NN_VARIANTS = ("paper", "stabilised", "stabilised_high_gain")
+#: ... of which these also without noise (σ-modification, ``stabilised``, only matters under noise).
+IDEAL_NN_VARIANTS = ("paper", "stabilised_high_gain")
+#: NN/RISE variants also run without noise and disturbances (the convergence check); the other
+#: single-switch variants run only with noise, to keep the plan within 10 minutes on 2 cores.
+IDEAL_NN_RISE_VARIANTS = ("paper", "alpha_w_norm", "constant_alpha", "stabilised", "stabilised_high_gain")
+#: Scenario II: (variant, params, tag, obstacle sets).
+#: ``stabilised`` avoids with law (10) about the capped shifted set point; ``+law46`` puts the printed
+#: avoidance law (46) back; ``+no_avoidance`` switches avoidance off (are the obstacles in the way at all?).
+SCENARIO_II_RUNS = (
+    ("paper", {}, "", ("static", "moving", "both")),
+    ("stabilised", {}, "", ("static", "moving", "both")),
+    ("stabilised", {"avoidance": "paper"}, "+law46", ("both",)),
+    ("stabilised_high_gain", {}, "", ("both",)),
+    ("stabilised", {"avoidance": None}, "+no_avoidance", ("both",)),
+)
+
+
+def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequence[int] = DEFAULT_SEEDS_II,
+         max_cycles: int | None = None, overrides: Mapping[str, Any] | None = None) -> list[Run]:
+    """The runs of ``rise-formation reproduce``.
+
+    Args:
+        seeds_i: seeds of Scenario I; seeds_ii: seeds of Scenario II.
+        max_cycles: shorten every run to this many control samples (smoke tests only).
+        overrides: env overrides applied to every run (``--set`` of ``reproduce``).
+    """
+    s1 = tuple(parse_seeds(seeds_i))
+    s2 = tuple(parse_seeds(seeds_ii))
+    mc = dict(overrides or {})
+    if max_cycles is not None:
+        mc["max_cycles"] = int(max_cycles)
+    runs: list[Run] = []
+    for group, scen, noise in (("I_noisy", "paper_scenario1", "with noise and disturbances"),
+                               ("I_ideal", "paper_scenario1_ideal", "without noise and disturbances")):
+        nn_vars = [v for v in NN_VARIANTS if v in _variants("nn") and (group == "I_noisy" or v in IDEAL_NN_VARIANTS)]
+        rise_vars = _variants("nn_rise") if group == "I_noisy" else [
+            v for v in _variants("nn_rise") if v in IDEAL_NN_RISE_VARIANTS]
+        for ctrl, variants in (("nn_rise", rise_vars), ("nn", nn_vars),
+                               ("computed_torque", ["paper"])):
+            for var in variants:
+                runs.append(Run(
+                    key=f"{group}/{ctrl}/{var}", group=group, scenario=scen, controller=ctrl, variant=var,
+                    overrides=dict(mc), seeds=s1, label=f"{ctrl} [{var}], Scenario I {noise}",
+                    history=(var in ("paper", "stabilised")), probe=ctrl in ("nn_rise", "nn"),
+                ))
+    for which in ("static", "moving", "both"):
+        group = f"II_{which}"
+        ov = dict(mc)
+        ov["obstacles.circles"] = obstacle_subset("paper_scenario2", which)
+        for var, params, tag, sets in SCENARIO_II_RUNS:
+            if which not in sets:
+                continue
+            runs.append(Run(
+                key=f"{group}/nn_rise/{var}{tag}", group=group, scenario="paper_scenario2", controller="nn_rise",
+                variant=var, params=params, overrides=ov, seeds=s2,
+                label=f"nn_rise [{var}{tag}], Scenario II, {which} obstacles",
+                history=(which == "both") or (var == "paper"),
+            ))
+    sweep_cycles = int(round(SWEEP_HORIZON_S / 0.001)) if max_cycles is None else int(max_cycles)
+    for a0 in ALPHA_SWEEP:
+        runs.append(Run(
+            key=f"alpha_sweep/nn_rise/constant_alpha[{a0:g}]", group="alpha_sweep",
+            scenario="paper_scenario1_ideal", controller="nn_rise", variant="constant_alpha",
+            params={"alpha0": a0}, overrides={**dict(overrides or {}), "max_cycles": sweep_cycles}, seeds=(s1[0],),
+            label=f"nn_rise, constant alpha = {a0:g}, Scenario I without noise, {SWEEP_HORIZON_S:g} s",
+        ))
+    return runs
+
+
+# ---------------------------------------------------------------------------
+# Running
+# ---------------------------------------------------------------------------
+
+
+def _probe(policy) -> dict[str, np.ndarray]:
+    from .controllers import laws
+
+    out = {"W_norm": laws.frobenius_norm(policy.W)}
+    for name in ("last_alpha", "last_beta1"):
+        v = getattr(policy, name, None)
+        if v is not None:
+            out[name[5:]] = np.asarray(v)
+    return out
+
+
+def execute(run: Run) -> EvaluationResult:
+    """Evaluate one run (in a worker process); keep a thinned first-seed history if asked."""
+    res = evaluate(run.controller, run.scenario, list(run.seeds), run.variant, params=dict(run.params),
+                   probe=_probe if run.probe else None, probe_stride=10, pose_stride=20,
+                   **dict(run.overrides))
+    res.histories = [res.histories[0].downsample(20)] if run.history and res.histories else []
+    return res
+
+
+def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
+    """``about N s left``, extrapolated from the finished work only (``estimating`` before any finished).
+
+    ``done_cost``: the work the finished runs did (compilation excluded: the
+    kernels are compiled before the clock starts); ``total_cost``: that plus the
+    unfinished runs' work if they all run to the end, so the estimate errs long.
+    """
+    if done_cost <= 0:
+        return "estimating the time left"
+    left = elapsed_s * max(total_cost - done_cost, 0.0) / done_cost
+    return f"about {left:.0f} s left"
+
+
+def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) -> float:
+    """Compile (or load from the disk cache) every kernel the runs use, in this process; returns the wall seconds.
+
+    One eight-sample evaluation per distinct (controller, scenario, batch or single
+    seed), on the run's seeds (large batches also compile the ``prange`` kernels,
+    which the serial/parallel tuner tries in its first samples); with the ``fork`` start method the worker processes inherit the
+    compiled kernels, otherwise they load them from the cache written here.
+    While numba compiles, ``progress`` gets ``compiling numba kernels ...``.
+    """
+    from ._numba_cache import reporting_compilation
+
+    t0 = time.perf_counter()
+    seen: set[tuple[str, str, bool]] = set()
+    with reporting_compilation(progress):
+        for r in runs:
+            key = (r.controller, r.scenario, len(r.seeds) > 1)
+            if key in seen:
+                continue
+            seen.add(key)
+            evaluate(r.controller, r.scenario, list(r.seeds), r.variant, params=dict(r.params),
+                     **{**dict(r.overrides), "max_cycles": 8})
+    return time.perf_counter() - t0
+
+
+def run_plan(runs: Sequence[Run], workers: int = 2,
+             progress: Callable[[str], None] | None = None, engine: str = "local",
+             address: str | None = None) -> dict[str, EvaluationResult]:
+    """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
+
+    Results do not depend on ``workers`` or ``engine`` (each run is deterministic
+    given its seeds). ``engine="ray"`` submits the runs as Ray tasks through
+    :func:`rise_formation_env.sweep.run_tasks` (``address``: a running cluster;
+    default a local Ray instance with ``workers`` CPUs).
+    """
+    order = sorted(runs, key=lambda r: -r.cost())
+    left_cost = sum(r.cost() for r in runs)  # of the unfinished runs, as if they all ran to the end
+    done_work = 0.0  # cost of what the finished runs actually simulated (a diverged batch stops early)
+    results: dict[str, EvaluationResult] = {}
+    warm_up(runs, progress)  # compile before the clock: the estimate below sees finished work only
+    t0 = time.perf_counter()
+
+    def report(r: Run, res: EvaluationResult) -> None:
+        nonlocal done_work, left_cost
+        left_cost -= r.cost()
+        ran = max((ps.get("sim_time_s") or 0.0 for ps in res.per_seed), default=0.0)
+        done_work += r.cost() * min(1.0, ran / res.horizon_s) if res.horizon_s > 0 else r.cost()
+        if progress is not None:
+            el = time.perf_counter() - t0
+            progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} "
+                     f"{res.wall_time_s:6.1f} s"
+                     f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
+                     f"   ({eta_text(el, done_work, done_work + left_cost)})")
+
+    if engine != "local":
+        from .sweep import run_tasks
+
+        for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers):
+            if isinstance(res, BaseException):
+                raise res
+            results[order[i].key] = res
+            report(order[i], res)
+        return {r.key: results[r.key] for r in runs}
+    if workers <= 1:
+        for r in order:
+            results[r.key] = execute(r)
+            report(r, results[r.key])
+        return results
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        pending = {pool.submit(execute, r): r for r in order}
+        last_beat = time.perf_counter()
+        while pending:
+            done, _ = wait(pending, timeout=15.0, return_when=FIRST_COMPLETED)
+            for fut in done:
+                r = pending.pop(fut)
+                results[r.key] = fut.result()
+                report(r, results[r.key])
+            if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
+                el = time.perf_counter() - t0
+                progress(f"      {el:6.1f} s  ... {len(pending)} runs left "
+                         f"({eta_text(el, done_work, done_work + left_cost)})")
+            last_beat = time.perf_counter() if done else last_beat
+    return {r.key: results[r.key] for r in runs}
