@@ -269,7 +269,7 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
         out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                         workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
                         overrides=dict(args.set or []), videos=args.videos, engine=args.engine,
-                        address=args.address, quick=args.quick)
+                        address=args.address, quick=args.quick, stress=args.stress)
     except ImportError as exc:  # --videos without the 'video' extra
         print(f"rise-formation reproduce: {exc}", file=sys.stderr)
         return 2
@@ -547,6 +547,8 @@ def _add_reproduce_parser(sub) -> None:
                    help="smoke run to check an install (about a minute): seed 0 of both scenarios, episodes cut "
                         "to 5 s; replaces --seeds-i/--seeds-ii; not a reproduction")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    r.add_argument("--stress", default=None, metavar="STRESS.json",
+                   help="also show an obstacle stress-suite result (rise-formation stress --json) under Claim 3")
     r.add_argument("--videos", action="store_true",
                    help='also write MP4s of the main runs into OUT/videos and link them from the report '
                         '(needs pip install "rise-formation-env[video]")')

@@ -91,21 +91,13 @@ def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], o
     return out
 
 
-def _videos_section(videos: Mapping[str, str], runs: Sequence[Run], report_dir: str) -> str:
-    labels = {r.key: r.label for r in runs}
-    lines = ["\n## Videos\n", "The first seed of the main runs, drawn from the recorded episode at twice real time "
-             "(`rise-formation reproduce --videos`; written beside the report's output, not into the repository):\n"]
-    for key, p in videos.items():
-        rel = os.path.relpath(p, report_dir).replace(os.sep, "/")
-        lines.append(f"* [{labels.get(key, key)}]({rel}) (`{key}`)")
-    return "\n".join(lines) + "\n"
-
-
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
               overrides: Mapping[str, Any] | None = None, quick: bool = False, videos: bool = False,
-              engine: str = "local", address: str | None = None) -> dict[str, Any]:
+              engine: str = "local", address: str | None = None,
+              stress: str | os.PathLike | Mapping[str, Any] | Sequence[Mapping[str, Any]] | None = None
+              ) -> dict[str, Any]:
     """Run the plan, write figures, ``reproduce.json`` and the report.
 
     Args:
@@ -125,11 +117,17 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         videos: also write MP4s of the :data:`VIDEO_RUNS` into ``<out_dir>/videos/`` and link them
             from the report (needs the ``video`` extra).
         engine, address: where the runs execute (:func:`run_plan`); the numbers do not depend on it.
+        stress: optional obstacle stress-suite results shown under Claim 3: the path of a
+            ``rise-formation stress --json`` file, or its data (one ``StressReport.to_dict()`` or a list);
+            read before the runs start.
 
     Returns:
         ``{"results": {key: EvaluationResult}, "figures": {...}, "report": path, "json": path, "wall_time_s": ...}``
     """
     t0 = time.perf_counter()
+    if isinstance(stress, (str, os.PathLike)):
+        with open(stress, encoding="utf-8") as fh:
+            stress = json.load(fh)
     if quick:
         seeds_i = seeds_ii = QUICK_SEEDS
         max_cycles = QUICK_MAX_CYCLES if max_cycles is None else max_cycles
@@ -181,14 +179,9 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         "overrides": dict(overrides or {}),
         "max_cycles_override": max_cycles,
     }
-    text = render_report(results, runs, figures_for_report, report_dir, meta)
     video_paths = write_videos(results, runs, out_dir, progress) if videos else {}
-    if video_paths:
-        text = text.rstrip("\n") + "\n" + _videos_section(video_paths, runs, report_dir)
-    if max_cycles is not None:
-        text = text.replace("\n## What is measured", f"\n> **Smoke run**{' (`--quick`)' if quick else ''}: every "
-                            f"episode was cut to {max_cycles} control samples; these numbers do not reproduce the "
-                            "paper.\n\n## What is measured", 1)
+    text = render_report(results, runs, figures_for_report, report_dir, meta, stress=stress, videos=video_paths,
+                         smoke=max_cycles is not None)
     with open(report_path, "w", encoding="utf-8") as fh:
         fh.write(text)
     verdicts = run_verdicts(results)
