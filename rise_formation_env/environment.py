@@ -294,6 +294,8 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         # step() fast path: robot indices of the agents / built-in robots, the live set
         self._ctrl = np.asarray(self.core.controlled, dtype=np.int64)
         self._ctrl_all = len(self._ctrl) == self.core.n_robots
+        self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(self.core.n_robots)))
+        self._zeros_flat = np.zeros(self._actions.size)
         self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
         self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
         self._live: set[str] = set()
@@ -351,25 +353,32 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         act = self._actions
         row = act[0]
         idx = self._agent_index
+        xs = [actions[a] for a in self.agents]
         ndarray = np.ndarray
         fast = True
-        for a in self.agents:  # fast path: float ndarrays of shape (2,), finiteness checked at once
-            x = actions[a]
-            if type(x) is ndarray and x.shape == (2,) and x.dtype.kind == "f":
-                row[idx[a]] = x
-            else:
+        for x in xs:  # fast path: float ndarrays of shape (2,), finiteness checked at once
+            if type(x) is not ndarray or x.shape != (2,) or x.dtype.kind != "f":
                 fast = False
                 break
-        if fast:  # (not a sum: huge finite actions would overflow it with a RuntimeWarning)
-            fast = bool(np.isfinite(row).all())
+        if fast:
+            flat = act.reshape(-1)  # a view (not stored: copies and pickles would break the aliasing)
+            if self._rows_in_order:  # one copy of all agents' actions into the robots' rows
+                np.concatenate(xs, out=flat)
+            else:
+                for a, x in zip(self.agents, xs):
+                    row[idx[a]] = x
+            # finite iff sum(x * 0) == 0 (NaN otherwise); x * 0 cannot overflow, unlike a plain sum
+            fast = bool(flat.dot(self._zeros_flat) == 0.0)
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
-        self._builtin_actions(act, self.core.obs)
+        if self._builtin_robots:
+            self._builtin_actions(act, self.core.obs)
         raw = self.core.step_raw(act)
-        self._record_trail()
+        if self.render_mode is not None:
+            self._record_trail()
         obs = self._agent_obs(raw.obs)
-        infos = self._infos(raw)
+        infos = self._info_builder.agent_dicts(raw, self.agents)
         r = raw.reward[0]
         rewards = dict(zip(self.agents, (r if self._ctrl_all else r[self._ctrl]).tolist()))
         be = raw.be

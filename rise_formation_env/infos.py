@@ -189,7 +189,7 @@ class InfoBuilder:
                 "pose": pose,
                 "velocity": vel,
                 "tau": tau,
-                "clearance": co if co < cr else cr,
+                "clearance": cr if cr < co else co,  # = min(co, cr), also with a NaN
                 "clearance_obstacles": co,
                 "clearance_robots": cr,
                 "collision": coll,
