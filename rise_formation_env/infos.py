@@ -69,6 +69,32 @@ def rows_of(raw: RawStep, rows: np.ndarray) -> RawStep:
                    raw.cause[rows])
 
 
+def _info_dict(fr: np.ndarray, br: np.ndarray, c: AgentColumns, **env: np.ndarray) -> dict[str, np.ndarray]:
+    """The info keys in their documented order from the packed blocks ``fr`` / ``br`` (of ``c`` or
+    converted copies) and the per-environment values ``env`` (``t``, ``diverged``, ``divergence_cause``,
+    ``divergence_time``); the arrays keep the blocks' leading shape (``(E, A)`` or ``(A,)``)."""
+    return {
+        "t": env["t"],
+        "separation_error": fr[_SEP],
+        "bearing_error": fr[_BRG],
+        "ref_error": c.ref_error,
+        "pose": c.pose,
+        "velocity": c.velocity,
+        "tau": c.tau,
+        "clearance": np.minimum(fr[_CO], fr[_CR]),
+        "clearance_obstacles": fr[_CO],
+        "clearance_robots": fr[_CR],
+        "collision": br[0],
+        "saturated": br[1],
+        "diverged": env["diverged"],
+        "divergence_cause": env["divergence_cause"],
+        "divergence_time": env["divergence_time"],
+        "reward_formation": fr[_RF],
+        "reward_effort": fr[_RE],
+        "reward_collision": fr[_RC],
+    }
+
+
 class InfoBuilder:
     """Info building of one face over a :class:`~rise_formation_env.core.FormationCore`.
 
@@ -127,29 +153,9 @@ class InfoBuilder:
         if rows is not None:
             raw = rows_of(raw, rows)
         c = self.select(raw)
-        fr, br = c.fr, c.br
         d_at = core.diverged_at.copy() if rows is None else core.diverged_at[rows]
         cause = core._cause_names[raw.cause]
-        info = {
-            "t": raw.t,
-            "separation_error": fr[_SEP],
-            "bearing_error": fr[_BRG],
-            "ref_error": c.ref_error,
-            "pose": c.pose,
-            "velocity": c.velocity,
-            "tau": c.tau,
-            "clearance": np.minimum(fr[_CO], fr[_CR]),
-            "clearance_obstacles": fr[_CO],
-            "clearance_robots": fr[_CR],
-            "collision": br[0],
-            "saturated": br[1],
-            "diverged": raw.be[0],
-            "divergence_cause": cause,
-            "divergence_time": d_at,
-            "reward_formation": fr[_RF],
-            "reward_effort": fr[_RE],
-            "reward_collision": fr[_RC],
-        }
+        info = _info_dict(c.fr, c.br, c, t=raw.t, diverged=raw.be[0], divergence_cause=cause, divergence_time=d_at)
         robots = {k: raw.fr[i] for i, k in enumerate(RAW_FLOAT_FIELDS)}
         robots.update(
             t=raw.t, ref_error=raw.ref_error, pose=raw.pose, velocity=raw.velocity, tau=raw.tau,
@@ -209,25 +215,8 @@ class InfoBuilder:
         fr = np.array(c.fr)  # fresh: the scalars are views of it
         br = c.br.astype(np.int8)
         diverged = bool(raw.be[0, 0])
-        cols = {
-            "t": np.full(A, float(raw.t[0])),
-            "separation_error": fr[_SEP],
-            "bearing_error": fr[_BRG],
-            "ref_error": c.ref_error,
-            "pose": c.pose,
-            "velocity": c.velocity,
-            "tau": c.tau,
-            "clearance": np.minimum(fr[_CO], fr[_CR]),
-            "clearance_obstacles": fr[_CO],
-            "clearance_robots": fr[_CR],
-            "collision": br[0],
-            "saturated": br[1],
-            "diverged": np.full(A, diverged, np.int8),
-            "divergence_cause": np.full(A, int(raw.cause[0]) if diverged else CAUSE_NONE, np.int8),
-            "divergence_time": np.full(A, float(self.core.diverged_at[0])),
-            "reward_formation": fr[_RF],
-            "reward_effort": fr[_RE],
-            "reward_collision": fr[_RC],
-        }
+        cols = _info_dict(fr, br, c, t=np.full(A, float(raw.t[0])), diverged=np.full(A, diverged, np.int8),
+                          divergence_cause=np.full(A, int(raw.cause[0]) if diverged else CAUSE_NONE, np.int8),
+                          divergence_time=np.full(A, float(self.core.diverged_at[0])))
         # row i of each column: 0-d (scalars) or (k,) (vectors) views of fresh arrays
         return {a: {k: v[i, ...] for k, v in cols.items()} for i, a in enumerate(agents)}
