@@ -58,18 +58,20 @@ def main(argv=None) -> int:
             if "error" in r:
                 print(f"{label}: {r['error']}", file=sys.stderr)
                 return 1
-            rate = r["env_steps_per_s"]
-            print(f"round {k + 1}/{args.rounds}  {label:<9s} {rate:10.0f} env-steps/s  ({r['package']})", flush=True)
-            if label not in best or rate > best[label]["env_steps_per_s"]:
-                best[label] = r
-    print("\nbest round of each (env-steps/s, us/step):")
-    for label, _, _ in configs:
-        rate = best[label]["env_steps_per_s"]
-        print(f"  {label:<9s} {rate:10.0f}  {1e6 / rate:6.1f} us")
-    m = best["mpe2"]["env_steps_per_s"]
-    print(f"  ours / mpe2 = {best['ours']['env_steps_per_s'] / m:.1f}x"
-          + (f"; baseline / mpe2 = {best['baseline']['env_steps_per_s'] / m:.1f}x; ours / baseline = "
-             f"{best['ours']['env_steps_per_s'] / best['baseline']['env_steps_per_s']:.2f}x" if args.baseline else ""))
+            print(f"round {k + 1}/{args.rounds}  {label:<9s} {r['env_steps_per_s']:10.0f} env-steps/s "
+                  f"({r['env_steps_per_cpu_s']:10.0f} per CPU s)  {r['package']}", flush=True)
+            for key in ("env_steps_per_s", "env_steps_per_cpu_s"):
+                best.setdefault(label, {})
+                best[label][key] = max(best[label].get(key, 0.0), r[key])
+    for key, what in (("env_steps_per_s", "wall"), ("env_steps_per_cpu_s", "CPU time of the process")):
+        print(f"\nbest round of each, {what} (env-steps/s, us/step):")
+        for label, _, _ in configs:
+            rate = best[label][key]
+            print(f"  {label:<9s} {rate:10.0f}  {1e6 / rate:6.1f} us")
+        m = best["mpe2"][key]
+        print(f"  ours / mpe2 = {best['ours'][key] / m:.1f}x"
+              + (f"; baseline / mpe2 = {best['baseline'][key] / m:.1f}x; ours / baseline = "
+                 f"{best['ours'][key] / best['baseline'][key]:.2f}x" if args.baseline else ""))
     return 0
 
 
