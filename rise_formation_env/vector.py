@@ -178,7 +178,7 @@ class FormationVectorEnv(BuiltinPolicyMixin):
         self.robots: tuple[str, ...] = core.names
         self.possible_agents: list[str] = [self.robots[k] for k in core.controlled]
         self.agents: list[str] = list(self.possible_agents)
-        self.n_agents = len(self.agents)
+        self.n_agents = A = len(self.agents)
         self.observation_layout = observation_layout()
         self.observation_fields = OBSERVATION_FIELDS
         self.dt_control = core.dt_control
