@@ -93,10 +93,27 @@ def _user_tag() -> str:
         return os.environ.get("USERNAME", "user")
 
 
-def cached_njit(**options) -> Callable:
+def _depends_tag(depends) -> str:
+    """A short hash of the sources of the modules in ``depends`` (module objects or file paths)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for dep in depends:
+        path = dep if isinstance(dep, str) else dep.__file__
+        with open(path, "rb") as f:
+            h.update(f.read())
+    return "deps-" + h.hexdigest()[:16]
+
+
+def cached_njit(depends=(), **options) -> Callable:
     """``numba.njit(cache=True, **options)`` with the cache in :func:`cache_dir` (never inside the package).
 
     Usable as ``@cached_njit(nogil=True)`` or ``cached_njit(parallel=True)(fn)``.
+
+    ``depends``: modules (or source paths) whose compiled functions the kernel
+    calls. numba invalidates a cached kernel when its *own* source file changes
+    only; with ``depends`` the cache lives in a sub-folder keyed by the contents
+    of those sources, so a change of a law in another module recompiles it.
     """
     from numba import njit
     from numba.core import config
@@ -105,6 +122,8 @@ def cached_njit(**options) -> Callable:
         folder = cache_dir()
         if folder is None:  # pragma: no cover
             return njit(cache=False, **options)(fn)
+        if depends:
+            folder = os.path.join(folder, _depends_tag(depends))
         old = config.CACHE_DIR
         config.CACHE_DIR = folder
         try:

@@ -98,75 +98,141 @@ __all__ = [
 
 from rise_formation_env.backends import BACKENDS, default_backend  # noqa: E402  (one selection for env and policies)
 
+from . import laws  # noqa: E402
+from ._layout import Layout  # noqa: E402
+from .jitable import clip, maximum, minimum, sigmoid, sign, smoothstep, wrap  # noqa: E402
+
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
 
 N_IN = 16  # = policies.N_IN_FOLLOWER (the padded NN input size)
 
 # ---------------------------------------------------------------------------
-# Packed layouts (private)
+# Packed layouts (private): one field table each, constants generated (controllers/_layout.py)
 # ---------------------------------------------------------------------------
 
-# observation fields read by the kernel, in this order (offsets in I[I_OBS + j])
-OBS_FIELDS = (
-    "separation", "bearing", "separation_d", "bearing_d", "v", "omega", "theta", "leader_v", "leader_omega",
-    "leader_theta", "leader_tau", "obstacle_distance", "obstacle_angle", "ref_error", "ref_velocity",
-    "ref_acceleration", "ref_jerk",
+#: observation fields read by the kernel: (constant suffix, observation_layout name, width, doc);
+#: their offsets in the observation vector are packed into ``I[I_OBS + F_<suffix>]``.
+_OBS_FIELDS = (
+    ("L", "separation", 1, "separation L_ij (m)"),
+    ("PSI", "bearing", 1, "bearing Psi_ij (rad)"),
+    ("LD", "separation_d", 1, "desired separation L_d (m)"),
+    ("PSID", "bearing_d", 1, "desired bearing Psi_d (rad)"),
+    ("V", "v", 1, "own linear velocity (m/s)"),
+    ("W", "omega", 1, "own angular velocity (rad/s)"),
+    ("TH", "theta", 1, "own heading (rad)"),
+    ("VI", "leader_v", 1, "leader's linear velocity (m/s)"),
+    ("WI", "leader_omega", 1, "leader's angular velocity (rad/s)"),
+    ("THI", "leader_theta", 1, "leader's heading (rad)"),
+    ("TAUI", "leader_tau", 2, "leader's torques tau_bar_i (N m)"),
+    ("S", "obstacle_distance", 1, "distance to the nearest obstacle edge s_j (m)"),
+    ("THS", "obstacle_angle", 1, "its bearing theta_js (rad)"),
+    ("REFE", "ref_error", 3, "leader's tracking error e_i of (32)"),
+    ("REFV", "ref_velocity", 2, "reference (v_r, omega_r)"),
+    ("REFA", "ref_acceleration", 2, "reference (v_r_dot, omega_r_dot)"),
+    ("REFJ", "ref_jerk", 2, "reference (v_r_ddot, omega_r_ddot)"),
 )
-F_L, F_PSI, F_LD, F_PSID, F_V, F_W, F_TH, F_VI, F_WI, F_THI, F_TAUI, F_S, F_THS, F_REFE, F_REFV, F_REFA, F_REFJ = \
-    range(len(OBS_FIELDS))
-OBS_WIDTH = (1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 2, 1, 1, 3, 2, 2, 2)
+OBS_FIELDS = tuple(f[1] for f in _OBS_FIELDS)
+OBS_WIDTH = tuple(f[2] for f in _OBS_FIELDS)
+_OBS = Layout("F_", ((f[0], 1, f[3]) for f in _OBS_FIELDS))  # index of the field's offset in I[I_OBS:]
 
-# integer switches
-(I_POLICY, I_AVOID, I_VELMODE, I_ALPHA_PRINTED, I_WTERM_WDOT, I_HAS_B1MAX, I_HAS_PHI, I_ANTIWINDUP, I_LEAK,
- I_DIV_DT2, I_LEADER_ANALYTIC, I_HAS_SHIFTMAX, I_SAFETY_PROJ, I_NO_REVERSE, I_NH, I_K) = range(16)
-# state offsets (along the last axis of S)
-(I_SW, I_SV, I_SRISE, I_SEC0, I_STHJR, I_SVC1, I_SVC2, I_SAVINT, I_SAVSIDE, I_SSPREV, I_STHSPREV, I_SSHIFT,
- I_SLEVEL, I_SEXTRA, I_SBLOCK, I_SPPREV, I_SPDOT, I_SALPHA, I_SBETA1, I_NS) = range(16, 36)
-I_OBS = 36
-N_I = I_OBS + len(OBS_FIELDS)
+#: per-robot state blocks along the last axis of ``S``: (policy attribute, I_ constant suffix, width, doc);
+#: width ``None``: ``W`` (2 N_h) and ``V`` (N_IN N_h), sized at allocation.
+_STATE = (
+    ("W", "SW", None, "NN output weights W_hat (N_h, 2), tuned by (31)"),
+    ("V", "SV", None, "NN input weights V (N_IN, N_h), fixed"),
+    ("rise_int", "SRISE", 2, "RISE integral of (21)"),
+    ("ec0", "SEC0", 2, "e_c(0) of (21)"),
+    ("theta_jr", "STHJR", 1, "reference heading theta_jr of (8)"),
+    ("vc_prev", "SVC1", 2, "v_c one sample ago, for (18)"),
+    ("vc_prev2", "SVC2", 2, "v_c two samples ago, for (18)"),
+    ("av_int", "SAVINT", 2, "integral of (46)"),
+    ("av_side", "SAVSIDE", 1, "avoidance side"),
+    ("s_prev", "SSPREV", 1, "previous s_j"),
+    ("ths_prev", "STHSPREV", 1, "previous theta_js"),
+    ("av_shift", "SSHIFT", 1, "stabilised: lateral shift delta"),
+    ("av_level", "SLEVEL", 1, "stabilised: latched threat level"),
+    ("av_extra", "SEXTRA", 1, "stabilised: extra shift while held back"),
+    ("av_block", "SBLOCK", 1, "stabilised: fraction of v_c1 cut by the safety term"),
+    ("av_p_prev", "SPPREV", 2, "stabilised: previous edge point"),
+    ("av_pdot", "SPDOT", 2, "stabilised: filtered edge-point velocity"),
+    ("last_alpha", "SALPHA", 1, "nn_rise: alpha(t) of the last sample"),
+    ("last_beta1", "SBETA1", 1, "nn_rise: beta1(t) of the last sample"),
+)
+
+#: integer array ``I``: switches, then the state offsets (one per _STATE block and the total), then
+#: the observation offsets (one per _OBS_FIELDS row)
+_SWITCHES = (
+    ("POLICY", "controller code POLICY_*"),
+    ("AVOID", "avoidance code AVOID_*"),
+    ("VELMODE", "action_mode velocity: return v_c"),
+    ("ALPHA_PRINTED", "alpha_mode printed (else alpha0)"),
+    ("WTERM_WDOT", "alpha's weight term ||W_dot|| (else ||W||)"),
+    ("HAS_B1MAX", "beta1_max set"),
+    ("HAS_PHI", "boundary_layer set"),
+    ("ANTIWINDUP", "anti_windup"),
+    ("LEAK", "sigma- or e-modification on"),
+    ("DIV_DT2", "vddot_divide_by_dt2"),
+    ("LEADER_ANALYTIC", "leader_vddot analytic"),
+    ("HAS_SHIFTMAX", "shift_max set"),
+    ("SAFETY_PROJ", "safety projection (else speed_cap)"),
+    ("NO_REVERSE", "no_reverse"),
+    ("NH", "N_h"),
+    ("K", "robots driven"),
+)
+_INTS = Layout("I_", [(n, 1, d) for n, d in _SWITCHES]
+               + [(suffix, 1, f"offset of {n} in S") for n, suffix, _w, _d in _STATE]
+               + [("NS", 1, "state width per robot"), ("OBS", len(_OBS), "observation offsets (F_*)")])
+
+#: float parameters ``P[:P_ROBOT]``: (constant suffix, parameter key, doc); then N_R per robot
+_PARAMS = (
+    ("DT", "dt", "control sample (s)"), ("D", "d", "front distance d (m)"), ("R", "R", "axle half length (m)"),
+    ("RW", "r", "wheel radius (m)"), ("HI0", "hi0", "action bound 0"), ("HI1", "hi1", "action bound 1"),
+    ("BODY_RADIUS", "body_radius", "collision disc radius (m)"),
+    ("BODY_AHEAD", "body_ahead", "disc centre ahead of the axle (m)"),
+    ("K1", "k1", "(10)"), ("K2", "k2", "(10)"), ("K3", "k3", "(10)"),
+    ("LK1", "leader_k1", "(33)"), ("LK2", "leader_k2", "(33)"), ("LK3", "leader_k3", "(33)"),
+    ("KL", "K_L", "(37)"), ("KPSI", "K_psi", "(37)"), ("BETA_O", "beta_o", "(46)"), ("KAPPA", "kappa", "(46)"),
+    ("G", "G", "(46)"), ("SD", "s_d", "safety distance (m)"), ("HYST", "side_hysteresis", "side hysteresis (rad)"),
+    ("JUMP_D", "obstacle_jump_distance", "new-obstacle jump (m)"),
+    ("JUMP_A", "obstacle_jump_angle", "new-obstacle jump (rad)"), ("SHIFTMAX", "shift_max", "cap of (37)"),
+    ("LOOK", "look_ahead", "stabilised T_p (s)"), ("SFULL", "s_full", "stabilised"),
+    ("SHLAT", "shift_lateral_max", "stabilised"), ("SHBLOCK", "shift_block_rate", "stabilised"),
+    ("SHCAP", "shift_lateral_cap", "stabilised"), ("EMAXA", "error_max_along", "stabilised"),
+    ("EMAXX", "error_max_across", "stabilised"), ("TAU_ATT", "shift_tau_attack", "stabilised"),
+    ("TAU_REL", "shift_tau_release", "stabilised"), ("SHRATE", "shift_rate_max", "stabilised"),
+    ("RATE_TAU", "rate_tau", "stabilised"), ("TIE", "side_tie", "stabilised"),
+    ("FLIP", "side_flip_margin", "stabilised"), ("SPEED_K", "speed_k", "safety term k_v (1/s)"),
+    ("SPEED_MARGIN", "speed_margin", "safety term (m)"), ("SHRSPD", "shift_rate_speed", "stabilised"),
+    ("F", "F", "(31)"), ("SIGMA_MOD", "sigma_mod", "(31) leakage"), ("KAPPA_E", "kappa_e", "(31) leakage"),
+    ("BETA2", "beta2", "(21)"), ("KBETA", "K_beta", "(30)"), ("KW", "K_W", "(30)"), ("KE", "K_e", "(30)"),
+    ("KWE", "K_We", "(30)"), ("KEC", "K_ec", "(30)"), ("ALPHA0", "alpha0", "Section IV"),
+    ("B1MAX", "beta1_max", "bounded_beta"), ("PHI", "boundary_layer", "boundary layer phi"),
+    ("KCT", "K_ct", "computed torque gain (1/s)"),
+)
+_P_NAMES = tuple(f[1] for f in _PARAMS)
+_FLOATS = Layout("P_", ((f[0], 1, f[2]) for f in _PARAMS))
+#: per-robot float block after ``P_ROBOT``
+_ROBOT = Layout("R_", (("ROOT", 1, "1 for the formation root"), ("KS", 1, "k_s"), ("M", 1, "true m"),
+                       ("M22", 1, "true m22"), ("A", 1, "true a"), ("MU", 4, "true friction mu1..mu4")))
+
+for _layout in (_OBS, _INTS, _FLOATS, _ROBOT):
+    globals().update(_layout.constants())
+P_ROBOT = _FLOATS.size
+N_R = _ROBOT.size
+N_I = _INTS.size
 
 POLICY_NN_RISE, POLICY_NN, POLICY_CT = 0, 1, 2
 AVOID_NONE, AVOID_PAPER, AVOID_SHIFTED, AVOID_STABILISED = 0, 1, 2, 3
 _AVOID_CODE = {None: AVOID_NONE, "paper": AVOID_PAPER, "shifted_setpoint": AVOID_SHIFTED,
                "stabilised": AVOID_STABILISED}
 _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": POLICY_CT}
-
-# state blocks: (attribute, width per robot, shape per robot); W and V are reshaped
-_STATE = (
-    ("W", None), ("V", None), ("rise_int", 2), ("ec0", 2), ("theta_jr", 1), ("vc_prev", 2), ("vc_prev2", 2),
-    ("av_int", 2), ("av_side", 1), ("s_prev", 1), ("ths_prev", 1), ("av_shift", 1), ("av_level", 1),
-    ("av_extra", 1), ("av_block", 1), ("av_p_prev", 2), ("av_pdot", 2), ("last_alpha", 1),
-    ("last_beta1", 1),
-)
-
-# float parameters
-_P_NAMES = (
-    "dt", "d", "R", "r", "hi0", "hi1", "body_radius", "body_ahead",
-    "k1", "k2", "k3", "leader_k1", "leader_k2", "leader_k3",
-    "K_L", "K_psi", "beta_o", "kappa", "G", "s_d", "side_hysteresis", "obstacle_jump_distance",
-    "obstacle_jump_angle", "shift_max",
-    "look_ahead", "s_full", "shift_lateral_max", "shift_block_rate", "shift_lateral_cap", "error_max_along",
-    "error_max_across", "shift_tau_attack", "shift_tau_release", "shift_rate_max", "rate_tau", "side_tie",
-    "side_flip_margin", "speed_k", "speed_margin", "shift_rate_speed",
-    "F", "sigma_mod", "kappa_e", "beta2", "K_beta", "K_W", "K_e", "K_We", "K_ec", "alpha0", "beta1_max",
-    "boundary_layer", "K_ct",
-)
-(P_DT, P_D, P_R, P_RW, P_HI0, P_HI1, P_BODY_RADIUS, P_BODY_AHEAD,
- P_K1, P_K2, P_K3, P_LK1, P_LK2, P_LK3,
- P_KL, P_KPSI, P_BETA_O, P_KAPPA, P_G, P_SD, P_HYST, P_JUMP_D, P_JUMP_A, P_SHIFTMAX,
- P_LOOK, P_SFULL, P_SHLAT, P_SHBLOCK, P_SHCAP, P_EMAXA, P_EMAXX, P_TAU_ATT, P_TAU_REL, P_SHRATE, P_RATE_TAU,
- P_TIE, P_FLIP, P_SPEED_K, P_SPEED_MARGIN, P_SHRSPD,
- P_F, P_SIGMA_MOD, P_KAPPA_E, P_BETA2, P_KBETA, P_KW, P_KE, P_KWE, P_KEC, P_ALPHA0, P_B1MAX, P_PHI,
- P_KCT) = range(len(_P_NAMES))
 #: every policy parameter the kernel implements (the others make :func:`unsupported` say so)
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
     "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse",
 }
-P_ROBOT = len(_P_NAMES)  # then per robot: root, k_s, m, m22, a, mu1..mu4
-R_ROOT, R_KS, R_M, R_M22, R_A, R_MU = 0, 1, 2, 3, 4, 5
-N_R = 9
+
 
 
 def unsupported(policy: Any) -> str | None:
@@ -224,7 +290,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
     I[I_NH] = policy.N_h
     I[I_K] = K
     off = 0
-    for j, (name, width) in enumerate(_STATE):
+    for j, (name, _suffix, width, _doc) in enumerate(_STATE):
         I[I_SW + j] = off
         if name == "W":
             width = 2 * policy.N_h
@@ -241,71 +307,295 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------
-# The kernel
+# The kernel: one control sample per (environment, robot), split by concern
 # ---------------------------------------------------------------------------
+# Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba) and the helpers of
+# :mod:`.jitable` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
+# folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:
-    _jit = cached_njit(error_model="numpy")
+    from . import jitable as _jitable_mod
+
+    _jit = cached_njit(depends=(laws, _jitable_mod), error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
         return f
 
 
 @_jit
-def _wrap(a):
-    if -math.pi <= a <= math.pi:
-        return a
-    return math.atan2(math.sin(a), math.cos(a))
+def _follower_setpoint_errors(L, psi, L_s, psi_s, th_ij, e3):
+    """Kinematic error (7) about the set point ``(L_s, psi_s)``: ``(e1, e2, e3, cos, sin(psi_s + th_ij))``."""
+    cs = math.cos(psi_s + th_ij)
+    ss = math.sin(psi_s + th_ij)
+    cl = math.cos(psi + th_ij)
+    sl = math.sin(psi + th_ij)
+    return L_s * cs - L * cl, L_s * ss - L * sl, e3, cs, ss
 
 
 @_jit
-def _sign(x):
-    if x > 0.0:
-        return 1.0
-    if x < 0.0:
-        return -1.0
-    if x == 0.0:
-        return 0.0
-    return x  # nan
+def _avoid_printed(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, cij, sij,
+                   sin_ijr, e3, vc0, vc1):
+    """Section III for one follower (``paper``: (46) while ``s < s_d``; ``shifted_setpoint``: (10) about (37)).
+
+    Returns ``(v_c1, v_c2, L_d(t), c, s, e1, e2, e3)`` -- the command and the set point / error
+    used for ``v̇_c``, (8) and the NN; updates the avoidance state.
+    """
+    dt = P[P_DT]
+    d = P[P_D]
+    s = ob[o[F_S]]
+    ths = ob[o[F_THS]]
+    s_d = P[P_SD]
+    active = (s < s_d) and not root
+    jumped = (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (abs(wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
+    start = active and ((not B[e, k]) or fresh or jumped)
+    prev_side = 0.0 if start else st[I[I_SAVSIDE]]
+    # avoidance_side: sgn(theta_js Psi_d) of (37), with the optional hysteresis
+    raw = sign(ths * psi_d)
+    hyst = P[P_HYST]
+    if hyst <= 0.0:
+        side = raw
+    else:
+        if raw != 0.0:
+            fside = raw
+        else:
+            sp = sign(psi_d)
+            fside = sp if sp != 0.0 else 1.0
+        if abs(ths) <= hyst and prev_side != 0.0:
+            side = prev_side
+        else:
+            side = fside
+    if not active:
+        side = 0.0
+    # shifted_setpoint (37)
+    g = 1.0 / s - 1.0 / s_d if s < s_d else 0.0
+    g2 = 0.5 * g * g
+    if I[I_HAS_SHIFTMAX] != 0:
+        g2 = minimum(g2, P[P_SHIFTMAX])
+    xi = sign(psi_d) * side
+    Ls = L_d - P[P_KL] * g2 * side
+    psis = psi_d + P[P_KPSI] * g2 * xi
+    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
+    if I[I_AVOID] == AVOID_PAPER:
+        s_dot = 0.0 if start else (s - st[I[I_SSPREV]]) / dt  # distance_rate_estimate
+        # setpoint_rate (41)
+        h = 1.0 / s - 1.0 / s_d
+        live = s < s_d
+        if I[I_HAS_SHIFTMAX] != 0:
+            live = live and (0.5 * h * h < P[P_SHIFTMAX])
+        gr = h * s_dot / (s * s) if live else 0.0
+        dL = side * P[P_KL] * gr
+        dP = -xi * P[P_KPSI] * gr
+        # setpoint_motion (44), avoidance_drift (45)
+        J0 = dL * cs - dP * Ls * ss
+        J1 = dL * ss + dP * Ls * cs
+        H0 = v_i * cij - w_i * Ls * ss + es2 * w
+        H1 = v_i * sij + w_i * Ls * cs - es1 * w
+        ai = I[I_SAVINT]
+        I0 = 0.0 if start else st[ai]
+        I1 = 0.0 if start else st[ai + 1]
+        Gk = P[P_G] + P[P_KAPPA]
+        u0 = H0 + J0 + Gk * es1 + I0  # (46)
+        u1 = H1 + J1 + Gk * es2 + I1
+        GK = P[P_G] * P[P_KAPPA]
+        I0 = I0 + dt * (GK * es1 + P[P_BETA_O] * sign(es1))
+        I1 = I1 + dt * (GK * es2 + P[P_BETA_O] * sign(es2))
+        if active:
+            st[ai] = I0
+            st[ai + 1] = I1
+            vc0 = u0
+            vc1 = u1 / d
+        else:
+            st[ai] = 0.0
+            st[ai + 1] = 0.0
+    else:  # (10) about the shifted set point
+        vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, Ls, cs, ss, cij, sin_ijr, es1, es2, es3, d,
+                                                P[P_K1], P[P_K2], P[P_K3])
+    B[e, k] = active
+    st[I[I_SAVSIDE]] = side
+    st[I[I_SSPREV]] = s
+    st[I[I_STHSPREV]] = ths
+    return vc0, vc1, Ls, cs, ss, es1, es2, es3
 
 
 @_jit
-def _minimum(a, b):  # np.minimum (nan propagates)
-    if a != a or b != b:
-        return a + b
-    return a if a < b else b
+def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I):
+    """``avoidance="stabilised"`` steps 1-4 (``FormationPolicy._avoid_stabilised``): edge point and its
+    formation-relative velocity, threat level, passing side, latched level and lateral shift ``δ``.
+
+    Returns ``(δ, engaged, extra)``; writes the side, level, shift, edge point and rate states.
+    """
+    dt = P[P_DT]
+    i_pp = I[I_SPPREV]
+    i_pd = I[I_SPDOT]
+    av_side = st[I[I_SAVSIDE]]
+    jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
+        abs(wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
+    # 1. edge point (leader-aligned axes) and its formation-relative velocity
+    phi = wrap(ths - th_ij)
+    px = s * math.cos(phi)
+    py = s * math.sin(phi)
+    ahead = P[P_BODY_AHEAD]
+    ch = math.cos(-th_ij)
+    sh = math.sin(-th_ij)
+    u0 = v * ch - ahead * w * sh
+    u1 = v * sh + ahead * w * ch
+    if jumped:  # a new nearest object: first taken to move with the formation
+        pd0 = 0.0
+        pd1 = 0.0
+    else:
+        raw0 = (px - st[i_pp]) / dt + (-w_i * py) + u0 - v_i
+        raw1 = (py - st[i_pp + 1]) / dt + w_i * px + u1 - 0.0 * v_i
+        a_lp = 1.0 - math.exp(-dt / P[P_RATE_TAU])
+        pd0 = st[i_pd] + a_lp * (raw0 - st[i_pd])
+        pd1 = st[i_pd + 1] + a_lp * (raw1 - st[i_pd + 1])
+    # 2. threat level from the look-ahead distance
+    vv = pd0 * pd0 + pd1 * pd1
+    tau_s = clip(-(px * pd0 + py * pd1) / (vv if vv > 0.0 else 1.0), 0.0, P[P_LOOK])
+    qx = px + pd0 * tau_s
+    qy = py + pd1 * tau_s
+    s_p = math.sqrt(qx * qx + qy * qy)
+    s_d = P[P_SD]
+    lam = smoothstep((s_d - s_p) / (s_d - P[P_SFULL])) if follower else 0.0
+    engaged = lam > 0.0
+    start = engaged and ((not B[e, k]) or jumped)
+    # 3. side
+    if start or av_side == 0.0:
+        if abs(py) < P[P_TIE]:
+            sp = sign(psi_d)
+            side = sp if sp != 0.0 else 1.0
+        else:
+            side = -sign(py)
+    else:
+        side = -av_side if av_side * py > P[P_FLIP] else av_side
+    if not engaged:
+        side = 0.0
+    # 4. latched level, lateral shift
+    coming = (px > 0.0) and (pd0 < 0.0)
+    if start or not coming:
+        level = lam
+    else:
+        level = maximum(st[I[I_SLEVEL]], lam)
+    if not engaged:
+        level = 0.0
+    same = engaged and (not start) and (side == av_side)
+    extra = st[I[I_SEXTRA]] + dt * P[P_SHBLOCK] * st[I[I_SBLOCK]] if same else 0.0
+    extra = minimum(extra, P[P_SHCAP] - P[P_SHLAT])
+    target = side * (P[P_SHLAT] * level + extra)
+    dl = st[I[I_SSHIFT]]
+    grow = ((sign(target) == sign(dl)) and (abs(target) > abs(dl))) or (dl == 0.0)
+    tau_l = P[P_TAU_ATT] if grow else P[P_TAU_REL]
+    stp = (1.0 - math.exp(-dt / tau_l)) * (target - dl)
+    rdt = minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i)) * dt  # |delta_dot| <= min(max, ratio |v_i|)
+    stp = clip(stp, -rdt, rdt)
+    delta = dl + stp if follower else 0.0
+    B[e, k] = engaged
+    st[I[I_SAVSIDE]] = side
+    st[I[I_SLEVEL]] = level
+    st[I[I_SSHIFT]] = delta
+    st[i_pp] = px
+    st[i_pp + 1] = py
+    st[i_pd] = pd0
+    st[i_pd + 1] = pd1
+    st[I[I_SSPREV]] = s
+    st[I[I_STHSPREV]] = ths
+    return delta, engaged, extra
 
 
 @_jit
-def _maximum(a, b):  # np.maximum (nan propagates)
-    if a != a or b != b:
-        return a + b
-    return a if a > b else b
+def _safety_term(vc0, vc1, s, ths, P, I):
+    """``avoidance="stabilised"`` step 6: the safety term on ``v_c`` (followers):
+    ``laws.safe_velocity_projection`` (``safety="projection"``) or ``laws.safe_speed_limit``."""
+    ahead = P[P_BODY_AHEAD]
+    s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
+    kv = P[P_SPEED_K]
+    if I[I_SAFETY_PROJ] != 0:
+        nx = math.cos(ths)
+        ny = math.sin(ths)
+        lp = maximum(vc0 * nx + ahead * vc1 * ny - kv * (s - s_stop), 0.0)
+        return vc0 - lp * nx, vc1 - lp * ny / ahead
+    cth = math.cos(ths)
+    gap = kv * maximum(s - s_stop, 0.0)
+    bound = gap / cth if cth > 1e-9 else np.inf
+    return minimum(vc0, bound), vc1
 
 
 @_jit
-def _clip(x, lo, hi):  # np.clip = minimum(maximum(x, lo), hi)
-    return _minimum(_maximum(x, lo), hi)
+def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij,
+                      sin_ijr, e3):
+    """``avoidance="stabilised"`` for one robot (not in the paper; replaces (37)-(46)):
+    :func:`_stabilised_shift`, then (10) about the laterally shifted set point with the saturated
+    position error, ``no_reverse``, and the safety term :func:`_safety_term`.
+
+    Returns ``(v_c1, v_c2, L_d(t), c, s, e1, e2, e3)`` as :func:`_avoid_printed`.
+    """
+    follower = not root
+    s = ob[o[F_S]]
+    ths = ob[o[F_THS]]
+    delta, engaged, extra = _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i,
+                                              th_ij, I)
+    # 5. law (10) about the laterally shifted set point, saturated position error
+    Px = L_d * math.cos(psi_d)
+    Py = L_d * math.sin(psi_d) + delta
+    Ls = math.sqrt(Px * Px + Py * Py)
+    psis = math.atan2(Py, Px)
+    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
+    es1 = clip(es1, -P[P_EMAXA], P[P_EMAXA])
+    es2 = clip(es2, -P[P_EMAXX], P[P_EMAXX])
+    vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, Ls, cs, ss, cij, sin_ijr, es1, es2, es3, P[P_D],
+                                            P[P_K1], P[P_K2], P[P_K3])
+    if I[I_NO_REVERSE] != 0:
+        vc0 = maximum(vc0, 0.0)
+    # 6. safety term
+    if follower:
+        vs0, vs1 = _safety_term(vc0, vc1, s, ths, P, I)
+    else:
+        vs0 = vc0
+        vs1 = vc1
+    cut = vc0 - vs0
+    block = cut / maximum(abs(vc0), 1e-6) if cut > 0.0 else 0.0
+    st[I[I_SBLOCK]] = clip(block, 0.0, 1.0) if engaged else 0.0
+    st[I[I_SEXTRA]] = extra
+    return vs0, vs1, Ls, cs, ss, es1, es2, es3
 
 
 @_jit
-def _sigmoid(x):
-    """laws.sigmoid ``0.5 (1 + tanh(x/2))`` as ``1 / (1 + exp(-x))`` (libm's tanh is ~3x an exp;
-    the two differ by rounding only; 0 for x -> -inf, 1 for x -> inf, nan for nan)."""
-    return 1.0 / (1.0 + math.exp(-x))
+def _command_filter(vc0, vc1, ob, o, st, P, I, root):
+    """Hook: the final kinematic command ``v_c`` of every robot passes here, once per sample, after
+    the variant's nominal law (10)/(33)/(46)/stabilised and before ``v̇_c``, (18), the NN and the
+    torque law. Identity today; a safety filter (issue 11, ``controllers/safety.py``) plugs in here.
+    Returns ``(v_c1, v_c2)``."""
+    return vc0, vc1
 
 
 @_jit
-def _smoothstep(x):
-    x = _clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+def _leader_command(ob, o, P, v, w):
+    """Leader (root) laws (32)-(33) from the reference observations: returns
+    ``(v_c1, v_c2, v̇_c1, v̇_c2, e1, e2, e3, ë-terms...)`` as used by (18)'s analytic variant."""
+    oe = o[F_REFE]
+    le1 = ob[oe]
+    le2 = ob[oe + 1]
+    le3 = ob[oe + 2]
+    vr = ob[o[F_REFV]]
+    wr = ob[o[F_REFV] + 1]
+    ar = ob[o[F_REFA]]
+    awr = ob[o[F_REFA] + 1]
+    c3 = math.cos(le3)
+    s3 = math.sin(le3)
+    lk1 = P[P_LK1]
+    lk2 = P[P_LK2]
+    lk3 = P[P_LK3]
+    vc0, vc1 = laws.leader_velocity_terms(vr, wr, le1, le2, c3, s3, lk1, lk2, lk3)
+    vcd0, vcd1, lde1, lde2, lde3 = laws.leader_velocity_rate_terms(v, w, vr, wr, ar, awr, le1, le2, c3, s3,
+                                                                  lk1, lk2, lk3)
+    return vc0, vc1, vcd0, vcd1, le1, le2, le3, c3, s3, lde1, lde2, lde3
 
 
 @_jit
-def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
-    """One control sample of robot ``k`` in environment ``e``; returns the un-clipped ``(u0, u1)``."""
-    o = I[I_OBS:]
-    ob = obs[e, k]
+def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
+    """Steps 1-3 for robot ``k``: ``v_c`` ((10), (33), or avoidance), ``v̇_c``, ``v̈_c`` (18), ``θ_jr`` by (8).
+
+    Returns ``(v_c1, v_c2, v̇_c1, v̇_c2, v̈_c1, v̈_c2, e1, e2, e3)`` (``e``: the error fed to the NN).
+    """
     L = ob[o[F_L]]
     psi = ob[o[F_PSI]]
     L_d = ob[o[F_LD]]
@@ -316,274 +606,42 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
     v_i = ob[o[F_VI]]
     w_i = ob[o[F_WI]]
     th_i = ob[o[F_THI]]
-    s = ob[o[F_S]]
-    ths = ob[o[F_THS]]
-    st = S[e, k]
-    pr = P_ROBOT + N_R * k
-    root = P[pr + R_ROOT] != 0.0
     dt = P[P_DT]
     d = P[P_D]
     k1 = P[P_K1]
     k2 = P[P_K2]
     k3 = P[P_K3]
     avoid = I[I_AVOID]
-
     # ---- follower kinematics (7)-(10); theta_jr(0) = theta_i(0)
     if fresh:
         st[I[I_STHJR]] = th_i
     th_jr = st[I[I_STHJR]]
-    th_ij = _wrap(th_i - th)
-    th_ijr = _wrap(th_i - th_jr)
+    th_ij = wrap(th_i - th)
+    th_ijr = wrap(th_i - th_jr)
     cij = math.cos(th_ij)
     sij = math.sin(th_ij)
-    c = math.cos(psi_d + th_ij)
-    sn = math.sin(psi_d + th_ij)
-    cl = math.cos(psi + th_ij)
-    sl = math.sin(psi + th_ij)
-    e1 = L_d * c - L * cl
-    e2 = L_d * sn - L * sl
-    e3 = _wrap(th_jr - th)
-    sin_ijr = math.sin(_wrap(th_ijr))
-    vc0 = v_i * cij + k1 * e1 - w_i * L_d * sn
-    vc1 = (w_i * L_d * c + v_i * sin_ijr + k2 * e2 + k3 * e3) / d
-    # set point / error used for v_c_dot, (8) and the NN (shifted while avoiding)
+    e3 = wrap(th_jr - th)
+    sin_ijr = math.sin(wrap(th_ijr))
+    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, L_d, psi_d, th_ij, e3)
+    vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, L_d, cs, ss, cij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
     Ls = L_d
-    psis = psi_d
-    es1 = e1
-    es2 = e2
-    es3 = e3
-    cs = c
-    ss = sn
     if avoid == AVOID_PAPER or avoid == AVOID_SHIFTED:
-        s_d = P[P_SD]
-        active = (s < s_d) and not root
-        jumped = (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (abs(_wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
-        start = active and ((not B[e, k]) or fresh or jumped)
-        prev_side = 0.0 if start else st[I[I_SAVSIDE]]
-        # avoidance_side
-        raw = _sign(ths * psi_d)
-        hyst = P[P_HYST]
-        if hyst <= 0.0:
-            side = raw
-        else:
-            if raw != 0.0:
-                fside = raw
-            else:
-                sp = _sign(psi_d)
-                fside = sp if sp != 0.0 else 1.0
-            if abs(ths) <= hyst and prev_side != 0.0:
-                side = prev_side
-            else:
-                side = fside
-        if not active:
-            side = 0.0
-        # shifted_setpoint (37)
-        if s < s_d:
-            g = 1.0 / s - 1.0 / s_d
-        else:
-            g = 0.0
-        g2 = 0.5 * g * g
-        if I[I_HAS_SHIFTMAX] != 0:
-            g2 = _minimum(g2, P[P_SHIFTMAX])
-        xi = _sign(psi_d) * side
-        Ls = L_d - P[P_KL] * g2 * side
-        psis = psi_d + P[P_KPSI] * g2 * xi
-        cs = math.cos(psis + th_ij)
-        ss = math.sin(psis + th_ij)
-        es1 = Ls * cs - L * cl
-        es2 = Ls * ss - L * sl
-        es3 = e3
-        if avoid == AVOID_PAPER:
-            s_dot = 0.0 if start else (s - st[I[I_SSPREV]]) / dt
-            # setpoint_rate (41)
-            h = 1.0 / s - 1.0 / s_d
-            live = s < s_d
-            if I[I_HAS_SHIFTMAX] != 0:
-                live = live and (0.5 * h * h < P[P_SHIFTMAX])
-            gr = h * s_dot / (s * s) if live else 0.0
-            dL = side * P[P_KL] * gr
-            dP = -xi * P[P_KPSI] * gr
-            # setpoint_motion (44), avoidance_drift (45)
-            J0 = dL * cs - dP * Ls * ss
-            J1 = dL * ss + dP * Ls * cs
-            H0 = v_i * cij - w_i * Ls * ss + es2 * w
-            H1 = v_i * sij + w_i * Ls * cs - es1 * w
-            ai = I[I_SAVINT]
-            I0 = 0.0 if start else st[ai]
-            I1 = 0.0 if start else st[ai + 1]
-            Gk = P[P_G] + P[P_KAPPA]
-            u0 = H0 + J0 + Gk * es1 + I0
-            u1 = H1 + J1 + Gk * es2 + I1
-            GK = P[P_G] * P[P_KAPPA]
-            I0 = I0 + dt * (GK * es1 + P[P_BETA_O] * _sign(es1))
-            I1 = I1 + dt * (GK * es2 + P[P_BETA_O] * _sign(es2))
-            if active:
-                st[ai] = I0
-                st[ai + 1] = I1
-                vc0 = u0
-                vc1 = u1 / d
-            else:
-                st[ai] = 0.0
-                st[ai + 1] = 0.0
-        else:  # (10) about the shifted set point
-            vc0 = v_i * cij + k1 * es1 - w_i * Ls * ss
-            vc1 = (w_i * Ls * cs + v_i * sin_ijr + k2 * es2 + k3 * es3) / d
-        B[e, k] = active
-        st[I[I_SAVSIDE]] = side
-        st[I[I_SSPREV]] = s
-        st[I[I_STHSPREV]] = ths
-    elif avoid == AVOID_STABILISED:  # FormationPolicy._avoid_stabilised
-        follower = not root
-        i_pp = I[I_SPPREV]
-        i_pd = I[I_SPDOT]
-        av_side = st[I[I_SAVSIDE]]
-        jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
-            abs(_wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
-        # 1. edge point (leader-aligned axes) and its formation-relative velocity
-        phi = _wrap(ths - th_ij)
-        px = s * math.cos(phi)
-        py = s * math.sin(phi)
-        ahead = P[P_BODY_AHEAD]
-        ch = math.cos(-th_ij)
-        sh = math.sin(-th_ij)
-        u0 = v * ch - ahead * w * sh
-        u1 = v * sh + ahead * w * ch
-        if jumped:  # a new nearest object: first taken to move with the formation
-            pd0 = 0.0
-            pd1 = 0.0
-        else:
-            raw0 = (px - st[i_pp]) / dt + (-w_i * py) + u0 - v_i
-            raw1 = (py - st[i_pp + 1]) / dt + w_i * px + u1 - 0.0 * v_i
-            a_lp = 1.0 - math.exp(-dt / P[P_RATE_TAU])
-            pd0 = st[i_pd] + a_lp * (raw0 - st[i_pd])
-            pd1 = st[i_pd + 1] + a_lp * (raw1 - st[i_pd + 1])
-        # 2. threat level from the look-ahead distance
-        vv = pd0 * pd0 + pd1 * pd1
-        tau_s = _clip(-(px * pd0 + py * pd1) / (vv if vv > 0.0 else 1.0), 0.0, P[P_LOOK])
-        qx = px + pd0 * tau_s
-        qy = py + pd1 * tau_s
-        s_p = math.sqrt(qx * qx + qy * qy)
-        s_d = P[P_SD]
-        lam = _smoothstep((s_d - s_p) / (s_d - P[P_SFULL])) if follower else 0.0
-        engaged = lam > 0.0
-        start = engaged and ((not B[e, k]) or jumped)
-        # 3. side
-        if start or av_side == 0.0:
-            if abs(py) < P[P_TIE]:
-                sp = _sign(psi_d)
-                side = sp if sp != 0.0 else 1.0
-            else:
-                side = -_sign(py)
-        else:
-            side = -av_side if av_side * py > P[P_FLIP] else av_side
-        if not engaged:
-            side = 0.0
-        # 4. latched level, lateral shift
-        coming = (px > 0.0) and (pd0 < 0.0)
-        if start or not coming:
-            level = lam
-        else:
-            level = _maximum(st[I[I_SLEVEL]], lam)
-        if not engaged:
-            level = 0.0
-        same = engaged and (not start) and (side == av_side)
-        extra = st[I[I_SEXTRA]] + dt * P[P_SHBLOCK] * st[I[I_SBLOCK]] if same else 0.0
-        extra = _minimum(extra, P[P_SHCAP] - P[P_SHLAT])
-        target = side * (P[P_SHLAT] * level + extra)
-        dl = st[I[I_SSHIFT]]
-        grow = ((_sign(target) == _sign(dl)) and (abs(target) > abs(dl))) or (dl == 0.0)
-        tau_l = P[P_TAU_ATT] if grow else P[P_TAU_REL]
-        stp = (1.0 - math.exp(-dt / tau_l)) * (target - dl)
-        rdt = _minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i)) * dt  # |delta_dot| <= min(max, ratio |v_i|)
-        stp = _clip(stp, -rdt, rdt)
-        delta = dl + stp if follower else 0.0
-        # 5. law (10) about the laterally shifted set point, saturated position error
-        Px = L_d * math.cos(psi_d)
-        Py = L_d * math.sin(psi_d) + delta
-        Ls = math.sqrt(Px * Px + Py * Py)
-        psis = math.atan2(Py, Px)
-        cs = math.cos(psis + th_ij)
-        ss = math.sin(psis + th_ij)
-        es1 = _clip(Ls * cs - L * cl, -P[P_EMAXA], P[P_EMAXA])
-        es2 = _clip(Ls * ss - L * sl, -P[P_EMAXX], P[P_EMAXX])
-        es3 = e3
-        vc0 = v_i * cij + k1 * es1 - w_i * Ls * ss
-        vc1 = (w_i * Ls * cs + v_i * sin_ijr + k2 * es2 + k3 * es3) / d
-        if I[I_NO_REVERSE] != 0:
-            vc0 = _maximum(vc0, 0.0)
-        # 6. safety term
-        if follower:
-            s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
-            kv = P[P_SPEED_K]
-            if I[I_SAFETY_PROJ] != 0:
-                nx = math.cos(ths)
-                ny = math.sin(ths)
-                lp = _maximum(vc0 * nx + ahead * vc1 * ny - kv * (s - s_stop), 0.0)
-                vs0 = vc0 - lp * nx
-                vs1 = vc1 - lp * ny / ahead
-            else:
-                cth = math.cos(ths)
-                gap = kv * _maximum(s - s_stop, 0.0)
-                bound = gap / cth if cth > 1e-9 else np.inf
-                vs0 = _minimum(vc0, bound)
-                vs1 = vc1
-        else:
-            vs0 = vc0
-            vs1 = vc1
-        cut = vc0 - vs0
-        block = cut / _maximum(abs(vc0), 1e-6) if cut > 0.0 else 0.0
-        vc0 = vs0
-        vc1 = vs1
-        st[I[I_SBLOCK]] = _clip(block, 0.0, 1.0) if engaged else 0.0
-        st[I[I_SEXTRA]] = extra
-        B[e, k] = engaged
-        st[I[I_SAVSIDE]] = side
-        st[I[I_SLEVEL]] = level
-        st[I[I_SSHIFT]] = delta
-        st[i_pp] = px
-        st[i_pp + 1] = py
-        st[i_pd] = pd0
-        st[i_pd + 1] = pd1
-        st[I[I_SSPREV]] = s
-        st[I[I_STHSPREV]] = ths
-
-    # ---- v_c_dot (analytic, v_i_dot = 0), (8)
-    dth_jr = (w_i * Ls * cs + v_i * sin_ijr + k2 * es2) / d
-    de1 = -v + v_i * cij + w * es2 - w_i * Ls * ss
-    de2 = -w * es1 + v_i * sij - d * w + w_i * Ls * cs
-    de3 = dth_jr - w
-    dth_ij = w_i - w
-    dth_ijr = w_i - (de3 + w)
-    vcd0 = -(v_i * sij + w_i * Ls * cs) * dth_ij + k1 * de1
-    vcd1 = (-w_i * Ls * ss * dth_ij + v_i * math.cos(th_ijr) * dth_ijr + k2 * de2 + k3 * de3) / d
+        vc0, vc1, Ls, cs, ss, es1, es2, es3 = _avoid_printed(
+            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, cij, sij, sin_ijr, e3,
+            vc0, vc1)
+    elif avoid == AVOID_STABILISED:
+        vc0, vc1, Ls, cs, ss, es1, es2, es3 = _avoid_stabilised(
+            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij, sin_ijr, e3)
+    # ---- v_c_dot (analytic, v_i_dot = 0) and (8)
+    vcd0, vcd1, dth_jr = laws.follower_velocity_rate_terms(v, w, v_i, w_i, Ls, cs, ss, cij, sij, sin_ijr,
+                                                           math.cos(th_ijr), es1, es2, d, k1, k2, k3)
     en0 = es1
     en1 = es2
     en2 = es3
-    # ---- leader (32)-(33)
-    if root:
-        lk1 = P[P_LK1]
-        lk2 = P[P_LK2]
-        lk3 = P[P_LK3]
-        oe = o[F_REFE]
-        le1 = ob[oe]
-        le2 = ob[oe + 1]
-        le3 = ob[oe + 2]
-        vr = ob[o[F_REFV]]
-        wr = ob[o[F_REFV] + 1]
-        ar = ob[o[F_REFA]]
-        awr = ob[o[F_REFA] + 1]
-        c3 = math.cos(le3)
-        s3 = math.sin(le3)
-        vc0 = vr * c3 + lk1 * le1
-        vc1 = wr + lk2 * vr * le2 + lk3 * lk2 * s3
-        lde1 = -v + vr * c3 + w * le2
-        lde2 = -w * le1 + vr * s3
-        lde3 = wr - w
-        vcd0 = ar * c3 - vr * s3 * lde3 + lk1 * lde1
-        vcd1 = awr + lk2 * (ar * le2 + vr * lde2) + lk3 * lk2 * c3 * lde3
-        en0 = le1
-        en1 = le2
-        en2 = le3
+    c3 = s3 = lde1 = lde2 = lde3 = 0.0
+    if root:  # ---- leader (32)-(33)
+        (vc0, vc1, vcd0, vcd1, en0, en1, en2, c3, s3, lde1, lde2, lde3) = _leader_command(ob, o, P, v, w)
+    vc0, vc1 = _command_filter(vc0, vc1, ob, o, st, P, I, root)
     # ---- (18)
     i1 = I[I_SVC1]
     i2 = I[I_SVC2]
@@ -597,61 +655,27 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
         p11 = st[i1 + 1]
         p20 = st[i2]
         p21 = st[i2 + 1]
-    vcdd0 = vc0 - 2.0 * p10 + p20
-    vcdd1 = vc1 - 2.0 * p11 + p21
-    if I[I_DIV_DT2] != 0:
-        vcdd0 = vcdd0 / (dt * dt)
-        vcdd1 = vcdd1 / (dt * dt)
+    div = I[I_DIV_DT2] != 0
+    vcdd0 = laws.backward_difference_terms(vc0, p10, p20, dt, div)
+    vcdd1 = laws.backward_difference_terms(vc1, p11, p21, dt, div)
     if root and I[I_LEADER_ANALYTIC] != 0:
-        jr = ob[o[F_REFJ]]
-        jwr = ob[o[F_REFJ] + 1]
-        dde1 = ar * c3 - vr * s3 * lde3 + w * lde2
-        dde2 = -w * lde1 + ar * s3 + vr * c3 * lde3
-        dde3 = awr
-        vcdd0 = jr * c3 - 2.0 * ar * s3 * lde3 - vr * (c3 * lde3 * lde3 + s3 * dde3) + lk1 * dde1
-        vcdd1 = jwr + lk2 * (jr * le2 + 2.0 * ar * lde2 + vr * dde2) + lk3 * lk2 * (c3 * dde3 - s3 * lde3 * lde3)
+        vr = ob[o[F_REFV]]
+        vcdd0, vcdd1 = laws.leader_velocity_second_rate_terms(
+            w, vr, ob[o[F_REFA]], ob[o[F_REFA] + 1], ob[o[F_REFJ]], ob[o[F_REFJ] + 1], en1, c3, s3,
+            lde1, lde2, lde3, P[P_LK1], P[P_LK2], P[P_LK3])
     st[i2] = p10
     st[i2 + 1] = p11
     st[i1] = vc0
     st[i1 + 1] = vc1
-    if root:
-        st[I[I_STHJR]] = th
-    else:
-        st[I[I_STHJR]] = _wrap(th_jr + dt * dth_jr)
+    st[I[I_STHJR]] = th if root else wrap(th_jr + dt * dth_jr)
+    return vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2
 
-    # ---- velocity tracking error (11)/(34)
-    ec_0 = vc0 - v
-    ec_1 = vc1 - w
-    i0 = I[I_SEC0]
-    if fresh:
-        st[i0] = ec_0
-        st[i0 + 1] = ec_1
-    if I[I_VELMODE] != 0:
-        return vc0, vc1
 
-    policy = I[I_POLICY]
-    R = P[P_R]
-    hr = 0.5 * P[P_RW]
-    if policy == POLICY_CT:
-        m = P[pr + R_M]
-        m22 = P[pr + R_M22]
-        cc = m * P[pr + R_A] * w
-        mu = pr + R_MU
-        fr0 = P[mu] * _sign(v) + P[mu + 1] * v
-        fr1 = P[mu + 2] * _sign(w) + P[mu + 3] * w
-        Kct = P[P_KCT]
-        a0 = vcd0 + Kct * ec_0
-        a1 = vcd1 + Kct * ec_1
-        t1 = m * a0 + 0.0 * a1
-        t2 = 0.0 * a0 + m22 * a1
-        t1 = t1 + 0.0 * vc0 + (-cc) * vc1
-        t2 = t2 + cc * vc0 + 0.0 * vc1
-        tb0 = t1 + fr0
-        tb1 = t2 + fr1
-        nb = tb1 / R
-        return hr * (tb0 + nb), hr * (tb0 - nb)
-
-    # ---- NN (19): x = [1, v_c, v_c_dot, v_c_ddot, th, v_bar_i, tau_i, th_i, e]
+@_jit
+def _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2):
+    """NN of eq. (19): input ``x = [1, v_c, v̇_c, v̈_c, θ, v̄_i, τ_i, θ_i, e]`` (leader: ``[1, v_c, v̇_c,
+    v̈_c, θ, v̄]``, zero padded), ``σ = sigmoid(Vᵀx)`` into ``sig`` (the sum over the inputs in order,
+    as ``laws.nn_hidden``), returns ``f̂ = Ŵᵀσ`` as ``(f1, f2)``."""
     Nh = I[I_NH]
     iv = I[I_SV]
     iw = I[I_SW]
@@ -662,24 +686,21 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
     x[4] = vcd1
     x[5] = vcdd0
     x[6] = vcdd1
-    x[7] = th
+    x[7] = ob[o[F_TH]]
     if root:
-        x[8] = v
-        x[9] = w
+        x[8] = ob[o[F_V]]
+        x[9] = ob[o[F_W]]
         for a in range(10, N_IN):
             x[a] = 0.0
     else:
-        x[8] = v_i
-        x[9] = w_i
+        x[8] = ob[o[F_VI]]
+        x[9] = ob[o[F_WI]]
         x[10] = ob[o[F_TAUI]]
         x[11] = ob[o[F_TAUI] + 1]
-        x[12] = th_i
+        x[12] = ob[o[F_THI]]
         x[13] = en0
         x[14] = en1
         x[15] = en2
-    f0 = 0.0
-    f1 = 0.0
-    # sigma = sigmoid(V^T x), the sum over the inputs in order (as laws.nn_hidden), Nh chains at once
     x0 = x[0]
     for h in range(Nh):
         sig[h] = st[iv + h] * x0
@@ -689,16 +710,25 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
         for h in range(Nh):
             sig[h] = sig[h] + st[va + h] * xa
     for h in range(Nh):
-        sig[h] = _sigmoid(sig[h])
+        sig[h] = sigmoid(sig[h])
     f0 = st[iw] * sig[0]
     f1 = st[iw + 1] * sig[0]
     for h in range(1, Nh):
         f0 = f0 + st[iw + 2 * h] * sig[h]
         f1 = f1 + st[iw + 2 * h + 1] * sig[h]
-    # ---- tuning law (31), leakage opt-in
+    return f0, f1
+
+
+@_jit
+def _weight_rate(st, P, I, sig, Wd, ec_0, ec_1):
+    """Tuning law (31) ``Ŵ̇ = F σ e_cᵀ`` into ``Wd`` (``(2 N_h,)``, row-major ``(N_h, 2)``), with the
+    opt-in sigma-/e-modification ``- F (σ_mod + κ_e ‖e_c‖) Ŵ``; returns ``‖e_c‖``."""
+    Nh = I[I_NH]
+    iw = I[I_SW]
     F = P[P_F]
     leak_on = I[I_LEAK] != 0
     ec_norm = math.sqrt(ec_0 * ec_0 + ec_1 * ec_1)
+    Fl = 0.0
     if leak_on:
         leak = P[P_SIGMA_MOD] + P[P_KAPPA_E] * ec_norm
         Fl = F * leak
@@ -711,22 +741,28 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
             r1 = r1 - Fl * st[iw + 2 * h + 1]
         Wd[2 * h] = r0
         Wd[2 * h + 1] = r1
-    ks1 = P[pr + R_KS] + 1.0
-    hi0 = P[P_HI0]
-    hi1 = P[P_HI1]
-    if policy == POLICY_NN:
-        tb0 = f0 + ks1 * ec_0
-        tb1 = f1 + ks1 * ec_1
-        nb = tb1 / R
-        tau0 = hr * (tb0 + nb)
-        tau1 = hr * (tb0 - nb)
-        hold = I[I_ANTIWINDUP] != 0 and (abs(tau0) > hi0 or abs(tau1) > hi1)
-        if not hold:
-            for j in range(2 * Nh):
-                st[iw + j] = st[iw + j] + dt * Wd[j]
-        return tau0, tau1
+    return ec_norm
 
-    # ---- NN/RISE (20)-(21), (30), Section IV alpha
+
+@_jit
+def _held(tau0, tau1, P, I):
+    """Anti-windup (not in the paper): hold the integral states while a wheel torque exceeds its bound."""
+    return I[I_ANTIWINDUP] != 0 and (abs(tau0) > P[P_HI0] or abs(tau1) > P[P_HI1])
+
+
+@_jit
+def _euler_weights(st, I, Wd, dt):
+    """Forward-Euler step of (31): ``Ŵ += Δt Ŵ̇``."""
+    iw = I[I_SW]
+    for j in range(2 * I[I_NH]):
+        st[iw + j] = st[iw + j] + dt * Wd[j]
+
+
+@_jit
+def _rise_gains(st, P, I, Wd, ec_norm, en0, en1, en2):
+    """``α(t)`` of Section IV (or ``α0``) and ``β1(t)`` of (30); returns ``(α, β1)``."""
+    Nh = I[I_NH]
+    iw = I[I_SW]
     accw = st[iw] * st[iw]
     for j in range(1, 2 * Nh):
         accw = accw + st[iw + j] * st[iw + j]
@@ -739,52 +775,98 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
         W_term = math.sqrt(accd)
     else:
         W_term = W_norm
-    KW = P[P_KW]
-    Ke = P[P_KE]
-    KWe = P[P_KWE]
-    Kec = P[P_KEC]
-    beta2 = P[P_BETA2]
     if I[I_ALPHA_PRINTED] != 0:
-        sq = math.sqrt(Nh)
-        g = 2.5 * e_norm
-        a1 = (
-            KW * sq * F * ec_norm
-            + Kec * (10.0 + g)
-            + Ke * (8.0 + g)
-            + KWe * ((8.0 + g) * W_term + F * sq * ec_norm * e_norm)
-        ) / beta2
-        alpha = P[P_ALPHA0] + a1
+        alpha = laws.alpha_terms(ec_norm, e_norm, W_term, P[P_F], math.sqrt(Nh), P[P_BETA2], P[P_ALPHA0],
+                                 P[P_KW], P[P_KE], P[P_KWE], P[P_KEC])
     else:
         alpha = P[P_ALPHA0]
-    beta1 = P[P_KBETA] + KW * W_norm + Ke * e_norm + KWe * e_norm * W_norm + Kec * ec_norm
-    if I[I_HAS_B1MAX] != 0:
-        beta1 = _minimum(beta1, P[P_B1MAX])
+    beta1 = laws.beta1_terms(W_norm, e_norm, ec_norm, P[P_KBETA], P[P_KW], P[P_KE], P[P_KWE], P[P_KEC],
+                             I[I_HAS_B1MAX] != 0, P[P_B1MAX])
+    return alpha, beta1
+
+
+@_jit
+def _rise_torque(st, P, I, Wd, ks1, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2):
+    """NN/RISE torque (20)-(21): ``τ̄ = f̂ + μ``, ``μ = (k_s+1)(e_c - e_c(0)) + ∫``; the integral and
+    ``Ŵ`` stepped (forward Euler) unless held (anti-windup). Returns the wheel torques ``(τ_R, τ_L)``."""
+    dt = P[P_DT]
+    alpha, beta1 = _rise_gains(st, P, I, Wd, ec_norm, en0, en1, en2)
+    i0 = I[I_SEC0]
     ir = I[I_SRISE]
     mu0 = ks1 * (ec_0 - st[i0]) + st[ir]
     mu1 = ks1 * (ec_1 - st[i0 + 1]) + st[ir + 1]
-    tb0 = f0 + mu0
-    tb1 = f1 + mu1
-    nb = tb1 / R
-    tau0 = hr * (tb0 + nb)
-    tau1 = hr * (tb0 - nb)
-    hold = I[I_ANTIWINDUP] != 0 and (abs(tau0) > hi0 or abs(tau1) > hi1)
-    if not hold:
-        if I[I_HAS_PHI] != 0:
+    tau0, tau1 = laws.wheel_torque_terms(f0 + mu0, f1 + mu1, P[P_R], P[P_RW])
+    if not _held(tau0, tau1, P, I):
+        if I[I_HAS_PHI] != 0:  # boundary layer sat(e_c / phi) instead of sgn
             phi = P[P_PHI]
-            sg0 = _clip(ec_0 / phi, -1.0, 1.0)
-            sg1 = _clip(ec_1 / phi, -1.0, 1.0)
+            sg0 = clip(ec_0 / phi, -1.0, 1.0)
+            sg1 = clip(ec_1 / phi, -1.0, 1.0)
         else:
-            sg0 = _sign(ec_0)
-            sg1 = _sign(ec_1)
+            sg0 = sign(ec_0)
+            sg1 = sign(ec_1)
         ka = ks1 * alpha
-        bb = beta1 + beta2
-        st[ir] = st[ir] + dt * (ka * ec_0 + bb * sg0)
+        bb = beta1 + P[P_BETA2]
+        st[ir] = st[ir] + dt * (ka * ec_0 + bb * sg0)  # (21), rise_integral_step
         st[ir + 1] = st[ir + 1] + dt * (ka * ec_1 + bb * sg1)
-        for j in range(2 * Nh):
-            st[iw + j] = st[iw + j] + dt * Wd[j]
+        _euler_weights(st, I, Wd, dt)
     st[I[I_SALPHA]] = alpha
     st[I[I_SBETA1]] = beta1
     return tau0, tau1
+
+
+@_jit
+def _computed_torque(P, pr, v, w, vc0, vc1, vcd0, vcd1, ec_0, ec_1):
+    """Computed torque with the true model (not in the paper): ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``."""
+    m = P[pr + R_M]
+    m22 = P[pr + R_M22]
+    cc = m * P[pr + R_A] * w
+    mu = pr + R_MU
+    fr0 = P[mu] * sign(v) + P[mu + 1] * v
+    fr1 = P[mu + 2] * sign(w) + P[mu + 3] * w
+    Kct = P[P_KCT]
+    a0 = vcd0 + Kct * ec_0
+    a1 = vcd1 + Kct * ec_1
+    t1 = m * a0 + 0.0 * a1
+    t2 = 0.0 * a0 + m22 * a1
+    t1 = t1 + 0.0 * vc0 + (-cc) * vc1
+    t2 = t2 + cc * vc0 + 0.0 * vc1
+    return laws.wheel_torque_terms(t1 + fr0, t2 + fr1, P[P_R], P[P_RW])
+
+
+@_jit
+def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
+    """One control sample of robot ``k`` in environment ``e``; returns the un-clipped ``(u0, u1)``:
+    :func:`_kinematic_loop` (steps 1-3), then the variant's torque law (steps 4-6)."""
+    o = I[I_OBS:]
+    ob = obs[e, k]
+    st = S[e, k]
+    pr = P_ROBOT + N_R * k
+    root = P[pr + R_ROOT] != 0.0
+    vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2 = _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root)
+    v = ob[o[F_V]]
+    w = ob[o[F_W]]
+    # ---- velocity tracking error (11)/(34)
+    ec_0 = vc0 - v
+    ec_1 = vc1 - w
+    i0 = I[I_SEC0]
+    if fresh:
+        st[i0] = ec_0
+        st[i0 + 1] = ec_1
+    if I[I_VELMODE] != 0:
+        return vc0, vc1
+    policy = I[I_POLICY]
+    if policy == POLICY_CT:
+        return _computed_torque(P, pr, v, w, vc0, vc1, vcd0, vcd1, ec_0, ec_1)
+    f0, f1 = _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2)
+    ec_norm = _weight_rate(st, P, I, sig, Wd, ec_0, ec_1)
+    ks1 = P[pr + R_KS] + 1.0
+    if policy == POLICY_NN:  # the comparison controller of [15]: tau_bar = f_hat + (k_s + 1) e_c
+        tau0, tau1 = laws.wheel_torque_terms(f0 + ks1 * ec_0, f1 + ks1 * ec_1, P[P_R], P[P_RW])
+        if not _held(tau0, tau1, P, I):
+            _euler_weights(st, I, Wd, P[P_DT])
+        return tau0, tau1
+    return _rise_torque(st, P, I, Wd, ks1, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2)
+
 
 
 @_jit
@@ -897,7 +979,7 @@ class PolicyKernel:
     def state_names(policy: Any) -> tuple[str, ...]:
         """Names of ``policy``'s attributes that are views into :attr:`S` / :attr:`B`."""
         skip = policy.name != "nn_rise" or policy.velocity_mode  # only nn_rise's torque law sets them
-        names = tuple(n for n, _ in _STATE if not (skip and n in ("last_alpha", "last_beta1")))
+        names = tuple(n for n, _s, _w, _d in _STATE if not (skip and n in ("last_alpha", "last_beta1")))
         return names + ("av_active", "fresh")
 
     def bind(self, policy: Any) -> None:
@@ -911,7 +993,7 @@ class PolicyKernel:
         S, B, I, K, Nh = self.S, self.B, self.I, self.K, policy.N_h
         E = S.shape[0]
         names = self.state_names(policy)
-        for j, (name, width) in enumerate(_STATE):
+        for j, (name, _suffix, width, _doc) in enumerate(_STATE):
             if name not in names:
                 continue
             o = int(I[I_SW + j])

@@ -55,7 +55,18 @@ import numpy as np
 
 from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
 
+from .jitable import jitable, minimum
+
 __all__ = [
+    "follower_velocity_terms",
+    "follower_velocity_rate_terms",
+    "leader_velocity_terms",
+    "leader_velocity_rate_terms",
+    "leader_velocity_second_rate_terms",
+    "backward_difference_terms",
+    "wheel_torque_terms",
+    "beta1_terms",
+    "alpha_terms",
     "follower_error_rate",
     "follower_control_velocity",
     "follower_control_velocity_rate",
@@ -112,6 +123,148 @@ ArrayLike = np.ndarray | float
 def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a, b = np.broadcast_arrays(a, b)
     return np.stack((a, b), axis=-1)
+
+
+# ---------------------------------------------------------------------------
+# Scalar-or-array cores (one definition for numpy and the compiled kernel)
+# ---------------------------------------------------------------------------
+#
+# Each ``*_terms`` function below is a law written once with :func:`.jitable.jitable`:
+# called with numpy arrays (any broadcastable shapes ``(...)``) it is the
+# numpy reference used by the array functions further down (which stack its
+# components into ``(..., 2)``/``(..., 3)``); numba compiles the same function
+# for scalars inside :mod:`.kernels`. Components are separate arguments and
+# separate return values; the trigonometric terms are passed in when the caller
+# shares them between laws.
+
+
+@jitable
+def follower_velocity_terms(v_i, omega_i, L_d, c, s, cos_ij, sin_ijr, e1, e2, e3, d, k1, k2, k3):
+    """Follower control velocity of eq. (10), component form.
+
+    ``v_c1 = v_i cos θ_ij + k1 e1 - ω_i L_d s``,
+    ``v_c2 = (ω_i L_d c + v_i sin θ_ijr + k2 e2 + k3 e3) / d`` with
+    ``c, s = cos, sin(Ψ_d + θ_ij)``, ``cos_ij = cos θ_ij``, ``sin_ijr = sin(wrap θ_ijr)``.
+    All arguments scalars or broadcastable ``(...)`` arrays; returns ``(v_c1, v_c2)``.
+    """
+    vc1 = v_i * cos_ij + k1 * e1 - omega_i * L_d * s
+    vc2 = (omega_i * L_d * c + v_i * sin_ijr + k2 * e2 + k3 * e3) / d
+    return vc1, vc2
+
+
+@jitable
+def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, cos_ijr,
+                                 e1, e2, d, k1, k2, k3):
+    """``θ̇_jr`` of eq. (8), ``ė`` of eq. (9) and ``v̇_c`` of (10) under ``v̇_i = ω̇_i = 0``, component form.
+
+    ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d`` (8);
+    ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d s``,
+    ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d c``, ``ė3 = θ̇_jr - ω_j`` (9);
+    ``v̇_c1 = -(v_i sin θ_ij + ω_i L_d c) θ̇_ij + k1 ė1``,
+    ``v̇_c2 = (-ω_i L_d s θ̇_ij + v_i cos θ_ijr θ̇_ijr + k2 ė2 + k3 ė3) / d``
+    with ``θ̇_ij = ω_i - ω_j``, ``θ̇_ijr = ω_i - θ̇_jr``; ``c, s = cos, sin(Ψ_d + θ_ij)``.
+    Scalars or broadcastable ``(...)``; returns ``(v̇_c1, v̇_c2, θ̇_jr)``.
+    """
+    dth_jr = (omega_i * L_d * c + v_i * sin_ijr + k2 * e2) / d
+    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
+    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
+    de3 = dth_jr - omega_j
+    dth_ij = omega_i - omega_j
+    dth_ijr = omega_i - (de3 + omega_j)
+    dvc1 = -(v_i * sin_ij + omega_i * L_d * c) * dth_ij + k1 * de1
+    dvc2 = (-omega_i * L_d * s * dth_ij + v_i * cos_ijr * dth_ijr + k2 * de2 + k3 * de3) / d
+    return dvc1, dvc2, dth_jr
+
+
+@jitable
+def leader_velocity_terms(v_r, omega_r, e1, e2, c3, s3, k1, k2, k3):
+    """Leader control velocity of eq. (33), component form (``c3, s3 = cos, sin e3``).
+
+    ``v_c1 = v_r cos e3 + k1 e1``, ``v_c2 = ω_r + k2 v_r e2 + k3 k2 sin e3``.
+    Scalars or broadcastable ``(...)``; returns ``(v_c1, v_c2)``.
+    """
+    return v_r * c3 + k1 * e1, omega_r + k2 * v_r * e2 + k3 * k2 * s3
+
+
+@jitable
+def leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e1, e2, c3, s3, k1, k2, k3):
+    """``ė_i`` of eq. (32) and the derivative of (33) along it, component form.
+
+    ``ė1 = -v + v_r cos e3 + ω e2``, ``ė2 = -ω e1 + v_r sin e3``, ``ė3 = ω_r - ω``;
+    ``v̇_c1 = v̇_r cos e3 - v_r sin e3 ė3 + k1 ė1``,
+    ``v̇_c2 = ω̇_r + k2 (v̇_r e2 + v_r ė2) + k3 k2 cos e3 ė3``.
+    Returns ``(v̇_c1, v̇_c2, ė1, ė2, ė3)``.
+    """
+    de1 = -v + v_r * c3 + omega * e2
+    de2 = -omega * e1 + v_r * s3
+    de3 = omega_r - omega
+    dvc1 = dv_r * c3 - v_r * s3 * de3 + k1 * de1
+    dvc2 = domega_r + k2 * (dv_r * e2 + v_r * de2) + k3 * k2 * c3 * de3
+    return dvc1, dvc2, de1, de2, de3
+
+
+@jitable
+def leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3, de1, de2, de3,
+                                      k1, k2, k3):
+    """``v̈_ic`` of eq. (33) under ``v̇ = ω̇ = 0`` (Section II-D), component form.
+
+    ``ë1 = v̇_r cos e3 - v_r sin e3 ė3 + ω ė2``, ``ë2 = -ω ė1 + v̇_r sin e3 + v_r cos e3 ė3``,
+    ``ë3 = ω̇_r``;
+    ``v̈_c1 = v̈_r cos e3 - 2 v̇_r sin e3 ė3 - v_r (cos e3 ė3² + sin e3 ë3) + k1 ë1``,
+    ``v̈_c2 = ω̈_r + k2 (v̈_r e2 + 2 v̇_r ė2 + v_r ë2) + k3 k2 (cos e3 ë3 - sin e3 ė3²)``
+    (``ė`` from :func:`leader_velocity_rate_terms`). Returns ``(v̈_c1, v̈_c2)``.
+    """
+    dde1 = dv_r * c3 - v_r * s3 * de3 + omega * de2
+    dde2 = -omega * de1 + dv_r * s3 + v_r * c3 * de3
+    dde3 = domega_r
+    ddvc1 = ddv_r * c3 - 2.0 * dv_r * s3 * de3 - v_r * (c3 * de3 * de3 + s3 * dde3) + k1 * dde1
+    ddvc2 = ddomega_r + k2 * (ddv_r * e2 + 2.0 * dv_r * de2 + v_r * dde2) + k3 * k2 * (c3 * dde3 - s3 * de3 * de3)
+    return ddvc1, ddvc2
+
+
+@jitable
+def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
+    """Second-order backward difference of eq. (18), one component: ``x - 2 x_prev + x_prev2``,
+    divided by ``dt²`` if ``divide_by_dt2`` (a Python/numba bool). Scalars or ``(...)``."""
+    out = x - 2.0 * x_prev + x_prev2
+    if divide_by_dt2:
+        out = out / (dt * dt)
+    return out
+
+
+@jitable
+def wheel_torque_terms(tb1, tb2, R, r):
+    """Wheel torques ``τ = B̄⁻¹ τ̄`` for ``B̄ = (1/r) [[1, 1], [R, -R]]``, component form:
+    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``. Scalars or ``(...)``; returns ``(τ_R, τ_L)``."""
+    b = tb2 / R
+    half_r = 0.5 * r
+    return half_r * (tb1 + b), half_r * (tb1 - b)
+
+
+@jitable
+def beta1_terms(W_norm, e_norm, ec_norm, K_beta, K_W, K_e, K_We, K_ec, bounded, beta1_max):
+    """``β1(t)`` of eq. (30), taken with equality:
+    ``K_β + K_W ‖Ŵ‖_F + K_e ‖e‖ + K_We ‖e‖ ‖Ŵ‖_F + K_ec ‖e_c‖``, then ``min(·, beta1_max)`` if
+    ``bounded`` (variant ``bounded_beta``). Scalars or ``(...)``."""
+    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
+    if bounded:
+        b = minimum(b, beta1_max)
+    return b
+
+
+@jitable
+def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K_We, K_ec):
+    """``α(t) = α0 + α1(t)`` as printed in Section IV (``sqrt_N_h = √N_h``):
+    ``α0 + (K_W √N_h F ‖e_c‖ + K_ec (10 + 2.5‖e‖) + K_e (8 + 2.5‖e‖)
+    + K_We ((8 + 2.5‖e‖) W_term + F √N_h ‖e_c‖ ‖e‖)) / β2``. Scalars or ``(...)``."""
+    g = 2.5 * e_norm
+    a1 = (
+        K_W * sqrt_N_h * F * ec_norm
+        + K_ec * (10.0 + g)
+        + K_e * (8.0 + g)
+        + K_We * ((8.0 + g) * W_term + F * sqrt_N_h * ec_norm * e_norm)
+    ) / beta2
+    return alpha0 + a1
 
 
 def vector_norm(x: np.ndarray) -> np.ndarray:
@@ -203,9 +356,8 @@ def follower_control_velocity(
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    vc1 = v_i * np.cos(theta_ij) + k1 * e1 - omega_i * L_d * s
-    vc2 = (omega_i * L_d * c + v_i * np.sin(wrap_angle(theta_ijr)) + k2 * e2 + k3 * e3) / d
-    return _stack2(vc1, vc2)
+    return _stack2(*follower_velocity_terms(v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(wrap_angle(theta_ijr)),
+                                            e1, e2, e3, d, k1, k2, k3))
 
 
 def follower_control_velocity_rate(
@@ -240,19 +392,11 @@ def follower_control_velocity_rate(
     Returns:
         ``(..., 2)`` in (m/s², rad/s²).
     """
-    de = follower_error_rate(v_j, omega_j, v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e, d, k2)
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    dth_ij = omega_i - omega_j
-    dth_jr = de[..., 2] + omega_j
-    dth_ijr = omega_i - dth_jr
-    dvc1 = -(v_i * np.sin(theta_ij) + omega_i * L_d * c) * dth_ij + k1 * de[..., 0]
-    dvc2 = (
-        -omega_i * L_d * s * dth_ij
-        + v_i * np.cos(theta_ijr) * dth_ijr
-        + k2 * de[..., 1]
-        + k3 * de[..., 2]
-    ) / d
+    dvc1, dvc2, _ = follower_velocity_rate_terms(
+        v_j, omega_j, v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(theta_ij), np.sin(wrap_angle(theta_ijr)),
+        np.cos(theta_ijr), e[..., 0], e[..., 1], d, k1, k2, k3)
     return _stack2(dvc1, dvc2)
 
 
@@ -270,10 +414,7 @@ def second_backward_difference(
     ``divide_by_dt2=True`` the result is divided by ``dt**2`` (a true
     second-derivative estimate). MODEL.md: the printed form is the default.
     """
-    out = x - 2.0 * x_prev + x_prev2
-    if divide_by_dt2:
-        out = out / (dt * dt)
-    return out
+    return backward_difference_terms(x, x_prev, x_prev2, dt, bool(divide_by_dt2))
 
 
 def velocity_tracking_error(v_c: np.ndarray, v: ArrayLike, omega: ArrayLike) -> np.ndarray:
@@ -325,7 +466,7 @@ def leader_control_velocity(
     Returns ``(..., 2)``.
     """
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
-    return _stack2(v_r * np.cos(e3) + k1 * e1, omega_r + k2 * v_r * e2 + k3 * k2 * np.sin(e3))
+    return _stack2(*leader_velocity_terms(v_r, omega_r, e1, e2, np.cos(e3), np.sin(e3), k1, k2, k3))
 
 
 def leader_control_velocity_rate(
@@ -347,10 +488,9 @@ def leader_control_velocity_rate(
 
     Returns ``(..., 2)``.
     """
-    de = leader_error_rate(v, omega, v_r, omega_r, e)
-    e2, e3 = e[..., 1], e[..., 2]
-    dvc1 = dv_r * np.cos(e3) - v_r * np.sin(e3) * de[..., 2] + k1 * de[..., 0]
-    dvc2 = domega_r + k2 * (dv_r * e2 + v_r * de[..., 1]) + k3 * k2 * np.cos(e3) * de[..., 2]
+    e3 = e[..., 2]
+    dvc1, dvc2, _, _, _ = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e[..., 1],
+                                                     np.cos(e3), np.sin(e3), k1, k2, k3)
     return _stack2(dvc1, dvc2)
 
 
@@ -379,18 +519,12 @@ def leader_control_velocity_second_rate(
 
     Returns ``(..., 2)``.
     """
-    de = leader_error_rate(v, omega, v_r, omega_r, e)
     e2, e3 = e[..., 1], e[..., 2]
-    de1, de2, de3 = de[..., 0], de[..., 1], de[..., 2]
     c3, s3 = np.cos(e3), np.sin(e3)
-    dde1 = dv_r * c3 - v_r * s3 * de3 + omega * de2
-    dde2 = -omega * de1 + dv_r * s3 + v_r * c3 * de3
-    dde3 = domega_r
-    ddvc1 = ddv_r * c3 - 2.0 * dv_r * s3 * de3 - v_r * (c3 * de3 * de3 + s3 * dde3) + k1 * dde1
-    ddvc2 = ddomega_r + k2 * (ddv_r * e2 + 2.0 * dv_r * de2 + v_r * dde2) + k3 * k2 * (
-        c3 * dde3 - s3 * de3 * de3
-    )
-    return _stack2(ddvc1, ddvc2)
+    _, _, de1, de2, de3 = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e2, c3, s3,
+                                                     k1, k2, k3)
+    return _stack2(*leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3,
+                                                      de1, de2, de3, k1, k2, k3))
 
 
 # ---------------------------------------------------------------------------
@@ -560,10 +694,8 @@ def beta1_gain(
     ``bounded_beta``) clips the result from above. Shapes ``(...)``.
     """
     W_norm, e_norm, ec_norm = np.asarray(W_norm), np.asarray(e_norm), np.asarray(ec_norm)
-    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
-    if beta1_max is not None:
-        b = np.minimum(b, beta1_max)
-    return b
+    bounded = beta1_max is not None
+    return beta1_terms(W_norm, e_norm, ec_norm, K_beta, K_W, K_e, K_We, K_ec, bounded, beta1_max if bounded else 0.0)
 
 
 def alpha_gain(
@@ -594,15 +726,7 @@ def alpha_gain(
     if not time_varying:
         return np.broadcast_to(np.asarray(alpha0, dtype=float), np.broadcast_shapes(
             ec_norm.shape, e_norm.shape, W_term.shape)).copy()
-    sq = np.sqrt(N_h)
-    g = 2.5 * e_norm
-    a1 = (
-        K_W * sq * F * ec_norm
-        + K_ec * (10.0 + g)
-        + K_e * (8.0 + g)
-        + K_We * ((8.0 + g) * W_term + F * sq * ec_norm * e_norm)
-    ) / beta2
-    return alpha0 + a1
+    return alpha_terms(ec_norm, e_norm, W_term, F, np.sqrt(N_h), beta2, alpha0, K_W, K_e, K_We, K_ec)
 
 
 def nn_comparison_torque(f_hat: np.ndarray, e_c: np.ndarray, k_s: ArrayLike) -> np.ndarray:
@@ -1088,7 +1212,4 @@ def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray
     Prefer :func:`rise_formation_env.dynamics.wheel_torques` when it exists
     (the policies do); this is the local fallback with the same algebra.
     """
-    a = tau_bar[..., 0]
-    b = tau_bar[..., 1] / R
-    half_r = 0.5 * np.asarray(r)
-    return _stack2(half_r * (a + b), half_r * (a - b))
+    return _stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))
