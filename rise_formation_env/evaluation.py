@@ -373,14 +373,26 @@ def _probe(rec_list, probe, policy, t, live=None) -> None:
             rec.append_extra(t[e], {k: np.asarray(v)[e] for k, v in vals.items()})
 
 
-def _run_sequential(env, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100):
-    """One episode per seed in the PettingZoo ParallelEnv."""
+def _run_sequential(env, policy, seeds, pose_stride, progress, label, probe=None, probe_stride=100, fuse=True):
+    """One episode per seed in the PettingZoo ParallelEnv (``fuse``: a reference policy on numba runs
+    inside the compiled step, :mod:`.rollout`; same histories)."""
     out = []
     total = len(seeds) * env.config.sim.max_cycles
     done_steps = 0
     tick = max(1, env.config.sim.max_cycles // 20)
+    from . import rollout as _rollout
+
+    fused = fuse and probe is None and _rollout.supports(env, policy) is None  # built-in policy: run inside the kernel
     for seed in seeds:
         rec = _recorder(env, pose_stride)
+        if fused:  # same history as the loop below (tests/test_rollout.py), many samples per Python call
+            tell = None if progress is None else (lambda n, d=done_steps: progress(d + n, total, label))
+            out.append(_rollout.run_episode(env, policy, seed, list(rec.robots), rec.root, list(rec.followers),
+                                            pose_stride, on_chunk=tell))
+            done_steps += env.config.sim.max_cycles
+            if progress is not None:
+                progress(done_steps, total, label)
+            continue
         obs, infos = env.reset(seed=seed)
         policy.reset(seed=seed)
         rec.append_infos(infos)
