@@ -93,10 +93,28 @@ def _user_tag() -> str:
         return os.environ.get("USERNAME", "user")
 
 
-def cached_njit(**options) -> Callable:
+def _sources_stamp(modules) -> tuple:
+    """``(file name, mtime, size)`` of each module's source (what numba's own cache stamp holds for one file)."""
+    out = []
+    for m in modules:
+        path = getattr(m, "__file__", None) or str(m)
+        try:
+            st = os.stat(path)
+        except OSError:  # pragma: no cover
+            continue
+        out.append((os.path.basename(path), st.st_mtime, st.st_size))
+    return tuple(out)
+
+
+def cached_njit(depends: tuple = (), **options) -> Callable:
     """``numba.njit(cache=True, **options)`` with the cache in :func:`cache_dir` (never inside the package).
 
     Usable as ``@cached_njit(nogil=True)`` or ``cached_njit(parallel=True)(fn)``.
+
+    ``depends``: modules (or source paths) whose functions the kernel compiles
+    in (``register_jitable`` equations, ``overload`` helpers). numba keys a
+    cached kernel on its own source file only; with ``depends`` the cache
+    entry is also invalidated when one of those sources changes.
     """
     from numba import njit
     from numba.core import config
@@ -108,9 +126,14 @@ def cached_njit(**options) -> Callable:
         old = config.CACHE_DIR
         config.CACHE_DIR = folder
         try:
-            return njit(cache=True, **options)(fn)
+            disp = njit(cache=True, **options)(fn)
         finally:
             config.CACHE_DIR = old
+        if depends:
+            cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+            if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+                cache_file._source_stamp = (cache_file._source_stamp, _sources_stamp(depends))
+        return disp
 
     return decorate
 

@@ -1,5 +1,9 @@
 """Backend selection and numba's threading layer, in one place for the env core and the policies.
 
+* :func:`resolve_backend`: the one function every layer uses to turn a
+  ``backend`` argument (``None`` or a name) into a checked backend name.
+* :class:`VariantTuner`: picks the serial or the ``prange`` variant of a
+  kernel for a large batch by measuring both (env core and policies).
 * :func:`default_backend`: the backend used when none is passed
   (``FormationCore(backend=None)``, ``controllers.make(..., backend=None)``):
   ``$RISE_FORMATION_BACKEND`` if set (``numba`` or ``numpy``; any other value
@@ -27,8 +31,8 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["BACKENDS", "BACKEND_ENV_VAR", "HAVE_NUMBA", "default_backend", "check_backend", "configure_threading",
-           "threading_layer_request"]
+__all__ = ["BACKENDS", "BACKEND_ENV_VAR", "HAVE_NUMBA", "default_backend", "check_backend", "resolve_backend",
+           "VariantTuner", "configure_threading", "threading_layer_request"]
 
 #: simulation / policy backends.
 BACKENDS = ("numba", "numpy")
@@ -59,6 +63,45 @@ def default_backend() -> str:
     if env:
         return check_backend(env, f"${BACKEND_ENV_VAR} (environment variable)")
     return "numba" if HAVE_NUMBA else "numpy"
+
+
+def resolve_backend(backend: str | None, what: str = "backend") -> str:
+    """The backend to use: :func:`default_backend` for ``None``, else ``backend`` checked
+    (:func:`check_backend`; a ``ValueError`` naming ``what``)."""
+    return default_backend() if backend is None else check_backend(backend, what)
+
+
+class VariantTuner:
+    """Picks the serial or the ``prange`` variant of a kernel for a large batch by measuring both.
+
+    Both give bit-identical results; which is faster depends on the batch and
+    on how busy the machine's cores are (on a shared machine a parallel step
+    waits for its slowest thread). Each variant's time per call is tracked as
+    a moving average; the other one is re-measured every ``probe_every`` calls.
+    """
+
+    def __init__(self, probe_every: int = 64):
+        self.probe_every = probe_every
+        self.avg: dict[bool, float | None] = {False: None, True: None}
+        self.seen = {False: 0, True: 0}
+        self.calls = 0
+
+    def choose(self) -> bool:
+        """``True``: run the parallel variant this call."""
+        self.calls += 1
+        c = self.calls
+        if c <= 6:  # alternate serial / parallel to start with
+            return c % 2 == 0
+        best = self.avg[True] <= self.avg[False]
+        return (not best) if c % self.probe_every == 0 else best
+
+    def record(self, variant: bool, seconds: float) -> None:
+        """Time of one call of ``variant`` (the first call of each is ignored: compilation, cold caches)."""
+        self.seen[variant] += 1
+        if self.seen[variant] == 1:
+            return
+        a = self.avg[variant]
+        self.avg[variant] = seconds if a is None else 0.75 * a + 0.25 * seconds
 
 
 def threading_layer_request() -> str | None:

@@ -38,18 +38,19 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import kernels, randomization, rng
+from . import kernels, layouts, randomization, rng
 from .config import ScenarioConfig
-from .formation import FormationGraph, build_graph, desired_positions, reference_position, wrap_angle
+from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
+                        reference_position, wrap_angle)
 from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
-from .reference import ReferenceProfile, compile_reference
+from .reference import ReferenceProfile, compile_reference, reference_rk4
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
            "BACKENDS", "default_backend", "MAX_ROBOT_SLOTS", "memory_estimate"]
 
 # simulation backends of :class:`FormationCore` and their default: one definition for the core
 # and the policies (:mod:`.backends`, which also picks numba's fork-safe threading layer)
-from .backends import BACKENDS, check_backend, default_backend  # noqa: E402
+from .backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402
 
 
 #: Largest batch, in (environment, robot) slots (``num_envs * n_robots``): beyond it the core
@@ -68,36 +69,13 @@ def memory_estimate(num_envs: int, n_robots: int) -> int:
     return 8 * int(num_envs) * int(n_robots) * (_FLOATS_PER_SLOT + 3 * 24)
 
 
-#: ``(name, size, unit, description)`` of every observation field, in order.
-OBSERVATION_FIELDS: tuple[tuple[str, int, str, str], ...] = (
-    ("separation", 1, "m", "noisy separation L_ij to own leader (eq. 6); 0 for the root"),
-    ("bearing", 1, "rad", "noisy bearing Psi_ij to own leader; 0 for the root"),
-    ("separation_d", 1, "m", "desired separation L_ijd"),
-    ("bearing_d", 1, "rad", "desired bearing Psi_ijd"),
-    ("v", 1, "m/s", "own linear velocity (noisy)"),
-    ("omega", 1, "rad/s", "own angular velocity (noisy)"),
-    ("theta", 1, "rad", "own heading, wrapped to [-pi, pi]"),
-    ("leader_v", 1, "m/s", "leader's broadcast linear velocity (its noisy measurement); 0 for the root"),
-    ("leader_omega", 1, "rad/s", "leader's broadcast angular velocity; 0 for the root"),
-    ("leader_theta", 1, "rad", "leader's broadcast heading; own heading for the root"),
-    ("leader_tau", 2, "N m", "leader's last wheel torques (tau_R, tau_L), one sample late"),
-    ("obstacle_distance", 1, "m", "s_j: disc centre to nearest obstacle edge (robots count)"),
-    ("obstacle_angle", 1, "rad", "theta_js: bearing of that edge point from own heading"),
-    ("ref_error", 3, "m, m, rad", "root only: e_i of eq. (32) w.r.t. the virtual reference"),
-    ("ref_velocity", 2, "m/s, rad/s", "(v_r, omega_r) of the virtual reference"),
-    ("ref_acceleration", 2, "m/s^2, rad/s^2", "(dv_r/dt, domega_r/dt)"),
-    ("ref_jerk", 2, "m/s^3, rad/s^3", "(d2v_r/dt2, d2omega_r/dt2)"),
-    ("is_root", 1, "", "1 for the formation leader, else 0"),
-)
+#: ``(name, size, unit, description)`` of every observation field, in order (:data:`.layouts.OBSERVATION_FIELDS`).
+OBSERVATION_FIELDS = layouts.OBSERVATION_FIELDS
 
 
 def observation_layout() -> dict[str, slice]:
-    """Name -> slice into an agent's flat observation vector."""
-    out, k = {}, 0
-    for name, size, _, _ in OBSERVATION_FIELDS:
-        out[name] = slice(k, k + size)
-        k += size
-    return out
+    """Name -> slice into an agent's flat observation vector (:data:`.layouts.OBS`)."""
+    return layouts.OBS.slices()
 
 
 OBS_DIM = sum(f[1] for f in OBSERVATION_FIELDS)
@@ -153,35 +131,8 @@ class RawStep(NamedTuple):
     cause: np.ndarray
 
 
-class _VariantTuner:
-    """Picks the serial or the ``prange`` kernel for a large batch by measuring both.
-
-    Both give bit-identical results; which is faster depends on the batch and
-    on how busy the machine's cores are (on a shared machine a parallel step
-    waits for its slowest thread). Each variant's time per call is tracked as
-    a moving average; the other one is re-measured every ``probe_every`` calls.
-    """
-
-    def __init__(self, probe_every: int = 64):
-        self.probe_every = probe_every
-        self.avg: dict[bool, float | None] = {False: None, True: None}
-        self.seen = {False: 0, True: 0}
-        self.calls = 0
-
-    def choose(self) -> bool:
-        self.calls += 1
-        c = self.calls
-        if c <= 6:  # alternate serial / parallel to start with
-            return c % 2 == 0
-        best = self.avg[True] <= self.avg[False]
-        return (not best) if c % self.probe_every == 0 else best
-
-    def record(self, variant: bool, seconds: float) -> None:
-        self.seen[variant] += 1
-        if self.seen[variant] == 1:  # the first call may include compilation / cold caches
-            return
-        a = self.avg[variant]
-        self.avg[variant] = seconds if a is None else 0.75 * a + 0.25 * seconds
+#: the serial/prange chooser (now :class:`.backends.VariantTuner`; this alias is for older imports).
+_VariantTuner = VariantTuner
 
 
 class FormationCore:
@@ -197,7 +148,7 @@ class FormationCore:
     def __init__(self, config: ScenarioConfig, num_envs: int = 1, backend: str | None = None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs: an integer >= 1, got {num_envs!r}")
-        backend = default_backend() if backend is None else check_backend(backend)
+        backend = resolve_backend(backend)
         self.backend = backend
         self.config = config
         self.num_envs = E = int(num_envs)
@@ -436,28 +387,19 @@ class FormationCore:
         integrator does not wind up while saturated.
         """
         p, ac = self.params, self.config.action
-        e = vc - vel
-        cmd = ac.inner_kp * e + ac.inner_ki * (self.pi_int + e * self.dt)
-        tau_bar = np.stack((p.m * cmd[..., 0], p.m22 * cmd[..., 1]), axis=-1)
-        tau = dyn.wheel_torques(tau_bar, p.R, p.r)
-        sat = np.any(np.abs(tau) > self.tau_max, axis=-1)
-        self.pi_int = np.where(sat[..., None], self.pi_int, self.pi_int + e * self.dt)
-        return np.clip(tau, -self.tau_max, self.tau_max), sat
+        t0, t1, iv, iw, sat = dyn.pi_velocity_loop(vc[..., 0], vc[..., 1], vel[..., 0], vel[..., 1], self.pi_int[..., 0],
+                                                   self.pi_int[..., 1], p.m, p.m22, p.R, p.r, ac.inner_kp, ac.inner_ki,
+                                                   self.dt, self.tau_max)
+        self.pi_int = np.stack((iv, iw), axis=-1)
+        return np.stack((t0, t1), axis=-1), sat
 
     def _reference_rk4(self, ref: np.ndarray, t: np.ndarray, dt: float) -> np.ndarray:
         """RK4 of the virtual unicycle (4): ``(v_r cos th, v_r sin th, omega_r)``."""
         v0 = self.reference.velocities(t)
         vh = self.reference.velocities(t + 0.5 * dt)
         v1 = self.reference.velocities(t + dt)
-
-        def f(r, vv):
-            return np.stack((vv[:, 0] * np.cos(r[:, 2]), vv[:, 0] * np.sin(r[:, 2]), vv[:, 1]), axis=-1)
-
-        k1 = f(ref, v0)
-        k2 = f(ref + 0.5 * dt * k1, vh)
-        k3 = f(ref + 0.5 * dt * k2, vh)
-        k4 = f(ref + dt * k3, v1)
-        return ref + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return np.stack(reference_rk4(ref[:, 0], ref[:, 1], ref[:, 2], v0[:, 0], vh[:, 0], v1[:, 0], v0[:, 1], vh[:, 1],
+                                      v1[:, 1], dt), axis=-1)
 
     # ------------------------------------------------------------------
     # Measurement, observation, reward, termination
@@ -472,21 +414,16 @@ class FormationCore:
         lq = q[:, self.parent_safe]
         dl = p.d[self.parent_safe]
         lth = lq[..., 2]
-        dx = q[..., 0] - (lq[..., 0] - dl * np.cos(lth))
-        dy = q[..., 1] - (lq[..., 1] - dl * np.sin(lth))
-        L = np.hypot(dx, dy)
-        psi = wrap_angle(np.arctan2(dy, dx) - lth)
+        L, psi = leader_separation_bearing(q[..., 0], q[..., 1], lq[..., 0], lq[..., 1], lth, np.cos(lth), np.sin(lth),
+                                           dl)
         L = np.where(self.is_root, 0.0, L)
         psi = np.where(self.is_root, 0.0, psi)
         sep_err = np.where(self.is_root, 0.0, self.sep_d - L)
         brg_err = np.where(self.is_root, 0.0, wrap_angle(self.brg_d - psi))
         # leader error to the virtual reference (eq. 32), at the axle centre
         rth = th[:, 0]
-        ax = q[:, 0, 0] - p.d[0] * np.cos(rth)
-        ay = q[:, 0, 1] - p.d[0] * np.sin(rth)
-        ex, ey = self.ref_pose[:, 0] - ax, self.ref_pose[:, 1] - ay
-        c, s = np.cos(rth), np.sin(rth)
-        ref_err = np.stack((c * ex + s * ey, -s * ex + c * ey, wrap_angle(self.ref_pose[:, 2] - rth)), axis=-1)
+        ref_err = np.stack(reference_error(self.ref_pose[:, 0], self.ref_pose[:, 1], self.ref_pose[:, 2], q[:, 0, 0],
+                                           q[:, 0, 1], rth, np.cos(rth), np.sin(rth), p.d[0]), axis=-1)
         # obstacle sensing
         centers = np.stack(
             (q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), axis=-1
@@ -742,7 +679,7 @@ class FormationCore:
         self._pack_kernel_params()
         self._order = np.tile(np.arange(N, dtype=np.int64), (E, 1))
         self._axis = np.zeros(E, dtype=np.int64)
-        self._work = np.zeros((E, N, kernels.W_N))
+        self._work = np.zeros((E, N, layouts.WORK.n))
         self._cwork = np.zeros((E, self.obstacles.n_circles, 2))
         self._parallel = E >= kernels.PARALLEL_MIN_ENVS
         self._tuner = _VariantTuner() if self._parallel else None
@@ -871,6 +808,38 @@ class FormationCore:
     def _state_arrays(self) -> tuple:
         return (self.q, self.vel, self.ref_pose, self.t, self.steps, self.last_tau, self.pi_int, self.keys,
                 self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
+
+    def kernel_state(self) -> tuple:
+        """The 15 state arrays of the compiled kernel, in :func:`.kernels.step_envs`' order (updated in place by it).
+
+        ``(q, vel, ref_pose, t, steps, last_tau, pi_int, keys, done, diverged_at, saturated_steps, order, axis,
+        work, cwork)``; numba backend only.
+        """
+        if self.backend != "numba":
+            raise ValueError("kernel_state: only with backend='numba'")
+        return self._state_arrays()
+
+    def kernel_params(self) -> tuple:
+        """The 10 packed parameter arrays (:data:`.kernels.PARAM_NAMES`) for :func:`.kernels.step_envs`.
+
+        Repacked at every reset of a scenario with a ``randomize`` section: fetch them again after a reset.
+        """
+        if self.backend != "numba":
+            raise ValueError("kernel_params: only with backend='numba'")
+        return self._kparams
+
+    def new_raw(self) -> RawStep:
+        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.kernels.step_envs`' ``out``)."""
+        return self._new_outputs()
+
+    def finish_raw(self, out: RawStep) -> None:
+        """Adopt the outputs of a step computed outside :meth:`step` (a fused rollout): ``core.obs``,
+        ``last_info`` and :meth:`step_raw`'s last-finite bookkeeping follow them."""
+        self._finish_numba(out)
+        if out.be[0].any():
+            self._hold_last_finite(out)
+        self._finite_ref = (out.pose, out.velocity, out.fr)
+        self._finite_overlay = []
 
     def _finish_numba(self, out: RawStep) -> None:
         self.obs = out.obs

@@ -15,6 +15,13 @@ friction ``F = [mu1 sgn v + mu2 v, mu3 sgn omega + mu4 omega]`` (Table I).
 All functions are pure numpy over arrays shaped ``(..., N, k)``: the same code
 steps one environment or a batch of thousands. The 2x2 algebra is written out
 so that results do not depend on the batch size (bit for bit).
+
+The equations themselves are the :func:`~rise_formation_env.elementwise.jitable`
+scalar functions :func:`kinematics_rates` (2), :func:`coriolis_terms`,
+:func:`friction_terms`, :func:`body_inputs`, :func:`wheel_torque_pair`,
+:func:`body_acceleration` (3), :func:`rk4_plant` and :func:`pi_velocity_loop`:
+the array functions below call them on arrays, the compiled kernel
+(:mod:`.kernels`) on scalars.
 """
 
 from __future__ import annotations
@@ -22,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .elementwise import clip, jitable, select, sign, sincos_near
 
 __all__ = [
     "PlantParams",
@@ -35,7 +44,115 @@ __all__ = [
     "body_accelerations",
     "rk4_step",
     "kinetic_energy",
+    "kinematics_rates",
+    "coriolis_terms",
+    "friction_terms",
+    "body_inputs",
+    "wheel_torque_pair",
+    "body_acceleration",
+    "rk4_plant",
+    "pi_velocity_loop",
 ]
+
+
+# ---------------------------------------------------------------------------
+# The equations (element-wise; scalars in the kernel, arrays here)
+# ---------------------------------------------------------------------------
+
+
+@jitable
+def kinematics_rates(s, c, v, w, d):
+    """Eq. (2): ``(xdot, ydot, thdot) = (v c - d w s, v s + d w c, w)``.
+
+    ``s``, ``c``: sin and cos of the heading; ``v`` (m/s), ``w`` (rad/s); ``d`` (m). Element-wise.
+    """
+    return v * c - d * w * s, v * s + d * w * c, w
+
+
+@jitable
+def coriolis_terms(v, w, m, a):
+    """``Vm(vbar) vbar`` of eq. (3): ``m a w (-w, v)`` (N, N m); zero for ``a = 0``. Element-wise."""
+    c = m * a * w
+    return -c * w, c * v
+
+
+@jitable
+def friction_terms(v, w, mu1, mu2, mu3, mu4):
+    """Friction ``F(vbar)`` of Table I: ``(mu1 sgn v + mu2 v, mu3 sgn w + mu4 w)`` (N, N m). Element-wise."""
+    return mu1 * sign(v) + mu2 * v, mu3 * sign(w) + mu4 * w
+
+
+@jitable
+def body_inputs(tau_r, tau_l, R, r):
+    """``tau_bar = Bbar tau`` of eq. (3): ``((tau_R + tau_L)/r, R (tau_R - tau_L)/r)`` (N, N m)."""
+    return (tau_r + tau_l) / r, R * (tau_r - tau_l) / r
+
+
+@jitable
+def wheel_torque_pair(f, n, R, r):
+    """``tau = Bbar^-1 tau_bar``: ``(r/2 (f + n/R), r/2 (f - n/R))`` (N m) from force ``f``, moment ``n``."""
+    return 0.5 * r * (f + n / R), 0.5 * r * (f - n / R)
+
+
+@jitable
+def body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4):
+    """Eq. (3) solved for ``vbar_dot``: ``Mbar^-1 (tau_bar - tau_d - Vm vbar - F)`` (m/s^2, rad/s^2)."""
+    c0, c1 = coriolis_terms(v, w, m, a)
+    f0, f1 = friction_terms(v, w, mu1, mu2, mu3, mu4)
+    return (tb0 - td0 - c0 - f0) / m, (tb1 - td1 - c1 - f1) / m22
+
+
+@jitable
+def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
+    """One classical RK4 step of (2)-(3) with the inputs held; element-wise.
+
+    Args: pose ``(x, y, th)`` (m, m, rad), body velocities ``(v, w)``, input
+    ``tau_bar = (tb0, tb1)`` and disturbance ``(td0, td1)`` (N, N m), plant
+    parameters (:class:`PlantParams`), step ``dt`` (s).
+
+    Returns:
+        ``(x, y, th, v, w)`` after ``dt`` (heading not wrapped).
+    """
+    h = 0.5 * dt
+    s1, c1 = np.sin(th), np.cos(th)
+    xa, ya, ta = kinematics_rates(s1, c1, v, w, d)
+    va, wa = body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    v2, w2 = v + h * va, w + h * wa
+    s2, c2 = sincos_near(s1, c1, th, th + h * ta)
+    xb, yb, tb = kinematics_rates(s2, c2, v2, w2, d)
+    vb, wb = body_acceleration(v2, w2, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    v3, w3 = v + h * vb, w + h * wb
+    s3, c3 = sincos_near(s1, c1, th, th + h * tb)
+    xc, yc, tc = kinematics_rates(s3, c3, v3, w3, d)
+    vc, wc = body_acceleration(v3, w3, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    v4, w4 = v + dt * vc, w + dt * wc
+    s4, c4 = sincos_near(s1, c1, th, th + dt * tc)
+    xd, yd, td = kinematics_rates(s4, c4, v4, w4, d)
+    vd, wd = body_acceleration(v4, w4, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    k = dt / 6.0
+    return (x + k * (xa + 2.0 * xb + 2.0 * xc + xd), y + k * (ya + 2.0 * yb + 2.0 * yc + yd),
+            th + k * (ta + 2.0 * tb + 2.0 * tc + td), v + k * (va + 2.0 * vb + 2.0 * vc + vd),
+            w + k * (wa + 2.0 * wb + 2.0 * wc + wd))
+
+
+@jitable
+def pi_velocity_loop(vc, wc, v, w, iv, iw, m, m22, R, r, kp, ki, dt, tau_max):
+    """Built-in PI velocity loop of ``action.mode: velocity``, one physics step; element-wise.
+
+    ``tau_bar = Mbar (kp e + ki (int e + e dt))`` with ``e = (v_c, w_c) - (v, w)``
+    and the nominal ``Mbar = diag(m, m22)``; wheel torques clipped to
+    ``tau_max``; the integrals ``(iv, iw)`` do not wind up while saturated.
+
+    Returns:
+        ``(tau_R, tau_L, iv', iw', saturated)`` (N m, N m, m, rad, bool).
+    """
+    e0, e1 = vc - v, wc - w
+    f = m * (kp * e0 + ki * (iv + e0 * dt))
+    n = m22 * (kp * e1 + ki * (iw + e1 * dt))
+    u0, u1 = wheel_torque_pair(f, n, R, r)
+    sat = (np.abs(u0) > tau_max) | (np.abs(u1) > tau_max)
+    return (clip(u0, -tau_max, tau_max), clip(u1, -tau_max, tau_max), select(sat, iv, iv + e0 * dt),
+            select(sat, iw, iw + e1 * dt), sat)
 
 
 @dataclass(frozen=True)
@@ -73,9 +190,7 @@ def front_point_kinematics(q: np.ndarray, vel: np.ndarray, d: np.ndarray) -> np.
         ``(..., N, 3)``: ``(v cos th - d omega sin th, v sin th + d omega cos th, omega)``.
     """
     th = q[..., 2]
-    c, s = np.cos(th), np.sin(th)
-    v, w = vel[..., 0], vel[..., 1]
-    return np.stack((v * c - d * w * s, v * s + d * w * c, w), axis=-1)
+    return np.stack(kinematics_rates(np.sin(th), np.cos(th), vel[..., 0], vel[..., 1], d), axis=-1)
 
 
 def inertia_diag(p: PlantParams) -> np.ndarray:
@@ -96,8 +211,7 @@ def coriolis_matrix(vel: np.ndarray, p: PlantParams) -> np.ndarray:
 
 def coriolis_force(vel: np.ndarray, p: PlantParams) -> np.ndarray:
     """``Vm(vbar) vbar`` (eq. 3), ``(..., N, 2)``: ``m a omega (-omega, v)``."""
-    c = p.m * p.a * vel[..., 1]
-    return np.stack((-c * vel[..., 1], c * vel[..., 0]), axis=-1)
+    return np.stack(coriolis_terms(vel[..., 0], vel[..., 1], p.m, p.a), axis=-1)
 
 
 def friction_force(vel: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -105,10 +219,7 @@ def friction_force(vel: np.ndarray, mu: np.ndarray) -> np.ndarray:
 
     ``[mu1 sgn v + mu2 v, mu3 sgn omega + mu4 omega]`` with ``mu`` of shape ``(N, 4)``.
     """
-    v, w = vel[..., 0], vel[..., 1]
-    return np.stack(
-        (mu[..., 0] * np.sign(v) + mu[..., 1] * v, mu[..., 2] * np.sign(w) + mu[..., 3] * w), axis=-1
-    )
+    return np.stack(friction_terms(vel[..., 0], vel[..., 1], mu[..., 0], mu[..., 1], mu[..., 2], mu[..., 3]), axis=-1)
 
 
 def input_transform(tau: np.ndarray, R: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -121,8 +232,7 @@ def input_transform(tau: np.ndarray, R: np.ndarray, r: np.ndarray) -> np.ndarray
     Returns:
         ``(..., N, 2)``: force (N) and moment (N m) on the body.
     """
-    tr, tl = tau[..., 0], tau[..., 1]
-    return np.stack(((tr + tl) / r, R * (tr - tl) / r), axis=-1)
+    return np.stack(body_inputs(tau[..., 0], tau[..., 1], R, r), axis=-1)
 
 
 def wheel_torques(tau_bar: np.ndarray, R: np.ndarray | float, r: np.ndarray | float) -> np.ndarray:
@@ -130,8 +240,7 @@ def wheel_torques(tau_bar: np.ndarray, R: np.ndarray | float, r: np.ndarray | fl
 
     The paper's controllers compute ``tau_bar``; a policy's action is ``tau``.
     """
-    f, n = tau_bar[..., 0], tau_bar[..., 1]
-    return np.stack((0.5 * r * (f + n / R), 0.5 * r * (f - n / R)), axis=-1)
+    return np.stack(wheel_torque_pair(tau_bar[..., 0], tau_bar[..., 1], R, r), axis=-1)
 
 
 def body_accelerations(
@@ -143,12 +252,10 @@ def body_accelerations(
     the disturbance ``tau_d`` (added on the left of (3), as printed) are
     ``(..., N, 2)``.
     """
-    rhs = tau_bar - tau_d - coriolis_force(vel, p) - friction_force(vel, p.mu)
-    return np.stack((rhs[..., 0] / p.m, rhs[..., 1] / p.m22), axis=-1)
-
-
-def _plant_rhs(q, vel, tau_bar, tau_d, p):
-    return front_point_kinematics(q, vel, p.d), body_accelerations(vel, tau_bar, tau_d, p)
+    mu = p.mu
+    return np.stack(body_acceleration(vel[..., 0], vel[..., 1], tau_bar[..., 0], tau_bar[..., 1], tau_d[..., 0],
+                                      tau_d[..., 1], p.m, p.m22, p.a, mu[..., 0], mu[..., 1], mu[..., 2], mu[..., 3]),
+                    axis=-1)
 
 
 def rk4_step(
@@ -164,16 +271,11 @@ def rk4_step(
     Returns:
         ``(q_next, vel_next)``; headings are not wrapped (the state is continuous).
     """
-    k1q, k1v = _plant_rhs(q, vel, tau_bar, tau_d, p)
-    h = 0.5 * dt
-    k2q, k2v = _plant_rhs(q + h * k1q, vel + h * k1v, tau_bar, tau_d, p)
-    k3q, k3v = _plant_rhs(q + h * k2q, vel + h * k2v, tau_bar, tau_d, p)
-    k4q, k4v = _plant_rhs(q + dt * k3q, vel + dt * k3v, tau_bar, tau_d, p)
-    s = dt / 6.0
-    return (
-        q + s * (k1q + 2.0 * k2q + 2.0 * k3q + k4q),
-        vel + s * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
-    )
+    mu = p.mu
+    x, y, th, v, w = rk4_plant(q[..., 0], q[..., 1], q[..., 2], vel[..., 0], vel[..., 1], tau_bar[..., 0],
+                               tau_bar[..., 1], tau_d[..., 0], tau_d[..., 1], p.m, p.m22, p.a, p.d, mu[..., 0],
+                               mu[..., 1], mu[..., 2], mu[..., 3], dt)
+    return np.stack((x, y, th), axis=-1), np.stack((v, w), axis=-1)
 
 
 def kinetic_energy(vel: np.ndarray, p: PlantParams) -> np.ndarray:

@@ -18,7 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .elementwise import jitable, wrap_angle
+
 __all__ = [
+    "point_behind",
+    "leader_separation_bearing",
+    "reference_error",
     "FollowerSpec",
     "FormationConfig",
     "FormationGraph",
@@ -34,9 +39,42 @@ __all__ = [
 ]
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to ``[-pi, pi]`` (element-wise; any shape)."""
-    return np.arctan2(np.sin(a), np.cos(a))
+# wrap_angle (element-wise, to [-pi, pi]) is :func:`rise_formation_env.elementwise.wrap_angle`, re-exported here.
+
+
+@jitable
+def point_behind(x, y, c, s, dist):
+    """The point ``dist`` behind ``(x, y)`` along the heading ``(c, s) = (cos th, sin th)``; element-wise.
+
+    ``(x - dist c, y - dist s)`` (m): the axle centre of eq. (5) (``dist = d``), the disc centre (``body_offset``).
+    """
+    return x - dist * c, y - dist * s
+
+
+@jitable
+def leader_separation_bearing(fx, fy, lx, ly, lth, lc, ls, dl):
+    """Separation ``L_ij`` (m) and bearing ``Psi_ij`` (rad, wrapped) of eq. (6); element-wise.
+
+    From the follower's front point ``(fx, fy)`` to the leader's axle centre
+    (front point ``(lx, ly)``, heading ``lth`` with ``(lc, ls) = (cos lth, sin lth)``,
+    front-point distance ``dl``): ``L = |f - a|``, ``Psi = wrap(atan2(f - a) - lth)``.
+    """
+    ax, ay = point_behind(lx, ly, lc, ls, dl)
+    dx, dy = fx - ax, fy - ay
+    return np.sqrt(dx * dx + dy * dy), wrap_angle(np.arctan2(dy, dx) - lth)
+
+
+@jitable
+def reference_error(rx, ry, rth, x, y, th, c, s, d):
+    """Leader error ``e_i`` of eq. (32) to the virtual reference pose ``(rx, ry, rth)``; element-wise.
+
+    The axle centre of the leader (front point ``(x, y)``, heading ``th``,
+    ``(c, s) = (cos th, sin th)``, front distance ``d``) in the leader's frame:
+    ``(c ex + s ey, -s ex + c ey, wrap(rth - th))`` with ``(ex, ey)`` = reference - axle (m, m, rad).
+    """
+    ax, ay = point_behind(x, y, c, s, d)
+    ex, ey = rx - ax, ry - ay
+    return c * ex + s * ey, -s * ex + c * ey, wrap_angle(rth - th)
 
 
 # ---------------------------------------------------------------------------
@@ -333,7 +371,7 @@ def axle_centre(q: np.ndarray, d: np.ndarray | float) -> np.ndarray:
         of eq. 5).
     """
     th = q[..., 2]
-    return np.stack((q[..., 0] - d * np.cos(th), q[..., 1] - d * np.sin(th)), axis=-1)
+    return np.stack(point_behind(q[..., 0], q[..., 1], np.cos(th), np.sin(th), d), axis=-1)
 
 
 def separation_bearing(
@@ -352,11 +390,8 @@ def separation_bearing(
         counter-clockwise from the leader's heading.
     """
     th = leader_q[..., 2]
-    dx = follower_q[..., 0] - (leader_q[..., 0] - d_leader * np.cos(th))
-    dy = follower_q[..., 1] - (leader_q[..., 1] - d_leader * np.sin(th))
-    L = np.hypot(dx, dy)
-    psi = wrap_angle(np.arctan2(dy, dx) - th)
-    return L, psi
+    return leader_separation_bearing(follower_q[..., 0], follower_q[..., 1], leader_q[..., 0], leader_q[..., 1], th,
+                                     np.cos(th), np.sin(th), d_leader)
 
 
 def reference_position(

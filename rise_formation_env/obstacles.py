@@ -47,9 +47,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rise_formation_env.formation import wrap_angle
+from rise_formation_env.elementwise import clip, jitable, select, wrap_angle
 
 __all__ = [
+    "circle_edge",
+    "wall_edge",
+    "sensed_reading",
+    "path_point",
     "CircleObstacle",
     "Wall",
     "ObstacleField",
@@ -493,7 +497,53 @@ class NearestObstacle(NamedTuple):
 
 
 # Inward normals of the sides (left, right, bottom, top) of a wall.
-_WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+@jitable
+def circle_edge(px, py, cx, cy, radius):
+    """Edge distance ``|c - p| - radius`` (m) from ``p`` to a circle and the vector ``c - p``; element-wise."""
+    vx, vy = cx - px, cy - py
+    return np.sqrt(vx * vx + vy * vy) - radius, vx, vy
+
+
+@jitable
+def wall_edge(px, py, xmin, xmax, ymin, ymax):
+    """Signed distance (m) from ``p`` to an axis-aligned rectangle and the direction it decreases in.
+
+    Outside: ``|o|`` and ``o = clip(p, box) - p``. Inside (``o = 0``): minus the
+    depth to the nearest side (first of left, right, bottom, top on ties) and
+    that side's inward normal. Element-wise.
+    """
+    ox = clip(px, xmin, xmax) - px
+    oy = clip(py, ymin, ymax) - py
+    inside = (ox == 0.0) & (oy == 0.0)
+    s0, s1, s2, s3 = px - xmin, xmax - px, py - ymin, ymax - py
+    depth, nx, ny = s0, 1.0, 0.0
+    b = s1 < depth
+    depth, nx, ny = select(b, s1, depth), select(b, -1.0, nx), select(b, 0.0, ny)
+    b = s2 < depth
+    depth, nx, ny = select(b, s2, depth), select(b, 0.0, nx), select(b, 1.0, ny)
+    b = s3 < depth
+    depth, nx, ny = select(b, s3, depth), select(b, 0.0, nx), select(b, -1.0, ny)
+    return (select(inside, -depth, np.sqrt(ox * ox + oy * oy)), select(inside, nx, ox), select(inside, ny, oy))
+
+
+@jitable
+def sensed_reading(edge, vx, vy, heading, sensing_range, min_distance):
+    """``(s_j, theta_js)`` of the nearest edge (Fig. 3): within range ``(max(edge, min_distance),
+    wrap(atan2(v) - heading))``, else ``(sensing_range, 0)``; element-wise (m, rad)."""
+    sensed = edge <= sensing_range
+    return (select(sensed, np.maximum(edge, min_distance), sensing_range),
+            select(sensed, wrap_angle(np.arctan2(vy, vx) - heading), 0.0))
+
+
+@jitable
+def path_point(s_raw, length, loop, cum0, p0x, p0y, dx, dy):
+    """Position (m) on a path polyline at raw arc length ``s_raw`` in ``[0, period)``, given the
+    segment (start ``p0``, cumulative length ``cum0``, unit direction ``d``); ping-pong paths
+    (``loop`` false) come back after ``length``. Element-wise."""
+    back = (~loop) & (s_raw >= length)
+    s = clip(select(back, 2.0 * length - s_raw, s_raw), 0.0, length)
+    ds = s - cum0
+    return p0x + ds * dx, p0y + ds * dy
 
 
 def nearest_obstacle(
@@ -551,24 +601,12 @@ def nearest_obstacle(
         return np.broadcast_to(a, shape + (k,))
 
     # Circles: (..., N, M)
-    cvx = cpos[..., None, :, 0] - px[..., :, None]
-    cvy = cpos[..., None, :, 1] - py[..., :, None]
-    c_edge = np.sqrt(cvx * cvx + cvy * cvy) - (arrs.radius if arrs.radius.ndim == 1 else arrs.radius[..., None, :])
+    c_edge, cvx, cvy = circle_edge(px[..., :, None], py[..., :, None], cpos[..., None, :, 0], cpos[..., None, :, 1],
+                                   arrs.radius if arrs.radius.ndim == 1 else arrs.radius[..., None, :])
 
     # Walls: (..., N, W)
     xmin, xmax, ymin, ymax = (arrs.walls[:, i] for i in range(4))
-    pxw, pyw = px[..., :, None], py[..., :, None]
-    ox = np.clip(pxw, xmin, xmax) - pxw
-    oy = np.clip(pyw, ymin, ymax) - pyw
-    inside = (ox == 0.0) & (oy == 0.0)
-    sides = np.stack(
-        np.broadcast_arrays(pxw - xmin, xmax - pxw, pyw - ymin, ymax - pyw), axis=-1
-    )                                                                # (..., N, W, 4)
-    side = np.argmin(sides, axis=-1)
-    depth = np.take_along_axis(sides, side[..., None], axis=-1)[..., 0]
-    w_edge = np.where(inside, -depth, np.sqrt(ox * ox + oy * oy))
-    wvx = np.where(inside, _WALL_NORMALS[side, 0], ox)
-    wvy = np.where(inside, _WALL_NORMALS[side, 1], oy)
+    w_edge, wvx, wvy = wall_edge(px[..., :, None], py[..., :, None], xmin, xmax, ymin, ymax)
 
     # Robots: (..., N, N), [i, k] = robot k seen from robot i
     rvx = px[..., None, :] - px[..., :, None]
@@ -612,10 +650,10 @@ def nearest_obstacle(
     vy = np.take_along_axis(np.concatenate(parts_y, axis=-1), pick, axis=-1)[..., 0]
     sensed = dmin <= arrs.sensing_range
     heading = np.broadcast_to(heading, shape)
-    angle = wrap_angle(np.arctan2(vy, vx) - heading)
+    distance, angle = sensed_reading(dmin, vx, vy, heading, float(arrs.sensing_range), arrs.min_distance)
     return NearestObstacle(
-        distance=np.where(sensed, np.maximum(dmin, arrs.min_distance), float(arrs.sensing_range)),
-        angle=np.where(sensed, angle, 0.0),
+        distance=distance,
+        angle=angle,
         index=np.where(sensed, idx, -1).astype(np.int64),
         clearance_obstacles=clearance_obstacles,
         clearance_robots=clearance_robots,

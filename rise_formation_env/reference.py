@@ -35,7 +35,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .elementwise import jitable, select, sincos_near
+
 __all__ = [
+    "bump_turn",
+    "sine_turn",
+    "reference_rk4",
     "Turn",
     "ReferenceConfig",
     "ReferenceProfile",
@@ -193,11 +198,8 @@ class ReferenceProfile:
         w, wd, wdd = bump_turn_rate(t, self.turn_t0, self.turn_T, self.turn_angle)
         w = w + self.omega
         if self.amplitude:
-            k = 2.0 * np.pi / self.period
-            arg = k * t + self.phase
-            w = w + self.amplitude * np.sin(arg)
-            wd = wd + self.amplitude * k * np.cos(arg)
-            wdd = wdd - self.amplitude * k * k * np.sin(arg)
+            sw, swd, swdd = sine_turn(t, self.amplitude, self.period, self.phase)
+            w, wd, wdd = w + sw, wd + swd, wdd + swdd
         v = np.full_like(t, self.v)
         z = np.zeros_like(t)
         return np.stack((v, w, z, wd, z, wdd), axis=-1)
@@ -220,15 +222,53 @@ def bump_turn_rate(
     if t0.size == 0:
         z = np.zeros_like(t)
         return z, z.copy(), z.copy()
-    u = (t[..., None] - t0) / T
+    w, wd, wdd = bump_turn(t[..., None], t0, T, angle)
+    return w.sum(-1), wd.sum(-1), wdd.sum(-1)
+
+
+@jitable
+def bump_turn(t, t0, T, angle):
+    """One C^2 bump turn (MODEL.md, Scenario I) and its two derivatives at ``t``; element-wise.
+
+    ``omega = angle 140 u^3 (1-u)^3 / T`` for ``u = (t - t0)/T`` in ``(0, 1)``, else 0
+    (rad/s, rad/s^2, rad/s^3); ``t``, ``t0``, ``T`` in s, ``angle`` in rad.
+    """
+    u = (t - t0) / T
     inside = (u > 0.0) & (u < 1.0)
-    u = np.where(inside, u, 0.0)
+    u = select(inside, u, 0.0)
     w1 = 1.0 - u
     c = 140.0 * angle
-    w = np.where(inside, c * u**3 * w1**3 / T, 0.0)
-    wd = np.where(inside, c * (3 * u**2 * w1**3 - 3 * u**3 * w1**2) / T**2, 0.0)
-    wdd = np.where(inside, c * (6 * u * w1**3 - 18 * u**2 * w1**2 + 6 * u**3 * w1) / T**3, 0.0)
-    return w.sum(-1), wd.sum(-1), wdd.sum(-1)
+    u2, u3 = u * u, u * u * u
+    w12, w13 = w1 * w1, w1 * w1 * w1
+    return (select(inside, c * u3 * w13 / T, 0.0), select(inside, c * (3 * u2 * w13 - 3 * u3 * w12) / (T * T), 0.0),
+            select(inside, c * (6 * u * w13 - 18 * u2 * w12 + 6 * u3 * w1) / (T * T * T), 0.0))
+
+
+@jitable
+def sine_turn(t, amplitude, period, phase):
+    """Sinusoidal turn rate ``A sin(2 pi t / P + phase)`` and its two derivatives at ``t``; element-wise."""
+    k = 2.0 * np.pi / period
+    arg = k * t + phase
+    sa = np.sin(arg)
+    return amplitude * sa, amplitude * k * np.cos(arg), -(amplitude * k * k * sa)
+
+
+@jitable
+def reference_rk4(x, y, th, v0, vh, v1, w0, wh, w1, dt):
+    """One RK4 step of the virtual unicycle (4), ``(v_r cos th, v_r sin th, omega_r)``; element-wise.
+
+    ``(v0, w0)``, ``(vh, wh)``, ``(v1, w1)``: reference velocities at ``t``,
+    ``t + dt/2`` and ``t + dt`` (m/s, rad/s). Returns the pose ``(x, y, th)`` after ``dt``.
+    """
+    h = 0.5 * dt
+    s1, c1 = np.sin(th), np.cos(th)
+    s2, c2 = sincos_near(s1, c1, th, th + h * w0)
+    s3, c3 = sincos_near(s1, c1, th, th + h * wh)
+    s4, c4 = sincos_near(s1, c1, th, th + dt * wh)
+    k = dt / 6.0
+    return (x + k * (v0 * c1 + 2 * (vh * c2) + 2 * (vh * c3) + v1 * c4),
+            y + k * (v0 * s1 + 2 * (vh * s2) + 2 * (vh * s3) + v1 * s4),
+            th + k * (w0 + 2 * wh + 2 * wh + w1))
 
 
 # Gauss-Legendre nodes on [0, 1] and the normalised heading of a bump turn,

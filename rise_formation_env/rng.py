@@ -13,14 +13,34 @@ normals — so that:
 
 ``counter`` is the environment's step index; ``stream`` separates the uses
 (disturbances, sensor noise, initial state, per-reset randomisation).
+
+One source for both backends: :func:`mix`, :func:`stream_base`,
+:func:`uniform_at`, :func:`sincos_2pi` and :func:`normal_pair` are
+:func:`~rise_formation_env.elementwise.jitable` equations: :func:`uniform` and
+:func:`normal` call them on arrays, the compiled kernels on scalars, so the
+random *bits* are identical and the normals agree to the last bits of ``log``.
+
+Normals (changed in issue 9): normal ``2k`` and ``2k + 1`` of a draw are the
+two outputs of one Box-Muller transform of uniforms ``2k`` and ``2k + 1``,
+``r cos(2 pi u)`` and ``r sin(2 pi u)`` with ``r = sqrt(-2 log u')``
+(:func:`normal_pair`). Until then every normal used its own pair of uniforms
+(``i`` and ``n + i``) and only the cosine output: the noise and disturbance
+streams of a seed differ from those of earlier versions (same distribution,
+half the work). ``cos``/``sin(2 pi u)`` are evaluated by :func:`sincos_2pi`
+(exact argument reduction in ``u`` and fdlibm's polynomials, within 1e-15 of
+``np.cos(2 * np.pi * u)``), in both backends.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
+from .elementwise import jitable, select
+
 __all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "check_seed", "seed_key", "next_key",
-           "uniform", "normal"]
+           "uniform", "normal", "mix", "stream_base", "uniform_at", "sincos_2pi", "normal_pair"]
 
 STREAM_RESET = 1
 STREAM_DISTURBANCE = 2
@@ -36,8 +56,9 @@ _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(
 _TWO_POW_M53 = 2.0**-53
 
 
-def _mix(z: np.ndarray) -> np.ndarray:
-    """SplitMix64 finaliser (element-wise on uint64; wraps modulo 2**64)."""
+@jitable
+def mix(z):
+    """SplitMix64 finaliser: uint64 -> uint64, element-wise (wraps modulo 2**64)."""
     z = z + _GOLDEN
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
@@ -70,21 +91,82 @@ def seed_key(seed: int | None) -> np.uint64:
 def next_key(keys: np.ndarray) -> np.ndarray:
     """Key of the next episode when ``reset`` is called without a seed."""
     with np.errstate(over="ignore"):
-        return _mix(np.asarray(keys, dtype=np.uint64) ^ np.uint64(0x5851F42D4C957F2D))
+        return mix(np.asarray(keys, dtype=np.uint64) ^ np.uint64(0x5851F42D4C957F2D))
+
+
+@jitable
+def stream_base(key, counter, stream):
+    """Base word of the draws of one ``(key, stream, counter)``: uint64, element-wise.
+
+    Args:
+        key: uint64 environment key(s); counter: uint64 step index(es); stream: ``STREAM_*`` (uint64).
+    """
+    b = mix(key ^ (stream * _STREAM_MUL))
+    return mix(b + counter * _COUNTER_MUL)
+
+
+@jitable
+def uniform_at(base, i):
+    """Uniform draw ``i`` (uint64) on ``(0, 1)`` from a :func:`stream_base`: float64, element-wise.
+
+    The top 53 bits of ``mix(base + i * golden)``, centred in their interval.
+    """
+    return (np.float64(mix(base + i * _GOLDEN) >> _S11) + 0.5) * _TWO_POW_M53
+
+
+# fdlibm's __kernel_sin / __kernel_cos polynomials on [-pi/4, pi/4]
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+_TWO_PI = 2.0 * math.pi
+
+
+@jitable
+def sincos_2pi(u):
+    """``(sin 2 pi u, cos 2 pi u)`` for ``u`` in ``[0, 1]``, branch-free, element-wise.
+
+    Exact reduction in ``u`` (``x = 2 pi (u - k/4)``, ``|x| <= pi/4``), then
+    fdlibm's kernels: within 1e-15 of ``np.sin``/``np.cos(2 * np.pi * u)``
+    (which round ``2 pi u`` first), ~5x cheaper than libm on random arguments.
+    """
+    kf = np.floor(4.0 * u + 0.5)
+    x = _TWO_PI * (u - 0.25 * kf)
+    z = x * x
+    sn = x + z * x * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    cr = z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    hz = 0.5 * z
+    w = 1.0 - hz
+    cs = w + (((1.0 - w) - hz) + cr)
+    odd = (kf == 1.0) | (kf == 3.0)  # k = 0..4: sin(x + k pi/2), cos(x + k pi/2)
+    s_ = select(odd, cs, sn)
+    c_ = select(odd, sn, cs)
+    s_neg = (kf == 2.0) | (kf == 3.0)
+    c_neg = (kf == 1.0) | (kf == 2.0)
+    return select(s_neg, -s_, s_), select(c_neg, -c_, c_)
+
+
+@jitable
+def normal_pair(u_r, u_a):
+    """Box-Muller: two independent standard normals from uniforms ``u_r``, ``u_a`` on ``(0, 1)``.
+
+    ``r = sqrt(-2 log u_r)``; returns ``(r cos 2 pi u_a, r sin 2 pi u_a)``, element-wise.
+    """
+    r = np.sqrt(-2.0 * np.log(u_r))
+    s, c = sincos_2pi(u_a)
+    return r * c, r * s
 
 
 def _bits(keys: np.ndarray, counter: np.ndarray, stream: int, n: int) -> np.ndarray:
     keys = np.asarray(keys, dtype=np.uint64)
     counter = np.asarray(counter, dtype=np.uint64)
     with np.errstate(over="ignore"):
-        base = _mix(keys ^ (np.uint64(stream) * _STREAM_MUL))
-        base = _mix(base + counter * _COUNTER_MUL)
-        idx = np.arange(n, dtype=np.uint64) * _GOLDEN
-        return _mix(base[..., None] + idx)
+        base = stream_base(keys, counter, np.uint64(stream))
+        return mix(base[..., None] + np.arange(n, dtype=np.uint64) * _GOLDEN)
 
 
 def uniform(keys: np.ndarray, counter: np.ndarray, stream: int, n: int) -> np.ndarray:
-    """Uniform draws on ``(0, 1)``.
+    """Uniform draws on ``(0, 1)``: draw ``i`` is :func:`uniform_at` ``(base, i)``.
 
     Args:
         keys: ``(E,)`` uint64 environment keys.
@@ -99,6 +181,9 @@ def uniform(keys: np.ndarray, counter: np.ndarray, stream: int, n: int) -> np.nd
 
 
 def normal(keys: np.ndarray, counter: np.ndarray, stream: int, n: int) -> np.ndarray:
-    """Standard normal draws (Box-Muller on pairs of uniforms), ``(E, n)`` float64."""
-    u = uniform(keys, counter, stream, 2 * n)
-    return np.sqrt(-2.0 * np.log(u[..., :n])) * np.cos(2.0 * np.pi * u[..., n:])
+    """Standard normal draws, ``(E, n)`` float64: normals ``2k, 2k+1`` are :func:`normal_pair` of
+    uniforms ``2k, 2k+1`` (for odd ``n`` the last pair's sine output is dropped)."""
+    m = (n + 1) // 2
+    u = uniform(keys, counter, stream, 2 * m)
+    z0, z1 = normal_pair(u[..., 0::2], u[..., 1::2])
+    return np.stack((z0, z1), axis=-1).reshape(u.shape[:-1] + (2 * m,))[..., :n]
