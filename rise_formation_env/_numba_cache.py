@@ -93,27 +93,28 @@ def _user_tag() -> str:
         return os.environ.get("USERNAME", "user")
 
 
-def _depends_tag(depends) -> str:
-    """A short hash of the sources of the modules in ``depends`` (module objects or file paths)."""
-    import hashlib
+def _sources_stamp(modules) -> tuple:
+    """``(file name, mtime, size)`` of each module's source (what numba's own cache stamp holds for one file)."""
+    out = []
+    for m in modules:
+        path = getattr(m, "__file__", None) or str(m)
+        try:
+            st = os.stat(path)
+        except OSError:  # pragma: no cover
+            continue
+        out.append((os.path.basename(path), st.st_mtime, st.st_size))
+    return tuple(out)
 
-    h = hashlib.sha1()
-    for dep in depends:
-        path = dep if isinstance(dep, str) else dep.__file__
-        with open(path, "rb") as f:
-            h.update(f.read())
-    return "deps-" + h.hexdigest()[:16]
 
-
-def cached_njit(depends=(), **options) -> Callable:
+def cached_njit(depends: tuple = (), **options) -> Callable:
     """``numba.njit(cache=True, **options)`` with the cache in :func:`cache_dir` (never inside the package).
 
     Usable as ``@cached_njit(nogil=True)`` or ``cached_njit(parallel=True)(fn)``.
 
-    ``depends``: modules (or source paths) whose compiled functions the kernel
-    calls. numba invalidates a cached kernel when its *own* source file changes
-    only; with ``depends`` the cache lives in a sub-folder keyed by the contents
-    of those sources, so a change of a law in another module recompiles it.
+    ``depends``: modules (or source paths) whose functions the kernel compiles
+    in (``register_jitable`` equations, ``overload`` helpers). numba keys a
+    cached kernel on its own source file only; with ``depends`` the cache
+    entry is also invalidated when one of those sources changes.
     """
     from numba import njit
     from numba.core import config
@@ -122,14 +123,17 @@ def cached_njit(depends=(), **options) -> Callable:
         folder = cache_dir()
         if folder is None:  # pragma: no cover
             return njit(cache=False, **options)(fn)
-        if depends:
-            folder = os.path.join(folder, _depends_tag(depends))
         old = config.CACHE_DIR
         config.CACHE_DIR = folder
         try:
-            return njit(cache=True, **options)(fn)
+            disp = njit(cache=True, **options)(fn)
         finally:
             config.CACHE_DIR = old
+        if depends:
+            cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+            if cache_file is not None and hasattr(cache_file, "_source_stamp"):
+                cache_file._source_stamp = (cache_file._source_stamp, _sources_stamp(depends))
+        return disp
 
     return decorate
 
