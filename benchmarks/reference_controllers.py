@@ -6,7 +6,12 @@ Measures
    wedge) with NN/RISE driven through the PettingZoo ``env.step`` loop,
    split into the env's share (same loop with zero torques) and the policy's;
 2. ``--seeds`` seeds one after another in that loop vs together in the batched
-   env (``rise_formation_env.vector``) with ``act_batch``.
+   env (``rise_formation_env.vector``) with ``act_batch``;
+3. the evaluation path of ``rise-formation evaluate --seeds 0`` (one episode,
+   recorded for the metrics) through the ``env.step`` loop vs fused
+   (:mod:`rise_formation_env.rollout`: the policy runs inside the compiled step,
+   many samples per Python call), side by side, with a check that both give the
+   same metrics; and the whole ``evaluate`` call as the command runs it.
 
 Each measured run steps exactly ``max_cycles`` control samples per seed
 (an episode that ends early is reset and continued), so the work is the same
@@ -82,6 +87,30 @@ def _batched(scenario: str, controller: str, variant: str, seeds: list[int], max
             "us_per_step": 1e6 * wall / (max_cycles * len(seeds))}
 
 
+def _evaluation_path(scenario: str, controller: str, variant: str, max_cycles: int, fuse: bool) -> dict:
+    """One recorded episode (seed 0) as ``evaluate`` runs it: the env.step loop or fused."""
+    from rise_formation_env import evaluation
+    from rise_formation_env.metrics import episode_metrics
+
+    env = rfe.parallel_env(scenario, max_cycles=max_cycles)
+    pol = controllers.make(controller, env, variant=variant)
+    t0 = time.perf_counter()
+    hist = evaluation._run_sequential(env, pol, [0], 10, None, "", fuse=fuse)[0]  # evaluate()'s sequential path
+    wall = time.perf_counter() - t0
+    return {"wall_s": wall, "steps": len(hist.t) - 1, "us_per_step": 1e6 * wall / max(1, len(hist.t) - 1),
+            "metrics": repr(episode_metrics(hist))}
+
+
+def _evaluate_call(scenario: str, controller: str, variant: str, max_cycles: int) -> dict:
+    """``rise-formation evaluate --seeds 0`` as a library call (fused when it can)."""
+    from rise_formation_env import evaluation
+
+    t0 = time.perf_counter()
+    res = evaluation.evaluate(controller, scenario, seeds=[0], variant=variant, max_cycles=max_cycles,
+                              keep_histories=False)
+    return {"wall_s": time.perf_counter() - t0, "reported_wall_s": res.wall_time_s}
+
+
 def _command(args) -> str:
     """The command that measures this, with its whole budget (defaults spelled out)."""
     return (f"python benchmarks/reference_controllers.py --scenario {args.scenario} --controller {args.controller} "
@@ -113,6 +142,7 @@ def main(argv=None) -> int:
     # warm-up (numba compilation, imports) outside the clock
     _sequential(args.scenario, args.controller, args.variant, [0], 50)
     _batched(args.scenario, args.controller, args.variant, [0, 1], 50)
+    _evaluation_path(args.scenario, args.controller, args.variant, 50, True)
 
     env_only = _sequential(args.scenario, None, args.variant, [0], T)
     one = _sequential(args.scenario, args.controller, args.variant, [0], T)
@@ -127,11 +157,22 @@ def main(argv=None) -> int:
     else:
         print(f"  {len(seeds)} seeds batched (vector env + act_batch): {bat['wall_s']:.2f} s wall, "
               f"{seq['wall_s'] / bat['wall_s']:.1f}x faster than one after another")
+    ev_step = _evaluation_path(args.scenario, args.controller, args.variant, T, False)
+    ev_fused = _evaluation_path(args.scenario, args.controller, args.variant, T, True)
+    same = ev_step["metrics"] == ev_fused["metrics"] and ev_step["steps"] == ev_fused["steps"]
+    fused_ratio = ev_step["wall_s"] / ev_fused["wall_s"]
+    print(f"  evaluate path, one episode: env.step loop {ev_step['wall_s']:.2f} s, fused {ev_fused['wall_s']:.2f} s "
+          f"({fused_ratio:.1f}x faster; target >= 8x; same metrics and length: {same})")
+    ev_call = _evaluate_call(args.scenario, args.controller, args.variant, T)
+    print(f"  rise-formation evaluate --seeds 0 (library call, fused): {ev_call['wall_s']:.2f} s wall")
     out = {
         "scenario": args.scenario, "controller": args.controller, "variant": args.variant,
         "max_cycles": T, "simulated_s": horizon, "seeds": seeds,
         "one_episode": one, "env_only_episode": env_only, "sequential": seq, "batched": bat,
         "speedup_batched": None if bat is None else seq["wall_s"] / bat["wall_s"],
+        "evaluate_step_loop": {k: v for k, v in ev_step.items() if k != "metrics"},
+        "evaluate_fused": {k: v for k, v in ev_fused.items() if k != "metrics"},
+        "speedup_fused": fused_ratio, "fused_same_metrics": same, "evaluate_call": ev_call,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
                     "platform": platform.platform()},
         "provenance": rfe.provenance(),

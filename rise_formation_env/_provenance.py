@@ -60,6 +60,7 @@ __all__ = ["FINGERPRINT_MODULES", "FINGERPRINT_SCENARIOS", "commit", "physics_fi
 FINGERPRINT_MODULES = (
     "dynamics.py", "formation.py", "reference.py", "obstacles.py", "rng.py", "core.py", "kernels.py", "config.py",
     "controllers/laws.py", "controllers/policies.py", "controllers/kernels.py", "metrics.py",
+    "controllers/jitable.py", "rollout.py",
 )
 #: Scenarios (resolved) hashed by :func:`physics_fingerprint`: the ones ``rise-formation reproduce`` runs.
 FINGERPRINT_SCENARIOS = ("paper_scenario1", "paper_scenario1_ideal", "paper_scenario2")

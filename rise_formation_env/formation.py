@@ -433,11 +433,18 @@ def kinematic_error(
         ``(..., 3)``: ``[L_d cos(psi_d + th_ij) - L cos(psi + th_ij),
         L_d sin(psi_d + th_ij) - L sin(psi + th_ij), wrap(theta_jr - theta_j)]``.
     """
+    e1, e2, e3 = np.broadcast_arrays(*kinematic_error_terms(L_d, psi_d, L, psi, theta_ij, theta_jr_minus_theta_j))
+    return np.stack((e1, e2, e3), axis=-1)
+
+
+@jitable
+def kinematic_error_terms(L_d, psi_d, L, psi, theta_ij, theta_jr_minus_theta_j):
+    """Eq. (7), component form (one definition for numpy and the controllers' compiled kernel):
+    ``(L_d cos(psi_d + th_ij) - L cos(psi + th_ij), L_d sin(psi_d + th_ij) - L sin(psi + th_ij),
+    wrap(theta_jr - theta_j))``; scalars or broadcastable ``(...)``."""
     e1 = L_d * np.cos(psi_d + theta_ij) - L * np.cos(psi + theta_ij)
     e2 = L_d * np.sin(psi_d + theta_ij) - L * np.sin(psi + theta_ij)
-    e3 = wrap_angle(theta_jr_minus_theta_j)
-    e1, e2, e3 = np.broadcast_arrays(e1, e2, e3)
-    return np.stack((e1, e2, e3), axis=-1)
+    return e1, e2, wrap_angle(theta_jr_minus_theta_j)
 
 
 def reference_heading_rate(
@@ -457,7 +464,16 @@ def reference_heading_rate(
     with ``theta_ijr = theta_i - theta_jr`` wrapped to [-pi, pi] (done here).
     All arguments broadcastable ``(...)``; returns ``(...)`` in rad/s.
     """
-    return (omega_i * L_d * np.cos(psi_d + theta_ij) + v_i * np.sin(wrap_angle(theta_ijr)) + k2 * e2) / d_j
+    return reference_heading_rate_terms(v_i, omega_i, L_d, np.cos(psi_d + theta_ij), np.sin(wrap_angle(theta_ijr)), e2,
+                                        d_j, k2)
+
+
+@jitable
+def reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d_j, k2):
+    """Eq. (8), component form: ``(omega_i L_d c + v_i sin_ijr + k2 e2) / d_j`` with ``c = cos(psi_d + th_ij)``,
+    ``sin_ijr = sin(wrap(theta_ijr))``; scalars or broadcastable ``(...)`` (one definition for numpy and the
+    controllers' compiled kernel)."""
+    return (omega_i * L_d * c + v_i * sin_ijr + k2 * e2) / d_j
 
 
 def desired_positions(

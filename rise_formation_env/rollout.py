@@ -20,11 +20,12 @@ Only the numba backends fuse (env core and every policy involved); anything
 else (numpy backends, a render mode, a policy that is not one of the
 package's) is named by :func:`supports` and runs the ordinary loop.
 
-Seam: :class:`_EnvAdapter` is the only code here that touches the env core's
-and the face's internals (the env kernel's argument tuple and the bookkeeping
-after a fused call); it is the thin adapter meant to be swapped for the env's
-published entry points (``kernels.step_envs`` / ``core.kernel_state()`` /
-``core.finish_raw``) once they exist.
+The env side is reached through its published entry points
+(:func:`rise_formation_env.kernels.step_envs`, ``core.kernel_state()``,
+``core.kernel_params()``, ``core.new_raw()``, ``core.finish_raw()``);
+:class:`_EnvAdapter` holds the few remaining accesses to the face's and the
+core's internals (the built-in policy, the end of the episode, the last finite
+state before a diverging sample).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import elementwise as _elementwise
+from . import formation as _formation
 from . import kernels as _env_kernels
 from .controllers import jitable as _jitable
 from .controllers import kernels as _pol_kernels
@@ -48,12 +51,15 @@ assert _env_kernels.FR_FIELDS[:4] == ("separation_error", "bearing_error", "clea
 if _env_kernels.HAVE_NUMBA:
     from ._numba_cache import cached_njit
 
-    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable), error_model="numpy")
+    # the driver's cache embeds the kernels it calls: keyed on every source they compile in
+    # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in kernels.py)
+    from . import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
+
+    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable, _elementwise, _formation, _dyn, _lay,
+                                _obs, _ref, _rng), error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
         return f
-
-_NO_MASK = np.zeros(0, dtype=bool)
 
 
 @_jit
@@ -72,16 +78,15 @@ def _policy_into(obs, idx, S, B, P, I, buf, out, act):
 
 
 @_jit
-def _drive(n_max, n0, cols, act,
-           ia, Sa, Ba, Pa, Ia, bufa, outa,
-           ib, Sb, Bb, Pb, Ib, bufb, outb,
-           q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps, order, axis, work, cwork,
-           Pe, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls,
-           obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause,
-           prev_pose, prev_vel, prev_fr,
-           r_t, r_ref, r_sep, r_brg, r_cobs, r_crob, r_coll, r_sat, r_tau, r_pose):
-    """Up to ``n_max`` control samples; rows ``n0 + 1 ...`` of the ``r_*`` records. Returns the number
-    of samples taken (it stops after the sample that ends the episode)."""
+def _drive(n_max, n0, cols, act, ga, gb, state, params, out, prev, records):
+    """Up to ``n_max`` control samples: policy groups ``ga``, ``gb`` (:meth:`_Group.tuple`) -> env step
+    (:func:`rise_formation_env.kernels.step_envs`) -> rows ``n0 + 1 ...`` of ``records``. Returns the
+    number of samples taken (it stops after the sample that ends the episode)."""
+    obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause = out
+    prev_pose, prev_vel, prev_fr = prev
+    r_t, r_ref, r_sep, r_brg, r_cobs, r_crob, r_coll, r_sat, r_tau, r_pose = records
+    ia, Sa, Ba, Pa, Ia, bufa, outa = ga
+    ib, Sb, Bb, Pb, Ib, bufb, outb = gb
     n = 0
     while n < n_max:
         _policy_into(obs, ia, Sa, Ba, Pa, Ia, bufa, outa, act)
@@ -93,10 +98,7 @@ def _drive(n_max, n0, cols, act,
             prev_vel[0, j, 1] = velo[0, j, 1]
             for f in range(fr.shape[0]):
                 prev_fr[f, 0, j] = fr[f, 0, j]
-        _env_kernels._kernel_serial(0, _NO_MASK, act, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at,
-                                    sat_steps, order, axis, work, cwork, Pe, parent, sc, ev, turns, circ, ppts,
-                                    pcum, pdir, walls, obs, reward, fr, br, pose, velo, tauo, tarr, referr, be,
-                                    cause)
+        _env_kernels.step_envs(act, state, params, out)
         n += 1
         r = n0 + n
         r_t[r] = tarr[0]
@@ -143,7 +145,8 @@ class _Group:
 
 
 class _EnvAdapter:
-    """The env core's kernel arguments and bookkeeping (the one place that touches its internals)."""
+    """The env's published entry points (``core.kernel_state/kernel_params/new_raw/finish_raw``) and the
+    face's built-in policy / end of episode: the one place that knows the env's side."""
 
     def __init__(self, env: Any):
         self.env = env
@@ -152,29 +155,18 @@ class _EnvAdapter:
     def builtin_policy(self) -> Any | None:
         return self.env._builtin_policy() if self.env._builtin_robots else None
 
-    def state(self) -> tuple:
-        return self.core._state_arrays()
-
-    def params(self) -> tuple:
-        return self.core._kparams
-
-    def outputs(self) -> Any:
-        return self.core._new_outputs()
-
-    def current(self) -> Any:
+    def last_outputs(self) -> Any:
+        """The :class:`~rise_formation_env.core.RawStep` of the last reset or step."""
         return self.core._last_raw
 
     def finish(self, out: Any, prev: tuple) -> None:
-        """After the fused samples: the core sees the last outputs as after ``step_raw``; the face's
-        episode is over if it ended."""
+        """After the fused samples: the core adopts the last outputs as after ``step_raw`` (a diverging
+        last sample keeps the state before it, ``prev``); the face's episode is over if it ended."""
         core = self.core
         if out.be[0].any():
-            core._finite_ref = prev
-            core._finite_overlay = []
+            core._finite_ref, core._finite_overlay = prev, []  # the sample before the diverging one
             core._hold_last_finite(out)
-        core._finish_numba(out)
-        core._finite_ref = (out.pose, out.velocity, out.fr)
-        core._finite_overlay = []
+        core.finish_raw(out)
         if out.be[1, 0] or out.be[2, 0]:
             self.env.agents = []
             self.env._live = set()
@@ -243,9 +235,8 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
     row0 = _reset_row(infos, robots, root)
     for arr, val in zip((r_t, r_ref, r_sep, r_brg, r_cobs, r_crob, r_coll, r_sat, r_tau, r_pose), row0):
         arr[0] = val
-    cur = ad.current()
-    out = ad.outputs()
-    for dst, src in zip(out, cur):  # the outputs the next sample starts from (obs, pose, ...)
+    out = env.core.new_raw()
+    for dst, src in zip(out, ad.last_outputs()):  # the reset's outputs: the next sample starts from them
         dst[...] = src
     D = out.obs.shape[2]
     ga, gb = _Group(policy, D), _Group(ad.builtin_policy(), D)
@@ -255,8 +246,8 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
     step = max(1, chunk if chunk is not None else T // 20)
     done = 0
     while done < T:  # the env truncates at max_cycles: at most T samples
-        done += _drive(min(step, T - done), done, cols, act, *ga.tuple(), *gb.tuple(), *ad.state(), *ad.params(),
-                       *out, *prev, *records)
+        done += _drive(min(step, T - done), done, cols, act, ga.tuple(), gb.tuple(), env.core.kernel_state(),
+                       env.core.kernel_params(), tuple(out), prev, records)
         if on_chunk is not None:
             on_chunk(done)
         if out.be[0, 0] or out.be[1, 0] or out.be[2, 0]:

@@ -29,6 +29,13 @@ NEAR_OBSTACLES = {"obstacles.circles": [
     {"center": [12.0, 5.0], "radius": 0.5, "velocity": [0.0, -1.0]},
 ]}
 
+#: obstacles within a second of the start, noise off (the printed (46) engages ~0.2 s before it diverges)
+AT_START = {"noise": False, "obstacles.circles": [
+    {"center": [2.0, 2.3], "radius": 0.6},
+    {"center": [2.5, -3.9], "radius": 0.7},
+    {"center": [3.0, 5.0], "radius": 0.5, "velocity": [0.0, -1.0]},
+]}
+
 STATE = ("W", "V", "rise_int", "ec0", "theta_jr", "vc_prev", "vc_prev2", "av_int", "av_side", "s_prev",
          "ths_prev", "av_active", "fresh")
 
@@ -78,7 +85,9 @@ CASES = [
     ("paper_scenario1", "nn_rise", "stabilised_high_gain", 3000, None, {}, False),
     ("paper_scenario1", "nn", "paper", 3000, None, {}, False),
     ("paper_scenario1", "computed_torque", "paper", 3000, None, {}, False),
-    ("paper_scenario2", "nn_rise", "paper", 2000, None, {}, True),                 # (46), diverges
+    # (46), diverges (~0.3 s): obstacles at the start so that (46) engages before that (with the
+    # shipped layout the printed law diverged before reaching them once the noise stream changed, issue 9)
+    ("paper_scenario2", "nn_rise", "paper", 2000, AT_START, {}, True),
     ("paper_scenario2", "nn_rise", "stabilised", 2500, NEAR_OBSTACLES, {}, True),  # (10) about (37)
     ("paper_scenario2", "nn", "stabilised_high_gain", 2500, NEAR_OBSTACLES, {}, True),
     ("paper_scenario2", "computed_torque", "paper", 2500, NEAR_OBSTACLES, {}, True),

@@ -46,6 +46,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from . import kernels as _kernels
+from ..backends import resolve_backend
 from ..config import did_you_mean
 from . import laws
 from .policies import (
@@ -143,8 +144,8 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
                          f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
     params = dict(params or {})
     backend = params.pop("backend", None)
-    if backend is not None and backend not in _kernels.BACKENDS:
-        raise ValueError(f"{field}.backend: one of {list(_kernels.BACKENDS)} or null, got {backend!r}")
+    if backend is not None:
+        resolve_backend(backend, f"{field}.backend")  # checked by the one selection (backends.py)
     merged = dict(VARIANTS[name][variant])
     merged.update(params)
     allowed: dict[str, Any] = {}

@@ -10,18 +10,34 @@ of :mod:`rise_formation_env._numba_cache`, never inside the package); it is the 
 backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
 overrides the default as for the env core).
 
-The expressions are the laws', term for term and in the same order (no
-``fastmath``; ``error_model="numpy"``: a division by zero gives ``inf``/``nan``
-as in numpy, ``nan`` propagates through min/max/clip as in numpy).
-``tests/test_controller_kernels.py`` checks that both backends agree (actions
-and float64 states to ``rtol = 1e-9`` over thousands of samples, noise on,
-obstacle avoidance engaged), not bit for bit. The differences are
-rounding-level and deliberate: libm's ``sin``/``cos`` may differ from numpy's
-SIMD ones in the last bit; ``wrap_angle`` of an angle already in
-``[-pi, pi]`` is the identity (the reference goes through
-``atan2(sin, cos)``, which returns it to within an ulp); the sigmoid
-``0.5 (1 + tanh(x/2))`` is evaluated as ``1 / (1 + exp(-x))`` (libm's tanh
-costs ~3 exps).
+One definition per law: the kernel calls the laws themselves -- the
+``*_terms`` functions of :mod:`.laws` (eqs. (8)-(10), (18), (30), (32)-(33),
+(37)-(46), the stabilised avoidance, the wheel torques) and ``formation``'s (7),
+written once with :func:`.jitable.jitable` and called on arrays by the numpy
+policies -- and the helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
+(``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
+``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
+here is the control sample's plumbing, split by concern: the kinematic loop
+(:func:`_kinematic_loop`: (7)-(10), (33), (18), (8)), the avoidance variants
+(:func:`_avoid_printed`, :func:`_avoid_stabilised`), the one hook on the final
+kinematic command (:func:`_command_filter`), the NN (:func:`_nn_forward`,
+:func:`_weight_rate`), the RISE term (:func:`_rise_gains`, :func:`_rise_torque`)
+and the torque laws (:func:`_sample`). No ``fastmath``; ``error_model="numpy"``
+(a division by zero gives ``inf``/``nan`` as in numpy; ``nan`` propagates
+through min/max/clip as in numpy). ``tests/test_law_equations.py`` checks each
+law scalar vs array vs compiled; ``tests/test_controller_kernels.py`` checks
+that both backends agree end to end (actions and float64 states to
+``rtol = 1e-9`` over thousands of samples, noise on, obstacle avoidance
+engaged), not bit for bit: ``wrap_angle`` of an angle already in ``[-pi, pi]``
+is the identity in the scalar form, the sigmoid's scalar form is
+``1 / (1 + exp(-x))`` (libm's tanh costs ~3 exps), libm's ``sin``/``cos`` may
+differ from numpy's SIMD ones in the last bit.
+
+Packed layouts (float parameters ``P``, integer switches and offsets ``I``,
+per-robot state ``S``, observation fields read) are generated from one field
+table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, ``_OBS_FIELDS``;
+:class:`._layout.Layout`): adding a gain, switch, state block or observation
+field is one row.
 
 Within this backend the result for one environment is **bit-identical whatever
 the batch size** (and between ``act`` and ``act_batch``): every (environment,
@@ -67,7 +83,6 @@ from typing import Any
 
 import numpy as np
 
-from rise_formation_env.core import _VariantTuner  # the env core's serial/prange chooser
 
 try:
     from numba import prange
@@ -96,11 +111,13 @@ __all__ = [
     "PolicyKernel",
 ]
 
-from rise_formation_env.backends import BACKENDS, default_backend  # noqa: E402  (one selection for env and policies)
+from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402,F401  (one selection for env and policies)
+
+from rise_formation_env import formation as _formation  # noqa: E402
 
 from . import laws  # noqa: E402
 from ._layout import Layout  # noqa: E402
-from .jitable import clip, maximum, minimum, sigmoid, sign, smoothstep, wrap  # noqa: E402
+from .jitable import clip, maximum, minimum, sigmoid, sign, smoothstep, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -314,9 +331,13 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:
+    from rise_formation_env import elementwise as _elementwise
+
     from . import jitable as _jitable_mod
 
-    _jit = cached_njit(depends=(laws, _jitable_mod), error_model="numpy")
+    #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
+    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation)
+    _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
         return f
@@ -324,12 +345,10 @@ else:  # pragma: no cover
 
 @_jit
 def _follower_setpoint_errors(L, psi, L_s, psi_s, th_ij, e3):
-    """Kinematic error (7) about the set point ``(L_s, psi_s)``: ``(e1, e2, e3, cos, sin(psi_s + th_ij))``."""
-    cs = math.cos(psi_s + th_ij)
-    ss = math.sin(psi_s + th_ij)
-    cl = math.cos(psi + th_ij)
-    sl = math.sin(psi + th_ij)
-    return L_s * cs - L * cl, L_s * ss - L * sl, e3, cs, ss
+    """Kinematic error (7) (``formation.kinematic_error_terms``) about the set point ``(L_s, psi_s)``, with
+    ``e3`` given: ``(e1, e2, e3, cos, sin(psi_s + th_ij))``."""
+    e1, e2, _ = _formation.kinematic_error_terms(L_s, psi_s, L, psi, th_ij, e3)
+    return e1, e2, e3, math.cos(psi_s + th_ij), math.sin(psi_s + th_ij)
 
 
 @_jit
@@ -346,64 +365,29 @@ def _avoid_printed(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_
     ths = ob[o[F_THS]]
     s_d = P[P_SD]
     active = (s < s_d) and not root
-    jumped = (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (abs(wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
+    jumped = (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
     start = active and ((not B[e, k]) or fresh or jumped)
     prev_side = 0.0 if start else st[I[I_SAVSIDE]]
-    # avoidance_side: sgn(theta_js Psi_d) of (37), with the optional hysteresis
-    raw = sign(ths * psi_d)
-    hyst = P[P_HYST]
-    if hyst <= 0.0:
-        side = raw
-    else:
-        if raw != 0.0:
-            fside = raw
-        else:
-            sp = sign(psi_d)
-            fside = sp if sp != 0.0 else 1.0
-        if abs(ths) <= hyst and prev_side != 0.0:
-            side = prev_side
-        else:
-            side = fside
+    side = laws.avoidance_side_terms(ths, psi_d, prev_side, P[P_HYST])
     if not active:
         side = 0.0
-    # shifted_setpoint (37)
-    g = 1.0 / s - 1.0 / s_d if s < s_d else 0.0
-    g2 = 0.5 * g * g
-    if I[I_HAS_SHIFTMAX] != 0:
-        g2 = minimum(g2, P[P_SHIFTMAX])
-    xi = sign(psi_d) * side
-    Ls = L_d - P[P_KL] * g2 * side
-    psis = psi_d + P[P_KPSI] * g2 * xi
+    capped = I[I_HAS_SHIFTMAX] != 0
+    Ls, psis, xi = laws.shifted_setpoint_terms(L_d, psi_d, s, side, s_d, P[P_KL], P[P_KPSI], capped, P[P_SHIFTMAX])
     es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
     if I[I_AVOID] == AVOID_PAPER:
         s_dot = 0.0 if start else (s - st[I[I_SSPREV]]) / dt  # distance_rate_estimate
-        # setpoint_rate (41)
-        h = 1.0 / s - 1.0 / s_d
-        live = s < s_d
-        if I[I_HAS_SHIFTMAX] != 0:
-            live = live and (0.5 * h * h < P[P_SHIFTMAX])
-        gr = h * s_dot / (s * s) if live else 0.0
-        dL = side * P[P_KL] * gr
-        dP = -xi * P[P_KPSI] * gr
-        # setpoint_motion (44), avoidance_drift (45)
-        J0 = dL * cs - dP * Ls * ss
-        J1 = dL * ss + dP * Ls * cs
-        H0 = v_i * cij - w_i * Ls * ss + es2 * w
-        H1 = v_i * sij + w_i * Ls * cs - es1 * w
+        dL, dP = laws.setpoint_rate_terms(s, s_dot, psi_d, side, s_d, P[P_KL], P[P_KPSI], capped, P[P_SHIFTMAX])
+        J0, J1 = laws.setpoint_motion_terms(Ls, cs, ss, dL, dP)
+        H0, H1 = laws.avoidance_drift_terms(v_i, w_i, w, Ls, cs, ss, cij, sij, es1, es2)
         ai = I[I_SAVINT]
         I0 = 0.0 if start else st[ai]
         I1 = 0.0 if start else st[ai + 1]
-        Gk = P[P_G] + P[P_KAPPA]
-        u0 = H0 + J0 + Gk * es1 + I0  # (46)
-        u1 = H1 + J1 + Gk * es2 + I1
-        GK = P[P_G] * P[P_KAPPA]
-        I0 = I0 + dt * (GK * es1 + P[P_BETA_O] * sign(es1))
-        I1 = I1 + dt * (GK * es2 + P[P_BETA_O] * sign(es2))
+        u0, u1 = laws.avoidance_velocity_terms(H0, H1, J0, J1, es1, es2, I0, I1, d, P[P_G], P[P_KAPPA])
         if active:
-            st[ai] = I0
-            st[ai + 1] = I1
+            st[ai] = laws.avoidance_integral_terms(I0, es1, dt, P[P_G], P[P_KAPPA], P[P_BETA_O])
+            st[ai + 1] = laws.avoidance_integral_terms(I1, es2, dt, P[P_G], P[P_KAPPA], P[P_BETA_O])
             vc0 = u0
-            vc1 = u1 / d
+            vc1 = u1
         else:
             st[ai] = 0.0
             st[ai + 1] = 0.0
@@ -429,44 +413,27 @@ def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
     i_pd = I[I_SPDOT]
     av_side = st[I[I_SAVSIDE]]
     jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
-        abs(wrap(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
+        abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
     # 1. edge point (leader-aligned axes) and its formation-relative velocity
-    phi = wrap(ths - th_ij)
-    px = s * math.cos(phi)
-    py = s * math.sin(phi)
-    ahead = P[P_BODY_AHEAD]
-    ch = math.cos(-th_ij)
-    sh = math.sin(-th_ij)
-    u0 = v * ch - ahead * w * sh
-    u1 = v * sh + ahead * w * ch
+    px, py = laws.edge_point_terms(s, ths, th_ij)
+    u0, u1 = laws.body_point_velocity_terms(v, w, -th_ij, P[P_BODY_AHEAD])
     if jumped:  # a new nearest object: first taken to move with the formation
         pd0 = 0.0
         pd1 = 0.0
     else:
-        raw0 = (px - st[i_pp]) / dt + (-w_i * py) + u0 - v_i
-        raw1 = (py - st[i_pp + 1]) / dt + w_i * px + u1 - 0.0 * v_i
-        a_lp = 1.0 - math.exp(-dt / P[P_RATE_TAU])
-        pd0 = st[i_pd] + a_lp * (raw0 - st[i_pd])
-        pd1 = st[i_pd + 1] + a_lp * (raw1 - st[i_pd + 1])
+        raw0, raw1 = laws.formation_relative_velocity_terms(px, py, st[i_pp], st[i_pp + 1], dt, w_i, u0, u1, v_i)
+        pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
+        pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
     # 2. threat level from the look-ahead distance
-    vv = pd0 * pd0 + pd1 * pd1
-    tau_s = clip(-(px * pd0 + py * pd1) / (vv if vv > 0.0 else 1.0), 0.0, P[P_LOOK])
-    qx = px + pd0 * tau_s
-    qy = py + pd1 * tau_s
-    s_p = math.sqrt(qx * qx + qy * qy)
-    s_d = P[P_SD]
-    lam = smoothstep((s_d - s_p) / (s_d - P[P_SFULL])) if follower else 0.0
+    s_p = laws.predicted_distance_terms(px, py, pd0, pd1, P[P_LOOK])
+    lam = laws.threat_level_terms(s_p, P[P_SD], P[P_SFULL]) if follower else 0.0
     engaged = lam > 0.0
     start = engaged and ((not B[e, k]) or jumped)
     # 3. side
     if start or av_side == 0.0:
-        if abs(py) < P[P_TIE]:
-            sp = sign(psi_d)
-            side = sp if sp != 0.0 else 1.0
-        else:
-            side = -sign(py)
+        side = laws.passing_side_terms(py, psi_d, P[P_TIE])
     else:
-        side = -av_side if av_side * py > P[P_FLIP] else av_side
+        side = laws.keep_side_terms(av_side, py, P[P_FLIP])
     if not engaged:
         side = 0.0
     # 4. latched level, lateral shift
@@ -481,13 +448,9 @@ def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
     extra = st[I[I_SEXTRA]] + dt * P[P_SHBLOCK] * st[I[I_SBLOCK]] if same else 0.0
     extra = minimum(extra, P[P_SHCAP] - P[P_SHLAT])
     target = side * (P[P_SHLAT] * level + extra)
-    dl = st[I[I_SSHIFT]]
-    grow = ((sign(target) == sign(dl)) and (abs(target) > abs(dl))) or (dl == 0.0)
-    tau_l = P[P_TAU_ATT] if grow else P[P_TAU_REL]
-    stp = (1.0 - math.exp(-dt / tau_l)) * (target - dl)
-    rdt = minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i)) * dt  # |delta_dot| <= min(max, ratio |v_i|)
-    stp = clip(stp, -rdt, rdt)
-    delta = dl + stp if follower else 0.0
+    rate = minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i))  # |delta_dot| <= min(max, ratio |v_i|)
+    delta = laws.lateral_shift_terms(st[I[I_SSHIFT]], target, dt, P[P_TAU_ATT], P[P_TAU_REL], rate) if follower \
+        else 0.0
     B[e, k] = engaged
     st[I[I_SAVSIDE]] = side
     st[I[I_SLEVEL]] = level
@@ -505,18 +468,10 @@ def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
 def _safety_term(vc0, vc1, s, ths, P, I):
     """``avoidance="stabilised"`` step 6: the safety term on ``v_c`` (followers):
     ``laws.safe_velocity_projection`` (``safety="projection"``) or ``laws.safe_speed_limit``."""
-    ahead = P[P_BODY_AHEAD]
     s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
-    kv = P[P_SPEED_K]
     if I[I_SAFETY_PROJ] != 0:
-        nx = math.cos(ths)
-        ny = math.sin(ths)
-        lp = maximum(vc0 * nx + ahead * vc1 * ny - kv * (s - s_stop), 0.0)
-        return vc0 - lp * nx, vc1 - lp * ny / ahead
-    cth = math.cos(ths)
-    gap = kv * maximum(s - s_stop, 0.0)
-    bound = gap / cth if cth > 1e-9 else np.inf
-    return minimum(vc0, bound), vc1
+        return laws.safe_projection_terms(vc0, vc1, s, ths, P[P_BODY_AHEAD], P[P_SPEED_K], s_stop)
+    return minimum(vc0, laws.safe_speed_bound_terms(s, ths, P[P_SPEED_K], s_stop)), vc1
 
 
 @_jit
@@ -534,10 +489,7 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
     delta, engaged, extra = _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i,
                                               th_ij, I)
     # 5. law (10) about the laterally shifted set point, saturated position error
-    Px = L_d * math.cos(psi_d)
-    Py = L_d * math.sin(psi_d) + delta
-    Ls = math.sqrt(Px * Px + Py * Py)
-    psis = math.atan2(Py, Px)
+    Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta)
     es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
     es1 = clip(es1, -P[P_EMAXA], P[P_EMAXA])
     es2 = clip(es2, -P[P_EMAXX], P[P_EMAXX])
@@ -616,12 +568,12 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
     if fresh:
         st[I[I_STHJR]] = th_i
     th_jr = st[I[I_STHJR]]
-    th_ij = wrap(th_i - th)
-    th_ijr = wrap(th_i - th_jr)
+    th_ij = wrap_angle(th_i - th)
+    th_ijr = wrap_angle(th_i - th_jr)
     cij = math.cos(th_ij)
     sij = math.sin(th_ij)
-    e3 = wrap(th_jr - th)
-    sin_ijr = math.sin(wrap(th_ijr))
+    e3 = wrap_angle(th_jr - th)
+    sin_ijr = math.sin(wrap_angle(th_ijr))
     es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, L_d, psi_d, th_ij, e3)
     vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, L_d, cs, ss, cij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
     Ls = L_d
@@ -667,7 +619,7 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
     st[i2 + 1] = p11
     st[i1] = vc0
     st[i1 + 1] = vc1
-    st[I[I_STHJR]] = th if root else wrap(th_jr + dt * dth_jr)
+    st[I[I_STHJR]] = th if root else wrap_angle(th_jr + dt * dth_jr)
     return vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2
 
 
@@ -905,7 +857,7 @@ def _step_serial(obs, S, B, P, I, out):
 
 
 if HAVE_NUMBA:
-    @cached_njit(error_model="numpy", parallel=True)
+    @cached_njit(depends=_DEPENDS, error_model="numpy", parallel=True)
     def _step_parallel(obs, S, B, P, I, out):
         for e in prange(obs.shape[0]):
             _env_step(obs, S, B, P, I, out, e)
@@ -973,7 +925,7 @@ class PolicyKernel:
             if isinstance(value, np.ndarray) and value.shape == view.shape:
                 view[...] = value
         # large batches: serial or prange, whichever is measured faster (as the env core)
-        self._tuner = _VariantTuner() if E * K >= PARALLEL_MIN_ROBOTS else None
+        self._tuner = VariantTuner() if E * K >= PARALLEL_MIN_ROBOTS else None
 
     @staticmethod
     def state_names(policy: Any) -> tuple[str, ...]:

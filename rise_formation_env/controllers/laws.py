@@ -14,8 +14,29 @@ geometry shared with the environment -- the kinematic error (7), the
 reference-heading rate (8) and ``wrap_angle`` -- is imported from
 :mod:`rise_formation_env.formation`, never re-implemented here.
 
+One definition for both backends: the arithmetic of each law lives in a
+``*_terms`` function written with :func:`.jitable.jitable` (components as
+separate arguments and return values, branches as :func:`.jitable.select`):
+plain Python that the array functions below call on numpy arrays and that
+numba compiles into the scalar control-sample kernel (:mod:`.kernels`). The
+array functions only stack components into ``(..., 2)``/``(..., 3)``.
+``tests/test_law_equations.py`` compares each law's scalar, array and compiled
+calls.
+
 Contents
 --------
+Cores (``*_terms``)
+    :func:`follower_velocity_terms` (10), :func:`follower_velocity_rate_terms`
+    ((8)-(10)), :func:`leader_velocity_terms` (33),
+    :func:`leader_velocity_rate_terms` ((32)-(33)),
+    :func:`leader_velocity_second_rate_terms`, :func:`backward_difference_terms`
+    (18), :func:`wheel_torque_terms`, :func:`beta1_terms` (30),
+    :func:`alpha_terms` (Section IV); avoidance: :func:`avoidance_side_terms`,
+    :func:`shifted_setpoint_terms` (37), :func:`setpoint_rate_terms` (41),
+    :func:`setpoint_motion_terms` (44), :func:`avoidance_drift_terms` (45),
+    :func:`avoidance_integral_terms`, :func:`avoidance_velocity_terms` (46),
+    and the stabilised variant's :func:`edge_point_terms` ...
+    :func:`safe_speed_bound_terms`.
 Kinematic (outer) loop
     :func:`follower_error_rate` (9), :func:`follower_control_velocity` (10),
     :func:`follower_control_velocity_rate` (``v̇_c`` from (9)-(10), ``v̇_i = 0``),
@@ -53,9 +74,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+from rise_formation_env.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
+                                          wrap_angle)
 
-from .jitable import jitable, minimum
+from .jitable import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
     "follower_velocity_terms",
@@ -165,7 +187,7 @@ def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, 
     with ``θ̇_ij = ω_i - ω_j``, ``θ̇_ijr = ω_i - θ̇_jr``; ``c, s = cos, sin(Ψ_d + θ_ij)``.
     Scalars or broadcastable ``(...)``; returns ``(v̇_c1, v̇_c2, θ̇_jr)``.
     """
-    dth_jr = (omega_i * L_d * c + v_i * sin_ijr + k2 * e2) / d
+    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
     de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
     de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
     de3 = dth_jr - omega_j
@@ -265,6 +287,177 @@ def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K
         + K_We * ((8.0 + g) * W_term + F * sqrt_N_h * ec_norm * e_norm)
     ) / beta2
     return alpha0 + a1
+
+
+# ---------------------------------------------------------------------------
+# Scalar-or-array cores of the obstacle avoidance (Section III and the stabilised variant)
+# ---------------------------------------------------------------------------
+# As the cores above: written once (jitable), called on arrays by the functions below and on
+# scalars by the compiled kernel. Branches are :func:`.jitable.select`; ``capped``/``has_*`` are
+# Python/numba bools.
+
+
+@jitable
+def avoidance_side_terms(theta_js, psi_d, prev_side, hysteresis):
+    """Side choice ``sgn(θ_js Ψ_d)`` of eq. (37); with ``hysteresis > 0`` (rad) the previous side is kept
+    while ``|θ_js| <= hysteresis``, and a new encounter with ``θ_js Ψ_d == 0`` picks ``sgn(Ψ_d)`` (or +1).
+    Scalars or ``(...)``."""
+    raw = sign(theta_js * psi_d)
+    sp = sign(psi_d)
+    fresh = select(raw != 0.0, raw, select(sp != 0.0, sp, 1.0))
+    keep = (abs(theta_js) <= hysteresis) & (prev_side != 0.0)
+    return select(hysteresis <= 0.0, raw, select(keep, prev_side, fresh))
+
+
+@jitable
+def shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped, shift_max):
+    """Eq. (37): ``L_d(t) = L_d - K_L g side``, ``Ψ_d(t) = Ψ_d + K_Ψ g ξ``, ``ξ = sgn(Ψ_d) side``,
+    ``g = ½ (1/s - 1/s_d)²`` while ``s < s_d`` (else 0), ``min(g, shift_max)`` if ``capped``.
+    Returns ``(L_d(t), Ψ_d(t), ξ)``."""
+    g = select(s < s_d, 1.0 / s - 1.0 / s_d, 0.0)
+    g2 = 0.5 * g * g
+    if capped:
+        g2 = minimum(g2, shift_max)
+    xi = sign(psi_d) * side
+    return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi, xi
+
+
+@jitable
+def setpoint_rate_terms(s, s_dot, psi_d, side, s_d, K_L, K_psi, capped, shift_max):
+    """Eq. (41): ``(L̇_d, Ψ̇_d) = (side K_L, -ξ K_Ψ) h ŝ̇ / s²``, ``h = 1/s - 1/s_d``, while the shift
+    of (37) is live (``s < s_d`` and, if ``capped``, below the cap); else 0."""
+    h = 1.0 / s - 1.0 / s_d
+    live = s < s_d
+    if capped:
+        live = live & (0.5 * h * h < shift_max)
+    g = select(live, h * s_dot / (s * s), 0.0)
+    xi = sign(psi_d) * side
+    return side * K_L * g, -xi * K_psi * g
+
+
+@jitable
+def setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d):
+    """``Ĵ`` of eq. (44) (``c, s = cos, sin(Ψ_d(t) + θ_ij)``): ``(L̇ c - Ψ̇ L s, L̇ s + Ψ̇ L c)``."""
+    return dL_d * c - dpsi_d * L_dt * s, dL_d * s + dpsi_d * L_dt * c
+
+
+@jitable
+def avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, cos_ij, sin_ij, e_o1, e_o2):
+    """``H`` of eq. (45): ``(v_i cos θ_ij - ω_i L_d(t) s + e_o2 ω_j, v_i sin θ_ij + ω_i L_d(t) c - e_o1 ω_j)``."""
+    return (v_i * cos_ij - omega_i * L_dt * s + e_o2 * omega_j,
+            v_i * sin_ij + omega_i * L_dt * c - e_o1 * omega_j)
+
+
+@jitable
+def avoidance_integral_terms(integral, e_o, dt, G, kappa, beta_o):
+    """Forward-Euler step of the integral of eq. (46), one component: ``I + Δt (G κ e_o + β_o sgn e_o)``."""
+    return integral + dt * (G * kappa * e_o + beta_o * sign(e_o))
+
+
+@jitable
+def avoidance_velocity_terms(H1, H2, J1, J2, e_o1, e_o2, I1, I2, d, G, kappa):
+    """Eq. (46): ``v_co = E⁻¹ (H + Ĵ + (G + κ) e_o + I)``, ``E = diag(1, d)``; returns ``(v_co1, v_co2)``."""
+    u1 = H1 + J1 + (G + kappa) * e_o1 + I1
+    u2 = H2 + J2 + (G + kappa) * e_o2 + I2
+    return u1, u2 / d
+
+
+@jitable
+def edge_point_terms(s, theta_js, theta_ij):
+    """Nearest edge point in leader-aligned axes: ``s (cos φ, sin φ)``, ``φ = wrap(θ_js - θ_ij)``."""
+    phi = _wrap(theta_js - theta_ij)
+    return s * np.cos(phi), s * np.sin(phi)
+
+
+@jitable
+def body_point_velocity_terms(v, omega, heading, ahead):
+    """Velocity of the point ``ahead`` m in front of the axle in axes rotated by ``heading``."""
+    c = np.cos(heading)
+    s = np.sin(heading)
+    return v * c - ahead * omega * s, v * s + ahead * omega * c
+
+
+@jitable
+def formation_relative_velocity_terms(px, py, px_prev, py_prev, dt, omega_i, u1, u2, v_i):
+    """Edge-point velocity relative to the formation: ``(p - p_prev)/Δt + ω_i × p + u_j - (v_i, 0)``."""
+    return ((px - px_prev) / dt + (-omega_i * py) + u1 - v_i,
+            (py - py_prev) / dt + omega_i * px + u2 - 0.0 * v_i)
+
+
+@jitable
+def lowpass_terms(x_f, x, dt, tau):
+    """First-order low pass, exact discretisation: ``x_f + (1 - exp(-Δt/τ)) (x - x_f)``."""
+    a = 1.0 - np.exp(-dt / tau)
+    return x_f + a * (x - x_f)
+
+
+@jitable
+def predicted_distance_terms(px, py, vx, vy, horizon):
+    """Least distance over ``[0, T_p]`` at constant relative velocity: ``|p + ṗ τ*|``,
+    ``τ* = clip(-p·ṗ / |ṗ|², 0, T_p)``."""
+    vv = vx * vx + vy * vy
+    tau = clip(-(px * vx + py * vy) / select(vv > 0.0, vv, 1.0), 0.0, horizon)
+    qx = px + vx * tau
+    qy = py + vy * tau
+    return np.sqrt(qx * qx + qy * qy)
+
+
+@jitable
+def threat_level_terms(s_p, s_on, s_full):
+    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`.jitable.smoothstep`; :func:`smoothstep` below is it)."""
+    return _smoothstep_s((s_on - s_p) / (s_on - s_full))
+
+
+@jitable
+def passing_side_terms(py, psi_d, tie):
+    """``-sgn(p_y)``, or ``sgn(Ψ_d)`` (+1 if 0) within ``|p_y| < tie`` of dead ahead."""
+    sp = sign(psi_d)
+    out = select(sp != 0.0, sp, 1.0)
+    return select(abs(py) < tie, out, -sign(py))
+
+
+@jitable
+def keep_side_terms(side, py, flip_margin):
+    """Keep ``side`` unless ``side p_y > flip_margin`` (then flip)."""
+    return select(side * py > flip_margin, -side, side)
+
+
+@jitable
+def lateral_shift_terms(delta, target, dt, tau_attack, tau_release, rate_max):
+    """One sample of ``δ`` toward ``target``: lag ``τ_a`` while growing (or from 0), ``τ_r`` otherwise;
+    the step clipped to ``±rate_max Δt`` (``inf``: unbounded)."""
+    grow = ((sign(target) == sign(delta)) & (abs(target) > abs(delta))) | (delta == 0.0)
+    tau = select(grow, tau_attack, tau_release)
+    step = (1.0 - np.exp(-dt / tau)) * (target - delta)
+    step = clip(step, -rate_max * dt, rate_max * dt)
+    return delta + step
+
+
+@jitable
+def lateral_setpoint_terms(L_d, psi_d, delta):
+    """The slot moved by ``δ`` sideways: ``(|P|, atan2(P_y, P_x))``, ``P = (L_d cos Ψ_d, L_d sin Ψ_d + δ)``."""
+    Px = L_d * np.cos(psi_d)
+    Py = L_d * np.sin(psi_d) + delta
+    return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+
+
+@jitable
+def safe_projection_terms(vc1, vc2, s, theta_js, ahead, k_v, s_stop):
+    """``u' = u - λ n``, ``λ = max(0, u·n - k_v (s - s_stop))``, ``u = (v_c1, ahead ω_c)``,
+    ``n = (cos θ_js, sin θ_js)``; returns ``(v_c1', ω_c')``."""
+    nx = np.cos(theta_js)
+    ny = np.sin(theta_js)
+    lam = maximum(vc1 * nx + ahead * vc2 * ny - k_v * (s - s_stop), 0.0)
+    return vc1 - lam * nx, vc2 - lam * ny / ahead
+
+
+@jitable
+def safe_speed_bound_terms(s, theta_js, k_v, s_stop):
+    """``k_v (s - s_stop)⁺ / cos θ_js`` while ``cos θ_js > 1e-9``, else ``+inf``."""
+    c = np.cos(theta_js)
+    gap = k_v * maximum(s - s_stop, 0.0)
+    ahead = c > 1e-9
+    return select(ahead, gap / select(ahead, c, 1.0), np.inf)
 
 
 def vector_norm(x: np.ndarray) -> np.ndarray:
@@ -793,13 +986,9 @@ def avoidance_side(
     """
     theta_js = np.asarray(theta_js, dtype=float)
     psi_d = np.asarray(psi_d, dtype=float)
-    raw = np.sign(theta_js * psi_d)
-    if prev_side is None or hysteresis <= 0.0:
-        return raw
-    prev = np.asarray(prev_side, dtype=float)
-    fresh = np.where(raw != 0, raw, np.where(np.sign(psi_d) != 0, np.sign(psi_d), 1.0))
-    keep = (np.abs(theta_js) <= hysteresis) & (prev != 0)
-    return np.where(keep, prev, fresh)
+    if prev_side is None:
+        return np.sign(theta_js * psi_d)
+    return avoidance_side_terms(theta_js, psi_d, np.asarray(prev_side, dtype=float), float(hysteresis))
 
 
 def shifted_setpoint(
@@ -830,13 +1019,10 @@ def shifted_setpoint(
         ``(L_d(t), Ψ_d(t))``, each ``(...)``.
     """
     L_d, psi_d, s, side = (np.asarray(a, dtype=float) for a in (L_d, psi_d, s, side))
-    active = s < s_d
-    g = np.where(active, 1.0 / s - 1.0 / s_d, 0.0)
-    g2 = 0.5 * g * g
-    if shift_max is not None:
-        g2 = np.minimum(g2, shift_max)
-    xi = np.sign(psi_d) * side
-    return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi
+    capped = shift_max is not None
+    L_dt, psi_dt, _ = shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped,
+                                             shift_max if capped else 0.0)
+    return L_dt, psi_dt
 
 
 def avoidance_error(
@@ -873,13 +1059,8 @@ def setpoint_rate(
     of :func:`shifted_setpoint` is active. Shapes ``(...)``.
     """
     s, s_dot, psi_d, side = (np.asarray(a, dtype=float) for a in (s, s_dot, psi_d, side))
-    h = 1.0 / s - 1.0 / s_d
-    live = s < s_d
-    if shift_max is not None:
-        live = live & (0.5 * h * h < shift_max)
-    g = np.where(live, h * s_dot / (s * s), 0.0)
-    xi = np.sign(psi_d) * side
-    return side * K_L * g, -xi * K_psi * g
+    capped = shift_max is not None
+    return setpoint_rate_terms(s, s_dot, psi_d, side, s_d, K_L, K_psi, capped, shift_max if capped else 0.0)
 
 
 def setpoint_motion(
@@ -893,7 +1074,7 @@ def setpoint_motion(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    return _stack2(dL_d * c - dpsi_d * L_dt * s, dL_d * s + dpsi_d * L_dt * c)
+    return _stack2(*setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d))
 
 
 def avoidance_drift(
@@ -914,9 +1095,8 @@ def avoidance_drift(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    h1 = v_i * np.cos(theta_ij) - omega_i * L_dt * s + e_o[..., 1] * omega_j
-    h2 = v_i * np.sin(theta_ij) + omega_i * L_dt * c - e_o[..., 0] * omega_j
-    return _stack2(h1, h2)
+    return _stack2(*avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, np.cos(theta_ij), np.sin(theta_ij),
+                                          e_o[..., 0], e_o[..., 1]))
 
 
 def avoidance_integral_step(
@@ -929,7 +1109,7 @@ def avoidance_integral_step(
 ) -> np.ndarray:
     """Forward-Euler step of the integral in eq. (46):
     ``I += Δt (G κ e_o + β_o sgn(e_o))``. ``(..., 2)``."""
-    return integral + dt * (G * kappa * e_o + beta_o * np.sign(e_o))
+    return avoidance_integral_terms(integral, e_o, dt, G, kappa, beta_o)
 
 
 def avoidance_control_velocity(
@@ -947,8 +1127,8 @@ def avoidance_control_velocity(
     ``E = diag(1, d)``; ``integral`` is the state of
     :func:`avoidance_integral_step`. All ``(..., 2)``; returns ``(..., 2)``.
     """
-    u = H + J_hat + (G + kappa) * e_o + integral
-    return _stack2(u[..., 0], u[..., 1] / d)
+    return _stack2(*avoidance_velocity_terms(H[..., 0], H[..., 1], J_hat[..., 0], J_hat[..., 1], e_o[..., 0],
+                                             e_o[..., 1], integral[..., 0], integral[..., 1], d, G, kappa))
 
 
 # ---------------------------------------------------------------------------
@@ -976,9 +1156,7 @@ def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLi
     Built from the observations ``obstacle_distance``, ``obstacle_angle``,
     ``theta`` and ``leader_theta`` only. Returns ``(..., 2)``.
     """
-    phi = wrap_angle(np.asarray(theta_js) - np.asarray(theta_ij))
-    s = np.asarray(s)
-    return _stack2(s * np.cos(phi), s * np.sin(phi))
+    return _stack2(*edge_point_terms(np.asarray(s), np.asarray(theta_js), np.asarray(theta_ij)))
 
 
 def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
@@ -987,8 +1165,7 @@ def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahea
     ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
     leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
     Shapes ``(...)`` -> ``(..., 2)``."""
-    c, s = np.cos(heading), np.sin(heading)
-    return _stack2(v * c - ahead * omega * s, v * s + ahead * omega * c)
+    return _stack2(*body_point_velocity_terms(v, omega, heading, ahead))
 
 
 def formation_relative_velocity(
@@ -1010,16 +1187,14 @@ def formation_relative_velocity(
     propagated to the slot (a swerving leader would otherwise make every
     obstacle look fast). Shapes ``(..., 2)``, scalars ``(...)``.
     """
-    w = np.asarray(omega_i)
-    rot = _stack2(-w * p[..., 1], w * p[..., 0])
-    return (p - p_prev) / dt + rot + u_j - _stack2(v_i, 0.0 * np.asarray(v_i))
+    return _stack2(*formation_relative_velocity_terms(p[..., 0], p[..., 1], p_prev[..., 0], p_prev[..., 1], dt,
+                                                      np.asarray(omega_i), u_j[..., 0], u_j[..., 1], np.asarray(v_i)))
 
 
 def lowpass_step(x_f: np.ndarray, x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """One sample of the first-order low pass ``ẋ_f = (x - x_f)/τ`` (exact
     discretisation, ``a = 1 - exp(-Δt/τ)``): ``x_f + a (x - x_f)``. Any shape."""
-    a = 1.0 - np.exp(-dt / tau)
-    return x_f + a * (np.asarray(x) - x_f)
+    return lowpass_terms(x_f, np.asarray(x), dt, tau)
 
 
 def predicted_distance(p: np.ndarray, p_dot: np.ndarray, horizon: float) -> np.ndarray:
@@ -1038,18 +1213,12 @@ def predicted_distance(p: np.ndarray, p_dot: np.ndarray, horizon: float) -> np.n
     changes, so this slightly overestimates the closest approach far away and
     becomes exact as the obstacle comes near. Shapes ``(..., 2)`` -> ``(...)``.
     """
-    px, py = p[..., 0], p[..., 1]
-    vx, vy = p_dot[..., 0], p_dot[..., 1]
-    vv = vx * vx + vy * vy
-    tau = np.clip(-(px * vx + py * vy) / np.where(vv > 0.0, vv, 1.0), 0.0, horizon)
-    qx, qy = px + vx * tau, py + vy * tau
-    return np.sqrt(qx * qx + qy * qy)
+    return predicted_distance_terms(p[..., 0], p[..., 1], p_dot[..., 0], p_dot[..., 1], horizon)
 
 
 def smoothstep(x: ArrayLike) -> np.ndarray:
     """``S(x) = x² (3 - 2x)`` on ``[0, 1]``, clipped outside: C¹, ``S(0) = 0``, ``S(1) = 1``."""
-    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return _smoothstep_s(x)
 
 
 def threat_level(s_p: ArrayLike, s_on: float, s_full: float) -> np.ndarray:
@@ -1060,7 +1229,7 @@ def threat_level(s_p: ArrayLike, s_on: float, s_full: float) -> np.ndarray:
     the look-ahead distance ``s_p`` falls, 1 for ``s_p <= s_full``. The
     printed factor is unbounded as ``s -> 0`` (a singular set point). Shapes ``(...)``.
     """
-    return smoothstep((s_on - np.asarray(s_p)) / (s_on - s_full))
+    return threat_level_terms(np.asarray(s_p), s_on, s_full)
 
 
 def passing_side(p: np.ndarray, psi_d: ArrayLike, tie: float = 0.1) -> np.ndarray:
@@ -1078,9 +1247,7 @@ def passing_side(p: np.ndarray, psi_d: ArrayLike, tie: float = 0.1) -> np.ndarra
     The caller keeps the side for the encounter (:func:`keep_side`). Shapes:
     ``p (..., 2)``; returns ``(...)``.
     """
-    py = p[..., 1]
-    out = np.where(np.sign(np.asarray(psi_d)) != 0, np.sign(psi_d), 1.0)
-    return np.where(np.abs(py) < tie, out, -np.sign(py))
+    return passing_side_terms(p[..., 1], np.asarray(psi_d), tie)
 
 
 def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.ndarray:
@@ -1092,7 +1259,7 @@ def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.n
     flips the side: it is kept until the obstacle leaves the safety zone.
     Shapes ``(...)``, ``p (..., 2)``.
     """
-    return np.where(side * p[..., 1] > flip_margin, -side, side)
+    return keep_side_terms(side, p[..., 1], flip_margin)
 
 
 def lateral_shift_step(
@@ -1111,12 +1278,7 @@ def lateral_shift_step(
     returns to the constant ``L_d``, ``Ψ_d`` with time constant ``τ_r``
     (Remark 10). Shapes ``(...)``.
     """
-    grow = (np.sign(target) == np.sign(delta)) & (np.abs(target) > np.abs(delta)) | (delta == 0.0)
-    tau = np.where(grow, tau_attack, tau_release)
-    step = (1.0 - np.exp(-dt / tau)) * (target - delta)
-    if rate_max is not None:
-        step = np.clip(step, -rate_max * dt, rate_max * dt)
-    return delta + step
+    return lateral_shift_terms(delta, target, dt, tau_attack, tau_release, np.inf if rate_max is None else rate_max)
 
 
 def laterally_shifted_setpoint(L_d: ArrayLike, psi_d: ArrayLike, delta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -1133,9 +1295,7 @@ def laterally_shifted_setpoint(L_d: ArrayLike, psi_d: ArrayLike, delta: ArrayLik
     sideways, away from the obstacle. Shapes ``(...)``.
     """
     L_d, psi_d, delta = (np.asarray(a, dtype=float) for a in (L_d, psi_d, delta))
-    Px = L_d * np.cos(psi_d)
-    Py = L_d * np.sin(psi_d) + delta
-    return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+    return lateral_setpoint_terms(L_d, psi_d, delta)
 
 
 def safe_velocity_projection(
@@ -1158,9 +1318,8 @@ def safe_velocity_projection(
     speed cap alone, :func:`safe_speed_limit`, leaves it stuck there).
     ``v_c (..., 2)``, ``s, theta_js (...)``; returns ``(..., 2)``.
     """
-    nx, ny = np.cos(np.asarray(theta_js)), np.sin(np.asarray(theta_js))
-    lam = np.maximum(v_c[..., 0] * nx + ahead * v_c[..., 1] * ny - k_v * (np.asarray(s) - s_stop), 0.0)
-    return _stack2(v_c[..., 0] - lam * nx, v_c[..., 1] - lam * ny / ahead)
+    return _stack2(*safe_projection_terms(v_c[..., 0], v_c[..., 1], np.asarray(s), np.asarray(theta_js), ahead, k_v,
+                                          s_stop))
 
 
 def saturate_position_error(e: np.ndarray, max_along: float, max_across: float) -> np.ndarray:
@@ -1192,10 +1351,7 @@ def safe_speed_limit(s: ArrayLike, theta_js: ArrayLike, k_v: float, s_stop: floa
     (``cos θ_js > 0``); behind or abeam there is no bound (``+inf``). The
     caller takes ``v_c1 = min(v_c1, bound)``. Shapes ``(...)``.
     """
-    c = np.cos(np.asarray(theta_js))
-    gap = k_v * np.maximum(np.asarray(s) - s_stop, 0.0)
-    ahead = c > 1e-9
-    return np.where(ahead, gap / np.where(ahead, c, 1.0), np.inf)
+    return safe_speed_bound_terms(np.asarray(s), np.asarray(theta_js), k_v, s_stop)
 
 
 # ---------------------------------------------------------------------------

@@ -49,6 +49,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+from rise_formation_env.backends import resolve_backend
 from rise_formation_env.rng import check_seed
 
 from . import kernels as _kernels
@@ -353,12 +354,11 @@ class FormationPolicy:
     def _set_backend(self, backend: str | None) -> None:
         """``backend``: ``"numba"`` (:mod:`.kernels`, default when numba imports) or ``"numpy"`` (these laws).
         A configuration the kernel does not cover runs on numpy (``backend_reason`` says why)."""
-        if backend is not None and backend not in _kernels.BACKENDS:
-            raise ValueError(f"{self.name}: backend: one of {list(_kernels.BACKENDS)} or None, got {backend!r}")
-        why = _kernels.unsupported(self) if (backend or _kernels.default_backend()) == "numba" else None
+        chosen = resolve_backend(backend, f"{self.name}: backend")  # the one selection (backends.py)
+        why = _kernels.unsupported(self) if chosen == "numba" else None
         if backend == "numba" and why is not None:
             raise ValueError(f"{self.name}: backend 'numba': {why}; use backend='numpy'")
-        self.backend = "numpy" if why is not None else (backend or _kernels.default_backend())
+        self.backend = "numpy" if why is not None else chosen
         self.backend_reason = why
         self._kernel = None
 
