@@ -468,7 +468,7 @@ def _record(face: Any, rec: HistoryRecorder, seeds: Sequence[int], progress: Pro
 
 def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: bool = False, pose_stride: int = 10,
                     progress: ProgressFn | None = None, label: str = "", probe: Callable | None = None,
-                    probe_stride: int = 100) -> list[EpisodeHistory]:
+                    probe_stride: int = 100, fuse: bool = True) -> list[EpisodeHistory]:
     """The recorded history of one episode per seed: the one evaluation path.
 
     Args:
@@ -480,6 +480,9 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
         seeds: one episode each (environment and policy reset with that seed).
         pose_stride, progress, label, probe, probe_stride: as for :func:`evaluate`
             (``label`` is the progress message).
+        fuse: with ``batched=False``, a reference policy on numba (and no probe) runs inside the
+            compiled env step (:func:`rise_formation_env.rollout.run_episode`: the same histories,
+            many control samples per Python call); ``False`` forces the ``env.step`` loop.
 
     Returns:
         one :class:`~rise_formation_env.metrics.EpisodeHistory` per seed, in order.
@@ -493,9 +496,19 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
         rec = _recorder(env, pose_stride, len(seeds), face.columns)
         _record(face, rec, seeds, progress, label, probe, probe_stride, 0, total, max_cycles)
         return [rec.history(e) for e in range(len(seeds))]
+    from . import rollout
+
+    fused = fuse and probe is None and rollout.supports(env, policy) is None  # built-in policy: inside the kernel
     out = []
     for k, seed in enumerate(seeds):
         rec = _recorder(env, pose_stride, 1, None)
+        if fused:  # same history as the env.step loop (tests/test_rollout.py)
+            tell = None if progress is None else (lambda n, d=k * max_cycles: progress(d + n, total, label))
+            out.append(rollout.run_episode(env, policy, seed, list(rec.robots), rec.root, list(rec.followers),
+                                           pose_stride, on_chunk=tell))
+            if progress is not None:
+                progress((k + 1) * max_cycles, total, label)
+            continue
         _record(_ParallelFace(env, policy), rec, [seed], progress, label, probe, probe_stride, k * max_cycles, total,
                 max_cycles)
         out.append(rec.history())

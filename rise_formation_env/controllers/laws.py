@@ -14,8 +14,29 @@ geometry shared with the environment -- the kinematic error (7), the
 reference-heading rate (8) and ``wrap_angle`` -- is imported from
 :mod:`rise_formation_env.formation`, never re-implemented here.
 
+One definition for both backends: the arithmetic of each law lives in a
+``*_terms`` function written with :func:`.jitable.jitable` (components as
+separate arguments and return values, branches as :func:`.jitable.select`):
+plain Python that the array functions below call on numpy arrays and that
+numba compiles into the scalar control-sample kernel (:mod:`.kernels`). The
+array functions only stack components into ``(..., 2)``/``(..., 3)``.
+``tests/test_law_equations.py`` compares each law's scalar, array and compiled
+calls.
+
 Contents
 --------
+Cores (``*_terms``)
+    :func:`follower_velocity_terms` (10), :func:`follower_velocity_rate_terms`
+    ((8)-(10)), :func:`leader_velocity_terms` (33),
+    :func:`leader_velocity_rate_terms` ((32)-(33)),
+    :func:`leader_velocity_second_rate_terms`, :func:`backward_difference_terms`
+    (18), :func:`wheel_torque_terms`, :func:`beta1_terms` (30),
+    :func:`alpha_terms` (Section IV); avoidance: :func:`avoidance_side_terms`,
+    :func:`shifted_setpoint_terms` (37), :func:`setpoint_rate_terms` (41),
+    :func:`setpoint_motion_terms` (44), :func:`avoidance_drift_terms` (45),
+    :func:`avoidance_integral_terms`, :func:`avoidance_velocity_terms` (46),
+    and the stabilised variant's :func:`edge_point_terms` ...
+    :func:`safe_speed_bound_terms`.
 Kinematic (outer) loop
     :func:`follower_error_rate` (9), :func:`follower_control_velocity` (10),
     :func:`follower_control_velocity_rate` (``v̇_c`` from (9)-(10), ``v̇_i = 0``),
@@ -53,9 +74,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
+from rise_formation_env.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
+                                          wrap_angle)
+
+from .jitable import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
+    "follower_velocity_terms",
+    "follower_velocity_rate_terms",
+    "leader_velocity_terms",
+    "leader_velocity_rate_terms",
+    "leader_velocity_second_rate_terms",
+    "backward_difference_terms",
+    "wheel_torque_terms",
+    "beta1_terms",
+    "alpha_terms",
     "follower_error_rate",
     "follower_control_velocity",
     "follower_control_velocity_rate",
@@ -112,6 +145,319 @@ ArrayLike = np.ndarray | float
 def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a, b = np.broadcast_arrays(a, b)
     return np.stack((a, b), axis=-1)
+
+
+# ---------------------------------------------------------------------------
+# Scalar-or-array cores (one definition for numpy and the compiled kernel)
+# ---------------------------------------------------------------------------
+#
+# Each ``*_terms`` function below is a law written once with :func:`.jitable.jitable`:
+# called with numpy arrays (any broadcastable shapes ``(...)``) it is the
+# numpy reference used by the array functions further down (which stack its
+# components into ``(..., 2)``/``(..., 3)``); numba compiles the same function
+# for scalars inside :mod:`.kernels`. Components are separate arguments and
+# separate return values; the trigonometric terms are passed in when the caller
+# shares them between laws.
+
+
+@jitable
+def follower_velocity_terms(v_i, omega_i, L_d, c, s, cos_ij, sin_ijr, e1, e2, e3, d, k1, k2, k3):
+    """Follower control velocity of eq. (10), component form.
+
+    ``v_c1 = v_i cos θ_ij + k1 e1 - ω_i L_d s``,
+    ``v_c2 = (ω_i L_d c + v_i sin θ_ijr + k2 e2 + k3 e3) / d`` with
+    ``c, s = cos, sin(Ψ_d + θ_ij)``, ``cos_ij = cos θ_ij``, ``sin_ijr = sin(wrap θ_ijr)``.
+    All arguments scalars or broadcastable ``(...)`` arrays; returns ``(v_c1, v_c2)``.
+    """
+    vc1 = v_i * cos_ij + k1 * e1 - omega_i * L_d * s
+    vc2 = (omega_i * L_d * c + v_i * sin_ijr + k2 * e2 + k3 * e3) / d
+    return vc1, vc2
+
+
+@jitable
+def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, cos_ijr,
+                                 e1, e2, d, k1, k2, k3):
+    """``θ̇_jr`` of eq. (8), ``ė`` of eq. (9) and ``v̇_c`` of (10) under ``v̇_i = ω̇_i = 0``, component form.
+
+    ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d`` (8);
+    ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d s``,
+    ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d c``, ``ė3 = θ̇_jr - ω_j`` (9);
+    ``v̇_c1 = -(v_i sin θ_ij + ω_i L_d c) θ̇_ij + k1 ė1``,
+    ``v̇_c2 = (-ω_i L_d s θ̇_ij + v_i cos θ_ijr θ̇_ijr + k2 ė2 + k3 ė3) / d``
+    with ``θ̇_ij = ω_i - ω_j``, ``θ̇_ijr = ω_i - θ̇_jr``; ``c, s = cos, sin(Ψ_d + θ_ij)``.
+    Scalars or broadcastable ``(...)``; returns ``(v̇_c1, v̇_c2, θ̇_jr)``.
+    """
+    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
+    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
+    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
+    de3 = dth_jr - omega_j
+    dth_ij = omega_i - omega_j
+    dth_ijr = omega_i - (de3 + omega_j)
+    dvc1 = -(v_i * sin_ij + omega_i * L_d * c) * dth_ij + k1 * de1
+    dvc2 = (-omega_i * L_d * s * dth_ij + v_i * cos_ijr * dth_ijr + k2 * de2 + k3 * de3) / d
+    return dvc1, dvc2, dth_jr
+
+
+@jitable
+def leader_velocity_terms(v_r, omega_r, e1, e2, c3, s3, k1, k2, k3):
+    """Leader control velocity of eq. (33), component form (``c3, s3 = cos, sin e3``).
+
+    ``v_c1 = v_r cos e3 + k1 e1``, ``v_c2 = ω_r + k2 v_r e2 + k3 k2 sin e3``.
+    Scalars or broadcastable ``(...)``; returns ``(v_c1, v_c2)``.
+    """
+    return v_r * c3 + k1 * e1, omega_r + k2 * v_r * e2 + k3 * k2 * s3
+
+
+@jitable
+def leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e1, e2, c3, s3, k1, k2, k3):
+    """``ė_i`` of eq. (32) and the derivative of (33) along it, component form.
+
+    ``ė1 = -v + v_r cos e3 + ω e2``, ``ė2 = -ω e1 + v_r sin e3``, ``ė3 = ω_r - ω``;
+    ``v̇_c1 = v̇_r cos e3 - v_r sin e3 ė3 + k1 ė1``,
+    ``v̇_c2 = ω̇_r + k2 (v̇_r e2 + v_r ė2) + k3 k2 cos e3 ė3``.
+    Returns ``(v̇_c1, v̇_c2, ė1, ė2, ė3)``.
+    """
+    de1 = -v + v_r * c3 + omega * e2
+    de2 = -omega * e1 + v_r * s3
+    de3 = omega_r - omega
+    dvc1 = dv_r * c3 - v_r * s3 * de3 + k1 * de1
+    dvc2 = domega_r + k2 * (dv_r * e2 + v_r * de2) + k3 * k2 * c3 * de3
+    return dvc1, dvc2, de1, de2, de3
+
+
+@jitable
+def leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3, de1, de2, de3,
+                                      k1, k2, k3):
+    """``v̈_ic`` of eq. (33) under ``v̇ = ω̇ = 0`` (Section II-D), component form.
+
+    ``ë1 = v̇_r cos e3 - v_r sin e3 ė3 + ω ė2``, ``ë2 = -ω ė1 + v̇_r sin e3 + v_r cos e3 ė3``,
+    ``ë3 = ω̇_r``;
+    ``v̈_c1 = v̈_r cos e3 - 2 v̇_r sin e3 ė3 - v_r (cos e3 ė3² + sin e3 ë3) + k1 ë1``,
+    ``v̈_c2 = ω̈_r + k2 (v̈_r e2 + 2 v̇_r ė2 + v_r ë2) + k3 k2 (cos e3 ë3 - sin e3 ė3²)``
+    (``ė`` from :func:`leader_velocity_rate_terms`). Returns ``(v̈_c1, v̈_c2)``.
+    """
+    dde1 = dv_r * c3 - v_r * s3 * de3 + omega * de2
+    dde2 = -omega * de1 + dv_r * s3 + v_r * c3 * de3
+    dde3 = domega_r
+    ddvc1 = ddv_r * c3 - 2.0 * dv_r * s3 * de3 - v_r * (c3 * de3 * de3 + s3 * dde3) + k1 * dde1
+    ddvc2 = ddomega_r + k2 * (ddv_r * e2 + 2.0 * dv_r * de2 + v_r * dde2) + k3 * k2 * (c3 * dde3 - s3 * de3 * de3)
+    return ddvc1, ddvc2
+
+
+@jitable
+def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
+    """Second-order backward difference of eq. (18), one component: ``x - 2 x_prev + x_prev2``,
+    divided by ``dt²`` if ``divide_by_dt2`` (a Python/numba bool). Scalars or ``(...)``."""
+    out = x - 2.0 * x_prev + x_prev2
+    if divide_by_dt2:
+        out = out / (dt * dt)
+    return out
+
+
+@jitable
+def wheel_torque_terms(tb1, tb2, R, r):
+    """Wheel torques ``τ = B̄⁻¹ τ̄`` for ``B̄ = (1/r) [[1, 1], [R, -R]]``, component form:
+    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``. Scalars or ``(...)``; returns ``(τ_R, τ_L)``."""
+    b = tb2 / R
+    half_r = 0.5 * r
+    return half_r * (tb1 + b), half_r * (tb1 - b)
+
+
+@jitable
+def beta1_terms(W_norm, e_norm, ec_norm, K_beta, K_W, K_e, K_We, K_ec, bounded, beta1_max):
+    """``β1(t)`` of eq. (30), taken with equality:
+    ``K_β + K_W ‖Ŵ‖_F + K_e ‖e‖ + K_We ‖e‖ ‖Ŵ‖_F + K_ec ‖e_c‖``, then ``min(·, beta1_max)`` if
+    ``bounded`` (variant ``bounded_beta``). Scalars or ``(...)``."""
+    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
+    if bounded:
+        b = minimum(b, beta1_max)
+    return b
+
+
+@jitable
+def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K_We, K_ec):
+    """``α(t) = α0 + α1(t)`` as printed in Section IV (``sqrt_N_h = √N_h``):
+    ``α0 + (K_W √N_h F ‖e_c‖ + K_ec (10 + 2.5‖e‖) + K_e (8 + 2.5‖e‖)
+    + K_We ((8 + 2.5‖e‖) W_term + F √N_h ‖e_c‖ ‖e‖)) / β2``. Scalars or ``(...)``."""
+    g = 2.5 * e_norm
+    a1 = (
+        K_W * sqrt_N_h * F * ec_norm
+        + K_ec * (10.0 + g)
+        + K_e * (8.0 + g)
+        + K_We * ((8.0 + g) * W_term + F * sqrt_N_h * ec_norm * e_norm)
+    ) / beta2
+    return alpha0 + a1
+
+
+# ---------------------------------------------------------------------------
+# Scalar-or-array cores of the obstacle avoidance (Section III and the stabilised variant)
+# ---------------------------------------------------------------------------
+# As the cores above: written once (jitable), called on arrays by the functions below and on
+# scalars by the compiled kernel. Branches are :func:`.jitable.select`; ``capped``/``has_*`` are
+# Python/numba bools.
+
+
+@jitable
+def avoidance_side_terms(theta_js, psi_d, prev_side, hysteresis):
+    """Side choice ``sgn(θ_js Ψ_d)`` of eq. (37); with ``hysteresis > 0`` (rad) the previous side is kept
+    while ``|θ_js| <= hysteresis``, and a new encounter with ``θ_js Ψ_d == 0`` picks ``sgn(Ψ_d)`` (or +1).
+    Scalars or ``(...)``."""
+    raw = sign(theta_js * psi_d)
+    sp = sign(psi_d)
+    fresh = select(raw != 0.0, raw, select(sp != 0.0, sp, 1.0))
+    keep = (abs(theta_js) <= hysteresis) & (prev_side != 0.0)
+    return select(hysteresis <= 0.0, raw, select(keep, prev_side, fresh))
+
+
+@jitable
+def shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped, shift_max):
+    """Eq. (37): ``L_d(t) = L_d - K_L g side``, ``Ψ_d(t) = Ψ_d + K_Ψ g ξ``, ``ξ = sgn(Ψ_d) side``,
+    ``g = ½ (1/s - 1/s_d)²`` while ``s < s_d`` (else 0), ``min(g, shift_max)`` if ``capped``.
+    Returns ``(L_d(t), Ψ_d(t), ξ)``."""
+    g = select(s < s_d, 1.0 / s - 1.0 / s_d, 0.0)
+    g2 = 0.5 * g * g
+    if capped:
+        g2 = minimum(g2, shift_max)
+    xi = sign(psi_d) * side
+    return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi, xi
+
+
+@jitable
+def setpoint_rate_terms(s, s_dot, psi_d, side, s_d, K_L, K_psi, capped, shift_max):
+    """Eq. (41): ``(L̇_d, Ψ̇_d) = (side K_L, -ξ K_Ψ) h ŝ̇ / s²``, ``h = 1/s - 1/s_d``, while the shift
+    of (37) is live (``s < s_d`` and, if ``capped``, below the cap); else 0."""
+    h = 1.0 / s - 1.0 / s_d
+    live = s < s_d
+    if capped:
+        live = live & (0.5 * h * h < shift_max)
+    g = select(live, h * s_dot / (s * s), 0.0)
+    xi = sign(psi_d) * side
+    return side * K_L * g, -xi * K_psi * g
+
+
+@jitable
+def setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d):
+    """``Ĵ`` of eq. (44) (``c, s = cos, sin(Ψ_d(t) + θ_ij)``): ``(L̇ c - Ψ̇ L s, L̇ s + Ψ̇ L c)``."""
+    return dL_d * c - dpsi_d * L_dt * s, dL_d * s + dpsi_d * L_dt * c
+
+
+@jitable
+def avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, cos_ij, sin_ij, e_o1, e_o2):
+    """``H`` of eq. (45): ``(v_i cos θ_ij - ω_i L_d(t) s + e_o2 ω_j, v_i sin θ_ij + ω_i L_d(t) c - e_o1 ω_j)``."""
+    return (v_i * cos_ij - omega_i * L_dt * s + e_o2 * omega_j,
+            v_i * sin_ij + omega_i * L_dt * c - e_o1 * omega_j)
+
+
+@jitable
+def avoidance_integral_terms(integral, e_o, dt, G, kappa, beta_o):
+    """Forward-Euler step of the integral of eq. (46), one component: ``I + Δt (G κ e_o + β_o sgn e_o)``."""
+    return integral + dt * (G * kappa * e_o + beta_o * sign(e_o))
+
+
+@jitable
+def avoidance_velocity_terms(H1, H2, J1, J2, e_o1, e_o2, I1, I2, d, G, kappa):
+    """Eq. (46): ``v_co = E⁻¹ (H + Ĵ + (G + κ) e_o + I)``, ``E = diag(1, d)``; returns ``(v_co1, v_co2)``."""
+    u1 = H1 + J1 + (G + kappa) * e_o1 + I1
+    u2 = H2 + J2 + (G + kappa) * e_o2 + I2
+    return u1, u2 / d
+
+
+@jitable
+def edge_point_terms(s, theta_js, theta_ij):
+    """Nearest edge point in leader-aligned axes: ``s (cos φ, sin φ)``, ``φ = wrap(θ_js - θ_ij)``."""
+    phi = _wrap(theta_js - theta_ij)
+    return s * np.cos(phi), s * np.sin(phi)
+
+
+@jitable
+def body_point_velocity_terms(v, omega, heading, ahead):
+    """Velocity of the point ``ahead`` m in front of the axle in axes rotated by ``heading``."""
+    c = np.cos(heading)
+    s = np.sin(heading)
+    return v * c - ahead * omega * s, v * s + ahead * omega * c
+
+
+@jitable
+def formation_relative_velocity_terms(px, py, px_prev, py_prev, dt, omega_i, u1, u2, v_i):
+    """Edge-point velocity relative to the formation: ``(p - p_prev)/Δt + ω_i × p + u_j - (v_i, 0)``."""
+    return ((px - px_prev) / dt + (-omega_i * py) + u1 - v_i,
+            (py - py_prev) / dt + omega_i * px + u2 - 0.0 * v_i)
+
+
+@jitable
+def lowpass_terms(x_f, x, dt, tau):
+    """First-order low pass, exact discretisation: ``x_f + (1 - exp(-Δt/τ)) (x - x_f)``."""
+    a = 1.0 - np.exp(-dt / tau)
+    return x_f + a * (x - x_f)
+
+
+@jitable
+def predicted_distance_terms(px, py, vx, vy, horizon):
+    """Least distance over ``[0, T_p]`` at constant relative velocity: ``|p + ṗ τ*|``,
+    ``τ* = clip(-p·ṗ / |ṗ|², 0, T_p)``."""
+    vv = vx * vx + vy * vy
+    tau = clip(-(px * vx + py * vy) / select(vv > 0.0, vv, 1.0), 0.0, horizon)
+    qx = px + vx * tau
+    qy = py + vy * tau
+    return np.sqrt(qx * qx + qy * qy)
+
+
+@jitable
+def threat_level_terms(s_p, s_on, s_full):
+    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`.jitable.smoothstep`; :func:`smoothstep` below is it)."""
+    return _smoothstep_s((s_on - s_p) / (s_on - s_full))
+
+
+@jitable
+def passing_side_terms(py, psi_d, tie):
+    """``-sgn(p_y)``, or ``sgn(Ψ_d)`` (+1 if 0) within ``|p_y| < tie`` of dead ahead."""
+    sp = sign(psi_d)
+    out = select(sp != 0.0, sp, 1.0)
+    return select(abs(py) < tie, out, -sign(py))
+
+
+@jitable
+def keep_side_terms(side, py, flip_margin):
+    """Keep ``side`` unless ``side p_y > flip_margin`` (then flip)."""
+    return select(side * py > flip_margin, -side, side)
+
+
+@jitable
+def lateral_shift_terms(delta, target, dt, tau_attack, tau_release, rate_max):
+    """One sample of ``δ`` toward ``target``: lag ``τ_a`` while growing (or from 0), ``τ_r`` otherwise;
+    the step clipped to ``±rate_max Δt`` (``inf``: unbounded)."""
+    grow = ((sign(target) == sign(delta)) & (abs(target) > abs(delta))) | (delta == 0.0)
+    tau = select(grow, tau_attack, tau_release)
+    step = (1.0 - np.exp(-dt / tau)) * (target - delta)
+    step = clip(step, -rate_max * dt, rate_max * dt)
+    return delta + step
+
+
+@jitable
+def lateral_setpoint_terms(L_d, psi_d, delta):
+    """The slot moved by ``δ`` sideways: ``(|P|, atan2(P_y, P_x))``, ``P = (L_d cos Ψ_d, L_d sin Ψ_d + δ)``."""
+    Px = L_d * np.cos(psi_d)
+    Py = L_d * np.sin(psi_d) + delta
+    return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+
+
+@jitable
+def safe_projection_terms(vc1, vc2, s, theta_js, ahead, k_v, s_stop):
+    """``u' = u - λ n``, ``λ = max(0, u·n - k_v (s - s_stop))``, ``u = (v_c1, ahead ω_c)``,
+    ``n = (cos θ_js, sin θ_js)``; returns ``(v_c1', ω_c')``."""
+    nx = np.cos(theta_js)
+    ny = np.sin(theta_js)
+    lam = maximum(vc1 * nx + ahead * vc2 * ny - k_v * (s - s_stop), 0.0)
+    return vc1 - lam * nx, vc2 - lam * ny / ahead
+
+
+@jitable
+def safe_speed_bound_terms(s, theta_js, k_v, s_stop):
+    """``k_v (s - s_stop)⁺ / cos θ_js`` while ``cos θ_js > 1e-9``, else ``+inf``."""
+    c = np.cos(theta_js)
+    gap = k_v * maximum(s - s_stop, 0.0)
+    ahead = c > 1e-9
+    return select(ahead, gap / select(ahead, c, 1.0), np.inf)
 
 
 def vector_norm(x: np.ndarray) -> np.ndarray:
@@ -203,9 +549,8 @@ def follower_control_velocity(
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    vc1 = v_i * np.cos(theta_ij) + k1 * e1 - omega_i * L_d * s
-    vc2 = (omega_i * L_d * c + v_i * np.sin(wrap_angle(theta_ijr)) + k2 * e2 + k3 * e3) / d
-    return _stack2(vc1, vc2)
+    return _stack2(*follower_velocity_terms(v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(wrap_angle(theta_ijr)),
+                                            e1, e2, e3, d, k1, k2, k3))
 
 
 def follower_control_velocity_rate(
@@ -240,19 +585,11 @@ def follower_control_velocity_rate(
     Returns:
         ``(..., 2)`` in (m/s², rad/s²).
     """
-    de = follower_error_rate(v_j, omega_j, v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e, d, k2)
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    dth_ij = omega_i - omega_j
-    dth_jr = de[..., 2] + omega_j
-    dth_ijr = omega_i - dth_jr
-    dvc1 = -(v_i * np.sin(theta_ij) + omega_i * L_d * c) * dth_ij + k1 * de[..., 0]
-    dvc2 = (
-        -omega_i * L_d * s * dth_ij
-        + v_i * np.cos(theta_ijr) * dth_ijr
-        + k2 * de[..., 1]
-        + k3 * de[..., 2]
-    ) / d
+    dvc1, dvc2, _ = follower_velocity_rate_terms(
+        v_j, omega_j, v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(theta_ij), np.sin(wrap_angle(theta_ijr)),
+        np.cos(theta_ijr), e[..., 0], e[..., 1], d, k1, k2, k3)
     return _stack2(dvc1, dvc2)
 
 
@@ -270,10 +607,7 @@ def second_backward_difference(
     ``divide_by_dt2=True`` the result is divided by ``dt**2`` (a true
     second-derivative estimate). MODEL.md: the printed form is the default.
     """
-    out = x - 2.0 * x_prev + x_prev2
-    if divide_by_dt2:
-        out = out / (dt * dt)
-    return out
+    return backward_difference_terms(x, x_prev, x_prev2, dt, bool(divide_by_dt2))
 
 
 def velocity_tracking_error(v_c: np.ndarray, v: ArrayLike, omega: ArrayLike) -> np.ndarray:
@@ -325,7 +659,7 @@ def leader_control_velocity(
     Returns ``(..., 2)``.
     """
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
-    return _stack2(v_r * np.cos(e3) + k1 * e1, omega_r + k2 * v_r * e2 + k3 * k2 * np.sin(e3))
+    return _stack2(*leader_velocity_terms(v_r, omega_r, e1, e2, np.cos(e3), np.sin(e3), k1, k2, k3))
 
 
 def leader_control_velocity_rate(
@@ -347,10 +681,9 @@ def leader_control_velocity_rate(
 
     Returns ``(..., 2)``.
     """
-    de = leader_error_rate(v, omega, v_r, omega_r, e)
-    e2, e3 = e[..., 1], e[..., 2]
-    dvc1 = dv_r * np.cos(e3) - v_r * np.sin(e3) * de[..., 2] + k1 * de[..., 0]
-    dvc2 = domega_r + k2 * (dv_r * e2 + v_r * de[..., 1]) + k3 * k2 * np.cos(e3) * de[..., 2]
+    e3 = e[..., 2]
+    dvc1, dvc2, _, _, _ = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e[..., 1],
+                                                     np.cos(e3), np.sin(e3), k1, k2, k3)
     return _stack2(dvc1, dvc2)
 
 
@@ -379,18 +712,12 @@ def leader_control_velocity_second_rate(
 
     Returns ``(..., 2)``.
     """
-    de = leader_error_rate(v, omega, v_r, omega_r, e)
     e2, e3 = e[..., 1], e[..., 2]
-    de1, de2, de3 = de[..., 0], de[..., 1], de[..., 2]
     c3, s3 = np.cos(e3), np.sin(e3)
-    dde1 = dv_r * c3 - v_r * s3 * de3 + omega * de2
-    dde2 = -omega * de1 + dv_r * s3 + v_r * c3 * de3
-    dde3 = domega_r
-    ddvc1 = ddv_r * c3 - 2.0 * dv_r * s3 * de3 - v_r * (c3 * de3 * de3 + s3 * dde3) + k1 * dde1
-    ddvc2 = ddomega_r + k2 * (ddv_r * e2 + 2.0 * dv_r * de2 + v_r * dde2) + k3 * k2 * (
-        c3 * dde3 - s3 * de3 * de3
-    )
-    return _stack2(ddvc1, ddvc2)
+    _, _, de1, de2, de3 = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e2, c3, s3,
+                                                     k1, k2, k3)
+    return _stack2(*leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3,
+                                                      de1, de2, de3, k1, k2, k3))
 
 
 # ---------------------------------------------------------------------------
@@ -560,10 +887,8 @@ def beta1_gain(
     ``bounded_beta``) clips the result from above. Shapes ``(...)``.
     """
     W_norm, e_norm, ec_norm = np.asarray(W_norm), np.asarray(e_norm), np.asarray(ec_norm)
-    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
-    if beta1_max is not None:
-        b = np.minimum(b, beta1_max)
-    return b
+    bounded = beta1_max is not None
+    return beta1_terms(W_norm, e_norm, ec_norm, K_beta, K_W, K_e, K_We, K_ec, bounded, beta1_max if bounded else 0.0)
 
 
 def alpha_gain(
@@ -594,15 +919,7 @@ def alpha_gain(
     if not time_varying:
         return np.broadcast_to(np.asarray(alpha0, dtype=float), np.broadcast_shapes(
             ec_norm.shape, e_norm.shape, W_term.shape)).copy()
-    sq = np.sqrt(N_h)
-    g = 2.5 * e_norm
-    a1 = (
-        K_W * sq * F * ec_norm
-        + K_ec * (10.0 + g)
-        + K_e * (8.0 + g)
-        + K_We * ((8.0 + g) * W_term + F * sq * ec_norm * e_norm)
-    ) / beta2
-    return alpha0 + a1
+    return alpha_terms(ec_norm, e_norm, W_term, F, np.sqrt(N_h), beta2, alpha0, K_W, K_e, K_We, K_ec)
 
 
 def nn_comparison_torque(f_hat: np.ndarray, e_c: np.ndarray, k_s: ArrayLike) -> np.ndarray:
@@ -669,13 +986,9 @@ def avoidance_side(
     """
     theta_js = np.asarray(theta_js, dtype=float)
     psi_d = np.asarray(psi_d, dtype=float)
-    raw = np.sign(theta_js * psi_d)
-    if prev_side is None or hysteresis <= 0.0:
-        return raw
-    prev = np.asarray(prev_side, dtype=float)
-    fresh = np.where(raw != 0, raw, np.where(np.sign(psi_d) != 0, np.sign(psi_d), 1.0))
-    keep = (np.abs(theta_js) <= hysteresis) & (prev != 0)
-    return np.where(keep, prev, fresh)
+    if prev_side is None:
+        return np.sign(theta_js * psi_d)
+    return avoidance_side_terms(theta_js, psi_d, np.asarray(prev_side, dtype=float), float(hysteresis))
 
 
 def shifted_setpoint(
@@ -706,13 +1019,10 @@ def shifted_setpoint(
         ``(L_d(t), Ψ_d(t))``, each ``(...)``.
     """
     L_d, psi_d, s, side = (np.asarray(a, dtype=float) for a in (L_d, psi_d, s, side))
-    active = s < s_d
-    g = np.where(active, 1.0 / s - 1.0 / s_d, 0.0)
-    g2 = 0.5 * g * g
-    if shift_max is not None:
-        g2 = np.minimum(g2, shift_max)
-    xi = np.sign(psi_d) * side
-    return L_d - K_L * g2 * side, psi_d + K_psi * g2 * xi
+    capped = shift_max is not None
+    L_dt, psi_dt, _ = shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped,
+                                             shift_max if capped else 0.0)
+    return L_dt, psi_dt
 
 
 def avoidance_error(
@@ -749,13 +1059,8 @@ def setpoint_rate(
     of :func:`shifted_setpoint` is active. Shapes ``(...)``.
     """
     s, s_dot, psi_d, side = (np.asarray(a, dtype=float) for a in (s, s_dot, psi_d, side))
-    h = 1.0 / s - 1.0 / s_d
-    live = s < s_d
-    if shift_max is not None:
-        live = live & (0.5 * h * h < shift_max)
-    g = np.where(live, h * s_dot / (s * s), 0.0)
-    xi = np.sign(psi_d) * side
-    return side * K_L * g, -xi * K_psi * g
+    capped = shift_max is not None
+    return setpoint_rate_terms(s, s_dot, psi_d, side, s_d, K_L, K_psi, capped, shift_max if capped else 0.0)
 
 
 def setpoint_motion(
@@ -769,7 +1074,7 @@ def setpoint_motion(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    return _stack2(dL_d * c - dpsi_d * L_dt * s, dL_d * s + dpsi_d * L_dt * c)
+    return _stack2(*setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d))
 
 
 def avoidance_drift(
@@ -790,9 +1095,8 @@ def avoidance_drift(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    h1 = v_i * np.cos(theta_ij) - omega_i * L_dt * s + e_o[..., 1] * omega_j
-    h2 = v_i * np.sin(theta_ij) + omega_i * L_dt * c - e_o[..., 0] * omega_j
-    return _stack2(h1, h2)
+    return _stack2(*avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, np.cos(theta_ij), np.sin(theta_ij),
+                                          e_o[..., 0], e_o[..., 1]))
 
 
 def avoidance_integral_step(
@@ -805,7 +1109,7 @@ def avoidance_integral_step(
 ) -> np.ndarray:
     """Forward-Euler step of the integral in eq. (46):
     ``I += Δt (G κ e_o + β_o sgn(e_o))``. ``(..., 2)``."""
-    return integral + dt * (G * kappa * e_o + beta_o * np.sign(e_o))
+    return avoidance_integral_terms(integral, e_o, dt, G, kappa, beta_o)
 
 
 def avoidance_control_velocity(
@@ -823,8 +1127,8 @@ def avoidance_control_velocity(
     ``E = diag(1, d)``; ``integral`` is the state of
     :func:`avoidance_integral_step`. All ``(..., 2)``; returns ``(..., 2)``.
     """
-    u = H + J_hat + (G + kappa) * e_o + integral
-    return _stack2(u[..., 0], u[..., 1] / d)
+    return _stack2(*avoidance_velocity_terms(H[..., 0], H[..., 1], J_hat[..., 0], J_hat[..., 1], e_o[..., 0],
+                                             e_o[..., 1], integral[..., 0], integral[..., 1], d, G, kappa))
 
 
 # ---------------------------------------------------------------------------
@@ -852,9 +1156,7 @@ def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLi
     Built from the observations ``obstacle_distance``, ``obstacle_angle``,
     ``theta`` and ``leader_theta`` only. Returns ``(..., 2)``.
     """
-    phi = wrap_angle(np.asarray(theta_js) - np.asarray(theta_ij))
-    s = np.asarray(s)
-    return _stack2(s * np.cos(phi), s * np.sin(phi))
+    return _stack2(*edge_point_terms(np.asarray(s), np.asarray(theta_js), np.asarray(theta_ij)))
 
 
 def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
@@ -863,8 +1165,7 @@ def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahea
     ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
     leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
     Shapes ``(...)`` -> ``(..., 2)``."""
-    c, s = np.cos(heading), np.sin(heading)
-    return _stack2(v * c - ahead * omega * s, v * s + ahead * omega * c)
+    return _stack2(*body_point_velocity_terms(v, omega, heading, ahead))
 
 
 def formation_relative_velocity(
@@ -886,16 +1187,14 @@ def formation_relative_velocity(
     propagated to the slot (a swerving leader would otherwise make every
     obstacle look fast). Shapes ``(..., 2)``, scalars ``(...)``.
     """
-    w = np.asarray(omega_i)
-    rot = _stack2(-w * p[..., 1], w * p[..., 0])
-    return (p - p_prev) / dt + rot + u_j - _stack2(v_i, 0.0 * np.asarray(v_i))
+    return _stack2(*formation_relative_velocity_terms(p[..., 0], p[..., 1], p_prev[..., 0], p_prev[..., 1], dt,
+                                                      np.asarray(omega_i), u_j[..., 0], u_j[..., 1], np.asarray(v_i)))
 
 
 def lowpass_step(x_f: np.ndarray, x: np.ndarray, dt: float, tau: float) -> np.ndarray:
     """One sample of the first-order low pass ``ẋ_f = (x - x_f)/τ`` (exact
     discretisation, ``a = 1 - exp(-Δt/τ)``): ``x_f + a (x - x_f)``. Any shape."""
-    a = 1.0 - np.exp(-dt / tau)
-    return x_f + a * (np.asarray(x) - x_f)
+    return lowpass_terms(x_f, np.asarray(x), dt, tau)
 
 
 def predicted_distance(p: np.ndarray, p_dot: np.ndarray, horizon: float) -> np.ndarray:
@@ -914,18 +1213,12 @@ def predicted_distance(p: np.ndarray, p_dot: np.ndarray, horizon: float) -> np.n
     changes, so this slightly overestimates the closest approach far away and
     becomes exact as the obstacle comes near. Shapes ``(..., 2)`` -> ``(...)``.
     """
-    px, py = p[..., 0], p[..., 1]
-    vx, vy = p_dot[..., 0], p_dot[..., 1]
-    vv = vx * vx + vy * vy
-    tau = np.clip(-(px * vx + py * vy) / np.where(vv > 0.0, vv, 1.0), 0.0, horizon)
-    qx, qy = px + vx * tau, py + vy * tau
-    return np.sqrt(qx * qx + qy * qy)
+    return predicted_distance_terms(p[..., 0], p[..., 1], p_dot[..., 0], p_dot[..., 1], horizon)
 
 
 def smoothstep(x: ArrayLike) -> np.ndarray:
     """``S(x) = x² (3 - 2x)`` on ``[0, 1]``, clipped outside: C¹, ``S(0) = 0``, ``S(1) = 1``."""
-    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return _smoothstep_s(x)
 
 
 def threat_level(s_p: ArrayLike, s_on: float, s_full: float) -> np.ndarray:
@@ -936,7 +1229,7 @@ def threat_level(s_p: ArrayLike, s_on: float, s_full: float) -> np.ndarray:
     the look-ahead distance ``s_p`` falls, 1 for ``s_p <= s_full``. The
     printed factor is unbounded as ``s -> 0`` (a singular set point). Shapes ``(...)``.
     """
-    return smoothstep((s_on - np.asarray(s_p)) / (s_on - s_full))
+    return threat_level_terms(np.asarray(s_p), s_on, s_full)
 
 
 def passing_side(p: np.ndarray, psi_d: ArrayLike, tie: float = 0.1) -> np.ndarray:
@@ -954,9 +1247,7 @@ def passing_side(p: np.ndarray, psi_d: ArrayLike, tie: float = 0.1) -> np.ndarra
     The caller keeps the side for the encounter (:func:`keep_side`). Shapes:
     ``p (..., 2)``; returns ``(...)``.
     """
-    py = p[..., 1]
-    out = np.where(np.sign(np.asarray(psi_d)) != 0, np.sign(psi_d), 1.0)
-    return np.where(np.abs(py) < tie, out, -np.sign(py))
+    return passing_side_terms(p[..., 1], np.asarray(psi_d), tie)
 
 
 def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.ndarray:
@@ -968,7 +1259,7 @@ def keep_side(side: np.ndarray, p: np.ndarray, flip_margin: float = 0.4) -> np.n
     flips the side: it is kept until the obstacle leaves the safety zone.
     Shapes ``(...)``, ``p (..., 2)``.
     """
-    return np.where(side * p[..., 1] > flip_margin, -side, side)
+    return keep_side_terms(side, p[..., 1], flip_margin)
 
 
 def lateral_shift_step(
@@ -987,12 +1278,7 @@ def lateral_shift_step(
     returns to the constant ``L_d``, ``Ψ_d`` with time constant ``τ_r``
     (Remark 10). Shapes ``(...)``.
     """
-    grow = (np.sign(target) == np.sign(delta)) & (np.abs(target) > np.abs(delta)) | (delta == 0.0)
-    tau = np.where(grow, tau_attack, tau_release)
-    step = (1.0 - np.exp(-dt / tau)) * (target - delta)
-    if rate_max is not None:
-        step = np.clip(step, -rate_max * dt, rate_max * dt)
-    return delta + step
+    return lateral_shift_terms(delta, target, dt, tau_attack, tau_release, np.inf if rate_max is None else rate_max)
 
 
 def laterally_shifted_setpoint(L_d: ArrayLike, psi_d: ArrayLike, delta: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -1009,9 +1295,7 @@ def laterally_shifted_setpoint(L_d: ArrayLike, psi_d: ArrayLike, delta: ArrayLik
     sideways, away from the obstacle. Shapes ``(...)``.
     """
     L_d, psi_d, delta = (np.asarray(a, dtype=float) for a in (L_d, psi_d, delta))
-    Px = L_d * np.cos(psi_d)
-    Py = L_d * np.sin(psi_d) + delta
-    return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+    return lateral_setpoint_terms(L_d, psi_d, delta)
 
 
 def safe_velocity_projection(
@@ -1034,9 +1318,8 @@ def safe_velocity_projection(
     speed cap alone, :func:`safe_speed_limit`, leaves it stuck there).
     ``v_c (..., 2)``, ``s, theta_js (...)``; returns ``(..., 2)``.
     """
-    nx, ny = np.cos(np.asarray(theta_js)), np.sin(np.asarray(theta_js))
-    lam = np.maximum(v_c[..., 0] * nx + ahead * v_c[..., 1] * ny - k_v * (np.asarray(s) - s_stop), 0.0)
-    return _stack2(v_c[..., 0] - lam * nx, v_c[..., 1] - lam * ny / ahead)
+    return _stack2(*safe_projection_terms(v_c[..., 0], v_c[..., 1], np.asarray(s), np.asarray(theta_js), ahead, k_v,
+                                          s_stop))
 
 
 def saturate_position_error(e: np.ndarray, max_along: float, max_across: float) -> np.ndarray:
@@ -1068,10 +1351,7 @@ def safe_speed_limit(s: ArrayLike, theta_js: ArrayLike, k_v: float, s_stop: floa
     (``cos θ_js > 0``); behind or abeam there is no bound (``+inf``). The
     caller takes ``v_c1 = min(v_c1, bound)``. Shapes ``(...)``.
     """
-    c = np.cos(np.asarray(theta_js))
-    gap = k_v * np.maximum(np.asarray(s) - s_stop, 0.0)
-    ahead = c > 1e-9
-    return np.where(ahead, gap / np.where(ahead, c, 1.0), np.inf)
+    return safe_speed_bound_terms(np.asarray(s), np.asarray(theta_js), k_v, s_stop)
 
 
 # ---------------------------------------------------------------------------
@@ -1088,7 +1368,4 @@ def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray
     Prefer :func:`rise_formation_env.dynamics.wheel_torques` when it exists
     (the policies do); this is the local fallback with the same algebra.
     """
-    a = tau_bar[..., 0]
-    b = tau_bar[..., 1] / R
-    half_r = 0.5 * np.asarray(r)
-    return _stack2(half_r * (a + b), half_r * (a - b))
+    return _stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))
