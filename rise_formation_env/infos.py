@@ -20,6 +20,7 @@ The keys and their meaning are documented on
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -60,6 +61,10 @@ class AgentColumns(NamedTuple):
     velocity: np.ndarray
     tau: np.ndarray
     ref_error: np.ndarray
+
+
+# AgentColumns(...) without the namedtuple's Python-level __new__ (select() runs every ParallelEnv step)
+_columns = functools.partial(tuple.__new__, AgentColumns)
 
 
 def rows_of(raw: RawStep, rows: np.ndarray) -> RawStep:
@@ -137,7 +142,7 @@ class InfoBuilder:
             ref_err = np.zeros((len(ci), 3))
             if self.root_pos >= 0:
                 ref_err[self.root_pos] = raw.ref_error[env]
-        return AgentColumns(fr, br, pose, vel, tau, ref_err)
+        return _columns((fr, br, pose, vel, tau, ref_err))
 
     # -- batched face ---------------------------------------------------------------
     def batch(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
