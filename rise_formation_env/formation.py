@@ -433,18 +433,18 @@ def kinematic_error(
         ``(..., 3)``: ``[L_d cos(psi_d + th_ij) - L cos(psi + th_ij),
         L_d sin(psi_d + th_ij) - L sin(psi + th_ij), wrap(theta_jr - theta_j)]``.
     """
-    e1, e2, e3 = np.broadcast_arrays(*kinematic_error_terms(L_d, psi_d, L, psi, theta_ij, theta_jr_minus_theta_j))
+    e1, e2 = kinematic_error_terms(L_d, np.cos(psi_d + theta_ij), np.sin(psi_d + theta_ij), L, np.cos(psi + theta_ij),
+                                   np.sin(psi + theta_ij))
+    e1, e2, e3 = np.broadcast_arrays(e1, e2, wrap_angle(theta_jr_minus_theta_j))
     return np.stack((e1, e2, e3), axis=-1)
 
 
 @jitable
-def kinematic_error_terms(L_d, psi_d, L, psi, theta_ij, theta_jr_minus_theta_j):
-    """Eq. (7), component form (one definition for numpy and the controllers' compiled kernel):
-    ``(L_d cos(psi_d + th_ij) - L cos(psi + th_ij), L_d sin(psi_d + th_ij) - L sin(psi + th_ij),
-    wrap(theta_jr - theta_j))``; scalars or broadcastable ``(...)``."""
-    e1 = L_d * np.cos(psi_d + theta_ij) - L * np.cos(psi + theta_ij)
-    e2 = L_d * np.sin(psi_d + theta_ij) - L * np.sin(psi + theta_ij)
-    return e1, e2, wrap_angle(theta_jr_minus_theta_j)
+def kinematic_error_terms(L_d, c_d, s_d, L, c, s):
+    """Position part of eq. (7), component form (one definition for numpy and the controllers' compiled
+    kernel, which shares the trigonometric terms): ``(L_d c_d - L c, L_d s_d - L s)`` with
+    ``c_d, s_d = cos, sin(psi_d + th_ij)`` and ``c, s = cos, sin(psi + th_ij)``; scalars or ``(...)``."""
+    return L_d * c_d - L * c, L_d * s_d - L * s
 
 
 def reference_heading_rate(

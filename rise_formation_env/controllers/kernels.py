@@ -347,8 +347,10 @@ else:  # pragma: no cover
 def _follower_setpoint_errors(L, psi, L_s, psi_s, th_ij, e3):
     """Kinematic error (7) (``formation.kinematic_error_terms``) about the set point ``(L_s, psi_s)``, with
     ``e3`` given: ``(e1, e2, e3, cos, sin(psi_s + th_ij))``."""
-    e1, e2, _ = _formation.kinematic_error_terms(L_s, psi_s, L, psi, th_ij, e3)
-    return e1, e2, e3, math.cos(psi_s + th_ij), math.sin(psi_s + th_ij)
+    cs = math.cos(psi_s + th_ij)
+    ss = math.sin(psi_s + th_ij)
+    e1, e2 = _formation.kinematic_error_terms(L_s, cs, ss, L, math.cos(psi + th_ij), math.sin(psi + th_ij))
+    return e1, e2, e3, cs, ss
 
 
 @_jit
