@@ -40,6 +40,20 @@ Usage::
     python benchmarks/throughput.py --quick       # about a minute: 0.5 s each, 1 and 32 envs, no scaling
     python benchmarks/throughput.py --json out/throughput.json
 
+Against an earlier commit, side by side in the same run (a shared machine's
+load drifts; only ratios measured this way mean anything)::
+
+    python benchmarks/throughput.py --against HEAD~1 --no-peers --no-scaling
+    python benchmarks/throughput.py --against HEAD~1 --compile   # also the cold numba compile time
+
+``--against REV`` extracts ``rise_formation_env/`` of ``REV`` (``git archive``,
+into a temporary folder; nothing in the repository is touched) and runs every
+"ours" configuration with that package right after the current one, each in its
+own process (the earlier package gets its own temporary numba cache); the table
+gains a column ``now/REV``. ``--compile`` measures the cold compile (empty
+numba cache) of the env kernel and one policy variant (``nn_rise/stabilised``
+acting on 64 environments), then the same again from the warm cache.
+
 Nothing is written unless ``--json`` is given (missing folders are created);
 ``--readme`` (the README's block) is for the maintainer step of
 ``docs/MAINTAINING.md`` only.
@@ -176,6 +190,25 @@ def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_r
                 robots=venv.core.n_robots, threads=numba.get_num_threads(), backend=venv.backend)
 
 
+def _compile(seconds: float, **_):
+    """Cold numba compile of the env kernel (serial and prange) plus one policy variant, in this process's
+    (empty) ``$NUMBA_CACHE_DIR``; ``steps``/``seconds`` = 1 / wall time of the whole warm-up."""
+    import numpy as np
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    from rise_formation_env import controllers, vector
+
+    venv = vector.make(SCENARIO, 64)
+    obs, _ = venv.reset(seed=0)
+    pol = controllers.make("nn_rise", venv, variant="stabilised")
+    pol.reset_batch(np.ones(64, dtype=bool), list(range(64)), num_envs=64)
+    for _ in range(8):  # both kernel variants (the tuner alternates) and the policy kernel
+        obs, *_ = venv.step(pol.act_batch(obs))
+    dt = time.perf_counter() - t0
+    return dict(steps=1, seconds=dt, cpu_seconds=time.process_time() - c0, num_envs=64, agents=venv.n_agents,
+                rss_base=0)
+
+
 def latest_env_module(package: str, base: str, names: list[str] | None = None) -> str:
     """Name of the newest ``<base>_v<N>`` module of ``package`` (``names``: its module names, for tests).
 
@@ -309,7 +342,8 @@ def _vmas(seconds: float, num_envs: int, **_):
                 threads=torch.get_num_threads(), peer_version=_version("vmas"))
 
 
-WORKERS = {"ours_parallel": _ours_parallel, "ours_batched": _ours_batched, "mpe2": _mpe2, "vmas": _vmas}
+WORKERS = {"ours_parallel": _ours_parallel, "ours_batched": _ours_batched, "mpe2": _mpe2, "vmas": _vmas,
+           "compile": _compile}
 
 
 def _worker(spec: dict) -> dict:
@@ -320,6 +354,9 @@ def _worker(spec: dict) -> dict:
     out["env_steps_per_s"] = out["steps"] / out["seconds"]
     out["env_steps_per_cpu_s"] = out["steps"] / max(out["cpu_seconds"], 1e-9)
     out["agent_steps_per_s"] = out["env_steps_per_s"] * out["agents"]
+    import rise_formation_env
+
+    out["package"] = os.path.dirname(rise_formation_env.__file__)
     if "robots" in out:
         out["ns_per_robot_step"] = 1e9 / (out["env_steps_per_s"] * out["robots"])
     return out
@@ -331,15 +368,37 @@ def _worker(spec: dict) -> dict:
 
 
 def _run(spec: dict, timeout: float) -> dict:
+    """One configuration in its own process; ``spec["tree"]``: import the package from that folder
+    (``spec["cache"]``: its numba cache folder)."""
+    spec = dict(spec)
+    tree, cache = spec.pop("tree", None), spec.pop("cache", None)
+    env = dict(os.environ)
+    if tree:
+        env["PYTHONPATH"] = tree + os.pathsep + env.get("PYTHONPATH", "")
+    if cache:
+        env["NUMBA_CACHE_DIR"] = cache
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)]
     try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return {"error": f"timeout after {timeout:.0f} s"}
     if p.returncode != 0:
         lines = (p.stderr or p.stdout).strip().splitlines()
         return {"error": lines[-1] if lines else f"exit code {p.returncode}"}
     return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _extract_revision(rev: str, dest: str) -> str:
+    """``rise_formation_env/`` of git revision ``rev`` extracted into ``dest/tree`` (``git archive``); the folder."""
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    tree = os.path.join(dest, "tree")
+    os.makedirs(tree)
+    arch = subprocess.run(["git", "-C", repo, "archive", "--format=tar", rev, "rise_formation_env"],
+                          capture_output=True, check=False)
+    if arch.returncode != 0:
+        raise SystemExit(f"--against: git archive {rev!r} failed: {arch.stderr.decode().strip()}")
+    subprocess.run(["tar", "-x", "-C", tree], input=arch.stdout, check=True)
+    return tree
 
 
 def _fmt_rate(x) -> str:
@@ -360,26 +419,45 @@ def main(argv=None) -> int:
     p.add_argument("--no-scaling", action="store_true", help="skip the robots-per-env scaling measurement")
     p.add_argument("--readme", default=None, metavar="PATH",
                    help="maintainers: also write the table into this README's throughput block")
+    p.add_argument("--against", default=None, metavar="REV",
+                   help="also measure every 'ours' row with the package of git revision REV, side by side")
+    p.add_argument("--compile", action="store_true",
+                   help="also measure the cold numba compile (env kernel + one policy variant) and the cached load")
+    p.add_argument("--envs", default=None, metavar="E1,E2",
+                   help="batch sizes of the batched rows (default 1,32,1024,4096; quick 1,32)")
+    p.add_argument("--only-batched", action="store_true", help="only the batched rows (no ParallelEnv, no peers)")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(_worker(json.loads(args.worker))))
         return 0
+    if args.readme and (args.against or args.only_batched):
+        p.error("--readme: only from a plain full run (no --against / --only-batched)")
 
     seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
     batch_sizes = QUICK_BATCH_SIZES if args.quick else BATCH_SIZES
+    if args.envs:
+        batch_sizes = tuple(int(x) for x in args.envs.split(","))
     scaling = not (args.no_scaling or args.quick)
     big = batch_sizes[-1]
     command = ("python benchmarks/throughput.py" + (" --quick" if args.quick else "") + f" --seconds {seconds:g}"
                + (" --no-peers" if args.no_peers else "") + (" --no-scaling" if args.no_scaling else ""))
     timeout = 600.0
     rows: list[tuple[str, dict, dict]] = []
+    import tempfile
 
-    def run(label, spec):
+    tmp = tempfile.TemporaryDirectory(prefix="rfe-throughput-")
+    prev_tree = _extract_revision(args.against, tmp.name) if args.against else None
+    prev: dict[str, dict] = {}
+
+    def run(label, spec, key=None):
         spec = dict(spec, seconds=seconds)
         print(f"  running {label} ...", file=sys.stderr, flush=True)
         r = _run(spec, timeout)
         rows.append((label, spec, r))
+        if prev_tree is not None and key is not None:  # the same configuration with REV's package, right after
+            print(f"  running {label} @ {args.against} ...", file=sys.stderr, flush=True)
+            prev[key] = _run(dict(spec, tree=prev_tree, cache=os.path.join(tmp.name, "numba")), timeout)
         return r
 
     load0 = os.getloadavg()[0]
@@ -387,19 +465,37 @@ def main(argv=None) -> int:
           f" load average before: {load0:.2f}", file=sys.stderr)
     res = {"ours": {}, "mpe2": None, "vmas": {}, "scaling": []}
     # ours and the peer at the same batch size back to back (a shared machine drifts)
-    res["ours"]["parallel"] = run("ours ParallelEnv", {"kind": "ours_parallel"})
-    if not args.no_peers:
+    peers = not (args.no_peers or args.only_batched)
+    if args.compile:
+        res["compile"] = {}
+        for which, tree in (("now", None), (args.against, prev_tree)):
+            if which is None:
+                continue
+            cache = tempfile.mkdtemp(prefix="numba-cold-", dir=tmp.name)
+            spec = {"kind": "compile", "tree": tree, "cache": cache}
+            print(f"  compiling cold ({which}) ...", file=sys.stderr, flush=True)
+            cold = _run(dict(spec, seconds=0), timeout)
+            warm = _run(dict(spec, seconds=0), timeout)
+            res["compile"][which] = {"cold_s": cold.get("seconds"), "cached_s": warm.get("seconds"),
+                                     "error": cold.get("error") or warm.get("error")}
+    if not args.only_batched:
+        res["ours"]["parallel"] = run("ours ParallelEnv", {"kind": "ours_parallel"}, "parallel")
+    else:
+        res["ours"]["parallel"] = None
+    if peers:
         res["mpe2"] = run("mpe2 simple_spread", {"kind": "mpe2"})
     for E in batch_sizes:
-        res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E})
-        if not args.no_peers:
+        res["ours"][f"batched_{E}"] = run(f"ours batched {E}", {"kind": "ours_batched", "num_envs": E}, f"batched_{E}")
+        if peers:
             res["vmas"][str(E)] = run(f"vmas {E}", {"kind": "vmas", "num_envs": E})
     res["ours"][f"batched_{big}_1thread"] = run(f"ours batched {big}, 1 thread",
-                                                {"kind": "ours_batched", "num_envs": big, "threads": 1})
+                                                {"kind": "ours_batched", "num_envs": big, "threads": 1},
+                                                f"batched_{big}_1thread")
     if scaling:
         for n in SCALING_ROBOTS:
             E = max(8, int(round(24576 / n)))
-            r = run(f"scaling {n} robots x {E} envs", {"kind": "ours_batched", "num_envs": E, "n_robots": n})
+            r = run(f"scaling {n} robots x {E} envs", {"kind": "ours_batched", "num_envs": E, "n_robots": n},
+                    f"scaling_{n}")
             res["scaling"].append({"robots": n, "num_envs": E, **r})
 
     # -- table
@@ -446,6 +542,24 @@ def main(argv=None) -> int:
                 continue
             lines.append(f"{s['robots']:>10} {s['num_envs']:>6} {_fmt_rate(s['env_steps_per_s']):>14s} "
                          f"{s['ns_per_robot_step']:>18.1f} {s['ns_per_robot_step'] / base:>11.2f}x")
+    if prev:
+        lines += ["", f"against {args.against} (its package from git, measured right after each row above):",
+                  f"{'configuration':36s} {'env-steps/s now':>16s} {'@ ' + args.against:>16s} {'now/REV':>8s}"]
+        for key, rp in prev.items():
+            rn = res["ours"].get(key) or next((s for s in res["scaling"] if f"scaling_{s['robots']}" == key), None)
+            rat = ratio(rn, rp)
+            lines.append(f"{key:36s} {_fmt_rate((rn or {}).get('env_steps_per_s')):>16s} "
+                         f"{_fmt_rate(rp.get('env_steps_per_s')):>16s} "
+                         f"{'-' if rat is None else f'{rat:.3f}':>8s}")
+        res["against"] = {"rev": args.against, "rows": prev,
+                          "ratios": {k: ratio(res["ours"].get(k), v) for k, v in prev.items()}}
+    if res.get("compile"):
+        lines += ["", "cold numba compile (env kernel + nn_rise/stabilised policy, empty cache) / from the cache:"]
+        for which, c in res["compile"].items():
+            if c["error"]:
+                lines.append(f"  {which}: error: {c['error'][:80]}")
+            else:
+                lines.append(f"  {which}: cold {c['cold_s']:.1f} s, cached {c['cached_s']:.1f} s")
     note = ("Peers do different work per step: MPE2 holonomic point masses and VMAS kinematic DiffDrive, both at "
             "dt = 0.1 s; ours: torque-level dynamics with friction, disturbances and sensor noise, RK4 at dt = 1 ms, "
             "obstacle and robot sensing. Peak memory: RSS high-water mark of the configuration's own process minus "

@@ -102,7 +102,7 @@ def body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4):
     return (tb0 - td0 - c0 - f0) / m, (tb1 - td1 - c1 - f1) / m22
 
 
-@jitable
+@jitable(inline=True)
 def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
     """One classical RK4 step of (2)-(3) with the inputs held; element-wise.
 

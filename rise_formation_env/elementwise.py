@@ -45,13 +45,25 @@ except ImportError:  # pragma: no cover - numba is a core dependency
     HAVE_NUMBA = False
 
 
-def jitable(fn):
+#: compiler options of every equation and helper: numpy's error model (x / 0 is inf or nan, as in
+#: numpy, not an exception; no zero-division branches in the hot loop)
+_JIT_OPTIONS = {"error_model": "numpy"}
+
+
+def jitable(fn=None, *, inline: bool = False):
     """Mark ``fn`` as one equation: plain Python on arrays, compiled inline when a kernel calls it.
 
     ``numba.extending.register_jitable`` (the identity without numba). The
     function keeps its name, docstring and behaviour in Python.
+
+    ``@jitable(inline=True)``: inlined into the calling kernel at numba-IR level (for the large
+    equations that LLVM would otherwise leave as a call in the innermost loop, e.g. :func:`.dynamics.rk4_plant`).
     """
-    return _register_jitable(fn) if HAVE_NUMBA else fn
+    if fn is None:
+        return lambda f: jitable(f, inline=inline)
+    if not HAVE_NUMBA:
+        return fn
+    return _register_jitable(**_JIT_OPTIONS, **({"inline": "always"} if inline else {}))(fn)
 
 
 def wrap_angle(a):
@@ -94,7 +106,7 @@ def sincos_near(s, c, th, th2):
 if HAVE_NUMBA:
     _PI = math.pi
 
-    @_overload(wrap_angle)
+    @_overload(wrap_angle, jit_options=_JIT_OPTIONS)
     def _wrap_angle_scalar(a):
         if isinstance(a, _types.Float):
             def impl(a):
@@ -103,7 +115,7 @@ if HAVE_NUMBA:
                 return math.atan2(math.sin(a), math.cos(a))
             return impl
 
-    @_overload(sign)
+    @_overload(sign, jit_options=_JIT_OPTIONS)
     def _sign_scalar(x):
         if isinstance(x, _types.Float):
             def impl(x):
@@ -114,7 +126,7 @@ if HAVE_NUMBA:
                 return x
             return impl
 
-    @_overload(clip)
+    @_overload(clip, jit_options=_JIT_OPTIONS)
     def _clip_scalar(x, lo, hi):
         if isinstance(x, (_types.Float, _types.Integer)):
             def impl(x, lo, hi):
@@ -125,14 +137,14 @@ if HAVE_NUMBA:
                 return x
             return impl
 
-    @_overload(select)
+    @_overload(select, jit_options=_JIT_OPTIONS)
     def _select_scalar(cond, a, b):
         if isinstance(cond, _types.Boolean):
             def impl(cond, a, b):
                 return a if cond else b
             return impl
 
-    @_overload(sincos_near)
+    @_overload(sincos_near, jit_options=_JIT_OPTIONS)
     def _sincos_near_scalar(s, c, th, th2):
         if isinstance(th2, _types.Float):
             def impl(s, c, th, th2):

@@ -190,6 +190,9 @@ if HAVE_NUMBA:
     _INF = np.inf
 
     _jit = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False)
+    # stages that take arrays are inlined into the kernel at numba-IR level: a real call with
+    # array arguments costs reference counting per array (atomic; ~3x the whole step per robot)
+    _stage = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, inline="always")
     # The per-environment stages below take arrays and the environment index:
     # each is called once per environment (an array argument costs an atomic
     # reference-count update, negligible at that rate). Per-robot work calls
@@ -205,7 +208,7 @@ if HAVE_NUMBA:
         """Normals ``2k`` and ``2k + 1`` of ``rng.normal`` (one Box-Muller pair of uniforms ``2k``, ``2k + 1``)."""
         return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
 
-    @_jit
+    @_stage
     def _turn_rate(e, t, turns, sc):
         """``(omega_r, omega_r', omega_r'')`` of the reference at ``t`` (``ReferenceProfile.velocities``)."""
         w = 0.0
@@ -225,7 +228,7 @@ if HAVE_NUMBA:
     # ------------------------------------------------------------------
     # Stage 1: plant and reference over the substeps of one control sample
     # ------------------------------------------------------------------
-    @_jit
+    @_stage
     def _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc):
         """Robots of environment ``e``: held inputs, disturbances, PI loop, RK4 (``FormationCore.step``)."""
         N = q.shape[1]
@@ -270,7 +273,7 @@ if HAVE_NUMBA:
             if sat:
                 sat_steps[e, j] += 1
 
-    @_jit
+    @_stage
     def _reference_env(e, ref, t, ev, turns, sc):
         """Virtual reference of environment ``e`` over the substeps (``FormationCore._reference_rk4``)."""
         dt = sc[S.DT]
@@ -289,7 +292,7 @@ if HAVE_NUMBA:
     # ------------------------------------------------------------------
     # Stage 2: sensing
     # ------------------------------------------------------------------
-    @_jit
+    @_stage
     def _circles_env(e, te, circ, ppts, pcum, pdir, cwork):
         """Circle centres of environment ``e`` at ``te`` (``obstacles.circle_positions``)."""
         for m in range(circ.shape[1]):
@@ -310,7 +313,7 @@ if HAVE_NUMBA:
                 cwork[e, m, 0], cwork[e, m, 1] = path_point(s_raw, length, loop, pcum[m, seg], ppts[m, seg, 0],
                                                             ppts[m, seg, 1], pdir[m, seg, 0], pdir[m, seg, 1])
 
-    @_jit
+    @_stage
     def _sweep_order_env(e, work, order, axis):
         """Sort-and-sweep: pick the longer axis (with hysteresis), insertion-sort the persistent order."""
         N = work.shape[1]
@@ -340,70 +343,72 @@ if HAVE_NUMBA:
         for p_ in range(N):
             work[e, order[e, p_], W.RANK] = p_
 
-    @_jit
-    def _nearest_robot(e, j, sweep, rb, work, order):
-        """Nearest other robot of robot ``j``: ``(edge distance, index)``, exact, ties to the lowest index."""
-        N = work.shape[1]
-        px, py = work[e, j, W.CX], work[e, j, W.CY]
-        redge = _INF
-        rk = -1
-        if sweep:
-            # scan outward in sort order; stop once the axis gap alone exceeds the best edge
-            # (|d_axis| <= centre distance, and the rounding is monotone)
-            ki = work[e, j, W.KEY]
-            r0 = int(work[e, j, W.RANK])
-            for p_ in range(r0 + 1, N):
-                k = order[e, p_]
-                if work[e, k, W.KEY] - ki - rb > redge:
-                    break
-                edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
-                if edge < redge or (edge == redge and k < rk):
-                    redge, rk = edge, k
-            for p_ in range(r0 - 1, -1, -1):
-                k = order[e, p_]
-                if ki - work[e, k, W.KEY] - rb > redge:
-                    break
-                edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
-                if edge < redge or (edge == redge and k < rk):
-                    redge, rk = edge, k
-        else:
-            for k in range(N):
-                if k != j:
-                    edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
-                    if edge < redge:
-                        redge, rk = edge, k
-        return redge, rk
+    @_stage
+    def _obstacle_edges_env(e, work, cwork, circ, walls, sc):
+        """Nearest circle / wall edge of every robot of ``e`` (``obstacles.nearest_obstacle``, first minimum
+        wins) into the work columns ``edge``, ``edge_v``, ``clr_obs``."""
+        M = circ.shape[1]
+        Wn = walls.shape[0]
+        rb = sc[S.BODY_R]
+        for j in range(work.shape[1]):
+            px, py = work[e, j, W.CX], work[e, j, W.CY]
+            best = _INF
+            bvx = 0.0
+            bvy = 0.0
+            for m in range(M):
+                edge, vx, vy = circle_edge(px, py, cwork[e, m, 0], cwork[e, m, 1], circ[e, m, CC.RAD])
+                if edge < best:
+                    best, bvx, bvy = edge, vx, vy
+            for k in range(Wn):
+                edge, vx, vy = wall_edge(px, py, walls[k, 0], walls[k, 1], walls[k, 2], walls[k, 3])
+                if edge < best:
+                    best, bvx, bvy = edge, vx, vy
+            work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1] = best, bvx, bvy
+            work[e, j, W.CLR_OBS] = best - rb if M + Wn > 0 else _INF
 
-    @_jit
-    def _nearest_obstacle(e, j, sweep, work, order, cwork, circ, walls, sc):
-        """``obstacles.nearest_obstacle`` for robot ``j``: ``(s_j, theta_js, clearance_obstacles,
-        clearance_robots)``; circles, walls, then robots (first minimum wins)."""
+    @_stage
+    def _robot_edges_env(e, sweep, work, order, sc):
+        """Nearest other robot of every robot of ``e`` (exact, ties to the lowest index) into ``clr_rob``;
+        it replaces ``edge`` when robots count as obstacles and it is nearer."""
         N = work.shape[1]
         rb = sc[S.BODY_R]
-        px, py = work[e, j, W.CX], work[e, j, W.CY]
-        best = _INF
-        bvx = 0.0
-        bvy = 0.0
-        M = circ.shape[1]
-        for m in range(M):
-            edge, vx, vy = circle_edge(px, py, cwork[e, m, 0], cwork[e, m, 1], circ[e, m, CC.RAD])
-            if edge < best:
-                best, bvx, bvy = edge, vx, vy
-        for k in range(walls.shape[0]):
-            edge, vx, vy = wall_edge(px, py, walls[k, 0], walls[k, 1], walls[k, 2], walls[k, 3])
-            if edge < best:
-                best, bvx, bvy = edge, vx, vy
-        clr_obs = best - rb if M + walls.shape[0] > 0 else _INF
-        clr_rob = _INF
-        if N > 1:
-            redge, rk = _nearest_robot(e, j, sweep, rb, work, order)
-            clr_rob = redge - rb
-            if sc[S.ROBOTS_OBS] != 0.0 and redge < best:
-                best, bvx, bvy = redge, work[e, rk, W.CX] - px, work[e, rk, W.CY] - py
-        s_j, ang = sensed_reading(best, bvx, bvy, work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
-        return s_j, ang, clr_obs, clr_rob
+        robots_obs = sc[S.ROBOTS_OBS] != 0.0
+        for j in range(N):
+            px, py = work[e, j, W.CX], work[e, j, W.CY]
+            redge = _INF
+            rk = -1
+            if sweep:
+                # scan outward in sort order; stop once the axis gap alone exceeds the best edge
+                # (|d_axis| <= centre distance, and the rounding is monotone)
+                ki = work[e, j, W.KEY]
+                r0 = int(work[e, j, W.RANK])
+                for p_ in range(r0 + 1, N):
+                    k = order[e, p_]
+                    if work[e, k, W.KEY] - ki - rb > redge:
+                        break
+                    edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                    if edge < redge or (edge == redge and k < rk):
+                        redge, rk = edge, k
+                for p_ in range(r0 - 1, -1, -1):
+                    k = order[e, p_]
+                    if ki - work[e, k, W.KEY] - rb > redge:
+                        break
+                    edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                    if edge < redge or (edge == redge and k < rk):
+                        redge, rk = edge, k
+            else:
+                for k in range(N):
+                    if k != j:
+                        edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                        if edge < redge:
+                            redge, rk = edge, k
+            work[e, j, W.CLR_ROB] = redge - rb if N > 1 else _INF
+            if N > 1 and robots_obs and redge < work[e, j, W.EDGE]:
+                work[e, j, W.EDGE] = redge
+                work[e, j, W.EDGE_V] = work[e, rk, W.CX] - px
+                work[e, j, W.EDGE_V + 1] = work[e, rk, W.CY] - py
 
-    @_jit
+    @_stage
     def _measure_env(e, q, vel, keys, steps, work, sc):
         """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities."""
         N = q.shape[1]
@@ -428,126 +433,108 @@ if HAVE_NUMBA:
     # ------------------------------------------------------------------
     # Stage 3: observation rows, rewards, divergence
     # ------------------------------------------------------------------
-    @_jit
-    def _obs_row(e, j, pj, root, L_m, psi_m, s_j, ang, re0, re1, re2, rv, rw_, rwd, rwdd, obs, work, P):
-        """Observation row of robot ``j`` (columns: :data:`layouts.OBS`)."""
-        obs[e, j, O.SEPARATION] = L_m
-        obs[e, j, O.BEARING] = psi_m
-        obs[e, j, O.SEPARATION_D] = P[e, j, PP.SEP]
-        obs[e, j, O.BEARING_D] = P[e, j, PP.BRG]
-        obs[e, j, O.V] = work[e, j, W.VM]
-        obs[e, j, O.OMEGA] = work[e, j, W.WM]
-        obs[e, j, O.THETA] = work[e, j, W.THW]
-        if root:
-            obs[e, j, O.LEADER_V] = 0.0
-            obs[e, j, O.LEADER_OMEGA] = 0.0
-            obs[e, j, O.LEADER_THETA] = work[e, j, W.THW]
-            obs[e, j, O.LEADER_TAU] = 0.0
-            obs[e, j, O.LEADER_TAU + 1] = 0.0
-        else:
-            obs[e, j, O.LEADER_V] = work[e, pj, W.VM]
-            obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.WM]
-            obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
-            obs[e, j, O.LEADER_TAU] = work[e, pj, W.TAU]
-            obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU + 1]
-        obs[e, j, O.OBSTACLE_DISTANCE] = s_j
-        obs[e, j, O.OBSTACLE_ANGLE] = ang
-        if j == 0:
-            obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
-        else:
-            obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
-        obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = rv, rw_
-        obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, rwd
-        obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, rwdd
-        obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
-
-    @_jit
-    def _robot_outputs(e, j, re0, re1, re2, rv, rw_, rwd, rwdd, nbase, sweep, q, vel, work, order, cwork, P, parent,
-                       circ, walls, sc, obs, reward, fr, br, pose, velo, tauo):
-        """Geometry (5)-(6), sensing, noise, observation row, reward terms and packed outputs of robot ``j``.
-
-        Returns ``(collision, finite state, |v| runaway, |omega| runaway, error runaway, finite row)``.
-        """
-        root = P[e, j, PP.ROOT] != 0.0
-        pj = parent[j]
-        L = 0.0
-        psi = 0.0
-        sep_err = 0.0
-        brg_err = 0.0
-        if not root:  # true separation / bearing, eqs. (5)-(6)
-            L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
-                                               work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
-            sep_err = P[e, j, PP.SEP] - L
-            brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
-        s_j, ang, clr_obs, clr_rob = _nearest_obstacle(e, j, sweep, work, order, cwork, circ, walls, sc)
-        coll = min(clr_obs, clr_rob) <= 0.0
-        L_m = L
-        psi_m = psi
-        if sc[S.NOISE_ON] != 0.0 and not root:  # sensor noise on L and Psi
-            z2, z3 = _normals(nbase, 2 * j + 1)
-            L_m = L + sc[S.NS] * z2
-            psi_m = psi + sc[S.NB] * z3
-        _obs_row(e, j, pj, root, L_m, psi_m, s_j, ang, re0, re1, re2, rv, rw_, rwd, rwdd, obs, work, P)
-        form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
-        t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
-        effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
-        cf = 1.0 if coll else 0.0
-        reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
-        fr[F.SEPARATION_ERROR, e, j] = sep_err
-        fr[F.BEARING_ERROR, e, j] = brg_err
-        fr[F.CLEARANCE_OBSTACLES, e, j] = clr_obs
-        fr[F.CLEARANCE_ROBOTS, e, j] = clr_rob
-        fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
-        fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
-        fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
-        br[B.COLLISION, e, j] = coll
-        pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
-        velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
-        tauo[e, j, 0], tauo[e, j, 1] = t0_, t1_
-        finite = (math.isfinite(q[e, j, 0]) and math.isfinite(q[e, j, 1]) and math.isfinite(q[e, j, 2])
-                  and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
-        row_ok = True
-        for k in range(obs.shape[2]):
-            if not math.isfinite(obs[e, j, k]):
-                row_ok = False
-        return (coll, finite, abs(vel[e, j, 0]) > sc[S.MAX_V], abs(vel[e, j, 1]) > sc[S.MAX_W],
-                abs(sep_err) > P[e, j, PP.SCALE], row_ok)
-
-    @_jit
-    def _observe_env(e, active, q, vel, ref, t, steps, keys, done, div_at, order, axis, work, cwork, P, parent, ev,
-                     turns, circ, ppts, pcum, pdir, walls, sc, obs, reward, fr, br, pose, velo, tauo, tarr, referr, be,
-                     cause):
-        """Observation, rewards, divergence and termination of environment ``e`` after its state update."""
+    @_stage
+    def _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward, fr, br, pose,
+                     velo, tauo):
+        """Geometry (5)-(6), sensed obstacle, sensor noise, observation rows (:data:`layouts.OBS`), reward
+        terms and packed outputs of the robots of ``e``. Returns the divergence tests
+        ``(collision, finite state, |v| runaway, |omega| runaway, error runaway, finite rows)``."""
         N = q.shape[1]
-        te = t[e]
-        nbase = _measure_env(e, q, vel, keys, steps, work, sc)
-        # leader error to the virtual reference (eq. 32)
-        re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
-                                        work[e, 0, W.COS], work[e, 0, W.SIN], P[e, 0, PP.D])
-        _circles_env(e, te, circ, ppts, pcum, pdir, cwork)
-        sweep = N > BRUTE_FORCE_MAX
-        if sweep:
-            _sweep_order_env(e, work, order, axis)
+        w_r, wd_r, wdd_r = _turn_rate(e, t[e], turns, sc)
+        v_r = ev[e, EVC.REF_V]
+        noise = sc[S.NOISE_ON] != 0.0
+        any_coll = False
         finite = True
         run_v = False
         run_w = False
         run_e = math.sqrt(re0 * re0 + re1 * re1) > P[e, 0, PP.SCALE]
-        any_coll = False
-        obs_ok = True
-        w_r, wd_r, wdd_r = _turn_rate(e, te, turns, sc)
-        v_r = ev[e, EVC.REF_V]
+        rows_ok = True
         for j in range(N):
-            coll, fin, big_v, big_w, re_, ok = _robot_outputs(e, j, re0, re1, re2, v_r, w_r, wd_r, wdd_r, nbase, sweep,
-                                                              q, vel, work, order, cwork, P, parent, circ, walls, sc,
-                                                              obs, reward, fr, br, pose, velo, tauo)
+            root = P[e, j, PP.ROOT] != 0.0
+            pj = parent[j]
+            L, psi, sep_err, brg_err = 0.0, 0.0, 0.0, 0.0
+            if not root:  # true separation / bearing, eqs. (5)-(6)
+                L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
+                                                   work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
+                sep_err = P[e, j, PP.SEP] - L
+                brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
+            s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
+                                      work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
+            clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
+            coll = min(clr_obs, clr_rob) <= 0.0
+            L_m, psi_m = L, psi
+            if noise and not root:  # sensor noise on L and Psi
+                z2, z3 = _normals(nbase, 2 * j + 1)
+                L_m, psi_m = L + sc[S.NS] * z2, psi + sc[S.NB] * z3
+            obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
+            obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[e, j, PP.SEP], P[e, j, PP.BRG]
+            obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
+            if root:
+                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
+                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = 0.0, 0.0
+            else:
+                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.VM], work[e, pj, W.WM]
+                obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
+                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU], work[e, pj, W.TAU + 1]
+            obs[e, j, O.OBSTACLE_DISTANCE], obs[e, j, O.OBSTACLE_ANGLE] = s_j, ang
+            if j == 0:
+                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
+            else:
+                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
+            obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
+            obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
+            obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
+            obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
+            # reward terms
+            form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
+            t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
+            effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
+            cf = 1.0 if coll else 0.0
+            reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
+            fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
+            fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
+            fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
+            fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
+            fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
+            br[B.COLLISION, e, j] = coll
+            pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
+            velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
+            tauo[e, j, 0], tauo[e, j, 1] = t0_, t1_
+            # divergence tests
             any_coll = any_coll or coll
-            finite = finite and fin
-            run_v = run_v or big_v
-            run_w = run_w or big_w
-            run_e = run_e or re_
-            obs_ok = obs_ok and ok
-        if not obs_ok:  # never a NaN observation (np.nan_to_num of the reference)
-            for j in range(N):
+            finite = finite and (math.isfinite(q[e, j, 0]) and math.isfinite(q[e, j, 1]) and math.isfinite(q[e, j, 2])
+                                 and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
+            run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
+            run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
+            run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
+            for k in range(obs.shape[2]):
+                if not math.isfinite(obs[e, j, k]):
+                    rows_ok = False
+        return any_coll, finite, run_v, run_w, run_e, rows_ok
+
+    @_stage
+    def _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir, walls):
+        """Measurements of environment ``e`` after its state update: headings, disc centres, noisy velocities,
+        the leader's error (32), obstacle and robot edges. Returns ``(noise stream base, e_i)``."""
+        nbase = _measure_env(e, q, vel, keys, steps, work, sc)
+        re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
+                                        work[e, 0, W.COS], work[e, 0, W.SIN], P[e, 0, PP.D])
+        _circles_env(e, t[e], circ, ppts, pcum, pdir, cwork)
+        sweep = q.shape[1] > BRUTE_FORCE_MAX
+        if sweep:
+            _sweep_order_env(e, work, order, axis)
+        _obstacle_edges_env(e, work, cwork, circ, walls, sc)
+        _robot_edges_env(e, sweep, work, order, sc)
+        return nbase, re0, re1, re2
+
+    @_stage
+    def _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be, cause):
+        """Divergence cause, termination, truncation of environment ``e`` from :func:`_outputs_env`'s ``tests``;
+        non-finite observations become 0 (rewards -1e6), as ``np.nan_to_num`` in the reference."""
+        any_coll, finite, run_v, run_w, run_e, rows_ok = tests
+        te = t[e]
+        if not rows_ok:
+            for j in range(obs.shape[1]):
                 for k in range(obs.shape[2]):
                     if not math.isfinite(obs[e, j, k]):
                         obs[e, j, k] = 0.0
@@ -577,39 +564,35 @@ if HAVE_NUMBA:
     # ------------------------------------------------------------------
     # One environment, and the batch
     # ------------------------------------------------------------------
-    @_jit
-    def _env_sample(mode, e, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps, order,
-                    axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls, obs, reward, fr, br,
-                    pose, velo, tauo, tarr, referr, be, cause):
-        """Environment ``e``: ``mode == 0`` one control sample; ``mode == 1`` the observation after a
-        reset (leader torques 0)."""
-        if mode == 1:
-            active = True
-            for j in range(q.shape[1]):
-                work[e, j, W.TAU] = 0.0
-                work[e, j, W.TAU + 1] = 0.0
-                br[B.SATURATED, e, j] = False
-        else:
-            active = not done[e]
-            _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc)
-            _reference_env(e, ref, t, ev, turns, sc)
-            steps[e] += 1
-        _observe_env(e, active, q, vel, ref, t, steps, keys, done, div_at, order, axis, work, cwork, P, parent, ev,
-                     turns, circ, ppts, pcum, pdir, walls, sc, obs, reward, fr, br, pose, velo, tauo, tarr, referr, be,
-                     cause)
-
     def _kernel_impl(mode, mask, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps,
                      order, axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls,
                      obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause):
-        """Every environment (``mode == 0``) or the ``mask`` ones (``mode == 1``); see :func:`_env_sample`."""
+        """The fused kernel. ``mode == 0``: one control sample of every environment
+        (``FormationCore.step``); ``mode == 1``: observation of the ``mask`` environments
+        just reset (leader torques 0). The stages are inlined (numba IR): no call with
+        array arguments per environment (each would cost atomic reference counting)."""
         for e in prange(q.shape[0]):
             if mode == 0 or mask[e]:
-                _env_sample(mode, e, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps,
-                            order, axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls, obs,
-                            reward, fr, br, pose, velo, tauo, tarr, referr, be, cause)
+                if mode == 1:
+                    active = True
+                    for j in range(q.shape[1]):
+                        work[e, j, W.TAU] = 0.0
+                        work[e, j, W.TAU + 1] = 0.0
+                        br[B.SATURATED, e, j] = False
+                else:
+                    active = not done[e]
+                    _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc)
+                    _reference_env(e, ref, t, ev, turns, sc)
+                    steps[e] += 1
+                nbase, re0, re1, re2 = _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc,
+                                                  circ, ppts, pcum, pdir, walls)
+                tests = _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward,
+                                     fr, br, pose, velo, tauo)
+                _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be,
+                            cause)
 
-    _kernel_serial = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False)(_kernel_impl)
-    _kernel_parallel = cached_njit(depends=_DEPENDS, nogil=True, parallel=True, error_model="numpy",
+    _kernel_serial = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, _nrt=False)(_kernel_impl)
+    _kernel_parallel = cached_njit(depends=_DEPENDS, nogil=True, parallel=True, error_model="numpy", _nrt=False,
                                    boundscheck=False)(_renamed(_kernel_impl, "_kernel_impl_parallel"))
 
     @_jit

@@ -160,6 +160,10 @@ WORK = Layout("work", (
     ("key", 1, "m", "sort key (sweep axis coordinate)"),
     ("rank", 1, "", "position in the sweep order"),
     ("tau", 2, "N m", "wheel torques of this sample"),
+    ("edge", 1, "m", "nearest candidate edge distance (circles, walls, then robots if they count)"),
+    ("edge_v", 2, "m", "vector toward that edge (direction of fastest decrease)"),
+    ("clr_obs", 1, "m", "disc edge to nearest obstacle edge"),
+    ("clr_rob", 1, "m", "disc edge to nearest other robot's disc edge"),
 ))
 
 #: ``(name, size, unit, description)`` of every observation field, in order.

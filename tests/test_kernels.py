@@ -153,3 +153,30 @@ def test_nearest_robot_search_matches_reference_with_ties(n_robots):
         np.testing.assert_array_equal(out.fr[2], ref.info["clearance_obstacles"])
         np.testing.assert_array_equal(out.fr[3], ref.info["clearance_robots"])
         np.testing.assert_array_equal(out.br[0], ref.info["collision"])
+
+
+def test_step_envs_callable_from_other_njit_code_matches_core_steps():
+    """The documented entry point for fused rollouts: an ``@njit`` loop calling
+    ``kernels.step_envs`` k times gives, bit for bit, what k ``core.step_raw`` calls give."""
+    import numba
+
+    @numba.njit
+    def fused(actions, state, params, out):
+        for k in range(actions.shape[0]):
+            kernels.step_envs(actions[k], state, params, out)
+
+    cfg = load_scenario("paper_scenario2")
+    acts = np.random.default_rng(5).uniform(-10, 10, (7, 3, 6, 2))
+    a, b = FormationCore(cfg, 3, backend="numba"), FormationCore(cfg, 3, backend="numba")
+    a.reset(seeds=[1, 2, 3])
+    b.reset(seeds=[1, 2, 3])
+    for k in range(7):
+        ra = a.step_raw(acts[k])
+    out = b.new_raw()
+    fused(acts, b.kernel_state(), b.kernel_params(), tuple(out))
+    b.finish_raw(out)
+    for x, y in zip(ra, out):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.obs, b.obs)
+    assert a.last_info["t"].tolist() == b.last_info["t"].tolist()

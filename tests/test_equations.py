@@ -1,0 +1,203 @@
+"""Equation-level tests of the plant path: one definition, three ways to call it.
+
+Every :func:`~rise_formation_env.elementwise.jitable` equation of
+:mod:`.dynamics`, :mod:`.rng`, :mod:`.reference`, :mod:`.formation` and
+:mod:`.obstacles` (and the helpers of :mod:`.elementwise`) is called
+
+* on arrays (what the numpy backend does),
+* element by element on Python scalars (plain Python, no numba), and
+* compiled by numba on scalars (what the kernel does),
+
+and the three must agree (bit for bit on the integer random streams; to
+rounding on the floats: numpy's SIMD ``sin``/``cos``/``log`` and the scalar
+shortcuts of :mod:`.elementwise` differ in the last bits). Hand-worked values
+pin the equations themselves, so a mismatch names the equation, not "obs
+differ at step k".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rise_formation_env import dynamics, elementwise, formation, obstacles, reference, rng
+
+numba = pytest.importorskip("numba")
+
+N = 48
+R = np.random.default_rng(1234)
+
+
+def _u(lo, hi, n=N):
+    return R.uniform(lo, hi, n)
+
+
+def _with_zeros(a):
+    a = a.copy()
+    a[:3] = (0.0, -0.0, 0.0)
+    return a
+
+
+# (function, argument arrays): floats drawn where the equation is used
+CASES = {
+    "kinematics_rates": (dynamics.kinematics_rates, lambda: (*np.split(np.stack([np.sin(t := _u(-4, 4)), np.cos(t)]),
+                                                                                 2), _u(-3, 3), _u(-2, 2), _u(0, .5))),
+    "coriolis_terms": (dynamics.coriolis_terms, lambda: (_u(-3, 3), _u(-2, 2), _u(5, 12), _u(0, .2))),
+    "friction_terms": (dynamics.friction_terms, lambda: (_with_zeros(_u(-3, 3)), _with_zeros(_u(-2, 2)), _u(0, 2),
+                                                         _u(0, 2), _u(0, 2), _u(0, 2))),
+    "body_inputs": (dynamics.body_inputs, lambda: (_u(-5, 5), _u(-5, 5), _u(.1, .3), _u(.03, .08))),
+    "wheel_torque_pair": (dynamics.wheel_torque_pair, lambda: (_u(-50, 50), _u(-5, 5), _u(.1, .3), _u(.03, .08))),
+    "body_acceleration": (dynamics.body_acceleration, lambda: (_u(-3, 3), _u(-2, 2), _u(-50, 50), _u(-5, 5),
+                                                               _u(-1, 1), _u(-1, 1), _u(5, 12), _u(1, 3), _u(0, .2),
+                                                               _u(0, 1), _u(0, 1), _u(0, 1), _u(0, 1))),
+    "rk4_plant": (dynamics.rk4_plant, lambda: (_u(-9, 9), _u(-9, 9), _u(-4, 4), _u(-3, 3), _u(-2, 2), _u(-50, 50),
+                                               _u(-5, 5), _u(-1, 1), _u(-1, 1), _u(5, 12), _u(1, 3), _u(0, .2),
+                                               _u(.1, .5), _u(0, 1), _u(0, 1), _u(0, 1), _u(0, 1), _u(1e-3, 1e-2))),
+    "pi_velocity_loop": (dynamics.pi_velocity_loop, lambda: (_u(-5, 5), _u(-2, 2), _u(-5, 5), _u(-2, 2), _u(-1, 1),
+                                                             _u(-1, 1), _u(5, 12), _u(1, 3), _u(.1, .3), _u(.03, .08),
+                                                             _u(1, 20), _u(0, 10), _u(1e-3, 1e-2), _u(.5, 20))),
+    "sincos_2pi": (rng.sincos_2pi, lambda: (np.concatenate((_u(0, 1, N - 6), [0.0, .125, .25, .5, .75, 1.0])),)),
+    "normal_pair": (rng.normal_pair, lambda: (_u(1e-12, 1), _u(0, 1))),
+    "bump_turn": (reference.bump_turn, lambda: (_u(-1, 12), _u(0, 5), _u(.5, 4), _u(-2, 2))),
+    "sine_turn": (reference.sine_turn, lambda: (_u(0, 40), _u(-1, 1), _u(1, 20), _u(-3, 3))),
+    "reference_rk4": (reference.reference_rk4, lambda: (_u(-9, 9), _u(-9, 9), _u(-4, 4), *(_u(0, 6) for _ in range(3)),
+                                                        *(_u(-2, 2) for _ in range(3)), _u(1e-3, 1e-2))),
+    "point_behind": (formation.point_behind, lambda: (_u(-9, 9), _u(-9, 9), np.cos(t := _u(-4, 4)), np.sin(t),
+                                                      _u(0, .5))),
+    "leader_separation_bearing": (formation.leader_separation_bearing,
+                                  lambda: (_u(-9, 9), _u(-9, 9), _u(-9, 9), _u(-9, 9), (t := _u(-4, 4)), np.cos(t),
+                                           np.sin(t), _u(0, .5))),
+    "reference_error": (formation.reference_error, lambda: (_u(-9, 9), _u(-9, 9), _u(-4, 4), _u(-9, 9), _u(-9, 9),
+                                                            (t := _u(-4, 4)), np.cos(t), np.sin(t), _u(0, .5))),
+    "circle_edge": (obstacles.circle_edge, lambda: (_u(-9, 9), _u(-9, 9), _u(-9, 9), _u(-9, 9), _u(0, 2))),
+    "wall_edge": (obstacles.wall_edge, lambda: (_u(-3, 3), _u(-3, 3), _u(-2, -.5), _u(.5, 2), _u(-2, -.5),
+                                                _u(.5, 2))),
+    "sensed_reading": (obstacles.sensed_reading, lambda: (_u(-1, 8), _u(-3, 3), _u(-3, 3), _u(-4, 4), _u(4, 6),
+                                                          _u(0, .2))),
+    "path_point": (obstacles.path_point, lambda: (_u(0, 20), np.full(N, 10.0), R.uniform(size=N) < .5,
+                                                  _u(0, 5), _u(-3, 3), _u(-3, 3), np.cos(t := _u(-4, 4)), np.sin(t))),
+    "wrap_angle": (elementwise.wrap_angle, lambda: (np.concatenate((_u(-20, 20, N - 4), [np.pi, -np.pi, 3 * np.pi,
+                                                                                        0.0])),)),
+    "sign": (elementwise.sign, lambda: (np.concatenate((_u(-2, 2, N - 3), [0.0, -0.0, np.nan])),)),
+    "clip": (elementwise.clip, lambda: (_u(-3, 3), _u(-2, 0), _u(0, 2))),
+    "sincos_near": (elementwise.sincos_near, lambda: (np.sin(t := _u(-4, 4)), np.cos(t), t, t + _u(-.2, .2))),
+}
+
+_COMPILED: dict = {}
+
+
+def _compiled(fn):
+    if fn not in _COMPILED:
+        _COMPILED[fn] = numba.njit(error_model="numpy")(fn)
+    return _COMPILED[fn]
+
+
+def _tuple(r):
+    return tuple(r) if isinstance(r, tuple) else (r,)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_array_scalar_and_compiled_calls_agree(name):
+    fn, make = CASES[name]
+    args = [np.asarray(a) for a in make()]
+    args = [a.reshape(-1) for a in args]
+    with np.errstate(all="ignore"):
+        arr = [np.asarray(x) for x in _tuple(fn(*args))]
+    comp = _compiled(fn)
+    for i in range(N):
+        s = [a[i].item() for a in args]
+        with np.errstate(all="ignore"):
+            py = _tuple(fn(*s))
+        cc = _tuple(comp(*s))
+        for k, (a_, p_, c_) in enumerate(zip(arr, py, cc)):
+            what = f"{name} output {k} at {s}"
+            np.testing.assert_allclose(float(p_), float(a_[i]), rtol=1e-14, atol=1e-14, err_msg="python " + what)
+            np.testing.assert_allclose(float(c_), float(a_[i]), rtol=1e-12, atol=1e-13, err_msg="compiled " + what)
+
+
+def test_integer_random_streams_identical_in_all_three_forms():
+    keys = R.integers(0, 2**63, 16, dtype=np.uint64)
+    ctr = R.integers(0, 10**6, 16, dtype=np.uint64)
+    st = np.uint64(rng.STREAM_NOISE)
+    with np.errstate(over="ignore"):
+        base = rng.stream_base(keys, ctr, st)
+        uni = rng.uniform_at(base, np.uint64(7))
+    cb, cu = _compiled(rng.stream_base), _compiled(rng.uniform_at)
+    for k, c, b, u in zip(keys, ctr, base, uni):
+        with np.errstate(over="ignore"):
+            assert rng.stream_base(k, c, st) == b == cb(k, c, st)
+            assert rng.uniform_at(b, np.uint64(7)) == u == cu(b, np.uint64(7))
+    # rng.uniform is uniform_at of 0..n-1
+    with np.errstate(over="ignore"):
+        np.testing.assert_array_equal(rng.uniform(keys, ctr, rng.STREAM_NOISE, 9)[:, 7], uni)
+
+
+def test_mix_is_splitmix64():
+    # SplitMix64 from state 0: the first output is the finaliser of 0 + golden gamma
+    with np.errstate(over="ignore"):
+        assert int(rng.mix(np.uint64(0))) == 0xE220A8397B1DCDAF
+        assert int(_compiled(rng.mix)(np.uint64(0))) == 0xE220A8397B1DCDAF
+
+
+def test_normal_stream_uses_both_box_muller_outputs():
+    keys = np.array([rng.seed_key(s) for s in range(4)])
+    ctr = np.arange(4, dtype=np.uint64)
+    z = rng.normal(keys, ctr, rng.STREAM_DISTURBANCE, 7)
+    u = rng.uniform(keys, ctr, rng.STREAM_DISTURBANCE, 8)
+    z0, z1 = rng.normal_pair(u[:, 0::2], u[:, 1::2])
+    np.testing.assert_array_equal(z[:, 0::2], z0)
+    np.testing.assert_array_equal(z[:, 1::2], z1[:, :3])
+
+
+def test_normal_stream_statistics():
+    keys = np.array([rng.seed_key(s) for s in range(8)])
+    z = rng.normal(keys, np.zeros(8, dtype=np.uint64), rng.STREAM_NOISE, 40_000)
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01
+    # the two outputs of a pair are uncorrelated; 4th moment of a normal is 3
+    assert abs(np.corrcoef(z[:, 0::2].ravel(), z[:, 1::2].ravel())[0, 1]) < 0.01
+    assert abs(np.mean(z**4) - 3.0) < 0.05
+
+
+def test_hand_worked_values():
+    assert dynamics.kinematics_rates(0.0, 1.0, 2.0, 3.0, 0.5) == (2.0, 1.5, 3.0)
+    assert dynamics.coriolis_terms(2.0, 3.0, 10.0, 0.1) == pytest.approx((-9.0, 6.0))
+    assert dynamics.friction_terms(-2.0, 0.0, 1.0, 2.0, 3.0, 4.0) == (-5.0, 0.0)
+    f, n = dynamics.body_inputs(1.0, 0.5, 0.2, 0.05)
+    assert (f, n) == pytest.approx((30.0, 2.0))
+    assert dynamics.wheel_torque_pair(f, n, 0.2, 0.05) == pytest.approx((1.0, 0.5))
+    # no input, no friction, a = 0: straight line at constant speed, and a constant turn
+    x, y, th, v, w = dynamics.rk4_plant(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0, 2.0, 0.0, 0.3,
+                                        0.0, 0.0, 0.0, 0.0, 0.1)
+    assert (x, y, th, v, w) == pytest.approx((0.1, 0.0, 0.0, 1.0, 0.0))
+    th1 = dynamics.rk4_plant(0.0, 0.0, 0.3, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 10.0, 2.0, 0.0, 0.3,
+                             0.0, 0.0, 0.0, 0.0, 0.01)[2]
+    assert th1 == pytest.approx(0.32)
+    # PI loop: a saturated command holds the integrators
+    t0, t1, iv, iw, sat = dynamics.pi_velocity_loop(100.0, 0.0, 0.0, 0.0, 0.3, 0.0, 10.0, 2.0, 0.2, 0.05,
+                                                    10.0, 1.0, 0.01, 5.0)
+    assert sat and (t0, t1, iv, iw) == (5.0, 5.0, 0.3, 0.0)
+    s, c = rng.sincos_2pi(0.125)
+    assert (s, c) == pytest.approx((math.sqrt(0.5), math.sqrt(0.5)), abs=2e-16)
+    assert rng.sincos_2pi(0.25)[0] == 1.0 and abs(rng.sincos_2pi(0.25)[1]) < 1e-16
+    assert rng.normal_pair(math.exp(-0.5), 0.0) == pytest.approx((1.0, 0.0))
+    # a bump turn turns by its angle
+    tt = np.linspace(1.0, 3.0, 20001)
+    w = reference.bump_turn(tt, 1.0, 2.0, 0.7)[0]
+    assert np.sum((w[1:] + w[:-1]) * 0.5 * np.diff(tt)) == pytest.approx(0.7, rel=1e-8)
+    assert reference.sine_turn(0.0, 0.5, 4.0, 0.0) == pytest.approx((0.0, 0.5 * 2 * np.pi / 4.0, 0.0))
+    assert reference.reference_rk4(0.0, 0.0, 0.0, 2.0, 2.0, 2.0, 0.0, 0.0, 0.0, 0.1) == pytest.approx((0.2, 0.0, 0.0))
+    assert formation.point_behind(1.0, 2.0, 1.0, 0.0, 0.5) == (0.5, 2.0)
+    L, psi = formation.leader_separation_bearing(0.0, 2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+    assert (L, psi) == pytest.approx((2.0, np.pi / 2))
+    assert formation.reference_error(0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 1.0, 0.0, 0.3) == (0.0, 0.0, 0.0)
+    assert obstacles.circle_edge(0.0, 0.0, 3.0, 4.0, 1.0) == (4.0, 3.0, 4.0)
+    assert obstacles.wall_edge(0.0, 0.0, 1.0, 2.0, -1.0, 1.0) == (1.0, 1.0, 0.0)
+    e, nx, ny = obstacles.wall_edge(1.2, 0.0, 1.0, 2.0, -1.0, 1.0)  # inside, nearest side: the left one
+    assert (e, nx, ny) == pytest.approx((-0.2, 1.0, 0.0))
+    assert obstacles.sensed_reading(6.0, 1.0, 0.0, 0.0, 5.0, 0.1) == (5.0, 0.0)
+    assert obstacles.sensed_reading(0.01, 0.0, 1.0, 0.0, 5.0, 0.1) == pytest.approx((0.1, np.pi / 2))
+    # ping-pong path of length 10: at s_raw = 12 it is 2 m back from the end, on the last segment
+    assert obstacles.path_point(12.0, 10.0, False, 5.0, 5.0, 0.0, 1.0, 0.0) == (8.0, 0.0)
+    assert obstacles.path_point(12.0, 10.0, True, 5.0, 5.0, 0.0, 1.0, 0.0) == (10.0, 0.0)  # loop: clipped
