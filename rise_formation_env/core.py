@@ -78,7 +78,7 @@ def observation_layout() -> dict[str, slice]:
     return layouts.OBS.slices()
 
 
-OBS_DIM = sum(f[1] for f in OBSERVATION_FIELDS)
+OBS_DIM = layouts.OBS.n  # the always-present fields; a scenario's width: FormationCore.obs_layout.n
 _LAYOUT = observation_layout()
 
 
@@ -227,7 +227,9 @@ class FormationCore:
         self.done = np.ones(E, dtype=bool)
         self.diverged_at = np.full(E, np.nan)
         self.saturated_steps = np.zeros((E, N), dtype=np.int64)
-        self.obs = np.zeros((E, N, OBS_DIM))
+        #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
+        self.obs_layout = layouts.observation_layout(config)
+        self.obs = np.zeros((E, N, self.obs_layout.n))
         self._last_raw: RawStep | None = None
         self.last_info = {}
         # the last finite (pose, velocity, fr) of every environment (see _hold_last_finite)
@@ -441,7 +443,7 @@ class FormationCore:
         else:
             v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
         refv = self.reference.velocities(self.t)  # (E, 6)
-        obs = np.empty((E, N, OBS_DIM))
+        obs = np.empty((E, N, self.obs_layout.n))
         lay = _LAYOUT
         obs[..., lay["separation"]] = L_m[..., None]
         obs[..., lay["bearing"]] = psi_m[..., None]
@@ -800,7 +802,7 @@ class FormationCore:
         E, N = self.num_envs, self.n_robots
         empty = np.empty
         return RawStep(
-            empty((E, N, OBS_DIM)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
+            empty((E, N, self.obs_layout.n)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
             empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
             empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
         )

@@ -190,13 +190,12 @@ if HAVE_NUMBA:
     _INF = np.inf
 
     _jit = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False)
-    # stages that take arrays are inlined into the kernel at numba-IR level: a real call with
-    # array arguments costs reference counting per array (atomic; ~3x the whole step per robot)
-    _stage = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, inline="always")
-    # The per-environment stages below take arrays and the environment index:
-    # each is called once per environment (an array argument costs an atomic
-    # reference-count update, negligible at that rate). Per-robot work calls
-    # the scalar equations only.
+    # The stages (per environment, taking arrays) and the kernels are compiled without numba's
+    # reference counting (``_nrt=False``; they allocate nothing): with it, every call with array
+    # arguments costs an atomic increment and decrement per array (measured: 3x the whole step
+    # when called per robot). Without it a stage call costs what any call costs; each stage is
+    # compiled once and shared by the serial and the parallel kernel.
+    _stage = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, _nrt=False)
 
     @_jit
     def _mix(z):
@@ -569,8 +568,7 @@ if HAVE_NUMBA:
                      obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause):
         """The fused kernel. ``mode == 0``: one control sample of every environment
         (``FormationCore.step``); ``mode == 1``: observation of the ``mask`` environments
-        just reset (leader torques 0). The stages are inlined (numba IR): no call with
-        array arguments per environment (each would cost atomic reference counting)."""
+        just reset (leader torques 0). Compiled without reference counting (see ``_stage``)."""
         for e in prange(q.shape[0]):
             if mode == 0 or mask[e]:
                 if mode == 1:

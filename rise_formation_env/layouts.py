@@ -81,6 +81,15 @@ class Layout:
         """This layout with ``extra`` fields appended (the existing offsets unchanged)."""
         return Layout(name, self.fields + tuple(extra))
 
+    def __reduce__(self):  # pickles by its table (``at`` is a namedtuple of a class made here)
+        return (Layout, (self.name, self.fields))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Layout) and (self.name, self.fields) == (other.name, other.fields)
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.fields))
+
     def __repr__(self) -> str:
         return f"Layout({self.name!r}, n={self.n}, fields={list(self.names())})"
 

@@ -201,3 +201,34 @@ def test_hand_worked_values():
     # ping-pong path of length 10: at s_raw = 12 it is 2 m back from the end, on the last segment
     assert obstacles.path_point(12.0, 10.0, False, 5.0, 5.0, 0.0, 1.0, 0.0) == (8.0, 0.0)
     assert obstacles.path_point(12.0, 10.0, True, 5.0, 5.0, 0.0, 1.0, 0.0) == (10.0, 0.0)  # loop: clipped
+
+
+def test_layouts_are_generated_from_their_tables():
+    import pickle
+
+    from rise_formation_env import layouts
+
+    lay = layouts.Layout("demo", [("a", 1, "m", ""), ("b", 3, "", ""), ("c", 2, "s", "")])
+    assert (lay.at.A, lay.at.B, lay.at.C, lay.n) == (0, 1, 4, 6)
+    assert lay.slice("b") == slice(1, 4) and lay.names() == ("a", "b", "c")
+    ext = lay.extended("demo", [("d", 2, "", "")])
+    assert ext.offset("d") == 6 and ext.n == 8 and ext.at.C == lay.at.C
+    assert pickle.loads(pickle.dumps(ext)) == ext
+    with pytest.raises(KeyError, match="fields"):
+        lay.offset("z")
+    with pytest.raises(ValueError, match="duplicate"):
+        layouts.Layout("bad", [("a", 1, "", ""), ("a", 1, "", "")])
+    # the observation table: 24 base columns in the documented order, optional fields appended after them
+    assert layouts.OBS.n == 24 and layouts.OBS.slice("ref_error") == slice(14, 17)
+    assert layouts.observation_layout(None) is layouts.OBS
+    layouts.OPTIONAL_OBSERVATION_FIELDS.append(("demo_points", lambda cfg: 2 * cfg, lambda cfg: cfg > 0, "m", ""))
+    try:
+        assert layouts.observation_layout(3).slice("demo_points") == slice(24, 30)
+        assert layouts.observation_layout(0) == layouts.OBS
+    finally:
+        layouts.OPTIONAL_OBSERVATION_FIELDS.pop()
+    # every kernel output row is named once, in the order the core reads them
+    from rise_formation_env import core, kernels
+
+    assert core.RAW_FLOAT_FIELDS == kernels.FR_FIELDS == layouts.FR.names()
+    assert kernels.BR_FIELDS == ("collision", "saturated")
