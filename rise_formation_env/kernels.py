@@ -104,6 +104,8 @@ CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3,
 # column offsets (namedtuples of ints: numba compile-time constants)
 S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
                               layouts.OBS.at, layouts.FR.at, layouts.BR.at)
+#: the observation columns the kernel writes (and keeps finite); optional fields after them are written by
+#: their own pass after the kernel (``layouts.OPTIONAL_OBSERVATION_FIELDS``)
 OBS_BASE = layouts.OBS.n
 
 _STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
@@ -506,7 +508,7 @@ if HAVE_NUMBA:
             run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
             run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
             run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
-            for k in range(obs.shape[2]):
+            for k in range(OBS_BASE):
                 if not math.isfinite(obs[e, j, k]):
                     rows_ok = False
         return any_coll, finite, run_v, run_w, run_e, rows_ok
@@ -534,7 +536,7 @@ if HAVE_NUMBA:
         te = t[e]
         if not rows_ok:
             for j in range(obs.shape[1]):
-                for k in range(obs.shape[2]):
+                for k in range(OBS_BASE):
                     if not math.isfinite(obs[e, j, k]):
                         obs[e, j, k] = 0.0
                 if not math.isfinite(reward[e, j]):
