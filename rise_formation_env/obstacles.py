@@ -408,7 +408,7 @@ def _path_state(arrs: ObstacleArrays, t: np.ndarray):
     p0 = arrs.path_points[rows, seg]                                # (..., M, 2)
     cum0 = arrs.path_cum[rows, seg]                                 # (..., M)
     d = arrs.path_seg_dir[rows, seg]                                # (..., M, 2)
-    pos = p0 + (s - cum0)[..., None] * d
+    pos = np.stack(path_point(s_raw, length, arrs.loop, cum0, p0[..., 0], p0[..., 1], d[..., 0], d[..., 1]), axis=-1)
     sign = np.where(back, -1.0, 1.0) * arrs.speed                   # (..., M)
     vel = sign[..., None] * d
     return pos, vel
@@ -540,7 +540,7 @@ def path_point(s_raw, length, loop, cum0, p0x, p0y, dx, dy):
     """Position (m) on a path polyline at raw arc length ``s_raw`` in ``[0, period)``, given the
     segment (start ``p0``, cumulative length ``cum0``, unit direction ``d``); ping-pong paths
     (``loop`` false) come back after ``length``. Element-wise."""
-    back = (~loop) & (s_raw >= length)
+    back = np.logical_not(loop) & (s_raw >= length)
     s = clip(select(back, 2.0 * length - s_raw, s_raw), 0.0, length)
     ds = s - cum0
     return p0x + ds * dx, p0y + ds * dy
