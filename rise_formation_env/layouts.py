@@ -81,6 +81,15 @@ class Layout:
         """This layout with ``extra`` fields appended (the existing offsets unchanged)."""
         return Layout(name, self.fields + tuple(extra))
 
+    def __reduce__(self):  # pickles by its table (``at`` is a namedtuple of a class made here)
+        return (Layout, (self.name, self.fields))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Layout) and (self.name, self.fields) == (other.name, other.fields)
+
+    def __hash__(self) -> int:
+        return hash((self.name, self.fields))
+
     def __repr__(self) -> str:
         return f"Layout({self.name!r}, n={self.n}, fields={list(self.names())})"
 
@@ -160,6 +169,10 @@ WORK = Layout("work", (
     ("key", 1, "m", "sort key (sweep axis coordinate)"),
     ("rank", 1, "", "position in the sweep order"),
     ("tau", 2, "N m", "wheel torques of this sample"),
+    ("edge", 1, "m", "nearest candidate edge distance (circles, walls, then robots if they count)"),
+    ("edge_v", 2, "m", "vector toward that edge (direction of fastest decrease)"),
+    ("clr_obs", 1, "m", "disc edge to nearest obstacle edge"),
+    ("clr_rob", 1, "m", "disc edge to nearest other robot's disc edge"),
 ))
 
 #: ``(name, size, unit, description)`` of every observation field, in order.
