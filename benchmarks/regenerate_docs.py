@@ -9,6 +9,8 @@ Runs, in order, the commands that write the tracked results:
   default set);
 * ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``soak``: the README's soak block (10^6 steps per setup, a few minutes; not in the default set);
+* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite of issue 11
+  (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
   leaderboard block, from the shipped models in ``baselines/models/`` (about a minute; retraining a
   model is its own step, with the command in its ``meta.json``).
@@ -59,6 +61,9 @@ STEPS: dict[str, list[str]] = {
     ],
     "leaderboard": [
         "python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md",
+    ],
+    "stress": [
+        "python benchmarks/stress_suite.py --json benchmarks/results/stress.json",
     ],
 }
 DEFAULT = ("reproduction", "gif", "throughput", "controllers", "leaderboard")

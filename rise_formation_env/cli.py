@@ -374,7 +374,7 @@ def _cmd_stress(args) -> int:
         rep = run_stress(args.controller, args.variant, fams, speeds, args.layouts, parse_seeds(args.seeds),
                          layout_seed=args.layout_seed, params=dict(args.param or []), engine=args.engine,
                          address=args.address, workers=args.workers,
-                         progress=lambda d, n: prog.steps(d, n, "layouts"))
+                         progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k)
     except (ValueError, ExtraMissingError) as exc:
         print(f"rise-formation stress: {exc}", file=sys.stderr)
         return 2
@@ -618,6 +618,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--layout-seed", type=int, default=0, help="seed of the layout generator")
     st.add_argument("--seeds", default="0-7", help="evaluation seeds of every layout")
     st.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="controller parameter")
+    st.add_argument("--sensing", default="nearest", choices=("nearest", "k_nearest"),
+                    help="obstacles.sensing of every layout: the paper's nearest edge, or the k nearest points")
+    st.add_argument("--k", type=int, default=4, help="obstacles.k with --sensing k_nearest")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
     _add_engine_options(st)

@@ -38,10 +38,10 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import kernels, randomization, rng
+from . import kernels, randomization, rng, sensing
 from .config import ScenarioConfig
 from .formation import FormationGraph, build_graph, desired_positions, reference_position, wrap_angle
-from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
+from .obstacles import ObstacleArrays, circle_positions, circle_velocities, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
@@ -252,6 +252,11 @@ class FormationCore:
         horizon = self.max_cycles * self.dt_control
         self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
+        # optional k_nearest observation channels (issue 11), appended after OBS_DIM (see _sense_extra)
+        ob = config.obstacles
+        self.knn_k = int(ob.k) if ob.sensing == "k_nearest" else 0
+        self.obs_fields = OBSERVATION_FIELDS + (sensing.knn_fields(self.knn_k) if self.knn_k else ())
+        self.obs_dim = OBS_DIM + (sensing.knn_dim(self.knn_k) if self.knn_k else 0)
         self._init_randomize()
         # -- controlled robots
         ctl = config.controlled if config.controlled is not None else self.names
@@ -276,7 +281,7 @@ class FormationCore:
         self.done = np.ones(E, dtype=bool)
         self.diverged_at = np.full(E, np.nan)
         self.saturated_steps = np.zeros((E, N), dtype=np.int64)
-        self.obs = np.zeros((E, N, OBS_DIM))
+        self.obs = np.zeros((E, N, self.obs_dim))
         self._last_raw: RawStep | None = None
         self.last_info = {}
         # the last finite (pose, velocity, fr) of every environment (see _hold_last_finite)
@@ -504,7 +509,7 @@ class FormationCore:
         else:
             v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
         refv = self.reference.velocities(self.t)  # (E, 6)
-        obs = np.empty((E, N, OBS_DIM))
+        obs = np.empty((E, N, self.obs_dim))
         lay = _LAYOUT
         obs[..., lay["separation"]] = L_m[..., None]
         obs[..., lay["bearing"]] = psi_m[..., None]
@@ -526,6 +531,7 @@ class FormationCore:
         obs[..., lay["ref_acceleration"]] = refv[:, None, 2:4]
         obs[..., lay["ref_jerk"]] = refv[:, None, 4:6]
         obs[..., lay["is_root"]] = self.is_root[:, None]
+        self._sense_extra(obs)
         # reward terms
         form = np.abs(sep_err) + np.abs(brg_err)
         form[:, 0] = np.hypot(ref_err[:, 0], ref_err[:, 1]) + np.abs(ref_err[:, 2])
@@ -863,7 +869,7 @@ class FormationCore:
         E, N = self.num_envs, self.n_robots
         empty = np.empty
         return RawStep(
-            empty((E, N, OBS_DIM)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
+            empty((E, N, self.obs_dim)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
             empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
             empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
         )
@@ -873,6 +879,7 @@ class FormationCore:
                 self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
 
     def _finish_numba(self, out: RawStep) -> None:
+        self._sense_extra(out.obs)
         self.obs = out.obs
         self._last_info = None
         self._last_raw = out
@@ -921,6 +928,44 @@ class FormationCore:
             return None
         self._finish_numba(out)
         return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
+
+    # ------------------------------------------------------------------
+    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.sensing`)
+    # ------------------------------------------------------------------
+    def observation_layout(self) -> dict[str, slice]:
+        """Name -> slice of this core's observation (:data:`OBSERVATION_FIELDS` + the optional channels)."""
+        out, k = {}, 0
+        for name, size, _, _ in self.obs_fields:
+            out[name] = slice(k, k + size)
+            k += size
+        return out
+
+    def _sense_extra(self, obs: np.ndarray) -> None:
+        """Fill the ``k_nearest`` columns ``obs[..., OBS_DIM:]`` in place from the current state
+        (after the main step or observation, both backends; nothing without ``k_nearest``)."""
+        k = self.knn_k
+        if not k:
+            return
+        E, N = self.num_envs, self.n_robots
+        th = self.q[..., 2]
+        ahead = self.params.d - self.body_offset  # disc centre ahead of the axle
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = np.stack(sensing.disc_velocity(self.vel[..., 0], self.vel[..., 1], th, ahead), axis=-1)
+        ob = self.obstacles
+        M = ob.n_circles
+        cpos = circle_positions(ob, self.t).reshape(E, M, 2)
+        cvel = circle_velocities(ob, self.t).reshape(E, M, 2)
+        crad = np.broadcast_to(ob.radius, (E, M))
+        ef = self.config.effects
+        if ef.noise:
+            z = rng.normal(self.keys, self.steps, rng.STREAM_SENSING, N * 2 * k * 4).reshape(E, N, 2, k, 4)
+        else:
+            z = np.zeros((E, N, 2, k, 4))
+        sig = np.array((ef.noise_separation, ef.noise_bearing, ef.noise_velocity))
+        with np.errstate(over="ignore", invalid="ignore"):
+            sensing.sense_into(obs, OBS_DIM, k, self.body_centers(), th, u, cpos, cvel, crad, ob.walls,
+                               self.body_radius, ob.sensing_range, ob.min_distance, z, sig,
+                               compiled=self.backend == "numba")
 
     # ------------------------------------------------------------------
     def state(self) -> np.ndarray:

@@ -271,13 +271,13 @@ class FormationParallelEnv(ParallelEnv):
         self.possible_agents = [self.robots[k] for k in self.core.controlled]
         self.agents: list[str] = []
         self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
-        self.observation_layout = observation_layout()
-        self.observation_fields = OBSERVATION_FIELDS
+        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled (issue 11)
+        self.observation_fields = self.core.obs_fields
         self.dt_control = self.core.dt_control
         self.dt = self.core.dt
         # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
-        obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float64)
         hi = self.core.action_high.astype(np.float32)
         act_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}

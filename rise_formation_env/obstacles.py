@@ -62,6 +62,9 @@ __all__ = [
 ]
 
 PATH_MODES = ("pingpong", "loop")
+#: ``obstacles.sensing`` modes (issue 11) and the largest ``obstacles.k``
+SENSING_MODES = ("nearest", "k_nearest")
+K_MAX = 64
 
 
 # ---------------------------------------------------------------------------
@@ -199,6 +202,12 @@ class ObstacleField:
             sensed; if nothing is sensed, ``s_j = sensing_range``.
         min_distance: floor of ``s_j``, m, in (0, sensing_range) (MODEL.md: 0.05);
             keeps ``1/s_j`` of eq. (37) finite.
+        sensing: ``"nearest"`` (the paper's ``s_j``/``theta_js`` only, the
+            default) or ``"k_nearest"`` (also the ``k`` nearest obstacle points
+            and the ``k`` nearest robots, in separate observation channels:
+            :mod:`rise_formation_env.sensing`; issue 11, not in the paper).
+        k: points per ``k_nearest`` channel, an integer in [1, 64] (default 4);
+            unused with ``"nearest"``.
     """
 
     circles: tuple[CircleObstacle, ...] = ()
@@ -206,6 +215,8 @@ class ObstacleField:
     robots_as_obstacles: bool = True
     sensing_range: float = 5.0
     min_distance: float = 0.05
+    sensing: str = "nearest"
+    k: int = 4
 
     def __post_init__(self) -> None:
         if not isinstance(self.circles, (tuple, list)) or not all(
@@ -222,6 +233,12 @@ class ObstacleField:
         md = _finite("min_distance", self.min_distance, f"in (0, sensing_range = {rng}) m")
         if not 0 < md < rng:
             raise ValueError(f"min_distance: in (0, sensing_range = {rng}) m, got {self.min_distance!r}")
+        if self.sensing not in SENSING_MODES:
+            raise ValueError(f"sensing: one of {list(SENSING_MODES)}, got {self.sensing!r}")
+        if isinstance(self.k, (bool, np.bool_)) or not isinstance(self.k, (int, np.integer)) \
+                or not 1 <= self.k <= K_MAX:
+            raise ValueError(f"k: an integer in [1, {K_MAX}], got {self.k!r}")
+        object.__setattr__(self, "k", int(self.k))
         object.__setattr__(self, "circles", tuple(self.circles))
         object.__setattr__(self, "walls", tuple(self.walls))
         object.__setattr__(self, "robots_as_obstacles", bool(self.robots_as_obstacles))

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "check_seed", "seed_key", "next_key",
+__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "STREAM_SENSING", "check_seed", "seed_key", "next_key",
            "uniform", "normal"]
 
 STREAM_RESET = 1
 STREAM_DISTURBANCE = 2
 STREAM_NOISE = 3
 STREAM_RANDOMIZE = 4  # per-reset randomisation (rise_formation_env.randomization), counter = section
+STREAM_SENSING = 5  # k_nearest sensor noise (rise_formation_env.sensing), counter = step
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

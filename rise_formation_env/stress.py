@@ -63,6 +63,9 @@ __all__ = [
     "run_stress",
     "StressReport",
     "plot_heatmap",
+    "SUITE_RUNS",
+    "run_suite",
+    "stress_markdown",
 ]
 
 FAMILIES: tuple[str, ...] = ("single", "sweep", "cluster", "gate", "head_on", "crossing", "overtaking", "turn_exit")
@@ -97,8 +100,9 @@ class Layout:
     turns: tuple[dict[str, float], ...] = ()
     max_cycles: int = 10000
 
-    def scenario(self, base: str = BASE_SCENARIO) -> dict[str, Any]:
-        """The scenario mapping for :func:`rise_formation_env.evaluate`."""
+    def scenario(self, base: str = BASE_SCENARIO, sensing: str = "nearest", k: int = 4) -> dict[str, Any]:
+        """The scenario mapping for :func:`rise_formation_env.evaluate` (``sensing``, ``k``:
+        ``obstacles.sensing`` / ``obstacles.k``; ``"nearest"`` is the paper's)."""
         ref: dict[str, Any] = {"kind": "bump_turns", "v": float(self.speed), "turns": [dict(t) for t in self.turns]} \
             if self.turns else {"kind": "constant", "v": float(self.speed), "omega": 0.0}
         return {
@@ -106,7 +110,7 @@ class Layout:
             "name": f"stress_{self.family}_{self.speed:g}_{self.index}",
             "sim": {"max_cycles": int(self.max_cycles)},
             "reference": ref,
-            "obstacles": {"robots_as_obstacles": True, "sensing_range": 5.0,
+            "obstacles": {"robots_as_obstacles": True, "sensing_range": 5.0, "sensing": str(sensing), "k": int(k),
                           "circles": [dict(c) for c in self.circles]},
         }
 
@@ -299,7 +303,8 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
 
     d = dict(task["layout"])
     lay = Layout(**{**d, "circles": tuple(d["circles"]), "turns": tuple(d["turns"])})
-    r = evaluate(task["controller"], lay.scenario(task.get("base", BASE_SCENARIO)), seeds=list(task["seeds"]),
+    scen = lay.scenario(task.get("base", BASE_SCENARIO), task.get("sensing", "nearest"), int(task.get("k", 4)))
+    r = evaluate(task["controller"], scen, seeds=list(task["seeds"]),
                  variant=task["variant"], params=dict(task.get("params") or {}), keep_histories=False)
     per = r.diverged["per_seed"]
     causes = [p["cause"] for p in per if p["diverged"]]
@@ -329,6 +334,9 @@ class StressReport:
     layouts: list[dict[str, Any]]
     wall_time_s: float
     cells: list[dict[str, Any]] = field(default_factory=list)
+    #: ``obstacles.sensing`` / ``obstacles.k`` of every layout (``"nearest"``: the paper's)
+    sensing: str = "nearest"
+    k: int = 4
 
     def __post_init__(self) -> None:
         if not self.cells:
@@ -346,8 +354,8 @@ class StressReport:
 
     def table(self) -> str:
         """The text table: one line per family and speed."""
-        head = (f"{self.controller} [{self.variant}] stress suite, seeds {_seed_text(self.seeds)} per layout, "
-                f"noise on")
+        head = (f"{self.controller} [{self.variant}] stress suite, sensing {_sensing_text(self.sensing, self.k)}, "
+                f"seeds {_seed_text(self.seeds)} per layout, noise on")
         lines = [head, f"{'family':<11} {'v m/s':>5} {'ok/layouts':>10} {'collided':>8} {'diverged':>8} "
                        f"{'stalled':>7} {'min obst m':>10} {'min robot m':>11} {'not engaged':>11}"]
         for c in self.cells:
@@ -361,6 +369,10 @@ class StressReport:
                      f"(collided/diverged/stalled = layouts with >= 1 such seed; not engaged = no robot came "
                      f"within {ENGAGED_M:g} m of an obstacle); wall {self.wall_time_s:.1f} s")
         return "\n".join(lines)
+
+
+def _sensing_text(sensing: str, k: int) -> str:
+    return f"k_nearest (k = {k})" if sensing == "k_nearest" else "nearest (paper)"
 
 
 def _nan_none(x: Any) -> Any:  # pragma: no cover - json default
@@ -407,7 +419,8 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
                speeds: Iterable[float] = (1.0, 2.0, 3.0, 5.0), layouts: int = 2, seeds: Iterable[int] = range(8),
                layout_seed: int = 0, params: Mapping[str, Any] | None = None, engine: str = "local",
                address: str | None = None, workers: int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> StressReport:
+               progress: Callable[[int, int], None] | None = None, sensing: str = "nearest",
+               k: int = 4) -> StressReport:
     """Evaluate ``controller``/``variant`` on every generated layout.
 
     Args:
@@ -416,14 +429,21 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         params: controller parameter overrides.
         engine, address, workers: :func:`rise_formation_env.sweep.run_tasks` (one task per layout).
         progress: ``progress(done, total)``.
+        sensing, k: ``obstacles.sensing`` (``"nearest"``, the paper's, or ``"k_nearest"``) and ``obstacles.k``
+            of every layout.
     """
+    from .obstacles import K_MAX, SENSING_MODES
     from .sweep import run_tasks
 
+    if sensing not in SENSING_MODES:
+        raise ValueError(f"sensing: one of {list(SENSING_MODES)}, got {sensing!r}")
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= K_MAX:
+        raise ValueError(f"k: an integer in [1, {K_MAX}], got {k!r}")
     t0 = time.perf_counter()
     seeds = [int(s) for s in seeds]
     lays = generate_layouts(list(families), [float(v) for v in speeds], int(layouts), int(layout_seed))
     items = [{"layout": lay.to_dict(), "controller": controller, "variant": variant, "seeds": seeds,
-              "params": dict(params or {})} for lay in lays]
+              "params": dict(params or {}), "sensing": sensing, "k": int(k)} for lay in lays]
     out: list[dict[str, Any] | None] = [None] * len(items)
     done = 0
     for i, res in run_tasks(run_layout, items, engine=engine, address=address, workers=workers):
@@ -433,7 +453,8 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         done += 1
         if progress is not None:
             progress(done, len(items))
-    return StressReport(controller, variant, seeds, [r for r in out if r is not None], time.perf_counter() - t0)
+    return StressReport(controller, variant, seeds, [r for r in out if r is not None], time.perf_counter() - t0,
+                        sensing=sensing, k=int(k))
 
 
 def plot_heatmap(report: StressReport, path: str) -> None:
@@ -458,9 +479,104 @@ def plot_heatmap(report: StressReport, path: str) -> None:
     ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
     ax.set_yticks(range(len(fams)), fams)
     ax.set_xlabel("reference speed (m/s)")
-    ax.set_title(f"{report.controller} [{report.variant}]\nlayouts collision- and divergence-free "
+    ax.set_title(f"{report.controller} [{report.variant}], {_sensing_text(report.sensing, report.k)}\nlayouts collision- and divergence-free "
                  f"({len(report.seeds)} seeds each)", fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.05)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+#: the runs of the maintainer's stress suite (``python benchmarks/regenerate_docs.py stress``):
+#: ``(controller, variant, sensing)``; the printed law first
+SUITE_RUNS: tuple[tuple[str, str, str], ...] = tuple(
+    (c, v, sens) for sens in ("nearest", "k_nearest")
+    for c, v in (("nn_rise", "paper"), ("nn_rise", "stabilised"), ("nn_rise", "stabilised_high_gain"),
+                 ("computed_torque", "stabilised")))
+
+
+def run_suite(runs: Iterable[tuple[str, str, str]] = SUITE_RUNS, families: Iterable[str] = FAMILIES,
+              speeds: Iterable[float] = (1.0, 2.0, 3.0, 5.0), layouts: int = 2, seeds: Iterable[int] = range(8),
+              layout_seed: int = 0, k: int = 4, engine: str = "local", workers: int | None = None,
+              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every ``(controller, variant, sensing)`` of ``runs`` on the same generated layouts (:func:`run_stress`).
+
+    Returns the stress JSON document: ``{"suite": {families, speeds, layouts, seeds, layout_seed, k},
+    "runs": [StressReport.to_dict(), ...], "wall_time_s"}`` (:func:`stress_markdown` renders it).
+    """
+    t0 = time.perf_counter()
+    fams, sp, sd = list(families), [float(v) for v in speeds], [int(x) for x in seeds]
+    out = []
+    for c, v, sens in runs:
+        rep = run_stress(c, v, fams, sp, layouts, sd, layout_seed, engine=engine, workers=workers, sensing=sens, k=k)
+        out.append(rep.to_dict())
+        if progress is not None:
+            progress(f"{c}/{v} [{sens}]: {sum(x['ok'] for x in rep.cells)}/{len(rep.layouts)} layouts ok, "
+                     f"{rep.wall_time_s:.0f} s")
+    return {"suite": {"families": fams, "speeds": sp, "layouts": int(layouts), "seeds": sd,
+                      "layout_seed": int(layout_seed), "k": int(k), "base": BASE_SCENARIO},
+            "runs": out, "wall_time_s": time.perf_counter() - t0}
+
+
+def _run_label(r: Mapping[str, Any]) -> str:
+    law = "printed law (46)" if r["variant"] == "paper" else f"`{r['variant']}`"
+    return f"`{r['controller']}` {law}, {'k_nearest' if r.get('sensing') == 'k_nearest' else 'paper sensing'}"
+
+
+def stress_markdown(doc: Mapping[str, Any]) -> str:
+    """The stress tables (markdown) from the stress JSON of :func:`run_suite`.
+
+    Three parts: layouts passed (collision- and divergence-free in every seed) per family, summed over
+    the speeds, for every run; per run the family/speed cells that failed (with what happened: collided,
+    diverged, stalled) and the least clearances; and a verdict line per run saying where Claim 3
+    (collision-free avoidance) holds on these layouts and where not. Numbers only from ``doc``.
+    """
+    su = doc["suite"]
+    fams = list(su["families"])
+    speeds = [float(v) for v in su["speeds"]]
+    runs = list(doc["runs"])
+    lines = [
+        f"Stress suite: {su['layouts']} generated layouts per family and speed "
+        f"({', '.join(f'{v:g}' for v in speeds)} m/s; generator seed {su['layout_seed']}), "
+        f"seeds {_seed_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
+        f"**and** divergence-free (a divergence or a stall is a failure). `k_nearest`: k = {su['k']}.",
+        "",
+        "| run | " + " | ".join(fams) + " | total |",
+        "|---|" + "---:|" * (len(fams) + 1),
+    ]
+    for r in runs:
+        cells = r["cells"]
+        row = []
+        for f in fams:
+            cs = [c for c in cells if c["family"] == f]
+            row.append(f"{sum(c['ok'] for c in cs)}/{sum(c['layouts'] for c in cs)}")
+        tot_ok, tot = sum(c["ok"] for c in cells), sum(c["layouts"] for c in cells)
+        lines.append(f"| {_run_label(r)} | " + " | ".join(row) + f" | **{tot_ok}/{tot}** |")
+    lines += ["", "| run | least obstacle clearance (m) | least robot clearance (m) | stalled layouts | "
+                  "failed cells (family @ m/s: passed/layouts; c = collided, d = diverged, s = stalled) |",
+              "|---|---:|---:|---:|---|"]
+    for r in runs:
+        cells = r["cells"]
+
+        def least(key: str) -> str:
+            vals = [c[key] for c in cells if c[key] is not None]
+            return _fmt(min(vals)) if vals else "—"
+
+        bad = []
+        for c in cells:
+            if c["ok"] < c["layouts"]:
+                how = "".join(t for t, n in (("c", c["collided"]), ("d", c["diverged"]), ("s", c["stalled"])) if n)
+                bad.append(f"{c['family']} @ {c['speed']:g}: {c['ok']}/{c['layouts']} {how}")
+        lines.append(f"| {_run_label(r)} | {least('min_clearance_obstacles_m')} | {least('min_clearance_robots_m')} | "
+                     f"{sum(c['stalled'] for c in cells)} | {'; '.join(bad) if bad else 'none'} |")
+    lines += ["", "Where Claim 3 holds on these layouts (every layout of the family passed at every speed):", ""]
+    for r in runs:
+        ok_f = [f for f in fams if all(c["ok"] == c["layouts"] for c in r["cells"] if c["family"] == f)]
+        no_f = [f for f in fams if f not in ok_f]
+        tot_ok = sum(c["ok"] for c in r["cells"])
+        tot = sum(c["layouts"] for c in r["cells"])
+        holds = ", ".join(ok_f) if ok_f else "no family"
+        fails = (f"; not in {', '.join(no_f)}" if no_f else "; in every family")
+        lines.append(f"- {_run_label(r)}: {tot_ok}/{tot} layouts ({100.0 * tot_ok / max(tot, 1):.0f} %); "
+                     f"holds in {holds}{fails}.")
+    return "\n".join(lines) + "\n"

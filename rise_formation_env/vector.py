@@ -186,15 +186,15 @@ class FormationVectorEnv:
         self.possible_agents: list[str] = [self.robots[k] for k in core.controlled]
         self.agents: list[str] = list(self.possible_agents)
         self.n_agents = A = len(self.agents)
-        self.observation_layout = observation_layout()
-        self.observation_fields = OBSERVATION_FIELDS
+        self.observation_layout = core.observation_layout()  # + k_nearest channels if enabled (issue 11)
+        self.observation_fields = core.obs_fields
         self.dt_control = core.dt_control
         self.dt = core.dt
         self.render_mode = None
         self.autoreset_mode = autoreset_mode
         self.metadata = {"name": "rise_formation_vector_v0", "autoreset_mode": _autoreset_enum(autoreset_mode),
                          "render_modes": []}
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (core.obs_dim,), np.float64)
         hi = core.action_high.astype(np.float32)
         self.single_action_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: self.single_observation_space for a in self.possible_agents}

@@ -177,7 +177,9 @@ def unsupported(policy: Any) -> str | None:
         return f"controller {policy.name!r} has no kernel"
     if policy.avoidance not in _AVOID_CODE:
         return f"avoidance={policy.avoidance!r} has no kernel"
-    unknown = sorted(set(policy.params) - _KNOWN_PARAMS)
+    if getattr(policy, "knn", False):  # issue 11 (avoid): the k_nearest avoidance runs on numpy
+        return "the k_nearest avoidance (knn_avoidance with obstacles.sensing k_nearest) has no kernel yet"
+    unknown = sorted(set(policy.params) - _KNOWN_PARAMS - {"knn_avoidance", "cbf_sweeps"})
     if unknown:  # a switch added to the policies after this kernel: never ignore it silently
         return f"parameter(s) {unknown} have no kernel"
     return None

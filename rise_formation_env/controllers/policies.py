@@ -53,6 +53,7 @@ from rise_formation_env.rng import check_seed
 
 from . import kernels as _kernels
 from . import laws
+from . import safety
 
 from rise_formation_env import dynamics as _dyn
 
@@ -153,6 +154,13 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "safety": "projection",
     "speed_k": 6.0,
     "speed_margin": 0.15,
+    # --- with obstacles.sensing: k_nearest only (issue 11; FormationPolicy._avoid_stabilised):
+    # use the k nearest obstacle points and robots (threat = the obstacle point of least predicted
+    # distance with its measured velocity; CBF filter over every sensed point, controllers/safety.py;
+    # set point shifted by the own shift minus the leader's, so a follower ignores its leader's swerve)
+    "knn_avoidance": False,
+    # QP sweeps of the CBF filter (safety.cbf_project)
+    "cbf_sweeps": 8,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -201,7 +209,7 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -340,6 +348,15 @@ class FormationPolicy:
                              f"shift_lateral_max ({p['shift_lateral_max']!r})")
         if av == "stabilised" and not p["s_full"] < p["s_d"]:
             raise ValueError(f"{self.name}: s_full ({p['s_full']!r}) must be < s_d ({p['s_d']!r})")
+        # k_nearest avoidance (issue 11): only with the k_nearest observation channels
+        self.knn = bool(p["knn_avoidance"]) and av == "stabilised" and "near_obstacles_position" in self.layout
+        if self.knn:
+            self.knn_k = (self.layout["near_obstacles_valid"].stop - self.layout["near_obstacles_valid"].start)
+            self.s_min = float(cfg.obstacles.min_distance)
+            self._knn_compiled = (backend or _kernels.default_backend()) == "numba"
+            par = {int(k): j for j, k in enumerate(self.index)}
+            self.parent_pos = np.array([par.get(int(self.graph.parent[k]), -1) if self.graph.parent[k] >= 0 else -1
+                                        for k in self.index], dtype=np.int64)
         # per-robot gains (K,)
         root = self.is_root
         self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
@@ -643,12 +660,17 @@ class FormationPolicy:
             np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
         )
         # 1. edge point and its velocity relative to the formation
-        pe = laws.edge_point_leader_frame(s, ths, th_ij)
-        u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
-        raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
-        # a new nearest object is first taken to move with the formation (as the
-        # neighbours do); the estimate then settles within a few rate_tau
-        pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+        if self.knn:  # k_nearest: the obstacle point of least predicted distance, its measured velocity
+            pe, raw, s, ths = self._knn_threat(obs, v, w, v_i, th_ij)
+            jumped = fresh | (np.hypot(*(pe - self.av_p_prev).transpose(2, 0, 1)) > p["obstacle_jump_distance"])
+            pdot = np.where(jumped[..., None], raw, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+        else:
+            pe = laws.edge_point_leader_frame(s, ths, th_ij)
+            u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
+            raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
+            # a new nearest object is first taken to move with the formation (as the
+            # neighbours do); the estimate then settles within a few rate_tau
+            pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
         # 2. threat level
         s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
         lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
@@ -674,7 +696,11 @@ class FormationPolicy:
                                         rate)
         delta = np.where(follower, delta, 0.0)
         # 5. law (10) about the laterally shifted set point
-        L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
+        if self.knn:  # the leader's swerve is not passed on: own shift minus the leader's (broadcast)
+            lead = np.where(self.parent_pos >= 0, delta[:, np.maximum(self.parent_pos, 0)], 0.0)
+            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta - lead)
+        else:
+            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
         e_s = laws.saturate_position_error(kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th),
                                            p["error_max_along"], p["error_max_across"])
         vc = laws.follower_control_velocity(v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"])
@@ -682,7 +708,9 @@ class FormationPolicy:
             vc = laws._stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
         # 6. safety term
         s_stop = self.body_radius + p["speed_margin"]
-        if p["safety"] == "projection":
+        if self.knn:  # CBF over every sensed obstacle point and robot (controllers/safety.py)
+            vc_safe = self._knn_filter(obs, vc, v, w, s_stop)
+        elif p["safety"] == "projection":
             vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
         else:
             vc_safe = laws._stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
@@ -702,6 +730,49 @@ class FormationPolicy:
         self.s_prev = s
         self.ths_prev = ths
         return vc, e_s, L_dt, psi_dt, e_s
+
+    def _knn_points(self, obs: np.ndarray, ch: str) -> tuple[np.ndarray, ...]:
+        """``k_nearest`` channel ``ch`` as ``(x, y, v_x, v_y, valid)``, each ``(E, K, k)``."""
+        pos = self._field(obs, f"near_{ch}_position").reshape(obs.shape[0], self.K, -1, 2)
+        vel = self._field(obs, f"near_{ch}_velocity").reshape(obs.shape[0], self.K, -1, 2)
+        return pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1], self._field(obs, f"near_{ch}_valid")
+
+    def _knn_threat(self, obs, v, w, v_i, th_ij):
+        """The obstacle point (``k_nearest`` obstacle channel; robots are left to the filter) of least
+        predicted distance: ``(p, ṗ, s, θ_s)``, ``p``/``ṗ`` in the leader-aligned axes (ṗ relative to the
+        formation: the point's measured ground velocity minus ``(v_i, 0)``), ``s``/``θ_s`` its range
+        and bearing (sensing range / 0 when nothing is sensed)."""
+        p = self.params
+        x, y, rvx, rvy, ok = self._knn_points(obs, "obstacles")
+        s_k = np.maximum(np.hypot(x, y), self.s_min)
+        ang = np.arctan2(y, x)
+        thb = th_ij[..., None]
+        pe = laws.edge_point_leader_frame(s_k, ang, thb)                   # (E, K, k, 2)
+        gx, gy = rvx + v[..., None], rvy + (self.body_ahead * w)[..., None]  # ground velocity, body axes
+        c, sn = np.cos(-thb), np.sin(-thb)
+        pdot = laws._stack2(c * gx - sn * gy - v_i[..., None], sn * gx + c * gy)
+        s_p = np.where(ok > 0.5, laws.predicted_distance(pe, pdot, p["look_ahead"]), np.inf)
+        best = np.argmin(s_p, axis=-1)[..., None]
+        pick = lambda a: np.take_along_axis(a, best, axis=-1)[..., 0]  # noqa: E731
+        seen = pick(ok) > 0.5
+        srange = float(self.config.obstacles.sensing_range)
+        pe_b = np.stack((pick(pe[..., 0]), pick(pe[..., 1])), -1)
+        pd_b = np.stack((pick(pdot[..., 0]), pick(pdot[..., 1])), -1)
+        far = laws._stack2(srange + 0.0 * v, 0.0 * v)
+        pe_b = np.where(seen[..., None], pe_b, far)
+        pd_b = np.where(seen[..., None], pd_b, 0.0)
+        return pe_b, pd_b, np.where(seen, pick(s_k), srange), np.where(seen, pick(ang), 0.0)
+
+    def _knn_filter(self, obs, vc, v, w, s_stop):
+        """CBF safety filter (:func:`.safety.filter_control_velocity`) over both ``k_nearest`` channels."""
+        p = self.params
+        ch = [self._knn_points(obs, c) for c in ("obstacles", "robots")]
+        x, y, rvx, rvy, ok = (np.concatenate((a, b), -1) for a, b in zip(*ch))
+        # the same equations compiled (a loop over robots) unless the numpy backend was asked for
+        v1, w1 = safety.filter_control_velocity_batch(vc[..., 0], vc[..., 1], v, w, self.body_ahead, x, y, rvx, rvy,
+                                                      ok, self.s_min, p["speed_k"], s_stop, int(p["cbf_sweeps"]),
+                                                      compiled=self._knn_compiled)
+        return laws._stack2(v1, w1)
 
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""

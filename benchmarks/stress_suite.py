@@ -1,0 +1,53 @@
+"""The obstacle stress suite of issue 11 (maintainer step ``python benchmarks/regenerate_docs.py stress``).
+
+Runs :data:`rise_formation_env.stress.SUITE_RUNS` (the printed law, ``stabilised``,
+``stabilised_high_gain`` and ``computed_torque/stabilised``, each with the paper's
+sensing and with ``obstacles.sensing: k_nearest``) on the same generated layouts,
+writes the stress JSON (``--json``) and prints the markdown tables
+(:func:`rise_formation_env.stress.stress_markdown`; the reproduction report's
+stress section renders the same JSON).
+
+Usage::
+
+    python benchmarks/stress_suite.py --json benchmarks/results/stress.json
+    python benchmarks/stress_suite.py --layouts 1 --families head_on,cluster --speeds 2,5 --json /tmp/s.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import rise_formation_env as rfe
+from rise_formation_env import stress
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--families", default=",".join(stress.FAMILIES))
+    p.add_argument("--speeds", default="1,2,3,5")
+    p.add_argument("--layouts", type=int, default=2)
+    p.add_argument("--seeds", type=int, default=8, help="seeds 0..N-1 per layout")
+    p.add_argument("--k", type=int, default=4)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--runs", default=None, help="controller/variant/sensing,... (default: the suite's runs)")
+    p.add_argument("--json", default=None, metavar="OUT")
+    a = p.parse_args(argv)
+    runs = stress.SUITE_RUNS if not a.runs else [tuple(r.split("/")) for r in a.runs.split(",")]
+    prov = rfe.provenance()  # before anything is written: the tree is still the one measured
+    doc = stress.run_suite(runs, a.families.split(","), [float(v) for v in a.speeds.split(",")], a.layouts,
+                           range(a.seeds), k=a.k, workers=a.workers, progress=lambda m: print(m, flush=True))
+    doc["provenance"] = prov
+    print(stress.stress_markdown(doc))
+    if a.json:
+        os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
+        with open(a.json, "w", encoding="utf-8") as fh:
+            fh.write(json.dumps(doc, indent=1, allow_nan=False, default=lambda x: None) + "\n")
+        print(f"json: {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,345 @@
+"""Richer obstacle sensing (issue 11, not in the paper): the ``k`` nearest points, per channel.
+
+With ``obstacles.sensing: k_nearest`` (default ``nearest``: the paper's
+``s_j``/``theta_js`` only, and the observation is unchanged) every robot also
+observes the ``k = obstacles.k`` nearest **obstacle points** (circles and
+walls) and, in a separate channel, the ``k`` nearest **robots**, each with its
+relative position and velocity. The fields are appended after the paper's
+observation (:data:`rise_formation_env.core.OBSERVATION_FIELDS`), in the order of
+:func:`knn_fields`:
+
+================================  ======  =====  ==================================================
+field                             size    unit   content
+================================  ======  =====  ==================================================
+``near_obstacles_position``       2k      m      ``(x, y)`` of slot 1..k in own body axes (``x``
+                                                 ahead, ``y`` left), from own disc centre to the
+                                                 point of the obstacle's edge nearest to it
+``near_obstacles_velocity``       2k      m/s    the obstacle's velocity minus own disc centre's
+                                                 velocity (world difference, in body axes)
+``near_obstacles_valid``          k       --     1 = a point within ``sensing_range``, 0 = empty
+``near_robots_position``          2k      m      as above for the other robots' discs (robots
+                                                 are always in this channel, whatever
+                                                 ``robots_as_obstacles`` says, never in the first)
+``near_robots_velocity``          2k      m/s    the other robot's disc-centre velocity minus own
+``near_robots_valid``             k       --     as above
+================================  ======  =====  ==================================================
+
+Slots are sorted by edge distance, nearest first (ties to the lower index:
+circles, then walls; robots in formation order). A point is sensed when its
+edge distance ``s`` (disc centre to edge, negative inside) is ``<=
+sensing_range``; an empty slot holds ``valid = 0``, position
+``(sensing_range, 0)`` and velocity ``(0, 0)``. The position of a sensed point
+is ``max(s, min_distance)`` along the direction in which ``s`` decreases
+fastest (toward the edge point outside the obstacle, toward the circle's
+centre / along the wall's inward normal inside it): slot 1 of the obstacle
+channel is exactly ``(s_j cos theta_js, s_j sin theta_js)`` of the paper's
+fields when ``robots_as_obstacles`` is off.
+
+Noise (MODEL.md's model, applied as to the other robot-relative measurements):
+the range gets ``effects.noise_separation · N(0,1)`` (then floored at
+``min_distance``), the bearing ``effects.noise_bearing · N(0,1)``, each
+velocity component ``effects.noise_velocity · N(0,1)``; drawn per control
+sample from the environment's counter-based stream
+:data:`rise_formation_env.rng.STREAM_SENSING` (counter = step), four normals
+per slot; empty slots and validity flags are exact.
+
+Every equation is written once, as a scalar function that numba compiles
+(``register_jitable``) and that numpy evaluates on arrays: :func:`circle_edge`,
+:func:`wall_edge`, :func:`disc_velocity`, :func:`sensed_point`. The compiled
+pass :func:`k_nearest_pass` (one call per step, after the env's main kernel,
+filling the appended columns in place) and the numpy reference
+:func:`k_nearest_numpy` both call them; they agree to rounding (tested).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # numba is a core dependency; keep the numpy reference usable without it
+    from numba.extending import overload, register_jitable
+
+    from ._numba_cache import cached_njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+    def register_jitable(fn):  # type: ignore[no-redef]
+        return fn
+
+__all__ = [
+    "SENSING_MODES",
+    "SLOT_WIDTH",
+    "knn_fields",
+    "knn_dim",
+    "select",
+    "circle_edge",
+    "wall_edge",
+    "disc_velocity",
+    "sensed_point",
+    "k_nearest_numpy",
+    "k_nearest_pass",
+    "sense_into",
+]
+
+from .obstacles import SENSING_MODES  # noqa: E402
+
+#: floats per slot: position (2), velocity (2), valid (1)
+SLOT_WIDTH = 5
+
+
+def knn_fields(k: int) -> tuple[tuple[str, int, str, str], ...]:
+    """``(name, size, unit, description)`` of the fields ``k_nearest`` appends (in order)."""
+    out = []
+    for ch, what in (("obstacles", "obstacle (circle/wall) edge points"), ("robots", "other robots' discs")):
+        out += [
+            (f"near_{ch}_position", 2 * k, "m",
+             f"k nearest {what}: (x, y) per slot in own body axes from own disc centre, nearest first; "
+             f"empty slot (sensing_range, 0)"),
+            (f"near_{ch}_velocity", 2 * k, "m/s",
+             f"their velocity minus own disc centre's velocity, in own body axes; empty slot (0, 0)"),
+            (f"near_{ch}_valid", k, "", "1 = sensed (edge within sensing_range), 0 = empty slot"),
+        ]
+    return tuple(out)
+
+
+def knn_dim(k: int) -> int:
+    """Number of observation columns ``k_nearest`` appends (``2 * 5k``)."""
+    return 2 * SLOT_WIDTH * int(k)
+
+
+# ---------------------------------------------------------------------------
+# The equations, once (scalars under numba, arrays under numpy)
+# ---------------------------------------------------------------------------
+
+
+def select(c, a, b):
+    """``a`` where ``c`` else ``b`` (``np.where`` on arrays; a branch when compiled)."""
+    return np.where(c, a, b)
+
+
+if HAVE_NUMBA:
+    @overload(select)
+    def _select_scalar(c, a, b):  # pragma: no cover - compiled
+        def impl(c, a, b):
+            return a if c else b
+        return impl
+
+
+@register_jitable
+def circle_edge(px, py, cx, cy, r):
+    """Edge distance and descent direction of a circle seen from a disc centre (Fig. 3).
+
+    ``s = |c - p| - r`` (m, negative inside) and the unit vector ``n`` in which
+    ``s`` decreases fastest, ``(c - p)/|c - p|`` (toward the nearest edge point
+    outside, toward the centre inside; ``(1, 0)`` at the centre). Shapes: any
+    broadcastable; returns ``(s, n_x, n_y)``.
+    """
+    dx = cx - px
+    dy = cy - py
+    dist = np.sqrt(dx * dx + dy * dy)
+    pos = dist > 0.0
+    safe = select(pos, dist, 1.0)
+    return dist - r, select(pos, dx / safe, 1.0), select(pos, dy / safe, 0.0)
+
+
+@register_jitable
+def wall_edge(px, py, xmin, xmax, ymin, ymax):
+    """Signed distance to an axis-aligned rectangle and its descent direction.
+
+    Outside: ``s = |o|``, ``n = o/|o|`` with ``o`` the vector to the nearest
+    point of the rectangle. Inside: ``s = -depth`` (depth to the nearest side,
+    ties in the order left, right, bottom, top) and ``n`` that side's inward
+    normal. Returns ``(s, n_x, n_y)``.
+    """
+    ox = np.minimum(np.maximum(px, xmin), xmax) - px
+    oy = np.minimum(np.maximum(py, ymin), ymax) - py
+    inside = np.logical_and(ox == 0.0, oy == 0.0)
+    dl, dr, db, dt = px - xmin, xmax - px, py - ymin, ymax - py
+    depth = np.minimum(np.minimum(dl, dr), np.minimum(db, dt))
+    is_l = dl <= np.minimum(dr, np.minimum(db, dt))
+    is_r = np.logical_and(np.logical_not(is_l), dr <= np.minimum(db, dt))
+    is_b = np.logical_and(np.logical_not(np.logical_or(is_l, is_r)), db <= dt)
+    nx_in = select(is_l, 1.0, select(is_r, -1.0, 0.0))
+    ny_in = select(np.logical_or(is_l, is_r), 0.0, select(is_b, 1.0, -1.0))
+    dist = np.sqrt(ox * ox + oy * oy)
+    safe = select(dist > 0.0, dist, 1.0)
+    return select(inside, -depth, dist), select(inside, nx_in, ox / safe), select(inside, ny_in, oy / safe)
+
+
+@register_jitable
+def disc_velocity(v, w, th, ahead):
+    """World velocity of a robot's disc centre, ``ahead`` m in front of the axle (eq. 2):
+    ``v (cos th, sin th) + ahead w (-sin th, cos th)``. Returns ``(v_x, v_y)``."""
+    c = np.cos(th)
+    s = np.sin(th)
+    return v * c - ahead * w * s, v * s + ahead * w * c
+
+
+@register_jitable
+def sensed_point(s, nx, ny, vpx, vpy, ux, uy, th, zr, zb, zvx, zvy, sig_r, sig_b, sig_v, s_min):
+    """What a robot measures of one sensed point: body-axes position and relative velocity.
+
+    Range ``max(s + sig_r zr, s_min)`` along the bearing ``atan2(n_y, n_x) - th
+    + sig_b zb``; velocity ``R(-th) (v_p - u) + sig_v (zvx, zvy)`` (``v_p`` the
+    point's, ``u`` own disc centre's world velocity). MODEL.md's noise model
+    (range as ``L``, bearing as ``Psi``, velocities as ``v``). Returns ``(x, y, v_x, v_y)``.
+    """
+    rng = np.maximum(s + sig_r * zr, s_min)
+    b = np.arctan2(ny, nx) - th + sig_b * zb
+    rx = vpx - ux
+    ry = vpy - uy
+    c = np.cos(th)
+    sn = np.sin(th)
+    return rng * np.cos(b), rng * np.sin(b), c * rx + sn * ry + sig_v * zvx, -sn * rx + c * ry + sig_v * zvy
+
+
+# ---------------------------------------------------------------------------
+# Numpy reference (arrays through the same equations)
+# ---------------------------------------------------------------------------
+
+
+def _channel_numpy(s, nx, ny, vpx, vpy, centers, th, u, k, srange, smin, z, sig):
+    """Sort the candidates ``(E, N, C)`` and fill ``(E, N, 5k)`` (position, velocity, valid)."""
+    E, N = th.shape
+    C = s.shape[-1]
+    out = np.zeros((E, N, SLOT_WIDTH * k))
+    pos = out[..., :2 * k].reshape(E, N, k, 2)
+    vel = out[..., 2 * k:4 * k].reshape(E, N, k, 2)
+    valid = out[..., 4 * k:]
+    pos[..., 0] = srange
+    if C == 0:
+        return out
+    key = np.where(s <= srange, s, np.inf)  # NaN and out-of-range: never sensed
+    order = np.argsort(key, axis=-1, kind="stable")[..., :k]
+    kk = order.shape[-1]
+    take = lambda a: np.take_along_axis(np.broadcast_to(a, s.shape), order, axis=-1)  # noqa: E731
+    ss, sx, sy, px_, py_ = take(s), take(nx), take(ny), take(vpx), take(vpy)
+    ok = np.take_along_axis(key, order, axis=-1) <= srange
+    x, y, vx, vy = sensed_point(ss, sx, sy, px_, py_, u[..., 0:1], u[..., 1:2], th[..., None],
+                                z[..., :kk, 0], z[..., :kk, 1], z[..., :kk, 2], z[..., :kk, 3],
+                                sig[0], sig[1], sig[2], smin)
+    pos[..., :kk, 0] = np.where(ok, x, srange)
+    pos[..., :kk, 1] = np.where(ok, y, 0.0)
+    vel[..., :kk, 0] = np.where(ok, vx, 0.0)
+    vel[..., :kk, 1] = np.where(ok, vy, 0.0)
+    valid[..., :kk] = ok
+    return out
+
+
+def k_nearest_numpy(k, centers, th, u, cpos, cvel, crad, walls, rb, srange, smin, z, sig):
+    """The ``k_nearest`` columns, numpy reference.
+
+    Args:
+        k: slots per channel.
+        centers: ``(E, N, 2)`` disc centres (m); ``th``: ``(E, N)`` headings (rad);
+        u: ``(E, N, 2)`` disc-centre world velocities (:func:`disc_velocity`).
+        cpos, cvel: ``(E, M, 2)`` circle centres and velocities; crad: ``(E, M)`` radii
+            (``-inf`` = unused slot); walls: ``(W, 4)`` ``(xmin, xmax, ymin, ymax)``.
+        rb: robot disc radius (m); srange: sensing range (m); smin: range floor (m).
+        z: ``(E, N, 2, k, 4)`` standard normals (channel, slot, (range, bearing, v_x, v_y)).
+        sig: ``(3,)`` noise std of range (m), bearing (rad), velocity (m/s).
+
+    Returns:
+        ``(E, N, knn_dim(k))`` in the order of :func:`knn_fields`.
+    """
+    E, N = th.shape
+    px, py = centers[..., 0][..., None], centers[..., 1][..., None]   # (E, N, 1)
+    cs, cnx, cny = circle_edge(px, py, cpos[:, None, :, 0], cpos[:, None, :, 1], crad[:, None, :])
+    W = walls.shape[0]
+    ws, wnx, wny = wall_edge(px, py, walls[:, 0], walls[:, 1], walls[:, 2], walls[:, 3])
+    ws, wnx, wny = (np.broadcast_to(a, (E, N, W)) for a in (ws, wnx, wny))
+    so = np.concatenate((cs, ws), -1)
+    no_x = np.concatenate((cnx, wnx), -1)
+    no_y = np.concatenate((cny, wny), -1)
+    vo_x = np.concatenate((np.broadcast_to(cvel[:, None, :, 0], cs.shape), np.zeros((E, N, W))), -1)
+    vo_y = np.concatenate((np.broadcast_to(cvel[:, None, :, 1], cs.shape), np.zeros((E, N, W))), -1)
+    obst = _channel_numpy(so, no_x, no_y, vo_x, vo_y, centers, th, u, k, srange, smin, z[:, :, 0], sig)
+    rs, rnx, rny = circle_edge(px, py, centers[:, None, :, 0], centers[:, None, :, 1], rb)
+    rs = np.where(np.eye(N, dtype=bool), np.inf, rs)  # never oneself
+    rob = _channel_numpy(rs, rnx, rny, np.broadcast_to(u[:, None, :, 0], rs.shape),
+                         np.broadcast_to(u[:, None, :, 1], rs.shape), centers, th, u, k, srange, smin, z[:, :, 1], sig)
+    out = np.concatenate((obst, rob), -1)
+    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+# ---------------------------------------------------------------------------
+# Compiled pass
+# ---------------------------------------------------------------------------
+
+
+def _k_nearest_pass(obs, col0, k, centers, th, u, cpos, cvel, crad, walls, rb, srange, smin, z, sig):  # pragma: no cover
+    E, N = th.shape
+    M = crad.shape[1]
+    W = walls.shape[0]
+    C = max(M + W, N)
+    cs = np.empty(C)
+    cx = np.empty(C)
+    cy = np.empty(C)
+    cvx = np.empty(C)
+    cvy = np.empty(C)
+    taken = np.zeros(C, dtype=np.bool_)
+    for e in range(E):
+        for j in range(N):
+            px, py = centers[e, j, 0], centers[e, j, 1]
+            for ch in range(2):
+                if ch == 0:
+                    nc = M + W
+                    for m in range(M):
+                        s, nx, ny = circle_edge(px, py, cpos[e, m, 0], cpos[e, m, 1], crad[e, m])
+                        cs[m], cx[m], cy[m], cvx[m], cvy[m] = s, nx, ny, cvel[e, m, 0], cvel[e, m, 1]
+                    for w in range(W):
+                        s, nx, ny = wall_edge(px, py, walls[w, 0], walls[w, 1], walls[w, 2], walls[w, 3])
+                        cs[M + w], cx[M + w], cy[M + w], cvx[M + w], cvy[M + w] = s, nx, ny, 0.0, 0.0
+                else:
+                    nc = N
+                    for i in range(N):
+                        s, nx, ny = circle_edge(px, py, centers[e, i, 0], centers[e, i, 1], rb)
+                        if i == j:
+                            s = np.inf
+                        cs[i], cx[i], cy[i], cvx[i], cvy[i] = s, nx, ny, u[e, i, 0], u[e, i, 1]
+                for i in range(nc):
+                    taken[i] = False
+                base = col0 + ch * SLOT_WIDTH * k
+                for slot in range(k):
+                    best = -1
+                    for i in range(nc):  # the smallest not yet taken, ties to the lower index
+                        if not taken[i] and cs[i] <= srange and (best < 0 or cs[i] < cs[best]):
+                            best = i
+                    ip = base + 2 * slot
+                    iv = base + 2 * k + 2 * slot
+                    ia = base + 4 * k + slot
+                    if best < 0:
+                        obs[e, j, ip], obs[e, j, ip + 1] = srange, 0.0
+                        obs[e, j, iv], obs[e, j, iv + 1] = 0.0, 0.0
+                        obs[e, j, ia] = 0.0
+                        continue
+                    taken[best] = True
+                    x, y, vx, vy = sensed_point(cs[best], cx[best], cy[best], cvx[best], cvy[best], u[e, j, 0],
+                                                u[e, j, 1], th[e, j], z[e, j, ch, slot, 0], z[e, j, ch, slot, 1],
+                                                z[e, j, ch, slot, 2], z[e, j, ch, slot, 3], sig[0], sig[1], sig[2],
+                                                smin)
+                    obs[e, j, ip] = x if np.isfinite(x) else 0.0
+                    obs[e, j, ip + 1] = y if np.isfinite(y) else 0.0
+                    obs[e, j, iv] = vx if np.isfinite(vx) else 0.0
+                    obs[e, j, iv + 1] = vy if np.isfinite(vy) else 0.0
+                    obs[e, j, ia] = 1.0
+
+
+if HAVE_NUMBA:
+    k_nearest_pass = cached_njit(nogil=True)(_k_nearest_pass)
+else:  # pragma: no cover
+    k_nearest_pass = None
+
+
+def sense_into(obs, col0, k, centers, th, u, cpos, cvel, crad, walls, rb, srange, smin, z, sig, compiled):
+    """Fill ``obs[..., col0:col0 + knn_dim(k)]`` in place: the compiled pass or the numpy reference."""
+    args = (np.ascontiguousarray(centers, dtype=np.float64), np.ascontiguousarray(th, dtype=np.float64),
+            np.ascontiguousarray(u, dtype=np.float64), np.ascontiguousarray(cpos, dtype=np.float64),
+            np.ascontiguousarray(cvel, dtype=np.float64), np.ascontiguousarray(crad, dtype=np.float64),
+            np.ascontiguousarray(walls, dtype=np.float64).reshape(-1, 4), float(rb), float(srange), float(smin),
+            np.ascontiguousarray(z, dtype=np.float64), np.ascontiguousarray(sig, dtype=np.float64))
+    if compiled and k_nearest_pass is not None:
+        k_nearest_pass(obs, int(col0), int(k), *args)
+    else:
+        obs[..., col0:col0 + knn_dim(k)] = k_nearest_numpy(int(k), *args)
