@@ -161,6 +161,29 @@ class FormationParallelEnv(ParallelEnv):
     is_root                 1     --              {0, 1}               1 for the formation leader
     ======================  ====  ==============  ===================  ==========================================
 
+    Optional (issue 11, off by default): ``obstacles.sensing: k_nearest`` appends,
+    with ``k = obstacles.k`` (default 4), the k nearest obstacle points and, in a
+    separate channel, the k nearest robots (:mod:`rise_formation_env.sensing`);
+    the observation is then ``24 + 10 k`` wide:
+
+    ======================  ====  ==============  ===================  ==========================================
+    field                   size  unit            range                content
+    ======================  ====  ==============  ===================  ==========================================
+    near_obstacles_position 2k    m               |.| <= 5 + noise     ``(x, y)`` body axes, disc centre to the
+                                                                       nearest edge point, nearest first; empty
+                                                                       slot ``(sensing_range, 0)``
+    near_obstacles_velocity 2k    m/s             R^2                  obstacle's velocity minus own disc
+                                                                       centre's (body axes); empty ``(0, 0)``
+    near_obstacles_valid    k     --              {0, 1}               1 = sensed (edge within sensing_range)
+    near_robots_position    2k    m               |.| <= 5 + noise     as above, other robots' discs (always
+                                                                       here, never in the obstacle channel)
+    near_robots_velocity    2k    m/s             R^2                  other disc centre's velocity minus own
+    near_robots_valid       k     --              {0, 1}               as above
+    ======================  ====  ==============  ===================  ==========================================
+
+    Their noise: range 0.1 m, bearing 0.05 rad, each velocity component 0.25 m/s
+    (MODEL.md's model), from the env's own stream; flags and empty slots exact.
+
     ``state()`` is the global state ``Box(-inf, inf, (5 (N+1) + 4,), float64)``:
     ``(x, y, theta, v, omega)`` of every robot, the reference pose and ``t``.
 

@@ -489,10 +489,13 @@ def plot_heatmap(report: StressReport, path: str) -> None:
 
 #: the runs of the maintainer's stress suite (``python benchmarks/regenerate_docs.py stress``):
 #: ``(controller, variant, sensing)``; the printed law first
-SUITE_RUNS: tuple[tuple[str, str, str], ...] = tuple(
-    (c, v, sens) for sens in ("nearest", "k_nearest")
-    for c, v in (("nn_rise", "paper"), ("nn_rise", "stabilised"), ("nn_rise", "stabilised_high_gain"),
-                 ("computed_torque", "stabilised")))
+#: ``(controller, variant, sensing)``; the printed law first. Only ``stabilised_high_gain`` reads the
+#: ``k_nearest`` channels (``knn_avoidance``); the others' trajectories with ``k_nearest`` are exactly those
+#: with the paper's sensing (the first 24 columns and their noise do not change; tested), so they run once.
+SUITE_RUNS: tuple[tuple[str, str, str], ...] = (
+    ("nn_rise", "paper", "nearest"), ("nn_rise", "stabilised", "nearest"),
+    ("nn_rise", "stabilised_high_gain", "nearest"), ("computed_torque", "stabilised", "nearest"),
+    ("nn_rise", "stabilised_high_gain", "k_nearest"))
 
 
 def run_suite(runs: Iterable[tuple[str, str, str]] = SUITE_RUNS, families: Iterable[str] = FAMILIES,
@@ -526,15 +529,28 @@ def _run_label(r: Mapping[str, Any]) -> str:
 def stress_markdown(doc: Mapping[str, Any]) -> str:
     """The stress tables (markdown) from the stress JSON of :func:`run_suite`.
 
-    Three parts: layouts passed (collision- and divergence-free in every seed) per family, summed over
+    ``doc`` may also be one :meth:`StressReport.to_dict` or a list of them (``rise-formation stress --json``
+    outputs). Three parts: layouts passed (collision- and divergence-free in every seed) per family, summed over
     the speeds, for every run; per run the family/speed cells that failed (with what happened: collided,
     diverged, stalled) and the least clearances; and a verdict line per run saying where Claim 3
     (collision-free avoidance) holds on these layouts and where not. Numbers only from ``doc``.
     """
+    if isinstance(doc, Mapping) and "suite" not in doc:  # one StressReport.to_dict()
+        doc = [doc]
+    if not isinstance(doc, Mapping):  # a list of StressReport.to_dict(): the suite from its runs
+        runs_ = list(doc)
+        cells0 = runs_[0]["cells"]
+        doc = {"suite": {"families": list(dict.fromkeys(c["family"] for c in cells0)),
+                         "speeds": sorted({c["speed"] for c in cells0}),
+                         "layouts": max(c["layouts"] for c in cells0), "seeds": runs_[0]["seeds"],
+                         "layout_seed": "?", "k": next((r["k"] for r in runs_ if r.get("sensing") == "k_nearest"),
+                                                       4)}, "runs": runs_}
     su = doc["suite"]
     fams = list(su["families"])
     speeds = [float(v) for v in su["speeds"]]
-    runs = list(doc["runs"])
+    order = {r: i for i, r in enumerate(SUITE_RUNS)}
+    runs = sorted(doc["runs"], key=lambda r: order.get((r["controller"], r["variant"], r.get("sensing", "nearest")),
+                                                          len(order)))
     lines = [
         f"Stress suite: {su['layouts']} generated layouts per family and speed "
         f"({', '.join(f'{v:g}' for v in speeds)} m/s; generator seed {su['layout_seed']}), "
@@ -569,6 +585,10 @@ def stress_markdown(doc: Mapping[str, Any]) -> str:
                 bad.append(f"{c['family']} @ {c['speed']:g}: {c['ok']}/{c['layouts']} {how}")
         lines.append(f"| {_run_label(r)} | {least('min_clearance_obstacles_m')} | {least('min_clearance_robots_m')} | "
                      f"{sum(c['stalled'] for c in cells)} | {'; '.join(bad) if bad else 'none'} |")
+    if any(r.get("sensing") == "k_nearest" for r in runs):
+        lines += ["", "Only `stabilised_high_gain` reads the `k_nearest` channels; the other controllers' "
+                      "trajectories with `k_nearest` are exactly those with the paper's sensing (the paper's "
+                      "24 observation columns and their noise are unchanged), so they are run once."]
     lines += ["", "Where Claim 3 holds on these layouts (every layout of the family passed at every speed):", ""]
     for r in runs:
         ok_f = [f for f in fams if all(c["ok"] == c["layouts"] for c in r["cells"] if c["family"] == f)]

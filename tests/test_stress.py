@@ -74,3 +74,27 @@ def test_divergence_is_a_failure_not_no_collision():
 def test_cli_rejects_unknown_family(capsys):
     assert main(["stress", "--controller", "nn_rise", "--families", "spiral"]) == 2
     assert "--families" in capsys.readouterr().err
+
+
+def test_suite_json_and_markdown_report():
+    # the printed law diverges within ~0.1 s: a fast, real suite of two runs
+    runs = [("nn_rise", "paper", "nearest"), ("nn_rise", "paper", "k_nearest")]
+    doc = S.run_suite(runs, ["single", "gate"], [5.0], layouts=1, seeds=[0], workers=1)
+    assert [(r["controller"], r["variant"], r["sensing"]) for r in doc["runs"]] == runs
+    json.dumps(doc, allow_nan=False, default=lambda x: None)  # JSON-native
+    md = S.stress_markdown(doc)
+    for r in doc["runs"]:
+        for c in r["cells"]:
+            assert not c["ok"] and (c["diverged"] or c["collided"])  # a divergence is a failure
+    lines = md.splitlines()
+    rows = [ln for ln in lines if ln.startswith("| `nn_rise` printed law (46)")]
+    assert len(rows) == 4  # two runs x (pass table, clearance table)
+    assert "| 0/1 | 0/1 | **0/2** |" in rows[0] and "paper sensing" in rows[0] and "k_nearest" in rows[1]
+    assert "single @ 5: 0/1" in md and "holds in no family; not in single, gate." in md
+
+
+def test_run_stress_rejects_bad_sensing():
+    with pytest.raises(ValueError, match="sensing: one of"):
+        S.run_stress("nn_rise", "paper", ["single"], [5.0], 1, [0], sensing="all")
+    with pytest.raises(ValueError, match=r"k: an integer in \[1, 64\]"):
+        S.run_stress("nn_rise", "paper", ["single"], [5.0], 1, [0], sensing="k_nearest", k=0)

@@ -179,7 +179,8 @@ def unsupported(policy: Any) -> str | None:
         return f"avoidance={policy.avoidance!r} has no kernel"
     if getattr(policy, "knn", False):  # issue 11 (avoid): the k_nearest avoidance runs on numpy
         return "the k_nearest avoidance (knn_avoidance with obstacles.sensing k_nearest) has no kernel yet"
-    unknown = sorted(set(policy.params) - _KNOWN_PARAMS - {"knn_avoidance", "cbf_sweeps"})
+    unknown = sorted(set(policy.params) - _KNOWN_PARAMS - {"knn_avoidance", "cbf_sweeps", "knn_compensate", "cbf_robots",
+                                                                           "lead_tau", "cbf_omega_max"})
     if unknown:  # a switch added to the policies after this kernel: never ignore it silently
         return f"parameter(s) {unknown} have no kernel"
     return None

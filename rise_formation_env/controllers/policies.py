@@ -161,6 +161,14 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "knn_avoidance": False,
     # QP sweeps of the CBF filter (safety.cbf_project)
     "cbf_sweeps": 8,
+    # k_nearest: subtract the leader's broadcast shift from the own set-point shift; the robots
+    # channel in the CBF filter
+    "knn_compensate": True,
+    "cbf_robots": True,
+    # low-pass time constant (s) of the leaders' measured lateral deviation (knn_compensate)
+    "lead_tau": 0.2,
+    # bound (rad/s) of the filtered turn rate |omega_c| (the filter turns at u_y / ahead, ahead = 0.2 m)
+    "cbf_omega_max": 6.0,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -209,7 +217,7 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -357,6 +365,13 @@ class FormationPolicy:
             par = {int(k): j for j, k in enumerate(self.index)}
             self.parent_pos = np.array([par.get(int(self.graph.parent[k]), -1) if self.graph.parent[k] >= 0 else -1
                                         for k in self.index], dtype=np.int64)
+            # strict ancestors among the driven robots: A[j, i] = 1 if i leads j (directly or up the chain)
+            self.ancestors = np.zeros((self.K, self.K))
+            for j in range(self.K):
+                i = self.parent_pos[j]
+                while i >= 0:
+                    self.ancestors[j, i] = 1.0
+                    i = self.parent_pos[i]
         # per-robot gains (K,)
         root = self.is_root
         self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
@@ -404,6 +419,7 @@ class FormationPolicy:
         self.av_block = np.zeros((E, K))
         self.av_p_prev = z2()
         self.av_pdot = z2()
+        self.av_lead = np.zeros((E, K))
         self.fresh = np.ones(E, dtype=bool)
         self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
         if self.backend == "numba":  # the state attributes become views into the kernel's packed buffers
@@ -456,7 +472,7 @@ class FormationPolicy:
             self.V[e] = V
         for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
                     self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
-                    self.av_block, self.av_p_prev, self.av_pdot):
+                    self.av_block, self.av_p_prev, self.av_pdot, self.av_lead):
             arr[idx] = 0.0
         self.av_active[idx] = False
         self.fresh[idx] = True
@@ -696,8 +712,12 @@ class FormationPolicy:
                                         rate)
         delta = np.where(follower, delta, 0.0)
         # 5. law (10) about the laterally shifted set point
-        if self.knn:  # the leader's swerve is not passed on: own shift minus the leader's (broadcast)
-            lead = np.where(self.parent_pos >= 0, delta[:, np.maximum(self.parent_pos, 0)], 0.0)
+        if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
+            # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
+            dev = np.where(follower, L * np.sin(psi) - L_d * np.sin(psi_d), 0.0)
+            lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
+            lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
+            self.av_lead = lead
             L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta - lead)
         else:
             L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
@@ -766,13 +786,13 @@ class FormationPolicy:
     def _knn_filter(self, obs, vc, v, w, s_stop):
         """CBF safety filter (:func:`.safety.filter_control_velocity`) over both ``k_nearest`` channels."""
         p = self.params
-        ch = [self._knn_points(obs, c) for c in ("obstacles", "robots")]
-        x, y, rvx, rvy, ok = (np.concatenate((a, b), -1) for a, b in zip(*ch))
+        ch = [self._knn_points(obs, c) for c in (("obstacles", "robots") if p["cbf_robots"] else ("obstacles",))]
+        x, y, rvx, rvy, ok = (np.concatenate(parts, -1) for parts in zip(*ch))
         # the same equations compiled (a loop over robots) unless the numpy backend was asked for
         v1, w1 = safety.filter_control_velocity_batch(vc[..., 0], vc[..., 1], v, w, self.body_ahead, x, y, rvx, rvy,
                                                       ok, self.s_min, p["speed_k"], s_stop, int(p["cbf_sweeps"]),
                                                       compiled=self._knn_compiled)
-        return laws._stack2(v1, w1)
+        return laws._stack2(v1, np.clip(w1, -p["cbf_omega_max"], p["cbf_omega_max"]))
 
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""
@@ -904,6 +924,43 @@ class NNRISEPolicy(FormationPolicy):
         0-9, noise on and off, least obstacle clearance 0.14 m (the safety
         term's margin), robots >= 0.69 m apart, end errors at the
         obstacle-free noise floor.
+
+        *With ``obstacles.sensing: k_nearest`` (issue 11; switch
+        ``knn_avoidance = True``, inert with the paper's sensing, so there
+        everything above is unchanged, bit for bit).* Three changes to
+        ``avoidance = "stabilised"``, all from the observation channels of
+        :mod:`rise_formation_env.sensing`, followers only (Remark 6):
+
+        1. *Threat from the obstacle channel, with measured velocities*
+           (:meth:`FormationPolicy._knn_threat`): the edge point of step 1 of
+           :meth:`FormationPolicy._avoid_stabilised` is the obstacle point
+           (robots excluded) of least predicted distance ``s_p`` among the k
+           sensed, and its velocity relative to the formation is the measured
+           one (relative velocity + own, minus the leader's ``(v_i, 0)``,
+           low-passed with ``rate_tau``, restarted from the measurement when
+           the point jumps) instead of a backward difference that starts at 0.
+           A follower in the wedge no longer sees a real obstacle only once it
+           is nearer than its neighbours (~1.85 m), and a head-on mover is
+           engaged from the sensing range (5 m) on.
+        2. *CBF safety filter over every sensed point*
+           (:mod:`rise_formation_env.controllers.safety`, replaces the
+           single-point projection of step 6): ``v_c`` is the least change of
+           the nominal one with ``u·n_i <= w_i·n_i + k_v (s_i - s_stop)`` for
+           all k obstacle points and k robots (``w_i`` the point's ground
+           velocity: movers are handled with their speed), solved by
+           :func:`~rise_formation_env.controllers.safety.cbf_project`
+           (``cbf_sweeps`` passes; ``k_v = speed_k``, ``s_stop = body_radius +
+           speed_margin``).
+        3. *A follower ignores its leader's swerve*: its set point is shifted by
+           its own lateral shift minus its leader's (``δ_j - δ_i``, the
+           leader's shift broadcast like its velocity; both robots driven by
+           this policy), so it holds its own lane while the leader avoids, and
+           avoids with its own sensing only what lies on that lane. Before,
+           the chain passed every swerve down (F3 was dragged into the
+           obstacle F1 had just avoided: Scenario II's least clearance).
+
+        The numba policy kernel does not cover these yet: the policy then runs
+        on numpy (``backend_reason`` says so), with the filter's QP compiled.
         """
 
     name = "nn_rise"
