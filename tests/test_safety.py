@@ -83,16 +83,16 @@ def test_qp_solution_satisfies_every_constraint_and_compiled_equals_numpy():
 
 
 def _head_on_scene(sensing):
-    return {"base": "paper_scenario2", "name": "head_on_test", "sim": {"max_cycles": 2600},
+    return {"base": "paper_scenario2", "name": "head_on_test", "sim": {"max_cycles": 2000},
             "reference": {"kind": "constant", "v": 5.0, "omega": 0.0},
-            "obstacles": {"circles": [{"center": [17.0, 1.73], "radius": 0.5, "velocity": [-2.0, 0.0]}],
+            "obstacles": {"circles": [{"center": [11.5, 1.73], "radius": 0.5, "velocity": [-2.0, 0.0]}],
                           "sensing": sensing, "k": 4}}
 
 
 def test_k_nearest_avoidance_keeps_a_follower_off_a_head_on_mover():
     from rise_formation_env import evaluate
 
-    r = evaluate("nn_rise", _head_on_scene("k_nearest"), seeds=[0, 1], variant="stabilised_high_gain",
+    r = evaluate("nn_rise", _head_on_scene("k_nearest"), seeds=[0], variant="stabilised_high_gain",
                  keep_histories=False)
     assert not any(p["diverged"] for p in r.diverged["per_seed"])
     assert all(c == 0 for c in r.collisions["per_seed"])

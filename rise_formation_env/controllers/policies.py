@@ -950,14 +950,22 @@ class NNRISEPolicy(FormationPolicy):
            velocity: movers are handled with their speed), solved by
            :func:`~rise_formation_env.controllers.safety.cbf_project`
            (``cbf_sweeps`` passes; ``k_v = speed_k``, ``s_stop = body_radius +
-           speed_margin``).
-        3. *A follower ignores its leader's swerve*: its set point is shifted by
-           its own lateral shift minus its leader's (``δ_j - δ_i``, the
-           leader's shift broadcast like its velocity; both robots driven by
-           this policy), so it holds its own lane while the leader avoids, and
-           avoids with its own sensing only what lies on that lane. Before,
-           the chain passed every swerve down (F3 was dragged into the
-           obstacle F1 had just avoided: Scenario II's least clearance).
+           speed_margin``); the filtered turn rate is bounded by
+           ``cbf_omega_max = 6 rad/s`` (the filter turns at ``u_y / 0.2 m``;
+           unbounded, a follower pressed against an obstacle at 1 m/s spun up
+           to ``|ω| > 50 rad/s``; 3 rad/s is too little to get round).
+        3. *A follower ignores its leaders' swerves* (``knn_compensate``): its
+           set point is shifted by its own lateral shift minus its leaders'
+           measured lateral deviation from their slots (each robot's ``L sin Ψ
+           - L_d sin Ψ_d``, broadcast like its velocity and summed up the chain
+           of robots this policy drives, low-passed with ``lead_tau = 0.2 s``),
+           so it holds its own lane while a leader avoids, and avoids with its
+           own sensing only what lies on that lane. Before, the chain passed
+           every swerve down (a follower was dragged into the obstacle its
+           leader had just avoided and stalled there). The leaders' *measured*
+           deviation is used, not their intended shift: a leader that the
+           filter pushes round the other side would otherwise send its
+           follower into the obstacle.
 
         The numba policy kernel does not cover these yet: the policy then runs
         on numpy (``backend_reason`` says so), with the filter's QP compiled.
