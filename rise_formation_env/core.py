@@ -38,11 +38,11 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import kernels, layouts, randomization, rng
+from . import kernels, layouts, randomization, rng, sensing
 from .config import ScenarioConfig
 from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
                         reference_position, wrap_angle)
-from .obstacles import ObstacleArrays, circle_positions, compile_obstacles, nearest_obstacle
+from .obstacles import ObstacleArrays, circle_positions, circle_velocities, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference, reference_rk4
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
@@ -203,6 +203,13 @@ class FormationCore:
         horizon = self.max_cycles * self.dt_control
         self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
+        #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
+        #: (``obstacles.sensing: k_nearest`` appends :mod:`.sensing`'s channels; see :meth:`_sense_extra`)
+        self.obs_layout = layouts.observation_layout(config)
+        self.obs_fields = self.obs_layout.fields
+        self.obs_dim = self.obs_layout.n
+        ob = config.obstacles
+        self.knn_k = int(ob.k) if ob.sensing == "k_nearest" else 0
         self._init_randomize()
         # -- controlled robots
         ctl = config.controlled if config.controlled is not None else self.names
@@ -227,9 +234,7 @@ class FormationCore:
         self.done = np.ones(E, dtype=bool)
         self.diverged_at = np.full(E, np.nan)
         self.saturated_steps = np.zeros((E, N), dtype=np.int64)
-        #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
-        self.obs_layout = layouts.observation_layout(config)
-        self.obs = np.zeros((E, N, self.obs_layout.n))
+        self.obs = np.zeros((E, N, self.obs_dim))
         self._last_raw: RawStep | None = None
         self.last_info = {}
         # the last finite (pose, velocity, fr) of every environment (see _hold_last_finite)
@@ -443,7 +448,7 @@ class FormationCore:
         else:
             v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
         refv = self.reference.velocities(self.t)  # (E, 6)
-        obs = np.empty((E, N, self.obs_layout.n))
+        obs = np.empty((E, N, self.obs_dim))
         lay = _LAYOUT
         obs[..., lay["separation"]] = L_m[..., None]
         obs[..., lay["bearing"]] = psi_m[..., None]
@@ -465,6 +470,7 @@ class FormationCore:
         obs[..., lay["ref_acceleration"]] = refv[:, None, 2:4]
         obs[..., lay["ref_jerk"]] = refv[:, None, 4:6]
         obs[..., lay["is_root"]] = self.is_root[:, None]
+        self._sense_extra(obs)
         # reward terms
         form = np.abs(sep_err) + np.abs(brg_err)
         form[:, 0] = np.hypot(ref_err[:, 0], ref_err[:, 1]) + np.abs(ref_err[:, 2])
@@ -802,7 +808,7 @@ class FormationCore:
         E, N = self.num_envs, self.n_robots
         empty = np.empty
         return RawStep(
-            empty((E, N, self.obs_layout.n)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
+            empty((E, N, self.obs_dim)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
             empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
             empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
         )
@@ -844,6 +850,7 @@ class FormationCore:
         self._finite_overlay = []
 
     def _finish_numba(self, out: RawStep) -> None:
+        self._sense_extra(out.obs)
         self.obs = out.obs
         self._last_info = None
         self._last_raw = out
@@ -892,6 +899,40 @@ class FormationCore:
             return None
         self._finish_numba(out)
         return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
+
+    # ------------------------------------------------------------------
+    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.sensing`)
+    # ------------------------------------------------------------------
+    def observation_layout(self) -> dict[str, slice]:
+        """Name -> slice of this core's observation (:data:`OBSERVATION_FIELDS` + the optional channels)."""
+        return self.obs_layout.slices()
+
+    def _sense_extra(self, obs: np.ndarray) -> None:
+        """Fill the ``k_nearest`` columns (from ``obs_layout.offset(sensing.FIRST_FIELD)``) in place from the current state
+        (after the main step or observation, both backends; nothing without ``k_nearest``)."""
+        k = self.knn_k
+        if not k:
+            return
+        E, N = self.num_envs, self.n_robots
+        th = self.q[..., 2]
+        ahead = self.params.d - self.body_offset  # disc centre ahead of the axle
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = np.stack(sensing.disc_velocity(self.vel[..., 0], self.vel[..., 1], th, ahead), axis=-1)
+        ob = self.obstacles
+        M = ob.n_circles
+        cpos = circle_positions(ob, self.t).reshape(E, M, 2)
+        cvel = circle_velocities(ob, self.t).reshape(E, M, 2)
+        crad = np.broadcast_to(ob.radius, (E, M))
+        ef = self.config.effects
+        if ef.noise:
+            z = rng.normal(self.keys, self.steps, rng.STREAM_SENSING, N * 2 * k * 4).reshape(E, N, 2, k, 4)
+        else:
+            z = np.zeros((E, N, 2, k, 4))
+        sig = np.array((ef.noise_separation, ef.noise_bearing, ef.noise_velocity))
+        with np.errstate(over="ignore", invalid="ignore"):
+            sensing.sense_into(obs, self.obs_layout.offset(sensing.FIRST_FIELD), k, self.body_centers(), th, u, cpos, cvel, crad, ob.walls,
+                               self.body_radius, ob.sensing_range, ob.min_distance, z, sig,
+                               compiled=self.backend == "numba")
 
     # ------------------------------------------------------------------
     def state(self) -> np.ndarray:

@@ -162,6 +162,29 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     is_root                 1     --              {0, 1}               1 for the formation leader
     ======================  ====  ==============  ===================  ==========================================
 
+    Optional (issue 11, off by default): ``obstacles.sensing: k_nearest`` appends,
+    with ``k = obstacles.k`` (default 4), the k nearest obstacle points and, in a
+    separate channel, the k nearest robots (:mod:`rise_formation_env.sensing`);
+    the observation is then ``24 + 10 k`` wide:
+
+    ======================  ====  ==============  ===================  ==========================================
+    field                   size  unit            range                content
+    ======================  ====  ==============  ===================  ==========================================
+    near_obstacles_position 2k    m               |.| <= 5 + noise     ``(x, y)`` body axes, disc centre to the
+                                                                       nearest edge point, nearest first; empty
+                                                                       slot ``(sensing_range, 0)``
+    near_obstacles_velocity 2k    m/s             R^2                  obstacle's velocity minus own disc
+                                                                       centre's (body axes); empty ``(0, 0)``
+    near_obstacles_valid    k     --              {0, 1}               1 = sensed (edge within sensing_range)
+    near_robots_position    2k    m               |.| <= 5 + noise     as above, other robots' discs (always
+                                                                       here, never in the obstacle channel)
+    near_robots_velocity    2k    m/s             R^2                  other disc centre's velocity minus own
+    near_robots_valid       k     --              {0, 1}               as above
+    ======================  ====  ==============  ===================  ==========================================
+
+    Their noise: range 0.1 m, bearing 0.05 rad, each velocity component 0.25 m/s
+    (MODEL.md's model), from the env's own stream; flags and empty slots exact.
+
     ``state()`` is the global state ``Box(-inf, inf, (5 (N+1) + 4,), float64)``:
     ``(x, y, theta, v, omega)`` of every robot, the reference pose and ``t``.
 
@@ -272,13 +295,13 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self.possible_agents = [self.robots[k] for k in self.core.controlled]
         self.agents: list[str] = []
         self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
-        self.observation_layout = observation_layout()
-        self.observation_fields = OBSERVATION_FIELDS
+        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled (issue 11)
+        self.observation_fields = self.core.obs_fields
         self.dt_control = self.core.dt_control
         self.dt = self.core.dt
         # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
-        obs_space = spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float64)
+        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float64)
         hi = self.core.action_high.astype(np.float32)
         act_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}

@@ -204,6 +204,32 @@ OBS = Layout("obs", OBSERVATION_FIELDS)
 #: ``(name, size(config) -> int, enabled(config) -> bool, unit, doc)``. See :func:`observation_layout`.
 OPTIONAL_OBSERVATION_FIELDS: list[tuple[str, Callable, Callable, str, str]] = []
 
+#: ``obstacles.sensing: k_nearest`` (issue 11, :mod:`.sensing`): ``(name, size per slot, unit, doc)``;
+#: each field has ``size per slot * obstacles.k`` columns. Obstacles (circles, walls) and the other
+#: robots are separate channels, nearest first.
+KNN_FIELDS: tuple[tuple[str, int, str, str], ...] = tuple(
+    row
+    for ch, what in (("obstacles", "obstacle (circle/wall) edge points"), ("robots", "other robots' discs"))
+    for row in (
+        (f"near_{ch}_position", 2, "m",
+         f"k nearest {what}: (x, y) per slot in own body axes from own disc centre, nearest first; "
+         f"empty slot (sensing_range, 0)"),
+        (f"near_{ch}_velocity", 2, "m/s",
+         "their velocity minus own disc centre's velocity, in own body axes; empty slot (0, 0)"),
+        (f"near_{ch}_valid", 1, "", "1 = sensed (edge within sensing_range), 0 = empty slot"),
+    )
+)
+
+
+def _knn_enabled(config) -> bool:
+    return config.obstacles.sensing == "k_nearest"
+
+
+OPTIONAL_OBSERVATION_FIELDS += [
+    (name, (lambda c, w=per_slot: w * c.obstacles.k), _knn_enabled, unit, doc)
+    for name, per_slot, unit, doc in KNN_FIELDS
+]
+
 FR = Layout("fr", (
     ("separation_error", 1, "m", "L_d - L (0 for the root)"),
     ("bearing_error", 1, "rad", "wrap(Psi_d - Psi) (0 for the root)"),

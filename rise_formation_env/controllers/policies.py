@@ -54,6 +54,7 @@ from rise_formation_env.rng import check_seed
 
 from . import kernels as _kernels
 from . import laws
+from . import safety
 
 from rise_formation_env import dynamics as _dyn
 
@@ -154,6 +155,21 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "safety": "projection",
     "speed_k": 6.0,
     "speed_margin": 0.15,
+    # --- with obstacles.sensing: k_nearest only (issue 11; FormationPolicy._avoid_stabilised):
+    # use the k nearest obstacle points and robots (threat = the obstacle point of least predicted
+    # distance with its measured velocity; CBF filter over every sensed point, controllers/safety.py;
+    # set point shifted by the own shift minus the leader's, so a follower ignores its leader's swerve)
+    "knn_avoidance": False,
+    # QP sweeps of the CBF filter (safety.cbf_project)
+    "cbf_sweeps": 8,
+    # k_nearest: subtract the leader's broadcast shift from the own set-point shift; the robots
+    # channel in the CBF filter
+    "knn_compensate": True,
+    "cbf_robots": True,
+    # low-pass time constant (s) of the leaders' measured lateral deviation (knn_compensate)
+    "lead_tau": 0.2,
+    # bound (rad/s) of the filtered turn rate |omega_c| (the filter turns at u_y / ahead, ahead = 0.2 m)
+    "cbf_omega_max": 6.0,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -202,7 +218,7 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -341,6 +357,22 @@ class FormationPolicy:
                              f"shift_lateral_max ({p['shift_lateral_max']!r})")
         if av == "stabilised" and not p["s_full"] < p["s_d"]:
             raise ValueError(f"{self.name}: s_full ({p['s_full']!r}) must be < s_d ({p['s_d']!r})")
+        # k_nearest avoidance (issue 11): only with the k_nearest observation channels
+        self.knn = bool(p["knn_avoidance"]) and av == "stabilised" and "near_obstacles_position" in self.layout
+        if self.knn:
+            self.knn_k = (self.layout["near_obstacles_valid"].stop - self.layout["near_obstacles_valid"].start)
+            self.s_min = float(cfg.obstacles.min_distance)
+            self._knn_compiled = (backend or _kernels.default_backend()) == "numba"
+            par = {int(k): j for j, k in enumerate(self.index)}
+            self.parent_pos = np.array([par.get(int(self.graph.parent[k]), -1) if self.graph.parent[k] >= 0 else -1
+                                        for k in self.index], dtype=np.int64)
+            # strict ancestors among the driven robots: A[j, i] = 1 if i leads j (directly or up the chain)
+            self.ancestors = np.zeros((self.K, self.K))
+            for j in range(self.K):
+                i = self.parent_pos[j]
+                while i >= 0:
+                    self.ancestors[j, i] = 1.0
+                    i = self.parent_pos[i]
         # per-robot gains (K,)
         root = self.is_root
         self.k_s = np.where(root, p.get("leader_k_s", 35.0), p.get("k_s", 35.0)) if self.uses_nn else None
@@ -387,6 +419,7 @@ class FormationPolicy:
         self.av_block = np.zeros((E, K))
         self.av_p_prev = z2()
         self.av_pdot = z2()
+        self.av_lead = np.zeros((E, K))
         self.fresh = np.ones(E, dtype=bool)
         self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
         if self.backend == "numba":  # the state attributes become views into the kernel's packed buffers
@@ -439,7 +472,7 @@ class FormationPolicy:
             self.V[e] = V
         for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
                     self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
-                    self.av_block, self.av_p_prev, self.av_pdot):
+                    self.av_block, self.av_p_prev, self.av_pdot, self.av_lead):
             arr[idx] = 0.0
         self.av_active[idx] = False
         self.fresh[idx] = True
@@ -643,12 +676,17 @@ class FormationPolicy:
             np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
         )
         # 1. edge point and its velocity relative to the formation
-        pe = laws.edge_point_leader_frame(s, ths, th_ij)
-        u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
-        raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
-        # a new nearest object is first taken to move with the formation (as the
-        # neighbours do); the estimate then settles within a few rate_tau
-        pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+        if self.knn:  # k_nearest: the obstacle point of least predicted distance, its measured velocity
+            pe, raw, s, ths = self._knn_threat(obs, v, w, v_i, th_ij)
+            jumped = fresh | (np.hypot(*(pe - self.av_p_prev).transpose(2, 0, 1)) > p["obstacle_jump_distance"])
+            pdot = np.where(jumped[..., None], raw, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+        else:
+            pe = laws.edge_point_leader_frame(s, ths, th_ij)
+            u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
+            raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
+            # a new nearest object is first taken to move with the formation (as the
+            # neighbours do); the estimate then settles within a few rate_tau
+            pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
         # 2. threat level
         s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
         lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
@@ -674,7 +712,15 @@ class FormationPolicy:
                                         rate)
         delta = np.where(follower, delta, 0.0)
         # 5. law (10) about the laterally shifted set point
-        L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
+        if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
+            # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
+            dev = np.where(follower, L * np.sin(psi) - L_d * np.sin(psi_d), 0.0)
+            lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
+            lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
+            self.av_lead = lead
+            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta - lead)
+        else:
+            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
         e_s = laws.saturate_position_error(kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th),
                                            p["error_max_along"], p["error_max_across"])
         vc = laws.follower_control_velocity(v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"])
@@ -682,7 +728,9 @@ class FormationPolicy:
             vc = laws._stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
         # 6. safety term
         s_stop = self.body_radius + p["speed_margin"]
-        if p["safety"] == "projection":
+        if self.knn:  # CBF over every sensed obstacle point and robot (controllers/safety.py)
+            vc_safe = self._knn_filter(obs, vc, v, w, s_stop)
+        elif p["safety"] == "projection":
             vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
         else:
             vc_safe = laws._stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
@@ -702,6 +750,49 @@ class FormationPolicy:
         self.s_prev = s
         self.ths_prev = ths
         return vc, e_s, L_dt, psi_dt, e_s
+
+    def _knn_points(self, obs: np.ndarray, ch: str) -> tuple[np.ndarray, ...]:
+        """``k_nearest`` channel ``ch`` as ``(x, y, v_x, v_y, valid)``, each ``(E, K, k)``."""
+        pos = self._field(obs, f"near_{ch}_position").reshape(obs.shape[0], self.K, -1, 2)
+        vel = self._field(obs, f"near_{ch}_velocity").reshape(obs.shape[0], self.K, -1, 2)
+        return pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1], self._field(obs, f"near_{ch}_valid")
+
+    def _knn_threat(self, obs, v, w, v_i, th_ij):
+        """The obstacle point (``k_nearest`` obstacle channel; robots are left to the filter) of least
+        predicted distance: ``(p, ṗ, s, θ_s)``, ``p``/``ṗ`` in the leader-aligned axes (ṗ relative to the
+        formation: the point's measured ground velocity minus ``(v_i, 0)``), ``s``/``θ_s`` its range
+        and bearing (sensing range / 0 when nothing is sensed)."""
+        p = self.params
+        x, y, rvx, rvy, ok = self._knn_points(obs, "obstacles")
+        s_k = np.maximum(np.hypot(x, y), self.s_min)
+        ang = np.arctan2(y, x)
+        thb = th_ij[..., None]
+        pe = laws.edge_point_leader_frame(s_k, ang, thb)                   # (E, K, k, 2)
+        gx, gy = rvx + v[..., None], rvy + (self.body_ahead * w)[..., None]  # ground velocity, body axes
+        c, sn = np.cos(-thb), np.sin(-thb)
+        pdot = laws._stack2(c * gx - sn * gy - v_i[..., None], sn * gx + c * gy)
+        s_p = np.where(ok > 0.5, laws.predicted_distance(pe, pdot, p["look_ahead"]), np.inf)
+        best = np.argmin(s_p, axis=-1)[..., None]
+        pick = lambda a: np.take_along_axis(a, best, axis=-1)[..., 0]  # noqa: E731
+        seen = pick(ok) > 0.5
+        srange = float(self.config.obstacles.sensing_range)
+        pe_b = np.stack((pick(pe[..., 0]), pick(pe[..., 1])), -1)
+        pd_b = np.stack((pick(pdot[..., 0]), pick(pdot[..., 1])), -1)
+        far = laws._stack2(srange + 0.0 * v, 0.0 * v)
+        pe_b = np.where(seen[..., None], pe_b, far)
+        pd_b = np.where(seen[..., None], pd_b, 0.0)
+        return pe_b, pd_b, np.where(seen, pick(s_k), srange), np.where(seen, pick(ang), 0.0)
+
+    def _knn_filter(self, obs, vc, v, w, s_stop):
+        """CBF safety filter (:func:`.safety.filter_control_velocity`) over both ``k_nearest`` channels."""
+        p = self.params
+        ch = [self._knn_points(obs, c) for c in (("obstacles", "robots") if p["cbf_robots"] else ("obstacles",))]
+        x, y, rvx, rvy, ok = (np.concatenate(parts, -1) for parts in zip(*ch))
+        # the same equations compiled (a loop over robots) unless the numpy backend was asked for
+        v1, w1 = safety.filter_control_velocity_batch(vc[..., 0], vc[..., 1], v, w, self.body_ahead, x, y, rvx, rvy,
+                                                      ok, self.s_min, p["speed_k"], s_stop, int(p["cbf_sweeps"]),
+                                                      compiled=self._knn_compiled)
+        return laws._stack2(v1, np.clip(w1, -p["cbf_omega_max"], p["cbf_omega_max"]))
 
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""
@@ -833,6 +924,51 @@ class NNRISEPolicy(FormationPolicy):
         0-9, noise on and off, least obstacle clearance 0.14 m (the safety
         term's margin), robots >= 0.69 m apart, end errors at the
         obstacle-free noise floor.
+
+        *With ``obstacles.sensing: k_nearest`` (issue 11; switch
+        ``knn_avoidance = True``, inert with the paper's sensing, so there
+        everything above is unchanged, bit for bit).* Three changes to
+        ``avoidance = "stabilised"``, all from the observation channels of
+        :mod:`rise_formation_env.sensing`, followers only (Remark 6):
+
+        1. *Threat from the obstacle channel, with measured velocities*
+           (:meth:`FormationPolicy._knn_threat`): the edge point of step 1 of
+           :meth:`FormationPolicy._avoid_stabilised` is the obstacle point
+           (robots excluded) of least predicted distance ``s_p`` among the k
+           sensed, and its velocity relative to the formation is the measured
+           one (relative velocity + own, minus the leader's ``(v_i, 0)``,
+           low-passed with ``rate_tau``, restarted from the measurement when
+           the point jumps) instead of a backward difference that starts at 0.
+           A follower in the wedge no longer sees a real obstacle only once it
+           is nearer than its neighbours (~1.85 m), and a head-on mover is
+           engaged from the sensing range (5 m) on.
+        2. *CBF safety filter over every sensed point*
+           (:mod:`rise_formation_env.controllers.safety`, replaces the
+           single-point projection of step 6): ``v_c`` is the least change of
+           the nominal one with ``u·n_i <= w_i·n_i + k_v (s_i - s_stop)`` for
+           all k obstacle points and k robots (``w_i`` the point's ground
+           velocity: movers are handled with their speed), solved by
+           :func:`~rise_formation_env.controllers.safety.cbf_project`
+           (``cbf_sweeps`` passes; ``k_v = speed_k``, ``s_stop = body_radius +
+           speed_margin``); the filtered turn rate is bounded by
+           ``cbf_omega_max = 6 rad/s`` (the filter turns at ``u_y / 0.2 m``;
+           unbounded, a follower pressed against an obstacle at 1 m/s spun up
+           to ``|ω| > 50 rad/s``; 3 rad/s is too little to get round).
+        3. *A follower ignores its leaders' swerves* (``knn_compensate``): its
+           set point is shifted by its own lateral shift minus its leaders'
+           measured lateral deviation from their slots (each robot's ``L sin Ψ
+           - L_d sin Ψ_d``, broadcast like its velocity and summed up the chain
+           of robots this policy drives, low-passed with ``lead_tau = 0.2 s``),
+           so it holds its own lane while a leader avoids, and avoids with its
+           own sensing only what lies on that lane. Before, the chain passed
+           every swerve down (a follower was dragged into the obstacle its
+           leader had just avoided and stalled there). The leaders' *measured*
+           deviation is used, not their intended shift: a leader that the
+           filter pushes round the other side would otherwise send its
+           follower into the obstacle.
+
+        The numba policy kernel does not cover these yet: the policy then runs
+        on numpy (``backend_reason`` says so), with the filter's QP compiled.
         """
 
     name = "nn_rise"
