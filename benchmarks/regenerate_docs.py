@@ -41,7 +41,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: name -> the commands that regenerate it (run from the repository root, ``python`` = this interpreter).
 STEPS: dict[str, list[str]] = {
     "reproduction": [
-        "python -m rise_formation_env.cli reproduce --out reproduce_out --report docs/reproduction.md",
+        "python -m rise_formation_env.cli reproduce --out reproduce_out --report docs/reproduction.md "
+        "--stress benchmarks/results/stress.json",
     ],
     "throughput": [
         "python benchmarks/throughput.py --seconds 3 --json benchmarks/results/throughput.json --readme README.md",

@@ -22,9 +22,12 @@ carries :func:`physics_fingerprint`.
       ``formation.py`` (eqs. 1, 5-8), ``reference.py`` (eq. 4),
       ``obstacles.py``, ``rng.py`` (random streams), ``core.py`` (composition,
       noise, observation, divergence), ``kernels.py`` (the fused numba step),
-      ``config.py`` (defaults, aliases and validation of every field);
+      ``config.py`` (defaults, aliases and validation of every field),
+      ``elementwise.py`` (the scalar/array helpers of every equation),
+      ``layouts.py`` (packed layouts), ``sensing.py`` (``k_nearest``);
     * the laws: ``controllers/laws.py``, ``controllers/policies.py``,
-      ``controllers/kernels.py``;
+      ``controllers/kernels.py``, ``controllers/jitable.py``,
+      ``controllers/safety.py`` (the CBF filter), and ``rollout.py`` (fused rollouts);
     * the metrics of Table II: ``metrics.py``;
     * the resolved scenarios the report runs (:data:`FINGERPRINT_SCENARIOS`,
       after ``base:`` merging and defaults, as canonical JSON).
@@ -60,7 +63,7 @@ __all__ = ["FINGERPRINT_MODULES", "FINGERPRINT_SCENARIOS", "commit", "physics_fi
 FINGERPRINT_MODULES = (
     "dynamics.py", "formation.py", "reference.py", "obstacles.py", "rng.py", "core.py", "kernels.py", "config.py",
     "controllers/laws.py", "controllers/policies.py", "controllers/kernels.py", "metrics.py",
-    "controllers/jitable.py", "rollout.py",
+    "controllers/jitable.py", "rollout.py", "elementwise.py", "layouts.py", "sensing.py", "controllers/safety.py",
 )
 #: Scenarios (resolved) hashed by :func:`physics_fingerprint`: the ones ``rise-formation reproduce`` runs.
 FINGERPRINT_SCENARIOS = ("paper_scenario1", "paper_scenario1_ideal", "paper_scenario2")

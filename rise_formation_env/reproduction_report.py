@@ -300,10 +300,26 @@ def _variant_docs_context() -> list[tuple[str, str, str]]:
 
 
 def _stress_context(stress: Any) -> list[dict[str, Any]]:
-    """The optional stress-suite reports (``StressReport.to_dict()`` each, or a list of them)."""
+    """The optional stress-suite reports (``StressReport.to_dict()`` each, or a list of them, or the suite
+    JSON of ``benchmarks/stress_suite.py`` with its ``runs``)."""
     if not stress:
         return []
+    if isinstance(stress, Mapping) and "runs" in stress:
+        stress = stress["runs"]
     return [dict(s) for s in (stress if isinstance(stress, (list, tuple)) else [stress])]
+
+
+def _stress_summary(stress: Any) -> dict[str, Any] | None:
+    """Summary tables and verdict lines of the stress suite (:func:`.stress.stress_markdown`) and where
+    the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
+    if not stress:
+        return None
+    from .stress import stress_markdown
+
+    prov = stress.get("provenance", {}) if isinstance(stress, Mapping) else {}
+    source = f"commit `{prov['commit']}`" if prov.get("commit") else ""
+    wall = stress.get("wall_time_s") if isinstance(stress, Mapping) else None
+    return {"markdown": stress_markdown(stress), "source": str(source), "wall_time_s": wall}
 
 
 def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run], figures: Mapping[str, str],
@@ -337,6 +353,7 @@ def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run],
         "claim2": _claim2_context(R, V, fol, nn_rise_vars, nn_vars),
         "claim3": _claim3_context(R, V, fol, cmd),
         "stress": _stress_context(stress),
+        "stress_summary": _stress_summary(stress),
         "smoke": {"quick": bool(meta.get("quick")), "max_cycles": meta["max_cycles_override"]} if smoke else None,
         "videos": [({r.key: r.label for r in runs}.get(key, key), os.path.relpath(p, report_dir).replace(os.sep, "/"),
                     key) for key, p in (videos or {}).items()],

@@ -221,12 +221,20 @@ def test_layouts_are_generated_from_their_tables():
     # the observation table: 24 base columns in the documented order, optional fields appended after them
     assert layouts.OBS.n == 24 and layouts.OBS.slice("ref_error") == slice(14, 17)
     assert layouts.observation_layout(None) is layouts.OBS
-    layouts.OPTIONAL_OBSERVATION_FIELDS.append(("demo_points", lambda cfg: 2 * cfg, lambda cfg: cfg > 0, "m", ""))
+    saved = list(layouts.OPTIONAL_OBSERVATION_FIELDS)
+    layouts.OPTIONAL_OBSERVATION_FIELDS[:] = [("demo_points", lambda cfg: 2 * cfg, lambda cfg: cfg > 0, "m", "")]
     try:
         assert layouts.observation_layout(3).slice("demo_points") == slice(24, 30)
         assert layouts.observation_layout(0) == layouts.OBS
     finally:
-        layouts.OPTIONAL_OBSERVATION_FIELDS.pop()
+        layouts.OPTIONAL_OBSERVATION_FIELDS[:] = saved
+    # the shipped optional rows: obstacles.sensing k_nearest appends 10 k columns after the base ones
+    from rise_formation_env.config import load_scenario
+    knn = load_scenario({"base": "paper_scenario2", "obstacles": {"sensing": "k_nearest", "k": 3}})
+    lay = layouts.observation_layout(knn)
+    assert lay.n == 24 + 30 and lay.slice("near_obstacles_position") == slice(24, 30)
+    assert lay.slice("near_robots_valid") == slice(51, 54)
+    assert layouts.observation_layout(load_scenario("paper_scenario2")) == layouts.OBS
     # every kernel output row is named once, in the order the core reads them
     from rise_formation_env import core, kernels
 

@@ -60,3 +60,17 @@ def test_optional_stress_section(two_runs, tmp_path):
     assert text.index("## Claim 3") < text.index("### Stress suite") < text.index("## The variants")
     assert render_report(results, runs, {}, str(tmp_path), META, stress=[STRESS, STRESS]).count(
         "**`nn_rise` [stabilised_high_gain]**, 2 seeds per layout:") == 2
+
+
+def test_stress_suite_json_gives_summary_and_cells(two_runs, tmp_path):
+    """The suite JSON of benchmarks/stress_suite.py: the summary of stress.stress_markdown, its commit, the cells."""
+    runs, results = two_runs
+    suite = {"suite": {"families": ["head_on"], "speeds": [2.0], "layouts": 2, "seeds": [0, 1], "layout_seed": 0,
+                       "k": 4},
+             "runs": [dict(STRESS, sensing="nearest")], "wall_time_s": 12.0,
+             "provenance": {"version": "0.1.0", "commit": "abc123"}}
+    text = render_report(results, runs, {}, str(tmp_path), META, stress=suite)
+    assert text.count("### Stress suite") == 1
+    assert "| head_on | 2 | 1/2 | 1 | 0 | 0 | 0.012 | — | 0 |" in text
+    assert "commit `abc123`; 12 s wall" in text
+    assert "holds in no family; not in head_on." in text
