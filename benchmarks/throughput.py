@@ -409,6 +409,29 @@ def _fmt_mem(b) -> str:
     return "-" if b is None else f"{b / 2**20:,.1f} MiB"
 
 
+#: issue 9's throughput targets: (row, at least env-steps/s, at least this ratio against the peer, peer)
+TARGETS = (("parallel", 40_000, 30.0, "mpe2"), ("batched_4096", 2_000_000, 4.0, "vmas"))
+
+
+def _target_lines(res: dict, big: int, ratio) -> list[dict]:
+    """Met / missed, per target of :data:`TARGETS`, with the measured numbers (rows that ran only)."""
+    out = []
+    for key, rate, times, peer in TARGETS:
+        r = res["ours"].get(key)
+        if not r or "error" in r:
+            continue
+        p = res["mpe2"] if peer == "mpe2" else res["vmas"].get(key.split("_")[-1])
+        rat = ratio(r, p)
+        ok_rate = r["env_steps_per_s"] >= rate
+        text = (f"{key}: {_fmt_rate(r['env_steps_per_s'])} env-steps/s (target >= {rate:,}: "
+                f"{'met' if ok_rate else 'missed'})")
+        if rat is not None:
+            text += f", {rat:.1f}x {peer} (target >= {times:g}x: {'met' if rat >= times else 'missed'})"
+        out.append({"row": key, "env_steps_per_s": r["env_steps_per_s"], "ratio": rat, "rate_met": ok_rate,
+                    "ratio_met": None if rat is None else rat >= times, "text": text})
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true",
@@ -533,6 +556,10 @@ def main(argv=None) -> int:
     for E in batch_sizes:
         if str(E) in res["vmas"]:
             line(f"vmas {res['vmas'][str(E)].get('peer_version', '?')} 6 DiffDrive + 2 obst.", res["vmas"][str(E)], E)
+    targets = _target_lines(res, big, ratio)
+    if targets:
+        res["targets"] = targets
+        lines += ["", "targets (issue 9), from the rows above:"] + [f"  {t['text']}" for t in targets]
     if res["scaling"]:
         lines += ["", f"{'robots/env':>10s} {'envs':>6s} {'env-steps/s':>14s} {'ns per robot-step':>18s} {'vs 6 robots':>12s}"]
         base = next((s["ns_per_robot_step"] for s in res["scaling"] if "error" not in s), None)
