@@ -115,7 +115,8 @@ class RawStep(NamedTuple):
     ``(E, N, 2)``; ``t`` ``(E,)``; ``ref_error`` ``(E, 3)``; ``be`` ``(3, E)``
     bool ``(diverged, terminated, truncated)``; ``cause`` ``(E,)`` int8 index
     of the divergence cause (:meth:`FormationCore.cause_name`; 0 = none).
-    Fresh arrays every step.
+    Fresh arrays every step (unless :attr:`FormationCore.recycle_outputs`: then
+    :meth:`FormationCore.step_raw` alternates between two blocks of them).
     """
 
     obs: np.ndarray
@@ -247,6 +248,13 @@ class FormationCore:
              f"formation error > {tc.max_error_factor} L_d"]
         )
         self._cause_sorter = np.argsort(self._cause_names)
+        #: numba backend: :meth:`step_raw` writes into two output blocks in turn (each one overwritten
+        #: two steps later) instead of fresh arrays. Only for a face that copies everything it hands out
+        #: (the ParallelEnv sets it); off by default, so the :class:`RawStep` contract ("fresh arrays") holds.
+        self.recycle_outputs = False
+        self._ring: list | None = None
+        self._ring_k = 0
+        self._single = E == 1
         if backend == "numba":
             self._init_numba()
 
@@ -538,7 +546,8 @@ class FormationCore:
         else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 out = self._raw_from_result(self.step(actions))
-        if out.be[0].any():  # some environment diverged: rare, never the hot path
+        be0 = out.be[0]
+        if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
             self._hold_last_finite(out)
         self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
         self._finite_overlay = []
@@ -844,7 +853,8 @@ class FormationCore:
         """Adopt the outputs of a step computed outside :meth:`step` (a fused rollout): ``core.obs``,
         ``last_info`` and :meth:`step_raw`'s last-finite bookkeeping follow them."""
         self._finish_numba(out)
-        if out.be[0].any():
+        be0 = out.be[0]
+        if be0[0] if self._single else be0.any():
             self._hold_last_finite(out)
         self._finite_ref = (out.pose, out.velocity, out.fr)
         self._finite_overlay = []
@@ -860,7 +870,14 @@ class FormationCore:
         a = np.ascontiguousarray(actions, dtype=np.float64)
         if a.shape != (E, N, 2):
             raise ValueError(f"actions: shape ({E}, {N}, 2), got {a.shape}")
-        out = self._new_outputs()
+        if self.recycle_outputs:  # the block of two steps ago: nothing of the core refers to it any more
+            ring = self._ring
+            if ring is None:
+                ring = self._ring = [self._new_outputs(), self._new_outputs()]
+            k = self._ring_k = self._ring_k ^ 1
+            out = ring[k]
+        else:
+            out = self._new_outputs()
         if self._tuner is None:
             kernels.step_batch(False, a, *self._state_arrays(), *self._kparams, *out)
         else:

@@ -290,6 +290,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self.config: ScenarioConfig = load_scenario(scenario, **overrides)
         self.render_mode = render_mode
         self.core = FormationCore(self.config, num_envs=1, backend=backend)
+        self.core.recycle_outputs = True  # step() copies all it hands out: the core may reuse its output blocks
         self.graph = self.core.graph
         self.robots: tuple[str, ...] = self.core.names
         self.possible_agents = [self.robots[k] for k in self.core.controlled]

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
+import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env.infos import AGENT_INFO_KEYS, ENV_INFO_KEYS
@@ -41,6 +44,21 @@ def test_default_infos_are_python_scalars_and_fresh_arrays():
     np.testing.assert_array_equal(env.core.q, q)
     assert not np.shares_memory(infos["F2"]["pose"], infos["F3"]["pose"])
     assert np.all(pose_before != 1e9)
+
+
+@pytest.mark.parametrize("mode", ["default", "numeric"])
+def test_parallel_env_results_are_not_changed_by_later_steps(mode):
+    """Under the ParallelEnv the core reuses two output blocks in turn (``core.recycle_outputs``): every
+    observation, reward and info handed out stays as it was returned, however many steps follow."""
+    env = rfe.parallel_env("paper_scenario2", max_cycles=50, **{"info.mode": mode})
+    assert env.core.recycle_outputs
+    held = [env.reset(seed=1)]
+    snaps = [copy.deepcopy(held[0])]
+    for k in range(5):
+        held.append(env.step({a: np.full(2, 20.0 * (k + 1) * (-1) ** k, np.float32) for a in env.agents}))
+        snaps.append(copy.deepcopy(held[-1]))
+    np.testing.assert_equal(held, snaps)
+    assert not np.array_equal(held[-1][0]["F1"], held[-3][0]["F1"])  # the steps did differ
 
 
 def test_numeric_single_env_infos_are_rows_of_the_batched_infos():
