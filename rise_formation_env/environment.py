@@ -401,17 +401,24 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         raw = self.core.step_raw(act)
         if self.render_mode is not None:
             self._record_trail()
-        obs = self._agent_obs(raw.obs)
-        infos = self._info_builder.agent_dicts(raw, self.agents)
-        r = raw.reward[0]
-        rewards = dict(zip(self.agents, (r if self._ctrl_all else r[self._ctrl]).tolist()))
+        agents = self.agents
+        if self._ctrl_all:  # _agent_obs inlined: one copy of the rows, one row per agent
+            obs = dict(zip(agents, raw.obs[0].copy()))
+            rewards = dict(zip(agents, raw.reward.tolist()[0]))
+        else:
+            obs = self._agent_obs(raw.obs)
+            rewards = dict(zip(agents, raw.reward[0, self._ctrl].tolist()))
+        infos = self._info_builder.agent_dicts(raw, agents)
         be = raw.be
-        term, trunc = bool(be[1, 0]), bool(be[2, 0])
-        terms = dict.fromkeys(self.agents, term)
-        truncs = dict.fromkeys(self.agents, trunc)
+        term, trunc = be.item(1), be.item(2)  # be[1, 0], be[2, 0] as Python bools (E = 1)
         if term or trunc:
+            terms = dict.fromkeys(agents, term)
+            truncs = dict.fromkeys(agents, trunc)
             self.agents = []
             self._live = set()
+        else:  # two distinct dicts, as always
+            terms = dict.fromkeys(agents, False)
+            truncs = terms.copy()
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
