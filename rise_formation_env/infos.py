@@ -116,7 +116,6 @@ class InfoBuilder:
         self.all = len(self.ctrl) == core.n_robots and bool(np.array_equal(self.ctrl, np.arange(core.n_robots)))
         self.root_pos = int(root_pos)
         self.mode = mode
-        self._ref_zeros = np.zeros((len(self.ctrl), 3))  # agent_dicts' ref_error block (copied per step)
 
     # -- the one mapping from packed fields to per-agent columns -----------------
     def select(self, raw: RawStep, env: int | None = None) -> AgentColumns:
@@ -179,37 +178,28 @@ class InfoBuilder:
         ``controlled``); every value is fresh (nothing aliases the core's buffers)."""
         if not agents:
             return {}
+        c = self.select(raw, 0)
         if self.mode == "numeric":
-            return self._numeric_dicts(raw, self.select(raw, 0), agents)
-        # the hot path of step(): select(raw, 0) inlined (no AgentColumns), one tolist per packed block, one
-        # copy per handed-out array block, rows taken by index (cheaper than iterating), one dict display per agent
-        ci = self.ctrl
-        if self.all:
-            fr, br = raw.fr[:, 0], raw.br[:, 0]
-            pose, vel, tau = raw.pose[0].copy(), raw.velocity[0].copy(), raw.tau[0].copy()
-        else:
-            fr, br = raw.fr[:, 0, ci], raw.br[:, 0, ci]
-            pose, vel, tau = raw.pose[0, ci], raw.velocity[0, ci], raw.tau[0, ci]
-        ref_err = self._ref_zeros.copy()
-        if self.root_pos >= 0:
-            ref_err[self.root_pos] = raw.ref_error[0]
-        frl = (fr if _FR_ORDER is None else fr[_FR_ORDER]).T.tolist()
-        brl = br.T.tolist()
-        t = raw.t.item(0)
-        diverged = raw.be.item(0)  # be[0, 0] as a Python bool
+            return self._numeric_dicts(raw, c, agents)
+        # one tolist per packed block, then one dict display per agent (the hot path of step())
+        frl = (c.fr if _FR_ORDER is None else c.fr[_FR_ORDER]).T.tolist()
+        brl = c.br.T.tolist()
+        t = float(raw.t[0])
+        diverged = bool(raw.be[0, 0])
         cause = self.core.cause_name(raw.cause[0]) if diverged else ""
-        d_at = self.core.diverged_at.item(0)
+        d_at = float(self.core.diverged_at[0])
         d_at = None if d_at != d_at else d_at
         out = {}
-        for i, a, (sep, brg, co, cr, rf, re_, rc), (coll, sat) in zip(range(len(ci)), agents, frl, brl):
+        for a, (sep, brg, co, cr, rf, re_, rc), (coll, sat), pose, vel, tau, ref_err in zip(
+                agents, frl, brl, c.pose, c.velocity, c.tau, c.ref_error):
             out[a] = {
                 "t": t,
                 "separation_error": sep,
                 "bearing_error": brg,
-                "ref_error": ref_err[i],
-                "pose": pose[i],
-                "velocity": vel[i],
-                "tau": tau[i],
+                "ref_error": ref_err,
+                "pose": pose,
+                "velocity": vel,
+                "tau": tau,
                 "clearance": cr if cr < co else co,  # = min(co, cr), also with a NaN
                 "clearance_obstacles": co,
                 "clearance_robots": cr,
