@@ -878,8 +878,8 @@ class FormationCore:
             out = ring[k]
         else:
             out = self._new_outputs()
-        if self._tuner is None:  # kernels.step_batch(False, ...) without its extra Python call (E = 1: per-call cost)
-            kernels._kernel_serial(0, kernels._NO_MASK, a, *self._state_arrays(), *self._kparams, *out)
+        if self._tuner is None:  # E = 1: the serial kernel without step_batch's branch
+            kernels.step_serial(a, *self._state_arrays(), *self._kparams, *out)
         else:
             par = self._tuner.choose()
             t0 = time.perf_counter()

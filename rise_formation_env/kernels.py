@@ -53,6 +53,7 @@ always safe.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -85,6 +86,7 @@ __all__ = [
     "CAUSE_NONE",
     "pack_params",
     "step_batch",
+    "step_serial",
     "observe_batch",
     "step_envs",
     "observe_envs",
@@ -592,6 +594,10 @@ if HAVE_NUMBA:
                             cause)
 
     _kernel_serial = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, _nrt=False)(_kernel_impl)
+    #: ``step_serial(*args)``: one control sample of every environment, serially, in one compiled call
+    #: (a C-level ``partial``, no Python frame: the per-call cost matters at ``E = 1``); ``args`` as
+    #: :func:`step_batch`'s.
+    step_serial = functools.partial(_kernel_serial, 0, _NO_MASK)
     _kernel_parallel = cached_njit(depends=_DEPENDS, nogil=True, parallel=True, error_model="numpy", _nrt=False,
                                    boundscheck=False)(_renamed(_kernel_impl, "_kernel_impl_parallel"))
 
