@@ -28,6 +28,16 @@ LAWS = {
     "wheel_torque_terms": (laws.wheel_torque_terms, "xxpp"),
     "beta1_terms (30)": (laws.beta1_terms, "ppppppppbp"),
     "alpha_terms (Section IV)": (laws.alpha_terms, "ppppppppppp"),
+    "nn_hidden_terms (19)": (laws.nn_hidden_terms, "x"),
+    "nn_weight_rate_terms (31)": (laws.nn_weight_rate_terms, "pxxxxppppb"),
+    "nn_weight_step_terms (31)": (laws.nn_weight_step_terms, "xxp"),
+    "rise_sign_terms (21)": (laws.rise_sign_terms, "xbp"),
+    "rise_integrand_terms (21)": (laws.rise_integrand_terms, "xppppbp"),
+    "rise_integral_terms (21)": (laws.rise_integral_terms, "xxpppppbp"),
+    "rise_feedback_terms (21)": (laws.rise_feedback_terms, "xxxp"),
+    "rise_torque_terms (20)": (laws.rise_torque_terms, "xx"),
+    "nn_comparison_torque_terms ([15])": (laws.nn_comparison_torque_terms, "xxp"),
+    "computed_torque_terms": (laws.computed_torque_terms, "xxxxxxxxxxxxxxxxpp"),
     "avoidance_side_terms (37)": (laws.avoidance_side_terms, "xxxp"),
     "shifted_setpoint_terms (37)": (laws.shifted_setpoint_terms, "pxpxpppbp"),
     "setpoint_rate_terms (41)": (laws.setpoint_rate_terms, "pxxxpppbp"),
@@ -102,6 +112,55 @@ def test_scalar_array_and_compiled_calls_agree(name):
             # compiled: the same expression (wrap_angle, sigmoid: cheaper scalar forms, equal to rounding)
             assert math.isclose(float(co[j]), float(sc[j]), rel_tol=1e-12, abs_tol=1e-12), \
                 f"{name}: compiled vs numpy, output {j}"
+
+
+#: laws with a bool switch: the generic test draws one value; these run both branches
+SWITCHED = ("nn_weight_rate_terms (31)", "rise_sign_terms (21)", "rise_integrand_terms (21)",
+            "rise_integral_terms (21)")
+
+
+@pytest.mark.parametrize("name", SWITCHED)
+def test_both_branches_of_the_switched_laws(name):
+    fn, kinds = LAWS[name]
+    rng = np.random.default_rng(7)
+    n = 16
+    cfn = _compiled(fn)
+    for flag in (False, True):
+        args = [flag if c == "b" else a for c, a in zip(kinds, _args(kinds, rng, n))]
+        arr = _as_tuple(fn(*args))
+        for i in range(n):
+            sc_args = [a if isinstance(a, bool) else float(a[i]) for a in args]
+            sc, co = _as_tuple(fn(*sc_args)), _as_tuple(cfn(*sc_args))
+            for j in range(len(sc)):
+                assert float(sc[j]) == float(np.asarray(arr[j])[i]), f"{name} [{flag}]: scalar vs array, output {j}"
+                assert math.isclose(float(co[j]), float(sc[j]), rel_tol=1e-12, abs_tol=1e-12), \
+                    f"{name} [{flag}]: compiled vs numpy, output {j}"
+
+
+def test_nn_rise_and_torque_laws_hand_worked_values():
+    # (19): sigma(0) = 1/2
+    assert laws.nn_hidden_terms(0.0) == 0.5
+    # (31): F sigma_h e_c = 10 * 0.5 * (1, -2) = (5, -10); sigma-mod 0.1: - 10 * 0.1 * W_h = -(1, 1)
+    assert laws.nn_weight_rate_terms(0.5, 1.0, -2.0, 1.0, 1.0, 10.0, 0.1, 0.0, 3.0, False) == (5.0, -10.0)
+    assert laws.nn_weight_rate_terms(0.5, 1.0, -2.0, 1.0, 1.0, 10.0, 0.1, 0.0, 3.0, True) == (4.0, -11.0)
+    # ... e-mod kappa_e = 0.1 with ||e_c|| = 2: - 10 * 0.2 * W_h
+    assert laws.nn_weight_rate_terms(0.5, 1.0, -2.0, 1.0, 1.0, 10.0, 0.0, 0.1, 2.0, True) == (3.0, -12.0)
+    assert laws.nn_weight_step_terms(1.0, 2.0, 0.25) == 1.5
+    # (21): sgn(0) = 0, boundary layer sat(e_c / phi)
+    assert laws.rise_sign_terms(0.0, False, 1.0) == 0.0 and laws.rise_sign_terms(-0.3, False, 1.0) == -1.0
+    assert laws.rise_sign_terms(0.25, True, 0.5) == 0.5 and laws.rise_sign_terms(-2.0, True, 0.5) == -1.0
+    # (21) integral: I + dt ((k_s+1) alpha e_c + (b1+b2) sgn e_c) = 0 + 0.5 (2*2*0.5 + 4*1) = 3
+    assert laws.rise_integral_terms(0.0, 0.5, 2.0, 1.0, 3.0, 1.0, 0.5, False, 1.0) == 3.0
+    assert laws.rise_integral_terms(1.0, 0.5, 2.0, 1.0, 3.0, 1.0, 0.5, True, 1.0) == 3.0  # 1 + 0.5 (2 + 2)
+    # (21) mu = (k_s+1)(e_c - e_c(0)) + I = 2 * 0.25 + 1; (20) tau_bar = f_hat + mu
+    assert laws.rise_feedback_terms(0.5, 0.25, 1.0, 1.0) == 1.5 and laws.rise_torque_terms(1.0, 1.5) == 2.5
+    # [15]: f_hat + (k_s+1) e_c = 1 + 4 * 0.5
+    assert laws.nn_comparison_torque_terms(1.0, 0.5, 3.0) == 3.0
+    # computed torque, M = diag(2, 3), Vm = [[0, -1], [1, 0]], F = (0.1, 0.2), v_c = (1, 2), v_c_dot = 0,
+    # e_c = (1, 1), K = 2: M (2, 2) + Vm v_c + F = (4 - 2 + 0.1, 6 + 1 + 0.2)
+    t1, t2 = laws.computed_torque_terms(2.0, 0.0, 0.0, 3.0, 0.0, -1.0, 1.0, 0.0, 0.1, 0.2, 1.0, 2.0, 0.0, 0.0,
+                                        1.0, 1.0, 2.0, 2.0)
+    assert math.isclose(t1, 2.1) and math.isclose(t2, 7.2)
 
 
 def test_nan_semantics_of_the_compiled_helpers():

@@ -11,18 +11,24 @@ backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
 overrides the default as for the env core).
 
 One definition per law: the kernel calls the laws themselves -- the
-``*_terms`` functions of :mod:`.laws` (eqs. (8)-(10), (18), (30), (32)-(33),
-(37)-(46), the stabilised avoidance, the wheel torques) and ``formation``'s (7),
-written once with :func:`.jitable.jitable` and called on arrays by the numpy
-policies -- and the helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
+``*_terms`` functions of :mod:`.laws` (eqs. (8)-(10), (18), the NN's hidden
+unit (19), the tuning law (31) and its Euler step, the RISE sign, integral and
+term (20)-(21), (30), (32)-(33), (37)-(46), the stabilised avoidance, the
+torque laws of ``nn`` and ``computed_torque``, the wheel torques),
+``formation``'s (7) and ``dynamics``' friction, written once with
+:func:`.jitable.jitable` and called on arrays by the numpy policies -- and the
+helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
 (``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
 ``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
 here is the control sample's plumbing, split by concern: the kinematic loop
 (:func:`_kinematic_loop`: (7)-(10), (33), (18), (8)), the avoidance variants
 (:func:`_avoid_printed`, :func:`_avoid_stabilised`), the one hook on the final
-kinematic command (:func:`_command_filter`), the NN (:func:`_nn_forward`,
-:func:`_weight_rate`), the RISE term (:func:`_rise_gains`, :func:`_rise_torque`)
-and the torque laws (:func:`_sample`). No ``fastmath``; ``error_model="numpy"``
+kinematic command (:func:`_command_filter`), the NN's input vector and its
+reductions -- the sums over the inputs and the hidden units of (19), the loop
+over the hidden units of (31), the norms of (30) -- in the same order as the
+numpy functions (:func:`_nn_forward`, :func:`_weight_rate`, :func:`_rise_gains`),
+the RISE and anti-windup steps (:func:`_rise_torque`) and the torque-law switch
+(:func:`_sample`). No ``fastmath``; ``error_model="numpy"``
 (a division by zero gives ``inf``/``nan`` as in numpy; ``nan`` propagates
 through min/max/clip as in numpy). ``tests/test_law_equations.py`` checks each
 law scalar vs array vs compiled; ``tests/test_controller_kernels.py`` checks
@@ -113,6 +119,7 @@ __all__ = [
 
 from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402,F401  (one selection for env and policies)
 
+from rise_formation_env import dynamics as _dynamics  # noqa: E402
 from rise_formation_env import formation as _formation  # noqa: E402
 
 from . import laws  # noqa: E402
@@ -339,7 +346,7 @@ if HAVE_NUMBA:
     from . import jitable as _jitable_mod
 
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
-    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation)
+    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation, _dynamics)
     _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
@@ -667,7 +674,7 @@ def _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, 
         for h in range(Nh):
             sig[h] = sig[h] + st[va + h] * xa
     for h in range(Nh):
-        sig[h] = sigmoid(sig[h])
+        sig[h] = laws.nn_hidden_terms(sig[h])  # (19)
     f0 = st[iw] * sig[0]
     f1 = st[iw + 1] * sig[0]
     for h in range(1, Nh):
@@ -679,25 +686,18 @@ def _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, 
 @_jit
 def _weight_rate(st, P, I, sig, Wd, ec_0, ec_1):
     """Tuning law (31) ``Ŵ̇ = F σ e_cᵀ`` into ``Wd`` (``(2 N_h,)``, row-major ``(N_h, 2)``), with the
-    opt-in sigma-/e-modification ``- F (σ_mod + κ_e ‖e_c‖) Ŵ``; returns ``‖e_c‖``."""
+    opt-in sigma-/e-modification ``- F (σ_mod + κ_e ‖e_c‖) Ŵ``: ``laws.nn_weight_rate_terms`` per hidden
+    unit; returns ``‖e_c‖``."""
     Nh = I[I_NH]
     iw = I[I_SW]
     F = P[P_F]
+    sm = P[P_SIGMA_MOD]
+    ke = P[P_KAPPA_E]
     leak_on = I[I_LEAK] != 0
     ec_norm = math.sqrt(ec_0 * ec_0 + ec_1 * ec_1)
-    Fl = 0.0
-    if leak_on:
-        leak = P[P_SIGMA_MOD] + P[P_KAPPA_E] * ec_norm
-        Fl = F * leak
     for h in range(Nh):
-        Fs = F * sig[h]
-        r0 = Fs * ec_0
-        r1 = Fs * ec_1
-        if leak_on:
-            r0 = r0 - Fl * st[iw + 2 * h]
-            r1 = r1 - Fl * st[iw + 2 * h + 1]
-        Wd[2 * h] = r0
-        Wd[2 * h + 1] = r1
+        Wd[2 * h], Wd[2 * h + 1] = laws.nn_weight_rate_terms(sig[h], ec_0, ec_1, st[iw + 2 * h], st[iw + 2 * h + 1],
+                                                             F, sm, ke, ec_norm, leak_on)
     return ec_norm
 
 
@@ -709,10 +709,10 @@ def _held(tau0, tau1, P, I):
 
 @_jit
 def _euler_weights(st, I, Wd, dt):
-    """Forward-Euler step of (31): ``Ŵ += Δt Ŵ̇``."""
+    """Forward-Euler step of (31): ``Ŵ += Δt Ŵ̇`` (``laws.nn_weight_step_terms`` per entry)."""
     iw = I[I_SW]
     for j in range(2 * I[I_NH]):
-        st[iw + j] = st[iw + j] + dt * Wd[j]
+        st[iw + j] = laws.nn_weight_step_terms(st[iw + j], Wd[j], dt)
 
 
 @_jit
@@ -743,28 +743,24 @@ def _rise_gains(st, P, I, Wd, ec_norm, en0, en1, en2):
 
 
 @_jit
-def _rise_torque(st, P, I, Wd, ks1, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2):
-    """NN/RISE torque (20)-(21): ``τ̄ = f̂ + μ``, ``μ = (k_s+1)(e_c - e_c(0)) + ∫``; the integral and
-    ``Ŵ`` stepped (forward Euler) unless held (anti-windup). Returns the wheel torques ``(τ_R, τ_L)``."""
+def _rise_torque(st, P, I, Wd, k_s, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2):
+    """NN/RISE torque (20)-(21): ``τ̄ = f̂ + μ``, ``μ = (k_s+1)(e_c - e_c(0)) + ∫`` (``laws.rise_feedback_terms``,
+    ``laws.rise_torque_terms`` per entry); the integral (``laws.rise_integral_terms``) and ``Ŵ`` stepped
+    (forward Euler) unless held (anti-windup). Returns the wheel torques ``(τ_R, τ_L)``."""
     dt = P[P_DT]
     alpha, beta1 = _rise_gains(st, P, I, Wd, ec_norm, en0, en1, en2)
     i0 = I[I_SEC0]
     ir = I[I_SRISE]
-    mu0 = ks1 * (ec_0 - st[i0]) + st[ir]
-    mu1 = ks1 * (ec_1 - st[i0 + 1]) + st[ir + 1]
-    tau0, tau1 = laws.wheel_torque_terms(f0 + mu0, f1 + mu1, P[P_R], P[P_RW])
+    mu0 = laws.rise_feedback_terms(ec_0, st[i0], st[ir], k_s)
+    mu1 = laws.rise_feedback_terms(ec_1, st[i0 + 1], st[ir + 1], k_s)
+    tau0, tau1 = laws.wheel_torque_terms(laws.rise_torque_terms(f0, mu0), laws.rise_torque_terms(f1, mu1), P[P_R],
+                                         P[P_RW])
     if not _held(tau0, tau1, P, I):
-        if I[I_HAS_PHI] != 0:  # boundary layer sat(e_c / phi) instead of sgn
-            phi = P[P_PHI]
-            sg0 = clip(ec_0 / phi, -1.0, 1.0)
-            sg1 = clip(ec_1 / phi, -1.0, 1.0)
-        else:
-            sg0 = sign(ec_0)
-            sg1 = sign(ec_1)
-        ka = ks1 * alpha
-        bb = beta1 + P[P_BETA2]
-        st[ir] = st[ir] + dt * (ka * ec_0 + bb * sg0)  # (21), rise_integral_step
-        st[ir + 1] = st[ir + 1] + dt * (ka * ec_1 + bb * sg1)
+        has_phi = I[I_HAS_PHI] != 0  # boundary layer sat(e_c / phi) instead of sgn
+        b2 = P[P_BETA2]
+        phi = P[P_PHI]
+        st[ir] = laws.rise_integral_terms(st[ir], ec_0, alpha, beta1, b2, k_s, dt, has_phi, phi)  # (21)
+        st[ir + 1] = laws.rise_integral_terms(st[ir + 1], ec_1, alpha, beta1, b2, k_s, dt, has_phi, phi)
         _euler_weights(st, I, Wd, dt)
     st[I[I_SALPHA]] = alpha
     st[I[I_SBETA1]] = beta1
@@ -773,21 +769,17 @@ def _rise_torque(st, P, I, Wd, ks1, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2):
 
 @_jit
 def _computed_torque(P, pr, v, w, vc0, vc1, vcd0, vcd1, ec_0, ec_1):
-    """Computed torque with the true model (not in the paper): ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``."""
+    """Computed torque with the true model (not in the paper): ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``
+    (``laws.computed_torque_terms``) with ``M̄ = diag(m, m22)``, ``V̄m = m a ω [[0, -1], [1, 0]]`` (as
+    ``dynamics.coriolis_matrix``) and the friction ``dynamics.friction_terms``."""
     m = P[pr + R_M]
-    m22 = P[pr + R_M22]
     cc = m * P[pr + R_A] * w
     mu = pr + R_MU
-    fr0 = P[mu] * sign(v) + P[mu + 1] * v
-    fr1 = P[mu + 2] * sign(w) + P[mu + 3] * w
+    fr0, fr1 = _dynamics.friction_terms(v, w, P[mu], P[mu + 1], P[mu + 2], P[mu + 3])
     Kct = P[P_KCT]
-    a0 = vcd0 + Kct * ec_0
-    a1 = vcd1 + Kct * ec_1
-    t1 = m * a0 + 0.0 * a1
-    t2 = 0.0 * a0 + m22 * a1
-    t1 = t1 + 0.0 * vc0 + (-cc) * vc1
-    t2 = t2 + cc * vc0 + 0.0 * vc1
-    return laws.wheel_torque_terms(t1 + fr0, t2 + fr1, P[P_R], P[P_RW])
+    t1, t2 = laws.computed_torque_terms(m, 0.0, 0.0, P[pr + R_M22], 0.0, -cc, cc, 0.0, fr0, fr1, vc0, vc1, vcd0, vcd1,
+                                        ec_0, ec_1, Kct, Kct)
+    return laws.wheel_torque_terms(t1, t2, P[P_R], P[P_RW])
 
 
 @_jit
@@ -816,13 +808,14 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
         return _computed_torque(P, pr, v, w, vc0, vc1, vcd0, vcd1, ec_0, ec_1)
     f0, f1 = _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2)
     ec_norm = _weight_rate(st, P, I, sig, Wd, ec_0, ec_1)
-    ks1 = P[pr + R_KS] + 1.0
+    k_s = P[pr + R_KS]
     if policy == POLICY_NN:  # the comparison controller of [15]: tau_bar = f_hat + (k_s + 1) e_c
-        tau0, tau1 = laws.wheel_torque_terms(f0 + ks1 * ec_0, f1 + ks1 * ec_1, P[P_R], P[P_RW])
+        tau0, tau1 = laws.wheel_torque_terms(laws.nn_comparison_torque_terms(f0, ec_0, k_s),
+                                             laws.nn_comparison_torque_terms(f1, ec_1, k_s), P[P_R], P[P_RW])
         if not _held(tau0, tau1, P, I):
             _euler_weights(st, I, Wd, P[P_DT])
         return tau0, tau1
-    return _rise_torque(st, P, I, Wd, ks1, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2)
+    return _rise_torque(st, P, I, Wd, k_s, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2)
 
 
 

@@ -31,7 +31,14 @@ Cores (``*_terms``)
     :func:`leader_velocity_rate_terms` ((32)-(33)),
     :func:`leader_velocity_second_rate_terms`, :func:`backward_difference_terms`
     (18), :func:`wheel_torque_terms`, :func:`beta1_terms` (30),
-    :func:`alpha_terms` (Section IV); avoidance: :func:`avoidance_side_terms`,
+    :func:`alpha_terms` (Section IV); NN and torque laws (element-wise per hidden
+    unit / per entry of ``e_c``; the sums over inputs and hidden units stay with
+    the callers, term by term in the same order): :func:`nn_hidden_terms` (19),
+    :func:`nn_weight_rate_terms` (31), :func:`nn_weight_step_terms`,
+    :func:`rise_sign_terms`, :func:`rise_integrand_terms`,
+    :func:`rise_integral_terms`, :func:`rise_feedback_terms` (21),
+    :func:`rise_torque_terms` (20), :func:`nn_comparison_torque_terms`,
+    :func:`computed_torque_terms`; avoidance: :func:`avoidance_side_terms`,
     :func:`shifted_setpoint_terms` (37), :func:`setpoint_rate_terms` (41),
     :func:`setpoint_motion_terms` (44), :func:`avoidance_drift_terms` (45),
     :func:`avoidance_integral_terms`, :func:`avoidance_velocity_terms` (46),
@@ -98,6 +105,16 @@ __all__ = [
     "leader_control_velocity",
     "leader_control_velocity_rate",
     "leader_control_velocity_second_rate",
+    "nn_hidden_terms",
+    "nn_weight_rate_terms",
+    "nn_weight_step_terms",
+    "rise_sign_terms",
+    "rise_integrand_terms",
+    "rise_integral_terms",
+    "rise_feedback_terms",
+    "rise_torque_terms",
+    "nn_comparison_torque_terms",
+    "computed_torque_terms",
     "sigmoid",
     "nn_hidden",
     "nn_output",
@@ -723,11 +740,48 @@ def leader_control_velocity_second_rate(
 # ---------------------------------------------------------------------------
 # Neural network, eqs. (19), (31)
 # ---------------------------------------------------------------------------
+# Cores (jitable, element-wise per hidden unit ``h``): the sums over the NN inputs and over the hidden
+# units (the matrix products of (19)) are the callers' plumbing -- accumulated term by term in the same
+# order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.kernels`).
+
+from .jitable import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
+
+
+@jitable
+def nn_hidden_terms(z):
+    """Hidden unit ``h`` of eq. (19): ``σ̂_h = σ(z_h)`` with ``z_h = (Vᵀ x̂)_h = Σ_a V_ah x̂_a`` summed by the
+    caller; ``σ`` the logistic sigmoid (:func:`.jitable.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
+    return _sigmoid_s(z)
+
+
+@jitable
+def nn_weight_rate_terms(sigma_h, ec1, ec2, W_h1, W_h2, F, sigma_mod, kappa_e, ec_norm, leaky):
+    """Row ``h`` of the tuning law (31): ``Ŵ̇_h = F σ̂_h e_cᵀ`` (``F = F_j I``, a scalar gain), and with
+    ``leaky`` (a Python/numba bool) the sigma-/e-modification ``- F (σ_mod + κ_e ‖e_c‖) Ŵ_h``.
+
+    ``sigma_h``: ``σ̂_h``; ``ec1, ec2``: ``e_c``; ``W_h1, W_h2``: row ``h`` of ``Ŵ`` (``(N_h, 2)``, unused
+    unless ``leaky``); ``ec_norm = ‖e_c‖``. Scalars or broadcastable ``(...)``; returns ``(Ŵ̇_h1, Ŵ̇_h2)``.
+    """
+    Fs = F * sigma_h
+    r1 = Fs * ec1
+    r2 = Fs * ec2
+    if leaky:
+        Fl = F * (sigma_mod + kappa_e * ec_norm)
+        r1 = r1 - Fl * W_h1
+        r2 = r2 - Fl * W_h2
+    return r1, r2
+
+
+@jitable
+def nn_weight_step_terms(W, W_dot, dt):
+    """One control sample of (31), forward Euler, per entry: ``Ŵ(t+Δt) = Ŵ(t) + Δt Ŵ̇(t)``. Scalars or ``(...)``."""
+    return W + dt * W_dot
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
-    """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe, any shape)."""
-    return 0.5 * (1.0 + np.tanh(0.5 * x))
+    """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe ``0.5 (1 + tanh(x/2))``, any shape;
+    :func:`.jitable.sigmoid`)."""
+    return _sigmoid_s(x)
 
 
 def nn_hidden(V: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -746,7 +800,7 @@ def nn_hidden(V: np.ndarray, x: np.ndarray) -> np.ndarray:
     acc = V[..., 0, :] * x[..., 0, None]
     for a in range(1, n_in):
         acc = acc + V[..., a, :] * x[..., a, None]
-    return sigmoid(acc)
+    return nn_hidden_terms(acc)
 
 
 def nn_output(W: np.ndarray, sigma: np.ndarray) -> np.ndarray:
@@ -786,21 +840,79 @@ def nn_weight_rate(
     Returns:
         ``(..., N_h, 2)``.
     """
-    F = np.asarray(F)[..., None, None]
-    rate = F * sigma[..., :, None] * e_c[..., None, :]
     sm = np.asarray(sigma_mod)
     ke = np.asarray(kappa_e)
-    if np.any(sm != 0) or np.any(ke != 0):
-        if W is None:
-            raise ValueError("W: required when sigma_mod or kappa_e is non-zero")
-        leak = sm[..., None, None] + ke[..., None, None] * vector_norm(e_c)[..., None, None]
-        rate = rate - F * leak * W
-    return rate
+    leaky = bool(np.any(sm != 0) or np.any(ke != 0))
+    if leaky and W is None:
+        raise ValueError("W: required when sigma_mod or kappa_e is non-zero")
+    ec_norm = vector_norm(e_c)[..., None] if leaky else 0.0
+    W1, W2 = (W[..., 0], W[..., 1]) if leaky else (0.0, 0.0)
+    return _stack2(*nn_weight_rate_terms(sigma, e_c[..., 0, None], e_c[..., 1, None], W1, W2,
+                                         np.asarray(F)[..., None], sm[..., None], ke[..., None], ec_norm, leaky))
 
 
 # ---------------------------------------------------------------------------
 # RISE feedback, eqs. (20)-(21), gains (30) and Section IV
 # ---------------------------------------------------------------------------
+# Cores (jitable, element-wise per entry of ``e_c``; ``has_phi`` a Python/numba bool): called on
+# ``(..., 2)`` arrays by the functions below and on each component by the kernel.
+
+
+@jitable
+def rise_sign_terms(ec, has_phi, phi):
+    """``sgn(e_c)`` of eq. (21) (``sgn(0) = 0``), or ``sat(e_c / φ) = clip(e_c / φ, -1, 1)`` with a boundary
+    layer ``φ > 0`` if ``has_phi``. Scalars or ``(...)``."""
+    if has_phi:
+        return clip(ec / phi, -1.0, 1.0)
+    return sign(ec)
+
+
+@jitable
+def rise_integrand_terms(ec, alpha, beta1, beta2, k_s, has_phi, phi):
+    """Integrand of eq. (21), one entry: ``(k_s+1) α e_c + (β1 + β2) sgn(e_c)`` (:func:`rise_sign_terms`).
+    Scalars or broadcastable ``(...)``."""
+    return (k_s + 1.0) * alpha * ec + (beta1 + beta2) * rise_sign_terms(ec, has_phi, phi)
+
+
+@jitable
+def rise_integral_terms(integral, ec, alpha, beta1, beta2, k_s, dt, has_phi, phi):
+    """One control sample of the RISE integral of eq. (21), forward Euler, one entry:
+    ``I(t+Δt) = I(t) + Δt ((k_s+1) α e_c + (β1 + β2) sgn(e_c))``. Scalars or broadcastable ``(...)``."""
+    return integral + dt * rise_integrand_terms(ec, alpha, beta1, beta2, k_s, has_phi, phi)
+
+
+@jitable
+def rise_feedback_terms(ec, ec0, integral, k_s):
+    """RISE term ``μ`` of eq. (21), one entry: ``(k_s + 1)(e_c(t) - e_c(0)) + I(t)`` (``I`` the state of
+    :func:`rise_integral_terms`). Scalars or broadcastable ``(...)``."""
+    return (k_s + 1.0) * (ec - ec0) + integral
+
+
+@jitable
+def rise_torque_terms(f_hat, mu):
+    """NN/RISE torque of eqs. (20)/(35), one entry: ``τ̄ = f̂ + μ``. Scalars or ``(...)``."""
+    return f_hat + mu
+
+
+@jitable
+def nn_comparison_torque_terms(f_hat, ec, k_s):
+    """Torque of the comparison NN controller of [15], one entry: ``τ̄ = f̂ + (k_s + 1) e_c``. Scalars or ``(...)``."""
+    return f_hat + (k_s + 1.0) * ec
+
+
+@jitable
+def computed_torque_terms(M11, M12, M21, M22, Vm11, Vm12, Vm21, Vm22, fr1, fr2, vc1, vc2, vcd1, vcd2, ec1, ec2,
+                          K1, K2):
+    """Computed torque with the true model (not in the paper), component form:
+    ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``, ``M̄ = [[M11, M12], [M21, M22]]``, ``V̄m`` likewise,
+    ``F̄ = (fr1, fr2)``, ``K = diag(K1, K2)``. Scalars or broadcastable ``(...)``; returns ``(τ̄1, τ̄2)``."""
+    a1 = vcd1 + K1 * ec1
+    a2 = vcd2 + K2 * ec2
+    t1 = M11 * a1 + M12 * a2
+    t2 = M21 * a1 + M22 * a2
+    t1 = t1 + Vm11 * vc1 + Vm12 * vc2
+    t2 = t2 + Vm21 * vc1 + Vm22 * vc2
+    return t1 + fr1, t2 + fr2
 
 
 def rise_sign(e_c: np.ndarray, boundary_layer: ArrayLike | None = None) -> np.ndarray:
@@ -808,9 +920,8 @@ def rise_sign(e_c: np.ndarray, boundary_layer: ArrayLike | None = None) -> np.nd
 
     ``sgn(0) = 0`` (numpy convention). Any shape.
     """
-    if boundary_layer is None:
-        return np.sign(e_c)
-    return np.clip(e_c / boundary_layer, -1.0, 1.0)
+    has_phi = boundary_layer is not None
+    return rise_sign_terms(e_c, has_phi, boundary_layer if has_phi else 1.0)
 
 
 def rise_integrand(
@@ -826,10 +937,10 @@ def rise_integrand(
     ``e_c``: ``(..., 2)``; ``alpha, beta1``: ``(...)`` (time-varying, per
     robot); ``beta2, k_s``: scalars or ``(...)``. Returns ``(..., 2)``.
     """
-    alpha = np.asarray(alpha)[..., None]
-    b = (np.asarray(beta1) + np.asarray(beta2))[..., None]
-    ks1 = np.asarray(k_s)[..., None] + 1.0
-    return ks1 * alpha * e_c + b * rise_sign(e_c, boundary_layer)
+    has_phi = boundary_layer is not None
+    return rise_integrand_terms(e_c, np.asarray(alpha)[..., None], np.asarray(beta1)[..., None],
+                                np.asarray(beta2)[..., None], np.asarray(k_s)[..., None], has_phi,
+                                boundary_layer if has_phi else 1.0)
 
 
 def rise_integral_step(
@@ -848,7 +959,10 @@ def rise_integral_step(
     so ``μ(t)`` computed with ``I(t)`` is causal and ``μ(0) = 0``.
     Returns the new ``(..., 2)`` state.
     """
-    return integral + dt * rise_integrand(e_c, alpha, beta1, beta2, k_s, boundary_layer)
+    has_phi = boundary_layer is not None
+    return rise_integral_terms(integral, e_c, np.asarray(alpha)[..., None], np.asarray(beta1)[..., None],
+                               np.asarray(beta2)[..., None], np.asarray(k_s)[..., None], dt, has_phi,
+                               boundary_layer if has_phi else 1.0)
 
 
 def rise_feedback(
@@ -861,12 +975,12 @@ def rise_feedback(
     Its rate is ``μ̇ = (k_s+1) r + (β1+β2) sgn(e_c)`` with ``r = ė_c + α e_c``
     (eq. 13). All ``(..., 2)``; returns ``(..., 2)``.
     """
-    return (np.asarray(k_s)[..., None] + 1.0) * (e_c - e_c0) + integral
+    return rise_feedback_terms(e_c, e_c0, integral, np.asarray(k_s)[..., None])
 
 
 def rise_torque(f_hat: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """NN/RISE torque ``τ̄ = f̂ + μ`` of eqs. (20)/(35). ``(..., 2)``."""
-    return f_hat + mu
+    return rise_torque_terms(f_hat, mu)
 
 
 def beta1_gain(
@@ -928,7 +1042,7 @@ def nn_comparison_torque(f_hat: np.ndarray, e_c: np.ndarray, k_s: ArrayLike) -> 
     ``τ̄ = Ŵᵀ σ(Vᵀ x̂) + (k_s + 1) e_c`` (``f_hat`` from :func:`nn_output`).
     All ``(..., 2)``.
     """
-    return f_hat + (np.asarray(k_s)[..., None] + 1.0) * e_c
+    return nn_comparison_torque_terms(f_hat, e_c, np.asarray(k_s)[..., None])
 
 
 def computed_torque(
@@ -956,12 +1070,12 @@ def computed_torque(
     Returns:
         ``(..., 2)`` ``τ̄``.
     """
-    a = v_c_dot + np.asarray(K) * e_c
-    t1 = M[..., 0, 0] * a[..., 0] + M[..., 0, 1] * a[..., 1]
-    t2 = M[..., 1, 0] * a[..., 0] + M[..., 1, 1] * a[..., 1]
-    t1 = t1 + Vm[..., 0, 0] * v_c[..., 0] + Vm[..., 0, 1] * v_c[..., 1]
-    t2 = t2 + Vm[..., 1, 0] * v_c[..., 0] + Vm[..., 1, 1] * v_c[..., 1]
-    return _stack2(t1, t2) + friction
+    K = np.asarray(K)
+    K1, K2 = (K, K) if K.ndim == 0 else (K[..., 0], K[..., 1])
+    return _stack2(*computed_torque_terms(M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1], Vm[..., 0, 0],
+                                          Vm[..., 0, 1], Vm[..., 1, 0], Vm[..., 1, 1], friction[..., 0],
+                                          friction[..., 1], v_c[..., 0], v_c[..., 1], v_c_dot[..., 0],
+                                          v_c_dot[..., 1], e_c[..., 0], e_c[..., 1], K1, K2))
 
 
 # ---------------------------------------------------------------------------

@@ -994,7 +994,7 @@ class NNRISEPolicy(FormationPolicy):
         I_next = laws.rise_integral_step(self.rise_int, e_c, alpha, beta1, p["beta2"], self.k_s, dt,
                                          p["boundary_layer"])
         self.rise_int = np.where(hold, self.rise_int, I_next)
-        self.W = np.where(hold[..., None], self.W, self.W + dt * Wdot)
+        self.W = np.where(hold[..., None], self.W, laws.nn_weight_step_terms(self.W, Wdot, dt))  # (31)
         self.last_alpha, self.last_beta1 = alpha, beta1
         return tau_bar
 
@@ -1027,7 +1027,7 @@ class NNPolicy(FormationPolicy):
         Wdot = self._tune(sigma, e_c)
         tau_bar = laws.nn_comparison_torque(f_hat, e_c, self.k_s)
         hold = self._hold(tau_bar)
-        self.W = np.where(hold[..., None], self.W, self.W + self.dt * Wdot)
+        self.W = np.where(hold[..., None], self.W, laws.nn_weight_step_terms(self.W, Wdot, self.dt))  # (31)
         return tau_bar
 
 
