@@ -271,13 +271,15 @@ def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
     return out
 
 
+from rise_formation_env.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402  (B^-1, defined once)
+
+
 @jitable
 def wheel_torque_terms(tb1, tb2, R, r):
     """Wheel torques ``τ = B̄⁻¹ τ̄`` for ``B̄ = (1/r) [[1, 1], [R, -R]]``, component form:
-    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``. Scalars or ``(...)``; returns ``(τ_R, τ_L)``."""
-    b = tb2 / R
-    half_r = 0.5 * r
-    return half_r * (tb1 + b), half_r * (tb1 - b)
+    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)`` -- :func:`rise_formation_env.dynamics.wheel_torque_pair`
+    (the plant's inverse of (3)'s ``B̄``, one definition). Scalars or ``(...)``; returns ``(τ_R, τ_L)``."""
+    return _wheel_torque_pair(tb1, tb2, R, r)
 
 
 @jitable
@@ -1479,7 +1481,7 @@ def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray
     ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``.
     ``tau_bar``: ``(..., 2)``; returns ``(..., 2)`` ``(τ_R, τ_L)``.
 
-    Prefer :func:`rise_formation_env.dynamics.wheel_torques` when it exists
-    (the policies do); this is the local fallback with the same algebra.
+    The same equation as :func:`rise_formation_env.dynamics.wheel_torques`
+    (both call :func:`rise_formation_env.dynamics.wheel_torque_pair`).
     """
     return _stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))

@@ -58,7 +58,7 @@ from . import safety
 
 from rise_formation_env import dynamics as _dyn
 
-_wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques is the identical local copy)
+_wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
 
 __all__ = [
     "FormationPolicy",
