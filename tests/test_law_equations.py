@@ -31,6 +31,8 @@ LAWS = {
     "nn_hidden_terms (19)": (laws.nn_hidden_terms, "x"),
     "nn_weight_rate_terms (31)": (laws.nn_weight_rate_terms, "pxxxxppppb"),
     "nn_weight_step_terms (31)": (laws.nn_weight_step_terms, "xxp"),
+    "velocity_tracking_error_terms (11)": (laws.velocity_tracking_error_terms, "xxxx"),
+    "torque_saturated_terms": (laws.torque_saturated_terms, "xxpp"),
     "rise_sign_terms (21)": (laws.rise_sign_terms, "xbp"),
     "rise_integrand_terms (21)": (laws.rise_integrand_terms, "xppppbp"),
     "rise_integral_terms (21)": (laws.rise_integral_terms, "xxpppppbp"),
@@ -138,6 +140,9 @@ def test_both_branches_of_the_switched_laws(name):
 
 
 def test_nn_rise_and_torque_laws_hand_worked_values():
+    # (11): e_c = v_c - v_bar; anti-windup: |tau| above its bound on either wheel
+    assert laws.velocity_tracking_error_terms(1.0, 0.5, 0.25, 1.0) == (0.75, -0.5)
+    assert laws.torque_saturated_terms(-3.0, 0.0, 2.0, 2.0) and not laws.torque_saturated_terms(2.0, -2.0, 2.0, 2.0)
     # (19): sigma(0) = 1/2
     assert laws.nn_hidden_terms(0.0) == 0.5
     # (31): F sigma_h e_c = 10 * 0.5 * (1, -2) = (5, -10); sigma-mod 0.1: - 10 * 0.1 * W_h = -(1, 1)

@@ -704,7 +704,7 @@ def _weight_rate(st, P, I, sig, Wd, ec_0, ec_1):
 @_jit
 def _held(tau0, tau1, P, I):
     """Anti-windup (not in the paper): hold the integral states while a wheel torque exceeds its bound."""
-    return I[I_ANTIWINDUP] != 0 and (abs(tau0) > P[P_HI0] or abs(tau1) > P[P_HI1])
+    return I[I_ANTIWINDUP] != 0 and laws.torque_saturated_terms(tau0, tau1, P[P_HI0], P[P_HI1])
 
 
 @_jit
@@ -795,8 +795,7 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
     v = ob[o[F_V]]
     w = ob[o[F_W]]
     # ---- velocity tracking error (11)/(34)
-    ec_0 = vc0 - v
-    ec_1 = vc1 - w
+    ec_0, ec_1 = laws.velocity_tracking_error_terms(vc0, vc1, v, w)
     i0 = I[I_SEC0]
     if fresh:
         st[i0] = ec_0

@@ -35,7 +35,8 @@ Cores (``*_terms``)
     unit / per entry of ``e_c``; the sums over inputs and hidden units stay with
     the callers, term by term in the same order): :func:`nn_hidden_terms` (19),
     :func:`nn_weight_rate_terms` (31), :func:`nn_weight_step_terms`,
-    :func:`rise_sign_terms`, :func:`rise_integrand_terms`,
+    :func:`velocity_tracking_error_terms` (11)/(34), :func:`torque_saturated_terms`
+    (anti-windup), :func:`rise_sign_terms`, :func:`rise_integrand_terms`,
     :func:`rise_integral_terms`, :func:`rise_feedback_terms` (21),
     :func:`rise_torque_terms` (20), :func:`nn_comparison_torque_terms`,
     :func:`computed_torque_terms`; avoidance: :func:`avoidance_side_terms`,
@@ -108,6 +109,8 @@ __all__ = [
     "nn_hidden_terms",
     "nn_weight_rate_terms",
     "nn_weight_step_terms",
+    "velocity_tracking_error_terms",
+    "torque_saturated_terms",
     "rise_sign_terms",
     "rise_integrand_terms",
     "rise_integral_terms",
@@ -634,7 +637,7 @@ def velocity_tracking_error(v_c: np.ndarray, v: ArrayLike, omega: ArrayLike) -> 
 
     ``v_c``: ``(..., 2)``; ``v, omega``: ``(...)``. Returns ``(..., 2)``.
     """
-    return v_c - _stack2(v, omega)
+    return _stack2(*velocity_tracking_error_terms(v_c[..., 0], v_c[..., 1], np.asarray(v), np.asarray(omega)))
 
 
 # ---------------------------------------------------------------------------
@@ -858,6 +861,20 @@ def nn_weight_rate(
 # ---------------------------------------------------------------------------
 # Cores (jitable, element-wise per entry of ``e_c``; ``has_phi`` a Python/numba bool): called on
 # ``(..., 2)`` arrays by the functions below and on each component by the kernel.
+
+
+@jitable
+def velocity_tracking_error_terms(vc1, vc2, v, omega):
+    """Velocity tracking error ``e_c = v_c - v̄`` of eqs. (11)/(34), component form. Scalars or ``(...)``;
+    returns ``(e_c1, e_c2)``."""
+    return vc1 - v, vc2 - omega
+
+
+@jitable
+def torque_saturated_terms(tau_R, tau_L, high_R, high_L):
+    """Anti-windup test (not in the paper): a wheel torque exceeds its bound, ``|τ_R| > high_R or
+    |τ_L| > high_L``. Scalars or ``(...)``; returns a bool (array)."""
+    return (np.abs(tau_R) > high_R) | (np.abs(tau_L) > high_L)
 
 
 @jitable

@@ -831,7 +831,8 @@ class FormationPolicy:
         if self.velocity_mode or not self.params.get("anti_windup", False):
             return np.zeros(tau_bar.shape[:-1] + (1,), dtype=bool)
         tau = _wheel_torques(tau_bar, self.R, self.r)
-        return np.any(np.abs(tau) > self.action_high, axis=-1)[..., None]
+        hi = self.action_high
+        return laws.torque_saturated_terms(tau[..., 0], tau[..., 1], hi[0], hi[1])[..., None]
 
     def _tune(self, sigma: np.ndarray, e_c: np.ndarray) -> np.ndarray:
         p = self.params
