@@ -58,7 +58,7 @@ from . import safety
 
 from rise_formation_env import dynamics as _dyn
 
-_wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques is the identical local copy)
+_wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
 
 __all__ = [
     "FormationPolicy",
@@ -831,7 +831,8 @@ class FormationPolicy:
         if self.velocity_mode or not self.params.get("anti_windup", False):
             return np.zeros(tau_bar.shape[:-1] + (1,), dtype=bool)
         tau = _wheel_torques(tau_bar, self.R, self.r)
-        return np.any(np.abs(tau) > self.action_high, axis=-1)[..., None]
+        hi = self.action_high
+        return laws.torque_saturated_terms(tau[..., 0], tau[..., 1], hi[0], hi[1])[..., None]
 
     def _tune(self, sigma: np.ndarray, e_c: np.ndarray) -> np.ndarray:
         p = self.params
@@ -994,7 +995,7 @@ class NNRISEPolicy(FormationPolicy):
         I_next = laws.rise_integral_step(self.rise_int, e_c, alpha, beta1, p["beta2"], self.k_s, dt,
                                          p["boundary_layer"])
         self.rise_int = np.where(hold, self.rise_int, I_next)
-        self.W = np.where(hold[..., None], self.W, self.W + dt * Wdot)
+        self.W = np.where(hold[..., None], self.W, laws.nn_weight_step_terms(self.W, Wdot, dt))  # (31)
         self.last_alpha, self.last_beta1 = alpha, beta1
         return tau_bar
 
@@ -1027,7 +1028,7 @@ class NNPolicy(FormationPolicy):
         Wdot = self._tune(sigma, e_c)
         tau_bar = laws.nn_comparison_torque(f_hat, e_c, self.k_s)
         hold = self._hold(tau_bar)
-        self.W = np.where(hold[..., None], self.W, self.W + self.dt * Wdot)
+        self.W = np.where(hold[..., None], self.W, laws.nn_weight_step_terms(self.W, Wdot, self.dt))  # (31)
         return tau_bar
 
 
