@@ -37,6 +37,7 @@ import numpy as np
 from . import elementwise as _elementwise
 from . import formation as _formation
 from . import kernels as _env_kernels
+from . import layouts as _layouts
 from .controllers import jitable as _jitable
 from .controllers import kernels as _pol_kernels
 from .controllers import laws as _laws
@@ -179,6 +180,8 @@ def supports(env: Any, policy: Any) -> str | None:
         return "not a single ParallelEnv of this package"
     if core.backend != "numba":
         return "the env core runs on numpy"
+    if core.obs_layout.n != _layouts.OBS.n:  # e.g. obstacles.sensing k_nearest: core._sense_extra, not in the kernel
+        return "optional observation fields (obstacles.sensing: k_nearest) are filled outside the env kernel"
     if getattr(env, "render_mode", None) is not None:
         return "a render mode is set"
     if getattr(policy, "_kernel", None) is None or getattr(policy, "backend", None) != "numba":

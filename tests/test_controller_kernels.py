@@ -149,6 +149,38 @@ def test_numba_matches_numpy_avoidance_switches(name, variant, params):
     _assert_agree(ref, pol, A_ref, A)
 
 
+#: NEAR_OBSTACLES (a mover included) sensed by the k_nearest channels (issue 11), noise on
+KNN_OBSTACLES = {**NEAR_OBSTACLES, "obstacles.sensing": "k_nearest", "obstacles.k": 4}
+KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev", "av_pdot", "av_lead")
+
+
+@pytest.mark.parametrize("params", [{}, {"knn_compensate": False, "cbf_robots": False, "cbf_sweeps": 3,
+                                         "speed_k": 1.0, "speed_margin": 0.6}],
+                         ids=["default", "switches-filter-binding"])
+def test_numba_matches_numpy_k_nearest_avoidance(params):
+    """stabilised_high_gain's k_nearest path (threat from the obstacle channel, leaders' deviation
+    compensation, CBF filter at the _command_filter hook) on both backends."""
+    T = 900
+    env, ref, O, A_ref, active = _record("paper_scenario2", "nn_rise", "stabilised_high_gain", T,
+                                         over=KNN_OBSTACLES, **params)
+    assert ref.knn and active > 50, "k_nearest avoidance never engaged: the case does not test it"
+    assert len(O) == T  # no divergence ended the run early
+    pol = controllers.make("nn_rise", env, variant="stabilised_high_gain", backend="numba", **params)
+    assert pol.knn and pol.backend == "numba" and pol.backend_reason is None
+    pol.reset(seed=0)
+    A, block, lead = [], 0.0, 0.0
+    for o in O:
+        A.append(pol.act_batch(o[None])[0])
+        block, lead = max(block, float(np.max(pol.av_block))), max(lead, float(np.max(np.abs(pol.av_lead))))
+    _assert_agree(ref, pol, A_ref, np.array(A))
+    for n in KNN_STATE:
+        np.testing.assert_allclose(getattr(pol, n), getattr(ref, n), rtol=RTOL, atol=ATOL, err_msg=n)
+    if params.get("knn_compensate", True):  # the compensation ran (a leader deviated from its slot)
+        assert lead > 0.05
+    else:  # the CBF filter cut the forward speed (a tight barrier)
+        assert block > 0.3
+
+
 def test_numba_matches_numpy_velocity_mode():
     env, ref, O, A_ref, _ = _record("paper_scenario1", "nn_rise", "stabilised", 800, over={"action_mode": "velocity"})
     assert ref.velocity_mode

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from rise_formation_env.controllers import kernels
 from rise_formation_env import controllers, parallel_env
 from rise_formation_env.controllers import laws, safety
 
@@ -109,7 +110,8 @@ def test_variant_uses_k_nearest_only_when_enabled():
     assert not pol.knn and pol.backend_reason is None or "k_nearest" not in str(pol.backend_reason)
     env2 = parallel_env(_head_on_scene("k_nearest"))
     pol2 = controllers.make("nn_rise", env2, variant="stabilised_high_gain")
-    assert pol2.knn and pol2.backend == "numpy" and "k_nearest" in pol2.backend_reason
+    # the numba policy kernel covers the k_nearest path (no numpy fallback)
+    assert pol2.knn and pol2.backend_reason is None and pol2.backend == ("numba" if kernels.HAVE_NUMBA else "numpy")
     # stabilised ignores the extra channels: the same actions as with the paper's sensing
     acts = []
     for e in (env, env2):

@@ -63,7 +63,9 @@ editing ``policy.params`` afterwards.
 Coverage: every controller, variant and switch of :mod:`.policies` --
 avoidance ``None``/``"paper"``/``"shifted_setpoint"``/``"stabilised"``
 (with ``shift_max``, ``side_hysteresis``, both ``safety`` modes,
-``no_reverse``), ``alpha_mode``, ``alpha_weight_term``, ``beta1_max``,
+``no_reverse``, and the ``k_nearest`` avoidance of ``stabilised_high_gain``: the
+threat from the obstacle channel, the leaders' deviation compensation and the CBF
+filter of :mod:`.safety` at :func:`_command_filter`), ``alpha_mode``, ``alpha_weight_term``, ``beta1_max``,
 ``boundary_layer``, ``anti_windup``, sigma-/e-modification, ``N_h``,
 ``vddot_divide_by_dt2``, ``leader_vddot``, the leader laws, torque and
 velocity action modes. :func:`unsupported` names a configuration this backend
@@ -115,7 +117,7 @@ from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend,
 
 from rise_formation_env import formation as _formation  # noqa: E402
 
-from . import laws  # noqa: E402
+from . import laws, safety  # noqa: E402
 from ._layout import Layout  # noqa: E402
 from .jitable import clip, maximum, minimum, sigmoid, sign, smoothstep, wrap_angle  # noqa: E402
 
@@ -173,6 +175,7 @@ _STATE = (
     ("av_block", "SBLOCK", 1, "stabilised: fraction of v_c1 cut by the safety term"),
     ("av_p_prev", "SPPREV", 2, "stabilised: previous edge point"),
     ("av_pdot", "SPDOT", 2, "stabilised: filtered edge-point velocity"),
+    ("av_lead", "SLEAD", 1, "k_nearest: low-passed lateral deviation of the leaders up the chain"),
     ("last_alpha", "SALPHA", 1, "nn_rise: alpha(t) of the last sample"),
     ("last_beta1", "SBETA1", 1, "nn_rise: beta1(t) of the last sample"),
 )
@@ -196,6 +199,17 @@ _SWITCHES = (
     ("NO_REVERSE", "no_reverse"),
     ("NH", "N_h"),
     ("K", "robots driven"),
+    ("KNN", "k_nearest avoidance (knn_avoidance with obstacles.sensing k_nearest)"),
+    ("KNN_K", "k_nearest: slots per channel k"),
+    ("KNN_COMP", "k_nearest: knn_compensate"),
+    ("CBF_ROBOTS", "k_nearest: the robots channel in the CBF filter (cbf_robots)"),
+    ("CBF_SWEEPS", "k_nearest: QP sweeps of the CBF filter (cbf_sweeps)"),
+    ("ONOP", "k_nearest: offset of near_obstacles_position in the observation"),
+    ("ONOV", "k_nearest: offset of near_obstacles_velocity"),
+    ("ONOK", "k_nearest: offset of near_obstacles_valid"),
+    ("ONRP", "k_nearest: offset of near_robots_position"),
+    ("ONRV", "k_nearest: offset of near_robots_velocity"),
+    ("ONRK", "k_nearest: offset of near_robots_valid"),
 )
 _INTS = Layout("I_", [(n, 1, d) for n, d in _SWITCHES]
                + [(suffix, 1, f"offset of {n} in S") for n, suffix, _w, _d in _STATE]
@@ -226,12 +240,17 @@ _PARAMS = (
     ("KWE", "K_We", "(30)"), ("KEC", "K_ec", "(30)"), ("ALPHA0", "alpha0", "Section IV"),
     ("B1MAX", "beta1_max", "bounded_beta"), ("PHI", "boundary_layer", "boundary layer phi"),
     ("KCT", "K_ct", "computed torque gain (1/s)"),
+    ("LEAD_TAU", "lead_tau", "k_nearest: low pass of the leaders' deviation (s)"),
+    ("OMAX", "cbf_omega_max", "k_nearest: bound of the filtered turn rate (rad/s)"),
+    ("SMIN", "s_min", "k_nearest: range floor obstacles.min_distance (m)"),
+    ("SRANGE", "sensing_range", "k_nearest: obstacles.sensing_range (m)"),
 )
 _P_NAMES = tuple(f[1] for f in _PARAMS)
 _FLOATS = Layout("P_", ((f[0], 1, f[2]) for f in _PARAMS))
 #: per-robot float block after ``P_ROBOT``
 _ROBOT = Layout("R_", (("ROOT", 1, "1 for the formation root"), ("KS", 1, "k_s"), ("M", 1, "true m"),
-                       ("M22", 1, "true m22"), ("A", 1, "true a"), ("MU", 4, "true friction mu1..mu4")))
+                       ("M22", 1, "true m22"), ("A", 1, "true a"), ("MU", 4, "true friction mu1..mu4"),
+                       ("PARENT", 1, "k_nearest: position of the parent among the driven robots (-1: none)")))
 
 for _layout in (_OBS, _INTS, _FLOATS, _ROBOT):
     globals().update(_layout.constants())
@@ -247,7 +266,7 @@ _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": P
 #: every policy parameter the kernel implements (the others make :func:`unsupported` say so)
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
     "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
-    "N_h", "seed", "k_s", "leader_k_s", "no_reverse",
+    "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
 }
 
 
@@ -260,10 +279,7 @@ def unsupported(policy: Any) -> str | None:
         return f"controller {policy.name!r} has no kernel"
     if policy.avoidance not in _AVOID_CODE:
         return f"avoidance={policy.avoidance!r} has no kernel"
-    if getattr(policy, "knn", False):  # issue 11 (avoid): the k_nearest avoidance runs on numpy
-        return "the k_nearest avoidance (knn_avoidance with obstacles.sensing k_nearest) has no kernel yet"
-    unknown = sorted(set(policy.params) - _KNOWN_PARAMS - {"knn_avoidance", "cbf_sweeps", "knn_compensate", "cbf_robots",
-                                                                           "lead_tau", "cbf_omega_max"})
+    unknown = sorted(set(policy.params) - _KNOWN_PARAMS)
     if unknown:  # a switch added to the policies after this kernel: never ignore it silently
         return f"parameter(s) {unknown} have no kernel"
     return None
@@ -274,10 +290,13 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
     p = policy.params
     K = policy.K
     P = np.zeros(P_ROBOT + N_R * K)
+    knn = bool(getattr(policy, "knn", False))
     vals = {
         "dt": policy.dt, "d": policy.d, "R": policy.R, "r": policy.r,
         "hi0": policy.action_high[0], "hi1": policy.action_high[1],
         "body_radius": getattr(policy, "body_radius", 0.0), "body_ahead": getattr(policy, "body_ahead", 1.0),
+        "s_min": getattr(policy, "s_min", 0.0),
+        "sensing_range": float(policy.config.obstacles.sensing_range) if hasattr(policy, "config") else 0.0,
     }
     for j, n in enumerate(_P_NAMES):
         v = vals[n] if n in vals else p.get(n, 0.0)
@@ -292,6 +311,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
             P[o + R_M22] = plant.m22[k]
             P[o + R_A] = plant.a[k]
             P[o + R_MU:o + R_MU + 4] = plant.mu[k]
+        P[o + R_PARENT] = float(policy.parent_pos[k]) if knn else -1.0
     I = np.zeros(N_I, dtype=np.int64)
     I[I_POLICY] = _POLICY_CODE[policy.name]
     I[I_AVOID] = _AVOID_CODE[policy.avoidance]
@@ -309,6 +329,16 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
     I[I_NO_REVERSE] = bool(p.get("no_reverse", False))
     I[I_NH] = policy.N_h
     I[I_K] = K
+    I[I_KNN] = knn
+    if knn:
+        I[I_KNN_K] = policy.knn_k
+        I[I_KNN_COMP] = bool(p["knn_compensate"])
+        I[I_CBF_ROBOTS] = bool(p["cbf_robots"])
+        I[I_CBF_SWEEPS] = int(p["cbf_sweeps"])
+        for slot, name in ((I_ONOP, "near_obstacles_position"), (I_ONOV, "near_obstacles_velocity"),
+                           (I_ONOK, "near_obstacles_valid"), (I_ONRP, "near_robots_position"),
+                           (I_ONRV, "near_robots_velocity"), (I_ONRK, "near_robots_valid")):
+            I[slot] = policy.layout[name].start
     off = 0
     for j, (name, _suffix, width, _doc) in enumerate(_STATE):
         I[I_SW + j] = off
@@ -339,7 +369,7 @@ if HAVE_NUMBA:
     from . import jitable as _jitable_mod
 
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
-    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation)
+    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation, safety)
     _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
@@ -407,9 +437,37 @@ def _avoid_printed(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_
 
 
 @_jit
-def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I):
+def _knn_threat(ob, P, I, v, w, v_i, th_ij):
+    """``k_nearest`` step 1 (``FormationPolicy._knn_threat``): the obstacle point of least predicted
+    distance (``laws.sensed_point_terms``, ``laws.predicted_distance_terms``; the first on ties) as
+    ``(p_x, p_y, ṗ_x, ṗ_y, s, θ_s)``; ``(sensing_range, 0, 0, 0, sensing_range, 0)`` when none is sensed."""
+    op = I[I_ONOP]
+    ov = I[I_ONOV]
+    ok = I[I_ONOK]
+    best = -1
+    best_sp = np.inf
+    px = py = pd0 = pd1 = s = ths = 0.0
+    for j in range(I[I_KNN_K]):
+        if not ob[ok + j] > 0.5:
+            continue
+        s_j, a_j, x_j, y_j, d0, d1 = laws.sensed_point_terms(
+            ob[op + 2 * j], ob[op + 2 * j + 1], ob[ov + 2 * j], ob[ov + 2 * j + 1], v, w, v_i, th_ij,
+            P[P_BODY_AHEAD], P[P_SMIN])
+        sp = laws.predicted_distance_terms(x_j, y_j, d0, d1, P[P_LOOK])
+        if best < 0 or sp < best_sp:
+            best = j
+            best_sp = sp
+            px, py, pd0, pd1, s, ths = x_j, y_j, d0, d1, s_j, a_j
+    if best < 0:
+        return P[P_SRANGE], 0.0, 0.0, 0.0, P[P_SRANGE], 0.0
+    return px, py, pd0, pd1, s, ths
+
+
+@_jit
+def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I):
     """``avoidance="stabilised"`` steps 1-4 (``FormationPolicy._avoid_stabilised``): edge point and its
-    formation-relative velocity, threat level, passing side, latched level and lateral shift ``δ``.
+    formation-relative velocity (``k_nearest``: :func:`_knn_threat`), threat level, passing side,
+    latched level and lateral shift ``δ``.
 
     Returns ``(δ, engaged, extra)``; writes the side, level, shift, edge point and rate states.
     """
@@ -417,6 +475,16 @@ def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
     i_pp = I[I_SPPREV]
     i_pd = I[I_SPDOT]
     av_side = st[I[I_SAVSIDE]]
+    if I[I_KNN] != 0:  # k_nearest: the threatening obstacle point, its measured velocity
+        px, py, raw0, raw1, s, ths = _knn_threat(ob, P, I, v, w, v_i, th_ij)
+        jumped = fresh or math.hypot(px - st[i_pp], py - st[i_pp + 1]) > P[P_JUMP_D]
+        if jumped:  # restarted from the measurement
+            pd0 = raw0
+            pd1 = raw1
+        else:
+            pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
+            pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
+        return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped)
     jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
         abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
     # 1. edge point (leader-aligned axes) and its formation-relative velocity
@@ -429,6 +497,16 @@ def _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
         raw0, raw1 = laws.formation_relative_velocity_terms(px, py, st[i_pp], st[i_pp + 1], dt, w_i, u0, u1, v_i)
         pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
         pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
+    return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped)
+
+
+@_jit
+def _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped):
+    """Steps 2-4 of :func:`_stabilised_shift` from the edge point ``p`` and its velocity ``ṗ``."""
+    dt = P[P_DT]
+    i_pp = I[I_SPPREV]
+    i_pd = I[I_SPDOT]
+    av_side = st[I[I_SAVSIDE]]
     # 2. threat level from the look-ahead distance
     s_p = laws.predicted_distance_terms(px, py, pd0, pd1, P[P_LOOK])
     lam = laws.threat_level_terms(s_p, P[P_SD], P[P_SFULL]) if follower else 0.0
@@ -481,20 +559,28 @@ def _safety_term(vc0, vc1, s, ths, P, I):
 
 @_jit
 def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij,
-                      sin_ijr, e3):
+                      sin_ijr, e3, lead_raw):
     """``avoidance="stabilised"`` for one robot (not in the paper; replaces (37)-(46)):
     :func:`_stabilised_shift`, then (10) about the laterally shifted set point with the saturated
-    position error, ``no_reverse``, and the safety term :func:`_safety_term`.
+    position error, ``no_reverse``, and the safety term :func:`_safety_term` (``k_nearest``: the set
+    point also moved by ``-lead``, the low-passed ``lead_raw`` of :func:`_leaders_deviation`; the CBF
+    filter instead of the safety term, in :func:`_command_filter`).
 
     Returns ``(v_c1, v_c2, L_d(t), c, s, e1, e2, e3)`` as :func:`_avoid_printed`.
     """
     follower = not root
     s = ob[o[F_S]]
     ths = ob[o[F_THS]]
-    delta, engaged, extra = _stabilised_shift(st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i,
-                                              th_ij, I)
+    delta, engaged, extra = _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
+                                              w_i, th_ij, I)
+    knn = I[I_KNN] != 0
     # 5. law (10) about the laterally shifted set point, saturated position error
-    Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta)
+    if knn and I[I_KNN_COMP] != 0:  # k_nearest: the leaders' measured lateral deviation is not passed on
+        lead = lead_raw if fresh else laws.lowpass_terms(st[I[I_SLEAD]], lead_raw, P[P_DT], P[P_LEAD_TAU])
+        st[I[I_SLEAD]] = lead
+        Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta - lead)
+    else:
+        Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta)
     es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
     es1 = clip(es1, -P[P_EMAXA], P[P_EMAXA])
     es2 = clip(es2, -P[P_EMAXX], P[P_EMAXX])
@@ -502,8 +588,8 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
                                             P[P_K1], P[P_K2], P[P_K3])
     if I[I_NO_REVERSE] != 0:
         vc0 = maximum(vc0, 0.0)
-    # 6. safety term
-    if follower:
+    # 6. safety term (k_nearest: the CBF filter of _command_filter, which also sets the block fraction)
+    if follower and not knn:
         vs0, vs1 = _safety_term(vc0, vc1, s, ths, P, I)
     else:
         vs0 = vc0
@@ -516,12 +602,58 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
 
 
 @_jit
-def _command_filter(vc0, vc1, ob, o, st, P, I, root):
+def _command_filter(vc0, vc1, ob, o, st, P, I, root, engaged):
     """Hook: the final kinematic command ``v_c`` of every robot passes here, once per sample, after
     the variant's nominal law (10)/(33)/(46)/stabilised and before ``v̇_c``, (18), the NN and the
-    torque law. Identity today; a safety filter (issue 11, ``controllers/safety.py``) plugs in here.
-    Returns ``(v_c1, v_c2)``."""
-    return vc0, vc1
+    torque law. With the ``k_nearest`` avoidance (followers): the CBF safety filter
+    ``safety.filter_control_velocity`` over the k obstacle points (and the k robots with
+    ``cbf_robots``), the filtered turn rate clipped to ``±cbf_omega_max``, and the fraction of
+    ``v_c1`` it cut (``engaged``: the avoidance is engaged) stored for the stabilised shift; else
+    the identity (``FormationPolicy._knn_filter``). Returns ``(v_c1, v_c2)``."""
+    if I[I_KNN] == 0 or root:
+        return vc0, vc1
+    kk = I[I_KNN_K]
+    C = 2 * kk if I[I_CBF_ROBOTS] != 0 else kk
+    px = np.empty(C)
+    py = np.empty(C)
+    rvx = np.empty(C)
+    rvy = np.empty(C)
+    ok = np.empty(C)
+    for c in range(C):  # obstacles channel, then robots
+        j = c if c < kk else c - kk
+        op = I[I_ONOP] if c < kk else I[I_ONRP]
+        ov = I[I_ONOV] if c < kk else I[I_ONRV]
+        oo = I[I_ONOK] if c < kk else I[I_ONRK]
+        px[c] = ob[op + 2 * j]
+        py[c] = ob[op + 2 * j + 1]
+        rvx[c] = ob[ov + 2 * j]
+        rvy[c] = ob[ov + 2 * j + 1]
+        ok[c] = ob[oo + j]
+    s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
+    u0, u1 = safety.filter_control_velocity(vc0, vc1, ob[o[F_V]], ob[o[F_W]], P[P_BODY_AHEAD], px, py, rvx, rvy,
+                                            ok, P[P_SMIN], P[P_SPEED_K], s_stop, I[I_CBF_SWEEPS])
+    u1 = clip(u1, -P[P_OMAX], P[P_OMAX])
+    cut = vc0 - u0
+    block = cut / maximum(abs(vc0), 1e-6) if cut > 0.0 else 0.0
+    st[I[I_SBLOCK]] = clip(block, 0.0, 1.0) if engaged else 0.0
+    return u0, u1
+
+
+@_jit
+def _leaders_deviation(obe, o, P, I, k):
+    """``k_nearest`` + ``knn_compensate``: the lateral deviations from their slots
+    (``laws.lateral_deviation_terms``) of robot ``k``'s leaders up the chain among the driven robots,
+    summed in robot order (``FormationPolicy._avoid_stabilised`` step 5); ``obe``: ``(K, D)``."""
+    acc = 0.0
+    pk = int(P[P_ROBOT + N_R * k + R_PARENT])
+    for i in range(I[I_K]):
+        a = pk
+        while a >= 0 and a != i:
+            a = int(P[P_ROBOT + N_R * a + R_PARENT])
+        if a == i and P[P_ROBOT + N_R * i + R_ROOT] == 0.0:
+            ob = obe[i]
+            acc = acc + laws.lateral_deviation_terms(ob[o[F_L]], ob[o[F_PSI]], ob[o[F_LD]], ob[o[F_PSID]])
+    return acc
 
 
 @_jit
@@ -548,7 +680,7 @@ def _leader_command(ob, o, P, v, w):
 
 
 @_jit
-def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
+def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
     """Steps 1-3 for robot ``k``: ``v_c`` ((10), (33), or avoidance), ``v̇_c``, ``v̈_c`` (18), ``θ_jr`` by (8).
 
     Returns ``(v_c1, v_c2, v̇_c1, v̇_c2, v̈_c1, v̈_c2, e1, e2, e3)`` (``e``: the error fed to the NN).
@@ -588,7 +720,8 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
             vc0, vc1)
     elif avoid == AVOID_STABILISED:
         vc0, vc1, Ls, cs, ss, es1, es2, es3 = _avoid_stabilised(
-            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij, sin_ijr, e3)
+            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij, sin_ijr, e3,
+            lead_raw)
     # ---- v_c_dot (analytic, v_i_dot = 0) and (8)
     vcd0, vcd1, dth_jr = laws.follower_velocity_rate_terms(v, w, v_i, w_i, Ls, cs, ss, cij, sij, sin_ijr,
                                                            math.cos(th_ijr), es1, es2, d, k1, k2, k3)
@@ -598,7 +731,7 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root):
     c3 = s3 = lde1 = lde2 = lde3 = 0.0
     if root:  # ---- leader (32)-(33)
         (vc0, vc1, vcd0, vcd1, en0, en1, en2, c3, s3, lde1, lde2, lde3) = _leader_command(ob, o, P, v, w)
-    vc0, vc1 = _command_filter(vc0, vc1, ob, o, st, P, I, root)
+    vc0, vc1 = _command_filter(vc0, vc1, ob, o, st, P, I, root, B[e, k])
     # ---- (18)
     i1 = I[I_SVC1]
     i2 = I[I_SVC2]
@@ -799,7 +932,11 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
     st = S[e, k]
     pr = P_ROBOT + N_R * k
     root = P[pr + R_ROOT] != 0.0
-    vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2 = _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root)
+    lead_raw = 0.0
+    if I[I_KNN] != 0 and I[I_KNN_COMP] != 0 and not root:
+        lead_raw = _leaders_deviation(obs[e], o, P, I, k)
+    vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2 = _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root,
+                                                                        lead_raw)
     v = ob[o[F_V]]
     w = ob[o[F_W]]
     # ---- velocity tracking error (11)/(34)

@@ -132,6 +132,8 @@ __all__ = [
     "lateral_shift_step",
     "laterally_shifted_setpoint",
     "safe_velocity_projection",
+    "sensed_point_terms",
+    "lateral_deviation_terms",
     "saturate_position_error",
     "safe_speed_limit",
     "wheel_torques",
@@ -439,6 +441,35 @@ def lateral_setpoint_terms(L_d, psi_d, delta):
     Px = L_d * np.cos(psi_d)
     Py = L_d * np.sin(psi_d) + delta
     return np.sqrt(Px * Px + Py * Py), np.arctan2(Py, Px)
+
+
+@jitable
+def sensed_point_terms(x, y, rvx, rvy, v, omega, v_i, theta_ij, ahead, s_min):
+    """A ``k_nearest`` sensed point (issue 11) in the stabilised avoidance's leader-aligned axes.
+
+    ``(x, y)``: the point from the own disc centre in body axes, ``(rvx, rvy)``: its velocity
+    relative to the disc centre (body axes), as observed (:mod:`rise_formation_env.sensing`);
+    ``v, ω``: own velocity; ``v_i``: the leader's; ``θ_ij = θ_i - θ_j``; ``ahead``: disc centre
+    ahead of the axle (m); ``s_min``: range floor (m). Returns ``(s, θ_s, p_x, p_y, ṗ_x, ṗ_y)``:
+    range ``max(|(x, y)|, s_min)`` and bearing, the point ``p`` (:func:`edge_point_terms`) and its
+    velocity relative to the formation ``R(-θ_ij) (rv + (v, ahead ω)) - (v_i, 0)`` (the point's
+    ground velocity minus the leader's). Any broadcastable shapes ``(...)``.
+    """
+    s = maximum(np.sqrt(x * x + y * y), s_min)
+    ang = np.arctan2(y, x)
+    px, py = edge_point_terms(s, ang, theta_ij)
+    gx = rvx + v
+    gy = rvy + ahead * omega
+    c = np.cos(-theta_ij)
+    sn = np.sin(-theta_ij)
+    return s, ang, px, py, c * gx - sn * gy - v_i, sn * gx + c * gy
+
+
+@jitable
+def lateral_deviation_terms(L, psi, L_d, psi_d):
+    """Lateral deviation of a follower from its slot, leader-aligned axes (m):
+    ``L sin Ψ - L_d sin Ψ_d`` (issue 11, ``knn_compensate``). Shapes ``(...)``."""
+    return L * np.sin(psi) - L_d * np.sin(psi_d)
 
 
 @jitable

@@ -714,7 +714,7 @@ class FormationPolicy:
         # 5. law (10) about the laterally shifted set point
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
             # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
-            dev = np.where(follower, L * np.sin(psi) - L_d * np.sin(psi_d), 0.0)
+            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
             lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
             lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
             self.av_lead = lead
@@ -764,13 +764,10 @@ class FormationPolicy:
         and bearing (sensing range / 0 when nothing is sensed)."""
         p = self.params
         x, y, rvx, rvy, ok = self._knn_points(obs, "obstacles")
-        s_k = np.maximum(np.hypot(x, y), self.s_min)
-        ang = np.arctan2(y, x)
-        thb = th_ij[..., None]
-        pe = laws.edge_point_leader_frame(s_k, ang, thb)                   # (E, K, k, 2)
-        gx, gy = rvx + v[..., None], rvy + (self.body_ahead * w)[..., None]  # ground velocity, body axes
-        c, sn = np.cos(-thb), np.sin(-thb)
-        pdot = laws._stack2(c * gx - sn * gy - v_i[..., None], sn * gx + c * gy)
+        s_k, ang, pe0, pe1, pd0, pd1 = laws.sensed_point_terms(x, y, rvx, rvy, v[..., None], w[..., None],
+                                                               v_i[..., None], th_ij[..., None], self.body_ahead,
+                                                               self.s_min)  # (E, K, k) each
+        pe, pdot = laws._stack2(pe0, pe1), laws._stack2(pd0, pd1)
         s_p = np.where(ok > 0.5, laws.predicted_distance(pe, pdot, p["look_ahead"]), np.inf)
         best = np.argmin(s_p, axis=-1)[..., None]
         pick = lambda a: np.take_along_axis(a, best, axis=-1)[..., 0]  # noqa: E731
@@ -967,8 +964,11 @@ class NNRISEPolicy(FormationPolicy):
            filter pushes round the other side would otherwise send its
            follower into the obstacle.
 
-        The numba policy kernel does not cover these yet: the policy then runs
-        on numpy (``backend_reason`` says so), with the filter's QP compiled.
+        Both backends run these: the numba policy kernel calls the same
+        equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,
+        ``safety.filter_control_velocity``; the filter at the kernel's
+        ``_command_filter`` hook, the extra gains/state as rows of its layout
+        tables), and ``tests/test_controller_kernels.py`` checks that they agree.
         """
 
     name = "nn_rise"
