@@ -132,3 +132,22 @@ def test_cbf_sweeps_checked(bad):
     env = parallel_env(_head_on_scene("k_nearest"))
     with pytest.raises(ValueError, match="cbf_sweeps"):
         controllers.make("nn_rise", env, variant="stabilised_high_gain", cbf_sweeps=bad)
+
+
+def test_k_nearest_follower_held_in_a_cluster_gets_round():
+    """Regression (knn_keep_encounter): stress suite cluster 1 m/s layout 1, seed 0 -- F3 is held against
+    an obstacle from ~13 s on; with the noisy threat point restarting the encounter (side re-chosen, extra
+    shift reset) it never gets round it (left behind, the suite's stall); with the encounter kept it does
+    and is back near its slot by 17 s."""
+    from rise_formation_env import evaluate, stress
+
+    scen = stress.generate_layout("cluster", 1.0, 1).scenario(sensing="k_nearest")
+    scen["sim"]["max_cycles"] = 17000
+    ends = {}
+    for keep in (True, False):
+        r = evaluate("nn_rise", scen, seeds=[0], variant="stabilised_high_gain",
+                     params={"knn_keep_encounter": keep}, keep_histories=True)
+        h = r.histories[0]
+        assert not h.diverged and not h.collision.any()
+        ends[keep] = h.pose[-1, list(h.robots).index("F3")]
+    assert ends[True][0] > 12.0 and ends[False][0] < 10.5  # obstacle centre at x = 10.7

@@ -204,6 +204,7 @@ _SWITCHES = (
     ("KNN_COMP", "k_nearest: knn_compensate"),
     ("CBF_ROBOTS", "k_nearest: the robots channel in the CBF filter (cbf_robots)"),
     ("CBF_SWEEPS", "k_nearest: QP sweeps of the CBF filter (cbf_sweeps)"),
+    ("KNN_KEEP", "k_nearest: knn_keep_encounter (a jump of the threat point does not restart the encounter)"),
     ("ONOP", "k_nearest: offset of near_obstacles_position in the observation"),
     ("ONOV", "k_nearest: offset of near_obstacles_velocity"),
     ("ONOK", "k_nearest: offset of near_obstacles_valid"),
@@ -267,6 +268,7 @@ _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": P
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
     "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
+    "knn_keep_encounter",
 }
 
 
@@ -335,6 +337,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
         I[I_KNN_COMP] = bool(p["knn_compensate"])
         I[I_CBF_ROBOTS] = bool(p["cbf_robots"])
         I[I_CBF_SWEEPS] = int(p["cbf_sweeps"])
+        I[I_KNN_KEEP] = bool(p["knn_keep_encounter"])
         for slot, name in ((I_ONOP, "near_obstacles_position"), (I_ONOV, "near_obstacles_velocity"),
                            (I_ONOK, "near_obstacles_valid"), (I_ONRP, "near_robots_position"),
                            (I_ONRV, "near_robots_velocity"), (I_ONRK, "near_robots_valid")):
@@ -484,7 +487,8 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
         else:
             pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
             pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
-        return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped)
+        restart = fresh if I[I_KNN_KEEP] != 0 else jumped  # knn_keep_encounter
+        return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, restart)
     jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
         abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
     # 1. edge point (leader-aligned axes) and its formation-relative velocity
@@ -502,7 +506,8 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
 
 @_jit
 def _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped):
-    """Steps 2-4 of :func:`_stabilised_shift` from the edge point ``p`` and its velocity ``ṗ``."""
+    """Steps 2-4 of :func:`_stabilised_shift` from the edge point ``p`` and its velocity ``ṗ``
+    (``jumped``: the encounter restarts)."""
     dt = P[P_DT]
     i_pp = I[I_SPPREV]
     i_pd = I[I_SPDOT]

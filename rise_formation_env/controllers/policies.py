@@ -170,6 +170,9 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "lead_tau": 0.2,
     # bound (rad/s) of the filtered turn rate |omega_c| (the filter turns at u_y / ahead, ahead = 0.2 m)
     "cbf_omega_max": 6.0,
+    # k_nearest: a jump of the threat point restarts its velocity estimate only, not the encounter
+    # (side, latched level, extra shift); an encounter starts when the threat level engages
+    "knn_keep_encounter": True,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -218,7 +221,8 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
+          "knn_keep_encounter")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -691,7 +695,9 @@ class FormationPolicy:
         s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
         lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
         engaged = lam > 0.0
-        start = engaged & (~self.av_active | jumped)
+        # k_nearest + knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
+        restart = fresh if self.knn and p["knn_keep_encounter"] else jumped
+        start = engaged & (~self.av_active | restart)
         # 3. side: chosen when the encounter starts, kept for the rest of it
         side_new = laws.passing_side(pe, psi_d, p["side_tie"])
         side_kept = laws.keep_side(self.av_side, pe, p["side_flip_margin"])
@@ -963,6 +969,21 @@ class NNRISEPolicy(FormationPolicy):
            deviation is used, not their intended shift: a leader that the
            filter pushes round the other side would otherwise send its
            follower into the obstacle.
+        4. *A noisy jump of the threat point does not restart the encounter*
+           (``knn_keep_encounter``; issue 11, stress suite ``cluster`` 1 m/s
+           layout 1 and ``sweep`` 1 m/s layout 0). The threat point jumping by
+           more than ``obstacle_jump_distance`` restarts only its velocity
+           estimate; the encounter (passing side, latched level, the extra
+           shift while held back) starts only when the threat level engages
+           and is kept while it stays engaged (the side still flips by
+           :func:`.laws.keep_side`). Before, the sensor noise on the range
+           (``s`` of a follower pressed against an obstacle varied 0.33-0.74 m
+           from sample to sample) made the point "jump" in most samples, each
+           jump re-chose the side (-sgn p_y, or outward within ``side_tie`` of
+           dead ahead: it flipped hundreds of times) and reset the extra
+           shift, so a follower held in front of an obstacle (F3 in the
+           cluster: pressed against it from 14 s on, all 8 seeds) never got
+           round it and was left behind (``formation error > 5 L_d``).
 
         Both backends run these: the numba policy kernel calls the same
         equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,
