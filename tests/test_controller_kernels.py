@@ -155,7 +155,7 @@ KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev"
 
 
 @pytest.mark.parametrize("params", [{}, {"knn_compensate": False, "cbf_robots": False, "cbf_sweeps": 3,
-                                         "knn_keep_encounter": False, "speed_k": 1.0, "speed_margin": 0.6}],
+                                         "knn_keep_encounter": True, "speed_k": 1.0, "speed_margin": 0.6}],
                          ids=["default", "switches-filter-binding"])
 def test_numba_matches_numpy_k_nearest_avoidance(params):
     """stabilised_high_gain's k_nearest path (threat from the obstacle channel, leaders' deviation

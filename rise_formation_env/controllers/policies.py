@@ -171,8 +171,9 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     # bound (rad/s) of the filtered turn rate |omega_c| (the filter turns at u_y / ahead, ahead = 0.2 m)
     "cbf_omega_max": 6.0,
     # k_nearest: a jump of the threat point restarts its velocity estimate only, not the encounter
-    # (side, latched level, extra shift); an encounter starts when the threat level engages
-    "knn_keep_encounter": True,
+    # (side, latched level, extra shift); an encounter starts when the threat level engages.
+    # Opt-in: fixes two 1 m/s stress layouts but stalls four at 5 m/s (see stabilised_high_gain)
+    "knn_keep_encounter": False,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -969,9 +970,9 @@ class NNRISEPolicy(FormationPolicy):
            deviation is used, not their intended shift: a leader that the
            filter pushes round the other side would otherwise send its
            follower into the obstacle.
-        4. *A noisy jump of the threat point does not restart the encounter*
-           (``knn_keep_encounter``; issue 11, stress suite ``cluster`` 1 m/s
-           layout 1 and ``sweep`` 1 m/s layout 0). The threat point jumping by
+        4. *Opt-in, off by default:* ``knn_keep_encounter = True`` -- a noisy
+           jump of the threat point does not restart the encounter (issue 11,
+           stress suite ``cluster`` 1 m/s layout 1 and ``sweep`` 1 m/s layout 0). The threat point jumping by
            more than ``obstacle_jump_distance`` restarts only its velocity
            estimate; the encounter (passing side, latched level, the extra
            shift while held back) starts only when the threat level engages
@@ -983,7 +984,11 @@ class NNRISEPolicy(FormationPolicy):
            dead ahead: it flipped hundreds of times) and reset the extra
            shift, so a follower held in front of an obstacle (F3 in the
            cluster: pressed against it from 14 s on, all 8 seeds) never got
-           round it and was left behind (``formation error > 5 L_d``).
+           round it and was left behind (``formation error > 5 L_d``). With the
+           switch on, those two layouts pass (8/8 seeds each), but the full
+           suite (``python benchmarks/stress_suite.py``, commit b6d004f) then
+           stalls both ``cluster`` and both ``gate`` layouts at 5 m/s (k_nearest
+           60/64 layouts in all), so it is not the default.
 
         Both backends run these: the numba policy kernel calls the same
         equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,
