@@ -170,6 +170,10 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "lead_tau": 0.2,
     # bound (rad/s) of the filtered turn rate |omega_c| (the filter turns at u_y / ahead, ahead = 0.2 m)
     "cbf_omega_max": 6.0,
+    # k_nearest: a jump of the threat point restarts its velocity estimate only, not the encounter
+    # (side, latched level, extra shift); an encounter starts when the threat level engages.
+    # Opt-in: fixes two 1 m/s stress layouts but stalls four at 5 m/s (see stabilised_high_gain)
+    "knn_keep_encounter": False,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -218,7 +222,8 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots")
+_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
+          "knn_keep_encounter")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -691,7 +696,9 @@ class FormationPolicy:
         s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
         lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
         engaged = lam > 0.0
-        start = engaged & (~self.av_active | jumped)
+        # k_nearest + knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
+        restart = fresh if self.knn and p["knn_keep_encounter"] else jumped
+        start = engaged & (~self.av_active | restart)
         # 3. side: chosen when the encounter starts, kept for the rest of it
         side_new = laws.passing_side(pe, psi_d, p["side_tie"])
         side_kept = laws.keep_side(self.av_side, pe, p["side_flip_margin"])
@@ -714,7 +721,7 @@ class FormationPolicy:
         # 5. law (10) about the laterally shifted set point
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
             # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
-            dev = np.where(follower, L * np.sin(psi) - L_d * np.sin(psi_d), 0.0)
+            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
             lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
             lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
             self.av_lead = lead
@@ -764,13 +771,10 @@ class FormationPolicy:
         and bearing (sensing range / 0 when nothing is sensed)."""
         p = self.params
         x, y, rvx, rvy, ok = self._knn_points(obs, "obstacles")
-        s_k = np.maximum(np.hypot(x, y), self.s_min)
-        ang = np.arctan2(y, x)
-        thb = th_ij[..., None]
-        pe = laws.edge_point_leader_frame(s_k, ang, thb)                   # (E, K, k, 2)
-        gx, gy = rvx + v[..., None], rvy + (self.body_ahead * w)[..., None]  # ground velocity, body axes
-        c, sn = np.cos(-thb), np.sin(-thb)
-        pdot = laws._stack2(c * gx - sn * gy - v_i[..., None], sn * gx + c * gy)
+        s_k, ang, pe0, pe1, pd0, pd1 = laws.sensed_point_terms(x, y, rvx, rvy, v[..., None], w[..., None],
+                                                               v_i[..., None], th_ij[..., None], self.body_ahead,
+                                                               self.s_min)  # (E, K, k) each
+        pe, pdot = laws._stack2(pe0, pe1), laws._stack2(pd0, pd1)
         s_p = np.where(ok > 0.5, laws.predicted_distance(pe, pdot, p["look_ahead"]), np.inf)
         best = np.argmin(s_p, axis=-1)[..., None]
         pick = lambda a: np.take_along_axis(a, best, axis=-1)[..., 0]  # noqa: E731
@@ -967,9 +971,31 @@ class NNRISEPolicy(FormationPolicy):
            deviation is used, not their intended shift: a leader that the
            filter pushes round the other side would otherwise send its
            follower into the obstacle.
+        4. *Opt-in, off by default:* ``knn_keep_encounter = True`` -- a noisy
+           jump of the threat point does not restart the encounter (issue 11,
+           stress suite ``cluster`` 1 m/s layout 1 and ``sweep`` 1 m/s layout 0). The threat point jumping by
+           more than ``obstacle_jump_distance`` restarts only its velocity
+           estimate; the encounter (passing side, latched level, the extra
+           shift while held back) starts only when the threat level engages
+           and is kept while it stays engaged (the side still flips by
+           :func:`.laws.keep_side`). Before, the sensor noise on the range
+           (``s`` of a follower pressed against an obstacle varied 0.33-0.74 m
+           from sample to sample) made the point "jump" in most samples, each
+           jump re-chose the side (-sgn p_y, or outward within ``side_tie`` of
+           dead ahead: it flipped hundreds of times) and reset the extra
+           shift, so a follower held in front of an obstacle (F3 in the
+           cluster: pressed against it from 14 s on, all 8 seeds) never got
+           round it and was left behind (``formation error > 5 L_d``). With the
+           switch on, those two layouts pass (8/8 seeds each), but the full
+           suite (``python benchmarks/stress_suite.py``, commit b6d004f) then
+           stalls both ``cluster`` and both ``gate`` layouts at 5 m/s (k_nearest
+           60/64 layouts in all), so it is not the default.
 
-        The numba policy kernel does not cover these yet: the policy then runs
-        on numpy (``backend_reason`` says so), with the filter's QP compiled.
+        Both backends run these: the numba policy kernel calls the same
+        equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,
+        ``safety.filter_control_velocity``; the filter at the kernel's
+        ``_command_filter`` hook, the extra gains/state as rows of its layout
+        tables), and ``tests/test_controller_kernels.py`` checks that they agree.
         """
 
     name = "nn_rise"
