@@ -55,6 +55,11 @@ class Layout:
         self.n = k
         self.at = namedtuple(f"{name}_offsets", [f.upper() for f in names])(*offsets.values())
 
+    def constants(self, prefix: str) -> dict[str, int]:
+        """``{prefix + NAME: offset}`` of every field (upper-case names): module-level integer
+        constants for kernels that index with globals (``globals().update(...)``)."""
+        return {prefix + f.upper(): k for f, k in self._offsets.items()}
+
     def offset(self, field: str) -> int:
         """Offset of ``field`` (a ``KeyError`` naming the allowed fields otherwise)."""
         try:

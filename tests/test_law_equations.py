@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rise_formation_env.controllers import jitable, laws
-from rise_formation_env.controllers._layout import Layout
+from rise_formation_env.layouts import Layout
 
 numba = pytest.importorskip("numba")
 
@@ -200,12 +200,12 @@ def test_hand_worked_values():
 
 
 def test_layout_tables():
-    lay = Layout("X_", (("A", 1, "a"), ("B", 3, "b"), ("C", 2, "c")), start=4)
-    assert lay.constants() == {"X_A": 4, "X_B": 5, "X_C": 8} and lay.size == 10
-    with pytest.raises(ValueError, match="'A'"):
-        Layout("X_", (("A", 1, ""), ("A", 1, "")))
+    lay = Layout("X_", (("A", 1, "", "a"), ("B", 3, "", "b"), ("C", 2, "", "c")))
+    assert lay.constants("X_") == {"X_A": 0, "X_B": 1, "X_C": 4} and lay.n == 6
+    with pytest.raises(ValueError, match="duplicate"):
+        Layout("X_", (("A", 1, "", ""), ("A", 1, "", "")))
     with pytest.raises(ValueError, match="size"):
-        Layout("X_", (("A", 0, ""),))
+        Layout("X_", (("A", 0, "", ""),))
 
 
 def test_kernel_layouts_are_generated_from_their_tables():

@@ -42,7 +42,7 @@ differ from numpy's SIMD ones in the last bit.
 Packed layouts (float parameters ``P``, integer switches and offsets ``I``,
 per-robot state ``S``, observation fields read) are generated from one field
 table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, ``_OBS_FIELDS``;
-:class:`._layout.Layout`): adding a gain, switch, state block or observation
+:class:`rise_formation_env.layouts.Layout`): adding a gain, switch, state block or observation
 field is one row.
 
 Within this backend the result for one environment is **bit-identical whatever
@@ -125,8 +125,8 @@ from rise_formation_env import dynamics as _dynamics  # noqa: E402
 from rise_formation_env import formation as _formation  # noqa: E402
 
 from . import laws, safety  # noqa: E402
-from ._layout import Layout  # noqa: E402
-from .jitable import clip, maximum, minimum, sigmoid, sign, smoothstep, wrap_angle  # noqa: E402
+from rise_formation_env.layouts import Layout  # noqa: E402
+from .jitable import clip, maximum, minimum, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -134,7 +134,7 @@ PARALLEL_MIN_ROBOTS = 256
 N_IN = 16  # = policies.N_IN_FOLLOWER (the padded NN input size)
 
 # ---------------------------------------------------------------------------
-# Packed layouts (private): one field table each, constants generated (controllers/_layout.py)
+# Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.layouts.Layout`, the env's facility)
 # ---------------------------------------------------------------------------
 
 #: observation fields read by the kernel: (constant suffix, observation_layout name, width, doc);
@@ -160,7 +160,7 @@ _OBS_FIELDS = (
 )
 OBS_FIELDS = tuple(f[1] for f in _OBS_FIELDS)
 OBS_WIDTH = tuple(f[2] for f in _OBS_FIELDS)
-_OBS = Layout("F_", ((f[0], 1, f[3]) for f in _OBS_FIELDS))  # index of the field's offset in I[I_OBS:]
+_OBS = Layout("F_", ((f[0], 1, "", f[3]) for f in _OBS_FIELDS))  # index of the field's offset in I[I_OBS:]
 
 #: per-robot state blocks along the last axis of ``S``: (policy attribute, I_ constant suffix, width, doc);
 #: width ``None``: ``W`` (2 N_h) and ``V`` (N_IN N_h), sized at allocation.
@@ -219,9 +219,9 @@ _SWITCHES = (
     ("ONRV", "k_nearest: offset of near_robots_velocity"),
     ("ONRK", "k_nearest: offset of near_robots_valid"),
 )
-_INTS = Layout("I_", [(n, 1, d) for n, d in _SWITCHES]
-               + [(suffix, 1, f"offset of {n} in S") for n, suffix, _w, _d in _STATE]
-               + [("NS", 1, "state width per robot"), ("OBS", len(_OBS), "observation offsets (F_*)")])
+_INTS = Layout("I_", [(n, 1, "", d) for n, d in _SWITCHES]
+               + [(suffix, 1, "", f"offset of {n} in S") for n, suffix, _w, _d in _STATE]
+               + [("NS", 1, "", "state width per robot"), ("OBS", _OBS.n, "", "observation offsets (F_*)")])
 
 #: float parameters ``P[:P_ROBOT]``: (constant suffix, parameter key, doc); then N_R per robot
 _PARAMS = (
@@ -254,17 +254,17 @@ _PARAMS = (
     ("SRANGE", "sensing_range", "k_nearest: obstacles.sensing_range (m)"),
 )
 _P_NAMES = tuple(f[1] for f in _PARAMS)
-_FLOATS = Layout("P_", ((f[0], 1, f[2]) for f in _PARAMS))
+_FLOATS = Layout("P_", ((f[0], 1, "", f[2]) for f in _PARAMS))
 #: per-robot float block after ``P_ROBOT``
-_ROBOT = Layout("R_", (("ROOT", 1, "1 for the formation root"), ("KS", 1, "k_s"), ("M", 1, "true m"),
-                       ("M22", 1, "true m22"), ("A", 1, "true a"), ("MU", 4, "true friction mu1..mu4"),
-                       ("PARENT", 1, "k_nearest: position of the parent among the driven robots (-1: none)")))
+_ROBOT = Layout("R_", (("ROOT", 1, "", "1 for the formation root"), ("KS", 1, "", "k_s"), ("M", 1, "kg", "true m"),
+                       ("M22", 1, "", "true m22"), ("A", 1, "m", "true a"), ("MU", 4, "", "true friction mu1..mu4"),
+                       ("PARENT", 1, "", "k_nearest: position of the parent among the driven robots (-1: none)")))
 
 for _layout in (_OBS, _INTS, _FLOATS, _ROBOT):
-    globals().update(_layout.constants())
-P_ROBOT = _FLOATS.size
-N_R = _ROBOT.size
-N_I = _INTS.size
+    globals().update(_layout.constants(_layout.name))
+P_ROBOT = _FLOATS.n
+N_R = _ROBOT.n
+N_I = _INTS.n
 
 POLICY_NN_RISE, POLICY_NN, POLICY_CT = 0, 1, 2
 AVOID_NONE, AVOID_PAPER, AVOID_SHIFTED, AVOID_STABILISED = 0, 1, 2, 3
