@@ -891,11 +891,11 @@ class NNRISEPolicy(FormationPolicy):
         law (10) about it instead of (46), a safety term on ``v_c``).
         Section IV gains. Converges from the Scenario I start, but the heading
         mode stays lightly damped (ζ ≈ 0.13): a sharp leader manoeuvre rings
-        through the chain and can make the second tier diverge. Scenario II,
-        seeds 0-9, noise on and off: no collision, no divergence, followers
-        back in formation (least obstacle clearance 0.065 m with noise --
-        F3, whose leader F1 swerves just ahead of it --, 0.14 m without;
-        ``python -m rise_formation_env.controllers.analysis --scenario2``).
+        through the chain and can make the second tier diverge. Scenario II:
+        no collision, no divergence, followers back in formation; the least
+        clearances are measured in the reproduction report (Claim 3) and by
+        ``python -m rise_formation_env.controllers.analysis --scenario2``
+        (the closest robot is F3, whose leader F1 swerves just ahead of it).
 
         *Low-speed divergence with any obstacle (issue 11, fixed).* Before the
         fix ``stabilised`` diverged (``|ω| > 50 rad/s``, before 2.3 s) in 1-2
@@ -925,10 +925,10 @@ class NNRISEPolicy(FormationPolicy):
         ``stabilised`` with ``k_s = 100`` (leader and followers, Section IV:
         35): heading-mode damping ζ ≈ 0.41 instead of 0.13; robust to leader
         manoeuvres, lower second-tier errors with noise, about 2-3x the
-        noise-driven torque. The recommended variant for Scenario II: seeds
-        0-9, noise on and off, least obstacle clearance 0.14 m (the safety
-        term's margin), robots >= 0.69 m apart, end errors at the
-        obstacle-free noise floor.
+        noise-driven torque. The recommended variant for Scenario II: no
+        collision with noise on and off, the obstacle clearance held near the
+        safety term's margin, end errors at the obstacle-free noise floor (the
+        measured clearances: the reproduction report, Claim 3).
 
         *With ``obstacles.sensing: k_nearest`` (issue 11; switch
         ``knn_avoidance = True``, inert with the paper's sensing, so there
