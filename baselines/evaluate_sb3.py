@@ -2,7 +2,7 @@
 
 The model folder is the one ``train_sb3.py`` / ``train_bc.py`` write and
 ``baselines/models/<name>/`` ships (``meta.json``, ``model.zip``, optional
-``normalizer.npz``); it is loaded by :func:`rise_formation_env.learned.load_policy`,
+``normalizer.npz``); it is loaded by :func:`rise_formation_env.learning.model_folders.load_policy`,
 which checks the scenario's observation layout, action mode and agents against
 ``meta.json``. ``--json`` writes the schema of ``rise-formation evaluate --json``
 (``controller`` = the model's name, ``variant`` = ``kind/algorithm``); with
@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
 
     import rise_formation_env as rfe
-    from rise_formation_env.learned import ModelFileError, ModelMismatchError, load_policy
+    from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError, load_policy
 
     try:
         factory = load_policy(args.model)

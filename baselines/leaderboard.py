@@ -44,14 +44,14 @@ WALL_LIMIT_S = 30 * 60
 
 def _zero_residual(env):
     from rise_formation_env import controllers
-    from rise_formation_env.residual import ResidualPolicy, zero_correction
+    from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
 
     ref = controllers.make("nn_rise", env, variant="stabilised_high_gain")
     return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
 
 
 def _hold(env):
-    from rise_formation_env.residual import HoldLeaderPolicy
+    from rise_formation_env.learning.residual import HoldLeaderPolicy
 
     return HoldLeaderPolicy(env)
 
@@ -82,8 +82,8 @@ def _models() -> list[str]:
 def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=print) -> list[dict]:
     """Every row's evaluation (the JSON of ``EvaluationResult``) plus ``label``, ``kind`` and ``meta``."""
     import rise_formation_env as rfe
-    from rise_formation_env.evaluation import parse_seeds
-    from rise_formation_env.learned import load_policy, read_meta
+    from rise_formation_env.bench.evaluation import parse_seeds
+    from rise_formation_env.learning.model_folders import load_policy, read_meta
 
     kw = {} if max_cycles is None else {"max_cycles": max_cycles}
     rows = []
@@ -113,8 +113,8 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
 def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | None) -> str:
     """The reference and every shipped model on further unseen seeds: completed episodes and mean separation."""
     import rise_formation_env as rfe
-    from rise_formation_env.evaluation import parse_seeds
-    from rise_formation_env.learned import load_policy
+    from rise_formation_env.bench.evaluation import parse_seeds
+    from rise_formation_env.learning.model_folders import load_policy
 
     kw = {} if max_cycles is None else {"max_cycles": max_cycles}
     used = set(parse_seeds(seeds))
@@ -122,7 +122,7 @@ def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | No
          "|---|---|---|---|---|"]
     ref_mean = None
     for r in [next(r for r in rows if r["label"] == REFERENCE)] + [r for r in rows if r["meta"] is not None]:
-        from rise_formation_env.learned import read_meta
+        from rise_formation_env.learning.model_folders import read_meta
 
         if r["meta"] is None:
             res = rfe.evaluate("nn_rise", scenario, seeds=seeds, variant="stabilised_high_gain", keep_histories=False,
@@ -313,7 +313,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--robustness-seeds", default="105-119",
                    help="further unseen seeds for the reference and the learned models ('' for none)")
     args = p.parse_args(argv)
-    from rise_formation_env.learned import source_commit
+    from rise_formation_env.learning.model_folders import source_commit
 
     t0 = time.perf_counter()
     command = "python baselines/leaderboard.py " + " ".join(

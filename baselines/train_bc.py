@@ -2,7 +2,7 @@
 
 The expert (``nn_rise/stabilised_high_gain`` by default) is rolled out on the
 training scenario, one episode per training seed, in the batched env
-(:func:`rise_formation_env.imitation.collect_expert`; optionally with
+(:func:`rise_formation_env.learning.imitation.collect_expert`; optionally with
 exploration noise on the executed command, DART, the labels staying the
 expert's). An MLP regresses the expert's command, scaled to ``[-1, 1]`` by the
 action bound, on the normalised network observation. The folder
@@ -70,8 +70,8 @@ class BCConfig:
 
     def __post_init__(self) -> None:
         from rise_formation_env import controllers
-        from rise_formation_env.evaluation import parse_seeds
-        from rise_formation_env.learned import OBSERVATION_TRANSFORMS
+        from rise_formation_env.bench.evaluation import parse_seeds
+        from rise_formation_env.learning.model_folders import OBSERVATION_TRANSFORMS
 
         for name, lo in (("episodes", 1), ("epochs", 1), ("batch_size", 1), ("torch_threads", 1)):
             v = getattr(self, name)
@@ -149,9 +149,9 @@ def main(argv: list[str] | None = None) -> dict:
     import numpy as np
 
     import rise_formation_env as rfe
-    from rise_formation_env import vector
-    from rise_formation_env.imitation import collect_expert, save_bc, train_bc
-    from rise_formation_env.learned import ObservationNormalizer, load_policy, meta_for, observation_transform, \
+    from rise_formation_env.envs import vector
+    from rise_formation_env.learning.imitation import collect_expert, save_bc, train_bc
+    from rise_formation_env.learning.model_folders import ObservationNormalizer, load_policy, meta_for, observation_transform, \
         write_meta
 
     try:

@@ -1,6 +1,6 @@
 """Train a BenchMARL algorithm (MAPPO, IPPO, MASAC) on a formation task, then score it like the controllers.
 
-The task (``rise_formation_env.benchmarl_task``: ``rl_followers`` or
+The task (``rise_formation_env.envs.benchmarl_task``: ``rl_followers`` or
 ``rl_followers_obstacles``) runs ``--num-envs`` formations in one batched
 TorchRL env. After training, the actor is written as a model folder
 (``meta.json`` with kind ``"benchmarl"``, ``policy.pt``) and evaluated with
@@ -91,9 +91,9 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install \"rise-formation-env[benchmarl]\"") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.benchmarl_policy import save_actor
-    from rise_formation_env.benchmarl_task import make_task
-    from rise_formation_env.learned import load_policy, meta_for, write_meta
+    from rise_formation_env.learning.benchmarl_policy import save_actor
+    from rise_formation_env.envs.benchmarl_task import make_task
+    from rise_formation_env.learning.model_folders import load_policy, meta_for, write_meta
 
     torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "benchmarl", args.algorithm)

@@ -10,9 +10,9 @@ RLlib's new API stack (Ray 2.60: ``PPOConfig().environment(...).multi_agent(...)
 .env_runners(...)``, RLModule + Learner).
 
 After training, the algorithm checkpoint is written to ``OUT/checkpoint`` and
-``OUT/meta.json`` (kind ``rllib``, :mod:`rise_formation_env.learned`), and the
+``OUT/meta.json`` (kind ``rllib``, :mod:`rise_formation_env.learning.model_folders`), and the
 policy is evaluated with the same ``rise_formation_env.evaluate`` and metrics as
-the reference controllers (``rise_formation_env.learned.load_policy(OUT)``:
+the reference controllers (``rise_formation_env.learning.model_folders.load_policy(OUT)``:
 the RLModule's deterministic action, mapped to the action bounds as RLlib's env
 runners map it)::
 
@@ -136,14 +136,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     """Train, save the checkpoint and meta.json into ``args.out``, evaluate; returns a summary dict."""
-    from rise_formation_env.sweep import require_extra
+    from rise_formation_env.bench.sweep import require_extra
 
     ray = require_extra("ray", "ray", "baselines/train_rllib.py")
     require_extra("ray.rllib", "ray", "baselines/train_rllib.py")
     torch = require_extra("torch", "rl", "baselines/train_rllib.py (RLlib's PPO learner is torch)")
 
     import rise_formation_env as rfe
-    from rise_formation_env import learned
+    from rise_formation_env.learning import model_folders as learned
 
     torch.set_num_threads(1)
     overrides = {} if args.max_cycles is None else {"max_cycles": int(args.max_cycles)}

@@ -1,13 +1,13 @@
 """Train a Stable-Baselines3 agent (PPO or SAC, from scratch or as a residual) and write a model folder.
 
 Every (environment, follower) pair is one SB3 environment of
-``rise_formation_env.vector.make_sb3_vec_env`` (parameter sharing across the
+``rise_formation_env.envs.vector.make_sb3_vec_env`` (parameter sharing across the
 followers); the leader is driven by the scenario's reference policy. The
 learner acts in ``[-1, 1]^2``: the action is ``u_max * a`` (from scratch) or,
 with ``residual:``, the reference law's command plus ``bound * a``
-(:mod:`rise_formation_env.residual`). After training the model folder
+(:mod:`rise_formation_env.learning.residual`). After training the model folder
 (``meta.json``, ``model.zip``, ``normalizer.npz``, ``progress.csv``) is scored
-through :func:`rise_formation_env.learned.load_policy` on ``eval_scenario`` and
+through :func:`rise_formation_env.learning.model_folders.load_policy` on ``eval_scenario`` and
 the evaluation seeds (``metrics.json``, the schema of ``rise-formation evaluate --json``).
 
 Hyper-parameters come from a YAML file (``--config configs/train/<name>.yaml``,
@@ -117,9 +117,9 @@ class TrainConfig:
                 raise ValueError(f"{name}: a mapping, got {getattr(self, name)!r}")
         if self.residual is not None and not isinstance(self.residual, Mapping):
             raise ValueError(f"residual: null or a mapping {{controller, variant, bound}}, got {self.residual!r}")
-        from rise_formation_env.evaluation import parse_seeds
-        from rise_formation_env.learned import OBSERVATION_TRANSFORMS
-        from rise_formation_env.residual import ResidualSpec
+        from rise_formation_env.bench.evaluation import parse_seeds
+        from rise_formation_env.learning.model_folders import OBSERVATION_TRANSFORMS
+        from rise_formation_env.learning.residual import ResidualSpec
 
         if self.observation not in OBSERVATION_TRANSFORMS:
             raise ValueError(f"observation: one of {sorted(OBSERVATION_TRANSFORMS)}, got {self.observation!r}")
@@ -265,10 +265,10 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install 'rise-formation-env[rl]'") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.learned import (ObservationNormalizer, load_policy, meta_for, observation_transform,
+    from rise_formation_env.learning.model_folders import (ObservationNormalizer, load_policy, meta_for, observation_transform,
                                             write_meta)
-    from rise_formation_env.residual import ResidualSpec, learner_vec_env
-    from rise_formation_env.vector import make_sb3_vec_env
+    from rise_formation_env.learning.residual import ResidualSpec, learner_vec_env
+    from rise_formation_env.envs.vector import make_sb3_vec_env
 
     torch.set_num_threads(cfg.torch_threads)
     out = args.out

@@ -3,7 +3,7 @@
     python benchmarks/animation_speed.py [--frames 150]
 
 Draws the same frames of a recorded Scenario II episode (nn_rise, stabilised_high_gain, seed 0)
-with :class:`rise_formation_env.rendering.FormationAnimator` twice in one run: (a) ``draw(k)``
+with :class:`rise_formation_env.report.rendering.FormationAnimator` twice in one run: (a) ``draw(k)``
 (artists updated in place, the static panel restored from a cached background, only the
 moving artists re-rendered) and (b) the same updates with every artist drawn by a full ``canvas.draw()``,
 which is what ``FuncAnimation.save``/``savefig`` per frame costs. Prints frames per second of both and
@@ -16,7 +16,7 @@ import argparse
 import time
 
 import rise_formation_env as rfe
-from rise_formation_env.rendering import FormationAnimator, frame_times, sample_episode, scene_of
+from rise_formation_env.report.rendering import FormationAnimator, frame_times, sample_episode, scene_of
 
 
 def main(argv=None) -> None:

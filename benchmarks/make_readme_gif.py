@@ -4,7 +4,7 @@
     python benchmarks/make_readme_gif.py --out /tmp/formation.gif
 
 Two clips of the recommended controller (``nn_rise``, variant ``stabilised_high_gain``),
-seed 0, drawn from the recorded episodes by :class:`rise_formation_env.rendering.FormationAnimator`
+seed 0, drawn from the recorded episodes by :class:`rise_formation_env.report.rendering.FormationAnimator`
 (nothing is re-simulated for the frames):
 
 1. Scenario I (``paper_scenario1``: noise and disturbances on): the 90 degree right turn
@@ -25,7 +25,7 @@ import time
 import numpy as np
 
 import rise_formation_env as rfe
-from rise_formation_env.rendering import FormationAnimator, frame_times, sample_episode, scene_of
+from rise_formation_env.report.rendering import FormationAnimator, frame_times, sample_episode, scene_of
 
 CONTROLLER, VARIANT, SEED = "nn_rise", "stabilised_high_gain", 0
 #: (scenario, first s, last s, speed, caption)

@@ -6,10 +6,10 @@ Measures
    wedge) with NN/RISE driven through the PettingZoo ``env.step`` loop,
    split into the env's share (same loop with zero torques) and the policy's;
 2. ``--seeds`` seeds one after another in that loop vs together in the batched
-   env (``rise_formation_env.vector``) with ``act_batch``;
+   env (``rise_formation_env.envs.vector``) with ``act_batch``;
 3. the evaluation path of ``rise-formation evaluate --seeds 0`` (one episode,
    recorded for the metrics) through the ``env.step`` loop vs fused
-   (:mod:`rise_formation_env.rollout`: the policy runs inside the compiled step,
+   (:mod:`rise_formation_env.bench.rollout`: the policy runs inside the compiled step,
    many samples per Python call), side by side, with a check that both give the
    same metrics; and the whole ``evaluate`` call as the command runs it.
 
@@ -65,7 +65,7 @@ def _sequential(scenario: str, controller: str | None, variant: str, seeds: list
 
 def _batched(scenario: str, controller: str, variant: str, seeds: list[int], max_cycles: int) -> dict | None:
     try:
-        from rise_formation_env import vector
+        from rise_formation_env.envs import vector
     except ImportError:
         return None
     if not hasattr(vector, "make"):
@@ -89,8 +89,8 @@ def _batched(scenario: str, controller: str, variant: str, seeds: list[int], max
 
 def _evaluation_path(scenario: str, controller: str, variant: str, max_cycles: int, fuse: bool) -> dict:
     """One recorded episode (seed 0) as ``evaluate`` runs it: the env.step loop or fused."""
-    from rise_formation_env import evaluation
-    from rise_formation_env.metrics import episode_metrics
+    from rise_formation_env.bench import evaluation
+    from rise_formation_env.bench.metrics import episode_metrics
 
     env = rfe.parallel_env(scenario, max_cycles=max_cycles)
     pol = controllers.make(controller, env, variant=variant)
@@ -103,7 +103,7 @@ def _evaluation_path(scenario: str, controller: str, variant: str, max_cycles: i
 
 def _evaluate_call(scenario: str, controller: str, variant: str, max_cycles: int) -> dict:
     """``rise-formation evaluate --seeds 0`` as a library call (fused when it can)."""
-    from rise_formation_env import evaluation
+    from rise_formation_env.bench import evaluation
 
     t0 = time.perf_counter()
     res = evaluation.evaluate(controller, scenario, seeds=[0], variant=variant, max_cycles=max_cycles,
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     print(f"  {len(seeds)} seeds one after another: {seq['wall_s']:.2f} s wall")
     bat = _batched(args.scenario, args.controller, args.variant, seeds, T)
     if bat is None:
-        print("  batched: rise_formation_env.vector not available")
+        print("  batched: rise_formation_env.envs.vector not available")
     else:
         print(f"  {len(seeds)} seeds batched (vector env + act_batch): {bat['wall_s']:.2f} s wall, "
               f"{seq['wall_s'] / bat['wall_s']:.1f}x faster than one after another")

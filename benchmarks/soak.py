@@ -3,7 +3,7 @@
 Steps three configurations for ``--steps`` env-steps each (default 10^6),
 resetting finished episodes as the faces do:
 
-* ``batched``: :func:`rise_formation_env.vector.make` with ``--num-envs``
+* ``batched``: :func:`rise_formation_env.envs.vector.make` with ``--num-envs``
   environments of Scenario I (all robots agents, varied torques, same-step
   auto-reset);
 * ``parallel``: the PettingZoo ``ParallelEnv`` of Scenario I, one env-step per
@@ -42,7 +42,7 @@ import time
 import numpy as np
 
 import rise_formation_env as rfe
-from rise_formation_env import vector
+from rise_formation_env.envs import vector
 
 SCENARIO = "paper_scenario1"
 EPISODE = 2000  # control samples per episode (2 s): every run resets many times

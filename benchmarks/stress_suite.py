@@ -1,10 +1,10 @@
 """The obstacle stress suite of issue 11 (maintainer step ``python benchmarks/regenerate_docs.py stress``).
 
-Runs :data:`rise_formation_env.stress.SUITE_RUNS` (the printed law, ``stabilised``,
+Runs :data:`rise_formation_env.bench.stress.SUITE_RUNS` (the printed law, ``stabilised``,
 ``stabilised_high_gain`` and ``computed_torque/stabilised``, each with the paper's
 sensing and with ``obstacles.sensing: k_nearest``) on the same generated layouts,
 writes the stress JSON (``--json``) and prints the markdown tables
-(:func:`rise_formation_env.stress.stress_markdown`; the reproduction report's
+(:func:`rise_formation_env.bench.stress.stress_markdown`; the reproduction report's
 stress section renders the same JSON).
 
 Usage::
@@ -21,7 +21,7 @@ import os
 import sys
 
 import rise_formation_env as rfe
-from rise_formation_env import stress
+from rise_formation_env.bench import stress
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """Sweep engines: the same 16-cell sweep on the local process pool and on a local Ray instance.
 
-Measures, in one run, the wall time of ``rise_formation_env.sweep.run_cells``
+Measures, in one run, the wall time of ``rise_formation_env.bench.sweep.run_cells``
 on ``engine="local"`` (a ProcessPoolExecutor with ``--workers`` processes,
 started per sweep) and on ``engine="ray"`` (Ray tasks on a local instance with
 ``--workers`` CPUs), checks that both give bit-identical lines (all fields but
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import ray
 
-    from rise_formation_env.sweep import load_sweep, run_cells, strip_timing
+    from rise_formation_env.bench.sweep import load_sweep, run_cells, strip_timing
 
     cells = load_sweep(sweep_spec()).expand()
     assert len(cells) == 16, len(cells)

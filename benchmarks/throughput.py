@@ -12,7 +12,7 @@ Ours (rise-formation-env):
     1 ms per env step, random torques uniform over the action space (a
     pre-drawn pool of 64, cycled; the peers get the same treatment), finished
     episodes reset;
-  * ``batched``: ``rise_formation_env.vector`` with the same scenario at
+  * ``batched``: ``rise_formation_env.envs.vector`` with the same scenario at
     1, 32, 1024 and 4096 environments (numba kernel, ``prange`` over the
     environments on all cores from 64 environments; also 4096 on one thread).
 
@@ -161,7 +161,7 @@ def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_r
         import numba
 
         numba.set_num_threads(threads)
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     over = {} if n_robots == 6 else {"formation.n_followers": n_robots - 1}
     w = vector.make(SCENARIO, max(num_envs, 64) if num_envs >= 64 else num_envs, **over)  # warm-up, same kernels
@@ -196,7 +196,8 @@ def _compile(seconds: float, **_):
     import numpy as np
 
     t0, c0 = time.perf_counter(), time.process_time()
-    from rise_formation_env import controllers, vector
+    from rise_formation_env import controllers
+    from rise_formation_env.envs import vector
 
     venv = vector.make(SCENARIO, 64)
     obs, _ = venv.reset(seed=0)

@@ -3,7 +3,7 @@
 * ``pettingzoo_wrapper``: TorchRL's ``PettingZooWrapper`` over
   ``parallel_env(scenario, info_mode="numeric")``, the one formation a
   PettingZoo env holds;
-* ``batched E``: :class:`rise_formation_env.torchrl_env.FormationTorchRLEnv`
+* ``batched E``: :class:`rise_formation_env.envs.torchrl_env.FormationTorchRLEnv`
   with ``E`` formations per call (``vector.make``: one kernel call per step).
 
 A frame is one step of one formation (all its agents), as TorchRL counts
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from rise_formation_env.torchrl_env import FormationTorchRLEnv, pettingzoo_wrapper
+    from rise_formation_env.envs.torchrl_env import FormationTorchRLEnv, pettingzoo_wrapper
 
     rows = []
     single = pettingzoo_wrapper(a.scenario)

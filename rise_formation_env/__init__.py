@@ -8,15 +8,19 @@ Network Control of Mobile Robot Formations Using RISE Feedback*, IEEE TSMC-B
 >>> env = rfe.parallel_env("paper_scenario1")
 """
 
-from .config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
-from .core import OBSERVATION_FIELDS, FormationCore, observation_layout
-from .environment import FormationParallelEnv, env, parallel_env, raw_env
-from .numeric_infos import DIVERGENCE_CAUSES, divergence_cause
+from . import _moved
+
+_moved.install()  # the old flat import paths (rise_formation_env.core, ...) warn and alias the new modules
+
+from .sim.config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
+from .sim.core import OBSERVATION_FIELDS, FormationCore, observation_layout
+from .envs.parallel_env import FormationParallelEnv, env, parallel_env, raw_env
+from .envs.numeric_infos import DIVERGENCE_CAUSES, divergence_cause
 
 from ._provenance import provenance
 from ._version import __version__
 
-#: Gymnasium id of the single-agent face (:class:`rise_formation_env.vector.SingleAgentFormationEnv`):
+#: Gymnasium id of the single-agent face (:class:`rise_formation_env.envs.vector.SingleAgentFormationEnv`):
 #: ``gymnasium.make(SINGLE_AGENT_ENV_ID, scenario="rl_followers", agent="F1")``.
 SINGLE_AGENT_ENV_ID = "RiseFormation-SingleFollower-v0"
 
@@ -26,7 +30,7 @@ def _register_gymnasium() -> None:
     import gymnasium
 
     if SINGLE_AGENT_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.vector:SingleAgentFormationEnv",
+        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.envs.vector:SingleAgentFormationEnv",
                            disable_env_checker=False)
 
 
@@ -51,17 +55,25 @@ __all__ = [
 ]
 
 
+_PUBLIC_MODULES = {"vector": f"{__name__}.envs.vector", "controllers": f"{__name__}.controllers",
+                   "metrics": f"{__name__}.bench.metrics", "evaluation": f"{__name__}.bench.evaluation"}
+
+
 def __getattr__(name):  # lazy faces that pull heavier modules
     if name == "evaluate":
-        from .evaluation import evaluate
+        from .bench.evaluation import evaluate
 
         return evaluate
     if name == "make_single_agent_env":
-        from .vector import make_single_agent_env
+        from .envs.vector import make_single_agent_env
 
         return make_single_agent_env
-    if name in ("vector", "controllers", "metrics", "evaluation"):
+    if name in _PUBLIC_MODULES:  # rise_formation_env.vector.make(...) etc.: the public API, no warning
         import importlib
 
-        return importlib.import_module(f".{name}", __name__)
+        return importlib.import_module(_PUBLIC_MODULES[name])
+    if f"{__name__}.{name}" in _moved.MOVED:  # an old module path as an attribute: warns, then the new module
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
     raise AttributeError(f"module 'rise_formation_env' has no attribute {name!r}")

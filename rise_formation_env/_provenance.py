@@ -18,24 +18,25 @@ carries :func:`physics_fingerprint`.
     sha256 (first 16 hex digits) over what decides the simulated
     trajectories and the reported numbers for given seeds:
 
-    * the plant, sensing, RNG and the env core: ``dynamics.py`` (eqs. 2-3),
-      ``formation.py`` (eqs. 1, 5-8), ``reference.py`` (eq. 4),
+    * the plant, sensing, RNG and the env core (``sim/``): ``dynamics.py``
+      (eqs. 2-3), ``formation.py`` (eqs. 1, 5-8), ``reference.py`` (eq. 4),
       ``obstacles.py``, ``rng.py`` (random streams), ``core.py`` (composition,
-      noise, observation, divergence), ``kernels.py`` (the fused numba step),
+      noise, observation, divergence), ``step_kernel.py`` (the fused numba step),
       ``config.py`` (defaults, aliases and validation of every field),
-      ``elementwise.py`` (the scalar/array helpers of every equation),
-      ``layouts.py`` (packed layouts), ``sensing.py`` (``k_nearest``);
+      ``elementwise.py`` and ``elementwise_laws.py`` (the scalar/array helpers
+      of every equation and law), ``layouts.py`` (packed layouts),
+      ``knn_sensing.py`` (``k_nearest``);
     * the laws: ``controllers/laws.py``, ``controllers/policies.py``,
-      ``controllers/kernels.py``, ``controllers/jitable.py``,
-      ``controllers/safety.py`` (the CBF filter), and ``rollout.py`` (fused rollouts);
-    * the metrics of Table II: ``metrics.py``;
+      ``controllers/sample_kernel.py``, ``controllers/safety.py`` (the CBF
+      filter), and ``bench/rollout.py`` (fused rollouts);
+    * the metrics of Table II: ``bench/metrics.py``;
     * the resolved scenarios the report runs (:data:`FINGERPRINT_SCENARIOS`,
       after ``base:`` merging and defaults, as canonical JSON).
 
-    Left out on purpose: the faces and loops (``environment.py``,
-    ``vector.py``, ``evaluation.py``; that they give the same trajectories is
+    Left out on purpose: the faces and loops (``envs/``,
+    ``bench/evaluation.py``; that they give the same trajectories is
     checked by the determinism tests), and the report and figures
-    (``reproduce.py``, ``rendering.py``), which change no number. Docstrings,
+    (``report/``), which change no number. Docstrings,
     comments, blank lines and trailing spaces are dropped before hashing, so
     documentation edits do not change the fingerprint; a code change does.
     ``tests/test_provenance.py`` compares the fingerprint recorded in the
@@ -61,9 +62,10 @@ __all__ = ["FINGERPRINT_MODULES", "FINGERPRINT_SCENARIOS", "commit", "physics_fi
 
 #: Package modules hashed by :func:`physics_fingerprint` (paths relative to the package).
 FINGERPRINT_MODULES = (
-    "dynamics.py", "formation.py", "reference.py", "obstacles.py", "rng.py", "core.py", "kernels.py", "config.py",
-    "controllers/laws.py", "controllers/policies.py", "controllers/kernels.py", "metrics.py",
-    "controllers/jitable.py", "rollout.py", "elementwise.py", "layouts.py", "sensing.py", "controllers/safety.py",
+    "sim/dynamics.py", "sim/formation.py", "sim/reference.py", "sim/obstacles.py", "sim/rng.py", "sim/core.py",
+    "sim/step_kernel.py", "sim/config.py", "sim/elementwise.py", "sim/elementwise_laws.py", "sim/layouts.py",
+    "sim/knn_sensing.py", "controllers/laws.py", "controllers/policies.py", "controllers/sample_kernel.py",
+    "controllers/safety.py", "bench/rollout.py", "bench/metrics.py",
 )
 #: Scenarios (resolved) hashed by :func:`physics_fingerprint`: the ones ``rise-formation reproduce`` runs.
 FINGERPRINT_SCENARIOS = ("paper_scenario1", "paper_scenario1_ideal", "paper_scenario2")
@@ -158,7 +160,7 @@ def physics_fingerprint(package_dir: str | None = None) -> str:
 @functools.lru_cache(maxsize=1)
 def _scenarios_text() -> str:
     """The resolved :data:`FINGERPRINT_SCENARIOS` as canonical JSON (read once per process)."""
-    from .config import load_scenario, to_dict
+    from .sim.config import load_scenario, to_dict
 
     parts = []
     for name in FINGERPRINT_SCENARIOS:

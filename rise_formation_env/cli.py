@@ -98,7 +98,7 @@ class _Progress:
 
 def _cmd_list(args) -> int:
     from . import controllers
-    from .config import available_scenarios
+    from .sim.config import available_scenarios
 
     print("scenarios:", ", ".join(available_scenarios()))
     for name, variants in controllers.available().items():
@@ -107,9 +107,9 @@ def _cmd_list(args) -> int:
 
 
 def _cmd_evaluate(args) -> int:
-    from .config import ConfigError
-    from .evaluation import evaluate, parse_seeds
-    from .reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
+    from .sim.config import ConfigError
+    from .bench.evaluation import evaluate, parse_seeds
+    from .report.reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -136,7 +136,7 @@ def _cmd_evaluate(args) -> int:
     want_poses = args.video is not None or args.record
     target, errors = args.controller, (ConfigError, ValueError, KeyError)
     if args.policy is not None:  # a learned model folder (rise_formation_env.learned)
-        from .learned import ModelFileError, load_policy
+        from .learning.model_folders import ModelFileError, load_policy
 
         if args.param or args.variant:
             print("rise-formation evaluate: --param/--variant apply to --controller, not to --policy", file=sys.stderr)
@@ -147,7 +147,7 @@ def _cmd_evaluate(args) -> int:
         except errors as exc:
             print(f"rise-formation evaluate: {exc}", file=sys.stderr)
             return 2
-    from ._numba_cache import reporting_compilation
+    from .sim.numba_cache import reporting_compilation
 
     try:
         with reporting_compilation(None if args.quiet else prog.line):
@@ -166,8 +166,8 @@ def _cmd_evaluate(args) -> int:
         if args.record:
             import json
 
-            from .config import load_scenario
-            from .replay import RECORDING_KEY, record_episodes
+            from .sim.config import load_scenario
+            from .report.replay import RECORDING_KEY, record_episodes
 
             blob = res.to_dict()
             blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds,
@@ -195,7 +195,7 @@ def _check_watch_args(args, seeds) -> int:
     if args.record and not args.json:
         err = "--record: keeps the episodes in the JSON result; give --json PATH too"
     elif args.video is not None:
-        from .rendering import CAMERAS, VIDEO_FORMATS
+        from .report.rendering import CAMERAS, VIDEO_FORMATS
 
         suffix = args.video.lower().rsplit(".", 1)[-1] if "." in args.video else ""
         if "." + suffix not in VIDEO_FORMATS:
@@ -207,7 +207,7 @@ def _check_watch_args(args, seeds) -> int:
         elif args.camera not in CAMERAS:
             err = f"--camera: one of {list(CAMERAS)}, got {args.camera!r}"
         else:
-            from .rendering import _require_video
+            from .report.rendering import _require_video
 
             try:
                 _require_video("." + suffix)
@@ -222,8 +222,8 @@ def _check_watch_args(args, seeds) -> int:
 
 
 def _write_video(args, res, overrides, prog) -> int:
-    from .config import load_scenario
-    from .rendering import animate
+    from .sim.config import load_scenario
+    from .report.rendering import animate
 
     seed = res.seeds[0] if args.video_seed is None else args.video_seed
     h = res.histories[res.seeds.index(seed)]
@@ -237,7 +237,7 @@ def _write_video(args, res, overrides, prog) -> int:
 
 
 def _cmd_replay(args) -> int:
-    from .replay import write_replay
+    from .report.replay import write_replay
 
     try:
         out = write_replay(args.run, args.out, title=args.title)
@@ -249,9 +249,9 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
-    from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
-    from .reproduce import PAPER_TABLE_II, format_verdicts, reproduce
-    from .sweep import ExtraMissingError, require_extra
+    from .bench.evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
+    from .report.reproduce import PAPER_TABLE_II, format_verdicts, reproduce
+    from .bench.sweep import ExtraMissingError, require_extra
 
     if args.address is not None and args.engine != "ray":
         print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
@@ -310,8 +310,8 @@ DEMO_SEED_START = 2_000_000
 
 
 def _cmd_demos(args, argv: Sequence[str] | None) -> int:
-    from .config import ConfigError
-    from .imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
+    from .sim.config import ConfigError
+    from .learning.imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
 
     try:
         import minari  # noqa: F401
@@ -339,8 +339,8 @@ def _cmd_demos(args, argv: Sequence[str] | None) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .config import ConfigError
-    from .sweep import ExtraMissingError, run_sweep
+    from .sim.config import ConfigError
+    from .bench.sweep import ExtraMissingError, run_sweep
 
     prog = _Progress(enabled=not args.quiet)
     try:
@@ -355,9 +355,9 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_stress(args) -> int:
-    from .evaluation import parse_seeds
-    from .stress import FAMILIES, plot_heatmap, run_stress
-    from .sweep import ExtraMissingError
+    from .bench.evaluation import parse_seeds
+    from .bench.stress import FAMILIES, plot_heatmap, run_stress
+    from .bench.sweep import ExtraMissingError
 
     fams = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else list(FAMILIES)
     bad = [f for f in fams if f not in FAMILIES]
@@ -389,13 +389,13 @@ def _cmd_stress(args) -> int:
 
 
 def _cmd_tune(args, argv: Sequence[str] | None) -> int:
-    from .config import ConfigError
-    from .sweep import ExtraMissingError
+    from .sim.config import ConfigError
+    from .bench.sweep import ExtraMissingError
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     try:
-        from . import tune as tn
+        from .bench import tune as tn
 
         if args.report:
             path = tn.tuning_report(args.report, trials=args.trials or tn.REPORT_TRIALS, engine=args.engine,
@@ -519,7 +519,7 @@ def _add_evaluate_parser(sub) -> None:
                    help="follow the formation or show the whole path (default follow)")
     e.add_argument("--record", action="store_true",
                    help="keep the sampled episodes in the --json result (for rise-formation replay)")
-    from .replay import DEFAULT_RECORD_RATE_HZ
+    from .report.replay import DEFAULT_RECORD_RATE_HZ
 
     e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
                    help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
@@ -534,7 +534,7 @@ def _add_reproduce_parser(sub) -> None:
                        formatter_class=_HelpFormatter, epilog=_REPRODUCE_EXAMPLES)
     r.add_argument("--out", default="reproduce_out", help="output folder")
     r.add_argument("--report", default=None, metavar="PATH", help="report path (default: OUT/reproduction.md)")
-    from .reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
+    from .report.reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
 
     r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help="Scenario I seeds")
     r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help="Scenario II seeds")

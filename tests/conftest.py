@@ -10,7 +10,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import rise_formation_env as rfe  # noqa: E402
-from rise_formation_env import dynamics as dyn  # noqa: E402
+from rise_formation_env.sim import dynamics as dyn  # noqa: E402
 
 #: The paper's plant (Section IV): m = 5 kg, I = 3 kg m^2, R = 0.175 m, r = 0.08 m, d = 0.4 m.
 PAPER = dict(m=5.0, I=3.0, R=0.175, r=0.08, d=0.4)

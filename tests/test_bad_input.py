@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env.config import ConfigError
+from rise_formation_env.sim.config import ConfigError
 
 
 def _zeros(env, **extra):

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import controllers, vector
-from rise_formation_env.learned import ModelFileError, ModelMismatchError, SB3Policy, load_policy
-from rise_formation_env.residual import ResidualPolicy, zero_correction
+from rise_formation_env import controllers
+from rise_formation_env.envs import vector
+from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError, SB3Policy, load_policy
+from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "train")
@@ -45,7 +46,7 @@ def test_zero_residual_equals_reference_through_evaluate(batched):
 def test_zero_correction_in_the_training_env_equals_reference_steps():
     """learner_vec_env with a = 0 steps exactly the reference's trajectory, across an auto-reset."""
     pytest.importorskip("stable_baselines3")
-    from rise_formation_env.residual import ResidualSpec, learner_vec_env
+    from rise_formation_env.learning.residual import ResidualSpec, learner_vec_env
 
     E, T = 2, 25
     base = vector.make_sb3_vec_env("rl_followers", num_envs=E, max_cycles=T)
@@ -81,8 +82,8 @@ def test_zero_correction_in_the_training_env_equals_reference_steps():
 
 def test_bc_few_seconds_gets_closer_to_the_expert_than_zero_action():
     pytest.importorskip("torch")
-    from rise_formation_env.imitation import bc_predict, collect_expert, load_bc, save_bc, train_bc
-    from rise_formation_env.learned import ObservationNormalizer
+    from rise_formation_env.learning.imitation import bc_predict, collect_expert, load_bc, save_bc, train_bc
+    from rise_formation_env.learning.model_folders import ObservationNormalizer
 
     train = collect_expert("rl_followers", *REF, seeds=[1000, 1001], action_noise=(0.3, 0.3), max_cycles=150)
     test = collect_expert("rl_followers", *REF, seeds=[2000], max_cycles=150)
@@ -102,7 +103,7 @@ def test_bc_few_seconds_gets_closer_to_the_expert_than_zero_action():
 def test_minari_round_trip(tmp_path):
     pytest.importorskip("minari", reason="the Minari export needs the 'demos' extra")
     from rise_formation_env.cli import main
-    from rise_formation_env.imitation import load_minari
+    from rise_formation_env.learning.imitation import load_minari
 
     assert main(["demos", "--episodes", "2", "--max-cycles", "40", "--out", str(tmp_path / "ds"),
                  "--dataset-id", "rf/test-v0"]) == 0

@@ -15,9 +15,9 @@ torch = pytest.importorskip("torch")
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import rise_formation_env as rfe  # noqa: E402
-from rise_formation_env.benchmarl_task import FormationTask, FormationTaskClass, make_task, task_names  # noqa: E402
-from rise_formation_env.config import ConfigError  # noqa: E402
-from rise_formation_env.learned import load_policy, read_meta  # noqa: E402
+from rise_formation_env.envs.benchmarl_task import FormationTask, FormationTaskClass, make_task, task_names  # noqa: E402
+from rise_formation_env.sim.config import ConfigError  # noqa: E402
+from rise_formation_env.learning.model_folders import load_policy, read_meta  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

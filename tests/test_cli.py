@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import pytest  # noqa: E402
 
 from rise_formation_env.cli import main  # noqa: E402
-from rise_formation_env.evaluation import EvaluationResult  # noqa: E402
+from rise_formation_env.bench.evaluation import EvaluationResult  # noqa: E402
 
 controllers = pytest.importorskip("rise_formation_env.controllers")
 needs_controllers = pytest.mark.skipif(not hasattr(controllers, "make"), reason="controllers.make not there yet")
@@ -96,7 +96,7 @@ def test_reproduce_smoke(tmp_path, capsys):
     assert f"physics-fingerprint: {physics_fingerprint()}" in report and rfe.provenance()["commit"] in report
     assert not re.search(r"\d\.\d{5,} s\b", text), "unrounded time in a message"
     # one source for the verdicts: each JSON verdict carries its criterion, and stdout and the report agree
-    from rise_formation_env.reproduce import CRITERIA
+    from rise_formation_env.report.reproduce import CRITERIA
 
     assert set(blob["criteria"]) == set(CRITERIA)
     for key, vs in blob["verdicts"].items():
@@ -185,7 +185,7 @@ def test_unknown_names_suggest_the_closest(argv, expect, capsys):
 
 def test_library_errors_suggest_the_closest_too():
     import rise_formation_env as rfe
-    from rise_formation_env.config import ConfigError, did_you_mean
+    from rise_formation_env.sim.config import ConfigError, did_you_mean
 
     with pytest.raises(ConfigError, match=r"did you mean 'paper_scenario2'"):
         rfe.load_scenario("paper_scenario_2")

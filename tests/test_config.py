@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 import rise_formation_env as rfe
-from rise_formation_env.config import (
+from rise_formation_env.sim.config import (
     ALIASES,
     ConfigError,
     ScenarioConfig,

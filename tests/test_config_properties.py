@@ -38,7 +38,7 @@ from hypothesis import strategies as st  # noqa: E402
 
 import rise_formation_env as rfe  # noqa: E402
 from rise_formation_env import ConfigError  # noqa: E402
-from rise_formation_env.config import load_scenario, to_dict  # noqa: E402
+from rise_formation_env.sim.config import load_scenario, to_dict  # noqa: E402
 
 settings.register_profile("ci", max_examples=50, deadline=None, derandomize=True, database=None,
                           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

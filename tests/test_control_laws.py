@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rise_formation_env.controllers import laws
-from rise_formation_env.formation import kinematic_error, reference_heading_rate, separation_bearing, wrap_angle
+from rise_formation_env.sim.formation import kinematic_error, reference_heading_rate, separation_bearing, wrap_angle
 
 D = 0.4
 K1, K2, K3 = 5.0, 5.0, 16.5
@@ -504,7 +504,7 @@ def test_avoidance_side_hysteresis():
 def test_heading_loop_analysis_backs_the_variants():
     # MODEL.md hazard: printed alpha = 16 at zero error, "close to where the
     # linearised heading loop with k_s = 35 loses stability".
-    from rise_formation_env.controllers import analysis
+    from rise_formation_env.report import stability as analysis
 
     a_crit = analysis.critical_alpha()
     assert 16.0 < a_crit < 17.0                       # found: 16.5

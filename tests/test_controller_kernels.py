@@ -16,7 +16,7 @@ import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env import controllers
-from rise_formation_env.controllers import kernels
+from rise_formation_env.controllers import sample_kernel as kernels
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
 
@@ -238,7 +238,7 @@ def test_env_of_a_batch_equals_the_single_env(parallel, monkeypatch):
 
 
 def test_vector_env_closed_loop_batch_equals_single():
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     seeds, T = [3, 4], 300
     venv = vector.make("paper_scenario1", num_envs=2, max_cycles=T)

@@ -4,7 +4,7 @@ variants): hand-worked checks of its laws and Scenario II closed-loop runs.
 The printed law (37)-(46) is ``avoidance="paper"`` and stays untouched
 (``tests/test_controllers.py::test_printed_avoidance_runs_and_reports``).
 Scenario II numbers for the report: ``python -m
-rise_formation_env.controllers.analysis --scenario2``.
+rise_formation_env.report.stability --scenario2``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env import controllers
-from rise_formation_env.controllers import analysis, laws
+from rise_formation_env.report import stability as analysis
+from rise_formation_env.controllers import laws
 
 # ---------------------------------------------------------------------------
 # Laws

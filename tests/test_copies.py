@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import controllers, vector
+from rise_formation_env import controllers
+from rise_formation_env.envs import vector
 
 #: torque-mode Scenario I with one agent: the built-in controller (its NN, RISE
 #: state and random input weights) drives the five other robots.
@@ -207,7 +208,7 @@ def test_sb3_adapter_class_is_module_level():
     pytest.importorskip("stable_baselines3")
     venv = vector.make_sb3_vec_env("paper_scenario1", 1, max_cycles=3)
     cls = type(venv)
-    assert cls.__module__ == "rise_formation_env.vector" and cls.__qualname__ == "FormationSB3VecEnv"
+    assert cls.__module__ == "rise_formation_env.envs.vector" and cls.__qualname__ == "FormationSB3VecEnv"
     assert vector.FormationSB3VecEnv is cls
     pickle.loads(pickle.dumps(venv)).reset()
 

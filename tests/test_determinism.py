@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import rng
+from rise_formation_env.sim import rng
 
 from conftest import stack_agents
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rise_formation_env import dynamics as dyn
-from rise_formation_env.config import TABLE_I, TABLE_I_MEAN, load_scenario
-from rise_formation_env.core import FormationCore
-from rise_formation_env.formation import axle_centre
+from rise_formation_env.sim import dynamics as dyn
+from rise_formation_env.sim.config import TABLE_I, TABLE_I_MEAN, load_scenario
+from rise_formation_env.sim.core import FormationCore
+from rise_formation_env.sim.formation import axle_centre
 
 from conftest import PAPER, plant
 

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import ConfigError, load_scenario, vector
+from rise_formation_env import ConfigError, load_scenario
+from rise_formation_env.envs import vector
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -133,9 +134,10 @@ def test_bogus_backend_variable_is_named(monkeypatch):
     monkeypatch.setenv("RISE_FORMATION_BACKEND", "bogus")
     with pytest.raises(ValueError, match=r"RISE_FORMATION_BACKEND.*one of \['numba', 'numpy'\].*'bogus'"):
         rfe.parallel_env("paper_scenario1")
-    from rise_formation_env import backends, controllers
-    from rise_formation_env.controllers import kernels as policy_kernels
-    from rise_formation_env import core
+    from rise_formation_env.sim import backends
+    from rise_formation_env import controllers
+    from rise_formation_env.controllers import sample_kernel as policy_kernels
+    from rise_formation_env.sim import core
 
     # one selection function for the env core and the policies
     assert core.default_backend is backends.default_backend is policy_kernels.default_backend
@@ -173,10 +175,10 @@ def test_formation_validation_is_linear_in_robots():
 
 
 def test_size_limits_refuse_with_a_memory_estimate():
-    from rise_formation_env.core import MAX_ROBOT_SLOTS
-    from rise_formation_env.formation import MAX_FOLLOWERS
+    from rise_formation_env.sim.core import MAX_ROBOT_SLOTS
+    from rise_formation_env.sim.formation import MAX_FOLLOWERS
 
-    from rise_formation_env import core, formation
+    from rise_formation_env.sim import core, formation
 
     assert formation._BYTES_PER_ROBOT == core.memory_estimate(1, 1)  # one estimate
     with pytest.raises(ConfigError, match=rf"^formation\.n_followers: at most {MAX_FOLLOWERS}.*MiB per environment"):

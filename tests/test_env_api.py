@@ -18,7 +18,7 @@ from pettingzoo.test import (
 )
 
 import rise_formation_env as rfe
-from rise_formation_env.core import OBSERVATION_FIELDS
+from rise_formation_env.sim.core import OBSERVATION_FIELDS
 
 AGENTS = ["L", "F1", "F2", "F3", "F4", "F5"]
 

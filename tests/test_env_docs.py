@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env.core import OBSERVATION_FIELDS
+from rise_formation_env.sim.core import OBSERVATION_FIELDS
 
 gym = pytest.importorskip("gymnasium")
 
@@ -54,7 +54,7 @@ def test_observation_table_units_match_the_layout():
 
 
 def test_module_and_aec_factory_both_reachable():
-    mod = importlib.import_module("rise_formation_env.environment")
+    mod = importlib.import_module("rise_formation_env.envs.parallel_env")
     assert callable(rfe.env) and inspect.isfunction(rfe.env)
     assert rfe.parallel_env is mod.parallel_env and rfe.raw_env is mod.FormationParallelEnv
 
@@ -87,7 +87,7 @@ def test_env_id_is_versioned():
 
 def test_registration_is_cheap_and_lazy():
     code = ("import sys, gymnasium, rise_formation_env as r; s = gymnasium.spec(r.SINGLE_AGENT_ENV_ID); "
-            "print(isinstance(s.entry_point, str), 'rise_formation_env.vector' in sys.modules)")
+            "print(isinstance(s.entry_point, str), 'rise_formation_env.envs.vector' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["True", "False"]

@@ -1,6 +1,6 @@
 """Equation-level tests of the plant path: one definition, three ways to call it.
 
-Every :func:`~rise_formation_env.elementwise.jitable` equation of
+Every :func:`~rise_formation_env.sim.elementwise.jitable` equation of
 :mod:`.dynamics`, :mod:`.rng`, :mod:`.reference`, :mod:`.formation` and
 :mod:`.obstacles` (and the helpers of :mod:`.elementwise`) is called
 
@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env import dynamics, elementwise, formation, obstacles, reference, rng
+from rise_formation_env.sim import dynamics, elementwise, formation, obstacles, reference, rng
 
 numba = pytest.importorskip("numba")
 
@@ -206,7 +206,7 @@ def test_hand_worked_values():
 def test_layouts_are_generated_from_their_tables():
     import pickle
 
-    from rise_formation_env import layouts
+    from rise_formation_env.sim import layouts
 
     lay = layouts.Layout("demo", [("a", 1, "m", ""), ("b", 3, "", ""), ("c", 2, "s", "")])
     assert (lay.at.A, lay.at.B, lay.at.C, lay.n) == (0, 1, 4, 6)
@@ -229,14 +229,14 @@ def test_layouts_are_generated_from_their_tables():
     finally:
         layouts.OPTIONAL_OBSERVATION_FIELDS[:] = saved
     # the shipped optional rows: obstacles.sensing k_nearest appends 10 k columns after the base ones
-    from rise_formation_env.config import load_scenario
+    from rise_formation_env.sim.config import load_scenario
     knn = load_scenario({"base": "paper_scenario2", "obstacles": {"sensing": "k_nearest", "k": 3}})
     lay = layouts.observation_layout(knn)
     assert lay.n == 24 + 30 and lay.slice("near_obstacles_position") == slice(24, 30)
     assert lay.slice("near_robots_valid") == slice(51, 54)
     assert layouts.observation_layout(load_scenario("paper_scenario2")) == layouts.OBS
     # every kernel output row is named once, in the order the core reads them
-    from rise_formation_env import core, kernels
+    from rise_formation_env.sim import core, step_kernel as kernels
 
     assert core.RAW_FLOAT_FIELDS == kernels.FR_FIELDS == layouts.FR.names()
     assert kernels.BR_FIELDS == ("collision", "saturated")

@@ -1,4 +1,4 @@
-"""Tests for rise_formation_env.metrics and rise_formation_env.evaluation.
+"""Tests for rise_formation_env.bench.metrics and rise_formation_env.bench.evaluation.
 
 Metrics are checked on synthetic histories with hand-computed values; the
 evaluation loop runs short episodes with a tiny private policy (not part of
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import metrics as M
-from rise_formation_env.evaluation import EvaluationResult, evaluate, parse_seeds
+from rise_formation_env.bench import metrics as M
+from rise_formation_env.bench.evaluation import EvaluationResult, evaluate, parse_seeds
 
 # ---------------------------------------------------------------------------
 # A tiny private test policy
@@ -249,7 +249,7 @@ def test_reference_controller_by_name_if_available():
 
 
 def test_batched_and_sequential_give_identical_numbers():
-    vec = pytest.importorskip("rise_formation_env.vector")
+    vec = pytest.importorskip("rise_formation_env.envs.vector")
     if not hasattr(vec, "make"):
         pytest.skip("vector env not there yet")
     kw = dict(seeds=[0, 1, 2], max_cycles=150)
@@ -262,7 +262,7 @@ def test_batched_and_sequential_give_identical_numbers():
 
 def test_batched_equals_sequential_with_a_diverging_reference_controller():
     """Histories (errors, poses, diagnostics) and metrics agree bit for bit, divergence included."""
-    vec = pytest.importorskip("rise_formation_env.vector")
+    vec = pytest.importorskip("rise_formation_env.envs.vector")
     ctl = pytest.importorskip("rise_formation_env.controllers")
     if not hasattr(vec, "make") or not hasattr(ctl, "make"):
         pytest.skip("vector env or controllers not there yet")

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import features as F
-from rise_formation_env import vector
-from rise_formation_env.core import OBS_DIM, observation_layout
+from rise_formation_env.learning import features as F
+from rise_formation_env.envs import vector
+from rise_formation_env.sim.core import OBS_DIM, observation_layout
 
 LAY = observation_layout()
 FL = F.feature_layout()
@@ -191,7 +191,7 @@ def test_features_model_folder_loads_with_the_same_transform(tmp_path):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3 import PPO
 
-    from rise_formation_env import learned
+    from rise_formation_env.learning import model_folders as learned
 
     venv = F.make_features_sb3_vec_env("rl_followers", 1, max_cycles=20)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=40, n_epochs=1, seed=0, device="cpu", verbose=0)

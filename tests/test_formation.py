@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.config import ConfigError, load_scenario
-from rise_formation_env.formation import (
+from rise_formation_env.sim.config import ConfigError, load_scenario
+from rise_formation_env.sim.formation import (
     FollowerSpec,
     FormationConfig,
     axle_centre,

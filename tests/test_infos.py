@@ -1,4 +1,4 @@
-"""The faces' shared info building (rise_formation_env.infos): value types and freshness."""
+"""The faces' shared info building (rise_formation_env.envs.infos): value types and freshness."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env.infos import AGENT_INFO_KEYS, ENV_INFO_KEYS
+from rise_formation_env.envs.infos import AGENT_INFO_KEYS, ENV_INFO_KEYS
 
 SCALAR_TYPES = {
     "t": float, "separation_error": float, "bearing_error": float, "clearance": float,

@@ -28,8 +28,8 @@ if mode == "env-after-numba":
     os.environ["NUMBA_CACHE_DIR"] = sys.argv[2]    # set after numba read its config
 import numpy as np
 import numba.core.config as config
-from rise_formation_env import kernels
-from rise_formation_env.controllers import kernels as ckernels
+from rise_formation_env.sim import step_kernel as kernels
+from rise_formation_env.controllers import sample_kernel as ckernels
 from numba.core.registry import CPUDispatcher
 folders = sorted({os.path.dirname(d._cache._cache_path)
                   for m in (kernels, ckernels) for d in vars(m).values()

@@ -1,4 +1,4 @@
-"""The compiled backend (rise_formation_env.kernels) against the numpy reference.
+"""The compiled backend (rise_formation_env.sim.step_kernel) against the numpy reference.
 
 * numba and numpy agree to 1e-12 over 200 steps (not bit for bit: different
   sin/cos/log implementations), on observations, rewards, every info array,
@@ -14,9 +14,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rise_formation_env import kernels
-from rise_formation_env.config import load_scenario
-from rise_formation_env.core import FormationCore
+from rise_formation_env.sim import step_kernel as kernels
+from rise_formation_env.sim.config import load_scenario
+from rise_formation_env.sim.core import FormationCore
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="numba not installed")
 

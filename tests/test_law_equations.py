@@ -12,8 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.controllers import jitable, laws
-from rise_formation_env.layouts import Layout
+from rise_formation_env.sim import elementwise_laws as jitable
+from rise_formation_env.controllers import laws
+from rise_formation_env.sim.layouts import Layout
 
 numba = pytest.importorskip("numba")
 
@@ -210,7 +211,7 @@ def test_layout_tables():
 
 def test_kernel_layouts_are_generated_from_their_tables():
     """Every packed index of the policy kernel comes from its table: consecutive, no gaps, no overlaps."""
-    from rise_formation_env.controllers import kernels as k
+    from rise_formation_env.controllers import sample_kernel as k
 
     assert [getattr(k, "P_" + row[0]) for row in k._PARAMS] == list(range(len(k._PARAMS)))
     assert k.P_ROBOT == len(k._PARAMS)

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import learned
-from rise_formation_env.learned import ModelFileError, ModelMismatchError
+from rise_formation_env.learning import model_folders as learned
+from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError
 
 
 def _meta(env, **kw):
@@ -85,7 +85,7 @@ def test_trained_folder_loads_and_acts_like_the_model(tmp_path):
     import stable_baselines3 as sb3
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from rise_formation_env.vector import make_sb3_vec_env
+    from rise_formation_env.envs.vector import make_sb3_vec_env
 
     model = sb3.PPO.load(tmp_path / "model", device="cpu")
     vn = VecNormalize.load(tmp_path / "work" / "vecnormalize.pkl", make_sb3_vec_env("rl_followers", num_envs=1))

@@ -131,8 +131,8 @@ def test_evaluate_sb3_json_in_new_folder_with_provenance(tmp_path):
 
 def test_compile_messages_and_time_estimate():
     numba = pytest.importorskip("numba")
-    from rise_formation_env._numba_cache import reporting_compilation
-    from rise_formation_env.reproduce import eta_text
+    from rise_formation_env.sim.numba_cache import reporting_compilation
+    from rise_formation_env.report.reproduce import eta_text
 
     said: list[str] = []
 

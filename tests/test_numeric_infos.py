@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import vector
-from rise_formation_env.config import ConfigError, load_scenario
-from rise_formation_env.numeric_infos import INFO_DTYPES
+from rise_formation_env.envs import vector
+from rise_formation_env.sim.config import ConfigError, load_scenario
+from rise_formation_env.envs.numeric_infos import INFO_DTYPES
 
 # a low speed limit makes full torques diverge within ~10 steps (cause code 2)
 DIVERGING = {"termination.max_speed": 20.0, "max_cycles": 400}

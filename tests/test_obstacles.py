@@ -1,4 +1,4 @@
-"""Tests of rise_formation_env.obstacles (Section III sensing, obstacle kinematics)."""
+"""Tests of rise_formation_env.sim.obstacles (Section III sensing, obstacle kinematics)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.obstacles import (
+from rise_formation_env.sim.obstacles import (
     CircleObstacle,
     ObstacleField,
     Wall,

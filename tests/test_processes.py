@@ -3,7 +3,7 @@
 A batch of >= 64 environments steps with numba's ``prange`` kernel. With GNU
 OpenMP as numba's threading layer, a ``fork()``-ed child that then ran a
 parallel region was killed (``Terminating: fork() called from a process
-already using GNU OpenMP, this is unsafe``). :mod:`rise_formation_env.backends`
+already using GNU OpenMP, this is unsafe``). :mod:`rise_formation_env.sim.backends`
 asks numba for its fork-safe layer; these tests run the parallel kernel in the
 parent first, then in a ``fork``-ed child (raw ``multiprocessing``), and run
 SB3's ``SubprocVecEnv`` under ``fork``, ``forkserver`` and ``spawn``, checking
@@ -18,8 +18,8 @@ import multiprocessing as mp
 import numpy as np
 import pytest
 
-from rise_formation_env import vector
-from rise_formation_env.kernels import PARALLEL_MIN_ENVS
+from rise_formation_env.envs import vector
+from rise_formation_env.sim.step_kernel import PARALLEL_MIN_ENVS
 
 BATCH = 2 * PARALLEL_MIN_ENVS
 METHODS = [m for m in ("fork", "forkserver", "spawn") if m in mp.get_all_start_methods()]
@@ -49,7 +49,7 @@ def test_threading_layer_is_fork_safe(parent_obs):
 
     import numba
 
-    from rise_formation_env import backends
+    from rise_formation_env.sim import backends
 
     if backends.threading_layer_request() != "forksafe":
         pytest.skip("NUMBA_THREADING_LAYER set by the user")

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import randomization, rng, vector
-from rise_formation_env.config import ConfigError, load_scenario
-from rise_formation_env.core import observation_layout
-from rise_formation_env.reference import bump_turn_rate
+from rise_formation_env.sim import randomization, rng
+from rise_formation_env.envs import vector
+from rise_formation_env.sim.config import ConfigError, load_scenario
+from rise_formation_env.sim.core import observation_layout
+from rise_formation_env.sim.reference import bump_turn_rate
 
 LAY = observation_layout()
 
@@ -133,7 +134,7 @@ def test_random_obstacles_are_sensed_and_clear_of_the_start():
     np.testing.assert_allclose(info["clearance_obstacles"][0], gap.min(axis=1), atol=1e-12)
     assert gap.min() >= 0.2 - 1e-12
     # moving ones: constant velocity of the drawn speed, heading relative to the start heading
-    from rise_formation_env.obstacles import circle_positions, circle_velocities
+    from rise_formation_env.sim.obstacles import circle_positions, circle_velocities
 
     mv = dict(over)
     mv["randomize.obstacles"] = {"count": [2, 2], "x": [20.0, 30.0], "moving": 1.0, "speed": [1.0, 1.0],

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.config import ConfigError, load_scenario
-from rise_formation_env.reference import (
+from rise_formation_env.sim.config import ConfigError, load_scenario
+from rise_formation_env.sim.reference import (
     ReferenceConfig,
     Turn,
     bump_corner_distance,

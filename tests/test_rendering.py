@@ -1,4 +1,4 @@
-"""Tests for rise_formation_env.rendering (Agg only, no display needed)."""
+"""Tests for rise_formation_env.report.rendering (Agg only, no display needed)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import pytest  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from rise_formation_env.rendering import (  # noqa: E402
+from rise_formation_env.report.rendering import (  # noqa: E402
     FormationRenderer,
     RenderSnapshot,
     plot_trajectories,
@@ -199,7 +199,7 @@ def test_missing_matplotlib_message(monkeypatch):
 
 def test_module_import_does_not_import_matplotlib():
     code = (
-        "import sys, rise_formation_env.rendering as r; "
+        "import sys, rise_formation_env.report.rendering as r; "
         "assert r.FormationRenderer and 'matplotlib' not in sys.modules, "
         "sorted(m for m in sys.modules if m.startswith('matplotlib'))"
     )

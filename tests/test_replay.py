@@ -12,8 +12,8 @@ import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env import cli
-from rise_formation_env.evaluation import EvaluationResult
-from rise_formation_env.replay import RECORDING_KEY, record_episodes, replay_html
+from rise_formation_env.bench.evaluation import EvaluationResult
+from rise_formation_env.report.replay import RECORDING_KEY, record_episodes, replay_html
 
 SCEN = "paper_scenario2"
 CYCLES = 600  # 0.6 s
@@ -39,7 +39,7 @@ def test_record_samples_the_history_at_the_rate():
     assert ep["seed"] == 4 and rec["rate_hz"] == 20.0
     assert len(ep["t"]) == 7                             # 0.3 s at 20 Hz, both ends included
     assert rec["robots"] == list(h.robots) and rec["followers"] == list(h.followers)
-    from rise_formation_env.formation import build_graph
+    from rise_formation_env.sim.formation import build_graph
 
     g = build_graph(rfe.load_scenario(SCEN).formation)
     expect = [(h.robots.index(n), h.robots.index(g.names[p])) for n, p in zip(g.names, g.parent) if p >= 0]

@@ -1,4 +1,4 @@
-"""The reproduction report rendered from its Jinja2 template (rise_formation_env.reproduction_report)."""
+"""The reproduction report rendered from its Jinja2 template (rise_formation_env.report.reproduction_report)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import importlib.resources
 
 import pytest
 
-from rise_formation_env import reproduce as rp
-from rise_formation_env.evaluation import evaluate
-from rise_formation_env.reproduction_report import render_report
+from rise_formation_env.report import reproduce as rp
+from rise_formation_env.bench.evaluation import evaluate
+from rise_formation_env.report.reproduction_report import render_report
 
 META = {"command": "rise-formation reproduce --test", "commit": "abc1234", "version": "9.9.9",
         "physics_fingerprint": "f00d", "wall_time_s": 12.4, "cpus": 2, "workers": 1, "platform": "test",

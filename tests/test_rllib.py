@@ -22,7 +22,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from baselines import train_rllib  # noqa: E402
 
 import rise_formation_env as rfe  # noqa: E402
-from rise_formation_env import learned  # noqa: E402
+from rise_formation_env.learning import model_folders as learned  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Fused reference rollouts (rise_formation_env.rollout) against the env.step loop they replace.
+"""Fused reference rollouts (rise_formation_env.bench.rollout) against the env.step loop they replace.
 
 Each case runs one short episode twice -- through ``evaluation.record_episodes``'s
 ``env.step`` loop (``fuse=False``) and fused (``rollout.run_episode``) -- and
@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import controllers, evaluation, rollout
-from rise_formation_env.metrics import episode_metrics
+from rise_formation_env import controllers
+from rise_formation_env.bench import evaluation, rollout
+from rise_formation_env.bench.metrics import episode_metrics
 
 pytestmark = pytest.mark.skipif(not rollout._env_kernels.HAVE_NUMBA, reason="numba not installed")
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.controllers import kernels
+from rise_formation_env.controllers import sample_kernel as kernels
 from rise_formation_env import controllers, parallel_env
 from rise_formation_env.controllers import laws, safety
 
@@ -139,7 +139,8 @@ def test_k_nearest_follower_held_in_a_cluster_gets_round():
     an obstacle from ~13 s on; with the noisy threat point restarting the encounter (side re-chosen, extra
     shift reset) it never gets round it (left behind, the suite's stall); with the encounter kept it does
     and is back near its slot by 17 s."""
-    from rise_formation_env import evaluate, stress
+    from rise_formation_env import evaluate
+    from rise_formation_env.bench import stress
 
     scen = stress.generate_layout("cluster", 1.0, 1).scenario(sensing="k_nearest")
     scen["sim"]["max_cycles"] = 17000

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import vector
+from rise_formation_env.envs import vector
 
 sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 not installed (pip install rise-formation-env[rl])")
 

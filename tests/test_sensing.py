@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env import parallel_env, sensing
-from rise_formation_env.config import ConfigError, load_scenario
-from rise_formation_env.core import OBS_DIM, FormationCore
+from rise_formation_env import parallel_env
+from rise_formation_env.sim import knn_sensing as sensing
+from rise_formation_env.sim.config import ConfigError, load_scenario
+from rise_formation_env.sim.core import OBS_DIM, FormationCore
 
 
 def _scene(circles, walls=(), k=3, noise=False, **extra):

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from rise_formation_env import stress as S
+from rise_formation_env.bench import stress as S
 from rise_formation_env.cli import main
 
 

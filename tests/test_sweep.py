@@ -1,4 +1,4 @@
-"""Tests of rise_formation_env.sweep: the spec, the engines (local, Ray), resume, errors, dead workers.
+"""Tests of rise_formation_env.bench.sweep: the spec, the engines (local, Ray), resume, errors, dead workers.
 
 The Ray tests run on one local Ray instance (``ray.init(num_cpus=2)``, module
 fixture) and are skipped when the ``ray`` extra is not installed.
@@ -12,10 +12,10 @@ import sys
 
 import pytest
 
-from rise_formation_env import sweep
-from rise_formation_env.config import ConfigError
-from rise_formation_env.evaluation import evaluate
-from rise_formation_env.sweep import Cell, load_sweep, read_results, run_cells, strip_timing
+from rise_formation_env.bench import sweep
+from rise_formation_env.sim.config import ConfigError
+from rise_formation_env.bench.evaluation import evaluate
+from rise_formation_env.bench.sweep import Cell, load_sweep, read_results, run_cells, strip_timing
 
 try:
     import ray
@@ -288,7 +288,7 @@ def test_cli_sweep_local_writes_results_and_summary(tmp_path, capsys):
 def test_reproduce_plan_on_ray_gives_the_local_numbers(ray_local):
     import numpy as np
 
-    from rise_formation_env.reproduce import plan, run_plan
+    from rise_formation_env.report.reproduce import plan, run_plan
 
     runs = plan("0-1", "0", max_cycles=80)
     runs = [r for r in runs if r.group in ("I_noisy", "II_both")][:6]
@@ -312,7 +312,7 @@ def test_cli_reproduce_engine_ray_without_extra_exits_2(monkeypatch, capsys):
 
 
 def test_unknown_keys_suggest_the_close_field():
-    from rise_formation_env.config import ConfigError
+    from rise_formation_env.sim.config import ConfigError
 
     with pytest.raises(ConfigError, match=r"cell: unknown key\(s\) \['seedz'\] \(did you mean 'seeds'\?\)"):
         sweep.Cell.from_mapping({"scenario": "paper_scenario1", "controller": "nn_rise", "seedz": "0"})

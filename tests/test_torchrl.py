@@ -14,8 +14,8 @@ pytest.importorskip("torchrl", reason='needs the extra: pip install "rise-format
 from torchrl.envs.utils import MarlGroupMapType, check_env_specs  # noqa: E402
 
 import rise_formation_env as rfe  # noqa: E402
-from rise_formation_env.torchrl_env import FormationTorchRLEnv, pettingzoo_wrapper  # noqa: E402
-from rise_formation_env.vector import AGENT_INFO_KEYS, ENV_INFO_KEYS  # noqa: E402
+from rise_formation_env.envs.torchrl_env import FormationTorchRLEnv, pettingzoo_wrapper  # noqa: E402
+from rise_formation_env.envs.vector import AGENT_INFO_KEYS, ENV_INFO_KEYS  # noqa: E402
 
 
 @pytest.mark.parametrize("scenario", ["paper_scenario1", "paper_scenario2", "rl_followers"])
@@ -95,16 +95,16 @@ def test_batched_env_reports_divergence_as_codes():
 def test_missing_extra_names_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "torchrl", None)
     monkeypatch.setitem(sys.modules, "torchrl.envs", None)
-    monkeypatch.delitem(sys.modules, "rise_formation_env.torchrl_env", raising=False)
+    monkeypatch.delitem(sys.modules, "rise_formation_env.envs.torchrl_env", raising=False)
     with pytest.raises(ImportError, match=r'pip install "rise-formation-env\[torchrl\]"'):
-        importlib.import_module("rise_formation_env.torchrl_env")
-    monkeypatch.delitem(sys.modules, "rise_formation_env.torchrl_env", raising=False)
+        importlib.import_module("rise_formation_env.envs.torchrl_env")
+    monkeypatch.delitem(sys.modules, "rise_formation_env.envs.torchrl_env", raising=False)
 
 
 def test_missing_benchmarl_names_its_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "benchmarl", None)
     monkeypatch.setitem(sys.modules, "benchmarl.environments.common", None)
-    monkeypatch.delitem(sys.modules, "rise_formation_env.benchmarl_task", raising=False)
+    monkeypatch.delitem(sys.modules, "rise_formation_env.envs.benchmarl_task", raising=False)
     with pytest.raises(ImportError, match=r'pip install "rise-formation-env\[benchmarl\]"'):
-        importlib.import_module("rise_formation_env.benchmarl_task")
-    monkeypatch.delitem(sys.modules, "rise_formation_env.benchmarl_task", raising=False)
+        importlib.import_module("rise_formation_env.envs.benchmarl_task")
+    monkeypatch.delitem(sys.modules, "rise_formation_env.envs.benchmarl_task", raising=False)

@@ -10,7 +10,8 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3 import PPO  # noqa: E402
 
-from rise_formation_env import features, training, vector  # noqa: E402
+from rise_formation_env.learning import features, sb3_wrappers as training  # noqa: E402
+from rise_formation_env.envs import vector
 
 
 def test_normalized_actions_are_scaled_into_the_env():

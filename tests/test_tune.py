@@ -1,4 +1,4 @@
-"""Tests of rise_formation_env.tune: the search space, the objective, 3-trial studies on the local
+"""Tests of rise_formation_env.bench.tune: the search space, the objective, 3-trial studies on the local
 engine and on a local Ray instance (same trials), outputs, and the messages naming missing extras."""
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import sys
 
 import pytest
 
-from rise_formation_env.config import ConfigError
+from rise_formation_env.sim.config import ConfigError
 
 optuna = pytest.importorskip("optuna", reason="the 'tune' extra is not installed (pip install \"rise-formation-env[tune]\")")
 
-from rise_formation_env import tune as tn  # noqa: E402
+from rise_formation_env.bench import tune as tn  # noqa: E402
 
 try:
     import ray

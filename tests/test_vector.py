@@ -1,4 +1,4 @@
-"""The batched env (rise_formation_env.vector): equivalence with the ParallelEnv, auto-reset, bad input."""
+"""The batched env (rise_formation_env.envs.vector): equivalence with the ParallelEnv, auto-reset, bad input."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import vector
-from rise_formation_env.core import BACKENDS
+from rise_formation_env.envs import vector
+from rise_formation_env.sim.core import BACKENDS
 
 INFO_KEYS = ("separation_error", "bearing_error", "ref_error", "pose", "velocity", "tau", "clearance",
              "clearance_obstacles", "clearance_robots", "collision", "saturated",

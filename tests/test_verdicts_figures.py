@@ -13,9 +13,9 @@ import pytest  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from rise_formation_env import reproduce as rp  # noqa: E402
-from rise_formation_env.evaluation import EvaluationResult  # noqa: E402
-from rise_formation_env.rendering import plot_trajectories  # noqa: E402
+from rise_formation_env.report import reproduce as rp  # noqa: E402
+from rise_formation_env.bench.evaluation import EvaluationResult  # noqa: E402
+from rise_formation_env.report.rendering import plot_trajectories  # noqa: E402
 
 FOL = ("F1", "F2", "F3", "F4", "F5")
 

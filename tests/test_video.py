@@ -11,9 +11,9 @@ import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env import cli
-from rise_formation_env.config import load_scenario
-from rise_formation_env.obstacles import circle_positions, compile_obstacles
-from rise_formation_env.rendering import (
+from rise_formation_env.sim.config import load_scenario
+from rise_formation_env.sim.obstacles import circle_positions, compile_obstacles
+from rise_formation_env.report.rendering import (
     AnimationScene,
     FormationAnimator,
     animate,
@@ -233,8 +233,8 @@ def test_pettingzoo_loop_collects_rgb_frames():
 
 def test_reproduce_videos_go_to_out_and_are_linked(tmp_path, capsys, monkeypatch):
     pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra (imageio-ffmpeg) is not installed")
-    from rise_formation_env import reproduce as rp
-    from rise_formation_env.reproduce import VIDEO_RUNS
+    from rise_formation_env.report import reproduce as rp
+    from rise_formation_env.report.reproduce import VIDEO_RUNS
 
     full_plan = rp.plan
     monkeypatch.setattr(rp, "plan", lambda *a, **k: [r for r in full_plan(*a, **k) if r.key in VIDEO_RUNS])

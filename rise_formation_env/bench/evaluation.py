@@ -67,7 +67,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from ._provenance import provenance as _provenance
+from .._provenance import provenance as _provenance
 from .metrics import (
     STEADY_STATE_FRACTION,
     EpisodeHistory,
@@ -331,7 +331,7 @@ def _aggregate(
 
 def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapping[str, Any]) -> Any:
     if isinstance(policy_or_name, str):
-        from . import controllers
+        from .. import controllers
 
         return controllers.make(policy_or_name, env, variant=variant or "paper", **params)
     if hasattr(policy_or_name, "act"):
@@ -415,7 +415,7 @@ class _BatchFace:
         self.columns = [names.index(a) for a in venv.possible_agents]  # batch_infos covers all robots
 
     def reset(self, seeds: Sequence[int], rec: HistoryRecorder) -> None:
-        from .vector import batch_infos  # the vector env's (E, N) info arrays
+        from ..envs.vector import batch_infos  # the vector env's (E, N) info arrays
 
         self._batch_infos = batch_infos
         self.obs, info = self.venv.reset(seed=list(seeds))
@@ -517,7 +517,7 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
 
 def _vector_module():
     try:
-        from . import vector  # noqa: F401
+        from ..envs import vector  # noqa: F401
     except ImportError:
         return None
     return vector if hasattr(vector, "make") else None
@@ -573,7 +573,7 @@ def evaluate(
         ``diverged`` (time and cause) and excluded from the error means; it
         never raises.
     """
-    from .environment import parallel_env
+    from ..envs.parallel_env import parallel_env
 
     seeds = parse_seeds(seeds)
     params = dict(params or {})

@@ -47,7 +47,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .formation import wrap_angle
+from ..sim.formation import wrap_angle
 
 __all__ = [
     "STEADY_STATE_FRACTION",

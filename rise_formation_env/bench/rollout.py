@@ -34,13 +34,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import elementwise as _elementwise
-from . import formation as _formation
-from . import kernels as _env_kernels
-from . import layouts as _layouts
-from .controllers import jitable as _jitable
-from .controllers import kernels as _pol_kernels
-from .controllers import laws as _laws
+from ..sim import elementwise as _elementwise
+from ..sim import formation as _formation
+from ..sim import step_kernel as _env_kernels
+from ..sim import layouts as _layouts
+from ..sim import elementwise_laws as _jitable
+from ..controllers import sample_kernel as _pol_kernels
+from ..controllers import laws as _laws
 from .metrics import EpisodeHistory
 
 __all__ = ["supports", "run_episode"]
@@ -50,11 +50,11 @@ assert _env_kernels.FR_FIELDS[:4] == ("separation_error", "bearing_error", "clea
                                       "clearance_robots")
 
 if _env_kernels.HAVE_NUMBA:
-    from ._numba_cache import cached_njit
+    from ..sim.numba_cache import cached_njit
 
     # the driver's cache embeds the kernels it calls: keyed on every source they compile in
     # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in kernels.py)
-    from . import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
+    from ..sim import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
 
     _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable, _elementwise, _formation, _dyn, _lay,
                                 _obs, _ref, _rng), error_model="numpy")

@@ -121,7 +121,7 @@ class Layout:
 def robot_start_discs(base: str = BASE_SCENARIO) -> tuple[np.ndarray, float, float]:
     """Start disc centres ``(N, 2)`` (m, start frame; init offsets off), the body radius (m)
     and the control sample (s) of ``base``."""
-    from .environment import parallel_env
+    from ..envs.parallel_env import parallel_env
 
     env = parallel_env(base, **{"init.offset": 0.0})
     env.reset(seed=0)
@@ -170,7 +170,7 @@ def _off_lane(y: float, r: float) -> bool:
 
 def _turn_pose(v: float, turn: Mapping[str, float], t: float, n: int = 4000) -> tuple[float, float, float]:
     """Reference pose ``(x, y, theta)`` at time ``t`` (start at the origin, heading 0) of one bump turn."""
-    from .reference import bump_turn_rate
+    from ..sim.reference import bump_turn_rate
 
     ts = np.linspace(0.0, t, n + 1)
     w, _, _ = bump_turn_rate(ts, np.array([turn["t0"]]), np.array([turn["duration"]]),
@@ -432,7 +432,7 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         sensing, k: ``obstacles.sensing`` (``"nearest"``, the paper's, or ``"k_nearest"``) and ``obstacles.k``
             of every layout.
     """
-    from .obstacles import K_MAX, SENSING_MODES
+    from ..sim.obstacles import K_MAX, SENSING_MODES
     from .sweep import run_tasks
 
     if sensing not in SENSING_MODES:

@@ -78,7 +78,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .config import ConfigError, did_you_mean
+from ..sim.config import ConfigError, did_you_mean
 
 __all__ = [
     "ENGINES",
@@ -321,7 +321,7 @@ class SweepSpec:
         Raises:
             ConfigError: an unknown controller or variant, a duplicate cell, or a bad cell key.
         """
-        from . import controllers as ctl
+        from .. import controllers as ctl
 
         out: list[Cell] = []
         g_keys, g_vals = list(self.grid), [self.grid[k] for k in self.grid]
@@ -339,7 +339,7 @@ class SweepSpec:
                                   f", got {d!r}")
             base = {"seeds": self.seeds, "overrides": dict(self.overrides), "params": dict(self.params)}
             out.append(Cell.from_mapping({**base, **dict(d)}, where=f"sweep: cells[{i}]"))
-        from .config import load_scenario
+        from ..sim.config import load_scenario
 
         checked = set()
         for c in out:  # the scenario and its overrides load (names the bad field)

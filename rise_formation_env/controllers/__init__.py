@@ -45,9 +45,9 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from . import kernels as _kernels
-from ..backends import resolve_backend
-from ..config import did_you_mean
+from . import sample_kernel as _kernels
+from ..sim.backends import resolve_backend
+from ..sim.config import did_you_mean
 from . import laws
 from .policies import (
     AVOIDANCE_GAINS,

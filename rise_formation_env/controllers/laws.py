@@ -82,10 +82,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from rise_formation_env.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
+from ..sim.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
                                           wrap_angle)
 
-from .jitable import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
+from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
     "follower_velocity_terms",
@@ -276,7 +276,7 @@ def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
     return out
 
 
-from rise_formation_env.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402  (B^-1, defined once)
+from ..sim.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402  (B^-1, defined once)
 
 
 @jitable
@@ -780,7 +780,7 @@ def leader_control_velocity_second_rate(
 # units (the matrix products of (19)) are the callers' plumbing -- accumulated term by term in the same
 # order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.kernels`).
 
-from .jitable import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
+from ..sim.elementwise_laws import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
 
 
 @jitable

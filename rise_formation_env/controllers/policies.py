@@ -48,15 +48,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
-from rise_formation_env.backends import resolve_backend
-from rise_formation_env.rng import check_seed
+from ..sim.formation import kinematic_error, reference_heading_rate, wrap_angle
+from ..sim.backends import resolve_backend
+from ..sim.rng import check_seed
 
-from . import kernels as _kernels
+from . import sample_kernel as _kernels
 from . import laws
 from . import safety
 
-from rise_formation_env import dynamics as _dyn
+from ..sim import dynamics as _dyn
 
 _wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
 
@@ -245,7 +245,7 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
         else repr(v)  # noqa: E731
     unknown = sorted(set(params) - set(allowed))
     if unknown:
-        from rise_formation_env.config import did_you_mean
+        from ..sim.config import did_you_mean
 
         hint = did_you_mean(unknown[0], allowed)
         where = f"{field}: " if field else f"{controller}: "

@@ -108,7 +108,7 @@ def _filter_batch(vc1, wc, v, w, ahead, px, py, rvx, rvy, valid, s_min, k_v, s_s
 
 
 try:
-    from rise_formation_env._numba_cache import cached_njit
+    from ..sim.numba_cache import cached_njit
 
     filter_batch = cached_njit(nogil=True)(_filter_batch)
 except ImportError:  # pragma: no cover

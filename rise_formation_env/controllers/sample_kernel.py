@@ -96,7 +96,7 @@ try:
     from numba import prange
     from numba.core.errors import TypingError as _TypingError
 
-    from rise_formation_env._numba_cache import cached_njit
+    from ..sim.numba_cache import cached_njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
@@ -119,14 +119,14 @@ __all__ = [
     "PolicyKernel",
 ]
 
-from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402,F401  (one selection for env and policies)
+from ..sim.backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402,F401  (one selection for env and policies)
 
-from rise_formation_env import dynamics as _dynamics  # noqa: E402
-from rise_formation_env import formation as _formation  # noqa: E402
+from ..sim import dynamics as _dynamics  # noqa: E402
+from ..sim import formation as _formation  # noqa: E402
 
 from . import laws, safety  # noqa: E402
-from rise_formation_env.layouts import Layout  # noqa: E402
-from .jitable import clip, maximum, minimum, wrap_angle  # noqa: E402
+from ..sim.layouts import Layout  # noqa: E402
+from ..sim.elementwise_laws import clip, maximum, minimum, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -374,9 +374,9 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:
-    from rise_formation_env import elementwise as _elementwise
+    from ..sim import elementwise as _elementwise
 
-    from . import jitable as _jitable_mod
+    from ..sim import elementwise_laws as _jitable_mod
 
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
     _DEPENDS = (laws, _jitable_mod, _elementwise, _formation, safety, _dynamics)

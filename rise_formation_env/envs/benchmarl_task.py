@@ -49,9 +49,9 @@ try:
     from torchrl.data import Composite
     from torchrl.envs import EnvBase
 except ImportError as exc:  # pragma: no cover - exercised without the extra
-    raise ImportError(f"rise_formation_env.benchmarl_task needs benchmarl: {_EXTRA_HINT} ({exc})") from None
+    raise ImportError(f"rise_formation_env.envs.benchmarl_task needs benchmarl: {_EXTRA_HINT} ({exc})") from None
 
-from .config import ConfigError, load_scenario
+from ..sim.config import ConfigError, load_scenario
 from .torchrl_env import GROUP, FormationTorchRLEnv
 
 __all__ = ["FormationTaskConfig", "FormationTaskClass", "FormationTask", "make_task", "task_names", "ENV_NAME"]
@@ -107,7 +107,7 @@ class FormationTaskConfig:
 
 def task_names() -> list[str]:
     """Names of the shipped task YAMLs (``rise_formation_env/benchmarl_tasks/*.yaml``)."""
-    root = importlib.resources.files("rise_formation_env") / "benchmarl_tasks"
+    root = importlib.resources.files("rise_formation_env.envs") / "benchmarl_tasks"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
@@ -119,7 +119,7 @@ def _read_task_yaml(name_or_path: str) -> dict:
     else:
         if name_or_path not in task_names():
             raise ConfigError(f"benchmarl task: unknown task {name_or_path!r}; available: {task_names()}")
-        text = (importlib.resources.files("rise_formation_env") / "benchmarl_tasks" / f"{name_or_path}.yaml"
+        text = (importlib.resources.files("rise_formation_env.envs") / "benchmarl_tasks" / f"{name_or_path}.yaml"
                 ).read_text(encoding="utf-8")
     data = yaml.safe_load(text) or {}
     if not isinstance(data, dict):

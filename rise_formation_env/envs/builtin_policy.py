@@ -31,7 +31,7 @@ class BuiltinPolicyMixin:
         """The reference controller driving :attr:`_builtin_robots` (made on first use)."""
         if self._builtin is None:
             try:
-                from . import controllers
+                from .. import controllers
             except ImportError as exc:  # pragma: no cover - controllers ship with the package
                 raise RuntimeError(
                     f"robots {list(self._builtin_robots)} are not controlled (config 'controlled') and must be driven "

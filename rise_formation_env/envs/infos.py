@@ -25,7 +25,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from .core import RAW_FLOAT_FIELDS, RawStep
+from ..sim.core import RAW_FLOAT_FIELDS, RawStep
 from .numeric_infos import CAUSE_NONE, numeric_batch_infos
 
 __all__ = ["AGENT_INFO_KEYS", "ENV_INFO_KEYS", "AgentColumns", "InfoBuilder", "rows_of"]

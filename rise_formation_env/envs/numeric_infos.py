@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED
+from ..sim.step_kernel import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED
 
 __all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_batch_infos", "INFO_DTYPES"]
 

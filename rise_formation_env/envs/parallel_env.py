@@ -24,11 +24,11 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from .config import ScenarioConfig, load_scenario
+from ..sim.config import ScenarioConfig, load_scenario
 from .builtin_policy import BuiltinPolicyMixin
-from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
+from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
 from .infos import InfoBuilder
-from .rng import check_seed
+from ..sim.rng import check_seed
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
@@ -455,7 +455,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     # -- rendering ------------------------------------------------------------
     def render(self):
-        from .rendering import render_face
+        from ..report.rendering import render_face
 
         return render_face(self, self.core, self._trails, self._ref_trail)
 

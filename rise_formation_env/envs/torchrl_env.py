@@ -44,7 +44,7 @@ try:
     from torchrl.data import Bounded, Categorical, Composite, Unbounded
     from torchrl.envs import EnvBase
 except ImportError as exc:  # pragma: no cover - exercised without the extra
-    raise ImportError(f"rise_formation_env.torchrl_env needs torchrl and tensordict: {_EXTRA_HINT} ({exc})") from None
+    raise ImportError(f"rise_formation_env.envs.torchrl_env needs torchrl and tensordict: {_EXTRA_HINT} ({exc})") from None
 
 from .numeric_infos import INFO_DTYPES
 from .vector import AGENT_INFO_KEYS, ENV_INFO_KEYS, FormationVectorEnv
@@ -181,7 +181,7 @@ def pettingzoo_wrapper(scenario: Any = "rl_followers", *, group_map: Any = None,
     """
     from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-    from .environment import parallel_env
+    from .parallel_env import parallel_env
 
     overrides["info_mode"] = "numeric"
     return PettingZooWrapper(env=parallel_env(scenario, **overrides), use_mask=False, group_map=group_map)

@@ -77,11 +77,11 @@ import numpy as np
 from gymnasium import spaces
 
 from .builtin_policy import BuiltinPolicyMixin
-from .config import ScenarioConfig, load_scenario
-from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, RawStep, observation_layout
-from .environment import real_array, validate_action
+from ..sim.config import ScenarioConfig, load_scenario
+from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, RawStep, observation_layout
+from .parallel_env import real_array, validate_action
 from .infos import AGENT_INFO_KEYS, ENV_INFO_KEYS, InfoBuilder
-from .rng import check_seed
+from ..sim.rng import check_seed
 
 __all__ = [
     "FormationVectorEnv",
@@ -622,7 +622,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
         cfg = load_scenario(scenario, **overrides)
-        from .formation import build_graph
+        from ..sim.formation import build_graph
 
         names = build_graph(cfg.formation).names
         if agent not in names:
@@ -670,7 +670,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
 
     def render(self):
         """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
-        from .rendering import render_face
+        from ..report.rendering import render_face
 
         return render_face(self, self.venv.core, self._trails, self._ref_trail)
 

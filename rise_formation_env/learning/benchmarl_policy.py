@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .learned import LearnedPolicy, ModelFileError, ModelMeta, observation_transform
+from .model_folders import LearnedPolicy, ModelFileError, ModelMeta, observation_transform
 
 __all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "save_actor", "POLICY_FILE"]
 

@@ -43,9 +43,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .controllers.laws import follower_control_velocity
-from .core import OBS_DIM, observation_layout
-from .formation import kinematic_error, wrap_angle
+from ..controllers.laws import follower_control_velocity
+from ..sim.core import OBS_DIM, observation_layout
+from ..sim.formation import kinematic_error, wrap_angle
 
 __all__ = [
     "FEATURE_FIELDS",
@@ -255,7 +255,7 @@ class FeatureParallelEnv(_parallel_base()):
 def features_parallel_env(scenario: Any = "paper_scenario1", render_mode: str | None = None,
                           **overrides: Any) -> FeatureParallelEnv:
     """``parallel_env(...)`` with feature observations."""
-    from .environment import parallel_env
+    from ..envs.parallel_env import parallel_env
 
     return FeatureParallelEnv(parallel_env(scenario, render_mode=render_mode, **overrides))
 
@@ -312,7 +312,7 @@ class FeatureVectorEnv:
 def features_vector_env(scenario: Any = "paper_scenario1", num_envs: int = 1, **overrides: Any
                         ) -> FeatureVectorEnv:
     """``vector.make(...)`` with feature observations."""
-    from .vector import make
+    from ..envs.vector import make
 
     return FeatureVectorEnv(make(scenario, num_envs, **overrides))
 
@@ -366,7 +366,7 @@ def feature_sb3_vec_env(venv: Any, transform: FeatureTransform | None = None) ->
 
 def make_features_sb3_vec_env(scenario: Any = "paper_scenario1", num_envs: int = 1, **overrides: Any) -> Any:
     """``make_sb3_vec_env(...)`` with feature observations."""
-    from .vector import make_sb3_vec_env
+    from ..envs.vector import make_sb3_vec_env
 
     return feature_sb3_vec_env(make_sb3_vec_env(scenario, num_envs, **overrides))
 
@@ -396,6 +396,6 @@ class FeatureObservation(_observation_wrapper_base()):
 def make_features_single_agent_env(scenario: Any = "paper_scenario1", agent: str = "F1",
                                    **overrides: Any) -> FeatureObservation:
     """``make_single_agent_env(...)`` with feature observations."""
-    from .vector import make_single_agent_env
+    from ..envs.vector import make_single_agent_env
 
     return FeatureObservation(make_single_agent_env(scenario, agent=agent, **overrides))

@@ -100,7 +100,8 @@ def collect_expert(scenario: Any, controller: str = "nn_rise", variant: str = "s
         noise_seed: seed of the noise generator.
         **overrides: env overrides (``max_cycles`` ...).
     """
-    from . import controllers, vector
+    from .. import controllers
+    from ..envs import vector
 
     seeds = [int(s) for s in seeds]
     if not seeds:

@@ -594,7 +594,7 @@ def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
     """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``."""
-    from . import __version__, _provenance
+    from .. import __version__, _provenance
 
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
     base = dict(raw_layout=_env_raw_layout(env), action_mode=_env_action_mode(env),

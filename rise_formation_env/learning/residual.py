@@ -59,7 +59,7 @@ class ResidualSpec:
     """
 
     def __init__(self, controller: str, variant: str, bound: Sequence[float]):
-        from . import controllers
+        from .. import controllers
 
         avail = controllers.available()
         if controller not in avail:
@@ -87,7 +87,7 @@ class ResidualSpec:
 
     def make_reference(self, env: Any) -> Any:
         """The reference policy for ``env`` (its agents), built by ``controllers.make``."""
-        from . import controllers
+        from .. import controllers
 
         return controllers.make(self.controller, env, variant=self.variant)
 

@@ -567,7 +567,7 @@ def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) 
         reference_trail: sequence of ``(2,)`` (or ``(E, 2)``) past virtual-reference positions.
         env_index: which environment of the batch.
     """
-    from .obstacles import circle_positions
+    from ..sim.obstacles import circle_positions
 
     e = int(env_index)
 
@@ -661,8 +661,8 @@ class AnimationScene:
     @classmethod
     def from_config(cls, config) -> "AnimationScene":
         """From a :class:`~rise_formation_env.config.ScenarioConfig`."""
-        from .formation import build_graph
-        from .obstacles import compile_obstacles
+        from ..sim.formation import build_graph
+        from ..sim.obstacles import compile_obstacles
 
         g = build_graph(config.formation)
         rc = config.robot
@@ -677,7 +677,7 @@ def scene_of(scenario: Any, **overrides: Any) -> AnimationScene:
     or anything :func:`~rise_formation_env.config.load_scenario` takes (name, path, mapping)."""
     if isinstance(scenario, AnimationScene):
         return scenario
-    from .config import ScenarioConfig, load_scenario
+    from ..sim.config import ScenarioConfig, load_scenario
 
     cfg = getattr(scenario, "config", scenario)
     if not isinstance(cfg, ScenarioConfig) or overrides:
@@ -774,8 +774,8 @@ def sample_episode(history, scene: AnimationScene, times: np.ndarray) -> Episode
         scene: the scenario's :class:`AnimationScene`.
         times: ``(K,)`` simulation times, s (e.g. :func:`frame_times`).
     """
-    from .formation import reference_position
-    from .obstacles import circle_positions
+    from ..sim.formation import reference_position
+    from ..sim.obstacles import circle_positions
 
     times = np.asarray(times, float).reshape(-1)
     if len(history.pose_t) == 0:

@@ -40,7 +40,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .evaluation import EvaluationResult
+from ..bench.evaluation import EvaluationResult
 # the split modules' public names (and the helpers the tests reach as reproduce.X) stay importable from here
 from .reproduction_figures import (  # noqa: F401
     _avoidance_title, _inside_caption, error_legend_handles, followers_inside_turn, plot_errors, plot_evaluation,
@@ -73,7 +73,7 @@ VIDEO_RUNS = ("I_noisy/nn_rise/stabilised_high_gain", "I_noisy/nn_rise/paper", "
 def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], out_dir: str,
                  progress: Callable[[str], None] | None = None) -> dict[str, str]:
     """MP4 of the first seed of each :data:`VIDEO_RUNS` run (25 fps at 2x speed) into ``out_dir/videos``."""
-    from .config import load_scenario
+    from ..sim.config import load_scenario
     from .rendering import animate
 
     by_key = {r.key: r for r in runs}
@@ -160,8 +160,8 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
             figures_for_report[k] = dst
     else:
         figures_for_report = dict(figures)
-    from ._provenance import physics_fingerprint, provenance
-    from .config import load_scenario
+    from .._provenance import physics_fingerprint, provenance
+    from ..sim.config import load_scenario
 
     wall = time.perf_counter() - t0
     meta = {

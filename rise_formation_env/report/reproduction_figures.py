@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .evaluation import EvaluationResult
+from ..bench.evaluation import EvaluationResult
 from .verdicts import _div_text, _json_overrides, _noisy, _num, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
@@ -37,8 +37,8 @@ def _parents(graph_names, parent) -> dict[str, str | None]:
 
 
 def _graph(scenario: str):
-    from .config import load_scenario
-    from .formation import build_graph
+    from ..sim.config import load_scenario
+    from ..sim.formation import build_graph
 
     return build_graph(load_scenario(scenario).formation)
 
@@ -183,15 +183,15 @@ def plot_evaluation(res: EvaluationResult, path: str) -> str:
 
 
 def _graph_from_result(res: EvaluationResult):
-    from .config import load_scenario
-    from .formation import build_graph
+    from ..sim.config import load_scenario
+    from ..sim.formation import build_graph
 
     return build_graph(load_scenario(res.scenario, **_json_overrides(res.overrides)).formation)
 
 
 def _circles_for(res: EvaluationResult, h):
-    from .config import load_scenario
-    from .obstacles import circle_positions, compile_obstacles
+    from ..sim.config import load_scenario
+    from ..sim.obstacles import circle_positions, compile_obstacles
 
     cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
     arrs = compile_obstacles(cfg.obstacles)
@@ -202,7 +202,7 @@ def _circles_for(res: EvaluationResult, h):
 
 
 def _first_turn(scenario: str = "paper_scenario1"):
-    from .config import load_scenario
+    from ..sim.config import load_scenario
 
     turns = load_scenario(scenario).reference.turns
     return turns[0] if turns else None

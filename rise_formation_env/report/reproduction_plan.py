@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .evaluation import EvaluationResult, evaluate, parse_seeds
+from ..bench.evaluation import EvaluationResult, evaluate, parse_seeds
 
 __all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "execute", "warm_up", "eta_text", "obstacle_subset",
            "DEFAULT_SEEDS_I", "DEFAULT_SEEDS_II", "QUICK_SEEDS", "QUICK_MAX_CYCLES", "ALPHA_SWEEP",
@@ -100,21 +100,21 @@ class Run:
 
     def cost(self) -> float:
         """Relative cost (simulated steps), for scheduling and the progress estimate."""
-        from .config import load_scenario
+        from ..sim.config import load_scenario
 
         cfg = load_scenario(self.scenario, **self.overrides)
         return float(cfg.sim.max_cycles) * (1.0 + 0.15 * len(self.seeds))
 
 
 def _variants(controller: str) -> list[str]:
-    from . import controllers
+    from .. import controllers
 
     return list(controllers.available()[controller])
 
 
 def obstacle_subset(scenario: str, which: str) -> list[dict]:
     """The circles of ``scenario`` that are ``static``, ``moving`` or ``both``."""
-    from .config import load_scenario, to_dict
+    from ..sim.config import load_scenario, to_dict
 
     circles = to_dict(load_scenario(scenario).obstacles.circles)
     if which == "both":
@@ -203,7 +203,7 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
 
 
 def _probe(policy) -> dict[str, np.ndarray]:
-    from .controllers import laws
+    from ..controllers import laws
 
     out = {"W_norm": laws.frobenius_norm(policy.W)}
     for name in ("last_alpha", "last_beta1"):
@@ -244,7 +244,7 @@ def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) 
     compiled kernels, otherwise they load them from the cache written here.
     While numba compiles, ``progress`` gets ``compiling numba kernels ...``.
     """
-    from ._numba_cache import reporting_compilation
+    from ..sim.numba_cache import reporting_compilation
 
     t0 = time.perf_counter()
     seen: set[tuple[str, str, bool]] = set()
@@ -289,7 +289,7 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                      f"   ({eta_text(el, done_work, done_work + left_cost)})")
 
     if engine != "local":
-        from .sweep import run_tasks
+        from ..bench.sweep import run_tasks
 
         for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers):
             if isinstance(res, BaseException):

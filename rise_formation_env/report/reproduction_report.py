@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .evaluation import EvaluationResult
+from ..bench.evaluation import EvaluationResult
 from .reproduction_plan import PAPER_TABLE_II, SWEEP_HORIZON_S, Run
 from .verdicts import CRITERIA, _div_text, _md_cell, _num, _seed_text, comparison_verdict_obj, run_verdicts
 
@@ -54,7 +54,7 @@ def _variant_docs() -> dict[str, str]:
     own account of what each variant changes and why), as markdown."""
     import inspect
 
-    from . import controllers
+    from .. import controllers
 
     out: dict[str, str] = {}
     for name, cls in (("nn_rise", controllers.NNRISEPolicy), ("nn", controllers.NNPolicy),
@@ -83,13 +83,13 @@ def _variant_docs() -> dict[str, str]:
 
 
 def controllers_available() -> dict[str, list[str]]:
-    from . import controllers
+    from .. import controllers
 
     return controllers.available()
 
 
 def _alpha_at_zero() -> float:
-    from .controllers import laws
+    from ..controllers import laws
 
     return float(laws.alpha_gain(0.0, 0.0, 0.0))
 
@@ -228,7 +228,7 @@ def _claim1_context(R, V, nn_rise_vars, nn_vars) -> dict[str, Any]:
     p_ideal, p_noisy = R.get("I_ideal/nn_rise/paper"), R.get("I_noisy/nn_rise/paper")
     both = p_ideal is not None and p_noisy is not None
     try:
-        from .controllers import analysis
+        from . import stability as analysis
 
         poles = {"critical": analysis.critical_alpha(), "at5": np.max(analysis.heading_loop_poles(5.0).real),
                  "printed": np.max(analysis.heading_loop_poles(a16).real)}
@@ -314,7 +314,7 @@ def _stress_summary(stress: Any) -> dict[str, Any] | None:
     the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
     if not stress:
         return None
-    from .stress import stress_markdown
+    from ..bench.stress import stress_markdown
 
     prov = stress.get("provenance", {}) if isinstance(stress, Mapping) else {}
     source = f"commit `{prov['commit']}`" if prov.get("commit") else ""
@@ -369,7 +369,7 @@ def _template_environment():
 
     import jinja2
 
-    root = importlib.resources.files("rise_formation_env") / "templates"
+    root = importlib.resources.files("rise_formation_env.report") / "templates"
 
     def load(name: str):
         src = root / name

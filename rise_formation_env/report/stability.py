@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from . import laws
+from ..controllers import laws
 
 __all__ = [
     "heading_loop_matrix",
@@ -100,7 +100,7 @@ def closed_loop_summary(
     reference error, ``tau_peak`` per robot and the saturated fraction.
     """
     import rise_formation_env as rfe
-    from . import make
+    from ..controllers import make
 
     over = dict(overrides or {})
     env = rfe.parallel_env(scenario, max_cycles=int(round(T / 0.001)), **over)
@@ -185,9 +185,9 @@ def scenario2_summary(
     follower error ``|L_d - L| + |wrap(Ψ_d - Ψ)|`` over the last second, and
     ``t_end``.
     """
-    from rise_formation_env import vector
+    from ..envs import vector
 
-    from . import make
+    from ..controllers import make
 
     over = dict(overrides or {})
     if not noise:

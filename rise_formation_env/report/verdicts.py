@@ -14,8 +14,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .evaluation import EvaluationResult
-from .metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
+from ..bench.evaluation import EvaluationResult
+from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
            "convergence_verdict", "boundedness_verdict", "comparison_verdict", "comparison_verdict_obj",
@@ -297,14 +297,14 @@ CRITERIA: dict[str, Criterion] = {
 
 
 def _has_obstacles(res: EvaluationResult) -> bool:
-    from .config import load_scenario
+    from ..sim.config import load_scenario
 
     cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
     return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
 
 
 def _noisy(res: EvaluationResult) -> bool:
-    from .config import load_scenario
+    from ..sim.config import load_scenario
 
     ef = load_scenario(res.scenario, **_json_overrides(res.overrides)).effects
     return bool(ef.noise or ef.disturbance)

@@ -407,7 +407,7 @@ class ControllerConfig:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from .controllers import validate_controller  # the controller's own tables (lazy: no cycle)
+        from ..controllers import validate_controller  # the controller's own tables (lazy: no cycle)
 
         validate_controller(self.name, self.variant, self.params)
 

@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import kernels, layouts, randomization, rng, sensing
+from . import step_kernel as kernels, layouts, randomization, rng, knn_sensing as sensing
 from .config import ScenarioConfig
 from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
                         reference_position, wrap_angle)

@@ -50,7 +50,7 @@ import math
 import numpy as np
 
 # the helpers shared with the env's equations are defined once, in rise_formation_env.elementwise
-from rise_formation_env.elementwise import HAVE_NUMBA, clip, jitable, select, sign, wrap_angle
+from .elementwise import HAVE_NUMBA, clip, jitable, select, sign, wrap_angle
 
 if HAVE_NUMBA:
     from numba import types as _types

@@ -62,7 +62,7 @@ from .obstacles import circle_edge as obstacle_circle_edge
 from .obstacles import wall_edge as obstacle_wall_edge
 
 if HAVE_NUMBA:
-    from ._numba_cache import cached_njit
+    from .numba_cache import cached_njit
 
 __all__ = [
     "SENSING_MODES",

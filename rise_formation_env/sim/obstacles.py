@@ -47,7 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from rise_formation_env.elementwise import clip, jitable, select, wrap_angle
+from .elementwise import clip, jitable, select, wrap_angle
 
 __all__ = [
     "circle_edge",

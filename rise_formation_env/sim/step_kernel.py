@@ -70,7 +70,7 @@ try:  # numba is a core dependency, but keep the numpy reference usable without 
     import numba
     from numba import prange
 
-    from ._numba_cache import cached_njit
+    from .numba_cache import cached_njit
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
