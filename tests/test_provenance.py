@@ -48,7 +48,7 @@ def test_fingerprint_changes_when_a_law_or_the_plant_changes(tmp_path):
     shutil.copytree(PKG, copy, ignore=shutil.ignore_patterns("__pycache__"))
     base = _provenance.physics_fingerprint(copy)
     assert base == _provenance.physics_fingerprint() and re.fullmatch(r"[0-9a-f]{16}", base)
-    for rel in ("dynamics.py", "rng.py", "controllers/laws.py"):
+    for rel in ("sim/dynamics.py", "sim/rng.py", "controllers/laws.py"):
         f = copy / rel
         text = f.read_text(encoding="utf-8")
         f.write_text(text + "\n# only a comment\n", encoding="utf-8")
