@@ -32,7 +32,7 @@ def two_runs():
 
 
 def test_template_is_package_data():
-    root = importlib.resources.files("rise_formation_env") / "templates"
+    root = importlib.resources.files("rise_formation_env.report") / "templates"
     assert (root / "reproduction.md.j2").is_file() and (root / "stress_section.md.j2").is_file()
 
 
