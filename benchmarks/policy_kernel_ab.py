@@ -1,6 +1,6 @@
 """CPU time of the compiled policy kernel per robot and control sample, two source trees side by side.
 
-For a refactor of the laws / the policy kernel (``controllers/kernels.py``): each tree
+For a refactor of the laws / the policy kernel (``controllers/sample_kernel.py``): each tree
 (a checkout of this repository, e.g. ``git worktree add /tmp/base main``) is timed in a
 subprocess with ``PYTHONPATH=<tree>`` and its own numba cache folder, the trees
 alternating ``--pairs`` times, so that both see the same machine load; reported: CPU

@@ -135,7 +135,7 @@ def _cmd_evaluate(args) -> int:
     prog = _Progress(enabled=not args.quiet)
     want_poses = args.video is not None or args.record
     target, errors = args.controller, (ConfigError, ValueError, KeyError)
-    if args.policy is not None:  # a learned model folder (rise_formation_env.learned)
+    if args.policy is not None:  # a learned model folder (rise_formation_env.learning.model_folders)
         from .learning.model_folders import ModelFileError, load_policy
 
         if args.param or args.variant:
@@ -560,12 +560,12 @@ def _add_sweep_parser(sub) -> None:
     w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
                        description="Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
                                    "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
-                                   "from it (rise_formation_env.sweep).",
+                                   "from it (rise_formation_env.bench.sweep).",
                        formatter_class=_HelpFormatter,
                        epilog="examples:\n  rise-formation sweep configs/sweeps/example.yaml --out sweep_out/local\n"
                               "  rise-formation sweep configs/sweeps/example.yaml --engine ray --out sweep_out/ray\n"
                               "  rise-formation sweep configs/sweeps/example.yaml --engine ray --address HEAD_IP:6379")
-    w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")
+    w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.bench.sweep.SweepSpec)")
     w.add_argument("--out", default=None, help="output folder (default: sweep_out/NAME); the same folder resumes")
     _add_engine_options(w)
     w.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray (default: all CPUs)")
@@ -578,7 +578,7 @@ def _add_tune_parser(sub) -> None:
     t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
                        description="Optuna TPE over a controller's gains; objective = mean separation + mean\n"
                                    "bearing error over the followers, diverged/colliding trials penalised\n"
-                                   "(rise_formation_env.tune). Writes best.json, trials.csv and tune.png.",
+                                   "(rise_formation_env.bench.tune). Writes best.json, trials.csv and tune.png.",
                        formatter_class=_HelpFormatter,
                        epilog="examples:\n  rise-formation tune --controller nn_rise --variant stabilised "
                               "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
@@ -606,7 +606,7 @@ def _add_tune_parser(sub) -> None:
 def _add_stress_parser(sub) -> None:
     """The ``stress`` subcommand (the obstacle stress suite)."""
     st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed (issue 11)",
-                        description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.stress):\n"
+                        description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.bench.stress):\n"
                                     "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
                                     "stalls (formation error > 5 L_d) and least clearances; optional JSON and heatmap.",
                         formatter_class=_HelpFormatter,
@@ -644,7 +644,7 @@ def _add_demos_parser(sub) -> None:
     """The ``demos`` subcommand (expert demonstrations)."""
     dm = sub.add_parser("demos", help="expert rollouts of a controller as a Minari dataset (the 'demos' extra)",
                         description="Roll out a reference controller and export the episodes as a Minari dataset\n"
-                                    "(one episode per rollout and agent; rise_formation_env.imitation).",
+                                    "(one episode per rollout and agent; rise_formation_env.learning.imitation).",
                         formatter_class=_HelpFormatter,
                         epilog="examples:\n  rise-formation demos --episodes 10 --out demos\n"
                                "  rise-formation demos --controller nn_rise --variant stabilised_high_gain "

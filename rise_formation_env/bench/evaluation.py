@@ -7,8 +7,8 @@
 
 :func:`evaluate` runs one episode per seed (environment and policy reset with
 that seed), records the true geometry the env reports in ``infos``, and
-reduces it with :mod:`rise_formation_env.metrics`. Seeds run together in the
-batched env (:mod:`rise_formation_env.vector`) when the policy has
+reduces it with :mod:`rise_formation_env.bench.metrics`. Seeds run together in the
+batched env (:mod:`rise_formation_env.envs.vector`) when the policy has
 ``act_batch`` and the vector env is available, otherwise one after another in
 the PettingZoo ``ParallelEnv``; both give the same numbers (same seeds, same
 per-environment random streams, bit-identical batched arithmetic).
@@ -50,7 +50,7 @@ key                         content
 ``provenance``              ``version`` and ``commit`` of the package that ran it
 ``recording``               optional (``evaluate --record``): the sampled
                             episodes of the replay page, see
-                            :mod:`rise_formation_env.replay`; ignored by
+                            :mod:`rise_formation_env.report.replay`; ignored by
                             :meth:`EvaluationResult.from_dict`
 ==========================  ===================================================
 """
@@ -169,7 +169,7 @@ class EvaluationResult:
 
     Every field holds JSON-native values (``None`` for undefined numbers), so
     ``EvaluationResult.from_json(r.to_json()) == r``. :attr:`histories` (the
-    recorded :class:`~rise_formation_env.metrics.EpisodeHistory` of each seed,
+    recorded :class:`~rise_formation_env.bench.metrics.EpisodeHistory` of each seed,
     for figures) is not serialised and not compared.
     """
 
@@ -481,11 +481,11 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
         pose_stride, progress, label, probe, probe_stride: as for :func:`evaluate`
             (``label`` is the progress message).
         fuse: with ``batched=False``, a reference policy on numba (and no probe) runs inside the
-            compiled env step (:func:`rise_formation_env.rollout.run_episode`: the same histories,
+            compiled env step (:func:`rise_formation_env.bench.rollout.run_episode`: the same histories,
             many control samples per Python call); ``False`` forces the ``env.step`` loop.
 
     Returns:
-        one :class:`~rise_formation_env.metrics.EpisodeHistory` per seed, in order.
+        one :class:`~rise_formation_env.bench.metrics.EpisodeHistory` per seed, in order.
         A policy's non-finite action ends that episode as a divergence
         (``ended="policy"``).
     """
@@ -580,7 +580,7 @@ def evaluate(
     t0 = time.perf_counter()
     vec = _vector_module() if batched in ("auto", True) else None
     if batched is True and vec is None:
-        raise RuntimeError("batched=True: rise_formation_env.vector is not available")
+        raise RuntimeError("batched=True: rise_formation_env.envs.vector is not available")
     env = parallel_env(scenario, **overrides)
     policy = None
     use_batch = False

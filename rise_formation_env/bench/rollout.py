@@ -1,13 +1,13 @@
 """Fused reference rollouts: built-in policies run inside the compiled step.
 
 When only the package's reference policies drive the robots (``rise-formation
-evaluate``, :func:`rise_formation_env.evaluation.evaluate` with one seed, the
+evaluate``, :func:`rise_formation_env.bench.evaluation.evaluate` with one seed, the
 robots that are not agents -- e.g. the leader in ``rl_followers`` -- driven by
 the env's built-in policy), one Python call runs many control samples:
 a compiled driver (:func:`_drive`) loops
 
-    policy kernel (:mod:`.controllers.kernels`, per driven group)
-    -> env step kernel (:mod:`.kernels`)
+    policy kernel (:mod:`rise_formation_env.controllers.sample_kernel`, per driven group)
+    -> env step kernel (:mod:`rise_formation_env.sim.step_kernel`)
     -> recording of what the evaluation needs into preallocated arrays
 
 until the episode ends or a chunk of samples is done. The result equals the
@@ -21,7 +21,7 @@ else (numpy backends, a render mode, a policy that is not one of the
 package's) is named by :func:`supports` and runs the ordinary loop.
 
 The env side is reached through its published entry points
-(:func:`rise_formation_env.kernels.step_envs`, ``core.kernel_state()``,
+(:func:`rise_formation_env.sim.step_kernel.step_envs`, ``core.kernel_state()``,
 ``core.kernel_params()``, ``core.new_raw()``, ``core.finish_raw()``);
 :class:`_EnvAdapter` holds the few remaining accesses to the face's and the
 core's internals (the built-in policy, the end of the episode, the last finite
@@ -53,7 +53,7 @@ if _env_kernels.HAVE_NUMBA:
     from ..sim.numba_cache import cached_njit
 
     # the driver's cache embeds the kernels it calls: keyed on every source they compile in
-    # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in kernels.py)
+    # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in step_kernel.py)
     from ..sim import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
 
     _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable, _elementwise, _formation, _dyn, _lay,
@@ -81,7 +81,7 @@ def _policy_into(obs, idx, S, B, P, I, buf, out, act):
 @_jit
 def _drive(n_max, n0, cols, act, ga, gb, state, params, out, prev, records):
     """Up to ``n_max`` control samples: policy groups ``ga``, ``gb`` (:meth:`_Group.tuple`) -> env step
-    (:func:`rise_formation_env.kernels.step_envs`) -> rows ``n0 + 1 ...`` of ``records``. Returns the
+    (:func:`rise_formation_env.sim.step_kernel.step_envs`) -> rows ``n0 + 1 ...`` of ``records``. Returns the
     number of samples taken (it stops after the sample that ends the episode)."""
     obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause = out
     prev_pose, prev_vel, prev_fr = prev
@@ -157,7 +157,7 @@ class _EnvAdapter:
         return self.env._builtin_policy() if self.env._builtin_robots else None
 
     def last_outputs(self) -> Any:
-        """The :class:`~rise_formation_env.core.RawStep` of the last reset or step."""
+        """The :class:`~rise_formation_env.sim.core.RawStep` of the last reset or step."""
         return self.core._last_raw
 
     def finish(self, out: Any, prev: tuple) -> None:
@@ -208,11 +208,11 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
                 followers: list[str], pose_stride: int = 10,
                 on_chunk: Callable[[int], None] | None = None, chunk: int | None = None) -> EpisodeHistory:
     """One episode of ``policy`` (driving ``env.possible_agents``) on ``env``, fused; returns the
-    :class:`~rise_formation_env.metrics.EpisodeHistory` that ``evaluation``'s ``env.step`` loop records.
+    :class:`~rise_formation_env.bench.metrics.EpisodeHistory` that ``evaluation``'s ``env.step`` loop records.
 
     Args:
         env: a single PettingZoo ``ParallelEnv`` of this package (numba core); it is reset with ``seed``.
-        policy: a reference policy of :mod:`.controllers` on numba (see :func:`supports`); reset with ``seed``.
+        policy: a reference policy of :mod:`rise_formation_env.controllers` on numba (see :func:`supports`); reset with ``seed``.
         robots, root, followers: the recorded robots (columns; ``robots`` = ``env.possible_agents``),
             the recorded root (or ``None``) and the followers, as ``evaluation``'s recorder.
         pose_stride: poses kept every this many samples (and the last).

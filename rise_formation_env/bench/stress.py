@@ -7,7 +7,7 @@ pingpong ``path``) and a reference at one speed, generated from
 arguments give the same layout, bit for bit. Layouts stay fixed across the
 evaluation seeds (noise, disturbances and the NN's ``V`` vary with the seed),
 which is why they are not drawn by the scenario's per-reset ``randomize:``
-section (:mod:`rise_formation_env.randomization` draws a new layout for every
+section (:mod:`rise_formation_env.sim.randomization` draws a new layout for every
 seed); the validity rule is that section's one (``clear_start``: no obstacle
 edge within ``clear_start`` m of a robot's start disc centre, and a free lane
 of half-width ``lane`` along the leader's path for static obstacles, Remark 6:
@@ -33,7 +33,7 @@ that the start-up transient has settled):
 
 :func:`run_stress` evaluates a controller on every layout (``seeds`` each, via
 :func:`rise_formation_env.evaluate`) on the engine of
-:func:`rise_formation_env.sweep.run_tasks` and aggregates per family and
+:func:`rise_formation_env.bench.sweep.run_tasks` and aggregates per family and
 speed: layouts that are collision-free **and** divergence-free in every seed
 (a divergence is a failure, never "no collision"), stalls (a run ended by
 ``formation error > 5 L_d``: a follower held up and left behind), least
@@ -294,7 +294,7 @@ def generate_layouts(families: Iterable[str] = FAMILIES, speeds: Iterable[float]
 
 
 def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
-    """One layout on all its seeds (a :func:`rise_formation_env.sweep.run_tasks` task).
+    """One layout on all its seeds (a :func:`rise_formation_env.bench.sweep.run_tasks` task).
 
     ``task``: ``layout`` (:meth:`Layout.to_dict`), ``controller``, ``variant``, ``seeds``,
     ``params``. Returns the per-layout outcome (JSON-native).
@@ -427,7 +427,7 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         families, speeds, layouts, layout_seed: which layouts (:func:`generate_layouts`).
         seeds: evaluation seeds of every layout (noise on, as the base scenario).
         params: controller parameter overrides.
-        engine, address, workers: :func:`rise_formation_env.sweep.run_tasks` (one task per layout).
+        engine, address, workers: :func:`rise_formation_env.bench.sweep.run_tasks` (one task per layout).
         progress: ``progress(done, total)``.
         sensing, k: ``obstacles.sensing`` (``"nearest"``, the paper's, or ``"k_nearest"``) and ``obstacles.k``
             of every layout.

@@ -7,7 +7,7 @@
         --engine ray --out tune_out
 
 A trial is one :func:`rise_formation_env.evaluate` call (the sweep's
-:class:`~rise_formation_env.sweep.Cell`: controller, variant, scenario, the
+:class:`~rise_formation_env.bench.sweep.Cell`: controller, variant, scenario, the
 trial's gains as ``params``, batched over ``--seeds``).
 
 Objective (minimised), from the Table II errors of the trial:
@@ -30,7 +30,7 @@ the names are the controller's gains (the ``*_GAINS`` tables of
 ``K_beta``, ``alpha0`` for ``nn_rise``).
 
 Parallelism: Optuna's ask/tell interface with the sweep engines
-(:func:`rise_formation_env.sweep.run_tasks`), chosen over Ray Tune with an
+(:func:`rise_formation_env.bench.sweep.run_tasks`), chosen over Ray Tune with an
 ``OptunaSearch`` because (1) the same code runs on the local process pool and
 on Ray, and no Ray is needed without ``--engine ray``; (2) the study lives in the
 driver (no shared storage, no Tune trial folders or actor per trial); (3) the
@@ -215,7 +215,7 @@ def tune(controller: str, variant: str, scenario: str, space: str | Mapping[str,
         seeds: seeds of every trial (one batched evaluate call).
         overrides: env overrides of every trial (e.g. ``{"max_cycles": 20000}``).
         params: fixed controller parameters of every trial (not tuned).
-        engine, address, workers: as for :func:`rise_formation_env.sweep.run_tasks`.
+        engine, address, workers: as for :func:`rise_formation_env.bench.sweep.run_tasks`.
         batch: trials asked per round (default ``workers`` or the CPU count);
             the trials depend on it, not on the engine.
         sampler_seed: seed of the TPE sampler.

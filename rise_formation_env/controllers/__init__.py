@@ -166,7 +166,7 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
         robots: names of the robots to drive (default: ``env.possible_agents``).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
-            :mod:`.kernels`; both agree to rounding).
+            :mod:`.sample_kernel`; both agree to rounding).
 
     Returns:
         A policy with ``reset(seed)``, ``act(obs_dict)``, ``reset_batch(mask, seeds)``

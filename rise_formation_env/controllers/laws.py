@@ -12,13 +12,13 @@ Equation numbers refer to Dierks & Jagannathan, "Neural Network Control of
 Mobile Robot Formations Using RISE Feedback", IEEE TSMC-B 39(2), 2009. The
 geometry shared with the environment -- the kinematic error (7), the
 reference-heading rate (8) and ``wrap_angle`` -- is imported from
-:mod:`rise_formation_env.formation`, never re-implemented here.
+:mod:`rise_formation_env.sim.formation`, never re-implemented here.
 
 One definition for both backends: the arithmetic of each law lives in a
-``*_terms`` function written with :func:`.jitable.jitable` (components as
-separate arguments and return values, branches as :func:`.jitable.select`):
+``*_terms`` function written with :func:`~rise_formation_env.sim.elementwise_laws.jitable` (components as
+separate arguments and return values, branches as :func:`~rise_formation_env.sim.elementwise_laws.select`):
 plain Python that the array functions below call on numpy arrays and that
-numba compiles into the scalar control-sample kernel (:mod:`.kernels`). The
+numba compiles into the scalar control-sample kernel (:mod:`.sample_kernel`). The
 array functions only stack components into ``(..., 2)``/``(..., 3)``.
 ``tests/test_law_equations.py`` compares each law's scalar, array and compiled
 calls.
@@ -173,11 +173,11 @@ def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # Scalar-or-array cores (one definition for numpy and the compiled kernel)
 # ---------------------------------------------------------------------------
 #
-# Each ``*_terms`` function below is a law written once with :func:`.jitable.jitable`:
+# Each ``*_terms`` function below is a law written once with :func:`~rise_formation_env.sim.elementwise_laws.jitable`:
 # called with numpy arrays (any broadcastable shapes ``(...)``) it is the
 # numpy reference used by the array functions further down (which stack its
 # components into ``(..., 2)``/``(..., 3)``); numba compiles the same function
-# for scalars inside :mod:`.kernels`. Components are separate arguments and
+# for scalars inside :mod:`.sample_kernel`. Components are separate arguments and
 # separate return values; the trigonometric terms are passed in when the caller
 # shares them between laws.
 
@@ -282,7 +282,7 @@ from ..sim.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402
 @jitable
 def wheel_torque_terms(tb1, tb2, R, r):
     """Wheel torques ``τ = B̄⁻¹ τ̄`` for ``B̄ = (1/r) [[1, 1], [R, -R]]``, component form:
-    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)`` -- :func:`rise_formation_env.dynamics.wheel_torque_pair`
+    ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)`` -- :func:`rise_formation_env.sim.dynamics.wheel_torque_pair`
     (the plant's inverse of (3)'s ``B̄``, one definition). Scalars or ``(...)``; returns ``(τ_R, τ_L)``."""
     return _wheel_torque_pair(tb1, tb2, R, r)
 
@@ -317,7 +317,7 @@ def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K
 # Scalar-or-array cores of the obstacle avoidance (Section III and the stabilised variant)
 # ---------------------------------------------------------------------------
 # As the cores above: written once (jitable), called on arrays by the functions below and on
-# scalars by the compiled kernel. Branches are :func:`.jitable.select`; ``capped``/``has_*`` are
+# scalars by the compiled kernel. Branches are :func:`~rise_formation_env.sim.elementwise_laws.select`; ``capped``/``has_*`` are
 # Python/numba bools.
 
 
@@ -428,7 +428,7 @@ def predicted_distance_terms(px, py, vx, vy, horizon):
 
 @jitable
 def threat_level_terms(s_p, s_on, s_full):
-    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`.jitable.smoothstep`; :func:`smoothstep` below is it)."""
+    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`~rise_formation_env.sim.elementwise_laws.smoothstep`; :func:`smoothstep` below is it)."""
     return _smoothstep_s((s_on - s_p) / (s_on - s_full))
 
 
@@ -470,7 +470,7 @@ def sensed_point_terms(x, y, rvx, rvy, v, omega, v_i, theta_ij, ahead, s_min):
     """A ``k_nearest`` sensed point (issue 11) in the stabilised avoidance's leader-aligned axes.
 
     ``(x, y)``: the point from the own disc centre in body axes, ``(rvx, rvy)``: its velocity
-    relative to the disc centre (body axes), as observed (:mod:`rise_formation_env.sensing`);
+    relative to the disc centre (body axes), as observed (:mod:`rise_formation_env.sim.knn_sensing`);
     ``v, ω``: own velocity; ``v_i``: the leader's; ``θ_ij = θ_i - θ_j``; ``ahead``: disc centre
     ahead of the axle (m); ``s_min``: range floor (m). Returns ``(s, θ_s, p_x, p_y, ṗ_x, ṗ_y)``:
     range ``max(|(x, y)|, s_min)`` and bearing, the point ``p`` (:func:`edge_point_terms`) and its
@@ -778,7 +778,7 @@ def leader_control_velocity_second_rate(
 # ---------------------------------------------------------------------------
 # Cores (jitable, element-wise per hidden unit ``h``): the sums over the NN inputs and over the hidden
 # units (the matrix products of (19)) are the callers' plumbing -- accumulated term by term in the same
-# order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.kernels`).
+# order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.sample_kernel`).
 
 from ..sim.elementwise_laws import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
 
@@ -786,7 +786,7 @@ from ..sim.elementwise_laws import sigmoid as _sigmoid_s  # noqa: E402  (the sca
 @jitable
 def nn_hidden_terms(z):
     """Hidden unit ``h`` of eq. (19): ``σ̂_h = σ(z_h)`` with ``z_h = (Vᵀ x̂)_h = Σ_a V_ah x̂_a`` summed by the
-    caller; ``σ`` the logistic sigmoid (:func:`.jitable.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
+    caller; ``σ`` the logistic sigmoid (:func:`~rise_formation_env.sim.elementwise_laws.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
     return _sigmoid_s(z)
 
 
@@ -816,7 +816,7 @@ def nn_weight_step_terms(W, W_dot, dt):
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe ``0.5 (1 + tanh(x/2))``, any shape;
-    :func:`.jitable.sigmoid`)."""
+    :func:`~rise_formation_env.sim.elementwise_laws.sigmoid`)."""
     return _sigmoid_s(x)
 
 
@@ -1529,7 +1529,7 @@ def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray
     ``τ_R = (r/2)(τ̄1 + τ̄2/R)``, ``τ_L = (r/2)(τ̄1 - τ̄2/R)``.
     ``tau_bar``: ``(..., 2)``; returns ``(..., 2)`` ``(τ_R, τ_L)``.
 
-    The same equation as :func:`rise_formation_env.dynamics.wheel_torques`
-    (both call :func:`rise_formation_env.dynamics.wheel_torque_pair`).
+    The same equation as :func:`rise_formation_env.sim.dynamics.wheel_torques`
+    (both call :func:`rise_formation_env.sim.dynamics.wheel_torque_pair`).
     """
     return _stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))

@@ -304,7 +304,7 @@ class FormationPolicy:
         robots: names of the robots to drive (default ``env.possible_agents``).
         variant: the variant name (recorded; its parameter overrides are
             applied by ``make``).
-        backend: ``"numba"`` (the compiled control sample of :mod:`.kernels`;
+        backend: ``"numba"`` (the compiled control sample of :mod:`.sample_kernel`;
             the default when numba imports) or ``"numpy"`` (these laws); see
             ``backend``/``backend_reason`` after construction.
         **params: gains/switches (validated against the class's tables).
@@ -389,7 +389,7 @@ class FormationPolicy:
         self._gens: list[np.random.Generator] = []
 
     def _set_backend(self, backend: str | None) -> None:
-        """``backend``: ``"numba"`` (:mod:`.kernels`, default when numba imports) or ``"numpy"`` (these laws).
+        """``backend``: ``"numba"`` (:mod:`.sample_kernel`, default when numba imports) or ``"numpy"`` (these laws).
         A configuration the kernel does not cover runs on numpy (``backend_reason`` says why)."""
         chosen = resolve_backend(backend, f"{self.name}: backend")  # the one selection (backends.py)
         why = _kernels.unsupported(self) if chosen == "numba" else None
@@ -894,7 +894,7 @@ class NNRISEPolicy(FormationPolicy):
         through the chain and can make the second tier diverge. Scenario II:
         no collision, no divergence, followers back in formation; the least
         clearances are measured in the reproduction report (Claim 3) and by
-        ``python -m rise_formation_env.controllers.analysis --scenario2``
+        ``python -m rise_formation_env.report.stability --scenario2``
         (the closest robot is F3, whose leader F1 swerves just ahead of it).
 
         *Low-speed divergence with any obstacle (issue 11, fixed).* Before the
@@ -934,7 +934,7 @@ class NNRISEPolicy(FormationPolicy):
         ``knn_avoidance = True``, inert with the paper's sensing, so there
         everything above is unchanged, bit for bit).* Three changes to
         ``avoidance = "stabilised"``, all from the observation channels of
-        :mod:`rise_formation_env.sensing`, followers only (Remark 6):
+        :mod:`rise_formation_env.sim.knn_sensing`, followers only (Remark 6):
 
         1. *Threat from the obstacle channel, with measured velocities*
            (:meth:`FormationPolicy._knn_threat`): the edge point of step 1 of

@@ -1,7 +1,7 @@
 """Control-barrier-function safety filter over every sensed point (issue 11, not in the paper).
 
 Used by ``nn_rise``'s ``stabilised_high_gain`` when the scenario enables
-``obstacles.sensing: k_nearest`` (:mod:`rise_formation_env.sensing`): the
+``obstacles.sensing: k_nearest`` (:mod:`rise_formation_env.sim.knn_sensing`): the
 follower's control velocity ``v_c = (v_c1, ω_c)`` is changed as little as
 possible so that no sensed obstacle point or robot is approached faster than a
 first-order barrier allows, with the movers' own velocities.

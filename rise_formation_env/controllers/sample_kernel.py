@@ -6,7 +6,7 @@ reference, ``backend="numpy"``). This module computes the same sample -- steps
 1-7 of the policies' module docstring, for ``nn_rise``, ``nn`` and
 ``computed_torque`` -- as one scalar loop per environment and robot
 (:func:`step_batch`, compiled with ``cache=True`` into the per-user cache folder
-of :mod:`rise_formation_env._numba_cache`, never inside the package); it is the policies' default
+of :mod:`rise_formation_env.sim.numba_cache`, never inside the package); it is the policies' default
 backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
 overrides the default as for the env core).
 
@@ -16,8 +16,8 @@ unit (19), the tuning law (31) and its Euler step, the RISE sign, integral and
 term (20)-(21), (30), (32)-(33), (37)-(46), the stabilised avoidance, the
 torque laws of ``nn`` and ``computed_torque``, the wheel torques),
 ``formation``'s (7) and ``dynamics``' friction, written once with
-:func:`.jitable.jitable` and called on arrays by the numpy policies -- and the
-helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
+:func:`~rise_formation_env.sim.elementwise_laws.jitable` and called on arrays by the numpy policies -- and the
+helpers of :mod:`rise_formation_env.sim.elementwise_laws` / :mod:`rise_formation_env.sim.elementwise`
 (``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
 ``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
 here is the control sample's plumbing, split by concern: the kinematic loop
@@ -42,7 +42,7 @@ differ from numpy's SIMD ones in the last bit.
 Packed layouts (float parameters ``P``, integer switches and offsets ``I``,
 per-robot state ``S``, observation fields read) are generated from one field
 table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, ``_OBS_FIELDS``;
-:class:`rise_formation_env.layouts.Layout`): adding a gain, switch, state block or observation
+:class:`rise_formation_env.sim.layouts.Layout`): adding a gain, switch, state block or observation
 field is one row.
 
 Within this backend the result for one environment is **bit-identical whatever
@@ -134,7 +134,7 @@ PARALLEL_MIN_ROBOTS = 256
 N_IN = 16  # = policies.N_IN_FOLLOWER (the padded NN input size)
 
 # ---------------------------------------------------------------------------
-# Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.layouts.Layout`, the env's facility)
+# Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.sim.layouts.Layout`, the env's facility)
 # ---------------------------------------------------------------------------
 
 #: observation fields read by the kernel: (constant suffix, observation_layout name, width, doc);
@@ -370,7 +370,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # The kernel: one control sample per (environment, robot), split by concern
 # ---------------------------------------------------------------------------
 # Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba) and the helpers of
-# :mod:`.jitable` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
+# :mod:`rise_formation_env.sim.elementwise_laws` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
 # folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:

@@ -1,13 +1,13 @@
 """BenchMARL tasks of the formation, on the batched TorchRL env.
 
 =======================  ===================================================================
-Import                   ``from rise_formation_env.benchmarl_task import FormationTask, make_task``
+Import                   ``from rise_formation_env.envs.benchmarl_task import FormationTask, make_task``
                          (needs the extra: ``pip install "rise-formation-env[benchmarl]"``)
 Tasks                    ``FormationTask.RL_FOLLOWERS`` (the five followers of
                          ``rl_followers``), ``FormationTask.RL_FOLLOWERS_OBSTACLES`` (the same
                          among the obstacles of Scenario II); YAML in
-                         ``rise_formation_env/benchmarl_tasks/``
-Env                      :class:`~rise_formation_env.torchrl_env.FormationTorchRLEnv`: BenchMARL's
+                         ``rise_formation_env/envs/benchmarl_tasks/``
+Env                      :class:`~rise_formation_env.envs.torchrl_env.FormationTorchRLEnv`: BenchMARL's
                          ``num_envs`` formations in one batched env (no ``SerialEnv``)
 Group                    ``"agents"``; observation ``(A, 24)``, continuous actions ``(A, 2)``,
                          ``state`` ``(5 N + 4,)`` for centralised critics (MAPPO, MASAC),
@@ -19,7 +19,7 @@ Use it as any BenchMARL task::
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
-    from rise_formation_env.benchmarl_task import FormationTask
+    from rise_formation_env.envs.benchmarl_task import FormationTask
 
     task = FormationTask.RL_FOLLOWERS.get_from_yaml()        # or make_task("rl_followers", max_steps=500)
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
@@ -27,7 +27,7 @@ Use it as any BenchMARL task::
                config=ExperimentConfig.get_from_yaml()).run()
 
 ``baselines/train_benchmarl.py`` trains, writes a model folder (kind
-``"benchmarl"``, :mod:`rise_formation_env.learned`) and scores it with
+``"benchmarl"``, :mod:`rise_formation_env.learning.model_folders`) and scores it with
 :func:`rise_formation_env.evaluate`.
 """
 
@@ -92,7 +92,7 @@ class FormationTaskConfig:
         self.scenario_config()  # validated once: unknown fields / bad values raise ConfigError
 
     def scenario_config(self):
-        """The validated :class:`~rise_formation_env.config.ScenarioConfig` of the task."""
+        """The validated :class:`~rise_formation_env.sim.config.ScenarioConfig` of the task."""
         return load_scenario(copy.deepcopy(self.scenario), max_cycles=self.max_steps, **dict(self.overrides))
 
     @classmethod
@@ -106,7 +106,7 @@ class FormationTaskConfig:
 
 
 def task_names() -> list[str]:
-    """Names of the shipped task YAMLs (``rise_formation_env/benchmarl_tasks/*.yaml``)."""
+    """Names of the shipped task YAMLs (``rise_formation_env/envs/benchmarl_tasks/*.yaml``)."""
     root = importlib.resources.files("rise_formation_env.envs") / "benchmarl_tasks"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
@@ -208,7 +208,7 @@ class FormationTaskClass(TaskClass):
 
 
 class FormationTask(Task):
-    """BenchMARL's enum of the formation tasks (YAML in ``rise_formation_env/benchmarl_tasks/``)."""
+    """BenchMARL's enum of the formation tasks (YAML in ``rise_formation_env/envs/benchmarl_tasks/``)."""
 
     RL_FOLLOWERS = None
     RL_FOLLOWERS_OBSTACLES = None

@@ -1,8 +1,8 @@
 """Infos of every face, built once from the core's packed step.
 
-The ParallelEnv (:mod:`rise_formation_env.environment`), the batched env and
-the single-agent env (:mod:`rise_formation_env.vector`) all read the same
-:class:`~rise_formation_env.core.RawStep` through one :class:`InfoBuilder`:
+The ParallelEnv (:mod:`rise_formation_env.envs.parallel_env`), the batched env and
+the single-agent env (:mod:`rise_formation_env.envs.vector`) all read the same
+:class:`~rise_formation_env.sim.core.RawStep` through one :class:`InfoBuilder`:
 :meth:`InfoBuilder.select` picks the agents' columns (the one place that maps
 the core's packed fields to info keys), and the faces only package them:
 
@@ -11,11 +11,11 @@ the core's packed fields to info keys), and the faces only package them:
 * :meth:`InfoBuilder.agent_dicts`: ``{agent: {key: value}}`` of environment 0
   with Python scalars, ``(k,)`` arrays, the cause string and ``None`` (the
   ParallelEnv), or numpy values of a fixed shape in ``info_mode="numeric"``
-  (:mod:`rise_formation_env.numeric_infos`).
+  (:mod:`rise_formation_env.envs.numeric_infos`).
 
 The keys and their meaning are documented on
-:class:`~rise_formation_env.environment.FormationParallelEnv` (Infos) and in
-:mod:`rise_formation_env.vector`.
+:class:`~rise_formation_env.envs.parallel_env.FormationParallelEnv` (Infos) and in
+:mod:`rise_formation_env.envs.vector`.
 """
 
 from __future__ import annotations
@@ -101,7 +101,7 @@ def _info_dict(fr: np.ndarray, br: np.ndarray, c: AgentColumns, **env: np.ndarra
 
 
 class InfoBuilder:
-    """Info building of one face over a :class:`~rise_formation_env.core.FormationCore`.
+    """Info building of one face over a :class:`~rise_formation_env.sim.core.FormationCore`.
 
     Args:
         core: the face's core (its ``diverged_at`` and cause names are read).
@@ -152,7 +152,7 @@ class InfoBuilder:
             the :data:`AGENT_INFO_KEYS` as ``(E, A, ...)`` arrays, the
             :data:`ENV_INFO_KEYS` as ``(E,)`` arrays and ``"robots"``: the same
             keys over all robots ``(E, N, ...)``; numeric mode as
-            :func:`~rise_formation_env.numeric_infos.numeric_batch_infos`.
+            :func:`~rise_formation_env.envs.numeric_infos.numeric_batch_infos`.
         """
         core = self.core
         if rows is not None:

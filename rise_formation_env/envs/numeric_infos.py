@@ -21,9 +21,9 @@ divergence_time            ()         float64   s; NaN while not diverged (``Non
 reward_*                   ()         float64   the reward terms
 =========================  =========  ========  ================================================
 
-The batched face (:func:`rise_formation_env.vector.make`) gives the same keys
+The batched face (:func:`rise_formation_env.envs.vector.make`) gives the same keys
 as arrays ``(E, n_agents, ...)`` / ``(E,)`` with the same dtypes. Both faces
-build them in :class:`rise_formation_env.infos.InfoBuilder`.
+build them in :class:`rise_formation_env.envs.infos.InfoBuilder`.
 :func:`divergence_cause` turns a code back into the default-mode string.
 """
 
@@ -59,7 +59,7 @@ def divergence_cause(code: int, config=None) -> str:
 
     Args:
         code: an int of :data:`DIVERGENCE_CAUSES`.
-        config: a :class:`~rise_formation_env.config.ScenarioConfig`; when given,
+        config: a :class:`~rise_formation_env.sim.config.ScenarioConfig`; when given,
             the exact default-mode string with that scenario's thresholds
             (``""`` for code 0, e.g. ``"|v| > 50.0 m/s"``), else the table's entry.
 
@@ -77,7 +77,7 @@ def divergence_cause(code: int, config=None) -> str:
 
 
 def numeric_batch_infos(info: dict, cause: np.ndarray) -> dict:
-    """The batched info dict of :class:`~rise_formation_env.vector.FormationVectorEnv` made numeric.
+    """The batched info dict of :class:`~rise_formation_env.envs.vector.FormationVectorEnv` made numeric.
 
     Args:
         info: the default batched infos (arrays ``(E, A, ...)`` / ``(E,)``, and

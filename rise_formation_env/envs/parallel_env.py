@@ -125,7 +125,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     ``action_mode="torque"`` (default): wheel torques ``(tau_R, tau_L)`` in
     N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``robot.tau_max``, 300 N m
-    by default: see :class:`~rise_formation_env.config.RobotConfig`).
+    by default: see :class:`~rise_formation_env.sim.config.RobotConfig`).
     ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` in m/s and rad/s,
     ``Box([-v_max, -omega_max], [v_max, omega_max])`` (10 m/s, 10 rad/s by
     default), tracked by a PI inner loop. Finite out-of-bounds actions are
@@ -164,7 +164,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     Optional (issue 11, off by default): ``obstacles.sensing: k_nearest`` appends,
     with ``k = obstacles.k`` (default 4), the k nearest obstacle points and, in a
-    separate channel, the k nearest robots (:mod:`rise_formation_env.sensing`);
+    separate channel, the k nearest robots (:mod:`rise_formation_env.sim.knn_sensing`);
     the observation is then ``24 + 10 k`` wide:
 
     ======================  ====  ==============  ===================  ==========================================
@@ -229,7 +229,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     a fixed-shape numpy array (bools as 0/1, the cause as a code of
     :data:`rise_formation_env.DIVERGENCE_CAUSES`, ``divergence_time`` NaN until
     divergence), as TorchRL and BenchMARL read them
-    (:mod:`rise_formation_env.numeric_infos`).
+    (:mod:`rise_formation_env.envs.numeric_infos`).
 
     ## Arguments
 
@@ -238,7 +238,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     ``"paper_scenario1"``), ``render_mode`` (``None``, ``"human"``,
     ``"rgb_array"``), ``backend`` (``"numba"``: the fused compiled step, the
     default when numba imports; ``"numpy"``: the readable reference; see
-    :mod:`rise_formation_env.core`), and overrides: ``noise``,
+    :mod:`rise_formation_env.sim.core`), and overrides: ``noise``,
     ``disturbance``, ``friction`` (bools), ``dt`` (s), ``max_cycles``,
     ``action_mode`` (``"torque"``/``"velocity"``), ``info_mode``
     (``"default"``/``"numeric"``), ``controlled`` (robot
@@ -434,7 +434,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         return dict(zip(self.agents, rows))
 
     def _infos(self, raw) -> dict[str, dict]:
-        """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.infos`)."""
+        """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.envs.infos`)."""
         return self._info_builder.agent_dicts(raw, self.agents)
 
     def _record_trail(self) -> None:

@@ -1,11 +1,11 @@
 """TorchRL faces of the formation: a batched ``EnvBase`` over ``vector.make``, and the ParallelEnv wrapped.
 
 =======================  ===================================================================
-Import                   ``from rise_formation_env.torchrl_env import FormationTorchRLEnv``
+Import                   ``from rise_formation_env.envs.torchrl_env import FormationTorchRLEnv``
                          (needs the extra: ``pip install "rise-formation-env[torchrl]"``)
 Batched env              ``FormationTorchRLEnv(scenario, num_envs)``: ``batch_size=[num_envs]``,
                          ``num_envs`` formations stepped in one kernel call
-                         (:class:`~rise_formation_env.vector.FormationVectorEnv`), like VMAS's
+                         (:class:`~rise_formation_env.envs.vector.FormationVectorEnv`), like VMAS's
                          TorchRL env
 Group                    one group ``"agents"`` (the controlled robots, root first) with a
                          leading agent dim: ``("agents", "observation")`` ``(E, A, 24)``,
@@ -17,7 +17,7 @@ Single env               ``pettingzoo_wrapper(scenario)``: TorchRL's ``PettingZo
                          ``parallel_env(scenario, info_mode="numeric")``
 =======================  ===================================================================
 
-Infos are the numeric infos (:mod:`rise_formation_env.numeric_infos`); the
+Infos are the numeric infos (:mod:`rise_formation_env.envs.numeric_infos`); the
 per-environment ones (``t``, ``diverged``, ``divergence_cause``,
 ``divergence_time``) are repeated for each agent, as the ParallelEnv does.
 

@@ -4,7 +4,7 @@
 Import                   ``from rise_formation_env import vector``
 Batched env              ``vector.make(scenario, num_envs, **overrides)`` ->
                          :class:`FormationVectorEnv`: ``num_envs`` copies of the scenario
-                         in one :class:`~rise_formation_env.core.FormationCore` (one fused
+                         in one :class:`~rise_formation_env.sim.core.FormationCore` (one fused
                          kernel call per step, no Python loop over environments or robots)
 Arrays                   ``(num_envs, n_agents, ...)`` in the order of ``env.agents``
 Auto-reset               same step (Gymnasium ``AutoresetMode.SAME_STEP``), see below
@@ -61,10 +61,10 @@ they continue the env's seeded stream through unseeded and partial resets.
 (this batched env, the SB3 adapter, the single-agent env, the ParallelEnv --
 also after it rendered -- and the reference policies) give objects that
 continue bit for bit, ``reset()`` included. The SB3 adapter class is
-``rise_formation_env.vector.FormationSB3VecEnv`` (built on first use, so that
+``rise_formation_env.envs.vector.FormationSB3VecEnv`` (built on first use, so that
 SB3 stays optional). SB3's ``SubprocVecEnv`` works under the ``fork``,
 ``forkserver`` and ``spawn`` start methods (numba's fork-safe threading layer:
-:mod:`rise_formation_env.backends`).
+:mod:`rise_formation_env.sim.backends`).
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def _autoreset_enum(mode: str):
 def validate_batch_actions(actions: Any, num_envs: int, agents: Sequence[str]) -> np.ndarray:
     """Check a batch of actions: shape ``(num_envs, n_agents, 2)``, real floating dtype, finite.
 
-    The batched form of :func:`rise_formation_env.environment.validate_action`: an
+    The batched form of :func:`rise_formation_env.envs.parallel_env.validate_action`: an
     ``ndarray`` must have a floating dtype; other array-likes must hold real
     numbers (not bools). Raises ``TypeError``/``ValueError`` naming the
     environment index and the agent. Finite out-of-bounds actions are clipped
@@ -135,11 +135,11 @@ class FormationVectorEnv(BuiltinPolicyMixin):
     """``num_envs`` copies of a formation scenario, stepped together (see the module docstring).
 
     Args:
-        scenario: name, path, mapping or :class:`~rise_formation_env.config.ScenarioConfig`.
+        scenario: name, path, mapping or :class:`~rise_formation_env.sim.config.ScenarioConfig`.
         num_envs: batch size ``E`` >= 1, with ``E x robots <= core.MAX_ROBOT_SLOTS`` (2**24; beyond it
             construction refuses with a memory estimate).
         backend: ``"numba"`` / ``"numpy"`` / ``None`` (default of
-            :class:`~rise_formation_env.core.FormationCore`).
+            :class:`~rise_formation_env.sim.core.FormationCore`).
         autoreset_mode: ``"same_step"`` (default) or ``"disabled"``.
         **overrides: as for :func:`rise_formation_env.parallel_env` (``noise``,
             ``max_cycles``, dotted names ...).
@@ -344,7 +344,7 @@ class FormationVectorEnv(BuiltinPolicyMixin):
 
     def _infos(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
         """The info dict of :meth:`step` from the core's arrays (only environments
-        ``rows``, compacted, when given: the auto-reset path; :mod:`rise_formation_env.infos`)."""
+        ``rows``, compacted, when given: the auto-reset path; :mod:`rise_formation_env.envs.infos`)."""
         return self._info_builder.batch(raw, rows)
 
     # -- misc ------------------------------------------------------------------
@@ -559,7 +559,7 @@ def _sb3_class():
         def get_images(self):
             raise NotImplementedError("FormationSB3VecEnv does not render; use parallel_env(render_mode=...)")
 
-    # a module-level name (rise_formation_env.vector.FormationSB3VecEnv, resolved by the module's
+    # a module-level name (rise_formation_env.envs.vector.FormationSB3VecEnv, resolved by the module's
     # __getattr__), so that instances pickle; the class is built on first use so that SB3 stays optional
     FormationSB3VecEnv.__module__ = __name__
     FormationSB3VecEnv.__qualname__ = "FormationSB3VecEnv"

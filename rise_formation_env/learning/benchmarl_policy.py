@@ -1,6 +1,6 @@
 """A trained BenchMARL/TorchRL actor as a benchmark policy (model-folder kind ``"benchmarl"``).
 
-The model folder (:mod:`rise_formation_env.learned`) holds ``meta.json`` and
+The model folder (:mod:`rise_formation_env.learning.model_folders`) holds ``meta.json`` and
 ``policy.pt``: the actor module BenchMARL trained (``experiment.policy``,
 saved with ``torch.save``), reading ``("agents", "observation")`` ``(..., A, 24)``
 and writing ``("agents", "action")`` ``(..., A, 2)``. It acts with TorchRL's

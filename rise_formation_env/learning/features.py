@@ -1,13 +1,13 @@
 """Observations for learning: rotation-invariant features of a follower, from its raw observation.
 
 :func:`formation_features` maps one agent's raw observation vector
-(:data:`rise_formation_env.core.OBSERVATION_FIELDS`) to features expressed in
+(:data:`rise_formation_env.sim.core.OBSERVATION_FIELDS`) to features expressed in
 the agent's own frame, each divided by the documented scale of
 :data:`FEATURE_FIELDS` so that it is O(1) in the paper's scenarios. Nothing
 but the raw observation goes in (plus the robots' front distance ``d``, a
 constant of the plant): a learned policy that consumes these features sees
 exactly what an analytic controller sees. The geometry is the package's:
-the formation error is eq. (7) (:func:`~rise_formation_env.formation.kinematic_error`),
+the formation error is eq. (7) (:func:`~rise_formation_env.sim.formation.kinematic_error`),
 the leader's feed-forward is eq. (10) with zero gains
 (:func:`~rise_formation_env.controllers.laws.follower_control_velocity`).
 
@@ -25,7 +25,7 @@ face                                       wrapper
 =========================================  ==========================================================
 
 A model folder whose ``meta.json`` says ``"observation": "features"`` is loaded
-with this transform (:data:`rise_formation_env.learned.OBSERVATION_TRANSFORMS`).
+with this transform (:data:`rise_formation_env.learning.model_folders.OBSERVATION_TRANSFORMS`).
 
 Feature fields (``name, size, unit, scale, description``; the value stored is
 ``quantity / scale``; the frame is the agent's own, angles counter-clockwise):
@@ -129,7 +129,7 @@ def formation_features(obs: np.ndarray, front_distance: float = 0.4) -> np.ndarr
     """Rotation-invariant features of each agent from its raw observation.
 
     Args:
-        obs: ``(..., D)`` raw observations (layout :func:`rise_formation_env.core.observation_layout`,
+        obs: ``(..., D)`` raw observations (layout :func:`rise_formation_env.sim.core.observation_layout`,
             ``D = 24``), any leading shape (agents, environments, time ...).
         front_distance: the robots' ``d`` (m), for the feed-forward of eq. (10).
 
@@ -265,7 +265,7 @@ def features_parallel_env(scenario: Any = "paper_scenario1", render_mode: str | 
 # ---------------------------------------------------------------------------
 
 class FeatureVectorEnv:
-    """A :class:`~rise_formation_env.vector.FormationVectorEnv` with feature observations.
+    """A :class:`~rise_formation_env.envs.vector.FormationVectorEnv` with feature observations.
 
     ``reset``/``step`` return ``(E, n_agents, F)``; ``infos["final_obs"]`` (the
     last observation of an auto-reset episode) is transformed too. Every other
@@ -357,7 +357,7 @@ def _sb3_wrapper_class():
 
 
 def feature_sb3_vec_env(venv: Any, transform: FeatureTransform | None = None) -> Any:
-    """Wrap an SB3 ``VecEnv`` of raw observations (e.g. :func:`~rise_formation_env.vector.make_sb3_vec_env`)."""
+    """Wrap an SB3 ``VecEnv`` of raw observations (e.g. :func:`~rise_formation_env.envs.vector.make_sb3_vec_env`)."""
     if transform is None:
         base = getattr(venv, "venv", None)
         transform = FeatureTransform.for_env(base) if base is not None else FeatureTransform()

@@ -14,9 +14,9 @@
                          normalised network observation, mean squared error
 =======================  ==================================================================
 
-A behaviour-cloned model is a model folder of :mod:`rise_formation_env.learned`
+A behaviour-cloned model is a model folder of :mod:`rise_formation_env.learning.model_folders`
 of kind ``"bc"``: ``model.pt`` (the MLP's ``state_dict`` and shape) and
-``normalizer.npz``; :func:`rise_formation_env.learned.load_policy` builds it.
+``normalizer.npz``; :func:`rise_formation_env.learning.model_folders.load_policy` builds it.
 Datasets are written only where the caller says (``out_dir``): Minari's
 ``MINARI_DATASETS_PATH`` is set to it for the call and restored afterwards.
 
@@ -179,7 +179,7 @@ def export_minari(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id:
     """Write ``demos`` as a Minari dataset under ``out_dir``; returns the dataset id.
 
     One Minari episode per (rollout, agent), in that order: observations
-    ``(T + 1, D)`` raw (layout ``rise_formation_env.core.OBSERVATION_FIELDS``),
+    ``(T + 1, D)`` raw (layout ``rise_formation_env.sim.core.OBSERVATION_FIELDS``),
     actions ``(T, 2)`` the executed commands, rewards, terminations, truncations
     ``(T,)``; ``infos["expert_action"]`` ``(T + 1, 2)`` holds the expert's labels
     (last row zero). Read back with :func:`load_minari` or, in a shell with
@@ -207,7 +207,7 @@ def export_minari(demos: Demonstrations, out_dir: str | os.PathLike, dataset_id:
                 infos={"expert_action": lab}))
     desc = (f"Expert rollouts of {demos.controller}/{demos.variant} on {demos.scenario}: one episode per "
             f"(seed, agent), agents {demos.agents} in order, seeds {demos.seeds}. Observations: the agent's raw "
-            "observation (rise_formation_env.core.OBSERVATION_FIELDS); actions: executed (v_c, omega_c); "
+            "observation (rise_formation_env.sim.core.OBSERVATION_FIELDS); actions: executed (v_c, omega_c); "
             "infos['expert_action']: the expert's command.")
     with _datasets_path(out_dir):
         path = os.path.join(os.environ["MINARI_DATASETS_PATH"], dataset_id)

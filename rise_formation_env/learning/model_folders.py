@@ -13,7 +13,7 @@ file                   content
                        ``sb3`` and ``residual``; see :data:`POLICY_BUILDERS`; ``rllib``:
                        an RLlib checkpoint folder instead, at ``meta.extra["module"]``)
 ``model.pt``           instead, for kind ``bc``: the behaviour-cloning MLP
-                       (:mod:`rise_formation_env.imitation`)
+                       (:mod:`rise_formation_env.learning.imitation`)
 ``normalizer.npz``     optional observation normaliser (``mean``, ``var``, ``clip``,
                        ``epsilon``; SB3 ``VecNormalize`` statistics without the pickle)
 =====================  ============================================================
@@ -33,11 +33,11 @@ Extension points (small registries, so that each kind of model is defined once):
 
 * :data:`OBSERVATION_TRANSFORMS`: ``name -> builder(env, meta) -> f(obs (..., D)) -> (..., F)``,
   the observation the network consumes, computed from the agent's raw observation
-  only (``"raw"``: identity; ``"features"``: :func:`rise_formation_env.features.formation_features`).
+  only (``"raw"``: identity; ``"features"``: :func:`rise_formation_env.learning.features.formation_features`).
 * :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``: ``"sb3"``
   (an SB3 model on the whole action), ``"residual"`` (a reference law plus an SB3
-  correction, :mod:`rise_formation_env.residual`), ``"bc"`` (a behaviour-cloned MLP,
-  :mod:`rise_formation_env.imitation`).
+  correction, :mod:`rise_formation_env.learning.residual`), ``"bc"`` (a behaviour-cloned MLP,
+  :mod:`rise_formation_env.learning.imitation`).
 
 Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
 bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
@@ -97,7 +97,7 @@ class ModelMeta:
         observation: observation transform, a key of :data:`OBSERVATION_TRANSFORMS`.
         observation_dim: size of the vector the network consumes.
         raw_layout: ``((field, size), ...)`` of the env's raw observation the model
-            was trained with (:data:`rise_formation_env.core.OBSERVATION_FIELDS`).
+            was trained with (:data:`rise_formation_env.sim.core.OBSERVATION_FIELDS`).
         action_mode: the env's ``action.mode`` (``"torque"`` or ``"velocity"``).
         action_dim: size of one agent's action.
         agents: the agents the model drives, in order.
@@ -277,7 +277,7 @@ class ObservationNormalizer:
 
 
 def _features_transform(env: Any, meta: ModelMeta) -> Callable[[np.ndarray], np.ndarray]:
-    """:func:`rise_formation_env.features.formation_features` for ``env``'s robots.
+    """:func:`rise_formation_env.learning.features.formation_features` for ``env``'s robots.
 
     The network-input size (``FEATURE_DIM``, plus what a model kind appends, e.g. the
     residual's reference command) is checked against ``meta.observation_dim`` by the
@@ -447,8 +447,8 @@ def _scaled(predict: Callable[[np.ndarray], np.ndarray], scale: np.ndarray) -> C
 
 
 def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
-    """A :class:`~rise_formation_env.residual.ResidualPolicy`: ``meta.extra["residual"]``'s reference
-    law plus the SB3 correction in ``model.zip`` (input :func:`~rise_formation_env.residual.correction_input`)."""
+    """A :class:`~rise_formation_env.learning.residual.ResidualPolicy`: ``meta.extra["residual"]``'s reference
+    law plus the SB3 correction in ``model.zip`` (input :func:`~rise_formation_env.learning.residual.correction_input`)."""
     from .residual import ResidualPolicy, ResidualSpec, correction_input
 
     try:
@@ -474,7 +474,7 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
 
 
 def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
-    """A behaviour-cloned MLP (:mod:`rise_formation_env.imitation`): ``model.pt`` + ``normalizer.npz``."""
+    """A behaviour-cloned MLP (:mod:`rise_formation_env.learning.imitation`): ``model.pt`` + ``normalizer.npz``."""
     from .imitation import bc_predict, load_bc
 
     transform = observation_transform(env, meta)
@@ -605,7 +605,7 @@ def meta_for(env: Any, **fields: Any) -> ModelMeta:
 
 
 def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
-    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor in ``policy.pt`` (:mod:`rise_formation_env.benchmarl_policy`)."""
+    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor in ``policy.pt`` (:mod:`rise_formation_env.learning.benchmarl_policy`)."""
     from .benchmarl_policy import build_benchmarl_policy
 
     return build_benchmarl_policy(folder, meta, env)

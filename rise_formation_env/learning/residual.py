@@ -18,7 +18,7 @@ The same composition serves training and evaluation:
 * :class:`ResidualPolicy` is a benchmark policy (``reset``/``act`` and the batched
   ``reset_batch``/``act_batch``) for :func:`rise_formation_env.evaluate`;
 * :func:`learner_vec_env` wraps the SB3 ``VecEnv`` of
-  :func:`rise_formation_env.vector.make_sb3_vec_env` so that the learner sees
+  :func:`rise_formation_env.envs.vector.make_sb3_vec_env` so that the learner sees
   ``x`` and commands ``c`` in ``[-1, 1]`` (the reference runs inside the env step,
   reset with each auto-reset), i.e. SB3 learns only the correction. Without a
   residual it just rescales the action (``u = u_max ⊙ a``) and applies the
@@ -153,7 +153,7 @@ def zero_correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
 
 def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
                     residual: ResidualSpec | None = None) -> Any:
-    """Wrap a :func:`~rise_formation_env.vector.make_sb3_vec_env` ``VecEnv`` for learning.
+    """Wrap a :func:`~rise_formation_env.envs.vector.make_sb3_vec_env` ``VecEnv`` for learning.
 
     The learner's observation is ``transform(raw)`` ``(F,)`` (followed, with a
     residual, by the reference command ``/ u_max``, :func:`correction_input`);
@@ -169,7 +169,7 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
 
     Args:
         venv: the SB3 ``VecEnv`` (its ``venv`` attribute is the batched
-            :class:`~rise_formation_env.vector.FormationVectorEnv`).
+            :class:`~rise_formation_env.envs.vector.FormationVectorEnv`).
         transform: raw ``(..., D)`` -> ``(..., F)``.
         residual: the reference and bound, or ``None`` (learn the whole action).
     """

@@ -3,7 +3,7 @@
 None of these changes what a policy is evaluated on: they shape what the
 learner sees while it trains, and :func:`fold_action_scale` turns the result
 back into a model that acts in the env's own units, so that
-:class:`~rise_formation_env.learned.SB3Policy` (and a model folder's
+:class:`~rise_formation_env.learning.model_folders.SB3Policy` (and a model folder's
 ``load_policy``) evaluates it unchanged.
 
 =============================  ==================================================================

@@ -12,7 +12,7 @@ this module itself imports matplotlib only inside functions / ``__init__``, so t
 * :func:`plot_trajectories` -- a static plot in the style of Figs. 5 and 7 of the
   paper (paths, start/end markers, obstacles, legend by robot name).
 * :func:`animate` -- a video (``.mp4``) or GIF of a *recorded* episode
-  (:class:`~rise_formation_env.metrics.EpisodeHistory`), sampled at the frame
+  (:class:`~rise_formation_env.bench.metrics.EpisodeHistory`), sampled at the frame
   rate (:func:`frame_times`, :func:`sample_episode`) and drawn by one
   :class:`FormationAnimator` whose artists are updated in place; needs the
   ``video`` extra (``pip install "rise-formation-env[video]"``).
@@ -559,7 +559,7 @@ def render_face(face, core, trails=(), reference_trail=()):
 
 def snapshot_from_core(core, trails=(), reference_trail=(), env_index: int = 0) -> RenderSnapshot:
     """The :class:`RenderSnapshot` of environment ``env_index`` of a live
-    :class:`~rise_formation_env.core.FormationCore`.
+    :class:`~rise_formation_env.sim.core.FormationCore`.
 
     Args:
         core: the simulator (any ``num_envs``).
@@ -645,7 +645,7 @@ class AnimationScene:
         separation_d, bearing_d: ``(N,)`` desired ``L_d`` (m) and ``Psi_d`` (rad); 0 for the root.
         front_distance: ``d`` (m), front point ahead of the axle (eq. 2).
         body_radius: disc radius (m); body_offset: disc centre behind the front point (m).
-        obstacles: compiled :class:`~rise_formation_env.obstacles.ObstacleArrays`
+        obstacles: compiled :class:`~rise_formation_env.sim.obstacles.ObstacleArrays`
             (circle motion is a closed-form function of time).
     """
 
@@ -660,7 +660,7 @@ class AnimationScene:
 
     @classmethod
     def from_config(cls, config) -> "AnimationScene":
-        """From a :class:`~rise_formation_env.config.ScenarioConfig`."""
+        """From a :class:`~rise_formation_env.sim.config.ScenarioConfig`."""
         from ..sim.formation import build_graph
         from ..sim.obstacles import compile_obstacles
 
@@ -674,7 +674,7 @@ class AnimationScene:
 
 def scene_of(scenario: Any, **overrides: Any) -> AnimationScene:
     """An :class:`AnimationScene` from a scene, a ``ScenarioConfig``, an env (its ``config``),
-    or anything :func:`~rise_formation_env.config.load_scenario` takes (name, path, mapping)."""
+    or anything :func:`~rise_formation_env.sim.config.load_scenario` takes (name, path, mapping)."""
     if isinstance(scenario, AnimationScene):
         return scenario
     from ..sim.config import ScenarioConfig, load_scenario
@@ -690,7 +690,7 @@ def frame_times(history, fps: float = 30.0, speed: float = 1.0,
     """``(K,)`` simulation times of the video frames: ``t_start + k * speed / fps`` up to ``t_end``.
 
     Args:
-        history: an :class:`~rise_formation_env.metrics.EpisodeHistory`.
+        history: an :class:`~rise_formation_env.bench.metrics.EpisodeHistory`.
         fps: video frames per second of playback, > 0.
         speed: simulated seconds per second of playback, > 0.
         t_start, t_end: simulated interval (default: the whole recording), clipped to it.
@@ -770,7 +770,7 @@ def sample_episode(history, scene: AnimationScene, times: np.ndarray) -> Episode
     """Sample ``history`` at ``times`` (nearest recorded sample; nothing is re-simulated).
 
     Args:
-        history: :class:`~rise_formation_env.metrics.EpisodeHistory`.
+        history: :class:`~rise_formation_env.bench.metrics.EpisodeHistory`.
         scene: the scenario's :class:`AnimationScene`.
         times: ``(K,)`` simulation times, s (e.g. :func:`frame_times`).
     """
@@ -1173,7 +1173,7 @@ def animate(
     (``evaluate(..., pose_stride=1)`` or a stride of at most ``speed / (fps * dt_control)``).
 
     Args:
-        history: an :class:`~rise_formation_env.metrics.EpisodeHistory` (e.g.
+        history: an :class:`~rise_formation_env.bench.metrics.EpisodeHistory` (e.g.
             ``evaluate(...).histories[i]``).
         path: output file; the suffix picks the writer: ``.gif`` (Pillow) or ``.mp4``
             (ffmpeg from ``imageio-ffmpeg``; both in the ``video`` extra).

@@ -73,10 +73,10 @@ def record_episodes(histories: Sequence[Any], seeds: Sequence[int], scenario: An
     """The ``"recording"`` object of recorded episodes (layout in the module docstring).
 
     Args:
-        histories: :class:`~rise_formation_env.metrics.EpisodeHistory` per seed (same robots).
+        histories: :class:`~rise_formation_env.bench.metrics.EpisodeHistory` per seed (same robots).
         seeds: the seed of each history.
         scenario: the scenario they were recorded on (name, ``ScenarioConfig``, env or
-            :class:`~rise_formation_env.rendering.AnimationScene`).
+            :class:`~rise_formation_env.report.rendering.AnimationScene`).
         rate_hz: samples kept per simulated second, > 0.
     """
     from .rendering import sample_episode, scene_of

@@ -15,7 +15,7 @@ Progress: the kernels are compiled (or loaded from the disk cache) once in
 this process before the plan starts, with a ``compiling numba kernels``
 message while numba compiles; the time estimate is then computed from the
 finished evaluations only. Every report and JSON carries the package version,
-the source commit and the physics fingerprint (:mod:`._provenance`).
+the source commit and the physics fingerprint (:mod:`rise_formation_env._provenance`).
 
 The report's verdicts are computed from the measured numbers (the criteria
 are printed in the report); no number in it is typed in, except the paper's own

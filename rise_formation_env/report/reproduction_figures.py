@@ -1,7 +1,7 @@
 """The figures of the reproduction report (like Figs. 5-7 of the paper, plus diagnostics).
 
 :func:`write_figures` draws them from the recorded histories of the results
-(:class:`~rise_formation_env.metrics.EpisodeHistory`, never by re-simulating);
+(:class:`~rise_formation_env.bench.metrics.EpisodeHistory`, never by re-simulating);
 :func:`plot_evaluation` is the one-run figure of ``rise-formation evaluate --plot``.
 """
 

@@ -266,7 +266,7 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
 
     Results do not depend on ``workers`` or ``engine`` (each run is deterministic
     given its seeds). ``engine="ray"`` submits the runs as Ray tasks through
-    :func:`rise_formation_env.sweep.run_tasks` (``address``: a running cluster;
+    :func:`rise_formation_env.bench.sweep.run_tasks` (``address``: a running cluster;
     default a local Ray instance with ``workers`` CPUs).
     """
     order = sorted(runs, key=lambda r: -r.cost())

@@ -310,7 +310,7 @@ def _stress_context(stress: Any) -> list[dict[str, Any]]:
 
 
 def _stress_summary(stress: Any) -> dict[str, Any] | None:
-    """Summary tables and verdict lines of the stress suite (:func:`.stress.stress_markdown`) and where
+    """Summary tables and verdict lines of the stress suite (:func:`rise_formation_env.bench.stress.stress_markdown`) and where
     the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
     if not stress:
         return None
@@ -390,9 +390,9 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     """The markdown reproduction report (numbers and verdicts from ``results``).
 
     Args:
-        results: the evaluations by run key (:func:`~rise_formation_env.reproduction_plan.run_plan`).
-        runs: the plan (:func:`~rise_formation_env.reproduction_plan.plan`).
-        figures: figure name -> path (:func:`~rise_formation_env.reproduction_figures.write_figures`);
+        results: the evaluations by run key (:func:`~rise_formation_env.report.reproduction_plan.run_plan`).
+        runs: the plan (:func:`~rise_formation_env.report.reproduction_plan.plan`).
+        figures: figure name -> path (:func:`~rise_formation_env.report.reproduction_figures.write_figures`);
             linked relative to ``report_dir``.
         report_dir: the folder the report is written to.
         meta: ``command``, ``commit``, ``version``, ``physics_fingerprint``, ``wall_time_s``, ``cpus``,

@@ -1,6 +1,6 @@
 """Why the printed NN/RISE laws diverge: linear analysis and closed-loop runs.
 
-``python -m rise_formation_env.controllers.analysis`` prints
+``python -m rise_formation_env.report.stability`` prints
 
 1. the poles of the linearised follower heading loop -- eq. (8), the angular
    row of (10), (9) for ``e_2``, and the RISE term (21) as the PI law
@@ -10,7 +10,7 @@
 2. one closed-loop run per controller/variant on a scenario (time to
    divergence, per-follower errors, peak wheel torque).
 
-``python -m rise_formation_env.controllers.analysis --scenario2`` instead runs
+``python -m rise_formation_env.report.stability --scenario2`` instead runs
 Scenario II (``paper_scenario2``) for several seeds at once (batched env), with
 the scenario's noise and disturbances and without them, and prints per seed the
 least clearance to obstacles and between robots, divergence, and the followers'

@@ -87,7 +87,7 @@ def _json_overrides(ov: Mapping[str, Any]) -> dict[str, Any]:
 
 def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_MAX) -> dict[str, Any]:
     """Per follower and error: last-window / peak ratio, growth and flatness of the last window
-    (:func:`rise_formation_env.metrics.convergence_summary`, means over seeds)."""
+    (:func:`rise_formation_env.bench.metrics.convergence_summary`, means over seeds)."""
     high: dict[str, float] = {}
     grew: list[str] = []
     flat: list[str] = []

@@ -2,9 +2,9 @@
 
 A scenario file is loaded with ``yaml.safe_load`` and converted, field by
 field, into the frozen dataclasses below (and those owned by the modules they
-configure: :class:`~rise_formation_env.formation.FormationConfig`,
-:class:`~rise_formation_env.reference.ReferenceConfig`,
-:class:`~rise_formation_env.obstacles.ObstacleField`). Validation happens once,
+configure: :class:`~rise_formation_env.sim.formation.FormationConfig`,
+:class:`~rise_formation_env.sim.reference.ReferenceConfig`,
+:class:`~rise_formation_env.sim.obstacles.ObstacleField`). Validation happens once,
 at construction:
 
 * an unknown key is an error that names it (dotted path) and lists the allowed keys;
@@ -201,7 +201,7 @@ class RobotConfig:
             with the paper's sensor noise, whose feedback through ``k_s = 35``
             alone asks for wheel torques of tens of N m (measured: 99th
             percentile 35-115 N m, transient peaks near 250 N m; regenerate with
-            ``python -m rise_formation_env.controllers.analysis``). The time
+            ``python -m rise_formation_env.report.stability``). The time
             each robot spends saturated is reported by ``evaluate``. For
             learning, prefer ``action.mode: velocity`` or a smaller bound.
         friction_table: Table I coefficients by robot name.
@@ -413,7 +413,7 @@ class ControllerConfig:
 
 
 # ---------------------------------------------------------------------------
-# Per-reset randomisation (``randomize:``; sampled by rise_formation_env.randomization)
+# Per-reset randomisation (``randomize:``; sampled by rise_formation_env.sim.randomization)
 # ---------------------------------------------------------------------------
 
 Span = tuple[float, float]
@@ -589,7 +589,7 @@ class RandomizeObstacles:
 @dataclass(frozen=True)
 class RandomizeConfig:
     """What is drawn anew at every ``reset`` (from the env's seeded generator;
-    :mod:`rise_formation_env.randomization`). Every subsection is optional; an
+    :mod:`rise_formation_env.sim.randomization`). Every subsection is optional; an
     empty section randomises nothing and the scenario runs exactly as without it.
 
     Attributes:

@@ -16,14 +16,14 @@ from the environment's own key (:mod:`.randomization`); the parameters it
 touches (plant, formation, reference, obstacles) then carry a leading
 environment axis. Without the section they are shared and nothing changes.
 
-The PettingZoo :class:`~rise_formation_env.environment.FormationParallelEnv` is this
-core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
+The PettingZoo :class:`~rise_formation_env.envs.parallel_env.FormationParallelEnv` is this
+core with ``num_envs = 1``; :mod:`rise_formation_env.envs.vector` is the same core
 with many. No face holds physics.
 
 Backends: the numpy functions composed here are the readable reference
 (``backend="numpy"``). ``backend="numba"`` (the default when numba imports)
 runs the same computation as one fused compiled kernel per environment
-(:mod:`.kernels`); both agree to ~1e-12 and, within a backend, environment
+(:mod:`.step_kernel`); both agree to ~1e-12 and, within a backend, environment
 ``k`` of a batch is bit-identical to a single environment with the same seed.
 """
 
@@ -205,7 +205,7 @@ class FormationCore:
         self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
         #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
-        #: (``obstacles.sensing: k_nearest`` appends :mod:`.sensing`'s channels; see :meth:`_sense_extra`)
+        #: (``obstacles.sensing: k_nearest`` appends :mod:`.knn_sensing`'s channels; see :meth:`_sense_extra`)
         self.obs_layout = layouts.observation_layout(config)
         self.obs_fields = self.obs_layout.fields
         self.obs_dim = self.obs_layout.n
@@ -792,7 +792,7 @@ class FormationCore:
         return randomization.draw_init(cfg, keys)
 
     def _desired_positions_env(self, idx: np.ndarray, root_front: np.ndarray) -> np.ndarray:
-        """:func:`~rise_formation_env.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
+        """:func:`~rise_formation_env.sim.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
         N = self.n_robots
         sep, brg, d = self.sep_d[idx], self.brg_d[idx], self.params.d
         q = np.zeros((len(idx), N, 3))
@@ -827,7 +827,7 @@ class FormationCore:
                 self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
 
     def kernel_state(self) -> tuple:
-        """The 15 state arrays of the compiled kernel, in :func:`.kernels.step_envs`' order (updated in place by it).
+        """The 15 state arrays of the compiled kernel, in :func:`.step_kernel.step_envs`' order (updated in place by it).
 
         ``(q, vel, ref_pose, t, steps, last_tau, pi_int, keys, done, diverged_at, saturated_steps, order, axis,
         work, cwork)``; numba backend only.
@@ -837,7 +837,7 @@ class FormationCore:
         return self._state_arrays()
 
     def kernel_params(self) -> tuple:
-        """The 10 packed parameter arrays (:data:`.kernels.PARAM_NAMES`) for :func:`.kernels.step_envs`.
+        """The 10 packed parameter arrays (:data:`.step_kernel.PARAM_NAMES`) for :func:`.step_kernel.step_envs`.
 
         Repacked at every reset of a scenario with a ``randomize`` section: fetch them again after a reset.
         """
@@ -846,7 +846,7 @@ class FormationCore:
         return self._kparams
 
     def new_raw(self) -> RawStep:
-        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.kernels.step_envs`' ``out``)."""
+        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.step_kernel.step_envs`' ``out``)."""
         return self._new_outputs()
 
     def finish_raw(self, out: RawStep) -> None:
@@ -918,7 +918,7 @@ class FormationCore:
         return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
 
     # ------------------------------------------------------------------
-    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.sensing`)
+    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.knn_sensing`)
     # ------------------------------------------------------------------
     def observation_layout(self) -> dict[str, slice]:
         """Name -> slice of this core's observation (:data:`OBSERVATION_FIELDS` + the optional channels)."""

@@ -16,12 +16,12 @@ All functions are pure numpy over arrays shaped ``(..., N, k)``: the same code
 steps one environment or a batch of thousands. The 2x2 algebra is written out
 so that results do not depend on the batch size (bit for bit).
 
-The equations themselves are the :func:`~rise_formation_env.elementwise.jitable`
+The equations themselves are the :func:`~rise_formation_env.sim.elementwise.jitable`
 scalar functions :func:`kinematics_rates` (2), :func:`coriolis_terms`,
 :func:`friction_terms`, :func:`body_inputs`, :func:`wheel_torque_pair`,
 :func:`body_acceleration` (3), :func:`rk4_plant` and :func:`pi_velocity_loop`:
 the array functions below call them on arrays, the compiled kernel
-(:mod:`.kernels`) on scalars.
+(:mod:`.step_kernel`) on scalars.
 """
 
 from __future__ import annotations

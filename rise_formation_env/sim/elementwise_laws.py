@@ -2,8 +2,8 @@
 
 A control law written with :func:`jitable` is an ordinary Python function:
 called with numpy arrays it computes elementwise over any batch shape (the
-numpy policies, :mod:`.policies`), and numba compiles the *same* function
-into the scalar control-sample kernel (:mod:`.kernels`) when a compiled
+numpy policies, :mod:`rise_formation_env.controllers.policies`), and numba compiles the *same* function
+into the scalar control-sample kernel (:mod:`rise_formation_env.controllers.sample_kernel`) when a compiled
 function calls it (``numba.extending.register_jitable``). The law is
 therefore written once; the equation-level tests
 (``tests/test_law_equations.py``) compare the scalar call, the array call
@@ -30,7 +30,7 @@ helper                 numpy (array) form          compiled scalar form
 :func:`select` *       ``np.where``                ``a if c else b``
 =====================  ==========================  ===============================
 
-``*``: defined once in :mod:`rise_formation_env.elementwise` (shared with the env's
+``*``: defined once in :mod:`rise_formation_env.sim.elementwise` (shared with the env's
 equations) and re-exported here.
 
 The two forms of ``wrap_angle`` and ``sigmoid`` differ by rounding only (the
@@ -39,7 +39,7 @@ compiled kernels are checked against numpy to ~1e-9, not bit for bit).
 Cache note: numba's on-disk cache of a kernel is invalidated by a change of
 the kernel's own source file only. A compiled kernel that calls laws from
 other modules is therefore declared with ``cached_njit(depends=...)``
-(:mod:`rise_formation_env._numba_cache`), whose cache folder is keyed by the
+(:mod:`rise_formation_env.sim.numba_cache`), whose cache folder is keyed by the
 contents of those modules.
 """
 
@@ -49,7 +49,7 @@ import math
 
 import numpy as np
 
-# the helpers shared with the env's equations are defined once, in rise_formation_env.elementwise
+# the helpers shared with the env's equations are defined once, in rise_formation_env.sim.elementwise
 from .elementwise import HAVE_NUMBA, clip, jitable, select, sign, wrap_angle
 
 if HAVE_NUMBA:

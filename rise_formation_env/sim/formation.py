@@ -39,7 +39,7 @@ __all__ = [
 ]
 
 
-# wrap_angle (element-wise, to [-pi, pi]) is :func:`rise_formation_env.elementwise.wrap_angle`, re-exported here.
+# wrap_angle (element-wise, to [-pi, pi]) is :func:`rise_formation_env.sim.elementwise.wrap_angle`, re-exported here.
 
 
 @jitable

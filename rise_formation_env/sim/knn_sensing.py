@@ -5,7 +5,7 @@ With ``obstacles.sensing: k_nearest`` (default ``nearest``: the paper's
 observes the ``k = obstacles.k`` nearest **obstacle points** (circles and
 walls) and, in a separate channel, the ``k`` nearest **robots**, each with its
 relative position and velocity. The fields are appended after the paper's
-observation (:data:`rise_formation_env.core.OBSERVATION_FIELDS`), in the order of
+observation (:data:`rise_formation_env.sim.core.OBSERVATION_FIELDS`), in the order of
 :func:`knn_fields`:
 
 ================================  ======  =====  ==================================================
@@ -40,7 +40,7 @@ the range gets ``effects.noise_separation · N(0,1)`` (then floored at
 ``min_distance``), the bearing ``effects.noise_bearing · N(0,1)``, each
 velocity component ``effects.noise_velocity · N(0,1)``; drawn per control
 sample from the environment's counter-based stream
-:data:`rise_formation_env.rng.STREAM_SENSING` (counter = step), four normals
+:data:`rise_formation_env.sim.rng.STREAM_SENSING` (counter = step), four normals
 per slot; empty slots and validity flags are exact.
 
 Every equation is written once, as a scalar function that numba compiles

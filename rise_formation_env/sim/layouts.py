@@ -6,7 +6,7 @@ kernel reading ``SC.at.DT`` sees a compile-time constant), its slice
 (``layout.slice("name")``) and the total width (``layout.n``). Adding a field is
 one row in the table; every index follows.
 
-The layouts of the environment kernel (:mod:`.kernels`):
+The layouts of the environment kernel (:mod:`.step_kernel`):
 
 * :data:`SC`: scalars shared by the batch (``sc``, ``(SC.n,)``);
 * :data:`P`: per-robot parameters (``P``, ``(E, N, P.n)``);
@@ -209,7 +209,7 @@ OBS = Layout("obs", OBSERVATION_FIELDS)
 #: ``(name, size(config) -> int, enabled(config) -> bool, unit, doc)``. See :func:`observation_layout`.
 OPTIONAL_OBSERVATION_FIELDS: list[tuple[str, Callable, Callable, str, str]] = []
 
-#: ``obstacles.sensing: k_nearest`` (issue 11, :mod:`.sensing`): ``(name, size per slot, unit, doc)``;
+#: ``obstacles.sensing: k_nearest`` (issue 11, :mod:`.knn_sensing`): ``(name, size per slot, unit, doc)``;
 #: each field has ``size per slot * obstacles.k`` columns. Obstacles (circles, walls) and the other
 #: robots are separate channels, nearest first.
 KNN_FIELDS: tuple[tuple[str, int, str, str], ...] = tuple(

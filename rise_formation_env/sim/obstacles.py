@@ -209,7 +209,7 @@ class ObstacleField:
         sensing: ``"nearest"`` (the paper's ``s_j``/``theta_js`` only, the
             default) or ``"k_nearest"`` (also the ``k`` nearest obstacle points
             and the ``k`` nearest robots, in separate observation channels:
-            :mod:`rise_formation_env.sensing`; issue 11, not in the paper).
+            :mod:`rise_formation_env.sim.knn_sensing`; issue 11, not in the paper).
         k: points per ``k_nearest`` channel, an integer in [1, 64] (default 4);
             unused with ``"nearest"``.
     """

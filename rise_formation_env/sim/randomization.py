@@ -1,9 +1,9 @@
-"""Per-reset randomisation of a scenario (the ``randomize:`` section, :class:`~rise_formation_env.config.RandomizeConfig`).
+"""Per-reset randomisation of a scenario (the ``randomize:`` section, :class:`~rise_formation_env.sim.config.RandomizeConfig`).
 
 Every function here is pure: ``(config, keys, base values) -> per-episode
 parameters`` with a leading axis of one row per environment being reset.
 The draws come from the environment's own counter-based stream
-(:mod:`.rng`, stream :data:`~rise_formation_env.rng.STREAM_RANDOMIZE`, one
+(:mod:`.rng`, stream :data:`~rise_formation_env.sim.rng.STREAM_RANDOMIZE`, one
 counter per section) and their number is fixed by the configuration (the
 maxima of the ranges), never by the values drawn, so that
 
@@ -12,7 +12,7 @@ maxima of the ranges), never by the values drawn, so that
 * environment ``k`` of a batch draws exactly what a single environment with
   that seed draws.
 
-:class:`~rise_formation_env.core.FormationCore` composes these at ``reset``;
+:class:`~rise_formation_env.sim.core.FormationCore` composes these at ``reset``;
 a scenario without a ``randomize`` section draws nothing here and runs exactly
 as before.
 

@@ -16,7 +16,7 @@ normals — so that:
 
 One source for both backends: :func:`mix`, :func:`stream_base`,
 :func:`uniform_at`, :func:`sincos_2pi` and :func:`normal_pair` are
-:func:`~rise_formation_env.elementwise.jitable` equations: :func:`uniform` and
+:func:`~rise_formation_env.sim.elementwise.jitable` equations: :func:`uniform` and
 :func:`normal` call them on arrays, the compiled kernels on scalars, so the
 random *bits* are identical and the normals agree to the last bits of ``log``.
 
@@ -45,8 +45,8 @@ __all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMI
 STREAM_RESET = 1
 STREAM_DISTURBANCE = 2
 STREAM_NOISE = 3
-STREAM_RANDOMIZE = 4  # per-reset randomisation (rise_formation_env.randomization), counter = section
-STREAM_SENSING = 5  # k_nearest sensor noise (rise_formation_env.sensing), counter = step
+STREAM_RANDOMIZE = 4  # per-reset randomisation (rise_formation_env.sim.randomization), counter = section
+STREAM_SENSING = 5  # k_nearest sensor noise (rise_formation_env.sim.knn_sensing), counter = step
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -1,4 +1,4 @@
-"""Compiled (numba) backend of :class:`~rise_formation_env.core.FormationCore`.
+"""Compiled (numba) backend of :class:`~rise_formation_env.sim.core.FormationCore`.
 
 One fused kernel per control sample and environment: inputs -> RK4 substeps of
 the plant (2)-(3) and of the virtual reference (4) -> true geometry (5)-(7),
@@ -6,7 +6,7 @@ the plant (2)-(3) and of the virtual reference (4) -> true geometry (5)-(7),
 divergence and termination.
 
 **One source per equation.** The kernel holds no equation of its own: it
-calls the :func:`~rise_formation_env.elementwise.jitable` scalar functions of
+calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions of
 :mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``),
 :mod:`.rng` (``stream_base``, ``uniform_at``, ``normal_pair``),
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
@@ -46,7 +46,7 @@ Compile cache: the kernels are compiled on first use and cached on disk, never
 inside the installed package: in ``$NUMBA_CACHE_DIR`` if set, else in the
 per-user cache folder ``~/.cache/rise-formation-env/numba``
 (``$XDG_CACHE_HOME`` if set; ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%``
-on Windows); see :mod:`rise_formation_env._numba_cache`. A change to any module
+on Windows); see :mod:`rise_formation_env.sim.numba_cache`. A change to any module
 of the equations invalidates the cache (``depends``). Deleting that folder is
 always safe.
 """
