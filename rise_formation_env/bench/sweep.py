@@ -90,6 +90,7 @@ __all__ = [
     "load_sweep",
     "cell_id",
     "evaluate_cell",
+    "guarded",
     "run_tasks",
     "run_cells",
     "read_results",
@@ -429,9 +430,13 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     return res.to_dict()
 
 
-def _guarded(fn: Callable[[Cell], Mapping[str, Any]], cell: Cell) -> dict[str, Any]:
-    """``fn(cell)`` as a results line; an ``Exception`` becomes an error line (not a
-    ``BaseException``: ``KeyboardInterrupt`` stops the sweep)."""
+def guarded(fn: Callable[[Cell], Mapping[str, Any]], cell: Cell) -> dict[str, Any]:
+    """``fn(cell)`` as a ``results.jsonl`` line (:data:`LINE_KEYS` and ``fn``'s keys).
+
+    An ``Exception`` of ``fn`` becomes an error line (``status: "error"``, its type, message and
+    traceback), so one failing cell does not stop a sweep or a tuning study; a ``BaseException``
+    (``KeyboardInterrupt``) does. ``partial(guarded, fn)`` is what :func:`run_tasks` runs per cell.
+    """
     head = {"cell_id": cell.id, "cell": cell.keys()}
     try:
         out = fn(cell)
@@ -468,6 +473,29 @@ class WorkerDiedError(RuntimeError):
     """A task's worker process died on every attempt."""
 
 
+class _RecordingContext:
+    """A multiprocessing context that keeps the worker processes a pool starts with it.
+
+    ``ProcessPoolExecutor(mp_context=...)`` starts its workers with ``mp_context.Process``;
+    :attr:`processes` are those workers, so that a sweep stopped early can end them
+    (the executor has no public list of its workers).
+    """
+
+    def __init__(self, ctx: Any):
+        self._ctx = ctx
+        self.processes: list[Any] = []
+
+    def Process(self, *args: Any, **kwargs: Any) -> Any:  # noqa: N802 - the context's method name
+        proc = self._ctx.Process(*args, **kwargs)
+        self.processes.append(proc)
+        return proc
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "_ctx":
+            raise AttributeError(name)
+        return getattr(self._ctx, name)
+
+
 def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int, Any]]:
     """ProcessPoolExecutor engine, at most ``workers`` tasks in flight.
 
@@ -484,7 +512,8 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
     suspects: deque[int] = deque()
     attempts = [0] * len(items)
     while queue or suspects:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        started = _RecordingContext(ctx)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=started)
         pending: dict[Any, int] = {}
         lost: list[int] = []
         clean = False
@@ -517,7 +546,7 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
         finally:
             pool.shutdown(wait=clean, cancel_futures=True)
             if not clean:  # stopped early (a task raised, an interrupt): do not wait for running tasks
-                for p in list((getattr(pool, "_processes", None) or {}).values()):
+                for p in started.processes:
                     if p.is_alive():
                         p.terminate()
         for i in lost:
@@ -728,7 +757,7 @@ def run_cells(cells: Sequence[Cell], *, engine: str = "local", address: str | No
     try:
         from functools import partial
 
-        for k, (i, line) in enumerate(run_tasks(partial(_guarded, fn), todo, engine=engine, address=address,
+        for k, (i, line) in enumerate(run_tasks(partial(guarded, fn), todo, engine=engine, address=address,
                                                 workers=workers, max_retries=max_retries), 1):
             c = todo[i]
             if isinstance(line, WorkerDiedError):

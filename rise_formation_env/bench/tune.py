@@ -159,9 +159,9 @@ def objective(line: Mapping[str, Any]) -> tuple[float, str]:
 
 
 def _guarded_eval(cell: Cell) -> dict[str, Any]:
-    from .sweep import _guarded
+    from .sweep import guarded
 
-    return _guarded(evaluate_cell, cell)
+    return guarded(evaluate_cell, cell)
 
 
 @dataclass
