@@ -207,10 +207,10 @@ def _check_watch_args(args, seeds) -> int:
         elif args.camera not in CAMERAS:
             err = f"--camera: one of {list(CAMERAS)}, got {args.camera!r}"
         else:
-            from .report.rendering import _require_video
+            from .report.rendering import require_video
 
             try:
-                _require_video("." + suffix)
+                require_video("." + suffix)
             except ImportError as exc:
                 err = str(exc)
     if args.record and not (args.record_rate > 0):

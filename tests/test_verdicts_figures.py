@@ -116,7 +116,7 @@ def test_followers_inside_the_turn_come_from_the_geometry():
     assert direction == "right" and inside == ["F4", "F2"]  # F4 innermost; F5 on the centre line is not inside
     direction, inside = rp.followers_inside_turn(_turning_history(+1.0), 4.0, 6.0)
     assert direction == "left" and inside == ["F3", "F1"]
-    assert rp._inside_caption("right", ["F4", "F2"], 5.0) == "F4 (innermost) and F2 on the inside of the right turn, near t = 5 s"
+    assert rp.inside_caption("right", ["F4", "F2"], 5.0) == "F4 (innermost) and F2 on the inside of the right turn, near t = 5 s"
     assert rp.followers_inside_turn(_turning_history(-1.0), 0.0, 3.0) == ("", [])  # no turn there
 
 
@@ -145,13 +145,13 @@ def test_diverged_avoidance_panel_says_it_diverged():
     res = _fake("paper_scenario2", n=8, diverged=8, clearance=19.228)
     h = SimpleNamespace(diverged=True, divergence_time=0.24, divergence_cause="|omega| > 50.0 rad/s",
                         collision=np.zeros((3, 6), bool), t=np.array([0.0, 0.1, 0.24]), ended="diverged")
-    title = rp._avoidance_title("II_both/nn_rise/paper", res, h)
+    title = rp.avoidance_title("II_both/nn_rise/paper", res, h)
     assert "seed 0 diverged at 0.24 s" in title and "over 8 seeds: diverged 8/8" in title and title.endswith("fails")
     assert "0 collisions" not in title and "19.228" not in title
     ok = _fake("paper_scenario2", n=8, clearance=0.3)
     h_ok = SimpleNamespace(diverged=False, divergence_time=None, divergence_cause="",
                            collision=np.zeros((3, 6), bool), t=np.array([0.0, 10.0, 20.0]), ended="horizon")
-    t_ok = rp._avoidance_title("II_both/nn_rise/stabilised", ok, h_ok)
+    t_ok = rp.avoidance_title("II_both/nn_rise/stabilised", ok, h_ok)
     assert "seed 0 ran 20 s; over 8 seeds: 0 collisions" in t_ok and t_ok.endswith("holds")
 
 

@@ -37,7 +37,8 @@ import numpy as np
 
 __all__ = ["RenderSnapshot", "FormationRenderer", "plot_trajectories", "trajectory_legend_handles", "RENDER_MODES",
            "snapshot_from_core", "AnimationScene", "EpisodeFrames", "AnimationResult", "FormationAnimator",
-           "scene_of", "frame_times", "nearest_samples", "sample_episode", "animate", "CAMERAS", "VIDEO_FORMATS"]
+           "scene_of", "frame_times", "nearest_samples", "sample_episode", "animate", "CAMERAS", "VIDEO_FORMATS",
+           "require_video"]
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -618,8 +619,15 @@ VIDEO_FORMATS = (".gif", ".mp4")
 _VIDEO_EXTRA = 'pip install "rise-formation-env[video]"'
 
 
-def _require_video(fmt: str):
-    """Import what writing ``fmt`` needs; a missing package names the ``video`` extra."""
+def require_video(fmt: str):
+    """Import what writing a ``fmt`` video (``".gif"`` or ``".mp4"``) needs, before any work is done.
+
+    Returns:
+        the ``imageio_ffmpeg`` module for ``".mp4"``, ``None`` for ``".gif"``.
+
+    Raises:
+        ImportError: naming the missing package and the ``video`` extra.
+    """
     try:
         import PIL  # noqa: F401
         if fmt == ".mp4":
@@ -1198,7 +1206,7 @@ def animate(
     fmt = os.path.splitext(str(path))[1].lower()
     if fmt not in VIDEO_FORMATS:
         raise ValueError(f"path: a file ending in one of {list(VIDEO_FORMATS)}, got {str(path)!r}")
-    ffmpeg = _require_video(fmt)
+    ffmpeg = require_video(fmt)
     _require_matplotlib()
     import matplotlib
 

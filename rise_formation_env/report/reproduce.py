@@ -43,7 +43,7 @@ import numpy as np
 from ..bench.evaluation import EvaluationResult
 # the split modules' public names (and the helpers the tests reach as reproduce.X) stay importable from here
 from .reproduction_figures import (  # noqa: F401
-    _avoidance_title, _inside_caption, error_legend_handles, followers_inside_turn, plot_errors, plot_evaluation,
+    avoidance_title, inside_caption, error_legend_handles, followers_inside_turn, plot_errors, plot_evaluation,
     running_mean, write_figures,
 )
 from .reproduction_plan import (  # noqa: F401
@@ -136,9 +136,9 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     workers = max(1, min(cpus, 4)) if workers is None else max(1, int(workers))
     runs = plan(seeds_i, seeds_ii, max_cycles=max_cycles, overrides=overrides)
     if videos:
-        from .rendering import _require_video
+        from .rendering import require_video
 
-        _require_video(".mp4")  # fail before the runs, naming the 'video' extra
+        require_video(".mp4")  # fail before the runs, naming the 'video' extra
         runs = [dataclasses.replace(r, history=True) if r.key in VIDEO_RUNS else r for r in runs]
     if progress:
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "

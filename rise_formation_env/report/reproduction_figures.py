@@ -13,10 +13,11 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..bench.evaluation import EvaluationResult
-from .verdicts import _div_text, _json_overrides, _noisy, _num, verdicts_for
+from .verdicts import ended_early_text as _div_text, is_noisy as _noisy, number_text as _num, \
+    overrides_dict as _json_overrides, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
-           "followers_inside_turn", "SMOOTH_WINDOW_S"]
+           "followers_inside_turn", "SMOOTH_WINDOW_S", "avoidance_title", "inside_caption"]
 
 
 def _mpl():
@@ -149,7 +150,8 @@ def _names_text(names: Sequence[str]) -> str:
     return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
 
 
-def _inside_caption(direction: str, inside: Sequence[str], tm: float) -> str:
+def inside_caption(direction: str, inside: Sequence[str], tm: float) -> str:
+    """Caption of a turn's inset: the followers on its inside (innermost first) and when (``""`` for none)."""
     if not inside:
         return ""
     who = f"{inside[0]} (innermost)" + (f" and {_names_text(inside[1:])}" if len(inside) > 1 else "")
@@ -232,7 +234,7 @@ def _turn_inset(ax, h, half_width: float = 4.0, scenario: str = "paper_scenario1
     ins.set_ylim(cy - half_width, cy + half_width)
     ins.set_aspect("equal", adjustable="box")
     ins.tick_params(labelsize=6)
-    caption = _inside_caption(direction, inside, tm)
+    caption = inside_caption(direction, inside, tm)
     ins.set_title(f"{_names_text(inside)}, t ≈ {tm:g} s", fontsize=7)
     ax.indicate_inset_zoom(ins, edgecolor="#808080")
     return caption
@@ -247,7 +249,7 @@ def _n_seeds(res: EvaluationResult) -> str:
     return f"{n} seed{'s' if n != 1 else ''}"
 
 
-def _avoidance_title(key: str, res: EvaluationResult, h) -> str:
+def avoidance_title(key: str, res: EvaluationResult, h) -> str:
     """Fig. 7 panel title: what the shown seed did (diverged, collided or ran) and the verdict over all seeds."""
     name = key.split("/", 1)[1]
     if h.diverged:
@@ -342,7 +344,7 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
             ax = fig.add_subplot(len(keys), 1, i + 1)
             circles, radius = _circles_for(res, h)
             plot_trajectories(ax, _trajectories(h), parents, circles=circles, circle_radius=radius,
-                              title=_avoidance_title(k, res, h))
+                              title=avoidance_title(k, res, h))
             ax.title.set_fontsize(9)
         fig.suptitle("Scenario II: static and moving obstacles (cf. Fig. 7); paths of the seed shown, "
                      "statistics over all seeds")

@@ -18,7 +18,9 @@ import numpy as np
 
 from ..bench.evaluation import EvaluationResult
 from .reproduction_plan import PAPER_TABLE_II, SWEEP_HORIZON_S, Run
-from .verdicts import CRITERIA, _div_text, _md_cell, _num, _seed_text, comparison_verdict_obj, run_verdicts
+from .verdicts import CRITERIA, comparison_verdict_obj, run_verdicts
+from .verdicts import ended_early_text as _div_text, md_cell as _md_cell, number_text as _num, \
+    seeds_text as _seed_text
 
 __all__ = ["render_report", "report_context", "error_table_md"]
 

@@ -20,7 +20,8 @@ from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the conver
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
            "convergence_verdict", "boundedness_verdict", "comparison_verdict", "comparison_verdict_obj",
            "avoidance_verdict", "CONVERGENCE_RATIO", "CONVERGENCE_FALLING", "CONVERGENCE_GROWTH_MAX",
-           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D"]
+           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "number_text", "seeds_text", "ended_early_text", "overrides_dict",
+           "md_cell", "is_noisy"]
 
 
 #: Convergence criterion of the report: final-window error below this fraction of its peak ...
@@ -36,7 +37,9 @@ BOUNDED_GROWTH_MAX = 1.5
 AVOIDANCE_S_D = 1.5
 
 
-def _num(x: Any, digits: int = 4) -> str:
+def number_text(x: Any, digits: int = 4) -> str:
+    """A number as the report prints it: integers as they are, floats with ``digits`` decimals,
+    ``"—"`` for ``None``/NaN/-inf, ``"∞"`` for +inf."""
     if x is None:
         return "—"
     if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
@@ -48,21 +51,22 @@ def _num(x: Any, digits: int = 4) -> str:
 
 
 def _sci(x: Any) -> str:
-    """Small numbers in scientific notation (error floors), others as :func:`_num`."""
+    """Small numbers in scientific notation (error floors), others as :func:`number_text`."""
     if x is None or not math.isfinite(float(x)):
-        return _num(x)
+        return number_text(x)
     x = float(x)
-    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else _num(x)
+    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else number_text(x)
 
 
-def _seed_text(seeds: Sequence[int]) -> str:
+def seeds_text(seeds: Sequence[int]) -> str:
+    """Seeds as the report prints them: ``"0-9"`` for a consecutive range, else ``"0,3,7"``."""
     s = list(seeds)
     if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
         return f"{s[0]}-{s[-1]}"
     return ",".join(map(str, s))
 
 
-def _div_text(res: EvaluationResult) -> str:
+def ended_early_text(res: EvaluationResult) -> str:
     """How many seeds ended early and why: ``0/4`` or ``**diverged 1/4** at 2.8 s (cause); **collision ...**``."""
     n = len(res.seeds)
     rows = res.diverged["per_seed"]
@@ -81,7 +85,8 @@ def _div_text(res: EvaluationResult) -> str:
     return "; ".join(parts) if parts else f"0/{n}"
 
 
-def _json_overrides(ov: Mapping[str, Any]) -> dict[str, Any]:
+def overrides_dict(ov: Mapping[str, Any]) -> dict[str, Any]:
+    """A result's scenario overrides (``EvaluationResult.overrides``) as ``load_scenario`` keywords."""
     return dict(ov)
 
 
@@ -126,7 +131,7 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
     """
     n = len(res.seeds)
     if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {ended_early_text(res)}"
     w = _window_scan(res)
     high, grew, flat, levels = w["high"], w["grew"], w["flat"], w["levels"]
     if high or grew:
@@ -152,7 +157,7 @@ def boundedness_verdict(res: EvaluationResult) -> tuple[str, str]:
     """
     n = len(res.seeds)
     if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {ended_early_text(res)}"
     w = _window_scan(res, BOUNDED_GROWTH_MAX)
     if w["grew"]:
         return "fails", (f"growing > {_pct(BOUNDED_GROWTH_MAX - 1)} in the last 5 s: {', '.join(w['grew'])}; "
@@ -195,14 +200,14 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tupl
     mc = res.min_clearance_m
     n, n_col = len(res.seeds), res.collisions["total"]
     hit = sum(1 for c in res.collisions["per_seed"] if c)
-    clear = f"closest {_num(mc['obstacles'], 2)} m to an obstacle, {_num(mc['robots'], 2)} m to a robot"
+    clear = f"closest {number_text(mc['obstacles'], 2)} m to an obstacle, {number_text(mc['robots'], 2)} m to a robot"
     who = [f"{r} {c}" for r, c in res.collisions["per_robot"].items() if c]
     if who:
         clear += "; contacts by robot: " + ", ".join(who)
     if "avoidance" in res.params and res.params["avoidance"] is None:
         return "control", f"avoidance off: {hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if res.diverged["count"]:
-        return "fails", _div_text(res) + (f"; {hit}/{n} seeds collide" if n_col else "")
+        return "fails", ended_early_text(res) + (f"; {hit}/{n} seeds collide" if n_col else "")
     if n_col:
         return "fails", f"{hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if mc["obstacles"] is None or mc["obstacles"] >= s_d:
@@ -246,7 +251,7 @@ class Verdict:
         return f"{self.verdict} — {self.detail}" if self.detail else self.verdict
 
 
-def _md_cell(text: str) -> str:
+def md_cell(text: str) -> str:
     """``text`` safe inside a markdown table cell (``|omega|`` would split the cell)."""
     return text.replace("|", "\\|")
 
@@ -299,14 +304,15 @@ CRITERIA: dict[str, Criterion] = {
 def _has_obstacles(res: EvaluationResult) -> bool:
     from ..sim.config import load_scenario
 
-    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    cfg = load_scenario(res.scenario, **overrides_dict(res.overrides))
     return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
 
 
-def _noisy(res: EvaluationResult) -> bool:
+def is_noisy(res: EvaluationResult) -> bool:
+    """Whether ``res``'s scenario (with its overrides) has sensor noise or disturbances."""
     from ..sim.config import load_scenario
 
-    ef = load_scenario(res.scenario, **_json_overrides(res.overrides)).effects
+    ef = load_scenario(res.scenario, **overrides_dict(res.overrides)).effects
     return bool(ef.noise or ef.disturbance)
 
 
@@ -315,7 +321,7 @@ def verdicts_for(res: EvaluationResult) -> dict[str, Verdict]:
     obstacles -> ``avoidance``; else noise or disturbances on -> ``boundedness``; else ``convergence``."""
     if _has_obstacles(res):
         key, fn = "avoidance", avoidance_verdict
-    elif _noisy(res):
+    elif is_noisy(res):
         key, fn = "boundedness", boundedness_verdict
     else:
         key, fn = "convergence", convergence_verdict
@@ -327,7 +333,7 @@ def comparison_verdict_obj(a: EvaluationResult, b: EvaluationResult) -> Verdict:
     """Claim 2 (:func:`comparison_verdict`) as a :class:`Verdict` with its detail text."""
     verdict, fails, sig = comparison_verdict(a, b)
     if verdict == "undefined":
-        why = "NN/RISE " + _div_text(a) if not a.completed_seeds else "NN [15] " + _div_text(b)
+        why = "NN/RISE " + ended_early_text(a) if not a.completed_seeds else "NN [15] " + ended_early_text(b)
     elif verdict == "holds":
         why = f"significant for {', '.join(sig)}" if sig else "none significant"
     else:
