@@ -13,6 +13,18 @@ from . import _moved
 _moved.install()  # the old flat import paths (rise_formation_env.core, ...) warn and alias the new modules
 
 from .sim.config import ConfigError, ScenarioConfig, available_scenarios, load_scenario
+from .sim.config import register_controller_check as _register_controller_check
+
+
+def _check_controller(name, variant, params):
+    """A scenario's ``controller:`` section checked by the controllers' own tables (imported on first use:
+    ``import rise_formation_env`` stays light); the simulator layer does not import the controllers."""
+    from .controllers import validate_controller
+
+    return validate_controller(name, variant, params)
+
+
+_register_controller_check(_check_controller)
 from .sim.core import OBSERVATION_FIELDS, FormationCore, observation_layout
 from .envs.parallel_env import FormationParallelEnv, env, parallel_env, raw_env
 from .envs.numeric_infos import DIVERGENCE_CAUSES, divergence_cause

@@ -59,7 +59,7 @@ from .policies import (
     FormationPolicy,
     NNPolicy,
     NNRISEPolicy,
-    _check_params,
+    check_params,
 )
 
 __all__ = [
@@ -152,7 +152,7 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     allowed: dict[str, Any] = {}
     for t in _REGISTRY[name].gain_tables:
         allowed.update(t)
-    return _check_params(name, allowed, merged, field=field)
+    return check_params(name, allowed, merged, field=field)
 
 
 def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:

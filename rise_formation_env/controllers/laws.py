@@ -88,6 +88,7 @@ from ..sim.formation import (kinematic_error, reference_heading_rate, reference_
 from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
+    "stack2",
     "follower_velocity_terms",
     "follower_velocity_rate_terms",
     "leader_velocity_terms",
@@ -164,7 +165,9 @@ __all__ = [
 ArrayLike = np.ndarray | float
 
 
-def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Two components ``a``, ``b`` (broadcastable shapes ``(...)``) as one array ``(..., 2)``: how the
+    array form of a law returns the pair its ``*_terms`` core computes (e.g. ``(v_c, omega_c)``)."""
     a, b = np.broadcast_arrays(a, b)
     return np.stack((a, b), axis=-1)
 
@@ -602,7 +605,7 @@ def follower_control_velocity(
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    return _stack2(*follower_velocity_terms(v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(wrap_angle(theta_ijr)),
+    return stack2(*follower_velocity_terms(v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(wrap_angle(theta_ijr)),
                                             e1, e2, e3, d, k1, k2, k3))
 
 
@@ -643,7 +646,7 @@ def follower_control_velocity_rate(
     dvc1, dvc2, _ = follower_velocity_rate_terms(
         v_j, omega_j, v_i, omega_i, L_d, c, s, np.cos(theta_ij), np.sin(theta_ij), np.sin(wrap_angle(theta_ijr)),
         np.cos(theta_ijr), e[..., 0], e[..., 1], d, k1, k2, k3)
-    return _stack2(dvc1, dvc2)
+    return stack2(dvc1, dvc2)
 
 
 def second_backward_difference(
@@ -668,7 +671,7 @@ def velocity_tracking_error(v_c: np.ndarray, v: ArrayLike, omega: ArrayLike) -> 
 
     ``v_c``: ``(..., 2)``; ``v, omega``: ``(...)``. Returns ``(..., 2)``.
     """
-    return _stack2(*velocity_tracking_error_terms(v_c[..., 0], v_c[..., 1], np.asarray(v), np.asarray(omega)))
+    return stack2(*velocity_tracking_error_terms(v_c[..., 0], v_c[..., 1], np.asarray(v), np.asarray(omega)))
 
 
 # ---------------------------------------------------------------------------
@@ -712,7 +715,7 @@ def leader_control_velocity(
     Returns ``(..., 2)``.
     """
     e1, e2, e3 = e[..., 0], e[..., 1], e[..., 2]
-    return _stack2(*leader_velocity_terms(v_r, omega_r, e1, e2, np.cos(e3), np.sin(e3), k1, k2, k3))
+    return stack2(*leader_velocity_terms(v_r, omega_r, e1, e2, np.cos(e3), np.sin(e3), k1, k2, k3))
 
 
 def leader_control_velocity_rate(
@@ -737,7 +740,7 @@ def leader_control_velocity_rate(
     e3 = e[..., 2]
     dvc1, dvc2, _, _, _ = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e[..., 1],
                                                      np.cos(e3), np.sin(e3), k1, k2, k3)
-    return _stack2(dvc1, dvc2)
+    return stack2(dvc1, dvc2)
 
 
 def leader_control_velocity_second_rate(
@@ -769,7 +772,7 @@ def leader_control_velocity_second_rate(
     c3, s3 = np.cos(e3), np.sin(e3)
     _, _, de1, de2, de3 = leader_velocity_rate_terms(v, omega, v_r, omega_r, dv_r, domega_r, e[..., 0], e2, c3, s3,
                                                      k1, k2, k3)
-    return _stack2(*leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3,
+    return stack2(*leader_velocity_second_rate_terms(omega, v_r, dv_r, domega_r, ddv_r, ddomega_r, e2, c3, s3,
                                                       de1, de2, de3, k1, k2, k3))
 
 
@@ -883,7 +886,7 @@ def nn_weight_rate(
         raise ValueError("W: required when sigma_mod or kappa_e is non-zero")
     ec_norm = vector_norm(e_c)[..., None] if leaky else 0.0
     W1, W2 = (W[..., 0], W[..., 1]) if leaky else (0.0, 0.0)
-    return _stack2(*nn_weight_rate_terms(sigma, e_c[..., 0, None], e_c[..., 1, None], W1, W2,
+    return stack2(*nn_weight_rate_terms(sigma, e_c[..., 0, None], e_c[..., 1, None], W1, W2,
                                          np.asarray(F)[..., None], sm[..., None], ke[..., None], ec_norm, leaky))
 
 
@@ -1122,7 +1125,7 @@ def computed_torque(
     """
     K = np.asarray(K)
     K1, K2 = (K, K) if K.ndim == 0 else (K[..., 0], K[..., 1])
-    return _stack2(*computed_torque_terms(M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1], Vm[..., 0, 0],
+    return stack2(*computed_torque_terms(M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1], Vm[..., 0, 0],
                                           Vm[..., 0, 1], Vm[..., 1, 0], Vm[..., 1, 1], friction[..., 0],
                                           friction[..., 1], v_c[..., 0], v_c[..., 1], v_c_dot[..., 0],
                                           v_c_dot[..., 1], e_c[..., 0], e_c[..., 1], K1, K2))
@@ -1238,7 +1241,7 @@ def setpoint_motion(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    return _stack2(*setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d))
+    return stack2(*setpoint_motion_terms(L_dt, c, s, dL_d, dpsi_d))
 
 
 def avoidance_drift(
@@ -1259,7 +1262,7 @@ def avoidance_drift(
     """
     c = np.cos(psi_dt + theta_ij)
     s = np.sin(psi_dt + theta_ij)
-    return _stack2(*avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, np.cos(theta_ij), np.sin(theta_ij),
+    return stack2(*avoidance_drift_terms(v_i, omega_i, omega_j, L_dt, c, s, np.cos(theta_ij), np.sin(theta_ij),
                                           e_o[..., 0], e_o[..., 1]))
 
 
@@ -1291,7 +1294,7 @@ def avoidance_control_velocity(
     ``E = diag(1, d)``; ``integral`` is the state of
     :func:`avoidance_integral_step`. All ``(..., 2)``; returns ``(..., 2)``.
     """
-    return _stack2(*avoidance_velocity_terms(H[..., 0], H[..., 1], J_hat[..., 0], J_hat[..., 1], e_o[..., 0],
+    return stack2(*avoidance_velocity_terms(H[..., 0], H[..., 1], J_hat[..., 0], J_hat[..., 1], e_o[..., 0],
                                              e_o[..., 1], integral[..., 0], integral[..., 1], d, G, kappa))
 
 
@@ -1320,7 +1323,7 @@ def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLi
     Built from the observations ``obstacle_distance``, ``obstacle_angle``,
     ``theta`` and ``leader_theta`` only. Returns ``(..., 2)``.
     """
-    return _stack2(*edge_point_terms(np.asarray(s), np.asarray(theta_js), np.asarray(theta_ij)))
+    return stack2(*edge_point_terms(np.asarray(s), np.asarray(theta_js), np.asarray(theta_ij)))
 
 
 def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
@@ -1329,7 +1332,7 @@ def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahea
     ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
     leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
     Shapes ``(...)`` -> ``(..., 2)``."""
-    return _stack2(*body_point_velocity_terms(v, omega, heading, ahead))
+    return stack2(*body_point_velocity_terms(v, omega, heading, ahead))
 
 
 def formation_relative_velocity(
@@ -1351,7 +1354,7 @@ def formation_relative_velocity(
     propagated to the slot (a swerving leader would otherwise make every
     obstacle look fast). Shapes ``(..., 2)``, scalars ``(...)``.
     """
-    return _stack2(*formation_relative_velocity_terms(p[..., 0], p[..., 1], p_prev[..., 0], p_prev[..., 1], dt,
+    return stack2(*formation_relative_velocity_terms(p[..., 0], p[..., 1], p_prev[..., 0], p_prev[..., 1], dt,
                                                       np.asarray(omega_i), u_j[..., 0], u_j[..., 1], np.asarray(v_i)))
 
 
@@ -1482,7 +1485,7 @@ def safe_velocity_projection(
     speed cap alone, :func:`safe_speed_limit`, leaves it stuck there).
     ``v_c (..., 2)``, ``s, theta_js (...)``; returns ``(..., 2)``.
     """
-    return _stack2(*safe_projection_terms(v_c[..., 0], v_c[..., 1], np.asarray(s), np.asarray(theta_js), ahead, k_v,
+    return stack2(*safe_projection_terms(v_c[..., 0], v_c[..., 1], np.asarray(s), np.asarray(theta_js), ahead, k_v,
                                           s_stop))
 
 
@@ -1532,4 +1535,4 @@ def wheel_torques(tau_bar: np.ndarray, R: ArrayLike, r: ArrayLike) -> np.ndarray
     The same equation as :func:`rise_formation_env.sim.dynamics.wheel_torques`
     (both call :func:`rise_formation_env.sim.dynamics.wheel_torque_pair`).
     """
-    return _stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))
+    return stack2(*wheel_torque_terms(tau_bar[..., 0], tau_bar[..., 1], R, np.asarray(r)))

@@ -61,6 +61,7 @@ from ..sim import dynamics as _dyn
 _wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
 
 __all__ = [
+    "check_params",
     "FormationPolicy",
     "NNRISEPolicy",
     "NNPolicy",
@@ -236,8 +237,8 @@ GAIN_LIMIT = 1.0e6
 N_H_MAX = 1000
 
 
-def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any],
-                  field: str | None = None) -> dict[str, Any]:
+def check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[str, Any],
+                 field: str | None = None) -> dict[str, Any]:
     """``allowed`` updated by ``params``, every value checked; a ``ValueError`` names the parameter
     (as ``"<controller>: <name>"``, or ``"<field>.<name>"`` when ``field`` is given: the config path)."""
     label = (lambda k: f"{field}.{k}") if field else (lambda k: f"{controller}: {k}")
@@ -323,7 +324,7 @@ class FormationPolicy:
         allowed: dict[str, Any] = {}
         for t in self.gain_tables:
             allowed.update(t)
-        self.params = p = _check_params(self.name, allowed, params)
+        self.params = p = check_params(self.name, allowed, params)
         self.variant = variant
         self.layout: dict[str, slice] = dict(env.observation_layout)
         self.graph = env.graph
@@ -732,7 +733,7 @@ class FormationPolicy:
                                            p["error_max_along"], p["error_max_across"])
         vc = laws.follower_control_velocity(v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"])
         if p["no_reverse"]:  # a follower ahead of its slot waits for it rather than backing into it
-            vc = laws._stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
+            vc = laws.stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
         # 6. safety term
         s_stop = self.body_radius + p["speed_margin"]
         if self.knn:  # CBF over every sensed obstacle point and robot (controllers/safety.py)
@@ -740,7 +741,7 @@ class FormationPolicy:
         elif p["safety"] == "projection":
             vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
         else:
-            vc_safe = laws._stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
+            vc_safe = laws.stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
                                    vc[..., 1])
         vc_safe = np.where(follower[..., None], vc_safe, vc)
         cut = vc[..., 0] - vc_safe[..., 0]
@@ -774,7 +775,7 @@ class FormationPolicy:
         s_k, ang, pe0, pe1, pd0, pd1 = laws.sensed_point_terms(x, y, rvx, rvy, v[..., None], w[..., None],
                                                                v_i[..., None], th_ij[..., None], self.body_ahead,
                                                                self.s_min)  # (E, K, k) each
-        pe, pdot = laws._stack2(pe0, pe1), laws._stack2(pd0, pd1)
+        pe, pdot = laws.stack2(pe0, pe1), laws.stack2(pd0, pd1)
         s_p = np.where(ok > 0.5, laws.predicted_distance(pe, pdot, p["look_ahead"]), np.inf)
         best = np.argmin(s_p, axis=-1)[..., None]
         pick = lambda a: np.take_along_axis(a, best, axis=-1)[..., 0]  # noqa: E731
@@ -782,7 +783,7 @@ class FormationPolicy:
         srange = float(self.config.obstacles.sensing_range)
         pe_b = np.stack((pick(pe[..., 0]), pick(pe[..., 1])), -1)
         pd_b = np.stack((pick(pdot[..., 0]), pick(pdot[..., 1])), -1)
-        far = laws._stack2(srange + 0.0 * v, 0.0 * v)
+        far = laws.stack2(srange + 0.0 * v, 0.0 * v)
         pe_b = np.where(seen[..., None], pe_b, far)
         pd_b = np.where(seen[..., None], pd_b, 0.0)
         return pe_b, pd_b, np.where(seen, pick(s_k), srange), np.where(seen, pick(ang), 0.0)
@@ -796,7 +797,7 @@ class FormationPolicy:
         v1, w1 = safety.filter_control_velocity_batch(vc[..., 0], vc[..., 1], v, w, self.body_ahead, x, y, rvx, rvy,
                                                       ok, self.s_min, p["speed_k"], s_stop, int(p["cbf_sweeps"]),
                                                       compiled=self._knn_compiled)
-        return laws._stack2(v1, np.clip(w1, -p["cbf_omega_max"], p["cbf_omega_max"]))
+        return laws.stack2(v1, np.clip(w1, -p["cbf_omega_max"], p["cbf_omega_max"]))
 
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""

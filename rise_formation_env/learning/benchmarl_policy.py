@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .model_folders import LearnedPolicy, ModelFileError, ModelMeta, observation_transform
+from .model_folders import POLICY_BUILDERS, LearnedPolicy, ModelFileError, ModelMeta, observation_transform
 
 __all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "save_actor", "POLICY_FILE"]
 
@@ -101,3 +101,6 @@ def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLAct
     pol = TorchRLActorPolicy(actor, env, n_agents, group, observation_transform(env, meta))
     pol.model = actor
     return pol
+
+
+POLICY_BUILDERS["benchmarl"] = build_benchmarl_policy  # kind "benchmarl" of load_policy

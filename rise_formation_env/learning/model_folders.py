@@ -559,7 +559,9 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     return policy
 
 
-#: ``kind -> builder(folder, meta, env) -> policy``.
+#: ``kind -> builder(folder, meta, env) -> policy``. ``"benchmarl"`` (a BenchMARL/TorchRL actor in
+#: ``policy.pt``) is added by :mod:`rise_formation_env.learning.benchmarl_policy`, which the
+#: ``rise_formation_env.learning`` package imports (a builder of its own module registers itself here).
 POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {
     "sb3": _build_sb3, "residual": _build_residual, "bc": _build_bc, "rllib": _build_rllib}
 
@@ -594,7 +596,8 @@ def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
     """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``."""
-    from .. import __version__, _provenance
+    from .. import _provenance
+    from .._version import __version__
 
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
     base = dict(raw_layout=_env_raw_layout(env), action_mode=_env_action_mode(env),
@@ -602,13 +605,3 @@ def meta_for(env: Any, **fields: Any) -> ModelMeta:
                 version=__version__, commit=_provenance.commit())  # build-time commit for installed wheels
     base.update(fields)
     return ModelMeta(**base)
-
-
-def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
-    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor in ``policy.pt`` (:mod:`rise_formation_env.learning.benchmarl_policy`)."""
-    from .benchmarl_policy import build_benchmarl_policy
-
-    return build_benchmarl_policy(folder, meta, env)
-
-
-POLICY_BUILDERS["benchmarl"] = _build_benchmarl

@@ -29,12 +29,12 @@ piece                          what it does (and why)
 
 Example::
 
-    from rise_formation_env import features, training
+    from rise_formation_env.learning import features, sb3_wrappers
     venv = features.make_features_sb3_vec_env("rl_train_turns", 16)
-    venv = training.alive_bonus(training.normalized_actions(venv), 1.0)
+    venv = sb3_wrappers.alive_bonus(sb3_wrappers.normalized_actions(venv), 1.0)
     model = PPO("MlpPolicy", VecNormalize(venv), ...)
     model.learn(...)
-    training.fold_action_scale(model, training.action_scale(venv))
+    sb3_wrappers.fold_action_scale(model, sb3_wrappers.action_scale(venv))
     model.save("model")           # acts in (m/s, rad/s): SB3Policy evaluates it as is
 """
 

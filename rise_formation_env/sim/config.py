@@ -48,6 +48,7 @@ from .reference import ReferenceConfig, Turn  # noqa: F401
 
 __all__ = [
     "ConfigError",
+    "register_controller_check",
     "SimConfig",
     "RobotConfig",
     "RobotOverride",
@@ -391,6 +392,24 @@ class InitConfig:
             raise ValueError(f"speed: finite m/s or null, got {self.speed}")
 
 
+#: the check of a ``controller:`` section, ``check(name, variant, params)`` (see :func:`register_controller_check`)
+_controller_check: list = []
+
+
+def register_controller_check(check: typing.Callable[[str, str, Mapping[str, Any]], Any]) -> None:
+    """Install the check of every :class:`ControllerConfig` (a scenario's ``controller:`` section).
+
+    The controllers live a layer above the simulator, so the simulator does not import them: the
+    package (``rise_formation_env/__init__.py``) registers
+    :func:`rise_formation_env.controllers.validate_controller` here when it is imported, before any
+    scenario can be loaded. ``check(name, variant, params)`` raises a ``ValueError`` naming the field
+    (``name``, ``variant``, ``params.<gain>``) and what is allowed. A second call replaces the check.
+    """
+    if not callable(check):
+        raise TypeError(f"register_controller_check: a callable check(name, variant, params), got {check!r}")
+    _controller_check[:] = [check]
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """Reference policy that drives the robots not handed to the user, and the
@@ -407,9 +426,10 @@ class ControllerConfig:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from ..controllers import validate_controller  # the controller's own tables (lazy: no cycle)
-
-        validate_controller(self.name, self.variant, self.params)
+        if not _controller_check:  # pragma: no cover - the package registers it on import
+            raise RuntimeError("controller: no check of controller sections is registered "
+                               "(rise_formation_env/__init__.py registers rise_formation_env.controllers)")
+        _controller_check[0](self.name, self.variant, self.params)
 
 
 # ---------------------------------------------------------------------------
