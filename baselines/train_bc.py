@@ -32,7 +32,7 @@ from typing import Any, Mapping, Sequence
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from baselines.train_sb3 import DEFAULT_EVAL_SEEDS, SEED_STRIDE, TRAIN_SEED_BASE, _machine  # noqa: E402
+from baselines.train_sb3 import DEFAULT_EVAL_SEEDS, SEED_STRIDE, TRAIN_SEED_BASE, machine_text  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> dict:
                      "used"),
         command=command,
         extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "eval_seeds": cfg.eval_seeds,
-               "collect_wall_time_s": t_collect, "final_loss": rows[-1][2], "machine": _machine()}))
+               "collect_wall_time_s": t_collect, "final_loss": rows[-1][2], "machine": machine_text()}))
     probe.close()
     res = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **over)
     print(res.table())

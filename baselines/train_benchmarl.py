@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.alive_bonus is not None:
         fields["alive_bonus"] = args.alive_bonus
     task = make_task(args.task, **fields)
-    task_cfg = task._cfg()
+    task_cfg = task.formation_config()
     scenario = task_cfg.scenario_config()
     algo = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}[args.algorithm].get_from_yaml()
     on_policy = args.algorithm in ("mappo", "ippo")

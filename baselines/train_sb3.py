@@ -325,7 +325,7 @@ def main(argv: list[str] | None = None) -> dict:
     if os.path.exists(os.path.join(work, "progress.csv")):
         shutil.copyfile(os.path.join(work, "progress.csv"), os.path.join(out, "progress.csv"))
     extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.single_action_space.high],
-             "eval_seeds": cfg.eval_seeds, "machine": _machine()}
+             "eval_seeds": cfg.eval_seeds, "machine": machine_text()}
     if spec is not None:
         extra["residual"] = spec.to_dict()
     write_meta(out, meta_for(
@@ -344,7 +344,8 @@ def main(argv: list[str] | None = None) -> dict:
     return json.loads(result.to_json())
 
 
-def _machine() -> str:
+def machine_text() -> str:
+    """The machine a run trained on, for ``meta.json``'s ``extra.machine``: CPUs and the load average."""
     try:
         load = os.getloadavg()
     except OSError:  # pragma: no cover

@@ -33,12 +33,12 @@ def main(argv=None) -> None:
         anim.draw(k)
     rates["blitted"] = len(fr) / (time.perf_counter() - t0)
     # the same artists, all drawn by a full figure render (what savefig per frame does)
-    moving = anim._world_artists + [line for lines in anim._panel_lines for line in lines]
+    moving = anim.animated_artists
     for a in moving:
         a.set_animated(False)
     t0 = time.perf_counter()
     for k in range(len(fr)):
-        anim._update(k)
+        anim.update(k)
         anim.fig.canvas.draw()
     rates["full redraw"] = len(fr) / (time.perf_counter() - t0)
     for mode, r in rates.items():

@@ -20,12 +20,13 @@ Only the numba backends fuse (env core and every policy involved); anything
 else (numpy backends, a render mode, a policy that is not one of the
 package's) is named by :func:`supports` and runs the ordinary loop.
 
-The env side is reached through its published entry points
+The env side is reached through its published entry points only
 (:func:`rise_formation_env.sim.step_kernel.step_envs`, ``core.kernel_state()``,
-``core.kernel_params()``, ``core.new_raw()``, ``core.finish_raw()``);
-:class:`_EnvAdapter` holds the few remaining accesses to the face's and the
-core's internals (the built-in policy, the end of the episode, the last finite
-state before a diverging sample).
+``core.kernel_params()``, ``core.new_raw()``, ``core.last_raw``, the face's
+``builtin_policy()`` and ``finish_raw()``, which ends a step as ``env.step``
+does: the core adopts the outputs, a diverging sample keeps the state before it,
+the episode ends); the policy side through ``policy.kernel`` and
+:func:`rise_formation_env.controllers.sample_kernel.sample_env`.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from ..sim import layouts as _layouts
 from ..sim import elementwise_laws as _jitable
 from ..controllers import sample_kernel as _pol_kernels
 from ..controllers import laws as _laws
+from ..controllers.policies import FormationPolicy
 from .metrics import EpisodeHistory
 
 __all__ = ["supports", "run_episode"]
@@ -72,7 +74,7 @@ def _policy_into(obs, idx, S, B, P, I, buf, out, act):
     for k in range(K):
         for j in range(obs.shape[2]):
             buf[0, k, j] = obs[0, idx[k], j]
-    _pol_kernels._env_step(buf, S, B, P, I, out, 0)
+    _pol_kernels.sample_env(buf, S, B, P, I, out, 0)
     for k in range(K):
         act[0, idx[k], 0] = np.float64(out[0, k, 0])
         act[0, idx[k], 1] = np.float64(out[0, k, 1])
@@ -132,7 +134,7 @@ class _Group:
             pk = None
         else:
             self.idx = np.ascontiguousarray(policy.index, dtype=np.int64)
-            pk = policy._kernel
+            pk = policy.kernel
         K = len(self.idx)
         if pk is None:  # a dummy of the right types, never run (K = 0)
             self.args = (np.zeros((1, 0, 1)), np.zeros((1, 1), dtype=bool), np.zeros(1), np.zeros(1, dtype=np.int64))
@@ -145,38 +147,10 @@ class _Group:
         return (self.idx, *self.args, self.buf, self.out)
 
 
-class _EnvAdapter:
-    """The env's published entry points (``core.kernel_state/kernel_params/new_raw/finish_raw``) and the
-    face's built-in policy / end of episode: the one place that knows the env's side."""
-
-    def __init__(self, env: Any):
-        self.env = env
-        self.core = env.core
-
-    def builtin_policy(self) -> Any | None:
-        return self.env._builtin_policy() if self.env._builtin_robots else None
-
-    def last_outputs(self) -> Any:
-        """The :class:`~rise_formation_env.sim.core.RawStep` of the last reset or step."""
-        return self.core._last_raw
-
-    def finish(self, out: Any, prev: tuple) -> None:
-        """After the fused samples: the core adopts the last outputs as after ``step_raw`` (a diverging
-        last sample keeps the state before it, ``prev``); the face's episode is over if it ended."""
-        core = self.core
-        if out.be[0].any():
-            core._finite_ref, core._finite_overlay = prev, []  # the sample before the diverging one
-            core._hold_last_finite(out)
-        core.finish_raw(out)
-        if out.be[1, 0] or out.be[2, 0]:
-            self.env.agents = []
-            self.env._live = set()
-
-
 def supports(env: Any, policy: Any) -> str | None:
     """Why ``policy`` on ``env`` cannot run fused (``None``: it can)."""
     core = getattr(env, "core", None)
-    if core is None or getattr(core, "num_envs", None) != 1 or not hasattr(env, "_builtin_robots"):
+    if core is None or getattr(core, "num_envs", None) != 1 or not hasattr(env, "finish_raw"):
         return "not a single ParallelEnv of this package"
     if core.backend != "numba":
         return "the env core runs on numpy"
@@ -184,13 +158,13 @@ def supports(env: Any, policy: Any) -> str | None:
         return "optional observation fields (obstacles.sensing: k_nearest) are filled outside the env kernel"
     if getattr(env, "render_mode", None) is not None:
         return "a render mode is set"
-    if getattr(policy, "_kernel", None) is None or getattr(policy, "backend", None) != "numba":
+    if not isinstance(policy, FormationPolicy) or policy.kernel is None or policy.backend != "numba":
         return "the policy is not one of the package's reference policies on numba"
     if tuple(policy.agents) != tuple(env.possible_agents):
         return "the policy does not drive exactly the env's agents"
-    if env._builtin_robots:
-        b = env._builtin_policy()
-        if getattr(b, "_kernel", None) is None or b.backend != "numba":
+    b = env.builtin_policy()
+    if b is not None:
+        if b.kernel is None or b.backend != "numba":
             return "the env's built-in policy does not run on numba"
     return None
 
@@ -222,7 +196,6 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
     why = supports(env, policy)
     if why is not None:
         raise ValueError(f"rollout.run_episode: cannot fuse: {why}")
-    ad = _EnvAdapter(env)
     cfg = env.config
     T = int(cfg.sim.max_cycles)
     obs_d, infos = env.reset(seed=seed)
@@ -239,10 +212,10 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
     for arr, val in zip((r_t, r_ref, r_sep, r_brg, r_cobs, r_crob, r_coll, r_sat, r_tau, r_pose), row0):
         arr[0] = val
     out = env.core.new_raw()
-    for dst, src in zip(out, ad.last_outputs()):  # the reset's outputs: the next sample starts from them
+    for dst, src in zip(out, env.core.last_raw):  # the reset's outputs: the next sample starts from them
         dst[...] = src
     D = out.obs.shape[2]
-    ga, gb = _Group(policy, D), _Group(ad.builtin_policy(), D)
+    ga, gb = _Group(policy, D), _Group(env.builtin_policy(), D)
     act = np.zeros((1, N, 2))
     prev = (np.zeros((1, N, 3)), np.zeros((1, N, 2)), np.zeros(out.fr.shape))
     records = (r_t, r_ref, r_sep, r_brg, r_cobs, r_crob, r_coll, r_sat, r_tau, r_pose)
@@ -255,7 +228,7 @@ def run_episode(env: Any, policy: Any, seed: int | None, robots: list[str], root
             on_chunk(done)
         if out.be[0, 0] or out.be[1, 0] or out.be[2, 0]:
             break
-    ad.finish(out, prev)
+    env.finish_raw(out, prev if out.be[0].any() else None)  # a diverging last sample keeps the state before it
     if out.be[0, 0]:  # the diverging sample as held by the core (last finite state)
         r_pose[done] = out.pose[0, cols]
         for arr, f in ((r_sep, _F_SEP), (r_brg, _F_BRG), (r_cobs, _F_COBS), (r_crob, _F_CROB)):

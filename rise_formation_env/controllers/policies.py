@@ -433,6 +433,12 @@ class FormationPolicy:
                 self._kernel = _kernels.PolicyKernel(self)
             self._kernel.allocate(self, E)
 
+    @property
+    def kernel(self) -> _kernels.PolicyKernel | None:
+        """The compiled sample's packed parameters and state (``P``, ``I``, ``S``, ``B`` of
+        :func:`.sample_kernel.sample_env`) on the numba backend, once allocated by a reset; else ``None``."""
+        return self._kernel
+
     # -- copies and pickles: the numba state attributes are views into the kernel's buffers --
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()

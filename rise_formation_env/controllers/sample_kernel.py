@@ -116,6 +116,7 @@ __all__ = [
     "unsupported",
     "pack_params",
     "step_batch",
+    "sample_env",
     "PolicyKernel",
 ]
 
@@ -973,7 +974,11 @@ def _finish(u, hi):
 
 
 @_jit
-def _env_step(obs, S, B, P, I, out, e):
+def sample_env(obs, S, B, P, I, out, e):
+    """One control sample of environment ``e``: the float32 actions ``out[e] (K, 2)`` of the policy's ``K``
+    robots from their observations ``obs[e] (K, D)``, the packed state ``S``, ``B`` updated in place
+    (``P``, ``I``: :func:`pack_params`); what :func:`step_batch` runs per environment, and what a fused
+    rollout (:mod:`rise_formation_env.bench.rollout`) calls inside its compiled loop."""
     K = I[I_K]
     fresh = B[e, K]
     hi0 = P[P_HI0]
@@ -992,14 +997,14 @@ def _env_step(obs, S, B, P, I, out, e):
 @_jit
 def _step_serial(obs, S, B, P, I, out):
     for e in range(obs.shape[0]):
-        _env_step(obs, S, B, P, I, out, e)
+        sample_env(obs, S, B, P, I, out, e)
 
 
 if HAVE_NUMBA:
     @cached_njit(depends=_DEPENDS, error_model="numpy", parallel=True)
     def _step_parallel(obs, S, B, P, I, out):
         for e in prange(obs.shape[0]):
-            _env_step(obs, S, B, P, I, out, e)
+            sample_env(obs, S, B, P, I, out, e)
 else:  # pragma: no cover
     _step_parallel = _step_serial
 
@@ -1017,7 +1022,7 @@ def _act_rows(rows, S, B, P, I, out):
             return False
         for j in range(D):
             obs[0, k, j] = r[j]
-    _env_step(obs, S, B, P, I, out.reshape((1, K, 2)), 0)
+    sample_env(obs, S, B, P, I, out.reshape((1, K, 2)), 0)
     return True
 
 

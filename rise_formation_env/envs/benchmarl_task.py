@@ -130,14 +130,15 @@ def _read_task_yaml(name_or_path: str) -> dict:
 class FormationTaskClass(TaskClass):
     """BenchMARL's task class of the formation (``config``: the fields of :class:`FormationTaskConfig`)."""
 
-    def _cfg(self) -> FormationTaskConfig:
+    def formation_config(self) -> FormationTaskConfig:
+        """The validated :class:`FormationTaskConfig` of this task (its ``config`` mapping)."""
         return FormationTaskConfig.from_dict(self.config)
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:
         if not continuous_actions:
             raise ValueError("the formation task has continuous actions only ((v_c, omega_c) per follower)")
-        cfg = self._cfg()
+        cfg = self.formation_config()
         scenario = cfg.scenario_config()
 
         def make() -> EnvBase:
@@ -149,7 +150,7 @@ class FormationTaskClass(TaskClass):
         return make
 
     def get_env_transforms(self, env: EnvBase) -> list:
-        bonus = float(self._cfg().alive_bonus)
+        bonus = float(self.formation_config().alive_bonus)
         if bonus == 0:
             return []
         from torchrl.envs import RewardScaling
@@ -163,7 +164,7 @@ class FormationTaskClass(TaskClass):
         return False
 
     def max_steps(self, env: EnvBase) -> int:
-        return self._cfg().max_steps
+        return self.formation_config().max_steps
 
     def has_render(self, env: EnvBase) -> bool:
         return False

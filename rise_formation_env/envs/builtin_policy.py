@@ -27,6 +27,16 @@ class BuiltinPolicyMixin:
 
     _builtin = None
 
+    @property
+    def builtin_robots(self) -> tuple[str, ...]:
+        """Names of the robots that are not agents (driven by the built-in policy), in robot order."""
+        return self._builtin_robots
+
+    def builtin_policy(self):
+        """The reference controller (the scenario's ``controller:``) driving :attr:`builtin_robots`,
+        made on first use; ``None`` when every robot is an agent."""
+        return self._builtin_policy() if self._builtin_robots else None
+
     def _builtin_policy(self):
         """The reference controller driving :attr:`_builtin_robots` (made on first use)."""
         if self._builtin is None:

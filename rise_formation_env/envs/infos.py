@@ -159,7 +159,7 @@ class InfoBuilder:
             raw = rows_of(raw, rows)
         c = self.select(raw)
         d_at = core.diverged_at.copy() if rows is None else core.diverged_at[rows]
-        cause = core._cause_names[raw.cause]
+        cause = core.cause_names[raw.cause]
         info = _info_dict(c.fr, c.br, c, t=raw.t, diverged=raw.be[0], divergence_cause=cause, divergence_time=d_at)
         robots = {k: raw.fr[i] for i, k in enumerate(RAW_FLOAT_FIELDS)}
         robots.update(

@@ -414,14 +414,26 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         if term or trunc:
             terms = dict.fromkeys(agents, term)
             truncs = dict.fromkeys(agents, trunc)
-            self.agents = []
-            self._live = set()
+            self._end_episode()
         else:  # two distinct dicts, as always
             terms = dict.fromkeys(agents, False)
             truncs = terms.copy()
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def finish_raw(self, raw, before: tuple | None = None) -> None:
+        """Adopt control samples computed outside :meth:`step` (a fused rollout of
+        :mod:`rise_formation_env.bench.rollout`): the core adopts their outputs
+        (:meth:`rise_formation_env.sim.core.FormationCore.finish_raw`, ``before`` as there) and the
+        episode is over if the last one ended it, as after :meth:`step`."""
+        self.core.finish_raw(raw, before)
+        if raw.be.item(1) or raw.be.item(2):
+            self._end_episode()
+
+    def _end_episode(self) -> None:
+        self.agents = []
+        self._live = set()
 
     def state(self) -> np.ndarray:
         """Global state ``(x, y, theta, v, omega)`` of every robot, the reference pose and time."""
@@ -455,9 +467,10 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     # -- rendering ------------------------------------------------------------
     def render(self):
-        from ..report.rendering import render_face
+        from .frame_renderer import render_frame
 
-        return render_face(self, self.core, self._trails, self._ref_trail)
+        self._renderer, frame = render_frame(self.render_mode, self._renderer, self.core, self._trails, self._ref_trail)
+        return frame
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -281,6 +281,14 @@ class FormationVectorEnv(BuiltinPolicyMixin):
         self._last_infos = infos
         return obs, infos
 
+    @property
+    def needs_reset(self) -> np.ndarray:
+        """``(E,)`` bool: environments whose episode ended under ``autoreset_mode="disabled"`` and that
+        :meth:`step` refuses until they are reset (a read-only view)."""
+        view = self._needs_reset.view()
+        view.flags.writeable = False
+        return view
+
     def step(self, actions: np.ndarray):
         """Step every environment with ``actions`` ``(E, n_agents, 2)`` (see the module docstring).
 
@@ -653,7 +661,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
         return obs[0, 0].copy(), self._info(infos)
 
     def step(self, action):
-        if self.venv._needs_reset[0]:
+        if self.venv.needs_reset[0]:
             raise RuntimeError("step() called after the episode ended (terminated or truncated); call env.reset()")
         a = validate_action(self.agent, action)[None, None]
         obs, rew, term, trunc, infos = self.venv.step(a)
@@ -670,9 +678,10 @@ class SingleAgentFormationEnv(_gym_env_base()):
 
     def render(self):
         """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
-        from ..report.rendering import render_face
+        from .frame_renderer import render_frame
 
-        return render_face(self, self.venv.core, self._trails, self._ref_trail)
+        self._renderer, frame = render_frame(self.render_mode, self._renderer, self.venv.core, self._trails, self._ref_trail)
+        return frame
 
     def _info(self, infos: dict) -> dict:
         out = {}

@@ -304,6 +304,9 @@ class LearnedPolicy:
             ``possible_agents`` are the robots the policy drives.
         transform: raw observation ``(..., D)`` -> network input ``(..., F)``.
         normalizer: optional :class:`ObservationNormalizer` (or any callable) on ``(..., F)``.
+
+    Attributes:
+        predict_fn: ``predict`` (a model folder's action scale wraps it: :func:`load_policy`).
     """
 
     variant = "learned"
@@ -311,7 +314,7 @@ class LearnedPolicy:
     def __init__(self, predict: Callable[[np.ndarray], np.ndarray], env: Any,
                  transform: Callable[[np.ndarray], np.ndarray] | None = None,
                  normalizer: Callable[[np.ndarray], np.ndarray] | None = None):
-        self._predict_fn = predict
+        self.predict_fn = predict
         self.agents = list(getattr(env, "possible_agents", None) or env.agents)
         self.transform = transform if transform is not None else (lambda obs: obs)
         self.normalizer = normalizer
@@ -326,7 +329,7 @@ class LearnedPolicy:
         x = self.transform(np.asarray(raw, dtype=np.float64))
         if self.normalizer is not None:
             x = self.normalizer(x)
-        return np.asarray(self._predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
+        return np.asarray(self.predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """``(E, K, D)`` raw observations -> ``(E, K, A)`` actions."""
@@ -435,7 +438,7 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     scale = _action_scale(meta)
     pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
     if scale is not None:
-        pol._predict_fn = _scaled(pol._predict_fn, scale)
+        pol.predict_fn = _scaled(pol.predict_fn, scale)
     return pol
 
 

@@ -243,10 +243,7 @@ class FormationCore:
         self._finite_overlay: list = []
         self._seeded = np.zeros(E, dtype=bool)
         tc = config.termination
-        self._cause_names = np.array(
-            ["", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
-             f"formation error > {tc.max_error_factor} L_d"]
-        )
+        self._cause_names = np.array(layouts.cause_texts(tc))
         self._cause_sorter = np.argsort(self._cause_names)
         #: numba backend: :meth:`step_raw` writes into two output blocks in turn (each one overwritten
         #: two steps later) instead of fresh arrays. Only for a face that copies everything it hands out
@@ -546,12 +543,17 @@ class FormationCore:
         else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 out = self._raw_from_result(self.step(actions))
+        self._end_step(out)
+        return out
+
+    def _end_step(self, out: RawStep) -> None:
+        """The end of every step (:meth:`step_raw`, :meth:`finish_raw`): diverged environments keep their
+        last finite state (:meth:`_hold_last_finite`); this step's outputs are the next one's last finite state."""
         be0 = out.be[0]
         if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
             self._hold_last_finite(out)
         self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
         self._finite_overlay = []
-        return out
 
     def _remember_reset(self, mask: np.ndarray, pose: np.ndarray, vel: np.ndarray, fr: np.ndarray) -> None:
         """After a reset: the reset rows' state is the last finite one of those environments."""
@@ -687,6 +689,12 @@ class FormationCore:
     def cause_name(self, code: int) -> str:
         """Divergence cause string of a :attr:`RawStep.cause` code."""
         return str(self._cause_names[code])
+
+    @property
+    def cause_names(self) -> np.ndarray:
+        """The infos' divergence-cause strings of this scenario indexed by :attr:`RawStep.cause` code
+        (``(len(layouts.CAUSES),)`` str; :func:`.layouts.cause_texts`): ``core.cause_names[raw.cause]``."""
+        return self._cause_names
 
     # ------------------------------------------------------------------
     # Compiled backend (same computation as step/_observe above, fused)
@@ -849,15 +857,27 @@ class FormationCore:
         """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.step_kernel.step_envs`' ``out``)."""
         return self._new_outputs()
 
-    def finish_raw(self, out: RawStep) -> None:
-        """Adopt the outputs of a step computed outside :meth:`step` (a fused rollout): ``core.obs``,
-        ``last_info`` and :meth:`step_raw`'s last-finite bookkeeping follow them."""
+    def finish_raw(self, out: RawStep, before: tuple | None = None) -> None:
+        """Adopt the outputs of control samples computed outside :meth:`step` (a fused rollout,
+        :mod:`rise_formation_env.bench.rollout`): ``core.obs``, :attr:`last_raw`, ``last_info`` and the
+        last-finite state follow them, exactly as at the end of :meth:`step_raw`.
+
+        Args:
+            out: the outputs of the last sample (``tuple(out)`` was :func:`.step_kernel.step_envs`' ``out``).
+            before: ``(pose (E, N, 3), velocity (E, N, 2), fr (FR.n, E, N))`` before that last sample,
+                when several samples were taken outside (a diverging last sample keeps that state);
+                ``None``: the outputs of the last :meth:`step_raw` or reset.
+        """
+        if before is not None:
+            self._finite_ref, self._finite_overlay = before, []
         self._finish_numba(out)
-        be0 = out.be[0]
-        if be0[0] if self._single else be0.any():
-            self._hold_last_finite(out)
-        self._finite_ref = (out.pose, out.velocity, out.fr)
-        self._finite_overlay = []
+        self._end_step(out)
+
+    @property
+    def last_raw(self) -> RawStep | None:
+        """The :class:`RawStep` of the last reset or step on the numba backend (``None`` on numpy, or after
+        ``last_info`` was assigned); the arrays are the core's: copy what you keep."""
+        return self._last_raw
 
     def _finish_numba(self, out: RawStep) -> None:
         self._sense_extra(out.obs)

@@ -24,7 +24,8 @@ from collections import namedtuple
 from typing import Callable, Iterable
 
 __all__ = ["Layout", "SC", "P", "EV", "CIRC", "WORK", "OBS", "FR", "BR", "OBSERVATION_FIELDS",
-           "OPTIONAL_OBSERVATION_FIELDS", "observation_layout"]
+           "OPTIONAL_OBSERVATION_FIELDS", "observation_layout", "CAUSES", "cause_texts", "CAUSE_NONE", "CAUSE_NONFINITE",
+           "CAUSE_SPEED", "CAUSE_OMEGA", "CAUSE_ERROR"]
 
 Field = tuple[str, int, str, str]
 
@@ -249,6 +250,32 @@ BR = Layout("br", (
     ("collision", 1, "", "the disc touches an obstacle or another robot"),
     ("saturated", 1, "", "a wheel torque hit tau_max during the sample"),
 ))
+
+#: codes of the divergence cause of a step (``RawStep.cause``, ``(E,)`` int8; 0 where nothing diverged)
+CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3, 4
+
+#: The one table of divergence causes, a row per code: ``(code, what diverged, the infos' string)``. The
+#: simulator computes codes only; ``{max_speed}``, ``{max_omega}``, ``{max_error_factor}`` in the string are
+#: the scenario's ``termination:`` thresholds (:func:`cause_texts`); "what diverged" is the numeric infos'
+#: :data:`rise_formation_env.DIVERGENCE_CAUSES`.
+CAUSES = (
+    (CAUSE_NONE, "none", ""),
+    (CAUSE_NONFINITE, "non-finite state", "non-finite state"),
+    (CAUSE_SPEED, "|v| > termination.max_speed", "|v| > {max_speed} m/s"),
+    (CAUSE_OMEGA, "|omega| > termination.max_omega", "|omega| > {max_omega} rad/s"),
+    (CAUSE_ERROR, "formation error > termination.max_error_factor L_d", "formation error > {max_error_factor} L_d"),
+)
+assert [row[0] for row in CAUSES] == list(range(len(CAUSES)))
+
+
+def cause_texts(termination) -> tuple[str, ...]:
+    """The infos' ``divergence_cause`` strings, indexed by code, with the thresholds of ``termination``
+    (a :class:`~rise_formation_env.sim.config.TerminationConfig`), e.g.
+    ``("", "non-finite state", "|v| > 50.0 m/s", "|omega| > 50.0 rad/s", "formation error > 5.0 L_d")`` with the
+    defaults."""
+    t = termination
+    return tuple(text.format(max_speed=t.max_speed, max_omega=t.max_omega, max_error_factor=t.max_error_factor)
+                 for _, _, text in CAUSES)
 
 
 def observation_layout(config=None) -> Layout:

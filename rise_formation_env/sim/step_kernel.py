@@ -101,7 +101,7 @@ PARALLEL_MIN_ENVS = 64
 FR_FIELDS = layouts.FR.names()
 #: per-robot bool outputs ``br[k]`` (shape ``(BR.n, E, N)``; :data:`layouts.BR`).
 BR_FIELDS = layouts.BR.names()
-CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3, 4
+from .layouts import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: E402 (layouts.CAUSES)
 
 # column offsets (namedtuples of ints: numba compile-time constants)
 S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
