@@ -162,13 +162,11 @@ def test_every_module_imports_without_touching_an_old_path():
 
 
 def test_layers_point_down():
-    """A subpackage imports only from the layers below it (lazy imports included).
-
-    Known exceptions, listed so that a new one fails: the faces' ``render`` draws with
-    ``report.rendering``; ``sim.config`` validates controller sections with ``controllers``.
-    """
+    """A subpackage imports only from the layers below it (lazy imports included), without exceptions:
+    the faces draw with ``envs/frame_renderer.py``, and ``sim.config`` checks controller sections
+    through the check the package registers (``sim.config.register_controller_check``)."""
     order = ["sim", "controllers", "envs", "learning", "bench", "report"]
-    known = {("envs", "report.rendering"), ("sim", "controllers")}
+    known: set = set()
     found = set()
     for path in _py_files("rise_formation_env"):
         rel = os.path.relpath(path, PKG).split(os.sep)

@@ -408,7 +408,7 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
 
     import numpy as np
 
-    from .. import __version__
+    from .._version import __version__
     from ..learning.model_folders import source_commit
     from .sweep import run_cells
 

@@ -99,11 +99,11 @@ def closed_loop_summary(
     (``|L_d - L| + |wrap(Ψ_d - Ψ)|``, true geometry), the leader's mean
     reference error, ``tau_peak`` per robot and the saturated fraction.
     """
-    import rise_formation_env as rfe
     from ..controllers import make
+    from ..envs.parallel_env import parallel_env
 
     over = dict(overrides or {})
-    env = rfe.parallel_env(scenario, max_cycles=int(round(T / 0.001)), **over)
+    env = parallel_env(scenario, max_cycles=int(round(T / 0.001)), **over)
     pol = make(name, env, variant=variant, **params)
     obs, infos = env.reset(seed=seed)
     pol.reset(seed=seed)
