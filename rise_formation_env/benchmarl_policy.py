@@ -1,12 +1,19 @@
 """A trained BenchMARL/TorchRL actor as a benchmark policy (model-folder kind ``"benchmarl"``).
 
 The model folder (:mod:`rise_formation_env.learned`) holds ``meta.json`` and
-``policy.pt``: the actor module BenchMARL trained (``experiment.policy``,
-saved with ``torch.save``), reading ``("agents", "observation")`` ``(..., A, 24)``
-and writing ``("agents", "action")`` ``(..., A, 2)``. It acts with TorchRL's
-deterministic exploration type (the mode BenchMARL evaluates with). Loading
-unpickles the module (``torch.load(weights_only=False)``): open only model
-folders you trust. Needs the extra: ``pip install "rise-formation-env[benchmarl]"``.
+``weights.safetensors``: :func:`export_actor` stores the actor BenchMARL trained
+(``experiment.policy``: a shared-parameter ``MultiAgentMLP`` on each agent's
+``("agents", "observation")``, a ``NormalParamExtractor`` and a ``TanhNormal``
+over the action bounds) as its deterministic action, the mode BenchMARL evaluates
+with: ``a = (high + low)/2 + (high - low)/2 * safe_tanh(loc)``, ``loc`` the first
+half of the MLP's output (:class:`rise_formation_env.networks.NetworkSpec`,
+``squash: safe_tanh`` with ``affine``). Evaluating such a folder needs torch and
+safetensors only, not BenchMARL or TorchRL, and unpickles nothing.
+
+Older folders hold ``policy.pt``, the whole module saved with ``torch.save``;
+loading it unpickles (``torch.load(weights_only=False)``), so
+:func:`rise_formation_env.learned.load_policy` opens it only with
+``trust_model=True``, and it needs the extra ``pip install "rise-formation-env[benchmarl]"``.
 """
 
 from __future__ import annotations
@@ -16,11 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from .learned import LearnedPolicy, ModelFileError, ModelMeta, observation_transform
+from .learned import (LearnedPolicy, ModelFileError, ModelMeta, _check_input_layout, load_network,
+                      observation_transform)
 
-__all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "save_actor", "POLICY_FILE"]
+__all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "export_actor", "POLICY_FILE"]
 
-#: file name of the pickled actor in a model folder.
+#: file name of the pickled actor in a model folder of the older format.
 POLICY_FILE = "policy.pt"
 _EXTRA_HINT = 'pip install "rise-formation-env[benchmarl]"'
 
@@ -73,17 +81,73 @@ class TorchRLActorPolicy(LearnedPolicy):
         super().__init__(predict, env, transform)
 
 
-def save_actor(actor: Any, folder: str) -> str:
-    """``torch.save`` the actor module into ``folder/policy.pt``; returns the path."""
+def export_actor(actor: Any) -> tuple[Any, dict[str, Any]]:
+    """``(NetworkSpec, tensors)`` of a BenchMARL continuous actor (``experiment.policy``) for
+    :func:`rise_formation_env.learned.write_network`.
+
+    Accepted: one ``benchmarl.models.mlp.Mlp`` whose ``MultiAgentMLP`` shares its parameters
+    and is decentralised (each agent's action from its own observation), followed by a
+    ``NormalParamExtractor`` and a ``TanhNormal`` (``tanh_loc`` off) with per-agent-identical
+    bounds. Anything else raises ``ValueError`` naming what is not stored.
+    """
     torch = _imports()[0]
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, POLICY_FILE)
-    torch.save(actor, path)
-    return path
+    from tensordict.nn import NormalParamExtractor
+    from torchrl.modules.distributions import TanhNormal
+    from torchrl.modules.models.multiagent import MultiAgentMLP
+
+    from .networks import NetworkSpec, from_torch_sequential
+
+    mlps = [m for m in actor.modules() if isinstance(m, MultiAgentMLP)]
+    if len(mlps) != 1:
+        raise ValueError(f"benchmarl actor: {len(mlps)} MultiAgentMLP modules, one expected")
+    mlp = mlps[0]
+    if not mlp.share_params or mlp.centralized:
+        raise ValueError("benchmarl actor: only a shared-parameter, decentralised MLP is stored "
+                         f"(share_params={mlp.share_params}, centralized={mlp.centralized})")
+    if not any(isinstance(m, NormalParamExtractor) for m in actor.modules()):
+        raise ValueError("benchmarl actor: no NormalParamExtractor (a continuous Gaussian actor expected)")
+    probs = [m for m in actor.modules() if hasattr(m, "distribution_class")]
+    if len(probs) != 1 or probs[0].distribution_class is not TanhNormal:
+        raise ValueError("benchmarl actor: only a TanhNormal action distribution is stored")
+    kw = dict(probs[0].distribution_kwargs)
+    if kw.get("tanh_loc", False) or set(kw) - {"low", "high", "tanh_loc"}:
+        raise ValueError(f"benchmarl actor: TanhNormal options {sorted(kw)} are not stored (low, high only)")
+    low = torch.as_tensor(kw["low"], dtype=torch.float32).reshape(-1, kw["low"].shape[-1])
+    high = torch.as_tensor(kw["high"], dtype=torch.float32).reshape(-1, kw["high"].shape[-1])
+    if not (torch.equal(low, low[:1].expand_as(low)) and torch.equal(high, high[:1].expand_as(high))):
+        raise ValueError("benchmarl actor: the agents' action bounds differ (one shared policy needs one box)")
+    net = mlp._empty_net
+    params = mlp.params
+    layers = []
+    for k, m in enumerate(net):
+        if isinstance(m, torch.nn.Linear):
+            lin = torch.nn.Linear(m.in_features, m.out_features)
+            with torch.no_grad():
+                lin.weight.copy_(params[str(k)]["weight"])
+                lin.bias.copy_(params[str(k)]["bias"])
+            layers.append(lin)
+        else:
+            layers.append(m)
+    n_out = layers[-1].out_features
+    sizes, act, tensors = from_torch_sequential(layers[:-1], layers[-1], where="benchmarl actor")
+    loc = ((high[0] + low[0]) / 2).tolist()
+    scale = ((high[0] - low[0]) / 2).tolist()
+    spec = NetworkSpec(tuple(sizes), act, "safe_tanh", outputs=n_out // 2, affine={"loc": loc, "scale": scale},
+                       source="benchmarl")
+    return spec, tensors
 
 
 def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLActorPolicy:
-    """The policy of a ``"benchmarl"`` model folder (``POLICY_BUILDERS["benchmarl"]``)."""
+    """The policy of a ``"benchmarl"`` model folder (``POLICY_BUILDERS["benchmarl"]``): ``meta.network``
+    (weights only) or, in the older format, the pickled actor in ``policy.pt``."""
+    if meta.network is not None:
+        transform = observation_transform(env, meta)
+        _check_input_layout(meta, env, transform)
+        predict, norm, net = load_network(folder, meta)
+        pol = LearnedPolicy(predict, env, transform, norm)
+        pol.variant = "benchmarl"
+        pol.model = net
+        return pol
     torch = _imports()[0]
     path = os.path.join(folder, POLICY_FILE)
     if not os.path.isfile(path):

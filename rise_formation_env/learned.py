@@ -3,26 +3,41 @@
 A trained policy is shipped (``baselines/models/<name>/``) or written by a
 training run as one folder:
 
-=====================  ============================================================
-file                   content
-=====================  ============================================================
-``meta.json``          :class:`ModelMeta`: what the model is, what it was trained on
-                       (scenario, observation and action interface, agents), budget
-                       (agent-steps, wall time), provenance (version, commit, command)
-``model.zip``          the network, in the format of ``meta.kind`` (an SB3 model for
-                       ``sb3`` and ``residual``; see :data:`POLICY_BUILDERS`; ``rllib``:
-                       an RLlib checkpoint folder instead, at ``meta.extra["module"]``)
-``model.pt``           instead, for kind ``bc``: the behaviour-cloning MLP
-                       (:mod:`rise_formation_env.imitation`)
-``normalizer.npz``     optional observation normaliser (``mean``, ``var``, ``clip``,
-                       ``epsilon``; SB3 ``VecNormalize`` statistics without the pickle)
-=====================  ============================================================
+========================  ============================================================
+file                      content
+========================  ============================================================
+``meta.json``             :class:`ModelMeta`: what the model is, what it was trained on
+                          (scenario, observation and action interface, agents), budget
+                          (agent-steps, wall time), provenance (version, commit, command),
+                          and under ``network`` the policy network's architecture, input
+                          normaliser and output map (:class:`~rise_formation_env.networks.NetworkSpec`)
+``weights.safetensors``   the network's weights, tensors only (:mod:`rise_formation_env.networks`)
+========================  ============================================================
+
+Opening a folder never runs code from it: ``meta.json`` is JSON and the weights
+are safetensors. Folders of the older formats whose weights are pickles (an SB3
+``model.zip``, whose ``data`` entry holds cloudpickled objects; a BenchMARL
+``policy.pt`` saved as a whole module; an RLlib checkpoint) are refused by
+:func:`load_policy` with :class:`UntrustedModelError` naming the file, unless the
+caller opts in with ``trust_model=True`` (CLI: ``--trust-model``);
+``baselines/convert_models.py`` converts such a folder once. (A ``model.pt`` of
+kind ``bc`` written by :func:`~rise_formation_env.imitation.save_bc` is read with
+``torch.load(weights_only=True)``, which unpickles tensors and containers only,
+and an optional ``normalizer.npz`` with ``numpy.load(allow_pickle=False)``.)
 
 :func:`load_policy` reads a folder and returns a factory ``env -> policy`` that
 :func:`rise_formation_env.evaluate` accepts, after :func:`check_compatible` has
-compared the model's interface with the env's (observation layout, action mode,
-agent set). A mismatch raises :class:`ModelMismatchError` naming what differs;
-a missing or unreadable file raises :class:`ModelFileError` naming the file.
+compared the model's interface with the env's (observation layout, action mode
+and bounds, agent set). A mismatch raises :class:`ModelMismatchError` naming what
+differs; a missing or unreadable file raises :class:`ModelFileError` naming the file.
+
+One follower policy for any formation size. A model with ``shared_policy: true``
+applies one network to each agent's own observation (parameter sharing), so it
+runs on any agent set whose per-agent interface is the one it was trained with:
+the same observation fields in the same order with the same sizes and units, the
+same action mode and action bounds (e.g. a model trained on the five followers of
+``rl_followers`` on the seven of ``column_8`` in velocity mode). Without it the
+env's agents must be the model's.
 
 The policy interface is the reference controllers': ``reset(seed)``,
 ``act(obs_dict) -> action_dict`` and the batched ``reset_batch(...)``,
@@ -37,7 +52,8 @@ Extension points (small registries, so that each kind of model is defined once):
 * :data:`POLICY_BUILDERS`: ``kind -> builder(folder, meta, env) -> policy``: ``"sb3"``
   (an SB3 model on the whole action), ``"residual"`` (a reference law plus an SB3
   correction, :mod:`rise_formation_env.residual`), ``"bc"`` (a behaviour-cloned MLP,
-  :mod:`rise_formation_env.imitation`).
+  :mod:`rise_formation_env.imitation`), ``"rllib"`` (RLlib PPO), ``"benchmarl"``
+  (a BenchMARL actor).
 
 Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
 bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
@@ -59,6 +75,7 @@ __all__ = [
     "ModelMeta",
     "ModelFileError",
     "ModelMismatchError",
+    "UntrustedModelError",
     "ObservationNormalizer",
     "LearnedPolicy",
     "SB3Policy",
@@ -68,6 +85,10 @@ __all__ = [
     "read_meta",
     "check_compatible",
     "load_policy",
+    "load_network",
+    "network_input_layout",
+    "pickled_files",
+    "write_network",
     "meta_for",
     "source_commit",
 ]
@@ -84,6 +105,11 @@ class ModelMismatchError(ValueError):
     """A model is evaluated on an env whose interface differs from the one it was trained on."""
 
 
+class UntrustedModelError(ModelFileError):
+    """Loading a model folder would unpickle a file (which can run arbitrary code) and the caller did not
+    opt in with ``trust_model=True`` (``--trust-model``)."""
+
+
 @dataclass(frozen=True)
 class ModelMeta:
     """Contents of ``meta.json``.
@@ -96,8 +122,9 @@ class ModelMeta:
         scenario: scenario trained on (name or path).
         observation: observation transform, a key of :data:`OBSERVATION_TRANSFORMS`.
         observation_dim: size of the vector the network consumes.
-        raw_layout: ``((field, size), ...)`` of the env's raw observation the model
-            was trained with (:data:`rise_formation_env.core.OBSERVATION_FIELDS`).
+        raw_layout: ``((field, size, unit), ...)`` of the env's raw observation (one
+            agent's) the model was trained with (:data:`rise_formation_env.core.OBSERVATION_FIELDS`);
+            older folders record ``(field, size)`` (units then not compared).
         action_mode: the env's ``action.mode`` (``"torque"`` or ``"velocity"``).
         action_dim: size of one agent's action.
         agents: the agents the model drives, in order.
@@ -108,6 +135,11 @@ class ModelMeta:
         version: package version at training time.
         commit: source commit at training time (``"unknown"`` outside a checkout).
         extra: algorithm-specific settings (hyper-parameters, residual bound, ...).
+        network: the policy network (:class:`~rise_formation_env.networks.NetworkSpec`), its
+            weights in the folder as safetensors; ``None`` in older folders whose weights are
+            pickles (loaded only with ``trust_model=True``).
+        shared_policy: one network acts on each agent's own observation, so the model may
+            drive another agent set with the same per-agent interface (:func:`check_compatible`).
     """
 
     name: str
@@ -127,6 +159,8 @@ class ModelMeta:
     version: str = ""
     commit: str = "unknown"
     extra: Mapping[str, Any] = field(default_factory=dict)
+    network: Any = None
+    shared_policy: bool = False
 
     def __post_init__(self) -> None:
         for name in ("name", "kind", "algorithm", "scenario", "observation", "action_mode"):
@@ -136,15 +170,29 @@ class ModelMeta:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"meta.json: {name}: an integer >= 0, got {v!r}")
-        object.__setattr__(self, "raw_layout", tuple((str(n), int(s)) for n, s in self.raw_layout))
+        lay = []
+        for entry in self.raw_layout:
+            if not isinstance(entry, (list, tuple)) or len(entry) not in (2, 3):
+                raise ValueError(f"meta.json: raw_layout: [field, size] or [field, size, unit] entries, got {entry!r}")
+            lay.append((str(entry[0]), int(entry[1])) + ((str(entry[2]),) if len(entry) == 3 else ()))
+        object.__setattr__(self, "raw_layout", tuple(lay))
+        if self.network is not None:
+            from .networks import NetworkSpec
+
+            if not isinstance(self.network, NetworkSpec):
+                object.__setattr__(self, "network", NetworkSpec.from_dict(self.network))
+        if not isinstance(self.shared_policy, bool):
+            raise ValueError(f"meta.json: shared_policy: true or false, got {self.shared_policy!r}")
         object.__setattr__(self, "agents", tuple(str(a) for a in self.agents))
         object.__setattr__(self, "train_wall_time_s", float(self.train_wall_time_s))
         object.__setattr__(self, "extra", dict(self.extra))
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         d["raw_layout"] = [list(x) for x in self.raw_layout]
         d["agents"] = list(self.agents)
+        d["extra"] = json.loads(json.dumps(dict(self.extra)))
+        d["network"] = None if self.network is None else self.network.to_dict()
         return {"format": MODEL_FORMAT, **d}
 
     @classmethod
@@ -213,30 +261,86 @@ def _env_action_mode(env: Any) -> str:
     return str(env.config.action.mode)
 
 
-def _env_raw_layout(env: Any) -> tuple[tuple[str, int], ...]:
+def _env_raw_layout(env: Any) -> tuple[tuple[str, int, str], ...]:
+    """``((field, size, unit), ...)`` of one agent's raw observation in ``env``."""
+    fields = getattr(env, "observation_fields", None)
+    if fields is not None:
+        return tuple((str(f[0]), int(f[1]), str(f[2])) for f in fields)
     lay = env.observation_layout
-    return tuple((name, sl.stop - sl.start) for name, sl in lay.items())
+    units = {f[0]: f[2] for f in _observation_fields()}
+    return tuple((name, sl.stop - sl.start, units.get(name, "?")) for name, sl in lay.items())
+
+
+def _observation_fields() -> tuple:
+    from .core import OBSERVATION_FIELDS
+
+    return OBSERVATION_FIELDS
+
+
+def _layout_problem(model: tuple, env: tuple) -> str | None:
+    """The first per-agent observation field where ``model``'s layout and ``env``'s differ, in words;
+    ``None`` when they agree (names, sizes and order; units when the model recorded them)."""
+    def show(e):
+        return f"{e[0]!r} ({e[1]} value{'s' if e[1] != 1 else ''}" + (f", {e[2] or 'no unit'})" if len(e) > 2 else ")")
+
+    for k in range(max(len(model), len(env))):
+        m = model[k] if k < len(model) else None
+        e = env[k] if k < len(env) else None
+        if m is None:
+            return f"observation field {k}: the env has {show(e)}, the model has no field there"
+        if e is None:
+            return f"observation field {k}: the model has {show(m)}, the env has no field there"
+        if m[0] != e[0]:
+            where = ("the env has it elsewhere" if any(x[0] == m[0] for x in env) else "the env has no such field")
+            return f"observation field {k}: model {show(m)}, env {show(e)} ({where})"
+        if m[1] != e[1]:
+            return f"observation field {m[0]!r}: model {m[1]} values, env {e[1]}"
+        if len(m) > 2 and m[2] != e[2]:
+            return f"observation field {m[0]!r}: model unit {m[2]!r}, env unit {e[2]!r}"
+    return None
+
+
+def _model_action_high(meta: ModelMeta) -> list[float] | None:
+    """The action bound the model was trained with, when ``meta.json`` records one."""
+    if meta.extra.get("action_scale") is not None:
+        return [float(x) for x in meta.extra["action_scale"]]
+    if meta.extra.get("action_high") is not None:
+        return [float(x) for x in meta.extra["action_high"]]
+    net = meta.network
+    if net is not None and net.affine is not None:
+        return [float(l + abs(s)) for l, s in zip(net.affine["loc"], net.affine["scale"])]
+    return None
 
 
 def check_compatible(meta: ModelMeta, env: Any) -> None:
     """Raise :class:`ModelMismatchError` unless ``env`` offers the interface ``meta`` was trained on.
 
-    Compared: the raw observation layout (field names and sizes, in order), the
-    action mode, and the agent set (the env's agents must be the model's).
+    Compared: one agent's raw observation layout (field names, sizes and order, and the units
+    when ``meta.json`` records them), the action mode, the action size and bound (when recorded),
+    and the agent set: the env's agents must be the model's, unless ``meta.shared_policy``
+    (one network on each agent's own observation), which drives any agent set with that interface.
     """
     problems = []
     layout = _env_raw_layout(env)
-    if layout != meta.raw_layout:
-        env_f, model_f = dict(layout), dict(meta.raw_layout)
-        diff = sorted(set(env_f.items()) ^ set(model_f.items()))
-        problems.append(f"observation layout differs (fields {[d[0] for d in diff] or 'in another order'}; "
-                        f"model {sum(model_f.values())} values, env {sum(env_f.values())})")
+    diff = _layout_problem(meta.raw_layout, layout)
+    if diff is not None:
+        problems.append(f"observation layout differs: {diff} (model {sum(e[1] for e in meta.raw_layout)} values, "
+                        f"env {sum(e[1] for e in layout)})")
     mode = _env_action_mode(env)
     if mode != meta.action_mode:
         problems.append(f"action mode: model {meta.action_mode!r}, env {mode!r}")
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
-    if set(agents) != set(meta.agents):
-        problems.append(f"agents: model {list(meta.agents)}, env {list(agents)}")
+    space = env.action_space(agents[0])
+    dim = int(np.prod(space.shape))
+    if dim != meta.action_dim:
+        problems.append(f"action size: model {meta.action_dim}, env {dim}")
+    high = _model_action_high(meta)
+    if high is not None and dim == meta.action_dim and mode == meta.action_mode and not np.allclose(
+            np.asarray(space.high, np.float64).reshape(-1), high, rtol=1e-6, atol=0):
+        problems.append(f"action bounds: model {high}, env {np.asarray(space.high, np.float64).reshape(-1).tolist()}")
+    if not meta.shared_policy and set(agents) != set(meta.agents):
+        problems.append(f"agents: model {list(meta.agents)}, env {list(agents)} (the model does not declare "
+                        "shared_policy, so it drives only the agents it was trained on)")
     if problems:
         raise ModelMismatchError(
             f"model {meta.name!r} (trained on {meta.scenario!r}) does not fit env "
@@ -428,12 +532,74 @@ def _check_input_dim(meta: ModelMeta, transform: Callable[[np.ndarray], np.ndarr
                                  f"on this env, meta.json says observation_dim {meta.observation_dim}")
 
 
+def load_network(folder: str, meta: ModelMeta) -> tuple[Callable[[np.ndarray], np.ndarray],
+                                                          ObservationNormalizer | None, Any]:
+    """``(predict, normalizer, module)`` of ``meta.network``: the torch MLP rebuilt from ``meta.json``
+    with the weights of its safetensors file (nothing unpickled). ``predict``: ``(B, F)`` float32 ->
+    ``(B, A)``, the network and its output squash (:func:`rise_formation_env.networks.mlp_predict`)."""
+    from .networks import build_mlp, load_weights, mlp_predict
+
+    spec = meta.network
+    path = os.path.join(folder, spec.weights)
+    if not os.path.isfile(path):
+        raise ModelFileError(f"{path}: missing (the weights of meta.json's network)")
+    if spec.input_dim != meta.observation_dim:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: network.sizes[0] {spec.input_dim} differs from "
+                             f"observation_dim {meta.observation_dim}")
+    try:
+        tensors = load_weights(path, spec)
+    except ImportError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for a bad file
+        raise ModelFileError(f"{path}: cannot be read as the network of meta.json ({type(exc).__name__}: {exc})") \
+            from None
+    net = build_mlp(spec, tensors)
+    norm = None
+    if spec.normalizer is not None:
+        n = spec.normalizer
+        norm = ObservationNormalizer(np.asarray(n["mean"], np.float64), np.asarray(n["var"], np.float64),
+                                     float(n["clip"]), float(n["epsilon"]))
+    return mlp_predict(spec, net), norm, net
+
+
+def _check_input_layout(meta: ModelMeta, env: Any, transform: Callable[[np.ndarray], np.ndarray],
+                        extra: tuple[tuple[str, int], ...] = ()) -> None:
+    """``meta.network.input_layout`` (when recorded) against what ``transform`` gives on ``env``."""
+    spec = meta.network
+    if spec is None or not spec.input_layout:
+        return
+    have = tuple(network_input_layout(meta.observation, env, transform)) + tuple(extra)
+    if have != spec.input_layout:
+        diff = _layout_problem(spec.input_layout, have)
+        raise ModelMismatchError(f"model {meta.name!r}: network input ({meta.observation!r}) differs: "
+                                 f"{(diff or 'in order').replace('observation field', 'input field')}")
+
+
+def network_input_layout(observation: str, env: Any, transform: Any = None) -> list[tuple[str, int]]:
+    """``[(field, size), ...]`` of the network input of observation transform ``observation`` on ``env``."""
+    if observation == "raw":
+        return [(e[0], e[1]) for e in _env_raw_layout(env)]
+    if observation == "features":
+        from .features import FEATURE_FIELDS
+
+        return [(f[0], int(f[1])) for f in FEATURE_FIELDS]
+    layout = getattr(transform, "layout", None)
+    return [(str(n), int(k)) for n, k in layout] if layout is not None else []
+
+
 def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     transform = observation_transform(env, meta)
     _check_input_dim(meta, transform, env)
-    model = _load_sb3(folder, meta)
     scale = _action_scale(meta)
-    pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
+    if meta.network is not None:
+        _check_input_layout(meta, env, transform)
+        predict, norm, net = load_network(folder, meta)
+        pol = LearnedPolicy(predict, env, transform, norm)
+        pol.variant = "sb3"
+        pol.model = net
+    else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
+        model = _load_sb3(folder, meta)
+        pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
     if scale is not None:
         pol._predict_fn = _scaled(pol._predict_fn, scale)
     return pol
@@ -457,10 +623,14 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
         raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.residual: {exc}") from None
     transform = observation_transform(env, meta)
     _check_input_dim(meta, transform, env, extra=2)
-    model = _load_sb3(folder, meta)
-    norm = load_normalizer(folder)
+    if meta.network is not None:
+        _check_input_layout(meta, env, transform, extra=(("reference_command", 2),))
+        predict, norm, model = load_network(folder, meta)
+    else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
+        model = _load_sb3(folder, meta)
+        norm = load_normalizer(folder)
+        predict = _sb3_predict(model)
     high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
-    predict = _sb3_predict(model)
 
     def correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
         x = correction_input(transform(raw), u_ref, high)
@@ -479,6 +649,15 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
 
     transform = observation_transform(env, meta)
     _check_input_dim(meta, transform, env)
+    scale = _action_scale(meta)
+    if scale is None:
+        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.action_scale missing (kind 'bc')")
+    if meta.network is not None:
+        _check_input_layout(meta, env, transform)
+        predict, norm, net = load_network(folder, meta)
+        pol = LearnedPolicy(_scaled(predict, scale), env, transform, norm)
+        pol.model = net
+        return pol
     path = os.path.join(folder, "model.pt")
     if not os.path.isfile(path):
         raise ModelFileError(f"{path}: missing")
@@ -492,28 +671,34 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if net[0].in_features != meta.observation_dim:
         raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
                              f"observation_dim {meta.observation_dim}")
-    scale = _action_scale(meta)
-    if scale is None:
-        raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.action_scale missing (kind 'bc')")
     pol = LearnedPolicy(_scaled(bc_predict(net), scale), env, transform, load_normalizer(folder))
     pol.model = net
     return pol
 
 
-def _rllib_predict(module: Any, low: np.ndarray, high: np.ndarray, normalize_actions: bool,
-                   clip_actions: bool) -> Callable[[np.ndarray], np.ndarray]:
-    """``(B, F) -> (B, A)``: the RLModule's deterministic action (the mean of its action
-    distribution), mapped to the env's bounds as RLlib's env runners do
-    (``normalize_actions``: ``low + (a + 1)(high - low)/2``, clipped; ``clip_actions``: clipped)."""
+def _rllib_module_mean(module: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``(B, F) -> (B, A)``: an RLModule's deterministic action (the mean of its action distribution)."""
     import torch
 
     dist_cls = module.get_inference_action_dist_cls()
 
-    def predict(x: np.ndarray) -> np.ndarray:
+    def mean(x: np.ndarray) -> np.ndarray:
         with torch.no_grad():
             out = module.forward_inference({"obs": torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))})
             logits = out["action_dist_inputs"]
-            act = dist_cls.from_logits(logits).to_deterministic().sample().numpy().astype(np.float64)
+            return dist_cls.from_logits(logits).to_deterministic().sample().numpy()
+
+    return mean
+
+
+def _rllib_predict(mean: Callable[[np.ndarray], np.ndarray], low: np.ndarray, high: np.ndarray,
+                   normalize_actions: bool, clip_actions: bool) -> Callable[[np.ndarray], np.ndarray]:
+    """``(B, F) -> (B, A)``: the deterministic action ``mean(x)`` mapped to the env's bounds as RLlib's
+    env runners do (``normalize_actions``: ``low + (a + 1)(high - low)/2``, clipped; ``clip_actions``:
+    clipped)."""
+
+    def predict(x: np.ndarray) -> np.ndarray:
+        act = np.asarray(mean(x)).astype(np.float64)
         if normalize_actions:
             act = np.clip(low + (act + 1.0) * (high - low) / 2.0, low, high)
         elif clip_actions:
@@ -524,8 +709,21 @@ def _rllib_predict(module: Any, low: np.ndarray, high: np.ndarray, normalize_act
 
 
 def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
-    """An RLlib (new API stack) RLModule checkpoint: ``meta.extra["module"]`` is its path in the folder
-    (``checkpoint/learner_group/learner/rl_module/<policy id>``, written by ``baselines/train_rllib.py``)."""
+    """RLlib PPO: ``meta.network`` (the actor exported by :func:`rise_formation_env.networks.from_rllib_ppo`;
+    needs neither Ray nor RLlib) or, in the older format, an RLModule checkpoint at ``meta.extra["module"]``
+    (``checkpoint/learner_group/learner/rl_module/<policy id>``; pickles, needs ``trust_model=True``)."""
+    agents = list(getattr(env, "possible_agents", None) or env.agents)
+    space = env.action_space(agents[0])
+    low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    norm_act = bool(meta.extra.get("normalize_actions", True))
+    clip_act = bool(meta.extra.get("clip_actions", False))
+    if meta.network is not None:
+        transform = observation_transform(env, meta)
+        _check_input_layout(meta, env, transform)
+        mean, norm, net = load_network(folder, meta)
+        policy = LearnedPolicy(_rllib_predict(mean, low, high, norm_act, clip_act), env, transform, norm)
+        policy.model = net
+        return policy
     try:
         from ray.rllib.core.rl_module.rl_module import RLModule
     except ImportError:
@@ -548,11 +746,7 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     except Exception as exc:  # noqa: BLE001 - RLlib raises many types for a bad checkpoint
         raise ModelFileError(f"{path}: cannot be loaded as an RLlib RLModule ({type(exc).__name__}: {exc})") from None
     module.eval()
-    agents = list(getattr(env, "possible_agents", None) or env.agents)
-    space = env.action_space(agents[0])
-    predict = _rllib_predict(module, np.asarray(space.low, np.float64), np.asarray(space.high, np.float64),
-                             bool(meta.extra.get("normalize_actions", True)), bool(meta.extra.get("clip_actions",
-                                                                                                   False)))
+    predict = _rllib_predict(_rllib_module_mean(module), low, high, norm_act, clip_act)
     policy = LearnedPolicy(predict, env, observation_transform(env, meta), load_normalizer(folder))
     policy.variant = "rllib"
     policy.module = module
@@ -564,20 +758,55 @@ POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {
     "sb3": _build_sb3, "residual": _build_residual, "bc": _build_bc, "rllib": _build_rllib}
 
 
-def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
+def pickled_files(folder: str, meta: ModelMeta) -> list[str]:
+    """The files of ``folder`` that loading ``meta``'s model would unpickle (empty: nothing is unpickled).
+
+    A folder with ``meta.network`` reads only JSON and safetensors. Older formats: kinds ``sb3`` and
+    ``residual`` read ``model.zip`` (SB3 deserialises cloudpickled entries of its ``data``), ``benchmarl``
+    ``policy.pt`` (``torch.load(weights_only=False)``), ``rllib`` the RLModule checkpoint's pickles;
+    ``bc``'s ``model.pt`` is read with ``torch.load(weights_only=True)`` (tensors and containers only)."""
+    if meta.network is not None:
+        return []
+    if meta.kind in ("sb3", "residual"):
+        return [os.path.join(folder, "model.zip")]
+    if meta.kind == "benchmarl":
+        return [os.path.join(folder, "policy.pt")]
+    if meta.kind == "rllib":
+        rel = meta.extra.get("module")
+        base = os.path.join(folder, rel) if isinstance(rel, str) and rel else folder
+        return [os.path.join(base, "class_and_ctor_args.pkl"), os.path.join(base, "module_state.pkl")]
+    return []
+
+
+def load_policy(folder: str | os.PathLike, trust_model: bool = False) -> Callable[[Any], Any]:
     """A factory ``env -> policy`` for the model in ``folder``, for :func:`rise_formation_env.evaluate`.
 
     ``meta.json`` is read (and validated) now; the network is loaded once, at the
     first call, after :func:`check_compatible` accepted the env.
 
+    Args:
+        folder: the model folder.
+        trust_model: allow a folder of an older format whose weights are pickles (see
+            :func:`pickled_files`). Unpickling runs whatever code the file names: pass it only
+            for a folder from a source you trust. Without it such a folder raises
+            :class:`UntrustedModelError` naming the file, and nothing of it is read.
+
     >>> import rise_formation_env as rfe                                     # doctest: +SKIP
-    >>> res = rfe.evaluate(load_policy("baselines/models/ppo"), "rl_followers", seeds="100-104")
+    >>> res = rfe.evaluate(load_policy("baselines/models/ppo_scratch"), "rl_followers", seeds="100-104")
     """
     folder = os.fspath(folder)
     meta = read_meta(folder)
     if meta.kind not in POLICY_BUILDERS:
         raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: kind {meta.kind!r} unknown; available: "
                              f"{sorted(POLICY_BUILDERS)}")
+    pickles = pickled_files(folder, meta)
+    if pickles and not trust_model:
+        raise UntrustedModelError(
+            f"{pickles[0]}: loading this model folder would unpickle "
+            f"{', '.join(os.path.relpath(p, folder) for p in pickles)} (kind {meta.kind!r} in the older format, "
+            "without meta.json's 'network'), and unpickling can run arbitrary code. Open it only if you trust "
+            "its source: --trust-model on the command line, trust_model=True in the API; or convert it once "
+            "to weights-only safetensors with: python baselines/convert_models.py " + folder)
 
     def factory(env: Any) -> Any:
         check_compatible(meta, env)
@@ -590,6 +819,15 @@ def load_policy(folder: str | os.PathLike) -> Callable[[Any], Any]:
 
     factory.meta = meta  # type: ignore[attr-defined]
     return factory
+
+
+def write_network(folder: str | os.PathLike, spec: Any, tensors: Mapping[str, Any]) -> Any:
+    """Write ``spec``'s weights file into ``folder`` (safetensors); returns ``spec`` (for ``meta_for(network=)``)."""
+    from .networks import save_weights
+
+    os.makedirs(folder, exist_ok=True)
+    save_weights(os.path.join(os.fspath(folder), spec.weights), spec, tensors)
+    return spec
 
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
