@@ -1,8 +1,8 @@
 """Score a learned model folder on the benchmark (Table II metrics), beside a reference controller.
 
 The model folder is the one ``train_sb3.py`` / ``train_bc.py`` write and
-``baselines/models/<name>/`` ships (``meta.json``, ``model.zip``, optional
-``normalizer.npz``); it is loaded by :func:`rise_formation_env.learned.load_policy`,
+``baselines/models/<name>/`` ships (``meta.json``, ``weights.safetensors``);
+it is loaded by :func:`rise_formation_env.learned.load_policy`,
 which checks the scenario's observation layout, action mode and agents against
 ``meta.json``. ``--json`` writes the schema of ``rise-formation evaluate --json``
 (``controller`` = the model's name, ``variant`` = ``kind/algorithm``); with
@@ -26,7 +26,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("model", help="model folder (meta.json, model.zip, normalizer.npz)")
+    p.add_argument("model", help="model folder (meta.json, weights.safetensors)")
+    p.add_argument("--trust-model", action="store_true",
+                   help="also open a folder of the older format whose weights are pickles (runs their code)")
     p.add_argument("--scenario", default=None, help="scenario (default: the model's eval scenario, or rl_followers)")
     p.add_argument("--seeds", default="100-104", help="evaluation seeds (default 100-104, never training seeds)")
     p.add_argument("--max-cycles", type=int, default=None, help="shorter episodes (smoke tests)")
@@ -39,7 +41,7 @@ def main(argv: list[str] | None = None) -> dict:
     from rise_formation_env.learned import ModelFileError, ModelMismatchError, load_policy
 
     try:
-        factory = load_policy(args.model)
+        factory = load_policy(args.model, trust_model=args.trust_model)
         scenario = args.scenario or factory.meta.extra.get("config", {}).get("eval_scenario", "rl_followers")
         kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
         res = rfe.evaluate(factory, scenario, seeds=args.seeds, **kw)

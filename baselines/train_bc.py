@@ -6,8 +6,8 @@ training scenario, one episode per training seed, in the batched env
 exploration noise on the executed command, DART, the labels staying the
 expert's). An MLP regresses the expert's command, scaled to ``[-1, 1]`` by the
 action bound, on the normalised network observation. The folder
-(``meta.json`` of kind ``bc``, ``model.pt``, ``normalizer.npz``,
-``progress.csv``) is then scored through ``learned.load_policy`` on the
+(``meta.json`` of kind ``bc`` with the MLP's architecture and observation
+normaliser, ``weights.safetensors``, ``progress.csv``) is then scored through ``learned.load_policy`` on the
 evaluation seeds (``metrics.json``). Training seeds are
 ``TRAIN_SEED_BASE + 1000 * seed + n`` (as for ``train_sb3.py``), never the
 evaluation seeds.
@@ -150,9 +150,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     import rise_formation_env as rfe
     from rise_formation_env import vector
-    from rise_formation_env.imitation import collect_expert, save_bc, train_bc
-    from rise_formation_env.learned import ObservationNormalizer, load_policy, meta_for, observation_transform, \
-        write_meta
+    from rise_formation_env.imitation import collect_expert, train_bc
+    from rise_formation_env.learned import ObservationNormalizer, load_policy, meta_for, network_input_layout, \
+        observation_transform, write_meta, write_network
+    from rise_formation_env.networks import NetworkSpec, from_torch_sequential
 
     try:
         import torch
@@ -186,8 +187,14 @@ def main(argv: list[str] | None = None) -> dict:
     net = train_bc(norm(X), Y / high, cfg.hidden, cfg.activation, cfg.epochs, cfg.batch_size, cfg.learning_rate,
                    seed=cfg.seed, log=log)
     train_s = time.perf_counter() - t0
-    save_bc(net, os.path.join(out, "model.pt"), cfg.hidden, cfg.activation)
-    norm.save(os.path.join(out, "normalizer.npz"))
+    sizes, act, tensors = from_torch_sequential(list(net)[:-1], list(net)[-1], where="bc MLP")
+    net_spec = write_network(out, NetworkSpec(
+        tuple(sizes), act, "none", source="bc", input_layout=tuple(network_input_layout(cfg.observation, probe)),
+        normalizer={"mean": norm.mean.tolist(), "var": norm.var.tolist(), "clip": norm.clip,
+                    "epsilon": norm.epsilon}), tensors)
+    for old in ("model.pt", "normalizer.npz"):  # an older run's files in the same folder
+        if os.path.exists(os.path.join(out, old)):
+            os.remove(os.path.join(out, old))
     with open(os.path.join(out, "progress.csv"), "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["epoch", "samples", "train/loss", "time/time_elapsed"])
@@ -199,7 +206,7 @@ def main(argv: list[str] | None = None) -> dict:
         observation_dim=int(X.shape[1]), agent_steps=agent_steps, train_wall_time_s=train_s,
         train_seeds=(f"expert rollouts with reset seeds {s[0]}-{s[-1]}; evaluation seeds {cfg.eval_seeds} never "
                      "used"),
-        command=command,
+        command=command, network=net_spec, shared_policy=True,
         extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "eval_seeds": cfg.eval_seeds,
                "collect_wall_time_s": t_collect, "final_loss": rows[-1][2], "machine": _machine()}))
     probe.close()

@@ -3,7 +3,9 @@
 The task (``rise_formation_env.benchmarl_task``: ``rl_followers`` or
 ``rl_followers_obstacles``) runs ``--num-envs`` formations in one batched
 TorchRL env. After training, the actor is written as a model folder
-(``meta.json`` with kind ``"benchmarl"``, ``policy.pt``) and evaluated with
+(``meta.json`` with kind ``"benchmarl"`` and the actor's architecture,
+``weights.safetensors``: tensors only, opened without BenchMARL or unpickling;
+:func:`rise_formation_env.benchmarl_policy.export_actor`) and evaluated with
 ``rise_formation_env.evaluate`` on ``--eval-seeds`` (default 100-104, never
 used in training): the same metrics and JSON schema as the analytic
 controllers, in ``<out>/metrics.json``. ``baselines/leaderboard.py`` lists
@@ -91,9 +93,10 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install \"rise-formation-env[benchmarl]\"") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.benchmarl_policy import save_actor
+    from rise_formation_env.benchmarl_policy import export_actor
     from rise_formation_env.benchmarl_task import make_task
-    from rise_formation_env.learned import load_policy, meta_for, write_meta
+    from rise_formation_env.learned import load_policy, meta_for, network_input_layout, write_meta, write_network
+    from rise_formation_env.networks import NetworkSpec
 
     torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "benchmarl", args.algorithm)
@@ -120,7 +123,10 @@ def main(argv: list[str] | None = None) -> dict:
 
     probe = rfe.parallel_env(scenario)
     os.makedirs(out, exist_ok=True)
-    save_actor(exp.policy, out)
+    net_spec, tensors = export_actor(exp.policy)  # weights only: the folder opens without BenchMARL or unpickling
+    net = net_spec.to_dict()
+    net["input_layout"] = network_input_layout("raw", probe)
+    net_spec = write_network(out, NetworkSpec.from_dict(net), tensors)
     n_agents = len(probe.possible_agents)
     cmd = "python baselines/train_benchmarl.py " + " ".join(argv if argv is not None else sys.argv[1:])
     write_meta(out, meta_for(
@@ -130,7 +136,7 @@ def main(argv: list[str] | None = None) -> dict:
         agent_steps=frames * n_agents, train_wall_time_s=train_s,
         train_seeds=f"training seeds {args.seed}-{args.seed + args.num_envs - 1} (formation k: seed + k, then "
                     "its continuing key sequence)",
-        command=cmd,
+        command=cmd, network=net_spec, shared_policy=True,
         extra={"task": args.task, "task_config": json.loads(json.dumps(task.config)), "frames": frames,
                "num_envs": args.num_envs, "n_agents": n_agents, "group": "agents", "share_policy_params": True,
                "lr": args.lr, "frames_per_batch": cfg.on_policy_collected_frames_per_batch if on_policy
@@ -145,7 +151,7 @@ def main(argv: list[str] | None = None) -> dict:
     with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as fh:
         json.dump(metrics, fh, indent=2)
     print(f"trained {frames} frames ({frames * n_agents} agent-steps) in {train_s:.1f} s; "
-          f"wrote {out}/policy.pt, meta.json, metrics.json")
+          f"wrote {out}/{net_spec.weights}, meta.json, metrics.json")
     return metrics
 
 

@@ -9,12 +9,15 @@ by the scenario's reference controller inside the env), registered with
 RLlib's new API stack (Ray 2.60: ``PPOConfig().environment(...).multi_agent(...)
 .env_runners(...)``, RLModule + Learner).
 
-After training, the algorithm checkpoint is written to ``OUT/checkpoint`` and
-``OUT/meta.json`` (kind ``rllib``, :mod:`rise_formation_env.learned`), and the
-policy is evaluated with the same ``rise_formation_env.evaluate`` and metrics as
-the reference controllers (``rise_formation_env.learned.load_policy(OUT)``:
-the RLModule's deterministic action, mapped to the action bounds as RLlib's env
-runners map it)::
+After training, the policy's actor is written as a model folder: ``OUT/meta.json``
+(kind ``rllib``, :mod:`rise_formation_env.learned`, with the network's architecture)
+and ``OUT/weights.safetensors`` (tensors only: the folder opens without Ray or
+unpickling, :func:`rise_formation_env.networks.from_rllib_ppo`); RLlib's own
+algorithm checkpoint (pickles, for continuing training with RLlib) goes to
+``--work-dir`` (default ``OUT/work``). The policy is evaluated with the same
+``rise_formation_env.evaluate`` and metrics as the reference controllers
+(``rise_formation_env.learned.load_policy(OUT)``: the RLModule's deterministic
+action, mapped to the action bounds as RLlib's env runners map it)::
 
     python baselines/train_rllib.py --iterations 20 --out runs/rllib
     python baselines/train_rllib.py --iterations 200 --env-runners 8 --address auto --out runs/rllib  # cluster
@@ -129,7 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (env steps)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: a local Ray instance)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default: all)")
-    p.add_argument("--out", default="runs/rllib", help="output folder (checkpoint, meta.json, eval.json)")
+    p.add_argument("--out", default="runs/rllib", help="model folder (meta.json, weights.safetensors, eval.json)")
+    p.add_argument("--work-dir", default=None, help="RLlib's algorithm checkpoint (default OUT/work)")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -143,7 +147,7 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
     torch = require_extra("torch", "rl", "baselines/train_rllib.py (RLlib's PPO learner is torch)")
 
     import rise_formation_env as rfe
-    from rise_formation_env import learned
+    from rise_formation_env import learned, networks
 
     torch.set_num_threads(1)
     overrides = {} if args.max_cycles is None else {"max_cycles": int(args.max_cycles)}
@@ -174,21 +178,27 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
                 print(f"iteration {it:4d}  return {ret if ret is None else round(ret, 2)}  "
                       f"agent-steps {row['agent_steps']}  {row['wall_s']:.0f} s", flush=True)
         wall = time.perf_counter() - t0
-        ckpt = os.path.join(out, "checkpoint")
-        algo.save_to_path(ckpt)
+        ckpt = os.path.join(os.path.abspath(args.work_dir) if args.work_dir else os.path.join(out, "work"),
+                            "checkpoint")
+        algo.save_to_path(ckpt)  # RLlib's pickles, for continuing training; not read by evaluation
+        net_spec, tensors = networks.from_rllib_ppo(algo.get_module(POLICY_ID))
         algo.stop()
     finally:
         if started:
             ray.shutdown()
     env = rfe.parallel_env(args.scenario, **overrides)
     obs_dim = int(env.observation_space(env.possible_agents[0]).shape[0])
+    net = net_spec.to_dict()
+    net["input_layout"] = learned.network_input_layout("raw", env)
+    net_spec = learned.write_network(out, networks.NetworkSpec.from_dict(net), tensors)
     meta = learned.meta_for(
         env, name=os.path.basename(out.rstrip(os.sep)) or "rllib", kind="rllib", algorithm="ppo",
         scenario=str(args.scenario), observation="raw", observation_dim=obs_dim,
         agent_steps=int(history[-1]["agent_steps"]) if history else 0, train_wall_time_s=wall,
-        train_seeds=f"RLlib env-runner seeds from --seed {args.seed}", command=command,
-        extra={"module": os.path.join("checkpoint", "learner_group", "learner", "rl_module", POLICY_ID),
-               "policy_id": POLICY_ID, "normalize_actions": True, "clip_actions": False,
+        train_seeds=f"RLlib env-runner seeds from --seed {args.seed}", command=command, network=net_spec,
+        shared_policy=True,
+        extra={"policy_id": POLICY_ID, "normalize_actions": True, "clip_actions": False,
+               "action_high": [float(x) for x in env.action_space(env.possible_agents[0]).high],
                "iterations": args.iterations, "env_runners": args.env_runners, "train_batch": args.train_batch,
                "minibatch": args.minibatch, "epochs": args.epochs, "lr": args.lr, "max_cycles": args.max_cycles,
                "ray_version": ray.__version__})
@@ -201,7 +211,7 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         json.dump(history, fh, indent=1)
     if not args.quiet:
         print(res.table(title=f"RLlib PPO ({args.iterations} iterations) on {args.scenario}, seeds {args.eval_seeds}"))
-        print(f"wrote {out}/meta.json, {out}/checkpoint, {out}/eval.json")
+        print(f"wrote {out}/meta.json, {out}/{net_spec.weights}, {out}/eval.json; RLlib checkpoint {ckpt}")
     return {"out": out, "history": history, "result": res, "meta": meta}
 
 

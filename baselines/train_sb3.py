@@ -9,6 +9,8 @@ with ``residual:``, the reference law's command plus ``bound * a``
 (``meta.json``, ``model.zip``, ``normalizer.npz``, ``progress.csv``) is scored
 through :func:`rise_formation_env.learned.load_policy` on ``eval_scenario`` and
 the evaluation seeds (``metrics.json``, the schema of ``rise-formation evaluate --json``).
+SB3's own files (``model.zip``, ``vecnormalize.pkl``, checkpoints) go to the work
+directory (``--work-dir``, default ``OUT/work``), for continuing training with SB3.
 
 Hyper-parameters come from a YAML file (``--config configs/train/<name>.yaml``,
 keys of :class:`TrainConfig`; unknown keys are errors); command-line flags
@@ -192,9 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seeds", default=None, help=f"evaluation seeds (default {DEFAULT_EVAL_SEEDS})")
     p.add_argument("--checkpoint-every", type=int, default=None, help="agent-steps between checkpoints")
     p.add_argument("--eval-max-cycles", type=int, default=None, help="shorter evaluation episodes (smoke tests)")
-    p.add_argument("--out", default="runs/sb3", help="model folder (meta.json, model.zip, normalizer.npz, logs)")
+    p.add_argument("--out", default="runs/sb3", help="model folder (meta.json, weights.safetensors, metrics)")
     p.add_argument("--work-dir", default=None,
-                   help="checkpoints, TensorBoard events and vecnormalize.pkl (default OUT/work)")
+                   help="SB3's model.zip and vecnormalize.pkl, checkpoints, TensorBoard events (default OUT/work)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -265,8 +267,9 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install 'rise-formation-env[rl]'") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.learned import (ObservationNormalizer, load_policy, meta_for, observation_transform,
-                                            write_meta)
+    from rise_formation_env.learned import (ObservationNormalizer, load_policy, meta_for, network_input_layout,
+                                            observation_transform, write_meta, write_network)
+    from rise_formation_env.networks import NetworkSpec, from_sb3
     from rise_formation_env.residual import ResidualSpec, learner_vec_env
     from rise_formation_env.vector import make_sb3_vec_env
 
@@ -316,12 +319,19 @@ def main(argv: list[str] | None = None) -> dict:
     train_s = time.perf_counter() - t0
     logger.close()
 
-    model.save(os.path.join(out, "model"))
+    model.save(os.path.join(work, "model"))  # SB3's zip (pickles), for continuing training; not read by evaluation
+    net_spec, tensors = from_sb3(model)
+    net = net_spec.to_dict()
     if norm is not None:
         norm.save(os.path.join(work, "vecnormalize.pkl"))
-        ObservationNormalizer.from_vecnormalize(norm).save(os.path.join(out, "normalizer.npz"))
-    elif os.path.exists(os.path.join(out, "normalizer.npz")):
-        os.remove(os.path.join(out, "normalizer.npz"))
+        n = ObservationNormalizer.from_vecnormalize(norm)
+        net["normalizer"] = {"mean": n.mean.tolist(), "var": n.var.tolist(), "clip": n.clip, "epsilon": n.epsilon}
+    net["input_layout"] = network_input_layout(cfg.observation, inner, transform) + (
+        [("reference_command", 2)] if spec is not None else [])
+    net_spec = write_network(out, NetworkSpec.from_dict(net), tensors)
+    for old in ("model.zip", "normalizer.npz"):  # an older run's files in the same folder
+        if os.path.exists(os.path.join(out, old)):
+            os.remove(os.path.join(out, old))
     if os.path.exists(os.path.join(work, "progress.csv")):
         shutil.copyfile(os.path.join(work, "progress.csv"), os.path.join(out, "progress.csv"))
     extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.single_action_space.high],
@@ -332,15 +342,15 @@ def main(argv: list[str] | None = None) -> dict:
         inner, name=name, kind="residual" if spec else "sb3", algorithm=cfg.algorithm, scenario=cfg.scenario,
         observation=cfg.observation, observation_dim=int(venv.observation_space.shape[0]),
         agent_steps=int(model.num_timesteps), train_wall_time_s=train_s, train_seeds=cfg.train_seed_text(),
-        command=command, extra=extra))
+        command=command, extra=extra, network=net_spec, shared_policy=True))
     venv.close()
 
     ev = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
     result = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **ev)
     print(result.table())
     result.to_json(os.path.join(out, "metrics.json"))
-    print(f"trained {model.num_timesteps} agent-steps in {train_s:.1f} s; wrote {out}/meta.json, model.zip, "
-          "metrics.json")
+    print(f"trained {model.num_timesteps} agent-steps in {train_s:.1f} s; wrote {out}/meta.json, "
+          f"{net_spec.weights}, metrics.json")
     return json.loads(result.to_json())
 
 

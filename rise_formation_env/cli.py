@@ -143,7 +143,7 @@ def _cmd_evaluate(args) -> int:
             return 2
         errors = errors + (ModelFileError, ImportError)
         try:
-            target = load_policy(args.policy)
+            target = load_policy(args.policy, trust_model=args.trust_model)
         except errors as exc:
             print(f"rise-formation evaluate: {exc}", file=sys.stderr)
             return 2
@@ -490,7 +490,10 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--scenario", default="paper_scenario1", help="scenario name (see 'list') or YAML path")
     e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
     e.add_argument("--policy", default=None, metavar="MODEL_DIR",
-                   help="evaluate a learned model folder (meta.json, model.zip ...) instead of --controller")
+                   help="evaluate a learned model folder (meta.json, weights.safetensors) instead of --controller")
+    e.add_argument("--trust-model", action="store_true",
+                   help="with --policy: also open a folder of the older format whose weights are pickles\n"
+                        "(unpickling can run arbitrary code: only for folders from a source you trust)")
     e.add_argument("--variant", default=None, help="controller variant, see 'list' (default: paper = as printed)")
     e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5'")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")

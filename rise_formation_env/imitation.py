@@ -15,8 +15,10 @@
 =======================  ==================================================================
 
 A behaviour-cloned model is a model folder of :mod:`rise_formation_env.learned`
-of kind ``"bc"``: ``model.pt`` (the MLP's ``state_dict`` and shape) and
-``normalizer.npz``; :func:`rise_formation_env.learned.load_policy` builds it.
+of kind ``"bc"``: ``weights.safetensors`` with the MLP's architecture and
+observation normaliser in ``meta.json`` (``baselines/train_bc.py``; older folders:
+``model.pt``, the ``state_dict`` of :func:`save_bc`, and ``normalizer.npz``);
+:func:`rise_formation_env.learned.load_policy` builds it.
 Datasets are written only where the caller says (``out_dir``): Minari's
 ``MINARI_DATASETS_PATH`` is set to it for the call and restored afterwards.
 

@@ -19,10 +19,12 @@ The network, for an input ``x`` ``(B, n_0)`` float32::
 =====================  ==============================================================
 ``sizes``              ``(n_0, n_1, ..., n_L)``: input, hidden and output widths
 ``activation``         ``act`` of the hidden layers: ``tanh``, ``relu`` or ``elu``
-``squash``             on the output: ``none``, ``clip`` (to ``[-1, 1]``: SB3's PPO/A2C
-                       ``predict``), ``tanh`` (SAC's squashed Gaussian, followed by SB3's
-                       ``unscale_action`` to ``[-1, 1]``), ``safe_tanh`` (TorchRL's
+``squash``             on the output: ``none``, ``clip`` (to the action box, default
+                       ``[-1, 1]``: SB3's PPO/A2C ``predict``), ``tanh`` (SAC's squashed
+                       Gaussian, followed by SB3's ``unscale_action`` to the box), ``safe_tanh`` (TorchRL's
                        ``TanhNormal`` mode: ``tanh`` clamped to ``±(1 - 1e-6)``)
+``box``                optional ``{low, high}`` ``(n_L,)``: the SB3 action box of ``clip``
+                       and ``tanh`` (default ``[-1, 1]``), float32
 ``outputs``            optional: keep the first ``outputs`` of the ``n_L`` outputs (the
                        mean half of a Gaussian's parameters); computed with the whole
                        last layer, as the libraries do, so that the numbers are theirs
@@ -78,6 +80,7 @@ class NetworkSpec:
         normalizer: ``None`` or ``{mean: [n_0], var: [n_0], clip, epsilon}``.
         input_layout: ``((field, size), ...)`` of the network input (what the
             observation transform produces), checked on loading; empty: not recorded.
+        box: ``None`` (``[-1, 1]``) or ``{low: [A], high: [A]}``, the box of ``clip``/``tanh``.
         outputs: ``None`` (all ``n_L``) or the number of leading outputs that are the action.
         affine: ``None`` or ``{loc: [A], scale: [A]}`` applied after ``squash`` (``A``: the action size).
         source: what the network was exported from (``"sb3/ppo"``, ``"benchmarl/mappo"`` ...).
@@ -91,6 +94,7 @@ class NetworkSpec:
     input_layout: tuple[tuple[str, int], ...] = ()
     outputs: int | None = None
     affine: Mapping[str, Any] | None = None
+    box: Mapping[str, Any] | None = None
     source: str = ""
 
     def __post_init__(self) -> None:
@@ -137,6 +141,14 @@ class NetworkSpec:
                 raise ValueError(f"meta.json: network.affine: {{loc, scale}} of {A} finite numbers each, "
                                  f"got {self.affine!r}")
             object.__setattr__(self, "affine", {"loc": [float(x) for x in loc], "scale": [float(x) for x in scale]})
+        if self.box is not None:
+            b = dict(self.box)
+            lo, hi = (np.asarray(b.get(k, ()), np.float64) for k in ("low", "high"))
+            if sorted(b) != ["high", "low"] or lo.shape != (A,) or hi.shape != (A,) or not np.all(np.isfinite(lo)) \
+                    or not np.all(np.isfinite(hi)) or np.any(hi <= lo):
+                raise ValueError(f"meta.json: network.box: {{low, high}} of {A} finite numbers each, high > low; "
+                                 f"got {self.box!r}")
+            object.__setattr__(self, "box", {"low": [float(x) for x in lo], "high": [float(x) for x in hi]})
 
     @property
     def input_dim(self) -> int:
@@ -160,14 +172,14 @@ class NetworkSpec:
                 "weights": self.weights, "normalizer": None if self.normalizer is None else dict(self.normalizer),
                 "input_layout": [list(x) for x in self.input_layout],
                 "outputs": self.outputs, "affine": None if self.affine is None else dict(self.affine),
-                "source": self.source}
+                "box": None if self.box is None else dict(self.box), "source": self.source}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "NetworkSpec":
         if not isinstance(d, Mapping):
             raise ValueError(f"meta.json: network: an object, got {d!r}")
         names = {"sizes", "activation", "squash", "weights", "normalizer", "input_layout", "outputs", "affine",
-                 "source"}
+                 "box", "source"}
         unknown = sorted(set(d) - names)
         if unknown:
             raise ValueError(f"meta.json: network: unknown keys {unknown}; allowed: {sorted(names)}")
@@ -261,11 +273,13 @@ def build_mlp(spec: NetworkSpec, tensors: Mapping[str, Any] | None = None) -> An
 def mlp_predict(spec: NetworkSpec, net: Any) -> Callable[[np.ndarray], np.ndarray]:
     """``(B, n_0)`` float32 (already normalised) -> ``(B, n_L)`` float32: the network and ``spec.squash``.
 
-    ``clip``: ``np.clip(y, -1, 1)`` as SB3's ``predict`` clips a Gaussian policy's mean to a
-    ``Box(-1, 1)`` action space; ``tanh``: ``tanh(y)`` then SB3's ``unscale_action``
-    ``low + 0.5 (a + 1)(high - low)`` with ``low = -1, high = 1`` in float32 (SAC)."""
+    ``clip``: ``np.clip(y, low, high)`` as SB3's ``predict`` clips a Gaussian policy's mean to its
+    ``Box`` action space (``spec.box``, default ``[-1, 1]``); ``tanh``: ``tanh(y)`` then SB3's
+    ``unscale_action`` ``low + 0.5 (a + 1)(high - low)`` in float32 (SAC)."""
     torch = _torch()
     lo, hi = np.full(spec.output_dim, -1.0, np.float32), np.full(spec.output_dim, 1.0, np.float32)
+    if spec.box is not None:
+        lo, hi = np.asarray(spec.box["low"], np.float32), np.asarray(spec.box["high"], np.float32)
     lim = 1.0 - torch.finfo(torch.float32).resolution
     aff = None if spec.affine is None else (torch.tensor(spec.affine["loc"], dtype=torch.float32),
                                            torch.tensor(spec.affine["scale"], dtype=torch.float32))
@@ -346,17 +360,20 @@ def from_torch_sequential(hidden: Any, head: Any | None = None, where: str = "ne
 def from_sb3(model: Any) -> tuple[NetworkSpec, dict[str, Any]]:
     """The deterministic actor of an SB3 ``PPO``/``A2C`` (``MlpPolicy``, Gaussian) or ``SAC`` model.
 
-    PPO/A2C: ``action_net(mlp_extractor.policy_net(x))``, clipped to the ``Box(-1, 1)``
-    action space; SAC: ``tanh(actor.mu(actor.latent_pi(x)))``. Refused (``ValueError``):
-    gSDE, non-flatten feature extractors, image inputs, action spaces other than ``Box(-1, 1)``.
+    PPO/A2C: ``action_net(mlp_extractor.policy_net(x))``, clipped to the ``Box`` action
+    space; SAC: ``tanh(actor.mu(actor.latent_pi(x)))`` mapped to the box. Refused
+    (``ValueError``): gSDE, non-flatten feature extractors, image inputs, non-``Box`` actions.
     """
     from gymnasium import spaces
 
     pol = model.policy
     name = type(model).__name__.lower()
     space = model.action_space
-    if not isinstance(space, spaces.Box) or not (np.all(space.low == -1) and np.all(space.high == 1)):
-        raise ValueError(f"{name}: only a Box(-1, 1) action space is stored, got {space}")
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1 or not np.all(np.isfinite(space.low)) \
+            or not np.all(np.isfinite(space.high)):
+        raise ValueError(f"{name}: only a bounded, flat Box action space is stored, got {space}")
+    unit = bool(np.all(space.low == -1) and np.all(space.high == 1))
+    box = None if unit else {"low": space.low.tolist(), "high": space.high.tolist()}
     if getattr(model, "use_sde", False):
         raise ValueError(f"{name}: gSDE policies are not stored")
     obs_space = model.observation_space
@@ -381,7 +398,7 @@ def from_sb3(model: Any) -> tuple[NetworkSpec, dict[str, Any]]:
     if sizes[0] != obs_space.shape[0] or sizes[-1] != space.shape[0]:
         raise ValueError(f"{name}: network {sizes} does not map {obs_space.shape[0]} observations to "
                          f"{space.shape[0]} actions")
-    return NetworkSpec(tuple(sizes), act, squash, source=f"sb3/{name}"), tensors
+    return NetworkSpec(tuple(sizes), act, squash, box=box, source=f"sb3/{name}"), tensors
 
 
 def _check_flatten(extractor: Any, name: str) -> None:

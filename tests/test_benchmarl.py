@@ -91,7 +91,7 @@ def test_mappo_end_to_end_train_model_folder_evaluate(tmp_path):
     argv = ["--algorithm", "mappo", "--frames", "300", "--num-envs", "3", "--frames-per-batch", "150",
             "--max-steps", "40", "--eval-seeds", "100-101", "--eval-max-cycles", "40", "--out", str(out)]
     metrics = train_benchmarl.main(argv)
-    assert sorted(os.listdir(out)) == ["meta.json", "metrics.json", "policy.pt"]
+    assert sorted(os.listdir(out)) == ["meta.json", "metrics.json", "weights.safetensors"]  # nothing pickled
     meta = read_meta(out)
     assert (meta.kind, meta.algorithm, meta.scenario, meta.agents) == ("benchmarl", "mappo", "rl_followers",
                                                                          ("F1", "F2", "F3", "F4", "F5"))

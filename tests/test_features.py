@@ -193,13 +193,16 @@ def test_features_model_folder_loads_with_the_same_transform(tmp_path):
 
     from rise_formation_env import learned
 
+    from rise_formation_env.networks import from_sb3
+
     venv = F.make_features_sb3_vec_env("rl_followers", 1, max_cycles=20)
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=40, n_epochs=1, seed=0, device="cpu", verbose=0)
-    model.save(tmp_path / "model")
+    spec, tensors = from_sb3(model)
+    learned.write_network(tmp_path, spec, tensors)
     env = rfe.parallel_env("rl_followers")
     learned.write_meta(tmp_path, learned.meta_for(
         env, name="f", kind="sb3", algorithm="ppo", scenario="rl_followers", observation="features",
-        observation_dim=F.FEATURE_DIM, agent_steps=0, train_wall_time_s=0.0))
+        observation_dim=F.FEATURE_DIM, agent_steps=0, train_wall_time_s=0.0, network=spec))
     policy = learned.load_policy(tmp_path)(env)
     obs, _ = env.reset(seed=1)
     act = policy.act(obs)
@@ -209,9 +212,9 @@ def test_features_model_folder_loads_with_the_same_transform(tmp_path):
         assert np.array_equal(act[a], expect[k])
     bad = tmp_path / "bad"
     bad.mkdir()
-    model.save(bad / "model")
+    learned.write_network(bad, spec, tensors)
     learned.write_meta(bad, learned.meta_for(
         env, name="b", kind="sb3", algorithm="ppo", scenario="rl_followers", observation="features",
-        observation_dim=24, agent_steps=0, train_wall_time_s=0.0))
+        observation_dim=24, agent_steps=0, train_wall_time_s=0.0, network=spec))
     with pytest.raises(learned.ModelMismatchError, match="observation_dim 24"):
         learned.load_policy(bad)(env)

@@ -66,6 +66,9 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
     meta = learned.read_meta(tmp_path / "m")
     assert meta.kind == "rllib" and meta.algorithm == "ppo" and meta.agents == ("F1", "F2", "F3", "F4", "F5")
     assert meta.action_mode == "velocity" and meta.observation_dim == 24
+    # weights only in the folder; RLlib's checkpoint (pickles) in the work directory
+    assert meta.network is not None and meta.shared_policy and not (tmp_path / "m" / "checkpoint").exists()
+    assert learned.pickled_files(str(tmp_path / "m"), meta) == []
     res = out["result"]
     assert res.seeds == [1000, 1001] and set(res.per_follower) == {"F1", "F2", "F3", "F4", "F5"}
     assert json.loads((tmp_path / "m" / "eval.json").read_text())["seeds"] == [1000, 1001]
@@ -81,6 +84,16 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
         np.testing.assert_allclose(batch[0, k], a1[a], rtol=1e-6, atol=1e-6)
         sp = env.action_space(a)
         assert np.all(a1[a] >= sp.low) and np.all(a1[a] <= sp.high)
+    # the rebuilt network acts exactly as RLlib's own RLModule from the checkpoint
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    module = RLModule.from_checkpoint(str(tmp_path / "m" / "work" / "checkpoint" / "learner_group" / "learner"
+                                          / "rl_module" / train_rllib.POLICY_ID))
+    sp = env.action_space("F1")
+    theirs = learned._rllib_predict(learned._rllib_module_mean(module), sp.low.astype(np.float64),
+                                    sp.high.astype(np.float64), True, False)
+    x = np.random.default_rng(0).normal(scale=3.0, size=(64, 24))
+    np.testing.assert_array_equal(pol._predict(x), theirs(x.astype(np.float32)).astype(np.float32))
     # the same evaluate call as for the reference controllers reproduces eval.json
     again = rfe.evaluate(learned.load_policy(tmp_path / "m"), "rl_followers", "1000-1001", max_cycles=30,
                          keep_histories=False)
@@ -94,8 +107,11 @@ def test_loading_an_rllib_folder_without_its_checkpoint_names_the_file(tmp_path)
                             observation="raw", observation_dim=24, agent_steps=0, train_wall_time_s=0.0,
                             extra={"module": "checkpoint/learner_group/learner/rl_module/follower"})
     learned.write_meta(tmp_path, meta)
+    # an RLlib checkpoint is pickles: refused without the opt-in, naming the file
+    with pytest.raises(learned.UntrustedModelError, match="follower/class_and_ctor_args.pkl.*--trust-model"):
+        learned.load_policy(tmp_path)
     with pytest.raises(learned.ModelFileError, match="rl_module/follower: missing"):
-        learned.load_policy(tmp_path)(env)
+        learned.load_policy(tmp_path, trust_model=True)(env)
     env.close()
 
 
