@@ -137,9 +137,12 @@ def residual_model(tmp_path_factory):
 
 def test_train_sb3_end_to_end_with_config(residual_model):
     out, res = residual_model
-    for f in ("meta.json", "model.zip", "normalizer.npz", "progress.csv", "metrics.json"):
+    for f in ("meta.json", "weights.safetensors", "progress.csv", "metrics.json"):
         assert (out / f).is_file(), f
+    assert not (out / "model.zip").exists() and not (out / "normalizer.npz").exists()  # nothing pickled
     meta = json.loads((out / "meta.json").read_text())
+    assert meta["network"]["sizes"] == [26, 64, 64, 2] and meta["network"]["normalizer"] is not None
+    assert meta["network"]["input_layout"][-1] == ["reference_command", 2] and meta["shared_policy"] is True
     assert meta["kind"] == "residual" and meta["algorithm"] == "ppo" and meta["agent_steps"] >= 500
     assert meta["extra"]["residual"] == {"controller": "nn_rise", "variant": "stabilised_high_gain",
                                          "bound": [0.3, 0.5]}
@@ -179,22 +182,37 @@ def test_model_folder_errors(residual_model, tmp_path):
     fac = load_policy(out)
     with pytest.raises(ModelMismatchError, match="action mode: model 'velocity', env 'torque'"):
         fac(rfe.parallel_env("paper_scenario1"))
-    with pytest.raises(ModelMismatchError, match="agents: model"):
-        fac(rfe.parallel_env("rl_followers", controlled=["F1", "F2"]))
+    # a shared policy drives any subset of the followers (one network on each one's own observation) ...
+    two = rfe.parallel_env("rl_followers", controlled=["F1", "F2"])
+    obs, _ = two.reset(seed=0)
+    assert set(fac(two).act(obs)) == {"F1", "F2"}
     bad = tmp_path / "m"
     shutil.copytree(out, bad)
     meta = json.loads((bad / "meta.json").read_text())
+    meta["shared_policy"] = False  # ... a model that does not declare it only its own agents
+    (bad / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelMismatchError, match="agents: model"):
+        load_policy(bad)(two)
+    meta["shared_policy"] = True
     meta["raw_layout"][0][1] = 2
     (bad / "meta.json").write_text(json.dumps(meta))
     with pytest.raises(ModelMismatchError, match="observation layout differs"):
         load_policy(bad)(rfe.parallel_env("rl_followers"))
     shutil.copy(out / "meta.json", bad / "meta.json")
-    (bad / "model.zip").write_bytes(b"not a zip")
-    with pytest.raises(ModelFileError, match="model.zip: cannot be loaded"):
+    (bad / "weights.safetensors").write_bytes(b"not safetensors")
+    with pytest.raises(ModelFileError, match="weights.safetensors: cannot be read"):
         load_policy(bad)(rfe.parallel_env("rl_followers"))
-    (bad / "model.zip").unlink()
+    (bad / "weights.safetensors").unlink()
+    with pytest.raises(ModelFileError, match="weights.safetensors: missing"):
+        load_policy(bad)(rfe.parallel_env("rl_followers"))
+    # the older format (an SB3 zip: cloudpickles) only with the opt-in, and then its errors name the file
+    meta = json.loads((out / "meta.json").read_text())
+    del meta["network"]
+    (bad / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelFileError, match="model.zip: loading this model folder would unpickle"):
+        load_policy(bad)
     with pytest.raises(ModelFileError, match="model.zip: missing"):
-        load_policy(bad)(rfe.parallel_env("rl_followers"))
+        load_policy(bad, trust_model=True)(rfe.parallel_env("rl_followers"))
     (bad / "meta.json").write_text("{ not json")
     with pytest.raises(ModelFileError, match="meta.json: corrupt"):
         load_policy(bad)
