@@ -116,8 +116,8 @@ class ModelMeta:
 
     Attributes:
         name: model name (the folder name of a shipped model).
-        kind: how ``model.zip`` is loaded: a key of :data:`POLICY_BUILDERS`
-            (``"sb3"``; the residual and imitation baselines add theirs).
+        kind: which policy the network is part of: a key of :data:`POLICY_BUILDERS`
+            (``"sb3"``, ``"residual"``, ``"bc"``, ``"rllib"``, ``"benchmarl"``).
         algorithm: training algorithm (``"ppo"``, ``"sac"``, ``"bc"``, ...).
         scenario: scenario trained on (name or path).
         observation: observation transform, a key of :data:`OBSERVATION_TRANSFORMS`.
@@ -245,8 +245,7 @@ def read_meta(folder: str | os.PathLike) -> ModelMeta:
         raise ModelFileError(f"model folder {folder!r} does not exist")
     path = os.path.join(folder, "meta.json")
     if not os.path.isfile(path):
-        raise ModelFileError(f"{path}: missing (a model folder holds meta.json, model.zip and "
-                             "optionally normalizer.npz)")
+        raise ModelFileError(f"{path}: missing (a model folder holds meta.json and weights.safetensors)")
     try:
         with open(path, encoding="utf-8") as fh:
             data = json.load(fh)
@@ -614,7 +613,8 @@ def _scaled(predict: Callable[[np.ndarray], np.ndarray], scale: np.ndarray) -> C
 
 def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
     """A :class:`~rise_formation_env.residual.ResidualPolicy`: ``meta.extra["residual"]``'s reference
-    law plus the SB3 correction in ``model.zip`` (input :func:`~rise_formation_env.residual.correction_input`)."""
+    law plus the SB3 correction network (``meta.network``; older folders: ``model.zip``), whose input is
+    :func:`~rise_formation_env.residual.correction_input`."""
     from .residual import ResidualPolicy, ResidualSpec, correction_input
 
     try:
@@ -644,7 +644,8 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
 
 
 def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
-    """A behaviour-cloned MLP (:mod:`rise_formation_env.imitation`): ``model.pt`` + ``normalizer.npz``."""
+    """A behaviour-cloned MLP (:mod:`rise_formation_env.imitation`): ``meta.network`` (older folders:
+    ``model.pt`` + ``normalizer.npz``, read with ``weights_only=True`` / ``allow_pickle=False``)."""
     from .imitation import bc_predict, load_bc
 
     transform = observation_transform(env, meta)
@@ -843,7 +844,7 @@ def meta_for(env: Any, **fields: Any) -> ModelMeta:
 
 
 def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
-    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor in ``policy.pt`` (:mod:`rise_formation_env.benchmarl_policy`)."""
+    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor (:mod:`rise_formation_env.benchmarl_policy`)."""
     from .benchmarl_policy import build_benchmarl_policy
 
     return build_benchmarl_policy(folder, meta, env)
