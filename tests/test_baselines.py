@@ -304,3 +304,20 @@ def test_leaderboard_targets_are_computed_from_the_rows():
     assert walls == {"`res` trains in <= 30 min wall (meta.json)": True,
                      "`bc` trains in <= 30 min wall (meta.json)": False,
                      "`scr` trains in <= 30 min wall (meta.json)": True}
+
+
+def test_train_bc_writes_a_weights_only_folder(tmp_path):
+    pytest.importorskip("torch")
+    from baselines import train_bc
+    from rise_formation_env.learned import pickled_files, read_meta
+
+    train_bc.main(["--episodes", "2", "--epochs", "2", "--max-cycles", "30", "--eval-seeds", "100",
+                   "--out", str(tmp_path)])
+    assert sorted(os.listdir(tmp_path)) == ["meta.json", "metrics.json", "progress.csv", "weights.safetensors"]
+    meta = read_meta(tmp_path)
+    assert meta.kind == "bc" and meta.network.squash == "none" and meta.network.normalizer is not None
+    assert pickled_files(str(tmp_path), meta) == [] and meta.shared_policy
+    venv = vector.make("rl_followers", num_envs=1, max_cycles=30)
+    obs, _ = venv.reset(seed=100)
+    a = load_policy(tmp_path)(venv).act_batch(obs)
+    assert a.shape == (1, 5, 2) and np.all(np.abs(a) <= venv.single_action_space.high)
