@@ -6,7 +6,7 @@ unpickles: an SB3 ``model.zip`` (kinds ``sb3``, ``residual``), a BenchMARL
 (``rllib``); kind ``bc`` keeps a ``model.pt`` state dict and a ``normalizer.npz``.
 This script loads such a folder **once, trusting it** (it unpickles, with the
 library that wrote it: SB3, BenchMARL + TorchRL, RLlib), extracts the policy's
-deterministic actor as a plain MLP (:mod:`rise_formation_env.networks`), and
+deterministic actor as a plain MLP (:mod:`rise_formation_env.learning.networks`), and
 writes ``weights.safetensors`` and the ``network`` entry of ``meta.json`` (layer
 sizes, activation, output squash and affine map, observation normaliser, the
 network-input layout), plus ``shared_policy: true`` (one network on each agent's
@@ -46,7 +46,7 @@ PICKLE_FILES = ("model.zip", "policy.pt", "model.pt", "normalizer.npz")
 
 
 def _normalizer_dict(folder: str) -> dict | None:
-    from rise_formation_env.learned import load_normalizer
+    from rise_formation_env.learning.model_folders import load_normalizer
 
     n = load_normalizer(folder)
     if n is None:
@@ -57,15 +57,15 @@ def _normalizer_dict(folder: str) -> dict | None:
 
 def export_folder(folder: str, meta: Any) -> tuple[Any, dict, dict]:
     """``(spec, tensors, extra updates)`` of the (trusted) old-format model in ``folder``."""
-    from rise_formation_env.networks import NetworkSpec, from_rllib_ppo, from_sb3, from_torch_sequential
+    from rise_formation_env.learning.networks import NetworkSpec, from_rllib_ppo, from_sb3, from_torch_sequential
 
     extra: dict = {}
     if meta.kind in ("sb3", "residual"):
-        from rise_formation_env.learned import _load_sb3
+        from rise_formation_env.learning.model_folders import _load_sb3
 
         spec, tensors = from_sb3(_load_sb3(folder, meta))
     elif meta.kind == "bc":
-        from rise_formation_env.imitation import load_bc
+        from rise_formation_env.learning.imitation import load_bc
 
         net = load_bc(os.path.join(folder, "model.pt"))
         sizes, act, tensors = from_torch_sequential(list(net)[:-1], list(net)[-1], where="bc MLP")
@@ -74,7 +74,7 @@ def export_folder(folder: str, meta: Any) -> tuple[Any, dict, dict]:
         import benchmarl  # noqa: F401 - the pickled actor holds BenchMARL's classes
         import torch
 
-        from rise_formation_env.benchmarl_policy import export_actor
+        from rise_formation_env.learning.benchmarl_policy import export_actor
 
         actor = torch.load(os.path.join(folder, "policy.pt"), map_location="cpu", weights_only=False)
         spec, tensors = export_actor(actor)
@@ -100,7 +100,8 @@ def _eval_scenario(meta: Any) -> str:
 def _observations(scenario: str, num_envs: int = 4, steps: int = 300) -> list[np.ndarray]:
     """``(E, K, D)`` observations of a rollout of the scenario's reference controller."""
     import rise_formation_env as rfe
-    from rise_formation_env import controllers, vector
+    from rise_formation_env import controllers
+    from rise_formation_env.envs import vector
 
     del rfe
     venv = vector.make(scenario, num_envs=num_envs)
@@ -119,8 +120,8 @@ def _observations(scenario: str, num_envs: int = 4, steps: int = 300) -> list[np
 
 def compare(old: str, new: str, scenario: str) -> float:
     """Largest ``|a_old - a_new|`` over a rollout's observations (both policies see the same stream)."""
-    from rise_formation_env import vector
-    from rise_formation_env.learned import load_policy
+    from rise_formation_env.envs import vector
+    from rise_formation_env.learning.model_folders import load_policy
 
     stream = _observations(scenario)
     venv = vector.make(scenario, num_envs=stream[0].shape[0])
@@ -139,8 +140,9 @@ def compare(old: str, new: str, scenario: str) -> float:
 
 def convert(folder: str, atol: float, remove: bool) -> float:
     from rise_formation_env import parallel_env
-    from rise_formation_env.learned import ModelMeta, _env_raw_layout, network_input_layout, read_meta, write_meta
-    from rise_formation_env.networks import NetworkSpec, save_weights
+    from rise_formation_env.learning.model_folders import (ModelMeta, _env_raw_layout, network_input_layout, read_meta,
+                                                           write_meta)
+    from rise_formation_env.learning.networks import NetworkSpec, save_weights
 
     meta = read_meta(folder)
     if meta.network is not None:

@@ -1,11 +1,11 @@
 """Train a BenchMARL algorithm (MAPPO, IPPO, MASAC) on a formation task, then score it like the controllers.
 
-The task (``rise_formation_env.benchmarl_task``: ``rl_followers`` or
+The task (``rise_formation_env.envs.benchmarl_task``: ``rl_followers`` or
 ``rl_followers_obstacles``) runs ``--num-envs`` formations in one batched
 TorchRL env. After training, the actor is written as a model folder
 (``meta.json`` with kind ``"benchmarl"`` and the actor's architecture,
 ``weights.safetensors``: tensors only, opened without BenchMARL or unpickling;
-:func:`rise_formation_env.benchmarl_policy.export_actor`) and evaluated with
+:func:`rise_formation_env.learning.benchmarl_policy.export_actor`) and evaluated with
 ``rise_formation_env.evaluate`` on ``--eval-seeds`` (default 100-104, never
 used in training): the same metrics and JSON schema as the analytic
 controllers, in ``<out>/metrics.json``. ``baselines/leaderboard.py`` lists
@@ -93,10 +93,11 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"{exc}: pip install \"rise-formation-env[benchmarl]\"") from None
 
     import rise_formation_env as rfe
-    from rise_formation_env.benchmarl_policy import export_actor
-    from rise_formation_env.benchmarl_task import make_task
-    from rise_formation_env.learned import load_policy, meta_for, network_input_layout, write_meta, write_network
-    from rise_formation_env.networks import NetworkSpec
+    from rise_formation_env.envs.benchmarl_task import make_task
+    from rise_formation_env.learning.benchmarl_policy import export_actor
+    from rise_formation_env.learning.model_folders import load_policy, meta_for, network_input_layout, write_meta, \
+        write_network
+    from rise_formation_env.learning.networks import NetworkSpec
 
     torch.set_num_threads(args.threads)
     out = args.out or os.path.join("runs", "benchmarl", args.algorithm)

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 import rise_formation_env as rfe
-from rise_formation_env import learned
-from rise_formation_env.learned import ModelFileError, ModelMismatchError
+from rise_formation_env.envs import vector
+from rise_formation_env.learning import model_folders as learned
+from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError
 
 
 def _meta(env, **kw):
@@ -90,12 +91,12 @@ def test_trained_folder_loads_and_acts_like_the_model(tmp_path):
     import stable_baselines3 as sb3
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from rise_formation_env.vector import make_sb3_vec_env
+    from rise_formation_env.envs.vector import make_sb3_vec_env
 
     model = sb3.PPO.load(tmp_path / "work" / "model", device="cpu")  # SB3's own zip, kept for training only
     vn = VecNormalize.load(tmp_path / "work" / "vecnormalize.pkl", make_sb3_vec_env("rl_followers", num_envs=1))
     # a batch of observations: 3 formations x 5 followers along a rollout of the reference, and wild ones
-    venv = rfe.vector.make("rl_followers", num_envs=3)
+    venv = vector.make("rl_followers", num_envs=3)
     from rise_formation_env import controllers
 
     ref = controllers.make("nn_rise", venv, variant="stabilised_high_gain")
@@ -134,7 +135,7 @@ def test_exported_sb3_network_equals_sb3_predict_bit_for_bit(tmp_path, algo):
     sb3 = pytest.importorskip("stable_baselines3")
     import gymnasium as gym
 
-    from rise_formation_env.networks import build_mlp, from_sb3, load_weights, mlp_predict
+    from rise_formation_env.learning.networks import build_mlp, from_sb3, load_weights, mlp_predict
 
     rng = np.random.default_rng(1)
     for low, high in (([-1.0, -1.0], [1.0, 1.0]), ([-10.0, -5.0], [10.0, 5.0])):
@@ -229,7 +230,7 @@ def test_a_pickle_bearing_folder_is_refused_and_nothing_of_it_runs(tmp_path, kin
 def test_network_spec_and_weights_are_validated(tmp_path):
     pytest.importorskip("torch")
     pytest.importorskip("safetensors")
-    from rise_formation_env.networks import NetworkSpec
+    from rise_formation_env.learning.networks import NetworkSpec
 
     env = rfe.parallel_env("rl_followers")
     spec = NetworkSpec((24, 8, 2), "tanh", "clip")
@@ -269,7 +270,7 @@ COLUMN_8_VELOCITY = {"action.mode": "velocity", "action.v_max": 10.0, "action.om
 
 
 def _shared_folder(folder, **meta_kw):
-    from rise_formation_env.networks import NetworkSpec
+    from rise_formation_env.learning.networks import NetworkSpec
 
     env = rfe.parallel_env("rl_followers")
     spec = NetworkSpec((24, 8, 2), "tanh", "clip", input_layout=tuple(learned.network_input_layout("raw", env)))
@@ -298,7 +299,7 @@ def test_a_shared_policy_loads_on_a_larger_formation(tmp_path):
     # and equals what the five-follower policy computes for that observation
     pol5 = learned.load_policy(tmp_path)(small)
     np.testing.assert_array_equal(act["F6"], pol5.act_batch(obs["F6"][None, None].repeat(5, axis=1))[0, 0])
-    batched = rfe.vector.make("column_8", num_envs=2, **COLUMN_8_VELOCITY)
+    batched = vector.make("column_8", num_envs=2, **COLUMN_8_VELOCITY)
     o, _ = batched.reset(seed=[0, 1])
     assert learned.load_policy(tmp_path)(batched).act_batch(o).shape == (2, 7, 2)
     res = rfe.evaluate(learned.load_policy(tmp_path), "column_8", seeds=[0], max_cycles=5, **COLUMN_8_VELOCITY)
