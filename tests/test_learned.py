@@ -315,14 +315,17 @@ def test_an_incompatible_layout_is_refused_naming_the_field(tmp_path):
     big = rfe.parallel_env("column_8", **COLUMN_8_VELOCITY)
     data = json.loads((tmp_path / "meta.json").read_text())
     cases = [
-        (lambda d: d["raw_layout"][1].__setitem__(2, "deg"), r"observation field 'bearing': model unit 'deg', env unit 'rad'"),
+        (lambda d: d["raw_layout"][1].__setitem__(2, "deg"),
+         r"observation field 'bearing': model unit 'deg', env unit 'rad'"),
         (lambda d: d["raw_layout"][10].__setitem__(1, 3), r"observation field 'leader_tau': model 3 values, env 2"),
         (lambda d: d["raw_layout"].__setitem__(4, ["speed", 1, "m/s"]),
-         r"observation field 4: model 'speed' \(1 value, m/s\), env 'v' \(1 value, m/s\) \(the env has no such field\)"),
+         r"observation field 4: model 'speed' \(1 value, m/s\), env 'v' \(1 value, m/s\) "
+         r"\(the env has no such field\)"),
         (lambda d: d["raw_layout"].append(["near_obstacles_position", 2, "m"]),
          r"observation field 18: the model has 'near_obstacles_position'"),
         (lambda d: d.__setitem__("action_mode", "torque"), r"action mode: model 'torque', env 'velocity'"),
-        (lambda d: d["extra"].__setitem__("action_scale", [5.0, 5.0]), r"action bounds: model \[5.0, 5.0\], env \[10.0, 5.0\]"),
+        (lambda d: d["extra"].__setitem__("action_scale", [5.0, 5.0]),
+         r"action bounds: model \[5.0, 5.0\], env \[10.0, 5.0\]"),
         (lambda d: d.__setitem__("shared_policy", False), r"agents: model \['F1'.*does not declare shared_policy"),
     ]
     for edit, msg in cases:
