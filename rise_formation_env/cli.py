@@ -605,7 +605,7 @@ def _add_tune_parser(sub) -> None:
 
 def _add_stress_parser(sub) -> None:
     """The ``stress`` subcommand (the obstacle stress suite)."""
-    st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed (issue 11)",
+    st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed",
                         description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.stress):\n"
                                     "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
                                     "stalls (formation error > 5 L_d) and least clearances; optional JSON and heatmap.",

@@ -162,7 +162,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     is_root                 1     --              {0, 1}               1 for the formation leader
     ======================  ====  ==============  ===================  ==========================================
 
-    Optional (issue 11, off by default): ``obstacles.sensing: k_nearest`` appends,
+    Optional (off by default): ``obstacles.sensing: k_nearest`` appends,
     with ``k = obstacles.k`` (default 4), the k nearest obstacle points and, in a
     separate channel, the k nearest robots (:mod:`rise_formation_env.sensing`);
     the observation is then ``24 + 10 k`` wide:
@@ -296,7 +296,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self.possible_agents = [self.robots[k] for k in self.core.controlled]
         self.agents: list[str] = []
         self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
-        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled (issue 11)
+        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled
         self.observation_fields = self.core.obs_fields
         self.dt_control = self.core.dt_control
         self.dt = self.core.dt

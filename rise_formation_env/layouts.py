@@ -209,7 +209,7 @@ OBS = Layout("obs", OBSERVATION_FIELDS)
 #: ``(name, size(config) -> int, enabled(config) -> bool, unit, doc)``. See :func:`observation_layout`.
 OPTIONAL_OBSERVATION_FIELDS: list[tuple[str, Callable, Callable, str, str]] = []
 
-#: ``obstacles.sensing: k_nearest`` (issue 11, :mod:`.sensing`): ``(name, size per slot, unit, doc)``;
+#: ``obstacles.sensing: k_nearest`` (:mod:`.sensing`): ``(name, size per slot, unit, doc)``;
 #: each field has ``size per slot * obstacles.k`` columns. Obstacles (circles, walls) and the other
 #: robots are separate channels, nearest first.
 KNN_FIELDS: tuple[tuple[str, int, str, str], ...] = tuple(

@@ -66,7 +66,7 @@ __all__ = [
 ]
 
 PATH_MODES = ("pingpong", "loop")
-#: ``obstacles.sensing`` modes (issue 11) and the largest ``obstacles.k``
+#: ``obstacles.sensing`` modes and the largest ``obstacles.k``
 SENSING_MODES = ("nearest", "k_nearest")
 K_MAX = 64
 
@@ -209,7 +209,7 @@ class ObstacleField:
         sensing: ``"nearest"`` (the paper's ``s_j``/``theta_js`` only, the
             default) or ``"k_nearest"`` (also the ``k`` nearest obstacle points
             and the ``k`` nearest robots, in separate observation channels:
-            :mod:`rise_formation_env.sensing`; issue 11, not in the paper).
+            :mod:`rise_formation_env.sensing`; not in the paper).
         k: points per ``k_nearest`` channel, an integer in [1, 64] (default 4);
             unused with ``"nearest"``.
     """

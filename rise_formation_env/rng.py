@@ -20,13 +20,11 @@ One source for both backends: :func:`mix`, :func:`stream_base`,
 :func:`normal` call them on arrays, the compiled kernels on scalars, so the
 random *bits* are identical and the normals agree to the last bits of ``log``.
 
-Normals (changed in issue 9): normal ``2k`` and ``2k + 1`` of a draw are the
+Normals: normal ``2k`` and ``2k + 1`` of a draw are the
 two outputs of one Box-Muller transform of uniforms ``2k`` and ``2k + 1``,
 ``r cos(2 pi u)`` and ``r sin(2 pi u)`` with ``r = sqrt(-2 log u')``
-(:func:`normal_pair`). Until then every normal used its own pair of uniforms
-(``i`` and ``n + i``) and only the cosine output: the noise and disturbance
-streams of a seed differ from those of earlier versions (same distribution,
-half the work). ``cos``/``sin(2 pi u)`` are evaluated by :func:`sincos_2pi`
+(:func:`normal_pair`): both outputs are used (half the work of one pair of
+uniforms per normal; the stream change is in CHANGELOG.md). ``cos``/``sin(2 pi u)`` are evaluated by :func:`sincos_2pi`
 (exact argument reduction in ``u`` and fdlibm's polynomials, within 1e-15 of
 ``np.cos(2 * np.pi * u)``), in both backends.
 """

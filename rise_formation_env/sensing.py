@@ -1,4 +1,4 @@
-"""Richer obstacle sensing (issue 11, not in the paper): the ``k`` nearest points, per channel.
+"""Richer obstacle sensing (not in the paper): the ``k`` nearest points, per channel.
 
 With ``obstacles.sensing: k_nearest`` (default ``nearest``: the paper's
 ``s_j``/``theta_js`` only, and the observation is unchanged) every robot also

@@ -1,4 +1,4 @@
-"""Obstacle stress suite (issue 11): seeded procedural obstacle layouts by family.
+"""Obstacle stress suite: seeded procedural obstacle layouts by family.
 
 A *layout* is a fixed list of circular obstacles (the scenario's ordinary
 ``obstacles.circles`` entries: ``center``/``radius`` plus ``velocity`` or a

@@ -179,7 +179,7 @@ class FormationVectorEnv(BuiltinPolicyMixin):
         self.possible_agents: list[str] = [self.robots[k] for k in core.controlled]
         self.agents: list[str] = list(self.possible_agents)
         self.n_agents = A = len(self.agents)
-        self.observation_layout = core.observation_layout()  # + k_nearest channels if enabled (issue 11)
+        self.observation_layout = core.observation_layout()  # + k_nearest channels if enabled
         self.observation_fields = core.obs_fields
         self.dt_control = core.dt_control
         self.dt = core.dt

@@ -467,7 +467,7 @@ def lateral_setpoint_terms(L_d, psi_d, delta):
 
 @jitable
 def sensed_point_terms(x, y, rvx, rvy, v, omega, v_i, theta_ij, ahead, s_min):
-    """A ``k_nearest`` sensed point (issue 11) in the stabilised avoidance's leader-aligned axes.
+    """A ``k_nearest`` sensed point in the stabilised avoidance's leader-aligned axes.
 
     ``(x, y)``: the point from the own disc centre in body axes, ``(rvx, rvy)``: its velocity
     relative to the disc centre (body axes), as observed (:mod:`rise_formation_env.sensing`);
@@ -490,7 +490,7 @@ def sensed_point_terms(x, y, rvx, rvy, v, omega, v_i, theta_ij, ahead, s_min):
 @jitable
 def lateral_deviation_terms(L, psi, L_d, psi_d):
     """Lateral deviation of a follower from its slot, leader-aligned axes (m):
-    ``L sin Ψ - L_d sin Ψ_d`` (issue 11, ``knn_compensate``). Shapes ``(...)``."""
+    ``L sin Ψ - L_d sin Ψ_d`` (``knn_compensate``). Shapes ``(...)``."""
     return L * np.sin(psi) - L_d * np.sin(psi_d)
 
 

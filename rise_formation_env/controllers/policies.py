@@ -134,7 +134,7 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "shift_rate_max": 5.0,
     # ... and at most shift_rate_speed times the leader's speed |v_i| (a follower
     # can follow a sideways-moving set point only at a bounded angle to its
-    # path; issue 11: without it the shift diverged at 1-3 m/s)
+    # path: at low speed an unbounded shift rate turns the follower across its path)
     "shift_rate_speed": 1.0,
     # low-pass time constant (s) of the edge point's velocity estimate
     "rate_tau": 0.02,
@@ -155,7 +155,7 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "safety": "projection",
     "speed_k": 6.0,
     "speed_margin": 0.15,
-    # --- with obstacles.sensing: k_nearest only (issue 11; FormationPolicy._avoid_stabilised):
+    # --- with obstacles.sensing: k_nearest only (FormationPolicy._avoid_stabilised):
     # use the k nearest obstacle points and robots (threat = the obstacle point of least predicted
     # distance with its measured velocity; CBF filter over every sensed point, controllers/safety.py;
     # set point shifted by the own shift minus the leader's, so a follower ignores its leader's swerve)
@@ -172,7 +172,7 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "cbf_omega_max": 6.0,
     # k_nearest: a jump of the threat point restarts its velocity estimate only, not the encounter
     # (side, latched level, extra shift); an encounter starts when the threat level engages.
-    # Opt-in: fixes two 1 m/s stress layouts but stalls four at 5 m/s (see stabilised_high_gain)
+    # Opt-in: helps some slow stress-suite layouts, hurts some fast ones (NNRISEPolicy, Notes)
     "knn_keep_encounter": False,
 }
 
@@ -362,7 +362,7 @@ class FormationPolicy:
                              f"shift_lateral_max ({p['shift_lateral_max']!r})")
         if av == "stabilised" and not p["s_full"] < p["s_d"]:
             raise ValueError(f"{self.name}: s_full ({p['s_full']!r}) must be < s_d ({p['s_d']!r})")
-        # k_nearest avoidance (issue 11): only with the k_nearest observation channels
+        # k_nearest avoidance: only with the k_nearest observation channels
         self.knn = bool(p["knn_avoidance"]) and av == "stabilised" and "near_obstacles_position" in self.layout
         if self.knn:
             self.knn_k = (self.layout["near_obstacles_valid"].stop - self.layout["near_obstacles_valid"].start)
@@ -646,8 +646,10 @@ class FormationPolicy:
            follower does not drift back toward it before it has passed;
            the shift's rate is also bounded by ``shift_rate_speed |v_i|`` (a
            sideways set-point motion the follower can follow at its speed, at
-           most ``atan(shift_rate_speed)`` off its path; issue 11, see the
-           ``stabilised`` variant of :class:`NNRISEPolicy`);
+           most ``atan(shift_rate_speed)`` off its path: at low speed an
+           unbounded rate would ask the nonholonomic follower to drive almost
+           across its path, and the chain behind it spins up;
+           ``tests/test_avoidance_low_speed.py``);
            ``extra`` grows at ``shift_block_rate`` while the safety term holds
            the follower back (to ``shift_lateral_cap``), so a follower stuck in
            front of an obstacle is pushed round it. After the encounter ``δ``
@@ -851,22 +853,27 @@ class NNRISEPolicy(FormationPolicy):
     (31); ``τ̄ = Ŵᵀσ(Vᵀx̂) + μ`` with the RISE term (21),
     ``β1(t)`` of (30) taken with equality and ``α(t)`` of Section IV.
 
-    Variants (``make("nn_rise", env, variant=...)``; each is only a change of
-    the switches below, which can also be set one by one):
+    Variants (``make("nn_rise", env, variant=...)``; each is a set of the
+    switches below, which can also be set one by one; what each does in
+    Scenarios I and II is measured in the reproduction report,
+    ``docs/reproduction.md``):
 
     ``paper``
         Every law as printed with the MODEL.md defaults: ``α(t)`` of Section
-        IV with ``‖Ŵ̇‖`` (exactly 16 at zero error), unbounded ``β1`` (30),
-        (31) without leakage, ``sgn`` in (21), (18) without ``/Δt²``, Section
-        IV gains (``k_s = 35``). Diverges within ~0.1 s in Scenario I.
+        IV with ``‖Ŵ̇‖`` (16 at zero error), unbounded ``β1`` (30), (31)
+        without leakage, ``sgn`` in (21), (18) without ``/Δt²``, Section IV
+        gains (``k_s = 35``). Diverges early in Scenario I (the measured
+        times: the report's Table II and Claim 1).
     ``alpha_w_norm``
-        MODEL.md switch: the ``α(t)`` formula with ``‖Ŵ‖_F`` instead of ``‖Ŵ̇‖_F``.
+        MODEL.md switch: the ``α(t)`` formula with ``‖Ŵ‖_F`` instead of
+        ``‖Ŵ̇‖_F``.
     ``constant_alpha``
-        ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV). Linearising the
-        follower heading loop ((8), (10), (21) with ``k_s = 35``,
-        ``M̄22 = 2.2``) gives a pole pair at ~31 rad/s that crosses into the
-        right half plane at ``α = 16.5``; the printed ``α`` is 16 at zero error
-        and grows with every error term, so it is unstable at once.
+        ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV). The linearised
+        follower heading loop ((8), (10), (21)) loses stability above a
+        critical ``α`` (:func:`.analysis.critical_alpha`, in continuous and
+        in sampled time) that the printed ``α`` reaches at zero error and
+        exceeds as soon as an error grows; the report's Claim 1 gives the
+        values and a constant-``α`` sweep.
     ``bounded_beta``
         ``β1(t)`` of (30) clipped at ``beta1_max = 30`` (``≥ K_β``): (30)
         grows with ``‖Ŵ‖`` and ``‖e‖``, and (31) lets ``‖Ŵ‖`` drift.
@@ -875,64 +882,37 @@ class NNRISEPolicy(FormationPolicy):
         ``-κ_e F ‖e_c‖ Ŵ`` (``kappa_e = 0.1``): (31) has no leakage.
     ``boundary_layer``
         ``sgn(e_c)`` of (21) replaced by ``sat(e_c/φ)``, ``φ = 0.5``. The
-        integrated ``(β1+β2) sgn`` is an infinite-gain integral action: it
-        drives the lightly damped heading mode (ζ ≈ 0.13 at ``α = 5``) into a
-        5 Hz limit cycle, amplified ~7x by each tier of the chain. With
-        ``φ = 0.5`` the small-signal integral gain ``(β1+β2)/φ ≤ 100`` stays
-        below the ``36·(16.5 - α0)`` margin.
+        integrated ``(β1+β2) sgn`` is an infinite-gain integral action that
+        drives the lightly damped heading mode
+        (:func:`.analysis.heading_mode_damping`) into a limit cycle, amplified
+        by each tier of the chain; with ``φ = 0.5`` the small-signal integral
+        gain ``(β1+β2)/φ`` stays below the loop's margin
+        ``(k_s+1)(α_crit - α0)``.
     ``anti_windup``
         Conditional integration (not in the paper): the RISE integral and
         ``Ŵ`` are held while the wheel torque exceeds the action bound.
     ``stabilised``
-        ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` + ``boundary_layer``
-        + ``anti_windup``, and where the scenario has obstacles
-        ``avoidance = "stabilised"`` (:meth:`FormationPolicy._avoid_stabilised`:
-        bounded lateral set-point shift with a kept side instead of (37),
-        law (10) about it instead of (46), a safety term on ``v_c``).
-        Section IV gains. Converges from the Scenario I start, but the heading
-        mode stays lightly damped (ζ ≈ 0.13): a sharp leader manoeuvre rings
-        through the chain and can make the second tier diverge. Scenario II:
-        no collision, no divergence, followers back in formation; the least
-        clearances are measured in the reproduction report (Claim 3) and by
-        ``python -m rise_formation_env.controllers.analysis --scenario2``
-        (the closest robot is F3, whose leader F1 swerves just ahead of it).
-
-        *Low-speed divergence with any obstacle (issue 11, fixed).* Before the
-        fix ``stabilised`` diverged (``|ω| > 50 rad/s``, before 2.3 s) in 1-2
-        of 8 seeds at 1-3 m/s whenever the scenario had an obstacle, even one
-        200 m away, and never without one: only with an obstacle is
-        ``avoidance = "stabilised"`` switched on, and the robots count as
-        obstacles in the paper's sensing. Cause: in the start-up transient
-        (``Ŵ(0) = 0``, the RISE term building up) the robots wiggle at several
-        rad/s, so a neighbour's disc edge moves at 1-4 m/s relative to the
-        formation (``|ṗ|`` mean 1.4-2 m/s for F1/F2 over the first 1.3 s,
-        0.1-0.3 m/s later); extrapolated over ``look_ahead = 0.5 s`` it
-        brings the predicted distance ``s_p`` of the neighbours (1.65-1.9 m)
-        below ``s_d`` and engages the threat level (F1/F2 engaged ~30 % of
-        the first 1.3 s, at 5 m/s too). The lateral shift ``δ`` then moved at
-        up to ``shift_rate_max = 5 m/s`` whatever the speed: a set point
-        moving sideways at ``δ̇`` while the slot moves forward at ``v_i``
-        asks the nonholonomic follower to drive at ``atan(δ̇/v_i)`` to its
-        path, 68-79 deg at 1-2 m/s (45 deg at 5 m/s), and (8) winds ``θ_jr``
-        at ``k2 e2/d``; the chain behind the shifted follower (F3, F4) spun up.
-        Fix: ``|δ̇| <= min(shift_rate_max, shift_rate_speed |v_i|)`` with
-        ``shift_rate_speed = 1`` (at most 45 deg off the path; identical at
-        5 m/s up to the noise of the measured ``v_i``). With no shift
-        (avoidance inactive) nothing changes. Regression test:
-        ``tests/test_avoidance_low_speed.py``. The neighbours' engagement in
-        the start-up transient remains (it is harmless with the bound).
+        ``constant_alpha`` + ``bounded_beta`` + ``sigma_mod`` +
+        ``boundary_layer`` + ``anti_windup`` with the Section IV gains, and
+        where the scenario has obstacles ``avoidance = "stabilised"``
+        (:meth:`FormationPolicy._avoid_stabilised`: a bounded lateral
+        set-point shift with a kept side instead of (37), law (10) about it
+        instead of (46), a safety term on ``v_c``). The heading mode stays
+        lightly damped, so a sharp leader manoeuvre rings through the chain
+        and can make the second tier diverge. Scenario II clearances: the
+        report's Claim 3.
     ``stabilised_high_gain``
-        ``stabilised`` with ``k_s = 100`` (leader and followers, Section IV:
-        35): heading-mode damping ζ ≈ 0.41 instead of 0.13; robust to leader
-        manoeuvres, lower second-tier errors with noise, about 2-3x the
-        noise-driven torque. The recommended variant for Scenario II: no
-        collision with noise on and off, the obstacle clearance held near the
-        safety term's margin, end errors at the obstacle-free noise floor (the
-        measured clearances: the reproduction report, Claim 3).
+        ``stabilised`` with ``k_s = 100`` (leader and followers; Section IV:
+        35): a better damped heading mode, robust to leader manoeuvres, lower
+        second-tier errors with noise, more noise-driven torque. The
+        recommended variant, for Scenario II too. With
+        ``obstacles.sensing: k_nearest`` it also uses the k nearest points
+        (``knn_avoidance``, see Notes).
 
-        *With ``obstacles.sensing: k_nearest`` (issue 11; switch
+    Notes:
+        *Avoidance with ``obstacles.sensing: k_nearest``* (switch
         ``knn_avoidance = True``, inert with the paper's sensing, so there
-        everything above is unchanged, bit for bit).* Three changes to
+        everything above is unchanged, bit for bit). Three changes to
         ``avoidance = "stabilised"``, all from the observation channels of
         :mod:`rise_formation_env.sensing`, followers only (Remark 6):
 
@@ -943,53 +923,43 @@ class NNRISEPolicy(FormationPolicy):
            sensed, and its velocity relative to the formation is the measured
            one (relative velocity + own, minus the leader's ``(v_i, 0)``,
            low-passed with ``rate_tau``, restarted from the measurement when
-           the point jumps) instead of a backward difference that starts at 0.
-           A follower in the wedge no longer sees a real obstacle only once it
-           is nearer than its neighbours (~1.85 m), and a head-on mover is
-           engaged from the sensing range (5 m) on.
+           the point jumps) rather than a backward difference that starts at
+           0. A follower in the wedge sees a real obstacle before it is
+           nearer than its neighbours, and a head-on mover is engaged from
+           the sensing range on.
         2. *CBF safety filter over every sensed point*
-           (:mod:`rise_formation_env.controllers.safety`, replaces the
+           (:mod:`rise_formation_env.controllers.safety`, in place of the
            single-point projection of step 6): ``v_c`` is the least change of
            the nominal one with ``u·n_i <= w_i·n_i + k_v (s_i - s_stop)`` for
            all k obstacle points and k robots (``w_i`` the point's ground
            velocity: movers are handled with their speed), solved by
            :func:`~rise_formation_env.controllers.safety.cbf_project`
-           (``cbf_sweeps`` passes; ``k_v = speed_k``, ``s_stop = body_radius +
-           speed_margin``); the filtered turn rate is bounded by
-           ``cbf_omega_max = 6 rad/s`` (the filter turns at ``u_y / 0.2 m``;
-           unbounded, a follower pressed against an obstacle at 1 m/s spun up
-           to ``|ω| > 50 rad/s``; 3 rad/s is too little to get round).
+           (``cbf_sweeps`` passes; ``k_v = speed_k``,
+           ``s_stop = body_radius + speed_margin``); the filtered turn rate is
+           bounded by ``cbf_omega_max`` (the filter turns at ``u_y / 0.2 m``;
+           without a bound a follower pressed against an obstacle spins up).
         3. *A follower ignores its leaders' swerves* (``knn_compensate``): its
            set point is shifted by its own lateral shift minus its leaders'
-           measured lateral deviation from their slots (each robot's ``L sin Ψ
-           - L_d sin Ψ_d``, broadcast like its velocity and summed up the chain
-           of robots this policy drives, low-passed with ``lead_tau = 0.2 s``),
-           so it holds its own lane while a leader avoids, and avoids with its
-           own sensing only what lies on that lane. Before, the chain passed
-           every swerve down (a follower was dragged into the obstacle its
-           leader had just avoided and stalled there). The leaders' *measured*
-           deviation is used, not their intended shift: a leader that the
-           filter pushes round the other side would otherwise send its
-           follower into the obstacle.
-        4. *Opt-in, off by default:* ``knn_keep_encounter = True`` -- a noisy
-           jump of the threat point does not restart the encounter (issue 11,
-           stress suite ``cluster`` 1 m/s layout 1 and ``sweep`` 1 m/s layout 0). The threat point jumping by
-           more than ``obstacle_jump_distance`` restarts only its velocity
-           estimate; the encounter (passing side, latched level, the extra
-           shift while held back) starts only when the threat level engages
-           and is kept while it stays engaged (the side still flips by
-           :func:`.laws.keep_side`). Before, the sensor noise on the range
-           (``s`` of a follower pressed against an obstacle varied 0.33-0.74 m
-           from sample to sample) made the point "jump" in most samples, each
-           jump re-chose the side (-sgn p_y, or outward within ``side_tie`` of
-           dead ahead: it flipped hundreds of times) and reset the extra
-           shift, so a follower held in front of an obstacle (F3 in the
-           cluster: pressed against it from 14 s on, all 8 seeds) never got
-           round it and was left behind (``formation error > 5 L_d``). With the
-           switch on, those two layouts pass (8/8 seeds each), but the full
-           suite (``python benchmarks/stress_suite.py``, commit b6d004f) then
-           stalls both ``cluster`` and both ``gate`` layouts at 5 m/s (k_nearest
-           60/64 layouts in all), so it is not the default.
+           measured lateral deviation from their slots (each robot's
+           ``L sin Ψ - L_d sin Ψ_d``, broadcast like its velocity and summed
+           up the chain of robots this policy drives, low-passed with
+           ``lead_tau``), so it holds its own lane while a leader avoids and
+           avoids with its own sensing only what lies on that lane. The
+           leaders' *measured* deviation is used, not their intended shift: a
+           leader that the filter pushes round the other side would otherwise
+           send its follower into the obstacle.
+        4. *Opt-in, off by default:* ``knn_keep_encounter = True`` keeps the
+           encounter (passing side, latched level, the extra shift while held
+           back) when the threat point jumps by more than
+           ``obstacle_jump_distance``; the jump restarts only the point's
+           velocity estimate, and an encounter starts only when the threat
+           level engages (the side still flips by :func:`.laws.keep_side`).
+           Range noise on a follower pressed against an obstacle otherwise
+           makes the point jump in most samples, each jump re-choosing the
+           side and resetting the extra shift. It helps some slow layouts of
+           the stress suite and hurts some fast ones
+           (``python benchmarks/stress_suite.py`` measures both), so it is
+           not the default.
 
         Both backends run these: the numba policy kernel calls the same
         equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,

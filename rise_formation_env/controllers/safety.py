@@ -1,4 +1,4 @@
-"""Control-barrier-function safety filter over every sensed point (issue 11, not in the paper).
+"""Control-barrier-function safety filter over every sensed point (not in the paper).
 
 Used by ``nn_rise``'s ``stabilised_high_gain`` when the scenario enables
 ``obstacles.sensing: k_nearest`` (:mod:`rise_formation_env.sensing`): the
