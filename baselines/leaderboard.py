@@ -11,7 +11,8 @@ wraps, through the residual code path), a no-feedback baseline (every follower
 holds its leader's velocity) and every model folder under ``baselines/models/``.
 All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
 ``100-104``), which training never used (checked against each model's
-``meta.json``). The issue-7 targets are evaluated from these numbers.
+``meta.json``). The learned baselines' targets (:func:`targets`: completion, errors against the
+reference, training budget) are evaluated from these numbers.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ ANALYTIC = (
 )
 #: the reference the targets compare with.
 REFERENCE = "nn_rise/stabilised_high_gain"
-#: training budget of a headline model (issue 7), s.
+#: training budget of a headline model, s (a target: a shipped model trains within it).
 WALL_LIMIT_S = 30 * 60
 
 
@@ -154,7 +155,7 @@ def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
 
 
 def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
-    """The issue-7 targets: ``(target, met, evidence)``, computed from the rows."""
+    """The learned baselines' targets: ``(target, met, evidence)``, computed from the rows."""
     by = {r["label"]: r for r in rows}
     ref = by[REFERENCE]
     ref_sep = {f: v["separation_error_m"] for f, v in ref["per_follower"].items()}
@@ -346,7 +347,7 @@ def main(argv: list[str] | None = None) -> str:
                "(each `meta.json` records the load average at the end of training).")
     doc = "\n\n".join([
         "# Leaderboard: learned policies against the analytic controllers", header, seeds_note, velocity_note,
-        "## Targets (issue 7)", t["targets"],
+        "## Targets of the learned baselines", t["targets"],
         "## Summary", t["summary"],
         "## Separation error per follower (m)", t["separation"],
         "## Bearing error per follower (rad)", t["bearing"],

@@ -7,7 +7,7 @@ alternating ``--pairs`` times, so that both see the same machine load; reported:
 time (``time.process_time``, best of 5 blocks) per (environment, robot) sample of
 ``act_batch`` on ``--envs`` environments replaying the observations of a short
 Scenario I run, the median per tree and the ratio B/A. ``--cold`` also measures the
-cold compile (CPU s, env kernel and the policy variant together, as issue 9 states it) in
+cold compile (CPU s, env kernel and the policy variant together, as the throughput target states it) in
 a fresh cache folder per run. Writes nothing
 outside a temporary folder::
 

@@ -1,4 +1,4 @@
-"""Wall time of the reference controllers on Scenario I (issue 3's benchmark).
+"""Wall time of the reference controllers on Scenario I.
 
 Measures
 

@@ -9,7 +9,7 @@ Runs, in order, the commands that write the tracked results:
   default set);
 * ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``soak``: the README's soak block (10^6 steps per setup, a few minutes; not in the default set);
-* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite of issue 11
+* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
   leaderboard block, from the shipped models in ``baselines/models/`` (about a minute; retraining a

@@ -1,4 +1,4 @@
-"""Soak test: memory and speed over a long run of every face (issue 10's campaign).
+"""Soak test: memory and speed over a long run of every face.
 
 Steps three configurations for ``--steps`` env-steps each (default 10^6),
 resetting finished episodes as the faces do:

@@ -1,4 +1,4 @@
-"""The obstacle stress suite of issue 11 (maintainer step ``python benchmarks/regenerate_docs.py stress``).
+"""The obstacle stress suite (maintainer step ``python benchmarks/regenerate_docs.py stress``).
 
 Runs :data:`rise_formation_env.stress.SUITE_RUNS` (the printed law, ``stabilised``,
 ``stabilised_high_gain`` and ``computed_torque/stabilised``, each with the paper's

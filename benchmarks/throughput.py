@@ -409,7 +409,7 @@ def _fmt_mem(b) -> str:
     return "-" if b is None else f"{b / 2**20:,.1f} MiB"
 
 
-#: issue 9's throughput targets: (row, at least env-steps/s, at least this ratio against the peer, peer)
+#: the throughput targets: (row, at least env-steps/s, at least this ratio against the peer, peer)
 TARGETS = (("parallel", 40_000, 30.0, "mpe2"), ("batched_4096", 2_000_000, 4.0, "vmas"))
 
 
@@ -559,7 +559,7 @@ def main(argv=None) -> int:
     targets = _target_lines(res, big, ratio)
     if targets:
         res["targets"] = targets
-        lines += ["", "targets (issue 9), from the rows above:"] + [f"  {t['text']}" for t in targets]
+        lines += ["", "throughput targets, from the rows above:"] + [f"  {t['text']}" for t in targets]
     if res["scaling"]:
         lines += ["", f"{'robots/env':>10s} {'envs':>6s} {'env-steps/s':>14s} {'ns per robot-step':>18s} {'vs 6 robots':>12s}"]
         base = next((s["ns_per_robot_step"] for s in res["scaling"] if "error" not in s), None)

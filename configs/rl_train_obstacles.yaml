@@ -1,4 +1,4 @@
-# Training scenario for learned followers among obstacles (issue 7): a straight
+# Training scenario for learned followers among obstacles: a straight
 # run as Scenario II at 4-6 m/s for 30 s, with 2-8 random circles (0.3-0.8 m)
 # 15-140 m ahead and up to 6 m to either side, 30 % of them moving at
 # 0.2-1 m/s in any direction. A 1.2 m lane along the leader's path is kept free

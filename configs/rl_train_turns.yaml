@@ -1,4 +1,4 @@
-# Training scenario for learned followers (issue 7): rl_followers with a new
+# Training scenario for learned followers: rl_followers with a new
 # reference at every reset, drawn from the env's seeded generator: 2-5 C^2 bump
 # turns, left or right, 30-100 deg over 4-6 s, 2-8 s apart, at 4-6 m/s, and
 # initial offsets up to 0.2-0.5 m. The ranges keep every slot reachable within

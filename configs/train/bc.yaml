@@ -1,5 +1,5 @@
 # Behaviour cloning of nn_rise/stabilised_high_gain (velocity mode) on rl_followers
-# (issue 7, point 3): expert rollouts with exploration noise on the executed command
+# expert rollouts with exploration noise on the executed command
 # (DART; the labels are the expert's), an MLP fitted by mean squared error.
 #   python baselines/train_bc.py --config configs/train/bc.yaml --out runs/bc
 scenario: rl_followers

@@ -1,5 +1,5 @@
 # From-scratch PPO with a linearly decaying learning rate (no reference controller in the loop) on rl_followers, on the rotation-invariant
-# features of rise_formation_env.features (issue 7, point 3). The learner acts in [-1, 1]^2, scaled by
+# features of rise_formation_env.features. The learner acts in [-1, 1]^2, scaled by
 # the action bound (v_max, omega_max); parameter sharing across the five followers.
 #   python baselines/train_sb3.py --config configs/train/ppo_features_lr_decay.yaml --out runs/ppo_scratch_decay
 algorithm: ppo

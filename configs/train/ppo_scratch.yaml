@@ -1,10 +1,10 @@
-# From-scratch PPO for the followers (issue 7): no reference controller in the loop, one network shared by
+# From-scratch PPO for the followers: no reference controller in the loop, one network shared by
 # the five followers (make_sb3_vec_env), the rotation-invariant features of rise_formation_env.features,
 # velocity mode with the learner acting in [-1, 1]^2 scaled by (v_max, omega_max) (baselines/train_sb3.py;
 # with SB3 alone: rise_formation_env.training.normalized_actions, then fold_action_scale before saving).
 # Trained on the randomised-turn scenario rl_train_turns only; evaluated on rl_followers (seeds 100-104).
 #   python baselines/train_sb3.py --config configs/train/ppo_scratch.yaml --out runs/ppo_scratch
-# Measured (issue 7 research runs, SB3 + these wrappers, seed 0): 5/5 complete on rl_followers 100-104 at
+# Measured (research runs, SB3 + these wrappers, seed 0): 5/5 complete on rl_followers 100-104 at
 # every checkpoint from 0.5M agent-steps; separation errors within 3x nn_rise/stabilised_high_gain from 1M.
 # Why the scaled actions: with the raw Box [-10, 10] x [-5, 5] (SB3's default initial std) and everything
 # else equal, the run completes 0/5 at 0.5M (diverging at ~2.5 s: SB3's Gaussian starts at v_c = 0 m/s and

@@ -1,4 +1,4 @@
-# Residual RL on top of nn_rise/stabilised_high_gain in velocity mode (issue 7, point 3):
+# Residual RL on top of nn_rise/stabilised_high_gain in velocity mode:
 # the action is the reference law's command plus a learned correction bounded by
 # (0.3 m/s, 0.5 rad/s); with a zero correction the policy is the reference.
 #   python baselines/train_sb3.py --config configs/train/residual.yaml --out runs/residual
