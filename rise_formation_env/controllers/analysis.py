@@ -6,7 +6,11 @@
    row of (10), (9) for ``e_2``, and the RISE term (21) as the PI law
    ``τ̄_2 = (k_s+1) e_5 + (k_s+1) α ∫ e_5`` on ``M̄_22 ω̇ = τ̄_2`` (NN output,
    ``sgn`` term and friction left out) -- for the Section IV gains, and the
-   ``α`` at which they cross into the right half plane;
+   ``α`` at which they cross into the right half plane; the same loop as the
+   simulation runs it, sampled with a sample-and-hold torque and the
+   controller's states integrated by forward Euler at the control step
+   (:func:`sampled_heading_loop_matrix`), and its critical ``α``; the damping
+   ratio of the heading mode (:func:`heading_mode_damping`);
 2. one closed-loop run per controller/variant on a scenario (time to
    divergence, per-follower errors, peak wheel torque).
 
@@ -34,6 +38,8 @@ __all__ = [
     "heading_loop_matrix",
     "heading_loop_poles",
     "critical_alpha",
+    "sampled_heading_loop_matrix",
+    "heading_mode_damping",
     "closed_loop_summary",
     "scenario2_summary",
     "SCENARIO2_RUNS",
@@ -75,13 +81,87 @@ def heading_loop_poles(alpha: float, **kw: float) -> np.ndarray:
     return np.linalg.eigvals(heading_loop_matrix(alpha, **kw))
 
 
-def critical_alpha(lo: float = 0.1, hi: float = 1e4, **kw: float) -> float:
-    """Smallest ``α`` at which the heading loop becomes unstable (bisection)."""
-    if np.max(heading_loop_poles(hi, **kw).real) < 0:
+def _expm(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (small matrices, double precision)."""
+    n = max(0, int(np.ceil(np.log2(max(np.linalg.norm(M, 1), 1e-300)))) + 1)
+    A = M / 2.0**n
+    E, term = np.eye(len(M)), np.eye(len(M))
+    for k in range(1, 20):
+        term = term @ A / k
+        E = E + term
+    for _ in range(n):
+        E = E @ E
+    return E
+
+
+def sampled_heading_loop_matrix(
+    alpha: float,
+    dt: float = 0.001,
+    k_s: float = 35.0,
+    v_i: float = 5.0,
+    d: float = 0.4,
+    k2: float = 5.0,
+    k3: float = 16.5,
+    M22: float = 2.2,
+) -> np.ndarray:
+    """Transition matrix over one control step ``dt`` (s) of the heading loop of
+    :func:`heading_loop_matrix` as the simulation runs it.
+
+    State ``x_k = (e_2, θ_j, ω_j, θ_jr, z)`` at sample ``k``. The plant
+    (``ė_2 = -v_i θ_j - d ω_j`` (9), ``θ̇_j = ω_j``, ``M̄_22 ω̇_j = τ̄_2``) is
+    exact over the step with the torque held (sample and hold); the
+    controller computes ``ω_c`` (10) and ``τ̄_2 = (k_s+1)(ω_c - ω_j) + z`` from
+    the sampled state and integrates ``θ_jr`` (8) and the RISE integral
+    ``z`` (21) by forward Euler, as the policies do. Stable iff every
+    eigenvalue lies inside the unit circle.
+    """
+    kp, ki = k_s + 1.0, (k_s + 1.0) * alpha
+    Ap = np.array([[0.0, -v_i, -d], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    Bp = np.array([0.0, 0.0, 1.0 / M22])
+    aug = np.zeros((4, 4))
+    aug[:3, :3], aug[:3, 3] = Ap, Bp
+    E = _expm(aug * dt)
+    Ad, Bd = E[:3, :3], E[:3, 3]
+    wc = np.array([k2 / d, -k3 / d, 0.0, (k3 - v_i) / d, 0.0])
+    ec = wc - np.array([0.0, 0.0, 1.0, 0.0, 0.0])
+    tau = kp * ec + np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+    A = np.zeros((5, 5))
+    A[:3, :3] = Ad
+    A[:3] += np.outer(Bd, tau)
+    A[3] = [dt * k2 / d, 0.0, 0.0, 1.0 - dt * v_i / d, 0.0]
+    A[4] = dt * ki * ec
+    A[4, 4] += 1.0
+    return A
+
+
+def heading_mode_damping(alpha: float, **kw: float) -> float:
+    """Damping ratio ``ζ = -Re p / |p|`` of the least damped oscillatory pole pair of
+    :func:`heading_loop_matrix` (negative when it is unstable)."""
+    p = heading_loop_poles(alpha, **kw)
+    osc = p[np.abs(p.imag) > 1e-9]
+    if not len(osc):
+        return float("nan")
+    q = osc[np.argmax(osc.real)]
+    return float(-q.real / abs(q))
+
+
+def critical_alpha(lo: float = 0.1, hi: float = 1e4, dt: float | None = None, **kw: float) -> float:
+    """Smallest ``α`` at which the heading loop becomes unstable (bisection).
+
+    ``dt=None``: the continuous-time loop (:func:`heading_loop_matrix`, a pole
+    crosses into the right half plane); ``dt`` (s): the sampled loop of
+    :func:`sampled_heading_loop_matrix` (an eigenvalue leaves the unit circle).
+    """
+    def stable(a: float) -> bool:
+        if dt is None:
+            return bool(np.max(heading_loop_poles(a, **kw).real) < 0)
+        return bool(np.max(np.abs(np.linalg.eigvals(sampled_heading_loop_matrix(a, dt, **kw)))) < 1.0)
+
+    if stable(hi):
         return float("inf")
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        if np.max(heading_loop_poles(mid, **kw).real) < 0:
+        if stable(mid):
             lo = mid
         else:
             hi = mid
@@ -273,7 +353,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"heading loop, k_s=35, alpha={a_:5.1f}: oscillatory poles {np.round(osc[:1], 2)}, "
               f"max Re {np.max(p.real):+.3f}")
     for ks in (35.0, 60.0, 100.0):
-        print(f"critical alpha for k_s={ks:5.1f}: {critical_alpha(k_s=ks):.2f}")
+        print(f"critical alpha for k_s={ks:5.1f}: {critical_alpha(k_s=ks):.2f} (continuous time), "
+              f"{critical_alpha(dt=0.001, k_s=ks):.2f} (sampled at 1 ms, torque held)")
+    for a_ in (5.0, 10.0, 15.0):
+        print(f"heading-mode damping ratio, k_s=35, alpha={a_:5.1f}: {heading_mode_damping(a_):.3f}")
     over = {} if a.tau_max is None else {"robot.tau_max": a.tau_max}
     for r in a.runs:
         name, variant = r.split("/")
