@@ -457,6 +457,22 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
                         sensing=sensing, k=int(k))
 
 
+def relative_luminance(rgb: Sequence[float]) -> float:
+    """WCAG relative luminance of an sRGB colour with channels in [0, 1] (alpha ignored)."""
+    def lin(c: float) -> float:
+        return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+    r, g, b = (lin(float(c)) for c in rgb[:3])
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b
+
+
+def text_color_on(rgb: Sequence[float]) -> str:
+    """``"black"`` or ``"white"``, whichever contrasts more with the background ``rgb`` (WCAG contrast
+    ratio: black wins above a relative luminance of about 0.179)."""
+    lum = relative_luminance(rgb)
+    return "black" if (lum + 0.05) / 0.05 >= 1.05 / (lum + 0.05) else "white"
+
+
 def plot_heatmap(report: StressReport, path: str) -> None:
     """Heatmap PNG: families x speeds, colour = fraction of layouts collision- and divergence-free."""
     import matplotlib
@@ -474,8 +490,8 @@ def plot_heatmap(report: StressReport, path: str) -> None:
         txt[i, j] = f"{c['ok']}/{c['layouts']}" + (f"\n{c['stalled']} stall" if c["stalled"] else "")
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(speeds) + 2.5), 0.55 * len(fams) + 1.8))
     im = ax.imshow(M, cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
-    for (i, j), s in txt.items():
-        ax.text(j, i, s, ha="center", va="center", fontsize=8)
+    for (i, j), s in txt.items():  # black or white by the cell's luminance
+        ax.text(j, i, s, ha="center", va="center", fontsize=8, color=text_color_on(im.cmap(im.norm(M[i, j]))))
     ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
     ax.set_yticks(range(len(fams)), fams)
     ax.set_xlabel("reference speed (m/s)")
