@@ -441,7 +441,8 @@ class _BatchFace:
 
 
 def _record(face: Any, rec: HistoryRecorder, seeds: Sequence[int], progress: ProgressFn | None, label: str,
-            probe: Callable | None, probe_stride: int, done_steps: int, total: int, max_cycles: int) -> None:
+            probe: Callable | None, probe_stride: int, done_steps: int, total: int, max_cycles: int,
+            probe_dense: int = 0) -> None:
     """Run ``face`` (seeds ``seeds`` side by side) until every environment's first episode ended."""
     tick = max(1, max_cycles // 20)
     E = rec.E
@@ -456,7 +457,7 @@ def _record(face: Any, rec: HistoryRecorder, seeds: Sequence[int], progress: Pro
             break
         term, done = face.step(act, rec)
         n += 1
-        if probe is not None and n % probe_stride == 0:
+        if probe is not None and (n <= probe_dense or n % probe_stride == 0):
             rec.append_extra(face.ia["t"], probe(face.policy))
         for e in np.flatnonzero(rec.live & done):
             rec.end("collision" if term[e] and np.any(face.ia["collision"][e]) else "horizon", e)
@@ -468,7 +469,7 @@ def _record(face: Any, rec: HistoryRecorder, seeds: Sequence[int], progress: Pro
 
 def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: bool = False, pose_stride: int = 10,
                     progress: ProgressFn | None = None, label: str = "", probe: Callable | None = None,
-                    probe_stride: int = 100, fuse: bool = True) -> list[EpisodeHistory]:
+                    probe_stride: int = 100, fuse: bool = True, probe_dense: int = 0) -> list[EpisodeHistory]:
     """The recorded history of one episode per seed: the one evaluation path.
 
     Args:
@@ -478,7 +479,7 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
             ``policy.reset_batch`` / ``policy.act_batch``).
         policy: the policy, built for ``env``.
         seeds: one episode each (environment and policy reset with that seed).
-        pose_stride, progress, label, probe, probe_stride: as for :func:`evaluate`
+        pose_stride, progress, label, probe, probe_stride, probe_dense: as for :func:`evaluate`
             (``label`` is the progress message).
         fuse: with ``batched=False``, a reference policy on numba (and no probe) runs inside the
             compiled env step (:func:`rise_formation_env.rollout.run_episode`: the same histories,
@@ -494,7 +495,7 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
     if batched:
         face = _BatchFace(env, policy, len(seeds))
         rec = _recorder(env, pose_stride, len(seeds), face.columns)
-        _record(face, rec, seeds, progress, label, probe, probe_stride, 0, total, max_cycles)
+        _record(face, rec, seeds, progress, label, probe, probe_stride, 0, total, max_cycles, probe_dense)
         return [rec.history(e) for e in range(len(seeds))]
     from . import rollout
 
@@ -510,7 +511,7 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
                 progress((k + 1) * max_cycles, total, label)
             continue
         _record(_ParallelFace(env, policy), rec, [seed], progress, label, probe, probe_stride, k * max_cycles, total,
-                max_cycles)
+                max_cycles, probe_dense)
         out.append(rec.history())
     return out
 
@@ -541,6 +542,7 @@ def evaluate(
     pose_stride: int = 10,
     probe: Callable[[Any], Mapping[str, np.ndarray]] | None = None,
     probe_stride: int = 100,
+    probe_dense: int = 0,
     **overrides: Any,
 ) -> EvaluationResult:
     """Run one whole episode per seed and return the Table II metrics.
@@ -565,6 +567,8 @@ def evaluate(
             ``probe_stride`` control samples (``E = 1`` in the sequential
             path); the values land in ``histories[i].extra`` (diagnostics such
             as NN weight norms; not part of the JSON).
+        probe_dense: also call ``probe`` at every one of the first ``probe_dense``
+            control samples (a run that diverges early still has a full series).
         **overrides: env overrides (``max_cycles=2000``, ``noise=False``,
             dotted config fields).
 
@@ -593,12 +597,12 @@ def evaluate(
     if use_batch:
         label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
         histories = record_episodes(venv, policy, seeds, batched=True, pose_stride=pose_stride, progress=progress,
-                                    label=label, probe=probe, probe_stride=probe_stride)
+                                    label=label, probe=probe, probe_stride=probe_stride, probe_dense=probe_dense)
     else:
         policy = _policy_for(policy_or_name, env, variant, params)
         label = f"{_names(policy_or_name, policy, variant)[0]} on {env.config.name}"
         histories = record_episodes(env, policy, seeds, pose_stride=pose_stride, progress=progress, label=label,
-                                    probe=probe, probe_stride=probe_stride)
+                                    probe=probe, probe_stride=probe_stride, probe_dense=probe_dense)
     wall = time.perf_counter() - t0
     name, var = _names(policy_or_name, policy, variant)
     metrics = [episode_metrics(h) for h in histories]

@@ -16,7 +16,10 @@ from .evaluation import EvaluationResult
 from .verdicts import _div_text, _json_overrides, _noisy, _num, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
-           "followers_inside_turn", "SMOOTH_WINDOW_S"]
+           "followers_inside_turn", "share_ylim", "alpha_sweep_bars", "DIAGNOSTIC_LABELS", "SMOOTH_WINDOW_S"]
+
+#: the controller internals of the diagnostics figure: (``EpisodeHistory.extra`` key, y label in mathtext)
+DIAGNOSTIC_LABELS = (("alpha", r"$\alpha(t)$"), ("beta1", r"$\beta_1(t)$"), ("W_norm", r"$\|\hat W\|_F$"))
 
 
 def _mpl():
@@ -73,8 +76,8 @@ def plot_errors(ax_sep, ax_brg, h, title: str = "", legend: bool = True, smooth:
     if h.diverged and h.divergence_time is not None:
         for ax in (ax_sep, ax_brg):
             ax.axvline(h.divergence_time, color="k", ls="--", lw=0.8)
-        ax_sep.text(h.divergence_time, ax_sep.get_ylim()[1], f"diverged at {h.divergence_time:.2f} s ", va="top",
-                    ha="right", fontsize=7)
+        ax_sep.text(h.divergence_time, 0.98, f"diverged at {h.divergence_time:.2f} s ", va="top",
+                    ha="right", fontsize=7, transform=ax_sep.get_xaxis_transform())
     ax_sep.set_title(title, fontsize=9)
     for ax in (ax_sep, ax_brg):
         ax.grid(True, color="#e6e6e6", lw=0.6)
@@ -101,6 +104,30 @@ def running_mean(x: np.ndarray, n: int) -> np.ndarray:
     lo = np.clip(i - n // 2, 0, len(x))
     hi = np.clip(i - n // 2 + n, 0, len(x))
     return (c[hi] - c[lo]) / (hi - lo)
+
+
+def share_ylim(axes: Sequence) -> tuple[float, float] | None:
+    """Give every axis of ``axes`` the union of their y-ranges (one scale per figure row); returns it."""
+    axes = [ax for ax in axes if ax is not None]
+    if not axes:
+        return None
+    lims = [ax.get_ylim() for ax in axes]
+    lo, hi = min(min(a, b) for a, b in lims), max(max(a, b) for a, b in lims)
+    for ax in axes:
+        ax.set_ylim(lo, hi)
+    return lo, hi
+
+
+def alpha_sweep_bars(results: Sequence[EvaluationResult]) -> list[dict]:
+    """The bars of the constant-alpha figure, one per run (first seed), in the given order:
+    ``label`` (α), ``height`` (simulated seconds) and ``capped`` -- the run reached its horizon, so the
+    bar is the horizon, not a time to divergence."""
+    out = []
+    for r in results:
+        capped = r.diverged["per_seed"][0]["ended"] == "horizon"
+        out.append({"label": f"{r.params['alpha0']:g}", "height": float(r.per_seed[0]["sim_time_s"]),
+                    "capped": capped})
+    return out
 
 
 def error_legend_handles(h, smoothed: bool = False) -> list:
@@ -298,7 +325,8 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
             cap = _turn_inset(ax, h)
             if cap:
                 captions.append(cap)
-        fig.legend(handles=trajectory_legend_handles(g.names, links=True), loc="outside right upper", fontsize=8)
+        handles = trajectory_legend_handles(g.names, links=True)
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
         fig.suptitle("Trajectories, Scenario I with noise and disturbances (cf. Fig. 5)"
                      + (f"; inset: {captions[0]}" if captions else ""))
         out["fig5_trajectories"] = _save(fig, os.path.join(out_dir, "fig5_trajectories.png"))
@@ -310,9 +338,15 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
             return
         fig = Figure(figsize=(4.6 * len(panels), 5.8), layout="constrained")
         gs = fig.add_gridspec(2, len(panels))
+        rows: tuple[list, list] = ([], [])
         for i, (k, lab) in enumerate(panels):
-            plot_errors(fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i]), hist(k),
-                        f"{lab}, {_seed_shown(results[k])}", legend=False, smooth=_noisy(results[k]))
+            ax_s, ax_b = fig.add_subplot(gs[0, i]), fig.add_subplot(gs[1, i])
+            plot_errors(ax_s, ax_b, hist(k), f"{lab}, {_seed_shown(results[k])}", legend=False,
+                        smooth=_noisy(results[k]))
+            rows[0].append(ax_s)
+            rows[1].append(ax_b)
+        for row in rows:  # one y-range per row: the controllers compare by eye
+            share_ylim(row)
         h0 = hist(panels[0][0])
         handles = error_legend_handles(h0, smoothed=any(_noisy(results[k]) for k, _ in panels))
         fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
@@ -357,43 +391,52 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
     if diag:
         from .rendering import robot_color
 
+        from .reproduction_report import probe_sampling_text
+
         fig = Figure(figsize=(4.6 * len(diag), 7), layout="constrained")
         gs = fig.add_gridspec(3, len(diag))
         for i, (k, lab) in enumerate(diag):
             h = hist(k)
             ex = h.extra
-            for row, (name, ylabel) in enumerate((("alpha", "α(t)"), ("beta1", "β1(t)"), ("W_norm", "‖Ŵ‖_F"))):
+            for row, (name, ylabel) in enumerate(DIAGNOSTIC_LABELS):
                 ax = fig.add_subplot(gs[row, i])
                 if name in ex:
                     for j, rn in enumerate(h.robots):
                         ax.plot(ex["t"], ex[name][:, j], color=robot_color(j), lw=0.8, label=rn)
-                else:
-                    ax.text(0.5, 0.5, "not used by this controller", ha="center", va="center",
-                            transform=ax.transAxes, fontsize=8)
-                ax.set_ylabel(ylabel)
-                ax.grid(True, color="#e6e6e6", lw=0.6)
+                    ax.set_ylabel(ylabel)
+                    ax.grid(True, color="#e6e6e6", lw=0.6)
+                else:  # a quantity this controller does not have: no empty axes
+                    ax.set_axis_off()
+                    ax.text(0.5, 0.5, f"{ylabel}: not part of this controller", ha="center", va="center",
+                            transform=ax.transAxes, fontsize=9, color="#606060")
                 if row == 0:
                     ax.set_title(lab, fontsize=9)
-                    if ax.lines:
-                        ax.legend(fontsize=6, ncol=3)
+                if ax.lines and not any(a.get_legend() for a in fig.axes):
+                    ax.legend(fontsize=6, ncol=3)
                 if row == 2:
                     ax.set_xlabel("t (s)")
-        fig.suptitle(f"Controller internals (sampled every 10 ms), {_seed_shown(results[diag[0][0]])}")
+        fig.suptitle(f"Controller internals ({probe_sampling_text()}), {_seed_shown(results[diag[0][0]])}")
         out["fig_diagnostics"] = _save(fig, os.path.join(out_dir, "fig_diagnostics.png"))
 
     # alpha sweep
     sweep = sorted(((k, r) for k, r in results.items() if k.startswith("alpha_sweep/")),
                    key=lambda kr: kr[1].params.get("alpha0", 0))
     if sweep:
-        fig = Figure(figsize=(6, 3.5), layout="constrained")
+        from matplotlib.patches import Patch
+
+        fig = Figure(figsize=(6.4, 3.8), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
-        a = [r.params["alpha0"] for _, r in sweep]
-        tdiv = [r.per_seed[0]["sim_time_s"] for _, r in sweep]
-        colors = ["#2e86c1" if r.completed_seeds else "#c0392b" for _, r in sweep]
-        ax.bar([f"{x:g}" for x in a], tdiv, color=colors)
+        bars = alpha_sweep_bars([r for _, r in sweep])
+        style = {True: dict(facecolor="#aed6f1", edgecolor="#2e86c1", hatch="//"), False: dict(facecolor="#c0392b")}
+        for b in bars:
+            ax.bar(b["label"], b["height"], **style[b["capped"]])
+        horizon = max(r.horizon_s for _, r in sweep)
         ax.set_xlabel("constant α")
-        ax.set_ylabel("time until the run ended (s)")
-        ax.set_title(f"NN/RISE with constant α, Scenario I without noise, {_seed_shown(sweep[0][1])} "
-                     "(red: ended early)", fontsize=9)
+        ax.set_ylabel("simulated time (s)")
+        handles = [Patch(**style[False], label="diverged: time to divergence"),
+                   Patch(**style[True], label=f"no divergence within {horizon:g} s (the run's horizon)")]
+        ax.legend(handles=handles, loc="upper right", fontsize=7)
+        ax.set_ylim(0, horizon * 1.3)
+        ax.set_title(f"NN/RISE with constant α, Scenario I without noise, {_seed_shown(sweep[0][1])}", fontsize=9)
         out["fig_alpha_sweep"] = _save(fig, os.path.join(out_dir, "fig_alpha_sweep.png"))
     return out

@@ -49,7 +49,8 @@ QUICK_SEEDS = "0"
 QUICK_MAX_CYCLES = 5000
 
 #: Constant-alpha sweep (ideal Scenario I, ``SWEEP_HORIZON_S``): where does the RISE loop lose stability?
-ALPHA_SWEEP = (5.0, 10.0, 15.0, 16.0, 17.0, 20.0, 30.0)
+#: Finer between 10 and 16, where the sampled loop loses stability (the report's Claim 1 says why).
+ALPHA_SWEEP = (5.0, 10.0, 11.0, 12.0, 13.0, 14.0, 15.0, 16.0, 17.0, 20.0, 30.0)
 SWEEP_HORIZON_S = 5.0
 
 
@@ -202,6 +203,12 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
 # ---------------------------------------------------------------------------
 
 
+#: controller internals (``α``, ``β1``, ``‖Ŵ‖_F``): sampled every ``PROBE_STRIDE`` control samples, and at
+#: every one of the first ``PROBE_DENSE`` (the printed laws diverge within the first second)
+PROBE_STRIDE = 10
+PROBE_DENSE = 1000
+
+
 def _probe(policy) -> dict[str, np.ndarray]:
     from .controllers import laws
 
@@ -216,7 +223,8 @@ def _probe(policy) -> dict[str, np.ndarray]:
 def execute(run: Run) -> EvaluationResult:
     """Evaluate one run (in a worker process); keep a thinned first-seed history if asked."""
     res = evaluate(run.controller, run.scenario, list(run.seeds), run.variant, params=dict(run.params),
-                   probe=_probe if run.probe else None, probe_stride=10, pose_stride=20,
+                   probe=_probe if run.probe else None, probe_stride=PROBE_STRIDE, probe_dense=PROBE_DENSE,
+                   pose_stride=20,
                    **dict(run.overrides))
     res.histories = [res.histories[0].downsample(20)] if run.history and res.histories else []
     return res

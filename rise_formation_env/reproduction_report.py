@@ -49,35 +49,76 @@ def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str
     return "\n".join(lines)
 
 
-def _variant_docs() -> dict[str, str]:
-    """The "Variants" part of each controller's docstring (the controllers engineer's
-    own account of what each variant changes and why), as markdown."""
+#: a variant entry's heading line in a controller docstring: ````name```` or ````a```` / ````b````
+_VARIANT_HEAD = re.compile(r"``[^`]+``(?: / ``[^`]+``)*")
+#: Sphinx cross-reference roles, shown as plain code in the report
+_ROLE = re.compile(r":(?:func|meth|mod|class|data|attr|obj):`~?\.?([^`]+)`")
+#: the width the quoted descriptions are wrapped to (characters, before the ``> `` of the quote)
+WRAP_WIDTH = 100
+
+
+def variant_entries(doc: str) -> tuple[str, list[tuple[list[str], list[str]]]]:
+    """The "Variants" section of a controller docstring (numpy style): its intro sentence and one
+    ``(names, paragraphs)`` per entry.
+
+    An entry starts at an unindented line holding only the variant name(s) (````paper```` or
+    ````sigma_mod```` / ````e_mod````); its indented lines are the description, paragraphs split at
+    blank lines. The section ends at the next unindented line that is not an entry heading (e.g.
+    ``Notes:``), so nothing after it is quoted.
+    """
     import inspect
 
+    lines = inspect.cleandoc(doc or "").splitlines()
+    k = next((i for i, ln in enumerate(lines) if ln.startswith("Variants")), None)
+    if k is None:
+        return "", []
+    intro, i = [], k
+    while i < len(lines) and lines[i].strip():
+        intro.append(lines[i].strip())
+        i += 1
+    entries: list[tuple[list[str], list[str]]] = []
+    for ln in lines[i:]:
+        st = ln.strip()
+        if not st:
+            if entries and entries[-1][1] and entries[-1][1][-1]:
+                entries[-1][1].append("")
+            continue
+        if not ln[0].isspace():
+            if not _VARIANT_HEAD.fullmatch(st):
+                break
+            entries.append((re.findall(r"``([^`]+)``", st), [""]))
+            continue
+        if entries:
+            entries[-1][1][-1] = (entries[-1][1][-1] + " " + st).strip()
+    return " ".join(intro), [(names, [p for p in paras if p]) for names, paras in entries]
+
+
+def _markdown_text(text: str) -> str:
+    """reST inline markup of a docstring as markdown: ````x```` -> ```x```, roles -> code."""
+    return _ROLE.sub(r"`\1`", text.replace("``", "`"))
+
+
+def _variant_docs() -> dict[str, str]:
+    """The "Variants" part of each controller's docstring (the controllers engineer's
+    own account of what each variant changes and why), as markdown wrapped to
+    :data:`WRAP_WIDTH` columns: one paragraph per variant, ``**`name`** — description``."""
+    import textwrap
+
     from . import controllers
+
+    def wrap(text: str) -> str:
+        return textwrap.fill(text, WRAP_WIDTH, break_long_words=False, break_on_hyphens=False)
 
     out: dict[str, str] = {}
     for name, cls in (("nn_rise", controllers.NNRISEPolicy), ("nn", controllers.NNPolicy),
                       ("computed_torque", controllers.ComputedTorquePolicy)):
-        doc = inspect.cleandoc(cls.__doc__ or "")
-        k = doc.find("Variants")
-        text = (doc[k:] if k >= 0 else doc).replace("``", "`")
-        paras: list[str] = []
-        cur = ""
-        for ln in text.splitlines():
-            st = ln.strip()
-            if not st:
-                if cur:
-                    paras.append(cur)
-                cur = ""
-            elif re.fullmatch(r"`[^`]+`( / `[^`]+`)*", st):
-                if cur:
-                    paras.append(cur)
-                cur = f"**{st}** — "
-            else:
-                cur = (cur + " " + st) if cur and not cur.endswith("— ") else cur + st
-        if cur:
-            paras.append(cur)
+        intro, entries = variant_entries(cls.__doc__ or "")
+        paras = [wrap(_markdown_text(intro))] if intro not in ("", "Variants:") else []
+        for names, body in entries:
+            head = " / ".join(f"**`{n}`**" for n in names)
+            first, rest = (body[0], body[1:]) if body else ("", [])
+            paras.append(wrap(f"{head} — {_markdown_text(first)}"))
+            paras += [wrap(_markdown_text(p)) for p in rest]
         out[name] = "\n\n".join(paras)
     return out
 
@@ -179,7 +220,79 @@ def _alpha_sweep_context(R, a16: float) -> dict[str, Any] | None:
         else:
             threshold = (f"No clean threshold: ran with α = {', '.join(f'{a:g}' for a in stable)}; failed with α = "
                          f"{', '.join(f'{a:g}' for a in unstable)}.")
-    return {"horizon_s": SWEEP_HORIZON_S, "seed": sweep[0][1].seeds[0], "cells": cells, "threshold": threshold}
+    return {"horizon_s": SWEEP_HORIZON_S, "seed": sweep[0][1].seeds[0], "cells": cells, "threshold": threshold,
+            "why": _alpha_gap_text(sweep, stable, unstable)}
+
+
+def _control_dt(scenario: str = "paper_scenario1_ideal") -> float:
+    from .config import load_scenario
+
+    sim = load_scenario(scenario).sim
+    return float(sim.dt * sim.physics_steps_per_action)
+
+
+def _tiers(scenario: str = "paper_scenario1_ideal") -> dict[str, int]:
+    """Robot -> its depth in the formation tree (the root 0, the robots following it 1, ...)."""
+    from .config import load_scenario
+    from .formation import build_graph
+
+    g = build_graph(load_scenario(scenario).formation)
+    depth: dict[str, int] = {}
+    for k, n in enumerate(g.names):  # topological order: a leader before its followers
+        depth[n] = 0 if g.parent[k] < 0 else depth[g.names[g.parent[k]]] + 1
+    return depth
+
+
+def probe_sampling_text(dt: float | None = None) -> str:
+    """How the controller internals are sampled (:data:`.reproduction_plan.PROBE_STRIDE`, ``PROBE_DENSE``)."""
+    from .reproduction_plan import PROBE_DENSE, PROBE_STRIDE
+
+    dt = _control_dt() if dt is None else dt
+    return (f"sampled at every {dt * 1e3:g} ms control step for the first {PROBE_DENSE * dt:g} s and every "
+            f"{PROBE_STRIDE * dt * 1e3:g} ms after")
+
+
+def _names(xs: Sequence[str]) -> str:
+    xs = list(xs)
+    return xs[0] if len(xs) == 1 else ", ".join(xs[:-1]) + " and " + xs[-1]
+
+
+def _alpha_gap_text(sweep, stable: Sequence[float], unstable: Sequence[float]) -> str | None:
+    """Why the constant-alpha sweep fails below the continuous-time limit of the linear analysis:
+    the sampled-loop limit and the heading-mode damping (:mod:`.controllers.analysis`) and, measured
+    in the failing sweep runs, which robots (by tier of the formation tree) reached the torque bound."""
+    if not stable or not unstable:
+        return None
+    try:
+        from .controllers import analysis
+    except ImportError:  # pragma: no cover
+        return None
+    dt = _control_dt()
+    crit, crit_dt = analysis.critical_alpha(), analysis.critical_alpha(dt=dt)
+    a_ok, a_bad = max(stable), min(unstable)
+    zeta = "; ".join(f"{analysis.heading_mode_damping(a):.3f} at α = {a:g}" for a in dict.fromkeys((5.0, a_ok, a_bad)))
+    tiers = _tiers()
+    at_bound = []
+    hit_tiers: set[int] = set()
+    for a0, r in sweep:
+        if r.completed_seeds:
+            continue
+        hit = [n for n, t in r.saturation_time_s.items() if t > 0.0]
+        hit_tiers.update(tiers.get(n, -1) for n in hit)
+        at_bound.append(f"α = {a0:g}: {_names(hit) if hit else 'none'}")
+    text = (f"Why the sweep fails below α = {crit:.2f}: that limit is of one follower behind a leader that drives "
+            f"straight, in continuous time. Run as the simulation runs it, with the torque held over each "
+            f"{dt * 1e3:g} ms control step and `θ_jr` and the RISE integral integrated by forward Euler "
+            f"(`analysis.critical_alpha(dt={dt:g})`), the same loop loses stability at α = {crit_dt:.2f}. Below "
+            f"that the heading mode is barely damped (damping ratio {zeta}; `analysis.heading_mode_damping`), and "
+            f"in the formation only the first tier follows a leader that drives straight: each further tier "
+            f"follows a robot that oscillates. Robots at the wheel-torque bound in the runs that failed: "
+            + "; ".join(at_bound) + ".")
+    if hit_tiers and min(hit_tiers) >= 2:
+        first = sorted(n for n, t in tiers.items() if t == 1)
+        text += (f" The first tier ({_names(first)}) never reached it: the loop is lost down the chain, where "
+                 f"the robots follow oscillating leaders and saturate, outside the linear model.")
+    return text
 
 
 def _internals_lines(R) -> tuple[list[str], list[str]]:
@@ -196,8 +309,8 @@ def _internals_lines(R) -> tuple[list[str], list[str]]:
                     parts.append(f"{lab} from {_num(float(np.nanmax(arr[0])), 2)} (first sample) to "
                                  f"{_num(float(np.nanmax(arr[-1])), 2)} (last), max {_num(float(np.nanmax(arr)), 2)}")
             h = r.histories[0]
-            lines.append(f"{k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, sampled every "
-                         f"10 ms until t = {ex['t'][-1]:.2f} s{' (diverged)' if h.diverged else ''}: "
+            lines.append(f"{k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, "
+                         f"{probe_sampling_text()} until t = {ex['t'][-1]:.2f} s{' (diverged)' if h.diverged else ''}: "
                          + "; ".join(parts) + ".")
     drift = []
     for k in ("I_noisy/nn/paper", "I_noisy/nn/stabilised", "I_noisy/nn_rise/stabilised", "I_ideal/nn/paper"):
@@ -231,6 +344,7 @@ def _claim1_context(R, V, nn_rise_vars, nn_vars) -> dict[str, Any]:
         from .controllers import analysis
 
         poles = {"critical": analysis.critical_alpha(), "at5": np.max(analysis.heading_loop_poles(5.0).real),
+                 "critical_sampled": analysis.critical_alpha(dt=_control_dt()), "dt_ms": _control_dt() * 1e3,
                  "printed": np.max(analysis.heading_loop_poles(a16).real)}
     except ImportError:  # pragma: no cover
         poles = None
@@ -322,6 +436,34 @@ def _stress_summary(stress: Any) -> dict[str, Any] | None:
     return {"markdown": stress_markdown(stress), "source": str(source), "wall_time_s": wall}
 
 
+def budget_note(meta: Mapping[str, Any]) -> str:
+    """The "Running it" sentence on the seed budget, for the run that was made: a smoke run (``--quick``
+    or cut episodes) says it is one and names the full command; a full run with the default seeds says
+    why they are the default; other seeds say what the default is."""
+    from .reproduction_plan import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II, QUICK_MAX_CYCLES
+
+    defaults = f"Scenario I {DEFAULT_SEEDS_I}, Scenario II {DEFAULT_SEEDS_II}"
+    full = "full-length episodes with the default seeds: `rise-formation reproduce` without `--quick`/`--max-cycles`"
+    if meta.get("quick"):
+        cut = meta.get("max_cycles_override") or QUICK_MAX_CYCLES
+        return (f"a smoke run (`--quick`: one seed, episodes cut to {cut} control samples) that checks the pipeline, "
+                f"not the paper; the report proper uses {full} ({defaults}).")
+    if meta.get("max_cycles_override") is not None:
+        return (f"episodes cut to {meta['max_cycles_override']} control samples (`--max-cycles`), so the numbers "
+                f"do not reproduce the paper; the report proper uses {full} ({defaults}).")
+    if (str(meta.get("seeds_i")), str(meta.get("seeds_ii"))) == (DEFAULT_SEEDS_I, DEFAULT_SEEDS_II):
+        return ("the defaults, chosen so that the whole plan fits in 10 minutes on a 2-core machine; more seeds "
+                "with `--seeds-i/--seeds-ii`.")
+    return f"chosen with `--seeds-i/--seeds-ii` (defaults: {defaults})."
+
+
+#: the commands a report without the stress suite names (``rise-formation stress``, then ``reproduce --stress``)
+STRESS_HINT = {
+    "run": "rise-formation stress --controller nn_rise --variant stabilised_high_gain --layouts 2 --json stress.json",
+    "add": "rise-formation reproduce --stress stress.json",
+}
+
+
 def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run], figures: Mapping[str, str],
                    report_dir: str, meta: Mapping[str, Any], stress: Any = None,
                    videos: Mapping[str, str] | None = None, smoke: bool = False) -> dict[str, Any]:
@@ -354,6 +496,8 @@ def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run],
         "claim3": _claim3_context(R, V, fol, cmd),
         "stress": _stress_context(stress),
         "stress_summary": _stress_summary(stress),
+        "stress_hint": STRESS_HINT,
+        "budget_note": budget_note(meta),
         "smoke": {"quick": bool(meta.get("quick")), "max_cycles": meta["max_cycles_override"]} if smoke else None,
         "videos": [({r.key: r.label for r in runs}.get(key, key), os.path.relpath(p, report_dir).replace(os.sep, "/"),
                     key) for key, p in (videos or {}).items()],

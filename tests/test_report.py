@@ -48,7 +48,10 @@ def test_report_shows_the_measured_verdicts_and_meta(two_runs, tmp_path):
             assert f"**{v.verdict}**" in text, key
     # one timing row per result, none for the runs that did not run
     assert text.count("| yes |") + text.count("| no |") == len(results)
-    assert text.endswith("|\n\n") and "Stress suite" not in text
+    assert text.endswith("|\n\n") and "### Stress suite: generated" not in text
+    # without stress results the report says so and names the commands that add them
+    assert "### Stress suite: not in this report" in text and "--stress stress.json" in text
+    assert "episodes cut to 40 control samples (`--max-cycles`)" in text.split("## Running it")[1]
 
 
 def test_optional_stress_section(two_runs, tmp_path):

@@ -907,7 +907,8 @@ class NNRISEPolicy(FormationPolicy):
         second-tier errors with noise, more noise-driven torque. The
         recommended variant, for Scenario II too. With
         ``obstacles.sensing: k_nearest`` it also uses the k nearest points
-        (``knn_avoidance``, see Notes).
+        (``knn_avoidance``; how: the Notes of the ``NNRISEPolicy``
+        docstring).
 
     Notes:
         *Avoidance with ``obstacles.sensing: k_nearest``* (switch
