@@ -267,7 +267,7 @@ def test_batched_equals_sequential_with_a_diverging_reference_controller():
     if not hasattr(vec, "make") or not hasattr(ctl, "make"):
         pytest.skip("vector env or controllers not there yet")
     probe = lambda pol: {"W_norm": ctl.laws.frobenius_norm(pol.W)}  # noqa: E731
-    kw = dict(seeds=[0, 1, 2], max_cycles=1500, probe=probe, probe_stride=50, pose_stride=7)
+    kw = dict(seeds=[0, 1, 2], max_cycles=1500, probe=probe, probe_stride=50, probe_dense=20, pose_stride=7)
     a = evaluate("nn_rise", "paper_scenario1", variant="paper", batched=False, **kw)
     b = evaluate("nn_rise", "paper_scenario1", variant="paper", batched=True, **kw)
     assert b.batched and not a.batched
@@ -276,6 +276,9 @@ def test_batched_equals_sequential_with_a_diverging_reference_controller():
         for name in ("t", "separation_error", "bearing_error", "tau", "pose", "pose_t", "clearance_robots"):
             np.testing.assert_array_equal(getattr(ha, name), getattr(hb, name), err_msg=name)
         assert ha.extra.keys() == hb.extra.keys()
+        # probe_dense: every one of the first 20 samples, then every 50th
+        np.testing.assert_allclose(np.diff(ha.extra["t"][:20]), 0.001, atol=1e-9)
+        assert ha.extra["t"][20] == pytest.approx(0.05)
         for k in ha.extra:
             np.testing.assert_array_equal(ha.extra[k], hb.extra[k])
         assert (ha.ended, ha.diverged, ha.divergence_time) == (hb.ended, hb.diverged, hb.divergence_time)
