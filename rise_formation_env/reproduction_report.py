@@ -270,6 +270,8 @@ def _alpha_gap_text(sweep, stable: Sequence[float], unstable: Sequence[float]) -
     dt = _control_dt()
     crit, crit_dt = analysis.critical_alpha(), analysis.critical_alpha(dt=dt)
     a_ok, a_bad = max(stable), min(unstable)
+    if a_bad >= crit:  # the sweep agrees with the continuous-time limit: nothing to explain
+        return None
     zeta = "; ".join(f"{analysis.heading_mode_damping(a):.3f} at α = {a:g}" for a in dict.fromkeys((5.0, a_ok, a_bad)))
     tiers = _tiers()
     at_bound = []

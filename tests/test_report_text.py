@@ -164,3 +164,24 @@ def test_dark_green_of_the_heatmap_gets_white_text():
 
     assert text_color_on(mpl.colormaps["RdYlGn"](1.0)) == "white"
     assert text_color_on(mpl.colormaps["RdYlGn"](0.5)) == "black"
+
+
+def _sweep_run(alpha0, completed, sat):
+    return SimpleNamespace(params={"alpha0": alpha0}, completed_seeds=[0] if completed else [],
+                           saturation_time_s=sat)
+
+
+def test_alpha_gap_text_names_the_sampled_limit_and_the_saturated_tiers():
+    zero = {n: 0.0 for n in ("L", "F1", "F2", "F3", "F4", "F5")}
+    sweep = [(10.0, _sweep_run(10.0, True, zero)),
+             (12.0, _sweep_run(12.0, False, dict(zero, F5=0.2))),
+             (15.0, _sweep_run(15.0, False, dict(zero, F3=0.1, F4=0.3, F5=0.4)))]
+    text = rr._alpha_gap_text(sweep, [10.0], [12.0, 15.0])
+    assert f"α = {analysis.critical_alpha(dt=0.001):.2f}" in text and f"{analysis.critical_alpha():.2f}" in text
+    assert "α = 12: F5; α = 15: F3, F4 and F5." in text
+    assert "The first tier (F1 and F2) never reached it" in text
+    # a first-tier robot at the bound: no claim that the first tier held
+    sweep[1] = (12.0, _sweep_run(12.0, False, dict(zero, F1=0.2)))
+    assert "never reached it" not in rr._alpha_gap_text(sweep, [10.0], [12.0, 15.0])
+    # a sweep that fails only above the continuous limit needs no explanation
+    assert rr._alpha_gap_text(sweep, [10.0, 16.0], [17.0]) is None
