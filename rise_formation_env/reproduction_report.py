@@ -248,7 +248,7 @@ def probe_sampling_text(dt: float | None = None) -> str:
     from .reproduction_plan import PROBE_DENSE, PROBE_STRIDE
 
     dt = _control_dt() if dt is None else dt
-    return (f"sampled at every {dt * 1e3:g} ms control step for the first {PROBE_DENSE * dt:g} s and every "
+    return (f"sampled at every control step ({dt * 1e3:g} ms) for the first {PROBE_DENSE * dt:g} s and every "
             f"{PROBE_STRIDE * dt * 1e3:g} ms after")
 
 
@@ -282,8 +282,8 @@ def _alpha_gap_text(sweep, stable: Sequence[float], unstable: Sequence[float]) -
         hit = [n for n, t in r.saturation_time_s.items() if t > 0.0]
         hit_tiers.update(tiers.get(n, -1) for n in hit)
         at_bound.append(f"α = {a0:g}: {_names(hit) if hit else 'none'}")
-    text = (f"Why the sweep fails below α = {crit:.2f}: that limit is of one follower behind a leader that drives "
-            f"straight, in continuous time. Run as the simulation runs it, with the torque held over each "
+    text = (f"Why the sweep fails below α = {crit:.2f}: that limit holds for one follower behind a leader that "
+            f"drives straight, in continuous time. Run as the simulation runs it, with the torque held over each "
             f"{dt * 1e3:g} ms control step and `θ_jr` and the RISE integral integrated by forward Euler "
             f"(`analysis.critical_alpha(dt={dt:g})`), the same loop loses stability at α = {crit_dt:.2f}. Below "
             f"that the heading mode is barely damped (damping ratio {zeta}; `analysis.heading_mode_damping`), and "
