@@ -1,7 +1,7 @@
 """User-facing text speaks of the project: no internal issue numbers, no commit anecdotes.
 
 Scanned: the package (docstrings, strings and comments of every module, the report templates),
-``configs/``, ``docs/*.md``, and the scripts under ``benchmarks/`` and ``baselines/`` (their help
+``configs/``, ``docs/*.md``, the package metadata (``pyproject.toml``, ``setup.py``) and the scripts under ``benchmarks/`` and ``baselines/`` (their help
 texts and printed strings). ``CHANGELOG.md`` holds the history and is not scanned. A generated
 document (its header says "do not edit by hand") may name the commit it was measured at
 (provenance), so only the issue-number rule applies to it.
@@ -29,6 +29,7 @@ def _files() -> list[str]:
         for dirpath, dirnames, files in os.walk(os.path.join(ROOT, top)):
             dirnames[:] = [d for d in dirnames if d != "__pycache__"]  # symlinked folders are not walked
             out += [os.path.join(dirpath, f) for f in files if f.endswith(exts)]
+    out += [os.path.join(ROOT, f) for f in ("pyproject.toml", "setup.py")]
     docs = os.path.join(ROOT, "docs")
     out += [os.path.join(docs, f) for f in os.listdir(docs) if f.endswith(".md")]
     return sorted(out)
