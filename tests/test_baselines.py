@@ -1,4 +1,4 @@
-"""The learned baselines (issue 7): residual policies, behaviour cloning, the Minari export, the
+"""The learned baselines: residual policies, behaviour cloning, the Minari export, the
 training scripts end to end, and the model folder's loading errors."""
 
 import json

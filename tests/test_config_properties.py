@@ -1,4 +1,4 @@
-"""Property-based campaign over scenario configurations (issue 10).
+"""Property-based campaign over scenario configurations.
 
 Hypothesis draws dotted overrides and whole scenario dicts -- every leaf field
 of the shipped Scenario I / II configurations, with values of the wrong type,

@@ -86,7 +86,7 @@ CASES = [
     ("paper_scenario1", "nn", "paper", 3000, None, {}, False),
     ("paper_scenario1", "computed_torque", "paper", 3000, None, {}, False),
     # (46), diverges (~0.3 s): obstacles at the start so that (46) engages before that (with the
-    # shipped layout the printed law diverged before reaching them once the noise stream changed, issue 9)
+    # shipped layout the printed law diverged before reaching them once the noise stream changed)
     ("paper_scenario2", "nn_rise", "paper", 2000, AT_START, {}, True),
     ("paper_scenario2", "nn_rise", "stabilised", 2500, NEAR_OBSTACLES, {}, True),  # (10) about (37)
     ("paper_scenario2", "nn", "stabilised_high_gain", 2500, NEAR_OBSTACLES, {}, True),
@@ -149,7 +149,7 @@ def test_numba_matches_numpy_avoidance_switches(name, variant, params):
     _assert_agree(ref, pol, A_ref, A)
 
 
-#: NEAR_OBSTACLES (a mover included) sensed by the k_nearest channels (issue 11), noise on
+#: NEAR_OBSTACLES (a mover included) sensed by the k_nearest channels, noise on
 KNN_OBSTACLES = {**NEAR_OBSTACLES, "obstacles.sensing": "k_nearest", "obstacles.k": 4}
 KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev", "av_pdot", "av_lead")
 

@@ -1,4 +1,4 @@
-"""Copies and pickles continue bit for bit (issue 10, defects 1, 2 and 10).
+"""Copies and pickles continue bit for bit.
 
 Every face (ParallelEnv, AEC env, batched env, SB3 adapter, single-agent env)
 and every reference policy is copied mid-episode with ``copy.deepcopy`` and

@@ -1,4 +1,4 @@
-"""Edge inputs at every face (issue 10, defects 3, 5, 6, 7, 8, 9 and 11).
+"""Edge inputs at every face.
 
 Each test is the regression test of one defect of the fault campaign: a bad
 input fails at once, with an error that names the field (or agent, or

@@ -1,4 +1,4 @@
-"""The environment's documentation, version id and Gymnasium registration (issue 8, points 6-7)."""
+"""The environment's documentation, version id and Gymnasium registration."""
 
 from __future__ import annotations
 

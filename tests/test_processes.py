@@ -1,4 +1,4 @@
-"""Processes after the parallel kernel (issue 10, defect 4).
+"""Processes after the parallel kernel.
 
 A batch of >= 64 environments steps with numba's ``prange`` kernel. With GNU
 OpenMP as numba's threading layer, a ``fork()``-ed child that then ran a

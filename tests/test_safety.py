@@ -1,4 +1,4 @@
-"""CBF safety filter (issue 11, controllers/safety.py) and the k_nearest avoidance of stabilised_high_gain."""
+"""CBF safety filter (controllers/safety.py) and the k_nearest avoidance of stabilised_high_gain."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""k_nearest sensing (issue 11): channels against hand-placed obstacles, config errors, numpy vs numba."""
+"""k_nearest sensing: channels against hand-placed obstacles, config errors, numpy vs numba."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Obstacle stress suite (issue 11): generator determinism and validity, a tiny run end to end."""
+"""Obstacle stress suite: generator determinism and validity, a tiny run end to end."""
 
 import json
 

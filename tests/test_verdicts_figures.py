@@ -1,4 +1,4 @@
-"""Verdict criteria (one source for stdout, JSON and report) and the report figures (issue 8, points 10-11)."""
+"""Verdict criteria (one source for stdout, JSON and report) and the report figures."""
 
 from __future__ import annotations
 
