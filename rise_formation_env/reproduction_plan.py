@@ -220,13 +220,28 @@ def _probe(policy) -> dict[str, np.ndarray]:
     return out
 
 
+#: the kept first-seed history: every ``HISTORY_STRIDE``-th sample, but at least ``HISTORY_MIN_POINTS``
+#: samples when the episode has them (a run that diverges within a second is kept whole)
+HISTORY_STRIDE = 20
+HISTORY_MIN_POINTS = 1000
+
+
+def history_stride(n_samples: int) -> int:
+    """The thinning stride of a kept history of ``n_samples`` samples (figures only)."""
+    return max(1, min(HISTORY_STRIDE, int(n_samples) // HISTORY_MIN_POINTS))
+
+
 def execute(run: Run) -> EvaluationResult:
     """Evaluate one run (in a worker process); keep a thinned first-seed history if asked."""
     res = evaluate(run.controller, run.scenario, list(run.seeds), run.variant, params=dict(run.params),
                    probe=_probe if run.probe else None, probe_stride=PROBE_STRIDE, probe_dense=PROBE_DENSE,
                    pose_stride=20,
                    **dict(run.overrides))
-    res.histories = [res.histories[0].downsample(20)] if run.history and res.histories else []
+    if run.history and res.histories:
+        h = res.histories[0]
+        res.histories = [h.downsample(history_stride(len(h.t)))]
+    else:
+        res.histories = []
     return res
 
 

@@ -185,3 +185,11 @@ def test_alpha_gap_text_names_the_sampled_limit_and_the_saturated_tiers():
     assert "never reached it" not in rr._alpha_gap_text(sweep, [10.0], [12.0, 15.0])
     # a sweep that fails only above the continuous limit needs no explanation
     assert rr._alpha_gap_text(sweep, [10.0, 16.0], [17.0]) is None
+
+
+def test_kept_histories_thin_long_runs_only():
+    from rise_formation_env.reproduction_plan import HISTORY_STRIDE, history_stride
+
+    assert history_stride(40_000) == HISTORY_STRIDE  # 40 s at 1 ms: 2,000 points
+    assert history_stride(270) == 1  # diverged at 0.27 s: every sample
+    assert history_stride(5_000) == 5
