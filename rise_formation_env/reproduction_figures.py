@@ -431,12 +431,25 @@ def write_figures(results: Mapping[str, EvaluationResult], out_dir: str) -> dict
         for b in bars:
             ax.bar(b["label"], b["height"], **style[b["capped"]])
         horizon = max(r.horizon_s for _, r in sweep)
+        lines = []
+        try:  # the linear analysis's limits, placed between the swept values (categorical axis)
+            from .controllers import analysis
+            from .reproduction_report import _control_dt
+
+            alphas = [r.params["alpha0"] for _, r in sweep]
+            for crit, lab, ls in ((analysis.critical_alpha(), "linear limit, continuous time", "--"),
+                                  (analysis.critical_alpha(dt=_control_dt()), "linear limit, sampled", ":")):
+                if alphas[0] <= crit <= alphas[-1]:
+                    x = float(np.interp(crit, alphas, np.arange(len(alphas))))
+                    lines.append(ax.axvline(x, color="#404040", ls=ls, lw=1.0, label=f"{lab}: α = {crit:.2f}"))
+        except ImportError:  # pragma: no cover
+            pass
         ax.set_xlabel("constant α")
         ax.set_ylabel("simulated time (s)")
         handles = [Patch(**style[False], label="diverged: time to divergence"),
                    Patch(**style[True], label=f"no divergence within {horizon:g} s (the run's horizon)")]
-        ax.legend(handles=handles, loc="upper right", fontsize=7)
-        ax.set_ylim(0, horizon * 1.3)
+        ax.legend(handles=handles + lines, loc="upper right", fontsize=7)
+        ax.set_ylim(0, horizon * 1.5)
         ax.set_title(f"NN/RISE with constant α, Scenario I without noise, {_seed_shown(sweep[0][1])}", fontsize=9)
         out["fig_alpha_sweep"] = _save(fig, os.path.join(out_dir, "fig_alpha_sweep.png"))
     return out
