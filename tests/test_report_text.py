@@ -15,11 +15,11 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from rise_formation_env import controllers  # noqa: E402
-from rise_formation_env import reproduction_report as rr  # noqa: E402
-from rise_formation_env.controllers import analysis  # noqa: E402
-from rise_formation_env.reproduction_figures import DIAGNOSTIC_LABELS, alpha_sweep_bars, share_ylim  # noqa: E402
-from rise_formation_env.reproduction_plan import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II, QUICK_MAX_CYCLES  # noqa: E402
-from rise_formation_env.stress import relative_luminance, text_color_on  # noqa: E402
+from rise_formation_env.report import reproduction_report as rr  # noqa: E402
+from rise_formation_env.report import stability as analysis  # noqa: E402
+from rise_formation_env.report.reproduction_figures import DIAGNOSTIC_LABELS, alpha_sweep_bars, share_ylim  # noqa: E402
+from rise_formation_env.report.reproduction_plan import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II, QUICK_MAX_CYCLES  # noqa: E402
+from rise_formation_env.bench.stress import relative_luminance, text_color_on  # noqa: E402
 
 # -- the quoted "Variants" sections ------------------------------------------------------------------
 
@@ -188,7 +188,7 @@ def test_alpha_gap_text_names_the_sampled_limit_and_the_saturated_tiers():
 
 
 def test_kept_histories_thin_long_runs_only():
-    from rise_formation_env.reproduction_plan import HISTORY_STRIDE, history_stride
+    from rise_formation_env.report.reproduction_plan import HISTORY_STRIDE, history_stride
 
     assert history_stride(40_000) == HISTORY_STRIDE  # 40 s at 1 ms: 2,000 points
     assert history_stride(270) == 1  # diverged at 0.27 s: every sample

@@ -48,15 +48,15 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from rise_formation_env.formation import kinematic_error, reference_heading_rate, wrap_angle
-from rise_formation_env.backends import resolve_backend
-from rise_formation_env.rng import check_seed
+from ..sim.formation import kinematic_error, reference_heading_rate, wrap_angle
+from ..sim.backends import resolve_backend
+from ..sim.rng import check_seed
 
-from . import kernels as _kernels
+from . import sample_kernel as _kernels
 from . import laws
 from . import safety
 
-from rise_formation_env import dynamics as _dyn
+from ..sim import dynamics as _dyn
 
 _wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
 
@@ -245,7 +245,7 @@ def _check_params(controller: str, allowed: Mapping[str, Any], params: Mapping[s
         else repr(v)  # noqa: E731
     unknown = sorted(set(params) - set(allowed))
     if unknown:
-        from rise_formation_env.config import did_you_mean
+        from ..sim.config import did_you_mean
 
         hint = did_you_mean(unknown[0], allowed)
         where = f"{field}: " if field else f"{controller}: "
@@ -870,10 +870,11 @@ class NNRISEPolicy(FormationPolicy):
     ``constant_alpha``
         ``α ≡ α0 = 5`` (drops ``α1(t)`` of Section IV). The linearised
         follower heading loop ((8), (10), (21)) loses stability above a
-        critical ``α`` (:func:`.analysis.critical_alpha`, in continuous and
-        in sampled time) that the printed ``α`` reaches at zero error and
-        exceeds as soon as an error grows; the report's Claim 1 gives the
-        values and a constant-``α`` sweep.
+        critical ``α``
+        (:func:`rise_formation_env.report.stability.critical_alpha`, in
+        continuous and in sampled time) that the printed ``α`` reaches at
+        zero error and exceeds as soon as an error grows; the report's
+        Claim 1 gives the values and a constant-``α`` sweep.
     ``bounded_beta``
         ``β1(t)`` of (30) clipped at ``beta1_max = 30`` (``≥ K_β``): (30)
         grows with ``‖Ŵ‖`` and ``‖e‖``, and (31) lets ``‖Ŵ‖`` drift.
@@ -884,8 +885,9 @@ class NNRISEPolicy(FormationPolicy):
         ``sgn(e_c)`` of (21) replaced by ``sat(e_c/φ)``, ``φ = 0.5``. The
         integrated ``(β1+β2) sgn`` is an infinite-gain integral action that
         drives the lightly damped heading mode
-        (:func:`.analysis.heading_mode_damping`) into a limit cycle, amplified
-        by each tier of the chain; with ``φ = 0.5`` the small-signal integral
+        (:func:`rise_formation_env.report.stability.heading_mode_damping`)
+        into a limit cycle, amplified by each tier of the chain; with
+        ``φ = 0.5`` the small-signal integral
         gain ``(β1+β2)/φ`` stays below the loop's margin
         ``(k_s+1)(α_crit - α0)``.
     ``anti_windup``
