@@ -133,7 +133,8 @@ def test_every_module_imports_without_touching_an_old_path():
     """In a fresh process, with DeprecationWarning as an error: every module and the public API."""
     code = textwrap.dedent("""
         import importlib, pkgutil, sys, warnings
-        warnings.simplefilter("error", DeprecationWarning)
+        # our own old-path warnings are errors; third-party deprecations (TorchRL's, say) are not ours
+        warnings.filterwarnings("error", message=r".* moved to rise_formation_env\\.", category=DeprecationWarning)
         import rise_formation_env as rfe
         from rise_formation_env._moved import MOVED
         for m in pkgutil.walk_packages(rfe.__path__, "rise_formation_env."):
