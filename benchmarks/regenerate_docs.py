@@ -3,23 +3,24 @@
 Runs, in order, the commands that write the tracked results:
 
 * ``reproduction``: ``docs/reproduction.md`` and ``docs/figures/`` (``rise-formation reproduce``);
-* ``throughput``: the README's throughput block and ``benchmarks/results/throughput.json``;
-* ``controllers``: the README's controllers block and ``benchmarks/results/reference_controllers.json``;
+* ``throughput``: the throughput block of ``docs/performance.md`` and ``benchmarks/results/throughput.json``;
+* ``controllers``: the controllers block of ``docs/performance.md`` and
+  ``benchmarks/results/reference_controllers.json``;
 * ``tuning``: ``docs/tuning.md`` (``rise-formation tune --report``; needs the ``tune`` extra; not in the
   default set);
-* ``gif``: the README's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
-* ``soak``: the README's soak block (10^6 steps per setup, a few minutes; not in the default set);
+* ``gif``: the README's and the site's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
+* ``soak``: the soak block of ``docs/performance.md`` (10^6 steps per setup, a few minutes; not in the
+  default set);
 * ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite of issue 11
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
-* ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
-  leaderboard block, from the shipped models in ``baselines/models/`` (about a minute; retraining a
+* ``leaderboard``: ``docs/leaderboard.md`` and ``docs/figures/learning_curves.png``, from the shipped models in ``baselines/models/`` (about a minute; retraining a
   model is its own step, with the command in its ``meta.json``).
 
 Usage::
 
     python benchmarks/regenerate_docs.py                         # reproduction, gif, throughput, controllers, leaderboard
     python benchmarks/regenerate_docs.py reproduction            # only the report
-    python benchmarks/regenerate_docs.py leaderboard             # docs/leaderboard.md + the README block
+    python benchmarks/regenerate_docs.py leaderboard             # docs/leaderboard.md and its figure
     python benchmarks/regenerate_docs.py --dry-run all           # print the commands only
 
 Run it from the repository root of a clean checkout (the report and the blocks
@@ -45,11 +46,11 @@ STEPS: dict[str, list[str]] = {
         "--stress benchmarks/results/stress.json",
     ],
     "throughput": [
-        "python benchmarks/throughput.py --seconds 3 --json benchmarks/results/throughput.json --readme README.md",
+        "python benchmarks/throughput.py --seconds 3 --json benchmarks/results/throughput.json --readme docs/performance.md",
     ],
     "controllers": [
         "python benchmarks/reference_controllers.py --max-cycles 40000 --seeds 4 "
-        "--json benchmarks/results/reference_controllers.json --readme README.md",
+        "--json benchmarks/results/reference_controllers.json --readme docs/performance.md",
     ],
     "tuning": [
         "python -m rise_formation_env.cli tune --report docs/tuning.md",
@@ -58,10 +59,10 @@ STEPS: dict[str, list[str]] = {
         "python benchmarks/make_readme_gif.py",
     ],
     "soak": [
-        "python benchmarks/soak.py --readme README.md",
+        "python benchmarks/soak.py --readme docs/performance.md",
     ],
     "leaderboard": [
-        "python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md",
+        "python baselines/leaderboard.py --out docs/leaderboard.md",
     ],
     "stress": [
         "python benchmarks/stress_suite.py --json benchmarks/results/stress.json",

@@ -28,7 +28,7 @@ BLOCKS = python_blocks(README.read_text(encoding="utf-8"))
 
 def test_extractor_finds_every_python_fence():
     text = README.read_text(encoding="utf-8")
-    assert len(BLOCKS) == len(re.findall(r"^```python", text, re.M)) >= 3
+    assert len(BLOCKS) == len(re.findall(r"^```python", text, re.M)) >= 2
     assert python_blocks("x\n```python\nprint(1)\n```\n```bash\nls\n```\n```python\nprint(2)\n```\n") == [
         "print(1)\n", "print(2)\n"]
 
