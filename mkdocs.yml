@@ -8,6 +8,8 @@ repo_name: rise-formation-env
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  *.py
 
 theme:
   name: material
