@@ -39,6 +39,8 @@ plugins:
           paths: [.]
           options:
             docstring_style: google
+            docstring_options:
+              warn_missing_types: false   # the docstrings give units and shapes; the signatures carry the types
             show_source: false
             show_root_heading: true
             show_root_full_path: true

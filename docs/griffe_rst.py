@@ -1,5 +1,7 @@
 """The package's docstrings on the site: the few reStructuredText constructs they use, as Markdown.
 
+Also :func:`split_grouped_entries`: ``a, b: text`` entries of Google sections become one entry per name.
+
 The docstrings are written for ``help()`` and Sphinx-like readers: Google sections (``Args:``,
 ``Returns:``, ``Attributes:``) that mkdocstrings parses itself, plus simple tables (``====  ====``),
 ``::`` literal blocks and roles such as ``:func:`~rise_formation_env.evaluate```. This griffe
@@ -117,11 +119,93 @@ def _literal_blocks(lines: list[str]) -> list[str]:
     return out
 
 
+_SECTION = re.compile(r"^\s*(Args|Arguments|Parameters|Attributes|Keyword Args|Keyword Arguments|Other Parameters):\s*$")
+_GROUP = re.compile(r"^(\s*)(\*{0,2}[A-Za-z_]\w*(?:,\s*\*{0,2}[A-Za-z_]\w*)+):\s*(.*)$")
+_NAMES_LINE = re.compile(r"^\s*(?:\*{0,2}[A-Za-z_]\w*,\s*)+$")
+
+
+def split_grouped_entries(text: str) -> str:
+    """``a, b: text`` in an ``Args:``/``Attributes:`` section -> one ``a: text`` and one ``b: text`` entry.
+
+    The docstrings document related parameters together (``v_j, omega_j: own velocities``, a list
+    of names may wrap onto the next line); Google-style parsers take one name per entry.
+    """
+    lines = text.splitlines()
+    out: list[str] = []
+    i, in_section, entry_indent = 0, False, None
+    while i < len(lines):
+        ln = lines[i]
+        if _SECTION.match(ln):
+            in_section, entry_indent = True, None
+            out.append(ln)
+            i += 1
+            continue
+        if in_section and ln.strip():
+            ind = len(ln) - len(ln.lstrip())
+            if entry_indent is None:
+                entry_indent = ind
+            if ind < entry_indent:
+                in_section = False
+        if in_section and ln.strip() and len(ln) - len(ln.lstrip()) == entry_indent:
+            j, names_prefix = i, []
+            while j < len(lines) and _NAMES_LINE.match(lines[j]) and len(lines[j]) - len(lines[j].lstrip()) == \
+                    entry_indent:
+                names_prefix += [n.strip() for n in lines[j].split(",") if n.strip()]
+                j += 1
+            m = _GROUP.match(lines[j]) if j < len(lines) else None
+            if m is None and names_prefix and j < len(lines):
+                m1 = re.match(r"^(\s*)(\*{0,2}[A-Za-z_]\w*):\s*(.*)$", lines[j])
+                m = m1
+            if m is not None and (names_prefix or "," in m.group(2)):
+                names = names_prefix + [n.strip() for n in m.group(2).split(",")]
+                k = j + 1
+                cont = []
+                while k < len(lines) and (not lines[k].strip() or len(lines[k]) - len(lines[k].lstrip()) >
+                                          entry_indent):
+                    if not lines[k].strip() and (k + 1 >= len(lines) or len(lines[k + 1]) -
+                                                 len(lines[k + 1].lstrip()) <= entry_indent):
+                        break
+                    cont.append(lines[k])
+                    k += 1
+                for n in names:
+                    out.append(f"{m.group(1)}{n}: {m.group(3)}".rstrip())
+                    out += cont
+                i = k
+                continue
+        out.append(ln)
+        i += 1
+    return "\n".join(out)
+
+
+def _doctest_blocks(lines: list[str]) -> list[str]:
+    """Runs of ``>>>`` lines (a doctest block, as in RST) outside fences -> a fenced ``pycon`` block."""
+    out: list[str] = []
+    fence = False
+    i = 0
+    while i < len(lines):
+        ln = lines[i]
+        if ln.lstrip().startswith("```"):
+            fence = not fence
+        if not fence and ln.lstrip().startswith(">>>"):
+            pad = ln[:len(ln) - len(ln.lstrip())]
+            j = i
+            while j < len(lines) and lines[j].strip() and lines[j].startswith(pad):
+                j += 1
+            if out and out[-1].strip():
+                out.append("")
+            out += [f"{pad}```pycon"] + lines[i:j] + [f"{pad}```"]
+            i = j
+            continue
+        out.append(ln)
+        i += 1
+    return out
+
+
 def rst_to_markdown(text: str) -> str:
-    """Simple tables, ``::`` literal blocks and roles of a docstring as Markdown."""
+    """Simple tables, ``::`` literal blocks, doctest blocks and roles of a docstring as Markdown."""
     if not text:
         return text
-    lines = _literal_blocks(text.splitlines())
+    lines = _doctest_blocks(_literal_blocks(text.splitlines()))
     out: list[str] = []
     i = 0
     in_fence = False
@@ -152,4 +236,4 @@ if griffe is not None:
 
         def on_instance(self, *, obj, **kwargs) -> None:  # noqa: D102
             if obj.docstring is not None:
-                obj.docstring.value = rst_to_markdown(obj.docstring.value)
+                obj.docstring.value = rst_to_markdown(split_grouped_entries(obj.docstring.value))

@@ -31,7 +31,7 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(DOCS))
 
 import hooks  # noqa: E402  (docs/hooks.py)
-from griffe_rst import rst_to_markdown  # noqa: E402
+from griffe_rst import rst_to_markdown, split_grouped_entries  # noqa: E402
 
 _BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.S | re.M)
 #: modules of optional extras -> the extra that installs them
@@ -163,6 +163,14 @@ def test_docstring_rst_becomes_markdown():
     assert "see `evaluate`." in md
     assert "| key | content |" in md and "| ``a`` | first \\|x\\| continued |" in md and "| ``b`` | second |" in md
     assert "Usage:\n\n```\nx = 1\nprint(x)\n```" in md and md.endswith("End.")
+    assert rst_to_markdown('Intro.\n>>> d["a"]["b"]\n1\n\nText.') == 'Intro.\n\n```pycon\n>>> d["a"]["b"]\n1\n```\n\nText.'
+
+
+def test_grouped_docstring_entries_become_one_per_name():
+    doc = "F.\n\nArgs:\n    v, omega: velocities,\n        m/s and rad/s.\n    x: one.\n    a, b,\n    c: wrapped.\n\nReturns:\n    y."
+    assert split_grouped_entries(doc) == (
+        "F.\n\nArgs:\n    v: velocities,\n        m/s and rad/s.\n    omega: velocities,\n        m/s and rad/s.\n"
+        "    x: one.\n    a: wrapped.\n    b: wrapped.\n    c: wrapped.\n\nReturns:\n    y.")
 
 
 def test_site_shell_commands_never_rewrite_tracked_files():
