@@ -66,11 +66,13 @@ def _table(lines: list[str], start: int) -> tuple[list[str], int] | None:
         if _BORDER.match(lines[i]):
             borders.append(i)
         elif not lines[i].strip():
-            return None
+            break
         i += 1
+    if len(borders) == 2:  # a table without a header row: top and bottom borders only
+        borders = [borders[0], borders[0], borders[1]]
     if len(borders) < 3:
         return None
-    header = [_cells(ln, cols) for ln in lines[borders[0] + 1:borders[1]]]
+    header = [_cells(ln, cols) for ln in lines[borders[0] + 1:borders[1]]] or [[""] * len(cols)]
     rows: list[list[str]] = []
     for ln in lines[borders[1] + 1:borders[2]]:
         cells = _cells(ln, cols)

@@ -163,6 +163,8 @@ def test_docstring_rst_becomes_markdown():
     assert "see `evaluate`." in md
     assert "| key | content |" in md and "| ``a`` | first \\|x\\| continued |" in md and "| ``b`` | second |" in md
     assert "Usage:\n\n```\nx = 1\nprint(x)\n```" in md and md.endswith("End.")
+    headerless = rst_to_markdown("T.\n\n====  ====\nA     one\nB     two\n      more\n====  ====\n")
+    assert "| A | one |" in headerless and "| B | two more |" in headerless
     assert rst_to_markdown('Intro.\n>>> d["a"]["b"]\n1\n\nText.') == 'Intro.\n\n```pycon\n>>> d["a"]["b"]\n1\n```\n\nText.'
 
 
