@@ -198,3 +198,11 @@ def test_every_page_is_in_the_nav():
     nav = set(_nav_files(cfg["nav"]))
     pages = {str(p.relative_to(DOCS)) for p in PAGES}
     assert pages == nav, {"not in the nav": sorted(pages - nav), "missing": sorted(nav - pages)}
+
+
+def test_readme_links_to_the_site_resolve():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    links = [t for t in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", text) if "://" not in t]
+    assert {"docs/getting-started.md", "docs/environment.md", "docs/tutorial.md", "docs/config.md"} <= set(links)
+    for target in links:
+        assert (ROOT / target).exists(), f"README links to {target}, which does not exist"
