@@ -102,6 +102,7 @@ nav:
   - API reference:
       - Overview: api/index.md
       - Environments: api/envs.md
+      - Simulator: api/sim.md
       - Configuration: api/config.md
       - Controllers: api/controllers.md
       - Evaluation and metrics: api/evaluation.md
