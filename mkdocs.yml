@@ -109,6 +109,7 @@ nav:
       - Learning: api/learning.md
       - Scale-out: api/scale-out.md
   - Development:
+      - Architecture: ARCHITECTURE.md
       - Maintaining the generated documents: MAINTAINING.md
       - Internal conventions: CONVENTIONS.md
   - Version history: changelog.md

@@ -130,7 +130,7 @@ def default_text(f: dataclasses.Field) -> str:
     """The field's default as YAML flow text (``—`` when the field is required)."""
     import yaml
 
-    from rise_formation_env.config import to_dict
+    from rise_formation_env.sim.config import to_dict
 
     if f.default is not dataclasses.MISSING:
         value = f.default
@@ -194,7 +194,7 @@ def _section(path: str, cls: type, level: int) -> list[str]:
 
 def config_reference() -> str:
     """Every scenario-file key, one table per section, from :class:`ScenarioConfig` down."""
-    from rise_formation_env.config import ScenarioConfig
+    from rise_formation_env.sim.config import ScenarioConfig
 
     return "\n".join(_section("", ScenarioConfig, 3))
 
@@ -213,13 +213,13 @@ def _field_table(fields: Any, per_slot: bool = False) -> str:
 
 
 def observation_fields() -> str:
-    from rise_formation_env.core import OBSERVATION_FIELDS
+    from rise_formation_env.sim.core import OBSERVATION_FIELDS
 
     return _field_table(OBSERVATION_FIELDS)
 
 
 def knn_observation_fields() -> str:
-    from rise_formation_env import layouts
+    from rise_formation_env.sim import layouts
 
     return _field_table(layouts.KNN_FIELDS, per_slot=True)
 
@@ -250,13 +250,13 @@ def controllers() -> str:
 
 
 def feature_fields() -> str:
-    from rise_formation_env.features import feature_table
+    from rise_formation_env.learning.features import feature_table
 
     return feature_table()
 
 
 def aliases() -> str:
-    from rise_formation_env.config import ALIASES
+    from rise_formation_env.sim.config import ALIASES
 
     rows = ["| keyword | config field |", "|---|---|"]
     rows += [f"| `{k}` | `{v}` |" for k, v in ALIASES.items()]

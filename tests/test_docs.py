@@ -3,7 +3,7 @@
 * Every ```python block of every page under docs/ runs. A page's blocks run in order in one
   namespace (a page is one Python session, as a reader copies it), from a temporary working
   folder, twice: the printout must be the same both times (seeded), non-empty for every block and
-  free of NaN. A block that imports an optional extra that is not installed (torch, SB3, ...)
+  free of NaN, and no block imports an old (moved) module path. A block that imports an optional extra that is not installed (torch, SB3, ...)
   skips the rest of its page, naming the extra.
 * The tables that ``docs/hooks.py`` renders at build time: every ``<!-- gen:NAME -->`` marker of a
   page is known, and the config reference lists every key of a scenario file with its docstring
@@ -22,6 +22,7 @@ import pathlib
 import re
 import sys
 import typing
+import warnings
 
 import pytest
 import yaml
@@ -61,7 +62,9 @@ def _run_page(blocks: list[str], name: str) -> tuple[list[str], str | None]:
         if missing:
             return outs, f"{name} block {k} and later need {missing[0]} (the '{missing[1]}' extra)"
         buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
+        with contextlib.redirect_stdout(buf), warnings.catch_warnings():
+            # the site shows the current module paths, never the old flat ones (they warn)
+            warnings.filterwarnings("error", message=r"rise_formation_env\.\S+ moved to ", category=DeprecationWarning)
             exec(compile(code, f"{name} python block {k}", "exec"), ns)
         outs.append(buf.getvalue())
     return outs, None
@@ -119,7 +122,7 @@ def _keys(cls: type, prefix: str = "") -> list[str]:
 
 
 def test_config_reference_lists_every_scenario_key_with_its_docstring():
-    from rise_formation_env.config import ScenarioConfig, load_scenario, to_dict
+    from rise_formation_env.sim.config import ScenarioConfig, load_scenario, to_dict
 
     ref = hooks.config_reference()
     keys = _keys(ScenarioConfig)
@@ -156,7 +159,7 @@ def test_attribute_docs_parse_wrapped_names_and_continuations():
 
 
 def test_docstring_rst_becomes_markdown():
-    doc = ("Intro, see :func:`~rise_formation_env.evaluation.evaluate`.\n\n"
+    doc = ("Intro, see :func:`~rise_formation_env.bench.evaluation.evaluate`.\n\n"
            "=====  ==========\nkey    content\n=====  ==========\n``a``  first |x|\n"
            "       continued\n``b``  second\n=====  ==========\n\nUsage::\n\n    x = 1\n    print(x)\n\nEnd.")
     md = rst_to_markdown(doc)
