@@ -11,7 +11,7 @@ Runs, in order, the commands that write the tracked results:
 * ``gif``: the README's and the site's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``soak``: the soak block of ``docs/performance.md`` (10^6 steps per setup, a few minutes; not in the
   default set);
-* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite of issue 11
+* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md`` and ``docs/figures/learning_curves.png``, from the shipped models in ``baselines/models/`` (about a minute; retraining a
   model is its own step, with the command in its ``meta.json``).
