@@ -205,3 +205,53 @@ def test_no_layer_imports_the_top(layer):
     offenders = [f"{os.path.relpath(p, ROOT)}:{line}: {m}" for p in _files(os.path.join(PKG, layer))
                  for line, m in _imports(p) if m in top]
     assert not offenders, "imports of the top level (cli, the package's __init__):\n" + "\n".join(offenders)
+
+
+def test_controller_sections_go_through_the_registered_check(monkeypatch):
+    """``sim.config`` does not import the controllers: the check the package registers validates them."""
+    from rise_formation_env.sim import config
+
+    seen = []
+    monkeypatch.setattr(config, "_controller_check", [])
+    config.register_controller_check(lambda name, variant, params: seen.append((name, variant, dict(params))))
+    config.ControllerConfig("nn", "paper", {"k_s": 3.0})
+    assert seen == [("nn", "paper", {"k_s": 3.0})]
+    with pytest.raises(TypeError, match="register_controller_check: a callable"):
+        config.register_controller_check("validate")
+
+
+def test_a_fresh_process_checks_controller_sections_at_load():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from rise_formation_env.sim.config import ConfigError, load_scenario\n"
+        "assert 'rise_formation_env.controllers' not in sys.modules\n"
+        "try:\n"
+        "    load_scenario('paper_scenario1', controller={'name': 'nn_risee'})\n"
+        "except ConfigError as exc:\n"
+        "    print(exc)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": ROOT + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith("controller.name: unknown controller 'nn_risee' (did you mean 'nn_rise'?)")
+
+
+def test_one_table_of_divergence_causes():
+    """The compiled step's codes, the core's strings and the numeric infos' table all come from
+    ``sim.layouts.CAUSES``; the strings carry the scenario's thresholds."""
+    import rise_formation_env as rfe
+    from rise_formation_env.sim import layouts, step_kernel
+
+    assert [c for c, _, _ in layouts.CAUSES] == [step_kernel.CAUSE_NONE, step_kernel.CAUSE_NONFINITE,
+                                                 step_kernel.CAUSE_SPEED, step_kernel.CAUSE_OMEGA,
+                                                 step_kernel.CAUSE_ERROR] == [0, 1, 2, 3, 4]
+    env = rfe.parallel_env("paper_scenario1", termination={"max_speed": 7.5})
+    names = list(env.core.cause_names)
+    assert names == list(layouts.cause_texts(env.config.termination))
+    assert names[0] == "" and names[2] == "|v| > 7.5 m/s"
+    assert [env.core.cause_name(c) for c in range(5)] == names
+    assert [rfe.divergence_cause(c, env.config) for c in range(5)] == names
+    assert rfe.DIVERGENCE_CAUSES == {c: what for c, what, _ in layouts.CAUSES}
