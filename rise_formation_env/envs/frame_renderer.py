@@ -36,10 +36,12 @@ __all__ = ["RENDER_MODES", "RenderSnapshot", "FormationRenderer", "snapshot_from
            "robot_color", "require_matplotlib", "as_points", "finite_walls", "DPI", "ROBOT_COLORS",
            "COLLIDED_COLOR", "OBSTACLE_COLOR", "WALL_COLOR", "REFERENCE_COLOR", "BIG"]
 
+#: the faces' ``render_mode`` values (Gymnasium's).
 RENDER_MODES = ("human", "rgb_array")
 
+#: dots per inch of every figure (the pixel size is ``width`` x ``height`` at this DPI).
 DPI = 100
-# Robot colours: tab10 without red (red is reserved for collided robots) and grey.
+#: robot colours: tab10 without red (red is reserved for collided robots) and grey.
 ROBOT_COLORS = (
     "#1f77b4",  # blue
     "#ff7f0e",  # orange
@@ -50,14 +52,17 @@ ROBOT_COLORS = (
     "#bcbd22",  # olive
     "#17becf",  # cyan
 )
+#: colours of a collided robot, obstacles, walls and the virtual reference robot.
 COLLIDED_COLOR = "#ff0000"
 OBSTACLE_COLOR = "#808080"
 WALL_COLOR = "#505050"
 REFERENCE_COLOR = "#000000"
-BIG = 1.0e6  # stand-in for infinite wall extents
+#: stand-in for infinite wall extents (m).
+BIG = 1.0e6
 
 
 def require_matplotlib():
+    """The ``matplotlib`` module; its absence raises an ``ImportError`` saying how to install it."""
     try:
         import matplotlib  # noqa: F401
     except ImportError as exc:  # pragma: no cover - depends on the install
@@ -106,6 +111,7 @@ def as_points(a, k: int = 2) -> np.ndarray:
 
 
 def finite_walls(walls: np.ndarray) -> np.ndarray:
+    """``(W, 4)`` walls with infinite extents clipped to :data:`BIG` (drawable)."""
     return np.clip(np.nan_to_num(walls, nan=0.0, posinf=BIG, neginf=-BIG), -BIG, BIG)
 
 
