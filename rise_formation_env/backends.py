@@ -9,30 +9,52 @@
   ``$RISE_FORMATION_BACKEND`` if set (``numba`` or ``numpy``; any other value
   is an error naming the variable), else ``numba`` when it imports, else
   ``numpy``.
-* :func:`configure_threading`: large batches run numba ``prange`` loops. GNU
-  OpenMP (numba's ``omp`` layer, its first choice on Linux when ``tbb`` is
-  absent) kills a ``fork()``-ed child that runs a parallel region after the
+* :func:`configure_threading` and :func:`run_variant`: which numba threading
+  layer runs the ``prange`` kernels, and why. Two habits of users must both
+  survive: ``fork()`` after a parallel call (``multiprocessing``'s ``fork``
+  start method, SB3's ``SubprocVecEnv``) and several Python threads stepping
+  their own batches at once (Ray actors with threaded calls, dashboards,
+  data-loader threads). numba has three layers:
+
+  ========== ============ ===================== =====================================
+  layer      fork-safe    thread-safe           comes from
+  ========== ============ ===================== =====================================
+  ``tbb``    yes          yes                   the ``tbb`` wheel (a core dependency)
+  ``omp``    no (GNU)     yes                   the system's OpenMP runtime
+  workqueue  yes          no: aborts the process numba itself (always present)
+  ========== ============ ===================== =====================================
+
+  GNU OpenMP kills a ``fork()``-ed child that runs a parallel region after the
   parent has (``Terminating: fork() called from a process already using GNU
-  OpenMP, this is unsafe``). At import this module therefore asks numba for its
-  ``"forksafe"`` threading layer (``tbb`` if installed, else ``workqueue`` on
-  Linux; a fork-safe ``omp`` elsewhere), unless the user chose one with
-  ``$NUMBA_THREADING_LAYER`` (respected as given). With it, every
-  ``multiprocessing`` start method works after the parallel kernel has run in
-  the parent: ``fork``, ``forkserver`` and ``spawn`` (``SubprocVecEnv``
-  included; ``tests/test_processes.py``). ``forkserver`` and ``spawn`` never
-  inherit threads and work with any layer. Caveat of ``workqueue``: it is not
-  thread-safe -- do not step large batches (>= 64 environments, or >= 256
-  policy robots) from several Python threads of one process at once; set
-  ``NUMBA_THREADING_LAYER=tbb`` (``pip install tbb``) or ``omp`` (then avoid
-  ``fork``) for that.
+  OpenMP``); ``workqueue`` aborts the whole process (SIGABRT, ``Concurrent
+  access has been detected``) when two threads enter parallel regions at once.
+  At import this module asks numba for its ``"forksafe"`` layer, which numba
+  resolves to ``tbb`` when a compatible TBB (``TBB_INTERFACE_VERSION >= 12060``,
+  i.e. ``tbb >= 2021.6``) is installed, else to ``workqueue`` on Linux (a
+  fork-safe ``omp`` elsewhere). A ``$NUMBA_THREADING_LAYER`` set by the user is
+  respected as given. ``tbb`` is the layer that runs on a normal install: it is
+  both fork-safe and thread-safe, and measured no slower than ``workqueue`` on
+  the batched kernel (``benchmarks/threading_layers.py``).
+
+  Without TBB (a machine where the wheel is missing, or a user-chosen
+  ``workqueue``), :func:`run_variant` makes the parallel kernels safe anyway:
+  while one thread runs a ``prange`` kernel of this package, a second thread
+  that wants one runs the *serial* variant instead (same results bit for bit;
+  no waiting, no abort). The guard costs one uncontended lock per call and is
+  skipped entirely once the layer is known to be thread-safe. With every
+  layer, all ``multiprocessing`` start methods work after the parallel kernel
+  has run in the parent: ``fork`` (not with GNU ``omp``), ``forkserver`` and
+  ``spawn`` (``tests/test_processes.py``, ``tests/test_threads.py``).
 """
 
 from __future__ import annotations
 
 import os
+import threading
 
 __all__ = ["BACKENDS", "BACKEND_ENV_VAR", "HAVE_NUMBA", "default_backend", "check_backend", "resolve_backend",
-           "VariantTuner", "configure_threading", "threading_layer_request"]
+           "VariantTuner", "configure_threading", "threading_layer_request", "active_threading_layer",
+           "THREADSAFE_LAYERS", "run_variant"]
 
 #: simulation / policy backends.
 BACKENDS = ("numba", "numpy")
@@ -92,6 +114,9 @@ class VariantTuner:
         c = self.calls
         if c <= 6:  # alternate serial / parallel to start with
             return c % 2 == 0
+        for variant in (True, False):  # not measured yet (e.g. the parallel one was busy in another thread)
+            if self.avg[variant] is None:
+                return variant
         best = self.avg[True] <= self.avg[False]
         return (not best) if c % self.probe_every == 0 else best
 
@@ -106,17 +131,74 @@ class VariantTuner:
 
 def threading_layer_request() -> str | None:
     """The threading layer requested from numba: ``$NUMBA_THREADING_LAYER`` if the user set it, else
-    ``"forksafe"`` (``None`` without numba)."""
+    ``"forksafe"`` (``tbb`` when installed, else ``workqueue`` on Linux); ``None`` without numba."""
     if not HAVE_NUMBA:
         return None
     return os.environ.get("NUMBA_THREADING_LAYER") or "forksafe"
 
 
 def configure_threading() -> None:
-    """Ask numba for a fork-safe threading layer (see the module docstring). Takes effect if no
+    """Ask numba for its fork-safe threading layer (see the module docstring). Takes effect if no
     parallel region has run yet in this process; ``$NUMBA_THREADING_LAYER`` wins."""
     if HAVE_NUMBA and not os.environ.get("NUMBA_THREADING_LAYER"):
         numba.config.THREADING_LAYER = "forksafe"
 
+
+#: numba threading layers that several Python threads may enter at once.
+THREADSAFE_LAYERS = ("tbb", "omp")
+_parallel_lock = threading.Lock()
+_layer_threadsafe: bool | None = None  # known once a parallel region has run (True: tbb / omp)
+
+
+def active_threading_layer() -> str | None:
+    """The numba threading layer of this process (``"tbb"``, ``"omp"``, ``"workqueue"``), or ``None``
+    before the first parallel region has run (numba picks it then) or without numba."""
+    if not HAVE_NUMBA:
+        return None
+    try:
+        return numba.threading_layer()
+    except ValueError:  # no parallel region yet
+        return None
+
+
+def run_variant(parallel: bool, parallel_fn, serial_fn, *args) -> bool:
+    """``parallel_fn(*args)`` if ``parallel`` and no other thread is inside a parallel kernel of this
+    package under a layer that is not thread-safe, else ``serial_fn(*args)``. Both variants give the
+    same results bit for bit. Returns whether the parallel variant ran.
+
+    Under ``tbb`` / ``omp`` (known once the first parallel region has run) this is a direct call;
+    under ``workqueue`` (or before the layer is known) a non-blocking lock admits one thread at a
+    time to the parallel kernels and the others run the serial variant instead of aborting the
+    process (module docstring).
+    """
+    global _layer_threadsafe
+    if not parallel:
+        serial_fn(*args)
+        return False
+    if _layer_threadsafe:
+        parallel_fn(*args)
+        return True
+    if not _parallel_lock.acquire(blocking=False):
+        serial_fn(*args)
+        return False
+    try:
+        parallel_fn(*args)
+    finally:
+        _parallel_lock.release()
+    if _layer_threadsafe is None:
+        layer = active_threading_layer()
+        if layer is not None:
+            _layer_threadsafe = layer in THREADSAFE_LAYERS
+    return True
+
+
+def _reset_after_fork() -> None:
+    """A child forked while another thread held the guard starts with it free (that thread is gone)."""
+    global _parallel_lock
+    _parallel_lock = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_reset_after_fork)
 
 configure_threading()

@@ -883,8 +883,8 @@ class FormationCore:
         else:
             par = self._tuner.choose()
             t0 = time.perf_counter()
-            kernels.step_batch(par, a, *self._state_arrays(), *self._kparams, *out)
-            self._tuner.record(par, time.perf_counter() - t0)
+            ran = kernels.step_batch(par, a, *self._state_arrays(), *self._kparams, *out)
+            self._tuner.record(ran, time.perf_counter() - t0)
         self._finish_numba(out)
         return out
 

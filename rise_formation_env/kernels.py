@@ -59,6 +59,7 @@ import math
 import numpy as np
 
 from . import dynamics, elementwise, formation, layouts, obstacles, reference, rng
+from .backends import run_variant
 from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
@@ -109,6 +110,22 @@ S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layout
 #: the observation columns the kernel writes (and keeps finite); optional fields after them are written by
 #: their own pass after the kernel (``layouts.OPTIONAL_OBSERVATION_FIELDS``)
 OBS_BASE = layouts.OBS.n
+
+#: Stage-ablation flags (bits) of the profiling builds (:func:`ablated_serial_kernel`,
+#: ``benchmarks/throughput.py --profile``). ``_ABLATE`` is 0 in the real kernels: numba freezes a
+#: global as a compile-time constant, so every ``if _ABLATE & ...`` branch is pruned at compile time.
+ABLATE_NORMALS = 1  # every standard normal (disturbances, sensor noise) replaced by 0
+ABLATE_REFERENCE = 2  # virtual reference: RK4 substeps and turn rates (4)
+ABLATE_DYNAMICS = 4  # PI velocity loop and RK4 substeps of the plant (2)-(3)
+ABLATE_SENSING = 8  # headings, disc centres, moving circles, obstacle and robot-robot edges
+ABLATE_OBSERVATION = 16  # geometry (5)-(6), sensed reading, observation rows and their finite check
+ABLATE_REWARDS = 32  # reward terms, divergence tests, termination / truncation, (32) outputs
+ABLATE_INFOS = 64  # packed per-robot info outputs (errors, clearances, reward terms, pose, velocity, torque)
+#: profile stage -> flag, in the kernel's order
+ABLATION_STAGES = {"random normals": ABLATE_NORMALS, "reference": ABLATE_REFERENCE, "dynamics (RK4)": ABLATE_DYNAMICS,
+                   "sensing": ABLATE_SENSING, "observation": ABLATE_OBSERVATION,
+                   "rewards / termination": ABLATE_REWARDS, "info outputs": ABLATE_INFOS}
+_ABLATE = 0
 
 _STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
 _STREAM_NOISE = np.uint64(rng.STREAM_NOISE)
@@ -209,6 +226,8 @@ if HAVE_NUMBA:
     @_jit
     def _normals(base, k):
         """Normals ``2k`` and ``2k + 1`` of ``rng.normal`` (one Box-Muller pair of uniforms ``2k``, ``2k + 1``)."""
+        if _ABLATE & ABLATE_NORMALS:
+            return 0.0, 0.0
         return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
 
     @_stage
@@ -258,7 +277,7 @@ if HAVE_NUMBA:
             sat = False
             tau0, tau1 = a0, a1
             iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
-            for _ in range(n_sub):
+            for _ in range(0 if _ABLATE & ABLATE_DYNAMICS else n_sub):
                 if velmode:
                     tau0, tau1, iv, iw, s_ = pi_velocity_loop(a0, a1, v, w, iv, iw, m, m22, R, r, sc[S.KP], sc[S.KI],
                                                               dt, tau_max)
@@ -279,6 +298,9 @@ if HAVE_NUMBA:
     @_stage
     def _reference_env(e, ref, t, ev, turns, sc):
         """Virtual reference of environment ``e`` over the substeps (``FormationCore._reference_rk4``)."""
+        if _ABLATE & ABLATE_REFERENCE:
+            t[e] = t[e] + sc[S.DT] * sc[S.SUBSTEPS]
+            return
         dt = sc[S.DT]
         rx, ry, rth = ref[e, 0], ref[e, 1], ref[e, 2]
         tt = t[e]
@@ -443,7 +465,7 @@ if HAVE_NUMBA:
         terms and packed outputs of the robots of ``e``. Returns the divergence tests
         ``(collision, finite state, |v| runaway, |omega| runaway, error runaway, finite rows)``."""
         N = q.shape[1]
-        w_r, wd_r, wdd_r = _turn_rate(e, t[e], turns, sc)
+        w_r, wd_r, wdd_r = (0.0, 0.0, 0.0) if _ABLATE & ABLATE_REFERENCE else _turn_rate(e, t[e], turns, sc)
         v_r = ev[e, EVC.REF_V]
         noise = sc[S.NOISE_ON] != 0.0
         any_coll = False
@@ -456,69 +478,79 @@ if HAVE_NUMBA:
             root = P[e, j, PP.ROOT] != 0.0
             pj = parent[j]
             L, psi, sep_err, brg_err = 0.0, 0.0, 0.0, 0.0
-            if not root:  # true separation / bearing, eqs. (5)-(6)
-                L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
-                                                   work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
-                sep_err = P[e, j, PP.SEP] - L
-                brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
-            s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
-                                      work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
+            s_j, ang = 0.0, 0.0
+            if not (_ABLATE & ABLATE_OBSERVATION):
+                if not root:  # true separation / bearing, eqs. (5)-(6)
+                    L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
+                                                       work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
+                    sep_err = P[e, j, PP.SEP] - L
+                    brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
+                s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
+                                          work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
             clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
             coll = min(clr_obs, clr_rob) <= 0.0
             L_m, psi_m = L, psi
             if noise and not root:  # sensor noise on L and Psi
                 z2, z3 = _normals(nbase, 2 * j + 1)
                 L_m, psi_m = L + sc[S.NS] * z2, psi + sc[S.NB] * z3
-            obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
-            obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[e, j, PP.SEP], P[e, j, PP.BRG]
-            obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
-            if root:
-                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
-                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = 0.0, 0.0
-            else:
-                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.VM], work[e, pj, W.WM]
-                obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
-                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU], work[e, pj, W.TAU + 1]
-            obs[e, j, O.OBSTACLE_DISTANCE], obs[e, j, O.OBSTACLE_ANGLE] = s_j, ang
-            if j == 0:
-                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
-            else:
-                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
-            obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
-            obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
-            obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
-            obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
-            # reward terms
-            form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
+            if not (_ABLATE & ABLATE_OBSERVATION):
+                obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
+                obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[e, j, PP.SEP], P[e, j, PP.BRG]
+                obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
+                if root:
+                    obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
+                    obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = 0.0, 0.0
+                else:
+                    obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.VM], work[e, pj, W.WM]
+                    obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
+                    obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU], work[e, pj, W.TAU + 1]
+                obs[e, j, O.OBSTACLE_DISTANCE], obs[e, j, O.OBSTACLE_ANGLE] = s_j, ang
+                if j == 0:
+                    obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
+                else:
+                    obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
+                obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
+                obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
+                obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
+                obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
+            form, effort, cf = 0.0, 0.0, 0.0
             t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
-            effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
-            cf = 1.0 if coll else 0.0
-            reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
-            fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
-            fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
-            fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
-            fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
-            fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
-            br[B.COLLISION, e, j] = coll
-            pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
-            velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
-            tauo[e, j, 0], tauo[e, j, 1] = t0_, t1_
-            # divergence tests
-            any_coll = any_coll or coll
-            finite = finite and (math.isfinite(q[e, j, 0]) and math.isfinite(q[e, j, 1]) and math.isfinite(q[e, j, 2])
-                                 and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
-            run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
-            run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
-            run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
-            for k in range(OBS_BASE):
-                if not math.isfinite(obs[e, j, k]):
-                    rows_ok = False
+            if not (_ABLATE & ABLATE_REWARDS):
+                # reward terms
+                form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
+                effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
+                cf = 1.0 if coll else 0.0
+                reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
+            if not (_ABLATE & ABLATE_INFOS):
+                fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
+                fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
+                fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
+                fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
+                fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
+                br[B.COLLISION, e, j] = coll
+                pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
+                velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
+                tauo[e, j, 0], tauo[e, j, 1] = t0_, t1_
+            if not (_ABLATE & ABLATE_REWARDS):
+                # divergence tests
+                any_coll = any_coll or coll
+                finite = finite and (math.isfinite(q[e, j, 0]) and math.isfinite(q[e, j, 1]) and math.isfinite(q[e, j, 2])
+                                     and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
+                run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
+                run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
+                run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
+            if not (_ABLATE & ABLATE_OBSERVATION):
+                for k in range(OBS_BASE):
+                    if not math.isfinite(obs[e, j, k]):
+                        rows_ok = False
         return any_coll, finite, run_v, run_w, run_e, rows_ok
 
     @_stage
     def _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir, walls):
         """Measurements of environment ``e`` after its state update: headings, disc centres, noisy velocities,
         the leader's error (32), obstacle and robot edges. Returns ``(noise stream base, e_i)``."""
+        if _ABLATE & ABLATE_SENSING:
+            return stream_base(keys[e], np.uint64(steps[e]), _STREAM_NOISE), 0.0, 0.0, 0.0
         nbase = _measure_env(e, q, vel, keys, steps, work, sc)
         re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
                                         work[e, 0, W.COS], work[e, 0, W.SIN], P[e, 0, PP.D])
@@ -534,6 +566,8 @@ if HAVE_NUMBA:
     def _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be, cause):
         """Divergence cause, termination, truncation of environment ``e`` from :func:`_outputs_env`'s ``tests``;
         non-finite observations become 0 (rewards -1e6), as ``np.nan_to_num`` in the reference."""
+        if _ABLATE & ABLATE_REWARDS:
+            return
         any_coll, finite, run_v, run_w, run_e, rows_ok = tests
         te = t[e]
         if not rows_ok:
@@ -619,8 +653,40 @@ if HAVE_NUMBA:
         _kernel_serial(1, mask, _NO_ACTIONS, *state, *params, *out)
 
 
-def step_batch(parallel: bool, *args) -> None:
+#: the compiled functions of this module that the kernel calls (rebuilt by :func:`ablated_serial_kernel`)
+_KERNEL_FUNCTIONS = ("_normals", "_turn_rate", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
+                     "_obstacle_edges_env", "_robot_edges_env", "_measure_env", "_outputs_env", "_sense_env",
+                     "_finish_env", "_kernel_serial")
+
+
+def ablated_serial_kernel(mask: int):
+    """The serial kernel compiled afresh with the stages of ``mask`` (``ABLATE_*`` bits) switched off.
+
+    For profiling only (``benchmarks/throughput.py --profile``): the same source as the real kernel,
+    with ``_ABLATE = mask`` frozen into every function it calls, so that the switched-off stages are
+    removed at compile time and cost nothing. Its results are *not* the simulation's. Cached on disk
+    beside the real kernels, under names of their own (``..._ablated_<mask>``). Called as :data:`step_serial`'s underlying
+    kernel: ``kernel(0, mask_array, actions, *state, *params, *out)``.
+    """
+    import types
+
+    g = dict(globals())
+    g["_ABLATE"] = int(mask)
+    for name in _KERNEL_FUNCTIONS:
+        disp = globals()[name]
+        opts = {k: v for k, v in disp.targetoptions.items() if k not in ("cache", "nopython")}
+        fn = disp.py_func
+        new = types.FunctionType(fn.__code__, g, f"{fn.__name__}_ablated_{mask}", fn.__defaults__, fn.__closure__)
+        new.__qualname__ = new.__name__
+        g[name] = cached_njit(depends=_DEPENDS, **opts)(new)
+    return g["_kernel_serial"]
+
+
+def step_batch(parallel: bool, *args) -> bool:
     """One control sample of every environment (``prange`` over environments if ``parallel``).
+    Returns whether the parallel variant ran: under a threading layer that is not thread-safe,
+    a thread that finds another one inside a parallel kernel runs the serial variant
+    (:func:`.backends.run_variant`; same results bit for bit).
 
     The parallel loop is scheduled in chunks of about 1/8 of a thread's share,
     handed out dynamically, so that a core slowed by another process does not
@@ -630,9 +696,9 @@ def step_batch(parallel: bool, *args) -> None:
         E = args[0].shape[0]
         chunk = max(16, E // (8 * numba.get_num_threads()))
         with numba.parallel_chunksize(chunk):
-            _kernel_parallel(0, _NO_MASK, *args)
-    else:
-        _kernel_serial(0, _NO_MASK, *args)
+            return run_variant(True, _kernel_parallel, _kernel_serial, 0, _NO_MASK, *args)
+    _kernel_serial(0, _NO_MASK, *args)
+    return False
 
 
 def observe_batch(mask, *args) -> None:

@@ -119,7 +119,7 @@ __all__ = [
     "PolicyKernel",
 ]
 
-from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402,F401  (one selection for env and policies)
+from rise_formation_env.backends import BACKENDS, VariantTuner, default_backend, resolve_backend, run_variant  # noqa: E402,F401,E501  (one selection for env and policies)
 
 from rise_formation_env import dynamics as _dynamics  # noqa: E402
 from rise_formation_env import formation as _formation  # noqa: E402
@@ -1029,7 +1029,7 @@ def step_batch(obs: np.ndarray, S: np.ndarray, B: np.ndarray, P: np.ndarray, I: 
     :meth:`PolicyKernel.allocate`; ``P``, ``I``: :func:`pack_params`. ``parallel``: the
     ``prange`` variant (bit-identical results).
     """
-    (_step_parallel if parallel else _step_serial)(obs, S, B, P, I, out)
+    run_variant(parallel, _step_parallel, _step_serial, obs, S, B, P, I, out)
     return out
 
 
@@ -1117,8 +1117,8 @@ class PolicyKernel:
         else:
             par = tuner.choose()
             t0 = time.perf_counter()
-            step_batch(obs, self.S, self.B, self.P, self.I, out, par)
-            tuner.record(par, time.perf_counter() - t0)
+            ran = run_variant(par, _step_parallel, _step_serial, obs, self.S, self.B, self.P, self.I, out)
+            tuner.record(ran, time.perf_counter() - t0)
         return out
 
     def act(self, policy: Any, observations: Any) -> dict[str, np.ndarray]:
