@@ -45,7 +45,7 @@ STEPS: dict[str, list[str]] = {
         "--stress benchmarks/results/stress.json",
     ],
     "throughput": [
-        "python benchmarks/throughput.py --seconds 3 --json benchmarks/results/throughput.json --readme README.md",
+        "python benchmarks/throughput.py --seconds 3 --profile --json benchmarks/results/throughput.json --readme README.md",
     ],
     "controllers": [
         "python benchmarks/reference_controllers.py --max-cycles 40000 --seeds 4 "

@@ -39,6 +39,8 @@ Usage::
     python benchmarks/throughput.py               # full run (a few minutes)
     python benchmarks/throughput.py --quick       # about a minute: 0.5 s each, 1 and 32 envs, no scaling
     python benchmarks/throughput.py --json out/throughput.json
+    python benchmarks/throughput.py --profile-only  # where the kernel's time goes, per stage (a minute or two)
+    python benchmarks/throughput.py --profile       # the full run, then the stage profile
 
 Against an earlier commit, side by side in the same run (a shared machine's
 load drifts; only ratios measured this way mean anything)::
@@ -449,13 +451,28 @@ def main(argv=None) -> int:
     p.add_argument("--envs", default=None, metavar="E1,E2",
                    help="batch sizes of the batched rows (default 1,32,1024,4096; quick 1,32)")
     p.add_argument("--only-batched", action="store_true", help="only the batched rows (no ParallelEnv, no peers)")
+    p.add_argument("--profile", action="store_true",
+                   help="also break the batched kernel's time per env-step into its stages at 1, 1024 and 4096 "
+                        "envs (stage-ablated builds; benchmarks/kernel_profile.py)")
+    p.add_argument("--profile-only", action="store_true", help="only the stage profile (implies --profile)")
     p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker is not None:
         print(json.dumps(_worker(json.loads(args.worker))))
         return 0
-    if args.readme and (args.against or args.only_batched):
-        p.error("--readme: only from a plain full run (no --against / --only-batched)")
+    if args.readme and (args.against or args.only_batched or args.profile_only):
+        p.error("--readme: only from a plain full run (no --against / --only-batched / --profile-only)")
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    if args.profile_only:
+        import kernel_profile
+
+        prof = kernel_profile.run(seconds=args.seconds if args.seconds is not None else 6.0)
+        print(prof["markdown"])
+        if args.json:
+            from readme_block import write_json
+
+            write_json(args.json, {"profile": prof})
+        return 0
 
     seconds = args.seconds if args.seconds is not None else (0.5 if args.quick else 3.0)
     batch_sizes = QUICK_BATCH_SIZES if args.quick else BATCH_SIZES
@@ -464,7 +481,8 @@ def main(argv=None) -> int:
     scaling = not (args.no_scaling or args.quick)
     big = batch_sizes[-1]
     command = ("python benchmarks/throughput.py" + (" --quick" if args.quick else "") + f" --seconds {seconds:g}"
-               + (" --no-peers" if args.no_peers else "") + (" --no-scaling" if args.no_scaling else ""))
+               + (" --no-peers" if args.no_peers else "") + (" --no-scaling" if args.no_scaling else "")
+               + (" --profile" if args.profile else ""))
     timeout = 600.0
     rows: list[tuple[str, dict, dict]] = []
     import tempfile
@@ -596,6 +614,12 @@ def main(argv=None) -> int:
               "(all its threads), steadier when other processes share the machine.",
               f"load average before: {load0:.2f}, after: {os.getloadavg()[0]:.2f} (other processes skew wall-clock rates)"]
     print("\n".join(lines))
+    if args.profile:
+        import kernel_profile
+
+        print("  profiling the kernel's stages ...", file=sys.stderr, flush=True)
+        res["profile"] = kernel_profile.run(seconds=max(2.0, 2 * seconds))
+        print("\n" + res["profile"]["markdown"])
     from rise_formation_env import provenance
 
     res["meta"] = dict(machine=platform.node(), cpus=os.cpu_count(), python=platform.python_version(),
@@ -607,15 +631,18 @@ def main(argv=None) -> int:
         "parallel_vs_mpe2": ratio(res["ours"]["parallel"], res["mpe2"]),
         **{f"batched_{E}_vs_vmas": ratio(res["ours"][f"batched_{E}"], res["vmas"].get(str(E))) for E in batch_sizes},
     }
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from readme_block import write_block, write_json
+    from readme_block import block_header, replace_block, write_json
 
     if args.json:
         write_json(args.json, res)
         print(f"wrote {args.json}", file=sys.stderr)
     if args.readme:
 
-        write_block(args.readme, "throughput", "\n".join(lines), command)
+        body = f"{block_header(command)}\n\n```text\n" + "\n".join(lines).rstrip() + "\n```"
+        if res.get("profile"):
+            body += ("\n\nWhere the batched kernel's time goes (stage-ablated builds of the same kernel, "
+                     "`benchmarks/kernel_profile.py`):\n\n" + res["profile"]["markdown"])
+        replace_block(args.readme, "throughput", body)
         print(f"updated {args.readme}", file=sys.stderr)
     return 0
 
