@@ -16,35 +16,43 @@
   their own batches at once (Ray actors with threaded calls, dashboards,
   data-loader threads). numba has three layers:
 
-  ========== ============ ===================== =====================================
-  layer      fork-safe    thread-safe           comes from
-  ========== ============ ===================== =====================================
-  ``tbb``    yes          yes                   the ``tbb`` wheel (a core dependency)
-  ``omp``    no (GNU)     yes                   the system's OpenMP runtime
+  ========== ============ ====================== ====================================
+  layer      fork-safe    thread-safe            comes from
+  ========== ============ ====================== ====================================
   workqueue  yes          no: aborts the process numba itself (always present)
-  ========== ============ ===================== =====================================
+  ``tbb``    yes          yes                    the optional ``tbb`` wheel
+  ``omp``    no (GNU)     yes                    the system's OpenMP runtime
+  ========== ============ ====================== ====================================
 
   GNU OpenMP kills a ``fork()``-ed child that runs a parallel region after the
   parent has (``Terminating: fork() called from a process already using GNU
   OpenMP``); ``workqueue`` aborts the whole process (SIGABRT, ``Concurrent
   access has been detected``) when two threads enter parallel regions at once.
-  At import this module asks numba for its ``"forksafe"`` layer, which numba
-  resolves to ``tbb`` when a compatible TBB (``TBB_INTERFACE_VERSION >= 12060``,
-  i.e. ``tbb >= 2021.6``) is installed, else to ``workqueue`` on Linux (a
-  fork-safe ``omp`` elsewhere). A ``$NUMBA_THREADING_LAYER`` set by the user is
-  respected as given. ``tbb`` is the layer that runs on a normal install: it is
-  both fork-safe and thread-safe, and measured no slower than ``workqueue`` on
-  the batched kernel (``benchmarks/threading_layers.py``).
 
-  Without TBB (a machine where the wheel is missing, or a user-chosen
-  ``workqueue``), :func:`run_variant` makes the parallel kernels safe anyway:
-  while one thread runs a ``prange`` kernel of this package, a second thread
-  that wants one runs the *serial* variant instead (same results bit for bit;
-  no waiting, no abort). The guard costs one uncontended lock per call and is
-  skipped entirely once the layer is known to be thread-safe. With every
-  layer, all ``multiprocessing`` start methods work after the parallel kernel
-  has run in the parent: ``fork`` (not with GNU ``omp``), ``forkserver`` and
-  ``spawn`` (``tests/test_processes.py``, ``tests/test_threads.py``).
+  What runs: on Linux this module asks numba for ``workqueue``, elsewhere for
+  its ``"forksafe"`` choice (``tbb`` if installed, else a fork-safe ``omp``,
+  else ``workqueue``); a ``$NUMBA_THREADING_LAYER`` set by the user is
+  respected as given (e.g. ``tbb`` after ``pip install tbb``, numba needs
+  ``tbb >= 2021.6``). ``workqueue`` is made thread-safe for this package by
+  :func:`run_variant`: while one thread runs a ``prange`` kernel of this
+  package (env core or policy), another thread that asks for one runs the
+  *serial* variant instead (same results bit for bit; no waiting, no abort).
+  Why not ``tbb`` by default: measured side by side
+  (``python benchmarks/threading_layers.py``, 2 cores), one thread stepping
+  1024 or 4096 environments is as fast under either layer (``tbb`` 0.94-0.97x),
+  and two threads stepping 128 environments each run 1.2-2.4x faster with the
+  guard than under ``tbb`` (which oversubscribes the cores with two parallel
+  regions at once); the guard itself costs well under a microsecond per call
+  and is skipped once the layer is known to be thread-safe (``tbb``,
+  ``omp``). ``tbb`` also has no wheel for every platform numba supports.
+  Caveat: the guard covers this package's kernels only; a program that runs
+  its *own* numba ``parallel=True`` functions in several threads at once needs
+  ``NUMBA_THREADING_LAYER=tbb`` for those.
+
+  With any of these layers, all ``multiprocessing`` start methods work after
+  the parallel kernel has run in the parent: ``fork`` (not with GNU ``omp``),
+  ``forkserver`` and ``spawn`` (``tests/test_processes.py``,
+  ``tests/test_threads.py``).
 """
 
 from __future__ import annotations
@@ -53,7 +61,8 @@ import os
 import threading
 
 __all__ = ["BACKENDS", "BACKEND_ENV_VAR", "HAVE_NUMBA", "default_backend", "check_backend", "resolve_backend",
-           "VariantTuner", "configure_threading", "threading_layer_request", "active_threading_layer",
+           "VariantTuner", "configure_threading", "default_layer_request", "threading_layer_request",
+           "active_threading_layer",
            "THREADSAFE_LAYERS", "run_variant"]
 
 #: simulation / policy backends.
@@ -129,19 +138,27 @@ class VariantTuner:
         self.avg[variant] = seconds if a is None else 0.75 * a + 0.25 * seconds
 
 
+def default_layer_request() -> str:
+    """The threading layer this package asks numba for when the user set none: ``"workqueue"`` on
+    Linux (made thread-safe by :func:`run_variant`), else ``"forksafe"`` (module docstring)."""
+    import sys
+
+    return "workqueue" if sys.platform.startswith("linux") else "forksafe"
+
+
 def threading_layer_request() -> str | None:
     """The threading layer requested from numba: ``$NUMBA_THREADING_LAYER`` if the user set it, else
-    ``"forksafe"`` (``tbb`` when installed, else ``workqueue`` on Linux); ``None`` without numba."""
+    :func:`default_layer_request`; ``None`` without numba."""
     if not HAVE_NUMBA:
         return None
-    return os.environ.get("NUMBA_THREADING_LAYER") or "forksafe"
+    return os.environ.get("NUMBA_THREADING_LAYER") or default_layer_request()
 
 
 def configure_threading() -> None:
-    """Ask numba for its fork-safe threading layer (see the module docstring). Takes effect if no
+    """Ask numba for :func:`default_layer_request` (see the module docstring). Takes effect if no
     parallel region has run yet in this process; ``$NUMBA_THREADING_LAYER`` wins."""
     if HAVE_NUMBA and not os.environ.get("NUMBA_THREADING_LAYER"):
-        numba.config.THREADING_LAYER = "forksafe"
+        numba.config.THREADING_LAYER = default_layer_request()
 
 
 #: numba threading layers that several Python threads may enter at once.

@@ -4,7 +4,8 @@ A batch of >= 64 environments steps with numba's ``prange`` kernel. With GNU
 OpenMP as numba's threading layer, a ``fork()``-ed child that then ran a
 parallel region was killed (``Terminating: fork() called from a process
 already using GNU OpenMP, this is unsafe``). :mod:`rise_formation_env.backends`
-asks numba for its fork-safe layer; these tests run the parallel kernel in the
+asks numba for a fork-safe layer (``workqueue`` on Linux, made thread-safe by a guard:
+``tests/test_threads.py``); these tests run the parallel kernel in the
 parent first, then in a ``fork``-ed child (raw ``multiprocessing``), and run
 SB3's ``SubprocVecEnv`` under ``fork``, ``forkserver`` and ``spawn``, checking
 that the children's trajectories are the parent's, bit for bit.
@@ -51,7 +52,7 @@ def test_threading_layer_is_fork_safe(parent_obs):
 
     from rise_formation_env import backends
 
-    if backends.threading_layer_request() != "forksafe":
+    if backends.threading_layer_request() != backends.default_layer_request():
         pytest.skip("NUMBA_THREADING_LAYER set by the user")
     layer = numba.threading_layer()  # valid once a parallel region has run (parent_obs)
     assert layer in ("tbb", "workqueue") or (layer == "omp" and not sys.platform.startswith("linux")), layer

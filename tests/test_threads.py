@@ -1,16 +1,18 @@
 """Several Python threads stepping their own batches at once (the parallel kernels in every thread).
 
-numba's ``workqueue`` threading layer aborts the whole process (SIGABRT,
-``Concurrent access has been detected``) when two threads enter parallel
-regions at the same time. :mod:`rise_formation_env.backends` asks numba for
-``tbb`` (fork-safe and thread-safe) when it is installed, and otherwise lets
-one thread at a time into the ``prange`` kernels, the others running the
-serial variant (:func:`~rise_formation_env.backends.run_variant`). These tests
+numba's ``workqueue`` threading layer (the fork-safe one this package asks
+for on Linux) aborts the whole process (SIGABRT, ``Concurrent access has been
+detected``) when two threads enter parallel regions at the same time.
+:mod:`rise_formation_env.backends` lets one thread at a time into its
+``prange`` kernels under such a layer, the others running the serial variant
+(:func:`~rise_formation_env.backends.run_variant`); ``tbb`` (thread-safe) is
+used where the user asks for it. These tests
 check that two threads x two batches give exactly the serial results, bit for
 bit, with the env kernel and a policy kernel both parallel; and, in fresh
 subprocesses, that the two-thread case exits 0 with the layer chosen here, with
-``workqueue`` asked for explicitly, and on a machine where TBB cannot load
-(then a ``fork``-ed child also runs the parallel kernel after the threads).
+``workqueue`` or ``tbb`` asked for explicitly, and with numba's ``forksafe``
+choice on a machine where TBB cannot load (then a ``fork``-ed child also runs
+the parallel kernel after the threads).
 """
 
 from __future__ import annotations
@@ -85,8 +87,8 @@ def test_two_threads_two_batches_equal_the_serial_run_bit_for_bit():
             np.testing.assert_array_equal(tr, tr0)
     # the parallel variant really ran in the threads (the tuner alternates at first)
     assert sum(sum(got[i][1]) for i in got) > 0
-    if backends.threading_layer_request() == "forksafe" and backends.active_threading_layer() is not None:
-        assert backends.active_threading_layer() in ("tbb", "workqueue", "omp")
+    if backends.threading_layer_request() == "workqueue":
+        assert backends.active_threading_layer() == "workqueue"
 
 
 _SCRIPT = textwrap.dedent("""
@@ -141,16 +143,16 @@ def _subprocess(**env_extra) -> subprocess.CompletedProcess:
 
 
 def test_two_threads_exit_cleanly_with_the_default_layer():
-    p = _subprocess()
+    p = _subprocess(RFE_TEST_FORK="1")
     assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
     assert "Concurrent access" not in p.stderr
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workqueue is the no-TBB layer on Linux")
 def test_two_threads_exit_cleanly_without_tbb_and_fork_after():
-    """No TBB: numba's fork-safe layer is ``workqueue``; the guard keeps the threads apart and a forked
-    child still runs the parallel kernel (and reproduces the parent's trajectory)."""
-    p = _subprocess(RFE_TEST_NO_TBB="1", RFE_TEST_FORK="1")
+    """numba's ``forksafe`` choice without TBB is ``workqueue``; the guard keeps the threads apart and a
+    forked child still runs the parallel kernel (and reproduces the parent's trajectory)."""
+    p = _subprocess(RFE_TEST_NO_TBB="1", RFE_TEST_FORK="1", NUMBA_THREADING_LAYER="forksafe")
     assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
     assert "layer workqueue" in p.stdout, p.stdout
 
@@ -159,6 +161,23 @@ def test_two_threads_exit_cleanly_with_workqueue_chosen_by_the_user():
     p = _subprocess(NUMBA_THREADING_LAYER="workqueue")
     assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
     assert "layer workqueue" in p.stdout, p.stdout
+
+
+def _tbb_loads() -> bool:
+    try:
+        from numba.np.ufunc.parallel import _check_tbb_version_compatible
+
+        _check_tbb_version_compatible()
+        return True
+    except ImportError:
+        return False
+
+
+@pytest.mark.skipif(not _tbb_loads(), reason="no compatible tbb installed (pip install tbb)")
+def test_two_threads_exit_cleanly_with_tbb_chosen_by_the_user():
+    p = _subprocess(NUMBA_THREADING_LAYER="tbb", RFE_TEST_FORK="1")
+    assert p.returncode == 0, (p.returncode, p.stderr[-2000:])
+    assert "layer tbb" in p.stdout, p.stdout
 
 
 def test_run_variant_runs_serial_while_another_thread_is_inside_the_parallel_kernel(monkeypatch):
