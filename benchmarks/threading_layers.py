@@ -1,5 +1,7 @@
 """Cost of numba's threading layers for the batched kernel: ``tbb`` against ``workqueue`` + the guard.
 
+Needs the optional ``tbb`` wheel (``pip install tbb``; numba needs ``>= 2021.6``).
+
 Which layer runs and why: :mod:`rise_formation_env.backends` (module docstring).
 ``tbb`` is fork-safe and thread-safe; ``workqueue`` is fork-safe but aborts the
 process when two threads enter parallel regions at once, so without TBB the
@@ -149,6 +151,8 @@ def main(argv=None) -> int:
             cp = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", spec], env=env,
                                 capture_output=True, text=True, timeout=900)
             if cp.returncode != 0:
+                if layer == "tbb" and "TBB" in cp.stderr:
+                    raise SystemExit("tbb: numba cannot load TBB here (pip install tbb: numba needs >= 2021.6)")
                 raise SystemExit(f"{layer}: exit {cp.returncode}: {cp.stderr.strip().splitlines()[-1:]}")
             runs[layer].append(json.loads(cp.stdout.strip().splitlines()[-1]))
     rows = [f"single_{E}" for E in envs] + ["two_threads_128"]
