@@ -35,7 +35,11 @@ same ties-to-the-lowest-index rule as the numpy reference.
 
 Packed arrays: their columns come from the field tables of :mod:`.layouts`
 (``SC``, ``P``, ``EV``, ``CIRC``, ``WORK``, ``OBS``, ``FR``, ``BR``);
-:func:`pack_params` fills them from a core.
+:func:`pack_params` fills them from a core. The per-environment parameter
+arrays (``P``, ``ev``, ``turns``, ``circ``) hold one row per environment when
+a ``randomize:`` section makes them differ, else a single shared row (shape
+``(1, ...)``) that every environment reads: the same values, so the same
+results bit for bit, without streaming ``E`` copies through the caches.
 
 Entry points callable from other ``@njit`` code (fused rollouts):
 :func:`step_envs` and :func:`observe_envs`, with the argument tuples of
@@ -178,17 +182,29 @@ def pack_params(core) -> dict:
     circ[..., CC.HAS_PATH], circ[..., CC.LOOP], circ[..., CC.NPTS] = ob.has_path, ob.loop, ob.path_n_points
     circ[..., CC.LEN], circ[..., CC.PERIOD], circ[..., CC.SPEED] = ob.path_length, ob.path_period, ob.speed
     return dict(
-        P=np.ascontiguousarray(P),
+        P=_shared_rows(P),
         parent=np.ascontiguousarray(core.parent_safe, dtype=np.int64),
         sc=sc,
-        ev=ev,
-        turns=np.ascontiguousarray(turns),
-        circ=np.ascontiguousarray(circ),
+        ev=_shared_rows(ev),
+        turns=_shared_rows(turns),
+        circ=_shared_rows(circ),
         ppts=np.array(ob.path_points, dtype=np.float64, order="C"),
         pcum=np.array(ob.path_cum, dtype=np.float64, order="C"),
         pdir=np.array(ob.path_seg_dir, dtype=np.float64, order="C"),
         walls=np.array(ob.walls, dtype=np.float64, order="C").reshape(-1, 4),
     )
+
+
+def _shared_rows(a: np.ndarray) -> np.ndarray:
+    """``a`` (C-contiguous), or its first row alone (shape ``(1, ...)``) when every environment's row is
+    the same bit for bit (a scenario without ``randomize:``): the kernel then reads the one row for every
+    environment (:func:`_row`), which keeps the per-environment parameter reads in the L1 cache."""
+    a = np.ascontiguousarray(a)
+    if a.shape[0] > 1 and a.size:
+        flat = a.reshape(a.shape[0], -1).view(np.uint64)
+        if (flat == flat[:1]).all():
+            return np.ascontiguousarray(a[:1])
+    return a
 
 
 #: the order of :func:`pack_params`'s arrays in a kernel call (``FormationCore.kernel_params``).
@@ -231,13 +247,20 @@ if HAVE_NUMBA:
         return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
 
     @_stage
+    def _row(a, e):
+        """Row of environment ``e`` in a per-environment parameter array, or its only row when shared
+        (:func:`_shared_rows`)."""
+        return e if a.shape[0] > 1 else e - e  # (e - e: the type of e, also for a uint64 prange index)
+
+    @_stage
     def _turn_rate(e, t, turns, sc):
         """``(omega_r, omega_r', omega_r'')`` of the reference at ``t`` (``ReferenceProfile.velocities``)."""
         w = 0.0
         wd = 0.0
         wdd = 0.0
+        te = _row(turns, e)
         for k in range(turns.shape[1]):
-            bw, bwd, bwdd = bump_turn(t, turns[e, k, 0], turns[e, k, 1], turns[e, k, 2])
+            bw, bwd, bwdd = bump_turn(t, turns[te, k, 0], turns[te, k, 1], turns[te, k, 2])
             w += bw
             wd += bwd
             wdd += bwdd
@@ -246,6 +269,33 @@ if HAVE_NUMBA:
             sw, swd, swdd = sine_turn(t, sc[S.AMP], sc[S.PERIOD], sc[S.PHASE])
             w, wd, wdd = w + sw, wd + swd, wdd + swdd
         return w, wd, wdd
+
+    # ------------------------------------------------------------------
+    # Stage 0: the sample's standard normals, all drawn up front
+    # ------------------------------------------------------------------
+    @_stage
+    def _draw_env(e, stepping, keys, steps, P, work, sc):
+        """Every standard normal of environment ``e``'s sample into the work columns ``z``: the
+        disturbance pair of each robot (stream ``STREAM_DISTURBANCE`` at the step index before the
+        step), its velocity-noise pair and, for followers, its (L, Psi)-noise pair (``STREAM_NOISE`` at
+        the step index after it). The same draws as when each stage drew its own, in independent
+        short loops: the ``log``/``sqrt`` latencies of the Box-Muller pairs overlap."""
+        N = work.shape[1]
+        if stepping and sc[S.DIST_ON] != 0.0:
+            dbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_DISTURBANCE)
+            for j in range(N):
+                z0, z1 = _normals(dbase, j)
+                work[e, j, W.Z], work[e, j, W.Z + 1] = z0, z1
+        if sc[S.NOISE_ON] != 0.0:
+            nbase = stream_base(keys[e], np.uint64(steps[e] + 1 if stepping else steps[e]), _STREAM_NOISE)
+            for j in range(N):
+                z0, z1 = _normals(nbase, 2 * j)
+                work[e, j, W.Z + 2], work[e, j, W.Z + 3] = z0, z1
+            pe = _row(P, e)
+            for j in range(N):
+                if P[pe, j, PP.ROOT] == 0.0:
+                    z2, z3 = _normals(nbase, 2 * j + 1)
+                    work[e, j, W.Z + 4], work[e, j, W.Z + 5] = z2, z3
 
     # ------------------------------------------------------------------
     # Stage 1: plant and reference over the substeps of one control sample
@@ -260,20 +310,19 @@ if HAVE_NUMBA:
         velmode = sc[S.VELMODE] != 0.0
         dist = sc[S.DIST_ON] != 0.0
         dstd = sc[S.DIST_STD]
-        dbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_DISTURBANCE)
+        pe = _row(P, e)
         for j in range(N):
             a0 = clip(actions[e, j, 0], -sc[S.HIGH], sc[S.HIGH])
             a1 = clip(actions[e, j, 1], -sc[S.HIGH + 1], sc[S.HIGH + 1])
             td0 = 0.0
             td1 = 0.0
-            if dist:
-                z0, z1 = _normals(dbase, j)
-                td0, td1 = dstd * z0, dstd * z1
+            if dist:  # drawn by _draw_env
+                td0, td1 = dstd * work[e, j, W.Z], dstd * work[e, j, W.Z + 1]
             x, y, th = q[e, j, 0], q[e, j, 1], q[e, j, 2]
             v, w = vel[e, j, 0], vel[e, j, 1]
-            R, r = P[e, j, PP.R], P[e, j, PP.RW]
-            m, m22, a, d = P[e, j, PP.M], P[e, j, PP.M22], P[e, j, PP.A], P[e, j, PP.D]
-            mu1, mu2, mu3, mu4 = P[e, j, PP.MU], P[e, j, PP.MU + 1], P[e, j, PP.MU + 2], P[e, j, PP.MU + 3]
+            R, r = P[pe, j, PP.R], P[pe, j, PP.RW]
+            m, m22, a, d = P[pe, j, PP.M], P[pe, j, PP.M22], P[pe, j, PP.A], P[pe, j, PP.D]
+            mu1, mu2, mu3, mu4 = P[pe, j, PP.MU], P[pe, j, PP.MU + 1], P[pe, j, PP.MU + 2], P[pe, j, PP.MU + 3]
             sat = False
             tau0, tau1 = a0, a1
             iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
@@ -304,7 +353,7 @@ if HAVE_NUMBA:
         dt = sc[S.DT]
         rx, ry, rth = ref[e, 0], ref[e, 1], ref[e, 2]
         tt = t[e]
-        v = ev[e, EVC.REF_V]
+        v = ev[_row(ev, e), EVC.REF_V]
         for _ in range(int(sc[S.SUBSTEPS])):
             w0 = _turn_rate(e, tt, turns, sc)[0]
             wh = _turn_rate(e, tt + 0.5 * dt, turns, sc)[0]
@@ -320,21 +369,22 @@ if HAVE_NUMBA:
     @_stage
     def _circles_env(e, te, circ, ppts, pcum, pdir, cwork):
         """Circle centres of environment ``e`` at ``te`` (``obstacles.circle_positions``)."""
+        ce = _row(circ, e)
         for m in range(circ.shape[1]):
-            if circ[e, m, CC.HAS_PATH] == 0.0:
-                cwork[e, m, 0] = circ[e, m, CC.CENTRE] + circ[e, m, CC.VEL] * te
-                cwork[e, m, 1] = circ[e, m, CC.CENTRE + 1] + circ[e, m, CC.VEL + 1] * te
+            if circ[ce, m, CC.HAS_PATH] == 0.0:
+                cwork[e, m, 0] = circ[ce, m, CC.CENTRE] + circ[ce, m, CC.VEL] * te
+                cwork[e, m, 1] = circ[ce, m, CC.CENTRE + 1] + circ[ce, m, CC.VEL + 1] * te
             else:
-                length = circ[e, m, CC.LEN]
-                loop = circ[e, m, CC.LOOP] != 0.0
-                s_raw = (circ[e, m, CC.SPEED] * te) % circ[e, m, CC.PERIOD]
+                length = circ[ce, m, CC.LEN]
+                loop = circ[ce, m, CC.LOOP] != 0.0
+                s_raw = (circ[ce, m, CC.SPEED] * te) % circ[ce, m, CC.PERIOD]
                 back = (not loop) and s_raw >= length
                 s_p = clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
                 cnt = 0
                 for i in range(1, pcum.shape[1]):
                     if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
                         cnt += 1
-                seg = int(clip(cnt, 0, int(circ[e, m, CC.NPTS]) - 2))
+                seg = int(clip(cnt, 0, int(circ[ce, m, CC.NPTS]) - 2))
                 cwork[e, m, 0], cwork[e, m, 1] = path_point(s_raw, length, loop, pcum[m, seg], ppts[m, seg, 0],
                                                             ppts[m, seg, 1], pdir[m, seg, 0], pdir[m, seg, 1])
 
@@ -375,13 +425,14 @@ if HAVE_NUMBA:
         M = circ.shape[1]
         Wn = walls.shape[0]
         rb = sc[S.BODY_R]
+        ce = _row(circ, e)
         for j in range(work.shape[1]):
             px, py = work[e, j, W.CX], work[e, j, W.CY]
             best = _INF
             bvx = 0.0
             bvy = 0.0
             for m in range(M):
-                edge, vx, vy = circle_edge(px, py, cwork[e, m, 0], cwork[e, m, 1], circ[e, m, CC.RAD])
+                edge, vx, vy = circle_edge(px, py, cwork[e, m, 0], cwork[e, m, 1], circ[ce, m, CC.RAD])
                 if edge < best:
                     best, bvx, bvy = edge, vx, vy
             for k in range(Wn):
@@ -449,10 +500,9 @@ if HAVE_NUMBA:
             work[e, j, W.THETA] = th
             work[e, j, W.THW] = wrap_angle(th)
             work[e, j, W.VM], work[e, j, W.WM] = vel[e, j, 0], vel[e, j, 1]
-            if noise:
-                z0, z1 = _normals(nbase, 2 * j)
-                work[e, j, W.VM] += nv * z0
-                work[e, j, W.WM] += nv * z1
+            if noise:  # drawn by _draw_env
+                work[e, j, W.VM] += nv * work[e, j, W.Z + 2]
+                work[e, j, W.WM] += nv * work[e, j, W.Z + 3]
         return nbase
 
     # ------------------------------------------------------------------
@@ -466,36 +516,36 @@ if HAVE_NUMBA:
         ``(collision, finite state, |v| runaway, |omega| runaway, error runaway, finite rows)``."""
         N = q.shape[1]
         w_r, wd_r, wdd_r = (0.0, 0.0, 0.0) if _ABLATE & ABLATE_REFERENCE else _turn_rate(e, t[e], turns, sc)
-        v_r = ev[e, EVC.REF_V]
+        v_r = ev[_row(ev, e), EVC.REF_V]
+        pe = _row(P, e)
         noise = sc[S.NOISE_ON] != 0.0
         any_coll = False
         finite = True
         run_v = False
         run_w = False
-        run_e = math.sqrt(re0 * re0 + re1 * re1) > P[e, 0, PP.SCALE]
+        run_e = math.sqrt(re0 * re0 + re1 * re1) > P[pe, 0, PP.SCALE]
         rows_ok = True
         for j in range(N):
-            root = P[e, j, PP.ROOT] != 0.0
+            root = P[pe, j, PP.ROOT] != 0.0
             pj = parent[j]
             L, psi, sep_err, brg_err = 0.0, 0.0, 0.0, 0.0
             s_j, ang = 0.0, 0.0
             if not (_ABLATE & ABLATE_OBSERVATION):
                 if not root:  # true separation / bearing, eqs. (5)-(6)
                     L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
-                                                       work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
-                    sep_err = P[e, j, PP.SEP] - L
-                    brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
+                                                       work[e, pj, W.COS], work[e, pj, W.SIN], P[pe, pj, PP.D])
+                    sep_err = P[pe, j, PP.SEP] - L
+                    brg_err = wrap_angle(P[pe, j, PP.BRG] - psi)
                 s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
                                           work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
             clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
             coll = min(clr_obs, clr_rob) <= 0.0
             L_m, psi_m = L, psi
-            if noise and not root:  # sensor noise on L and Psi
-                z2, z3 = _normals(nbase, 2 * j + 1)
-                L_m, psi_m = L + sc[S.NS] * z2, psi + sc[S.NB] * z3
+            if noise and not root:  # sensor noise on L and Psi (drawn by _draw_env)
+                L_m, psi_m = L + sc[S.NS] * work[e, j, W.Z + 4], psi + sc[S.NB] * work[e, j, W.Z + 5]
             if not (_ABLATE & ABLATE_OBSERVATION):
                 obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
-                obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[e, j, PP.SEP], P[e, j, PP.BRG]
+                obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[pe, j, PP.SEP], P[pe, j, PP.BRG]
                 obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
                 if root:
                     obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
@@ -512,7 +562,7 @@ if HAVE_NUMBA:
                 obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
                 obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
                 obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
-                obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
+                obs[e, j, O.IS_ROOT] = P[pe, j, PP.ROOT]
             form, effort, cf = 0.0, 0.0, 0.0
             t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
             if not (_ABLATE & ABLATE_REWARDS):
@@ -538,7 +588,7 @@ if HAVE_NUMBA:
                                      and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
                 run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
                 run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
-                run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
+                run_e = run_e or abs(sep_err) > P[pe, j, PP.SCALE]
             if not (_ABLATE & ABLATE_OBSERVATION):
                 for k in range(OBS_BASE):
                     if not math.isfinite(obs[e, j, k]):
@@ -553,7 +603,7 @@ if HAVE_NUMBA:
             return stream_base(keys[e], np.uint64(steps[e]), _STREAM_NOISE), 0.0, 0.0, 0.0
         nbase = _measure_env(e, q, vel, keys, steps, work, sc)
         re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
-                                        work[e, 0, W.COS], work[e, 0, W.SIN], P[e, 0, PP.D])
+                                        work[e, 0, W.COS], work[e, 0, W.SIN], P[_row(P, e), 0, PP.D])
         _circles_env(e, t[e], circ, ppts, pcum, pdir, cwork)
         sweep = q.shape[1] > BRUTE_FORCE_MAX
         if sweep:
@@ -609,6 +659,7 @@ if HAVE_NUMBA:
         just reset (leader torques 0). Compiled without reference counting (see ``_stage``)."""
         for e in prange(q.shape[0]):
             if mode == 0 or mask[e]:
+                _draw_env(e, mode == 0, keys, steps, P, work, sc)
                 if mode == 1:
                     active = True
                     for j in range(q.shape[1]):
@@ -654,7 +705,7 @@ if HAVE_NUMBA:
 
 
 #: the compiled functions of this module that the kernel calls (rebuilt by :func:`ablated_serial_kernel`)
-_KERNEL_FUNCTIONS = ("_normals", "_turn_rate", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
+_KERNEL_FUNCTIONS = ("_normals", "_row", "_draw_env", "_turn_rate", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
                      "_obstacle_edges_env", "_robot_edges_env", "_measure_env", "_outputs_env", "_sense_env",
                      "_finish_env", "_kernel_serial")
 

@@ -178,6 +178,7 @@ WORK = Layout("work", (
     ("edge_v", 2, "m", "vector toward that edge (direction of fastest decrease)"),
     ("clr_obs", 1, "m", "disc edge to nearest obstacle edge"),
     ("clr_rob", 1, "m", "disc edge to nearest other robot's disc edge"),
+    ("z", 6, "", "standard normals of this sample: disturbance pair, velocity-noise pair, (L, Psi)-noise pair"),
 ))
 
 #: ``(name, size, unit, description)`` of every observation field, in order.
