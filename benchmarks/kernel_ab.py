@@ -35,7 +35,14 @@ SCENARIO = "paper_scenario2"
 def _worker(spec: dict) -> dict:
     import numpy as np
 
-    from rise_formation_env import kernels, vector
+    import importlib
+
+    try:
+        from rise_formation_env.envs import vector
+        from rise_formation_env.sim import step_kernel as kernels
+    except ImportError:  # REV is a revision from before the subpackages: its own flat modules
+        kernels = importlib.import_module("rise_formation_env" + ".kernels")
+        vector = importlib.import_module("rise_formation_env" + ".vector")
 
     out = {}
     clock = time.thread_time

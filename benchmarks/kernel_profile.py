@@ -1,6 +1,6 @@
 """Where the batched kernel's time goes: cost per env-step of each stage, by stage-ablated builds.
 
-Method. The fused kernel (``rise_formation_env.kernels``) is compiled several
+Method. The fused kernel (``rise_formation_env.sim.step_kernel``) is compiled several
 times from the same source with one stage switched off at compile time
 (``kernels.ablated_serial_kernel(mask)``: the module's ``_ABLATE`` flag, a
 numba compile-time constant, is 0 in the real kernel and prunes the stage's
@@ -53,12 +53,15 @@ def _clock() -> float:
     (the serial measurements run on this thread only; the tuned ``step()`` row uses the wall clock)."""
     return time.thread_time()
 BATCH_SIZES = (1, 1024, 4096)
+#: the batched throughput target (env-steps/s at the largest batch, all threads)
+TARGET_RATE = 2_000_000
 
 
 def _measure(batch_sizes, seconds: float, rounds: int) -> dict:
     import numpy as np
 
-    from rise_formation_env import kernels, vector
+    from rise_formation_env.envs import vector
+    from rise_formation_env.sim import step_kernel as kernels
 
     stages = dict(kernels.ABLATION_STAGES)
     all_off = 0
@@ -142,7 +145,7 @@ def _measure(batch_sizes, seconds: float, rounds: int) -> dict:
         res["rows"][str(E)] = row
     import numba
 
-    from rise_formation_env import backends
+    from rise_formation_env.sim import backends
 
     res["threads"] = numba.get_num_threads()
     res["threading_layer"] = backends.active_threading_layer()
@@ -170,6 +173,22 @@ def table(res: dict) -> str:
     lines.append("| `step()`, kernel serial | " + cells(lambda r: f"{r['step_serial_ns']:,.0f} ({1e9 / r['step_serial_ns']:,.0f}/s)") + " |")
     lines.append(f"| `step()`, serial or `prange` on {res.get('threads', '?')} threads as tuned (wall clock) | "
                  + cells(lambda r: f"{r['step_tuned_ns']:,.0f} ({1e9 / r['step_tuned_ns']:,.0f}/s)") + " |")
+    big = str(max(Es))
+    if big in rows:
+        r = rows[big]
+        threads = res.get("threads") or 1
+        budget = threads * 1e9 / TARGET_RATE
+        top = sorted(r["stages_ns"].items(), key=lambda kv: -kv[1])[:2]
+        lines += ["", f"Against the target of {TARGET_RATE:,.0f} env-steps/s at {big} environments on {threads} "
+                      f"threads: at most {budget:,.0f} ns per env-step per thread; the full kernel takes "
+                      f"{r['full_ns']:,.0f} ns ({r['full_ns'] / budget:.1f}x the budget) and `step()` "
+                      f"{r['step_serial_ns']:,.0f} ns. The largest stages, {top[0][0]} ({top[0][1]:,.0f} ns) and "
+                      f"{top[1][0]} ({top[1][1]:,.0f} ns), would not close the gap even if they cost nothing."
+                      if r["full_ns"] - top[0][1] - top[1][1] > budget else
+                      f"Against the target of {TARGET_RATE:,.0f} env-steps/s at {big} environments on {threads} "
+                      f"threads: at most {budget:,.0f} ns per env-step per thread; the full kernel takes "
+                      f"{r['full_ns']:,.0f} ns ({r['full_ns'] / budget:.1f}x the budget); the largest stages: "
+                      f"{top[0][0]} ({top[0][1]:,.0f} ns), {top[1][0]} ({top[1][1]:,.0f} ns)."]
     return "\n".join(lines)
 
 

@@ -2,11 +2,11 @@
 
 Needs the optional ``tbb`` wheel (``pip install tbb``; numba needs ``>= 2021.6``).
 
-Which layer runs and why: :mod:`rise_formation_env.backends` (module docstring).
+Which layer runs and why: :mod:`rise_formation_env.sim.backends` (module docstring).
 ``tbb`` is fork-safe and thread-safe; ``workqueue`` is fork-safe but aborts the
 process when two threads enter parallel regions at once, so without TBB the
 package lets one thread at a time into its ``prange`` kernels and runs the
-serial variant in the others (:func:`~rise_formation_env.backends.run_variant`).
+serial variant in the others (:func:`~rise_formation_env.sim.backends.run_variant`).
 This script measures, side by side in one run (each configuration in its own
 process, the layers alternated ``--repeat`` times; a shared machine's load
 drifts, only the ratios mean anything):
@@ -41,7 +41,7 @@ LAYERS = ("tbb", "workqueue")
 def _rate_single(num_envs: int, seconds: float) -> float:
     import numpy as np
 
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     venv = vector.make(SCENARIO, num_envs)
     venv.reset(seed=0)
@@ -64,7 +64,7 @@ def _rate_single(num_envs: int, seconds: float) -> float:
 def _rate_two_threads(seconds: float) -> float:
     import numpy as np
 
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     E = 128
     envs = []
@@ -101,7 +101,7 @@ def _rate_two_threads(seconds: float) -> float:
 
 
 def _guard_ns() -> float:
-    from rise_formation_env import backends
+    from rise_formation_env.sim import backends
 
     def nop():
         pass
@@ -118,7 +118,7 @@ def _guard_ns() -> float:
 
 
 def _worker(spec: dict) -> dict:
-    from rise_formation_env import backends
+    from rise_formation_env.sim import backends
 
     out = {"layer_requested": os.environ.get("NUMBA_THREADING_LAYER")}
     for E in spec["envs"]:

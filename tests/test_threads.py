@@ -3,9 +3,9 @@
 numba's ``workqueue`` threading layer (the fork-safe one this package asks
 for on Linux) aborts the whole process (SIGABRT, ``Concurrent access has been
 detected``) when two threads enter parallel regions at the same time.
-:mod:`rise_formation_env.backends` lets one thread at a time into its
+:mod:`rise_formation_env.sim.backends` lets one thread at a time into its
 ``prange`` kernels under such a layer, the others running the serial variant
-(:func:`~rise_formation_env.backends.run_variant`); ``tbb`` (thread-safe) is
+(:func:`~rise_formation_env.sim.backends.run_variant`); ``tbb`` (thread-safe) is
 used where the user asks for it. These tests
 check that two threads x two batches give exactly the serial results, bit for
 bit, with the env kernel and a policy kernel both parallel; and, in fresh
@@ -26,8 +26,10 @@ import threading
 import numpy as np
 import pytest
 
-from rise_formation_env import backends, controllers, vector
-from rise_formation_env.kernels import PARALLEL_MIN_ENVS
+from rise_formation_env import controllers
+from rise_formation_env.envs import vector
+from rise_formation_env.sim import backends
+from rise_formation_env.sim.step_kernel import PARALLEL_MIN_ENVS
 
 BATCH = 2 * PARALLEL_MIN_ENVS  # parallel kernel (128 environments)
 STEPS = 40
@@ -99,7 +101,8 @@ _SCRIPT = textwrap.dedent("""
         def _no_tbb():
             raise ImportError("TBB hidden by the test")
         par._check_tbb_version_compatible = _no_tbb
-    from rise_formation_env import backends, vector
+    from rise_formation_env.envs import vector
+    from rise_formation_env.sim import backends
 
     def run(seed, out):
         v = vector.make("paper_scenario2", 128)

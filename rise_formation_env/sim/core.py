@@ -1,0 +1,972 @@
+"""The batched formation simulator: one core, several faces.
+
+:class:`FormationCore` owns the state arrays of ``num_envs`` copies of a
+scenario, shaped ``(num_envs, n_robots, ...)``, and one :meth:`FormationCore.step`
+that composes the pure functions of the other modules:
+
+1. actions -> wheel torques (clipped to ``tau_max``; in ``velocity`` mode a PI
+   inner loop turns ``(v_c, omega_c)`` into torques at every physics step);
+2. disturbances ``tau_d`` drawn per robot per control sample (held);
+3. RK4 of the plant (2)-(3) (:mod:`.dynamics`) and of the virtual reference (4);
+4. true geometry (5)-(7) (:mod:`.formation`) and obstacle sensing (:mod:`.obstacles`);
+5. sensor noise, observations, named reward terms, termination and divergence.
+
+A scenario's ``randomize:`` section is drawn at every reset, per environment,
+from the environment's own key (:mod:`.randomization`); the parameters it
+touches (plant, formation, reference, obstacles) then carry a leading
+environment axis. Without the section they are shared and nothing changes.
+
+The PettingZoo :class:`~rise_formation_env.environment.FormationParallelEnv` is this
+core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
+with many. No face holds physics.
+
+Backends: the numpy functions composed here are the readable reference
+(``backend="numpy"``). ``backend="numba"`` (the default when numba imports)
+runs the same computation as one fused compiled kernel per environment
+(:mod:`.kernels`); both agree to ~1e-12 and, within a backend, environment
+``k`` of a batch is bit-identical to a single environment with the same seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import time
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import step_kernel as kernels, layouts, randomization, rng, knn_sensing as sensing
+from .config import ScenarioConfig
+from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
+                        reference_position, wrap_angle)
+from .obstacles import ObstacleArrays, circle_positions, circle_velocities, compile_obstacles, nearest_obstacle
+from .reference import ReferenceProfile, compile_reference, reference_rk4
+
+__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
+           "BACKENDS", "default_backend", "MAX_ROBOT_SLOTS", "memory_estimate"]
+
+# simulation backends of :class:`FormationCore` and their default: one definition for the core
+# and the policies (:mod:`.backends`, which also picks numba's fork-safe threading layer)
+from .backends import BACKENDS, VariantTuner, default_backend, resolve_backend  # noqa: E402
+
+
+#: Largest batch, in (environment, robot) slots (``num_envs * n_robots``): beyond it the core
+#: refuses to allocate (:func:`memory_estimate` says how much it would need). Together with
+#: ``formation.MAX_FOLLOWERS`` this bounds construction; time and memory are linear below it.
+MAX_ROBOT_SLOTS = 2**24
+#: float64 values held per (environment, robot) slot: the core's state (13), its observation
+#: and kernel work rows (OBS_DIM + 12), a step's packed outputs (OBS_DIM + 17) and a face's
+#: copies of observations and infos (OBS_DIM + 20); see :func:`memory_estimate`.
+_FLOATS_PER_SLOT = 13 + 12 + 17 + 20
+
+
+def memory_estimate(num_envs: int, n_robots: int) -> int:
+    """Approximate bytes a face over ``num_envs`` environments of ``n_robots`` robots holds while
+    stepping (state, observations, one step's outputs and the face's infos; 24-float observations)."""
+    return 8 * int(num_envs) * int(n_robots) * (_FLOATS_PER_SLOT + 3 * 24)
+
+
+#: ``(name, size, unit, description)`` of every observation field, in order (:data:`.layouts.OBSERVATION_FIELDS`).
+OBSERVATION_FIELDS = layouts.OBSERVATION_FIELDS
+
+
+def observation_layout() -> dict[str, slice]:
+    """Name -> slice into an agent's flat observation vector (:data:`.layouts.OBS`)."""
+    return layouts.OBS.slices()
+
+
+OBS_DIM = layouts.OBS.n  # the always-present fields; a scenario's width: FormationCore.obs_layout.n
+_LAYOUT = observation_layout()
+
+
+@dataclass
+class StepResult:
+    """Arrays returned by :meth:`FormationCore.step` / :meth:`FormationCore.reset`.
+
+    ``obs``: ``(E, N, OBS_DIM)``; ``reward``: ``(E, N)``; ``terminated``,
+    ``truncated``: ``(E,)`` (an episode ends for the whole formation);
+    ``info``: dict of ``(E, N, ...)`` / ``(E,)`` arrays (see :meth:`FormationCore.info_arrays`).
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    info: dict
+
+
+#: the float per-robot info fields packed in :attr:`RawStep.fr`, in order (the kernel's output order).
+RAW_FLOAT_FIELDS = kernels.FR_FIELDS
+
+
+_FR_CLEARANCE = np.array([RAW_FLOAT_FIELDS.index("clearance_obstacles"), RAW_FLOAT_FIELDS.index("clearance_robots")])
+_FR_FINITE = np.array([k for k in range(len(RAW_FLOAT_FIELDS)) if k not in _FR_CLEARANCE])
+
+
+class RawStep(NamedTuple):
+    """Packed arrays of a step or reset (:meth:`FormationCore.step_raw`).
+
+    ``obs`` ``(E, N, OBS_DIM)``; ``reward`` ``(E, N)``; ``fr`` ``(7, E, N)``
+    float fields :data:`RAW_FLOAT_FIELDS`; ``br`` ``(2, E, N)`` bool
+    ``(collision, saturated)``; ``pose`` ``(E, N, 3)``; ``velocity``, ``tau``
+    ``(E, N, 2)``; ``t`` ``(E,)``; ``ref_error`` ``(E, 3)``; ``be`` ``(3, E)``
+    bool ``(diverged, terminated, truncated)``; ``cause`` ``(E,)`` int8 index
+    of the divergence cause (:meth:`FormationCore.cause_name`; 0 = none).
+    Fresh arrays every step (unless :attr:`FormationCore.recycle_outputs`: then
+    :meth:`FormationCore.step_raw` alternates between two blocks of them).
+    """
+
+    obs: np.ndarray
+    reward: np.ndarray
+    fr: np.ndarray
+    br: np.ndarray
+    pose: np.ndarray
+    velocity: np.ndarray
+    tau: np.ndarray
+    t: np.ndarray
+    ref_error: np.ndarray
+    be: np.ndarray
+    cause: np.ndarray
+
+
+#: the serial/prange chooser (now :class:`.backends.VariantTuner`; this alias is for older imports).
+_VariantTuner = VariantTuner
+
+
+class FormationCore:
+    """``num_envs`` copies of a scenario stepped in single array operations.
+
+    Args:
+        config: the validated scenario.
+        num_envs: batch size, >= 1, with ``num_envs * n_robots <= MAX_ROBOT_SLOTS``.
+        backend: ``"numba"`` (fused compiled kernel) or ``"numpy"`` (the
+            readable reference); ``None``: :func:`default_backend`.
+    """
+
+    def __init__(self, config: ScenarioConfig, num_envs: int = 1, backend: str | None = None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs: an integer >= 1, got {num_envs!r}")
+        backend = resolve_backend(backend)
+        self.backend = backend
+        self.config = config
+        self.num_envs = E = int(num_envs)
+        self.graph: FormationGraph = build_graph(config.formation)
+        N = self.n_robots = self.graph.n_robots
+        if E * N > MAX_ROBOT_SLOTS:
+            raise ValueError(
+                f"num_envs: num_envs x robots = {E} x {N} = {E * N} exceeds the limit of {MAX_ROBOT_SLOTS} "
+                f"(environment, robot) slots; this batch would need about "
+                f"{memory_estimate(E, N) / 2**30:.1f} GiB. Use fewer environments (or robots) per batch"
+            )
+        self.names = self.graph.names
+        rc = config.robot
+        self.dt = config.sim.dt
+        self.substeps = config.sim.physics_steps_per_action
+        self.dt_control = self.dt * self.substeps
+        self.max_cycles = config.sim.max_cycles
+        # -- per-robot plant parameters (eq. 3)
+        m = np.full(N, rc.mass)
+        inertia = np.full(N, rc.inertia)
+        mu = np.zeros((N, 4))
+        for k, name in enumerate(self.names):
+            o = config.robots.get(name)
+            if o is not None and o.mass is not None:
+                m[k] = o.mass
+            if o is not None and o.inertia is not None:
+                inertia[k] = o.inertia
+            fr = (o.friction if o is not None and o.friction is not None else None) or rc.friction_table.get(
+                name, rc.friction_default
+            )
+            mu[k] = fr
+        d = np.full(N, rc.front_distance)
+        a = np.full(N, rc.com_offset)
+        m22 = inertia - m * d**2 if rc.com_offset == 0 else rc.com_inertia + m * a**2
+        if np.any(m22 <= 0):
+            raise ValueError(f"robot.inertia: the reduced inertia must be > 0, got {m22}")
+        self.true_friction = mu.copy()
+        self.params = dyn.PlantParams(
+            m=m, m22=m22, a=a, d=d, R=np.full(N, rc.axle_half_length), r=np.full(N, rc.wheel_radius),
+            mu=mu if config.effects.friction else np.zeros_like(mu),
+        )
+        self.tau_max = rc.tau_max
+        self.body_radius = rc.body_radius
+        self.body_offset = rc.body_offset
+        # -- formation graph arrays
+        self.parent = self.graph.parent
+        self.parent_safe = np.where(self.parent < 0, 0, self.parent)
+        self.is_root = self.parent < 0
+        self.sep_d = self.graph.separation
+        self.brg_d = self.graph.bearing
+        # -- reference and obstacles
+        horizon = self.max_cycles * self.dt_control
+        self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
+        self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
+        #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
+        #: (``obstacles.sensing: k_nearest`` appends :mod:`.sensing`'s channels; see :meth:`_sense_extra`)
+        self.obs_layout = layouts.observation_layout(config)
+        self.obs_fields = self.obs_layout.fields
+        self.obs_dim = self.obs_layout.n
+        ob = config.obstacles
+        self.knn_k = int(ob.k) if ob.sensing == "k_nearest" else 0
+        self._init_randomize()
+        # -- controlled robots
+        ctl = config.controlled if config.controlled is not None else self.names
+        ctl = set(ctl)  # (sets: construction stays linear in robots)
+        self.controlled = np.array([k for k, n in enumerate(self.names) if n in ctl], dtype=np.int64)
+        self.uncontrolled = np.array([k for k, n in enumerate(self.names) if n not in ctl], dtype=np.int64)
+        self.velocity_mode = config.action.mode == "velocity"
+        self.action_high = (
+            np.array([config.action.v_max, config.action.omega_max])
+            if self.velocity_mode
+            else np.array([self.tau_max, self.tau_max])
+        )
+        # -- state
+        self.q = np.zeros((E, N, 3))
+        self.vel = np.zeros((E, N, 2))
+        self.ref_pose = np.zeros((E, 3))
+        self.t = np.zeros(E)
+        self.steps = np.zeros(E, dtype=np.int64)
+        self.last_tau = np.zeros((E, N, 2))
+        self.pi_int = np.zeros((E, N, 2))
+        self.keys = np.zeros(E, dtype=np.uint64)
+        self.done = np.ones(E, dtype=bool)
+        self.diverged_at = np.full(E, np.nan)
+        self.saturated_steps = np.zeros((E, N), dtype=np.int64)
+        self.obs = np.zeros((E, N, self.obs_dim))
+        self._last_raw: RawStep | None = None
+        self.last_info = {}
+        # the last finite (pose, velocity, fr) of every environment (see _hold_last_finite)
+        self._finite_ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._finite_overlay: list = []
+        self._seeded = np.zeros(E, dtype=bool)
+        tc = config.termination
+        self._cause_names = np.array(
+            ["", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
+             f"formation error > {tc.max_error_factor} L_d"]
+        )
+        self._cause_sorter = np.argsort(self._cause_names)
+        #: numba backend: :meth:`step_raw` writes into two output blocks in turn (each one overwritten
+        #: two steps later) instead of fresh arrays. Only for a face that copies everything it hands out
+        #: (the ParallelEnv sets it); off by default, so the :class:`RawStep` contract ("fresh arrays") holds.
+        self.recycle_outputs = False
+        self._ring: list | None = None
+        self._ring_k = 0
+        self._single = E == 1
+        if backend == "numba":
+            self._init_numba()
+
+    # ------------------------------------------------------------------
+    # Reset
+    # ------------------------------------------------------------------
+    def reset(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> StepResult:
+        """Reset the environments selected by ``mask`` (all by default).
+
+        Args:
+            mask: ``(E,)`` bool; environments to reset.
+            seeds: one seed per selected environment (or ``None`` to continue
+                that environment's key sequence; a never-seeded environment
+                then draws OS entropy).
+
+        With a ``randomize`` section, each reset environment first draws its
+        episode's parameters from its key (:meth:`_randomize_reset`).
+        """
+        E, N = self.num_envs, self.n_robots
+        mask = np.ones(E, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        idx = np.flatnonzero(mask)
+        seeds = [None] * len(idx) if seeds is None else list(seeds)
+        if len(seeds) != len(idx):
+            raise ValueError(f"seeds: one per reset environment ({len(idx)}), got {len(seeds)}")
+        cont = np.array([s is None for s in seeds], dtype=bool) & self._seeded[idx]
+        for k, s, c in zip(idx, seeds, cont):  # reset-time only, not the step hot path
+            if not c:
+                self.keys[k] = rng.seed_key(s)
+                self._seeded[k] = True
+        if cont.any():  # continue those environments' key sequences (element-wise, batched)
+            self.keys[idx[cont]] = rng.next_key(self.keys[idx[cont]])
+        keys = self.keys[idx]
+        ref0 = np.broadcast_to(self.reference.start, (len(idx), 3)).copy()
+        root_front = ref0.copy()
+        d = self.params.d
+        root_front[:, 0] += d[0] * np.cos(ref0[:, 2])
+        root_front[:, 1] += d[0] * np.sin(ref0[:, 2])
+        if self.randomized:
+            init_offset, init_heading = self._randomize_reset(idx, keys)
+            q = self._desired_positions_env(idx, root_front)
+        else:
+            init_offset, init_heading = self.config.init.offset, self.config.init.heading_offset_deg
+            q = desired_positions(self.graph, root_front, d)
+        if self._rand_obstacles:
+            self._randomize_obstacles(idx, keys, ref0, q)
+        u = rng.uniform(keys, np.zeros(len(idx), dtype=np.uint64), rng.STREAM_RESET, 3 * N).reshape(-1, N, 3)
+        radius = np.reshape(init_offset, (-1, 1)) * np.sqrt(u[..., 0])
+        ang = 2.0 * np.pi * u[..., 1]
+        off = np.stack((radius * np.cos(ang), radius * np.sin(ang)), axis=-1)
+        off[:, self.is_root] = 0.0
+        q[..., :2] += off
+        hdg = np.deg2rad(np.reshape(init_heading, (-1, 1))) * (2.0 * u[..., 2] - 1.0)
+        hdg[:, self.is_root] = 0.0
+        q[..., 2] += hdg
+        if self.config.init.speed is not None:
+            speed = self.config.init.speed
+        else:
+            speed = self.reference.v[idx][:, None] if np.ndim(self.reference.v) else self.reference.v
+        self.q[idx] = q
+        self.vel[idx] = 0.0
+        self.vel[idx, :, 0] = speed
+        if self.randomized and self.backend == "numba":
+            self._pack_kernel_params()
+        self.ref_pose[idx] = ref0
+        self.t[idx] = 0.0
+        self.steps[idx] = 0
+        self.last_tau[idx] = 0.0
+        self.pi_int[idx] = 0.0
+        self.done[idx] = False
+        self.diverged_at[idx] = np.nan
+        self.saturated_steps[idx] = 0
+        if self.backend == "numba":
+            res = self._reset_observe_numba(mask)
+        else:
+            res = self._observe(mask, np.zeros((E, N, 2)))
+            res.reward[:] = 0.0
+        # A reset never ends an episode: a start in collision or beyond the
+        # divergence limits is reported by the first step.
+        self.done[idx] = False
+        self.diverged_at[idx] = np.nan
+        if self._last_raw is not None:
+            self._last_raw.be[1:, idx] = False
+        if res is not None:
+            res.terminated[idx] = False
+            res.truncated[idx] = False
+        if self.backend == "numba":
+            raw = self._last_raw
+            self._remember_reset(mask, raw.pose, raw.velocity, raw.fr)
+        else:
+            i = res.info
+            self._remember_reset(mask, i["pose"], i["velocity"], np.stack([i[k] for k in RAW_FLOAT_FIELDS]))
+        return res
+
+    # ------------------------------------------------------------------
+    # Step
+    # ------------------------------------------------------------------
+    def clip_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Clip finite actions to the action space (documented behaviour)."""
+        return np.clip(actions, -self.action_high, self.action_high)
+
+    def step(self, actions: np.ndarray) -> StepResult:
+        """Advance every environment by one control sample.
+
+        Args:
+            actions: ``(E, N, 2)`` actions of all robots (finite; clipped here).
+                Environments whose episode is over are stepped anyway (their
+                result is meaningless and a face must reset them).
+        """
+        if self.backend == "numba":
+            out = self._step_numba(actions)
+            return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
+        p, dt = self.params, self.dt
+        a = self.clip_actions(np.asarray(actions, dtype=np.float64))
+        E, N = self.num_envs, self.n_robots
+        if self.config.effects.disturbance and self.config.effects.disturbance_std > 0:
+            tau_d = self.config.effects.disturbance_std * rng.normal(
+                self.keys, self.steps, rng.STREAM_DISTURBANCE, 2 * N
+            ).reshape(E, N, 2)
+        else:
+            tau_d = np.zeros((E, N, 2))
+        q, vel, ref, t = self.q, self.vel, self.ref_pose, self.t
+        tau = a
+        saturated = np.zeros((E, N), dtype=bool)
+        for _ in range(self.substeps):
+            if self.velocity_mode:
+                tau, sat = self._inner_loop(a, vel)
+                saturated |= sat
+            else:
+                saturated |= np.any(np.abs(tau) >= self.tau_max, axis=-1)
+            tau_bar = dyn.input_transform(tau, p.R, p.r)
+            q, vel = dyn.rk4_step(q, vel, tau_bar, tau_d, p, dt)
+            ref = self._reference_rk4(ref, t, dt)
+            t = t + dt
+        self.q, self.vel, self.ref_pose, self.t = q, vel, ref, t
+        self.last_tau = tau
+        self.steps = self.steps + 1
+        self.saturated_steps += saturated
+        return self._observe(~self.done, tau, saturated)
+
+    def _inner_loop(self, vc: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Built-in PI velocity loop of ``action.mode: velocity``.
+
+        ``tau_bar = Mbar (kp e + ki int e)`` with ``e = v_c - vbar`` and the
+        nominal ``Mbar``; wheel torques are clipped to ``tau_max`` and the
+        integrator does not wind up while saturated.
+        """
+        p, ac = self.params, self.config.action
+        t0, t1, iv, iw, sat = dyn.pi_velocity_loop(vc[..., 0], vc[..., 1], vel[..., 0], vel[..., 1], self.pi_int[..., 0],
+                                                   self.pi_int[..., 1], p.m, p.m22, p.R, p.r, ac.inner_kp, ac.inner_ki,
+                                                   self.dt, self.tau_max)
+        self.pi_int = np.stack((iv, iw), axis=-1)
+        return np.stack((t0, t1), axis=-1), sat
+
+    def _reference_rk4(self, ref: np.ndarray, t: np.ndarray, dt: float) -> np.ndarray:
+        """RK4 of the virtual unicycle (4): ``(v_r cos th, v_r sin th, omega_r)``."""
+        v0 = self.reference.velocities(t)
+        vh = self.reference.velocities(t + 0.5 * dt)
+        v1 = self.reference.velocities(t + dt)
+        return np.stack(reference_rk4(ref[:, 0], ref[:, 1], ref[:, 2], v0[:, 0], vh[:, 0], v1[:, 0], v0[:, 1], vh[:, 1],
+                                      v1[:, 1], dt), axis=-1)
+
+    # ------------------------------------------------------------------
+    # Measurement, observation, reward, termination
+    # ------------------------------------------------------------------
+    def _observe(self, active: np.ndarray, tau: np.ndarray, saturated: np.ndarray | None = None) -> StepResult:
+        E, N = self.num_envs, self.n_robots
+        cfg = self.config
+        p = self.params
+        q, vel = self.q, self.vel
+        th = q[..., 2]
+        # true separation / bearing to own leader, eqs. (5)-(6)
+        lq = q[:, self.parent_safe]
+        dl = p.d[self.parent_safe]
+        lth = lq[..., 2]
+        L, psi = leader_separation_bearing(q[..., 0], q[..., 1], lq[..., 0], lq[..., 1], lth, np.cos(lth), np.sin(lth),
+                                           dl)
+        L = np.where(self.is_root, 0.0, L)
+        psi = np.where(self.is_root, 0.0, psi)
+        sep_err = np.where(self.is_root, 0.0, self.sep_d - L)
+        brg_err = np.where(self.is_root, 0.0, wrap_angle(self.brg_d - psi))
+        # leader error to the virtual reference (eq. 32), at the axle centre
+        rth = th[:, 0]
+        ref_err = np.stack(reference_error(self.ref_pose[:, 0], self.ref_pose[:, 1], self.ref_pose[:, 2], q[:, 0, 0],
+                                           q[:, 0, 1], rth, np.cos(rth), np.sin(rth), p.d[0]), axis=-1)
+        # obstacle sensing
+        centers = np.stack(
+            (q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), axis=-1
+        )
+        cpos = circle_positions(self.obstacles, self.t)
+        near = nearest_obstacle(centers, th, self.body_radius, cpos, self.obstacles)
+        # noise, per control sample
+        if cfg.effects.noise:
+            z = rng.normal(self.keys, self.steps, rng.STREAM_NOISE, 4 * N).reshape(E, N, 4)
+            ef = cfg.effects
+            v_m = vel[..., 0] + ef.noise_velocity * z[..., 0]
+            w_m = vel[..., 1] + ef.noise_velocity * z[..., 1]
+            L_m = np.where(self.is_root, 0.0, L + ef.noise_separation * z[..., 2])
+            psi_m = np.where(self.is_root, 0.0, psi + ef.noise_bearing * z[..., 3])
+        else:
+            v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
+        refv = self.reference.velocities(self.t)  # (E, 6)
+        obs = np.empty((E, N, self.obs_dim))
+        lay = _LAYOUT
+        obs[..., lay["separation"]] = L_m[..., None]
+        obs[..., lay["bearing"]] = psi_m[..., None]
+        obs[..., lay["separation_d"]] = self.sep_d[..., None]
+        obs[..., lay["bearing_d"]] = self.brg_d[..., None]
+        obs[..., lay["v"]] = v_m[..., None]
+        obs[..., lay["omega"]] = w_m[..., None]
+        thw = wrap_angle(th)
+        obs[..., lay["theta"]] = thw[..., None]
+        obs[..., lay["leader_v"]] = np.where(self.is_root, 0.0, v_m[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_omega"]] = np.where(self.is_root, 0.0, w_m[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_theta"]] = np.where(self.is_root, thw, thw[:, self.parent_safe])[..., None]
+        obs[..., lay["leader_tau"]] = np.where(self.is_root[:, None], 0.0, tau[:, self.parent_safe])
+        obs[..., lay["obstacle_distance"]] = near.distance[..., None]
+        obs[..., lay["obstacle_angle"]] = near.angle[..., None]
+        obs[..., lay["ref_error"]] = 0.0
+        obs[:, 0, lay["ref_error"]] = ref_err
+        obs[..., lay["ref_velocity"]] = refv[:, None, 0:2]
+        obs[..., lay["ref_acceleration"]] = refv[:, None, 2:4]
+        obs[..., lay["ref_jerk"]] = refv[:, None, 4:6]
+        obs[..., lay["is_root"]] = self.is_root[:, None]
+        self._sense_extra(obs)
+        # reward terms
+        form = np.abs(sep_err) + np.abs(brg_err)
+        form[:, 0] = np.hypot(ref_err[:, 0], ref_err[:, 1]) + np.abs(ref_err[:, 2])
+        effort = np.sum(tau * tau, axis=-1) / self.tau_max**2
+        collided = near.collision
+        rw = cfg.reward
+        reward = -rw.formation * form - rw.effort * effort - rw.collision * collided
+        # divergence
+        tc = cfg.termination
+        finite = np.all(np.isfinite(q), axis=(-1, -2)) & np.all(np.isfinite(vel), axis=(-1, -2))
+        runaway_v = np.any(np.abs(vel[..., 0]) > tc.max_speed, axis=-1)
+        runaway_w = np.any(np.abs(vel[..., 1]) > tc.max_omega, axis=-1)
+        scale = tc.max_error_factor * np.where(
+            self.is_root, np.max(self.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, self.sep_d)
+        runaway_e = np.any(np.abs(sep_err) > scale, axis=-1) | (np.hypot(ref_err[:, 0], ref_err[:, 1]) > scale[..., 0])
+        cause = np.where(
+            ~finite, "non-finite state",
+            np.where(runaway_v, f"|v| > {tc.max_speed} m/s",
+                     np.where(runaway_w, f"|omega| > {tc.max_omega} rad/s",
+                              np.where(runaway_e, f"formation error > {tc.max_error_factor} L_d", ""))),
+        )
+        diverged = (cause != "") & active
+        newly = diverged & np.isnan(self.diverged_at)
+        self.diverged_at = np.where(newly, self.t, self.diverged_at)
+        if np.any(~np.isfinite(obs)):
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+            reward = np.nan_to_num(reward, nan=-1e6, posinf=-1e6, neginf=-1e6)
+        any_collision = np.any(collided, axis=-1)
+        terminated = active & (diverged | (tc.on_collision & any_collision))
+        truncated = active & ~terminated & (self.steps >= self.max_cycles)
+        self.done = self.done | terminated | truncated
+        self.obs = obs
+        sat = np.zeros((E, N), dtype=bool) if saturated is None else saturated
+        info = {
+            "t": self.t.copy(),
+            "separation_error": sep_err,
+            "bearing_error": brg_err,
+            "ref_error": ref_err,
+            "pose": q.copy(),
+            "velocity": vel.copy(),
+            "tau": np.asarray(tau, dtype=np.float64).copy(),
+            "clearance_obstacles": near.clearance_obstacles,
+            "clearance_robots": near.clearance_robots,
+            "collision": collided,
+            "saturated": sat,
+            "diverged": diverged,
+            "divergence_cause": np.where(diverged, cause, ""),
+            "reward_formation": -rw.formation * form,
+            "reward_effort": -rw.effort * effort,
+            "reward_collision": -rw.collision * collided.astype(np.float64),
+        }
+        self.last_info = info
+        return StepResult(obs, reward, terminated, truncated, info)
+
+    # ------------------------------------------------------------------
+    # Raw outputs (what the faces consume; cheap to produce)
+    # ------------------------------------------------------------------
+    def step_raw(self, actions: np.ndarray) -> RawStep:
+        """:meth:`step` returning the packed :class:`RawStep` arrays (no info dict is built).
+
+        ``core.last_info`` is still available (built on first access).
+        """
+        if self.backend == "numba":
+            out = self._step_numba(actions)
+        else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                out = self._raw_from_result(self.step(actions))
+        be0 = out.be[0]
+        if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
+            self._hold_last_finite(out)
+        self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
+        self._finite_overlay = []
+        return out
+
+    def _remember_reset(self, mask: np.ndarray, pose: np.ndarray, vel: np.ndarray, fr: np.ndarray) -> None:
+        """After a reset: the reset rows' state is the last finite one of those environments."""
+        if mask.all():
+            self._finite_ref = (pose, vel, fr)
+            self._finite_overlay = []
+        elif self._finite_ref is not None:  # copies of the reset rows only
+            idx = np.flatnonzero(mask)
+            self._finite_overlay.append((idx, pose[idx].copy(), vel[idx].copy(), fr[:, idx].copy()))
+
+    def _last_finite(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """``(pose, velocity, fr)`` of ``rows`` before the step just taken (``None`` if unknown)."""
+        if self._finite_ref is None:
+            return None
+        p0, v0, f0 = self._finite_ref
+        pose, vel, fr = p0[rows], v0[rows], f0[:, rows]  # (fancy indexing: copies)
+        for idx, p, v, f in self._finite_overlay:
+            where = np.searchsorted(idx, rows)
+            hit = (where < len(idx)) & (idx[np.minimum(where, len(idx) - 1)] == rows)
+            pose[hit], vel[hit], fr[:, hit] = p[where[hit]], v[where[hit]], f[:, where[hit]]
+        return pose, vel, fr
+
+    def _hold_last_finite(self, out: RawStep) -> None:
+        """Diverged environments with a non-finite state or output keep their last finite state.
+
+        Their episode has ended (``diverged``, terminated). Where the state or
+        one of this step's pose/velocity/error outputs is not finite (a
+        ``"non-finite state"``, or a runaway so large that its errors overflow),
+        the state (:meth:`state`), ``pose``/``velocity`` and the float
+        per-robot outputs ``fr`` are those before the step (the last finite
+        state); any remaining non-finite output of a diverged environment is 0,
+        as the observations already are. The divergence stays flagged in
+        ``be`` and ``cause``.
+        """
+        div = np.flatnonzero(out.be[0])
+        fin = lambda a, axes: np.isfinite(a).all(axis=axes)  # noqa: E731
+
+        def fin_fr(fr):  # the clearances are +inf when there is nothing to be near: finite enough
+            return fin(fr[_FR_FINITE], (0, -1)) & ((fr[_FR_CLEARANCE] == np.inf) | np.isfinite(fr[_FR_CLEARANCE])
+                                                   ).all(axis=(0, -1))
+
+        sick = ~(fin(self.q[div], (-1, -2)) & fin(self.vel[div], (-1, -2)) & fin(out.pose[div], (-1, -2))
+                 & fin(out.velocity[div], (-1, -2)) & fin_fr(out.fr[:, div]))
+        bad = div[sick]
+        if bad.size == 0:
+            return
+        last = self._last_finite(bad)
+        if last is not None:
+            pose, vel, fr = last
+            ok = fin(pose, (-1, -2)) & fin(vel, (-1, -2)) & fin_fr(fr)
+            keep = bad[ok]
+            out.pose[keep] = pose[ok]
+            out.velocity[keep] = vel[ok]
+            out.fr[:, keep] = fr[:, ok]
+            self.q[keep] = pose[ok]
+            self.vel[keep] = vel[ok]
+        bad = div
+        clear = out.fr[_FR_CLEARANCE][:, bad]
+        if not fin_fr(out.fr[:, bad]).all():  # unknown clearance: nothing known to be near
+            out.fr[_FR_CLEARANCE[0]:_FR_CLEARANCE[-1] + 1, bad] = np.nan_to_num(clear, nan=np.inf, neginf=np.inf,
+                                                                                   posinf=np.inf)
+        for a in (out.fr, out.pose, out.velocity, out.tau, out.ref_error, out.reward):
+            sub = a[_FR_FINITE][:, bad] if a is out.fr else a[bad]
+            if not np.isfinite(sub).all():
+                fixed = np.nan_to_num(sub, nan=0.0, posinf=0.0, neginf=0.0)
+                if a is out.fr:
+                    a[_FR_FINITE[:, None], bad] = fixed
+                else:
+                    a[bad] = fixed
+        for a in (self.q, self.vel):
+            if not np.isfinite(a[bad]).all():
+                a[bad] = np.nan_to_num(a[bad], nan=0.0, posinf=0.0, neginf=0.0)
+        if self._last_raw is None:  # numpy backend: the info dict the faces may read
+            self._last_info = self._info_from_raw(out)
+
+    def reset_raw(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> RawStep:
+        """:meth:`reset` returning the packed :class:`RawStep` arrays (rows of the
+        environments not in ``mask`` are meaningless; with the numba backend they
+        are not even computed, and a partial reset leaves ``core.obs`` alone)."""
+        if self.backend == "numba":
+            self._raw_reset = True
+            try:
+                self.reset(mask, seeds)
+            finally:
+                self._raw_reset = False
+            return self._last_raw
+        return self._raw_from_result(self.reset(mask, seeds))
+
+    @property
+    def last_info(self) -> dict:
+        """Info dict of the last step or reset (see :meth:`_observe`)."""
+        if self._last_info is None:
+            self._last_info = self._info_from_raw(self._last_raw)
+        return self._last_info
+
+    @last_info.setter
+    def last_info(self, value: dict) -> None:
+        self._last_info = value
+        self._last_raw = None
+
+    def _raw_from_result(self, res: StepResult) -> RawStep:
+        i = res.info
+        fr = np.stack([i[k] for k in RAW_FLOAT_FIELDS])
+        br = np.stack((i["collision"], i["saturated"]))
+        be = np.stack((i["diverged"], res.terminated, res.truncated))
+        cause = np.searchsorted(self._cause_names, i["divergence_cause"], sorter=self._cause_sorter)
+        cause = self._cause_sorter[np.minimum(cause, len(self._cause_names) - 1)].astype(np.int8)
+        return RawStep(res.obs, res.reward, fr, br, i["pose"], i["velocity"], i["tau"], i["t"], i["ref_error"],
+                       be, cause)
+
+    def _info_from_raw(self, raw: RawStep) -> dict:
+        fr, br = raw.fr, raw.br
+        info = {
+            "t": raw.t,
+            "separation_error": fr[0],
+            "bearing_error": fr[1],
+            "ref_error": raw.ref_error,
+            "pose": raw.pose,
+            "velocity": raw.velocity,
+            "tau": raw.tau,
+            "clearance_obstacles": fr[2],
+            "clearance_robots": fr[3],
+            "collision": br[0],
+            "saturated": br[1],
+            "diverged": raw.be[0],
+            "divergence_cause": self._cause_names[raw.cause],
+            "reward_formation": fr[4],
+            "reward_effort": fr[5],
+            "reward_collision": fr[6],
+        }
+        return info
+
+    def cause_name(self, code: int) -> str:
+        """Divergence cause string of a :attr:`RawStep.cause` code."""
+        return str(self._cause_names[code])
+
+    # ------------------------------------------------------------------
+    # Compiled backend (same computation as step/_observe above, fused)
+    # ------------------------------------------------------------------
+    def _init_numba(self) -> None:
+        E, N = self.num_envs, self.n_robots
+        self._pack_kernel_params()
+        self._order = np.tile(np.arange(N, dtype=np.int64), (E, 1))
+        self._axis = np.zeros(E, dtype=np.int64)
+        self._work = np.zeros((E, N, layouts.WORK.n))
+        self._cwork = np.zeros((E, self.obstacles.n_circles, 2))
+        self._parallel = E >= kernels.PARALLEL_MIN_ENVS
+        self._tuner = _VariantTuner() if self._parallel else None
+        self._raw_reset = False
+
+    def _pack_kernel_params(self) -> None:
+        self._kp = kernels.pack_params(self)
+        self._kparams = tuple(self._kp[k] for k in ("P", "parent", "sc", "ev", "turns", "circ", "ppts", "pcum", "pdir",
+                                                     "walls"))
+
+    # ------------------------------------------------------------------
+    # Per-reset randomisation (config ``randomize``; the draws: :mod:`.randomization`)
+    # ------------------------------------------------------------------
+    def _init_randomize(self) -> None:
+        """Per-environment parameter arrays for what ``config.randomize`` draws at reset.
+
+        Without a ``randomize`` section nothing changes: the plant, formation,
+        reference and obstacle parameters stay the per-robot / global arrays
+        above, shared by every environment. With it, the randomised ones get a
+        leading environment axis (``params.m``, ``params.m22``, ``params.mu``:
+        ``(E, N)``, ``(E, N)``, ``(E, N, 4)``; ``sep_d``, ``brg_d``: ``(E, N)``;
+        ``reference``: a :class:`ReferenceProfile` whose ``v`` is ``(E,)`` and turns
+        ``(E, K)``; ``obstacles``: circles ``(E, M, ...)``, the random ones after
+        the configured ones), filled row by row at every reset.
+        """
+        rz = self.config.randomize
+        self.randomized = rz.active
+        self._rand_obstacles = rz.obstacles is not None and rz.obstacles.count[1] > 0
+        if not self.randomized:
+            return
+        E, N = self.num_envs, self.n_robots
+        rc = self.config.robot
+        p = self.params
+        self._base_mass = p.m.copy()
+        self._base_inertia = (p.m22 + p.m * p.d**2) if rc.com_offset == 0 else np.full(N, rc.com_inertia)
+        self._base_mu = p.mu.copy()
+        self.params = dataclasses.replace(p, m=np.broadcast_to(p.m, (E, N)).copy(),
+                                          m22=np.broadcast_to(p.m22, (E, N)).copy(),
+                                          mu=np.broadcast_to(p.mu, (E, N, 4)).copy())
+        self.sep_d = np.broadcast_to(self.graph.separation, (E, N)).copy()
+        self.brg_d = np.broadcast_to(self.graph.bearing, (E, N)).copy()
+        ref = self.reference
+        self._base_reference = ref
+        K = randomization.max_turns(self.config, len(ref.turn_t0))
+        t0 = np.full((E, K), np.inf)
+        T = np.ones((E, K))
+        ang = np.zeros((E, K))
+        k0 = min(K, len(ref.turn_t0))
+        t0[:, :k0], T[:, :k0], ang[:, :k0] = ref.turn_t0[:k0], ref.turn_T[:k0], ref.turn_angle[:k0]
+        self.reference = dataclasses.replace(ref, v=np.full(E, ref.v), turn_t0=t0, turn_T=T, turn_angle=ang)
+        if self._rand_obstacles:
+            ob = self.obstacles
+            self._n_fixed_circles = M0 = ob.n_circles
+            M = M0 + randomization.max_random_obstacles(self.config)
+            pad = M - M0
+
+            def grow(a: np.ndarray, fill: float) -> np.ndarray:
+                return np.concatenate((a, np.full((pad,) + a.shape[1:], fill, dtype=a.dtype)), axis=0)
+
+            path_points = np.concatenate((ob.path_points, np.zeros((pad,) + ob.path_points.shape[1:])), axis=0)
+            path_cum = np.concatenate((ob.path_cum, np.full((pad, ob.path_cum.shape[1]), np.inf)), axis=0)
+            path_cum[M0:, 0] = 0.0
+            self.obstacles = dataclasses.replace(
+                ob,
+                centre0=np.broadcast_to(grow(ob.centre0, 0.0), (E, M, 2)).copy(),
+                velocity=np.broadcast_to(grow(ob.velocity, 0.0), (E, M, 2)).copy(),
+                radius=np.broadcast_to(grow(ob.radius, -np.inf), (E, M)).copy(),
+                has_path=grow(ob.has_path, False), loop=grow(ob.loop, False), path_points=path_points,
+                path_cum=path_cum, path_seg_len=grow(ob.path_seg_len, 0.0), path_seg_dir=grow(ob.path_seg_dir, 0.0),
+                path_n_points=grow(ob.path_n_points, 2), path_length=grow(ob.path_length, 0.0),
+                path_period=grow(ob.path_period, 1.0), speed=grow(ob.speed, 0.0))
+
+    def _randomize_reset(self, idx: np.ndarray, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Draw the randomised parameters of the environments ``idx``; returns their init bounds."""
+        rz, cfg = self.config.randomize, self.config
+        p = self.params
+        if rz.reference is not None:
+            b = self._base_reference
+            dr = randomization.draw_reference(rz.reference, keys, b.v, b.turn_t0, b.turn_T, b.turn_angle)
+            self.reference.v[idx] = dr.v
+            self.reference.turn_t0[idx] = dr.turn_t0
+            self.reference.turn_T[idx] = dr.turn_T
+            self.reference.turn_angle[idx] = dr.turn_angle
+        if rz.formation is not None:
+            sep, brg = randomization.draw_formation(cfg, keys, self.graph.separation, self.graph.bearing, self.is_root)
+            self.sep_d[idx], self.brg_d[idx] = sep, brg
+        if rz.plant is not None and rz.plant.active:
+            dp = randomization.draw_plant(cfg, keys, self._base_mass, self._base_inertia, self._base_mu)
+            p.m[idx] = dp.mass
+            p.m22[idx] = dp.inertia - dp.mass * p.d**2 if cfg.robot.com_offset == 0 else \
+                cfg.robot.com_inertia + dp.mass * p.a**2
+            p.mu[idx] = dp.friction  # the base is zeros with friction off
+        return randomization.draw_init(cfg, keys)
+
+    def _desired_positions_env(self, idx: np.ndarray, root_front: np.ndarray) -> np.ndarray:
+        """:func:`~rise_formation_env.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
+        N = self.n_robots
+        sep, brg, d = self.sep_d[idx], self.brg_d[idx], self.params.d
+        q = np.zeros((len(idx), N, 3))
+        q[:, 0] = root_front
+        for k in range(1, N):  # reset-time only, topological order
+            pk = self.graph.parent[k]
+            q[:, k, :2] = reference_position(q[:, pk], d[pk], sep[:, k], brg[:, k])
+            q[:, k, 2] = q[:, pk, 2]
+        return q
+
+    def _randomize_obstacles(self, idx: np.ndarray, keys: np.ndarray, ref0: np.ndarray, q: np.ndarray) -> None:
+        th = q[..., 2]
+        centres = np.stack((q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), -1)
+        dr = randomization.draw_obstacles(self.config.randomize.obstacles, keys, ref0, centres, self.body_radius)
+        M0 = self._n_fixed_circles
+        ob = self.obstacles
+        ob.centre0[idx, M0:] = dr.center
+        ob.velocity[idx, M0:] = dr.velocity
+        ob.radius[idx, M0:] = dr.radius
+
+    def _new_outputs(self) -> RawStep:
+        E, N = self.num_envs, self.n_robots
+        empty = np.empty
+        return RawStep(
+            empty((E, N, self.obs_dim)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
+            empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
+            empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
+        )
+
+    def _state_arrays(self) -> tuple:
+        return (self.q, self.vel, self.ref_pose, self.t, self.steps, self.last_tau, self.pi_int, self.keys,
+                self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
+
+    def kernel_state(self) -> tuple:
+        """The 15 state arrays of the compiled kernel, in :func:`.kernels.step_envs`' order (updated in place by it).
+
+        ``(q, vel, ref_pose, t, steps, last_tau, pi_int, keys, done, diverged_at, saturated_steps, order, axis,
+        work, cwork)``; numba backend only.
+        """
+        if self.backend != "numba":
+            raise ValueError("kernel_state: only with backend='numba'")
+        return self._state_arrays()
+
+    def kernel_params(self) -> tuple:
+        """The 10 packed parameter arrays (:data:`.kernels.PARAM_NAMES`) for :func:`.kernels.step_envs`.
+
+        Repacked at every reset of a scenario with a ``randomize`` section: fetch them again after a reset.
+        """
+        if self.backend != "numba":
+            raise ValueError("kernel_params: only with backend='numba'")
+        return self._kparams
+
+    def new_raw(self) -> RawStep:
+        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.kernels.step_envs`' ``out``)."""
+        return self._new_outputs()
+
+    def finish_raw(self, out: RawStep) -> None:
+        """Adopt the outputs of a step computed outside :meth:`step` (a fused rollout): ``core.obs``,
+        ``last_info`` and :meth:`step_raw`'s last-finite bookkeeping follow them."""
+        self._finish_numba(out)
+        be0 = out.be[0]
+        if be0[0] if self._single else be0.any():
+            self._hold_last_finite(out)
+        self._finite_ref = (out.pose, out.velocity, out.fr)
+        self._finite_overlay = []
+
+    def _finish_numba(self, out: RawStep) -> None:
+        self._sense_extra(out.obs)
+        self.obs = out.obs
+        self._last_info = None
+        self._last_raw = out
+
+    def _step_numba(self, actions: np.ndarray) -> RawStep:
+        E, N = self.num_envs, self.n_robots
+        a = np.ascontiguousarray(actions, dtype=np.float64)
+        if a.shape != (E, N, 2):
+            raise ValueError(f"actions: shape ({E}, {N}, 2), got {a.shape}")
+        if self.recycle_outputs:  # the block of two steps ago: nothing of the core refers to it any more
+            ring = self._ring
+            if ring is None:
+                ring = self._ring = [self._new_outputs(), self._new_outputs()]
+            k = self._ring_k = self._ring_k ^ 1
+            out = ring[k]
+        else:
+            out = self._new_outputs()
+        if self._tuner is None:  # E = 1: the serial kernel without step_batch's branch
+            kernels.step_serial(a, *self._state_arrays(), *self._kparams, *out)
+        else:
+            par = self._tuner.choose()
+            t0 = time.perf_counter()
+            ran = kernels.step_batch(par, a, *self._state_arrays(), *self._kparams, *out)
+            self._tuner.record(ran, time.perf_counter() - t0)
+        self._finish_numba(out)
+        return out
+
+    def _reset_observe_numba(self, mask: np.ndarray) -> StepResult | None:
+        """Observation after a reset of the ``mask`` environments.
+
+        :meth:`reset`: rows of the other environments keep their last
+        observation; their reward and info rows are zeros (the numpy reference
+        recomputes them with zero leader torques; a face uses only the reset
+        rows). :meth:`reset_raw` (the faces' auto-reset path) skips that
+        copying: the other rows of its outputs are undefined, and after a
+        partial reset ``core.obs`` is left as it was (the face merges the reset
+        rows it needs and may assign ``core.obs``).
+        """
+        mask = np.ascontiguousarray(mask, dtype=bool)
+        out = self._new_outputs()
+        full = mask.all()
+        if not self._raw_reset and not full:
+            for o in out[1:]:
+                o[...] = 0
+            out.obs[...] = self.obs
+        kernels.observe_batch(mask, *self._state_arrays(), *self._kparams, *out)
+        out.reward[mask] = 0.0
+        if self._raw_reset:
+            prev = self.obs
+            self._finish_numba(out)
+            if not full:
+                self.obs = prev  # not updated: the face merges the reset rows it needs
+            return None
+        self._finish_numba(out)
+        return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
+
+    # ------------------------------------------------------------------
+    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.sensing`)
+    # ------------------------------------------------------------------
+    def observation_layout(self) -> dict[str, slice]:
+        """Name -> slice of this core's observation (:data:`OBSERVATION_FIELDS` + the optional channels)."""
+        return self.obs_layout.slices()
+
+    def _sense_extra(self, obs: np.ndarray) -> None:
+        """Fill the ``k_nearest`` columns (from ``obs_layout.offset(sensing.FIRST_FIELD)``) in place from the current state
+        (after the main step or observation, both backends; nothing without ``k_nearest``)."""
+        k = self.knn_k
+        if not k:
+            return
+        E, N = self.num_envs, self.n_robots
+        th = self.q[..., 2]
+        ahead = self.params.d - self.body_offset  # disc centre ahead of the axle
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = np.stack(sensing.disc_velocity(self.vel[..., 0], self.vel[..., 1], th, ahead), axis=-1)
+        ob = self.obstacles
+        M = ob.n_circles
+        cpos = circle_positions(ob, self.t).reshape(E, M, 2)
+        cvel = circle_velocities(ob, self.t).reshape(E, M, 2)
+        crad = np.broadcast_to(ob.radius, (E, M))
+        ef = self.config.effects
+        if ef.noise:
+            z = rng.normal(self.keys, self.steps, rng.STREAM_SENSING, N * 2 * k * 4).reshape(E, N, 2, k, 4)
+        else:
+            z = np.zeros((E, N, 2, k, 4))
+        sig = np.array((ef.noise_separation, ef.noise_bearing, ef.noise_velocity))
+        with np.errstate(over="ignore", invalid="ignore"):
+            sensing.sense_into(obs, self.obs_layout.offset(sensing.FIRST_FIELD), k, self.body_centers(), th, u, cpos, cvel, crad, ob.walls,
+                               self.body_radius, ob.sensing_range, ob.min_distance, z, sig,
+                               compiled=self.backend == "numba")
+
+    # ------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        """Global state for centralised training, ``(E, N*5 + 3 + 1)``:
+        every robot's ``(x, y, theta, v, omega)``, the virtual reference pose and time."""
+        E = self.num_envs
+        return np.concatenate(
+            (np.concatenate((self.q, self.vel), axis=-1).reshape(E, -1), self.ref_pose, self.t[:, None]), axis=-1
+        )
+
+    @property
+    def state_dim(self) -> int:
+        return self.n_robots * 5 + 4
+
+    def body_centers(self) -> np.ndarray:
+        """``(E, N, 2)`` disc centres (``body_offset`` behind the front point)."""
+        th = self.q[..., 2]
+        return np.stack(
+            (self.q[..., 0] - self.body_offset * np.cos(th), self.q[..., 1] - self.body_offset * np.sin(th)), -1
+        )
