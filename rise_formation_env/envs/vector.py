@@ -323,7 +323,7 @@ class FormationVectorEnv(BuiltinPolicyMixin):
     def _autoreset(self, done: np.ndarray, obs: np.ndarray, infos: dict, raw: RawStep) -> None:
         """Same-step reset of the ``done`` environments; ``obs`` and ``infos`` are updated in place."""
         idx = np.flatnonzero(done)
-        final_obs = np.zeros_like(obs)  # calloc: only the rows written are touched
+        final_obs = np.zeros(obs.shape, obs.dtype)  # calloc (np.zeros_like would write every byte)
         final_obs[idx] = obs[idx]
         final_info = _rows_copy(infos, idx)
         rr = self.core.reset_raw(mask=done, seeds=[None] * len(idx))
@@ -367,7 +367,7 @@ def _rows_copy(infos: dict, idx: np.ndarray) -> dict:
         if k == "robots":
             out[k] = _rows_copy(v, idx)
         elif k not in _FINAL_KEYS:
-            c = np.zeros_like(v)
+            c = np.zeros(v.shape, v.dtype)  # calloc: only the rows written are touched (not np.zeros_like)
             c[idx] = v[idx]
             out[k] = c
     return out

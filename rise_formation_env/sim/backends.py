@@ -38,13 +38,13 @@
   package (env core or policy), another thread that asks for one runs the
   *serial* variant instead (same results bit for bit; no waiting, no abort).
   Why not ``tbb`` by default: measured side by side
-  (``python benchmarks/threading_layers.py``, 2 cores), one thread stepping
-  1024 or 4096 environments is as fast under either layer (``tbb`` 0.94-0.97x),
-  and two threads stepping 128 environments each run 1.2-2.4x faster with the
-  guard than under ``tbb`` (which oversubscribes the cores with two parallel
-  regions at once); the guard itself costs well under a microsecond per call
-  and is skipped once the layer is known to be thread-safe (``tbb``,
-  ``omp``). ``tbb`` also has no wheel for every platform numba supports.
+  (``python benchmarks/threading_layers.py``, on 2 cores), one thread stepping
+  1024 or 4096 environments is as fast under either layer, and two threads
+  stepping 128 environments each are faster with the guard than under ``tbb``
+  (which runs both threads' parallel regions on the same cores at once); the
+  guard itself costs well under a microsecond per call and is skipped once the
+  layer is known to be thread-safe (``tbb``,
+  ``omp``), and the package needs no extra binary dependency.
   Caveat: the guard covers this package's kernels only; a program that runs
   its *own* numba ``parallel=True`` functions in several threads at once needs
   ``NUMBA_THREADING_LAYER=tbb`` for those.
