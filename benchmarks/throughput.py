@@ -125,6 +125,15 @@ def _timed(step, seconds: float, min_steps: int) -> tuple[int, float, float]:
     return best
 
 
+def _vector_module():
+    """``rise_formation_env.envs.vector``, or the flat ``rise_formation_env.vector`` of a revision from
+    before the subpackages (``--against REV``)."""
+    try:
+        return importlib.import_module("rise_formation_env.envs.vector")
+    except ImportError:
+        return importlib.import_module("rise_formation_env" + ".vector")
+
+
 def _ours_parallel(seconds: float, **_):
     import numpy as np
 
@@ -163,7 +172,7 @@ def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_r
         import numba
 
         numba.set_num_threads(threads)
-    from rise_formation_env.envs import vector
+    vector = _vector_module()
 
     over = {} if n_robots == 6 else {"formation.n_followers": n_robots - 1}
     w = vector.make(SCENARIO, max(num_envs, 64) if num_envs >= 64 else num_envs, **over)  # warm-up, same kernels
@@ -199,7 +208,7 @@ def _compile(seconds: float, **_):
 
     t0, c0 = time.perf_counter(), time.process_time()
     from rise_formation_env import controllers
-    from rise_formation_env.envs import vector
+    vector = _vector_module()
 
     venv = vector.make(SCENARIO, 64)
     obs, _ = venv.reset(seed=0)
