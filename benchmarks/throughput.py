@@ -421,8 +421,9 @@ def _fmt_mem(b) -> str:
     return "-" if b is None else f"{b / 2**20:,.1f} MiB"
 
 
-#: the throughput targets: (row, at least env-steps/s, at least this ratio against the peer, peer)
-TARGETS = (("parallel", 40_000, 30.0, "mpe2"), ("batched_4096", 2_000_000, 4.0, "vmas"))
+#: the throughput targets: (row, at least env-steps/s, at least this ratio against the peer or None, peer)
+TARGETS = (("parallel", 45_000, 35.0, "mpe2"), ("batched_1024", 1_000_000, None, "vmas"),
+           ("batched_4096", 2_000_000, 4.0, "vmas"))
 
 
 def _target_lines(res: dict, big: int, ratio) -> list[dict]:
@@ -437,10 +438,10 @@ def _target_lines(res: dict, big: int, ratio) -> list[dict]:
         ok_rate = r["env_steps_per_s"] >= rate
         text = (f"{key}: {_fmt_rate(r['env_steps_per_s'])} env-steps/s (target >= {rate:,}: "
                 f"{'met' if ok_rate else 'missed'})")
-        if rat is not None:
+        if rat is not None and times is not None:
             text += f", {rat:.1f}x {peer} (target >= {times:g}x: {'met' if rat >= times else 'missed'})"
         out.append({"row": key, "env_steps_per_s": r["env_steps_per_s"], "ratio": rat, "rate_met": ok_rate,
-                    "ratio_met": None if rat is None else rat >= times, "text": text})
+                    "ratio_met": None if rat is None or times is None else rat >= times, "text": text})
     return out
 
 
