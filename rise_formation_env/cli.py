@@ -158,35 +158,47 @@ def _cmd_evaluate(args) -> int:
     except errors as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
+    # The results first: nothing after this point (verdicts, video, figure) can lose them.
+    if args.json:
+        _write_json(args, res)
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
     print()
-    print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
+    failed = False
+    try:
+        print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
+    except Exception as exc:  # noqa: BLE001 - the run's results are already printed (and written)
+        failed = True
+        print(f"rise-formation evaluate: the verdict step failed ({type(exc).__name__}: {exc}); the results above"
+              + (f" are in {args.json}" if args.json else " are complete"), file=sys.stderr)
     if args.json:
-        if args.record:
-            import json
-
-            from .config import load_scenario
-            from .replay import RECORDING_KEY, record_episodes
-
-            blob = res.to_dict()
-            blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds,
-                                                  load_scenario(args.scenario, **overrides),
-                                                  rate_hz=args.record_rate)
-            with open(args.json, "w", encoding="utf-8") as fh:
-                json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
-                fh.write("\n")
-        else:
-            res.to_json(args.json)
         print(f"wrote {args.json}")
     if args.video:
-        code = _write_video(args, res, overrides, prog)
+        code = _write_video(args, res, prog)
         if code:
             return code
     if args.plot:
         plot_evaluation(res, args.plot)
         print(f"wrote {args.plot}")
-    return 0
+    return 1 if failed else 0
+
+
+def _write_json(args, res) -> None:
+    """``--json`` (with ``--record``: the sampled episodes of the replay page too)."""
+    if not args.record:
+        res.to_json(args.json)
+        return
+    import json
+    import os
+
+    from .replay import RECORDING_KEY, record_episodes
+
+    blob = res.to_dict()
+    blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds, res.config(), rate_hz=args.record_rate)
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
+        fh.write("\n")
 
 
 def _check_watch_args(args, seeds) -> int:
@@ -221,19 +233,24 @@ def _check_watch_args(args, seeds) -> int:
     return 0
 
 
-def _write_video(args, res, overrides, prog) -> int:
-    from .config import load_scenario
+def _write_video(args, res, prog) -> int:
     from .rendering import animate
 
     seed = res.seeds[0] if args.video_seed is None else args.video_seed
     h = res.histories[res.seeds.index(seed)]
     title = f"{res.controller} [{res.variant}] on {res.scenario}, seed {seed}"
-    out = animate(h, args.video, load_scenario(args.scenario, **overrides), fps=args.fps, speed=args.speed,
+    out = animate(h, args.video, res.config(), fps=args.fps, speed=args.speed,
                   camera=args.camera, title=title,
                   progress=lambda done, total, label: prog.steps(done, total, label))
-    print(f"wrote {out.path} ({out.n_frames} frames, {out.width}x{out.height}, {out.fps:g} fps, "
-          f"seed {seed}, {out.wall_time_s:.1f} s)")
+    print(_video_line(out, seed, args.speed))
     return 0
+
+
+def _video_line(out, seed: int, speed: float) -> str:
+    """``wrote PATH (...)``: the clip's length (what a viewer sees) apart from the time spent writing it."""
+    clip = out.n_frames / out.fps
+    return (f"wrote {out.path}: a {clip:.1f} s clip ({out.n_frames} frames at {out.fps:g} fps, {out.width}x{out.height}, "
+            f"{clip * speed:.1f} simulated s of seed {seed}); rendered in {out.wall_time_s:.1f} s of wall time")
 
 
 def _cmd_replay(args) -> int:
@@ -422,7 +439,8 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
         print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
               + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
     else:
-        print(f"every one of the {len(res.trials)} trials diverged or collided")
+        n = len(res.trials)
+        print("the one trial diverged or collided" if n == 1 else f"every one of the {n} trials diverged or collided")
     for k, p in res.paths.items():
         print(f"{k}: {p}")
     return 0
@@ -436,12 +454,13 @@ def _add_engine_options(p: argparse.ArgumentParser) -> None:
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the examples' line breaks and appends ``(default: X)`` to options that have a default."""
+    """Keeps the examples' line breaks and appends ``(default: X)`` to options that have a default
+    (unless their help already names it)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         d = action.default
-        if ("%(default)" not in text and "default:" not in text and action.option_strings
+        if ("default" not in text.lower() and action.option_strings
                 and d is not argparse.SUPPRESS and d is not None and d is not False):
             text += " (default: %(default)s)"
         return text
@@ -513,16 +532,16 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--video", default=None, metavar="OUT.mp4|OUT.gif",
                    help='write a video of one seed (needs pip install "rise-formation-env[video]")')
     e.add_argument("--video-seed", type=int, default=None, metavar="K", help="seed of the video (default: the first)")
-    e.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")
-    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    e.add_argument("--fps", type=float, default=30.0, help="video frames per second")
+    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second")
     e.add_argument("--camera", default="follow", choices=("follow", "path"),
-                   help="follow the formation or show the whole path (default follow)")
+                   help="follow the formation or show the whole path")
     e.add_argument("--record", action="store_true",
                    help="keep the sampled episodes in the --json result (for rise-formation replay)")
     from .replay import DEFAULT_RECORD_RATE_HZ
 
     e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
-                   help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
+                   help="samples per simulated second kept by --record")
 
 
 def _add_reproduce_parser(sub) -> None:

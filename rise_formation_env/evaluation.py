@@ -19,7 +19,11 @@ defined": no completed seed, or nothing to collide with):
 ==========================  ===================================================
 key                         content
 ==========================  ===================================================
-``scenario``                scenario name
+``scenario``                scenario name (the config's ``name:`` field)
+``scenario_config``         the whole scenario as run (overrides applied; the
+                            config fields of :class:`~rise_formation_env.config.ScenarioConfig`),
+                            so that a result of a scenario file of one's own is
+                            self-contained: :meth:`EvaluationResult.config`
 ``controller``              controller name
 ``variant``                 controller variant (``paper`` = the printed laws)
 ``seeds``                   list of seeds, one episode each
@@ -194,6 +198,7 @@ class EvaluationResult:
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    scenario_config: dict[str, Any] | None = field(default=None, repr=False)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -230,6 +235,19 @@ class EvaluationResult:
         return cls.from_dict(json.loads(s))
 
     # -- convenience -------------------------------------------------------
+    def config(self) -> Any:
+        """The :class:`~rise_formation_env.config.ScenarioConfig` the run used.
+
+        From :attr:`scenario_config` (a scenario file of one's own need not be
+        found again); a result written before that field existed falls back to
+        the shipped scenario named :attr:`scenario` with :attr:`overrides`.
+        """
+        from .config import load_scenario
+
+        if self.scenario_config is not None:
+            return load_scenario(self.scenario_config)
+        return load_scenario(self.scenario, **dict(self.overrides))
+
     @property
     def followers(self) -> list[str]:
         return list(self.per_follower)
@@ -573,6 +591,7 @@ def evaluate(
         ``diverged`` (time and cause) and excluded from the error means; it
         never raises.
     """
+    from .config import to_dict
     from .environment import parallel_env
 
     seeds = parse_seeds(seeds)
@@ -614,6 +633,7 @@ def evaluate(
         overrides=_clean({k: v for k, v in overrides.items()}),
         params=_clean(params),
         provenance=_provenance(),
+        scenario_config=_clean(to_dict(env.config)),
         histories=histories if keep_histories else [],
         **agg,
     )

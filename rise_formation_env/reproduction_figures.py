@@ -13,7 +13,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .evaluation import EvaluationResult
-from .verdicts import _div_text, _json_overrides, _noisy, _num, verdicts_for
+from .verdicts import _div_text, _noisy, _num, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
            "followers_inside_turn", "SMOOTH_WINDOW_S"]
@@ -183,17 +183,15 @@ def plot_evaluation(res: EvaluationResult, path: str) -> str:
 
 
 def _graph_from_result(res: EvaluationResult):
-    from .config import load_scenario
     from .formation import build_graph
 
-    return build_graph(load_scenario(res.scenario, **_json_overrides(res.overrides)).formation)
+    return build_graph(res.config().formation)
 
 
 def _circles_for(res: EvaluationResult, h):
-    from .config import load_scenario
     from .obstacles import circle_positions, compile_obstacles
 
-    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    cfg = res.config()
     arrs = compile_obstacles(cfg.obstacles)
     if arrs.n_circles == 0:
         return None, None

@@ -81,10 +81,6 @@ def _div_text(res: EvaluationResult) -> str:
     return "; ".join(parts) if parts else f"0/{n}"
 
 
-def _json_overrides(ov: Mapping[str, Any]) -> dict[str, Any]:
-    return dict(ov)
-
-
 def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_MAX) -> dict[str, Any]:
     """Per follower and error: last-window / peak ratio, growth and flatness of the last window
     (:func:`rise_formation_env.metrics.convergence_summary`, means over seeds)."""
@@ -207,7 +203,7 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tupl
         return "fails", f"{hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if mc["obstacles"] is None or mc["obstacles"] >= s_d:
         return "vacuous", f"no robot came within s_d = {s_d:g} m of an obstacle ({clear})"
-    return "holds", f"no collision in {n} seeds ({clear})"
+    return "holds", f"no collision in {'the one seed' if n == 1 else f'any of the {n} seeds'} ({clear})"
 
 
 @dataclass(frozen=True)
@@ -297,16 +293,12 @@ CRITERIA: dict[str, Criterion] = {
 
 
 def _has_obstacles(res: EvaluationResult) -> bool:
-    from .config import load_scenario
-
-    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    cfg = res.config()
     return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
 
 
 def _noisy(res: EvaluationResult) -> bool:
-    from .config import load_scenario
-
-    ef = load_scenario(res.scenario, **_json_overrides(res.overrides)).effects
+    ef = res.config().effects
     return bool(ef.noise or ef.disturbance)
 
 
