@@ -106,7 +106,32 @@ def _cmd_list(args) -> int:
     return 0
 
 
-def _cmd_evaluate(args) -> int:
+def _recommend_line(args, argv: Sequence[str] | None, res) -> str | None:
+    """For a run of the printed laws (variant ``paper``) that diverged: what happened, and the
+    same command with the recommended variant (:data:`rise_formation_env.controllers.RECOMMENDED_VARIANTS`)."""
+    from .controllers import RECOMMENDED_VARIANTS
+
+    rec = RECOMMENDED_VARIANTS.get(res.controller)
+    if args.policy is not None or res.variant != "paper" or not res.diverged["count"] or rec is None:
+        return None
+    words = list(argv if argv is not None else sys.argv[1:])
+    out, skip = [], False
+    for w in words:
+        if skip:
+            skip = False
+        elif w == "--variant":
+            skip = True
+        elif not w.startswith("--variant="):
+            out.append(w)
+    named = "" if args.variant is not None else " (no --variant named: the scenario's controller.variant)"
+    what = ("the paper's laws as printed. They diverge in this plant by design: the paper scenarios re-run "
+            "the laws as printed, and the reproduction report (docs/reproduction.md) shows why they diverge"
+            if res.controller in ("nn_rise", "nn") else "its unmodified form")
+    return (f"note: {res.controller} ran variant 'paper'{named}, {what}. The recommended working variant:\n"
+            f"  rise-formation {' '.join(shlex.quote(w) for w in out)} --variant {rec}")
+
+
+def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
     from .config import ConfigError
     from .evaluation import evaluate, parse_seeds
     from .reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
@@ -163,6 +188,9 @@ def _cmd_evaluate(args) -> int:
         _write_json(args, res)
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
+    hint = _recommend_line(args, argv, res)
+    if hint:
+        print(hint)
     print()
     failed = False
     try:
@@ -510,7 +538,11 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
     e.add_argument("--policy", default=None, metavar="MODEL_DIR",
                    help="evaluate a learned model folder (meta.json, model.zip ...) instead of --controller")
-    e.add_argument("--variant", default=None, help="controller variant, see 'list' (default: paper = as printed)")
+    e.add_argument("--variant", default=None,
+                   help="controller variant, see 'list' (default: the scenario's controller.variant if it names "
+                        "this controller, else paper; paper = the laws as printed, which diverge on the paper "
+                        "scenarios by design: stabilised_high_gain runs, and a diverged paper run prints that "
+                        "command)")
     e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5'")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     e.add_argument("--plot", default=None, metavar="PATH", help="write a PNG of the first seed")
@@ -719,7 +751,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "evaluate":
-        return _cmd_evaluate(args)
+        return _cmd_evaluate(args, argv)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
     if args.command == "sweep":

@@ -351,7 +351,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
     if isinstance(policy_or_name, str):
         from . import controllers
 
-        return controllers.make(policy_or_name, env, variant=variant or "paper", **params)
+        return controllers.make(policy_or_name, env, variant=variant, **params)
     if hasattr(policy_or_name, "act"):
         if params:
             raise ValueError("params: only with a controller name (the policy object is already built)")
@@ -366,7 +366,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
 
 def _names(policy_or_name: Any, policy: Any, variant: str | None) -> tuple[str, str | None]:
     if isinstance(policy_or_name, str):
-        return policy_or_name, variant or "paper"
+        return policy_or_name, variant if variant is not None else getattr(policy, "variant", None)
     name = getattr(policy, "name", None) or type(policy).__name__
     return str(name), variant if variant is not None else getattr(policy, "variant", None)
 
@@ -570,8 +570,12 @@ def evaluate(
             for the batched path), or a callable ``env -> policy``.
         scenario: scenario name, YAML path, mapping or ``ScenarioConfig``.
         seeds: seeds (``"0-9"``, ``[0, 1, 2]``, ``5``); one episode each.
-        variant: controller variant (default ``paper``; for a policy object,
-            its ``variant`` attribute).
+        variant: controller variant; ``None``: the scenario's ``controller.variant``
+            when its ``controller.name`` is this controller (the paper scenarios ask
+            for ``paper``, the printed laws, which diverge by design:
+            :data:`~rise_formation_env.controllers.RECOMMENDED_VARIANTS` run), else
+            ``paper`` (:func:`rise_formation_env.controllers.default_variant`); for a
+            policy object, its ``variant`` attribute.
         params: controller parameter overrides (only with a name).
         batched: ``"auto"`` (the vector env when it exists and the policy has
             ``act_batch``), ``True`` (require it) or ``False`` (ParallelEnv loop).

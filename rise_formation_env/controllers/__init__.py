@@ -65,6 +65,8 @@ from .policies import (
 __all__ = [
     "make",
     "available",
+    "default_variant",
+    "RECOMMENDED_VARIANTS",
     "validate_controller",
     "VARIANTS",
     "FormationPolicy",
@@ -121,6 +123,31 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
+#: The variant to run when the printed laws diverge: per controller, the one the reproduction
+#: report recommends (see :func:`default_variant`; ``rise-formation evaluate`` prints the command).
+RECOMMENDED_VARIANTS: dict[str, str] = {
+    "nn_rise": "stabilised_high_gain",
+    "nn": "stabilised_high_gain",
+    "computed_torque": "stabilised",
+}
+
+
+def default_variant(name: str, config: Any = None) -> str:
+    """The variant a controller runs with when none is named.
+
+    The scenario's own choice when it names this controller (``controller:`` block,
+    :class:`~rise_formation_env.config.ControllerConfig`: the paper scenarios ask for
+    ``paper``, the printed laws, on purpose; ``rl_followers`` for
+    ``stabilised_high_gain``), else ``paper``. The printed laws diverge in this plant
+    (the reproduction report says why); the working variant is
+    :data:`RECOMMENDED_VARIANTS`, always opt-in.
+    """
+    cc = getattr(config, "controller", None)
+    if cc is not None and cc.name == name:
+        return cc.variant
+    return "paper"
+
+
 def available() -> dict[str, list[str]]:
     """Registered controller names and their variants."""
     return {name: list(v) for name, v in VARIANTS.items()}
@@ -155,14 +182,17 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     return _check_params(name, allowed, merged, field=field)
 
 
-def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:
+def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **params: Any) -> FormationPolicy:
     """Build a reference policy for ``env``.
 
     Args:
         name: one of :func:`available`.
         env: the env face (PettingZoo ``parallel_env`` or a vector env) whose
             ``observation_layout``, ``graph``, ``config`` and ``dt_control`` it uses.
-        variant: a variant of that controller (``paper`` = as printed).
+        variant: a variant of that controller (``paper`` = as printed); ``None``:
+            :func:`default_variant` (the scenario's ``controller.variant`` when it
+            names this controller, else ``paper``). The printed laws diverge in this
+            plant by design of the reproduction; :data:`RECOMMENDED_VARIANTS` run.
         robots: names of the robots to drive (default: ``env.possible_agents``).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
@@ -179,6 +209,8 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
     if name not in _REGISTRY:
         raise ValueError(f"controller: unknown controller {name!r}{did_you_mean(name, _REGISTRY)}; "
                          f"one of {sorted(_REGISTRY)}")
+    if variant is None:
+        variant = default_variant(name, getattr(env, "config", None))
     if variant not in VARIANTS[name]:
         raise ValueError(f"variant: unknown variant {variant!r} of controller {name!r}"
                          f"{did_you_mean(variant, VARIANTS[name])}; one of {list(VARIANTS[name])}")
