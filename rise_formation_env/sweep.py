@@ -175,12 +175,20 @@ def _check_keys(cls: type, data: Any, where: str) -> None:
         raise ConfigError(f"{where}: unknown key(s) {unknown}{did_you_mean(unknown[0], names)}; allowed: {names}")
 
 
+def _scenario_ref(scenario: str) -> str:
+    """A scenario YAML path made absolute (worker processes and Ray tasks may run in another
+    folder); a shipped scenario's name as it is."""
+    if scenario.endswith((".yaml", ".yml")) and os.path.isfile(scenario):
+        return os.path.abspath(scenario)
+    return scenario
+
+
 @dataclass(frozen=True)
 class Cell:
     """One evaluation of a sweep: ``evaluate(controller, scenario, seeds, variant, params=..., **overrides)``.
 
     Attributes:
-        scenario: scenario name or YAML path.
+        scenario: scenario name or YAML path (an existing path is made absolute).
         controller: controller name (``rise-formation list``).
         variant: controller variant.
         seeds: seeds, one episode each (batched).
@@ -206,6 +214,7 @@ class Cell:
         except ValueError as exc:
             raise ConfigError(f"cell: {exc}") from None
         object.__setattr__(self, "seeds", seeds)
+        object.__setattr__(self, "scenario", _scenario_ref(self.scenario))
         for name in ("overrides", "params"):
             m = _frozen_mapping(getattr(self, name), f"cell: {name}")
             _json_ok(m, f"cell: {name}")
