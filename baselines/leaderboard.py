@@ -79,11 +79,51 @@ def _models() -> list[str]:
                   if os.path.isfile(os.path.join(MODELS, d, "meta.json")))
 
 
+def _install_hint(extra: str) -> str:
+    return f'pip install "rise-formation-env[{extra}]"'
+
+
+def required_extras() -> dict[str, list[str]]:
+    """``extra -> labels of the shipped model rows that need it`` (the analytic rows need none)."""
+    from rise_formation_env.learned import KIND_EXTRAS, read_meta
+
+    out: dict[str, list[str]] = {}
+    for folder in _models():
+        meta = read_meta(folder)
+        out.setdefault(KIND_EXTRAS.get(meta.kind, ("?", ()))[0], []).append(meta.name)
+    return out
+
+
+def extras_note() -> str:
+    """One line per extra the model rows need, and whether it is importable here."""
+    from rise_formation_env.learned import KIND_EXTRAS, missing_extra
+
+    kinds = {e: k for k, (e, _) in KIND_EXTRAS.items()}
+    lines = []
+    for extra, labels in sorted(required_extras().items()):
+        miss = missing_extra(kinds[extra]) if extra in kinds else None
+        state = f"MISSING here ({', '.join(miss[1])}): {_install_hint(extra)}" if miss else "installed"
+        lines.append(f"  extra '{extra}' for {', '.join(labels)}: {state}")
+    return "\n".join(lines)
+
+
+def _not_evaluated(reason: str, **row: Any) -> dict:
+    return dict(row, not_evaluated=reason)
+
+
+def evaluated(rows: list[dict]) -> list[dict]:
+    """The rows that were evaluated (not marked ``not_evaluated``)."""
+    return [r for r in rows if not r.get("not_evaluated")]
+
+
 def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=print) -> list[dict]:
-    """Every row's evaluation (the JSON of ``EvaluationResult``) plus ``label``, ``kind`` and ``meta``."""
+    """Every row's evaluation (the JSON of ``EvaluationResult``) plus ``label``, ``kind`` and ``meta``.
+
+    A model row whose extra is not installed (or whose loading raises ``ImportError``) is not
+    evaluated: its row holds ``not_evaluated`` (which extra, and the install command) instead."""
     import rise_formation_env as rfe
     from rise_formation_env.evaluation import parse_seeds
-    from rise_formation_env.learned import load_policy, read_meta
+    from rise_formation_env.learned import load_policy, missing_extra, read_meta
 
     kw = {} if max_cycles is None else {"max_cycles": max_cycles}
     rows = []
@@ -103,10 +143,23 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
         clash = _train_seed_clash(meta, used)
         if clash:
             raise SystemExit(f"leaderboard: {folder}: evaluation seeds {sorted(clash)} were training seeds")
+        head = dict(label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder)
+        miss = missing_extra(meta.kind)
+        if miss:
+            why = f"not evaluated (needs the '{miss[0]}' extra: {_install_hint(miss[0])})"
+            progress(f"  {meta.name} ({meta.kind}/{meta.algorithm}): {why}")
+            rows.append(_not_evaluated(why, **head))
+            continue
         progress(f"  {meta.name} ({meta.kind}/{meta.algorithm})")
-        r = json.loads(rfe.evaluate(load_policy(folder), scenario, seeds=seeds, keep_histories=False,
-                                    **kw).to_json())
-        rows.append(dict(r, label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder))
+        try:
+            r = json.loads(rfe.evaluate(load_policy(folder), scenario, seeds=seeds, keep_histories=False,
+                                        **kw).to_json())
+        except ImportError as exc:  # e.g. an installed but incompatible release of the extra
+            why = f"not evaluated ({exc})"
+            progress(f"  {meta.name}: {why}")
+            rows.append(_not_evaluated(why, **head))
+            continue
+        rows.append(dict(r, **head))
     return rows
 
 
@@ -124,6 +177,9 @@ def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | No
     for r in [next(r for r in rows if r["label"] == REFERENCE)] + [r for r in rows if r["meta"] is not None]:
         from rise_formation_env.learned import read_meta
 
+        if r.get("not_evaluated"):
+            t.append(f"| {r['label']} | {r['not_evaluated']} | | | |")
+            continue
         if r["meta"] is None:
             res = rfe.evaluate("nn_rise", scenario, seeds=seeds, variant="stabilised_high_gain", keep_histories=False,
                                **kw)
@@ -153,14 +209,16 @@ def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
     return {s for s in used if lo <= s <= hi}
 
 
-def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
-    """The issue-7 targets: ``(target, met, evidence)``, computed from the rows."""
+def targets(rows: list[dict]) -> list[tuple[str, bool | None, str]]:
+    """The issue-7 targets: ``(target, met, evidence)``, computed from the rows (``met`` is
+    ``None`` for a row that was not evaluated)."""
     by = {r["label"]: r for r in rows}
     ref = by[REFERENCE]
     ref_sep = {f: v["separation_error_m"] for f, v in ref["per_follower"].items()}
     ref_mean = _mean_sep(ref)
-    learned = [r for r in rows if r["meta"] is not None]
-    out = []
+    learned = [r for r in evaluated(rows) if r["meta"] is not None]
+    out = [(f"`{r['label']}` ({r['kind']}): its targets", None, r["not_evaluated"])
+           for r in rows if r.get("not_evaluated")]
     scratch = [r for r in learned if r["kind"] == "sb3"]
     if not scratch:
         out.append(("from-scratch PPO/SAC: 5/5 complete, separation <= 3x the reference for every follower",
@@ -199,12 +257,16 @@ def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
 
 def tables(rows: list[dict], seeds: str) -> dict[str, str]:
     """Markdown tables: ``summary``, ``separation``, ``bearing``, ``targets``."""
-    followers = sorted(rows[0]["per_follower"])
+    followers = sorted(evaluated(rows)[0]["per_follower"])
     ref_mean = _mean_sep(next(r for r in rows if r["label"] == REFERENCE))
     head = ("| policy | kind | completed | diverged (first at) | collisions | mean separation (m) | vs reference "
             "| training budget |\n|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
+        if r.get("not_evaluated"):
+            lines.append(f"| {r['label']} | {r['kind']}/{r['meta']['algorithm']} | {r['not_evaluated']} "
+                         "| | | | | |")
+            continue
         n, d = len(r["seeds"]), r["diverged"]
         first = min((p["time_s"] for p in d["per_seed"] if p["diverged"] and p["time_s"] is not None), default=None)
         m = _mean_sep(r)
@@ -221,13 +283,16 @@ def tables(rows: list[dict], seeds: str) -> dict[str, str]:
     for key, name, unit in (("separation", "separation_error_m", "m"), ("bearing", "bearing_error_rad", "rad")):
         t = [f"| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
         for r in rows:
+            if r.get("not_evaluated"):
+                t.append(f"| {r['label']} | {r['not_evaluated']} |" + " |" * (len(followers) - 1))
+                continue
             pf = r["per_follower"]
             t.append(f"| {r['label']} | " + " | ".join(_fmt(pf[f][name], pf[f][name + "_std"]) for f in followers)
                      + " |")
         out[key] = "\n".join(t)
     tg = ["| target | met | measured |", "|---|---|---|"]
     for what, ok, ev in targets(rows):
-        tg.append(f"| {what} | {'**met**' if ok else '**missed**'} | {ev} |")
+        tg.append(f"| {what} | {'not evaluated' if ok is None else '**met**' if ok else '**missed**'} | {ev} |")
     out["targets"] = "\n".join(tg)
     return out
 
@@ -320,7 +385,9 @@ def main(argv: list[str] | None = None) -> str:
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     commit = source_commit(HERE)
     print(f"leaderboard: {args.scenario}, seeds {args.seeds}")
+    print("the learned rows need these extras (the analytic rows none):\n" + extras_note())
     rows = evaluate_rows(args.scenario, args.seeds, args.max_cycles)
+    skipped = [r for r in rows if r.get("not_evaluated")]
     t = tables(rows, args.seeds)
     robust = robustness(rows, args.scenario, args.robustness_seeds, args.max_cycles) if args.robustness_seeds else ""
     fig = args.figure or os.path.join(os.path.dirname(os.path.abspath(args.out)), "figures", "learning_curves.png")
@@ -363,6 +430,9 @@ def main(argv: list[str] | None = None) -> str:
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(doc)
     print(f"wrote {args.out}" + (f", {fig}" if fig_written else ""))
+    if skipped:
+        print(f"leaderboard: {len(skipped)} row(s) not evaluated, marked so in {args.out} (incomplete): "
+              + "; ".join(f"{r['label']}: {r['not_evaluated']}" for r in skipped), file=sys.stderr)
     if args.readme:
         block = "\n\n".join([header, seeds_note, t["targets"], t["summary"],
                              f"Per-follower errors, budgets and learning curves: "

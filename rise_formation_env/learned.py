@@ -64,6 +64,8 @@ __all__ = [
     "SB3Policy",
     "OBSERVATION_TRANSFORMS",
     "POLICY_BUILDERS",
+    "KIND_EXTRAS",
+    "missing_extra",
     "write_meta",
     "read_meta",
     "check_compatible",
@@ -612,3 +614,23 @@ def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
 
 
 POLICY_BUILDERS["benchmarl"] = _build_benchmarl
+
+
+#: ``kind -> (extra, top-level modules its models import)``: what loading a model folder needs.
+KIND_EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "sb3": ("rl", ("torch", "stable_baselines3")),
+    "residual": ("rl", ("torch", "stable_baselines3")),
+    "bc": ("rl", ("torch",)),
+    "rllib": ("ray", ("ray", "torch")),
+    "benchmarl": ("benchmarl", ("torch", "tensordict", "torchrl")),
+}
+
+
+def missing_extra(kind: str) -> tuple[str, list[str]] | None:
+    """``(extra, missing modules)`` when a model of ``kind`` cannot be loaded here, else ``None``
+    (checked without importing anything: ``importlib.util.find_spec``)."""
+    import importlib.util
+
+    extra, modules = KIND_EXTRAS.get(kind, ("", ()))
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    return (extra, missing) if missing else None

@@ -286,3 +286,27 @@ def test_leaderboard_targets_are_computed_from_the_rows():
     assert walls == {"`res` trains in <= 30 min wall (meta.json)": True,
                      "`bc` trains in <= 30 min wall (meta.json)": False,
                      "`scr` trains in <= 30 min wall (meta.json)": True}
+
+
+def test_leaderboard_says_which_extras_and_marks_rows_it_cannot_evaluate(tmp_path, monkeypatch, capsys):
+    """Without an extra, the rows needing it are marked 'not evaluated (needs the X extra: pip install ...)'
+    and every other row is still evaluated and written (no traceback)."""
+    pytest.importorskip("torch", reason="the behaviour-cloning row needs torch (the 'rl' extra)")
+    from baselines import leaderboard
+    import rise_formation_env.learned as learned
+
+    models = os.path.join(os.path.dirname(__file__), "..", "baselines", "models")
+    monkeypatch.setattr(leaderboard, "_models", lambda: [os.path.join(models, "bc"), os.path.join(models, "mappo")])
+    real = learned.missing_extra
+    monkeypatch.setattr(learned, "missing_extra",
+                        lambda kind: ("benchmarl", ["torchrl"]) if kind == "benchmarl" else real(kind))
+    out = tmp_path / "lb.md"
+    doc = leaderboard.main(["--out", str(out), "--seeds", "100", "--max-cycles", "5", "--robustness-seeds", ""])
+    cap = capsys.readouterr()
+    assert "extra 'benchmarl' for mappo: MISSING here (torchrl)" in cap.out and "extra 'rl' for bc: installed" in cap.out
+    hint = "not evaluated (needs the 'benchmarl' extra: pip install \"rise-formation-env[benchmarl]\")"
+    assert out.read_text(encoding="utf-8") == doc
+    summary = doc.split("## Summary", 1)[1].split("##", 1)[0]
+    assert f"| mappo | benchmarl/mappo | {hint} |" in summary
+    assert "| bc | bc/bc | 1/1 |" in summary and "| nn_rise/stabilised_high_gain | analytic | 1/1 |" in summary
+    assert "1 row(s) not evaluated" in cap.err and "mappo" in cap.err
