@@ -12,6 +12,11 @@ holds its leader's velocity) and every model folder under ``baselines/models/``.
 All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
 ``100-104``), which training never used (checked against each model's
 ``meta.json``). The issue-7 targets are evaluated from these numbers.
+
+The model rows need the extras of their kinds (``rise_formation_env.learned.KIND_EXTRAS``: ``rl`` for
+SB3, residual and behaviour-cloning models, ``ray`` for RLlib, ``benchmarl`` for BenchMARL); the
+command prints them first, and a row whose extra is missing is marked "not evaluated (needs the X
+extra: pip install ...)" in the tables while every other row is evaluated.
 """
 
 from __future__ import annotations
