@@ -30,6 +30,9 @@ from .core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
 from .infos import InfoBuilder
 from .rng import check_seed
 
+_isfinite = np.isfinite
+_all = np.logical_and.reduce
+
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
 
@@ -319,7 +322,6 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self._ctrl = np.asarray(self.core.controlled, dtype=np.int64)
         self._ctrl_all = len(self._ctrl) == self.core.n_robots
         self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(self.core.n_robots)))
-        self._zeros_flat = np.zeros(self._actions.size)
         self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
         self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
         self._live: set[str] = set()
@@ -391,8 +393,9 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
             else:
                 for a, x in zip(self.agents, xs):
                     row[idx[a]] = x
-            # finite iff sum(x * 0) == 0 (NaN otherwise); x * 0 cannot overflow, unlike a plain sum
-            fast = bool(flat.dot(self._zeros_flat) == 0.0)
+            # finiteness before any arithmetic on the values: a product with ±inf would warn
+            # ("invalid value") before the clear error of the reference check below
+            fast = bool(_all(_isfinite(flat)))
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])

@@ -63,6 +63,18 @@ def test_non_finite_actions_name_the_agent(env, value):
     env.step(_zeros(env))
 
 
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("bad", [[np.inf, 0.0], [-np.inf, np.inf], [0.0, np.nan]])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_non_finite_actions_raise_the_error_not_a_numpy_warning(env, bad, dtype):
+    """Under ``-W error`` the user still sees the clear ValueError (finiteness is checked before
+    any arithmetic on the values), on the fast path (every action a float (2,) array) too."""
+    acts = {a: np.zeros(2, dtype) for a in env.agents}
+    acts["F4"] = np.array(bad, dtype)
+    with pytest.raises(ValueError, match=r"agent 'F4'.*finite"):
+        env.step(acts)
+
+
 def test_unknown_agent_is_named(env):
     with pytest.raises(KeyError, match=r"unknown agent 'F9'"):
         env.step(_zeros(env, F9=np.zeros(2, np.float32)))
