@@ -197,3 +197,61 @@ def test_library_errors_suggest_the_closest_too():
     with pytest.raises(ValueError, match=r"variant: unknown variant 'sigmamod' of controller 'nn'.*'sigma_mod'"):
         controllers.make("nn", env, variant="sigmamod")
     assert did_you_mean("zzzz", ["paper", "stabilised"]) == ""  # no suggestion when nothing is close
+
+
+def test_no_help_line_states_its_default_twice():
+    """``--fps FPS ... (default 30) (default: 30.0)`` never again: every option of every command
+    names its default at most once."""
+    parser, subs = _subparsers()
+    for name, sub in [("rise-formation", parser), *subs.items()]:
+        fmt = sub._get_formatter()
+        for a in sub._actions:
+            if not a.option_strings or not a.help:
+                continue
+            text = fmt._expand_help(a)
+            assert len(re.findall(r"default", text, re.I)) <= 1, (name, a.option_strings, text)
+
+
+@needs_controllers
+def test_a_diverged_printed_law_run_prints_the_working_command(capsys):
+    """The first evaluate a user runs (no variant: the paper scenario's printed laws) says it diverged
+    by design and prints the command of the recommended variant, which runs."""
+    import shlex
+
+    assert main(["evaluate", "--seeds", "0", "--max-cycles", "600", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "nn_rise [paper] on paper_scenario1" in out and "diverged: 1/1 seeds" in out
+    note = out.split("note: ", 1)[1]
+    assert "diverge in this plant by design" in note and "no --variant named" in note
+    cmd = next(ln.strip() for ln in note.splitlines() if ln.strip().startswith("rise-formation "))
+    assert cmd == "rise-formation evaluate --seeds 0 --max-cycles 600 --quiet --variant stabilised_high_gain"
+    assert main(shlex.split(cmd)[1:]) == 0
+    out = capsys.readouterr().out
+    assert "nn_rise [stabilised_high_gain]" in out and "diverged: 0/1 seeds" in out and "note:" not in out
+
+
+@needs_controllers
+def test_no_variant_named_runs_the_scenarios_choice():
+    import rise_formation_env as rfe
+
+    assert controllers.make("nn_rise", rfe.parallel_env("paper_scenario1", max_cycles=5)).variant == "paper"
+    rl = rfe.parallel_env("rl_followers", max_cycles=5)
+    assert rl.config.controller.variant == "stabilised_high_gain"
+    assert controllers.make("nn_rise", rl).variant == "stabilised_high_gain"
+    assert controllers.make("computed_torque", rl).variant == "paper"   # the scenario names another controller
+    assert controllers.make("nn_rise", rl, variant="paper").variant == "paper"
+    res = rfe.evaluate("nn_rise", "rl_followers", [0], max_cycles=5)
+    assert res.variant == "stabilised_high_gain"
+    assert set(controllers.RECOMMENDED_VARIANTS) == set(controllers.available())
+    assert all(v in controllers.available()[c] for c, v in controllers.RECOMMENDED_VARIANTS.items())
+
+
+def test_the_video_line_gives_clip_length_and_wall_time_apart():
+    from types import SimpleNamespace
+
+    from rise_formation_env.cli import _video_line
+
+    out = SimpleNamespace(path="run.gif", n_frames=150, fps=30.0, width=800, height=450, wall_time_s=8.54)
+    line = _video_line(out, 0, speed=2.0)
+    assert line.startswith("wrote run.gif: a 5.0 s clip (150 frames at 30 fps")
+    assert "10.0 simulated s of seed 0" in line and line.endswith("rendered in 8.5 s of wall time")
