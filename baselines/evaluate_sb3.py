@@ -33,31 +33,39 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--compare", default="",
                    help="also run a reference controller NAME[:VARIANT] on the same scenario and seeds")
     p.add_argument("--json", default=None, help="write the result (schema of rise-formation evaluate --json)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = p.parse_args(argv)
 
     import rise_formation_env as rfe
+    from rise_formation_env._numba_cache import reporting_compilation
+    from rise_formation_env.cli import _Progress
     from rise_formation_env.learned import ModelFileError, ModelMismatchError, load_policy
 
+    # progress on stderr (loading torch/SB3 and compiling the kernels take a while on a cold start)
+    prog = _Progress(enabled=not args.quiet)
+    prog.line(f"evaluate_sb3: loading {args.model}")
     try:
         factory = load_policy(args.model)
         scenario = args.scenario or factory.meta.extra.get("config", {}).get("eval_scenario", "rl_followers")
         kw = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
-        res = rfe.evaluate(factory, scenario, seeds=args.seeds, **kw)
+        prog.line(f"evaluate_sb3: {factory.meta.name} on {scenario}, seeds {args.seeds}")
+        with reporting_compilation(None if args.quiet else prog.line):
+            res = rfe.evaluate(factory, scenario, seeds=args.seeds, progress=prog.steps, **kw)
     except (ModelFileError, ModelMismatchError, ImportError) as exc:
         raise SystemExit(f"evaluate_sb3: {exc}") from None
-    text = [res.table()]
+    print(res.table(), flush=True)
     if args.json:
         res.to_json(args.json)
-        text.append(f"wrote {args.json}")
+        print(f"wrote {args.json}", flush=True)
     if args.compare:
         name, _, variant = args.compare.partition(":")
-        ref = rfe.evaluate(name, scenario, seeds=args.seeds, variant=variant or None, **kw)
-        text += ["", ref.table()]
+        prog.line(f"evaluate_sb3: reference {args.compare} on {scenario}, seeds {args.seeds}")
+        ref = rfe.evaluate(name, scenario, seeds=args.seeds, variant=variant or None, progress=prog.steps, **kw)
+        print("\n" + ref.table())
         if args.json:
             path = os.path.splitext(args.json)[0] + ".reference.json"
             ref.to_json(path)
-            text.append(f"wrote {path}")
-    print("\n".join(text))
+            print(f"wrote {path}")
     import json
 
     return json.loads(res.to_json())

@@ -117,7 +117,7 @@ def test_installed_mpe2_provides_a_simple_spread():
     assert len(env.agents) == 6
 
 
-def test_evaluate_sb3_json_in_new_folder_with_provenance(tmp_path):
+def test_evaluate_sb3_json_in_new_folder_with_provenance(tmp_path, capsys):
     pytest.importorskip("torch")
     from baselines import evaluate_sb3
 
@@ -127,6 +127,9 @@ def test_evaluate_sb3_json_in_new_folder_with_provenance(tmp_path):
     saved = json.loads(js.read_text())
     assert saved["provenance"] == rfe.provenance() == out["provenance"]
     assert saved["seeds"] == [100]
+    err = capsys.readouterr().err   # never silent while loading and running: progress on stderr
+    assert "evaluate_sb3: loading" in err and "evaluate_sb3: bc on rl_followers, seeds 100" in err
+    assert "100.0 %" in err
 
 
 def test_compile_messages_and_time_estimate():
