@@ -19,7 +19,7 @@ import numpy as np
 
 from .evaluation import EvaluationResult, evaluate, parse_seeds
 
-__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "execute", "warm_up", "eta_text", "obstacle_subset",
+__all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "execute", "warm_up", "eta_text", "TimeLeft", "obstacle_subset",
            "DEFAULT_SEEDS_I", "DEFAULT_SEEDS_II", "QUICK_SEEDS", "QUICK_MAX_CYCLES", "ALPHA_SWEEP",
            "SWEEP_HORIZON_S"]
 
@@ -235,6 +235,65 @@ def eta_text(elapsed_s: float, done_cost: float, total_cost: float) -> str:
     return f"about {left:.0f} s left"
 
 
+class TimeLeft:
+    """The time-left estimate of a plan run on ``workers`` parallel workers (the progress lines).
+
+    A per-task cost model: every run costs :meth:`Run.cost` (simulated steps) and a
+    worker gets through ``rate`` cost units per second, measured on the runs that
+    finished after simulating a substantial part (:data:`SUBSTANTIAL`) of their cost
+    (a run ended early by a divergence is mostly fixed overhead and would make the
+    rate, and the estimate, jump). The estimate is::
+
+        left = (unfinished cost / rate - worker time already spent on the runs in flight)
+               / min(workers, unfinished runs)
+
+    A worker starts the next run when one finishes (a process pool), which dates the
+    runs in flight. Between two finished runs the estimate falls with the clock; a
+    finished run changes it only through the rate it measures or the work a divergence
+    saved. Unfinished runs count as running to the end, so the estimate errs long.
+    """
+
+    #: a finished run counts for the rate when it simulated at least this fraction of its cost
+    SUBSTANTIAL = 0.25
+
+    def __init__(self, costs: Sequence[float], workers: int = 1):
+        self.workers = max(1, int(workers or 1))
+        self.unfinished_cost = float(sum(costs))
+        self.unfinished = len(costs)
+        self.starts = [0.0] * min(self.workers, self.unfinished)  # start times of the runs in flight
+        self.rate_work = 0.0   # work and worker-seconds of the substantial finished runs
+        self.rate_wall = 0.0
+
+    def finished(self, cost: float, work: float, wall_s: float, at_s: float) -> None:
+        """A run of planned ``cost`` finished at ``at_s`` (s after the start) after simulating
+        ``work`` (<= cost) in ``wall_s`` seconds of its worker."""
+        self.unfinished_cost = max(self.unfinished_cost - float(cost), 0.0)
+        self.unfinished = max(self.unfinished - 1, 0)
+        if self.starts:  # the run in flight that started closest to at_s - wall_s
+            began = float(at_s) - max(float(wall_s), 0.0)
+            self.starts.pop(min(range(len(self.starts)), key=lambda i: abs(self.starts[i] - began)))
+        if self.unfinished > len(self.starts):  # the freed worker takes the next run
+            self.starts.append(float(at_s))
+        if cost > 0 and work >= self.SUBSTANTIAL * cost and wall_s > 0:
+            self.rate_work += float(work)
+            self.rate_wall += float(wall_s)
+
+    def seconds_left(self, elapsed_s: float) -> float | None:
+        """Estimated wall seconds left at ``elapsed_s`` after the start; ``None`` before a rate is measured."""
+        if self.unfinished == 0:
+            return 0.0
+        if self.rate_wall <= 0 or self.rate_work <= 0:
+            return None
+        rate = self.rate_work / self.rate_wall
+        spent = sum(max(float(elapsed_s) - t, 0.0) for t in self.starts)
+        return max(self.unfinished_cost / rate - spent, 0.0) / min(self.workers, self.unfinished)
+
+    def text(self, elapsed_s: float) -> str:
+        """``about N s left`` (``estimating the time left`` before the first substantial run finished)."""
+        left = self.seconds_left(elapsed_s)
+        return "estimating the time left" if left is None else f"about {left:.0f} s left"
+
+
 def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) -> float:
     """Compile (or load from the disk cache) every kernel the runs use, in this process; returns the wall seconds.
 
@@ -270,23 +329,23 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
     default a local Ray instance with ``workers`` CPUs).
     """
     order = sorted(runs, key=lambda r: -r.cost())
-    left_cost = sum(r.cost() for r in runs)  # of the unfinished runs, as if they all ran to the end
-    done_work = 0.0  # cost of what the finished runs actually simulated (a diverged batch stops early)
+    costs = {r.key: r.cost() for r in runs}
+    eta = TimeLeft(list(costs.values()), workers=workers)
     results: dict[str, EvaluationResult] = {}
     warm_up(runs, progress)  # compile before the clock: the estimate below sees finished work only
     t0 = time.perf_counter()
 
     def report(r: Run, res: EvaluationResult) -> None:
-        nonlocal done_work, left_cost
-        left_cost -= r.cost()
+        c = costs[r.key]
         ran = max((ps.get("sim_time_s") or 0.0 for ps in res.per_seed), default=0.0)
-        done_work += r.cost() * min(1.0, ran / res.horizon_s) if res.horizon_s > 0 else r.cost()
+        work = c * min(1.0, ran / res.horizon_s) if res.horizon_s > 0 else c  # a diverged batch stops early
+        el = time.perf_counter() - t0
+        eta.finished(c, work, res.wall_time_s, el)
         if progress is not None:
-            el = time.perf_counter() - t0
             progress(f"[{len(results):2d}/{len(runs)}] {el:6.1f} s  {r.key:<55s} "
                      f"{res.wall_time_s:6.1f} s"
                      f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
-                     f"   ({eta_text(el, done_work, done_work + left_cost)})")
+                     f"   ({eta.text(el)})")
 
     if engine != "local":
         from .sweep import run_tasks
@@ -316,7 +375,6 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                 report(r, results[r.key])
             if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
                 el = time.perf_counter() - t0
-                progress(f"      {el:6.1f} s  ... {len(pending)} runs left "
-                         f"({eta_text(el, done_work, done_work + left_cost)})")
+                progress(f"      {el:6.1f} s  ... {len(pending)} runs left ({eta.text(el)})")
             last_beat = time.perf_counter() if done else last_beat
     return {r.key: results[r.key] for r in runs}

@@ -151,3 +151,57 @@ def test_compile_messages_and_time_estimate():
     assert eta_text(10.0, 0.0, 100.0) == "estimating the time left"
     assert eta_text(10.0, 25.0, 100.0) == "about 30 s left"
     assert eta_text(10.0, 100.0, 100.0) == "about 0 s left"
+
+
+def _pool_events(costs, early, workers, rate=2000.0, overhead=0.6, jitter=0.15, seed=0):
+    """A synthetic process pool running ``costs`` longest first (the reproduction's order); run i
+    ends after 1 % of its work if ``early[i]`` (a divergence). Finish events ``(t, cost, work, wall)``."""
+    import heapq
+    import random
+
+    rng = random.Random(seed)
+    free = [0.0] * workers
+    ev = []
+    for i in sorted(range(len(costs)), key=lambda i: -costs[i]):
+        start = heapq.heappop(free)
+        work = costs[i] * (0.01 if early[i] else 1.0)
+        wall = overhead + work / rate * (1 + rng.uniform(-jitter, jitter))
+        ev.append((start + wall, costs[i], work, wall))
+        heapq.heappush(free, start + wall)
+    return sorted(ev)
+
+
+@pytest.mark.parametrize("workers", [1, 2, 4])
+def test_time_left_is_stable_on_synthetic_timings(workers):
+    """The reproduction's estimate (reproduction_plan.TimeLeft) on a plan whose longest runs diverge
+    first (as the printed laws do): no estimate before a substantial run finished, then within
+    [0.7, 1.5] x the true time left (+ 10 s), falling with the clock, never jumping up."""
+    from rise_formation_env.reproduction_plan import TimeLeft, eta_text
+
+    costs = [44000.0] * 10 + [22000.0] * 12 + [9000.0] * 8 + [5000.0] * 6
+    early = [i % 3 == 0 for i in range(10)] + [i % 4 == 0 for i in range(12)] + [False] * 8 + [True, False] * 3
+    ev = _pool_events(costs, early, workers)
+    end = ev[-1][0]
+    est, k, t, prev, done, left_cost, old = TimeLeft(costs, workers), 0, 0.0, None, 0.0, sum(costs), []
+    while t < end:
+        while k < len(ev) and ev[k][0] <= t:
+            at, c, w, wall = ev[k]
+            est.finished(c, w, wall, at)
+            done, left_cost, k = done + w, left_cost - c, k + 1
+        left, true = est.seconds_left(t), end - t
+        substantial = any(e[2] >= 0.25 * e[1] for e in ev[:k])
+        assert (left is None) == (not substantial), (t, left)
+        assert (est.text(t) == "estimating the time left") == (left is None)
+        if left is not None:
+            assert 0.7 * true - 10.0 <= left <= 1.5 * true + 10.0, (workers, t, left, true)
+            if prev is not None:
+                assert left <= prev * 1.1 + 2.0, (workers, t, prev, left)  # falls, never jumps up
+            prev = left
+        old.append(eta_text(t, done, done + left_cost))
+        t += 5.0
+    # the same timings through the plain extrapolation of the earlier estimate: the jumps users saw
+    olds = [float(x.split()[1]) for x in old if x.startswith("about")]
+    assert max(olds) > 10 * min(olds)
+    for at, c, w, wall in ev[k:]:
+        est.finished(c, w, wall, at)
+    assert est.unfinished == 0 and est.seconds_left(end) == 0.0 and est.text(end) == "about 0 s left"
