@@ -205,3 +205,29 @@ def test_time_left_is_stable_on_synthetic_timings(workers):
     for at, c, w, wall in ev[k:]:
         est.finished(c, w, wall, at)
     assert est.unfinished == 0 and est.seconds_left(end) == 0.0 and est.text(end) == "about 0 s left"
+
+
+def test_versions_kept_fails_on_an_unannounced_downgrade(tmp_path, capsys):
+    """.ci/versions_kept.py (run in .ci/run after every extra's install): a distribution now older
+    than in the snapshot, or gone, fails the check unless announced with --allow."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("versions_kept", os.path.join(ROOT, ".ci", "versions_kept.py"))
+    vk = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(vk)
+    now = vk.installed()
+    assert now["numpy"] == __import__("numpy").__version__
+    assert vk.changes({"a": "1.0", "b": "2.0", "c": "1.0"}, {"a": "1.0.1", "b": "1.9"}) == [("b", "2.0", "1.9"),
+                                                                                              ("c", "1.0", None)]
+    snap = tmp_path / "before.json"
+    assert vk.main(["snapshot", str(snap)]) == 0
+    assert vk.main(["check", str(snap)]) == 0
+    before = json.loads(snap.read_text())
+    before["numpy"], before["not-a-real-dist"] = "999.0", "1.0"     # as if numpy went back and a dist vanished
+    snap.write_text(json.dumps(before))
+    capsys.readouterr()
+    assert vk.main(["check", str(snap), "--what", "the x extra"]) == 1
+    err = capsys.readouterr().err
+    assert "the x extra downgraded" in err and "numpy 999.0 -> " in err and "not-a-real-dist 1.0 -> removed" in err
+    assert vk.main(["check", str(snap), "--allow", "numpy=why", "--allow", "not_a_real_dist"]) == 0
+    assert "announced: why" in capsys.readouterr().out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import builtins
 import glob
+import sys
 
 import numpy as np
 import pytest
@@ -180,10 +181,41 @@ def test_render_fps_is_the_control_sample(overrides, fps):
     penv.close()
 
 
+def _moviepy_or_ffmpeg_writer(monkeypatch, ffmpeg) -> None:
+    """Gymnasium's ``RecordVideo`` writes with moviepy's ``ImageSequenceClip``. The ``video`` extra
+    leaves moviepy out (it pins pillow < 12); without it, the same clip is written straight with
+    imageio-ffmpeg's ffmpeg (what moviepy calls too), so the env's frames still go through
+    ``RecordVideo``'s triggering and collection into a real MP4."""
+    try:
+        import moviepy  # noqa: F401
+        return
+    except ImportError:
+        pass
+    import types
+
+    class ImageSequenceClip:
+        def __init__(self, frames, fps):
+            self.frames, self.fps = list(frames), float(fps)
+
+        def write_videofile(self, path, logger=None):
+            h, w = self.frames[0].shape[:2]
+            gen = ffmpeg.write_frames(path, (w, h), fps=self.fps, macro_block_size=1)
+            gen.send(None)
+            for f in self.frames:
+                gen.send(np.ascontiguousarray(f, dtype=np.uint8))
+            gen.close()
+
+    names = ["moviepy", "moviepy.video", "moviepy.video.io", "moviepy.video.io.ImageSequenceClip"]
+    mods = {n: types.ModuleType(n) for n in names}
+    mods[names[-1]].ImageSequenceClip = ImageSequenceClip
+    for n, m in mods.items():
+        monkeypatch.setitem(sys.modules, n, m)
+
+
 @pytest.mark.filterwarnings("ignore:.*(Box|spec).*:UserWarning")  # the checker's advice on spaces / gym.make
-def test_record_video_writes_the_episode(tmp_path):
-    pytest.importorskip("moviepy", reason="the 'video' extra (moviepy) is not installed")
+def test_record_video_writes_the_episode(tmp_path, monkeypatch):
     ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra (imageio-ffmpeg) is not installed")
+    _moviepy_or_ffmpeg_writer(monkeypatch, ffmpeg)
     from gymnasium.wrappers import RecordVideo
 
     # (moviepy's ImageSequenceClip drops the last frame for some frame counts and rates through
