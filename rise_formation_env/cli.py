@@ -123,7 +123,11 @@ def _recommend_line(args, argv: Sequence[str] | None, res) -> str | None:
             skip = True
         elif not w.startswith("--variant="):
             out.append(w)
-    named = "" if args.variant is not None else " (no --variant named: the scenario's controller.variant)"
+    named = ""
+    if args.variant is None:
+        cc = res.config().controller
+        named = (" (no --variant named: the scenario's controller.variant)" if cc.name == res.controller
+                 else " (no --variant named: the default)")
     what = ("the paper's laws as printed. They diverge in this plant by design: the paper scenarios re-run "
             "the laws as printed, and the reproduction report (docs/reproduction.md) shows why they diverge"
             if res.controller in ("nn_rise", "nn") else "its unmodified form")
