@@ -423,8 +423,9 @@ def _cmd_stress(args) -> int:
         rep = run_stress(args.controller, args.variant, fams, speeds, args.layouts, parse_seeds(args.seeds),
                          layout_seed=args.layout_seed, params=dict(args.param or []), engine=args.engine,
                          address=args.address, workers=args.workers,
-                         progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k)
-    except (ValueError, ExtraMissingError) as exc:
+                         progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k,
+                         base=args.base)
+    except (ValueError, ExtraMissingError) as exc:  # ConfigError is a ValueError
         print(f"rise-formation stress: {exc}", file=sys.stderr)
         return 2
     print(rep.table())
@@ -680,6 +681,10 @@ def _add_stress_parser(sub) -> None:
     st.add_argument("--sensing", default="nearest", choices=("nearest", "k_nearest"),
                     help="obstacles.sensing of every layout: the paper's nearest edge, or the k nearest points")
     st.add_argument("--k", type=int, default=4, help="obstacles.k with --sensing k_nearest")
+    from .stress import BASE_SCENARIO
+
+    st.add_argument("--base", default=BASE_SCENARIO, metavar="SCENARIO",
+                    help="scenario name or YAML path every layout is built on (its circles replaced)")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
     _add_engine_options(st)

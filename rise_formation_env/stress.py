@@ -45,6 +45,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -337,6 +338,8 @@ class StressReport:
     #: ``obstacles.sensing`` / ``obstacles.k`` of every layout (``"nearest"``: the paper's)
     sensing: str = "nearest"
     k: int = 4
+    #: the scenario the layouts were built on (a name, or the absolute path of a file)
+    base: str = BASE_SCENARIO
 
     def __post_init__(self) -> None:
         if not self.cells:
@@ -355,7 +358,8 @@ class StressReport:
     def table(self) -> str:
         """The text table: one line per family and speed."""
         head = (f"{self.controller} [{self.variant}] stress suite, sensing {_sensing_text(self.sensing, self.k)}, "
-                f"seeds {_seed_text(self.seeds)} per layout, noise on")
+                f"seeds {_seed_text(self.seeds)} per layout, noise on"
+                + ("" if self.base == BASE_SCENARIO else f", layouts on {self.base}"))
         lines = [head, f"{'family':<11} {'v m/s':>5} {'ok/layouts':>10} {'collided':>8} {'diverged':>8} "
                        f"{'stalled':>7} {'min obst m':>10} {'min robot m':>11} {'not engaged':>11}"]
         for c in self.cells:
@@ -420,10 +424,13 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
                layout_seed: int = 0, params: Mapping[str, Any] | None = None, engine: str = "local",
                address: str | None = None, workers: int | None = None,
                progress: Callable[[int, int], None] | None = None, sensing: str = "nearest",
-               k: int = 4) -> StressReport:
+               k: int = 4, base: str = BASE_SCENARIO) -> StressReport:
     """Evaluate ``controller``/``variant`` on every generated layout.
 
     Args:
+        base: the scenario every layout is built on (its circles replaced, its reference set
+            by the layout): a shipped name or a YAML path of one's own (made absolute, so that
+            worker processes and Ray tasks in another folder find it).
         families, speeds, layouts, layout_seed: which layouts (:func:`generate_layouts`).
         seeds: evaluation seeds of every layout (noise on, as the base scenario).
         params: controller parameter overrides.
@@ -439,11 +446,16 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         raise ValueError(f"sensing: one of {list(SENSING_MODES)}, got {sensing!r}")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= K_MAX:
         raise ValueError(f"k: an integer in [1, {K_MAX}], got {k!r}")
+    from .config import load_scenario
+
+    if isinstance(base, str) and base.endswith((".yaml", ".yml")) and os.path.isfile(base):
+        base = os.path.abspath(base)
+    load_scenario(base)  # a bad base fails here (ConfigError naming it), not in every task
     t0 = time.perf_counter()
     seeds = [int(s) for s in seeds]
-    lays = generate_layouts(list(families), [float(v) for v in speeds], int(layouts), int(layout_seed))
+    lays = generate_layouts(list(families), [float(v) for v in speeds], int(layouts), int(layout_seed), base=base)
     items = [{"layout": lay.to_dict(), "controller": controller, "variant": variant, "seeds": seeds,
-              "params": dict(params or {}), "sensing": sensing, "k": int(k)} for lay in lays]
+              "params": dict(params or {}), "sensing": sensing, "k": int(k), "base": base} for lay in lays]
     out: list[dict[str, Any] | None] = [None] * len(items)
     done = 0
     for i, res in run_tasks(run_layout, items, engine=engine, address=address, workers=workers):
@@ -454,7 +466,7 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         if progress is not None:
             progress(done, len(items))
     return StressReport(controller, variant, seeds, [r for r in out if r is not None], time.perf_counter() - t0,
-                        sensing=sensing, k=int(k))
+                        sensing=sensing, k=int(k), base=base)
 
 
 def plot_heatmap(report: StressReport, path: str) -> None:

@@ -169,3 +169,19 @@ def test_tune_on_an_own_file(tmp_path, monkeypatch):
     res = tune.tune("computed_torque", "paper", "my_case.yaml", "K_ct=5:40", 2, seeds="0",
                     overrides={"max_cycles": 20}, workers=1, out_dir=str(tmp_path / "t"))
     assert len(res.trials) == 2
+
+
+def test_stress_layouts_on_an_own_base(own_obstacles, capsys):
+    """``rise-formation stress --base my_case.yaml``: the layouts are built on one's own file, in worker
+    processes too (the path travels absolute)."""
+    rc = main(["stress", "--controller", "nn_rise", "--variant", "paper", "--families", "single", "--speeds", "5",
+               "--layouts", "1", "--seeds", "0", "--workers", "2", "--quiet", "--json", "s.json",
+               "--base", own_obstacles])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    d = json.loads(open("s.json", encoding="utf-8").read())
+    assert d["base"] == os.path.abspath(own_obstacles) and f"layouts on {d['base']}" in out.out
+    assert [c["layouts"] for c in d["cells"]] == [1]
+    assert main(["stress", "--controller", "nn_rise", "--families", "single", "--quiet",
+                 "--base", "cases/nope.yaml"]) == 2
+    assert "no such file" in capsys.readouterr().err
