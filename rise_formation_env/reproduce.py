@@ -144,6 +144,30 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
     results = run_plan(runs, workers=workers, progress=progress, engine=engine, address=address)
+    json_path = os.path.join(out_dir, "reproduce.json")
+    # the runs' results first (rewritten whole at the end): a failing figure, video or report step
+    # after minutes of runs never loses them
+    _write_blob(json_path, {"meta": {"command": command or "rise-formation reproduce", "complete": False},
+                            "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(),
+                                             **results[r.key].to_dict()} for r in runs}})
+    try:
+        return _finish(results, runs, out_dir, report, json_path, t0, command, seeds_i, seeds_ii, quick, cpus,
+                       workers, overrides, max_cycles, videos, stress, progress)
+    except Exception as exc:
+        if progress:
+            progress(f"rise-formation reproduce: {type(exc).__name__} after the runs; their results are in "
+                     f"{json_path}")
+        raise
+
+
+def _write_blob(path: str, blob: Mapping[str, Any]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, indent=1, allow_nan=False)
+
+
+def _finish(results, runs, out_dir, report, json_path, t0, command, seeds_i, seeds_ii, quick, cpus, workers,
+            overrides, max_cycles, videos, stress, progress) -> dict[str, Any]:
+    """Figures, videos, the report and the whole ``reproduce.json`` of finished runs."""
     if progress:
         progress(f"writing figures to {out_dir}")
     figures = write_figures(results, out_dir)
@@ -187,16 +211,14 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     verdicts = run_verdicts(results)
     blob = {
         "paper_table_ii": PAPER_TABLE_II,
-        "meta": meta,
+        "meta": {**meta, "complete": True},
         "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(), **results[r.key].to_dict()}
                  for r in runs},
         "verdicts": {k: {ck: v.to_dict() for ck, v in vs.items()} for k, vs in verdicts.items()},
         "criteria": {ck: c.to_dict() for ck, c in CRITERIA.items()},
         "figures": {k: os.path.basename(p) for k, p in figures.items()},
     }
-    json_path = os.path.join(out_dir, "reproduce.json")
-    with open(json_path, "w", encoding="utf-8") as fh:
-        json.dump(blob, fh, indent=1, allow_nan=False)
+    _write_blob(json_path, blob)
     if progress:
         progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
     return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,

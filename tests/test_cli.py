@@ -91,7 +91,7 @@ def test_reproduce_smoke(tmp_path, capsys):
     import rise_formation_env as rfe
     from rise_formation_env._provenance import physics_fingerprint
 
-    assert {k: blob["meta"][k] for k in ("version", "commit")} == rfe.provenance()
+    assert {k: blob["meta"][k] for k in ("version", "commit")} == rfe.provenance() and blob["meta"]["complete"]
     assert blob["meta"]["physics_fingerprint"] == physics_fingerprint()
     assert f"physics-fingerprint: {physics_fingerprint()}" in report and rfe.provenance()["commit"] in report
     assert not re.search(r"\d\.\d{5,} s\b", text), "unrounded time in a message"
@@ -111,6 +111,27 @@ def test_reproduce_smoke(tmp_path, capsys):
     for name in ("fig5_trajectories.png", "fig6_errors.png", "fig7_avoidance.png"):
         assert (out / name).exists() and (rep.parent / "figures" / name).exists()
         assert f"figures/{name}" in report
+
+
+@needs_controllers
+def test_reproduce_keeps_the_runs_when_a_later_step_fails(tmp_path, monkeypatch, capsys):
+    """A failure after the runs (figures, report, videos) never loses them: reproduce.json holds the
+    runs, marked incomplete, before any later step starts."""
+    import rise_formation_env.reproduce as rp
+
+    def broken(results, out_dir):
+        raise RuntimeError("figures broke")
+
+    monkeypatch.setattr(rp, "write_figures", broken)
+    said = []
+    with pytest.raises(RuntimeError, match="figures broke"):
+        rp.reproduce(out_dir=str(tmp_path / "o"), seeds_i="0", seeds_ii="0", workers=1, max_cycles=20,
+                     progress=said.append)
+    blob = json.loads((tmp_path / "o" / "reproduce.json").read_text())
+    assert blob["meta"]["complete"] is False and "I_noisy/nn_rise/paper" in blob["runs"]
+    assert EvaluationResult.from_dict({k: v for k, v in blob["runs"]["I_noisy/nn_rise/paper"].items()
+                                       if k not in ("group", "label", "command")}).seeds == [0]
+    assert any("their results are in" in m for m in said)
 
 
 # -- point 5 of issue 8: --version, help with defaults and examples, "did you mean" -----------------
