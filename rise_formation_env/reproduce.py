@@ -91,6 +91,11 @@ def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], o
     return out
 
 
+def _write_blob(path: str, blob: Mapping[str, Any]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, indent=1, allow_nan=False)
+
+
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
@@ -146,28 +151,10 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     results = run_plan(runs, workers=workers, progress=progress, engine=engine, address=address)
     json_path = os.path.join(out_dir, "reproduce.json")
     # the runs' results first (rewritten whole at the end): a failing figure, video or report step
-    # after minutes of runs never loses them
+    # after minutes of runs never loses them (meta.complete says which file this is)
     _write_blob(json_path, {"meta": {"command": command or "rise-formation reproduce", "complete": False},
                             "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(),
                                              **results[r.key].to_dict()} for r in runs}})
-    try:
-        return _finish(results, runs, out_dir, report, json_path, t0, command, seeds_i, seeds_ii, quick, cpus,
-                       workers, overrides, max_cycles, videos, stress, progress)
-    except Exception as exc:
-        if progress:
-            progress(f"rise-formation reproduce: {type(exc).__name__} after the runs; their results are in "
-                     f"{json_path}")
-        raise
-
-
-def _write_blob(path: str, blob: Mapping[str, Any]) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(blob, fh, indent=1, allow_nan=False)
-
-
-def _finish(results, runs, out_dir, report, json_path, t0, command, seeds_i, seeds_ii, quick, cpus, workers,
-            overrides, max_cycles, videos, stress, progress) -> dict[str, Any]:
-    """Figures, videos, the report and the whole ``reproduce.json`` of finished runs."""
     if progress:
         progress(f"writing figures to {out_dir}")
     figures = write_figures(results, out_dir)

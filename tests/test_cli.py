@@ -123,15 +123,12 @@ def test_reproduce_keeps_the_runs_when_a_later_step_fails(tmp_path, monkeypatch,
         raise RuntimeError("figures broke")
 
     monkeypatch.setattr(rp, "write_figures", broken)
-    said = []
     with pytest.raises(RuntimeError, match="figures broke"):
-        rp.reproduce(out_dir=str(tmp_path / "o"), seeds_i="0", seeds_ii="0", workers=1, max_cycles=20,
-                     progress=said.append)
+        rp.reproduce(out_dir=str(tmp_path / "o"), seeds_i="0", seeds_ii="0", workers=1, max_cycles=20)
     blob = json.loads((tmp_path / "o" / "reproduce.json").read_text())
     assert blob["meta"]["complete"] is False and "I_noisy/nn_rise/paper" in blob["runs"]
     assert EvaluationResult.from_dict({k: v for k, v in blob["runs"]["I_noisy/nn_rise/paper"].items()
                                        if k not in ("group", "label", "command")}).seeds == [0]
-    assert any("their results are in" in m for m in said)
 
 
 # -- point 5 of issue 8: --version, help with defaults and examples, "did you mean" -----------------
