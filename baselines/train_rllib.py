@@ -97,6 +97,12 @@ def ppo_config(scenario: str = "rl_followers", overrides: Mapping[str, Any] | No
 
     register()
     fragment = max(1, train_batch // max(1, env_runners * envs_per_runner))
+    if not isinstance(scenario, str) or scenario.endswith((".yaml", ".yml")) or os.sep in scenario:
+        # a file of one's own travels as its loaded config: the env runners may start in another
+        # folder (or on another machine) where the path does not resolve
+        from rise_formation_env.config import load_scenario, to_dict
+
+        scenario = to_dict(load_scenario(scenario))
     return (
         PPOConfig()
         .environment(ENV_NAME, env_config={"scenario": scenario, "overrides": dict(overrides or {})},

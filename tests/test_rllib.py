@@ -99,3 +99,18 @@ def test_loading_an_rllib_folder_without_its_checkpoint_names_the_file(tmp_path)
     env.close()
 
 
+
+
+def test_an_own_scenario_file_travels_as_its_config(tmp_path, monkeypatch):
+    """The env runners may start in another folder: a YAML path goes to them as its loaded config."""
+    import rise_formation_env as rfe
+
+    (tmp_path / "my_case.yaml").write_text("base: rl_followers\nname: my_rllib_case\n", encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    cfg = train_rllib.ppo_config("my_case.yaml", {"max_cycles": 10}, env_runners=0)
+    scen = cfg.env_config["scenario"]
+    assert isinstance(scen, dict) and scen["name"] == "my_rllib_case"
+    monkeypatch.chdir(os.path.dirname(__file__))
+    env = train_rllib.make_env(dict(cfg.env_config))
+    assert env.par_env.config == rfe.load_scenario(str(tmp_path / "my_case.yaml"), max_cycles=10)
+    assert train_rllib.ppo_config("rl_followers").env_config["scenario"] == "rl_followers"
