@@ -215,6 +215,10 @@ class Cell:
             raise ConfigError(f"cell: {exc}") from None
         object.__setattr__(self, "seeds", seeds)
         object.__setattr__(self, "scenario", _scenario_ref(self.scenario))
+        if os.path.isabs(self.scenario):  # a file of one's own travels with the cell as its loaded config
+            from .config import load_scenario, to_dict   # (a Ray node elsewhere need not have the file)
+
+            object.__setattr__(self, "_scenario_data", to_dict(load_scenario(self.scenario)))
         for name in ("overrides", "params"):
             m = _frozen_mapping(getattr(self, name), f"cell: {name}")
             _json_ok(m, f"cell: {name}")
@@ -433,7 +437,8 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell: the :meth:`EvaluationResult.to_dict` of its :func:`evaluate` call (no histories)."""
     from .evaluation import evaluate
 
-    res = evaluate(cell.controller, cell.scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
+    scenario = getattr(cell, "_scenario_data", None) or cell.scenario
+    res = evaluate(cell.controller, scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
                    keep_histories=False, **dict(cell.overrides))
     return res.to_dict()
 

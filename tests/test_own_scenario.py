@@ -154,6 +154,14 @@ def test_sweep_cells_carry_an_absolute_path(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path / "spec")
     assert Cell("my_case.yaml", "nn").scenario == str(tmp_path / "spec" / "my_case.yaml")
     assert Cell("paper_scenario1", "nn").scenario == "paper_scenario1"
+    import pickle
+
+    moved = pickle.loads(pickle.dumps(cells[0]))   # what a worker gets: the config rides along
+    os.rename(tmp_path / "spec" / "my_case.yaml", tmp_path / "spec" / "away.yaml")
+    from rise_formation_env.sweep import evaluate_cell
+
+    assert moved == cells[0] and evaluate_cell(moved)["scenario"] == NAME
+    os.rename(tmp_path / "spec" / "away.yaml", tmp_path / "spec" / "my_case.yaml")
     monkeypatch.chdir(tmp_path / "run")
     assert main(["sweep", str(spec), "--out", "o", "--workers", "1", "--quiet"]) == 0
     lines = read_results(os.path.join("o", "results.jsonl"))[0]
