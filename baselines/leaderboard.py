@@ -13,7 +13,7 @@ All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
 ``100-104``), which training never used (checked against each model's
 ``meta.json``). The issue-7 targets are evaluated from these numbers.
 
-The model rows need the extras of their kinds (``rise_formation_env.learned.KIND_EXTRAS``: ``rl`` for
+The model rows need the extras of their kinds (``rise_formation_env.learning.model_folders.KIND_EXTRAS``: ``rl`` for
 SB3, residual and behaviour-cloning models, ``ray`` for RLlib, ``benchmarl`` for BenchMARL); the
 command prints them first, and a row whose extra is missing is marked "not evaluated (needs the X
 extra: pip install ...)" in the tables while every other row is evaluated.
@@ -49,14 +49,14 @@ WALL_LIMIT_S = 30 * 60
 
 def _zero_residual(env):
     from rise_formation_env import controllers
-    from rise_formation_env.residual import ResidualPolicy, zero_correction
+    from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
 
     ref = controllers.make("nn_rise", env, variant="stabilised_high_gain")
     return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
 
 
 def _hold(env):
-    from rise_formation_env.residual import HoldLeaderPolicy
+    from rise_formation_env.learning.residual import HoldLeaderPolicy
 
     return HoldLeaderPolicy(env)
 
@@ -90,7 +90,7 @@ def _install_hint(extra: str) -> str:
 
 def required_extras() -> dict[str, list[str]]:
     """``extra -> labels of the shipped model rows that need it`` (the analytic rows need none)."""
-    from rise_formation_env.learned import KIND_EXTRAS, read_meta
+    from rise_formation_env.learning.model_folders import KIND_EXTRAS, read_meta
 
     out: dict[str, list[str]] = {}
     for folder in _models():
@@ -101,7 +101,7 @@ def required_extras() -> dict[str, list[str]]:
 
 def extras_note() -> str:
     """One line per extra the model rows need, and whether it is importable here."""
-    from rise_formation_env.learned import KIND_EXTRAS, missing_extra
+    from rise_formation_env.learning.model_folders import KIND_EXTRAS, missing_extra
 
     kinds = {e: k for k, (e, _) in KIND_EXTRAS.items()}
     lines = []
@@ -127,8 +127,8 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
     A model row whose extra is not installed (or whose loading raises ``ImportError``) is not
     evaluated: its row holds ``not_evaluated`` (which extra, and the install command) instead."""
     import rise_formation_env as rfe
-    from rise_formation_env.evaluation import parse_seeds
-    from rise_formation_env.learned import load_policy, missing_extra, read_meta
+    from rise_formation_env.bench.evaluation import parse_seeds
+    from rise_formation_env.learning.model_folders import load_policy, missing_extra, read_meta
 
     kw = {} if max_cycles is None else {"max_cycles": max_cycles}
     rows = []
@@ -171,8 +171,8 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
 def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | None) -> str:
     """The reference and every shipped model on further unseen seeds: completed episodes and mean separation."""
     import rise_formation_env as rfe
-    from rise_formation_env.evaluation import parse_seeds
-    from rise_formation_env.learned import load_policy
+    from rise_formation_env.bench.evaluation import parse_seeds
+    from rise_formation_env.learning.model_folders import load_policy
 
     kw = {} if max_cycles is None else {"max_cycles": max_cycles}
     used = set(parse_seeds(seeds))
@@ -180,7 +180,7 @@ def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | No
          "|---|---|---|---|---|"]
     ref_mean = None
     for r in [next(r for r in rows if r["label"] == REFERENCE)] + [r for r in rows if r["meta"] is not None]:
-        from rise_formation_env.learned import read_meta
+        from rise_formation_env.learning.model_folders import read_meta
 
         if r.get("not_evaluated"):
             t.append(f"| {r['label']} | {r['not_evaluated']} | | | |")
@@ -383,7 +383,7 @@ def main(argv: list[str] | None = None) -> str:
     p.add_argument("--robustness-seeds", default="105-119",
                    help="further unseen seeds for the reference and the learned models ('' for none)")
     args = p.parse_args(argv)
-    from rise_formation_env.learned import source_commit
+    from rise_formation_env.learning.model_folders import source_commit
 
     t0 = time.perf_counter()
     command = "python baselines/leaderboard.py " + " ".join(

@@ -98,7 +98,7 @@ class _Progress:
 
 def _cmd_list(args) -> int:
     from . import controllers
-    from .config import available_scenarios
+    from .sim.config import available_scenarios
 
     print("scenarios:", ", ".join(available_scenarios()))
     for name, variants in controllers.available().items():
@@ -136,9 +136,9 @@ def _recommend_line(args, argv: Sequence[str] | None, res) -> str | None:
 
 
 def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
-    from .config import ConfigError
-    from .evaluation import evaluate, parse_seeds
-    from .reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
+    from .sim.config import ConfigError
+    from .bench.evaluation import evaluate, parse_seeds
+    from .report.reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
 
     try:
         seeds = parse_seeds(args.seeds)
@@ -165,7 +165,7 @@ def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
     want_poses = args.video is not None or args.record
     target, errors = args.controller, (ConfigError, ValueError, KeyError)
     if args.policy is not None:  # a learned model folder (rise_formation_env.learned)
-        from .learned import ModelFileError, load_policy
+        from .learning.model_folders import ModelFileError, load_policy
 
         if args.param or args.variant:
             print("rise-formation evaluate: --param/--variant apply to --controller, not to --policy", file=sys.stderr)
@@ -176,7 +176,7 @@ def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
         except errors as exc:
             print(f"rise-formation evaluate: {exc}", file=sys.stderr)
             return 2
-    from ._numba_cache import reporting_compilation
+    from .sim.numba_cache import reporting_compilation
 
     try:
         with reporting_compilation(None if args.quiet else prog.line):
@@ -223,7 +223,7 @@ def _write_json(args, res) -> None:
     import json
     import os
 
-    from .replay import RECORDING_KEY, record_episodes
+    from .report.replay import RECORDING_KEY, record_episodes
 
     blob = res.to_dict()
     blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds, res.config(), rate_hz=args.record_rate)
@@ -239,7 +239,7 @@ def _check_watch_args(args, seeds) -> int:
     if args.record and not args.json:
         err = "--record: keeps the episodes in the JSON result; give --json PATH too"
     elif args.video is not None:
-        from .rendering import CAMERAS, VIDEO_FORMATS
+        from .report.rendering import CAMERAS, VIDEO_FORMATS
 
         suffix = args.video.lower().rsplit(".", 1)[-1] if "." in args.video else ""
         if "." + suffix not in VIDEO_FORMATS:
@@ -251,7 +251,7 @@ def _check_watch_args(args, seeds) -> int:
         elif args.camera not in CAMERAS:
             err = f"--camera: one of {list(CAMERAS)}, got {args.camera!r}"
         else:
-            from .rendering import _require_video
+            from .report.rendering import _require_video
 
             try:
                 _require_video("." + suffix)
@@ -266,7 +266,7 @@ def _check_watch_args(args, seeds) -> int:
 
 
 def _write_video(args, res, prog) -> int:
-    from .rendering import animate
+    from .report.rendering import animate
 
     seed = res.seeds[0] if args.video_seed is None else args.video_seed
     h = res.histories[res.seeds.index(seed)]
@@ -286,7 +286,7 @@ def _video_line(out, seed: int, speed: float) -> str:
 
 
 def _cmd_replay(args) -> int:
-    from .replay import write_replay
+    from .report.replay import write_replay
 
     try:
         out = write_replay(args.run, args.out, title=args.title)
@@ -298,9 +298,9 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
-    from .evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
-    from .reproduce import PAPER_TABLE_II, format_verdicts, reproduce
-    from .sweep import ExtraMissingError, require_extra
+    from .bench.evaluation import EvaluationResult  # noqa: F401  (import cost before the clock)
+    from .report.reproduce import PAPER_TABLE_II, format_verdicts, reproduce
+    from .bench.sweep import ExtraMissingError, require_extra
 
     if args.address is not None and args.engine != "ray":
         print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
@@ -359,8 +359,8 @@ DEMO_SEED_START = 2_000_000
 
 
 def _cmd_demos(args, argv: Sequence[str] | None) -> int:
-    from .config import ConfigError
-    from .imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
+    from .sim.config import ConfigError
+    from .learning.imitation import DEMOS_HINT, collect_expert, export_minari, load_minari
 
     try:
         import minari  # noqa: F401
@@ -388,8 +388,8 @@ def _cmd_demos(args, argv: Sequence[str] | None) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from .config import ConfigError
-    from .sweep import ExtraMissingError, run_sweep
+    from .sim.config import ConfigError
+    from .bench.sweep import ExtraMissingError, run_sweep
 
     prog = _Progress(enabled=not args.quiet)
     try:
@@ -404,9 +404,9 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_stress(args) -> int:
-    from .evaluation import parse_seeds
-    from .stress import FAMILIES, plot_heatmap, run_stress
-    from .sweep import ExtraMissingError
+    from .bench.evaluation import parse_seeds
+    from .bench.stress import FAMILIES, plot_heatmap, run_stress
+    from .bench.sweep import ExtraMissingError
 
     fams = [f.strip() for f in args.families.split(",") if f.strip()] if args.families else list(FAMILIES)
     bad = [f for f in fams if f not in FAMILIES]
@@ -439,13 +439,13 @@ def _cmd_stress(args) -> int:
 
 
 def _cmd_tune(args, argv: Sequence[str] | None) -> int:
-    from .config import ConfigError
-    from .sweep import ExtraMissingError
+    from .sim.config import ConfigError
+    from .bench.sweep import ExtraMissingError
 
     prog = _Progress(enabled=not args.quiet)
     cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     try:
-        from . import tune as tn
+        from .bench import tune as tn
 
         if args.report:
             path = tn.tuning_report(args.report, trials=args.trials or tn.REPORT_TRIALS, engine=args.engine,
@@ -575,7 +575,7 @@ def _add_evaluate_parser(sub) -> None:
                    help="follow the formation or show the whole path")
     e.add_argument("--record", action="store_true",
                    help="keep the sampled episodes in the --json result (for rise-formation replay)")
-    from .replay import DEFAULT_RECORD_RATE_HZ
+    from .report.replay import DEFAULT_RECORD_RATE_HZ
 
     e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
                    help="samples per simulated second kept by --record")
@@ -590,7 +590,7 @@ def _add_reproduce_parser(sub) -> None:
                        formatter_class=_HelpFormatter, epilog=_REPRODUCE_EXAMPLES)
     r.add_argument("--out", default="reproduce_out", help="output folder")
     r.add_argument("--report", default=None, metavar="PATH", help="report path (default: OUT/reproduction.md)")
-    from .reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
+    from .report.reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
 
     r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help="Scenario I seeds")
     r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help="Scenario II seeds")
@@ -681,7 +681,7 @@ def _add_stress_parser(sub) -> None:
     st.add_argument("--sensing", default="nearest", choices=("nearest", "k_nearest"),
                     help="obstacles.sensing of every layout: the paper's nearest edge, or the k nearest points")
     st.add_argument("--k", type=int, default=4, help="obstacles.k with --sensing k_nearest")
-    from .stress import BASE_SCENARIO
+    from .bench.stress import BASE_SCENARIO
 
     st.add_argument("--base", default=BASE_SCENARIO, metavar="SCENARIO",
                     help="scenario name or YAML path every layout is built on (its circles replaced)")

@@ -134,8 +134,8 @@ def test_evaluate_sb3_json_in_new_folder_with_provenance(tmp_path, capsys):
 
 def test_compile_messages_and_time_estimate():
     numba = pytest.importorskip("numba")
-    from rise_formation_env._numba_cache import reporting_compilation
-    from rise_formation_env.reproduce import eta_text
+    from rise_formation_env.sim.numba_cache import reporting_compilation
+    from rise_formation_env.report.reproduce import eta_text
 
     said: list[str] = []
 
@@ -176,7 +176,7 @@ def test_time_left_is_stable_on_synthetic_timings(workers):
     """The reproduction's estimate (reproduction_plan.TimeLeft) on a plan whose longest runs diverge
     first (as the printed laws do): no estimate before a substantial run finished, then within
     [0.7, 1.5] x the true time left (+ 10 s), falling with the clock, never jumping up."""
-    from rise_formation_env.reproduction_plan import TimeLeft, eta_text
+    from rise_formation_env.report.reproduction_plan import TimeLeft, eta_text
 
     costs = [44000.0] * 10 + [22000.0] * 12 + [9000.0] * 8 + [5000.0] * 6
     early = [i % 3 == 0 for i in range(10)] + [i % 4 == 0 for i in range(12)] + [False] * 8 + [True, False] * 3

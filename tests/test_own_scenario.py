@@ -14,7 +14,7 @@ import pytest
 
 import rise_formation_env as rfe
 from rise_formation_env.cli import main
-from rise_formation_env.evaluation import EvaluationResult
+from rise_formation_env.bench.evaluation import EvaluationResult
 
 NAME = "my_own_case_7f3"   # no shipped scenario has this name
 CYCLES = 40
@@ -65,7 +65,7 @@ def test_evaluate_video_of_an_own_file(own_obstacles, capsys):
 
 def test_a_result_of_an_own_file_is_self_contained(own_obstacles, tmp_path, monkeypatch):
     """Verdicts and figures of a JSON result need no scenario file: moved away, another folder."""
-    from rise_formation_env.reproduce import verdicts_for
+    from rise_formation_env.report.reproduce import verdicts_for
 
     res = rfe.evaluate("computed_torque", own_obstacles, [0], max_cycles=20)
     text = res.to_json()
@@ -78,7 +78,7 @@ def test_a_result_of_an_own_file_is_self_contained(own_obstacles, tmp_path, monk
 
 
 def test_results_are_written_before_a_failing_verdict_step(own_obstacles, monkeypatch, capsys):
-    import rise_formation_env.reproduce as rp
+    import rise_formation_env.report.reproduce as rp
 
     def broken(res):
         raise RuntimeError("verdicts broke")
@@ -100,7 +100,7 @@ def test_every_face_takes_an_own_file(tmp_path):
     aec = rfe.env(path)
     aec.reset(seed=0)
     assert aec.unwrapped.config == cfg and aec.agent_selection == pe.possible_agents[0]
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     venv = vector.make(path, num_envs=2)
     o, _ = venv.reset(seed=0)
@@ -112,7 +112,7 @@ def test_every_face_takes_an_own_file(tmp_path):
 
 def test_torchrl_face_takes_an_own_file(tmp_path):
     pytest.importorskip("torchrl", reason="the 'torchrl' extra is not installed")
-    from rise_formation_env import torchrl_env
+    from rise_formation_env.envs import torchrl_env
 
     path = str(_write(tmp_path, "rl_followers"))
     env = torchrl_env.make(path, num_envs=2)
@@ -122,7 +122,7 @@ def test_torchrl_face_takes_an_own_file(tmp_path):
 
 def test_benchmarl_task_takes_an_own_file(tmp_path):
     pytest.importorskip("benchmarl", reason="the 'benchmarl' extra is not installed")
-    from rise_formation_env.benchmarl_task import FormationTaskConfig
+    from rise_formation_env.envs.benchmarl_task import FormationTaskConfig
 
     path = str(_write(tmp_path, "rl_followers"))
     assert FormationTaskConfig(scenario=path, max_steps=10).scenario_config().name == NAME
@@ -141,7 +141,7 @@ def test_evaluate_policy_on_an_own_file(tmp_path, monkeypatch, capsys):
 
 def test_sweep_cells_carry_an_absolute_path(tmp_path, monkeypatch, capsys):
     """A sweep file naming ``my_case.yaml`` beside it, run from another folder on worker processes."""
-    from rise_formation_env.sweep import Cell, load_sweep, read_results
+    from rise_formation_env.bench.sweep import Cell, load_sweep, read_results
 
     _write(tmp_path / "spec", "paper_scenario1_ideal")
     spec = tmp_path / "spec" / "s.yaml"
@@ -158,7 +158,7 @@ def test_sweep_cells_carry_an_absolute_path(tmp_path, monkeypatch, capsys):
 
     moved = pickle.loads(pickle.dumps(cells[0]))   # what a worker gets: the config rides along
     os.rename(tmp_path / "spec" / "my_case.yaml", tmp_path / "spec" / "away.yaml")
-    from rise_formation_env.sweep import evaluate_cell
+    from rise_formation_env.bench.sweep import evaluate_cell
 
     assert moved == cells[0] and evaluate_cell(moved)["scenario"] == NAME
     os.rename(tmp_path / "spec" / "away.yaml", tmp_path / "spec" / "my_case.yaml")
@@ -170,7 +170,7 @@ def test_sweep_cells_carry_an_absolute_path(tmp_path, monkeypatch, capsys):
 
 def test_tune_on_an_own_file(tmp_path, monkeypatch):
     pytest.importorskip("optuna", reason="the 'tune' extra is not installed")
-    from rise_formation_env import tune
+    from rise_formation_env.bench import tune
 
     _write(tmp_path, "paper_scenario1_ideal")
     monkeypatch.chdir(tmp_path)

@@ -1,0 +1,411 @@
+"""The reproduction report: the markdown of ``docs/reproduction.md`` from the measured results.
+
+:func:`render_report` computes every number, table and verdict of the report
+in Python (:func:`report_context`) and renders the text with the Jinja2
+template ``templates/reproduction.md.j2`` shipped in the package (found via
+:mod:`importlib.resources`). The template holds the prose; no number is typed
+into it. An optional obstacle stress-suite table (Claim 3) is rendered from
+``stress`` (the JSON of ``rise-formation stress --json``) when given.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from ..bench.evaluation import EvaluationResult
+from .reproduction_plan import PAPER_TABLE_II, SWEEP_HORIZON_S, Run
+from .verdicts import CRITERIA, _div_text, _md_cell, _num, _seed_text, comparison_verdict_obj, run_verdicts
+
+__all__ = ["render_report", "report_context", "error_table_md"]
+
+
+def _cell(pf: Mapping[str, Any], key: str, n_total: int) -> str:
+    m, s, k = pf.get(key), pf.get(key + "_std"), pf.get("n_seeds", 0)
+    if m is None:
+        return "—"
+    if k == 1:
+        return f"{_num(m)} (1 seed)" if n_total > 1 else _num(m)
+    return f"{_num(m)} ± {_num(s)}"
+
+
+def error_table_md(rows: Sequence[tuple[str, EvaluationResult | None]], key: str, followers: Sequence[str],
+                   paper_rows: Sequence[tuple[str, Mapping[str, float]]] = ()) -> str:
+    """A markdown table: one row per (label, result), columns = followers, mean ± std."""
+    unit = "m" if key.startswith("separation") else "rad"
+    head = f"| {key.split('_')[0]} error ({unit}) | " + " | ".join(followers) + " | ended early |"
+    lines = [head, "|" + "---|" * (len(followers) + 2)]
+    for label, vals in paper_rows:
+        lines.append(f"| *paper, Table II: {label}* | " + " | ".join(f"*{_num(vals.get(f))}*" for f in followers)
+                     + " | |")
+    for label, res in rows:
+        if res is None:
+            continue
+        cells = [_cell(res.per_follower.get(f, {}), key, len(res.seeds)) for f in followers]
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {_md_cell(_div_text(res))} |")
+    return "\n".join(lines)
+
+
+def _variant_docs() -> dict[str, str]:
+    """The "Variants" part of each controller's docstring (the controllers engineer's
+    own account of what each variant changes and why), as markdown."""
+    import inspect
+
+    from .. import controllers
+
+    out: dict[str, str] = {}
+    for name, cls in (("nn_rise", controllers.NNRISEPolicy), ("nn", controllers.NNPolicy),
+                      ("computed_torque", controllers.ComputedTorquePolicy)):
+        doc = inspect.cleandoc(cls.__doc__ or "")
+        k = doc.find("Variants")
+        text = (doc[k:] if k >= 0 else doc).replace("``", "`")
+        paras: list[str] = []
+        cur = ""
+        for ln in text.splitlines():
+            st = ln.strip()
+            if not st:
+                if cur:
+                    paras.append(cur)
+                cur = ""
+            elif re.fullmatch(r"`[^`]+`( / `[^`]+`)*", st):
+                if cur:
+                    paras.append(cur)
+                cur = f"**{st}** — "
+            else:
+                cur = (cur + " " + st) if cur and not cur.endswith("— ") else cur + st
+        if cur:
+            paras.append(cur)
+        out[name] = "\n\n".join(paras)
+    return out
+
+
+def controllers_available() -> dict[str, list[str]]:
+    from .. import controllers
+
+    return controllers.available()
+
+
+def _alpha_at_zero() -> float:
+    from ..controllers import laws
+
+    return float(laws.alpha_gain(0.0, 0.0, 0.0))
+
+
+def _fig_markdown(figures: Mapping[str, str], report_dir: str):
+    """``fig(name, caption)`` of the template: the figure's markdown and a blank line, or ``""``."""
+    def fig(name: str, caption: str) -> str:
+        if name not in figures:
+            return ""
+        rel = os.path.relpath(figures[name], report_dir).replace(os.sep, "/")
+        return f"![{caption}]({rel})\n\n*{caption}* (`{os.path.basename(figures[name])}`)\n\n"
+    return fig
+
+
+def _glance_context(R, V, nn_rise_vars, nn_vars) -> dict[str, list]:
+    """The verdict lists of "At a glance": ``(controller, variant, Verdict)`` per claim."""
+    claim1 = [(ctrl, v, vd) for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars),
+                                                   ("computed_torque", ["paper"]))
+              for v in variants if (vd := V.get(f"I_ideal/{ctrl}/{v}", {}).get("convergence")) is not None]
+    claim2 = [(v, vd) for v in nn_rise_vars if (vd := V.get(f"I_noisy/nn_rise/{v}", {}).get("below_nn_paper"))
+              is not None]
+    claim3 = [(k.split("/", 1)[1], which, V[k]["avoidance"]) for which in ("static", "moving", "both")
+              for k in sorted(k for k in R if k.startswith(f"II_{which}/"))]
+    return {"claim1": claim1, "claim2": claim2, "claim3": claim3}
+
+
+def _table2_context(R, fol, nn_rise_vars, nn_vars, cmd) -> dict[str, list]:
+    """Table II (with noise, beside the paper's rows; without noise) and one command per row."""
+    rows = [(f"NN/RISE [{v}]", R.get(f"I_noisy/nn_rise/{v}")) for v in nn_rise_vars]
+    rows += [(f"NN [15] [{v}]", R.get(f"I_noisy/nn/{v}")) for v in nn_vars]
+    rows += [("computed torque (true model)", R.get("I_noisy/computed_torque/paper"))]
+    paper_rows = [("NN/RISE", PAPER_TABLE_II["nn_rise"]), ("NN", PAPER_TABLE_II["nn"])]
+    rows_i = [(f"NN/RISE [{v}]", R.get(f"I_ideal/nn_rise/{v}")) for v in nn_rise_vars]
+    rows_i += [(f"NN [15] [{v}]", R.get(f"I_ideal/nn/{v}")) for v in nn_vars]
+    rows_i += [("computed torque (true model)", R.get("I_ideal/computed_torque/paper"))]
+    keys = ("separation_error_m", "bearing_error_rad")
+    commands = [(f"NN/RISE [{v}]", cmd(f"I_noisy/nn_rise/{v}")) for v in nn_rise_vars]
+    commands += [(f"NN [15] [{v}]", cmd(f"I_noisy/nn/{v}")) for v in nn_vars]
+    commands += [("computed torque", cmd("I_noisy/computed_torque/paper"))]
+    return {"noisy": [error_table_md(rows, key, fol, [(lab, v[key]) for lab, v in paper_rows]) for key in keys],
+            "ideal": [error_table_md(rows_i, key, fol) for key in keys], "commands": commands}
+
+
+def _actuator_context(R, nn_rise_vars, nn_vars) -> dict[str, list]:
+    """Time at the torque bound and RMS wheel torque per controller, noise on / off."""
+    rows, saturated = [], []
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
+        for v in variants:
+            cells_s, cells_e = [], []
+            for group in ("I_noisy", "I_ideal"):
+                r = R.get(f"{group}/{ctrl}/{v}")
+                if r is None:
+                    cells_s.append("—")
+                    cells_e.append("—")
+                    continue
+                smax = max(r.saturation_time_s.values())
+                if smax > 0.05 * r.horizon_s:
+                    saturated.append(f"{group}/{ctrl}/{v}")
+                cells_s.append(_num(smax, 2))
+                cells_e.append(_num(max(r.control_effort["rms_wheel_torque_Nm"].values()), 1))
+            rows.append({"label": f"{ctrl} [{v}]", "saturation": cells_s, "effort": cells_e})
+    return {"rows": rows, "saturated": saturated}
+
+
+def _alpha_sweep_context(R, a16: float) -> dict[str, Any] | None:
+    """The constant-alpha sweep line of Claim 1 (and its threshold sentence), or ``None`` without one."""
+    sweep = sorted(((r.params["alpha0"], r) for k, r in R.items() if k.startswith("alpha_sweep/")),
+                   key=lambda ar: ar[0])
+    if not sweep:
+        return None
+    cells = []
+    for a0, r in sweep:
+        row, ps = r.diverged["per_seed"][0], r.per_seed[0]
+        if row["ended"] == "horizon":
+            cells.append(f"α = {a0:g}: ran the {r.horizon_s:g} s")
+        else:
+            t = row["time_s"] if row["time_s"] is not None else ps["sim_time_s"]
+            cells.append(f"α = {a0:g}: {'diverged' if row['diverged'] else row['ended']} at {_num(t, 2)} s")
+    stable = [a0 for a0, r in sweep if r.completed_seeds]
+    unstable = [a0 for a0, r in sweep if not r.completed_seeds]
+    threshold = None
+    if stable and unstable:
+        if max(stable) < min(unstable):
+            threshold = (f"The loop ran with α ≤ {max(stable):g} and failed from α = {min(unstable):g}"
+                         + (f", so the printed α ≥ {a16:g} sits in the failing range." if min(unstable) <= a16
+                            else "."))
+        else:
+            threshold = (f"No clean threshold: ran with α = {', '.join(f'{a:g}' for a in stable)}; failed with α = "
+                         f"{', '.join(f'{a:g}' for a in unstable)}.")
+    return {"horizon_s": SWEEP_HORIZON_S, "seed": sweep[0][1].seeds[0], "cells": cells, "threshold": threshold}
+
+
+def _internals_lines(R) -> tuple[list[str], list[str]]:
+    """Claim 1's NN/RISE internals (alpha, beta1, weight norm of the first seed) and the weight drift."""
+    lines = []
+    for k in ("I_noisy/nn_rise/paper", "I_noisy/nn_rise/stabilised", "I_noisy/nn/paper", "I_noisy/nn/stabilised"):
+        r = R.get(k)
+        if r is not None and r.histories and r.histories[0].extra:
+            ex = r.histories[0].extra
+            parts = []
+            for name, lab in (("alpha", "α"), ("beta1", "β1"), ("W_norm", "‖Ŵ‖_F")):
+                if name in ex and len(ex[name]):
+                    arr = ex[name]
+                    parts.append(f"{lab} from {_num(float(np.nanmax(arr[0])), 2)} (first sample) to "
+                                 f"{_num(float(np.nanmax(arr[-1])), 2)} (last), max {_num(float(np.nanmax(arr)), 2)}")
+            h = r.histories[0]
+            lines.append(f"{k.split('/', 1)[1]} with noise, seed {r.seeds[0]}, largest over robots, sampled every "
+                         f"10 ms until t = {ex['t'][-1]:.2f} s{' (diverged)' if h.diverged else ''}: "
+                         + "; ".join(parts) + ".")
+    drift = []
+    for k in ("I_noisy/nn/paper", "I_noisy/nn/stabilised", "I_noisy/nn_rise/stabilised", "I_ideal/nn/paper"):
+        r = R.get(k)
+        if r is None or not r.histories or "W_norm" not in r.histories[0].extra:
+            continue
+        ex = r.histories[0].extra
+        t, Wn = ex["t"], np.max(ex["W_norm"], axis=1)
+        if len(t) < 2 or t[-1] < 10.0:
+            continue
+        i5 = int(np.searchsorted(t, 5.0))
+        drift.append(f"{k.split('/', 1)[1]} ({'noise on' if k.startswith('I_noisy') else 'noise off'}) "
+                     f"{Wn[i5]:.1f} at t = 5 s → {Wn[-1]:.1f} at t = {t[-1]:.0f} s")
+    return lines, drift
+
+
+def _claim1_context(R, V, nn_rise_vars, nn_vars) -> dict[str, Any]:
+    """Claim 1: the verdict table, why the printed law fails, the alpha sweep, internals and drift."""
+    rows = []
+    for ctrl, variants in (("nn_rise", nn_rise_vars), ("nn", nn_vars), ("computed_torque", ["paper"])):
+        for v in variants:
+            cells = []
+            for group, ck in (("I_ideal", "convergence"), ("I_noisy", "boundedness")):
+                vd = V.get(f"{group}/{ctrl}/{v}", {}).get(ck)
+                cells.append("—" if vd is None else f"**{vd.verdict}**: {_md_cell(vd.detail)}")
+            rows.append((f"{ctrl} [{v}]", cells))
+    a16 = _alpha_at_zero()
+    p_ideal, p_noisy = R.get("I_ideal/nn_rise/paper"), R.get("I_noisy/nn_rise/paper")
+    both = p_ideal is not None and p_noisy is not None
+    try:
+        from . import stability as analysis
+
+        poles = {"critical": analysis.critical_alpha(), "at5": np.max(analysis.heading_loop_poles(5.0).real),
+                 "printed": np.max(analysis.heading_loop_poles(a16).real)}
+    except ImportError:  # pragma: no cover
+        poles = None
+    diagnostics, drift = _internals_lines(R)
+    return {"rows": rows, "alpha0": a16, "paper_ideal": _div_text(p_ideal) if both else None,
+            "paper_noisy": _div_text(p_noisy) if both else None, "poles": poles,
+            "sweep": _alpha_sweep_context(R, a16), "diagnostics": diagnostics, "drift": drift}
+
+
+def _claim2_context(R, V, fol, nn_rise_vars, nn_vars) -> dict[str, Any]:
+    """Claim 2: the paper's own check, the verdict table and the effort comparison with noise."""
+    paper = [f"{f} ({'yes' if all(PAPER_TABLE_II['nn_rise'][k][f] < PAPER_TABLE_II['nn'][k][f] for k in ('separation_error_m', 'bearing_error_rad')) else 'no'})"  # noqa: E501
+             for f in fol]
+    rows = []
+    for v in nn_rise_vars:
+        for nv in dict.fromkeys(["paper"] + ([v] if v in nn_vars else [])):
+            if nv not in nn_vars:
+                continue
+            cells = []
+            for group in ("I_noisy", "I_ideal"):
+                a, b = R.get(f"{group}/nn_rise/{v}"), R.get(f"{group}/nn/{nv}")
+                if a is None or b is None:
+                    cells.append("—")
+                    continue
+                vd = V[f"{group}/nn_rise/{v}"]["below_nn_paper"] if nv == "paper" else comparison_verdict_obj(a, b)
+                cells.append(f"**{vd.verdict}**: {_md_cell(vd.detail)}")
+            rows.append((v, nv, cells))
+    effort, more_torque = [], []
+    b = R.get("I_noisy/nn/paper")
+    if b is not None:
+        def fol_rms(r):
+            e = r.control_effort["rms_wheel_torque_Nm"]
+            return np.mean([e[f] for f in fol if f in e])
+
+        for v in nn_rise_vars:
+            a = R.get(f"I_noisy/nn_rise/{v}")
+            if a is not None and a.completed_seeds:
+                ratios = [a.per_follower[f]["separation_error_m"] / b.per_follower[f]["separation_error_m"]
+                          for f in fol if a.per_follower[f]["separation_error_m"] is not None
+                          and b.per_follower[f]["separation_error_m"]]
+                effort.append(f"[{v}] separation error {min(ratios):.2f}–{max(ratios):.2f} × NN's, "
+                              f"RMS follower wheel torque {fol_rms(a):.1f} N m vs {fol_rms(b):.1f} N m")
+                more_torque.append(fol_rms(a) > fol_rms(b))
+    return {"paper": paper, "rows": rows, "effort": effort, "more_torque": bool(effort) and all(more_torque)}
+
+
+def _claim3_context(R, V, fol, cmd) -> dict[str, list]:
+    """Claim 3: one table row per Scenario II run."""
+    rows = []
+    for which in ("static", "moving", "both"):
+        for k in sorted(k for k in R if k.startswith(f"II_{which}/")):
+            r, vd = R[k], V[k]["avoidance"]
+            errs = ", ".join(_num(r.per_follower[f]["separation_error_m"], 3) for f in fol)
+            rows.append([k.split("/", 1)[1], which, f"**{vd.verdict}**: {_md_cell(vd.detail)}",
+                         str(r.collisions["total"]), _num(r.min_clearance_m["obstacles"], 3),
+                         _num(r.min_clearance_m["robots"], 3), errs, cmd(k)])
+    return {"rows": rows}
+
+
+def _variant_docs_context() -> list[tuple[str, str, str]]:
+    """``(controller, its variants as markdown, the docstring's Variants part as a quote)``."""
+    out = []
+    for ctrl, text in _variant_docs().items():
+        variants = ", ".join(f"`{v}`" for v in controllers_available().get(ctrl, []))
+        out.append((ctrl, variants, "\n".join("> " + ln if ln.strip() else ">" for ln in text.splitlines())))
+    return out
+
+
+def _stress_context(stress: Any) -> list[dict[str, Any]]:
+    """The optional stress-suite reports (``StressReport.to_dict()`` each, or a list of them, or the suite
+    JSON of ``benchmarks/stress_suite.py`` with its ``runs``)."""
+    if not stress:
+        return []
+    if isinstance(stress, Mapping) and "runs" in stress:
+        stress = stress["runs"]
+    return [dict(s) for s in (stress if isinstance(stress, (list, tuple)) else [stress])]
+
+
+def _stress_summary(stress: Any) -> dict[str, Any] | None:
+    """Summary tables and verdict lines of the stress suite (:func:`.stress.stress_markdown`) and where
+    the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
+    if not stress:
+        return None
+    from ..bench.stress import stress_markdown
+
+    prov = stress.get("provenance", {}) if isinstance(stress, Mapping) else {}
+    source = f"commit `{prov['commit']}`" if prov.get("commit") else ""
+    wall = stress.get("wall_time_s") if isinstance(stress, Mapping) else None
+    return {"markdown": stress_markdown(stress), "source": str(source), "wall_time_s": wall}
+
+
+def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run], figures: Mapping[str, str],
+                   report_dir: str, meta: Mapping[str, Any], stress: Any = None,
+                   videos: Mapping[str, str] | None = None, smoke: bool = False) -> dict[str, Any]:
+    """Everything the report template shows, computed from the run (see :func:`render_report`)."""
+    R = results
+    fol = list(next(iter(R.values())).per_follower) if R else []
+    runs_by_key = {r.key: r for r in runs}
+    nn_rise_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn_rise"]
+    nn_vars = [r.variant for r in runs if r.group == "I_noisy" and r.controller == "nn"]
+    V = run_verdicts(R)
+
+    def cmd(key):
+        return f"`{runs_by_key[key].command()}`" if key in runs_by_key else ""
+
+    s1, s2 = R.get("I_noisy/nn_rise/paper"), R.get("II_both/nn_rise/paper")
+    seeds_i = _seed_text(s1.seeds) if s1 else "?"
+    seeds_ii = _seed_text(s2.seeds) if s2 else "?"
+    budget = (f"Scenario I seeds {meta.get('seeds_i', seeds_i)}, Scenario II seeds {meta.get('seeds_ii', seeds_ii)}, "
+              + (f"episodes cut to {meta['max_cycles_override']} control samples"
+                 if meta.get("max_cycles_override") is not None else "full-length episodes"))
+    return {
+        "meta": meta, "fingerprint": meta.get("physics_fingerprint", "?"), "version": meta.get("version", "?"),
+        "budget": budget, "n_runs": len(runs), "seeds_i": seeds_i, "seeds_ii": seeds_ii, "criteria": CRITERIA,
+        "fig": _fig_markdown(figures, report_dir),
+        "glance": _glance_context(R, V, nn_rise_vars, nn_vars),
+        "table2": _table2_context(R, fol, nn_rise_vars, nn_vars, cmd),
+        "actuator": _actuator_context(R, nn_rise_vars, nn_vars),
+        "claim1": _claim1_context(R, V, nn_rise_vars, nn_vars),
+        "claim2": _claim2_context(R, V, fol, nn_rise_vars, nn_vars),
+        "claim3": _claim3_context(R, V, fol, cmd),
+        "stress": _stress_context(stress),
+        "stress_summary": _stress_summary(stress),
+        "smoke": {"quick": bool(meta.get("quick")), "max_cycles": meta["max_cycles_override"]} if smoke else None,
+        "videos": [({r.key: r.label for r in runs}.get(key, key), os.path.relpath(p, report_dir).replace(os.sep, "/"),
+                    key) for key, p in (videos or {}).items()],
+        "variant_docs": _variant_docs_context(),
+        "timing": [[r.key, _seed_text(res.seeds), f"{res.sim_time_s:.1f}", f"{res.wall_time_s:.1f}",
+                    "yes" if res.batched else "no"] for r in runs if (res := R.get(r.key)) is not None],
+    }
+
+
+def _template_environment():
+    """The Jinja2 environment over the package's ``templates/`` folder (importlib.resources)."""
+    import importlib.resources
+
+    import jinja2
+
+    root = importlib.resources.files("rise_formation_env.report") / "templates"
+
+    def load(name: str):
+        src = root / name
+        if not src.is_file():
+            return None
+        return src.read_text(encoding="utf-8"), None, lambda: True
+
+    env = jinja2.Environment(loader=jinja2.FunctionLoader(load), trim_blocks=True, lstrip_blocks=True,
+                             keep_trailing_newline=True, autoescape=False, undefined=jinja2.StrictUndefined)
+    env.filters["fmt"] = format
+    env.filters["num"] = _num
+    return env
+
+
+def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], figures: Mapping[str, str],
+                  report_dir: str, meta: Mapping[str, Any], stress: Any = None,
+                  videos: Mapping[str, str] | None = None, smoke: bool = False) -> str:
+    """The markdown reproduction report (numbers and verdicts from ``results``).
+
+    Args:
+        results: the evaluations by run key (:func:`~rise_formation_env.reproduction_plan.run_plan`).
+        runs: the plan (:func:`~rise_formation_env.reproduction_plan.plan`).
+        figures: figure name -> path (:func:`~rise_formation_env.reproduction_figures.write_figures`);
+            linked relative to ``report_dir``.
+        report_dir: the folder the report is written to.
+        meta: ``command``, ``commit``, ``version``, ``physics_fingerprint``, ``wall_time_s``, ``cpus``,
+            ``workers``, ``platform``, ``tau_max``, ``seeds_i``/``seeds_ii``, ``max_cycles_override``.
+        stress: optional obstacle stress-suite results (``StressReport.to_dict()``, or a list of them,
+            e.g. ``json.load`` of ``rise-formation stress --json``): a section after Claim 3
+            (template ``templates/stress_section.md.j2``); none by default.
+        videos: run key -> video path (``reproduce --videos``): a "Videos" section at the end.
+        smoke: the episodes were cut (``meta["max_cycles_override"]``, ``meta["quick"]``): a note
+            before "What is measured" says these numbers do not reproduce the paper.
+
+    Returns:
+        the report text, rendered from ``templates/reproduction.md.j2``.
+    """
+    ctx = report_context(results, runs, figures, report_dir, meta, stress, videos, smoke)
+    return _template_environment().get_template("reproduction.md.j2").render(**ctx)

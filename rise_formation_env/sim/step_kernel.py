@@ -1,0 +1,640 @@
+"""Compiled (numba) backend of :class:`~rise_formation_env.core.FormationCore`.
+
+One fused kernel per control sample and environment: inputs -> RK4 substeps of
+the plant (2)-(3) and of the virtual reference (4) -> true geometry (5)-(7),
+(32) -> obstacle sensing -> sensor noise -> observation, named reward terms,
+divergence and termination.
+
+**One source per equation.** The kernel holds no equation of its own: it
+calls the :func:`~rise_formation_env.elementwise.jitable` scalar functions of
+:mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``),
+:mod:`.rng` (``stream_base``, ``uniform_at``, ``normal_pair``),
+:mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
+:mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
+``reference_error``) and :mod:`.obstacles` (``circle_edge``, ``wall_edge``,
+``sensed_reading``, ``path_point``), which the numpy backend calls on arrays.
+What is left here is structure: loops, the order of the steps, packing.
+``tests/test_equations.py`` checks every equation (scalar vs array vs
+compiled call), ``tests/test_kernels.py`` the whole step against the numpy
+backend (to ~1e-12, not bit for bit: numpy's SIMD ``sin``/``cos``/``log``
+differ from libm in the last bit, and the helpers of :mod:`.elementwise` take
+scalar shortcuts: ``wrap_angle`` is the identity inside ``[-pi, pi]``, the
+later RK4 stages get ``sin``/``cos`` by angle addition).
+
+Within this backend the result for one environment is **bit-identical whatever
+the batch size**: every environment is computed by the same scalar code from
+its own state and its own counter-based random stream (:mod:`.rng`), with no
+reduction across environments; large batches run the same per-environment
+function under ``prange`` on all cores.
+
+Robot-robot sensing is sub-quadratic: for more than :data:`BRUTE_FORCE_MAX`
+robots a sort-and-sweep along the formation's longer axis (insertion sort of a
+persistent, nearly sorted order, then a scan that stops when the axis gap alone
+exceeds the best edge distance) finds the exact nearest other robot, with the
+same ties-to-the-lowest-index rule as the numpy reference.
+
+Packed arrays: their columns come from the field tables of :mod:`.layouts`
+(``SC``, ``P``, ``EV``, ``CIRC``, ``WORK``, ``OBS``, ``FR``, ``BR``);
+:func:`pack_params` fills them from a core.
+
+Entry points callable from other ``@njit`` code (fused rollouts):
+:func:`step_envs` and :func:`observe_envs`, with the argument tuples of
+:meth:`FormationCore.kernel_state`, :meth:`FormationCore.kernel_params` and
+``tuple(FormationCore.new_raw())``.
+
+Compile cache: the kernels are compiled on first use and cached on disk, never
+inside the installed package: in ``$NUMBA_CACHE_DIR`` if set, else in the
+per-user cache folder ``~/.cache/rise-formation-env/numba``
+(``$XDG_CACHE_HOME`` if set; ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%``
+on Windows); see :mod:`rise_formation_env._numba_cache`. A change to any module
+of the equations invalidates the cache (``depends``). Deleting that folder is
+always safe.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from . import dynamics, elementwise, formation, layouts, obstacles, reference, rng
+from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
+from .elementwise import clip, wrap_angle
+from .formation import leader_separation_bearing, point_behind, reference_error
+from .obstacles import circle_edge, path_point, sensed_reading, wall_edge
+from .reference import bump_turn, reference_rk4, sine_turn
+from .rng import mix, normal_pair, stream_base, uniform_at
+
+try:  # numba is a core dependency, but keep the numpy reference usable without it
+    import numba
+    from numba import prange
+
+    from .numba_cache import cached_njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    numba = None
+    HAVE_NUMBA = False
+
+__all__ = [
+    "HAVE_NUMBA",
+    "BRUTE_FORCE_MAX",
+    "PARALLEL_MIN_ENVS",
+    "FR_FIELDS",
+    "BR_FIELDS",
+    "CAUSE_NONE",
+    "pack_params",
+    "step_batch",
+    "step_serial",
+    "observe_batch",
+    "step_envs",
+    "observe_envs",
+]
+
+#: up to this many robots per environment, robot-robot sensing is the plain O(N^2) scan.
+BRUTE_FORCE_MAX = 16
+#: batches of at least this many environments run under ``prange`` (all cores).
+PARALLEL_MIN_ENVS = 64
+
+#: per-robot float outputs ``fr[k]`` (shape ``(FR.n, E, N)``; :data:`layouts.FR`).
+FR_FIELDS = layouts.FR.names()
+#: per-robot bool outputs ``br[k]`` (shape ``(BR.n, E, N)``; :data:`layouts.BR`).
+BR_FIELDS = layouts.BR.names()
+CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3, 4
+
+# column offsets (namedtuples of ints: numba compile-time constants)
+S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
+                              layouts.OBS.at, layouts.FR.at, layouts.BR.at)
+#: the observation columns the kernel writes (and keeps finite); optional fields after them are written by
+#: their own pass after the kernel (``layouts.OPTIONAL_OBSERVATION_FIELDS``)
+OBS_BASE = layouts.OBS.n
+
+_STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
+_STREAM_NOISE = np.uint64(rng.STREAM_NOISE)
+#: the modules whose equations the kernels compile in (their sources key the disk cache)
+_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, reference, rng)
+
+
+def pack_params(core) -> dict:
+    """Pack a :class:`FormationCore`'s constants into the kernel's arrays (columns: :mod:`.layouts`).
+
+    Derived constants are computed here with the same numpy expressions as the
+    reference implementation, so that both backends start from identical values.
+    """
+    cfg = core.config
+    p = core.params
+    N = core.n_robots
+    tc, ef, rw, ac = cfg.termination, cfg.effects, cfg.reward, cfg.action
+    E = core.num_envs
+    P = np.zeros((E, N, layouts.P.n))  # per environment: randomised scenarios draw plant / formation values at reset
+    P[..., PP.M], P[..., PP.M22], P[..., PP.A], P[..., PP.D], P[..., PP.R], P[..., PP.RW] = p.m, p.m22, p.a, p.d, p.R, p.r
+    P[..., layouts.P.slice("mu")] = p.mu
+    P[..., PP.SEP], P[..., PP.BRG], P[..., PP.ROOT] = core.sep_d, core.brg_d, core.is_root
+    P[..., PP.SCALE] = tc.max_error_factor * np.where(
+        core.is_root, np.max(core.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, core.sep_d)
+    sc = np.zeros(layouts.SC.n)
+    sc[S.DT], sc[S.SUBSTEPS], sc[S.TAU_MAX] = core.dt, core.substeps, core.tau_max
+    sc[S.VELMODE], sc[S.KP], sc[S.KI] = core.velocity_mode, ac.inner_kp, ac.inner_ki
+    sc[S.DIST_ON] = bool(ef.disturbance and ef.disturbance_std > 0)
+    sc[S.DIST_STD], sc[S.NOISE_ON] = ef.disturbance_std, bool(ef.noise)
+    sc[S.NV], sc[S.NS], sc[S.NB] = ef.noise_velocity, ef.noise_separation, ef.noise_bearing
+    ob = core.obstacles
+    sc[S.BODY_R], sc[S.BODY_OFF] = core.body_radius, core.body_offset
+    sc[S.ROBOTS_OBS], sc[S.RANGE], sc[S.MIN_DIST] = ob.robots_as_obstacles, ob.sensing_range, ob.min_distance
+    sc[S.WF], sc[S.WE], sc[S.WC] = rw.formation, rw.effort, rw.collision
+    sc[S.MAX_V], sc[S.MAX_W], sc[S.ON_COLL], sc[S.MAX_CYCLES] = tc.max_speed, tc.max_omega, tc.on_collision, core.max_cycles
+    sc[layouts.SC.slice("high")] = core.action_high
+    ref = core.reference
+    sc[S.REF_W], sc[S.AMP], sc[S.PERIOD], sc[S.PHASE] = ref.omega, ref.amplitude, ref.period, ref.phase
+    sc[S.TAU_MAX_SQ] = core.tau_max**2
+    ev = np.zeros((E, layouts.EV.n))
+    ev[:, EVC.REF_V] = ref.v
+    K = np.shape(ref.turn_t0)[-1]
+    turns = np.zeros((E, K, 3))
+    turns[..., 0], turns[..., 1], turns[..., 2] = ref.turn_t0, ref.turn_T, ref.turn_angle
+    M = ob.n_circles
+    circ = np.zeros((E, M, layouts.CIRC.n))
+    circ[..., layouts.CIRC.slice("centre")] = ob.centre0
+    circ[..., CC.RAD] = ob.radius
+    circ[..., layouts.CIRC.slice("vel")] = ob.velocity
+    circ[..., CC.HAS_PATH], circ[..., CC.LOOP], circ[..., CC.NPTS] = ob.has_path, ob.loop, ob.path_n_points
+    circ[..., CC.LEN], circ[..., CC.PERIOD], circ[..., CC.SPEED] = ob.path_length, ob.path_period, ob.speed
+    return dict(
+        P=np.ascontiguousarray(P),
+        parent=np.ascontiguousarray(core.parent_safe, dtype=np.int64),
+        sc=sc,
+        ev=ev,
+        turns=np.ascontiguousarray(turns),
+        circ=np.ascontiguousarray(circ),
+        ppts=np.array(ob.path_points, dtype=np.float64, order="C"),
+        pcum=np.array(ob.path_cum, dtype=np.float64, order="C"),
+        pdir=np.array(ob.path_seg_dir, dtype=np.float64, order="C"),
+        walls=np.array(ob.walls, dtype=np.float64, order="C").reshape(-1, 4),
+    )
+
+
+#: the order of :func:`pack_params`'s arrays in a kernel call (``FormationCore.kernel_params``).
+PARAM_NAMES = ("P", "parent", "sc", "ev", "turns", "circ", "ppts", "pcum", "pdir", "walls")
+
+
+def _renamed(fn, name):
+    """A copy of ``fn`` under another name (a separate numba cache entry)."""
+    import types
+
+    g = types.FunctionType(fn.__code__, fn.__globals__, name, fn.__defaults__, fn.__closure__)
+    g.__qualname__ = name
+    return g
+
+
+_NO_MASK = np.zeros(0, dtype=bool)
+_NO_ACTIONS = np.zeros((0, 0, 2))
+
+if HAVE_NUMBA:
+    _INF = np.inf
+
+    _jit = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False)
+    # The stages (per environment, taking arrays) and the kernels are compiled without numba's
+    # reference counting (``_nrt=False``; they allocate nothing): with it, every call with array
+    # arguments costs an atomic increment and decrement per array (measured: 3x the whole step
+    # when called per robot). Without it a stage call costs what any call costs; each stage is
+    # compiled once and shared by the serial and the parallel kernel.
+    _stage = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, _nrt=False)
+
+    @_jit
+    def _mix(z):
+        """:func:`rng.mix` compiled (kept as a small cached kernel: the install tests probe the cache with it)."""
+        return mix(z)
+
+    @_jit
+    def _normals(base, k):
+        """Normals ``2k`` and ``2k + 1`` of ``rng.normal`` (one Box-Muller pair of uniforms ``2k``, ``2k + 1``)."""
+        return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
+
+    @_stage
+    def _turn_rate(e, t, turns, sc):
+        """``(omega_r, omega_r', omega_r'')`` of the reference at ``t`` (``ReferenceProfile.velocities``)."""
+        w = 0.0
+        wd = 0.0
+        wdd = 0.0
+        for k in range(turns.shape[1]):
+            bw, bwd, bwdd = bump_turn(t, turns[e, k, 0], turns[e, k, 1], turns[e, k, 2])
+            w += bw
+            wd += bwd
+            wdd += bwdd
+        w = w + sc[S.REF_W]
+        if sc[S.AMP] != 0.0:
+            sw, swd, swdd = sine_turn(t, sc[S.AMP], sc[S.PERIOD], sc[S.PHASE])
+            w, wd, wdd = w + sw, wd + swd, wdd + swdd
+        return w, wd, wdd
+
+    # ------------------------------------------------------------------
+    # Stage 1: plant and reference over the substeps of one control sample
+    # ------------------------------------------------------------------
+    @_stage
+    def _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc):
+        """Robots of environment ``e``: held inputs, disturbances, PI loop, RK4 (``FormationCore.step``)."""
+        N = q.shape[1]
+        dt = sc[S.DT]
+        n_sub = int(sc[S.SUBSTEPS])
+        tau_max = sc[S.TAU_MAX]
+        velmode = sc[S.VELMODE] != 0.0
+        dist = sc[S.DIST_ON] != 0.0
+        dstd = sc[S.DIST_STD]
+        dbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_DISTURBANCE)
+        for j in range(N):
+            a0 = clip(actions[e, j, 0], -sc[S.HIGH], sc[S.HIGH])
+            a1 = clip(actions[e, j, 1], -sc[S.HIGH + 1], sc[S.HIGH + 1])
+            td0 = 0.0
+            td1 = 0.0
+            if dist:
+                z0, z1 = _normals(dbase, j)
+                td0, td1 = dstd * z0, dstd * z1
+            x, y, th = q[e, j, 0], q[e, j, 1], q[e, j, 2]
+            v, w = vel[e, j, 0], vel[e, j, 1]
+            R, r = P[e, j, PP.R], P[e, j, PP.RW]
+            m, m22, a, d = P[e, j, PP.M], P[e, j, PP.M22], P[e, j, PP.A], P[e, j, PP.D]
+            mu1, mu2, mu3, mu4 = P[e, j, PP.MU], P[e, j, PP.MU + 1], P[e, j, PP.MU + 2], P[e, j, PP.MU + 3]
+            sat = False
+            tau0, tau1 = a0, a1
+            iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
+            for _ in range(n_sub):
+                if velmode:
+                    tau0, tau1, iv, iw, s_ = pi_velocity_loop(a0, a1, v, w, iv, iw, m, m22, R, r, sc[S.KP], sc[S.KI],
+                                                              dt, tau_max)
+                    sat = sat or s_
+                else:
+                    sat = sat or abs(tau0) >= tau_max or abs(tau1) >= tau_max
+                tb0, tb1 = body_inputs(tau0, tau1, R, r)
+                x, y, th, v, w = rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt)
+            q[e, j, 0], q[e, j, 1], q[e, j, 2] = x, y, th
+            vel[e, j, 0], vel[e, j, 1] = v, w
+            pi_int[e, j, 0], pi_int[e, j, 1] = iv, iw
+            last_tau[e, j, 0], last_tau[e, j, 1] = tau0, tau1
+            work[e, j, W.TAU], work[e, j, W.TAU + 1] = tau0, tau1
+            br[B.SATURATED, e, j] = sat
+            if sat:
+                sat_steps[e, j] += 1
+
+    @_stage
+    def _reference_env(e, ref, t, ev, turns, sc):
+        """Virtual reference of environment ``e`` over the substeps (``FormationCore._reference_rk4``)."""
+        dt = sc[S.DT]
+        rx, ry, rth = ref[e, 0], ref[e, 1], ref[e, 2]
+        tt = t[e]
+        v = ev[e, EVC.REF_V]
+        for _ in range(int(sc[S.SUBSTEPS])):
+            w0 = _turn_rate(e, tt, turns, sc)[0]
+            wh = _turn_rate(e, tt + 0.5 * dt, turns, sc)[0]
+            w1 = _turn_rate(e, tt + dt, turns, sc)[0]
+            rx, ry, rth = reference_rk4(rx, ry, rth, v, v, v, w0, wh, w1, dt)
+            tt = tt + dt
+        ref[e, 0], ref[e, 1], ref[e, 2] = rx, ry, rth
+        t[e] = tt
+
+    # ------------------------------------------------------------------
+    # Stage 2: sensing
+    # ------------------------------------------------------------------
+    @_stage
+    def _circles_env(e, te, circ, ppts, pcum, pdir, cwork):
+        """Circle centres of environment ``e`` at ``te`` (``obstacles.circle_positions``)."""
+        for m in range(circ.shape[1]):
+            if circ[e, m, CC.HAS_PATH] == 0.0:
+                cwork[e, m, 0] = circ[e, m, CC.CENTRE] + circ[e, m, CC.VEL] * te
+                cwork[e, m, 1] = circ[e, m, CC.CENTRE + 1] + circ[e, m, CC.VEL + 1] * te
+            else:
+                length = circ[e, m, CC.LEN]
+                loop = circ[e, m, CC.LOOP] != 0.0
+                s_raw = (circ[e, m, CC.SPEED] * te) % circ[e, m, CC.PERIOD]
+                back = (not loop) and s_raw >= length
+                s_p = clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
+                cnt = 0
+                for i in range(1, pcum.shape[1]):
+                    if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
+                        cnt += 1
+                seg = int(clip(cnt, 0, int(circ[e, m, CC.NPTS]) - 2))
+                cwork[e, m, 0], cwork[e, m, 1] = path_point(s_raw, length, loop, pcum[m, seg], ppts[m, seg, 0],
+                                                            ppts[m, seg, 1], pdir[m, seg, 0], pdir[m, seg, 1])
+
+    @_stage
+    def _sweep_order_env(e, work, order, axis):
+        """Sort-and-sweep: pick the longer axis (with hysteresis), insertion-sort the persistent order."""
+        N = work.shape[1]
+        xmin, xmax, ymin, ymax = _INF, -_INF, _INF, -_INF
+        for j in range(N):
+            cx, cy = work[e, j, W.CX], work[e, j, W.CY]
+            xmin, xmax = min(xmin, cx), max(xmax, cx)
+            ymin, ymax = min(ymin, cy), max(ymax, cy)
+        ex_, ey_ = xmax - xmin, ymax - ymin
+        ax = axis[e]
+        if ax == 0 and ey_ > 1.5 * ex_:
+            ax = 1
+        elif ax == 1 and ex_ > 1.5 * ey_:
+            ax = 0
+        axis[e] = ax
+        col = W.CX if ax == 0 else W.CY
+        for j in range(N):
+            work[e, j, W.KEY] = work[e, j, col]
+        for p_ in range(1, N):
+            k = order[e, p_]
+            key = work[e, k, W.KEY]
+            q_ = p_ - 1
+            while q_ >= 0 and work[e, order[e, q_], W.KEY] > key:
+                order[e, q_ + 1] = order[e, q_]
+                q_ -= 1
+            order[e, q_ + 1] = k
+        for p_ in range(N):
+            work[e, order[e, p_], W.RANK] = p_
+
+    @_stage
+    def _obstacle_edges_env(e, work, cwork, circ, walls, sc):
+        """Nearest circle / wall edge of every robot of ``e`` (``obstacles.nearest_obstacle``, first minimum
+        wins) into the work columns ``edge``, ``edge_v``, ``clr_obs``."""
+        M = circ.shape[1]
+        Wn = walls.shape[0]
+        rb = sc[S.BODY_R]
+        for j in range(work.shape[1]):
+            px, py = work[e, j, W.CX], work[e, j, W.CY]
+            best = _INF
+            bvx = 0.0
+            bvy = 0.0
+            for m in range(M):
+                edge, vx, vy = circle_edge(px, py, cwork[e, m, 0], cwork[e, m, 1], circ[e, m, CC.RAD])
+                if edge < best:
+                    best, bvx, bvy = edge, vx, vy
+            for k in range(Wn):
+                edge, vx, vy = wall_edge(px, py, walls[k, 0], walls[k, 1], walls[k, 2], walls[k, 3])
+                if edge < best:
+                    best, bvx, bvy = edge, vx, vy
+            work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1] = best, bvx, bvy
+            work[e, j, W.CLR_OBS] = best - rb if M + Wn > 0 else _INF
+
+    @_stage
+    def _robot_edges_env(e, sweep, work, order, sc):
+        """Nearest other robot of every robot of ``e`` (exact, ties to the lowest index) into ``clr_rob``;
+        it replaces ``edge`` when robots count as obstacles and it is nearer."""
+        N = work.shape[1]
+        rb = sc[S.BODY_R]
+        robots_obs = sc[S.ROBOTS_OBS] != 0.0
+        for j in range(N):
+            px, py = work[e, j, W.CX], work[e, j, W.CY]
+            redge = _INF
+            rk = -1
+            if sweep:
+                # scan outward in sort order; stop once the axis gap alone exceeds the best edge
+                # (|d_axis| <= centre distance, and the rounding is monotone)
+                ki = work[e, j, W.KEY]
+                r0 = int(work[e, j, W.RANK])
+                for p_ in range(r0 + 1, N):
+                    k = order[e, p_]
+                    if work[e, k, W.KEY] - ki - rb > redge:
+                        break
+                    edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                    if edge < redge or (edge == redge and k < rk):
+                        redge, rk = edge, k
+                for p_ in range(r0 - 1, -1, -1):
+                    k = order[e, p_]
+                    if ki - work[e, k, W.KEY] - rb > redge:
+                        break
+                    edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                    if edge < redge or (edge == redge and k < rk):
+                        redge, rk = edge, k
+            else:
+                for k in range(N):
+                    if k != j:
+                        edge = circle_edge(px, py, work[e, k, W.CX], work[e, k, W.CY], rb)[0]
+                        if edge < redge:
+                            redge, rk = edge, k
+            work[e, j, W.CLR_ROB] = redge - rb if N > 1 else _INF
+            if N > 1 and robots_obs and redge < work[e, j, W.EDGE]:
+                work[e, j, W.EDGE] = redge
+                work[e, j, W.EDGE_V] = work[e, rk, W.CX] - px
+                work[e, j, W.EDGE_V + 1] = work[e, rk, W.CY] - py
+
+    @_stage
+    def _measure_env(e, q, vel, keys, steps, work, sc):
+        """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities."""
+        N = q.shape[1]
+        bo = sc[S.BODY_OFF]
+        noise = sc[S.NOISE_ON] != 0.0
+        nbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_NOISE)
+        nv = sc[S.NV]
+        for j in range(N):
+            th = q[e, j, 2]
+            c, s = math.cos(th), math.sin(th)
+            work[e, j, W.COS], work[e, j, W.SIN] = c, s
+            work[e, j, W.CX], work[e, j, W.CY] = point_behind(q[e, j, 0], q[e, j, 1], c, s, bo)
+            work[e, j, W.THETA] = th
+            work[e, j, W.THW] = wrap_angle(th)
+            work[e, j, W.VM], work[e, j, W.WM] = vel[e, j, 0], vel[e, j, 1]
+            if noise:
+                z0, z1 = _normals(nbase, 2 * j)
+                work[e, j, W.VM] += nv * z0
+                work[e, j, W.WM] += nv * z1
+        return nbase
+
+    # ------------------------------------------------------------------
+    # Stage 3: observation rows, rewards, divergence
+    # ------------------------------------------------------------------
+    @_stage
+    def _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward, fr, br, pose,
+                     velo, tauo):
+        """Geometry (5)-(6), sensed obstacle, sensor noise, observation rows (:data:`layouts.OBS`), reward
+        terms and packed outputs of the robots of ``e``. Returns the divergence tests
+        ``(collision, finite state, |v| runaway, |omega| runaway, error runaway, finite rows)``."""
+        N = q.shape[1]
+        w_r, wd_r, wdd_r = _turn_rate(e, t[e], turns, sc)
+        v_r = ev[e, EVC.REF_V]
+        noise = sc[S.NOISE_ON] != 0.0
+        any_coll = False
+        finite = True
+        run_v = False
+        run_w = False
+        run_e = math.sqrt(re0 * re0 + re1 * re1) > P[e, 0, PP.SCALE]
+        rows_ok = True
+        for j in range(N):
+            root = P[e, j, PP.ROOT] != 0.0
+            pj = parent[j]
+            L, psi, sep_err, brg_err = 0.0, 0.0, 0.0, 0.0
+            if not root:  # true separation / bearing, eqs. (5)-(6)
+                L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
+                                                   work[e, pj, W.COS], work[e, pj, W.SIN], P[e, pj, PP.D])
+                sep_err = P[e, j, PP.SEP] - L
+                brg_err = wrap_angle(P[e, j, PP.BRG] - psi)
+            s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
+                                      work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
+            clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
+            coll = min(clr_obs, clr_rob) <= 0.0
+            L_m, psi_m = L, psi
+            if noise and not root:  # sensor noise on L and Psi
+                z2, z3 = _normals(nbase, 2 * j + 1)
+                L_m, psi_m = L + sc[S.NS] * z2, psi + sc[S.NB] * z3
+            obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
+            obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[e, j, PP.SEP], P[e, j, PP.BRG]
+            obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
+            if root:
+                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
+                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = 0.0, 0.0
+            else:
+                obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.VM], work[e, pj, W.WM]
+                obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
+                obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU], work[e, pj, W.TAU + 1]
+            obs[e, j, O.OBSTACLE_DISTANCE], obs[e, j, O.OBSTACLE_ANGLE] = s_j, ang
+            if j == 0:
+                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
+            else:
+                obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
+            obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
+            obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
+            obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
+            obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
+            # reward terms
+            form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
+            t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
+            effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
+            cf = 1.0 if coll else 0.0
+            reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
+            fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
+            fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
+            fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
+            fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
+            fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
+            br[B.COLLISION, e, j] = coll
+            pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
+            velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
+            tauo[e, j, 0], tauo[e, j, 1] = t0_, t1_
+            # divergence tests
+            any_coll = any_coll or coll
+            finite = finite and (math.isfinite(q[e, j, 0]) and math.isfinite(q[e, j, 1]) and math.isfinite(q[e, j, 2])
+                                 and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
+            run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
+            run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
+            run_e = run_e or abs(sep_err) > P[e, j, PP.SCALE]
+            for k in range(OBS_BASE):
+                if not math.isfinite(obs[e, j, k]):
+                    rows_ok = False
+        return any_coll, finite, run_v, run_w, run_e, rows_ok
+
+    @_stage
+    def _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir, walls):
+        """Measurements of environment ``e`` after its state update: headings, disc centres, noisy velocities,
+        the leader's error (32), obstacle and robot edges. Returns ``(noise stream base, e_i)``."""
+        nbase = _measure_env(e, q, vel, keys, steps, work, sc)
+        re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
+                                        work[e, 0, W.COS], work[e, 0, W.SIN], P[e, 0, PP.D])
+        _circles_env(e, t[e], circ, ppts, pcum, pdir, cwork)
+        sweep = q.shape[1] > BRUTE_FORCE_MAX
+        if sweep:
+            _sweep_order_env(e, work, order, axis)
+        _obstacle_edges_env(e, work, cwork, circ, walls, sc)
+        _robot_edges_env(e, sweep, work, order, sc)
+        return nbase, re0, re1, re2
+
+    @_stage
+    def _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be, cause):
+        """Divergence cause, termination, truncation of environment ``e`` from :func:`_outputs_env`'s ``tests``;
+        non-finite observations become 0 (rewards -1e6), as ``np.nan_to_num`` in the reference."""
+        any_coll, finite, run_v, run_w, run_e, rows_ok = tests
+        te = t[e]
+        if not rows_ok:
+            for j in range(obs.shape[1]):
+                for k in range(OBS_BASE):
+                    if not math.isfinite(obs[e, j, k]):
+                        obs[e, j, k] = 0.0
+                if not math.isfinite(reward[e, j]):
+                    reward[e, j] = -1e6
+        code = CAUSE_NONE
+        if not finite:
+            code = CAUSE_NONFINITE
+        elif run_v:
+            code = CAUSE_SPEED
+        elif run_w:
+            code = CAUSE_OMEGA
+        elif run_e:
+            code = CAUSE_ERROR
+        diverged = code != CAUSE_NONE and active
+        if diverged and math.isnan(div_at[e]):
+            div_at[e] = te
+        term = active and (diverged or (sc[S.ON_COLL] != 0.0 and any_coll))
+        trunc = active and (not term) and steps[e] >= sc[S.MAX_CYCLES]
+        if term or trunc:
+            done[e] = True
+        tarr[e] = te
+        referr[e, 0], referr[e, 1], referr[e, 2] = re0, re1, re2
+        be[0, e], be[1, e], be[2, e] = diverged, term, trunc
+        cause[e] = code if diverged else CAUSE_NONE
+
+    # ------------------------------------------------------------------
+    # One environment, and the batch
+    # ------------------------------------------------------------------
+    def _kernel_impl(mode, mask, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps,
+                     order, axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls,
+                     obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause):
+        """The fused kernel. ``mode == 0``: one control sample of every environment
+        (``FormationCore.step``); ``mode == 1``: observation of the ``mask`` environments
+        just reset (leader torques 0). Compiled without reference counting (see ``_stage``)."""
+        for e in prange(q.shape[0]):
+            if mode == 0 or mask[e]:
+                if mode == 1:
+                    active = True
+                    for j in range(q.shape[1]):
+                        work[e, j, W.TAU] = 0.0
+                        work[e, j, W.TAU + 1] = 0.0
+                        br[B.SATURATED, e, j] = False
+                else:
+                    active = not done[e]
+                    _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc)
+                    _reference_env(e, ref, t, ev, turns, sc)
+                    steps[e] += 1
+                nbase, re0, re1, re2 = _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc,
+                                                  circ, ppts, pcum, pdir, walls)
+                tests = _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward,
+                                     fr, br, pose, velo, tauo)
+                _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be,
+                            cause)
+
+    _kernel_serial = cached_njit(depends=_DEPENDS, nogil=True, error_model="numpy", boundscheck=False, _nrt=False)(_kernel_impl)
+    #: ``step_serial(*args)``: one control sample of every environment, serially, in one compiled call
+    #: (a C-level ``partial``, no Python frame: the per-call cost matters at ``E = 1``); ``args`` as
+    #: :func:`step_batch`'s.
+    step_serial = functools.partial(_kernel_serial, 0, _NO_MASK)
+    _kernel_parallel = cached_njit(depends=_DEPENDS, nogil=True, parallel=True, error_model="numpy", _nrt=False,
+                                   boundscheck=False)(_renamed(_kernel_impl, "_kernel_impl_parallel"))
+
+    @_jit
+    def step_envs(actions, state, params, out):
+        """One control sample of every environment, serially; callable from other ``@njit`` code.
+
+        Args:
+            actions: ``(E, N, 2)`` float64 actions (clipped to the action space here).
+            state: :meth:`FormationCore.kernel_state` (15 arrays, updated in place).
+            params: :meth:`FormationCore.kernel_params` (10 arrays).
+            out: ``tuple(FormationCore.new_raw())`` (11 arrays, overwritten).
+        """
+        _kernel_serial(0, _NO_MASK, actions, *state, *params, *out)
+
+    @_jit
+    def observe_envs(mask, state, params, out):
+        """Observation of the ``mask`` environments after a reset; arguments as :func:`step_envs`."""
+        _kernel_serial(1, mask, _NO_ACTIONS, *state, *params, *out)
+
+
+def step_batch(parallel: bool, *args) -> None:
+    """One control sample of every environment (``prange`` over environments if ``parallel``).
+
+    The parallel loop is scheduled in chunks of about 1/8 of a thread's share,
+    handed out dynamically, so that a core slowed by another process does not
+    hold the whole step back.
+    """
+    if parallel:
+        E = args[0].shape[0]
+        chunk = max(16, E // (8 * numba.get_num_threads()))
+        with numba.parallel_chunksize(chunk):
+            _kernel_parallel(0, _NO_MASK, *args)
+    else:
+        _kernel_serial(0, _NO_MASK, *args)
+
+
+def observe_batch(mask, *args) -> None:
+    """Observe the environments selected by ``mask`` after a reset (leader torques 0)."""
+    _kernel_serial(1, mask, _NO_ACTIONS, *args)
