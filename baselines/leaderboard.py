@@ -11,11 +11,12 @@ wraps, through the residual code path), a no-feedback baseline (every follower
 holds its leader's velocity) and every model folder under ``baselines/models/``.
 All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
 ``100-104``), which training never used (checked against each model's
-``meta.json``). The issue-7 targets are evaluated from these numbers.
+``meta.json``). The learned baselines' targets (:func:`targets`: completion, errors against the
+reference, training budget) are evaluated from these numbers.
 
-The model rows need the extras of their kinds (``rise_formation_env.learning.model_folders.KIND_EXTRAS``: ``rl`` for
-SB3, residual and behaviour-cloning models, ``ray`` for RLlib, ``benchmarl`` for BenchMARL); the
-command prints them first, and a row whose extra is missing is marked "not evaluated (needs the X
+The model rows need the extras of their kinds (``rise_formation_env.learning.model_folders.KIND_EXTRAS``:
+``rl`` for SB3, residual and behaviour-cloning models, ``ray`` for RLlib, ``benchmarl`` for BenchMARL);
+the command prints them first, and a row whose extra is missing is marked "not evaluated (needs the X
 extra: pip install ...)" in the tables while every other row is evaluated.
 """
 
@@ -43,7 +44,7 @@ ANALYTIC = (
 )
 #: the reference the targets compare with.
 REFERENCE = "nn_rise/stabilised_high_gain"
-#: training budget of a headline model (issue 7), s.
+#: training budget of a headline model, s (a target: a shipped model trains within it).
 WALL_LIMIT_S = 30 * 60
 
 
@@ -215,7 +216,7 @@ def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
 
 
 def targets(rows: list[dict]) -> list[tuple[str, bool | None, str]]:
-    """The issue-7 targets: ``(target, met, evidence)``, computed from the rows (``met`` is
+    """The learned baselines' targets: ``(target, met, evidence)``, computed from the rows (``met`` is
     ``None`` for a row that was not evaluated)."""
     by = {r["label"]: r for r in rows}
     ref = by[REFERENCE]
@@ -418,7 +419,7 @@ def main(argv: list[str] | None = None) -> str:
                "(each `meta.json` records the load average at the end of training).")
     doc = "\n\n".join([
         "# Leaderboard: learned policies against the analytic controllers", header, seeds_note, velocity_note,
-        "## Targets (issue 7)", t["targets"],
+        "## Targets of the learned baselines", t["targets"],
         "## Summary", t["summary"],
         "## Separation error per follower (m)", t["separation"],
         "## Bearing error per follower (rad)", t["bearing"],

@@ -87,7 +87,7 @@ def test_reproduce_smoke(tmp_path, capsys):
     assert "I_noisy/nn_rise/paper" in blob["runs"] and "II_both/nn_rise/paper" in blob["runs"]
     report = rep.read_text()
     assert "Smoke run" in report and "Claim 1" in report and "Claim 2" in report and "Claim 3" in report
-    # provenance (issue 8.4) and rounded times in messages (8.9)
+    # provenance and rounded times in messages
     import rise_formation_env as rfe
     from rise_formation_env._provenance import physics_fingerprint
 
@@ -131,7 +131,7 @@ def test_reproduce_keeps_the_runs_when_a_later_step_fails(tmp_path, monkeypatch,
                                        if k not in ("group", "label", "command")}).seeds == [0]
 
 
-# -- point 5 of issue 8: --version, help with defaults and examples, "did you mean" -----------------
+# -- --version, help with defaults and examples, "did you mean" -------------------------------------
 
 def test_version(capsys):
     from importlib.metadata import version
