@@ -508,7 +508,7 @@ def plot_heatmap(report: StressReport, path: str) -> None:
     ax.set_yticks(range(len(fams)), fams)
     ax.set_xlabel("reference speed (m/s)")
     ax.set_title(f"{report.controller} [{report.variant}], {_sensing_text(report.sensing, report.k)}\nlayouts collision- and divergence-free "
-                 f"({len(report.seeds)} seeds each)", fontsize=9)
+                 f"({len(report.seeds)} seed{'' if len(report.seeds) == 1 else 's'} each)", fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.05)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
