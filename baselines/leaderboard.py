@@ -14,10 +14,11 @@ All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
 ``meta.json``). The learned baselines' targets (:func:`targets`: completion, errors against the
 reference, training budget) are evaluated from these numbers.
 
-The model rows need the extras of their kinds (``rise_formation_env.learning.model_folders.KIND_EXTRAS``:
-``rl`` for SB3, residual and behaviour-cloning models, ``ray`` for RLlib, ``benchmarl`` for BenchMARL);
-the command prints them first, and a row whose extra is missing is marked "not evaluated (needs the X
-extra: pip install ...)" in the tables while every other row is evaluated.
+The model rows need the extra their folders need (``rise_formation_env.learning.model_folders.
+model_requirements``: ``rl``, torch and safetensors, for the weights-only folders shipped here; an
+older-format folder its library's extra); the command prints them first, and a row whose extra is
+missing is marked "not evaluated (needs the X extra: pip install ...)" in the tables while every other
+row is evaluated.
 """
 
 from __future__ import annotations
@@ -91,24 +92,24 @@ def _install_hint(extra: str) -> str:
 
 def required_extras() -> dict[str, list[str]]:
     """``extra -> labels of the shipped model rows that need it`` (the analytic rows need none)."""
-    from rise_formation_env.learning.model_folders import KIND_EXTRAS, read_meta
+    from rise_formation_env.learning.model_folders import model_requirements, read_meta
 
     out: dict[str, list[str]] = {}
     for folder in _models():
         meta = read_meta(folder)
-        out.setdefault(KIND_EXTRAS.get(meta.kind, ("?", ()))[0], []).append(meta.name)
+        out.setdefault(model_requirements(meta)[0] or "?", []).append(meta.name)
     return out
 
 
 def extras_note() -> str:
     """One line per extra the model rows need, and whether it is importable here."""
-    from rise_formation_env.learning.model_folders import KIND_EXTRAS, missing_extra
+    from rise_formation_env.learning.model_folders import missing_extra, read_meta
 
-    kinds = {e: k for k, (e, _) in KIND_EXTRAS.items()}
     lines = []
+    metas = [read_meta(f) for f in _models()]
     for extra, labels in sorted(required_extras().items()):
-        miss = missing_extra(kinds[extra]) if extra in kinds else None
-        state = f"MISSING here ({', '.join(miss[1])}): {_install_hint(extra)}" if miss else "installed"
+        miss = sorted({m for meta in metas if meta.name in labels for m in (missing_extra(meta) or ("", []))[1]})
+        state = f"MISSING here ({', '.join(miss)}): {_install_hint(extra)}" if miss else "installed"
         lines.append(f"  extra '{extra}' for {', '.join(labels)}: {state}")
     return "\n".join(lines)
 
@@ -150,7 +151,7 @@ def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=pr
         if clash:
             raise SystemExit(f"leaderboard: {folder}: evaluation seeds {sorted(clash)} were training seeds")
         head = dict(label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder)
-        miss = missing_extra(meta.kind)
+        miss = missing_extra(meta)
         if miss:
             why = f"not evaluated (needs the '{miss[0]}' extra: {_install_hint(miss[0])})"
             progress(f"  {meta.name} ({meta.kind}/{meta.algorithm}): {why}")

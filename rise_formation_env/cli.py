@@ -172,7 +172,7 @@ def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
             return 2
         errors = errors + (ModelFileError, ImportError)
         try:
-            target = load_policy(args.policy)
+            target = load_policy(args.policy, trust_model=args.trust_model)
         except errors as exc:
             print(f"rise-formation evaluate: {exc}", file=sys.stderr)
             return 2
@@ -542,7 +542,10 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--scenario", default="paper_scenario1", help="scenario name (see 'list') or YAML path")
     e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
     e.add_argument("--policy", default=None, metavar="MODEL_DIR",
-                   help="evaluate a learned model folder (meta.json, model.zip ...) instead of --controller")
+                   help="evaluate a learned model folder (meta.json, weights.safetensors) instead of --controller")
+    e.add_argument("--trust-model", action="store_true",
+                   help="with --policy: also open a folder of the older format whose weights are pickles\n"
+                        "(unpickling can run arbitrary code: only for folders from a source you trust)")
     e.add_argument("--variant", default=None,
                    help="controller variant, see 'list' (default: the scenario's controller.variant if it names "
                         "this controller, else paper; paper = the laws as printed, which diverge on the paper "
