@@ -322,3 +322,28 @@ def test_train_bc_writes_a_weights_only_folder(tmp_path):
     obs, _ = venv.reset(seed=100)
     a = load_policy(tmp_path)(venv).act_batch(obs)
     assert a.shape == (1, 5, 2) and np.all(np.abs(a) <= venv.single_action_space.high)
+
+
+def test_leaderboard_says_which_extras_and_marks_rows_it_cannot_evaluate(tmp_path, monkeypatch, capsys):
+    """Without an extra, the rows needing it are marked 'not evaluated (needs the X extra: pip install ...)'
+    and every other row is still evaluated and written (no traceback)."""
+    pytest.importorskip("torch", reason="the behaviour-cloning row needs torch (the 'rl' extra)")
+    from baselines import leaderboard
+    import rise_formation_env.learning.model_folders as learned
+
+    models = os.path.join(os.path.dirname(__file__), "..", "baselines", "models")
+    monkeypatch.setattr(leaderboard, "_models", lambda: [os.path.join(models, "bc"), os.path.join(models, "mappo")])
+    real = learned.model_requirements   # as if mappo's folder were of the older, pickled format
+    monkeypatch.setattr(learned, "model_requirements", lambda meta: ("benchmarl", ("no_such_module_xyz",))
+                        if meta.kind == "benchmarl" else real(meta))
+    out = tmp_path / "lb.md"
+    doc = leaderboard.main(["--out", str(out), "--seeds", "100", "--max-cycles", "5", "--robustness-seeds", ""])
+    cap = capsys.readouterr()
+    assert "extra 'benchmarl' for mappo: MISSING here (no_such_module_xyz)" in cap.out
+    assert "extra 'rl' for bc: installed" in cap.out
+    hint = "not evaluated (needs the 'benchmarl' extra: pip install \"rise-formation-env[benchmarl]\")"
+    assert out.read_text(encoding="utf-8") == doc
+    summary = doc.split("## Summary", 1)[1].split("##", 1)[0]
+    assert f"| mappo | benchmarl/mappo | {hint} |" in summary
+    assert "| bc | bc/bc | 1/1 |" in summary and "| nn_rise/stabilised_high_gain | analytic | 1/1 |" in summary
+    assert "1 row(s) not evaluated" in cap.err and "mappo" in cap.err

@@ -19,7 +19,11 @@ defined": no completed seed, or nothing to collide with):
 ==========================  ===================================================
 key                         content
 ==========================  ===================================================
-``scenario``                scenario name
+``scenario``                scenario name (the config's ``name:`` field)
+``scenario_config``         the whole scenario as run (overrides applied; the
+                            config fields of :class:`~rise_formation_env.config.ScenarioConfig`),
+                            so that a result of a scenario file of one's own is
+                            self-contained: :meth:`EvaluationResult.config`
 ``controller``              controller name
 ``variant``                 controller variant (``paper`` = the printed laws)
 ``seeds``                   list of seeds, one episode each
@@ -194,6 +198,7 @@ class EvaluationResult:
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    scenario_config: dict[str, Any] | None = field(default=None, repr=False)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -230,6 +235,19 @@ class EvaluationResult:
         return cls.from_dict(json.loads(s))
 
     # -- convenience -------------------------------------------------------
+    def config(self) -> Any:
+        """The :class:`~rise_formation_env.config.ScenarioConfig` the run used.
+
+        From :attr:`scenario_config` (a scenario file of one's own need not be
+        found again); a result written before that field existed falls back to
+        the shipped scenario named :attr:`scenario` with :attr:`overrides`.
+        """
+        from ..sim.config import load_scenario
+
+        if self.scenario_config is not None:
+            return load_scenario(self.scenario_config)
+        return load_scenario(self.scenario, **dict(self.overrides))
+
     @property
     def followers(self) -> list[str]:
         return list(self.per_follower)
@@ -333,7 +351,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
     if isinstance(policy_or_name, str):
         from .. import controllers
 
-        return controllers.make(policy_or_name, env, variant=variant or "paper", **params)
+        return controllers.make(policy_or_name, env, variant=variant, **params)
     if hasattr(policy_or_name, "act"):
         if params:
             raise ValueError("params: only with a controller name (the policy object is already built)")
@@ -348,7 +366,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
 
 def _names(policy_or_name: Any, policy: Any, variant: str | None) -> tuple[str, str | None]:
     if isinstance(policy_or_name, str):
-        return policy_or_name, variant or "paper"
+        return policy_or_name, variant if variant is not None else getattr(policy, "variant", None)
     name = getattr(policy, "name", None) or type(policy).__name__
     return str(name), variant if variant is not None else getattr(policy, "variant", None)
 
@@ -554,8 +572,12 @@ def evaluate(
             for the batched path), or a callable ``env -> policy``.
         scenario: scenario name, YAML path, mapping or ``ScenarioConfig``.
         seeds: seeds (``"0-9"``, ``[0, 1, 2]``, ``5``); one episode each.
-        variant: controller variant (default ``paper``; for a policy object,
-            its ``variant`` attribute).
+        variant: controller variant; ``None``: the scenario's ``controller.variant``
+            when its ``controller.name`` is this controller (the paper scenarios ask
+            for ``paper``, the printed laws, which diverge by design:
+            :data:`~rise_formation_env.controllers.RECOMMENDED_VARIANTS` run), else
+            ``paper`` (:func:`rise_formation_env.controllers.default_variant`); for a
+            policy object, its ``variant`` attribute.
         params: controller parameter overrides (only with a name).
         batched: ``"auto"`` (the vector env when it exists and the policy has
             ``act_batch``), ``True`` (require it) or ``False`` (ParallelEnv loop).
@@ -577,6 +599,7 @@ def evaluate(
         ``diverged`` (time and cause) and excluded from the error means; it
         never raises.
     """
+    from ..sim.config import to_dict
     from ..envs.parallel_env import parallel_env
 
     seeds = parse_seeds(seeds)
@@ -618,6 +641,7 @@ def evaluate(
         overrides=_clean({k: v for k, v in overrides.items()}),
         params=_clean(params),
         provenance=_provenance(),
+        scenario_config=_clean(to_dict(env.config)),
         histories=histories if keep_histories else [],
         **agg,
     )

@@ -81,6 +81,10 @@ __all__ = [
     "SB3Policy",
     "OBSERVATION_TRANSFORMS",
     "POLICY_BUILDERS",
+    "KIND_EXTRAS",
+    "SAFE_FORMAT_EXTRA",
+    "model_requirements",
+    "missing_extra",
     "write_meta",
     "read_meta",
     "check_compatible",
@@ -851,3 +855,33 @@ def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
 
 
 POLICY_BUILDERS["benchmarl"] = _build_benchmarl
+
+
+#: What a folder with ``meta.network`` (``weights.safetensors``) needs, whatever its kind.
+SAFE_FORMAT_EXTRA: tuple[str, tuple[str, ...]] = ("rl", ("torch", "safetensors"))
+#: ``kind -> (extra, top-level modules)`` of the older formats (pickled weights: the library's own classes).
+KIND_EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "sb3": ("rl", ("torch", "stable_baselines3")),
+    "residual": ("rl", ("torch", "stable_baselines3")),
+    "bc": ("rl", ("torch",)),
+    "rllib": ("ray", ("ray", "torch")),
+    "benchmarl": ("benchmarl", ("torch", "tensordict", "torchrl", "benchmarl")),
+}
+
+
+def model_requirements(meta: ModelMeta) -> tuple[str, tuple[str, ...]]:
+    """``(extra, top-level modules)`` that loading the folder of ``meta`` needs: :data:`SAFE_FORMAT_EXTRA`
+    for the weights-only format, else the kind's entry of :data:`KIND_EXTRAS`."""
+    if getattr(meta, "network", None) is not None:
+        return SAFE_FORMAT_EXTRA
+    return KIND_EXTRAS.get(meta.kind, ("", ()))
+
+
+def missing_extra(meta: ModelMeta) -> tuple[str, list[str]] | None:
+    """``(extra, missing modules)`` when the folder of ``meta`` cannot be loaded here, else ``None``
+    (checked without importing anything: ``importlib.util.find_spec``)."""
+    import importlib.util
+
+    extra, modules = model_requirements(meta)
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    return (extra, missing) if missing else None

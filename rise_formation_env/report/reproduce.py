@@ -91,6 +91,11 @@ def write_videos(results: Mapping[str, EvaluationResult], runs: Sequence[Run], o
     return out
 
 
+def _write_blob(path: str, blob: Mapping[str, Any]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, indent=1, allow_nan=False)
+
+
 def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i: str = DEFAULT_SEEDS_I,
               seeds_ii: str = DEFAULT_SEEDS_II, workers: int | None = None, max_cycles: int | None = None,
               progress: Callable[[str], None] | None = None, command: str | None = None,
@@ -144,6 +149,12 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
         progress(f"rise-formation reproduce: {len(runs)} evaluations on {workers} worker(s), "
                  f"Scenario I seeds {seeds_i}, Scenario II seeds {seeds_ii}")
     results = run_plan(runs, workers=workers, progress=progress, engine=engine, address=address)
+    json_path = os.path.join(out_dir, "reproduce.json")
+    # the runs' results first (rewritten whole at the end): a failing figure, video or report step
+    # after minutes of runs never loses them (meta.complete says which file this is)
+    _write_blob(json_path, {"meta": {"command": command or "rise-formation reproduce", "complete": False},
+                            "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(),
+                                             **results[r.key].to_dict()} for r in runs}})
     if progress:
         progress(f"writing figures to {out_dir}")
     figures = write_figures(results, out_dir)
@@ -187,16 +198,14 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
     verdicts = run_verdicts(results)
     blob = {
         "paper_table_ii": PAPER_TABLE_II,
-        "meta": meta,
+        "meta": {**meta, "complete": True},
         "runs": {r.key: {"group": r.group, "label": r.label, "command": r.command(), **results[r.key].to_dict()}
                  for r in runs},
         "verdicts": {k: {ck: v.to_dict() for ck, v in vs.items()} for k, vs in verdicts.items()},
         "criteria": {ck: c.to_dict() for ck, c in CRITERIA.items()},
         "figures": {k: os.path.basename(p) for k, p in figures.items()},
     }
-    json_path = os.path.join(out_dir, "reproduce.json")
-    with open(json_path, "w", encoding="utf-8") as fh:
-        json.dump(blob, fh, indent=1, allow_nan=False)
+    _write_blob(json_path, blob)
     if progress:
         progress(f"done in {wall:.0f} s: {json_path}, {report_path}, {len(figures)} figures")
     return {"results": results, "figures": figures, "report": report_path, "json": json_path, "wall_time_s": wall,
