@@ -176,12 +176,20 @@ def _check_keys(cls: type, data: Any, where: str) -> None:
         raise ConfigError(f"{where}: unknown key(s) {unknown}{did_you_mean(unknown[0], names)}; allowed: {names}")
 
 
+def _scenario_ref(scenario: str) -> str:
+    """A scenario YAML path made absolute (worker processes and Ray tasks may run in another
+    folder); a shipped scenario's name as it is."""
+    if scenario.endswith((".yaml", ".yml")) and os.path.isfile(scenario):
+        return os.path.abspath(scenario)
+    return scenario
+
+
 @dataclass(frozen=True)
 class Cell:
     """One evaluation of a sweep: ``evaluate(controller, scenario, seeds, variant, params=..., **overrides)``.
 
     Attributes:
-        scenario: scenario name or YAML path.
+        scenario: scenario name or YAML path (an existing path is made absolute).
         controller: controller name (``rise-formation list``).
         variant: controller variant.
         seeds: seeds, one episode each (batched).
@@ -207,6 +215,11 @@ class Cell:
         except ValueError as exc:
             raise ConfigError(f"cell: {exc}") from None
         object.__setattr__(self, "seeds", seeds)
+        object.__setattr__(self, "scenario", _scenario_ref(self.scenario))
+        if os.path.isabs(self.scenario):  # a file of one's own travels with the cell as its loaded config
+            from ..sim.config import load_scenario, to_dict   # (a Ray node elsewhere need not have the file)
+
+            object.__setattr__(self, "_scenario_data", to_dict(load_scenario(self.scenario)))
         for name in ("overrides", "params"):
             m = _frozen_mapping(getattr(self, name), f"cell: {name}")
             _json_ok(m, f"cell: {name}")
@@ -425,7 +438,8 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell: the :meth:`EvaluationResult.to_dict` of its :func:`evaluate` call (no histories)."""
     from .evaluation import evaluate
 
-    res = evaluate(cell.controller, cell.scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
+    scenario = getattr(cell, "_scenario_data", None) or cell.scenario
+    res = evaluate(cell.controller, scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
                    keep_histories=False, **dict(cell.overrides))
     return res.to_dict()
 

@@ -20,7 +20,7 @@ from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the conver
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
            "convergence_verdict", "boundedness_verdict", "comparison_verdict", "comparison_verdict_obj",
            "avoidance_verdict", "CONVERGENCE_RATIO", "CONVERGENCE_FALLING", "CONVERGENCE_GROWTH_MAX",
-           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "number_text", "seeds_text", "ended_early_text", "overrides_dict",
+           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "number_text", "seeds_text", "ended_early_text",
            "md_cell", "is_noisy"]
 
 
@@ -83,11 +83,6 @@ def ended_early_text(res: EvaluationResult) -> str:
         label = {"diverged": "diverged", "policy": "non-finite action", "collision": "collision"}[kind]
         parts.append(f"**{label} {len(sel)}/{n}**{t}" + (f" ({'; '.join(causes)})" if causes else ""))
     return "; ".join(parts) if parts else f"0/{n}"
-
-
-def overrides_dict(ov: Mapping[str, Any]) -> dict[str, Any]:
-    """A result's scenario overrides (``EvaluationResult.overrides``) as ``load_scenario`` keywords."""
-    return dict(ov)
 
 
 def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_MAX) -> dict[str, Any]:
@@ -212,7 +207,7 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tupl
         return "fails", f"{hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if mc["obstacles"] is None or mc["obstacles"] >= s_d:
         return "vacuous", f"no robot came within s_d = {s_d:g} m of an obstacle ({clear})"
-    return "holds", f"no collision in {n} seeds ({clear})"
+    return "holds", f"no collision in {'the one seed' if n == 1 else f'any of the {n} seeds'} ({clear})"
 
 
 @dataclass(frozen=True)
@@ -302,17 +297,13 @@ CRITERIA: dict[str, Criterion] = {
 
 
 def _has_obstacles(res: EvaluationResult) -> bool:
-    from ..sim.config import load_scenario
-
-    cfg = load_scenario(res.scenario, **overrides_dict(res.overrides))
+    cfg = res.config()
     return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
 
 
 def is_noisy(res: EvaluationResult) -> bool:
     """Whether ``res``'s scenario (with its overrides) has sensor noise or disturbances."""
-    from ..sim.config import load_scenario
-
-    ef = load_scenario(res.scenario, **overrides_dict(res.overrides)).effects
+    ef = res.config().effects
     return bool(ef.noise or ef.disturbance)
 
 
