@@ -62,6 +62,17 @@ def _kv(text: str) -> tuple[str, Any]:
     return k.strip(), val
 
 
+def _bad_arguments(command: str, msg: object) -> int:
+    """Prints ``rise-formation COMMAND: MSG`` on stderr and returns exit status 2 (bad arguments)."""
+    print(f"rise-formation {command}: {msg}", file=sys.stderr)
+    return 2
+
+
+def _command_line(argv: Sequence[str] | None) -> str:
+    """The command as typed (``rise-formation ARGS``, shell-quoted), recorded in outputs' provenance."""
+    return "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+
+
 class _Progress:
     """Progress on stderr: a rewritten line on a terminal, a line every 10 % otherwise."""
 
@@ -114,8 +125,7 @@ def _cmd_evaluate(args) -> int:
     try:
         seeds = parse_seeds(args.seeds)
     except ValueError as exc:
-        print(f"rise-formation evaluate: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("evaluate", exc)
     overrides = dict(args.set or [])
     if args.max_cycles is not None:
         overrides["max_cycles"] = args.max_cycles
@@ -127,8 +137,7 @@ def _cmd_evaluate(args) -> int:
         if args.obstacles is not None:
             overrides["obstacles.circles"] = obstacle_subset(args.scenario, args.obstacles)
     except ConfigError as exc:
-        print(f"rise-formation evaluate: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("evaluate", exc)
     watch = _check_watch_args(args, seeds)
     if watch:
         return watch
@@ -139,14 +148,12 @@ def _cmd_evaluate(args) -> int:
         from .learning.model_folders import ModelFileError, load_policy
 
         if args.param or args.variant:
-            print("rise-formation evaluate: --param/--variant apply to --controller, not to --policy", file=sys.stderr)
-            return 2
+            return _bad_arguments("evaluate", "--param/--variant apply to --controller, not to --policy")
         errors = errors + (ModelFileError, ImportError)
         try:
             target = load_policy(args.policy)
         except errors as exc:
-            print(f"rise-formation evaluate: {exc}", file=sys.stderr)
-            return 2
+            return _bad_arguments("evaluate", exc)
     from .sim.numba_cache import reporting_compilation
 
     try:
@@ -156,8 +163,7 @@ def _cmd_evaluate(args) -> int:
                            keep_histories=args.plot is not None or want_poses,
                            pose_stride=1 if want_poses else 10, **overrides)
     except errors as exc:
-        print(f"rise-formation evaluate: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("evaluate", exc)
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
     print()
@@ -216,8 +222,7 @@ def _check_watch_args(args, seeds) -> int:
     if args.record and not (args.record_rate > 0):
         err = f"--record-rate: a positive number of samples per second, got {args.record_rate}"
     if err:
-        print(f"rise-formation evaluate: {err}", file=sys.stderr)
-        return 2
+        return _bad_arguments("evaluate", err)
     return 0
 
 
@@ -242,8 +247,7 @@ def _cmd_replay(args) -> int:
     try:
         out = write_replay(args.run, args.out, title=args.title)
     except (OSError, ValueError) as exc:
-        print(f"rise-formation replay: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("replay", exc)
     print(f"wrote {out}")
     return 0
 
@@ -254,25 +258,22 @@ def _cmd_reproduce(args, argv: Sequence[str] | None) -> int:
     from .bench.sweep import ExtraMissingError, require_extra
 
     if args.address is not None and args.engine != "ray":
-        print("rise-formation reproduce: --address: only with --engine ray", file=sys.stderr)
-        return 2
+        return _bad_arguments("reproduce", "--address: only with --engine ray")
     if args.engine == "ray":
         try:
             require_extra("ray", "ray", "rise-formation reproduce --engine ray")
         except ExtraMissingError as exc:
-            print(f"rise-formation reproduce: {exc}", file=sys.stderr)
-            return 2
+            return _bad_arguments("reproduce", exc)
 
     prog = _Progress(enabled=not args.quiet)
-    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    cmd = _command_line(argv)
     try:
         out = reproduce(out_dir=args.out, report=args.report, seeds_i=args.seeds_i, seeds_ii=args.seeds_ii,
                         workers=args.workers, max_cycles=args.max_cycles, progress=prog.line, command=cmd,
                         overrides=dict(args.set or []), videos=args.videos, engine=args.engine,
                         address=args.address, quick=args.quick, stress=args.stress)
     except ImportError as exc:  # --videos without the 'video' extra
-        print(f"rise-formation reproduce: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("reproduce", exc)
     R = out["results"]
     print("\n=== Scenario I, with noise and disturbances (paper's conditions) ===")
     for key in [r.key for r in out["runs"] if r.group == "I_noisy"]:
@@ -316,20 +317,17 @@ def _cmd_demos(args, argv: Sequence[str] | None) -> int:
     try:
         import minari  # noqa: F401
     except ImportError:
-        print(f"rise-formation demos: {DEMOS_HINT}", file=sys.stderr)
-        return 2
+        return _bad_arguments("demos", DEMOS_HINT)
     if args.episodes < 1:
-        print(f"rise-formation demos: --episodes: >= 1, got {args.episodes}", file=sys.stderr)
-        return 2
+        return _bad_arguments("demos", f"--episodes: >= 1, got {args.episodes}")
     over = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
-    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    cmd = _command_line(argv)
     seeds = list(range(args.seed_start, args.seed_start + args.episodes))
     try:
         demos = collect_expert(args.scenario, args.controller, args.variant, seeds, args.action_noise, **over)
         ds_id = export_minari(demos, args.out, args.dataset_id, command=cmd)
     except (ConfigError, ValueError, KeyError, FileExistsError) as exc:
-        print(f"rise-formation demos: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("demos", exc)
     ds = load_minari(args.out, ds_id)
     print(f"wrote Minari dataset {ds_id!r} in {args.out}: {ds.total_episodes} episodes ({args.episodes} rollouts x "
           f"{len(demos.agents)} agents), {ds.total_steps} steps")
@@ -347,8 +345,7 @@ def _cmd_sweep(args) -> int:
         out = run_sweep(args.spec, args.out, engine=args.engine, address=args.address, workers=args.workers,
                         retry_errors=args.retry_errors, progress=prog.line)
     except (ConfigError, ExtraMissingError, ValueError) as exc:
-        print(f"rise-formation sweep: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("sweep", exc)
     print(out["table"])
     print(f"results: {out['results']}\nsummary: {out['summary']}\nwall time: {out['wall_time_s']:.1f} s")
     return 0
@@ -376,8 +373,7 @@ def _cmd_stress(args) -> int:
                          address=args.address, workers=args.workers,
                          progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k)
     except (ValueError, ExtraMissingError) as exc:
-        print(f"rise-formation stress: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("stress", exc)
     print(rep.table())
     if args.json:
         rep.to_json(args.json)
@@ -393,7 +389,7 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
     from .bench.sweep import ExtraMissingError
 
     prog = _Progress(enabled=not args.quiet)
-    cmd = "rise-formation " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    cmd = _command_line(argv)
     try:
         from .bench import tune as tn
 
@@ -405,9 +401,7 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
             return 0
         missing = [n for n in ("controller", "variant", "scenario", "params", "trials") if getattr(args, n) is None]
         if missing:
-            print(f"rise-formation tune: missing {', '.join('--' + m for m in missing)} (or --report PATH)",
-                  file=sys.stderr)
-            return 2
+            return _bad_arguments("tune", f"missing {', '.join('--' + m for m in missing)} (or --report PATH)")
         overrides = dict(args.set or [])
         if args.max_cycles is not None:
             overrides["max_cycles"] = args.max_cycles
@@ -416,8 +410,7 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
                       workers=args.workers, batch=args.batch, sampler_seed=args.sampler_seed,
                       out_dir=args.out or "tune_out", command=cmd, progress=prog.line)
     except (ConfigError, ExtraMissingError, ValueError) as exc:
-        print(f"rise-formation tune: {exc}", file=sys.stderr)
-        return 2
+        return _bad_arguments("tune", exc)
     if res.best_params:
         print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
               + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
@@ -428,11 +421,27 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
     return 0
 
 
-def _add_engine_options(p: argparse.ArgumentParser) -> None:
+def _add_engine_options(p: argparse.ArgumentParser,
+                        workers_help: str = "local processes / CPUs of a new local Ray (default: all CPUs)") -> None:
+    """``--engine``, ``--address`` and ``--workers`` of the commands that run on a process pool or Ray."""
     p.add_argument("--engine", choices=("local", "ray"), default="local",
                    help="local: this machine's cores (process pool); ray: Ray tasks (extra 'ray')")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (e.g. auto or HEAD_IP:6379; default: start a local Ray instance)")
+    p.add_argument("--workers", type=int, default=None, help=workers_help)
+
+
+def _add_controller_options(p: argparse.ArgumentParser, *, required: bool = False, variant: str | None = None,
+                            param_help: str) -> None:
+    """``--controller``, ``--variant`` and ``--param`` of the commands that run a reference controller."""
+    p.add_argument("--controller", required=required, default=None, help="nn_rise, nn or computed_torque")
+    p.add_argument("--variant", default=variant, help="controller variant")
+    p.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help=param_help)
+
+
+def _add_quiet_option(p: argparse.ArgumentParser) -> None:
+    """``--quiet`` of the commands that show progress on stderr."""
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -508,7 +517,7 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--paper", action="store_true", help="print the paper's Table II values beside the result")
     e.add_argument("--sequential", action="store_true",
                    help="run seeds one after another in the ParallelEnv (default: batched)")
-    e.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_quiet_option(e)
     # watching an episode (video / replay page)
     e.add_argument("--video", default=None, metavar="OUT.mp4|OUT.gif",
                    help='write a video of one seed (needs pip install "rise-formation-env[video]")')
@@ -538,7 +547,6 @@ def _add_reproduce_parser(sub) -> None:
 
     r.add_argument("--seeds-i", default=DEFAULT_SEEDS_I, help="Scenario I seeds")
     r.add_argument("--seeds-ii", default=DEFAULT_SEEDS_II, help="Scenario II seeds")
-    r.add_argument("--workers", type=int, default=None, help="parallel processes (default: CPUs, at most 4)")
     r.add_argument("--max-cycles", type=int, default=None,
                    help="cut every episode (smoke test only; default: the scenarios' lengths)")
     r.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE",
@@ -546,13 +554,13 @@ def _add_reproduce_parser(sub) -> None:
     r.add_argument("--quick", action="store_true",
                    help="smoke run to check an install (about a minute): seed 0 of both scenarios, episodes cut "
                         "to 5 s; replaces --seeds-i/--seeds-ii; not a reproduction")
-    r.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_quiet_option(r)
     r.add_argument("--stress", default=None, metavar="STRESS.json",
                    help="also show an obstacle stress-suite result (rise-formation stress --json) under Claim 3")
     r.add_argument("--videos", action="store_true",
                    help='also write MP4s of the main runs into OUT/videos and link them from the report '
                         '(needs pip install "rise-formation-env[video]")')
-    _add_engine_options(r)
+    _add_engine_options(r, workers_help="parallel processes (default: CPUs, at most 4)")
 
 
 def _add_sweep_parser(sub) -> None:
@@ -568,9 +576,8 @@ def _add_sweep_parser(sub) -> None:
     w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.sweep.SweepSpec)")
     w.add_argument("--out", default=None, help="output folder (default: sweep_out/NAME); the same folder resumes")
     _add_engine_options(w)
-    w.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray (default: all CPUs)")
     w.add_argument("--retry-errors", action="store_true", help="on resume, run again the cells recorded as errors")
-    w.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_quiet_option(w)
 
 
 def _add_tune_parser(sub) -> None:
@@ -584,23 +591,20 @@ def _add_tune_parser(sub) -> None:
                               "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
                               "--trials 30 --max-cycles 20000 --out tune_out\n"
                               "  rise-formation tune --report docs/tuning.md")
-    t.add_argument("--controller", default=None, help="nn_rise, nn or computed_torque")
-    t.add_argument("--variant", default=None, help="controller variant")
+    _add_controller_options(t, param_help="fixed controller parameter")
     t.add_argument("--scenario", default=None, help="scenario name or YAML path")
     t.add_argument("--params", default=None, metavar="NAME=LOW:HIGH[:log][:int],...", help="the tuned gains")
     t.add_argument("--trials", type=int, default=None, help="number of trials")
     t.add_argument("--seeds", default="0-1", help="seeds of every trial")
     t.add_argument("--max-cycles", type=int, default=None, help="episode length of a trial in control samples")
     t.add_argument("--set", action="append", type=_kv, metavar="KEY=VALUE", help="env override of every trial")
-    t.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="fixed controller parameter")
     t.add_argument("--batch", type=int, default=None, help="trials per round (default: workers or CPUs)")
     t.add_argument("--sampler-seed", type=int, default=0, help="seed of the TPE sampler")
     t.add_argument("--out", default=None, help="output folder (default: tune_out; tune_out/report with --report)")
     t.add_argument("--report", default=None, metavar="PATH",
                    help="run the fixed comparison of docs/tuning.md and write it to PATH")
     _add_engine_options(t)
-    t.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
-    t.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_quiet_option(t)
 
 
 def _add_stress_parser(sub) -> None:
@@ -614,22 +618,19 @@ def _add_stress_parser(sub) -> None:
                                "--layouts 2 --plot stress.png\n"
                                "  rise-formation stress --controller computed_torque --variant stabilised "
                                "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json")
-    st.add_argument("--controller", required=True, help="nn_rise, nn or computed_torque")
-    st.add_argument("--variant", default="paper", help="controller variant")
+    _add_controller_options(st, required=True, variant="paper", param_help="controller parameter")
     st.add_argument("--families", default=None, help="comma-separated families (default: all)")
     st.add_argument("--speeds", default="1,2,3,5", help="reference speeds, m/s")
     st.add_argument("--layouts", type=int, default=2, help="layouts per family and speed")
     st.add_argument("--layout-seed", type=int, default=0, help="seed of the layout generator")
     st.add_argument("--seeds", default="0-7", help="evaluation seeds of every layout")
-    st.add_argument("--param", action="append", type=_kv, metavar="KEY=VALUE", help="controller parameter")
     st.add_argument("--sensing", default="nearest", choices=("nearest", "k_nearest"),
                     help="obstacles.sensing of every layout: the paper's nearest edge, or the k nearest points")
     st.add_argument("--k", type=int, default=4, help="obstacles.k with --sensing k_nearest")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
     _add_engine_options(st)
-    st.add_argument("--workers", type=int, default=None, help="local processes / CPUs of a new local Ray")
-    st.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    _add_quiet_option(st)
 
 
 def _add_replay_parser(sub) -> None:
