@@ -30,6 +30,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 HERE = os.path.dirname(os.path.abspath(__file__))
 MODELS = os.path.join(HERE, "models")
 
+from rise_formation_env.bench.formatting import mean_std_text  # noqa: E402  (the package beside this folder)
+
 #: (label, controller, variant) of the analytic rows.
 ANALYTIC = (
     ("nn_rise/stabilised", "nn_rise", "stabilised"),
@@ -55,12 +57,6 @@ def _hold(env):
     from rise_formation_env.learning.residual import HoldLeaderPolicy
 
     return HoldLeaderPolicy(env)
-
-
-def _fmt(m: float | None, s: float | None = None, digits: int = 4) -> str:
-    if m is None:
-        return "—"
-    return f"{m:.{digits}f}" if s is None else f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
 def _mean_sep(r: dict) -> float | None:
@@ -138,7 +134,7 @@ def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | No
         first = min((p["time_s"] for p in d["diverged"]["per_seed"] if p["diverged"] and p["time_s"] is not None),
                     default=None)
         t.append(f"| {r['label']} | {_completed(d)}/{len(d['seeds'])} | {d['diverged']['count']}"
-                 f"{'' if first is None else f' ({first:.1f} s)'} | {_fmt(m)} | "
+                 f"{'' if first is None else f' ({first:.1f} s)'} | {mean_std_text(m)} | "
                  f"{'—' if m is None or ref_mean is None else f'{m / ref_mean:.2f}x'} |")
     return "\n".join(t)
 
@@ -180,7 +176,7 @@ def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
         ratio = None if m is None else m / ref_mean
         ok = _completed(r) == n and ratio is not None and ratio <= 0.9
         out.append((f"residual `{r['label']}`: 5/5 complete, mean separation over F1..F5 <= 0.9x the reference",
-                    ok, f"{_completed(r)}/{n} complete; mean separation {_fmt(m)} m vs {_fmt(ref_mean)} m = "
+                    ok, f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs {mean_std_text(ref_mean)} m = "
                         f"{'—' if ratio is None else f'{ratio:.3f}x'}"))
     if not any(r["kind"] == "residual" for r in learned):
         out.append(("residual: 5/5 complete, mean separation <= 0.9x the reference", False, "no residual model"))
@@ -216,14 +212,14 @@ def tables(rows: list[dict], seeds: str) -> dict[str, str]:
             budget = "— (analytic)" if r["kind"] == "analytic" else "— (no training)"
         lines.append(f"| {r['label']} | {r['kind'] if not r['meta'] else r['kind'] + '/' + r['meta']['algorithm']} "
                      f"| {_completed(r)}/{n} | {d['count']}/{n}"
-                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | {_fmt(m)} "
+                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | {mean_std_text(m)} "
                      f"| {'—' if m is None else f'{m / ref_mean:.2f}x'} | {budget} |")
     out = {"summary": "\n".join(lines)}
     for key, name, unit in (("separation", "separation_error_m", "m"), ("bearing", "bearing_error_rad", "rad")):
         t = [f"| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
         for r in rows:
             pf = r["per_follower"]
-            t.append(f"| {r['label']} | " + " | ".join(_fmt(pf[f][name], pf[f][name + "_std"]) for f in followers)
+            t.append(f"| {r['label']} | " + " | ".join(mean_std_text(pf[f][name], pf[f][name + "_std"]) for f in followers)
                      + " |")
         out[key] = "\n".join(t)
     tg = ["| target | met | measured |", "|---|---|---|"]

@@ -68,6 +68,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from .._provenance import provenance as _provenance
+from .formatting import column_text, seeds_text
 from .metrics import (
     STEADY_STATE_FRACTION,
     EpisodeHistory,
@@ -633,14 +634,6 @@ def evaluate(
 # ---------------------------------------------------------------------------
 
 
-def _fmt(x: Any, width: int = 8, digits: int = 4) -> str:
-    if x is None:
-        return "—".rjust(width)
-    if isinstance(x, float):
-        return f"{x:.{digits}f}".rjust(width)
-    return str(x).rjust(width)
-
-
 def format_table(
     res: EvaluationResult,
     reference: Mapping[str, Mapping[str, float]] | None = None,
@@ -657,8 +650,7 @@ def format_table(
     fol = res.followers
     lines = []
     seeds = res.seeds
-    seed_txt = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 1 \
-        else ",".join(map(str, seeds))
+    seed_txt = seeds_text(seeds)
     lines.append(title or f"{res.controller} [{res.variant}] on {res.scenario}, seeds {seed_txt} "
                           f"({len(res.completed_seeds)}/{len(seeds)} completed)")
     head = "  " + "average steady-state error".ljust(32) + "".join(f.rjust(9) for f in fol)
@@ -666,12 +658,12 @@ def format_table(
     lines.append("  " + "-" * (len(head) - 2))
     for key, label in (("separation_error_m", "separation (m)"), ("bearing_error_rad", "bearing (rad)")):
         lines.append("  " + f"{label:15}measured".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key]) for f in fol))
         lines.append("  " + f"{'':15}± std".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key + "_std"]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key + "_std"]) for f in fol))
         if reference is not None and key in reference:
             lines.append("  " + f"{'':15}paper, Table II".ljust(32)
-                         + "".join(" " + _fmt(reference[key].get(f)) for f in fol))
+                         + "".join(" " + column_text(reference[key].get(f)) for f in fol))
     d = res.diverged
     if d["count"]:
         rows = [r for r in d["per_seed"] if r["diverged"]]
@@ -684,7 +676,7 @@ def format_table(
         lines.append(f"  diverged: 0/{len(seeds)} seeds")
     mc = res.min_clearance_m
     lines.append(f"  collisions: {res.collisions['total']}   min clearance: obstacles "
-                 f"{_fmt(mc['obstacles'], 0, 3).strip()} m, robots {_fmt(mc['robots'], 0, 3).strip()} m")
+                 f"{column_text(mc['obstacles'], 0, 3).strip()} m, robots {column_text(mc['robots'], 0, 3).strip()} m")
     sat = res.saturation_time_s
     eff = res.control_effort["rms_wheel_torque_Nm"]
     lines.append("  saturation (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sat.items()))

@@ -52,6 +52,8 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .formatting import fixed_text, seeds_text
+
 __all__ = [
     "FAMILIES",
     "Layout",
@@ -355,7 +357,7 @@ class StressReport:
     def table(self) -> str:
         """The text table: one line per family and speed."""
         head = (f"{self.controller} [{self.variant}] stress suite, sensing {_sensing_text(self.sensing, self.k)}, "
-                f"seeds {_seed_text(self.seeds)} per layout, noise on")
+                f"seeds {seeds_text(self.seeds)} per layout, noise on")
         lines = [head, f"{'family':<11} {'v m/s':>5} {'ok/layouts':>10} {'collided':>8} {'diverged':>8} "
                        f"{'stalled':>7} {'min obst m':>10} {'min robot m':>11} {'not engaged':>11}"]
         for c in self.cells:
@@ -380,14 +382,8 @@ def _nan_none(x: Any) -> Any:  # pragma: no cover - json default
 
 
 def _fmt(x: float | None) -> str:
-    return "—" if x is None or not np.isfinite(x) else f"{x:.3f}"
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if s and s == list(range(s[0], s[0] + len(s))):
-        return f"{s[0]}-{s[-1]}" if len(s) > 1 else str(s[0])
-    return ",".join(map(str, s))
+    """A clearance of the stress tables (m, three decimals; ``"—"`` for none)."""
+    return fixed_text(x, 3, finite=True)
 
 
 def _aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -570,7 +566,7 @@ def stress_markdown(doc: Mapping[str, Any]) -> str:
     lines = [
         f"Stress suite: {su['layouts']} generated layouts per family and speed "
         f"({', '.join(f'{v:g}' for v in speeds)} m/s; generator seed {su['layout_seed']}), "
-        f"seeds {_seed_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
+        f"seeds {seeds_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
         f"**and** divergence-free (a divergence or a stall is a failure). `k_nearest`: k = {su['k']}.",
         "",
         "| run | " + " | ".join(fams) + " | total |",

@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 from ..sim.config import ConfigError
+from .formatting import fixed_text
 from .sweep import Cell, evaluate_cell, ray_session, require_extra, run_tasks
 
 __all__ = ["ParamRange", "parse_space", "objective", "FAILURE_PENALTY", "TuneResult", "tune", "tuning_report",
@@ -391,10 +392,6 @@ REPORT_EVAL_SEEDS = "100-103"  # held out: never seen while tuning
 REPORT_COMMAND = "rise-formation tune --report docs/tuning.md"
 
 
-def _fmt(x: Any, d: int = 4) -> str:
-    return "—" if x is None else f"{x:.{d}f}"
-
-
 def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "local", address: str | None = None,
                   workers: int | None = None, out_dir: str = "tune_out/report",
                   progress: Callable[[str], None] | None = None) -> str:
@@ -449,8 +446,8 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
         value, status = objective(line)
         sep, brg = _follower_means(line)
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.params.items()) or "defaults"
-        return (f"| {label} | {gains} | {_fmt(sep, 5)} | {_fmt(brg, 5)} | "
-                f"{_fmt(value, 5) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
+        return (f"| {label} | {gains} | {fixed_text(sep, 5)} | {fixed_text(brg, 5)} | "
+                f"{fixed_text(value, 5) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
 
     L = [
         "# Gain tuning: NN/RISE variants vs NN [15] at equal gains",
@@ -492,7 +489,7 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
     for var, st in studies.items():
         nfail = sum(1 for r in st.trials if r["status"] != "ok")
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in st.best_params.items()) or "—"
-        L.append(f"| `{var}` | {len(st.trials)} | {nfail} | {_fmt(st.best_value, 5)} | "
+        L.append(f"| `{var}` | {len(st.trials)} | {nfail} | {fixed_text(st.best_value, 5)} | "
                  f"{st.best_trial if st.best_trial is not None else '—'} | {gains} |")
     L += ["", "Per study: `best.json`, `trials.csv` and `tune.png` in "
           f"`{out_dir}/<variant>/` of the run (not committed). One study alone:", "",

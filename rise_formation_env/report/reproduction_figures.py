@@ -13,7 +13,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..bench.evaluation import EvaluationResult
-from .verdicts import _div_text, _json_overrides, _noisy, _num, verdicts_for
+from ..bench.formatting import number_text as _num
+from .verdicts import _div_text, _json_overrides, _noisy, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
            "followers_inside_turn", "share_ylim", "alpha_sweep_bars", "DIAGNOSTIC_LABELS", "SMOOTH_WINDOW_S"]

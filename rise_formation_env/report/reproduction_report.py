@@ -18,7 +18,8 @@ import numpy as np
 
 from ..bench.evaluation import EvaluationResult
 from .reproduction_plan import PAPER_TABLE_II, SWEEP_HORIZON_S, Run
-from .verdicts import CRITERIA, _div_text, _md_cell, _num, _seed_text, comparison_verdict_obj, run_verdicts
+from ..bench.formatting import number_text as _num, seeds_text as _seed_text
+from .verdicts import CRITERIA, _div_text, _md_cell, comparison_verdict_obj, run_verdicts
 
 __all__ = ["render_report", "report_context", "error_table_md"]
 

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
-
-import numpy as np
+from typing import Any, Mapping
 
 from ..bench.evaluation import EvaluationResult
+from ..bench.formatting import number_text, small_number_text
 from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
@@ -34,32 +33,6 @@ CONVERGENCE_GROWTH_MAX = 1.1
 BOUNDED_GROWTH_MAX = 1.5
 #: Obstacle distance ``s_d`` (m) below which avoidance is engaged (Claim 3 is vacuous otherwise).
 AVOIDANCE_S_D = 1.5
-
-
-def _num(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
-        return str(x)
-    x = float(x)
-    if not math.isfinite(x):
-        return "∞" if x > 0 else "—"
-    return f"{x:.{digits}f}"
-
-
-def _sci(x: Any) -> str:
-    """Small numbers in scientific notation (error floors), others as :func:`_num`."""
-    if x is None or not math.isfinite(float(x)):
-        return _num(x)
-    x = float(x)
-    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else _num(x)
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
-        return f"{s[0]}-{s[-1]}"
-    return ",".join(map(str, s))
 
 
 def _div_text(res: EvaluationResult) -> str:
@@ -110,7 +83,7 @@ def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_M
                 grew.append(f"{f} {q[:3]}.")
             elif prev is not None and fin > CONVERGENCE_FALLING * prev:
                 flat.append(f)
-    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
+    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {small_number_text(floor_sep)} m / {small_number_text(floor_brg)} rad"
     return {"high": high, "grew": grew, "flat": flat, "worst": worst, "levels": levels}
 
 
@@ -195,7 +168,7 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tupl
     mc = res.min_clearance_m
     n, n_col = len(res.seeds), res.collisions["total"]
     hit = sum(1 for c in res.collisions["per_seed"] if c)
-    clear = f"closest {_num(mc['obstacles'], 2)} m to an obstacle, {_num(mc['robots'], 2)} m to a robot"
+    clear = f"closest {number_text(mc['obstacles'], 2)} m to an obstacle, {number_text(mc['robots'], 2)} m to a robot"
     who = [f"{r} {c}" for r, c in res.collisions["per_robot"].items() if c]
     if who:
         clear += "; contacts by robot: " + ", ".join(who)
