@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import time
 
 import pytest
 
@@ -246,6 +247,27 @@ def test_run_tasks_raises_the_task_exception_and_rejects_bad_engine():
     with pytest.raises(TypeError):
         list(sweep.run_tasks(abs, ["x"], engine="local", workers=1))
     assert sorted(sweep.run_tasks(abs, [-1, -2, 3], workers=2)) == [(0, 1), (1, 2), (2, 3)]
+
+
+def test_run_tasks_calls_idle_while_no_task_finishes():
+    beats = []
+    out = list(sweep.run_tasks(time.sleep, [0.6], workers=1, idle=lambda: beats.append(1), idle_s=0.1))
+    assert out == [(0, None)] and 2 <= len(beats) <= 6
+
+
+def test_reproduce_plan_on_the_local_pool_gives_the_in_process_numbers():
+    """The reproduction's runs on the sweep engine (two processes) equal those run in this process."""
+    from rise_formation_env.report.reproduce import plan, run_plan
+
+    runs = [r for r in plan("0-1", "0", max_cycles=60) if r.group in ("I_noisy", "II_both")][:3]
+    lines = []
+    inline = run_plan(runs, workers=1)
+    pooled = run_plan(runs, workers=2, progress=lines.append)
+    assert list(pooled) == [r.key for r in runs] and sorted(inline) == sorted(pooled)
+    for k in inline:
+        assert strip_timing(inline[k].to_dict()) == strip_timing(pooled[k].to_dict())
+        assert len(inline[k].histories) == len(pooled[k].histories)
+    assert sum(line.startswith("[") for line in lines) == len(runs)
 
 
 def test_ray_engine_without_the_extra_names_it(monkeypatch, capsys):

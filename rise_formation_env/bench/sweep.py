@@ -79,6 +79,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from ..sim.config import ConfigError, did_you_mean
+from .formatting import mean_std_text
 
 __all__ = [
     "ENGINES",
@@ -468,8 +469,10 @@ class WorkerDiedError(RuntimeError):
     """A task's worker process died on every attempt."""
 
 
-def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int, Any]]:
-    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight.
+def _run_local(fn, items, workers: int, max_retries: int, idle: Callable[[], None] | None = None,
+               idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
+    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight; ``idle()`` after every
+    ``idle_s`` seconds in which no task finished.
 
     A dead worker breaks the whole pool (``BrokenProcessPool`` for every task in
     flight): the pool is rebuilt and those tasks are run again, one at a time
@@ -504,7 +507,10 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
                     pending[fut] = i
                 if not pending:
                     break
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                done, _ = wait(pending, timeout=idle_s if idle is not None else None, return_when=FIRST_COMPLETED)
+                if not done:
+                    idle()
+                    continue
                 if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                     done, _ = wait(pending)  # every other task in flight fails the same way
                 for fut in done:
@@ -553,14 +559,17 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ray.shutdown()
 
 
-def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int) -> Iterator[tuple[int, Any]]:
+def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int,
+             idle: Callable[[], None] | None = None, idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     with ray_session(address, workers) as ray:
         remote = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_call)
         fn_ref = ray.put(fn)
         refs = {remote.remote(fn_ref, item): i for i, item in enumerate(items)}
         try:
             while refs:
-                done, _ = ray.wait(list(refs), num_returns=1)
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=idle_s if idle is not None else None)
+                if not done:
+                    idle()
                 for ref in done:
                     i = refs.pop(ref)
                     try:
@@ -579,7 +588,8 @@ def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: i
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "local", address: str | None = None,
-              workers: int | None = None, max_retries: int = 1) -> Iterator[tuple[int, Any]]:
+              workers: int | None = None, max_retries: int = 1, idle: Callable[[], None] | None = None,
+              idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     """``fn(item)`` for every item on an engine; yields ``(index, value)`` as tasks finish.
 
     Args:
@@ -590,6 +600,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
             ``None``: an initialised Ray or a new local instance.
         workers: local processes / CPUs of a new local Ray instance (default: all CPUs).
         max_retries: runs of a task again after its worker died.
+        idle: called (in this process) after every ``idle_s`` seconds in which no task finished,
+            e.g. a progress line of a long plan.
+        idle_s: the seconds of ``idle``.
 
     Yields:
         ``(i, fn(items[i]))``; a task whose worker died on every attempt yields a
@@ -607,8 +620,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
         return iter(())
     if engine == "ray":
         require_extra("ray", "ray", "the Ray engine (--engine ray)")  # fail before the first next()
-        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries)
-    return _run_local(fn, items, _default_workers(workers), max_retries)
+        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries,
+                        idle, idle_s)
+    return _run_local(fn, items, _default_workers(workers), max_retries, idle, idle_s)
 
 
 # ---------------------------------------------------------------------------
@@ -754,12 +768,6 @@ def run_cells(cells: Sequence[Cell], *, engine: str = "local", address: str | No
 # ---------------------------------------------------------------------------
 
 
-def _pm(mean: Any, std: Any, digits: int = 4) -> str:
-    if mean is None:
-        return "—"
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if std is not None else f"{mean:.{digits}f}"
-
-
 def _short_labels(cells: Sequence[Cell]) -> dict[str, str]:
     """``cell id -> controller[variant] scenario`` plus the overrides/params that differ between cells."""
     def varying(name):
@@ -800,7 +808,7 @@ def summary_table(records: Sequence[CellRecord]) -> str:
         out.append("  " + "-" * (len(head) - 2))
         for r in ok:
             pf = r.line["per_follower"]
-            cols = "".join(f"{_pm(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}" for f in followers)
+            cols = "".join(f"{mean_std_text(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}" for f in followers)
             out.append(f"  {labels[r.cell.id]:<{lab_w}}  {cols}  {r.line['diverged']['count']:>4d}/{len(r.cell.seeds):<3d}"
                        f"  {r.line['collisions']['total']:>10d}")
         out.append("")

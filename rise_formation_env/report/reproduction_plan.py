@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -285,12 +284,13 @@ def warm_up(runs: Sequence[Run], progress: Callable[[str], None] | None = None) 
 def run_plan(runs: Sequence[Run], workers: int = 2,
              progress: Callable[[str], None] | None = None, engine: str = "local",
              address: str | None = None) -> dict[str, EvaluationResult]:
-    """Run every :class:`Run`, ``workers`` at a time (processes), longest first.
+    """Run every :class:`Run`, ``workers`` at a time, longest first, on the sweep's engine
+    (:func:`rise_formation_env.bench.sweep.run_tasks`: local processes, or Ray tasks with
+    ``engine="ray"``; ``address``: a running cluster, default a local Ray instance with
+    ``workers`` CPUs). One local worker runs them in this process.
 
     Results do not depend on ``workers`` or ``engine`` (each run is deterministic
-    given its seeds). ``engine="ray"`` submits the runs as Ray tasks through
-    :func:`rise_formation_env.sweep.run_tasks` (``address``: a running cluster;
-    default a local Ray instance with ``workers`` CPUs).
+    given its seeds).
     """
     order = sorted(runs, key=lambda r: -r.cost())
     left_cost = sum(r.cost() for r in runs)  # of the unfinished runs, as if they all ran to the end
@@ -311,35 +311,22 @@ def run_plan(runs: Sequence[Run], workers: int = 2,
                      f"{'  diverged ' + str(res.diverged['count']) + '/' + str(len(r.seeds)) if res.diverged['count'] else ''}"
                      f"   ({eta_text(el, done_work, done_work + left_cost)})")
 
-    if engine != "local":
-        from ..bench.sweep import run_tasks
+    def beat() -> None:  # a line every 15 s in which no run finished
+        el = time.perf_counter() - t0
+        progress(f"      {el:6.1f} s  ... {len(runs) - len(results)} runs left "
+                 f"({eta_text(el, done_work, done_work + left_cost)})")
 
-        for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers):
-            if isinstance(res, BaseException):
-                raise res
-            results[order[i].key] = res
-            report(order[i], res)
-        return {r.key: results[r.key] for r in runs}
-    if workers <= 1:
+    if engine == "local" and workers <= 1:
         for r in order:
             results[r.key] = execute(r)
             report(r, results[r.key])
         return results
-    import multiprocessing as mp
+    from ..bench.sweep import run_tasks
 
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending = {pool.submit(execute, r): r for r in order}
-        last_beat = time.perf_counter()
-        while pending:
-            done, _ = wait(pending, timeout=15.0, return_when=FIRST_COMPLETED)
-            for fut in done:
-                r = pending.pop(fut)
-                results[r.key] = fut.result()
-                report(r, results[r.key])
-            if not done and progress is not None and time.perf_counter() - last_beat > 14.0:
-                el = time.perf_counter() - t0
-                progress(f"      {el:6.1f} s  ... {len(pending)} runs left "
-                         f"({eta_text(el, done_work, done_work + left_cost)})")
-            last_beat = time.perf_counter() if done else last_beat
+    for i, res in run_tasks(execute, order, engine=engine, address=address, workers=workers,
+                            idle=None if progress is None else beat, idle_s=15.0):
+        if isinstance(res, BaseException):  # a worker that died on every attempt
+            raise res
+        results[order[i].key] = res
+        report(order[i], res)
     return {r.key: results[r.key] for r in runs}
