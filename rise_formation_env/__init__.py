@@ -20,7 +20,7 @@ from .envs.numeric_infos import DIVERGENCE_CAUSES, divergence_cause
 from ._provenance import provenance
 from ._version import __version__
 
-#: Gymnasium id of the single-agent face (:class:`rise_formation_env.envs.vector.SingleAgentFormationEnv`):
+#: Gymnasium id of the single-agent face (:class:`rise_formation_env.envs.single_agent.SingleAgentFormationEnv`):
 #: ``gymnasium.make(SINGLE_AGENT_ENV_ID, scenario="rl_followers", agent="F1")``.
 SINGLE_AGENT_ENV_ID = "RiseFormation-SingleFollower-v0"
 
@@ -30,7 +30,7 @@ def _register_gymnasium() -> None:
     import gymnasium
 
     if SINGLE_AGENT_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.envs.vector:SingleAgentFormationEnv",
+        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.envs.single_agent:SingleAgentFormationEnv",
                            disable_env_checker=False)
 
 

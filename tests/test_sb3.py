@@ -114,7 +114,9 @@ def test_missing_sb3_error_message(monkeypatch):
             raise ImportError("No module named 'stable_baselines3'")
         return real_import(name, *args, **kwargs)
 
-    monkeypatch.setattr(vector, "_SB3_CLASS", None)
+    from rise_formation_env.envs import sb3_vec_env
+
+    monkeypatch.setattr(sb3_vec_env, "_SB3_CLASS", None)  # the class is built on first use
     monkeypatch.setattr(builtins, "__import__", fake_import)
     with pytest.raises(ImportError, match=r'pip install "rise-formation-env\[rl\]"'):
         vector.make_sb3_vec_env("paper_scenario1", 1)

@@ -15,7 +15,6 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -25,9 +24,8 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from ..sim.config import ScenarioConfig, load_scenario
-from .builtin_policy import BuiltinPolicyMixin
-from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
-from .infos import InfoBuilder
+from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, observation_layout  # noqa: F401  (re-exported names)
+from .face import CoreFace, TrailRendering
 from ..sim.rng import check_seed
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
@@ -94,7 +92,7 @@ def validate_action(agent: str, action: Any) -> np.ndarray:
     return arr
 
 
-class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
+class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
     """Leader-follower formation of differential-drive robots (Dierks & Jagannathan 2009).
 
     ## Description
@@ -285,59 +283,20 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         backend: str | None = None,
         **overrides: Any,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
-        self.config: ScenarioConfig = load_scenario(scenario, **overrides)
-        self.render_mode = render_mode
-        self.core = FormationCore(self.config, num_envs=1, backend=backend)
-        self.core.recycle_outputs = True  # step() copies all it hands out: the core may reuse its output blocks
-        self.graph = self.core.graph
-        self.robots: tuple[str, ...] = self.core.names
-        self.possible_agents = [self.robots[k] for k in self.core.controlled]
+        self._check_render_mode(render_mode)
+        core, _, _ = self._wire_core(load_scenario(scenario, **overrides), 1, backend)  # spaces, built-in policy, infos
+        core.recycle_outputs = True  # step() copies all it hands out: the core may reuse its output blocks
+        self._start_rendering(self.dt_control)
         self.agents: list[str] = []
-        self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
-        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled
-        self.observation_fields = self.core.obs_fields
-        self.dt_control = self.core.dt_control
-        self.dt = self.core.dt
-        # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
-        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float64)
-        hi = self.core.action_high.astype(np.float32)
-        act_space = spaces.Box(-hi, hi, (2,), np.float32)
-        self.observation_spaces = {a: obs_space for a in self.possible_agents}
-        self.action_spaces = {a: act_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float64)
-        self._builtin = None
-        self._builtin_robots = tuple(self.robots[k] for k in self.core.uncontrolled)
+        self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, core.controlled)}
+        self.state_space = spaces.Box(-np.inf, np.inf, (core.state_dim,), np.float64)
         self._reset_called = False
-        self._renderer = None
-        self._trails: deque = deque(maxlen=400)
-        self._ref_trail: deque = deque(maxlen=400)
-        self._actions = np.zeros((1, self.core.n_robots, 2))
-        # step() fast path: robot indices of the agents / built-in robots, the live set
-        self._ctrl = np.asarray(self.core.controlled, dtype=np.int64)
-        self._ctrl_all = len(self._ctrl) == self.core.n_robots
-        self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(self.core.n_robots)))
+        self._actions = np.zeros((1, core.n_robots, 2))
+        # step() fast path: the agents' rows in robot order, the live set
+        self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(core.n_robots)))
         self._zeros_flat = np.zeros(self._actions.size)
-        self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
-        self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
         self._live: set[str] = set()
         self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
-        self._info_builder = InfoBuilder(self.core, self._ctrl, self._root_pos, self.info_mode)
-
-    # -- spaces -------------------------------------------------------------
-    def observation_space(self, agent: str) -> spaces.Box:
-        self._check_agent_name(agent)
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        self._check_agent_name(agent)
-        return self.action_spaces[agent]
-
-    def _check_agent_name(self, agent: str) -> None:
-        if agent not in self._agent_index:
-            raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
 
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -348,9 +307,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self.agents = list(self.possible_agents)
         self._live = set(self.agents)
         self._reset_builtin(np.ones(1, dtype=bool), num_envs=1)
-        self._trails.clear()
-        self._ref_trail.clear()
-        self._record_trail()
+        self._clear_trails()
         obs = self._agent_obs(raw.obs)
         infos = self._infos(raw)
         if self.render_mode == "human":
@@ -437,32 +394,6 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.infos`)."""
         return self._info_builder.agent_dicts(raw, self.agents)
 
-    def _record_trail(self) -> None:
-        if self.render_mode is not None:
-            self._trails.append(self.core.q[0, :, :2].copy())
-            self._ref_trail.append(self.core.ref_pose[0, :2].copy())
-
-    # -- copies and pickles ----------------------------------------------------
-    def __getstate__(self) -> dict:
-        """Everything but the renderer (a matplotlib figure: not copyable, recreated by the next
-        :meth:`render`); the built-in policy and the core copy bit for bit."""
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-
-    # -- rendering ------------------------------------------------------------
-    def render(self):
-        from ..report.rendering import render_face
-
-        return render_face(self, self.core, self._trails, self._ref_trail)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 raw_env = FormationParallelEnv
