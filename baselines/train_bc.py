@@ -22,9 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import json
 import os
-import shlex
 import sys
 import time
 from dataclasses import dataclass, field
@@ -32,7 +30,8 @@ from typing import Any, Mapping, Sequence
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from baselines.train_sb3 import DEFAULT_EVAL_SEEDS, SEED_STRIDE, TRAIN_SEED_BASE, _machine  # noqa: E402
+from baselines import training_script  # noqa: E402
+from baselines.training_script import DEFAULT_EVAL_SEEDS, TRAIN_SEED_BASE  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -73,14 +72,8 @@ class BCConfig:
         from rise_formation_env.bench.evaluation import parse_seeds
         from rise_formation_env.learning.model_folders import OBSERVATION_TRANSFORMS
 
-        for name, lo in (("episodes", 1), ("epochs", 1), ("batch_size", 1), ("torch_threads", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{name}: an integer >= {lo}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < SEED_STRIDE:
-            raise ValueError(f"seed: an integer in [0, {SEED_STRIDE - 1}], got {self.seed!r}")
-        if self.episodes > SEED_STRIDE:
-            raise ValueError(f"episodes: at most {SEED_STRIDE}, got {self.episodes}")
+        training_script.check_run_counts(self, {"episodes": 1, "epochs": 1, "batch_size": 1, "torch_threads": 1},
+                                         runs="episodes")
         if self.observation not in OBSERVATION_TRANSFORMS:
             raise ValueError(f"observation: one of {sorted(OBSERVATION_TRANSFORMS)}, got {self.observation!r}")
         if not isinstance(self.expert, Mapping) or set(self.expert) != {"controller", "variant"}:
@@ -102,8 +95,7 @@ class BCConfig:
             raise ValueError(f"eval_seeds: {clash} are training seeds")
 
     def train_seeds(self) -> list[int]:
-        start = TRAIN_SEED_BASE + SEED_STRIDE * self.seed
-        return list(range(start, start + self.episodes))
+        return list(training_script.train_seed_range(self.seed, self.episodes))
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -112,25 +104,9 @@ class BCConfig:
 
 
 def load_config(path: str | None, overrides: Mapping[str, Any]) -> BCConfig:
-    import yaml
-
-    data: dict = {}
-    if path is not None:
-        if not os.path.isfile(path):
-            raise SystemExit(f"train_bc: --config: no such file {path!r}")
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
-        if not isinstance(data, dict):
-            raise SystemExit(f"train_bc: {path}: a mapping of training keys expected")
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    names = [f.name for f in dataclasses.fields(BCConfig)]
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        raise SystemExit(f"train_bc: {path or 'config'}: unknown keys {unknown}; allowed: {names}")
-    try:
-        return BCConfig(**data)
-    except ValueError as exc:
-        raise SystemExit(f"train_bc: {path or 'config'}: {exc}") from None
+    """``BCConfig`` from the YAML file ``path`` (or the defaults) with ``overrides`` on top
+    (:func:`baselines.training_script.load_config`)."""
+    return training_script.load_config(BCConfig, path, overrides, script="train_bc")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -146,12 +122,9 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
     cfg = load_config(args.config, {"episodes": args.episodes, "epochs": args.epochs, "seed": args.seed,
                                     "observation": args.observation, "eval_seeds": args.eval_seeds})
-    import numpy as np
-
-    import rise_formation_env as rfe
     from rise_formation_env.envs import vector
     from rise_formation_env.learning.imitation import collect_expert, train_bc
-    from rise_formation_env.learning.model_folders import ObservationNormalizer, load_policy, meta_for, \
+    from rise_formation_env.learning.model_folders import ObservationNormalizer, meta_for, \
         network_input_layout, observation_transform, write_meta, write_network
     from rise_formation_env.learning.networks import NetworkSpec, from_torch_sequential
 
@@ -162,8 +135,7 @@ def main(argv: list[str] | None = None) -> dict:
     torch.set_num_threads(cfg.torch_threads)
     out = args.out
     os.makedirs(out, exist_ok=True)
-    command = "python baselines/train_bc.py " + " ".join(
-        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = training_script.command_line("train_bc.py", argv)
     over = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
     name = os.path.basename(os.path.normpath(out))
 
@@ -208,13 +180,12 @@ def main(argv: list[str] | None = None) -> dict:
                      "used"),
         command=command, network=net_spec, shared_policy=True,
         extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "eval_seeds": cfg.eval_seeds,
-               "collect_wall_time_s": t_collect, "final_loss": rows[-1][2], "machine": _machine()}))
+               "collect_wall_time_s": t_collect, "final_loss": rows[-1][2],
+               "machine": training_script.machine_text()}))
     probe.close()
-    res = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **over)
-    print(res.table())
-    res.to_json(os.path.join(out, "metrics.json"))
+    _, metrics = training_script.evaluate_folder(out, cfg.eval_scenario, cfg.eval_seeds, max_cycles=args.max_cycles)
     print(f"{agent_steps} expert agent-steps, {cfg.epochs} epochs in {train_s:.1f} s; wrote {out}")
-    return json.loads(res.to_json())
+    return metrics
 
 
 if __name__ == "__main__":

@@ -27,6 +27,10 @@ import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from baselines import training_script  # noqa: E402
+
 ALGORITHMS = ("mappo", "ippo", "masac")
 
 
@@ -95,7 +99,7 @@ def main(argv: list[str] | None = None) -> dict:
     import rise_formation_env as rfe
     from rise_formation_env.envs.benchmarl_task import make_task
     from rise_formation_env.learning.benchmarl_policy import export_actor
-    from rise_formation_env.learning.model_folders import load_policy, meta_for, network_input_layout, write_meta, \
+    from rise_formation_env.learning.model_folders import meta_for, network_input_layout, write_meta, \
         write_network
     from rise_formation_env.learning.networks import NetworkSpec
 
@@ -129,7 +133,7 @@ def main(argv: list[str] | None = None) -> dict:
     net["input_layout"] = network_input_layout("raw", probe)
     net_spec = write_network(out, NetworkSpec.from_dict(net), tensors)
     n_agents = len(probe.possible_agents)
-    cmd = "python baselines/train_benchmarl.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = training_script.command_line("train_benchmarl.py", argv)
     write_meta(out, meta_for(
         probe, name=os.path.basename(os.path.normpath(out)), kind="benchmarl", algorithm=args.algorithm,
         scenario=scenario.name, observation="raw", observation_dim=int(probe.observation_space(
@@ -144,13 +148,9 @@ def main(argv: list[str] | None = None) -> dict:
                else cfg.off_policy_collected_frames_per_batch}))
     probe.close()
 
-    overrides = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
-    result = rfe.evaluate(load_policy(out), scenario, seeds=args.eval_seeds, **overrides)
-    print(result.table())
-    metrics = json.loads(result.to_json())
-    metrics.update(controller=f"benchmarl_{args.algorithm}", variant=f"{frames}_frames", train_wall_time_s=train_s)
-    with open(os.path.join(out, "metrics.json"), "w", encoding="utf-8") as fh:
-        json.dump(metrics, fh, indent=2)
+    _, metrics = training_script.evaluate_folder(
+        out, scenario, args.eval_seeds, max_cycles=args.eval_max_cycles,
+        extra={"controller": f"benchmarl_{args.algorithm}", "variant": f"{frames}_frames", "train_wall_time_s": train_s})
     print(f"trained {frames} frames ({frames * n_agents} agent-steps) in {train_s:.1f} s; "
           f"wrote {out}/{net_spec.weights}, meta.json, metrics.json")
     return metrics

@@ -32,12 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shlex
 import sys
 import time
 from typing import Any, Mapping
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from baselines import training_script  # noqa: E402
 
 #: the name the env is registered under.
 ENV_NAME = "rise_formation_parallel"
@@ -205,22 +206,20 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
                "ray_version": ray.__version__})
     env.close()
     learned.write_meta(out, meta)
-    eval_over = {} if args.eval_max_cycles is None else {"max_cycles": int(args.eval_max_cycles)}
-    res = rfe.evaluate(learned.load_policy(out), args.scenario, args.eval_seeds, keep_histories=False, **eval_over)
-    res.to_json(os.path.join(out, "eval.json"))
+    res, _ = training_script.evaluate_folder(
+        out, args.scenario, args.eval_seeds, max_cycles=args.eval_max_cycles, metrics_file="eval.json",
+        keep_histories=False, show=not args.quiet,
+        title=f"RLlib PPO ({args.iterations} iterations) on {args.scenario}, seeds {args.eval_seeds}")
     with open(os.path.join(out, "train_history.json"), "w", encoding="utf-8") as fh:
         json.dump(history, fh, indent=1)
     if not args.quiet:
-        print(res.table(title=f"RLlib PPO ({args.iterations} iterations) on {args.scenario}, seeds {args.eval_seeds}"))
         print(f"wrote {out}/meta.json, {out}/{net_spec.weights}, {out}/eval.json; RLlib checkpoint {ckpt}")
     return {"out": out, "history": history, "result": res, "meta": meta}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    cmd = "python baselines/train_rllib.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None
-                                                                                 else sys.argv[1:]))
-    train(args, command=cmd.strip())
+    train(args, command=training_script.command_line("train_rllib.py", argv))
     return 0
 
 

@@ -36,9 +36,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
-import shlex
 import shutil
 import sys
 import time
@@ -47,12 +45,11 @@ from typing import Any, Mapping
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from baselines import training_script  # noqa: E402
+# the seeds of every training script (training_script.train_seed_range), here as before
+from baselines.training_script import DEFAULT_EVAL_SEEDS, SEED_STRIDE, TRAIN_SEED_BASE  # noqa: E402,F401
+
 ALGOS = ("ppo", "sac")
-#: first training reset seed; evaluation seeds (leaderboard: 100-104) stay far below it.
-TRAIN_SEED_BASE = 1_000_000
-#: reset seeds of one training run: ``TRAIN_SEED_BASE + SEED_STRIDE * seed + e``, ``e < num_envs``.
-SEED_STRIDE = 1000
-DEFAULT_EVAL_SEEDS = "100-104"
 
 
 @dataclass(frozen=True)
@@ -102,14 +99,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGOS:
             raise ValueError(f"algorithm: one of {list(ALGOS)}, got {self.algorithm!r}")
-        for name, lo in (("timesteps", 1), ("num_envs", 1), ("torch_threads", 1), ("checkpoint_every", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{name}: an integer >= {lo}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < SEED_STRIDE:
-            raise ValueError(f"seed: an integer in [0, {SEED_STRIDE - 1}], got {self.seed!r}")
-        if self.num_envs > SEED_STRIDE:
-            raise ValueError(f"num_envs: at most {SEED_STRIDE}, got {self.num_envs}")
+        training_script.check_run_counts(self, {"timesteps": 1, "num_envs": 1, "torch_threads": 1,
+                                                "checkpoint_every": 0}, runs="num_envs")
         if isinstance(self.alive_bonus, bool) or not isinstance(self.alive_bonus, (int, float)):
             raise ValueError(f"alive_bonus: a number, got {self.alive_bonus!r}")
         if not isinstance(self.normalize, bool):
@@ -133,8 +124,7 @@ class TrainConfig:
 
     def train_seeds(self) -> range:
         """The reset seeds of the training batch (environment ``e``: ``start + e``)."""
-        start = TRAIN_SEED_BASE + SEED_STRIDE * self.seed
-        return range(start, start + self.num_envs)
+        return training_script.train_seed_range(self.seed, self.num_envs)
 
     def train_seed_text(self) -> str:
         s = self.train_seeds()
@@ -159,22 +149,9 @@ class TrainConfig:
 
 
 def load_config(path: str | None, overrides: Mapping[str, Any]) -> TrainConfig:
-    """``TrainConfig`` from the YAML file ``path`` (or the defaults) with ``overrides`` on top."""
-    import yaml
-
-    data: dict = {}
-    if path is not None:
-        if not os.path.isfile(path):
-            raise SystemExit(f"train_sb3: --config: no such file {path!r}")
-        with open(path, encoding="utf-8") as fh:
-            data = yaml.safe_load(fh) or {}
-        if not isinstance(data, dict):
-            raise SystemExit(f"train_sb3: {path}: a mapping of training keys expected")
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    try:
-        return TrainConfig.from_dict(data, where=path or "config")
-    except ValueError as exc:
-        raise SystemExit(f"train_sb3: {path or 'config'}: {exc}") from None
+    """``TrainConfig`` from the YAML file ``path`` (or the defaults) with ``overrides`` on top
+    (:func:`baselines.training_script.load_config`)."""
+    return training_script.load_config(TrainConfig, path, overrides, script="train_sb3")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -266,9 +243,8 @@ def main(argv: list[str] | None = None) -> dict:
     except ImportError as exc:  # pragma: no cover
         raise SystemExit(f"{exc}: pip install 'rise-formation-env[rl]'") from None
 
-    import rise_formation_env as rfe
     from rise_formation_env.envs.vector import make_sb3_vec_env
-    from rise_formation_env.learning.model_folders import (ObservationNormalizer, load_policy, meta_for,
+    from rise_formation_env.learning.model_folders import (ObservationNormalizer, meta_for,
                                                            network_input_layout, observation_transform, write_meta,
                                                            write_network)
     from rise_formation_env.learning.networks import NetworkSpec, from_sb3
@@ -279,8 +255,7 @@ def main(argv: list[str] | None = None) -> dict:
     work = args.work_dir or os.path.join(out, "work")
     os.makedirs(out, exist_ok=True)
     os.makedirs(work, exist_ok=True)
-    command = "python baselines/train_sb3.py " + " ".join(
-        shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
+    command = training_script.command_line("train_sb3.py", argv)
 
     env_over = {f"reward.{k}": v for k, v in cfg.reward.items()}
     base = make_sb3_vec_env(cfg.scenario, num_envs=cfg.num_envs, **env_over)
@@ -336,7 +311,7 @@ def main(argv: list[str] | None = None) -> dict:
     if os.path.exists(os.path.join(work, "progress.csv")):
         shutil.copyfile(os.path.join(work, "progress.csv"), os.path.join(out, "progress.csv"))
     extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.single_action_space.high],
-             "eval_seeds": cfg.eval_seeds, "machine": _machine()}
+             "eval_seeds": cfg.eval_seeds, "machine": training_script.machine_text()}
     if spec is not None:
         extra["residual"] = spec.to_dict()
     write_meta(out, meta_for(
@@ -346,22 +321,11 @@ def main(argv: list[str] | None = None) -> dict:
         command=command, extra=extra, network=net_spec, shared_policy=True))
     venv.close()
 
-    ev = {} if args.eval_max_cycles is None else {"max_cycles": args.eval_max_cycles}
-    result = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **ev)
-    print(result.table())
-    result.to_json(os.path.join(out, "metrics.json"))
+    _, metrics = training_script.evaluate_folder(out, cfg.eval_scenario, cfg.eval_seeds,
+                                                 max_cycles=args.eval_max_cycles)
     print(f"trained {model.num_timesteps} agent-steps in {train_s:.1f} s; wrote {out}/meta.json, "
           f"{net_spec.weights}, metrics.json")
-    return json.loads(result.to_json())
-
-
-def _machine() -> str:
-    try:
-        load = os.getloadavg()
-    except OSError:  # pragma: no cover
-        load = (float("nan"),) * 3
-    return (f"{os.cpu_count()} CPUs, load average at the end {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} "
-            "(shared machine: other jobs ran during training, so the wall time is an upper bound)")
+    return metrics
 
 
 if __name__ == "__main__":

@@ -243,6 +243,29 @@ def test_train_configs_are_validated(tmp_path):
                 "baselines.train_bc", fromlist=["BCConfig"]).BCConfig)(**data)
 
 
+def test_training_script_skeleton(tmp_path):
+    """The shared parts of the training scripts: recorded command, seeds, config loading."""
+    from baselines import train_bc, train_sb3, training_script as ts
+
+    assert ts.command_line("train_x.py", ["--out", "a b", "--seed", "3"]) == \
+        "python baselines/train_x.py --out 'a b' --seed 3"
+    assert ts.command_line("train_x.py", []) == "python baselines/train_x.py"
+    assert ts.train_seed_range(2, 3) == range(ts.TRAIN_SEED_BASE + 2 * ts.SEED_STRIDE,
+                                              ts.TRAIN_SEED_BASE + 2 * ts.SEED_STRIDE + 3)
+    assert list(train_sb3.TrainConfig(seed=2, num_envs=3).train_seeds()) == \
+        train_bc.BCConfig(seed=2, episodes=3).train_seeds() == list(ts.train_seed_range(2, 3))
+    bad = tmp_path / "list.yaml"
+    bad.write_text("- 1\n- 2\n")
+    with pytest.raises(SystemExit, match=r"train_bc: .*list.yaml: a mapping of training keys expected"):
+        train_bc.load_config(str(bad), {})
+    with pytest.raises(SystemExit, match=r"train_sb3: --config: no such file"):
+        train_sb3.load_config(str(tmp_path / "missing.yaml"), {})
+    with pytest.raises(SystemExit, match=r"^train_sb3: config: seed: an integer in \[0, 999\], got 1000$"):
+        train_sb3.load_config(None, {"seed": 1000})
+    with pytest.raises(SystemExit, match=r"^train_bc: config: episodes: at most 1000, got 1001$"):
+        train_bc.load_config(None, {"episodes": 1001})
+
+
 def test_linear_schedules_in_algo_kwargs():
     from baselines import train_sb3
 
