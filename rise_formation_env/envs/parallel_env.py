@@ -28,6 +28,9 @@ from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, observation_layout  # noqa: 
 from .face import CoreFace, TrailRendering
 from ..sim.rng import check_seed
 
+_isfinite = np.isfinite
+_all = np.logical_and.reduce
+
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
 
@@ -294,7 +297,6 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         self._actions = np.zeros((1, core.n_robots, 2))
         # step() fast path: the agents' rows in robot order, the live set
         self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(core.n_robots)))
-        self._zeros_flat = np.zeros(self._actions.size)
         self._live: set[str] = set()
         self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
 
@@ -348,8 +350,9 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
             else:
                 for a, x in zip(self.agents, xs):
                     row[idx[a]] = x
-            # finite iff sum(x * 0) == 0 (NaN otherwise); x * 0 cannot overflow, unlike a plain sum
-            fast = bool(flat.dot(self._zeros_flat) == 0.0)
+            # finiteness before any arithmetic on the values: a product with ±inf would warn
+            # ("invalid value") before the clear error of the reference check below
+            fast = bool(_all(_isfinite(flat)))
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..bench.evaluation import EvaluationResult
 from ..bench.formatting import number_text as _num
-from .verdicts import _div_text, _json_overrides, _noisy, verdicts_for
+from .verdicts import _div_text, _noisy, verdicts_for
 
 __all__ = ["write_figures", "plot_evaluation", "plot_errors", "running_mean", "error_legend_handles",
            "followers_inside_turn", "share_ylim", "alpha_sweep_bars", "DIAGNOSTIC_LABELS", "SMOOTH_WINDOW_S"]
@@ -211,17 +211,15 @@ def plot_evaluation(res: EvaluationResult, path: str) -> str:
 
 
 def _graph_from_result(res: EvaluationResult):
-    from ..sim.config import load_scenario
     from ..sim.formation import build_graph
 
-    return build_graph(load_scenario(res.scenario, **_json_overrides(res.overrides)).formation)
+    return build_graph(res.config().formation)
 
 
 def _circles_for(res: EvaluationResult, h):
-    from ..sim.config import load_scenario
     from ..sim.obstacles import circle_positions, compile_obstacles
 
-    cfg = load_scenario(res.scenario, **_json_overrides(res.overrides))
+    cfg = res.config()
     arrs = compile_obstacles(cfg.obstacles)
     if arrs.n_circles == 0:
         return None, None
