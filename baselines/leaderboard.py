@@ -240,8 +240,8 @@ def targets(rows: list[dict]) -> list[tuple[str, bool | None, str]]:
         ratio = None if m is None else m / ref_mean
         ok = _completed(r) == n and ratio is not None and ratio <= 0.9
         out.append((f"residual `{r['label']}`: 5/5 complete, mean separation over F1..F5 <= 0.9x the reference",
-                    ok, f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs {mean_std_text(ref_mean)} m = "
-                        f"{'—' if ratio is None else f'{ratio:.3f}x'}"))
+                    ok, f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs "
+                        f"{mean_std_text(ref_mean)} m = {'—' if ratio is None else f'{ratio:.3f}x'}"))
     if not any(r["kind"] == "residual" for r in learned):
         out.append(("residual: 5/5 complete, mean separation <= 0.9x the reference", False, "no residual model"))
     bcs = [r for r in learned if r["kind"] == "bc"]
@@ -280,8 +280,8 @@ def tables(rows: list[dict], seeds: str) -> dict[str, str]:
             budget = "— (analytic)" if r["kind"] == "analytic" else "— (no training)"
         lines.append(f"| {r['label']} | {r['kind'] if not r['meta'] else r['kind'] + '/' + r['meta']['algorithm']} "
                      f"| {_completed(r)}/{n} | {d['count']}/{n}"
-                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | {mean_std_text(m)} "
-                     f"| {'—' if m is None else f'{m / ref_mean:.2f}x'} | {budget} |")
+                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | "
+                     f"{mean_std_text(m)} | {'—' if m is None else f'{m / ref_mean:.2f}x'} | {budget} |")
     out = {"summary": "\n".join(lines)}
     for key, name, unit in (("separation", "separation_error_m", "m"), ("bearing", "bearing_error_rad", "rad")):
         t = [f"| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
@@ -290,8 +290,8 @@ def tables(rows: list[dict], seeds: str) -> dict[str, str]:
                 t.append(f"| {r['label']} | {r['not_evaluated']} |" + " |" * (len(followers) - 1))
                 continue
             pf = r["per_follower"]
-            t.append(f"| {r['label']} | " + " | ".join(mean_std_text(pf[f][name], pf[f][name + "_std"]) for f in followers)
-                     + " |")
+            t.append(f"| {r['label']} | "
+                     + " | ".join(mean_std_text(pf[f][name], pf[f][name + "_std"]) for f in followers) + " |")
         out[key] = "\n".join(t)
     tg = ["| target | met | measured |", "|---|---|---|"]
     for what, ok, ev in targets(rows):

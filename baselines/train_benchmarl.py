@@ -150,7 +150,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     _, metrics = training_script.evaluate_folder(
         out, scenario, args.eval_seeds, max_cycles=args.eval_max_cycles,
-        extra={"controller": f"benchmarl_{args.algorithm}", "variant": f"{frames}_frames", "train_wall_time_s": train_s})
+        extra={"controller": f"benchmarl_{args.algorithm}", "variant": f"{frames}_frames",
+               "train_wall_time_s": train_s})
     print(f"trained {frames} frames ({frames * n_agents} agent-steps) in {train_s:.1f} s; "
           f"wrote {out}/{net_spec.weights}, meta.json, metrics.json")
     return metrics

@@ -30,7 +30,8 @@ def _register_gymnasium() -> None:
     import gymnasium
 
     if SINGLE_AGENT_ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=SINGLE_AGENT_ENV_ID, entry_point="rise_formation_env.envs.single_agent:SingleAgentFormationEnv",
+        gymnasium.register(id=SINGLE_AGENT_ENV_ID,
+                           entry_point="rise_formation_env.envs.single_agent:SingleAgentFormationEnv",
                            disable_env_checker=False)
 
 

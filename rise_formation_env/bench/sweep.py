@@ -822,7 +822,8 @@ def summary_table(records: Sequence[CellRecord]) -> str:
         out.append("  " + "-" * (len(head) - 2))
         for r in ok:
             pf = r.line["per_follower"]
-            cols = "".join(f"{mean_std_text(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}" for f in followers)
+            cols = "".join(f"{mean_std_text(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}"
+                           for f in followers)
             out.append(f"  {labels[r.cell.id]:<{lab_w}}  {cols}  {r.line['diverged']['count']:>4d}/{len(r.cell.seeds):<3d}"
                        f"  {r.line['collisions']['total']:>10d}")
         out.append("")

@@ -447,7 +447,8 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
         sep, brg = _follower_means(line)
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.params.items()) or "defaults"
         return (f"| {label} | {gains} | {fixed_text(sep, 5)} | {fixed_text(brg, 5)} | "
-                f"{fixed_text(value, 5) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
+                f"{fixed_text(value, 5) if status == 'ok' else '—'} | "
+                f"{status if status != 'ok' else 'ran to the end'} |")
 
     L = [
         "# Gain tuning: NN/RISE variants vs NN [15] at equal gains",
