@@ -10,17 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
-
-import numpy as np
+from typing import Any, Mapping
 
 from ..bench.evaluation import EvaluationResult
+from ..bench.formatting import number_text, small_number_text
 from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
            "convergence_verdict", "boundedness_verdict", "comparison_verdict", "comparison_verdict_obj",
            "avoidance_verdict", "CONVERGENCE_RATIO", "CONVERGENCE_FALLING", "CONVERGENCE_GROWTH_MAX",
-           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "number_text", "seeds_text", "ended_early_text",
+           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "ended_early_text",
            "md_cell", "is_noisy"]
 
 
@@ -35,35 +34,6 @@ CONVERGENCE_GROWTH_MAX = 1.1
 BOUNDED_GROWTH_MAX = 1.5
 #: Obstacle distance ``s_d`` (m) below which avoidance is engaged (Claim 3 is vacuous otherwise).
 AVOIDANCE_S_D = 1.5
-
-
-def number_text(x: Any, digits: int = 4) -> str:
-    """A number as the report prints it: integers as they are, floats with ``digits`` decimals,
-    ``"—"`` for ``None``/NaN/-inf, ``"∞"`` for +inf."""
-    if x is None:
-        return "—"
-    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
-        return str(x)
-    x = float(x)
-    if not math.isfinite(x):
-        return "∞" if x > 0 else "—"
-    return f"{x:.{digits}f}"
-
-
-def _sci(x: Any) -> str:
-    """Small numbers in scientific notation (error floors), others as :func:`number_text`."""
-    if x is None or not math.isfinite(float(x)):
-        return number_text(x)
-    x = float(x)
-    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else number_text(x)
-
-
-def seeds_text(seeds: Sequence[int]) -> str:
-    """Seeds as the report prints them: ``"0-9"`` for a consecutive range, else ``"0,3,7"``."""
-    s = list(seeds)
-    if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
-        return f"{s[0]}-{s[-1]}"
-    return ",".join(map(str, s))
 
 
 def ended_early_text(res: EvaluationResult) -> str:
@@ -110,7 +80,7 @@ def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_M
                 grew.append(f"{f} {q[:3]}.")
             elif prev is not None and fin > CONVERGENCE_FALLING * prev:
                 flat.append(f)
-    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
+    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {small_number_text(floor_sep)} m / {small_number_text(floor_brg)} rad"
     return {"high": high, "grew": grew, "flat": flat, "worst": worst, "levels": levels}
 
 
