@@ -28,7 +28,7 @@ __all__ = ["MOVED", "MovedFinder", "install"]
 MOVED: dict[str, str] = {
     "rise_formation_env.rng": "rise_formation_env.sim.rng",
     "rise_formation_env.elementwise": "rise_formation_env.sim.elementwise",
-    "rise_formation_env.controllers.jitable": "rise_formation_env.sim.elementwise_laws",
+    "rise_formation_env.controllers.jitable": "rise_formation_env.sim.elementwise",
     "rise_formation_env.layouts": "rise_formation_env.sim.layouts",
     "rise_formation_env.dynamics": "rise_formation_env.sim.dynamics",
     "rise_formation_env.formation": "rise_formation_env.sim.formation",

@@ -23,8 +23,8 @@ carries :func:`physics_fingerprint`.
       ``obstacles.py``, ``rng.py`` (random streams), ``core.py`` (composition,
       noise, observation, divergence), ``step_kernel.py`` (the fused numba step),
       ``config.py`` (defaults, aliases and validation of every field),
-      ``elementwise.py`` and ``elementwise_laws.py`` (the scalar/array helpers
-      of every equation and law), ``layouts.py`` (packed layouts),
+      ``elementwise.py`` (the scalar/array helpers of every equation and
+      law), ``layouts.py`` (packed layouts),
       ``knn_sensing.py`` (``k_nearest``);
     * the laws: ``controllers/laws.py``, ``controllers/policies.py``,
       ``controllers/sample_kernel.py``, ``controllers/safety.py`` (the CBF
@@ -63,7 +63,7 @@ __all__ = ["FINGERPRINT_MODULES", "FINGERPRINT_SCENARIOS", "commit", "physics_fi
 #: Package modules hashed by :func:`physics_fingerprint` (paths relative to the package).
 FINGERPRINT_MODULES = (
     "sim/dynamics.py", "sim/formation.py", "sim/reference.py", "sim/obstacles.py", "sim/rng.py", "sim/core.py",
-    "sim/step_kernel.py", "sim/config.py", "sim/elementwise.py", "sim/elementwise_laws.py", "sim/layouts.py",
+    "sim/step_kernel.py", "sim/config.py", "sim/elementwise.py", "sim/layouts.py",
     "sim/knn_sensing.py", "controllers/laws.py", "controllers/policies.py", "controllers/sample_kernel.py",
     "controllers/safety.py", "bench/rollout.py", "bench/metrics.py",
 )

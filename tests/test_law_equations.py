@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.sim import elementwise_laws as jitable
+from rise_formation_env.sim import elementwise as jitable
 from rise_formation_env.controllers import laws
 from rise_formation_env.sim.layouts import Layout
 

@@ -38,7 +38,6 @@ from ..sim import elementwise as _elementwise
 from ..sim import formation as _formation
 from ..sim import step_kernel as _env_kernels
 from ..sim import layouts as _layouts
-from ..sim import elementwise_laws as _jitable
 from ..controllers import sample_kernel as _pol_kernels
 from ..controllers import laws as _laws
 from .metrics import EpisodeHistory
@@ -56,7 +55,7 @@ if _env_kernels.HAVE_NUMBA:
     # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in kernels.py)
     from ..sim import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
 
-    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable, _elementwise, _formation, _dyn, _lay,
+    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _elementwise, _formation, _dyn, _lay,
                                 _obs, _ref, _rng), error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):

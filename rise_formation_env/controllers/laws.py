@@ -15,8 +15,8 @@ reference-heading rate (8) and ``wrap_angle`` -- is imported from
 :mod:`rise_formation_env.formation`, never re-implemented here.
 
 One definition for both backends: the arithmetic of each law lives in a
-``*_terms`` function written with :func:`.jitable.jitable` (components as
-separate arguments and return values, branches as :func:`.jitable.select`):
+``*_terms`` function written with :func:`~rise_formation_env.sim.elementwise.jitable` (components as
+separate arguments and return values, branches as :func:`~rise_formation_env.sim.elementwise.select`):
 plain Python that the array functions below call on numpy arrays and that
 numba compiles into the scalar control-sample kernel (:mod:`.kernels`). The
 array functions only stack components into ``(..., 2)``/``(..., 3)``.
@@ -85,7 +85,7 @@ import numpy as np
 from ..sim.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
                                           wrap_angle)
 
-from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
+from ..sim.elementwise import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
     "follower_velocity_terms",
@@ -173,7 +173,7 @@ def _stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # Scalar-or-array cores (one definition for numpy and the compiled kernel)
 # ---------------------------------------------------------------------------
 #
-# Each ``*_terms`` function below is a law written once with :func:`.jitable.jitable`:
+# Each ``*_terms`` function below is a law written once with :func:`~rise_formation_env.sim.elementwise.jitable`:
 # called with numpy arrays (any broadcastable shapes ``(...)``) it is the
 # numpy reference used by the array functions further down (which stack its
 # components into ``(..., 2)``/``(..., 3)``); numba compiles the same function
@@ -317,7 +317,7 @@ def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K
 # Scalar-or-array cores of the obstacle avoidance (Section III and the stabilised variant)
 # ---------------------------------------------------------------------------
 # As the cores above: written once (jitable), called on arrays by the functions below and on
-# scalars by the compiled kernel. Branches are :func:`.jitable.select`; ``capped``/``has_*`` are
+# scalars by the compiled kernel. Branches are :func:`~rise_formation_env.sim.elementwise.select`; ``capped``/``has_*`` are
 # Python/numba bools.
 
 
@@ -428,7 +428,7 @@ def predicted_distance_terms(px, py, vx, vy, horizon):
 
 @jitable
 def threat_level_terms(s_p, s_on, s_full):
-    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`.jitable.smoothstep`; :func:`smoothstep` below is it)."""
+    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`rise_formation_env.sim.elementwise.smoothstep`; :func:`smoothstep` below is it)."""
     return _smoothstep_s((s_on - s_p) / (s_on - s_full))
 
 
@@ -780,13 +780,13 @@ def leader_control_velocity_second_rate(
 # units (the matrix products of (19)) are the callers' plumbing -- accumulated term by term in the same
 # order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.kernels`).
 
-from ..sim.elementwise_laws import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
+from ..sim.elementwise import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
 
 
 @jitable
 def nn_hidden_terms(z):
     """Hidden unit ``h`` of eq. (19): ``σ̂_h = σ(z_h)`` with ``z_h = (Vᵀ x̂)_h = Σ_a V_ah x̂_a`` summed by the
-    caller; ``σ`` the logistic sigmoid (:func:`.jitable.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
+    caller; ``σ`` the logistic sigmoid (:func:`rise_formation_env.sim.elementwise.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
     return _sigmoid_s(z)
 
 
@@ -816,7 +816,7 @@ def nn_weight_step_terms(W, W_dot, dt):
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe ``0.5 (1 + tanh(x/2))``, any shape;
-    :func:`.jitable.sigmoid`)."""
+    :func:`rise_formation_env.sim.elementwise.sigmoid`)."""
     return _sigmoid_s(x)
 
 

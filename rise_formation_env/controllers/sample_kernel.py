@@ -16,8 +16,8 @@ unit (19), the tuning law (31) and its Euler step, the RISE sign, integral and
 term (20)-(21), (30), (32)-(33), (37)-(46), the stabilised avoidance, the
 torque laws of ``nn`` and ``computed_torque``, the wheel torques),
 ``formation``'s (7) and ``dynamics``' friction, written once with
-:func:`.jitable.jitable` and called on arrays by the numpy policies -- and the
-helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
+:func:`rise_formation_env.sim.elementwise.jitable` and called on arrays by the numpy policies -- and the
+helpers of :mod:`rise_formation_env.sim.elementwise`
 (``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
 ``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
 here is the control sample's plumbing, split by concern: the kinematic loop
@@ -126,7 +126,7 @@ from ..sim import formation as _formation  # noqa: E402
 
 from . import laws, safety  # noqa: E402
 from ..sim.layouts import Layout  # noqa: E402
-from ..sim.elementwise_laws import clip, maximum, minimum, wrap_angle  # noqa: E402
+from ..sim.elementwise import clip, maximum, minimum, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -370,16 +370,14 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # The kernel: one control sample per (environment, robot), split by concern
 # ---------------------------------------------------------------------------
 # Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba) and the helpers of
-# :mod:`.jitable` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
+# :mod:`rise_formation_env.sim.elementwise` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
 # folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:
     from ..sim import elementwise as _elementwise
 
-    from ..sim import elementwise_laws as _jitable_mod
-
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
-    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation, safety, _dynamics)
+    _DEPENDS = (laws, _elementwise, _formation, safety, _dynamics)
     _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):

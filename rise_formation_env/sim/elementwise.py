@@ -19,9 +19,31 @@ helper                 numpy (arrays, plain Python)                compiled scal
 ``wrap_angle(a)``      ``arctan2(sin a, cos a)``                   identity on ``[-pi, pi]``, else atan2
 ``sign(x)``            ``np.sign``                                 ``1.0 / -1.0 / x`` (0, -0, nan kept)
 ``clip(x, lo, hi)``    ``np.minimum(np.maximum(x, lo), hi)``       two comparisons
+``minimum(a, b)``      ``np.minimum``                              nan-propagating compare
+``maximum(a, b)``      ``np.maximum``                              nan-propagating compare
 ``select(c, a, b)``    ``np.where(c, a, b)``                       ``a if c else b``
 ``sincos_near``        ``(sin th2, cos th2)``                      angle addition from ``(sin th, cos th)``
+``sigmoid(x)``         ``0.5 (1 + tanh(x/2))``                     ``1 / (1 + exp(-x))`` (cheaper)
+``smoothstep(x)``      clipped ``x^2 (3 - 2x)``                    same, scalar clip
 =====================  ==========================================  ======================================
+
+The scalar forms keep numpy's semantics: ``nan`` propagates through
+:func:`minimum`/:func:`maximum`/:func:`clip`, ``sign(nan) = nan``,
+``sign(0) = 0``. ``wrap_angle``, ``sincos_near`` and ``sigmoid`` differ from
+their array forms by rounding only (the compiled kernels are checked against
+numpy to ~1e-9, not bit for bit).
+
+The same helpers serve the plant's equations (:mod:`.dynamics`,
+:mod:`.formation`, ...) and the control laws
+(:mod:`rise_formation_env.controllers.laws`); the equation-level tests
+(``tests/test_equations.py``, ``tests/test_law_equations.py``) compare the
+scalar call, the array call and the compiled call of each equation.
+
+Cache note: numba's on-disk cache of a kernel is invalidated by a change of
+the kernel's own source file only. A compiled kernel that calls equations of
+other modules is therefore declared with ``cached_njit(depends=...)``
+(:mod:`.numba_cache`), whose cache folder is keyed by the contents of those
+modules.
 
 Without numba (it is a core dependency, but the numpy reference must not need
 it) :func:`jitable` is the identity.
@@ -33,7 +55,8 @@ import math
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "jitable", "wrap_angle", "sign", "clip", "select", "sincos_near"]
+__all__ = ["HAVE_NUMBA", "jitable", "wrap_angle", "sign", "minimum", "maximum", "clip", "select", "sincos_near",
+           "sigmoid", "smoothstep"]
 
 try:
     from numba import types as _types
@@ -86,6 +109,16 @@ def clip(x, lo, hi):
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def minimum(a, b):
+    """``np.minimum`` (nan propagates); broadcastable shapes."""
+    return np.minimum(a, b)
+
+
+def maximum(a, b):
+    """``np.maximum`` (nan propagates); broadcastable shapes."""
+    return np.maximum(a, b)
+
+
 def select(cond, a, b):
     """``a`` where ``cond`` else ``b`` (``np.where``); the branch of a :func:`jitable` equation."""
     return np.where(cond, a, b)
@@ -103,8 +136,22 @@ def sincos_near(s, c, th, th2):
     return np.sin(th2), np.cos(th2)
 
 
+def sigmoid(x):
+    """Logistic sigmoid ``0.5 (1 + tanh(x/2))`` (overflow-safe); any shape."""
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def smoothstep(x):
+    """``S(x) = x^2 (3 - 2x)`` on ``[0, 1]``, clipped outside (C^1, ``S(0) = 0``, ``S(1) = 1``); any shape."""
+    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
 if HAVE_NUMBA:
     _PI = math.pi
+
+    def _scalar(*tys) -> bool:
+        return all(isinstance(t, (_types.Number, _types.Boolean)) for t in tys)
 
     @_overload(wrap_angle, jit_options=_JIT_OPTIONS)
     def _wrap_angle_scalar(a):
@@ -155,4 +202,37 @@ if HAVE_NUMBA:
                     cd = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0 - d2 * (1.0 / 40320.0))))
                     return s * cd + c * sd, c * cd - s * sd
                 return math.sin(th2), math.cos(th2)
+            return impl
+
+    @_overload(minimum)
+    def _minimum_scalar(a, b):
+        if _scalar(a, b):
+            def impl(a, b):
+                if a != a or b != b:
+                    return a + b
+                return a if a < b else b
+            return impl
+
+    @_overload(maximum)
+    def _maximum_scalar(a, b):
+        if _scalar(a, b):
+            def impl(a, b):
+                if a != a or b != b:
+                    return a + b
+                return a if a > b else b
+            return impl
+
+    @_overload(sigmoid, jit_options=_JIT_OPTIONS)
+    def _sigmoid_scalar(x):
+        if _scalar(x):
+            def impl(x):  # libm's tanh costs ~3 exps; equal to the array form up to rounding
+                return 1.0 / (1.0 + math.exp(-x))
+            return impl
+
+    @_overload(smoothstep)
+    def _smoothstep_scalar(x):
+        if _scalar(x):
+            def impl(x):
+                y = minimum(maximum(x, 0.0), 1.0)  # nan stays nan
+                return y * y * (3.0 - 2.0 * y)
             return impl
