@@ -20,7 +20,8 @@ carries :func:`physics_fingerprint`.
 
     * the plant, sensing, RNG and the env core (``sim/``): ``dynamics.py``
       (eqs. 2-3), ``formation.py`` (eqs. 1, 5-8), ``reference.py`` (eq. 4),
-      ``obstacles.py``, ``rng.py`` (random streams), ``core.py`` (composition,
+      ``obstacles.py``, ``rng.py`` (random streams), ``outcomes.py`` (rewards,
+      divergence codes), ``core.py`` (composition,
       noise, observation, divergence), ``step_kernel.py`` (the fused numba step),
       ``config.py`` (defaults, aliases and validation of every field),
       ``elementwise.py`` (the scalar/array helpers of every equation and
@@ -63,7 +64,7 @@ __all__ = ["FINGERPRINT_MODULES", "FINGERPRINT_SCENARIOS", "commit", "physics_fi
 #: Package modules hashed by :func:`physics_fingerprint` (paths relative to the package).
 FINGERPRINT_MODULES = (
     "sim/dynamics.py", "sim/formation.py", "sim/reference.py", "sim/obstacles.py", "sim/rng.py", "sim/core.py",
-    "sim/step_kernel.py", "sim/config.py", "sim/elementwise.py", "sim/layouts.py",
+    "sim/step_kernel.py", "sim/config.py", "sim/elementwise.py", "sim/layouts.py", "sim/outcomes.py",
     "sim/knn_sensing.py", "controllers/laws.py", "controllers/policies.py", "controllers/sample_kernel.py",
     "controllers/safety.py", "bench/rollout.py", "bench/metrics.py",
 )

@@ -25,8 +25,10 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from ..sim.core import RAW_FLOAT_FIELDS, RawStep
-from .numeric_infos import CAUSE_NONE, numeric_batch_infos
+from ..sim.core import RawStep, info_dict
+from ..sim.layouts import FR
+from ..sim.outcomes import CAUSE_NONE
+from .numeric_infos import numeric_batch_infos
 
 __all__ = ["AGENT_INFO_KEYS", "ENV_INFO_KEYS", "AgentColumns", "InfoBuilder", "rows_of"]
 
@@ -39,15 +41,12 @@ AGENT_INFO_KEYS = (
 #: info keys with one value per environment, ``(E,)`` in the batched face.
 ENV_INFO_KEYS = ("t", "diverged", "divergence_cause", "divergence_time")
 
-# rows of RawStep.fr (packed float fields) by info key
-_SEP, _BRG, _CO, _CR, _RF, _RE, _RC = (RAW_FLOAT_FIELDS.index(k) for k in (
-    "separation_error", "bearing_error", "clearance_obstacles", "clearance_robots",
-    "reward_formation", "reward_effort", "reward_collision"))
-
-
-# the per-agent dicts unpack these 7 rows in this order (a fancy index only if the packed layout differs)
-_FR_ORDER = None if (_SEP, _BRG, _CO, _CR, _RF, _RE, _RC) == tuple(range(len(RAW_FLOAT_FIELDS))) else np.array(
-    [_SEP, _BRG, _CO, _CR, _RF, _RE, _RC])
+# the per-agent dicts unpack these 7 rows of RawStep.fr in this order (a fancy index only if the packed
+# layout differs)
+_F = FR.at
+_FR_ROWS = (_F.SEPARATION_ERROR, _F.BEARING_ERROR, _F.CLEARANCE_OBSTACLES, _F.CLEARANCE_ROBOTS, _F.REWARD_FORMATION,
+            _F.REWARD_EFFORT, _F.REWARD_COLLISION)
+_FR_ORDER = None if _FR_ROWS == tuple(range(FR.n)) else np.array(_FR_ROWS)
 
 
 class AgentColumns(NamedTuple):
@@ -75,29 +74,11 @@ def rows_of(raw: RawStep, rows: np.ndarray) -> RawStep:
 
 
 def _info_dict(fr: np.ndarray, br: np.ndarray, c: AgentColumns, **env: np.ndarray) -> dict[str, np.ndarray]:
-    """The info keys in their documented order from the packed blocks ``fr`` / ``br`` (of ``c`` or
-    converted copies) and the per-environment values ``env`` (``t``, ``diverged``, ``divergence_cause``,
-    ``divergence_time``); the arrays keep the blocks' leading shape (``(E, A)`` or ``(A,)``)."""
-    return {
-        "t": env["t"],
-        "separation_error": fr[_SEP],
-        "bearing_error": fr[_BRG],
-        "ref_error": c.ref_error,
-        "pose": c.pose,
-        "velocity": c.velocity,
-        "tau": c.tau,
-        "clearance": np.minimum(fr[_CO], fr[_CR]),
-        "clearance_obstacles": fr[_CO],
-        "clearance_robots": fr[_CR],
-        "collision": br[0],
-        "saturated": br[1],
-        "diverged": env["diverged"],
-        "divergence_cause": env["divergence_cause"],
-        "divergence_time": env["divergence_time"],
-        "reward_formation": fr[_RF],
-        "reward_effort": fr[_RE],
-        "reward_collision": fr[_RC],
-    }
+    """The info keys in their documented order (:func:`~rise_formation_env.sim.core.info_dict`) from the
+    packed blocks ``fr`` / ``br`` (of ``c`` or converted copies) and the per-environment values ``env``
+    (``t``, ``diverged``, ``divergence_cause``, ``divergence_time``); the arrays keep the blocks' leading
+    shape (``(E, A)`` or ``(A,)``)."""
+    return info_dict(fr, br, ref_error=c.ref_error, pose=c.pose, velocity=c.velocity, tau=c.tau, **env)
 
 
 class InfoBuilder:
@@ -159,15 +140,9 @@ class InfoBuilder:
             raw = rows_of(raw, rows)
         c = self.select(raw)
         d_at = core.diverged_at.copy() if rows is None else core.diverged_at[rows]
-        cause = core._cause_names[raw.cause]
+        cause = core.cause_names[raw.cause]
         info = _info_dict(c.fr, c.br, c, t=raw.t, diverged=raw.be[0], divergence_cause=cause, divergence_time=d_at)
-        robots = {k: raw.fr[i] for i, k in enumerate(RAW_FLOAT_FIELDS)}
-        robots.update(
-            t=raw.t, ref_error=raw.ref_error, pose=raw.pose, velocity=raw.velocity, tau=raw.tau,
-            collision=raw.br[0], saturated=raw.br[1], diverged=raw.be[0], divergence_cause=cause,
-            divergence_time=d_at,
-        )
-        info["robots"] = robots
+        info["robots"] = core.info_arrays(raw, divergence_time=d_at)
         if self.mode == "numeric":
             numeric_batch_infos(info, raw.cause)
         return info

@@ -31,19 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.step_kernel import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED
+from ..sim import outcomes
+from ..sim.outcomes import CAUSE_NONE
 
 __all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_batch_infos", "INFO_DTYPES"]
 
 #: Code table of ``infos[agent]["divergence_cause"]`` in numeric mode: code -> what diverged.
 #: The default-mode string (with the scenario's thresholds) is ``divergence_cause(code, config)``.
-DIVERGENCE_CAUSES: dict[int, str] = {
-    CAUSE_NONE: "none",
-    CAUSE_NONFINITE: "non-finite state",
-    CAUSE_SPEED: "|v| > termination.max_speed",
-    CAUSE_OMEGA: "|omega| > termination.max_omega",
-    CAUSE_ERROR: "formation error > termination.max_error_factor L_d",
-}
+#: (The simulator's one table, :data:`rise_formation_env.sim.outcomes.DIVERGENCE_CAUSES`.)
+DIVERGENCE_CAUSES: dict[int, str] = {code: what for code, (what, _) in outcomes.DIVERGENCE_CAUSES.items()}
 
 #: dtype of every numeric info key (the shapes are in the module docstring).
 INFO_DTYPES: dict[str, np.dtype] = {
@@ -71,9 +67,7 @@ def divergence_cause(code: int, config=None) -> str:
         raise ValueError(f"divergence_cause: code in {sorted(DIVERGENCE_CAUSES)}, got {code!r}")
     if config is None:
         return DIVERGENCE_CAUSES[c]
-    tc = config.termination
-    return ("", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
-            f"formation error > {tc.max_error_factor} L_d")[c]
+    return outcomes.cause_texts(config.termination)[c]
 
 
 def numeric_batch_infos(info: dict, cause: np.ndarray) -> dict:

@@ -395,7 +395,7 @@ def batch_infos(infos: dict) -> dict:
     come from ``infos["final_info"]``, i.e. they describe the ending step, not
     the new episode. Keys: the core's info keys (``t``, ``separation_error``,
     ``bearing_error``, ``ref_error`` ``(E, 3)``, ``pose``, ``velocity``,
-    ``tau``, ``clearance_obstacles``, ``clearance_robots``, ``collision``,
+    ``tau``, ``clearance``, ``clearance_obstacles``, ``clearance_robots``, ``collision``,
     ``saturated``, ``diverged``, ``divergence_cause``, the reward terms) and
     ``divergence_time`` (NaN when not diverged).
     """

@@ -38,7 +38,7 @@ import time
 import numpy as np
 
 from . import dynamics as dyn
-from . import step_kernel as kernels, layouts, randomization, rng, knn_sensing as sensing
+from . import step_kernel as kernels, layouts, outcomes, randomization, rng, knn_sensing as sensing
 from .config import ScenarioConfig
 from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
                         reference_position, wrap_angle)
@@ -46,6 +46,7 @@ from .obstacles import ObstacleArrays, circle_positions, circle_velocities, comp
 from .reference import ReferenceProfile, compile_reference, reference_rk4
 
 __all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
+           "info_dict",
            "BACKENDS", "default_backend", "MAX_ROBOT_SLOTS", "memory_estimate"]
 
 # simulation backends of :class:`FormationCore` and their default: one definition for the core
@@ -102,8 +103,50 @@ class StepResult:
 RAW_FLOAT_FIELDS = kernels.FR_FIELDS
 
 
-_FR_CLEARANCE = np.array([RAW_FLOAT_FIELDS.index("clearance_obstacles"), RAW_FLOAT_FIELDS.index("clearance_robots")])
-_FR_FINITE = np.array([k for k in range(len(RAW_FLOAT_FIELDS)) if k not in _FR_CLEARANCE])
+#: rows of :attr:`RawStep.fr` / :attr:`RawStep.br` (:data:`.layouts.FR`, :data:`.layouts.BR`)
+_F, _B = layouts.FR.at, layouts.BR.at
+_FR_CLEARANCE = np.array([_F.CLEARANCE_OBSTACLES, _F.CLEARANCE_ROBOTS])
+_FR_FINITE = np.array([k for k in range(layouts.FR.n) if k not in _FR_CLEARANCE])
+
+
+def info_dict(fr: np.ndarray, br: np.ndarray, *, t, ref_error, pose, velocity, tau, diverged, divergence_cause,
+              divergence_time=None) -> dict:
+    """The info keys of a step in their documented order, from its packed blocks.
+
+    Args:
+        fr: ``(FR.n, ...)`` float fields (:data:`.layouts.FR`); br: ``(BR.n, ...)`` bool fields
+            (:data:`.layouts.BR`); ``...`` is ``(E, N)``, ``(E, A)`` or ``(A,)`` (the rows are views).
+        t, ref_error, pose, velocity, tau, diverged, divergence_cause: the other values, as they are.
+        divergence_time: added after ``divergence_cause`` when given (the faces' infos).
+
+    Returns:
+        ``t``, ``separation_error``, ``bearing_error``, ``ref_error``, ``pose``, ``velocity``, ``tau``,
+        ``clearance`` (the smaller of the next two), ``clearance_obstacles``, ``clearance_robots``,
+        ``collision``, ``saturated``, ``diverged``, ``divergence_cause`` [, ``divergence_time``],
+        ``reward_formation``, ``reward_effort``, ``reward_collision``.
+    """
+    info = {
+        "t": t,
+        "separation_error": fr[_F.SEPARATION_ERROR],
+        "bearing_error": fr[_F.BEARING_ERROR],
+        "ref_error": ref_error,
+        "pose": pose,
+        "velocity": velocity,
+        "tau": tau,
+        "clearance": np.minimum(fr[_F.CLEARANCE_OBSTACLES], fr[_F.CLEARANCE_ROBOTS]),
+        "clearance_obstacles": fr[_F.CLEARANCE_OBSTACLES],
+        "clearance_robots": fr[_F.CLEARANCE_ROBOTS],
+        "collision": br[_B.COLLISION],
+        "saturated": br[_B.SATURATED],
+        "diverged": diverged,
+        "divergence_cause": divergence_cause,
+    }
+    if divergence_time is not None:
+        info["divergence_time"] = divergence_time
+    info["reward_formation"] = fr[_F.REWARD_FORMATION]
+    info["reward_effort"] = fr[_F.REWARD_EFFORT]
+    info["reward_collision"] = fr[_F.REWARD_COLLISION]
+    return info
 
 
 class RawStep(NamedTuple):
@@ -242,12 +285,9 @@ class FormationCore:
         self._finite_ref: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._finite_overlay: list = []
         self._seeded = np.zeros(E, dtype=bool)
-        tc = config.termination
-        self._cause_names = np.array(
-            ["", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
-             f"formation error > {tc.max_error_factor} L_d"]
-        )
-        self._cause_sorter = np.argsort(self._cause_names)
+        #: ``(5,)`` str array: the ``divergence_cause`` text of every :attr:`RawStep.cause` code
+        #: (:func:`.outcomes.cause_texts` with this scenario's thresholds; index 0, not diverged: ``""``)
+        self.cause_names = np.array(outcomes.cause_texts(config.termination))
         #: numba backend: :meth:`step_raw` writes into two output blocks in turn (each one overwritten
         #: two steps later) instead of fresh arrays. Only for a face that copies everything it hands out
         #: (the ParallelEnv sets it); off by default, so the :class:`RawStep` contract ("fresh arrays") holds.
@@ -340,12 +380,8 @@ class FormationCore:
         if res is not None:
             res.terminated[idx] = False
             res.truncated[idx] = False
-        if self.backend == "numba":
-            raw = self._last_raw
-            self._remember_reset(mask, raw.pose, raw.velocity, raw.fr)
-        else:
-            i = res.info
-            self._remember_reset(mask, i["pose"], i["velocity"], np.stack([i[k] for k in RAW_FLOAT_FIELDS]))
+        raw = self._last_raw
+        self._remember_reset(mask, raw.pose, raw.velocity, raw.fr)
         return res
 
     # ------------------------------------------------------------------
@@ -480,27 +516,24 @@ class FormationCore:
         obs[..., lay["is_root"]] = self.is_root[:, None]
         self._sense_extra(obs)
         # reward terms
-        form = np.abs(sep_err) + np.abs(brg_err)
-        form[:, 0] = np.hypot(ref_err[:, 0], ref_err[:, 1]) + np.abs(ref_err[:, 2])
-        effort = np.sum(tau * tau, axis=-1) / self.tau_max**2
+        tau = np.asarray(tau, dtype=np.float64)
         collided = near.collision
         rw = cfg.reward
-        reward = -rw.formation * form - rw.effort * effort - rw.collision * collided
+        form = outcomes.formation_error(np.arange(N) == 0, ref_err[:, None, 0], ref_err[:, None, 1], ref_err[:, None, 2],
+                                        sep_err, brg_err)
+        r_form, r_effort, r_coll = outcomes.reward_terms(form, tau[..., 0], tau[..., 1], collided, self.tau_max**2,
+                                                         rw.formation, rw.effort, rw.collision)
+        reward = r_form + r_effort + r_coll
         # divergence
         tc = cfg.termination
         finite = np.all(np.isfinite(q), axis=(-1, -2)) & np.all(np.isfinite(vel), axis=(-1, -2))
         runaway_v = np.any(np.abs(vel[..., 0]) > tc.max_speed, axis=-1)
         runaway_w = np.any(np.abs(vel[..., 1]) > tc.max_omega, axis=-1)
-        scale = tc.max_error_factor * np.where(
-            self.is_root, np.max(self.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, self.sep_d)
-        runaway_e = np.any(np.abs(sep_err) > scale, axis=-1) | (np.hypot(ref_err[:, 0], ref_err[:, 1]) > scale[..., 0])
-        cause = np.where(
-            ~finite, "non-finite state",
-            np.where(runaway_v, f"|v| > {tc.max_speed} m/s",
-                     np.where(runaway_w, f"|omega| > {tc.max_omega} rad/s",
-                              np.where(runaway_e, f"formation error > {tc.max_error_factor} L_d", ""))),
-        )
-        diverged = (cause != "") & active
+        scale = outcomes.divergence_scale(tc.max_error_factor, self.is_root, self.sep_d)
+        runaway_e = (np.any(np.abs(sep_err) > scale, axis=-1)
+                     | (np.sqrt(ref_err[:, 0] * ref_err[:, 0] + ref_err[:, 1] * ref_err[:, 1]) > scale[..., 0]))
+        cause = outcomes.divergence_code(finite, runaway_v, runaway_w, runaway_e)
+        diverged = (cause != outcomes.CAUSE_NONE) & active
         newly = diverged & np.isnan(self.diverged_at)
         self.diverged_at = np.where(newly, self.t, self.diverged_at)
         if np.any(~np.isfinite(obs)):
@@ -512,26 +545,19 @@ class FormationCore:
         self.done = self.done | terminated | truncated
         self.obs = obs
         sat = np.zeros((E, N), dtype=bool) if saturated is None else saturated
-        info = {
-            "t": self.t.copy(),
-            "separation_error": sep_err,
-            "bearing_error": brg_err,
-            "ref_error": ref_err,
-            "pose": q.copy(),
-            "velocity": vel.copy(),
-            "tau": np.asarray(tau, dtype=np.float64).copy(),
-            "clearance_obstacles": near.clearance_obstacles,
-            "clearance_robots": near.clearance_robots,
-            "collision": collided,
-            "saturated": sat,
-            "diverged": diverged,
-            "divergence_cause": np.where(diverged, cause, ""),
-            "reward_formation": -rw.formation * form,
-            "reward_effort": -rw.effort * effort,
-            "reward_collision": -rw.collision * collided.astype(np.float64),
-        }
-        self.last_info = info
-        return StepResult(obs, reward, terminated, truncated, info)
+        fr = np.empty((layouts.FR.n, E, N))
+        fr[_F.SEPARATION_ERROR], fr[_F.BEARING_ERROR] = sep_err, brg_err
+        fr[_F.CLEARANCE_OBSTACLES], fr[_F.CLEARANCE_ROBOTS] = near.clearance_obstacles, near.clearance_robots
+        fr[_F.REWARD_FORMATION], fr[_F.REWARD_EFFORT], fr[_F.REWARD_COLLISION] = r_form, r_effort, r_coll
+        br = np.empty((layouts.BR.n, E, N), dtype=bool)
+        br[_B.COLLISION], br[_B.SATURATED] = collided, sat
+        raw = RawStep(obs, reward, fr, br, q.copy(), vel.copy(), tau.copy(), self.t.copy(), ref_err,
+                      np.stack((diverged, terminated, truncated)), np.where(diverged, cause, outcomes.CAUSE_NONE
+                                                                            ).astype(np.int8))
+        self._last_raw = raw
+        self._last_info = None
+        be = raw.be
+        return StepResult(obs, reward, be[1], be[2], self.last_info)
 
     # ------------------------------------------------------------------
     # Raw outputs (what the faces consume; cheap to produce)
@@ -545,7 +571,8 @@ class FormationCore:
             out = self._step_numba(actions)
         else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                out = self._raw_from_result(self.step(actions))
+                self.step(actions)
+                out = self._last_raw
         be0 = out.be[0]
         if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
             self._hold_last_finite(out)
@@ -624,8 +651,8 @@ class FormationCore:
         for a in (self.q, self.vel):
             if not np.isfinite(a[bad]).all():
                 a[bad] = np.nan_to_num(a[bad], nan=0.0, posinf=0.0, neginf=0.0)
-        if self._last_raw is None:  # numpy backend: the info dict the faces may read
-            self._last_info = self._info_from_raw(out)
+        if self._last_raw is out:  # the info dict, if built, follows the fixed outputs
+            self._last_info = None
 
     def reset_raw(self, mask: np.ndarray | None = None, seeds: list[int | None] | None = None) -> RawStep:
         """:meth:`reset` returning the packed :class:`RawStep` arrays (rows of the
@@ -638,7 +665,8 @@ class FormationCore:
             finally:
                 self._raw_reset = False
             return self._last_raw
-        return self._raw_from_result(self.reset(mask, seeds))
+        self.reset(mask, seeds)
+        return self._last_raw
 
     @property
     def last_info(self) -> dict:
@@ -652,41 +680,19 @@ class FormationCore:
         self._last_info = value
         self._last_raw = None
 
-    def _raw_from_result(self, res: StepResult) -> RawStep:
-        i = res.info
-        fr = np.stack([i[k] for k in RAW_FLOAT_FIELDS])
-        br = np.stack((i["collision"], i["saturated"]))
-        be = np.stack((i["diverged"], res.terminated, res.truncated))
-        cause = np.searchsorted(self._cause_names, i["divergence_cause"], sorter=self._cause_sorter)
-        cause = self._cause_sorter[np.minimum(cause, len(self._cause_names) - 1)].astype(np.int8)
-        return RawStep(res.obs, res.reward, fr, br, i["pose"], i["velocity"], i["tau"], i["t"], i["ref_error"],
-                       be, cause)
-
     def _info_from_raw(self, raw: RawStep) -> dict:
-        fr, br = raw.fr, raw.br
-        info = {
-            "t": raw.t,
-            "separation_error": fr[0],
-            "bearing_error": fr[1],
-            "ref_error": raw.ref_error,
-            "pose": raw.pose,
-            "velocity": raw.velocity,
-            "tau": raw.tau,
-            "clearance_obstacles": fr[2],
-            "clearance_robots": fr[3],
-            "collision": br[0],
-            "saturated": br[1],
-            "diverged": raw.be[0],
-            "divergence_cause": self._cause_names[raw.cause],
-            "reward_formation": fr[4],
-            "reward_effort": fr[5],
-            "reward_collision": fr[6],
-        }
-        return info
+        return self.info_arrays(raw)
+
+    def info_arrays(self, raw: RawStep, divergence_time: np.ndarray | None = None) -> dict:
+        """The info dict of a packed step over all robots: :func:`info_dict` of ``raw`` with this
+        scenario's cause texts (and ``divergence_time`` when given)."""
+        return info_dict(raw.fr, raw.br, t=raw.t, ref_error=raw.ref_error, pose=raw.pose, velocity=raw.velocity,
+                         tau=raw.tau, diverged=raw.be[0], divergence_cause=self.cause_names[raw.cause],
+                         divergence_time=divergence_time)
 
     def cause_name(self, code: int) -> str:
         """Divergence cause string of a :attr:`RawStep.cause` code."""
-        return str(self._cause_names[code])
+        return str(self.cause_names[code])
 
     # ------------------------------------------------------------------
     # Compiled backend (same computation as step/_observe above, fused)
@@ -817,8 +823,8 @@ class FormationCore:
         E, N = self.num_envs, self.n_robots
         empty = np.empty
         return RawStep(
-            empty((E, N, self.obs_dim)), empty((E, N)), empty((len(RAW_FLOAT_FIELDS), E, N)),
-            empty((2, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
+            empty((E, N, self.obs_dim)), empty((E, N)), empty((layouts.FR.n, E, N)),
+            empty((layouts.BR.n, E, N), dtype=bool), empty((E, N, 3)), empty((E, N, 2)),
             empty((E, N, 2)), empty(E), empty((E, 3)), empty((3, E), dtype=bool), empty(E, dtype=np.int8),
         )
 

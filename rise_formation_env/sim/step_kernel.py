@@ -58,11 +58,13 @@ import math
 
 import numpy as np
 
-from . import dynamics, elementwise, formation, layouts, obstacles, reference, rng
+from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng
 from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
 from .obstacles import circle_edge, path_point, sensed_reading, wall_edge
+from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
+from .outcomes import divergence_code, formation_error, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
 from .rng import mix, normal_pair, stream_base, uniform_at
 
@@ -101,7 +103,6 @@ PARALLEL_MIN_ENVS = 64
 FR_FIELDS = layouts.FR.names()
 #: per-robot bool outputs ``br[k]`` (shape ``(BR.n, E, N)``; :data:`layouts.BR`).
 BR_FIELDS = layouts.BR.names()
-CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3, 4
 
 # column offsets (namedtuples of ints: numba compile-time constants)
 S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
@@ -113,7 +114,7 @@ OBS_BASE = layouts.OBS.n
 _STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
 _STREAM_NOISE = np.uint64(rng.STREAM_NOISE)
 #: the modules whose equations the kernels compile in (their sources key the disk cache)
-_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, reference, rng)
+_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng)
 
 
 def pack_params(core) -> dict:
@@ -131,8 +132,7 @@ def pack_params(core) -> dict:
     P[..., PP.M], P[..., PP.M22], P[..., PP.A], P[..., PP.D], P[..., PP.R], P[..., PP.RW] = p.m, p.m22, p.a, p.d, p.R, p.r
     P[..., layouts.P.slice("mu")] = p.mu
     P[..., PP.SEP], P[..., PP.BRG], P[..., PP.ROOT] = core.sep_d, core.brg_d, core.is_root
-    P[..., PP.SCALE] = tc.max_error_factor * np.where(
-        core.is_root, np.max(core.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, core.sep_d)
+    P[..., PP.SCALE] = outcomes.divergence_scale(tc.max_error_factor, core.is_root, core.sep_d)
     sc = np.zeros(layouts.SC.n)
     sc[S.DT], sc[S.SUBSTEPS], sc[S.TAU_MAX] = core.dt, core.substeps, core.tau_max
     sc[S.VELMODE], sc[S.KP], sc[S.KI] = core.velocity_mode, ac.inner_kp, ac.inner_ki
@@ -489,16 +489,13 @@ if HAVE_NUMBA:
             obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
             obs[e, j, O.IS_ROOT] = P[e, j, PP.ROOT]
             # reward terms
-            form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
+            form = formation_error(j == 0, re0, re1, re2, sep_err, brg_err)
             t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
-            effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
-            cf = 1.0 if coll else 0.0
-            reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
+            rf, re_, rc = reward_terms(form, t0_, t1_, coll, sc[S.TAU_MAX_SQ], sc[S.WF], sc[S.WE], sc[S.WC])
+            reward[e, j] = rf + re_ + rc
             fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
             fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
-            fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
-            fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
-            fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
+            fr[F.REWARD_FORMATION, e, j], fr[F.REWARD_EFFORT, e, j], fr[F.REWARD_COLLISION, e, j] = rf, re_, rc
             br[B.COLLISION, e, j] = coll
             pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
             velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
@@ -543,15 +540,7 @@ if HAVE_NUMBA:
                         obs[e, j, k] = 0.0
                 if not math.isfinite(reward[e, j]):
                     reward[e, j] = -1e6
-        code = CAUSE_NONE
-        if not finite:
-            code = CAUSE_NONFINITE
-        elif run_v:
-            code = CAUSE_SPEED
-        elif run_w:
-            code = CAUSE_OMEGA
-        elif run_e:
-            code = CAUSE_ERROR
+        code = divergence_code(finite, run_v, run_w, run_e)
         diverged = code != CAUSE_NONE and active
         if diverged and math.isnan(div_at[e]):
             div_at[e] = te
