@@ -42,8 +42,11 @@ def _with_zeros(a):
 
 # (function, argument arrays): floats drawn where the equation is used
 CASES = {
-    "kinematics_rates": (dynamics.kinematics_rates, lambda: (*np.split(np.stack([np.sin(t := _u(-4, 4)), np.cos(t)]),
-                                                                                 2), _u(-3, 3), _u(-2, 2), _u(0, .5))),
+    "point_velocity": (dynamics.point_velocity, lambda: (*np.split(np.stack([np.sin(t := _u(-4, 4)), np.cos(t)]), 2),
+                                                         _u(-3, 3), _u(-2, 2), _u(0, .5))),
+    "plant_rates": (dynamics.plant_rates, lambda: (np.sin(t := _u(-4, 4)), np.cos(t), _u(-3, 3), _u(-2, 2), _u(-50, 50),
+                                                   _u(-5, 5), _u(-1, 1), _u(-1, 1), _u(5, 12), _u(1, 3), _u(0, .2),
+                                                   _u(.1, .5), _u(0, 1), _u(0, 1), _u(0, 1), _u(0, 1))),
     "coriolis_terms": (dynamics.coriolis_terms, lambda: (_u(-3, 3), _u(-2, 2), _u(5, 12), _u(0, .2))),
     "friction_terms": (dynamics.friction_terms, lambda: (_with_zeros(_u(-3, 3)), _with_zeros(_u(-2, 2)), _u(0, 2),
                                                          _u(0, 2), _u(0, 2), _u(0, 2))),
@@ -76,8 +79,9 @@ CASES = {
                                                 _u(.5, 2))),
     "sensed_reading": (obstacles.sensed_reading, lambda: (_u(-1, 8), _u(-3, 3), _u(-3, 3), _u(-4, 4), _u(4, 6),
                                                           _u(0, .2))),
-    "path_point": (obstacles.path_point, lambda: (_u(0, 20), np.full(N, 10.0), R.uniform(size=N) < .5,
-                                                  _u(0, 5), _u(-3, 3), _u(-3, 3), np.cos(t := _u(-4, 4)), np.sin(t))),
+    "path_arc": (obstacles.path_arc, lambda: (_u(0, 20), np.full(N, 10.0), R.uniform(size=N) < .5)),
+    "path_point": (obstacles.path_point, lambda: (_u(0, 10), _u(0, 5), _u(-3, 3), _u(-3, 3), np.cos(t := _u(-4, 4)),
+                                                  np.sin(t))),
     "wrap_angle": (elementwise.wrap_angle, lambda: (np.concatenate((_u(-20, 20, N - 4), [np.pi, -np.pi, 3 * np.pi,
                                                                                         0.0])),)),
     "sign": (elementwise.sign, lambda: (np.concatenate((_u(-2, 2, N - 3), [0.0, -0.0, np.nan])),)),
@@ -161,7 +165,7 @@ def test_normal_stream_statistics():
 
 
 def test_hand_worked_values():
-    assert dynamics.kinematics_rates(0.0, 1.0, 2.0, 3.0, 0.5) == (2.0, 1.5, 3.0)
+    assert dynamics.point_velocity(0.0, 1.0, 2.0, 3.0, 0.5) == (2.0, 1.5)
     assert dynamics.coriolis_terms(2.0, 3.0, 10.0, 0.1) == pytest.approx((-9.0, 6.0))
     assert dynamics.friction_terms(-2.0, 0.0, 1.0, 2.0, 3.0, 4.0) == (-5.0, 0.0)
     f, n = dynamics.body_inputs(1.0, 0.5, 0.2, 0.05)
@@ -199,8 +203,9 @@ def test_hand_worked_values():
     assert obstacles.sensed_reading(6.0, 1.0, 0.0, 0.0, 5.0, 0.1) == (5.0, 0.0)
     assert obstacles.sensed_reading(0.01, 0.0, 1.0, 0.0, 5.0, 0.1) == pytest.approx((0.1, np.pi / 2))
     # ping-pong path of length 10: at s_raw = 12 it is 2 m back from the end, on the last segment
-    assert obstacles.path_point(12.0, 10.0, False, 5.0, 5.0, 0.0, 1.0, 0.0) == (8.0, 0.0)
-    assert obstacles.path_point(12.0, 10.0, True, 5.0, 5.0, 0.0, 1.0, 0.0) == (10.0, 0.0)  # loop: clipped
+    assert obstacles.path_arc(12.0, 10.0, False) == (True, 8.0)
+    assert obstacles.path_arc(12.0, 10.0, True) == (False, 10.0)  # loop: clipped
+    assert obstacles.path_point(8.0, 5.0, 5.0, 0.0, 1.0, 0.0) == (8.0, 0.0)
 
 
 def test_layouts_are_generated_from_their_tables():

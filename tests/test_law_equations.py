@@ -49,7 +49,6 @@ LAWS = {
     "avoidance_integral_terms (46)": (laws.avoidance_integral_terms, "xxpxxx"),
     "avoidance_velocity_terms (46)": (laws.avoidance_velocity_terms, "xxxxxxxxpxx"),
     "edge_point_terms": (laws.edge_point_terms, "pxx"),
-    "body_point_velocity_terms": (laws.body_point_velocity_terms, "xxxp"),
     "formation_relative_velocity_terms": (laws.formation_relative_velocity_terms, "xxxxpxxxx"),
     "lowpass_terms": (laws.lowpass_terms, "xxpp"),
     "predicted_distance_terms": (laws.predicted_distance_terms, "xxxxp"),

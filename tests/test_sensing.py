@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rise_formation_env import parallel_env
-from rise_formation_env.sim import knn_sensing as sensing
+from rise_formation_env.sim import dynamics, knn_sensing as sensing
 from rise_formation_env.sim.config import ConfigError, load_scenario
 from rise_formation_env.sim.core import OBS_DIM, FormationCore
 
@@ -145,7 +145,7 @@ def test_scalar_equations_match_hand_values():
     assert (float(s), float(nx), float(ny)) == pytest.approx((-0.5, 1.0, 0.0))
     s, nx, ny = sensing.wall_edge(3.0, 2.0, 0.0, 2.0, -1.0, 1.0)  # outside, nearest corner (2, 1)
     assert (float(s), float(nx), float(ny)) == pytest.approx((math.sqrt(2.0), -1 / math.sqrt(2), -1 / math.sqrt(2)))
-    vx, vy = sensing.disc_velocity(2.0, 1.0, math.pi / 2, 0.2)
+    vx, vy = dynamics.point_velocity(math.sin(math.pi / 2), math.cos(math.pi / 2), 2.0, 1.0, 0.2)  # eq. (2)
     assert (float(vx), float(vy)) == pytest.approx((-0.2, 2.0))
     x, y, rvx, rvy = sensing.sensed_point(2.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, math.pi / 2, 0, 0, 0, 0, 0.1, 0.05,
                                           0.25, 0.05)

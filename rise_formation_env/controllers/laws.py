@@ -276,6 +276,7 @@ def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
     return out
 
 
+from ..sim.dynamics import point_velocity as _point_velocity  # noqa: E402  (eq. 2, defined once)
 from ..sim.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402  (B^-1, defined once)
 
 
@@ -391,14 +392,6 @@ def edge_point_terms(s, theta_js, theta_ij):
     """Nearest edge point in leader-aligned axes: ``s (cos φ, sin φ)``, ``φ = wrap(θ_js - θ_ij)``."""
     phi = _wrap(theta_js - theta_ij)
     return s * np.cos(phi), s * np.sin(phi)
-
-
-@jitable
-def body_point_velocity_terms(v, omega, heading, ahead):
-    """Velocity of the point ``ahead`` m in front of the axle in axes rotated by ``heading``."""
-    c = np.cos(heading)
-    s = np.sin(heading)
-    return v * c - ahead * omega * s, v * s + ahead * omega * c
 
 
 @jitable
@@ -1324,12 +1317,14 @@ def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLi
 
 
 def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
-    """Velocity of the robot point ``ahead`` m in front of the axle (the
+    """Velocity (eq. 2, :func:`~rise_formation_env.sim.dynamics.point_velocity`) of the robot point ``ahead`` m
+    in front of the axle (the
     collision disc centre: ``d - body_offset``), in axes rotated by
     ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
     leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
     Shapes ``(...)`` -> ``(..., 2)``."""
-    return _stack2(*body_point_velocity_terms(v, omega, heading, ahead))
+    h = np.asarray(heading)
+    return _stack2(*_point_velocity(np.sin(h), np.cos(h), v, omega, ahead))
 
 
 def formation_relative_velocity(

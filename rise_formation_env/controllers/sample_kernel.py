@@ -498,7 +498,7 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
         abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
     # 1. edge point (leader-aligned axes) and its formation-relative velocity
     px, py = laws.edge_point_terms(s, ths, th_ij)
-    u0, u1 = laws.body_point_velocity_terms(v, w, -th_ij, P[P_BODY_AHEAD])
+    u0, u1 = _dynamics.point_velocity(math.sin(-th_ij), math.cos(-th_ij), v, w, P[P_BODY_AHEAD])
     if jumped:  # a new nearest object: first taken to move with the formation
         pd0 = 0.0
         pd1 = 0.0

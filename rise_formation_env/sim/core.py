@@ -40,8 +40,8 @@ import numpy as np
 from . import dynamics as dyn
 from . import step_kernel as kernels, layouts, outcomes, randomization, rng, knn_sensing as sensing
 from .config import ScenarioConfig
-from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, reference_error,
-                        reference_position, wrap_angle)
+from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, point_behind_pose,
+                        reference_error, reference_position, wrap_angle)
 from .obstacles import ObstacleArrays, circle_positions, circle_velocities, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference, reference_rk4
 
@@ -476,9 +476,7 @@ class FormationCore:
         ref_err = np.stack(reference_error(self.ref_pose[:, 0], self.ref_pose[:, 1], self.ref_pose[:, 2], q[:, 0, 0],
                                            q[:, 0, 1], rth, np.cos(rth), np.sin(rth), p.d[0]), axis=-1)
         # obstacle sensing
-        centers = np.stack(
-            (q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), axis=-1
-        )
+        centers = self.body_centers()
         cpos = circle_positions(self.obstacles, self.t)
         near = nearest_obstacle(centers, th, self.body_radius, cpos, self.obstacles)
         # noise, per control sample
@@ -810,8 +808,7 @@ class FormationCore:
         return q
 
     def _randomize_obstacles(self, idx: np.ndarray, keys: np.ndarray, ref0: np.ndarray, q: np.ndarray) -> None:
-        th = q[..., 2]
-        centres = np.stack((q[..., 0] - self.body_offset * np.cos(th), q[..., 1] - self.body_offset * np.sin(th)), -1)
+        centres = point_behind_pose(q, self.body_offset)
         dr = randomization.draw_obstacles(self.config.randomize.obstacles, keys, ref0, centres, self.body_radius)
         M0 = self._n_fixed_circles
         ob = self.obstacles
@@ -940,7 +937,7 @@ class FormationCore:
         th = self.q[..., 2]
         ahead = self.params.d - self.body_offset  # disc centre ahead of the axle
         with np.errstate(over="ignore", invalid="ignore"):
-            u = np.stack(sensing.disc_velocity(self.vel[..., 0], self.vel[..., 1], th, ahead), axis=-1)
+            u = np.stack(dyn.point_velocity(np.sin(th), np.cos(th), self.vel[..., 0], self.vel[..., 1], ahead), axis=-1)
         ob = self.obstacles
         M = ob.n_circles
         cpos = circle_positions(ob, self.t).reshape(E, M, 2)
@@ -972,7 +969,4 @@ class FormationCore:
 
     def body_centers(self) -> np.ndarray:
         """``(E, N, 2)`` disc centres (``body_offset`` behind the front point)."""
-        th = self.q[..., 2]
-        return np.stack(
-            (self.q[..., 0] - self.body_offset * np.cos(th), self.q[..., 1] - self.body_offset * np.sin(th)), -1
-        )
+        return point_behind_pose(self.q, self.body_offset)

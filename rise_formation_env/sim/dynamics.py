@@ -17,9 +17,10 @@ steps one environment or a batch of thousands. The 2x2 algebra is written out
 so that results do not depend on the batch size (bit for bit).
 
 The equations themselves are the :func:`~rise_formation_env.elementwise.jitable`
-scalar functions :func:`kinematics_rates` (2), :func:`coriolis_terms`,
+scalar functions :func:`point_velocity` (2), :func:`coriolis_terms`,
 :func:`friction_terms`, :func:`body_inputs`, :func:`wheel_torque_pair`,
-:func:`body_acceleration` (3), :func:`rk4_plant` and :func:`pi_velocity_loop`:
+:func:`body_acceleration` (3), :func:`plant_rates` (2)-(3), :func:`rk4_plant`
+and :func:`pi_velocity_loop`:
 the array functions below call them on arrays, the compiled kernel
 (:mod:`.kernels`) on scalars.
 """
@@ -44,7 +45,8 @@ __all__ = [
     "body_accelerations",
     "rk4_step",
     "kinetic_energy",
-    "kinematics_rates",
+    "point_velocity",
+    "plant_rates",
     "coriolis_terms",
     "friction_terms",
     "body_inputs",
@@ -61,12 +63,15 @@ __all__ = [
 
 
 @jitable
-def kinematics_rates(s, c, v, w, d):
-    """Eq. (2): ``(xdot, ydot, thdot) = (v c - d w s, v s + d w c, w)``.
+def point_velocity(s, c, v, w, ahead):
+    """Eq. (2): velocity ``(v c - ahead w s, v s + ahead w c)`` (m/s) of the robot point ``ahead`` m in front
+    of the axle centre; element-wise.
 
-    ``s``, ``c``: sin and cos of the heading; ``v`` (m/s), ``w`` (rad/s); ``d`` (m). Element-wise.
+    ``s``, ``c``: sin and cos of the heading (or of any angle: the velocity in axes rotated by it);
+    ``v`` (m/s), ``w`` (rad/s). ``ahead = d``: the front point's ``(xdot, ydot)`` of (2) (``thdot = w``);
+    ``ahead = d - body_offset``: the collision disc's centre.
     """
-    return v * c - d * w * s, v * s + d * w * c, w
+    return v * c - ahead * w * s, v * s + ahead * w * c
 
 
 @jitable
@@ -103,6 +108,15 @@ def body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4):
 
 
 @jitable(inline=True)
+def plant_rates(s, c, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4):
+    """Right-hand side of (2)-(3): ``(xdot, ydot, thdot, vdot, wdot)`` with ``(s, c)`` the sin and cos of the
+    heading (:func:`point_velocity` with ``ahead = d``, ``thdot = w``, :func:`body_acceleration`); element-wise."""
+    xd, yd = point_velocity(s, c, v, w, d)
+    vd, wd = body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    return xd, yd, w, vd, wd
+
+
+@jitable(inline=True)
 def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
     """One classical RK4 step of (2)-(3) with the inputs held; element-wise.
 
@@ -115,20 +129,16 @@ def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, m
     """
     h = 0.5 * dt
     s1, c1 = np.sin(th), np.cos(th)
-    xa, ya, ta = kinematics_rates(s1, c1, v, w, d)
-    va, wa = body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
-    v2, w2 = v + h * va, w + h * wa
+    xa, ya, ta, va, wa = plant_rates(s1, c1, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4)
     s2, c2 = sincos_near(s1, c1, th, th + h * ta)
-    xb, yb, tb = kinematics_rates(s2, c2, v2, w2, d)
-    vb, wb = body_acceleration(v2, w2, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
-    v3, w3 = v + h * vb, w + h * wb
+    xb, yb, tb, vb, wb = plant_rates(s2, c2, v + h * va, w + h * wa, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3,
+                                     mu4)
     s3, c3 = sincos_near(s1, c1, th, th + h * tb)
-    xc, yc, tc = kinematics_rates(s3, c3, v3, w3, d)
-    vc, wc = body_acceleration(v3, w3, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
-    v4, w4 = v + dt * vc, w + dt * wc
+    xc, yc, tc, vc, wc = plant_rates(s3, c3, v + h * vb, w + h * wb, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3,
+                                     mu4)
     s4, c4 = sincos_near(s1, c1, th, th + dt * tc)
-    xd, yd, td = kinematics_rates(s4, c4, v4, w4, d)
-    vd, wd = body_acceleration(v4, w4, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4)
+    xd, yd, td, vd, wd = plant_rates(s4, c4, v + dt * vc, w + dt * wc, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2,
+                                     mu3, mu4)
     k = dt / 6.0
     return (x + k * (xa + 2.0 * xb + 2.0 * xc + xd), y + k * (ya + 2.0 * yb + 2.0 * yc + yd),
             th + k * (ta + 2.0 * tb + 2.0 * tc + td), v + k * (va + 2.0 * vb + 2.0 * vc + vd),
@@ -190,7 +200,8 @@ def front_point_kinematics(q: np.ndarray, vel: np.ndarray, d: np.ndarray) -> np.
         ``(..., N, 3)``: ``(v cos th - d omega sin th, v sin th + d omega cos th, omega)``.
     """
     th = q[..., 2]
-    return np.stack(kinematics_rates(np.sin(th), np.cos(th), vel[..., 0], vel[..., 1], d), axis=-1)
+    w = vel[..., 1]
+    return np.stack((*point_velocity(np.sin(th), np.cos(th), vel[..., 0], w, d), w), axis=-1)
 
 
 def inertia_diag(p: PlantParams) -> np.ndarray:

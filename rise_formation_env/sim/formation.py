@@ -30,6 +30,7 @@ __all__ = [
     "build_graph",
     "wrap_angle",
     "axle_centre",
+    "point_behind_pose",
     "separation_bearing",
     "reference_position",
     "kinematic_error",
@@ -359,6 +360,21 @@ def build_graph(cfg: FormationConfig) -> FormationGraph:
 # ---------------------------------------------------------------------------
 
 
+def point_behind_pose(q: np.ndarray, dist: np.ndarray | float) -> np.ndarray:
+    """The point ``dist`` behind the front point of robots with pose ``q`` (:func:`point_behind` on poses).
+
+    Args:
+        q: ``(..., N, 3)`` front-point poses ``(x, y, theta)``.
+        dist: m, scalar or broadcastable to ``(..., N)``: ``d`` for the axle centre
+            (:func:`axle_centre`), ``robot.body_offset`` for the collision disc's centre.
+
+    Returns:
+        ``(..., N, 2)``: ``(x - dist cos theta, y - dist sin theta)``.
+    """
+    th = q[..., 2]
+    return np.stack(point_behind(q[..., 0], q[..., 1], np.cos(th), np.sin(th), dist), axis=-1)
+
+
 def axle_centre(q: np.ndarray, d: np.ndarray | float) -> np.ndarray:
     """Axle-centre position of robots with front-point pose ``q``.
 
@@ -370,8 +386,7 @@ def axle_centre(q: np.ndarray, d: np.ndarray | float) -> np.ndarray:
         ``(..., N, 2)``: ``(x - d cos theta, y - d sin theta)`` (the rear point
         of eq. 5).
     """
-    th = q[..., 2]
-    return np.stack(point_behind(q[..., 0], q[..., 1], np.cos(th), np.sin(th), d), axis=-1)
+    return point_behind_pose(q, d)
 
 
 def separation_bearing(

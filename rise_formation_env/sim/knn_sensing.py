@@ -45,7 +45,8 @@ per slot; empty slots and validity flags are exact.
 
 Every equation is written once, as a scalar function that numba compiles
 (``register_jitable``) and that numpy evaluates on arrays: :func:`circle_edge`,
-:func:`wall_edge`, :func:`disc_velocity`, :func:`sensed_point`. The compiled
+:func:`wall_edge`, :func:`sensed_point` (and eq. (2)'s
+:func:`~rise_formation_env.sim.dynamics.point_velocity` for the discs' velocities). The compiled
 pass :func:`k_nearest_pass` (one call per step, after the env's main kernel,
 filling the appended columns in place) and the numpy reference
 :func:`k_nearest_numpy` both call them; they agree to rounding (tested).
@@ -73,8 +74,8 @@ __all__ = [
     "edge_direction",
     "circle_edge",
     "wall_edge",
-    "disc_velocity",
     "sensed_point",
+    "slot_reading",
     "k_nearest_numpy",
     "k_nearest_pass",
     "sense_into",
@@ -137,15 +138,6 @@ def wall_edge(px, py, xmin, xmax, ymin, ymax):
 
 
 @jitable
-def disc_velocity(v, w, th, ahead):
-    """World velocity of a robot's disc centre, ``ahead`` m in front of the axle (eq. 2):
-    ``v (cos th, sin th) + ahead w (-sin th, cos th)``. Returns ``(v_x, v_y)``."""
-    c = np.cos(th)
-    s = np.sin(th)
-    return v * c - ahead * w * s, v * s + ahead * w * c
-
-
-@jitable
 def sensed_point(s, nx, ny, vpx, vpy, ux, uy, th, zr, zb, zvx, zvy, sig_r, sig_b, sig_v, s_min):
     """What a robot measures of one sensed point: body-axes position and relative velocity.
 
@@ -161,6 +153,17 @@ def sensed_point(s, nx, ny, vpx, vpy, ux, uy, th, zr, zb, zvx, zvy, sig_r, sig_b
     c = np.cos(th)
     sn = np.sin(th)
     return rng * np.cos(b), rng * np.sin(b), c * rx + sn * ry + sig_v * zvx, -sn * rx + c * ry + sig_v * zvy
+
+
+@jitable
+def slot_reading(ok, s, nx, ny, vpx, vpy, ux, uy, th, zr, zb, zvx, zvy, sig_r, sig_b, sig_v, s_min, s_range):
+    """The five columns of one slot: :func:`sensed_point` where a point is sensed (``ok``; non-finite
+    values read 0), else the empty slot ``(s_range, 0, 0, 0)``; then ``valid``. Returns
+    ``(x, y, v_x, v_y, valid)``; element-wise."""
+    x, y, vx, vy = sensed_point(s, nx, ny, vpx, vpy, ux, uy, th, zr, zb, zvx, zvy, sig_r, sig_b, sig_v, s_min)
+    return (select(ok, select(np.isfinite(x), x, 0.0), s_range), select(ok, select(np.isfinite(y), y, 0.0), 0.0),
+            select(ok, select(np.isfinite(vx), vx, 0.0), 0.0), select(ok, select(np.isfinite(vy), vy, 0.0), 0.0),
+            select(ok, 1.0, 0.0))
 
 
 # ---------------------------------------------------------------------------
@@ -185,14 +188,9 @@ def _channel_numpy(s, nx, ny, vpx, vpy, centers, th, u, k, srange, smin, z, sig)
     take = lambda a: np.take_along_axis(np.broadcast_to(a, s.shape), order, axis=-1)  # noqa: E731
     ss, sx, sy, px_, py_ = take(s), take(nx), take(ny), take(vpx), take(vpy)
     ok = np.take_along_axis(key, order, axis=-1) <= srange
-    x, y, vx, vy = sensed_point(ss, sx, sy, px_, py_, u[..., 0:1], u[..., 1:2], th[..., None],
-                                z[..., :kk, 0], z[..., :kk, 1], z[..., :kk, 2], z[..., :kk, 3],
-                                sig[0], sig[1], sig[2], smin)
-    pos[..., :kk, 0] = np.where(ok, x, srange)
-    pos[..., :kk, 1] = np.where(ok, y, 0.0)
-    vel[..., :kk, 0] = np.where(ok, vx, 0.0)
-    vel[..., :kk, 1] = np.where(ok, vy, 0.0)
-    valid[..., :kk] = ok
+    pos[..., :kk, 0], pos[..., :kk, 1], vel[..., :kk, 0], vel[..., :kk, 1], valid[..., :kk] = slot_reading(
+        ok, ss, sx, sy, px_, py_, u[..., 0:1], u[..., 1:2], th[..., None], z[..., :kk, 0], z[..., :kk, 1],
+        z[..., :kk, 2], z[..., :kk, 3], sig[0], sig[1], sig[2], smin, srange)
     return out
 
 
@@ -202,7 +200,7 @@ def k_nearest_numpy(k, centers, th, u, cpos, cvel, crad, walls, rb, srange, smin
     Args:
         k: slots per channel.
         centers: ``(E, N, 2)`` disc centres (m); ``th``: ``(E, N)`` headings (rad);
-        u: ``(E, N, 2)`` disc-centre world velocities (:func:`disc_velocity`).
+        u: ``(E, N, 2)`` disc-centre world velocities (:func:`.dynamics.point_velocity`).
         cpos, cvel: ``(E, M, 2)`` circle centres and velocities; crad: ``(E, M)`` radii
             (``-inf`` = unused slot); walls: ``(W, 4)`` ``(xmin, xmax, ymin, ymax)``.
         rb: robot disc radius (m); srange: sensing range (m); smin: range floor (m).
@@ -228,8 +226,7 @@ def k_nearest_numpy(k, centers, th, u, cpos, cvel, crad, walls, rb, srange, smin
     rs = np.where(np.eye(N, dtype=bool), np.inf, rs)  # never oneself
     rob = _channel_numpy(rs, rnx, rny, np.broadcast_to(u[:, None, :, 0], rs.shape),
                          np.broadcast_to(u[:, None, :, 1], rs.shape), centers, th, u, k, srange, smin, z[:, :, 1], sig)
-    out = np.concatenate((obst, rob), -1)
-    return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.concatenate((obst, rob), -1)
 
 
 # ---------------------------------------------------------------------------
@@ -278,21 +275,15 @@ def _k_nearest_pass(obs, col0, k, centers, th, u, cpos, cvel, crad, walls, rb, s
                     ip = base + 2 * slot
                     iv = base + 2 * k + 2 * slot
                     ia = base + 4 * k + slot
-                    if best < 0:
-                        obs[e, j, ip], obs[e, j, ip + 1] = srange, 0.0
-                        obs[e, j, iv], obs[e, j, iv + 1] = 0.0, 0.0
-                        obs[e, j, ia] = 0.0
-                        continue
-                    taken[best] = True
-                    x, y, vx, vy = sensed_point(cs[best], cx[best], cy[best], cvx[best], cvy[best], u[e, j, 0],
-                                                u[e, j, 1], th[e, j], z[e, j, ch, slot, 0], z[e, j, ch, slot, 1],
-                                                z[e, j, ch, slot, 2], z[e, j, ch, slot, 3], sig[0], sig[1], sig[2],
-                                                smin)
-                    obs[e, j, ip] = x if np.isfinite(x) else 0.0
-                    obs[e, j, ip + 1] = y if np.isfinite(y) else 0.0
-                    obs[e, j, iv] = vx if np.isfinite(vx) else 0.0
-                    obs[e, j, iv + 1] = vy if np.isfinite(vy) else 0.0
-                    obs[e, j, ia] = 1.0
+                    ok = best >= 0
+                    b = best if ok else 0  # (an empty slot: the candidate's values are not used)
+                    if ok:
+                        taken[best] = True
+                    (obs[e, j, ip], obs[e, j, ip + 1], obs[e, j, iv], obs[e, j, iv + 1],
+                     obs[e, j, ia]) = slot_reading(ok, cs[b], cx[b], cy[b], cvx[b], cvy[b], u[e, j, 0], u[e, j, 1],
+                                                   th[e, j], z[e, j, ch, slot, 0], z[e, j, ch, slot, 1],
+                                                   z[e, j, ch, slot, 2], z[e, j, ch, slot, 3], sig[0], sig[1],
+                                                   sig[2], smin, srange)
 
 
 if HAVE_NUMBA:

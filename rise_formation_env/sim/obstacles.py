@@ -53,6 +53,7 @@ __all__ = [
     "circle_edge",
     "wall_edge",
     "sensed_reading",
+    "path_arc",
     "path_point",
     "CircleObstacle",
     "Wall",
@@ -413,8 +414,7 @@ def _path_state(arrs: ObstacleArrays, t: np.ndarray):
     tt = np.asarray(t, dtype=float)[..., None]                      # (..., 1)
     length = arrs.path_length                                       # (M,)
     s_raw = np.mod(arrs.speed * tt, arrs.path_period)               # (..., M) in [0, period)
-    back = ~arrs.loop & (s_raw >= length)                           # pingpong return leg
-    s = np.clip(np.where(back, 2.0 * length - s_raw, s_raw), 0.0, length)
+    back, s = path_arc(s_raw, length, arrs.loop)                    # (..., M): pingpong return leg, arc length
     cum_next = arrs.path_cum[:, 1:]                                 # (M, P-1), +inf padded
     # Segment containing s; right derivative in the direction of travel, so at
     # a waypoint the forward leg takes the next segment, the return leg the previous.
@@ -425,7 +425,7 @@ def _path_state(arrs: ObstacleArrays, t: np.ndarray):
     p0 = arrs.path_points[rows, seg]                                # (..., M, 2)
     cum0 = arrs.path_cum[rows, seg]                                 # (..., M)
     d = arrs.path_seg_dir[rows, seg]                                # (..., M, 2)
-    pos = np.stack(path_point(s_raw, length, arrs.loop, cum0, p0[..., 0], p0[..., 1], d[..., 0], d[..., 1]), axis=-1)
+    pos = np.stack(path_point(s, cum0, p0[..., 0], p0[..., 1], d[..., 0], d[..., 1]), axis=-1)
     sign = np.where(back, -1.0, 1.0) * arrs.speed                   # (..., M)
     vel = sign[..., None] * d
     return pos, vel
@@ -553,12 +553,19 @@ def sensed_reading(edge, vx, vy, heading, sensing_range, min_distance):
 
 
 @jitable
-def path_point(s_raw, length, loop, cum0, p0x, p0y, dx, dy):
-    """Position (m) on a path polyline at raw arc length ``s_raw`` in ``[0, period)``, given the
-    segment (start ``p0``, cumulative length ``cum0``, unit direction ``d``); ping-pong paths
-    (``loop`` false) come back after ``length``. Element-wise."""
+def path_arc(s_raw, length, loop):
+    """Arc length along a path polyline of ``length`` m at the raw path parameter ``s_raw`` in
+    ``[0, period)`` (``speed t`` modulo the period): a ping-pong path (``loop`` false) comes back
+    after ``length``. Returns ``(back, s)``: on the return leg, and ``s`` in ``[0, length]`` (m).
+    Element-wise."""
     back = np.logical_not(loop) & (s_raw >= length)
-    s = clip(select(back, 2.0 * length - s_raw, s_raw), 0.0, length)
+    return back, clip(select(back, 2.0 * length - s_raw, s_raw), 0.0, length)
+
+
+@jitable
+def path_point(s, cum0, p0x, p0y, dx, dy):
+    """Position (m) at arc length ``s`` (:func:`path_arc`) on the path segment that starts at ``p0`` at
+    cumulative length ``cum0``, with unit direction ``d``. Element-wise."""
     ds = s - cum0
     return p0x + ds * dx, p0y + ds * dy
 

@@ -12,7 +12,8 @@ calls the :func:`~rise_formation_env.elementwise.jitable` scalar functions of
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
 :mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
 ``reference_error``) and :mod:`.obstacles` (``circle_edge``, ``wall_edge``,
-``sensed_reading``, ``path_point``), which the numpy backend calls on arrays.
+``sensed_reading``, ``path_arc``, ``path_point``) and :mod:`.outcomes` (``formation_error``,
+``reward_terms``, ``divergence_code``), which the numpy backend calls on arrays.
 What is left here is structure: loops, the order of the steps, packing.
 ``tests/test_equations.py`` checks every equation (scalar vs array vs
 compiled call), ``tests/test_kernels.py`` the whole step against the numpy
@@ -62,7 +63,7 @@ from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, re
 from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
-from .obstacles import circle_edge, path_point, sensed_reading, wall_edge
+from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
 from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
 from .outcomes import divergence_code, formation_error, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
@@ -306,15 +307,14 @@ if HAVE_NUMBA:
                 length = circ[e, m, CC.LEN]
                 loop = circ[e, m, CC.LOOP] != 0.0
                 s_raw = (circ[e, m, CC.SPEED] * te) % circ[e, m, CC.PERIOD]
-                back = (not loop) and s_raw >= length
-                s_p = clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
+                back, s_p = path_arc(s_raw, length, loop)
                 cnt = 0
                 for i in range(1, pcum.shape[1]):
                     if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
                         cnt += 1
                 seg = int(clip(cnt, 0, int(circ[e, m, CC.NPTS]) - 2))
-                cwork[e, m, 0], cwork[e, m, 1] = path_point(s_raw, length, loop, pcum[m, seg], ppts[m, seg, 0],
-                                                            ppts[m, seg, 1], pdir[m, seg, 0], pdir[m, seg, 1])
+                cwork[e, m, 0], cwork[e, m, 1] = path_point(s_p, pcum[m, seg], ppts[m, seg, 0], ppts[m, seg, 1],
+                                                            pdir[m, seg, 0], pdir[m, seg, 1])
 
     @_stage
     def _sweep_order_env(e, work, order, axis):
