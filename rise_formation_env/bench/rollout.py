@@ -44,9 +44,9 @@ from .metrics import EpisodeHistory
 
 __all__ = ["supports", "run_episode"]
 
-_F_SEP, _F_BRG, _F_COBS, _F_CROB = 0, 1, 2, 3  # rows of RawStep.fr (kernels.FR_FIELDS)
-assert _env_kernels.FR_FIELDS[:4] == ("separation_error", "bearing_error", "clearance_obstacles",
-                                      "clearance_robots")
+# rows of RawStep.fr (ints: numba constants)
+_F_SEP, _F_BRG, _F_COBS, _F_CROB = (_layouts.FR.at.SEPARATION_ERROR, _layouts.FR.at.BEARING_ERROR,
+                                    _layouts.FR.at.CLEARANCE_OBSTACLES, _layouts.FR.at.CLEARANCE_ROBOTS)
 
 if _env_kernels.HAVE_NUMBA:
     from ..sim.numba_cache import cached_njit
