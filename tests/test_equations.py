@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.sim import dynamics, elementwise, formation, obstacles, reference, rng
+from rise_formation_env.sim import dynamics, elementwise, formation, knn_sensing, obstacles, outcomes, reference, rng
 
 numba = pytest.importorskip("numba")
 
@@ -82,6 +82,15 @@ CASES = {
     "path_arc": (obstacles.path_arc, lambda: (_u(0, 20), np.full(N, 10.0), R.uniform(size=N) < .5)),
     "path_point": (obstacles.path_point, lambda: (_u(0, 10), _u(0, 5), _u(-3, 3), _u(-3, 3), np.cos(t := _u(-4, 4)),
                                                   np.sin(t))),
+    "formation_error": (outcomes.formation_error, lambda: (R.uniform(size=N) < .5, _u(-3, 3), _u(-3, 3), _u(-3, 3),
+                                                           _u(-1, 1), _u(-1, 1))),
+    "reward_terms": (outcomes.reward_terms, lambda: (_u(0, 5), _u(-5, 5), _u(-5, 5), R.uniform(size=N) < .3, _u(1, 30),
+                                                     _u(0, 2), _u(0, 1), _u(0, 10))),
+    "divergence_code": (outcomes.divergence_code, lambda: tuple(R.uniform(size=N) < p for p in (.8, .3, .3, .3))),
+    "slot_reading": (knn_sensing.slot_reading, lambda: (R.uniform(size=N) < .7, _u(-1, 5), np.cos(t := _u(-4, 4)),
+                                                        np.sin(t), *(_u(-1, 1) for _ in range(4)), _u(-4, 4),
+                                                        *(_u(-2, 2) for _ in range(4)), _u(0, .1), _u(0, .1),
+                                                        _u(0, .1), _u(0, .2), _u(4, 6))),
     "wrap_angle": (elementwise.wrap_angle, lambda: (np.concatenate((_u(-20, 20, N - 4), [np.pi, -np.pi, 3 * np.pi,
                                                                                         0.0])),)),
     "sign": (elementwise.sign, lambda: (np.concatenate((_u(-2, 2, N - 3), [0.0, -0.0, np.nan])),)),
@@ -166,6 +175,25 @@ def test_normal_stream_statistics():
 
 def test_hand_worked_values():
     assert dynamics.point_velocity(0.0, 1.0, 2.0, 3.0, 0.5) == (2.0, 1.5)
+    # rewards: the leader's |(e1, e2)| + |e3|, a follower's |L_d - L| + |Psi error|; effort |tau|^2 / tau_max^2
+    assert outcomes.formation_error(True, 3.0, 4.0, -1.0, 9.0, 9.0) == 6.0
+    assert outcomes.formation_error(False, 3.0, 4.0, -1.0, -0.5, 0.25) == 0.75
+    assert outcomes.reward_terms(2.0, 3.0, 4.0, True, 25.0, 1.0, 2.0, 10.0) == (-2.0, -2.0, -10.0)
+    assert outcomes.reward_terms(2.0, 3.0, 4.0, False, 25.0, 1.0, 2.0, 10.0)[2] == 0.0
+    # the first failed test names the cause: non-finite, |v|, |omega|, formation error
+    C = outcomes
+    assert C.divergence_code(True, False, False, False) == C.CAUSE_NONE
+    assert C.divergence_code(False, True, True, True) == C.CAUSE_NONFINITE
+    assert C.divergence_code(True, True, True, True) == C.CAUSE_SPEED
+    assert C.divergence_code(True, False, True, True) == C.CAUSE_OMEGA
+    assert C.divergence_code(True, False, False, True) == C.CAUSE_ERROR
+    np.testing.assert_array_equal(outcomes.divergence_scale(2.0, np.array([True, False, False]),
+                                                            np.array([[0.0, 1.5, 3.0]])), [[6.0, 3.0, 6.0]])
+    # an empty k-nearest slot: (range, 0, 0, 0), not valid; a sensed one: its point, valid
+    assert knn_sensing.slot_reading(False, 1.0, 1.0, 0.0, 0, 0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0.1, 5.0) == (
+        5.0, 0.0, 0.0, 0.0, 0.0)
+    assert knn_sensing.slot_reading(True, 1.0, 0.0, 1.0, 0, 0, 0, 0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0.1, 5.0) == (
+        pytest.approx(0.0, abs=1e-15), 1.0, 0.0, 0.0, 1.0)
     assert dynamics.coriolis_terms(2.0, 3.0, 10.0, 0.1) == pytest.approx((-9.0, 6.0))
     assert dynamics.friction_terms(-2.0, 0.0, 1.0, 2.0, 3.0, 4.0) == (-5.0, 0.0)
     f, n = dynamics.body_inputs(1.0, 0.5, 0.2, 0.05)
