@@ -142,7 +142,9 @@ class InfoBuilder:
         d_at = core.diverged_at.copy() if rows is None else core.diverged_at[rows]
         cause = core.cause_names[raw.cause]
         info = _info_dict(c.fr, c.br, c, t=raw.t, diverged=raw.be[0], divergence_cause=cause, divergence_time=d_at)
-        info["robots"] = core.info_arrays(raw, divergence_time=d_at)
+        info["robots"] = info_dict(raw.fr, raw.br, t=raw.t, ref_error=raw.ref_error, pose=raw.pose,
+                                   velocity=raw.velocity, tau=raw.tau, diverged=raw.be[0], divergence_cause=cause,
+                                   divergence_time=d_at)  # (core.info_arrays, with this step's cause texts)
         if self.mode == "numeric":
             numeric_batch_infos(info, raw.cause)
         return info
