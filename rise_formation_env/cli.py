@@ -106,7 +106,36 @@ def _cmd_list(args) -> int:
     return 0
 
 
-def _cmd_evaluate(args) -> int:
+def _recommend_line(args, argv: Sequence[str] | None, res) -> str | None:
+    """For a run of the printed laws (variant ``paper``) that diverged: what happened, and the
+    same command with the recommended variant (:data:`rise_formation_env.controllers.RECOMMENDED_VARIANTS`)."""
+    from .controllers import RECOMMENDED_VARIANTS
+
+    rec = RECOMMENDED_VARIANTS.get(res.controller)
+    if args.policy is not None or res.variant != "paper" or not res.diverged["count"] or rec is None:
+        return None
+    words = list(argv if argv is not None else sys.argv[1:])
+    out, skip = [], False
+    for w in words:
+        if skip:
+            skip = False
+        elif w == "--variant":
+            skip = True
+        elif not w.startswith("--variant="):
+            out.append(w)
+    named = ""
+    if args.variant is None:
+        cc = res.config().controller
+        named = (" (no --variant named: the scenario's controller.variant)" if cc.name == res.controller
+                 else " (no --variant named: the default)")
+    what = ("the paper's laws as printed. They diverge in this plant by design: the paper scenarios re-run "
+            "the laws as printed, and the reproduction report (docs/reproduction.md) shows why they diverge"
+            if res.controller in ("nn_rise", "nn") else "its unmodified form")
+    return (f"note: {res.controller} ran variant 'paper'{named}, {what}. The recommended working variant:\n"
+            f"  rise-formation {' '.join(shlex.quote(w) for w in out)} --variant {rec}")
+
+
+def _cmd_evaluate(args, argv: Sequence[str] | None = None) -> int:
     from .sim.config import ConfigError
     from .bench.evaluation import evaluate, parse_seeds
     from .report.reproduce import PAPER_TABLE_II, format_verdicts, obstacle_subset, plot_evaluation, verdicts_for
@@ -158,35 +187,50 @@ def _cmd_evaluate(args) -> int:
     except errors as exc:
         print(f"rise-formation evaluate: {exc}", file=sys.stderr)
         return 2
+    # The results first: nothing after this point (verdicts, video, figure) can lose them.
+    if args.json:
+        _write_json(args, res)
     ref = PAPER_TABLE_II.get(res.controller) if args.paper else None
     print(res.table(reference=ref))
+    hint = _recommend_line(args, argv, res)
+    if hint:
+        print(hint)
     print()
-    print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
+    failed = False
+    try:
+        print(format_verdicts({f"{res.controller} [{res.variant}] on {res.scenario}": verdicts_for(res)}), end="")
+    except Exception as exc:  # noqa: BLE001 - the run's results are already printed (and written)
+        failed = True
+        print(f"rise-formation evaluate: the verdict step failed ({type(exc).__name__}: {exc}); the results above"
+              + (f" are in {args.json}" if args.json else " are complete"), file=sys.stderr)
     if args.json:
-        if args.record:
-            import json
-
-            from .sim.config import load_scenario
-            from .report.replay import RECORDING_KEY, record_episodes
-
-            blob = res.to_dict()
-            blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds,
-                                                  load_scenario(args.scenario, **overrides),
-                                                  rate_hz=args.record_rate)
-            with open(args.json, "w", encoding="utf-8") as fh:
-                json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
-                fh.write("\n")
-        else:
-            res.to_json(args.json)
         print(f"wrote {args.json}")
     if args.video:
-        code = _write_video(args, res, overrides, prog)
+        code = _write_video(args, res, prog)
         if code:
             return code
     if args.plot:
         plot_evaluation(res, args.plot)
         print(f"wrote {args.plot}")
-    return 0
+    return 1 if failed else 0
+
+
+def _write_json(args, res) -> None:
+    """``--json`` (with ``--record``: the sampled episodes of the replay page too)."""
+    if not args.record:
+        res.to_json(args.json)
+        return
+    import json
+    import os
+
+    from .report.replay import RECORDING_KEY, record_episodes
+
+    blob = res.to_dict()
+    blob[RECORDING_KEY] = record_episodes(res.histories, res.seeds, res.config(), rate_hz=args.record_rate)
+    os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+    with open(args.json, "w", encoding="utf-8") as fh:
+        json.dump(blob, fh, allow_nan=False, separators=(",", ":"))
+        fh.write("\n")
 
 
 def _check_watch_args(args, seeds) -> int:
@@ -221,19 +265,24 @@ def _check_watch_args(args, seeds) -> int:
     return 0
 
 
-def _write_video(args, res, overrides, prog) -> int:
-    from .sim.config import load_scenario
+def _write_video(args, res, prog) -> int:
     from .report.rendering import animate
 
     seed = res.seeds[0] if args.video_seed is None else args.video_seed
     h = res.histories[res.seeds.index(seed)]
     title = f"{res.controller} [{res.variant}] on {res.scenario}, seed {seed}"
-    out = animate(h, args.video, load_scenario(args.scenario, **overrides), fps=args.fps, speed=args.speed,
+    out = animate(h, args.video, res.config(), fps=args.fps, speed=args.speed,
                   camera=args.camera, title=title,
                   progress=lambda done, total, label: prog.steps(done, total, label))
-    print(f"wrote {out.path} ({out.n_frames} frames, {out.width}x{out.height}, {out.fps:g} fps, "
-          f"seed {seed}, {out.wall_time_s:.1f} s)")
+    print(_video_line(out, seed, args.speed))
     return 0
+
+
+def _video_line(out, seed: int, speed: float) -> str:
+    """``wrote PATH (...)``: the clip's length (what a viewer sees) apart from the time spent writing it."""
+    clip = out.n_frames / out.fps
+    return (f"wrote {out.path}: a {clip:.1f} s clip ({out.n_frames} frames at {out.fps:g} fps, {out.width}x{out.height}, "
+            f"{clip * speed:.1f} simulated s of seed {seed}); rendered in {out.wall_time_s:.1f} s of wall time")
 
 
 def _cmd_replay(args) -> int:
@@ -374,8 +423,9 @@ def _cmd_stress(args) -> int:
         rep = run_stress(args.controller, args.variant, fams, speeds, args.layouts, parse_seeds(args.seeds),
                          layout_seed=args.layout_seed, params=dict(args.param or []), engine=args.engine,
                          address=args.address, workers=args.workers,
-                         progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k)
-    except (ValueError, ExtraMissingError) as exc:
+                         progress=lambda d, n: prog.steps(d, n, "layouts"), sensing=args.sensing, k=args.k,
+                         base=args.base)
+    except (ValueError, ExtraMissingError) as exc:  # ConfigError is a ValueError
         print(f"rise-formation stress: {exc}", file=sys.stderr)
         return 2
     print(rep.table())
@@ -422,7 +472,8 @@ def _cmd_tune(args, argv: Sequence[str] | None) -> int:
         print(f"best J = {res.best_value:.6f} (trial {res.best_trial}): "
               + ", ".join(f"{k}={v:.6g}" for k, v in res.best_params.items()))
     else:
-        print(f"every one of the {len(res.trials)} trials diverged or collided")
+        n = len(res.trials)
+        print("the one trial diverged or collided" if n == 1 else f"every one of the {n} trials diverged or collided")
     for k, p in res.paths.items():
         print(f"{k}: {p}")
     return 0
@@ -436,12 +487,13 @@ def _add_engine_options(p: argparse.ArgumentParser) -> None:
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the examples' line breaks and appends ``(default: X)`` to options that have a default."""
+    """Keeps the examples' line breaks and appends ``(default: X)`` to options that have a default
+    (unless their help already names it)."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         d = action.default
-        if ("%(default)" not in text and "default:" not in text and action.option_strings
+        if ("default" not in text.lower() and action.option_strings
                 and d is not argparse.SUPPRESS and d is not None and d is not False):
             text += " (default: %(default)s)"
         return text
@@ -494,7 +546,11 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--trust-model", action="store_true",
                    help="with --policy: also open a folder of the older format whose weights are pickles\n"
                         "(unpickling can run arbitrary code: only for folders from a source you trust)")
-    e.add_argument("--variant", default=None, help="controller variant, see 'list' (default: paper = as printed)")
+    e.add_argument("--variant", default=None,
+                   help="controller variant, see 'list' (default: the scenario's controller.variant if it names "
+                        "this controller, else paper; paper = the laws as printed, which diverge on the paper "
+                        "scenarios by design: stabilised_high_gain runs, and a diverged paper run prints that "
+                        "command)")
     e.add_argument("--seeds", default="0", help="'0-9', '0,3,7' or '5'")
     e.add_argument("--json", default=None, metavar="PATH", help="write the result as JSON")
     e.add_argument("--plot", default=None, metavar="PATH", help="write a PNG of the first seed")
@@ -516,16 +572,16 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--video", default=None, metavar="OUT.mp4|OUT.gif",
                    help='write a video of one seed (needs pip install "rise-formation-env[video]")')
     e.add_argument("--video-seed", type=int, default=None, metavar="K", help="seed of the video (default: the first)")
-    e.add_argument("--fps", type=float, default=30.0, help="video frames per second (default 30)")
-    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    e.add_argument("--fps", type=float, default=30.0, help="video frames per second")
+    e.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second")
     e.add_argument("--camera", default="follow", choices=("follow", "path"),
-                   help="follow the formation or show the whole path (default follow)")
+                   help="follow the formation or show the whole path")
     e.add_argument("--record", action="store_true",
                    help="keep the sampled episodes in the --json result (for rise-formation replay)")
     from .report.replay import DEFAULT_RECORD_RATE_HZ
 
     e.add_argument("--record-rate", type=float, default=DEFAULT_RECORD_RATE_HZ, metavar="HZ",
-                   help=f"samples per simulated second kept by --record (default {DEFAULT_RECORD_RATE_HZ:g})")
+                   help="samples per simulated second kept by --record")
 
 
 def _add_reproduce_parser(sub) -> None:
@@ -628,6 +684,10 @@ def _add_stress_parser(sub) -> None:
     st.add_argument("--sensing", default="nearest", choices=("nearest", "k_nearest"),
                     help="obstacles.sensing of every layout: the paper's nearest edge, or the k nearest points")
     st.add_argument("--k", type=int, default=4, help="obstacles.k with --sensing k_nearest")
+    from .bench.stress import BASE_SCENARIO
+
+    st.add_argument("--base", default=BASE_SCENARIO, metavar="SCENARIO",
+                    help="scenario name or YAML path every layout is built on (its circles replaced)")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
     _add_engine_options(st)
@@ -703,7 +763,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "evaluate":
-        return _cmd_evaluate(args)
+        return _cmd_evaluate(args, argv)
     if args.command == "reproduce":
         return _cmd_reproduce(args, argv)
     if args.command == "sweep":
