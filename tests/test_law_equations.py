@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.sim import elementwise_laws as jitable
+from rise_formation_env.sim import elementwise as jitable
 from rise_formation_env.controllers import laws
 from rise_formation_env.sim.layouts import Layout
 
@@ -49,7 +49,6 @@ LAWS = {
     "avoidance_integral_terms (46)": (laws.avoidance_integral_terms, "xxpxxx"),
     "avoidance_velocity_terms (46)": (laws.avoidance_velocity_terms, "xxxxxxxxpxx"),
     "edge_point_terms": (laws.edge_point_terms, "pxx"),
-    "body_point_velocity_terms": (laws.body_point_velocity_terms, "xxxp"),
     "formation_relative_velocity_terms": (laws.formation_relative_velocity_terms, "xxxxpxxxx"),
     "lowpass_terms": (laws.lowpass_terms, "xxpp"),
     "predicted_distance_terms": (laws.predicted_distance_terms, "xxxxp"),

@@ -31,14 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.layouts import CAUSE_NONE, CAUSES, cause_texts
+from ..sim import outcomes
+from ..sim.outcomes import CAUSE_NONE
 
 __all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_batch_infos", "INFO_DTYPES"]
 
 #: Code table of ``infos[agent]["divergence_cause"]`` in numeric mode: code -> what diverged.
 #: The default-mode string (with the scenario's thresholds) is ``divergence_cause(code, config)``.
-#: (The simulator's one table of causes, :data:`rise_formation_env.sim.layouts.CAUSES`.)
-DIVERGENCE_CAUSES: dict[int, str] = {code: what for code, what, _ in CAUSES}
+#: (The simulator's one table, :data:`rise_formation_env.sim.outcomes.DIVERGENCE_CAUSES`.)
+DIVERGENCE_CAUSES: dict[int, str] = {code: what for code, (what, _) in outcomes.DIVERGENCE_CAUSES.items()}
 
 #: dtype of every numeric info key (the shapes are in the module docstring).
 INFO_DTYPES: dict[str, np.dtype] = {
@@ -66,7 +67,7 @@ def divergence_cause(code: int, config=None) -> str:
         raise ValueError(f"divergence_cause: code in {sorted(DIVERGENCE_CAUSES)}, got {code!r}")
     if config is None:
         return DIVERGENCE_CAUSES[c]
-    return cause_texts(config.termination)[c]
+    return outcomes.cause_texts(config.termination)[c]
 
 
 def numeric_batch_infos(info: dict, cause: np.ndarray) -> dict:
