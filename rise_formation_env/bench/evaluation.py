@@ -48,6 +48,10 @@ key                         content
 ``wall_time_s``             wall-clock seconds of the evaluation
 ``batched``                 whether the seeds ran in the batched env
 ``provenance``              ``version`` and ``commit`` of the package that ran it
+``solver``                  a controller with an online solver (``mpc``): its
+                            ``solver_stats()`` over the run (solves, failures by
+                            kind, wall time per QP and per solve sample); ``{}``
+                            otherwise
 ``recording``               optional (``evaluate --record``): the sampled
                             episodes of the replay page, see
                             :mod:`rise_formation_env.replay`; ignored by
@@ -194,6 +198,7 @@ class EvaluationResult:
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    solver: dict[str, Any] = field(default_factory=dict)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -619,6 +624,7 @@ def evaluate(
         params=_clean(params),
         provenance=_provenance(),
         histories=histories if keep_histories else [],
+        solver=_clean(policy.solver_stats()) if hasattr(policy, "solver_stats") else {},
         **agg,
     )
     for k in ("per_follower", "leader", "collisions", "min_clearance_m", "diverged", "saturation_time_s",
@@ -689,6 +695,13 @@ def format_table(
     eff = res.control_effort["rms_wheel_torque_Nm"]
     lines.append("  saturation (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sat.items()))
     lines.append("  RMS wheel torque (N m): " + ", ".join(f"{k} {v:.2f}" for k, v in eff.items()))
+    sv = getattr(res, "solver", None) or {}
+    if sv.get("solves"):
+        lines.append(f"  solver ({sv.get('solver')}): {sv['solves']} QPs, {sv.get('failures', 0)} failures"
+                     f" (fell back), QP {1e3 * (sv.get('qp_time_mean_s') or 0):.1f} ms mean /"
+                     f" {1e3 * (sv.get('qp_time_max_s') or 0):.1f} ms max, per solve sample"
+                     f" {1e3 * (sv.get('sample_time_mean_s') or 0):.1f} ms mean /"
+                     f" {1e3 * (sv.get('sample_time_max_s') or 0):.1f} ms max")
     lines.append(f"  simulated {res.sim_time_s:.1f} s in {res.wall_time_s:.1f} s wall"
                  f" ({'batched' if res.batched else 'sequential'})")
     return "\n".join(lines)

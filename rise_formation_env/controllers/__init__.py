@@ -9,6 +9,10 @@ name                controller
                     ``τ̄ = Ŵᵀσ(Vᵀx̂) + (k_s+1) e_c`` (:class:`NNPolicy`)
 ``computed_torque`` computed torque with the TRUE model (reads ``env.config``):
                     an upper bound, not in the paper (:class:`ComputedTorquePolicy`)
+``mpc``             model-predictive reference (not in the paper; the ``mpc``
+                    extra): a receding-horizon QP per follower tracking its
+                    slot with clearance constraints, NN/RISE inner loop
+                    (:class:`.mpc.MPCPolicy`)
 ==================  =============================================================
 
 Obstacle avoidance (Section III) is an option of the follower laws of every
@@ -61,6 +65,7 @@ from .policies import (
     NNRISEPolicy,
     _check_params,
 )
+from .mpc import MPCPolicy  # OSQP is imported when one is built (the mpc extra)
 
 __all__ = [
     "make",
@@ -71,6 +76,7 @@ __all__ = [
     "NNRISEPolicy",
     "NNPolicy",
     "ComputedTorquePolicy",
+    "MPCPolicy",
     "laws",
     "KINEMATIC_GAINS",
     "AVOIDANCE_GAINS",
@@ -79,7 +85,7 @@ __all__ = [
     "CT_GAINS",
 ]
 
-_REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": ComputedTorquePolicy}
+_REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": ComputedTorquePolicy, "mpc": MPCPolicy}
 
 #: obstacle avoidance of the stabilised variants (FormationPolicy._avoid_stabilised;
 #: identical to law (10) away from obstacles and robots)
@@ -118,6 +124,11 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
                                  **_STABLE_AVOID},
     },
     "computed_torque": {"paper": {}, "stabilised": dict(_STABLE_AVOID)},
+    # one variant: "paper" is the package's default-variant name; the MPC is not in the paper. Its inner
+    # torque law is nn_rise with stabilised_high_gain's switches (the printed one diverges), no avoidance
+    # law (the MPC keeps the clearance itself)
+    "mpc": {"paper": {k: v for k, v in dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0).items()
+                      if k != "avoidance"}},
 }
 
 
@@ -152,6 +163,10 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     allowed: dict[str, Any] = {}
     for t in _REGISTRY[name].gain_tables:
         allowed.update(t)
+    split = getattr(_REGISTRY[name], "split_params", None)
+    if split is not None:  # a controller's own parameters (mpc) are checked by it
+        own, merged = split(merged, field=field)
+        return {**_check_params(name, allowed, merged, field=field), **own}
     return _check_params(name, allowed, merged, field=field)
 
 
