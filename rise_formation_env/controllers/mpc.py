@@ -81,6 +81,8 @@ MPC_GAINS: dict[str, Any] = {
     "w_domega": 0.2,          # (s/rad)^2 per step, change of omega
     "clearance": 0.3,         # m, disc edge to obstacle edge
     "robot_clearance": 0.3,   # m, disc edge to another robot's disc edge
+    "hard_steps": 2,          # first steps with the half-plane through each sensed point (integer, >= 1)
+    "obstacle_radius": 0.5,   # m, radius of the disc assumed behind a sensed obstacle point (later steps)
     "w_slack": 1.0e4,         # quadratic slack penalty, 1/m^2
     "w_slack_linear": 1.0e3,  # linear slack penalty, 1/m
     "mpc_v_max": 10.0,        # m/s, bound of v in the plan (and v >= mpc_v_min)
@@ -93,7 +95,7 @@ MPC_GAINS: dict[str, Any] = {
 
 _MPC_ZERO_OK = ("mpc_v_min", "time_limit", "w_heading", "w_dv", "w_domega", "w_slack_linear", "clearance",
                 "robot_clearance")
-_MPC_INTS = {"horizon": (2, 200), "max_iter": (1, 100000)}
+_MPC_INTS = {"horizon": (2, 200), "max_iter": (1, 100000), "hard_steps": (1, 200)}
 
 
 def require_osqp():
@@ -317,15 +319,17 @@ class MPCPolicy(NNRISEPolicy):
 
     # ------------------------------------------------------------------
     def _points(self, o: np.ndarray) -> list[tuple[float, float, float, float, float]]:
-        """Sensed points ``(x, y, w_x, w_y, margin)``: position from the front point (body axes), ground
-        velocity (body axes), required clearance from the disc edge."""
+        """Sensed points ``(x, y, w_x, w_y, margin, rho)``: position from the front point (body axes), ground
+        velocity (body axes), required clearance from the disc edge, radius of the disc behind the point
+        (``obstacle_radius``; a robot: ``body_radius``)."""
         f = lambda n: o[self.layout[n]]  # noqa: E731
         p = self.params
         bo = self.body_offset
         pts = []
         if self.knn:
             v, w = float(f("v")[0]), float(f("omega")[0])
-            for ch, margin in (("obstacles", p["clearance"]), ("robots", p["robot_clearance"])):
+            for ch, margin, rho in (("obstacles", p["clearance"], p["obstacle_radius"]),
+                                    ("robots", p["robot_clearance"], self.body_radius)):
                 pos = f(f"near_{ch}_position").reshape(-1, 2)
                 vel = f(f"near_{ch}_velocity").reshape(-1, 2)
                 ok = f(f"near_{ch}_valid")
@@ -333,12 +337,12 @@ class MPCPolicy(NNRISEPolicy):
                     if ok[i] > 0.5:
                         # ground velocity: relative + own disc centre's (v, ahead * omega)
                         pts.append((pos[i, 0] - bo, pos[i, 1], vel[i, 0] + v, vel[i, 1] + self.body_ahead * w,
-                                    margin))
+                                    margin, rho))
         else:
             s, ang = float(f("obstacle_distance")[0]), float(f("obstacle_angle")[0])
             if s < self.srange - 1e-9:  # the nearest reading (robots may count): static
                 s = max(s, self.s_floor)
-                pts.append((s * math.cos(ang) - bo, s * math.sin(ang), 0.0, 0.0, p["clearance"]))
+                pts.append((s * math.cos(ang) - bo, s * math.sin(ang), 0.0, 0.0, p["clearance"], p["obstacle_radius"]))
         return pts
 
     def _solve(self, e: int, j: int, o: np.ndarray) -> np.ndarray:
@@ -434,22 +438,36 @@ class MPCPolicy(NNRISEPolicy):
                 Ar.append(r); Ac.append(U(k) + b); Av.append(1.0); lo.append(lb); up.append(hb)  # noqa: E702
                 r += 1
         rb = self.body_radius
-        for ci, (px, py, wx, wy, margin) in enumerate(pts):  # clearance half-planes
+        side0 = 1.0 if psi_d >= 0.0 else -1.0  # outward of the formation: the tie-break side
+        for ci, (px, py, wx, wy, margin, rho) in enumerate(pts):  # clearance rows
             nrm = math.hypot(px + bo, py)
             if nrm < 1e-9:
                 continue
-            ux, uy = (px + bo) / nrm, py / nrm  # from the disc centre (-bo, 0) toward the point
+            hx, hy = (px + bo) / nrm, py / nrm  # from the disc centre (-bo, 0) toward the point
             for k in range(1, N + 1):
                 tb = xb[k, 2]
                 cb, sb = math.cos(tb), math.sin(tb)
+                qx, qy = px + t[k - 1] * wx, py + t[k - 1] * wy  # the point, moved with its velocity
+                if k <= p["hard_steps"]:  # the half-plane through the sensed point: holds a convex obstacle
+                    ux, uy, ax, ay, dist = hx, hy, qx, qy, rb + margin
+                else:  # a disc of radius rho behind the point, linearised along the last plan
+                    ox, oy = qx + rho * hx, qy + rho * hy
+                    dist = rho + rb + margin
+                    cx, cy = xb[k, 0] - bo * cb, xb[k, 1] - bo * sb
+                    if ox > 0.0 and abs(cy - oy) < 0.5 * dist:  # the plan runs into it: pass on one side
+                        sd = math.copysign(1.0, cy - oy) if abs(cy - oy) > 1e-3 else side0
+                        cy = oy + sd * 0.5 * dist
+                    m = math.hypot(ox - cx, oy - cy)
+                    if m < 1e-9:
+                        continue
+                    ux, uy, ax, ay = (ox - cx) / m, (oy - cy) / m, ox, oy
                 gth = -ux * sb + uy * cb  # d/dtheta of n.(cos, sin)
-                # n.c_k = n.p_k - bo (n.(cos, sin)(tb) + gth (th_k - tb)) <= n.q_k - (rb + margin) + sigma
+                # n.c_k = n.p_k - bo (n.(cos, sin)(tb) + gth (th_k - tb)) <= n.a_k - dist + sigma
                 Ar += [r, r, r, r]
                 Ac += [X(k), X(k) + 1, X(k) + 2, nx + nu + ci]
                 Av += [ux, uy, -bo * gth, -1.0]
-                qk = ux * (px + t[k - 1] * wx) + uy * (py + t[k - 1] * wy)
                 lo.append(-np.inf)
-                up.append(qk - (rb + margin) + bo * ((ux * cb + uy * sb) - gth * tb))
+                up.append(ux * ax + uy * ay - dist + bo * ((ux * cb + uy * sb) - gth * tb))
                 r += 1
             Ar.append(r); Ac.append(nx + nu + ci); Av.append(1.0); lo.append(0.0); up.append(np.inf)  # noqa: E702
             r += 1
