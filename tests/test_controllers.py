@@ -56,7 +56,7 @@ def _rollout(env, pol, seed=0, on_step=None):
 
 def test_available_lists_names_and_variants():
     av = controllers.available()
-    assert set(av) == {"nn_rise", "nn", "computed_torque"}
+    assert set(av) == {"nn_rise", "nn", "computed_torque", "mpc"}
     assert av["nn_rise"][0] == "paper"
     for v in ("constant_alpha", "bounded_beta", "sigma_mod", "e_mod", "boundary_layer", "alpha_w_norm",
               "anti_windup", "stabilised", "stabilised_high_gain"):
