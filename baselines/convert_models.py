@@ -61,9 +61,9 @@ def export_folder(folder: str, meta: Any) -> tuple[Any, dict, dict]:
 
     extra: dict = {}
     if meta.kind in ("sb3", "residual"):
-        from rise_formation_env.learning.model_folders import _load_sb3
+        from rise_formation_env.learning.model_folders import load_sb3
 
-        spec, tensors = from_sb3(_load_sb3(folder, meta))
+        spec, tensors = from_sb3(load_sb3(folder, meta))
     elif meta.kind == "bc":
         from rise_formation_env.learning.imitation import load_bc
 
@@ -140,7 +140,7 @@ def compare(old: str, new: str, scenario: str) -> float:
 
 def convert(folder: str, atol: float, remove: bool) -> float:
     from rise_formation_env import parallel_env
-    from rise_formation_env.learning.model_folders import (ModelMeta, _env_raw_layout, network_input_layout, read_meta,
+    from rise_formation_env.learning.model_folders import (ModelMeta, env_raw_layout, network_input_layout, read_meta,
                                                            write_meta)
     from rise_formation_env.learning.networks import NetworkSpec, save_weights
 
@@ -151,7 +151,7 @@ def convert(folder: str, atol: float, remove: bool) -> float:
     spec, tensors, extra_up = export_folder(folder, meta)
     scenario = _eval_scenario(meta)
     env = parallel_env(scenario)
-    units = _env_raw_layout(env)
+    units = env_raw_layout(env)
     layout = meta.raw_layout
     if [(n, s) for n, s, *_ in layout] == [(n, s) for n, s, _ in units]:
         layout = units  # same fields: record their units too

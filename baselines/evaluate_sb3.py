@@ -40,11 +40,11 @@ def main(argv: list[str] | None = None) -> dict:
 
     import rise_formation_env as rfe
     from rise_formation_env.sim.numba_cache import reporting_compilation
-    from rise_formation_env.cli import _Progress
+    from rise_formation_env.cli import Progress
     from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError, load_policy
 
     # progress on stderr (loading torch/SB3 and compiling the kernels take a while on a cold start)
-    prog = _Progress(enabled=not args.quiet)
+    prog = Progress(enabled=not args.quiet)
     prog.line(f"evaluate_sb3: loading {args.model}")
     try:
         factory = load_policy(args.model, trust_model=args.trust_model)

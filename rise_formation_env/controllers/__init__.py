@@ -63,7 +63,7 @@ from .policies import (
     FormationPolicy,
     NNPolicy,
     NNRISEPolicy,
-    _check_params,
+    check_params,
 )
 from .mpc import MPCPolicy  # OSQP is imported when one is built (the mpc extra)
 
@@ -147,7 +147,7 @@ def default_variant(name: str, config: Any = None) -> str:
     """The variant a controller runs with when none is named.
 
     The scenario's own choice when it names this controller (``controller:`` block,
-    :class:`~rise_formation_env.config.ControllerConfig`: the paper scenarios ask for
+    :class:`~rise_formation_env.sim.config.ControllerConfig`: the paper scenarios ask for
     ``paper``, the printed laws, on purpose; ``rl_followers`` for
     ``stabilised_high_gain``), else ``paper``. The printed laws diverge in this plant
     (the reproduction report says why); the working variant is
@@ -193,8 +193,8 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     split = getattr(_REGISTRY[name], "split_params", None)
     if split is not None:  # a controller's own parameters (mpc) are checked by it
         own, merged = split(merged, field=field)
-        return {**_check_params(name, allowed, merged, field=field), **own}
-    return _check_params(name, allowed, merged, field=field)
+        return {**check_params(name, allowed, merged, field=field), **own}
+    return check_params(name, allowed, merged, field=field)
 
 
 def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **params: Any) -> FormationPolicy:
@@ -211,7 +211,7 @@ def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **
         robots: names of the robots to drive (default: ``env.possible_agents``).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
-            :mod:`.kernels`; both agree to rounding).
+            :mod:`.sample_kernel`; both agree to rounding).
 
     Returns:
         A policy with ``reset(seed)``, ``act(obs_dict)``, ``reset_batch(mask, seeds)``

@@ -6,7 +6,7 @@ reference, ``backend="numpy"``). This module computes the same sample -- steps
 1-7 of the policies' module docstring, for ``nn_rise``, ``nn`` and
 ``computed_torque`` -- as one scalar loop per environment and robot
 (:func:`step_batch`, compiled with ``cache=True`` into the per-user cache folder
-of :mod:`rise_formation_env._numba_cache`, never inside the package); it is the policies' default
+of :mod:`rise_formation_env.sim.numba_cache`, never inside the package); it is the policies' default
 backend when numba imports (``backend="numba"``; ``$RISE_FORMATION_BACKEND``
 overrides the default as for the env core).
 
@@ -16,8 +16,8 @@ unit (19), the tuning law (31) and its Euler step, the RISE sign, integral and
 term (20)-(21), (30), (32)-(33), (37)-(46), the stabilised avoidance, the
 torque laws of ``nn`` and ``computed_torque``, the wheel torques),
 ``formation``'s (7) and ``dynamics``' friction, written once with
-:func:`.jitable.jitable` and called on arrays by the numpy policies -- and the
-helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
+:func:`~rise_formation_env.sim.elementwise_laws.jitable` and called on arrays by the numpy policies -- and the
+helpers of :mod:`rise_formation_env.sim.elementwise_laws` / :mod:`rise_formation_env.sim.elementwise`
 (``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
 ``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
 here is the control sample's plumbing, split by concern: the kinematic loop
@@ -42,7 +42,7 @@ differ from numpy's SIMD ones in the last bit.
 Packed layouts (float parameters ``P``, integer switches and offsets ``I``,
 per-robot state ``S``, observation fields read) are generated from one field
 table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, ``_OBS_FIELDS``;
-:class:`rise_formation_env.layouts.Layout`): adding a gain, switch, state block or observation
+:class:`rise_formation_env.sim.layouts.Layout`): adding a gain, switch, state block or observation
 field is one row.
 
 Within this backend the result for one environment is **bit-identical whatever
@@ -116,6 +116,7 @@ __all__ = [
     "unsupported",
     "pack_params",
     "step_batch",
+    "sample_env",
     "PolicyKernel",
 ]
 
@@ -134,7 +135,7 @@ PARALLEL_MIN_ROBOTS = 256
 N_IN = 16  # = policies.N_IN_FOLLOWER (the padded NN input size)
 
 # ---------------------------------------------------------------------------
-# Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.layouts.Layout`, the env's facility)
+# Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.sim.layouts.Layout`, the env's facility)
 # ---------------------------------------------------------------------------
 
 #: observation fields read by the kernel: (constant suffix, observation_layout name, width, doc);
@@ -370,7 +371,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # The kernel: one control sample per (environment, robot), split by concern
 # ---------------------------------------------------------------------------
 # Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba) and the helpers of
-# :mod:`.jitable` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
+# :mod:`rise_formation_env.sim.elementwise_laws` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
 # folder is keyed by those modules' sources (``depends``).
 
 if HAVE_NUMBA:
@@ -973,7 +974,11 @@ def _finish(u, hi):
 
 
 @_jit
-def _env_step(obs, S, B, P, I, out, e):
+def sample_env(obs, S, B, P, I, out, e):
+    """One control sample of environment ``e``: the float32 actions ``out[e] (K, 2)`` of the policy's ``K``
+    robots from their observations ``obs[e] (K, D)``, the packed state ``S``, ``B`` updated in place
+    (``P``, ``I``: :func:`pack_params`); what :func:`step_batch` runs per environment, and what a fused
+    rollout (:mod:`rise_formation_env.bench.rollout`) calls inside its compiled loop."""
     K = I[I_K]
     fresh = B[e, K]
     hi0 = P[P_HI0]
@@ -992,14 +997,14 @@ def _env_step(obs, S, B, P, I, out, e):
 @_jit
 def _step_serial(obs, S, B, P, I, out):
     for e in range(obs.shape[0]):
-        _env_step(obs, S, B, P, I, out, e)
+        sample_env(obs, S, B, P, I, out, e)
 
 
 if HAVE_NUMBA:
     @cached_njit(depends=_DEPENDS, error_model="numpy", parallel=True)
     def _step_parallel(obs, S, B, P, I, out):
         for e in prange(obs.shape[0]):
-            _env_step(obs, S, B, P, I, out, e)
+            sample_env(obs, S, B, P, I, out, e)
 else:  # pragma: no cover
     _step_parallel = _step_serial
 
@@ -1017,7 +1022,7 @@ def _act_rows(rows, S, B, P, I, out):
             return False
         for j in range(D):
             obs[0, k, j] = r[j]
-    _env_step(obs, S, B, P, I, out.reshape((1, K, 2)), 0)
+    sample_env(obs, S, B, P, I, out.reshape((1, K, 2)), 0)
     return True
 
 

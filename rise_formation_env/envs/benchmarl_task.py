@@ -1,13 +1,13 @@
 """BenchMARL tasks of the formation, on the batched TorchRL env.
 
 =======================  ===================================================================
-Import                   ``from rise_formation_env.benchmarl_task import FormationTask, make_task``
+Import                   ``from rise_formation_env.envs.benchmarl_task import FormationTask, make_task``
                          (needs the extra: ``pip install "rise-formation-env[benchmarl]"``)
 Tasks                    ``FormationTask.RL_FOLLOWERS`` (the five followers of
                          ``rl_followers``), ``FormationTask.RL_FOLLOWERS_OBSTACLES`` (the same
                          among the obstacles of Scenario II); YAML in
-                         ``rise_formation_env/benchmarl_tasks/``
-Env                      :class:`~rise_formation_env.torchrl_env.FormationTorchRLEnv`: BenchMARL's
+                         ``rise_formation_env/envs/benchmarl_tasks/``
+Env                      :class:`~rise_formation_env.envs.torchrl_env.FormationTorchRLEnv`: BenchMARL's
                          ``num_envs`` formations in one batched env (no ``SerialEnv``)
 Group                    ``"agents"``; observation ``(A, 24)``, continuous actions ``(A, 2)``,
                          ``state`` ``(5 N + 4,)`` for centralised critics (MAPPO, MASAC),
@@ -19,7 +19,7 @@ Use it as any BenchMARL task::
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
-    from rise_formation_env.benchmarl_task import FormationTask
+    from rise_formation_env.envs.benchmarl_task import FormationTask
 
     task = FormationTask.RL_FOLLOWERS.get_from_yaml()        # or make_task("rl_followers", max_steps=500)
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
@@ -27,7 +27,7 @@ Use it as any BenchMARL task::
                config=ExperimentConfig.get_from_yaml()).run()
 
 ``baselines/train_benchmarl.py`` trains, writes a model folder (kind
-``"benchmarl"``, :mod:`rise_formation_env.learned`) and scores it with
+``"benchmarl"``, :mod:`rise_formation_env.learning.model_folders`) and scores it with
 :func:`rise_formation_env.evaluate`.
 """
 
@@ -92,7 +92,7 @@ class FormationTaskConfig:
         self.scenario_config()  # validated once: unknown fields / bad values raise ConfigError
 
     def scenario_config(self):
-        """The validated :class:`~rise_formation_env.config.ScenarioConfig` of the task."""
+        """The validated :class:`~rise_formation_env.sim.config.ScenarioConfig` of the task."""
         return load_scenario(copy.deepcopy(self.scenario), max_cycles=self.max_steps, **dict(self.overrides))
 
     @classmethod
@@ -106,7 +106,7 @@ class FormationTaskConfig:
 
 
 def task_names() -> list[str]:
-    """Names of the shipped task YAMLs (``rise_formation_env/benchmarl_tasks/*.yaml``)."""
+    """Names of the shipped task YAMLs (``rise_formation_env/envs/benchmarl_tasks/*.yaml``)."""
     root = importlib.resources.files("rise_formation_env.envs") / "benchmarl_tasks"
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
@@ -130,14 +130,15 @@ def _read_task_yaml(name_or_path: str) -> dict:
 class FormationTaskClass(TaskClass):
     """BenchMARL's task class of the formation (``config``: the fields of :class:`FormationTaskConfig`)."""
 
-    def _cfg(self) -> FormationTaskConfig:
+    def formation_config(self) -> FormationTaskConfig:
+        """The validated :class:`FormationTaskConfig` of this task (its ``config`` mapping)."""
         return FormationTaskConfig.from_dict(self.config)
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:
         if not continuous_actions:
             raise ValueError("the formation task has continuous actions only ((v_c, omega_c) per follower)")
-        cfg = self._cfg()
+        cfg = self.formation_config()
         scenario = cfg.scenario_config()
 
         def make() -> EnvBase:
@@ -149,7 +150,7 @@ class FormationTaskClass(TaskClass):
         return make
 
     def get_env_transforms(self, env: EnvBase) -> list:
-        bonus = float(self._cfg().alive_bonus)
+        bonus = float(self.formation_config().alive_bonus)
         if bonus == 0:
             return []
         from torchrl.envs import RewardScaling
@@ -163,7 +164,7 @@ class FormationTaskClass(TaskClass):
         return False
 
     def max_steps(self, env: EnvBase) -> int:
-        return self._cfg().max_steps
+        return self.formation_config().max_steps
 
     def has_render(self, env: EnvBase) -> bool:
         return False
@@ -208,7 +209,7 @@ class FormationTaskClass(TaskClass):
 
 
 class FormationTask(Task):
-    """BenchMARL's enum of the formation tasks (YAML in ``rise_formation_env/benchmarl_tasks/``)."""
+    """BenchMARL's enum of the formation tasks (YAML in ``rise_formation_env/envs/benchmarl_tasks/``)."""
 
     RL_FOLLOWERS = None
     RL_FOLLOWERS_OBSTACLES = None

@@ -125,9 +125,11 @@ class TrailRendering:
 
     def render(self):
         """``rgb_array``: the ``(480, 640, 3)`` uint8 frame of the whole formation; ``human``: a window."""
-        from ..report.rendering import render_face
+        from .frame_renderer import render_frame
 
-        return render_face(self, self._rendered_core(), self._trails, self._ref_trail)
+        self._renderer, frame = render_frame(self.render_mode, self._renderer, self._rendered_core(), self._trails,
+                                             self._ref_trail)
+        return frame
 
     def close(self) -> None:
         if self._renderer is not None:

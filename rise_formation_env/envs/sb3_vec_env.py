@@ -165,7 +165,7 @@ def _sb3_class():
         def get_images(self):
             raise NotImplementedError("FormationSB3VecEnv does not render; use parallel_env(render_mode=...)")
 
-    # a module-level name, the public one (rise_formation_env.envs.vector.FormationSB3VecEnv, resolved by
+    # a module-level name, the public one (rise_formation_env.vector.FormationSB3VecEnv, resolved by
     # that module's __getattr__ as by this one's), so that instances pickle; the class is built on first use
     # so that SB3 stays optional
     FormationSB3VecEnv.__module__ = "rise_formation_env.envs.vector"

@@ -4,7 +4,7 @@
 Import                   ``from rise_formation_env import vector``
 Batched env              ``vector.make(scenario, num_envs, **overrides)`` ->
                          :class:`FormationVectorEnv`: ``num_envs`` copies of the scenario
-                         in one :class:`~rise_formation_env.core.FormationCore` (one fused
+                         in one :class:`~rise_formation_env.sim.core.FormationCore` (one fused
                          kernel call per step, no Python loop over environments or robots)
 Arrays                   ``(num_envs, n_agents, ...)`` in the order of ``env.agents``
 Auto-reset               same step (Gymnasium ``AutoresetMode.SAME_STEP``), see below
@@ -61,10 +61,10 @@ they continue the env's seeded stream through unseeded and partial resets.
 (this batched env, the SB3 adapter, the single-agent env, the ParallelEnv --
 also after it rendered -- and the reference policies) give objects that
 continue bit for bit, ``reset()`` included. The SB3 adapter class is
-``rise_formation_env.vector.FormationSB3VecEnv`` (built on first use, so that
+``rise_formation_env.envs.vector.FormationSB3VecEnv`` (built on first use, so that
 SB3 stays optional). SB3's ``SubprocVecEnv`` works under the ``fork``,
 ``forkserver`` and ``spawn`` start methods (numba's fork-safe threading layer:
-:mod:`rise_formation_env.backends`).
+:mod:`rise_formation_env.sim.backends`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The batched vector env: ``num_envs`` copies of a scenario in one core, stepped together.
 
 :class:`FormationVectorEnv` and :func:`make` (the public names are ``rise_formation_env.vector.make``
-and ``rise_formation_env.envs.vector.FormationVectorEnv``; :mod:`rise_formation_env.envs.vector`
+and ``rise_formation_env.vector.FormationVectorEnv``; :mod:`rise_formation_env.envs.vector`
 documents the batch: equivalence with the ParallelEnv, same-step auto-reset, the infos). The SB3
 ``VecEnv`` (:mod:`rise_formation_env.envs.sb3_vec_env`) and the single-agent Gymnasium env
 (:mod:`rise_formation_env.envs.single_agent`) are built on it.
@@ -36,7 +36,7 @@ def _autoreset_enum(mode: str):
 def validate_batch_actions(actions: Any, num_envs: int, agents: Sequence[str]) -> np.ndarray:
     """Check a batch of actions: shape ``(num_envs, n_agents, 2)``, real floating dtype, finite.
 
-    The batched form of :func:`rise_formation_env.environment.validate_action`: an
+    The batched form of :func:`rise_formation_env.envs.parallel_env.validate_action`: an
     ``ndarray`` must have a floating dtype; other array-likes must hold real
     numbers (not bools). Raises ``TypeError``/``ValueError`` naming the
     environment index and the agent. Finite out-of-bounds actions are clipped
@@ -61,11 +61,11 @@ class FormationVectorEnv(CoreFace):
     """``num_envs`` copies of a formation scenario, stepped together (see the module docstring).
 
     Args:
-        scenario: name, path, mapping or :class:`~rise_formation_env.config.ScenarioConfig`.
+        scenario: name, path, mapping or :class:`~rise_formation_env.sim.config.ScenarioConfig`.
         num_envs: batch size ``E`` >= 1, with ``E x robots <= core.MAX_ROBOT_SLOTS`` (2**24; beyond it
             construction refuses with a memory estimate).
         backend: ``"numba"`` / ``"numpy"`` / ``None`` (default of
-            :class:`~rise_formation_env.core.FormationCore`).
+            :class:`~rise_formation_env.sim.core.FormationCore`).
         autoreset_mode: ``"same_step"`` (default) or ``"disabled"``.
         **overrides: as for :func:`rise_formation_env.parallel_env` (``noise``,
             ``max_cycles``, dotted names ...).
@@ -245,7 +245,7 @@ class FormationVectorEnv(CoreFace):
 
     def _infos(self, raw: RawStep, rows: np.ndarray | None = None) -> dict:
         """The info dict of :meth:`step` from the core's arrays (only environments
-        ``rows``, compacted, when given: the auto-reset path; :mod:`rise_formation_env.infos`)."""
+        ``rows``, compacted, when given: the auto-reset path; :mod:`rise_formation_env.envs.infos`)."""
         return self._info_builder.batch(raw, rows)
 
     # -- misc ------------------------------------------------------------------

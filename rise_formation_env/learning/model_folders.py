@@ -264,7 +264,7 @@ def _env_action_mode(env: Any) -> str:
     return str(env.config.action.mode)
 
 
-def _env_raw_layout(env: Any) -> tuple[tuple[str, int, str], ...]:
+def env_raw_layout(env: Any) -> tuple[tuple[str, int, str], ...]:
     """``((field, size, unit), ...)`` of one agent's raw observation in ``env``."""
     fields = getattr(env, "observation_fields", None)
     if fields is not None:
@@ -324,7 +324,7 @@ def check_compatible(meta: ModelMeta, env: Any) -> None:
     (one network on each agent's own observation), which drives any agent set with that interface.
     """
     problems = []
-    layout = _env_raw_layout(env)
+    layout = env_raw_layout(env)
     diff = _layout_problem(meta.raw_layout, layout)
     if diff is not None:
         problems.append(f"observation layout differs: {diff} (model {sum(e[1] for e in meta.raw_layout)} values, "
@@ -411,6 +411,9 @@ class LearnedPolicy:
             ``possible_agents`` are the robots the policy drives.
         transform: raw observation ``(..., D)`` -> network input ``(..., F)``.
         normalizer: optional :class:`ObservationNormalizer` (or any callable) on ``(..., F)``.
+
+    Attributes:
+        predict_fn: ``predict`` (a model folder's action scale wraps it: :func:`load_policy`).
     """
 
     variant = "learned"
@@ -418,7 +421,7 @@ class LearnedPolicy:
     def __init__(self, predict: Callable[[np.ndarray], np.ndarray], env: Any,
                  transform: Callable[[np.ndarray], np.ndarray] | None = None,
                  normalizer: Callable[[np.ndarray], np.ndarray] | None = None):
-        self._predict_fn = predict
+        self.predict_fn = predict
         self.agents = list(getattr(env, "possible_agents", None) or env.agents)
         self.transform = transform if transform is not None else (lambda obs: obs)
         self.normalizer = normalizer
@@ -433,7 +436,7 @@ class LearnedPolicy:
         x = self.transform(np.asarray(raw, dtype=np.float64))
         if self.normalizer is not None:
             x = self.normalizer(x)
-        return np.asarray(self._predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
+        return np.asarray(self.predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """``(E, K, D)`` raw observations -> ``(E, K, A)`` actions."""
@@ -479,7 +482,9 @@ class SB3Policy(LearnedPolicy):
         self.model = model
 
 
-def _load_sb3(folder: str, meta: ModelMeta) -> Any:
+def load_sb3(folder: str, meta: ModelMeta) -> Any:
+    """The SB3 model of an older folder's ``model.zip`` (``meta.algorithm``'s class; unpickles: trusted
+    folders only, see :func:`load_policy`); needs the ``rl`` extra."""
     try:
         import stable_baselines3 as sb3
     except ImportError:
@@ -565,9 +570,14 @@ def load_network(folder: str, meta: ModelMeta) -> tuple[Callable[[np.ndarray], n
     return mlp_predict(spec, net), norm, net
 
 
-def _check_input_layout(meta: ModelMeta, env: Any, transform: Callable[[np.ndarray], np.ndarray],
-                        extra: tuple[tuple[str, int], ...] = ()) -> None:
-    """``meta.network.input_layout`` (when recorded) against what ``transform`` gives on ``env``."""
+def check_input_layout(meta: ModelMeta, env: Any, transform: Callable[[np.ndarray], np.ndarray],
+                       extra: tuple[tuple[str, int], ...] = ()) -> None:
+    """``meta.network.input_layout`` (when recorded) against what ``transform`` gives on ``env``
+    (``extra``: ``(field, size)`` rows appended to the network input, e.g. a residual's reference command).
+
+    Raises:
+        ModelMismatchError: naming the first input field that differs.
+    """
     spec = meta.network
     if spec is None or not spec.input_layout:
         return
@@ -581,7 +591,7 @@ def _check_input_layout(meta: ModelMeta, env: Any, transform: Callable[[np.ndarr
 def network_input_layout(observation: str, env: Any, transform: Any = None) -> list[tuple[str, int]]:
     """``[(field, size), ...]`` of the network input of observation transform ``observation`` on ``env``."""
     if observation == "raw":
-        return [(e[0], e[1]) for e in _env_raw_layout(env)]
+        return [(e[0], e[1]) for e in env_raw_layout(env)]
     if observation == "features":
         from .features import FEATURE_FIELDS
 
@@ -595,16 +605,16 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     _check_input_dim(meta, transform, env)
     scale = _action_scale(meta)
     if meta.network is not None:
-        _check_input_layout(meta, env, transform)
+        check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
         pol = LearnedPolicy(predict, env, transform, norm)
         pol.variant = "sb3"
         pol.model = net
     else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
-        model = _load_sb3(folder, meta)
+        model = load_sb3(folder, meta)
         pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
     if scale is not None:
-        pol._predict_fn = _scaled(pol._predict_fn, scale)
+        pol.predict_fn = _scaled(pol.predict_fn, scale)
     return pol
 
 
@@ -628,10 +638,10 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
     transform = observation_transform(env, meta)
     _check_input_dim(meta, transform, env, extra=2)
     if meta.network is not None:
-        _check_input_layout(meta, env, transform, extra=(("reference_command", 2),))
+        check_input_layout(meta, env, transform, extra=(("reference_command", 2),))
         predict, norm, model = load_network(folder, meta)
     else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
-        model = _load_sb3(folder, meta)
+        model = load_sb3(folder, meta)
         norm = load_normalizer(folder)
         predict = _sb3_predict(model)
     high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
@@ -658,7 +668,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if scale is None:
         raise ModelFileError(f"{os.path.join(folder, 'meta.json')}: extra.action_scale missing (kind 'bc')")
     if meta.network is not None:
-        _check_input_layout(meta, env, transform)
+        check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
         pol = LearnedPolicy(_scaled(predict, scale), env, transform, norm)
         pol.model = net
@@ -724,7 +734,7 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     clip_act = bool(meta.extra.get("clip_actions", False))
     if meta.network is not None:
         transform = observation_transform(env, meta)
-        _check_input_layout(meta, env, transform)
+        check_input_layout(meta, env, transform)
         mean, norm, net = load_network(folder, meta)
         policy = LearnedPolicy(_rllib_predict(mean, low, high, norm_act, clip_act), env, transform, norm)
         policy.model = net
@@ -758,7 +768,9 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     return policy
 
 
-#: ``kind -> builder(folder, meta, env) -> policy``.
+#: ``kind -> builder(folder, meta, env) -> policy``. ``"benchmarl"`` (a BenchMARL/TorchRL actor in
+#: ``policy.pt``) is added by :mod:`rise_formation_env.learning.benchmarl_policy`, which the
+#: ``rise_formation_env.learning`` package imports (a builder of its own module registers itself here).
 POLICY_BUILDERS: dict[str, Callable[[str, ModelMeta, Any], Any]] = {
     "sb3": _build_sb3, "residual": _build_residual, "bc": _build_bc, "rllib": _build_rllib}
 
@@ -837,24 +849,15 @@ def write_network(folder: str | os.PathLike, spec: Any, tensors: Mapping[str, An
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
     """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``."""
-    from .. import __version__, _provenance
+    from .. import _provenance
+    from .._version import __version__
 
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
-    base = dict(raw_layout=_env_raw_layout(env), action_mode=_env_action_mode(env),
+    base = dict(raw_layout=env_raw_layout(env), action_mode=_env_action_mode(env),
                 action_dim=int(np.prod(env.action_space(agents[0]).shape)), agents=agents,
                 version=__version__, commit=_provenance.commit())  # build-time commit for installed wheels
     base.update(fields)
     return ModelMeta(**base)
-
-
-def _build_benchmarl(folder: str, meta: ModelMeta, env: Any) -> Any:
-    """kind ``"benchmarl"``: a BenchMARL/TorchRL actor (:mod:`rise_formation_env.learning.benchmarl_policy`)."""
-    from .benchmarl_policy import build_benchmarl_policy
-
-    return build_benchmarl_policy(folder, meta, env)
-
-
-POLICY_BUILDERS["benchmarl"] = _build_benchmarl
 
 
 #: What a folder with ``meta.network`` (``weights.safetensors``) needs, whatever its kind.

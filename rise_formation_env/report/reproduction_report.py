@@ -19,7 +19,8 @@ import numpy as np
 from ..bench.evaluation import EvaluationResult
 from .reproduction_plan import PAPER_TABLE_II, SWEEP_HORIZON_S, Run
 from ..bench.formatting import number_text as _num, seeds_text as _seed_text
-from .verdicts import CRITERIA, _div_text, _md_cell, comparison_verdict_obj, run_verdicts
+from .verdicts import CRITERIA, comparison_verdict_obj, run_verdicts
+from .verdicts import ended_early_text as _div_text, md_cell as _md_cell
 
 __all__ = ["render_report", "report_context", "error_table_md"]
 
@@ -225,7 +226,8 @@ def _alpha_sweep_context(R, a16: float) -> dict[str, Any] | None:
             "why": _alpha_gap_text(sweep, stable, unstable)}
 
 
-def _control_dt(scenario: str = "paper_scenario1_ideal") -> float:
+def control_dt(scenario: str = "paper_scenario1_ideal") -> float:
+    """The control period ``dt * physics_steps_per_action`` (s) of ``scenario`` (the sampled-loop analysis's ``dt``)."""
     from ..sim.config import load_scenario
 
     sim = load_scenario(scenario).sim
@@ -248,7 +250,7 @@ def probe_sampling_text(dt: float | None = None) -> str:
     """How the controller internals are sampled (:data:`.reproduction_plan.PROBE_STRIDE`, ``PROBE_DENSE``)."""
     from .reproduction_plan import PROBE_DENSE, PROBE_STRIDE
 
-    dt = _control_dt() if dt is None else dt
+    dt = control_dt() if dt is None else dt
     return (f"sampled at every control step ({dt * 1e3:g} ms) for the first {PROBE_DENSE * dt:g} s and every "
             f"{PROBE_STRIDE * dt * 1e3:g} ms after")
 
@@ -268,7 +270,7 @@ def _alpha_gap_text(sweep, stable: Sequence[float], unstable: Sequence[float]) -
         from . import stability as analysis
     except ImportError:  # pragma: no cover
         return None
-    dt = _control_dt()
+    dt = control_dt()
     crit, crit_dt = analysis.critical_alpha(), analysis.critical_alpha(dt=dt)
     a_ok, a_bad = max(stable), min(unstable)
     if a_bad >= crit:  # the sweep agrees with the continuous-time limit: nothing to explain
@@ -347,7 +349,7 @@ def _claim1_context(R, V, nn_rise_vars, nn_vars) -> dict[str, Any]:
         from . import stability as analysis
 
         poles = {"critical": analysis.critical_alpha(), "at5": np.max(analysis.heading_loop_poles(5.0).real),
-                 "critical_sampled": analysis.critical_alpha(dt=_control_dt()), "dt_ms": _control_dt() * 1e3,
+                 "critical_sampled": analysis.critical_alpha(dt=control_dt()), "dt_ms": control_dt() * 1e3,
                  "printed": np.max(analysis.heading_loop_poles(a16).real)}
     except ImportError:  # pragma: no cover
         poles = None
@@ -427,7 +429,7 @@ def _stress_context(stress: Any) -> list[dict[str, Any]]:
 
 
 def _stress_summary(stress: Any) -> dict[str, Any] | None:
-    """Summary tables and verdict lines of the stress suite (:func:`.stress.stress_markdown`) and where
+    """Summary tables and verdict lines of the stress suite (:func:`rise_formation_env.bench.stress.stress_markdown`) and where
     the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
     if not stress:
         return None
@@ -537,9 +539,9 @@ def render_report(results: Mapping[str, EvaluationResult], runs: Sequence[Run], 
     """The markdown reproduction report (numbers and verdicts from ``results``).
 
     Args:
-        results: the evaluations by run key (:func:`~rise_formation_env.reproduction_plan.run_plan`).
-        runs: the plan (:func:`~rise_formation_env.reproduction_plan.plan`).
-        figures: figure name -> path (:func:`~rise_formation_env.reproduction_figures.write_figures`);
+        results: the evaluations by run key (:func:`~rise_formation_env.report.reproduction_plan.run_plan`).
+        runs: the plan (:func:`~rise_formation_env.report.reproduction_plan.plan`).
+        figures: figure name -> path (:func:`~rise_formation_env.report.reproduction_figures.write_figures`);
             linked relative to ``report_dir``.
         report_dir: the folder the report is written to.
         meta: ``command``, ``commit``, ``version``, ``physics_fingerprint``, ``wall_time_s``, ``cpus``,
