@@ -55,10 +55,16 @@ from ..sim.rng import check_seed
 from . import sample_kernel as _kernels
 from . import laws
 from . import safety
+from . import sample_steps
 
 from ..sim import dynamics as _dyn
 
 _wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
+
+
+def _stack(*parts: np.ndarray) -> np.ndarray:
+    """The components a :mod:`.sample_steps` composition returns, broadcast and stacked on the last axis."""
+    return np.stack(np.broadcast_arrays(*parts), axis=-1)
 
 __all__ = [
     "FormationPolicy",
@@ -72,8 +78,8 @@ __all__ = [
     "CT_GAINS",
 ]
 
-N_IN_FOLLOWER = 16
-N_IN_LEADER = 10
+N_IN_FOLLOWER = sample_steps.NN_INPUTS  # the NN input sizes of (19), defined once
+N_IN_LEADER = sample_steps.NN_INPUTS_LEADER
 
 #: Section IV kinematic gains; ``seed`` seeds the policy's generator.
 KINEMATIC_GAINS: dict[str, Any] = {
@@ -573,36 +579,22 @@ class FormationPolicy:
         error/set point used for ``v̇_c``, (8) and the NN input."""
         if self.avoidance == "stabilised":
             return self._avoid_stabilised(obs, th_ij, th_ijr, th_jr, fresh)
-        p, dt, d = self.params, self.dt, self.d
+        p, d = self.params, self.d
         f = lambda n: self._field(obs, n)
         L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
         w, th, v_i, w_i = f("omega"), f("theta"), f("leader_v"), f("leader_omega")
         s, ths = f("obstacle_distance"), f("obstacle_angle")
-        active = (s < p["s_d"]) & ~self.is_root
-        jumped = (np.abs(s - self.s_prev) > p["obstacle_jump_distance"]) | (
-            np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
-        )
-        start = active & (~self.av_active | fresh | jumped)
-        prev_side = np.where(start, 0.0, self.av_side)
-        side = laws.avoidance_side(ths, psi_d, prev_side, float(p["side_hysteresis"]))
-        side = np.where(active, side, 0.0)
-        L_dt, psi_dt = laws.shifted_setpoint(L_d, psi_d, s, side, p["s_d"], p["K_L"], p["K_psi"], p["shift_max"])
-        e_s = kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th)
-        if self.avoidance == "paper":
-            s_dot = np.where(start, 0.0, laws.distance_rate_estimate(s, self.s_prev, dt))
-            dL, dP = laws.setpoint_rate(s, s_dot, psi_d, side, p["s_d"], p["K_L"], p["K_psi"], p["shift_max"])
-            e_o = e_s[..., :2]
-            J = laws.setpoint_motion(L_dt, psi_dt, th_ij, dL, dP)
-            H = laws.avoidance_drift(v_i, w_i, w, L_dt, psi_dt, th_ij, e_o)
-            I = np.where(start[..., None], 0.0, self.av_int)
-            v_co = laws.avoidance_control_velocity(H, J, e_o, I, d, p["G"], p["kappa"])
-            I = laws.avoidance_integral_step(I, e_o, dt, p["G"], p["kappa"], p["beta_o"])
-            self.av_int = np.where(active[..., None], I, 0.0)
-            vc = np.where(active[..., None], v_co, vc_f)
-        else:  # "shifted_setpoint": (10) about L_d(t), Psi_d(t)
-            vc = laws.follower_control_velocity(
-                v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"]
-            )
+        capped = p["shift_max"] is not None
+        vc1, vc2, L_dt, psi_dt, _c, _s, e1, e2, e3, active, side, I1, I2 = sample_steps.printed_avoidance_terms(
+            self.avoidance == "paper", ~self.is_root, fresh, self.av_active, self.s_prev, self.ths_prev, self.av_side,
+            self.av_int[..., 0], self.av_int[..., 1], s, ths, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, np.cos(th_ij),
+            np.sin(th_ij), np.sin(wrap_angle(th_ijr)), wrap_angle(th_jr - th), vc_f[..., 0], vc_f[..., 1], self.dt, d,
+            p["k1"], p["k2"], p["k3"], p["s_d"], p["K_L"], p["K_psi"], capped, p["shift_max"] if capped else 0.0,
+            float(p["side_hysteresis"]), p["obstacle_jump_distance"], p["obstacle_jump_angle"], p["G"], p["kappa"],
+            p["beta_o"])
+        vc = _stack(vc1, vc2)
+        e_s = _stack(e1, e2, e3)
+        self.av_int = _stack(I1, I2)
         self.av_active = active
         self.av_side = side
         self.s_prev = s
@@ -677,62 +669,39 @@ class FormationPolicy:
         v, w, th, v_i, w_i = f("v"), f("omega"), f("theta"), f("leader_v"), f("leader_omega")
         s, ths = f("obstacle_distance"), f("obstacle_angle")
         follower = ~self.is_root
-        jumped = fresh | (np.abs(s - self.s_prev) > p["obstacle_jump_distance"]) | (
-            np.abs(wrap_angle(ths - self.ths_prev)) > p["obstacle_jump_angle"]
-        )
         # 1. edge point and its velocity relative to the formation
         if self.knn:  # k_nearest: the obstacle point of least predicted distance, its measured velocity
             pe, raw, s, ths = self._knn_threat(obs, v, w, v_i, th_ij)
             jumped = fresh | (np.hypot(*(pe - self.av_p_prev).transpose(2, 0, 1)) > p["obstacle_jump_distance"])
             pdot = np.where(jumped[..., None], raw, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+            # knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
+            restart = fresh if p["knn_keep_encounter"] else jumped
+            p1, p2, pd1, pd2 = pe[..., 0], pe[..., 1], pdot[..., 0], pdot[..., 1]
         else:
-            pe = laws.edge_point_leader_frame(s, ths, th_ij)
-            u_j = laws.body_point_velocity(v, w, -th_ij, self.body_ahead)
-            raw = laws.formation_relative_velocity(pe, self.av_p_prev, dt, w_i, u_j, v_i)
-            # a new nearest object is first taken to move with the formation (as the
-            # neighbours do); the estimate then settles within a few rate_tau
-            pdot = np.where(jumped[..., None], 0.0, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
-        # 2. threat level
-        s_p = laws.predicted_distance(pe, pdot, p["look_ahead"])
-        lam = np.where(follower, laws.threat_level(s_p, p["s_d"], p["s_full"]), 0.0)
-        engaged = lam > 0.0
-        # k_nearest + knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
-        restart = fresh if self.knn and p["knn_keep_encounter"] else jumped
-        start = engaged & (~self.av_active | restart)
-        # 3. side: chosen when the encounter starts, kept for the rest of it
-        side_new = laws.passing_side(pe, psi_d, p["side_tie"])
-        side_kept = laws.keep_side(self.av_side, pe, p["side_flip_margin"])
-        side = np.where(start | (self.av_side == 0.0), side_new, side_kept)
-        side = np.where(engaged, side, 0.0)
-        # 4. latched level and lateral shift
-        coming = (pe[..., 0] > 0.0) & (pdot[..., 0] < 0.0)  # ahead and coming back along the formation
-        level = np.where(start | ~coming, lam, np.maximum(self.av_level, lam))
-        level = np.where(engaged, level, 0.0)
-        # while the safety term holds the follower back, the shift keeps growing
-        # (up to shift_lateral_cap) so that it is pushed round the obstacle
-        same = engaged & ~start & (side == self.av_side)
-        extra = np.where(same, self.av_extra + dt * p["shift_block_rate"] * self.av_block, 0.0)
-        extra = np.minimum(extra, p["shift_lateral_cap"] - p["shift_lateral_max"])
-        target = side * (p["shift_lateral_max"] * level + extra)
-        rate = np.minimum(p["shift_rate_max"], p["shift_rate_speed"] * np.abs(v_i))  # |delta_dot| bound
-        delta = laws.lateral_shift_step(self.av_shift, target, dt, p["shift_tau_attack"], p["shift_tau_release"],
-                                        rate)
-        delta = np.where(follower, delta, 0.0)
+            p1, p2, pd1, pd2, restart = sample_steps.stabilised_edge_terms(
+                fresh, self.s_prev, self.ths_prev, self.av_p_prev[..., 0], self.av_p_prev[..., 1],
+                self.av_pdot[..., 0], self.av_pdot[..., 1], s, ths, v, w, v_i, w_i, th_ij, self.body_ahead, dt,
+                p["rate_tau"], p["obstacle_jump_distance"], p["obstacle_jump_angle"])
+        # 2.-4. threat level, passing side, latched level, lateral shift
+        delta, engaged, side, level, extra = sample_steps.stabilised_shift_terms(
+            follower, restart, self.av_active, self.av_side, self.av_level, self.av_extra, self.av_block,
+            self.av_shift, p1, p2, pd1, pd2, psi_d, v_i, dt, p["look_ahead"], p["s_d"], p["s_full"], p["side_tie"],
+            p["side_flip_margin"], p["shift_lateral_max"], p["shift_lateral_cap"], p["shift_block_rate"],
+            p["shift_rate_max"], p["shift_rate_speed"], p["shift_tau_attack"], p["shift_tau_release"])
         # 5. law (10) about the laterally shifted set point
+        shift = delta
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
             # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
             dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
             lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
             lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
             self.av_lead = lead
-            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta - lead)
-        else:
-            L_dt, psi_dt = laws.laterally_shifted_setpoint(L_d, psi_d, delta)
-        e_s = laws.saturate_position_error(kinematic_error(L_dt, psi_dt, L, psi, th_ij, th_jr - th),
-                                           p["error_max_along"], p["error_max_across"])
-        vc = laws.follower_control_velocity(v_i, w_i, L_dt, psi_dt, th_ij, th_ijr, e_s, d, p["k1"], p["k2"], p["k3"])
-        if p["no_reverse"]:  # a follower ahead of its slot waits for it rather than backing into it
-            vc = laws._stack2(np.maximum(vc[..., 0], 0.0), vc[..., 1])
+            shift = delta - lead
+        vc1, vc2, L_dt, psi_dt, _c, _s, e1, e2, e3 = sample_steps.stabilised_command_terms(
+            L, psi, L_d, psi_d, shift, th_ij, np.cos(th_ij), np.sin(wrap_angle(th_ijr)), wrap_angle(th_jr - th), v_i,
+            w_i, d, p["k1"], p["k2"], p["k3"], p["error_max_along"], p["error_max_across"], bool(p["no_reverse"]))
+        vc = _stack(vc1, vc2)
+        e_s = _stack(e1, e2, e3)
         # 6. safety term
         s_stop = self.body_radius + p["speed_margin"]
         if self.knn:  # CBF over every sensed obstacle point and robot (controllers/safety.py)
@@ -740,20 +709,17 @@ class FormationPolicy:
         elif p["safety"] == "projection":
             vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
         else:
-            vc_safe = laws._stack2(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)),
-                                   vc[..., 1])
+            vc_safe = _stack(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)), vc[..., 1])
         vc_safe = np.where(follower[..., None], vc_safe, vc)
-        cut = vc[..., 0] - vc_safe[..., 0]
-        block = np.where(cut > 0.0, cut / np.maximum(np.abs(vc[..., 0]), 1e-6), 0.0)
+        self.av_block = sample_steps.blocked_fraction_terms(vc[..., 0], vc_safe[..., 0], engaged)
         vc = vc_safe
-        self.av_block = np.where(engaged, np.clip(block, 0.0, 1.0), 0.0)
         self.av_extra = extra
         self.av_active = engaged
         self.av_side = side
         self.av_level = level
         self.av_shift = delta
-        self.av_p_prev = pe
-        self.av_pdot = pdot
+        self.av_p_prev = _stack(p1, p2)
+        self.av_pdot = _stack(pd1, pd2)
         self.s_prev = s
         self.ths_prev = ths
         return vc, e_s, L_dt, psi_dt, e_s
@@ -800,19 +766,11 @@ class FormationPolicy:
 
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""
-        E, K = self.E, self.K
-        x = np.zeros((E, K, N_IN_FOLLOWER))
-        x[..., 0] = 1.0
-        x[..., 1:3] = k["v_c"]
-        x[..., 3:5] = k["vcd"]
-        x[..., 5:7] = k["vcdd"]
-        x[..., 7] = k["th"]
-        root = self.is_root
-        x[..., 8] = np.where(root, k["v"], k["v_i"])
-        x[..., 9] = np.where(root, k["w"], k["w_i"])
-        x[..., 10:12] = np.where(root[:, None], 0.0, k["tau_i"])
-        x[..., 12] = np.where(root, 0.0, k["th_i"])
-        x[..., 13:16] = np.where(root[:, None], 0.0, k["e"])
+        vc, vcd, vcdd, tau_i, e = k["v_c"], k["vcd"], k["vcdd"], k["tau_i"], k["e"]
+        x = _stack(*sample_steps.nn_input_terms(self.is_root, vc[..., 0], vc[..., 1], vcd[..., 0], vcd[..., 1],
+                                                vcdd[..., 0], vcdd[..., 1], k["th"], k["v"], k["w"], k["v_i"], k["w_i"],
+                                                tau_i[..., 0], tau_i[..., 1], k["th_i"], e[..., 0], e[..., 1],
+                                                e[..., 2]))
         sigma = laws.nn_hidden(self.V, x)
         return sigma, laws.nn_output(self.W, sigma)
 

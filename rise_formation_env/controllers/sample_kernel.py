@@ -125,41 +125,25 @@ from ..sim import dynamics as _dynamics  # noqa: E402
 from ..sim import formation as _formation  # noqa: E402
 
 from . import laws, safety  # noqa: E402
-from ..sim.layouts import Layout  # noqa: E402
+from . import sample_steps as _steps  # noqa: E402
+from ..sim.layouts import OBSERVATION_FIELDS, Layout  # noqa: E402
 from ..sim.elementwise_laws import clip, maximum, minimum, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
 
-N_IN = 16  # = policies.N_IN_FOLLOWER (the padded NN input size)
+N_IN = _steps.NN_INPUTS  # the padded NN input size of (19)
 
 # ---------------------------------------------------------------------------
 # Packed layouts (private): one field table each, constants generated (:class:`rise_formation_env.layouts.Layout`, the env's facility)
 # ---------------------------------------------------------------------------
 
-#: observation fields read by the kernel: (constant suffix, observation_layout name, width, doc);
-#: their offsets in the observation vector are packed into ``I[I_OBS + F_<suffix>]``.
-_OBS_FIELDS = (
-    ("L", "separation", 1, "separation L_ij (m)"),
-    ("PSI", "bearing", 1, "bearing Psi_ij (rad)"),
-    ("LD", "separation_d", 1, "desired separation L_d (m)"),
-    ("PSID", "bearing_d", 1, "desired bearing Psi_d (rad)"),
-    ("V", "v", 1, "own linear velocity (m/s)"),
-    ("W", "omega", 1, "own angular velocity (rad/s)"),
-    ("TH", "theta", 1, "own heading (rad)"),
-    ("VI", "leader_v", 1, "leader's linear velocity (m/s)"),
-    ("WI", "leader_omega", 1, "leader's angular velocity (rad/s)"),
-    ("THI", "leader_theta", 1, "leader's heading (rad)"),
-    ("TAUI", "leader_tau", 2, "leader's torques tau_bar_i (N m)"),
-    ("S", "obstacle_distance", 1, "distance to the nearest obstacle edge s_j (m)"),
-    ("THS", "obstacle_angle", 1, "its bearing theta_js (rad)"),
-    ("REFE", "ref_error", 3, "leader's tracking error e_i of (32)"),
-    ("REFV", "ref_velocity", 2, "reference (v_r, omega_r)"),
-    ("REFA", "ref_acceleration", 2, "reference (v_r_dot, omega_r_dot)"),
-    ("REFJ", "ref_jerk", 2, "reference (v_r_ddot, omega_r_ddot)"),
-)
-OBS_FIELDS = tuple(f[1] for f in _OBS_FIELDS)
-OBS_WIDTH = tuple(f[2] for f in _OBS_FIELDS)
+#: observation fields read by the kernel: every field of the observation layout but ``is_root``
+#: (:data:`rise_formation_env.sim.layouts.OBSERVATION_FIELDS`, ``(name, width, unit, doc)``); their offsets in the
+#: policy's observation vector are packed into ``I[I_OBS + F_<NAME>]`` (``F_SEPARATION``, ``F_BEARING``, ...).
+_OBS_FIELDS = tuple(f for f in OBSERVATION_FIELDS if f[0] != "is_root")
+OBS_FIELDS = tuple(f[0] for f in _OBS_FIELDS)
+OBS_WIDTH = tuple(f[1] for f in _OBS_FIELDS)
 _OBS = Layout("F_", ((f[0], 1, "", f[3]) for f in _OBS_FIELDS))  # index of the field's offset in I[I_OBS:]
 
 #: per-robot state blocks along the last axis of ``S``: (policy attribute, I_ constant suffix, width, doc);
@@ -379,7 +363,7 @@ if HAVE_NUMBA:
     from ..sim import elementwise_laws as _jitable_mod
 
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
-    _DEPENDS = (laws, _jitable_mod, _elementwise, _formation, safety, _dynamics)
+    _DEPENDS = (laws, _steps, _jitable_mod, _elementwise, _formation, safety, _dynamics)
     _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):
@@ -387,58 +371,24 @@ else:  # pragma: no cover
 
 
 @_jit
-def _follower_setpoint_errors(L, psi, L_s, psi_s, th_ij, e3):
-    """Kinematic error (7) (``formation.kinematic_error_terms``) about the set point ``(L_s, psi_s)``, with
-    ``e3`` given: ``(e1, e2, e3, cos, sin(psi_s + th_ij))``."""
-    cs = math.cos(psi_s + th_ij)
-    ss = math.sin(psi_s + th_ij)
-    e1, e2 = _formation.kinematic_error_terms(L_s, cs, ss, L, math.cos(psi + th_ij), math.sin(psi + th_ij))
-    return e1, e2, e3, cs, ss
-
-
-@_jit
 def _avoid_printed(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, cij, sij,
                    sin_ijr, e3, vc0, vc1):
-    """Section III for one follower (``paper``: (46) while ``s < s_d``; ``shifted_setpoint``: (10) about (37)).
+    """Section III for one follower (``paper``: (46) while ``s < s_d``; ``shifted_setpoint``: (10) about (37)):
+    :func:`.sample_steps.printed_avoidance_terms` on this robot's state row.
 
     Returns ``(v_c1, v_c2, L_d(t), c, s, e1, e2, e3)`` -- the command and the set point / error
     used for ``v̇_c``, (8) and the NN; updates the avoidance state.
     """
-    dt = P[P_DT]
-    d = P[P_D]
-    s = ob[o[F_S]]
-    ths = ob[o[F_THS]]
-    s_d = P[P_SD]
-    active = (s < s_d) and not root
-    jumped = (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
-    start = active and ((not B[e, k]) or fresh or jumped)
-    prev_side = 0.0 if start else st[I[I_SAVSIDE]]
-    side = laws.avoidance_side_terms(ths, psi_d, prev_side, P[P_HYST])
-    if not active:
-        side = 0.0
-    capped = I[I_HAS_SHIFTMAX] != 0
-    Ls, psis, xi = laws.shifted_setpoint_terms(L_d, psi_d, s, side, s_d, P[P_KL], P[P_KPSI], capped, P[P_SHIFTMAX])
-    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
-    if I[I_AVOID] == AVOID_PAPER:
-        s_dot = 0.0 if start else (s - st[I[I_SSPREV]]) / dt  # distance_rate_estimate
-        dL, dP = laws.setpoint_rate_terms(s, s_dot, psi_d, side, s_d, P[P_KL], P[P_KPSI], capped, P[P_SHIFTMAX])
-        J0, J1 = laws.setpoint_motion_terms(Ls, cs, ss, dL, dP)
-        H0, H1 = laws.avoidance_drift_terms(v_i, w_i, w, Ls, cs, ss, cij, sij, es1, es2)
-        ai = I[I_SAVINT]
-        I0 = 0.0 if start else st[ai]
-        I1 = 0.0 if start else st[ai + 1]
-        u0, u1 = laws.avoidance_velocity_terms(H0, H1, J0, J1, es1, es2, I0, I1, d, P[P_G], P[P_KAPPA])
-        if active:
-            st[ai] = laws.avoidance_integral_terms(I0, es1, dt, P[P_G], P[P_KAPPA], P[P_BETA_O])
-            st[ai + 1] = laws.avoidance_integral_terms(I1, es2, dt, P[P_G], P[P_KAPPA], P[P_BETA_O])
-            vc0 = u0
-            vc1 = u1
-        else:
-            st[ai] = 0.0
-            st[ai + 1] = 0.0
-    else:  # (10) about the shifted set point
-        vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, Ls, cs, ss, cij, sin_ijr, es1, es2, es3, d,
-                                                P[P_K1], P[P_K2], P[P_K3])
+    s = ob[o[F_OBSTACLE_DISTANCE]]
+    ths = ob[o[F_OBSTACLE_ANGLE]]
+    ai = I[I_SAVINT]
+    vc0, vc1, Ls, _psis, cs, ss, es1, es2, es3, active, side, I0, I1 = _steps.printed_avoidance_terms(
+        I[I_AVOID] == AVOID_PAPER, not root, fresh, B[e, k], st[I[I_SSPREV]], st[I[I_STHSPREV]], st[I[I_SAVSIDE]],
+        st[ai], st[ai + 1], s, ths, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, cij, sij, sin_ijr, e3, vc0, vc1,
+        P[P_DT], P[P_D], P[P_K1], P[P_K2], P[P_K3], P[P_SD], P[P_KL], P[P_KPSI], I[I_HAS_SHIFTMAX] != 0,
+        P[P_SHIFTMAX], P[P_HYST], P[P_JUMP_D], P[P_JUMP_A], P[P_G], P[P_KAPPA], P[P_BETA_O])
+    st[ai] = I0
+    st[ai + 1] = I1
     B[e, k] = active
     st[I[I_SAVSIDE]] = side
     st[I[I_SSPREV]] = s
@@ -476,15 +426,15 @@ def _knn_threat(ob, P, I, v, w, v_i, th_ij):
 @_jit
 def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I):
     """``avoidance="stabilised"`` steps 1-4 (``FormationPolicy._avoid_stabilised``): edge point and its
-    formation-relative velocity (``k_nearest``: :func:`_knn_threat`), threat level, passing side,
-    latched level and lateral shift ``δ``.
+    formation-relative velocity (:func:`.sample_steps.stabilised_edge_terms`; ``k_nearest``:
+    :func:`_knn_threat`), then the encounter's state machine :func:`.sample_steps.stabilised_shift_terms`
+    (threat level, passing side, latched level, lateral shift ``δ``).
 
     Returns ``(δ, engaged, extra)``; writes the side, level, shift, edge point and rate states.
     """
     dt = P[P_DT]
     i_pp = I[I_SPPREV]
     i_pd = I[I_SPDOT]
-    av_side = st[I[I_SAVSIDE]]
     if I[I_KNN] != 0:  # k_nearest: the threatening obstacle point, its measured velocity
         px, py, raw0, raw1, s, ths = _knn_threat(ob, P, I, v, w, v_i, th_ij)
         jumped = fresh or math.hypot(px - st[i_pp], py - st[i_pp + 1]) > P[P_JUMP_D]
@@ -495,57 +445,14 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
             pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
             pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
         restart = fresh if I[I_KNN_KEEP] != 0 else jumped  # knn_keep_encounter
-        return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, restart)
-    jumped = fresh or (abs(s - st[I[I_SSPREV]]) > P[P_JUMP_D]) or (
-        abs(wrap_angle(ths - st[I[I_STHSPREV]])) > P[P_JUMP_A])
-    # 1. edge point (leader-aligned axes) and its formation-relative velocity
-    px, py = laws.edge_point_terms(s, ths, th_ij)
-    u0, u1 = laws.body_point_velocity_terms(v, w, -th_ij, P[P_BODY_AHEAD])
-    if jumped:  # a new nearest object: first taken to move with the formation
-        pd0 = 0.0
-        pd1 = 0.0
     else:
-        raw0, raw1 = laws.formation_relative_velocity_terms(px, py, st[i_pp], st[i_pp + 1], dt, w_i, u0, u1, v_i)
-        pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
-        pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
-    return _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped)
-
-
-@_jit
-def _stabilised_level(st, B, P, e, k, follower, s, ths, psi_d, v_i, I, px, py, pd0, pd1, jumped):
-    """Steps 2-4 of :func:`_stabilised_shift` from the edge point ``p`` and its velocity ``ṗ``
-    (``jumped``: the encounter restarts)."""
-    dt = P[P_DT]
-    i_pp = I[I_SPPREV]
-    i_pd = I[I_SPDOT]
-    av_side = st[I[I_SAVSIDE]]
-    # 2. threat level from the look-ahead distance
-    s_p = laws.predicted_distance_terms(px, py, pd0, pd1, P[P_LOOK])
-    lam = laws.threat_level_terms(s_p, P[P_SD], P[P_SFULL]) if follower else 0.0
-    engaged = lam > 0.0
-    start = engaged and ((not B[e, k]) or jumped)
-    # 3. side
-    if start or av_side == 0.0:
-        side = laws.passing_side_terms(py, psi_d, P[P_TIE])
-    else:
-        side = laws.keep_side_terms(av_side, py, P[P_FLIP])
-    if not engaged:
-        side = 0.0
-    # 4. latched level, lateral shift
-    coming = (px > 0.0) and (pd0 < 0.0)
-    if start or not coming:
-        level = lam
-    else:
-        level = maximum(st[I[I_SLEVEL]], lam)
-    if not engaged:
-        level = 0.0
-    same = engaged and (not start) and (side == av_side)
-    extra = st[I[I_SEXTRA]] + dt * P[P_SHBLOCK] * st[I[I_SBLOCK]] if same else 0.0
-    extra = minimum(extra, P[P_SHCAP] - P[P_SHLAT])
-    target = side * (P[P_SHLAT] * level + extra)
-    rate = minimum(P[P_SHRATE], P[P_SHRSPD] * abs(v_i))  # |delta_dot| <= min(max, ratio |v_i|)
-    delta = laws.lateral_shift_terms(st[I[I_SSHIFT]], target, dt, P[P_TAU_ATT], P[P_TAU_REL], rate) if follower \
-        else 0.0
+        px, py, pd0, pd1, restart = _steps.stabilised_edge_terms(
+            fresh, st[I[I_SSPREV]], st[I[I_STHSPREV]], st[i_pp], st[i_pp + 1], st[i_pd], st[i_pd + 1], s, ths, v, w,
+            v_i, w_i, th_ij, P[P_BODY_AHEAD], dt, P[P_RATE_TAU], P[P_JUMP_D], P[P_JUMP_A])
+    delta, engaged, side, level, extra = _steps.stabilised_shift_terms(
+        follower, restart, B[e, k], st[I[I_SAVSIDE]], st[I[I_SLEVEL]], st[I[I_SEXTRA]], st[I[I_SBLOCK]],
+        st[I[I_SSHIFT]], px, py, pd0, pd1, psi_d, v_i, dt, P[P_LOOK], P[P_SD], P[P_SFULL], P[P_TIE], P[P_FLIP],
+        P[P_SHLAT], P[P_SHCAP], P[P_SHBLOCK], P[P_SHRATE], P[P_SHRSPD], P[P_TAU_ATT], P[P_TAU_REL])
     B[e, k] = engaged
     st[I[I_SAVSIDE]] = side
     st[I[I_SLEVEL]] = level
@@ -574,15 +481,16 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
                       sin_ijr, e3, lead_raw):
     """``avoidance="stabilised"`` for one robot (not in the paper; replaces (37)-(46)):
     :func:`_stabilised_shift`, then (10) about the laterally shifted set point with the saturated
-    position error, ``no_reverse``, and the safety term :func:`_safety_term` (``k_nearest``: the set
-    point also moved by ``-lead``, the low-passed ``lead_raw`` of :func:`_leaders_deviation`; the CBF
-    filter instead of the safety term, in :func:`_command_filter`).
+    position error and ``no_reverse`` (:func:`.sample_steps.stabilised_command_terms`), and the safety
+    term :func:`_safety_term` (``k_nearest``: the set point also moved by ``-lead``, the low-passed
+    ``lead_raw`` of :func:`_leaders_deviation`; the CBF filter instead of the safety term, in
+    :func:`_command_filter`).
 
     Returns ``(v_c1, v_c2, L_d(t), c, s, e1, e2, e3)`` as :func:`_avoid_printed`.
     """
     follower = not root
-    s = ob[o[F_S]]
-    ths = ob[o[F_THS]]
+    s = ob[o[F_OBSTACLE_DISTANCE]]
+    ths = ob[o[F_OBSTACLE_ANGLE]]
     delta, engaged, extra = _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
                                               w_i, th_ij, I)
     knn = I[I_KNN] != 0
@@ -590,25 +498,17 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
     if knn and I[I_KNN_COMP] != 0:  # k_nearest: the leaders' measured lateral deviation is not passed on
         lead = lead_raw if fresh else laws.lowpass_terms(st[I[I_SLEAD]], lead_raw, P[P_DT], P[P_LEAD_TAU])
         st[I[I_SLEAD]] = lead
-        Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta - lead)
-    else:
-        Ls, psis = laws.lateral_setpoint_terms(L_d, psi_d, delta)
-    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, Ls, psis, th_ij, e3)
-    es1 = clip(es1, -P[P_EMAXA], P[P_EMAXA])
-    es2 = clip(es2, -P[P_EMAXX], P[P_EMAXX])
-    vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, Ls, cs, ss, cij, sin_ijr, es1, es2, es3, P[P_D],
-                                            P[P_K1], P[P_K2], P[P_K3])
-    if I[I_NO_REVERSE] != 0:
-        vc0 = maximum(vc0, 0.0)
+        delta = delta - lead
+    vc0, vc1, Ls, _psis, cs, ss, es1, es2, es3 = _steps.stabilised_command_terms(
+        L, psi, L_d, psi_d, delta, th_ij, cij, sin_ijr, e3, v_i, w_i, P[P_D], P[P_K1], P[P_K2], P[P_K3],
+        P[P_EMAXA], P[P_EMAXX], I[I_NO_REVERSE] != 0)
     # 6. safety term (k_nearest: the CBF filter of _command_filter, which also sets the block fraction)
     if follower and not knn:
         vs0, vs1 = _safety_term(vc0, vc1, s, ths, P, I)
     else:
         vs0 = vc0
         vs1 = vc1
-    cut = vc0 - vs0
-    block = cut / maximum(abs(vc0), 1e-6) if cut > 0.0 else 0.0
-    st[I[I_SBLOCK]] = clip(block, 0.0, 1.0) if engaged else 0.0
+    st[I[I_SBLOCK]] = _steps.blocked_fraction_terms(vc0, vs0, engaged)
     st[I[I_SEXTRA]] = extra
     return vs0, vs1, Ls, cs, ss, es1, es2, es3
 
@@ -642,7 +542,7 @@ def _command_filter(vc0, vc1, ob, o, st, P, I, root, engaged):
         rvy[c] = ob[ov + 2 * j + 1]
         ok[c] = ob[oo + j]
     s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
-    u0, u1 = safety.filter_control_velocity(vc0, vc1, ob[o[F_V]], ob[o[F_W]], P[P_BODY_AHEAD], px, py, rvx, rvy,
+    u0, u1 = safety.filter_control_velocity(vc0, vc1, ob[o[F_V]], ob[o[F_OMEGA]], P[P_BODY_AHEAD], px, py, rvx, rvy,
                                             ok, P[P_SMIN], P[P_SPEED_K], s_stop, I[I_CBF_SWEEPS])
     u1 = clip(u1, -P[P_OMAX], P[P_OMAX])
     cut = vc0 - u0
@@ -664,7 +564,7 @@ def _leaders_deviation(obe, o, P, I, k):
             a = int(P[P_ROBOT + N_R * a + R_PARENT])
         if a == i and P[P_ROBOT + N_R * i + R_ROOT] == 0.0:
             ob = obe[i]
-            acc = acc + laws.lateral_deviation_terms(ob[o[F_L]], ob[o[F_PSI]], ob[o[F_LD]], ob[o[F_PSID]])
+            acc = acc + laws.lateral_deviation_terms(ob[o[F_SEPARATION]], ob[o[F_BEARING]], ob[o[F_SEPARATION_D]], ob[o[F_BEARING_D]])
     return acc
 
 
@@ -672,14 +572,14 @@ def _leaders_deviation(obe, o, P, I, k):
 def _leader_command(ob, o, P, v, w):
     """Leader (root) laws (32)-(33) from the reference observations: returns
     ``(v_c1, v_c2, v̇_c1, v̇_c2, e1, e2, e3, ë-terms...)`` as used by (18)'s analytic variant."""
-    oe = o[F_REFE]
+    oe = o[F_REF_ERROR]
     le1 = ob[oe]
     le2 = ob[oe + 1]
     le3 = ob[oe + 2]
-    vr = ob[o[F_REFV]]
-    wr = ob[o[F_REFV] + 1]
-    ar = ob[o[F_REFA]]
-    awr = ob[o[F_REFA] + 1]
+    vr = ob[o[F_REF_VELOCITY]]
+    wr = ob[o[F_REF_VELOCITY] + 1]
+    ar = ob[o[F_REF_ACCELERATION]]
+    awr = ob[o[F_REF_ACCELERATION] + 1]
     c3 = math.cos(le3)
     s3 = math.sin(le3)
     lk1 = P[P_LK1]
@@ -697,16 +597,16 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
 
     Returns ``(v_c1, v_c2, v̇_c1, v̇_c2, v̈_c1, v̈_c2, e1, e2, e3)`` (``e``: the error fed to the NN).
     """
-    L = ob[o[F_L]]
-    psi = ob[o[F_PSI]]
-    L_d = ob[o[F_LD]]
-    psi_d = ob[o[F_PSID]]
+    L = ob[o[F_SEPARATION]]
+    psi = ob[o[F_BEARING]]
+    L_d = ob[o[F_SEPARATION_D]]
+    psi_d = ob[o[F_BEARING_D]]
     v = ob[o[F_V]]
-    w = ob[o[F_W]]
-    th = ob[o[F_TH]]
-    v_i = ob[o[F_VI]]
-    w_i = ob[o[F_WI]]
-    th_i = ob[o[F_THI]]
+    w = ob[o[F_OMEGA]]
+    th = ob[o[F_THETA]]
+    v_i = ob[o[F_LEADER_V]]
+    w_i = ob[o[F_LEADER_OMEGA]]
+    th_i = ob[o[F_LEADER_THETA]]
     dt = P[P_DT]
     d = P[P_D]
     k1 = P[P_K1]
@@ -723,7 +623,7 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
     sij = math.sin(th_ij)
     e3 = wrap_angle(th_jr - th)
     sin_ijr = math.sin(wrap_angle(th_ijr))
-    es1, es2, es3, cs, ss = _follower_setpoint_errors(L, psi, L_d, psi_d, th_ij, e3)
+    es1, es2, es3, cs, ss = _steps.setpoint_error_terms(L, psi, L_d, psi_d, th_ij, e3)
     vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, L_d, cs, ss, cij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
     Ls = L_d
     if avoid == AVOID_PAPER or avoid == AVOID_SHIFTED:
@@ -761,9 +661,9 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
     vcdd0 = laws.backward_difference_terms(vc0, p10, p20, dt, div)
     vcdd1 = laws.backward_difference_terms(vc1, p11, p21, dt, div)
     if root and I[I_LEADER_ANALYTIC] != 0:
-        vr = ob[o[F_REFV]]
+        vr = ob[o[F_REF_VELOCITY]]
         vcdd0, vcdd1 = laws.leader_velocity_second_rate_terms(
-            w, vr, ob[o[F_REFA]], ob[o[F_REFA] + 1], ob[o[F_REFJ]], ob[o[F_REFJ] + 1], en1, c3, s3,
+            w, vr, ob[o[F_REF_ACCELERATION]], ob[o[F_REF_ACCELERATION] + 1], ob[o[F_REF_JERK]], ob[o[F_REF_JERK] + 1], en1, c3, s3,
             lde1, lde2, lde3, P[P_LK1], P[P_LK2], P[P_LK3])
     st[i2] = p10
     st[i2 + 1] = p11
@@ -781,28 +681,10 @@ def _nn_forward(ob, o, st, I, root, x, sig, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, 
     Nh = I[I_NH]
     iv = I[I_SV]
     iw = I[I_SW]
-    x[0] = 1.0
-    x[1] = vc0
-    x[2] = vc1
-    x[3] = vcd0
-    x[4] = vcd1
-    x[5] = vcdd0
-    x[6] = vcdd1
-    x[7] = ob[o[F_TH]]
-    if root:
-        x[8] = ob[o[F_V]]
-        x[9] = ob[o[F_W]]
-        for a in range(10, N_IN):
-            x[a] = 0.0
-    else:
-        x[8] = ob[o[F_VI]]
-        x[9] = ob[o[F_WI]]
-        x[10] = ob[o[F_TAUI]]
-        x[11] = ob[o[F_TAUI] + 1]
-        x[12] = ob[o[F_THI]]
-        x[13] = en0
-        x[14] = en1
-        x[15] = en2
+    (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12], x[13], x[14],
+     x[15]) = _steps.nn_input_terms(root, vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, ob[o[F_THETA]], ob[o[F_V]],
+                                    ob[o[F_OMEGA]], ob[o[F_LEADER_V]], ob[o[F_LEADER_OMEGA]], ob[o[F_LEADER_TAU]],
+                                    ob[o[F_LEADER_TAU] + 1], ob[o[F_LEADER_THETA]], en0, en1, en2)
     x0 = x[0]
     for h in range(Nh):
         sig[h] = st[iv + h] * x0
@@ -909,9 +791,9 @@ def _rise_torque(st, P, I, Wd, k_s, f0, f1, ec_0, ec_1, ec_norm, en0, en1, en2):
 def _computed_torque(P, pr, v, w, vc0, vc1, vcd0, vcd1, ec_0, ec_1):
     """Computed torque with the true model (not in the paper): ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``
     (``laws.computed_torque_terms``) with ``M̄ = diag(m, m22)``, ``V̄m = m a ω [[0, -1], [1, 0]]`` (as
-    ``dynamics.coriolis_matrix``) and the friction ``dynamics.friction_terms``."""
+    ``dynamics.coriolis_coefficient``) and the friction ``dynamics.friction_terms``."""
     m = P[pr + R_M]
-    cc = m * P[pr + R_A] * w
+    cc = _dynamics.coriolis_coefficient(w, m, P[pr + R_A])
     mu = pr + R_MU
     fr0, fr1 = _dynamics.friction_terms(v, w, P[mu], P[mu + 1], P[mu + 2], P[mu + 3])
     Kct = P[P_KCT]
@@ -935,7 +817,7 @@ def _sample(obs, S, B, P, I, e, k, fresh, x, sig, Wd):
     vc0, vc1, vcd0, vcd1, vcdd0, vcdd1, en0, en1, en2 = _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root,
                                                                         lead_raw)
     v = ob[o[F_V]]
-    w = ob[o[F_W]]
+    w = ob[o[F_OMEGA]]
     # ---- velocity tracking error (11)/(34)
     ec_0, ec_1 = laws.velocity_tracking_error_terms(vc0, vc1, v, w)
     i0 = I[I_SEC0]

@@ -45,6 +45,7 @@ __all__ = [
     "rk4_step",
     "kinetic_energy",
     "kinematics_rates",
+    "coriolis_coefficient",
     "coriolis_terms",
     "friction_terms",
     "body_inputs",
@@ -70,9 +71,15 @@ def kinematics_rates(s, c, v, w, d):
 
 
 @jitable
+def coriolis_coefficient(w, m, a):
+    """The entry ``c = m a w`` of ``Vm(vbar) = c [[0, -1], [1, 0]]`` of eq. (3) (kg m/s); zero for ``a = 0``."""
+    return m * a * w
+
+
+@jitable
 def coriolis_terms(v, w, m, a):
     """``Vm(vbar) vbar`` of eq. (3): ``m a w (-w, v)`` (N, N m); zero for ``a = 0``. Element-wise."""
-    c = m * a * w
+    c = coriolis_coefficient(w, m, a)
     return -c * w, c * v
 
 
@@ -204,7 +211,7 @@ def coriolis_matrix(vel: np.ndarray, p: PlantParams) -> np.ndarray:
     Zero for the Fierro-Lewis model (``a = 0``). Skew-symmetric, so with the
     constant ``Mbar``, ``d/dt Mbar - 2 Vm`` is skew-symmetric.
     """
-    c = p.m * p.a * vel[..., 1]
+    c = coriolis_coefficient(vel[..., 1], p.m, p.a)
     z = np.zeros_like(c)
     return np.stack((np.stack((z, -c), -1), np.stack((c, z), -1)), -2)
 

@@ -1,0 +1,204 @@
+"""The stateful steps of one control sample, each written once for both backends.
+
+The laws of :mod:`.laws` are single equations; the functions here compose
+them into the steps of a control sample that carry state from one sample to
+the next: the NN's input vector (19), the printed obstacle avoidance
+(37)-(46) and the stabilised avoidance's state machine (edge point, threat
+level, passing side, latched level, lateral shift, law (10) about the shifted
+set point, the fraction of ``v_c1`` a safety term cut). Each is a
+:func:`~rise_formation_env.sim.elementwise.jitable` function: the numpy
+policies (:mod:`.policies`) call it on ``(E, K)`` arrays, the compiled policy
+kernel (:mod:`.sample_kernel`) on the scalars of one (environment, robot)
+pair. A branch on the data is a :func:`~rise_formation_env.sim.elementwise.select`
+(both sides are computed; the compiled scalar form picks one); a branch on a
+configuration switch (``paper``, ``capped``, ``no_reverse``, ``projection``)
+is an ``if`` on a Python/numba bool. The previous state comes in as
+arguments and the next state goes out as return values: the caller owns the
+storage (attributes of the numpy policy, the packed state row of the kernel).
+
+Shapes: every argument is a scalar or a broadcastable ``(...)`` array (the
+numpy policies: ``(E, K)``, per-robot constants ``(K,)``, ``fresh (E, 1)``);
+the return values have the broadcast shape.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, wrap_angle
+from ..sim.formation import kinematic_error_terms
+from . import laws
+
+__all__ = [
+    "NN_INPUTS",
+    "NN_INPUTS_LEADER",
+    "nn_input_terms",
+    "setpoint_error_terms",
+    "printed_avoidance_terms",
+    "stabilised_edge_terms",
+    "stabilised_shift_terms",
+    "stabilised_command_terms",
+    "blocked_fraction_terms",
+]
+
+#: length of the NN input ``x̂`` of (19): a follower's (the leader's 10 are zero padded to it)
+NN_INPUTS = 16
+#: the leader's inputs ``[1, v_c, v̇_c, v̈_c, θ_i, v̄_i]`` (Section II-D)
+NN_INPUTS_LEADER = 10
+
+
+@jitable
+def nn_input_terms(root, vc1, vc2, vcd1, vcd2, vcdd1, vcdd2, theta, v, omega, v_i, omega_i, tau_i1, tau_i2, theta_i,
+                   e1, e2, e3):
+    """The NN input ``x̂`` of eq. (19), :data:`NN_INPUTS` components.
+
+    Follower: ``[1, v_c, v̇_c, v̈_c, θ_j, v̄_i, τ̄_i, θ_i, e_j]``; leader (``root``): ``[1, v_c, v̇_c, v̈_c,
+    θ_i, v̄_i]`` with its own ``v̄ = (v, ω)``, zero padded. ``tau_i``: the leader's broadcast torques.
+    Returns a 16-tuple (numpy: broadcast and stack it on the last axis)."""
+    return (1.0, vc1, vc2, vcd1, vcd2, vcdd1, vcdd2, theta,
+            select(root, v, v_i), select(root, omega, omega_i),
+            select(root, 0.0, tau_i1), select(root, 0.0, tau_i2), select(root, 0.0, theta_i),
+            select(root, 0.0, e1), select(root, 0.0, e2), select(root, 0.0, e3))
+
+
+@jitable
+def setpoint_error_terms(L, psi, L_s, psi_s, theta_ij, e3):
+    """Kinematic error (7) (:func:`~rise_formation_env.sim.formation.kinematic_error_terms`) about the
+    set point ``(L_s, Ψ_s)``, ``e3 = wrap(θ_jr - θ_j)`` given: ``(e1, e2, e3, c, s)`` with
+    ``c, s = cos, sin(Ψ_s + θ_ij)`` (shared with (10), (8), (44), (45))."""
+    c = np.cos(psi_s + theta_ij)
+    s = np.sin(psi_s + theta_ij)
+    e1, e2 = kinematic_error_terms(L_s, c, s, L, np.cos(psi + theta_ij), np.sin(psi + theta_ij))
+    return e1, e2, e3, c, s
+
+
+@jitable
+def printed_avoidance_terms(paper, follower, fresh, was_active, s_prev, ths_prev, side_prev, int1_prev, int2_prev,
+                            s, ths, L, psi, L_d, psi_d, v_i, omega_i, omega, theta_ij, cos_ij, sin_ij, sin_ijr, e3,
+                            vc1, vc2, dt, d, k1, k2, k3, s_d, K_L, K_psi, capped, shift_max, hysteresis,
+                            jump_distance, jump_angle, G, kappa, beta_o):
+    """Section III for a follower: ``paper`` (eq. (46) while ``s < s_d``) or the shifted set point
+    tracked by (10) (``paper = False``: ``avoidance="shifted_setpoint"``).
+
+    While ``s < s_d`` (and ``follower``) the avoidance is active: the side ``sgn(θ_js Ψ_d)``
+    (:func:`.laws.avoidance_side_terms`, restarted at a new encounter: just engaged, ``fresh``,
+    or a jump of ``s``/``θ_js`` beyond ``jump_distance``/``jump_angle``), the set point (37)
+    (:func:`.laws.shifted_setpoint_terms`), the error (7) about it; ``paper``: ``ŝ̇`` by a backward
+    difference (0 at a new encounter), the rates (41), ``Ĵ`` (44), ``H`` (45), the control
+    velocity (46) with its integral (forward Euler; 0 when inactive); else (10) about the
+    shifted set point. ``(vc1, vc2)``: the nominal (10), returned where (46) is inactive.
+
+    Returns ``(v_c1, v_c2, L_d(t), Ψ_d(t), c, s, e1, e2, e3, active, side, I1, I2)``: the command,
+    the set point and error used for ``v̇_c``, (8) and the NN (``c, s = cos, sin(Ψ_d(t) + θ_ij)``),
+    and the next state (active, side, the integral of (46)); the caller stores ``s``, ``θ_js``.
+    """
+    active = (s < s_d) & follower
+    jumped = (np.abs(s - s_prev) > jump_distance) | (np.abs(wrap_angle(ths - ths_prev)) > jump_angle)
+    start = active & (~was_active | fresh | jumped)
+    side = laws.avoidance_side_terms(ths, psi_d, select(start, 0.0, side_prev), hysteresis)
+    side = select(active, side, 0.0)
+    L_s, psi_s, _xi = laws.shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped, shift_max)
+    es1, es2, es3, c, sn = setpoint_error_terms(L, psi, L_s, psi_s, theta_ij, e3)
+    if paper:
+        s_dot = select(start, 0.0, (s - s_prev) / dt)  # laws.distance_rate_estimate
+        dL, dP = laws.setpoint_rate_terms(s, s_dot, psi_d, side, s_d, K_L, K_psi, capped, shift_max)
+        J1, J2 = laws.setpoint_motion_terms(L_s, c, sn, dL, dP)
+        H1, H2 = laws.avoidance_drift_terms(v_i, omega_i, omega, L_s, c, sn, cos_ij, sin_ij, es1, es2)
+        I1 = select(start, 0.0, int1_prev)
+        I2 = select(start, 0.0, int2_prev)
+        u1, u2 = laws.avoidance_velocity_terms(H1, H2, J1, J2, es1, es2, I1, I2, d, G, kappa)
+        I1 = select(active, laws.avoidance_integral_terms(I1, es1, dt, G, kappa, beta_o), 0.0)
+        I2 = select(active, laws.avoidance_integral_terms(I2, es2, dt, G, kappa, beta_o), 0.0)
+        vc1 = select(active, u1, vc1)
+        vc2 = select(active, u2, vc2)
+    else:  # (10) about the shifted set point; the integral of (46) is unused
+        vc1, vc2 = laws.follower_velocity_terms(v_i, omega_i, L_s, c, sn, cos_ij, sin_ijr, es1, es2, es3, d, k1, k2,
+                                                k3)
+        I1 = int1_prev
+        I2 = int2_prev
+    return vc1, vc2, L_s, psi_s, c, sn, es1, es2, es3, active, side, I1, I2
+
+
+@jitable
+def stabilised_edge_terms(fresh, s_prev, ths_prev, p1_prev, p2_prev, pdot1_prev, pdot2_prev, s, ths, v, omega, v_i,
+                          omega_i, theta_ij, ahead, dt, rate_tau, jump_distance, jump_angle):
+    """``avoidance="stabilised"`` step 1 (paper sensing): the nearest edge point ``p`` in the
+    leader-aligned axes (:func:`.laws.edge_point_terms`) and its velocity relative to the formation
+    (:func:`.laws.formation_relative_velocity_terms` with the own disc-centre velocity
+    :func:`.laws.body_point_velocity_terms`, low-passed with ``rate_tau``); restarted from 0 (moving
+    with the formation, as the neighbours do) when the nearest object changes (``fresh`` or a jump of
+    ``s``/``θ_js``). Returns ``(p1, p2, ṗ1, ṗ2, jumped)``."""
+    jumped = fresh | (np.abs(s - s_prev) > jump_distance) | (np.abs(wrap_angle(ths - ths_prev)) > jump_angle)
+    p1, p2 = laws.edge_point_terms(s, ths, theta_ij)
+    u1, u2 = laws.body_point_velocity_terms(v, omega, -theta_ij, ahead)
+    raw1, raw2 = laws.formation_relative_velocity_terms(p1, p2, p1_prev, p2_prev, dt, omega_i, u1, u2, v_i)
+    pd1 = select(jumped, 0.0, laws.lowpass_terms(pdot1_prev, raw1, dt, rate_tau))
+    pd2 = select(jumped, 0.0, laws.lowpass_terms(pdot2_prev, raw2, dt, rate_tau))
+    return p1, p2, pd1, pd2, jumped
+
+
+@jitable
+def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev, extra_prev, block_prev, delta_prev,
+                           p1, p2, pd1, pd2, psi_d, v_i, dt, look_ahead, s_d, s_full, tie, flip_margin,
+                           shift_lateral_max, shift_lateral_cap, shift_block_rate, shift_rate_max, shift_rate_speed,
+                           tau_attack, tau_release):
+    """``avoidance="stabilised"`` steps 2-4, the encounter's state machine, from the edge point ``p``
+    and its formation-relative velocity ``ṗ`` (step 1).
+
+    2. threat level ``λ`` (:func:`.laws.threat_level_terms`) of the distance predicted over
+       ``look_ahead`` (:func:`.laws.predicted_distance_terms`); engaged while ``λ > 0`` (followers);
+       an encounter starts when it engages or on ``restart`` (a new nearest object);
+    3. passing side: chosen when the encounter starts (:func:`.laws.passing_side_terms`), then
+       kept (:func:`.laws.keep_side_terms`); 0 when not engaged;
+    4. the level latched (not decreasing) while the point is ahead and coming back along the
+       formation; the extra shift grown at ``shift_block_rate`` times the fraction of ``v_c1`` the
+       safety term cut (``block_prev``) while the side is kept, capped at ``shift_lateral_cap -
+       shift_lateral_max``; the lateral shift ``δ`` toward ``side (shift_lateral_max λ + extra)``
+       (:func:`.laws.lateral_shift_terms`, rate ``<= min(shift_rate_max, shift_rate_speed |v_i|)``).
+
+    Returns ``(δ, engaged, side, level, extra)``.
+    """
+    s_p = laws.predicted_distance_terms(p1, p2, pd1, pd2, look_ahead)
+    lam = select(follower, laws.threat_level_terms(s_p, s_d, s_full), 0.0)
+    engaged = lam > 0.0
+    start = engaged & (~was_engaged | restart)
+    side = select(start | (side_prev == 0.0), laws.passing_side_terms(p2, psi_d, tie),
+                  laws.keep_side_terms(side_prev, p2, flip_margin))
+    side = select(engaged, side, 0.0)
+    coming = (p1 > 0.0) & (pd1 < 0.0)  # ahead and coming back along the formation
+    level = select(start | ~coming, lam, maximum(level_prev, lam))
+    level = select(engaged, level, 0.0)
+    same = engaged & ~start & (side == side_prev)
+    extra = select(same, extra_prev + dt * shift_block_rate * block_prev, 0.0)
+    extra = minimum(extra, shift_lateral_cap - shift_lateral_max)
+    target = side * (shift_lateral_max * level + extra)
+    rate = minimum(shift_rate_max, shift_rate_speed * np.abs(v_i))  # |delta_dot| bound
+    delta = select(follower, laws.lateral_shift_terms(delta_prev, target, dt, tau_attack, tau_release, rate), 0.0)
+    return delta, engaged, side, level, extra
+
+
+@jitable
+def stabilised_command_terms(L, psi, L_d, psi_d, shift, theta_ij, cos_ij, sin_ijr, e3, v_i, omega_i, d, k1, k2, k3,
+                             error_max_along, error_max_across, no_reverse):
+    """``avoidance="stabilised"`` step 5: law (10) (:func:`.laws.follower_velocity_terms`) about the
+    slot moved ``shift`` m sideways (:func:`.laws.lateral_setpoint_terms`), with the position error
+    clipped to ``|e1| <= error_max_along``, ``|e2| <= error_max_across`` and, with ``no_reverse``,
+    ``v_c1 >= 0``. Returns ``(v_c1, v_c2, L_d(t), Ψ_d(t), c, s, e1, e2, e3)`` (``c, s = cos, sin(Ψ_d(t) +
+    θ_ij)``)."""
+    L_s, psi_s = laws.lateral_setpoint_terms(L_d, psi_d, shift)
+    es1, es2, es3, c, sn = setpoint_error_terms(L, psi, L_s, psi_s, theta_ij, e3)
+    es1 = clip(es1, -error_max_along, error_max_along)
+    es2 = clip(es2, -error_max_across, error_max_across)
+    vc1, vc2 = laws.follower_velocity_terms(v_i, omega_i, L_s, c, sn, cos_ij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
+    if no_reverse:  # a follower ahead of its slot waits for it rather than backing into it
+        vc1 = maximum(vc1, 0.0)
+    return vc1, vc2, L_s, psi_s, c, sn, es1, es2, es3
+
+
+@jitable
+def blocked_fraction_terms(vc1, vc1_safe, engaged):
+    """The fraction of the nominal ``v_c1`` a safety term cut, ``clip((v_c1 - v_c1') / max(|v_c1|, 1e-6), 0, 1)``
+    while ``engaged`` (else 0): what grows the stabilised shift's extra (step 4)."""
+    cut = vc1 - vc1_safe
+    block = select(cut > 0.0, cut / maximum(np.abs(vc1), 1e-6), 0.0)
+    return select(engaged, clip(block, 0.0, 1.0), 0.0)
