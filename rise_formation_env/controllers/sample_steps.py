@@ -10,7 +10,8 @@ set point, the fraction of ``v_c1`` a safety term cut). Each is a
 policies (:mod:`.policies`) call it on ``(E, K)`` arrays, the compiled policy
 kernel (:mod:`.sample_kernel`) on the scalars of one (environment, robot)
 pair. A branch on the data is a :func:`~rise_formation_env.sim.elementwise.select`
-(both sides are computed; the compiled scalar form picks one); a branch on a
+(both sides are computed; the compiled scalar form picks one), a negation ``np.logical_not`` (``~`` is
+not the negation of a Python bool); a branch on a
 configuration switch (``paper``, ``capped``, ``no_reverse``, ``projection``)
 is an ``if`` on a Python/numba bool. The previous state comes in as
 arguments and the next state goes out as return values: the caller owns the
@@ -94,7 +95,7 @@ def printed_avoidance_terms(paper, follower, fresh, was_active, s_prev, ths_prev
     """
     active = (s < s_d) & follower
     jumped = (np.abs(s - s_prev) > jump_distance) | (np.abs(wrap_angle(ths - ths_prev)) > jump_angle)
-    start = active & (~was_active | fresh | jumped)
+    start = active & (np.logical_not(was_active) | fresh | jumped)
     side = laws.avoidance_side_terms(ths, psi_d, select(start, 0.0, side_prev), hysteresis)
     side = select(active, side, 0.0)
     L_s, psi_s, _xi = laws.shifted_setpoint_terms(L_d, psi_d, s, side, s_d, K_L, K_psi, capped, shift_max)
@@ -161,14 +162,14 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     s_p = laws.predicted_distance_terms(p1, p2, pd1, pd2, look_ahead)
     lam = select(follower, laws.threat_level_terms(s_p, s_d, s_full), 0.0)
     engaged = lam > 0.0
-    start = engaged & (~was_engaged | restart)
+    start = engaged & (np.logical_not(was_engaged) | restart)
     side = select(start | (side_prev == 0.0), laws.passing_side_terms(p2, psi_d, tie),
                   laws.keep_side_terms(side_prev, p2, flip_margin))
     side = select(engaged, side, 0.0)
     coming = (p1 > 0.0) & (pd1 < 0.0)  # ahead and coming back along the formation
-    level = select(start | ~coming, lam, maximum(level_prev, lam))
+    level = select(start | np.logical_not(coming), lam, maximum(level_prev, lam))
     level = select(engaged, level, 0.0)
-    same = engaged & ~start & (side == side_prev)
+    same = engaged & np.logical_not(start) & (side == side_prev)
     extra = select(same, extra_prev + dt * shift_block_rate * block_prev, 0.0)
     extra = minimum(extra, shift_lateral_cap - shift_lateral_max)
     target = side * (shift_lateral_max * level + extra)
