@@ -201,7 +201,7 @@ class RobotConfig:
             with the paper's sensor noise, whose feedback through ``k_s = 35``
             alone asks for wheel torques of tens of N m (measured: 99th
             percentile 35-115 N m, transient peaks near 250 N m; regenerate with
-            ``python -m rise_formation_env.controllers.analysis``). The time
+            ``python -m rise_formation_env.report.stability``). The time
             each robot spends saturated is reported by ``evaluate``. For
             learning, prefer ``action.mode: velocity`` or a smaller bound.
         friction_table: Table I coefficients by robot name.
