@@ -22,6 +22,7 @@ numba = pytest.importorskip("numba")
 LAWS = {
     "follower_velocity_terms (10)": (laws.follower_velocity_terms, "xxpxxxxxxxpxxx"),
     "follower_velocity_rate_terms (8)-(10)": (laws.follower_velocity_rate_terms, "xxxxpxxxxxxxxpxxx"),
+    "follower_error_rate_terms (8)-(9)": (laws.follower_error_rate_terms, "xxxxpxxxxxxxpp"),
     "leader_velocity_terms (33)": (laws.leader_velocity_terms, "xxxxxxxxx"),
     "leader_velocity_rate_terms (32)-(33)": (laws.leader_velocity_rate_terms, "xxxxxxxxxxxxx"),
     "leader_velocity_second_rate_terms (33)": (laws.leader_velocity_second_rate_terms, "xxxxxxxxxxxxxxx"),
@@ -218,4 +219,4 @@ def test_kernel_layouts_are_generated_from_their_tables():
     offs = [getattr(k, "I_" + row[1]) for row in k._STATE]
     assert offs == list(range(k.I_SW, k.I_SW + len(k._STATE))) and k.I_NS == offs[-1] + 1
     assert k.I_OBS == k.I_NS + 1 and k.N_I == k.I_OBS + len(k.OBS_FIELDS)
-    assert [getattr(k, "F_" + row[0]) for row in k._OBS_FIELDS] == list(range(len(k._OBS_FIELDS)))
+    assert [getattr(k, "F_" + row[0].upper()) for row in k._OBS_FIELDS] == list(range(len(k._OBS_FIELDS)))

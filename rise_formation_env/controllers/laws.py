@@ -82,13 +82,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
-                                          wrap_angle)
+from ..sim.formation import kinematic_error, reference_heading_rate_terms, wrap_angle
 
 from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
     "follower_velocity_terms",
+    "follower_error_rate_terms",
     "follower_velocity_rate_terms",
     "leader_velocity_terms",
     "leader_velocity_rate_terms",
@@ -197,6 +197,20 @@ def follower_velocity_terms(v_i, omega_i, L_d, c, s, cos_ij, sin_ijr, e1, e2, e3
 
 
 @jitable
+def follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, e1, e2, d, k2):
+    """Formation error dynamics ``ė`` of eq. (9) with ``θ̇_jr`` of eq. (8), component form.
+
+    ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d s``, ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d c``,
+    ``ė3 = θ̇_jr - ω_j``, ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d`` with ``c, s = cos, sin(Ψ_d + θ_ij)``.
+    Scalars or broadcastable ``(...)``; returns ``(ė1, ė2, ė3, θ̇_jr)``.
+    """
+    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
+    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
+    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
+    return de1, de2, dth_jr - omega_j, dth_jr
+
+
+@jitable
 def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, cos_ijr,
                                  e1, e2, d, k1, k2, k3):
     """``θ̇_jr`` of eq. (8), ``ė`` of eq. (9) and ``v̇_c`` of (10) under ``v̇_i = ω̇_i = 0``, component form.
@@ -209,10 +223,8 @@ def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, 
     with ``θ̇_ij = ω_i - ω_j``, ``θ̇_ijr = ω_i - θ̇_jr``; ``c, s = cos, sin(Ψ_d + θ_ij)``.
     Scalars or broadcastable ``(...)``; returns ``(v̇_c1, v̇_c2, θ̇_jr)``.
     """
-    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
-    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
-    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
-    de3 = dth_jr - omega_j
+    de1, de2, de3, dth_jr = follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr,
+                                                      e1, e2, d, k2)
     dth_ij = omega_i - omega_j
     dth_ijr = omega_i - (de3 + omega_j)
     dvc1 = -(v_i * sin_ij + omega_i * L_d * c) * dth_ij + k1 * de1
@@ -564,13 +576,11 @@ def follower_error_rate(
     Returns:
         ``(..., 3)`` error rate.
     """
-    e1, e2 = e[..., 0], e[..., 1]
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    de1 = -v_j + v_i * np.cos(theta_ij) + omega_j * e2 - omega_i * L_d * s
-    de2 = -omega_j * e1 + v_i * np.sin(theta_ij) - d * omega_j + omega_i * L_d * c
-    dth_jr = reference_heading_rate(v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e2, d, k2)
-    de3 = dth_jr - omega_j
+    de1, de2, de3, _ = follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, np.cos(theta_ij),
+                                                 np.sin(theta_ij), np.sin(wrap_angle(theta_ijr)), e[..., 0], e[..., 1],
+                                                 d, k2)
     de1, de2, de3 = np.broadcast_arrays(de1, de2, de3)
     return np.stack((de1, de2, de3), axis=-1)
 

@@ -19,12 +19,16 @@ torque laws of ``nn`` and ``computed_torque``, the wheel torques),
 :func:`.jitable.jitable` and called on arrays by the numpy policies -- and the
 helpers of :mod:`.jitable` / :mod:`rise_formation_env.elementwise`
 (``wrap_angle``, ``sign``, ``clip``, ``minimum``, ``maximum``, ``sigmoid``,
-``smoothstep``, ``select``: numpy forms, scalar numba overloads). What is left
-here is the control sample's plumbing, split by concern: the kinematic loop
-(:func:`_kinematic_loop`: (7)-(10), (33), (18), (8)), the avoidance variants
-(:func:`_avoid_printed`, :func:`_avoid_stabilised`), the one hook on the final
-kinematic command (:func:`_command_filter`), the NN's input vector and its
-reductions -- the sums over the inputs and the hidden units of (19), the loop
+``smoothstep``, ``select``: numpy forms, scalar numba overloads). The stateful
+steps composed from those laws -- the NN's input vector, the printed avoidance
+(37)-(46), the stabilised avoidance's edge point, encounter state machine, law
+(10) about the shifted set point and blocked fraction -- are the compositions of
+:mod:`.sample_steps`, called here on scalars and by the numpy policies on arrays.
+What is left here is the control sample's plumbing, split by concern: the
+kinematic loop (:func:`_kinematic_loop`: (7)-(10), (33), (18), (8)), the
+avoidance variants reading and writing their state rows (:func:`_avoid_printed`,
+:func:`_avoid_stabilised`), the one hook on the final kinematic command
+(:func:`_command_filter`), the NN's reductions -- the sums over the inputs and the hidden units of (19), the loop
 over the hidden units of (31), the norms of (30) -- in the same order as the
 numpy functions (:func:`_nn_forward`, :func:`_weight_rate`, :func:`_rise_gains`),
 the RISE and anti-windup steps (:func:`_rise_torque`) and the torque-law switch
