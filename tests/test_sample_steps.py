@@ -148,7 +148,8 @@ def test_hand_worked_properties():
 #: composition -> the laws it composes, (array form the numpy policies would call, ``*_terms`` form the
 #: kernel would call): a backend calling these itself would be composing the step again
 COMPOSED = {
-    "printed_avoidance_terms": (("avoidance_side", "avoidance_side_terms"), ("shifted_setpoint", "shifted_setpoint_terms"),
+    "printed_avoidance_terms": (("avoidance_side", "avoidance_side_terms"),
+                                ("shifted_setpoint", "shifted_setpoint_terms"),
                                 ("setpoint_rate", "setpoint_rate_terms"), ("setpoint_motion", "setpoint_motion_terms"),
                                 ("avoidance_drift", "avoidance_drift_terms"),
                                 ("avoidance_control_velocity", "avoidance_velocity_terms"),

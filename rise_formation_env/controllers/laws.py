@@ -201,7 +201,8 @@ def follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin
     """Formation error dynamics ``ė`` of eq. (9) with ``θ̇_jr`` of eq. (8), component form.
 
     ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d s``, ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d c``,
-    ``ė3 = θ̇_jr - ω_j``, ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d`` with ``c, s = cos, sin(Ψ_d + θ_ij)``.
+    ``ė3 = θ̇_jr - ω_j``, ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d``
+    with ``c, s = cos, sin(Ψ_d + θ_ij)``.
     Scalars or broadcastable ``(...)``; returns ``(ė1, ė2, ė3, θ̇_jr)``.
     """
     dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py

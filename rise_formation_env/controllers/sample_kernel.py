@@ -568,7 +568,8 @@ def _leaders_deviation(obe, o, P, I, k):
             a = int(P[P_ROBOT + N_R * a + R_PARENT])
         if a == i and P[P_ROBOT + N_R * i + R_ROOT] == 0.0:
             ob = obe[i]
-            acc = acc + laws.lateral_deviation_terms(ob[o[F_SEPARATION]], ob[o[F_BEARING]], ob[o[F_SEPARATION_D]], ob[o[F_BEARING_D]])
+            acc = acc + laws.lateral_deviation_terms(ob[o[F_SEPARATION]], ob[o[F_BEARING]], ob[o[F_SEPARATION_D]],
+                                                     ob[o[F_BEARING_D]])
     return acc
 
 
@@ -667,8 +668,8 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
     if root and I[I_LEADER_ANALYTIC] != 0:
         vr = ob[o[F_REF_VELOCITY]]
         vcdd0, vcdd1 = laws.leader_velocity_second_rate_terms(
-            w, vr, ob[o[F_REF_ACCELERATION]], ob[o[F_REF_ACCELERATION] + 1], ob[o[F_REF_JERK]], ob[o[F_REF_JERK] + 1], en1, c3, s3,
-            lde1, lde2, lde3, P[P_LK1], P[P_LK2], P[P_LK3])
+            w, vr, ob[o[F_REF_ACCELERATION]], ob[o[F_REF_ACCELERATION] + 1], ob[o[F_REF_JERK]], ob[o[F_REF_JERK] + 1],
+            en1, c3, s3, lde1, lde2, lde3, P[P_LK1], P[P_LK2], P[P_LK3])
     st[i2] = p10
     st[i2 + 1] = p11
     st[i1] = vc0
