@@ -23,18 +23,19 @@ from rise_formation_env.sim.layouts import OBSERVATION_FIELDS
 numba = pytest.importorskip("numba")
 
 STEPS = ("nn_input_terms", "setpoint_error_terms", "printed_avoidance_terms", "stabilised_edge_terms",
-         "stabilised_shift_terms", "stabilised_command_terms", "blocked_fraction_terms")
+         "sensed_edge_rate_terms", "stabilised_shift_terms", "stabilised_command_terms", "safety_term_terms",
+         "blocked_fraction_terms")
 #: argument kinds by name: per-element state flags, configuration switches (one bool), angles, distances
 #: around s_d, values the generator fixes (s_d = 1.5 > s_full, cap >= lateral max); other gains positive
 FLAGS = {"root", "follower", "fresh", "was_active", "restart", "was_engaged", "engaged"}
-SWITCHES = {"paper", "capped", "no_reverse"}
+SWITCHES = {"paper", "capped", "no_reverse", "keep_encounter", "projection"}
 ANGLES = {"ths", "ths_prev", "psi", "psi_d", "theta_ij", "theta", "theta_i", "e3"}
 DISTANCES = {"s", "s_prev"}
 FIXED = {"s_d": 1.5, "s_full": 0.5, "shift_lateral_max": 1.2, "shift_lateral_cap": 3.0, "dt": 0.01}
 POSITIVE = {"L", "L_d", "d", "k1", "k2", "k3", "K_L", "K_psi", "shift_max", "hysteresis", "jump_distance",
             "jump_angle", "G", "kappa", "beta_o", "ahead", "rate_tau", "look_ahead", "tie", "flip_margin",
             "shift_block_rate", "shift_rate_max", "shift_rate_speed", "tau_attack", "tau_release",
-            "error_max_along", "error_max_across", "L_s"}
+            "error_max_along", "error_max_across", "L_s", "k_v", "s_stop"}
 
 
 def _args(name: str, rng: np.random.Generator, n: int, switch: bool) -> list:
@@ -163,6 +164,8 @@ COMPOSED = {
                                ("keep_side", "keep_side_terms"), ("lateral_shift_step", "lateral_shift_terms")),
     "stabilised_command_terms": (("laterally_shifted_setpoint", "lateral_setpoint_terms"),
                                  ("saturate_position_error", "saturate_position_error")),
+    "safety_term_terms": (("safe_velocity_projection", "safe_projection_terms"),
+                          ("safe_speed_limit", "safe_speed_bound_terms")),
 }
 
 
@@ -178,7 +181,7 @@ def _calls(module) -> set[str]:
 
 def test_both_backends_call_each_composition_and_neither_recomposes_it():
     numpy_calls, kernel_calls = _calls(policies), _calls(sample_kernel)
-    for step in list(COMPOSED) + ["nn_input_terms", "blocked_fraction_terms"]:
+    for step in list(COMPOSED) + ["nn_input_terms", "blocked_fraction_terms", "sensed_edge_rate_terms"]:
         assert f"sample_steps.{step}" in numpy_calls, f"the numpy policies do not call sample_steps.{step}"
         assert f"_steps.{step}" in kernel_calls, f"the policy kernel does not call sample_steps.{step}"
     for step, parts in COMPOSED.items():
@@ -212,7 +215,7 @@ NEAR = {"noise": False, "obstacles.circles": [{"center": [2.0, 2.3], "radius": 0
     ("paper", {"avoidance": "paper"}, ("printed_avoidance_terms", "nn_input_terms")),
     ("paper", {"avoidance": "shifted_setpoint"}, ("printed_avoidance_terms",)),
     ("stabilised", {}, ("stabilised_edge_terms", "stabilised_shift_terms", "stabilised_command_terms",
-                        "blocked_fraction_terms", "nn_input_terms")),
+                        "safety_term_terms", "blocked_fraction_terms", "nn_input_terms")),
 ])
 def test_numpy_policy_runs_the_compositions(monkeypatch, variant, params, steps):
     """A spy on each composition: the numpy policy's sample goes through it, every sample."""

@@ -674,11 +674,12 @@ class FormationPolicy:
         # 1. edge point and its velocity relative to the formation
         if self.knn:  # k_nearest: the obstacle point of least predicted distance, its measured velocity
             pe, raw, s, ths = self._knn_threat(obs, v, w, v_i, th_ij)
-            jumped = fresh | (np.hypot(*(pe - self.av_p_prev).transpose(2, 0, 1)) > p["obstacle_jump_distance"])
-            pdot = np.where(jumped[..., None], raw, laws.lowpass_step(self.av_pdot, raw, dt, p["rate_tau"]))
+            p1, p2 = pe[..., 0], pe[..., 1]
             # knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
-            restart = fresh if p["knn_keep_encounter"] else jumped
-            p1, p2, pd1, pd2 = pe[..., 0], pe[..., 1], pdot[..., 0], pdot[..., 1]
+            pd1, pd2, restart = sample_steps.sensed_edge_rate_terms(
+                fresh, bool(p["knn_keep_encounter"]), self.av_p_prev[..., 0], self.av_p_prev[..., 1],
+                self.av_pdot[..., 0], self.av_pdot[..., 1], p1, p2, raw[..., 0], raw[..., 1], dt, p["rate_tau"],
+                p["obstacle_jump_distance"])
         else:
             p1, p2, pd1, pd2, restart = sample_steps.stabilised_edge_terms(
                 fresh, self.s_prev, self.ths_prev, self.av_p_prev[..., 0], self.av_p_prev[..., 1],
@@ -707,12 +708,10 @@ class FormationPolicy:
         # 6. safety term
         s_stop = self.body_radius + p["speed_margin"]
         if self.knn:  # CBF over every sensed obstacle point and robot (controllers/safety.py)
-            vc_safe = self._knn_filter(obs, vc, v, w, s_stop)
-        elif p["safety"] == "projection":
-            vc_safe = laws.safe_velocity_projection(vc, s, ths, self.body_ahead, p["speed_k"], s_stop)
+            vc_safe = np.where(follower[..., None], self._knn_filter(obs, vc, v, w, s_stop), vc)
         else:
-            vc_safe = _stack(np.minimum(vc[..., 0], laws.safe_speed_limit(s, ths, p["speed_k"], s_stop)), vc[..., 1])
-        vc_safe = np.where(follower[..., None], vc_safe, vc)
+            vc_safe = _stack(*sample_steps.safety_term_terms(vc1, vc2, s, ths, follower, p["safety"] == "projection",
+                                                             self.body_ahead, p["speed_k"], s_stop))
         self.av_block = sample_steps.blocked_fraction_terms(vc[..., 0], vc_safe[..., 0], engaged)
         vc = vc_safe
         self.av_extra = extra

@@ -131,7 +131,7 @@ from ..sim import formation as _formation  # noqa: E402
 from . import laws, safety  # noqa: E402
 from . import sample_steps as _steps  # noqa: E402
 from ..sim.layouts import OBSERVATION_FIELDS, Layout  # noqa: E402
-from ..sim.elementwise_laws import clip, maximum, minimum, wrap_angle  # noqa: E402
+from ..sim.elementwise_laws import clip, wrap_angle  # noqa: E402
 
 #: batches with at least this many (environment, robot) pairs run under ``prange``.
 PARALLEL_MIN_ROBOTS = 256
@@ -441,14 +441,9 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
     i_pd = I[I_SPDOT]
     if I[I_KNN] != 0:  # k_nearest: the threatening obstacle point, its measured velocity
         px, py, raw0, raw1, s, ths = _knn_threat(ob, P, I, v, w, v_i, th_ij)
-        jumped = fresh or math.hypot(px - st[i_pp], py - st[i_pp + 1]) > P[P_JUMP_D]
-        if jumped:  # restarted from the measurement
-            pd0 = raw0
-            pd1 = raw1
-        else:
-            pd0 = laws.lowpass_terms(st[i_pd], raw0, dt, P[P_RATE_TAU])
-            pd1 = laws.lowpass_terms(st[i_pd + 1], raw1, dt, P[P_RATE_TAU])
-        restart = fresh if I[I_KNN_KEEP] != 0 else jumped  # knn_keep_encounter
+        pd0, pd1, restart = _steps.sensed_edge_rate_terms(fresh, I[I_KNN_KEEP] != 0, st[i_pp], st[i_pp + 1], st[i_pd],
+                                                          st[i_pd + 1], px, py, raw0, raw1, dt, P[P_RATE_TAU],
+                                                          P[P_JUMP_D])
     else:
         px, py, pd0, pd1, restart = _steps.stabilised_edge_terms(
             fresh, st[I[I_SSPREV]], st[I[I_STHSPREV]], st[i_pp], st[i_pp + 1], st[i_pd], st[i_pd + 1], s, ths, v, w,
@@ -471,22 +466,12 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
 
 
 @_jit
-def _safety_term(vc0, vc1, s, ths, P, I):
-    """``avoidance="stabilised"`` step 6: the safety term on ``v_c`` (followers):
-    ``laws.safe_velocity_projection`` (``safety="projection"``) or ``laws.safe_speed_limit``."""
-    s_stop = P[P_BODY_RADIUS] + P[P_SPEED_MARGIN]
-    if I[I_SAFETY_PROJ] != 0:
-        return laws.safe_projection_terms(vc0, vc1, s, ths, P[P_BODY_AHEAD], P[P_SPEED_K], s_stop)
-    return minimum(vc0, laws.safe_speed_bound_terms(s, ths, P[P_SPEED_K], s_stop)), vc1
-
-
-@_jit
 def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij,
                       sin_ijr, e3, lead_raw):
     """``avoidance="stabilised"`` for one robot (not in the paper; replaces (37)-(46)):
     :func:`_stabilised_shift`, then (10) about the laterally shifted set point with the saturated
     position error and ``no_reverse`` (:func:`.sample_steps.stabilised_command_terms`), and the safety
-    term :func:`_safety_term` (``k_nearest``: the set point also moved by ``-lead``, the low-passed
+    term :func:`.sample_steps.safety_term_terms` (``k_nearest``: the set point also moved by ``-lead``, the low-passed
     ``lead_raw`` of :func:`_leaders_deviation`; the CBF filter instead of the safety term, in
     :func:`_command_filter`).
 
@@ -507,11 +492,12 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
         L, psi, L_d, psi_d, delta, th_ij, cij, sin_ijr, e3, v_i, w_i, P[P_D], P[P_K1], P[P_K2], P[P_K3],
         P[P_EMAXA], P[P_EMAXX], I[I_NO_REVERSE] != 0)
     # 6. safety term (k_nearest: the CBF filter of _command_filter, which also sets the block fraction)
-    if follower and not knn:
-        vs0, vs1 = _safety_term(vc0, vc1, s, ths, P, I)
-    else:
+    if knn:
         vs0 = vc0
         vs1 = vc1
+    else:
+        vs0, vs1 = _steps.safety_term_terms(vc0, vc1, s, ths, follower, I[I_SAFETY_PROJ] != 0, P[P_BODY_AHEAD],
+                                            P[P_SPEED_K], P[P_BODY_RADIUS] + P[P_SPEED_MARGIN])
     st[I[I_SBLOCK]] = _steps.blocked_fraction_terms(vc0, vs0, engaged)
     st[I[I_SEXTRA]] = extra
     return vs0, vs1, Ls, cs, ss, es1, es2, es3
@@ -549,9 +535,7 @@ def _command_filter(vc0, vc1, ob, o, st, P, I, root, engaged):
     u0, u1 = safety.filter_control_velocity(vc0, vc1, ob[o[F_V]], ob[o[F_OMEGA]], P[P_BODY_AHEAD], px, py, rvx, rvy,
                                             ok, P[P_SMIN], P[P_SPEED_K], s_stop, I[I_CBF_SWEEPS])
     u1 = clip(u1, -P[P_OMAX], P[P_OMAX])
-    cut = vc0 - u0
-    block = cut / maximum(abs(vc0), 1e-6) if cut > 0.0 else 0.0
-    st[I[I_SBLOCK]] = clip(block, 0.0, 1.0) if engaged else 0.0
+    st[I[I_SBLOCK]] = _steps.blocked_fraction_terms(vc0, u0, engaged)
     return u0, u1
 
 

@@ -37,8 +37,10 @@ __all__ = [
     "setpoint_error_terms",
     "printed_avoidance_terms",
     "stabilised_edge_terms",
+    "sensed_edge_rate_terms",
     "stabilised_shift_terms",
     "stabilised_command_terms",
+    "safety_term_terms",
     "blocked_fraction_terms",
 ]
 
@@ -139,6 +141,21 @@ def stabilised_edge_terms(fresh, s_prev, ths_prev, p1_prev, p2_prev, pdot1_prev,
 
 
 @jitable
+def sensed_edge_rate_terms(fresh, keep_encounter, p1_prev, p2_prev, pdot1_prev, pdot2_prev, p1, p2, raw1, raw2, dt,
+                           rate_tau, jump_distance):
+    """``avoidance="stabilised"`` step 1 with ``k_nearest`` sensing: the threat point ``p`` (chosen by the
+    caller among the sensed points) and its measured formation-relative velocity ``raw``, low-passed with
+    ``rate_tau`` (:func:`.laws.lowpass_terms`) and restarted from the measurement when the point jumps by
+    more than ``jump_distance`` (or ``fresh``). Returns ``(ṗ1, ṗ2, restart)``: the encounter restarts on
+    a jump, or only when ``fresh`` with ``keep_encounter`` (``knn_keep_encounter``)."""
+    jumped = fresh | (np.hypot(p1 - p1_prev, p2 - p2_prev) > jump_distance)
+    pd1 = select(jumped, raw1, laws.lowpass_terms(pdot1_prev, raw1, dt, rate_tau))
+    pd2 = select(jumped, raw2, laws.lowpass_terms(pdot2_prev, raw2, dt, rate_tau))
+    restart = fresh if keep_encounter else jumped
+    return pd1, pd2, restart
+
+
+@jitable
 def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev, extra_prev, block_prev, delta_prev,
                            p1, p2, pd1, pd2, psi_d, v_i, dt, look_ahead, s_d, s_full, tie, flip_margin,
                            shift_lateral_max, shift_lateral_cap, shift_block_rate, shift_rate_max, shift_rate_speed,
@@ -194,6 +211,19 @@ def stabilised_command_terms(L, psi, L_d, psi_d, shift, theta_ij, cos_ij, sin_ij
     if no_reverse:  # a follower ahead of its slot waits for it rather than backing into it
         vc1 = maximum(vc1, 0.0)
     return vc1, vc2, L_s, psi_s, c, sn, es1, es2, es3
+
+
+@jitable
+def safety_term_terms(vc1, vc2, s, ths, follower, projection, ahead, k_v, s_stop):
+    """``avoidance="stabilised"`` step 6 (paper sensing): the safety term on a follower's ``v_c``,
+    :func:`.laws.safe_projection_terms` (``projection``) or the forward-speed cap
+    :func:`.laws.safe_speed_bound_terms`; the leader's ``v_c`` unchanged. Returns ``(v_c1', v_c2')``."""
+    if projection:
+        u1, u2 = laws.safe_projection_terms(vc1, vc2, s, ths, ahead, k_v, s_stop)
+    else:
+        u1 = minimum(vc1, laws.safe_speed_bound_terms(s, ths, k_v, s_stop))
+        u2 = vc2
+    return select(follower, u1, vc1), select(follower, u2, vc2)
 
 
 @jitable
