@@ -45,9 +45,10 @@ differ from numpy's SIMD ones in the last bit.
 
 Packed layouts (float parameters ``P``, integer switches and offsets ``I``,
 per-robot state ``S``, observation fields read) are generated from one field
-table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, ``_OBS_FIELDS``;
-:class:`rise_formation_env.layouts.Layout`): adding a gain, switch, state block or observation
-field is one row.
+table each (``_PARAMS``, ``_SWITCHES``, ``_STATE``, and for the observation
+the env's own table :data:`rise_formation_env.sim.layouts.OBSERVATION_FIELDS`;
+:class:`rise_formation_env.sim.layouts.Layout`): adding a gain, switch or state
+block is one row here, an observation field one row there.
 
 Within this backend the result for one environment is **bit-identical whatever
 the batch size** (and between ``act`` and ``act_batch``): every (environment,
