@@ -768,10 +768,13 @@ class FormationPolicy:
     def _nn(self, k: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Step 4: NN input ``x̂``, ``σ̂`` and ``f̂`` (19)."""
         vc, vcd, vcdd, tau_i, e = k["v_c"], k["vcd"], k["vcdd"], k["tau_i"], k["e"]
-        x = _stack(*sample_steps.nn_input_terms(self.is_root, vc[..., 0], vc[..., 1], vcd[..., 0], vcd[..., 1],
-                                                vcdd[..., 0], vcdd[..., 1], k["th"], k["v"], k["w"], k["v_i"], k["w_i"],
-                                                tau_i[..., 0], tau_i[..., 1], k["th_i"], e[..., 0], e[..., 1],
-                                                e[..., 2]))
+        terms = sample_steps.nn_input_terms(self.is_root, vc[..., 0], vc[..., 1], vcd[..., 0], vcd[..., 1],
+                                            vcdd[..., 0], vcdd[..., 1], k["th"], k["v"], k["w"], k["v_i"], k["w_i"],
+                                            tau_i[..., 0], tau_i[..., 1], k["th_i"], e[..., 0], e[..., 1], e[..., 2])
+        rest = np.stack(terms[1:], axis=-1)  # (E, K, 15): one copy (cheaper than broadcasting the constant 1)
+        x = np.empty(rest.shape[:-1] + (len(terms),))
+        x[..., 0] = terms[0]
+        x[..., 1:] = rest
         sigma = laws.nn_hidden(self.V, x)
         return sigma, laws.nn_output(self.W, sigma)
 
