@@ -19,7 +19,11 @@ defined": no completed seed, or nothing to collide with):
 ==========================  ===================================================
 key                         content
 ==========================  ===================================================
-``scenario``                scenario name
+``scenario``                scenario name (the config's ``name:`` field)
+``scenario_config``         the whole scenario as run (overrides applied; the
+                            config fields of :class:`~rise_formation_env.config.ScenarioConfig`),
+                            so that a result of a scenario file of one's own is
+                            self-contained: :meth:`EvaluationResult.config`
 ``controller``              controller name
 ``variant``                 controller variant (``paper`` = the printed laws)
 ``seeds``                   list of seeds, one episode each
@@ -68,6 +72,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from .._provenance import provenance as _provenance
+from .formatting import column_text, seeds_text
 from .metrics import (
     STEADY_STATE_FRACTION,
     EpisodeHistory,
@@ -194,6 +199,7 @@ class EvaluationResult:
     overrides: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    scenario_config: dict[str, Any] | None = field(default=None, repr=False)
     histories: list[EpisodeHistory] = field(default_factory=list, repr=False, compare=False)
 
     # -- serialisation ---------------------------------------------------
@@ -230,6 +236,19 @@ class EvaluationResult:
         return cls.from_dict(json.loads(s))
 
     # -- convenience -------------------------------------------------------
+    def config(self) -> Any:
+        """The :class:`~rise_formation_env.config.ScenarioConfig` the run used.
+
+        From :attr:`scenario_config` (a scenario file of one's own need not be
+        found again); a result written before that field existed falls back to
+        the shipped scenario named :attr:`scenario` with :attr:`overrides`.
+        """
+        from ..sim.config import load_scenario
+
+        if self.scenario_config is not None:
+            return load_scenario(self.scenario_config)
+        return load_scenario(self.scenario, **dict(self.overrides))
+
     @property
     def followers(self) -> list[str]:
         return list(self.per_follower)
@@ -333,7 +352,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
     if isinstance(policy_or_name, str):
         from .. import controllers
 
-        return controllers.make(policy_or_name, env, variant=variant or "paper", **params)
+        return controllers.make(policy_or_name, env, variant=variant, **params)
     if hasattr(policy_or_name, "act"):
         if params:
             raise ValueError("params: only with a controller name (the policy object is already built)")
@@ -348,7 +367,7 @@ def _policy_for(policy_or_name: Any, env: Any, variant: str | None, params: Mapp
 
 def _names(policy_or_name: Any, policy: Any, variant: str | None) -> tuple[str, str | None]:
     if isinstance(policy_or_name, str):
-        return policy_or_name, variant or "paper"
+        return policy_or_name, variant if variant is not None else getattr(policy, "variant", None)
     name = getattr(policy, "name", None) or type(policy).__name__
     return str(name), variant if variant is not None else getattr(policy, "variant", None)
 
@@ -554,8 +573,12 @@ def evaluate(
             for the batched path), or a callable ``env -> policy``.
         scenario: scenario name, YAML path, mapping or ``ScenarioConfig``.
         seeds: seeds (``"0-9"``, ``[0, 1, 2]``, ``5``); one episode each.
-        variant: controller variant (default ``paper``; for a policy object,
-            its ``variant`` attribute).
+        variant: controller variant; ``None``: the scenario's ``controller.variant``
+            when its ``controller.name`` is this controller (the paper scenarios ask
+            for ``paper``, the printed laws, which diverge by design:
+            :data:`~rise_formation_env.controllers.RECOMMENDED_VARIANTS` run), else
+            ``paper`` (:func:`rise_formation_env.controllers.default_variant`); for a
+            policy object, its ``variant`` attribute.
         params: controller parameter overrides (only with a name).
         batched: ``"auto"`` (the vector env when it exists and the policy has
             ``act_batch``), ``True`` (require it) or ``False`` (ParallelEnv loop).
@@ -577,6 +600,7 @@ def evaluate(
         ``diverged`` (time and cause) and excluded from the error means; it
         never raises.
     """
+    from ..sim.config import to_dict
     from ..envs.parallel_env import parallel_env
 
     seeds = parse_seeds(seeds)
@@ -618,6 +642,7 @@ def evaluate(
         overrides=_clean({k: v for k, v in overrides.items()}),
         params=_clean(params),
         provenance=_provenance(),
+        scenario_config=_clean(to_dict(env.config)),
         histories=histories if keep_histories else [],
         **agg,
     )
@@ -631,14 +656,6 @@ def evaluate(
 # ---------------------------------------------------------------------------
 # Tables
 # ---------------------------------------------------------------------------
-
-
-def _fmt(x: Any, width: int = 8, digits: int = 4) -> str:
-    if x is None:
-        return "—".rjust(width)
-    if isinstance(x, float):
-        return f"{x:.{digits}f}".rjust(width)
-    return str(x).rjust(width)
 
 
 def format_table(
@@ -657,8 +674,7 @@ def format_table(
     fol = res.followers
     lines = []
     seeds = res.seeds
-    seed_txt = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 1 \
-        else ",".join(map(str, seeds))
+    seed_txt = seeds_text(seeds)
     lines.append(title or f"{res.controller} [{res.variant}] on {res.scenario}, seeds {seed_txt} "
                           f"({len(res.completed_seeds)}/{len(seeds)} completed)")
     head = "  " + "average steady-state error".ljust(32) + "".join(f.rjust(9) for f in fol)
@@ -666,12 +682,12 @@ def format_table(
     lines.append("  " + "-" * (len(head) - 2))
     for key, label in (("separation_error_m", "separation (m)"), ("bearing_error_rad", "bearing (rad)")):
         lines.append("  " + f"{label:15}measured".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key]) for f in fol))
         lines.append("  " + f"{'':15}± std".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key + "_std"]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key + "_std"]) for f in fol))
         if reference is not None and key in reference:
             lines.append("  " + f"{'':15}paper, Table II".ljust(32)
-                         + "".join(" " + _fmt(reference[key].get(f)) for f in fol))
+                         + "".join(" " + column_text(reference[key].get(f)) for f in fol))
     d = res.diverged
     if d["count"]:
         rows = [r for r in d["per_seed"] if r["diverged"]]
@@ -684,7 +700,7 @@ def format_table(
         lines.append(f"  diverged: 0/{len(seeds)} seeds")
     mc = res.min_clearance_m
     lines.append(f"  collisions: {res.collisions['total']}   min clearance: obstacles "
-                 f"{_fmt(mc['obstacles'], 0, 3).strip()} m, robots {_fmt(mc['robots'], 0, 3).strip()} m")
+                 f"{column_text(mc['obstacles'], 0, 3).strip()} m, robots {column_text(mc['robots'], 0, 3).strip()} m")
     sat = res.saturation_time_s
     eff = res.control_effort["rms_wheel_torque_Nm"]
     lines.append("  saturation (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sat.items()))

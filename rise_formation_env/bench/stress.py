@@ -45,12 +45,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import time
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
+
+from .formatting import fixed_text, seeds_text
 
 __all__ = [
     "FAMILIES",
@@ -337,6 +340,8 @@ class StressReport:
     #: ``obstacles.sensing`` / ``obstacles.k`` of every layout (``"nearest"``: the paper's)
     sensing: str = "nearest"
     k: int = 4
+    #: the scenario the layouts were built on (a name, or the absolute path of a file)
+    base: str = BASE_SCENARIO
 
     def __post_init__(self) -> None:
         if not self.cells:
@@ -355,7 +360,8 @@ class StressReport:
     def table(self) -> str:
         """The text table: one line per family and speed."""
         head = (f"{self.controller} [{self.variant}] stress suite, sensing {_sensing_text(self.sensing, self.k)}, "
-                f"seeds {_seed_text(self.seeds)} per layout, noise on")
+                f"seeds {seeds_text(self.seeds)} per layout, noise on"
+                + ("" if self.base == BASE_SCENARIO else f", layouts on {self.base}"))
         lines = [head, f"{'family':<11} {'v m/s':>5} {'ok/layouts':>10} {'collided':>8} {'diverged':>8} "
                        f"{'stalled':>7} {'min obst m':>10} {'min robot m':>11} {'not engaged':>11}"]
         for c in self.cells:
@@ -380,14 +386,8 @@ def _nan_none(x: Any) -> Any:  # pragma: no cover - json default
 
 
 def _fmt(x: float | None) -> str:
-    return "—" if x is None or not np.isfinite(x) else f"{x:.3f}"
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if s and s == list(range(s[0], s[0] + len(s))):
-        return f"{s[0]}-{s[-1]}" if len(s) > 1 else str(s[0])
-    return ",".join(map(str, s))
+    """A clearance of the stress tables (m, three decimals; ``"—"`` for none)."""
+    return fixed_text(x, 3, finite=True)
 
 
 def _aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -420,10 +420,13 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
                layout_seed: int = 0, params: Mapping[str, Any] | None = None, engine: str = "local",
                address: str | None = None, workers: int | None = None,
                progress: Callable[[int, int], None] | None = None, sensing: str = "nearest",
-               k: int = 4) -> StressReport:
+               k: int = 4, base: str = BASE_SCENARIO) -> StressReport:
     """Evaluate ``controller``/``variant`` on every generated layout.
 
     Args:
+        base: the scenario every layout is built on (its circles replaced, its reference set
+            by the layout): a shipped name or a YAML path of one's own (made absolute, so that
+            worker processes and Ray tasks in another folder find it).
         families, speeds, layouts, layout_seed: which layouts (:func:`generate_layouts`).
         seeds: evaluation seeds of every layout (noise on, as the base scenario).
         params: controller parameter overrides.
@@ -439,11 +442,16 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         raise ValueError(f"sensing: one of {list(SENSING_MODES)}, got {sensing!r}")
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= K_MAX:
         raise ValueError(f"k: an integer in [1, {K_MAX}], got {k!r}")
+    from ..sim.config import load_scenario
+
+    if isinstance(base, str) and base.endswith((".yaml", ".yml")) and os.path.isfile(base):
+        base = os.path.abspath(base)
+    load_scenario(base)  # a bad base fails here (ConfigError naming it), not in every task
     t0 = time.perf_counter()
     seeds = [int(s) for s in seeds]
-    lays = generate_layouts(list(families), [float(v) for v in speeds], int(layouts), int(layout_seed))
+    lays = generate_layouts(list(families), [float(v) for v in speeds], int(layouts), int(layout_seed), base=base)
     items = [{"layout": lay.to_dict(), "controller": controller, "variant": variant, "seeds": seeds,
-              "params": dict(params or {}), "sensing": sensing, "k": int(k)} for lay in lays]
+              "params": dict(params or {}), "sensing": sensing, "k": int(k), "base": base} for lay in lays]
     out: list[dict[str, Any] | None] = [None] * len(items)
     done = 0
     for i, res in run_tasks(run_layout, items, engine=engine, address=address, workers=workers):
@@ -454,7 +462,7 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         if progress is not None:
             progress(done, len(items))
     return StressReport(controller, variant, seeds, [r for r in out if r is not None], time.perf_counter() - t0,
-                        sensing=sensing, k=int(k))
+                        sensing=sensing, k=int(k), base=base)
 
 
 def relative_luminance(rgb: Sequence[float]) -> float:
@@ -496,7 +504,7 @@ def plot_heatmap(report: StressReport, path: str) -> None:
     ax.set_yticks(range(len(fams)), fams)
     ax.set_xlabel("reference speed (m/s)")
     ax.set_title(f"{report.controller} [{report.variant}], {_sensing_text(report.sensing, report.k)}\nlayouts collision- and divergence-free "
-                 f"({len(report.seeds)} seeds each)", fontsize=9)
+                 f"({len(report.seeds)} seed{'' if len(report.seeds) == 1 else 's'} each)", fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.05)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -570,7 +578,7 @@ def stress_markdown(doc: Mapping[str, Any]) -> str:
     lines = [
         f"Stress suite: {su['layouts']} generated layouts per family and speed "
         f"({', '.join(f'{v:g}' for v in speeds)} m/s; generator seed {su['layout_seed']}), "
-        f"seeds {_seed_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
+        f"seeds {seeds_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
         f"**and** divergence-free (a divergence or a stall is a failure). `k_nearest`: k = {su['k']}.",
         "",
         "| run | " + " | ".join(fams) + " | total |",

@@ -79,6 +79,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from ..sim.config import ConfigError, did_you_mean
+from .formatting import mean_std_text
 
 __all__ = [
     "ENGINES",
@@ -175,12 +176,20 @@ def _check_keys(cls: type, data: Any, where: str) -> None:
         raise ConfigError(f"{where}: unknown key(s) {unknown}{did_you_mean(unknown[0], names)}; allowed: {names}")
 
 
+def _scenario_ref(scenario: str) -> str:
+    """A scenario YAML path made absolute (worker processes and Ray tasks may run in another
+    folder); a shipped scenario's name as it is."""
+    if scenario.endswith((".yaml", ".yml")) and os.path.isfile(scenario):
+        return os.path.abspath(scenario)
+    return scenario
+
+
 @dataclass(frozen=True)
 class Cell:
     """One evaluation of a sweep: ``evaluate(controller, scenario, seeds, variant, params=..., **overrides)``.
 
     Attributes:
-        scenario: scenario name or YAML path.
+        scenario: scenario name or YAML path (an existing path is made absolute).
         controller: controller name (``rise-formation list``).
         variant: controller variant.
         seeds: seeds, one episode each (batched).
@@ -206,6 +215,11 @@ class Cell:
         except ValueError as exc:
             raise ConfigError(f"cell: {exc}") from None
         object.__setattr__(self, "seeds", seeds)
+        object.__setattr__(self, "scenario", _scenario_ref(self.scenario))
+        if os.path.isabs(self.scenario):  # a file of one's own travels with the cell as its loaded config
+            from ..sim.config import load_scenario, to_dict   # (a Ray node elsewhere need not have the file)
+
+            object.__setattr__(self, "_scenario_data", to_dict(load_scenario(self.scenario)))
         for name in ("overrides", "params"):
             m = _frozen_mapping(getattr(self, name), f"cell: {name}")
             _json_ok(m, f"cell: {name}")
@@ -424,7 +438,8 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     """Run one cell: the :meth:`EvaluationResult.to_dict` of its :func:`evaluate` call (no histories)."""
     from .evaluation import evaluate
 
-    res = evaluate(cell.controller, cell.scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
+    scenario = getattr(cell, "_scenario_data", None) or cell.scenario
+    res = evaluate(cell.controller, scenario, list(cell.seeds), cell.variant, params=dict(cell.params),
                    keep_histories=False, **dict(cell.overrides))
     return res.to_dict()
 
@@ -468,8 +483,10 @@ class WorkerDiedError(RuntimeError):
     """A task's worker process died on every attempt."""
 
 
-def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int, Any]]:
-    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight.
+def _run_local(fn, items, workers: int, max_retries: int, idle: Callable[[], None] | None = None,
+               idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
+    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight; ``idle()`` after every
+    ``idle_s`` seconds in which no task finished.
 
     A dead worker breaks the whole pool (``BrokenProcessPool`` for every task in
     flight): the pool is rebuilt and those tasks are run again, one at a time
@@ -504,7 +521,10 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
                     pending[fut] = i
                 if not pending:
                     break
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                done, _ = wait(pending, timeout=idle_s if idle is not None else None, return_when=FIRST_COMPLETED)
+                if not done:
+                    idle()
+                    continue
                 if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                     done, _ = wait(pending)  # every other task in flight fails the same way
                 for fut in done:
@@ -553,14 +573,17 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ray.shutdown()
 
 
-def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int) -> Iterator[tuple[int, Any]]:
+def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int,
+             idle: Callable[[], None] | None = None, idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     with ray_session(address, workers) as ray:
         remote = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_call)
         fn_ref = ray.put(fn)
         refs = {remote.remote(fn_ref, item): i for i, item in enumerate(items)}
         try:
             while refs:
-                done, _ = ray.wait(list(refs), num_returns=1)
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=idle_s if idle is not None else None)
+                if not done:
+                    idle()
                 for ref in done:
                     i = refs.pop(ref)
                     try:
@@ -579,7 +602,8 @@ def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: i
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "local", address: str | None = None,
-              workers: int | None = None, max_retries: int = 1) -> Iterator[tuple[int, Any]]:
+              workers: int | None = None, max_retries: int = 1, idle: Callable[[], None] | None = None,
+              idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     """``fn(item)`` for every item on an engine; yields ``(index, value)`` as tasks finish.
 
     Args:
@@ -590,6 +614,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
             ``None``: an initialised Ray or a new local instance.
         workers: local processes / CPUs of a new local Ray instance (default: all CPUs).
         max_retries: runs of a task again after its worker died.
+        idle: called (in this process) after every ``idle_s`` seconds in which no task finished,
+            e.g. a progress line of a long plan.
+        idle_s: the seconds of ``idle``.
 
     Yields:
         ``(i, fn(items[i]))``; a task whose worker died on every attempt yields a
@@ -607,8 +634,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
         return iter(())
     if engine == "ray":
         require_extra("ray", "ray", "the Ray engine (--engine ray)")  # fail before the first next()
-        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries)
-    return _run_local(fn, items, _default_workers(workers), max_retries)
+        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries,
+                        idle, idle_s)
+    return _run_local(fn, items, _default_workers(workers), max_retries, idle, idle_s)
 
 
 # ---------------------------------------------------------------------------
@@ -754,12 +782,6 @@ def run_cells(cells: Sequence[Cell], *, engine: str = "local", address: str | No
 # ---------------------------------------------------------------------------
 
 
-def _pm(mean: Any, std: Any, digits: int = 4) -> str:
-    if mean is None:
-        return "—"
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if std is not None else f"{mean:.{digits}f}"
-
-
 def _short_labels(cells: Sequence[Cell]) -> dict[str, str]:
     """``cell id -> controller[variant] scenario`` plus the overrides/params that differ between cells."""
     def varying(name):
@@ -800,7 +822,8 @@ def summary_table(records: Sequence[CellRecord]) -> str:
         out.append("  " + "-" * (len(head) - 2))
         for r in ok:
             pf = r.line["per_follower"]
-            cols = "".join(f"{_pm(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}" for f in followers)
+            cols = "".join(f"{mean_std_text(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}"
+                           for f in followers)
             out.append(f"  {labels[r.cell.id]:<{lab_w}}  {cols}  {r.line['diverged']['count']:>4d}/{len(r.cell.seeds):<3d}"
                        f"  {r.line['collisions']['total']:>10d}")
         out.append("")
