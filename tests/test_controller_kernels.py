@@ -279,10 +279,17 @@ def test_backend_default_choice_and_errors(monkeypatch):
         controllers.make("nn_rise", env, backend="cuda")
 
 
+#: controllers with no compiled control sample by design: the MPC solves a QP with OSQP every sample
+NO_KERNEL = {"mpc"}
+
+
 def test_every_variant_has_a_kernel():
+    assert NO_KERNEL <= set(controllers.available())
     for scen in ("paper_scenario1", "paper_scenario2"):
         env = rfe.parallel_env(scen, max_cycles=10)
         for name, variants in controllers.available().items():
+            if name in NO_KERNEL:
+                continue
             for v in variants:
                 pol = controllers.make(name, env, variant=v)
                 assert pol.backend == "numba", (scen, name, v, pol.backend_reason)
