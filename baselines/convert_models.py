@@ -168,7 +168,7 @@ def convert(folder: str, atol: float, remove: bool) -> float:
     for k in extra_up.pop("__drop__", []):
         extra.pop(k, None)
     if meta.kind == "rllib":
-        extra["action_high"] = [float(x) for x in env.action_space(env.possible_agents[0]).high]
+        extra["action_high"] = [float(x) for x in env.action_map.high]  # physical bound
     extra["converted_from"] = [os.path.relpath(p, folder) for p in _pickle_paths(folder)]
     md["extra"] = extra
     new_meta = ModelMeta.from_dict({"format": "rise-formation-model/1", **md})

@@ -47,8 +47,8 @@ def _zero_residual(env):
     from rise_formation_env import controllers
     from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
 
-    ref = controllers.make("nn_rise", env, variant="stabilised_high_gain")
-    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
+    ref = controllers.make("nn_rise", env, variant="stabilised_high_gain", physical_actions=True)
+    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_map.high, action_map=env.action_map)
 
 
 def _hold(env):

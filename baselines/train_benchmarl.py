@@ -139,6 +139,9 @@ def main(argv: list[str] | None = None) -> dict:
                     "its continuing key sequence)",
         command=cmd, network=net_spec, shared_policy=True,
         extra={"task": args.task, "task_config": json.loads(json.dumps(task.config)), "frames": frames,
+               # the actor acts in the env's action space: [-1, 1] under action.normalize (the loader maps it once)
+               "action_normalized": bool(probe.action_map.normalized),
+               "action_high": [float(x) for x in probe.action_map.high],
                "num_envs": args.num_envs, "n_agents": n_agents, "group": "agents", "share_policy_params": True,
                "lr": args.lr, "frames_per_batch": cfg.on_policy_collected_frames_per_batch if on_policy
                else cfg.off_policy_collected_frames_per_batch}))

@@ -199,7 +199,8 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         train_seeds=f"RLlib env-runner seeds from --seed {args.seed}", command=command, network=net_spec,
         shared_policy=True,
         extra={"policy_id": POLICY_ID, "normalize_actions": True, "clip_actions": False,
-               "action_high": [float(x) for x in env.action_space(env.possible_agents[0]).high],
+               "action_normalized": True,  # RLlib's normalize_actions, or the env's action.normalize
+               "action_high": [float(x) for x in env.action_map.high],
                "iterations": args.iterations, "env_runners": args.env_runners, "train_batch": args.train_batch,
                "minibatch": args.minibatch, "epochs": args.epochs, "lr": args.lr, "max_cycles": args.max_cycles,
                "ray_version": ray.__version__})

@@ -335,7 +335,9 @@ def main(argv: list[str] | None = None) -> dict:
             os.remove(os.path.join(out, old))
     if os.path.exists(os.path.join(work, "progress.csv")):
         shutil.copyfile(os.path.join(work, "progress.csv"), os.path.join(out, "progress.csv"))
-    extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.single_action_space.high],
+    # the network acts in the env's action space: [-1, 1] under action.normalize (the loader maps it once)
+    extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.action_map.high],
+             "action_normalized": bool(inner.action_map.normalized),
              "eval_seeds": cfg.eval_seeds, "machine": _machine()}
     if spec is not None:
         extra["residual"] = spec.to_dict()

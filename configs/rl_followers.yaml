@@ -13,6 +13,7 @@ action:
   mode: velocity
   v_max: 10.0                    # m/s
   omega_max: 5.0                 # rad/s
+  normalize: true                # agents act in [-1, 1]: (v_c, omega_c) = (v_max, omega_max) * a
 controlled: [F1, F2, F3, F4, F5]
 controller:
   name: nn_rise

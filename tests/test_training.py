@@ -1,5 +1,6 @@
-"""Training-only wrappers: normalised actions reach the env scaled, and a model trained on them,
-folded back, acts in the env's units exactly as the normalised model times the scale."""
+"""Training-only wrappers, and the learning scenarios' normalised actions that replaced the
+private action-scaling wrapper: the SB3 VecEnv of rl_followers acts in [-1, 1] and an action
+``a`` steps exactly the physical env with ``high * a``."""
 
 from __future__ import annotations
 
@@ -8,17 +9,16 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from stable_baselines3 import PPO  # noqa: E402
-
-from rise_formation_env.learning import features, sb3_wrappers as training  # noqa: E402
-from rise_formation_env.envs import vector
+from rise_formation_env.learning import sb3_wrappers as training  # noqa: E402
+from rise_formation_env.envs import vector  # noqa: E402
 
 
-def test_normalized_actions_are_scaled_into_the_env():
-    venv = training.normalized_actions(vector.make_sb3_vec_env("rl_followers", 1, max_cycles=5))
-    raw = vector.make_sb3_vec_env("rl_followers", 1, max_cycles=5)
+def test_learning_scenario_acts_normalised_and_maps_to_physical():
+    venv = vector.make_sb3_vec_env("rl_followers", 1, max_cycles=5)
+    raw = vector.make_sb3_vec_env("rl_followers", 1, max_cycles=5, normalize_actions=False)
     assert venv.action_space.low.tolist() == [-1.0, -1.0] and venv.action_space.high.tolist() == [1.0, 1.0]
-    assert training.action_scale(venv).tolist() == [10.0, 5.0]
+    assert raw.action_space.high.tolist() == [10.0, 5.0]
+    assert venv.venv.action_map.high.tolist() == [10.0, 5.0]
     venv.seed(1)
     raw.seed(1)
     venv.reset()
@@ -31,28 +31,8 @@ def test_normalized_actions_are_scaled_into_the_env():
     bonus.reset()
     _, rb, _, _ = bonus.step(a)
     assert np.all(rb > r.min() - 1.0)  # shifted by the bonus
-    with pytest.raises(ValueError, match="no normalized_actions"):
-        training.action_scale(raw)
 
 
-def test_folded_model_acts_in_env_units(tmp_path):
-    venv = training.normalized_actions(features.make_features_sb3_vec_env("rl_followers", 1, max_cycles=20))
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=40, n_epochs=2, seed=0, device="cpu", verbose=0,
-                policy_kwargs=dict(log_std_init=-1.0))
-    model.learn(160)
-    obs = venv.reset()
-    a_norm, _ = model.predict(obs, deterministic=True)
-    std_norm = model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0]).distribution.stddev
-    scale = training.action_scale(venv)
-    training.fold_action_scale(model, scale)
-    assert model.action_space.high.tolist() == [10.0, 5.0]
-    a, _ = model.predict(obs, deterministic=True)
-    np.testing.assert_allclose(a, np.clip(a_norm, -1, 1) * scale, rtol=1e-5, atol=1e-5)
-    std = model.policy.get_distribution(model.policy.obs_to_tensor(obs)[0]).distribution.stddev
-    np.testing.assert_allclose(std.detach().numpy(), std_norm.detach().numpy() * scale, rtol=1e-5)
-    model.save(tmp_path / "m")
-    again = PPO.load(tmp_path / "m", device="cpu")
-    assert np.array_equal(again.predict(obs, deterministic=True)[0], a)
-    with pytest.raises(ValueError, match="diagonal Gaussian"):
-        sde = PPO("MlpPolicy", venv, use_sde=True, n_steps=16, batch_size=16, device="cpu")
-        training.fold_action_scale(sde, scale)
+def test_private_action_scaling_is_gone():
+    assert not hasattr(training, "normalized_actions") and not hasattr(training, "fold_action_scale")
+    assert sorted(training.TRAINING_WRAPPERS) == ["alive_bonus"]

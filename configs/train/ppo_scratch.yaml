@@ -1,7 +1,7 @@
 # From-scratch PPO for the followers: no reference controller in the loop, one network shared by
 # the five followers (make_sb3_vec_env), the rotation-invariant features of rise_formation_env.features,
-# velocity mode with the learner acting in [-1, 1]^2 scaled by (v_max, omega_max) (baselines/train_sb3.py;
-# with SB3 alone: rise_formation_env.training.normalized_actions, then fold_action_scale before saving).
+# velocity mode with the learner acting in [-1, 1]^2, the env's normalised action space
+# (action.normalize: true in rl_followers and rl_train_turns: (v_c, omega_c) = (v_max, omega_max) * a).
 # Trained on the randomised-turn scenario rl_train_turns only; evaluated on rl_followers (seeds 100-104).
 #   python baselines/train_sb3.py --config configs/train/ppo_scratch.yaml --out runs/ppo_scratch
 # Measured (research runs, SB3 + these wrappers, seed 0): 5/5 complete on rl_followers 100-104 at

@@ -155,7 +155,8 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     return _check_params(name, allowed, merged, field=field)
 
 
-def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **params: Any) -> FormationPolicy:
+def make(name: str, env: Any, variant: str = "paper", robots: Any = None, *, physical_actions: bool = False,
+         **params: Any) -> FormationPolicy:
     """Build a reference policy for ``env``.
 
     Args:
@@ -164,6 +165,12 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
             ``observation_layout``, ``graph``, ``config`` and ``dt_control`` it uses.
         variant: a variant of that controller (``paper`` = as printed).
         robots: names of the robots to drive (default: ``env.possible_agents``).
+        physical_actions: hand out physical commands even when the scenario has
+            ``action.normalize: true``. By default the policy acts in the env's
+            action space: the laws' physical command ``u`` (clipped to its bound
+            ``high``) becomes ``float32(u / high)`` on a normalised scenario, which
+            the env maps back to ``high * a`` (the same trajectory to float32
+            rounding of the action; :mod:`rise_formation_env.sim.action_map`).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
             :mod:`.kernels`; both agree to rounding).
@@ -187,6 +194,6 @@ def make(name: str, env: Any, variant: str = "paper", robots: Any = None, **para
     if cc is not None and cc.name == name and cc.params:
         merged.update(cc.params)
     merged.update(params)
-    pol = _REGISTRY[name](env, robots=robots, variant=variant, **merged)
+    pol = _REGISTRY[name](env, robots=robots, variant=variant, physical_actions=physical_actions, **merged)
     pol.reset()
     return pol

@@ -56,6 +56,7 @@ from . import sample_kernel as _kernels
 from . import laws
 from . import safety
 
+from ..sim import action_map as _action_map
 from ..sim import dynamics as _dyn
 
 _wheel_torques = _dyn.wheel_torques  # B^-1 (laws.wheel_torques calls the same dynamics.wheel_torque_pair)
@@ -319,7 +320,7 @@ class FormationPolicy:
     gain_tables: tuple[Mapping[str, Any], ...] = (KINEMATIC_GAINS, AVOIDANCE_GAINS)
 
     def __init__(self, env: Any, robots: Sequence[str] | None = None, variant: str = "paper",
-                 backend: str | None = None, **params: Any):
+                 backend: str | None = None, physical_actions: bool = False, **params: Any):
         allowed: dict[str, Any] = {}
         for t in self.gain_tables:
             allowed.update(t)
@@ -350,6 +351,12 @@ class FormationPolicy:
             self.action_high = np.array([cfg.action.v_max, cfg.action.omega_max])
         else:
             self.action_high = np.array([rc.tau_max, rc.tau_max])
+        # the laws compute physical commands (clipped to action_high); on a scenario with
+        # action.normalize they are handed out in [-1, 1] (sim/action_map.py), unless the
+        # caller asks for physical commands (the faces' built-in policy, a residual's reference)
+        self.physical_actions = bool(physical_actions)
+        self._action_map = _action_map.for_config(cfg)
+        self._normalize_out = self._action_map.normalized and not self.physical_actions
         av = p["avoidance"]
         if av in ("auto", "auto_shifted", "auto_stabilised"):
             ro = getattr(getattr(cfg, "randomize", None), "obstacles", None)  # random layouts count too
@@ -492,7 +499,10 @@ class FormationPolicy:
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """One control sample for one environment: ``{robot: obs}`` -> ``{robot: action}``."""
         if self._kernel is not None:
-            return self._kernel.act(self, observations)
+            out = self._kernel.act(self, observations)
+            if self._normalize_out:
+                out = {a: self._action_map.from_physical(u) for a, u in out.items()}
+            return out
         missing = [a for a in self.agents if a not in observations]
         if missing:
             raise KeyError(f"observations: missing robots {missing}; this policy drives {list(self.agents)}")
@@ -503,7 +513,8 @@ class FormationPolicy:
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """One control sample for ``E`` environments: ``(E, K, obs_dim)`` -> ``(E, K, 2)`` float32."""
         if self._kernel is not None:
-            return self._kernel.act_batch(self, obs)
+            u = self._kernel.act_batch(self, obs)
+            return self._action_map.from_physical(u) if self._normalize_out else u
         obs = np.asarray(obs, dtype=np.float64)
         if obs.ndim != 3 or obs.shape[1] != self.K:
             raise ValueError(f"obs: shape (E, {self.K}, obs_dim), got {obs.shape}")
@@ -513,7 +524,8 @@ class FormationPolicy:
             u = self._step(obs)
         hi = self.action_high
         u = np.nan_to_num(u, nan=0.0, posinf=0.0, neginf=0.0)
-        return np.clip(u, -hi, hi).astype(np.float32)
+        u = np.clip(u, -hi, hi).astype(np.float32)
+        return self._action_map.from_physical(u) if self._normalize_out else u
 
     def _field(self, obs: np.ndarray, name: str) -> np.ndarray:
         sl = self.layout[name]

@@ -38,7 +38,9 @@ class BuiltinPolicyMixin:
                     f"by the reference controller, but rise_formation_env.controllers is unavailable: {exc}"
                 ) from None
             c = self.config.controller
-            self._builtin = controllers.make(c.name, self, variant=c.variant, robots=self._builtin_robots, **c.params)
+            # physical commands: they go straight to the core, whatever the agents' action space
+            self._builtin = controllers.make(c.name, self, variant=c.variant, robots=self._builtin_robots,
+                                             physical_actions=True, **c.params)
         return self._builtin
 
     def _reset_builtin(self, mask: np.ndarray, num_envs: int | None = None) -> None:

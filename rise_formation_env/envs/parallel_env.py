@@ -128,9 +128,14 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     by default: see :class:`~rise_formation_env.config.RobotConfig`).
     ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` in m/s and rad/s,
     ``Box([-v_max, -omega_max], [v_max, omega_max])`` (10 m/s, 10 rad/s by
-    default), tracked by a PI inner loop. Finite out-of-bounds actions are
-    clipped to the box; wrong shapes, non-floating dtypes and NaN/inf raise
-    an error naming the agent.
+    default), tracked by a PI inner loop. ``action.normalize: true`` (the
+    learning scenarios; ``normalize_actions=True``) makes it ``Box(-1, 1, (2,),
+    float32)`` in either mode: an action ``a`` means the command ``high * a``
+    (``high`` the bound above; :mod:`rise_formation_env.sim.action_map`, also
+    ``env.action_map``). Finite out-of-bounds actions are clipped to the box
+    (a normalised one to ``[-1, 1]`` before it is scaled, the same command);
+    wrong shapes, non-floating dtypes and NaN/inf raise an error naming the
+    agent.
 
     ## Observation Space
 
@@ -303,7 +308,8 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
         obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float64)
-        hi = self.core.action_high.astype(np.float32)
+        self.action_map = self.core.action_map
+        hi = self.action_map.space_high
         act_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: act_space for a in self.possible_agents}
@@ -396,6 +402,8 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
+        if self.action_map.normalized:  # agents' rows: [-1, 1] -> physical (sim/action_map.py)
+            act[0, self._ctrl] = self.action_map.to_physical(act[0, self._ctrl])
         if self._builtin_robots:
             self._builtin_actions(act, self.core.obs)
         raw = self.core.step_raw(act)

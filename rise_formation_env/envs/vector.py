@@ -188,7 +188,8 @@ class FormationVectorEnv(BuiltinPolicyMixin):
         self.metadata = {"name": "rise_formation_vector_v0", "autoreset_mode": _autoreset_enum(autoreset_mode),
                          "render_modes": []}
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (core.obs_dim,), np.float64)
-        hi = core.action_high.astype(np.float32)
+        self.action_map = core.action_map
+        hi = self.action_map.space_high
         self.single_action_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: self.single_observation_space for a in self.possible_agents}
         self.action_spaces = {a: self.single_action_space for a in self.possible_agents}
@@ -297,6 +298,8 @@ class FormationVectorEnv(BuiltinPolicyMixin):
                 "call reset(options={'reset_mask': mask}) first"
             )
         a = validate_batch_actions(actions, self.num_envs, self.agents)
+        if self.action_map.normalized:  # [-1, 1] -> physical (sim/action_map.py)
+            a = self.action_map.to_physical(a)
         if self._ctrl_all and not self._builtin_robots:
             full = a
         else:
@@ -634,6 +637,7 @@ class SingleAgentFormationEnv(_gym_env_base()):
         self.observation_layout = self.venv.observation_layout
         self.observation_space = self.venv.single_observation_space
         self.action_space = self.venv.single_action_space
+        self.action_map = self.venv.action_map
         self.render_mode = render_mode
         # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
         self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.venv.dt_control}

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from .model_folders import (LearnedPolicy, ModelFileError, ModelMeta, _check_input_layout, load_network,
-                            observation_transform)
+from .model_folders import (LearnedPolicy, ModelFileError, ModelMeta, _check_input_layout, _to_env_actions,
+                            load_network, observation_transform)
 
 __all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "export_actor", "POLICY_FILE"]
 
@@ -144,7 +144,7 @@ def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLAct
         transform = observation_transform(env, meta)
         _check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
-        pol = LearnedPolicy(predict, env, transform, norm)
+        pol = LearnedPolicy(_to_env_actions(predict, meta, env), env, transform, norm)
         pol.variant = "benchmarl"
         pol.model = net
         return pol

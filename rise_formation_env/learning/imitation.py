@@ -112,10 +112,10 @@ def collect_expert(scenario: Any, controller: str = "nn_rise", variant: str = "s
     if sigma.shape != (2,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
         raise ValueError(f"action_noise: two finite numbers >= 0, got {action_noise!r}")
     venv = vector.make(scenario, num_envs=len(seeds), **overrides)
-    expert = controllers.make(controller, venv, variant=variant)
+    expert = controllers.make(controller, venv, variant=variant, physical_actions=True)  # labels in physical units
     E, K, D = venv.num_envs, venv.n_agents, venv.single_observation_space.shape[0]
     T = venv.config.sim.max_cycles
-    high = np.asarray(venv.single_action_space.high, np.float64)
+    high = venv.action_map.high  # the physical bound (the action space is [-1, 1] under action.normalize)
     obs_buf = np.zeros((E, K, T + 1, D))
     act = np.zeros((E, K, T, 2), np.float32)
     lab = np.zeros((E, K, T, 2), np.float32)
@@ -134,7 +134,7 @@ def collect_expert(scenario: Any, controller: str = "nn_rise", variant: str = "s
         a = u
         if np.any(sigma > 0):
             a = np.clip(u + sigma * rng.standard_normal(u.shape), -high, high).astype(np.float32)
-        obs, r, te, tr, info = venv.step(a)
+        obs, r, te, tr, info = venv.step(venv.action_map.from_physical(a))
         idx = np.flatnonzero(live)
         lab[idx, :, t], act[idx, :, t], rew[idx, :, t] = u[idx], a[idx], r[idx]
         term[idx, :, t], trunc[idx, :, t] = te[idx], tr[idx]

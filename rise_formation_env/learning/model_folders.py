@@ -55,8 +55,14 @@ Extension points (small registries, so that each kind of model is defined once):
   :mod:`rise_formation_env.learning.imitation`), ``"rllib"`` (RLlib PPO), ``"benchmarl"``
   (a BenchMARL actor).
 
-Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
-bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
+Actions. A network acts either in ``[-1, 1]`` (normalised: ``meta.extra["action_normalized"]``
+true, or ``meta.extra["action_scale"]`` given (``(A,)``, the physical bound it was trained
+with), or an RLlib model with ``normalize_actions``) or in physical units (otherwise, e.g. a
+BenchMARL actor whose ``network.affine`` maps to the physical box). The loader maps its output
+once, to the env's action space (:mod:`rise_formation_env.sim.action_map`, ``action.normalize``):
+normalised network on a normalised env: ``clip(a, -1, 1)`` (not scaled); normalised network on a
+physical env: ``scale * clip(a, -1, 1)``; physical network on a normalised env: ``u / high``;
+physical on physical: as is. :func:`network_acts_normalized` reads the convention from ``meta.json``.
 """
 
 from __future__ import annotations
@@ -311,6 +317,39 @@ def _model_action_high(meta: ModelMeta) -> list[float] | None:
     return None
 
 
+def network_acts_normalized(meta: ModelMeta) -> bool:
+    """Whether the model's network outputs normalised actions in ``[-1, 1]`` (see the module docstring)."""
+    x = meta.extra.get("action_normalized")
+    if x is not None:
+        return bool(x)
+    if meta.extra.get("action_scale") is not None:
+        return True
+    return meta.kind == "rllib" and bool(meta.extra.get("normalize_actions", True))
+
+
+def _env_physical_high(env: Any) -> np.ndarray:
+    """``(A,)`` the env's physical action bound (its action space's bound unless ``action.normalize``)."""
+    from ..sim.action_map import for_env
+
+    return for_env(env).high
+
+
+def _to_env_actions(predict: Callable[[np.ndarray], np.ndarray], meta: ModelMeta, env: Any,
+                    scale: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """``predict`` with its output mapped once to ``env``'s action space (see the module docstring);
+    ``scale``: the physical bound of a normalised network (default the env's)."""
+    from ..sim.action_map import for_env
+
+    amap = for_env(env)
+    if network_acts_normalized(meta):
+        if amap.normalized:
+            return lambda x: np.clip(np.asarray(predict(x), np.float64), -1.0, 1.0)
+        return _scaled(predict, amap.high if scale is None else scale)
+    if amap.normalized:
+        return lambda x: amap.to_normalized(predict(x))
+    return predict
+
+
 def check_compatible(meta: ModelMeta, env: Any) -> None:
     """Raise :class:`ModelMismatchError` unless ``env`` offers the interface ``meta`` was trained on.
 
@@ -334,9 +373,10 @@ def check_compatible(meta: ModelMeta, env: Any) -> None:
     if dim != meta.action_dim:
         problems.append(f"action size: model {meta.action_dim}, env {dim}")
     high = _model_action_high(meta)
+    env_high = _env_physical_high(env).reshape(-1) if dim == 2 else np.asarray(space.high, np.float64).reshape(-1)
     if high is not None and dim == meta.action_dim and mode == meta.action_mode and not np.allclose(
-            np.asarray(space.high, np.float64).reshape(-1), high, rtol=1e-6, atol=0):
-        problems.append(f"action bounds: model {high}, env {np.asarray(space.high, np.float64).reshape(-1).tolist()}")
+            env_high, high, rtol=1e-6, atol=0):
+        problems.append(f"action bounds: model {high}, env {env_high.tolist()} (physical)")
     if not meta.shared_policy and set(agents) != set(meta.agents):
         problems.append(f"agents: model {list(meta.agents)}, env {list(agents)} (the model does not declare "
                         "shared_policy, so it drives only the agents it was trained on)")
@@ -599,8 +639,7 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
         model = _load_sb3(folder, meta)
         pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
-    if scale is not None:
-        pol._predict_fn = _scaled(pol._predict_fn, scale)
+    pol._predict_fn = _to_env_actions(pol._predict_fn, meta, env, scale)
     return pol
 
 
@@ -630,7 +669,7 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
         model = _load_sb3(folder, meta)
         norm = load_normalizer(folder)
         predict = _sb3_predict(model)
-    high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
+    high = _env_physical_high(env)
 
     def correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
         x = correction_input(transform(raw), u_ref, high)
@@ -638,7 +677,9 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
             x = norm(x)
         return np.asarray(predict(np.asarray(x, dtype=np.float32)), dtype=np.float64)
 
-    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high)
+    from ..sim.action_map import for_env
+
+    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high, action_map=for_env(env))
     pol.model = model
     return pol
 
@@ -656,7 +697,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if meta.network is not None:
         _check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
-        pol = LearnedPolicy(_scaled(predict, scale), env, transform, norm)
+        pol = LearnedPolicy(_to_env_actions(predict, meta, env, scale), env, transform, norm)
         pol.model = net
         return pol
     path = os.path.join(folder, "model.pt")
@@ -672,7 +713,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if net[0].in_features != meta.observation_dim:
         raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
                              f"observation_dim {meta.observation_dim}")
-    pol = LearnedPolicy(_scaled(bc_predict(net), scale), env, transform, load_normalizer(folder))
+    pol = LearnedPolicy(_to_env_actions(bc_predict(net), meta, env, scale), env, transform, load_normalizer(folder))
     pol.model = net
     return pol
 
@@ -713,16 +754,25 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     """RLlib PPO: ``meta.network`` (the actor exported by :func:`rise_formation_env.learning.networks.from_rllib_ppo`;
     needs neither Ray nor RLlib) or, in the older format, an RLModule checkpoint at ``meta.extra["module"]``
     (``checkpoint/learner_group/learner/rl_module/<policy id>``; pickles, needs ``trust_model=True``)."""
-    agents = list(getattr(env, "possible_agents", None) or env.agents)
-    space = env.action_space(agents[0])
-    low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    from ..sim.action_map import for_env
+
+    amap = for_env(env)
+    high = amap.high
+    low = -high
     norm_act = bool(meta.extra.get("normalize_actions", True))
     clip_act = bool(meta.extra.get("clip_actions", False))
+
+    def env_predict(mean: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+        if amap.normalized and norm_act:  # the network acts in [-1, 1], as the env: not mapped
+            return lambda x: np.clip(np.asarray(mean(x), np.float64), -1.0, 1.0)
+        phys = _rllib_predict(mean, low, high, norm_act, clip_act)
+        return (lambda x: amap.to_normalized(phys(x))) if amap.normalized else phys
+
     if meta.network is not None:
         transform = observation_transform(env, meta)
         _check_input_layout(meta, env, transform)
         mean, norm, net = load_network(folder, meta)
-        policy = LearnedPolicy(_rllib_predict(mean, low, high, norm_act, clip_act), env, transform, norm)
+        policy = LearnedPolicy(env_predict(mean), env, transform, norm)
         policy.model = net
         return policy
     try:
@@ -747,7 +797,7 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     except Exception as exc:  # noqa: BLE001 - RLlib raises many types for a bad checkpoint
         raise ModelFileError(f"{path}: cannot be loaded as an RLlib RLModule ({type(exc).__name__}: {exc})") from None
     module.eval()
-    predict = _rllib_predict(_rllib_module_mean(module), low, high, norm_act, clip_act)
+    predict = env_predict(_rllib_module_mean(module))
     policy = LearnedPolicy(predict, env, observation_transform(env, meta), load_normalizer(folder))
     policy.variant = "rllib"
     policy.module = module

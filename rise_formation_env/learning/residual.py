@@ -21,8 +21,9 @@ The same composition serves training and evaluation:
   :func:`rise_formation_env.vector.make_sb3_vec_env` so that the learner sees
   ``x`` and commands ``c`` in ``[-1, 1]`` (the reference runs inside the env step,
   reset with each auto-reset), i.e. SB3 learns only the correction. Without a
-  residual it just rescales the action (``u = u_max ⊙ a``) and applies the
-  observation transform.
+  residual it only applies the observation transform: the learner acts in the
+  env's own action space (``[-1, 1]`` on the learning scenarios, whose
+  ``action.normalize`` is true; nothing is rescaled here).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from __future__ import annotations
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
+
+from ..sim import action_map as _action_map
 
 __all__ = ["ResidualPolicy", "ResidualSpec", "HoldLeaderPolicy", "correction_input", "learner_vec_env", "zero_correction"]
 
@@ -89,7 +92,7 @@ class ResidualSpec:
         """The reference policy for ``env`` (its agents), built by ``controllers.make``."""
         from .. import controllers
 
-        return controllers.make(self.controller, env, variant=self.variant)
+        return controllers.make(self.controller, env, variant=self.variant, physical_actions=True)
 
 
 class ResidualPolicy:
@@ -101,7 +104,11 @@ class ResidualPolicy:
         correction: ``(raw obs (B, D), u_ref (B, 2)) -> (B, 2)`` in ``[-1, 1]`` (values
             outside are clipped).
         bound: ``(2,)`` largest correction per action channel.
-        action_high: ``(2,)`` action-space bound (the result is clipped to it).
+        action_high: ``(2,)`` physical action bound (the result is clipped to it).
+        action_map: the env's :class:`~rise_formation_env.sim.action_map.ActionMap`
+            (``None``: physical actions); on a normalised env the composed physical
+            command is handed out as ``u / action_high``. ``reference`` must hand out
+            physical commands (``controllers.make(..., physical_actions=True)``).
 
     The reference sees exactly the observations handed to the policy; resets are
     forwarded to it, so its episode state (``θ_jr``, ...) is the one it would have alone.
@@ -110,8 +117,9 @@ class ResidualPolicy:
     name = "residual"
 
     def __init__(self, reference: Any, correction: Callable[[np.ndarray, np.ndarray], np.ndarray],
-                 bound: Sequence[float], action_high: Sequence[float]):
+                 bound: Sequence[float], action_high: Sequence[float], action_map: Any = None):
         self.reference = reference
+        self.action_map = action_map
         self.correction = correction
         self.bound = np.asarray(bound, dtype=np.float64)
         self.action_high = np.asarray(action_high, dtype=np.float64)
@@ -128,7 +136,9 @@ class ResidualPolicy:
         """``(..., 2)`` reference command and raw correction -> the action (float32)."""
         corr = self.bound * np.clip(np.asarray(c, np.float64), -1.0, 1.0)
         u = np.asarray(u_ref, np.float64) + corr
-        return np.clip(u, -self.action_high, self.action_high).astype(np.float32)
+        u = np.clip(u, -self.action_high, self.action_high).astype(np.float32)
+        am = self.action_map
+        return am.from_physical(u) if am is not None and am.normalized else u
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """``(E, K, D)`` -> ``(E, K, 2)``."""
@@ -157,8 +167,10 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
 
     The learner's observation is ``transform(raw)`` ``(F,)`` (followed, with a
     residual, by the reference command ``/ u_max``, :func:`correction_input`);
-    its action ``a`` in ``[-1, 1]^2`` becomes ``u_max ⊙ a`` or, with a residual,
-    ``clip(u_ref + bound ⊙ a)``. The reference policy is built on the batched env
+    without a residual its action goes to the env unchanged (the env's action
+    space; ``[-1, 1]`` under ``action.normalize``), with one its action ``a`` in
+    ``[-1, 1]^2`` becomes the physical ``clip(u_ref + bound ⊙ a)``, handed to the
+    env in its action space (``/ u_max`` under ``action.normalize``). The reference policy is built on the batched env
     (every agent of every environment), acts on the raw observations inside
     ``step_async`` and is reset for each environment that auto-resets.
 
@@ -181,13 +193,14 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
             inner = venv.venv
             self.batched = inner
             self.E, self.K = inner.num_envs, inner.n_agents
-            self.action_high = np.asarray(inner.single_action_space.high, np.float64)
+            self.action_map = inner.action_map
+            self.action_high = inner.action_map.high  # physical bound
             self.residual = residual
             self.reference = residual.make_reference(inner) if residual is not None else None
             probe = transform(np.zeros((1, inner.single_observation_space.shape[0])))
             F = probe.shape[-1] + (2 if residual is not None else 0)
             obs_space = spaces.Box(-np.inf, np.inf, (F,), np.float64)
-            act_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+            act_space = spaces.Box(-1.0, 1.0, (2,), np.float32) if residual is not None else inner.single_action_space
             super().__init__(venv, observation_space=obs_space, action_space=act_space)
             self._raw: np.ndarray | None = None
             self._u_ref: np.ndarray | None = None
@@ -208,13 +221,13 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
             return self._obs(raw, self._u_ref)
 
         def step_async(self, actions: np.ndarray) -> None:
+            if self.reference is None:  # the env's own action space: nothing to map
+                self.venv.step_async(actions)
+                return
             a = np.clip(np.asarray(actions, np.float64).reshape(self.E * self.K, 2), -1.0, 1.0)
-            if self.reference is None:
-                u = (self.action_high * a).astype(np.float32)
-            else:
-                u = np.clip(self._u_ref + self.residual.bound * a, -self.action_high,
-                            self.action_high).astype(np.float32)
-            self.venv.step_async(u)
+            u = np.clip(self._u_ref + self.residual.bound * a, -self.action_high,
+                        self.action_high).astype(np.float32)
+            self.venv.step_async(self.action_map.from_physical(u))
 
         def step_wait(self):
             raw, rew, dones, infos = self.venv.step_wait()
@@ -249,6 +262,7 @@ class HoldLeaderPolicy:
         lay = env.observation_layout
         self._v, self._w = lay["leader_v"].start, lay["leader_omega"].start
         self.agents = list(env.possible_agents)
+        self.action_map = _action_map.for_env(env)
 
     def reset(self, seed: int | None = None) -> None:
         """Stateless."""
@@ -257,7 +271,8 @@ class HoldLeaderPolicy:
         """Stateless."""
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
-        return np.stack([obs[..., self._v], obs[..., self._w]], axis=-1).astype(np.float32)
+        u = np.stack([obs[..., self._v], obs[..., self._w]], axis=-1).astype(np.float32)
+        return self.action_map.from_physical(u) if self.action_map.normalized else u
 
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {a: self.act_batch(np.asarray(o)[None])[0] for a, o in observations.items()}

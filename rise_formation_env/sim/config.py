@@ -282,6 +282,11 @@ class ActionConfig:
         inner_kp: PI proportional gain of the velocity loop, 1/s, > 0
             (``tau_bar = Mbar (kp e + ki int e)``, nominal ``Mbar``).
         inner_ki: PI integral gain, 1/s^2, >= 0.
+        normalize: ``false`` (default: the action space is the physical box
+            ``Box(-high, high)``) or ``true`` (every face's action space is
+            ``Box(-1, 1)``; an action ``a`` means the command ``high * a``,
+            ``high`` = ``(tau_max, tau_max)`` or ``(v_max, omega_max)``; see
+            :mod:`rise_formation_env.sim.action_map`).
     """
 
     mode: str = "torque"
@@ -289,6 +294,7 @@ class ActionConfig:
     omega_max: float = 10.0
     inner_kp: float = 40.0
     inner_ki: float = 400.0
+    normalize: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in ("torque", "velocity"):
@@ -296,6 +302,8 @@ class ActionConfig:
         for name in ("v_max", "omega_max", "inner_kp"):
             _finite_pos(name, getattr(self, name))
         _finite_pos("inner_ki", self.inner_ki, allow_zero=True)
+        if not isinstance(self.normalize, (bool, np.bool_)):
+            raise ValueError(f"normalize: true or false, got {self.normalize!r}")
 
 
 @dataclass(frozen=True)
@@ -844,6 +852,7 @@ ALIASES = {
     "dt": "sim.dt",
     "max_cycles": "sim.max_cycles",
     "action_mode": "action.mode",
+    "normalize_actions": "action.normalize",
     "info_mode": "info.mode",
     "physics_steps_per_action": "sim.physics_steps_per_action",
 }

@@ -37,6 +37,7 @@ import time
 
 import numpy as np
 
+from . import action_map
 from . import dynamics as dyn
 from . import step_kernel as kernels, layouts, randomization, rng, knn_sensing as sensing
 from .config import ScenarioConfig
@@ -223,6 +224,9 @@ class FormationCore:
             if self.velocity_mode
             else np.array([self.tau_max, self.tau_max])
         )
+        #: agent action <-> physical command (``action.normalize``); the faces apply
+        #: :meth:`ActionMap.to_physical` to the agents' actions before :meth:`step`
+        self.action_map = action_map.for_config(config)
         # -- state
         self.q = np.zeros((E, N, 3))
         self.vel = np.zeros((E, N, 2))
