@@ -231,7 +231,7 @@ def test_model_folder_is_mapped_once(model):
     on, _ = vn.reset(seed=[100, 101])
     op, _ = vp.reset(seed=[100, 101])
     assert np.array_equal(on, op)
-    pn, pp = load_policy(folder, vn), load_policy(folder, vp)
+    pn, pp = load_policy(folder)(vn), load_policy(folder)(vp)
     pn.reset_batch(np.ones(2, bool), [100, 101], num_envs=2)
     pp.reset_batch(np.ones(2, bool), [100, 101], num_envs=2)
     an, ap = pn.act_batch(on), pp.act_batch(op)
