@@ -69,7 +69,7 @@ def test_zero_correction_in_the_training_env_equals_reference_steps():
             ref.reset_batch(done, [None] * int(done.sum()))
     # the correction moves the action by at most the bound, and by exactly it before clipping
     pol = ResidualPolicy(controllers.make(REF[0], venv, variant=REF[1]), lambda o, u: np.full((len(o), 2), 5.0),
-                         (0.3, 0.5), venv.single_action_space.high)
+                         (0.3, 0.5), venv.action_map.high)  # physical bound (the space is [-1, 1])
     u_ref = np.array([[1.0, 0.2], [9.9, -4.9]], np.float32)
     np.testing.assert_allclose(pol.compose(u_ref, np.array([[5.0, 5.0], [1.0, -1.0]])),
                                [[1.3, 0.7], [10.0, -5.0]], rtol=1e-6)

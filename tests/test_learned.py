@@ -109,11 +109,14 @@ def test_trained_folder_loads_and_acts_like_the_model(tmp_path):
     flat = np.concatenate([b.reshape(-1, 24) for b in batch])
     flat = np.concatenate([flat, np.random.default_rng(0).normal(scale=20.0, size=(200, 24))])
     want, _ = model.predict(vn.normalize_obs(flat).astype(np.float32), deterministic=True)
-    # train_sb3 lets the network act in [-1, 1]; the action is the bound times it (meta extra.action_scale)
-    assert meta.extra["action_scale"] == [10.0, 5.0]
-    want = (np.asarray(meta.extra["action_scale"]) * np.clip(want, -1.0, 1.0)).astype(np.float32)
+    # train_sb3's network acts in the env's [-1, 1] (action.normalize of rl_followers): on that env the
+    # loader only clips it; on the physical env it is the bound times it (meta extra.action_scale)
+    assert meta.extra["action_scale"] == [10.0, 5.0] and meta.extra["action_normalized"] is True
     got = pol.act_batch(flat[None])[0]
-    np.testing.assert_array_equal(got, want)                                  # bit for bit
+    np.testing.assert_array_equal(got, np.clip(want, -1.0, 1.0))              # bit for bit, not scaled
+    phys = factory(rfe.parallel_env("rl_followers", max_cycles=5, normalize_actions=False))
+    np.testing.assert_array_equal(phys.act_batch(flat[None])[0],
+                                  (np.asarray(meta.extra["action_scale"]) * np.clip(want, -1.0, 1.0)).astype(np.float32))
     obs1, _ = env.reset(seed=3)
     by_dict = pol.act(obs1)
     np.testing.assert_array_equal(np.stack([by_dict[a] for a in env.possible_agents]),
