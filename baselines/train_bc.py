@@ -207,7 +207,9 @@ def main(argv: list[str] | None = None) -> dict:
         train_seeds=(f"expert rollouts with reset seeds {s[0]}-{s[-1]}; evaluation seeds {cfg.eval_seeds} never "
                      "used"),
         command=command, network=net_spec, shared_policy=True,
-        extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "eval_seeds": cfg.eval_seeds,
+        # the network is trained on the expert's commands / high: it acts in [-1, 1] whatever the env's space
+        extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "action_normalized": True,
+               "eval_seeds": cfg.eval_seeds,
                "collect_wall_time_s": t_collect, "final_loss": rows[-1][2], "machine": _machine()}))
     probe.close()
     res = rfe.evaluate(load_policy(out), cfg.eval_scenario, seeds=cfg.eval_seeds, **over)

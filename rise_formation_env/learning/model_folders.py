@@ -886,14 +886,26 @@ def write_network(folder: str | os.PathLike, spec: Any, tensors: Mapping[str, An
 
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
-    """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``."""
+    """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``.
+
+    ``extra`` gets, unless given, ``action_normalized`` (the network acts in ``env``'s action space:
+    ``[-1, 1]`` under ``action.normalize``) and ``action_high`` (``env``'s physical bound), so that
+    the loader maps the network's output once (see the module docstring)."""
     from .. import __version__, _provenance
+    from ..sim.action_map import for_env
 
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
     base = dict(raw_layout=_env_raw_layout(env), action_mode=_env_action_mode(env),
                 action_dim=int(np.prod(env.action_space(agents[0]).shape)), agents=agents,
                 version=__version__, commit=_provenance.commit())  # build-time commit for installed wheels
     base.update(fields)
+    if getattr(env, "config", None) is not None and base["action_dim"] == 2:
+        amap = for_env(env)
+        extra = dict(base.get("extra") or {})
+        extra.setdefault("action_normalized", bool(amap.normalized))
+        if "action_scale" not in extra:
+            extra.setdefault("action_high", [float(x) for x in amap.high])
+        base["extra"] = extra
     return ModelMeta(**base)
 
 
