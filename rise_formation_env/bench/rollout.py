@@ -188,6 +188,8 @@ def supports(env: Any, policy: Any) -> str | None:
         return "the policy is not one of the package's reference policies on numba"
     if tuple(policy.agents) != tuple(env.possible_agents):
         return "the policy does not drive exactly the env's agents"
+    if getattr(policy, "_normalize_out", False):  # the kernels step physical commands, the face maps [-1, 1]
+        return "the env's actions are normalised (action.normalize): the fused step takes physical commands"
     if env._builtin_robots:
         b = env._builtin_policy()
         if getattr(b, "_kernel", None) is None or b.backend != "numba":
