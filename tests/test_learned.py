@@ -301,7 +301,9 @@ def test_a_shared_policy_loads_on_a_larger_formation(tmp_path):
     # one network on each follower's own observation: F6's action depends on F6's observation only,
     # and equals what the five-follower policy computes for that observation
     pol5 = learned.load_policy(tmp_path)(small)
-    np.testing.assert_array_equal(act["F6"], pol5.act_batch(obs["F6"][None, None].repeat(5, axis=1))[0, 0])
+    # (the same command: rl_followers acts in [-1, 1], this column_8 in physical units)
+    a5 = pol5.act_batch(obs["F6"][None, None].repeat(5, axis=1))[0, 0]
+    np.testing.assert_array_equal(act["F6"], small.action_map.to_physical(a5).astype(np.float32))
     batched = vector.make("column_8", num_envs=2, **COLUMN_8_VELOCITY)
     o, _ = batched.reset(seed=[0, 1])
     assert learned.load_policy(tmp_path)(batched).act_batch(o).shape == (2, 7, 2)
