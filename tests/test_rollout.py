@@ -73,9 +73,17 @@ def test_obstacles_and_early_termination(max_speed):
 def test_builtin_leader_in_rl_followers():
     """Robots that are not agents (the leader in rl_followers) are driven by the env's built-in policy
     inside the fused step too."""
-    h_step, h_fused, *_ = _pair("rl_followers", "nn_rise", "stabilised", max_cycles=300)
+    h_step, h_fused, *_ = _pair("rl_followers", "nn_rise", "stabilised", max_cycles=300, normalize_actions=False)
     assert "L" not in h_step.robots
     _assert_same(h_step, h_fused)
+
+
+def test_normalised_actions_do_not_fuse():
+    """The fused step takes the policy kernel's physical commands; with action.normalize the face's map
+    (float32 u / high, then high * a) would be skipped, so that env runs the step loop."""
+    env = rfe.parallel_env("rl_followers", backend="numba", max_cycles=5)
+    pol = controllers.make("nn_rise", env, variant="stabilised", backend="numba")
+    assert "normalised" in rollout.supports(env, pol)
 
 
 def test_supports_names_what_cannot_fuse():
