@@ -36,9 +36,12 @@ def test_action_map_round_trip_and_bounds(scenario, over, high):
     assert m.normalized and m.high.tolist() == high
     a = np.random.default_rng(0).uniform(-1, 1, (64, 2)).astype(np.float32)
     u = m.to_physical(a)
-    assert np.array_equal(u, np.asarray(high) * a.astype(np.float64))  # the documented affine map (exact)
-    np.testing.assert_allclose(m.to_normalized(u), a, rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(m.from_physical(u), a)  # back to the float32 space exactly
+    # the documented affine map, rounded to float32 (the physical space's precision)
+    assert np.array_equal(u, (np.asarray(high) * a.astype(np.float64)).astype(np.float32))
+    np.testing.assert_allclose(m.to_normalized(u), a, rtol=2**-23, atol=0)
+    # a float32 physical command -> normalised (float64) -> the same command, bit for bit
+    u32 = np.random.default_rng(1).uniform(-1, 1, (64, 2)).astype(np.float32) * np.float32(high)
+    assert np.array_equal(m.to_physical(m.from_physical(u32)), u32)
     # ends of the box and out of range: clipped as physical actions are
     assert m.to_physical(np.array([1.0, -1.0])).tolist() == [high[0], -high[1]]
     assert m.to_physical(np.array([3.0, -1e308])).tolist() == [high[0], -high[1]]
@@ -93,7 +96,7 @@ def test_every_face_acts_normalised_and_steps_the_physical_command(scenario, ove
         n_agents = 1 if name == "single" else 5 if scenario == "rl_followers" else 6
         for t in range(4):
             a = rng.uniform(-1.3, 1.3, (n_agents, 2)).astype(np.float32)  # some out of range
-            u = np.clip(a.astype(np.float64), -1, 1) * np.asarray(high)
+            u = (np.clip(a.astype(np.float64), -1, 1) * np.asarray(high)).astype(np.float32)
             on, op = step_n(a), step_p(u)
             assert np.array_equal(on, op), (name, t)
 
@@ -144,21 +147,15 @@ def _trajectory(controller, variant, scenario, flag, **over):
     ("computed_torque", "stabilised", "paper_scenario1", {"max_cycles": 600}),
 ])
 def test_analytic_policy_same_trajectory_with_and_without_normalize(controller, variant, scenario, over):
-    """The policies compute physical commands and hand a normalised env ``float32(u / high)``, which
-    the env maps back to ``high * a``: the command differs from the physical env's float32 ``u`` by
-    float32 rounding (not bit for bit), so the trajectories agree to that rounding, closed loop."""
+    """The policies compute float32 physical commands ``u`` and hand a normalised env ``u / high``
+    (float64); the env's map ``float32(high * a)`` gives back ``u`` exactly: the same trajectory,
+    bit for bit."""
     qn, an, mn = _trajectory(controller, variant, scenario, True, **over)
     qp, ap, mp = _trajectory(controller, variant, scenario, False, **over)
     assert mn.normalized and not mp.normalized
-    assert qn.shape == qp.shape  # same episode length (no divergence or collision either way)
     assert np.all(np.abs(an) <= 1.0) and np.abs(ap).max() > 1.0
-    high = mn.high
-    # first sample, same state: the commands differ by the float32 roundings of u and of u / high
-    assert np.all(np.abs(mn.to_physical(an[0]) - ap[0]) <= high * 2.0**-23)
-    # then closed loop: the states differ by that rounding, so do the commands, a little
-    assert np.all(np.abs(mn.to_physical(an) - ap) <= 1e-5 * high)
-    err = np.abs(qn - qp).max()  # measured: ~1e-7 (rl_followers), ~1e-8 (paper_scenario1)
-    assert err < 1e-5, err  # metres / radians over the episode
+    assert np.array_equal(mn.to_physical(an), ap)
+    assert np.array_equal(qn, qp)
 
 
 def test_batched_evaluation_agrees_with_and_without_normalize():
@@ -175,7 +172,7 @@ def test_batched_evaluation_agrees_with_and_without_normalize():
         for fa, fb in zip(ja[k], jb[k]) if isinstance(ja[k], list) else zip(ja[k].values(), jb[k].values()):
             for key, va in fa.items():
                 if isinstance(va, float):
-                    assert va == pytest.approx(fb[key], rel=1e-5, abs=1e-7), (key, va, fb[key])
+                    assert va == fb[key], (key, va, fb[key])  # bit for bit
 
 
 def test_single_agent_check_env_has_no_normalisation_warning():
@@ -236,4 +233,7 @@ def test_model_folder_is_mapped_once(model):
     pp.reset_batch(np.ones(2, bool), [100, 101], num_envs=2)
     an, ap = pn.act_batch(on), pp.act_batch(op)
     assert np.all(np.abs(an) <= 1.0) and np.abs(ap).max() > 1.0
-    np.testing.assert_allclose(vn.action_map.to_physical(an), ap, rtol=3e-7, atol=2e-6)
+    if model == "rllib_ppo":  # RLlib's low + (a + 1)(high - low)/2 on the physical box: to rounding
+        np.testing.assert_allclose(vn.action_map.to_physical(an), ap, rtol=3e-7, atol=2e-6)
+    else:  # float32(high * a), the command the folder computed itself on the physical env: exact
+        assert np.array_equal(vn.action_map.to_physical(an), ap)

@@ -137,12 +137,28 @@ def export_actor(actor: Any) -> tuple[Any, dict[str, Any]]:
     return spec, tensors
 
 
+def _normalised_actor(meta: ModelMeta, env: Any) -> ModelMeta:
+    """On a normalised env, an actor whose ``affine`` is the symmetric physical box (``loc = 0``,
+    ``scale = high``) acts in ``[-1, 1]`` without it: drop the affine rather than map twice."""
+    import dataclasses
+
+    from ..sim.action_map import for_env
+
+    amap, aff = for_env(env), meta.network.affine
+    if (not amap.normalized or aff is None or meta.extra.get("action_normalized") is not None
+            or any(x != 0.0 for x in aff["loc"]) or list(aff["scale"]) != [float(x) for x in amap.high]):
+        return meta
+    return dataclasses.replace(meta, network=dataclasses.replace(meta.network, affine=None),
+                               extra={**meta.extra, "action_normalized": True})
+
+
 def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLActorPolicy:
     """The policy of a ``"benchmarl"`` model folder (``POLICY_BUILDERS["benchmarl"]``): ``meta.network``
     (weights only) or, in the older format, the pickled actor in ``policy.pt``."""
     if meta.network is not None:
         transform = observation_transform(env, meta)
         _check_input_layout(meta, env, transform)
+        meta = _normalised_actor(meta, env)
         predict, norm, net = load_network(folder, meta)
         pol = LearnedPolicy(_to_env_actions(predict, meta, env), env, transform, norm)
         pol.variant = "benchmarl"

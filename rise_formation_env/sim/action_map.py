@@ -11,13 +11,15 @@ componentwise, with ``high`` the physical bound of the action mode:
 * ``velocity``: commands ``(v_c, omega_c)``, ``high = (v_max, omega_max)`` m/s, rad/s
   (``action.v_max``, ``action.omega_max``).
 
+The command is rounded to float32, the precision of the physical action space, so a policy that
+computes a float32 physical command ``u`` and hands a normalised env ``u / high`` (float64, as
+:meth:`ActionMap.from_physical` does) drives it exactly as the physical env with ``u``, bit for bit.
 The inverse is ``a = u / high``. Out-of-range actions are clipped as physical ones are: a
 normalised action is clipped to ``[-1, 1]`` before it is scaled, which gives the same
 command as scaling first and clipping to ``[-high, high]`` (the core's clip of a physical
 action), because ``high * 1 = high`` exactly. NaN and inf are refused by the faces before
-the map is applied. A float32 action ``a`` maps to ``high * a`` exactly in float64 when
-``high`` has few significant bits (10, 5, 300, ...); the round trip ``u -> a -> u`` agrees
-to the rounding of ``a`` (float32 in the action space, float64 inside).
+the map is applied. A float32 network output ``a`` gives ``float32(high * a)``, the command an
+older model folder computed itself (``scale * a`` cast to float32).
 
 With ``action.normalize: false`` (the default) the action space is the physical box
 ``Box(-high, high)`` and both maps are the identity.
@@ -63,7 +65,9 @@ class ActionMap:
         a = np.asarray(a, dtype=np.float64)
         if not self.normalized:
             return a
-        return self.high * np.clip(a, -1.0, 1.0)
+        # rounded to float32, the precision of the physical action space: a float32 physical action u
+        # and its normalised u / high (float64) then give the same command, bit for bit
+        return (self.high * np.clip(a, -1.0, 1.0)).astype(np.float32).astype(np.float64)
 
     def to_normalized(self, u: np.ndarray) -> np.ndarray:
         """``(..., 2)`` physical commands -> normalised actions ``clip(u / high, -1, 1)`` float64
@@ -71,9 +75,10 @@ class ActionMap:
         return np.clip(np.asarray(u, dtype=np.float64) / self.high, -1.0, 1.0)
 
     def from_physical(self, u: np.ndarray) -> np.ndarray:
-        """``(..., 2)`` physical commands -> actions in the agents' space (float32, as the space):
-        what a policy computing physical commands hands a face."""
-        return (self.to_normalized(u) if self.normalized else np.asarray(u)).astype(np.float32)
+        """``(..., 2)`` physical commands -> actions in the agents' space: what a policy computing
+        physical commands hands a face. Normalised: ``u / high`` in float64 (not rounded to float32,
+        so that :meth:`to_physical` gives back the float32 command ``u`` exactly); physical: ``u``."""
+        return self.to_normalized(u) if self.normalized else np.asarray(u)
 
 
 def for_config(config: Any) -> ActionMap:
