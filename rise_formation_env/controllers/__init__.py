@@ -197,10 +197,10 @@ def make(name: str, env: Any, variant: str | None = None, robots: Any = None, *,
         robots: names of the robots to drive (default: ``env.possible_agents``).
         physical_actions: hand out physical commands even when the scenario has
             ``action.normalize: true``. By default the policy acts in the env's
-            action space: the laws' physical command ``u`` (clipped to its bound
-            ``high``) becomes ``float32(u / high)`` on a normalised scenario, which
-            the env maps back to ``high * a`` (the same trajectory to float32
-            rounding of the action; :mod:`rise_formation_env.sim.action_map`).
+            action space: the laws' float32 physical command ``u`` (clipped to its
+            bound ``high``) becomes ``u / high`` (float64) on a normalised scenario,
+            which the env maps back to ``float32(high * a) = u`` (the same
+            trajectory bit for bit; :mod:`rise_formation_env.sim.action_map`).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
             :mod:`.kernels`; both agree to rounding).
