@@ -233,7 +233,6 @@ def test_model_folder_is_mapped_once(model):
     pp.reset_batch(np.ones(2, bool), [100, 101], num_envs=2)
     an, ap = pn.act_batch(on), pp.act_batch(op)
     assert np.all(np.abs(an) <= 1.0) and np.abs(ap).max() > 1.0
-    if model == "rllib_ppo":  # RLlib's low + (a + 1)(high - low)/2 on the physical box: to rounding
-        np.testing.assert_allclose(vn.action_map.to_physical(an), ap, rtol=3e-7, atol=2e-6)
-    else:  # float32(high * a), the command the folder computed itself on the physical env: exact
-        assert np.array_equal(vn.action_map.to_physical(an), ap)
+    # float32(high * a) (RLlib: u / high of its own low + (a + 1)(high - low)/2), the command the
+    # folder computes on the physical env: exact
+    assert np.array_equal(vn.action_map.to_physical(an), ap)

@@ -350,8 +350,17 @@ def _to_env_actions(predict: Callable[[np.ndarray], np.ndarray], meta: ModelMeta
             return lambda x: np.clip(np.asarray(predict(x), np.float64), -1.0, 1.0)
         return _scaled(predict, amap.high if scale is None else scale)
     if amap.normalized:
-        return lambda x: amap.to_normalized(predict(x))
+        return _physical_to_normalized(predict, amap)
     return predict
+
+
+def _physical_to_normalized(predict: Callable[[np.ndarray], np.ndarray], amap: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``predict``'s physical command, rounded to float32 as before, handed out as ``u / high`` (float64)."""
+    def f(x: np.ndarray) -> np.ndarray:
+        return amap.to_normalized(np.asarray(predict(x), np.float64).astype(np.float32))
+
+    f.float64_out = True
+    return f
 
 
 def check_compatible(meta: ModelMeta, env: Any) -> None:
@@ -473,7 +482,10 @@ class LearnedPolicy:
         x = self.transform(np.asarray(raw, dtype=np.float64))
         if self.normalizer is not None:
             x = self.normalizer(x)
-        return np.asarray(self._predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
+        out = self._predict_fn(np.asarray(x, dtype=np.float32))
+        # float32 actions; a physical float32 command handed to a normalised env as u / high stays
+        # float64 (the env's float32(high * a) then gives back u exactly)
+        return np.asarray(out, dtype=np.float64 if getattr(self._predict_fn, "float64_out", False) else np.float32)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """``(E, K, D)`` raw observations -> ``(E, K, A)`` actions."""
@@ -767,10 +779,10 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     clip_act = bool(meta.extra.get("clip_actions", False))
 
     def env_predict(mean: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
-        if amap.normalized and norm_act:  # the network acts in [-1, 1], as the env: not mapped
-            return lambda x: np.clip(np.asarray(mean(x), np.float64), -1.0, 1.0)
         phys = _rllib_predict(mean, low, high, norm_act, clip_act)
-        return (lambda x: amap.to_normalized(phys(x))) if amap.normalized else phys
+        # on a normalised env: RLlib's own command (low + (a + 1)(high - low)/2, float32) as u / high,
+        # which the env maps back to exactly that command
+        return _physical_to_normalized(phys, amap) if amap.normalized else phys
 
     if meta.network is not None:
         transform = observation_transform(env, meta)
