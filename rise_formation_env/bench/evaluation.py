@@ -7,8 +7,8 @@
 
 :func:`evaluate` runs one episode per seed (environment and policy reset with
 that seed), records the true geometry the env reports in ``infos``, and
-reduces it with :mod:`rise_formation_env.metrics`. Seeds run together in the
-batched env (:mod:`rise_formation_env.vector`) when the policy has
+reduces it with :mod:`rise_formation_env.bench.metrics`. Seeds run together in the
+batched env (:mod:`rise_formation_env.envs.vector`) when the policy has
 ``act_batch`` and the vector env is available, otherwise one after another in
 the PettingZoo ``ParallelEnv``; both give the same numbers (same seeds, same
 per-environment random streams, bit-identical batched arithmetic).
@@ -21,7 +21,7 @@ key                         content
 ==========================  ===================================================
 ``scenario``                scenario name (the config's ``name:`` field)
 ``scenario_config``         the whole scenario as run (overrides applied; the
-                            config fields of :class:`~rise_formation_env.config.ScenarioConfig`),
+                            config fields of :class:`~rise_formation_env.sim.config.ScenarioConfig`),
                             so that a result of a scenario file of one's own is
                             self-contained: :meth:`EvaluationResult.config`
 ``controller``              controller name
@@ -54,7 +54,7 @@ key                         content
 ``provenance``              ``version`` and ``commit`` of the package that ran it
 ``recording``               optional (``evaluate --record``): the sampled
                             episodes of the replay page, see
-                            :mod:`rise_formation_env.replay`; ignored by
+                            :mod:`rise_formation_env.report.replay`; ignored by
                             :meth:`EvaluationResult.from_dict`
 ==========================  ===================================================
 """
@@ -72,6 +72,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from .._provenance import provenance as _provenance
+from .formatting import column_text, seeds_text
 from .metrics import (
     STEADY_STATE_FRACTION,
     EpisodeHistory,
@@ -173,7 +174,7 @@ class EvaluationResult:
 
     Every field holds JSON-native values (``None`` for undefined numbers), so
     ``EvaluationResult.from_json(r.to_json()) == r``. :attr:`histories` (the
-    recorded :class:`~rise_formation_env.metrics.EpisodeHistory` of each seed,
+    recorded :class:`~rise_formation_env.bench.metrics.EpisodeHistory` of each seed,
     for figures) is not serialised and not compared.
     """
 
@@ -236,7 +237,7 @@ class EvaluationResult:
 
     # -- convenience -------------------------------------------------------
     def config(self) -> Any:
-        """The :class:`~rise_formation_env.config.ScenarioConfig` the run used.
+        """The :class:`~rise_formation_env.sim.config.ScenarioConfig` the run used.
 
         From :attr:`scenario_config` (a scenario file of one's own need not be
         found again); a result written before that field existed falls back to
@@ -500,11 +501,11 @@ def record_episodes(env: Any, policy: Any, seeds: Sequence[int], *, batched: boo
         pose_stride, progress, label, probe, probe_stride, probe_dense: as for :func:`evaluate`
             (``label`` is the progress message).
         fuse: with ``batched=False``, a reference policy on numba (and no probe) runs inside the
-            compiled env step (:func:`rise_formation_env.rollout.run_episode`: the same histories,
+            compiled env step (:func:`rise_formation_env.bench.rollout.run_episode`: the same histories,
             many control samples per Python call); ``False`` forces the ``env.step`` loop.
 
     Returns:
-        one :class:`~rise_formation_env.metrics.EpisodeHistory` per seed, in order.
+        one :class:`~rise_formation_env.bench.metrics.EpisodeHistory` per seed, in order.
         A policy's non-finite action ends that episode as a divergence
         (``ended="policy"``).
     """
@@ -607,7 +608,7 @@ def evaluate(
     t0 = time.perf_counter()
     vec = _vector_module() if batched in ("auto", True) else None
     if batched is True and vec is None:
-        raise RuntimeError("batched=True: rise_formation_env.vector is not available")
+        raise RuntimeError("batched=True: rise_formation_env.envs.vector is not available")
     env = parallel_env(scenario, **overrides)
     policy = None
     use_batch = False
@@ -657,14 +658,6 @@ def evaluate(
 # ---------------------------------------------------------------------------
 
 
-def _fmt(x: Any, width: int = 8, digits: int = 4) -> str:
-    if x is None:
-        return "—".rjust(width)
-    if isinstance(x, float):
-        return f"{x:.{digits}f}".rjust(width)
-    return str(x).rjust(width)
-
-
 def format_table(
     res: EvaluationResult,
     reference: Mapping[str, Mapping[str, float]] | None = None,
@@ -681,8 +674,7 @@ def format_table(
     fol = res.followers
     lines = []
     seeds = res.seeds
-    seed_txt = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 1 \
-        else ",".join(map(str, seeds))
+    seed_txt = seeds_text(seeds)
     lines.append(title or f"{res.controller} [{res.variant}] on {res.scenario}, seeds {seed_txt} "
                           f"({len(res.completed_seeds)}/{len(seeds)} completed)")
     head = "  " + "average steady-state error".ljust(32) + "".join(f.rjust(9) for f in fol)
@@ -690,12 +682,12 @@ def format_table(
     lines.append("  " + "-" * (len(head) - 2))
     for key, label in (("separation_error_m", "separation (m)"), ("bearing_error_rad", "bearing (rad)")):
         lines.append("  " + f"{label:15}measured".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key]) for f in fol))
         lines.append("  " + f"{'':15}± std".ljust(32)
-                     + "".join(" " + _fmt(res.per_follower[f][key + "_std"]) for f in fol))
+                     + "".join(" " + column_text(res.per_follower[f][key + "_std"]) for f in fol))
         if reference is not None and key in reference:
             lines.append("  " + f"{'':15}paper, Table II".ljust(32)
-                         + "".join(" " + _fmt(reference[key].get(f)) for f in fol))
+                         + "".join(" " + column_text(reference[key].get(f)) for f in fol))
     d = res.diverged
     if d["count"]:
         rows = [r for r in d["per_seed"] if r["diverged"]]
@@ -708,7 +700,7 @@ def format_table(
         lines.append(f"  diverged: 0/{len(seeds)} seeds")
     mc = res.min_clearance_m
     lines.append(f"  collisions: {res.collisions['total']}   min clearance: obstacles "
-                 f"{_fmt(mc['obstacles'], 0, 3).strip()} m, robots {_fmt(mc['robots'], 0, 3).strip()} m")
+                 f"{column_text(mc['obstacles'], 0, 3).strip()} m, robots {column_text(mc['robots'], 0, 3).strip()} m")
     sat = res.saturation_time_s
     eff = res.control_effort["rms_wheel_torque_Nm"]
     lines.append("  saturation (s): " + ", ".join(f"{k} {v:.2f}" for k, v in sat.items()))

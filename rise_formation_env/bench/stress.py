@@ -7,7 +7,7 @@ pingpong ``path``) and a reference at one speed, generated from
 arguments give the same layout, bit for bit. Layouts stay fixed across the
 evaluation seeds (noise, disturbances and the NN's ``V`` vary with the seed),
 which is why they are not drawn by the scenario's per-reset ``randomize:``
-section (:mod:`rise_formation_env.randomization` draws a new layout for every
+section (:mod:`rise_formation_env.sim.randomization` draws a new layout for every
 seed); the validity rule is that section's one (``clear_start``: no obstacle
 edge within ``clear_start`` m of a robot's start disc centre, and a free lane
 of half-width ``lane`` along the leader's path for static obstacles, Remark 6:
@@ -33,7 +33,7 @@ that the start-up transient has settled):
 
 :func:`run_stress` evaluates a controller on every layout (``seeds`` each, via
 :func:`rise_formation_env.evaluate`) on the engine of
-:func:`rise_formation_env.sweep.run_tasks` and aggregates per family and
+:func:`rise_formation_env.bench.sweep.run_tasks` and aggregates per family and
 speed: layouts that are collision-free **and** divergence-free in every seed
 (a divergence is a failure, never "no collision"), stalls (a run ended by
 ``formation error > 5 L_d``: a follower held up and left behind), least
@@ -52,6 +52,8 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
+
+from .formatting import fixed_text, seeds_text
 
 __all__ = [
     "FAMILIES",
@@ -295,7 +297,7 @@ def generate_layouts(families: Iterable[str] = FAMILIES, speeds: Iterable[float]
 
 
 def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
-    """One layout on all its seeds (a :func:`rise_formation_env.sweep.run_tasks` task).
+    """One layout on all its seeds (a :func:`rise_formation_env.bench.sweep.run_tasks` task).
 
     ``task``: ``layout`` (:meth:`Layout.to_dict`), ``controller``, ``variant``, ``seeds``,
     ``params``. Returns the per-layout outcome (JSON-native).
@@ -358,7 +360,7 @@ class StressReport:
     def table(self) -> str:
         """The text table: one line per family and speed."""
         head = (f"{self.controller} [{self.variant}] stress suite, sensing {_sensing_text(self.sensing, self.k)}, "
-                f"seeds {_seed_text(self.seeds)} per layout, noise on"
+                f"seeds {seeds_text(self.seeds)} per layout, noise on"
                 + ("" if self.base == BASE_SCENARIO else f", layouts on {self.base}"))
         lines = [head, f"{'family':<11} {'v m/s':>5} {'ok/layouts':>10} {'collided':>8} {'diverged':>8} "
                        f"{'stalled':>7} {'min obst m':>10} {'min robot m':>11} {'not engaged':>11}"]
@@ -384,14 +386,8 @@ def _nan_none(x: Any) -> Any:  # pragma: no cover - json default
 
 
 def _fmt(x: float | None) -> str:
-    return "—" if x is None or not np.isfinite(x) else f"{x:.3f}"
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if s and s == list(range(s[0], s[0] + len(s))):
-        return f"{s[0]}-{s[-1]}" if len(s) > 1 else str(s[0])
-    return ",".join(map(str, s))
+    """A clearance of the stress tables (m, three decimals; ``"—"`` for none)."""
+    return fixed_text(x, 3, finite=True)
 
 
 def _aggregate(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -434,7 +430,7 @@ def run_stress(controller: str, variant: str = "paper", families: Iterable[str] 
         families, speeds, layouts, layout_seed: which layouts (:func:`generate_layouts`).
         seeds: evaluation seeds of every layout (noise on, as the base scenario).
         params: controller parameter overrides.
-        engine, address, workers: :func:`rise_formation_env.sweep.run_tasks` (one task per layout).
+        engine, address, workers: :func:`rise_formation_env.bench.sweep.run_tasks` (one task per layout).
         progress: ``progress(done, total)``.
         sensing, k: ``obstacles.sensing`` (``"nearest"``, the paper's, or ``"k_nearest"``) and ``obstacles.k``
             of every layout.
@@ -582,7 +578,7 @@ def stress_markdown(doc: Mapping[str, Any]) -> str:
     lines = [
         f"Stress suite: {su['layouts']} generated layouts per family and speed "
         f"({', '.join(f'{v:g}' for v in speeds)} m/s; generator seed {su['layout_seed']}), "
-        f"seeds {_seed_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
+        f"seeds {seeds_text(su['seeds'])} each, noise on; a layout passes when every seed is collision- "
         f"**and** divergence-free (a divergence or a stall is a failure). `k_nearest`: k = {su['k']}.",
         "",
         "| run | " + " | ".join(fams) + " | total |",

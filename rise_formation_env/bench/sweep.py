@@ -79,6 +79,7 @@ from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from ..sim.config import ConfigError, did_you_mean
+from .formatting import mean_std_text
 
 __all__ = [
     "ENGINES",
@@ -90,6 +91,7 @@ __all__ = [
     "load_sweep",
     "cell_id",
     "evaluate_cell",
+    "guarded",
     "run_tasks",
     "run_cells",
     "read_results",
@@ -443,9 +445,13 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     return res.to_dict()
 
 
-def _guarded(fn: Callable[[Cell], Mapping[str, Any]], cell: Cell) -> dict[str, Any]:
-    """``fn(cell)`` as a results line; an ``Exception`` becomes an error line (not a
-    ``BaseException``: ``KeyboardInterrupt`` stops the sweep)."""
+def guarded(fn: Callable[[Cell], Mapping[str, Any]], cell: Cell) -> dict[str, Any]:
+    """``fn(cell)`` as a ``results.jsonl`` line (:data:`LINE_KEYS` and ``fn``'s keys).
+
+    An ``Exception`` of ``fn`` becomes an error line (``status: "error"``, its type, message and
+    traceback), so one failing cell does not stop a sweep or a tuning study; a ``BaseException``
+    (``KeyboardInterrupt``) does. ``partial(guarded, fn)`` is what :func:`run_tasks` runs per cell.
+    """
     head = {"cell_id": cell.id, "cell": cell.keys()}
     try:
         out = fn(cell)
@@ -482,8 +488,33 @@ class WorkerDiedError(RuntimeError):
     """A task's worker process died on every attempt."""
 
 
-def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int, Any]]:
-    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight.
+class _RecordingContext:
+    """A multiprocessing context that keeps the worker processes a pool starts with it.
+
+    ``ProcessPoolExecutor(mp_context=...)`` starts its workers with ``mp_context.Process``;
+    :attr:`processes` are those workers, so that a sweep stopped early can end them
+    (the executor has no public list of its workers).
+    """
+
+    def __init__(self, ctx: Any):
+        self._ctx = ctx
+        self.processes: list[Any] = []
+
+    def Process(self, *args: Any, **kwargs: Any) -> Any:  # noqa: N802 - the context's method name
+        proc = self._ctx.Process(*args, **kwargs)
+        self.processes.append(proc)
+        return proc
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "_ctx":
+            raise AttributeError(name)
+        return getattr(self._ctx, name)
+
+
+def _run_local(fn, items, workers: int, max_retries: int, idle: Callable[[], None] | None = None,
+               idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
+    """ProcessPoolExecutor engine, at most ``workers`` tasks in flight; ``idle()`` after every
+    ``idle_s`` seconds in which no task finished.
 
     A dead worker breaks the whole pool (``BrokenProcessPool`` for every task in
     flight): the pool is rebuilt and those tasks are run again, one at a time
@@ -498,7 +529,8 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
     suspects: deque[int] = deque()
     attempts = [0] * len(items)
     while queue or suspects:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        started = _RecordingContext(ctx)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=started)
         pending: dict[Any, int] = {}
         lost: list[int] = []
         clean = False
@@ -518,7 +550,10 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
                     pending[fut] = i
                 if not pending:
                     break
-                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                done, _ = wait(pending, timeout=idle_s if idle is not None else None, return_when=FIRST_COMPLETED)
+                if not done:
+                    idle()
+                    continue
                 if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
                     done, _ = wait(pending)  # every other task in flight fails the same way
                 for fut in done:
@@ -531,7 +566,7 @@ def _run_local(fn, items, workers: int, max_retries: int) -> Iterator[tuple[int,
         finally:
             pool.shutdown(wait=clean, cancel_futures=True)
             if not clean:  # stopped early (a task raised, an interrupt): do not wait for running tasks
-                for p in list((getattr(pool, "_processes", None) or {}).values()):
+                for p in started.processes:
                     if p.is_alive():
                         p.terminate()
         for i in lost:
@@ -567,14 +602,17 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         ray.shutdown()
 
 
-def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int) -> Iterator[tuple[int, Any]]:
+def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: int,
+             idle: Callable[[], None] | None = None, idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     with ray_session(address, workers) as ray:
         remote = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_call)
         fn_ref = ray.put(fn)
         refs = {remote.remote(fn_ref, item): i for i, item in enumerate(items)}
         try:
             while refs:
-                done, _ = ray.wait(list(refs), num_returns=1)
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=idle_s if idle is not None else None)
+                if not done:
+                    idle()
                 for ref in done:
                     i = refs.pop(ref)
                     try:
@@ -593,7 +631,8 @@ def _run_ray(fn, items, address: str | None, workers: int | None, max_retries: i
 
 
 def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "local", address: str | None = None,
-              workers: int | None = None, max_retries: int = 1) -> Iterator[tuple[int, Any]]:
+              workers: int | None = None, max_retries: int = 1, idle: Callable[[], None] | None = None,
+              idle_s: float = 15.0) -> Iterator[tuple[int, Any]]:
     """``fn(item)`` for every item on an engine; yields ``(index, value)`` as tasks finish.
 
     Args:
@@ -604,6 +643,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
             ``None``: an initialised Ray or a new local instance.
         workers: local processes / CPUs of a new local Ray instance (default: all CPUs).
         max_retries: runs of a task again after its worker died.
+        idle: called (in this process) after every ``idle_s`` seconds in which no task finished,
+            e.g. a progress line of a long plan.
+        idle_s: the seconds of ``idle``.
 
     Yields:
         ``(i, fn(items[i]))``; a task whose worker died on every attempt yields a
@@ -621,8 +663,9 @@ def run_tasks(fn: Callable[[Any], Any], items: Sequence[Any], *, engine: str = "
         return iter(())
     if engine == "ray":
         require_extra("ray", "ray", "the Ray engine (--engine ray)")  # fail before the first next()
-        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries)
-    return _run_local(fn, items, _default_workers(workers), max_retries)
+        return _run_ray(fn, items, address, workers if workers is None else _default_workers(workers), max_retries,
+                        idle, idle_s)
+    return _run_local(fn, items, _default_workers(workers), max_retries, idle, idle_s)
 
 
 # ---------------------------------------------------------------------------
@@ -742,7 +785,7 @@ def run_cells(cells: Sequence[Cell], *, engine: str = "local", address: str | No
     try:
         from functools import partial
 
-        for k, (i, line) in enumerate(run_tasks(partial(_guarded, fn), todo, engine=engine, address=address,
+        for k, (i, line) in enumerate(run_tasks(partial(guarded, fn), todo, engine=engine, address=address,
                                                 workers=workers, max_retries=max_retries), 1):
             c = todo[i]
             if isinstance(line, WorkerDiedError):
@@ -766,12 +809,6 @@ def run_cells(cells: Sequence[Cell], *, engine: str = "local", address: str | No
 # ---------------------------------------------------------------------------
 # Summary
 # ---------------------------------------------------------------------------
-
-
-def _pm(mean: Any, std: Any, digits: int = 4) -> str:
-    if mean is None:
-        return "—"
-    return f"{mean:.{digits}f} ± {std:.{digits}f}" if std is not None else f"{mean:.{digits}f}"
 
 
 def _short_labels(cells: Sequence[Cell]) -> dict[str, str]:
@@ -814,7 +851,8 @@ def summary_table(records: Sequence[CellRecord]) -> str:
         out.append("  " + "-" * (len(head) - 2))
         for r in ok:
             pf = r.line["per_follower"]
-            cols = "".join(f"{_pm(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}" for f in followers)
+            cols = "".join(f"{mean_std_text(pf[f][key], pf[f][key + '_std']) if f in pf else '':>18}"
+                           for f in followers)
             out.append(f"  {labels[r.cell.id]:<{lab_w}}  {cols}  {r.line['diverged']['count']:>4d}/{len(r.cell.seeds):<3d}"
                        f"  {r.line['collisions']['total']:>10d}")
         out.append("")

@@ -7,7 +7,7 @@
         --engine ray --out tune_out
 
 A trial is one :func:`rise_formation_env.evaluate` call (the sweep's
-:class:`~rise_formation_env.sweep.Cell`: controller, variant, scenario, the
+:class:`~rise_formation_env.bench.sweep.Cell`: controller, variant, scenario, the
 trial's gains as ``params``, batched over ``--seeds``).
 
 Objective (minimised), from the Table II errors of the trial:
@@ -30,7 +30,7 @@ the names are the controller's gains (the ``*_GAINS`` tables of
 ``K_beta``, ``alpha0`` for ``nn_rise``).
 
 Parallelism: Optuna's ask/tell interface with the sweep engines
-(:func:`rise_formation_env.sweep.run_tasks`), chosen over Ray Tune with an
+(:func:`rise_formation_env.bench.sweep.run_tasks`), chosen over Ray Tune with an
 ``OptunaSearch`` because (1) the same code runs on the local process pool and
 on Ray, and no Ray is needed without ``--engine ray``; (2) the study lives in the
 driver (no shared storage, no Tune trial folders or actor per trial); (3) the
@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 from ..sim.config import ConfigError
+from .formatting import fixed_text
 from .sweep import Cell, evaluate_cell, ray_session, require_extra, run_tasks
 
 __all__ = ["ParamRange", "parse_space", "objective", "FAILURE_PENALTY", "TuneResult", "tune", "tuning_report",
@@ -159,9 +160,9 @@ def objective(line: Mapping[str, Any]) -> tuple[float, str]:
 
 
 def _guarded_eval(cell: Cell) -> dict[str, Any]:
-    from .sweep import _guarded
+    from .sweep import guarded
 
-    return _guarded(evaluate_cell, cell)
+    return guarded(evaluate_cell, cell)
 
 
 @dataclass
@@ -215,7 +216,7 @@ def tune(controller: str, variant: str, scenario: str, space: str | Mapping[str,
         seeds: seeds of every trial (one batched evaluate call).
         overrides: env overrides of every trial (e.g. ``{"max_cycles": 20000}``).
         params: fixed controller parameters of every trial (not tuned).
-        engine, address, workers: as for :func:`rise_formation_env.sweep.run_tasks`.
+        engine, address, workers: as for :func:`rise_formation_env.bench.sweep.run_tasks`.
         batch: trials asked per round (default ``workers`` or the CPU count);
             the trials depend on it, not on the engine.
         sampler_seed: seed of the TPE sampler.
@@ -391,10 +392,6 @@ REPORT_EVAL_SEEDS = "100-103"  # held out: never seen while tuning
 REPORT_COMMAND = "rise-formation tune --report docs/tuning.md"
 
 
-def _fmt(x: Any, d: int = 4) -> str:
-    return "—" if x is None else f"{x:.{d}f}"
-
-
 def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "local", address: str | None = None,
                   workers: int | None = None, out_dir: str = "tune_out/report",
                   progress: Callable[[str], None] | None = None) -> str:
@@ -408,7 +405,7 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
 
     import numpy as np
 
-    from .. import __version__
+    from .._version import __version__
     from ..learning.model_folders import source_commit
     from .sweep import run_cells
 
@@ -449,8 +446,9 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
         value, status = objective(line)
         sep, brg = _follower_means(line)
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in c.params.items()) or "defaults"
-        return (f"| {label} | {gains} | {_fmt(sep, 5)} | {_fmt(brg, 5)} | "
-                f"{_fmt(value, 5) if status == 'ok' else '—'} | {status if status != 'ok' else 'ran to the end'} |")
+        return (f"| {label} | {gains} | {fixed_text(sep, 5)} | {fixed_text(brg, 5)} | "
+                f"{fixed_text(value, 5) if status == 'ok' else '—'} | "
+                f"{status if status != 'ok' else 'ran to the end'} |")
 
     L = [
         "# Gain tuning: NN/RISE variants vs NN [15] at equal gains",
@@ -492,7 +490,7 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
     for var, st in studies.items():
         nfail = sum(1 for r in st.trials if r["status"] != "ok")
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in st.best_params.items()) or "—"
-        L.append(f"| `{var}` | {len(st.trials)} | {nfail} | {_fmt(st.best_value, 5)} | "
+        L.append(f"| `{var}` | {len(st.trials)} | {nfail} | {fixed_text(st.best_value, 5)} | "
                  f"{st.best_trial if st.best_trial is not None else '—'} | {gains} |")
     L += ["", "Per study: `best.json`, `trials.csv` and `tune.png` in "
           f"`{out_dir}/<variant>/` of the run (not committed). One study alone:", "",

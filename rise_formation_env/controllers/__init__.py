@@ -59,7 +59,7 @@ from .policies import (
     FormationPolicy,
     NNPolicy,
     NNRISEPolicy,
-    _check_params,
+    check_params,
 )
 
 __all__ = [
@@ -136,7 +136,7 @@ def default_variant(name: str, config: Any = None) -> str:
     """The variant a controller runs with when none is named.
 
     The scenario's own choice when it names this controller (``controller:`` block,
-    :class:`~rise_formation_env.config.ControllerConfig`: the paper scenarios ask for
+    :class:`~rise_formation_env.sim.config.ControllerConfig`: the paper scenarios ask for
     ``paper``, the printed laws, on purpose; ``rl_followers`` for
     ``stabilised_high_gain``), else ``paper``. The printed laws diverge in this plant
     (the reproduction report says why); the working variant is
@@ -179,7 +179,7 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     allowed: dict[str, Any] = {}
     for t in _REGISTRY[name].gain_tables:
         allowed.update(t)
-    return _check_params(name, allowed, merged, field=field)
+    return check_params(name, allowed, merged, field=field)
 
 
 def make(name: str, env: Any, variant: str | None = None, robots: Any = None, *, physical_actions: bool = False,
@@ -203,7 +203,7 @@ def make(name: str, env: Any, variant: str | None = None, robots: Any = None, *,
             trajectory bit for bit; :mod:`rise_formation_env.sim.action_map`).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
-            :mod:`.kernels`; both agree to rounding).
+            :mod:`.sample_kernel`; both agree to rounding).
 
     Returns:
         A policy with ``reset(seed)``, ``act(obs_dict)``, ``reset_batch(mask, seeds)``

@@ -21,9 +21,9 @@ divergence_time            ()         float64   s; NaN while not diverged (``Non
 reward_*                   ()         float64   the reward terms
 =========================  =========  ========  ================================================
 
-The batched face (:func:`rise_formation_env.vector.make`) gives the same keys
+The batched face (:func:`rise_formation_env.envs.vector.make`) gives the same keys
 as arrays ``(E, n_agents, ...)`` / ``(E,)`` with the same dtypes. Both faces
-build them in :class:`rise_formation_env.infos.InfoBuilder`.
+build them in :class:`rise_formation_env.envs.infos.InfoBuilder`.
 :func:`divergence_cause` turns a code back into the default-mode string.
 """
 
@@ -31,19 +31,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.step_kernel import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED
+from ..sim.layouts import CAUSE_NONE, CAUSES, cause_texts
 
 __all__ = ["DIVERGENCE_CAUSES", "divergence_cause", "numeric_batch_infos", "INFO_DTYPES"]
 
 #: Code table of ``infos[agent]["divergence_cause"]`` in numeric mode: code -> what diverged.
 #: The default-mode string (with the scenario's thresholds) is ``divergence_cause(code, config)``.
-DIVERGENCE_CAUSES: dict[int, str] = {
-    CAUSE_NONE: "none",
-    CAUSE_NONFINITE: "non-finite state",
-    CAUSE_SPEED: "|v| > termination.max_speed",
-    CAUSE_OMEGA: "|omega| > termination.max_omega",
-    CAUSE_ERROR: "formation error > termination.max_error_factor L_d",
-}
+#: (The simulator's one table of causes, :data:`rise_formation_env.sim.layouts.CAUSES`.)
+DIVERGENCE_CAUSES: dict[int, str] = {code: what for code, what, _ in CAUSES}
 
 #: dtype of every numeric info key (the shapes are in the module docstring).
 INFO_DTYPES: dict[str, np.dtype] = {
@@ -59,7 +54,7 @@ def divergence_cause(code: int, config=None) -> str:
 
     Args:
         code: an int of :data:`DIVERGENCE_CAUSES`.
-        config: a :class:`~rise_formation_env.config.ScenarioConfig`; when given,
+        config: a :class:`~rise_formation_env.sim.config.ScenarioConfig`; when given,
             the exact default-mode string with that scenario's thresholds
             (``""`` for code 0, e.g. ``"|v| > 50.0 m/s"``), else the table's entry.
 
@@ -71,13 +66,11 @@ def divergence_cause(code: int, config=None) -> str:
         raise ValueError(f"divergence_cause: code in {sorted(DIVERGENCE_CAUSES)}, got {code!r}")
     if config is None:
         return DIVERGENCE_CAUSES[c]
-    tc = config.termination
-    return ("", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
-            f"formation error > {tc.max_error_factor} L_d")[c]
+    return cause_texts(config.termination)[c]
 
 
 def numeric_batch_infos(info: dict, cause: np.ndarray) -> dict:
-    """The batched info dict of :class:`~rise_formation_env.vector.FormationVectorEnv` made numeric.
+    """The batched info dict of :class:`~rise_formation_env.envs.vector.FormationVectorEnv` made numeric.
 
     Args:
         info: the default batched infos (arrays ``(E, A, ...)`` / ``(E,)``, and

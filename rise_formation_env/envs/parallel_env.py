@@ -15,7 +15,6 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 
 from __future__ import annotations
 
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -25,9 +24,8 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from ..sim.config import ScenarioConfig, load_scenario
-from .builtin_policy import BuiltinPolicyMixin
-from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, FormationCore, observation_layout
-from .infos import InfoBuilder
+from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, observation_layout  # noqa: F401  (re-exported names)
+from .face import CoreFace, TrailRendering
 from ..sim.rng import check_seed
 
 _isfinite = np.isfinite
@@ -97,7 +95,7 @@ def validate_action(agent: str, action: Any) -> np.ndarray:
     return arr
 
 
-class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
+class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
     """Leader-follower formation of differential-drive robots (Dierks & Jagannathan 2009).
 
     ## Description
@@ -128,7 +126,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     ``action_mode="torque"`` (default): wheel torques ``(tau_R, tau_L)`` in
     N m, ``Box(-tau_max, tau_max, (2,), float32)`` (``robot.tau_max``, 300 N m
-    by default: see :class:`~rise_formation_env.config.RobotConfig`).
+    by default: see :class:`~rise_formation_env.sim.config.RobotConfig`).
     ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` in m/s and rad/s,
     ``Box([-v_max, -omega_max], [v_max, omega_max])`` (10 m/s, 10 rad/s by
     default), tracked by a PI inner loop. ``action.normalize: true`` (the
@@ -172,7 +170,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
 
     Optional (off by default): ``obstacles.sensing: k_nearest`` appends,
     with ``k = obstacles.k`` (default 4), the k nearest obstacle points and, in a
-    separate channel, the k nearest robots (:mod:`rise_formation_env.sensing`);
+    separate channel, the k nearest robots (:mod:`rise_formation_env.sim.knn_sensing`);
     the observation is then ``24 + 10 k`` wide:
 
     ======================  ====  ==============  ===================  ==========================================
@@ -237,7 +235,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     a fixed-shape numpy array (bools as 0/1, the cause as a code of
     :data:`rise_formation_env.DIVERGENCE_CAUSES`, ``divergence_time`` NaN until
     divergence), as TorchRL and BenchMARL read them
-    (:mod:`rise_formation_env.numeric_infos`).
+    (:mod:`rise_formation_env.envs.numeric_infos`).
 
     ## Arguments
 
@@ -246,7 +244,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
     ``"paper_scenario1"``), ``render_mode`` (``None``, ``"human"``,
     ``"rgb_array"``), ``backend`` (``"numba"``: the fused compiled step, the
     default when numba imports; ``"numpy"``: the readable reference; see
-    :mod:`rise_formation_env.core`), and overrides: ``noise``,
+    :mod:`rise_formation_env.sim.core`), and overrides: ``noise``,
     ``disturbance``, ``friction`` (bools), ``dt`` (s), ``max_cycles``,
     ``action_mode`` (``"torque"``/``"velocity"``), ``info_mode``
     (``"default"``/``"numeric"``), ``controlled`` (robot
@@ -293,59 +291,19 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         backend: str | None = None,
         **overrides: Any,
     ):
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode: one of {self.metadata['render_modes'] + [None]}, got {render_mode!r}")
-        self.config: ScenarioConfig = load_scenario(scenario, **overrides)
-        self.render_mode = render_mode
-        self.core = FormationCore(self.config, num_envs=1, backend=backend)
-        self.core.recycle_outputs = True  # step() copies all it hands out: the core may reuse its output blocks
-        self.graph = self.core.graph
-        self.robots: tuple[str, ...] = self.core.names
-        self.possible_agents = [self.robots[k] for k in self.core.controlled]
+        self._check_render_mode(render_mode)
+        core, _, _ = self._wire_core(load_scenario(scenario, **overrides), 1, backend)  # spaces, built-in policy, infos
+        core.recycle_outputs = True  # step() copies all it hands out: the core may reuse its output blocks
+        self._start_rendering(self.dt_control)
         self.agents: list[str] = []
-        self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, self.core.controlled)}
-        self.observation_layout = self.core.observation_layout()  # + k_nearest channels if enabled
-        self.observation_fields = self.core.obs_fields
-        self.dt_control = self.core.dt_control
-        self.dt = self.core.dt
-        # one rendered frame per control sample: render_fps = 1 / (dt * physics_steps_per_action)
-        self.metadata = {**type(self).metadata, "render_fps": 1.0 / self.dt_control}
-        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float64)
-        self.action_map = self.core.action_map
-        hi = self.action_map.space_high
-        act_space = spaces.Box(-hi, hi, (2,), np.float32)
-        self.observation_spaces = {a: obs_space for a in self.possible_agents}
-        self.action_spaces = {a: act_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float64)
-        self._builtin = None
-        self._builtin_robots = tuple(self.robots[k] for k in self.core.uncontrolled)
+        self._agent_index = {a: int(k) for a, k in zip(self.possible_agents, core.controlled)}
+        self.state_space = spaces.Box(-np.inf, np.inf, (core.state_dim,), np.float64)
         self._reset_called = False
-        self._renderer = None
-        self._trails: deque = deque(maxlen=400)
-        self._ref_trail: deque = deque(maxlen=400)
-        self._actions = np.zeros((1, self.core.n_robots, 2))
-        # step() fast path: robot indices of the agents / built-in robots, the live set
-        self._ctrl = np.asarray(self.core.controlled, dtype=np.int64)
-        self._ctrl_all = len(self._ctrl) == self.core.n_robots
-        self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(self.core.n_robots)))
-        self._root_pos = self.possible_agents.index(self.robots[0]) if self.robots[0] in self._agent_index else -1
-        self._builtin_idx = np.asarray(self.core.uncontrolled, dtype=np.int64)
+        self._actions = np.zeros((1, core.n_robots, 2))
+        # step() fast path: the agents' rows in robot order, the live set
+        self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(core.n_robots)))
         self._live: set[str] = set()
         self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
-        self._info_builder = InfoBuilder(self.core, self._ctrl, self._root_pos, self.info_mode)
-
-    # -- spaces -------------------------------------------------------------
-    def observation_space(self, agent: str) -> spaces.Box:
-        self._check_agent_name(agent)
-        return self.observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Box:
-        self._check_agent_name(agent)
-        return self.action_spaces[agent]
-
-    def _check_agent_name(self, agent: str) -> None:
-        if agent not in self._agent_index:
-            raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
 
     # -- API ----------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -356,9 +314,7 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         self.agents = list(self.possible_agents)
         self._live = set(self.agents)
         self._reset_builtin(np.ones(1, dtype=bool), num_envs=1)
-        self._trails.clear()
-        self._ref_trail.clear()
-        self._record_trail()
+        self._clear_trails()
         obs = self._agent_obs(raw.obs)
         infos = self._infos(raw)
         if self.render_mode == "human":
@@ -425,14 +381,26 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         if term or trunc:
             terms = dict.fromkeys(agents, term)
             truncs = dict.fromkeys(agents, trunc)
-            self.agents = []
-            self._live = set()
+            self._end_episode()
         else:  # two distinct dicts, as always
             terms = dict.fromkeys(agents, False)
             truncs = terms.copy()
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def finish_raw(self, raw, before: tuple | None = None) -> None:
+        """Adopt control samples computed outside :meth:`step` (a fused rollout of
+        :mod:`rise_formation_env.bench.rollout`): the core adopts their outputs
+        (:meth:`rise_formation_env.sim.core.FormationCore.finish_raw`, ``before`` as there) and the
+        episode is over if the last one ended it, as after :meth:`step`."""
+        self.core.finish_raw(raw, before)
+        if raw.be.item(1) or raw.be.item(2):
+            self._end_episode()
+
+    def _end_episode(self) -> None:
+        self.agents = []
+        self._live = set()
 
     def state(self) -> np.ndarray:
         """Global state ``(x, y, theta, v, omega)`` of every robot, the reference pose and time."""
@@ -445,35 +413,9 @@ class FormationParallelEnv(BuiltinPolicyMixin, ParallelEnv):
         return dict(zip(self.agents, rows))
 
     def _infos(self, raw) -> dict[str, dict]:
-        """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.infos`)."""
+        """Per-agent info dicts from the core's packed arrays (:mod:`rise_formation_env.envs.infos`)."""
         return self._info_builder.agent_dicts(raw, self.agents)
 
-    def _record_trail(self) -> None:
-        if self.render_mode is not None:
-            self._trails.append(self.core.q[0, :, :2].copy())
-            self._ref_trail.append(self.core.ref_pose[0, :2].copy())
-
-    # -- copies and pickles ----------------------------------------------------
-    def __getstate__(self) -> dict:
-        """Everything but the renderer (a matplotlib figure: not copyable, recreated by the next
-        :meth:`render`); the built-in policy and the core copy bit for bit."""
-        state = self.__dict__.copy()
-        state["_renderer"] = None
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-
-    # -- rendering ------------------------------------------------------------
-    def render(self):
-        from ..report.rendering import render_face
-
-        return render_face(self, self.core, self._trails, self._ref_trail)
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 raw_env = FormationParallelEnv

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from .model_folders import (LearnedPolicy, ModelFileError, ModelMeta, _check_input_layout, _to_env_actions,
-                            load_network, observation_transform)
+from .model_folders import (POLICY_BUILDERS, LearnedPolicy, ModelFileError, ModelMeta, _to_env_actions,
+                            check_input_layout, load_network, observation_transform)
 
 __all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "export_actor", "POLICY_FILE"]
 
@@ -157,7 +157,7 @@ def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLAct
     (weights only) or, in the older format, the pickled actor in ``policy.pt``."""
     if meta.network is not None:
         transform = observation_transform(env, meta)
-        _check_input_layout(meta, env, transform)
+        check_input_layout(meta, env, transform)
         meta = _normalised_actor(meta, env)
         predict, norm, net = load_network(folder, meta)
         pol = LearnedPolicy(_to_env_actions(predict, meta, env), env, transform, norm)
@@ -181,3 +181,6 @@ def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLAct
     pol = TorchRLActorPolicy(actor, env, n_agents, group, observation_transform(env, meta))
     pol.model = actor
     return pol
+
+
+POLICY_BUILDERS["benchmarl"] = build_benchmarl_policy  # kind "benchmarl" of load_policy

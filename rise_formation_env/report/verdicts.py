@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
-
-import numpy as np
+from typing import Any, Mapping
 
 from ..bench.evaluation import EvaluationResult
+from ..bench.formatting import number_text, small_number_text
 from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
 
 __all__ = ["CRITERIA", "Criterion", "Verdict", "verdicts_for", "run_verdicts", "format_verdicts",
            "convergence_verdict", "boundedness_verdict", "comparison_verdict", "comparison_verdict_obj",
            "avoidance_verdict", "CONVERGENCE_RATIO", "CONVERGENCE_FALLING", "CONVERGENCE_GROWTH_MAX",
-           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D"]
+           "BOUNDED_GROWTH_MAX", "AVOIDANCE_S_D", "ended_early_text",
+           "md_cell", "is_noisy"]
 
 
 #: Convergence criterion of the report: final-window error below this fraction of its peak ...
@@ -36,33 +36,7 @@ BOUNDED_GROWTH_MAX = 1.5
 AVOIDANCE_S_D = 1.5
 
 
-def _num(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
-        return str(x)
-    x = float(x)
-    if not math.isfinite(x):
-        return "∞" if x > 0 else "—"
-    return f"{x:.{digits}f}"
-
-
-def _sci(x: Any) -> str:
-    """Small numbers in scientific notation (error floors), others as :func:`_num`."""
-    if x is None or not math.isfinite(float(x)):
-        return _num(x)
-    x = float(x)
-    return f"{x:.1e}" if 0 < abs(x) < 1e-3 else _num(x)
-
-
-def _seed_text(seeds: Sequence[int]) -> str:
-    s = list(seeds)
-    if len(s) > 1 and s == list(range(s[0], s[-1] + 1)):
-        return f"{s[0]}-{s[-1]}"
-    return ",".join(map(str, s))
-
-
-def _div_text(res: EvaluationResult) -> str:
+def ended_early_text(res: EvaluationResult) -> str:
     """How many seeds ended early and why: ``0/4`` or ``**diverged 1/4** at 2.8 s (cause); **collision ...**``."""
     n = len(res.seeds)
     rows = res.diverged["per_seed"]
@@ -83,7 +57,7 @@ def _div_text(res: EvaluationResult) -> str:
 
 def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_MAX) -> dict[str, Any]:
     """Per follower and error: last-window / peak ratio, growth and flatness of the last window
-    (:func:`rise_formation_env.metrics.convergence_summary`, means over seeds)."""
+    (:func:`rise_formation_env.bench.metrics.convergence_summary`, means over seeds)."""
     high: dict[str, float] = {}
     grew: list[str] = []
     flat: list[str] = []
@@ -106,7 +80,7 @@ def _window_scan(res: EvaluationResult, growth_max: float = CONVERGENCE_GROWTH_M
                 grew.append(f"{f} {q[:3]}.")
             elif prev is not None and fin > CONVERGENCE_FALLING * prev:
                 flat.append(f)
-    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {_sci(floor_sep)} m / {_sci(floor_brg)} rad"
+    levels = f"last-{FINAL_WINDOW_S:g}-s mean up to {small_number_text(floor_sep)} m / {small_number_text(floor_brg)} rad"
     return {"high": high, "grew": grew, "flat": flat, "worst": worst, "levels": levels}
 
 
@@ -122,7 +96,7 @@ def convergence_verdict(res: EvaluationResult) -> tuple[str, str]:
     """
     n = len(res.seeds)
     if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {ended_early_text(res)}"
     w = _window_scan(res)
     high, grew, flat, levels = w["high"], w["grew"], w["flat"], w["levels"]
     if high or grew:
@@ -148,7 +122,7 @@ def boundedness_verdict(res: EvaluationResult) -> tuple[str, str]:
     """
     n = len(res.seeds)
     if len(res.completed_seeds) < n:
-        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {_div_text(res)}"
+        return "fails", f"only {len(res.completed_seeds)}/{n} seeds ran to the end: {ended_early_text(res)}"
     w = _window_scan(res, BOUNDED_GROWTH_MAX)
     if w["grew"]:
         return "fails", (f"growing > {_pct(BOUNDED_GROWTH_MAX - 1)} in the last 5 s: {', '.join(w['grew'])}; "
@@ -191,14 +165,14 @@ def avoidance_verdict(res: EvaluationResult, s_d: float = AVOIDANCE_S_D) -> tupl
     mc = res.min_clearance_m
     n, n_col = len(res.seeds), res.collisions["total"]
     hit = sum(1 for c in res.collisions["per_seed"] if c)
-    clear = f"closest {_num(mc['obstacles'], 2)} m to an obstacle, {_num(mc['robots'], 2)} m to a robot"
+    clear = f"closest {number_text(mc['obstacles'], 2)} m to an obstacle, {number_text(mc['robots'], 2)} m to a robot"
     who = [f"{r} {c}" for r, c in res.collisions["per_robot"].items() if c]
     if who:
         clear += "; contacts by robot: " + ", ".join(who)
     if "avoidance" in res.params and res.params["avoidance"] is None:
         return "control", f"avoidance off: {hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if res.diverged["count"]:
-        return "fails", _div_text(res) + (f"; {hit}/{n} seeds collide" if n_col else "")
+        return "fails", ended_early_text(res) + (f"; {hit}/{n} seeds collide" if n_col else "")
     if n_col:
         return "fails", f"{hit}/{n} seeds collide ({n_col} contacts; {clear})"
     if mc["obstacles"] is None or mc["obstacles"] >= s_d:
@@ -242,7 +216,7 @@ class Verdict:
         return f"{self.verdict} — {self.detail}" if self.detail else self.verdict
 
 
-def _md_cell(text: str) -> str:
+def md_cell(text: str) -> str:
     """``text`` safe inside a markdown table cell (``|omega|`` would split the cell)."""
     return text.replace("|", "\\|")
 
@@ -297,7 +271,8 @@ def _has_obstacles(res: EvaluationResult) -> bool:
     return len(cfg.obstacles.circles) + len(cfg.obstacles.walls) > 0
 
 
-def _noisy(res: EvaluationResult) -> bool:
+def is_noisy(res: EvaluationResult) -> bool:
+    """Whether ``res``'s scenario (with its overrides) has sensor noise or disturbances."""
     ef = res.config().effects
     return bool(ef.noise or ef.disturbance)
 
@@ -307,7 +282,7 @@ def verdicts_for(res: EvaluationResult) -> dict[str, Verdict]:
     obstacles -> ``avoidance``; else noise or disturbances on -> ``boundedness``; else ``convergence``."""
     if _has_obstacles(res):
         key, fn = "avoidance", avoidance_verdict
-    elif _noisy(res):
+    elif is_noisy(res):
         key, fn = "boundedness", boundedness_verdict
     else:
         key, fn = "convergence", convergence_verdict
@@ -319,7 +294,7 @@ def comparison_verdict_obj(a: EvaluationResult, b: EvaluationResult) -> Verdict:
     """Claim 2 (:func:`comparison_verdict`) as a :class:`Verdict` with its detail text."""
     verdict, fails, sig = comparison_verdict(a, b)
     if verdict == "undefined":
-        why = "NN/RISE " + _div_text(a) if not a.completed_seeds else "NN [15] " + _div_text(b)
+        why = "NN/RISE " + ended_early_text(a) if not a.completed_seeds else "NN [15] " + ended_early_text(b)
     elif verdict == "holds":
         why = f"significant for {', '.join(sig)}" if sig else "none significant"
     else:

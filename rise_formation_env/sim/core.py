@@ -16,14 +16,14 @@ from the environment's own key (:mod:`.randomization`); the parameters it
 touches (plant, formation, reference, obstacles) then carry a leading
 environment axis. Without the section they are shared and nothing changes.
 
-The PettingZoo :class:`~rise_formation_env.environment.FormationParallelEnv` is this
-core with ``num_envs = 1``; :mod:`rise_formation_env.vector` is the same core
+The PettingZoo :class:`~rise_formation_env.envs.parallel_env.FormationParallelEnv` is this
+core with ``num_envs = 1``; :mod:`rise_formation_env.envs.vector` is the same core
 with many. No face holds physics.
 
 Backends: the numpy functions composed here are the readable reference
 (``backend="numpy"``). ``backend="numba"`` (the default when numba imports)
 runs the same computation as one fused compiled kernel per environment
-(:mod:`.kernels`); both agree to ~1e-12 and, within a backend, environment
+(:mod:`.step_kernel`); both agree to ~1e-12 and, within a backend, environment
 ``k`` of a batch is bit-identical to a single environment with the same seed.
 """
 
@@ -206,7 +206,7 @@ class FormationCore:
         self.reference: ReferenceProfile = compile_reference(config.reference, horizon)
         self.obstacles: ObstacleArrays = compile_obstacles(config.obstacles)
         #: this scenario's observation layout: :data:`.layouts.OBS` + enabled optional fields
-        #: (``obstacles.sensing: k_nearest`` appends :mod:`.sensing`'s channels; see :meth:`_sense_extra`)
+        #: (``obstacles.sensing: k_nearest`` appends :mod:`.knn_sensing`'s channels; see :meth:`_sense_extra`)
         self.obs_layout = layouts.observation_layout(config)
         self.obs_fields = self.obs_layout.fields
         self.obs_dim = self.obs_layout.n
@@ -247,10 +247,7 @@ class FormationCore:
         self._finite_overlay: list = []
         self._seeded = np.zeros(E, dtype=bool)
         tc = config.termination
-        self._cause_names = np.array(
-            ["", "non-finite state", f"|v| > {tc.max_speed} m/s", f"|omega| > {tc.max_omega} rad/s",
-             f"formation error > {tc.max_error_factor} L_d"]
-        )
+        self._cause_names = np.array(layouts.cause_texts(tc))
         self._cause_sorter = np.argsort(self._cause_names)
         #: numba backend: :meth:`step_raw` writes into two output blocks in turn (each one overwritten
         #: two steps later) instead of fresh arrays. Only for a face that copies everything it hands out
@@ -550,12 +547,17 @@ class FormationCore:
         else:  # a diverging state is reported by the step (cause, infos), not by numpy warnings
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 out = self._raw_from_result(self.step(actions))
+        self._end_step(out)
+        return out
+
+    def _end_step(self, out: RawStep) -> None:
+        """The end of every step (:meth:`step_raw`, :meth:`finish_raw`): diverged environments keep their
+        last finite state (:meth:`_hold_last_finite`); this step's outputs are the next one's last finite state."""
         be0 = out.be[0]
         if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
             self._hold_last_finite(out)
         self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
         self._finite_overlay = []
-        return out
 
     def _remember_reset(self, mask: np.ndarray, pose: np.ndarray, vel: np.ndarray, fr: np.ndarray) -> None:
         """After a reset: the reset rows' state is the last finite one of those environments."""
@@ -692,6 +694,12 @@ class FormationCore:
         """Divergence cause string of a :attr:`RawStep.cause` code."""
         return str(self._cause_names[code])
 
+    @property
+    def cause_names(self) -> np.ndarray:
+        """The infos' divergence-cause strings of this scenario indexed by :attr:`RawStep.cause` code
+        (``(len(layouts.CAUSES),)`` str; :func:`.layouts.cause_texts`): ``core.cause_names[raw.cause]``."""
+        return self._cause_names
+
     # ------------------------------------------------------------------
     # Compiled backend (same computation as step/_observe above, fused)
     # ------------------------------------------------------------------
@@ -796,7 +804,7 @@ class FormationCore:
         return randomization.draw_init(cfg, keys)
 
     def _desired_positions_env(self, idx: np.ndarray, root_front: np.ndarray) -> np.ndarray:
-        """:func:`~rise_formation_env.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
+        """:func:`~rise_formation_env.sim.formation.desired_positions` with the environments' own ``L_d``, ``Psi_d``."""
         N = self.n_robots
         sep, brg, d = self.sep_d[idx], self.brg_d[idx], self.params.d
         q = np.zeros((len(idx), N, 3))
@@ -831,7 +839,7 @@ class FormationCore:
                 self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
 
     def kernel_state(self) -> tuple:
-        """The 15 state arrays of the compiled kernel, in :func:`.kernels.step_envs`' order (updated in place by it).
+        """The 15 state arrays of the compiled kernel, in :func:`.step_kernel.step_envs`' order (updated in place by it).
 
         ``(q, vel, ref_pose, t, steps, last_tau, pi_int, keys, done, diverged_at, saturated_steps, order, axis,
         work, cwork)``; numba backend only.
@@ -841,7 +849,7 @@ class FormationCore:
         return self._state_arrays()
 
     def kernel_params(self) -> tuple:
-        """The 10 packed parameter arrays (:data:`.kernels.PARAM_NAMES`) for :func:`.kernels.step_envs`.
+        """The 10 packed parameter arrays (:data:`.step_kernel.PARAM_NAMES`) for :func:`.step_kernel.step_envs`.
 
         Repacked at every reset of a scenario with a ``randomize`` section: fetch them again after a reset.
         """
@@ -850,18 +858,30 @@ class FormationCore:
         return self._kparams
 
     def new_raw(self) -> RawStep:
-        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.kernels.step_envs`' ``out``)."""
+        """Fresh, uninitialised output arrays of one step (``tuple(...)`` of it is :func:`.step_kernel.step_envs`' ``out``)."""
         return self._new_outputs()
 
-    def finish_raw(self, out: RawStep) -> None:
-        """Adopt the outputs of a step computed outside :meth:`step` (a fused rollout): ``core.obs``,
-        ``last_info`` and :meth:`step_raw`'s last-finite bookkeeping follow them."""
+    def finish_raw(self, out: RawStep, before: tuple | None = None) -> None:
+        """Adopt the outputs of control samples computed outside :meth:`step` (a fused rollout,
+        :mod:`rise_formation_env.bench.rollout`): ``core.obs``, :attr:`last_raw`, ``last_info`` and the
+        last-finite state follow them, exactly as at the end of :meth:`step_raw`.
+
+        Args:
+            out: the outputs of the last sample (``tuple(out)`` was :func:`.step_kernel.step_envs`' ``out``).
+            before: ``(pose (E, N, 3), velocity (E, N, 2), fr (FR.n, E, N))`` before that last sample,
+                when several samples were taken outside (a diverging last sample keeps that state);
+                ``None``: the outputs of the last :meth:`step_raw` or reset.
+        """
+        if before is not None:
+            self._finite_ref, self._finite_overlay = before, []
         self._finish_numba(out)
-        be0 = out.be[0]
-        if be0[0] if self._single else be0.any():
-            self._hold_last_finite(out)
-        self._finite_ref = (out.pose, out.velocity, out.fr)
-        self._finite_overlay = []
+        self._end_step(out)
+
+    @property
+    def last_raw(self) -> RawStep | None:
+        """The :class:`RawStep` of the last reset or step on the numba backend (``None`` on numpy, or after
+        ``last_info`` was assigned); the arrays are the core's: copy what you keep."""
+        return self._last_raw
 
     def _finish_numba(self, out: RawStep) -> None:
         self._sense_extra(out.obs)
@@ -922,7 +942,7 @@ class FormationCore:
         return StepResult(out.obs, out.reward, out.be[1], out.be[2], self.last_info)
 
     # ------------------------------------------------------------------
-    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.sensing`)
+    # Optional observation channels (``obstacles.sensing: k_nearest``, :mod:`.knn_sensing`)
     # ------------------------------------------------------------------
     def observation_layout(self) -> dict[str, slice]:
         """Name -> slice of this core's observation (:data:`OBSERVATION_FIELDS` + the optional channels)."""
