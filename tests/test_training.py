@@ -1,6 +1,6 @@
 """Training-only wrappers, and the learning scenarios' normalised actions that replaced the
 private action-scaling wrapper: the SB3 VecEnv of rl_followers acts in [-1, 1] and an action
-``a`` steps exactly the physical env with ``high * a``."""
+``a`` steps exactly the physical env with ``float32(high * a)``."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def test_learning_scenario_acts_normalised_and_maps_to_physical():
     raw.reset()
     a = np.tile(np.array([0.5, -0.1], np.float32), (5, 1))
     o, r, _, _ = venv.step(a)
-    ro, rr, _, _ = raw.step(a.astype(np.float64) * np.array([10.0, 5.0]))
+    ro, rr, _, _ = raw.step((a.astype(np.float64) * np.array([10.0, 5.0])).astype(np.float32))  # float32(high * a)
     assert np.array_equal(o, ro) and np.array_equal(r, rr)
     bonus = training.alive_bonus(venv, 1.5)
     bonus.reset()
