@@ -22,8 +22,8 @@ REF = ("nn_rise", "stabilised_high_gain")
 
 
 def _zero_residual(env):
-    ref = controllers.make(*REF[:1], env, variant=REF[1])
-    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_space(env.possible_agents[0]).high)
+    ref = controllers.make(*REF[:1], env, variant=REF[1], physical_actions=True)  # the residual composes physically
+    return ResidualPolicy(ref, zero_correction, (0.3, 0.5), env.action_map.high, action_map=env.action_map)
 
 
 # ---------------------------------------------------------------------------
