@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from rise_formation_env.sim import elementwise_laws as jitable
+from rise_formation_env.sim import elementwise as jitable
 from rise_formation_env.controllers import laws
 from rise_formation_env.sim.layouts import Layout
 
@@ -22,6 +22,7 @@ numba = pytest.importorskip("numba")
 LAWS = {
     "follower_velocity_terms (10)": (laws.follower_velocity_terms, "xxpxxxxxxxpxxx"),
     "follower_velocity_rate_terms (8)-(10)": (laws.follower_velocity_rate_terms, "xxxxpxxxxxxxxpxxx"),
+    "follower_error_rate_terms (8)-(9)": (laws.follower_error_rate_terms, "xxxxpxxxxxxxpp"),
     "leader_velocity_terms (33)": (laws.leader_velocity_terms, "xxxxxxxxx"),
     "leader_velocity_rate_terms (32)-(33)": (laws.leader_velocity_rate_terms, "xxxxxxxxxxxxx"),
     "leader_velocity_second_rate_terms (33)": (laws.leader_velocity_second_rate_terms, "xxxxxxxxxxxxxxx"),
@@ -49,7 +50,6 @@ LAWS = {
     "avoidance_integral_terms (46)": (laws.avoidance_integral_terms, "xxpxxx"),
     "avoidance_velocity_terms (46)": (laws.avoidance_velocity_terms, "xxxxxxxxpxx"),
     "edge_point_terms": (laws.edge_point_terms, "pxx"),
-    "body_point_velocity_terms": (laws.body_point_velocity_terms, "xxxp"),
     "formation_relative_velocity_terms": (laws.formation_relative_velocity_terms, "xxxxpxxxx"),
     "lowpass_terms": (laws.lowpass_terms, "xxpp"),
     "predicted_distance_terms": (laws.predicted_distance_terms, "xxxxp"),
@@ -218,4 +218,4 @@ def test_kernel_layouts_are_generated_from_their_tables():
     offs = [getattr(k, "I_" + row[1]) for row in k._STATE]
     assert offs == list(range(k.I_SW, k.I_SW + len(k._STATE))) and k.I_NS == offs[-1] + 1
     assert k.I_OBS == k.I_NS + 1 and k.N_I == k.I_OBS + len(k.OBS_FIELDS)
-    assert [getattr(k, "F_" + row[0]) for row in k._OBS_FIELDS] == list(range(len(k._OBS_FIELDS)))
+    assert [getattr(k, "F_" + row[0].upper()) for row in k._OBS_FIELDS] == list(range(len(k._OBS_FIELDS)))

@@ -241,17 +241,17 @@ def test_a_fresh_process_checks_controller_sections_at_load():
 
 def test_one_table_of_divergence_causes():
     """The compiled step's codes, the core's strings and the numeric infos' table all come from
-    ``sim.layouts.CAUSES``; the strings carry the scenario's thresholds."""
+    ``sim.outcomes.DIVERGENCE_CAUSES``; the strings carry the scenario's thresholds."""
     import rise_formation_env as rfe
-    from rise_formation_env.sim import layouts, step_kernel
+    from rise_formation_env.sim import outcomes, step_kernel
 
-    assert [c for c, _, _ in layouts.CAUSES] == [step_kernel.CAUSE_NONE, step_kernel.CAUSE_NONFINITE,
+    assert sorted(outcomes.DIVERGENCE_CAUSES) == [step_kernel.CAUSE_NONE, step_kernel.CAUSE_NONFINITE,
                                                  step_kernel.CAUSE_SPEED, step_kernel.CAUSE_OMEGA,
                                                  step_kernel.CAUSE_ERROR] == [0, 1, 2, 3, 4]
     env = rfe.parallel_env("paper_scenario1", termination={"max_speed": 7.5})
     names = list(env.core.cause_names)
-    assert names == list(layouts.cause_texts(env.config.termination))
+    assert names == list(outcomes.cause_texts(env.config.termination))
     assert names[0] == "" and names[2] == "|v| > 7.5 m/s"
     assert [env.core.cause_name(c) for c in range(5)] == names
     assert [rfe.divergence_cause(c, env.config) for c in range(5)] == names
-    assert rfe.DIVERGENCE_CAUSES == {c: what for c, what, _ in layouts.CAUSES}
+    assert rfe.DIVERGENCE_CAUSES == {c: what for c, (what, _) in outcomes.DIVERGENCE_CAUSES.items()}

@@ -39,7 +39,6 @@ from ..sim import elementwise as _elementwise
 from ..sim import formation as _formation
 from ..sim import step_kernel as _env_kernels
 from ..sim import layouts as _layouts
-from ..sim import elementwise_laws as _jitable
 from ..controllers import sample_kernel as _pol_kernels
 from ..controllers import laws as _laws
 from ..controllers.policies import FormationPolicy
@@ -47,9 +46,9 @@ from .metrics import EpisodeHistory
 
 __all__ = ["supports", "run_episode"]
 
-_F_SEP, _F_BRG, _F_COBS, _F_CROB = 0, 1, 2, 3  # rows of RawStep.fr (kernels.FR_FIELDS)
-assert _env_kernels.FR_FIELDS[:4] == ("separation_error", "bearing_error", "clearance_obstacles",
-                                      "clearance_robots")
+# rows of RawStep.fr (ints: numba constants)
+_F_SEP, _F_BRG, _F_COBS, _F_CROB = (_layouts.FR.at.SEPARATION_ERROR, _layouts.FR.at.BEARING_ERROR,
+                                    _layouts.FR.at.CLEARANCE_OBSTACLES, _layouts.FR.at.CLEARANCE_ROBOTS)
 
 if _env_kernels.HAVE_NUMBA:
     from ..sim.numba_cache import cached_njit
@@ -58,7 +57,7 @@ if _env_kernels.HAVE_NUMBA:
     # (the env kernel's equation modules, _DEPENDS, are listed by hand here as in step_kernel.py)
     from ..sim import dynamics as _dyn, layouts as _lay, obstacles as _obs, reference as _ref, rng as _rng
 
-    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _jitable, _elementwise, _formation, _dyn, _lay,
+    _jit = cached_njit(depends=(_env_kernels, _pol_kernels, _laws, _elementwise, _formation, _dyn, _lay,
                                 _obs, _ref, _rng), error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):

@@ -15,8 +15,8 @@ reference-heading rate (8) and ``wrap_angle`` -- is imported from
 :mod:`rise_formation_env.sim.formation`, never re-implemented here.
 
 One definition for both backends: the arithmetic of each law lives in a
-``*_terms`` function written with :func:`~rise_formation_env.sim.elementwise_laws.jitable` (components as
-separate arguments and return values, branches as :func:`~rise_formation_env.sim.elementwise_laws.select`):
+``*_terms`` function written with :func:`~rise_formation_env.sim.elementwise.jitable` (components as
+separate arguments and return values, branches as :func:`~rise_formation_env.sim.elementwise.select`):
 plain Python that the array functions below call on numpy arrays and that
 numba compiles into the scalar control-sample kernel (:mod:`.sample_kernel`). The
 array functions only stack components into ``(..., 2)``/``(..., 3)``.
@@ -82,14 +82,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim.formation import (kinematic_error, reference_heading_rate, reference_heading_rate_terms,
-                                          wrap_angle)
+from ..sim.formation import kinematic_error, reference_heading_rate_terms, wrap_angle
 
-from ..sim.elementwise_laws import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
+from ..sim.elementwise import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
 
 __all__ = [
     "stack2",
     "follower_velocity_terms",
+    "follower_error_rate_terms",
     "follower_velocity_rate_terms",
     "leader_velocity_terms",
     "leader_velocity_rate_terms",
@@ -176,7 +176,7 @@ def stack2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # Scalar-or-array cores (one definition for numpy and the compiled kernel)
 # ---------------------------------------------------------------------------
 #
-# Each ``*_terms`` function below is a law written once with :func:`~rise_formation_env.sim.elementwise_laws.jitable`:
+# Each ``*_terms`` function below is a law written once with :func:`~rise_formation_env.sim.elementwise.jitable`:
 # called with numpy arrays (any broadcastable shapes ``(...)``) it is the
 # numpy reference used by the array functions further down (which stack its
 # components into ``(..., 2)``/``(..., 3)``); numba compiles the same function
@@ -200,6 +200,21 @@ def follower_velocity_terms(v_i, omega_i, L_d, c, s, cos_ij, sin_ijr, e1, e2, e3
 
 
 @jitable
+def follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, e1, e2, d, k2):
+    """Formation error dynamics ``ė`` of eq. (9) with ``θ̇_jr`` of eq. (8), component form.
+
+    ``ė1 = -v_j + v_i cos θ_ij + ω_j e2 - ω_i L_d s``, ``ė2 = -ω_j e1 + v_i sin θ_ij - d ω_j + ω_i L_d c``,
+    ``ė3 = θ̇_jr - ω_j``, ``θ̇_jr = (ω_i L_d c + v_i sin θ_ijr + k2 e2) / d``
+    with ``c, s = cos, sin(Ψ_d + θ_ij)``.
+    Scalars or broadcastable ``(...)``; returns ``(ė1, ė2, ė3, θ̇_jr)``.
+    """
+    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
+    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
+    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
+    return de1, de2, dth_jr - omega_j, dth_jr
+
+
+@jitable
 def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr, cos_ijr,
                                  e1, e2, d, k1, k2, k3):
     """``θ̇_jr`` of eq. (8), ``ė`` of eq. (9) and ``v̇_c`` of (10) under ``v̇_i = ω̇_i = 0``, component form.
@@ -212,10 +227,8 @@ def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, 
     with ``θ̇_ij = ω_i - ω_j``, ``θ̇_ijr = ω_i - θ̇_jr``; ``c, s = cos, sin(Ψ_d + θ_ij)``.
     Scalars or broadcastable ``(...)``; returns ``(v̇_c1, v̇_c2, θ̇_jr)``.
     """
-    dth_jr = reference_heading_rate_terms(v_i, omega_i, L_d, c, sin_ijr, e2, d, k2)  # (8), formation.py
-    de1 = -v_j + v_i * cos_ij + omega_j * e2 - omega_i * L_d * s
-    de2 = -omega_j * e1 + v_i * sin_ij - d * omega_j + omega_i * L_d * c
-    de3 = dth_jr - omega_j
+    de1, de2, de3, dth_jr = follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, sin_ij, sin_ijr,
+                                                      e1, e2, d, k2)
     dth_ij = omega_i - omega_j
     dth_ijr = omega_i - (de3 + omega_j)
     dvc1 = -(v_i * sin_ij + omega_i * L_d * c) * dth_ij + k1 * de1
@@ -279,6 +292,7 @@ def backward_difference_terms(x, x_prev, x_prev2, dt, divide_by_dt2):
     return out
 
 
+from ..sim.dynamics import point_velocity as _point_velocity  # noqa: E402  (eq. 2, defined once)
 from ..sim.dynamics import wheel_torque_pair as _wheel_torque_pair  # noqa: E402  (B^-1, defined once)
 
 
@@ -320,7 +334,7 @@ def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K
 # Scalar-or-array cores of the obstacle avoidance (Section III and the stabilised variant)
 # ---------------------------------------------------------------------------
 # As the cores above: written once (jitable), called on arrays by the functions below and on
-# scalars by the compiled kernel. Branches are :func:`~rise_formation_env.sim.elementwise_laws.select`; ``capped``/``has_*`` are
+# scalars by the compiled kernel. Branches are :func:`~rise_formation_env.sim.elementwise.select`; ``capped``/``has_*`` are
 # Python/numba bools.
 
 
@@ -397,14 +411,6 @@ def edge_point_terms(s, theta_js, theta_ij):
 
 
 @jitable
-def body_point_velocity_terms(v, omega, heading, ahead):
-    """Velocity of the point ``ahead`` m in front of the axle in axes rotated by ``heading``."""
-    c = np.cos(heading)
-    s = np.sin(heading)
-    return v * c - ahead * omega * s, v * s + ahead * omega * c
-
-
-@jitable
 def formation_relative_velocity_terms(px, py, px_prev, py_prev, dt, omega_i, u1, u2, v_i):
     """Edge-point velocity relative to the formation: ``(p - p_prev)/Δt + ω_i × p + u_j - (v_i, 0)``."""
     return ((px - px_prev) / dt + (-omega_i * py) + u1 - v_i,
@@ -431,7 +437,7 @@ def predicted_distance_terms(px, py, vx, vy, horizon):
 
 @jitable
 def threat_level_terms(s_p, s_on, s_full):
-    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`~rise_formation_env.sim.elementwise_laws.smoothstep`; :func:`smoothstep` below is it)."""
+    """``λ = S((s_on - s_p)/(s_on - s_full))`` (:func:`rise_formation_env.sim.elementwise.smoothstep`; :func:`smoothstep` below is it)."""
     return _smoothstep_s((s_on - s_p) / (s_on - s_full))
 
 
@@ -567,13 +573,11 @@ def follower_error_rate(
     Returns:
         ``(..., 3)`` error rate.
     """
-    e1, e2 = e[..., 0], e[..., 1]
     c = np.cos(psi_d + theta_ij)
     s = np.sin(psi_d + theta_ij)
-    de1 = -v_j + v_i * np.cos(theta_ij) + omega_j * e2 - omega_i * L_d * s
-    de2 = -omega_j * e1 + v_i * np.sin(theta_ij) - d * omega_j + omega_i * L_d * c
-    dth_jr = reference_heading_rate(v_i, omega_i, L_d, psi_d, theta_ij, theta_ijr, e2, d, k2)
-    de3 = dth_jr - omega_j
+    de1, de2, de3, _ = follower_error_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, np.cos(theta_ij),
+                                                 np.sin(theta_ij), np.sin(wrap_angle(theta_ijr)), e[..., 0], e[..., 1],
+                                                 d, k2)
     de1, de2, de3 = np.broadcast_arrays(de1, de2, de3)
     return np.stack((de1, de2, de3), axis=-1)
 
@@ -783,13 +787,13 @@ def leader_control_velocity_second_rate(
 # units (the matrix products of (19)) are the callers' plumbing -- accumulated term by term in the same
 # order by :func:`nn_hidden` / :func:`nn_output` (numpy) and by the kernel's loops (:mod:`.sample_kernel`).
 
-from ..sim.elementwise_laws import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
+from ..sim.elementwise import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
 
 
 @jitable
 def nn_hidden_terms(z):
     """Hidden unit ``h`` of eq. (19): ``σ̂_h = σ(z_h)`` with ``z_h = (Vᵀ x̂)_h = Σ_a V_ah x̂_a`` summed by the
-    caller; ``σ`` the logistic sigmoid (:func:`~rise_formation_env.sim.elementwise_laws.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
+    caller; ``σ`` the logistic sigmoid (:func:`rise_formation_env.sim.elementwise.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
     return _sigmoid_s(z)
 
 
@@ -819,7 +823,7 @@ def nn_weight_step_terms(W, W_dot, dt):
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
     """Logistic sigmoid ``1 / (1 + exp(-x))`` (overflow-safe ``0.5 (1 + tanh(x/2))``, any shape;
-    :func:`~rise_formation_env.sim.elementwise_laws.sigmoid`)."""
+    :func:`rise_formation_env.sim.elementwise.sigmoid`)."""
     return _sigmoid_s(x)
 
 
@@ -1327,12 +1331,14 @@ def edge_point_leader_frame(s: ArrayLike, theta_js: ArrayLike, theta_ij: ArrayLi
 
 
 def body_point_velocity(v: ArrayLike, omega: ArrayLike, heading: ArrayLike, ahead: float) -> np.ndarray:
-    """Velocity of the robot point ``ahead`` m in front of the axle (the
+    """Velocity (eq. 2, :func:`~rise_formation_env.sim.dynamics.point_velocity`) of the robot point ``ahead`` m
+    in front of the axle (the
     collision disc centre: ``d - body_offset``), in axes rotated by
     ``heading`` from the robot's (``heading = θ_j - θ_i`` gives the
     leader-aligned axes): ``v (cos h, sin h) + ahead ω (-sin h, cos h)``.
     Shapes ``(...)`` -> ``(..., 2)``."""
-    return stack2(*body_point_velocity_terms(v, omega, heading, ahead))
+    h = np.asarray(heading)
+    return stack2(*_point_velocity(np.sin(h), np.cos(h), v, omega, ahead))
 
 
 def formation_relative_velocity(

@@ -12,7 +12,8 @@ calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions o
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
 :mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
 ``reference_error``) and :mod:`.obstacles` (``circle_edge``, ``wall_edge``,
-``sensed_reading``, ``path_point``), which the numpy backend calls on arrays.
+``sensed_reading``, ``path_arc``, ``path_point``) and :mod:`.outcomes` (``formation_error``,
+``reward_terms``, ``divergence_code``), which the numpy backend calls on arrays.
 What is left here is structure: loops, the order of the steps, packing.
 ``tests/test_equations.py`` checks every equation (scalar vs array vs
 compiled call), ``tests/test_kernels.py`` the whole step against the numpy
@@ -62,12 +63,14 @@ import math
 
 import numpy as np
 
-from . import dynamics, elementwise, formation, layouts, obstacles, reference, rng
+from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng
 from .backends import run_variant
 from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
-from .obstacles import circle_edge, path_point, sensed_reading, wall_edge
+from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
+from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
+from .outcomes import divergence_code, formation_error, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
 from .rng import mix, normal_pair, stream_base, uniform_at
 
@@ -106,7 +109,6 @@ PARALLEL_MIN_ENVS = 64
 FR_FIELDS = layouts.FR.names()
 #: per-robot bool outputs ``br[k]`` (shape ``(BR.n, E, N)``; :data:`layouts.BR`).
 BR_FIELDS = layouts.BR.names()
-from .layouts import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: E402 (layouts.CAUSES)
 
 # column offsets (namedtuples of ints: numba compile-time constants)
 S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
@@ -134,7 +136,7 @@ _ABLATE = 0
 _STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
 _STREAM_NOISE = np.uint64(rng.STREAM_NOISE)
 #: the modules whose equations the kernels compile in (their sources key the disk cache)
-_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, reference, rng)
+_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng)
 
 
 def pack_params(core) -> dict:
@@ -152,8 +154,7 @@ def pack_params(core) -> dict:
     P[..., PP.M], P[..., PP.M22], P[..., PP.A], P[..., PP.D], P[..., PP.R], P[..., PP.RW] = p.m, p.m22, p.a, p.d, p.R, p.r
     P[..., layouts.P.slice("mu")] = p.mu
     P[..., PP.SEP], P[..., PP.BRG], P[..., PP.ROOT] = core.sep_d, core.brg_d, core.is_root
-    P[..., PP.SCALE] = tc.max_error_factor * np.where(
-        core.is_root, np.max(core.sep_d, axis=-1, keepdims=True) if N > 1 else 1.0, core.sep_d)
+    P[..., PP.SCALE] = outcomes.divergence_scale(tc.max_error_factor, core.is_root, core.sep_d)
     sc = np.zeros(layouts.SC.n)
     sc[S.DT], sc[S.SUBSTEPS], sc[S.TAU_MAX] = core.dt, core.substeps, core.tau_max
     sc[S.VELMODE], sc[S.KP], sc[S.KI] = core.velocity_mode, ac.inner_kp, ac.inner_ki
@@ -378,15 +379,14 @@ if HAVE_NUMBA:
                 length = circ[ce, m, CC.LEN]
                 loop = circ[ce, m, CC.LOOP] != 0.0
                 s_raw = (circ[ce, m, CC.SPEED] * te) % circ[ce, m, CC.PERIOD]
-                back = (not loop) and s_raw >= length
-                s_p = clip(2.0 * length - s_raw if back else s_raw, 0.0, length)
+                back, s_p = path_arc(s_raw, length, loop)
                 cnt = 0
                 for i in range(1, pcum.shape[1]):
                     if (pcum[m, i] < s_p) if back else (pcum[m, i] <= s_p):
                         cnt += 1
                 seg = int(clip(cnt, 0, int(circ[ce, m, CC.NPTS]) - 2))
-                cwork[e, m, 0], cwork[e, m, 1] = path_point(s_raw, length, loop, pcum[m, seg], ppts[m, seg, 0],
-                                                            ppts[m, seg, 1], pdir[m, seg, 0], pdir[m, seg, 1])
+                cwork[e, m, 0], cwork[e, m, 1] = path_point(s_p, pcum[m, seg], ppts[m, seg, 0], ppts[m, seg, 1],
+                                                            pdir[m, seg, 0], pdir[m, seg, 1])
 
     @_stage
     def _sweep_order_env(e, work, order, axis):
@@ -563,20 +563,17 @@ if HAVE_NUMBA:
                 obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
                 obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
                 obs[e, j, O.IS_ROOT] = P[pe, j, PP.ROOT]
-            form, effort, cf = 0.0, 0.0, 0.0
+            rf, re_, rc = 0.0, 0.0, 0.0
             t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
             if not (_ABLATE & ABLATE_REWARDS):
                 # reward terms
-                form = math.sqrt(re0 * re0 + re1 * re1) + abs(re2) if j == 0 else abs(sep_err) + abs(brg_err)
-                effort = (t0_ * t0_ + t1_ * t1_) / sc[S.TAU_MAX_SQ]
-                cf = 1.0 if coll else 0.0
-                reward[e, j] = -sc[S.WF] * form - sc[S.WE] * effort - sc[S.WC] * cf
+                form = formation_error(j == 0, re0, re1, re2, sep_err, brg_err)
+                rf, re_, rc = reward_terms(form, t0_, t1_, coll, sc[S.TAU_MAX_SQ], sc[S.WF], sc[S.WE], sc[S.WC])
+                reward[e, j] = rf + re_ + rc
             if not (_ABLATE & ABLATE_INFOS):
                 fr[F.SEPARATION_ERROR, e, j], fr[F.BEARING_ERROR, e, j] = sep_err, brg_err
                 fr[F.CLEARANCE_OBSTACLES, e, j], fr[F.CLEARANCE_ROBOTS, e, j] = clr_obs, clr_rob
-                fr[F.REWARD_FORMATION, e, j] = -sc[S.WF] * form
-                fr[F.REWARD_EFFORT, e, j] = -sc[S.WE] * effort
-                fr[F.REWARD_COLLISION, e, j] = -sc[S.WC] * cf
+                fr[F.REWARD_FORMATION, e, j], fr[F.REWARD_EFFORT, e, j], fr[F.REWARD_COLLISION, e, j] = rf, re_, rc
                 br[B.COLLISION, e, j] = coll
                 pose[e, j, 0], pose[e, j, 1], pose[e, j, 2] = q[e, j, 0], q[e, j, 1], q[e, j, 2]
                 velo[e, j, 0], velo[e, j, 1] = vel[e, j, 0], vel[e, j, 1]
@@ -627,15 +624,7 @@ if HAVE_NUMBA:
                         obs[e, j, k] = 0.0
                 if not math.isfinite(reward[e, j]):
                     reward[e, j] = -1e6
-        code = CAUSE_NONE
-        if not finite:
-            code = CAUSE_NONFINITE
-        elif run_v:
-            code = CAUSE_SPEED
-        elif run_w:
-            code = CAUSE_OMEGA
-        elif run_e:
-            code = CAUSE_ERROR
+        code = divergence_code(finite, run_v, run_w, run_e)
         diverged = code != CAUSE_NONE and active
         if diverged and math.isnan(div_at[e]):
             div_at[e] = te
