@@ -197,7 +197,8 @@ def validate_controller(name: Any, variant: Any = "paper", params: Mapping[str, 
     return check_params(name, allowed, merged, field=field)
 
 
-def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **params: Any) -> FormationPolicy:
+def make(name: str, env: Any, variant: str | None = None, robots: Any = None, *, physical_actions: bool = False,
+         **params: Any) -> FormationPolicy:
     """Build a reference policy for ``env``.
 
     Args:
@@ -209,6 +210,12 @@ def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **
             names this controller, else ``paper``). The printed laws diverge in this
             plant by design of the reproduction; :data:`RECOMMENDED_VARIANTS` run.
         robots: names of the robots to drive (default: ``env.possible_agents``).
+        physical_actions: hand out physical commands even when the scenario has
+            ``action.normalize: true``. By default the policy acts in the env's
+            action space: the laws' float32 physical command ``u`` (clipped to its
+            bound ``high``) becomes ``u / high`` (float64) on a normalised scenario,
+            which the env maps back to ``float32(high * a) = u`` (the same
+            trajectory bit for bit; :mod:`rise_formation_env.sim.action_map`).
         **params: gain/switch overrides by name; ``backend="numba"|"numpy"``
             picks the implementation of the control sample (default numba,
             :mod:`.sample_kernel`; both agree to rounding).
@@ -234,6 +241,6 @@ def make(name: str, env: Any, variant: str | None = None, robots: Any = None, **
     if cc is not None and cc.name == name and cc.params:
         merged.update(cc.params)
     merged.update(params)
-    pol = _REGISTRY[name](env, robots=robots, variant=variant, **merged)
+    pol = _REGISTRY[name](env, robots=robots, variant=variant, physical_actions=physical_actions, **merged)
     pol.reset()
     return pol

@@ -207,13 +207,13 @@ class MPCPolicy(NNRISEPolicy):
         rest["avoidance"] = None
         return check_mpc_params(params, dt_control, field), rest
 
-    def __init__(self, env: Any, robots=None, variant: str = "paper", **params: Any):
+    def __init__(self, env: Any, robots=None, variant: str = "paper", physical_actions: bool = False, **params: Any):
         self._osqp = require_osqp()
         import scipy.sparse as sp
 
         self._sp = sp
         mpc, rest = self.split_params(params, dt_control=float(env.dt_control))
-        super().__init__(env, robots, variant, **rest)
+        super().__init__(env, robots, variant, physical_actions=physical_actions, **rest)
         self.params.update(mpc)
         p = self.params
         self.n_hold = int(round(p["dt"] / self.dt))

@@ -55,7 +55,9 @@ class CoreFace(BuiltinPolicyMixin):
         self.dt_control = core.dt_control
         self.dt = core.dt
         obs_space = spaces.Box(-np.inf, np.inf, (core.obs_dim,), np.float64)
-        hi = core.action_high.astype(np.float32)
+        #: agent action <-> physical command (action.normalize: Box(-1, 1); sim/action_map.py)
+        self.action_map = core.action_map
+        hi = self.action_map.space_high
         act_space = spaces.Box(-hi, hi, (2,), np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: act_space for a in self.possible_agents}

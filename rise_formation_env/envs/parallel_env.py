@@ -129,9 +129,14 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
     by default: see :class:`~rise_formation_env.sim.config.RobotConfig`).
     ``action_mode="velocity"``: commanded ``(v_c, omega_c)`` in m/s and rad/s,
     ``Box([-v_max, -omega_max], [v_max, omega_max])`` (10 m/s, 10 rad/s by
-    default), tracked by a PI inner loop. Finite out-of-bounds actions are
-    clipped to the box; wrong shapes, non-floating dtypes and NaN/inf raise
-    an error naming the agent.
+    default), tracked by a PI inner loop. ``action.normalize: true`` (the
+    learning scenarios; ``normalize_actions=True``) makes it ``Box(-1, 1, (2,),
+    float32)`` in either mode: an action ``a`` means the command ``high * a``
+    (``high`` the bound above; :mod:`rise_formation_env.sim.action_map`, also
+    ``env.action_map``). Finite out-of-bounds actions are clipped to the box
+    (a normalised one to ``[-1, 1]`` before it is scaled, the same command);
+    wrong shapes, non-floating dtypes and NaN/inf raise an error naming the
+    agent.
 
     ## Observation Space
 
@@ -356,6 +361,8 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         if not fast:  # the reference check, agent by agent, names the first offending agent
             for a in self.agents:
                 row[idx[a]] = validate_action(a, actions[a])
+        if self.action_map.normalized:  # agents' rows: [-1, 1] -> physical (sim/action_map.py)
+            act[0, self._ctrl] = self.action_map.to_physical(act[0, self._ctrl])
         if self._builtin_robots:
             self._builtin_actions(act, self.core.obs)
         raw = self.core.step_raw(act)

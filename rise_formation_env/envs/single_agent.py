@@ -65,6 +65,7 @@ class SingleAgentFormationEnv(TrailRendering, _gym_env_base()):
         self.observation_layout = self.venv.observation_layout
         self.observation_space = self.venv.single_observation_space
         self.action_space = self.venv.single_action_space
+        self.action_map = self.venv.action_map
         self._start_rendering(self.venv.dt_control)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -198,6 +198,8 @@ class FormationVectorEnv(CoreFace):
                 "call reset(options={'reset_mask': mask}) first"
             )
         a = validate_batch_actions(actions, self.num_envs, self.agents)
+        if self.action_map.normalized:  # [-1, 1] -> physical (sim/action_map.py)
+            a = self.action_map.to_physical(a)
         if self._ctrl_all and not self._builtin_robots:
             full = a
         else:

@@ -55,8 +55,14 @@ Extension points (small registries, so that each kind of model is defined once):
   :mod:`rise_formation_env.learning.imitation`), ``"rllib"`` (RLlib PPO), ``"benchmarl"``
   (a BenchMARL actor).
 
-Actions. When ``meta.extra["action_scale"]`` is given (``(A,)``, the action
-bound), the network acts in ``[-1, 1]`` and the action is ``scale * clip(a, -1, 1)``.
+Actions. A network acts either in ``[-1, 1]`` (normalised: ``meta.extra["action_normalized"]``
+true, or ``meta.extra["action_scale"]`` given (``(A,)``, the physical bound it was trained
+with), or an RLlib model with ``normalize_actions``) or in physical units (otherwise, e.g. a
+BenchMARL actor whose ``network.affine`` maps to the physical box). The loader maps its output
+once, to the env's action space (:mod:`rise_formation_env.sim.action_map`, ``action.normalize``):
+normalised network on a normalised env: ``clip(a, -1, 1)`` (not scaled); normalised network on a
+physical env: ``scale * clip(a, -1, 1)``; physical network on a normalised env: ``u / high``;
+physical on physical: as is. :func:`network_acts_normalized` reads the convention from ``meta.json``.
 """
 
 from __future__ import annotations
@@ -315,6 +321,48 @@ def _model_action_high(meta: ModelMeta) -> list[float] | None:
     return None
 
 
+def network_acts_normalized(meta: ModelMeta) -> bool:
+    """Whether the model's network outputs normalised actions in ``[-1, 1]`` (see the module docstring)."""
+    x = meta.extra.get("action_normalized")
+    if x is not None:
+        return bool(x)
+    if meta.extra.get("action_scale") is not None:
+        return True
+    return meta.kind == "rllib" and bool(meta.extra.get("normalize_actions", True))
+
+
+def _env_physical_high(env: Any) -> np.ndarray:
+    """``(A,)`` the env's physical action bound (its action space's bound unless ``action.normalize``)."""
+    from ..sim.action_map import for_env
+
+    return for_env(env).high
+
+
+def _to_env_actions(predict: Callable[[np.ndarray], np.ndarray], meta: ModelMeta, env: Any,
+                    scale: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """``predict`` with its output mapped once to ``env``'s action space (see the module docstring);
+    ``scale``: the physical bound of a normalised network (default the env's)."""
+    from ..sim.action_map import for_env
+
+    amap = for_env(env)
+    if network_acts_normalized(meta):
+        if amap.normalized:
+            return lambda x: np.clip(np.asarray(predict(x), np.float64), -1.0, 1.0)
+        return _scaled(predict, amap.high if scale is None else scale)
+    if amap.normalized:
+        return _physical_to_normalized(predict, amap)
+    return predict
+
+
+def _physical_to_normalized(predict: Callable[[np.ndarray], np.ndarray], amap: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """``predict``'s physical command, rounded to float32 as before, handed out as ``u / high`` (float64)."""
+    def f(x: np.ndarray) -> np.ndarray:
+        return amap.to_normalized(np.asarray(predict(x), np.float64).astype(np.float32))
+
+    f.float64_out = True
+    return f
+
+
 def check_compatible(meta: ModelMeta, env: Any) -> None:
     """Raise :class:`ModelMismatchError` unless ``env`` offers the interface ``meta`` was trained on.
 
@@ -338,9 +386,10 @@ def check_compatible(meta: ModelMeta, env: Any) -> None:
     if dim != meta.action_dim:
         problems.append(f"action size: model {meta.action_dim}, env {dim}")
     high = _model_action_high(meta)
+    env_high = _env_physical_high(env).reshape(-1) if dim == 2 else np.asarray(space.high, np.float64).reshape(-1)
     if high is not None and dim == meta.action_dim and mode == meta.action_mode and not np.allclose(
-            np.asarray(space.high, np.float64).reshape(-1), high, rtol=1e-6, atol=0):
-        problems.append(f"action bounds: model {high}, env {np.asarray(space.high, np.float64).reshape(-1).tolist()}")
+            env_high, high, rtol=1e-6, atol=0):
+        problems.append(f"action bounds: model {high}, env {env_high.tolist()} (physical)")
     if not meta.shared_policy and set(agents) != set(meta.agents):
         problems.append(f"agents: model {list(meta.agents)}, env {list(agents)} (the model does not declare "
                         "shared_policy, so it drives only the agents it was trained on)")
@@ -436,7 +485,10 @@ class LearnedPolicy:
         x = self.transform(np.asarray(raw, dtype=np.float64))
         if self.normalizer is not None:
             x = self.normalizer(x)
-        return np.asarray(self.predict_fn(np.asarray(x, dtype=np.float32)), dtype=np.float32)
+        out = self.predict_fn(np.asarray(x, dtype=np.float32))
+        # float32 actions; a physical float32 command handed to a normalised env as u / high stays
+        # float64 (the env's float32(high * a) then gives back u exactly)
+        return np.asarray(out, dtype=np.float64 if getattr(self.predict_fn, "float64_out", False) else np.float32)
 
     def act_batch(self, obs: np.ndarray) -> np.ndarray:
         """``(E, K, D)`` raw observations -> ``(E, K, A)`` actions."""
@@ -613,8 +665,7 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
         model = load_sb3(folder, meta)
         pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
-    if scale is not None:
-        pol.predict_fn = _scaled(pol.predict_fn, scale)
+    pol.predict_fn = _to_env_actions(pol.predict_fn, meta, env, scale)
     return pol
 
 
@@ -644,7 +695,7 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
         model = load_sb3(folder, meta)
         norm = load_normalizer(folder)
         predict = _sb3_predict(model)
-    high = np.asarray(env.action_space(env.possible_agents[0]).high, dtype=np.float64)
+    high = _env_physical_high(env)
 
     def correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
         x = correction_input(transform(raw), u_ref, high)
@@ -652,7 +703,9 @@ def _build_residual(folder: str, meta: ModelMeta, env: Any) -> Any:
             x = norm(x)
         return np.asarray(predict(np.asarray(x, dtype=np.float32)), dtype=np.float64)
 
-    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high)
+    from ..sim.action_map import for_env
+
+    pol = ResidualPolicy(spec.make_reference(env), correction, spec.bound, high, action_map=for_env(env))
     pol.model = model
     return pol
 
@@ -670,7 +723,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if meta.network is not None:
         check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
-        pol = LearnedPolicy(_scaled(predict, scale), env, transform, norm)
+        pol = LearnedPolicy(_to_env_actions(predict, meta, env, scale), env, transform, norm)
         pol.model = net
         return pol
     path = os.path.join(folder, "model.pt")
@@ -686,7 +739,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if net[0].in_features != meta.observation_dim:
         raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
                              f"observation_dim {meta.observation_dim}")
-    pol = LearnedPolicy(_scaled(bc_predict(net), scale), env, transform, load_normalizer(folder))
+    pol = LearnedPolicy(_to_env_actions(bc_predict(net), meta, env, scale), env, transform, load_normalizer(folder))
     pol.model = net
     return pol
 
@@ -727,16 +780,25 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     """RLlib PPO: ``meta.network`` (the actor exported by :func:`rise_formation_env.learning.networks.from_rllib_ppo`;
     needs neither Ray nor RLlib) or, in the older format, an RLModule checkpoint at ``meta.extra["module"]``
     (``checkpoint/learner_group/learner/rl_module/<policy id>``; pickles, needs ``trust_model=True``)."""
-    agents = list(getattr(env, "possible_agents", None) or env.agents)
-    space = env.action_space(agents[0])
-    low, high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+    from ..sim.action_map import for_env
+
+    amap = for_env(env)
+    high = amap.high
+    low = -high
     norm_act = bool(meta.extra.get("normalize_actions", True))
     clip_act = bool(meta.extra.get("clip_actions", False))
+
+    def env_predict(mean: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+        phys = _rllib_predict(mean, low, high, norm_act, clip_act)
+        # on a normalised env: RLlib's own command (low + (a + 1)(high - low)/2, float32) as u / high,
+        # which the env maps back to exactly that command
+        return _physical_to_normalized(phys, amap) if amap.normalized else phys
+
     if meta.network is not None:
         transform = observation_transform(env, meta)
         check_input_layout(meta, env, transform)
         mean, norm, net = load_network(folder, meta)
-        policy = LearnedPolicy(_rllib_predict(mean, low, high, norm_act, clip_act), env, transform, norm)
+        policy = LearnedPolicy(env_predict(mean), env, transform, norm)
         policy.model = net
         return policy
     try:
@@ -761,7 +823,7 @@ def _build_rllib(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     except Exception as exc:  # noqa: BLE001 - RLlib raises many types for a bad checkpoint
         raise ModelFileError(f"{path}: cannot be loaded as an RLlib RLModule ({type(exc).__name__}: {exc})") from None
     module.eval()
-    predict = _rllib_predict(_rllib_module_mean(module), low, high, norm_act, clip_act)
+    predict = env_predict(_rllib_module_mean(module))
     policy = LearnedPolicy(predict, env, observation_transform(env, meta), load_normalizer(folder))
     policy.variant = "rllib"
     policy.module = module
@@ -848,15 +910,27 @@ def write_network(folder: str | os.PathLike, spec: Any, tensors: Mapping[str, An
 
 
 def meta_for(env: Any, **fields: Any) -> ModelMeta:
-    """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``."""
+    """A :class:`ModelMeta` whose interface fields (layout, action mode/dim, agents) are read off ``env``.
+
+    ``extra`` gets, unless given, ``action_normalized`` (the network acts in ``env``'s action space:
+    ``[-1, 1]`` under ``action.normalize``) and ``action_high`` (``env``'s physical bound), so that
+    the loader maps the network's output once (see the module docstring)."""
     from .. import _provenance
     from .._version import __version__
+    from ..sim.action_map import for_env
 
     agents = tuple(getattr(env, "possible_agents", None) or env.agents)
     base = dict(raw_layout=env_raw_layout(env), action_mode=_env_action_mode(env),
                 action_dim=int(np.prod(env.action_space(agents[0]).shape)), agents=agents,
                 version=__version__, commit=_provenance.commit())  # build-time commit for installed wheels
     base.update(fields)
+    if getattr(env, "config", None) is not None and base["action_dim"] == 2:
+        amap = for_env(env)
+        extra = dict(base.get("extra") or {})
+        extra.setdefault("action_normalized", bool(amap.normalized))
+        if "action_scale" not in extra:
+            extra.setdefault("action_high", [float(x) for x in amap.high])
+        base["extra"] = extra
     return ModelMeta(**base)
 
 
