@@ -260,7 +260,8 @@ def test_no_variant_named_runs_the_scenarios_choice():
     assert controllers.make("nn_rise", rl, variant="paper").variant == "paper"
     res = rfe.evaluate("nn_rise", "rl_followers", [0], max_cycles=5)
     assert res.variant == "stabilised_high_gain"
-    assert set(controllers.RECOMMENDED_VARIANTS) == set(controllers.available())
+    # every controller with a choice of variants recommends one (the MPC has a single variant)
+    assert set(controllers.RECOMMENDED_VARIANTS) == {n for n, v in controllers.available().items() if len(v) > 1}
     assert all(v in controllers.available()[c] for c, v in controllers.RECOMMENDED_VARIANTS.items())
 
 

@@ -31,7 +31,8 @@ ALL = {
 def _episode(env, seed, steps=40):
     obs, _ = env.reset(seed=seed)
     out = [np.stack([obs[a] for a in env.possible_agents])]
-    act = {a: np.array([5.0, 0.0], np.float32) for a in env.possible_agents}
+    cruise = env.action_map.from_physical(np.array([5.0, 0.0]))  # 5 m/s straight, in the agents' action space
+    act = {a: cruise for a in env.possible_agents}
     for _ in range(steps):
         obs, rew, term, trunc, info = env.step(act)
         out.append(np.stack([obs[a] for a in env.possible_agents]))
@@ -57,7 +58,7 @@ def test_same_seed_same_episode_and_unseeded_resets_continue_the_sequence(backen
 def test_environment_k_of_a_batch_equals_a_single_env_with_that_seed():
     venv = vector.make("rl_followers", 4, **ALL)
     obs, _ = venv.reset(seed=20)
-    act = np.tile(np.array([5.0, 0.0], np.float32), (4, 5, 1))
+    act = np.tile(venv.action_map.from_physical(np.array([5.0, 0.0])), (4, 5, 1))  # 5 m/s, the agents' space
     batch = [obs]
     for _ in range(30):
         obs, *_ = venv.step(act)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .model_folders import (POLICY_BUILDERS, LearnedPolicy, ModelFileError, ModelMeta, _to_env_actions,
+from .model_folders import (POLICY_BUILDERS, LearnedPolicy, ModelFileError, ModelMeta, to_env_actions,
                             check_input_layout, load_network, observation_transform)
 
 __all__ = ["TorchRLActorPolicy", "build_benchmarl_policy", "export_actor", "POLICY_FILE"]
@@ -160,7 +160,7 @@ def build_benchmarl_policy(folder: str, meta: ModelMeta, env: Any) -> TorchRLAct
         check_input_layout(meta, env, transform)
         meta = _normalised_actor(meta, env)
         predict, norm, net = load_network(folder, meta)
-        pol = LearnedPolicy(_to_env_actions(predict, meta, env), env, transform, norm)
+        pol = LearnedPolicy(to_env_actions(predict, meta, env), env, transform, norm)
         pol.variant = "benchmarl"
         pol.model = net
         return pol

@@ -78,6 +78,7 @@ import numpy as np
 
 __all__ = [
     "MODEL_FORMAT",
+    "to_env_actions",
     "ModelMeta",
     "ModelFileError",
     "ModelMismatchError",
@@ -338,7 +339,7 @@ def _env_physical_high(env: Any) -> np.ndarray:
     return for_env(env).high
 
 
-def _to_env_actions(predict: Callable[[np.ndarray], np.ndarray], meta: ModelMeta, env: Any,
+def to_env_actions(predict: Callable[[np.ndarray], np.ndarray], meta: ModelMeta, env: Any,
                     scale: np.ndarray | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """``predict`` with its output mapped once to ``env``'s action space (see the module docstring);
     ``scale``: the physical bound of a normalised network (default the env's)."""
@@ -665,7 +666,7 @@ def _build_sb3(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     else:  # the older format: an SB3 zip (unpickled; load_policy asked for trust_model=True)
         model = load_sb3(folder, meta)
         pol = SB3Policy(model, env, load_normalizer(folder), transform=transform)
-    pol.predict_fn = _to_env_actions(pol.predict_fn, meta, env, scale)
+    pol.predict_fn = to_env_actions(pol.predict_fn, meta, env, scale)
     return pol
 
 
@@ -723,7 +724,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if meta.network is not None:
         check_input_layout(meta, env, transform)
         predict, norm, net = load_network(folder, meta)
-        pol = LearnedPolicy(_to_env_actions(predict, meta, env, scale), env, transform, norm)
+        pol = LearnedPolicy(to_env_actions(predict, meta, env, scale), env, transform, norm)
         pol.model = net
         return pol
     path = os.path.join(folder, "model.pt")
@@ -739,7 +740,7 @@ def _build_bc(folder: str, meta: ModelMeta, env: Any) -> LearnedPolicy:
     if net[0].in_features != meta.observation_dim:
         raise ModelFileError(f"{path}: the network takes {net[0].in_features} inputs, meta.json says "
                              f"observation_dim {meta.observation_dim}")
-    pol = LearnedPolicy(_to_env_actions(bc_predict(net), meta, env, scale), env, transform, load_normalizer(folder))
+    pol = LearnedPolicy(to_env_actions(bc_predict(net), meta, env, scale), env, transform, load_normalizer(folder))
     pol.model = net
     return pol
 
