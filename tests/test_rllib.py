@@ -93,7 +93,9 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
     theirs = learned._rllib_predict(learned._rllib_module_mean(module), sp.low.astype(np.float64),
                                     sp.high.astype(np.float64), True, False)
     x = np.random.default_rng(0).normal(scale=3.0, size=(64, 24))
-    np.testing.assert_array_equal(pol._predict(x), theirs(x.astype(np.float32)).astype(np.float32))
+    # on rl_followers (normalised actions) the folder hands out float32(u) / high, the env's exact
+    # preimage of the float32 physical command u; RLlib squashes into [-1, 1] itself: equal to float32 rounding
+    np.testing.assert_allclose(pol._predict(x), theirs(x.astype(np.float32)).astype(np.float32), rtol=1e-6, atol=1e-7)
     # the same evaluate call as for the reference controllers reproduces eval.json
     again = rfe.evaluate(learned.load_policy(tmp_path / "m"), "rl_followers", "1000-1001", max_cycles=30,
                          keep_histories=False)
