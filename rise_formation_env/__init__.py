@@ -16,12 +16,13 @@ from .sim.config import ConfigError, ScenarioConfig, available_scenarios, load_s
 from .sim.config import register_controller_check as _register_controller_check
 
 
-def _check_controller(name, variant, params):
-    """A scenario's ``controller:`` section checked by the controllers' own tables (imported on first use:
-    ``import rise_formation_env`` stays light); the simulator layer does not import the controllers."""
+def _check_controller(name, variant, params, field="params"):
+    """A scenario's ``controller:`` section (and ``action.inner_params``, ``field="inner_params"``) checked
+    by the controllers' own tables (imported on first use: ``import rise_formation_env`` stays light); the
+    simulator layer does not import the controllers."""
     from .controllers import validate_controller
 
-    return validate_controller(name, variant, params)
+    return validate_controller(name, variant, params, field=field)
 
 
 _register_controller_check(_check_controller)

@@ -52,6 +52,7 @@ from typing import Any, Mapping
 from . import sample_kernel as _kernels
 from ..sim.backends import resolve_backend
 from ..sim.config import did_you_mean
+from ..sim import tracking_laws as _tracking
 from . import laws
 from .policies import (
     AVOIDANCE_GAINS,
@@ -93,44 +94,30 @@ _REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": Compute
 #: identical to law (10) away from obstacles and robots)
 _STABLE_AVOID = {"avoidance": "auto_stabilised"}
 
-_STABLE_RISE = {
-    "alpha_mode": "constant",
-    "beta1_max": 30.0,
-    "sigma_mod": 0.1,
-    "boundary_layer": 0.5,
-    "anti_windup": True,
-    **_STABLE_AVOID,
-}
+#: the torque-law switches of the stabilised NN/RISE variants with the kinematic side's avoidance
+_STABLE_RISE = {**_tracking.STABLE_RISE, **_STABLE_AVOID}
+_TL = _tracking.TORQUE_LAW_VARIANTS  # the torque-law part of every variant (shared with action.inner_loop)
 
-#: variant name -> parameter overrides, per controller (documented in the class docstrings).
+#: variant name -> parameter overrides, per controller (documented in the class docstrings): the torque-law
+#: part (:data:`rise_formation_env.sim.tracking_laws.TORQUE_LAW_VARIANTS`, also the variants of the env's
+#: torque inner loop) plus the kinematic switches (avoidance) of the stabilised variants.
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "nn_rise": {
-        "paper": {},
-        "alpha_w_norm": {"alpha_weight_term": "W"},
-        "constant_alpha": {"alpha_mode": "constant"},
-        "bounded_beta": {"beta1_max": 30.0},
-        "sigma_mod": {"sigma_mod": 0.1},
-        "e_mod": {"kappa_e": 0.1},
-        "boundary_layer": {"boundary_layer": 0.5},
-        "anti_windup": {"anti_windup": True},
-        "stabilised": dict(_STABLE_RISE),
+        **{k: dict(v) for k, v in _TL["nn_rise"].items()},
+        "stabilised": {**_TL["nn_rise"]["stabilised"], **_STABLE_AVOID},
         # knn_avoidance: only acts with obstacles.sensing k_nearest (NNRISEPolicy docstring)
-        "stabilised_high_gain": dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0, knn_avoidance=True),
+        "stabilised_high_gain": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True},
     },
     "nn": {
-        "paper": {},
-        "sigma_mod": {"sigma_mod": 0.1},
-        "e_mod": {"kappa_e": 0.1},
-        "stabilised": {"sigma_mod": 0.1, "anti_windup": True, **_STABLE_AVOID},
-        "stabilised_high_gain": {"sigma_mod": 0.1, "anti_windup": True, "k_s": 100.0, "leader_k_s": 100.0,
-                                 **_STABLE_AVOID},
+        **{k: dict(v) for k, v in _TL["nn"].items()},
+        "stabilised": {**_TL["nn"]["stabilised"], **_STABLE_AVOID},
+        "stabilised_high_gain": {**_TL["nn"]["stabilised_high_gain"], **_STABLE_AVOID},
     },
-    "computed_torque": {"paper": {}, "stabilised": dict(_STABLE_AVOID)},
+    "computed_torque": {**{k: dict(v) for k, v in _TL["computed_torque"].items()}, "stabilised": dict(_STABLE_AVOID)},
     # one variant: "paper" is the package's default-variant name; the MPC is not in the paper. Its inner
     # torque law is nn_rise with stabilised_high_gain's switches (the printed one diverges), no avoidance
     # law (the MPC keeps the clearance itself)
-    "mpc": {"paper": {k: v for k, v in dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0).items()
-                      if k != "avoidance"}},
+    "mpc": {"paper": dict(_TL["nn_rise"]["stabilised_high_gain"])},
 }
 
 

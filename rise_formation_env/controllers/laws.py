@@ -14,6 +14,11 @@ geometry shared with the environment -- the kinematic error (7), the
 reference-heading rate (8) and ``wrap_angle`` -- is imported from
 :mod:`rise_formation_env.sim.formation`, never re-implemented here.
 
+The velocity-tracking torque laws ((11), (19)-(21), (30), (31), [15], computed torque: the
+``*_terms`` cores of the "Torque (inner) loop" below) are defined in
+:mod:`rise_formation_env.sim.tracking_laws`, because the simulator's torque inner loop of
+``action.mode: velocity`` runs them too, and are re-exported here (the same objects).
+
 One definition for both backends: the arithmetic of each law lives in a
 ``*_terms`` function written with :func:`~rise_formation_env.sim.elementwise.jitable` (components as
 separate arguments and return values, branches as :func:`~rise_formation_env.sim.elementwise.select`):
@@ -85,6 +90,24 @@ import numpy as np
 from ..sim.formation import kinematic_error, reference_heading_rate_terms, wrap_angle
 
 from ..sim.elementwise import clip, jitable, maximum, minimum, select, sign, smoothstep as _smoothstep_s, wrap_angle as _wrap
+# the velocity-tracking torque laws live in the simulator layer (the env's torque inner loop runs them too);
+# re-exported here, the same objects (one definition)
+from ..sim.tracking_laws import (  # noqa: F401  (re-exported)
+    alpha_terms,
+    beta1_terms,
+    computed_torque_terms,
+    nn_comparison_torque_terms,
+    nn_hidden_terms,
+    nn_weight_rate_terms,
+    nn_weight_step_terms,
+    rise_feedback_terms,
+    rise_integral_terms,
+    rise_integrand_terms,
+    rise_sign_terms,
+    rise_torque_terms,
+    torque_saturated_terms,
+    velocity_tracking_error_terms,
+)
 
 __all__ = [
     "stack2",
@@ -304,30 +327,7 @@ def wheel_torque_terms(tb1, tb2, R, r):
     return _wheel_torque_pair(tb1, tb2, R, r)
 
 
-@jitable
-def beta1_terms(W_norm, e_norm, ec_norm, K_beta, K_W, K_e, K_We, K_ec, bounded, beta1_max):
-    """``β1(t)`` of eq. (30), taken with equality:
-    ``K_β + K_W ‖Ŵ‖_F + K_e ‖e‖ + K_We ‖e‖ ‖Ŵ‖_F + K_ec ‖e_c‖``, then ``min(·, beta1_max)`` if
-    ``bounded`` (variant ``bounded_beta``). Scalars or ``(...)``."""
-    b = K_beta + K_W * W_norm + K_e * e_norm + K_We * e_norm * W_norm + K_ec * ec_norm
-    if bounded:
-        b = minimum(b, beta1_max)
-    return b
-
-
-@jitable
-def alpha_terms(ec_norm, e_norm, W_term, F, sqrt_N_h, beta2, alpha0, K_W, K_e, K_We, K_ec):
-    """``α(t) = α0 + α1(t)`` as printed in Section IV (``sqrt_N_h = √N_h``):
-    ``α0 + (K_W √N_h F ‖e_c‖ + K_ec (10 + 2.5‖e‖) + K_e (8 + 2.5‖e‖)
-    + K_We ((8 + 2.5‖e‖) W_term + F √N_h ‖e_c‖ ‖e‖)) / β2``. Scalars or ``(...)``."""
-    g = 2.5 * e_norm
-    a1 = (
-        K_W * sqrt_N_h * F * ec_norm
-        + K_ec * (10.0 + g)
-        + K_e * (8.0 + g)
-        + K_We * ((8.0 + g) * W_term + F * sqrt_N_h * ec_norm * e_norm)
-    ) / beta2
-    return alpha0 + a1
+# beta1_terms (30), alpha_terms (Section IV): sim/tracking_laws.py (imported above)
 
 
 # ---------------------------------------------------------------------------
@@ -790,35 +790,7 @@ def leader_control_velocity_second_rate(
 from ..sim.elementwise import sigmoid as _sigmoid_s  # noqa: E402  (the scalar/array sigmoid, defined once)
 
 
-@jitable
-def nn_hidden_terms(z):
-    """Hidden unit ``h`` of eq. (19): ``σ̂_h = σ(z_h)`` with ``z_h = (Vᵀ x̂)_h = Σ_a V_ah x̂_a`` summed by the
-    caller; ``σ`` the logistic sigmoid (:func:`rise_formation_env.sim.elementwise.sigmoid`). Scalars or ``(...)`` (e.g. ``(..., N_h)``)."""
-    return _sigmoid_s(z)
-
-
-@jitable
-def nn_weight_rate_terms(sigma_h, ec1, ec2, W_h1, W_h2, F, sigma_mod, kappa_e, ec_norm, leaky):
-    """Row ``h`` of the tuning law (31): ``Ŵ̇_h = F σ̂_h e_cᵀ`` (``F = F_j I``, a scalar gain), and with
-    ``leaky`` (a Python/numba bool) the sigma-/e-modification ``- F (σ_mod + κ_e ‖e_c‖) Ŵ_h``.
-
-    ``sigma_h``: ``σ̂_h``; ``ec1, ec2``: ``e_c``; ``W_h1, W_h2``: row ``h`` of ``Ŵ`` (``(N_h, 2)``, unused
-    unless ``leaky``); ``ec_norm = ‖e_c‖``. Scalars or broadcastable ``(...)``; returns ``(Ŵ̇_h1, Ŵ̇_h2)``.
-    """
-    Fs = F * sigma_h
-    r1 = Fs * ec1
-    r2 = Fs * ec2
-    if leaky:
-        Fl = F * (sigma_mod + kappa_e * ec_norm)
-        r1 = r1 - Fl * W_h1
-        r2 = r2 - Fl * W_h2
-    return r1, r2
-
-
-@jitable
-def nn_weight_step_terms(W, W_dot, dt):
-    """One control sample of (31), forward Euler, per entry: ``Ŵ(t+Δt) = Ŵ(t) + Δt Ŵ̇(t)``. Scalars or ``(...)``."""
-    return W + dt * W_dot
+# nn_hidden_terms (19), nn_weight_rate_terms (31), nn_weight_step_terms: sim/tracking_laws.py
 
 
 def sigmoid(x: np.ndarray) -> np.ndarray:
@@ -901,75 +873,7 @@ def nn_weight_rate(
 # ``(..., 2)`` arrays by the functions below and on each component by the kernel.
 
 
-@jitable
-def velocity_tracking_error_terms(vc1, vc2, v, omega):
-    """Velocity tracking error ``e_c = v_c - v̄`` of eqs. (11)/(34), component form. Scalars or ``(...)``;
-    returns ``(e_c1, e_c2)``."""
-    return vc1 - v, vc2 - omega
-
-
-@jitable
-def torque_saturated_terms(tau_R, tau_L, high_R, high_L):
-    """Anti-windup test (not in the paper): a wheel torque exceeds its bound, ``|τ_R| > high_R or
-    |τ_L| > high_L``. Scalars or ``(...)``; returns a bool (array)."""
-    return (np.abs(tau_R) > high_R) | (np.abs(tau_L) > high_L)
-
-
-@jitable
-def rise_sign_terms(ec, has_phi, phi):
-    """``sgn(e_c)`` of eq. (21) (``sgn(0) = 0``), or ``sat(e_c / φ) = clip(e_c / φ, -1, 1)`` with a boundary
-    layer ``φ > 0`` if ``has_phi``. Scalars or ``(...)``."""
-    if has_phi:
-        return clip(ec / phi, -1.0, 1.0)
-    return sign(ec)
-
-
-@jitable
-def rise_integrand_terms(ec, alpha, beta1, beta2, k_s, has_phi, phi):
-    """Integrand of eq. (21), one entry: ``(k_s+1) α e_c + (β1 + β2) sgn(e_c)`` (:func:`rise_sign_terms`).
-    Scalars or broadcastable ``(...)``."""
-    return (k_s + 1.0) * alpha * ec + (beta1 + beta2) * rise_sign_terms(ec, has_phi, phi)
-
-
-@jitable
-def rise_integral_terms(integral, ec, alpha, beta1, beta2, k_s, dt, has_phi, phi):
-    """One control sample of the RISE integral of eq. (21), forward Euler, one entry:
-    ``I(t+Δt) = I(t) + Δt ((k_s+1) α e_c + (β1 + β2) sgn(e_c))``. Scalars or broadcastable ``(...)``."""
-    return integral + dt * rise_integrand_terms(ec, alpha, beta1, beta2, k_s, has_phi, phi)
-
-
-@jitable
-def rise_feedback_terms(ec, ec0, integral, k_s):
-    """RISE term ``μ`` of eq. (21), one entry: ``(k_s + 1)(e_c(t) - e_c(0)) + I(t)`` (``I`` the state of
-    :func:`rise_integral_terms`). Scalars or broadcastable ``(...)``."""
-    return (k_s + 1.0) * (ec - ec0) + integral
-
-
-@jitable
-def rise_torque_terms(f_hat, mu):
-    """NN/RISE torque of eqs. (20)/(35), one entry: ``τ̄ = f̂ + μ``. Scalars or ``(...)``."""
-    return f_hat + mu
-
-
-@jitable
-def nn_comparison_torque_terms(f_hat, ec, k_s):
-    """Torque of the comparison NN controller of [15], one entry: ``τ̄ = f̂ + (k_s + 1) e_c``. Scalars or ``(...)``."""
-    return f_hat + (k_s + 1.0) * ec
-
-
-@jitable
-def computed_torque_terms(M11, M12, M21, M22, Vm11, Vm12, Vm21, Vm22, fr1, fr2, vc1, vc2, vcd1, vcd2, ec1, ec2,
-                          K1, K2):
-    """Computed torque with the true model (not in the paper), component form:
-    ``τ̄ = M̄ (v̇_c + K e_c) + V̄m v_c + F̄(v̄)``, ``M̄ = [[M11, M12], [M21, M22]]``, ``V̄m`` likewise,
-    ``F̄ = (fr1, fr2)``, ``K = diag(K1, K2)``. Scalars or broadcastable ``(...)``; returns ``(τ̄1, τ̄2)``."""
-    a1 = vcd1 + K1 * ec1
-    a2 = vcd2 + K2 * ec2
-    t1 = M11 * a1 + M12 * a2
-    t2 = M21 * a1 + M22 * a2
-    t1 = t1 + Vm11 * vc1 + Vm12 * vc2
-    t2 = t2 + Vm21 * vc1 + Vm22 * vc2
-    return t1 + fr1, t2 + fr2
+# velocity_tracking_error_terms ... computed_torque_terms: sim/tracking_laws.py (imported above)
 
 
 def rise_sign(e_c: np.ndarray, boundary_layer: ArrayLike | None = None) -> np.ndarray:

@@ -184,42 +184,9 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "knn_keep_encounter": False,
 }
 
-#: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
-NN_GAINS: dict[str, Any] = {
-    "k_s": 35.0,
-    "leader_k_s": 35.0,
-    "F": 10.0,
-    "N_h": 5,
-    "sigma_mod": 0.0,
-    "kappa_e": 0.0,
-    # conditional integration: freeze the integral states (RISE integral, W_hat)
-    # of a robot while its wheel torque exceeds the action bound (not in the paper)
-    "anti_windup": False,
-}
-
-#: RISE (21), beta1 (30), alpha (Section IV).
-RISE_GAINS: dict[str, Any] = {
-    "beta2": 20.0,
-    "K_beta": 15.0,
-    "K_W": 8.0,
-    "K_e": 15.0,
-    "K_We": 8.0,
-    "K_ec": 10.0,
-    "alpha0": 5.0,
-    # "printed" (Section IV formula) or "constant" (alpha = alpha0)
-    "alpha_mode": "printed",
-    # the formula's ||W_dot||_F as printed ("W_dot") or ||W_hat||_F ("W")
-    "alpha_weight_term": "W_dot",
-    # upper bound of beta1 (None = unbounded, as printed)
-    "beta1_max": None,
-    # boundary layer phi of sgn -> sat(e/phi) (None = sgn, as printed)
-    "boundary_layer": None,
-}
-
-#: Computed torque with the true model (not in the paper).
-CT_GAINS: dict[str, Any] = {
-    "K_ct": 20.0,  # 1/s, velocity-error gain (both channels)
-}
+# NN_GAINS, RISE_GAINS, CT_GAINS: the torque laws' Section IV constants, defined with the laws
+# (rise_formation_env.sim.tracking_laws; the env's torque inner loop reads them too)
+from ..sim.tracking_laws import CT_GAINS, NN_GAINS, RISE_GAINS  # noqa: E402
 
 _CHOICES = {
     "leader_vddot": ("analytic", "difference"),

@@ -129,6 +129,7 @@ from ..sim.backends import BACKENDS, VariantTuner, default_backend, resolve_back
 
 from ..sim import dynamics as _dynamics  # noqa: E402
 from ..sim import formation as _formation  # noqa: E402
+from ..sim import tracking_laws as _tracking  # noqa: E402
 
 from . import laws, safety  # noqa: E402
 from . import sample_steps as _steps  # noqa: E402
@@ -359,7 +360,8 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------
 # The kernel: one control sample per (environment, robot), split by concern
 # ---------------------------------------------------------------------------
-# Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba) and the helpers of
+# Laws come from :mod:`.laws` (``*_terms``, written once for numpy and numba; the torque laws defined in
+# :mod:`rise_formation_env.sim.tracking_laws`) and the helpers of
 # :mod:`rise_formation_env.sim.elementwise` (scalar overloads of wrap/sign/clip/minimum/maximum/sigmoid/smoothstep); the cache
 # folder is keyed by those modules' sources (``depends``).
 
@@ -367,7 +369,7 @@ if HAVE_NUMBA:
     from ..sim import elementwise as _elementwise
 
     #: modules whose jitable laws the kernel compiles in (numba keys a cache on the kernel's own file only)
-    _DEPENDS = (laws, _steps, _elementwise, _formation, safety, _dynamics)
+    _DEPENDS = (laws, _tracking, _steps, _elementwise, _formation, safety, _dynamics)
     _jit = cached_njit(depends=_DEPENDS, error_model="numpy")
 else:  # pragma: no cover
     def _jit(f):

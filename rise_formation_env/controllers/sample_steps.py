@@ -45,24 +45,8 @@ __all__ = [
     "blocked_fraction_terms",
 ]
 
-#: length of the NN input ``x̂`` of (19): a follower's (the leader's 10 are zero padded to it)
-NN_INPUTS = 16
-#: the leader's inputs ``[1, v_c, v̇_c, v̈_c, θ_i, v̄_i]`` (Section II-D)
-NN_INPUTS_LEADER = 10
-
-
-@jitable
-def nn_input_terms(root, vc1, vc2, vcd1, vcd2, vcdd1, vcdd2, theta, v, omega, v_i, omega_i, tau_i1, tau_i2, theta_i,
-                   e1, e2, e3):
-    """The NN input ``x̂`` of eq. (19), :data:`NN_INPUTS` components.
-
-    Follower: ``[1, v_c, v̇_c, v̈_c, θ_j, v̄_i, τ̄_i, θ_i, e_j]``; leader (``root``): ``[1, v_c, v̇_c, v̈_c,
-    θ_i, v̄_i]`` with its own ``v̄ = (v, ω)``, zero padded. ``tau_i``: the leader's broadcast torques.
-    Returns a 16-tuple (numpy: broadcast and stack it on the last axis)."""
-    return (1.0, vc1, vc2, vcd1, vcd2, vcdd1, vcdd2, theta,
-            select(root, v, v_i), select(root, omega, omega_i),
-            select(root, 0.0, tau_i1), select(root, 0.0, tau_i2), select(root, 0.0, theta_i),
-            select(root, 0.0, e1), select(root, 0.0, e2), select(root, 0.0, e3))
+# the NN input of (19) and its sizes are defined with the torque laws (the env's inner loop builds it too)
+from ..sim.tracking_laws import NN_INPUTS, NN_INPUTS_LEADER, nn_input_terms  # noqa: E402,F401  (re-exported)
 
 
 @jitable

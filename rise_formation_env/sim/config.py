@@ -283,6 +283,26 @@ class ActionConfig:
         inner_kp: PI proportional gain of the velocity loop, 1/s, > 0
             (``tau_bar = Mbar (kp e + ki int e)``, nominal ``Mbar``).
         inner_ki: PI integral gain, 1/s^2, >= 0.
+        inner_loop: what tracks the commanded ``(v_c, omega_c)`` at every physics step in
+            velocity mode: ``pi`` (default: the PI loop of ``inner_kp``, ``inner_ki``) or a
+            torque law of the paper composed as the paper composes it with the kinematic law
+            (10): ``nn_rise`` (NN/RISE, (19)-(21), (30), (31)), ``nn`` (the NN controller of
+            [15]) or ``computed_torque`` (true model, not in the paper); held command
+            (``v_c`` rates 0 between control samples), true velocities, NN input weights
+            from the environment's seeded stream (:mod:`rise_formation_env.sim.tracking_laws`,
+            ``docs/MODEL.md``). A torque inner loop needs ``mode: velocity``.
+        inner_variant: variant of the torque inner loop's law, the torque-law switches of the
+            controller variant of that name (``nn_rise``: ``paper``, ``alpha_w_norm``,
+            ``constant_alpha``, ``bounded_beta``, ``sigma_mod``, ``e_mod``,
+            ``boundary_layer``, ``anti_windup``, ``stabilised``, ``stabilised_high_gain``;
+            ``nn``: ``paper``, ``sigma_mod``, ``e_mod``, ``stabilised``,
+            ``stabilised_high_gain``; ``computed_torque``: ``paper``); ``paper`` with ``pi``.
+        inner_params: the torque inner loop's parameter overrides by name (over the variant):
+            ``nn_rise``: the NN and RISE gains of the ``nn_rise`` controller (``k_s``,
+            ``leader_k_s``, ``F``, ``N_h``, ``sigma_mod``, ``kappa_e``, ``anti_windup``,
+            ``beta2``, ``K_beta``, ``K_W``, ``K_e``, ``K_We``, ``K_ec``, ``alpha0``,
+            ``alpha_mode``, ``alpha_weight_term``, ``beta1_max``, ``boundary_layer``);
+            ``nn``: its NN gains; ``computed_torque``: ``K_ct``; empty with ``pi``.
         normalize: ``false`` (default: the action space is the physical box
             ``Box(-high, high)``) or ``true`` (every face's action space is
             ``Box(-1, 1)``; an action ``a`` means the command ``high * a``,
@@ -296,6 +316,9 @@ class ActionConfig:
     inner_kp: float = 40.0
     inner_ki: float = 400.0
     normalize: bool = False
+    inner_loop: str = "pi"
+    inner_variant: str = "paper"
+    inner_params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in ("torque", "velocity"):
@@ -305,6 +328,37 @@ class ActionConfig:
         _finite_pos("inner_ki", self.inner_ki, allow_zero=True)
         if not isinstance(self.normalize, (bool, np.bool_)):
             raise ValueError(f"normalize: true or false, got {self.normalize!r}")
+        self._check_inner_loop()
+
+    def _check_inner_loop(self) -> None:
+        """``inner_loop``, ``inner_variant``, ``inner_params`` (names here, values by the controllers' check)."""
+        from . import tracking_laws as tl
+
+        name, variant, params = self.inner_loop, self.inner_variant, self.inner_params
+        if not isinstance(name, str) or name not in tl.INNER_LOOPS:
+            raise ValueError(f"inner_loop: one of {list(tl.INNER_LOOPS)}{did_you_mean(name, tl.INNER_LOOPS)}, "
+                             f"got {name!r}")
+        variants = ["paper"] if name == "pi" else list(tl.TORQUE_LAW_VARIANTS[name])
+        if not isinstance(variant, str) or variant not in variants:
+            raise ValueError(f"inner_variant: unknown variant {variant!r} of inner loop {name!r}"
+                             f"{did_you_mean(variant, variants)}; one of {variants}")
+        allowed = tl.inner_loop_gains(name)
+        unknown = sorted(str(k) for k in params if k not in allowed)
+        if unknown:
+            what = (f"allowed: {sorted(allowed)}" if allowed else
+                    "the pi loop's gains are inner_kp and inner_ki")
+            raise ValueError(f"inner_params: unknown parameter name(s) {unknown} of inner loop {name!r}"
+                             f"{did_you_mean(unknown[0], allowed)}; {what}")
+        if name == "pi":
+            return
+        if self.mode != "velocity":
+            raise ValueError(f"inner_loop: a torque inner loop ({name!r}) tracks the commanded (v_c, omega_c) of "
+                             f"mode: velocity; got mode {self.mode!r} (in torque mode the actions are the torques)")
+        if not _controller_check:  # pragma: no cover - the package registers it on import
+            raise RuntimeError("action.inner_loop: no check of controller parameters is registered")
+        merged = dict(tl.TORQUE_LAW_VARIANTS[name][variant])
+        merged.update(params)
+        _controller_check[0](name, "paper", merged, field="inner_params")  # the values, by the controller's tables
 
 
 @dataclass(frozen=True)
@@ -412,6 +466,9 @@ def register_controller_check(check: typing.Callable[[str, str, Mapping[str, Any
     :func:`rise_formation_env.controllers.validate_controller` here when it is imported, before any
     scenario can be loaded. ``check(name, variant, params)`` raises a ``ValueError`` naming the field
     (``name``, ``variant``, ``params.<gain>``) and what is allowed. A second call replaces the check.
+    The torque inner loop's parameters (``action.inner_params``) are checked by the same function, called
+    ``check(name, "paper", params, field="inner_params")`` (a ``field`` keyword: the config path of the
+    parameters in its messages).
     """
     if not callable(check):
         raise TypeError(f"register_controller_check: a callable check(name, variant, params), got {check!r}")

@@ -4,8 +4,9 @@
 scenario, shaped ``(num_envs, n_robots, ...)``, and one :meth:`FormationCore.step`
 that composes the pure functions of the other modules:
 
-1. actions -> wheel torques (clipped to ``tau_max``; in ``velocity`` mode a PI
-   inner loop turns ``(v_c, omega_c)`` into torques at every physics step);
+1. actions -> wheel torques (clipped to ``tau_max``; in ``velocity`` mode an inner
+   loop turns ``(v_c, omega_c)`` into torques at every physics step: the PI loop, or
+   a torque law of the paper, ``action.inner_loop``, :mod:`.tracking_laws`);
 2. disturbances ``tau_d`` drawn per robot per control sample (held);
 3. RK4 of the plant (2)-(3) (:mod:`.dynamics`) and of the virtual reference (4);
 4. true geometry (5)-(7) (:mod:`.formation`) and obstacle sensing (:mod:`.obstacles`);
@@ -40,6 +41,7 @@ import numpy as np
 from . import action_map
 from . import dynamics as dyn
 from . import step_kernel as kernels, layouts, outcomes, randomization, rng, knn_sensing as sensing
+from . import tracking_laws
 from .config import ScenarioConfig
 from .formation import (FormationGraph, build_graph, desired_positions, leader_separation_bearing, point_behind_pose,
                         reference_error, reference_position, wrap_angle)
@@ -270,6 +272,14 @@ class FormationCore:
         #: agent action <-> physical command (``action.normalize``); the faces apply
         #: :meth:`ActionMap.to_physical` to the agents' actions before :meth:`step`
         self.action_map = action_map.for_config(config)
+        # -- the velocity-mode inner loop (action.inner_loop): "pi" or a torque law (sim/tracking_laws.py)
+        ac = config.action
+        self.inner_loop = ac.inner_loop if self.velocity_mode else "pi"
+        #: the torque inner loop's effective parameters (Section IV, its variant, ``action.inner_params``)
+        self.inner_gains = tracking_laws.resolve_inner_loop(self.inner_loop, ac.inner_variant, ac.inner_params)
+        self._inner_code = tracking_laws.INNER_LOOP_CODES[self.inner_loop]
+        uses_nn = self.inner_loop in ("nn_rise", "nn")
+        self.inner_layout = tracking_laws.InnerState(self.inner_gains["N_h"]) if uses_nn else None
         # -- state
         self.q = np.zeros((E, N, 3))
         self.vel = np.zeros((E, N, 2))
@@ -278,6 +288,9 @@ class FormationCore:
         self.steps = np.zeros(E, dtype=np.int64)
         self.last_tau = np.zeros((E, N, 2))
         self.pi_int = np.zeros((E, N, 2))
+        #: ``(E, N, InnerState(N_h).n)`` the NN inner loop's packed state per robot (:class:`.tracking_laws.InnerState`:
+        #: ``Ŵ``, ``V``, RISE integral, ``e_c(0)``); ``(E, N, 0)`` for the PI and computed-torque loops
+        self.inner_state = np.zeros((E, N, self.inner_layout.n if uses_nn else 0))
         self.keys = np.zeros(E, dtype=np.uint64)
         self.done = np.ones(E, dtype=bool)
         self.diverged_at = np.full(E, np.nan)
@@ -367,6 +380,7 @@ class FormationCore:
         self.steps[idx] = 0
         self.last_tau[idx] = 0.0
         self.pi_int[idx] = 0.0
+        self._reset_inner(idx, keys)
         self.done[idx] = False
         self.diverged_at[idx] = np.nan
         self.saturated_steps[idx] = 0
@@ -418,9 +432,13 @@ class FormationCore:
         q, vel, ref, t = self.q, self.vel, self.ref_pose, self.t
         tau = a
         saturated = np.zeros((E, N), dtype=bool)
-        for _ in range(self.substeps):
+        first = (self.steps == 0)[:, None]  # the first physics step of an episode (e_c(0) of a torque inner loop)
+        for k in range(self.substeps):
             if self.velocity_mode:
-                tau, sat = self._inner_loop(a, vel)
+                if self._inner_code:
+                    tau, sat = self._torque_inner_loop(a, q, vel, first & (k == 0))
+                else:
+                    tau, sat = self._inner_loop(a, vel)
                 saturated |= sat
             else:
                 saturated |= np.any(np.abs(tau) >= self.tau_max, axis=-1)
@@ -447,6 +465,28 @@ class FormationCore:
                                                    self.dt, self.tau_max)
         self.pi_int = np.stack((iv, iw), axis=-1)
         return np.stack((t0, t1), axis=-1), sat
+
+    def _torque_inner_loop(self, vc: np.ndarray, q: np.ndarray, vel: np.ndarray, first: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """The torque inner loop of ``action.inner_loop`` (:func:`.tracking_laws.torque_inner_step`), one physics
+        step: the held command ``vc`` ``(E, N, 2)`` tracked with the true ``q``, ``vel``; ``first`` ``(E, 1)``."""
+        p = self.params
+        t0, t1, sat = tracking_laws.torque_inner_step(
+            self._inner_code, self.inner_gains, self.inner_state, first, vc[..., 0], vc[..., 1], wrap_angle(q[..., 2]),
+            vel[..., 0], vel[..., 1], p.m, p.m22, p.a, p.R, p.r, p.mu, self.is_root, self.tau_max, self.dt)
+        return np.stack((t0, t1), axis=-1), sat
+
+    def _reset_inner(self, idx: np.ndarray, keys: np.ndarray) -> None:
+        """Reset the torque inner loop's state of the environments ``idx``: ``Ŵ = 0``, the RISE integral 0, and
+        the NN input weights ``V = U(-1, 1)/√10`` per robot from the environment's stream ``STREAM_INNER``."""
+        lay = self.inner_layout
+        if lay is None:
+            return
+        self.inner_state[idx] = 0.0
+        n_in = tracking_laws.NN_INPUTS_LEADER
+        nv = n_in * lay.N_h
+        u = rng.uniform(keys, np.zeros(len(idx), dtype=np.uint64), rng.STREAM_INNER, self.n_robots * nv)
+        self.inner_state[idx, :, lay.v:lay.v + nv] = (2.0 * u.reshape(len(idx), self.n_robots, nv) - 1.0) / np.sqrt(n_in)
 
     def _reference_rk4(self, ref: np.ndarray, t: np.ndarray, dt: float) -> np.ndarray:
         """RK4 of the virtual unicycle (4): ``(v_r cos th, v_r sin th, omega_r)``."""
@@ -835,14 +875,15 @@ class FormationCore:
         )
 
     def _state_arrays(self) -> tuple:
-        return (self.q, self.vel, self.ref_pose, self.t, self.steps, self.last_tau, self.pi_int, self.keys,
-                self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work, self._cwork)
+        return (self.q, self.vel, self.ref_pose, self.t, self.steps, self.last_tau, self.pi_int, self.inner_state,
+                self.keys, self.done, self.diverged_at, self.saturated_steps, self._order, self._axis, self._work,
+                self._cwork)
 
     def kernel_state(self) -> tuple:
-        """The 15 state arrays of the compiled kernel, in :func:`.step_kernel.step_envs`' order (updated in place by it).
+        """The 16 state arrays of the compiled kernel, in :func:`.step_kernel.step_envs`' order (updated in place by it).
 
-        ``(q, vel, ref_pose, t, steps, last_tau, pi_int, keys, done, diverged_at, saturated_steps, order, axis,
-        work, cwork)``; numba backend only.
+        ``(q, vel, ref_pose, t, steps, last_tau, pi_int, inner_state, keys, done, diverged_at, saturated_steps,
+        order, axis, work, cwork)``; numba backend only.
         """
         if self.backend != "numba":
             raise ValueError("kernel_state: only with backend='numba'")

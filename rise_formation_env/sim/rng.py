@@ -37,7 +37,7 @@ import numpy as np
 
 from .elementwise import jitable, select
 
-__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "STREAM_SENSING", "check_seed", "seed_key", "next_key",
+__all__ = ["STREAM_RESET", "STREAM_DISTURBANCE", "STREAM_NOISE", "STREAM_RANDOMIZE", "STREAM_SENSING", "STREAM_INNER", "check_seed", "seed_key", "next_key",
            "uniform", "normal", "mix", "stream_base", "uniform_at", "sincos_2pi", "normal_pair"]
 
 STREAM_RESET = 1
@@ -45,6 +45,7 @@ STREAM_DISTURBANCE = 2
 STREAM_NOISE = 3
 STREAM_RANDOMIZE = 4  # per-reset randomisation (rise_formation_env.sim.randomization), counter = section
 STREAM_SENSING = 5  # k_nearest sensor noise (rise_formation_env.sim.knn_sensing), counter = step
+STREAM_INNER = 6  # NN input weights V of the torque inner loop (rise_formation_env.sim.tracking_laws), counter = 0
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -7,7 +7,8 @@ divergence and termination.
 
 **One source per equation.** The kernel holds no equation of its own: it
 calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions of
-:mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``),
+:mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
+inner loop's laws: ``velocity_tracking_error_terms``, ``nn_hidden_terms``, ``rise_feedback_terms`` ...),
 :mod:`.rng` (``stream_base``, ``uniform_at``, ``normal_pair``),
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
 :mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
@@ -63,9 +64,9 @@ import math
 
 import numpy as np
 
-from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng
+from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng, tracking_laws
 from .backends import run_variant
-from .dynamics import body_inputs, pi_velocity_loop, rk4_plant
+from .dynamics import body_inputs, coriolis_coefficient, friction_terms, pi_velocity_loop, rk4_plant, wheel_torque_pair
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
 from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
@@ -73,6 +74,10 @@ from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAU
 from .outcomes import divergence_code, formation_error, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
 from .rng import mix, normal_pair, stream_base, uniform_at
+from .tracking_laws import (INNER_LOOP_CODES, alpha_terms, beta1_terms, computed_torque_terms, nn_comparison_torque_terms,
+                            nn_hidden_terms, nn_input_terms, nn_weight_rate_terms, nn_weight_step_terms,
+                            rise_feedback_terms, rise_integral_terms, rise_torque_terms, torque_saturated_terms,
+                            velocity_tracking_error_terms)
 
 try:  # numba is a core dependency, but keep the numpy reference usable without it
     import numba
@@ -136,7 +141,11 @@ _ABLATE = 0
 _STREAM_DISTURBANCE = np.uint64(rng.STREAM_DISTURBANCE)
 _STREAM_NOISE = np.uint64(rng.STREAM_NOISE)
 #: the modules whose equations the kernels compile in (their sources key the disk cache)
-_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng)
+_DEPENDS = (dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng, tracking_laws)
+#: inner-loop codes (compile-time constants)
+_INNER_NN = INNER_LOOP_CODES["nn"]
+_INNER_CT = INNER_LOOP_CODES["computed_torque"]
+_N_IN_INNER = tracking_laws.NN_INPUTS_LEADER
 
 
 def pack_params(core) -> dict:
@@ -170,6 +179,7 @@ def pack_params(core) -> dict:
     ref = core.reference
     sc[S.REF_W], sc[S.AMP], sc[S.PERIOD], sc[S.PHASE] = ref.omega, ref.amplitude, ref.period, ref.phase
     sc[S.TAU_MAX_SQ] = core.tau_max**2
+    _pack_inner(sc, core)
     ev = np.zeros((E, layouts.EV.n))
     ev[:, EVC.REF_V] = ref.v
     K = np.shape(ref.turn_t0)[-1]
@@ -194,6 +204,26 @@ def pack_params(core) -> dict:
         pdir=np.array(ob.path_seg_dir, dtype=np.float64, order="C"),
         walls=np.array(ob.walls, dtype=np.float64, order="C").reshape(-1, 4),
     )
+
+
+def _pack_inner(sc: np.ndarray, core) -> None:
+    """The torque inner loop's code, offsets and resolved parameters (``core.inner_gains``) into ``sc``."""
+    g = core.inner_gains
+    sc[S.INNER] = core._inner_code if core.velocity_mode else 0
+    lay = core.inner_layout
+    if lay is not None:
+        sc[S.IN_NH], sc[S.IN_V], sc[S.IN_RISE], sc[S.IN_EC0] = lay.N_h, lay.v, lay.rise, lay.ec0
+        sc[S.IN_SIG], sc[S.IN_WDOT], sc[S.IN_X] = lay.sig, lay.wdot, lay.x
+        sc[S.IN_KS], sc[S.IN_LEADER_KS], sc[S.IN_F] = g["k_s"], g["leader_k_s"], g["F"]
+        sc[S.IN_SIGMA_MOD], sc[S.IN_KAPPA_E], sc[S.IN_ANTIWINDUP] = g["sigma_mod"], g["kappa_e"], bool(g["anti_windup"])
+    if core.inner_loop == "nn_rise":
+        sc[S.IN_BETA2], sc[S.IN_KBETA], sc[S.IN_KW], sc[S.IN_KE] = g["beta2"], g["K_beta"], g["K_W"], g["K_e"]
+        sc[S.IN_KWE], sc[S.IN_KEC], sc[S.IN_ALPHA0] = g["K_We"], g["K_ec"], g["alpha0"]
+        sc[S.IN_ALPHA_PRINTED], sc[S.IN_WTERM_WDOT] = g["alpha_mode"] == "printed", g["alpha_weight_term"] == "W_dot"
+        sc[S.IN_HAS_B1MAX], sc[S.IN_B1MAX] = g["beta1_max"] is not None, g["beta1_max"] or 0.0
+        sc[S.IN_HAS_PHI], sc[S.IN_PHI] = g["boundary_layer"] is not None, g["boundary_layer"] or 1.0
+    if core.inner_loop == "computed_torque":
+        sc[S.IN_KCT] = g["K_ct"]
 
 
 def _shared_rows(a: np.ndarray) -> np.ndarray:
@@ -302,13 +332,105 @@ if HAVE_NUMBA:
     # Stage 1: plant and reference over the substeps of one control sample
     # ------------------------------------------------------------------
     @_stage
-    def _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc):
-        """Robots of environment ``e``: held inputs, disturbances, PI loop, RK4 (``FormationCore.step``)."""
+    def _torque_inner(e, j, first, vc0, vc1, th, v, w, m, m22, a, R, r, mu1, mu2, mu3, mu4, root, inner, sc):
+        """The torque inner loop (``action.inner_loop``), one physics step of robot ``j`` of ``e``: the scalar form
+        of :func:`.tracking_laws.torque_inner_step` (the same laws, the sums in the same order); its state
+        and scratch in ``inner[e, j]`` (:class:`.tracking_laws.InnerState`). Returns ``(tau_R, tau_L, saturated)``."""
+        code = sc[S.INNER]
+        tau_max = sc[S.TAU_MAX]
+        ec0, ec1 = velocity_tracking_error_terms(vc0, vc1, v, w)
+        if code == _INNER_CT:
+            cc = coriolis_coefficient(w, m, a)
+            fr0, fr1 = friction_terms(v, w, mu1, mu2, mu3, mu4)
+            K = sc[S.IN_KCT]
+            t1, t2 = computed_torque_terms(m, 0.0, 0.0, m22, 0.0, -cc, cc, 0.0, fr0, fr1, vc0, vc1, 0.0, 0.0, ec0, ec1,
+                                           K, K)
+            u0, u1 = wheel_torque_pair(t1, t2, R, r)
+            return clip(u0, -tau_max, tau_max), clip(u1, -tau_max, tau_max), torque_saturated_terms(u0, u1, tau_max,
+                                                                                                    tau_max)
+        dt = sc[S.DT]
+        Nh = int(sc[S.IN_NH])
+        iv, ir, i0 = int(sc[S.IN_V]), int(sc[S.IN_RISE]), int(sc[S.IN_EC0])
+        isg, iwd, ix = int(sc[S.IN_SIG]), int(sc[S.IN_WDOT]), int(sc[S.IN_X])
+        if first:
+            inner[e, j, i0], inner[e, j, i0 + 1] = ec0, ec1
+        # (19): the leader's input form with zero v_c rates, sigma, f_hat
+        xs = nn_input_terms(True, vc0, vc1, 0.0, 0.0, 0.0, 0.0, th, v, w, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        for k in range(_N_IN_INNER):
+            inner[e, j, ix + k] = xs[k]
+        x0 = inner[e, j, ix]
+        for h in range(Nh):
+            inner[e, j, isg + h] = inner[e, j, iv + h] * x0
+        for k in range(1, _N_IN_INNER):
+            xk = inner[e, j, ix + k]
+            vk = iv + k * Nh
+            for h in range(Nh):
+                inner[e, j, isg + h] = inner[e, j, isg + h] + inner[e, j, vk + h] * xk
+        for h in range(Nh):
+            inner[e, j, isg + h] = nn_hidden_terms(inner[e, j, isg + h])
+        s0 = inner[e, j, isg]
+        f0 = inner[e, j, 0] * s0
+        f1 = inner[e, j, 1] * s0
+        for h in range(1, Nh):
+            sh = inner[e, j, isg + h]
+            f0 = f0 + inner[e, j, 2 * h] * sh
+            f1 = f1 + inner[e, j, 2 * h + 1] * sh
+        # (31)
+        ec_norm = math.sqrt(ec0 * ec0 + ec1 * ec1)
+        leak = sc[S.IN_SIGMA_MOD] != 0.0 or sc[S.IN_KAPPA_E] != 0.0
+        for h in range(Nh):
+            inner[e, j, iwd + 2 * h], inner[e, j, iwd + 2 * h + 1] = nn_weight_rate_terms(
+                inner[e, j, isg + h], ec0, ec1, inner[e, j, 2 * h], inner[e, j, 2 * h + 1], sc[S.IN_F],
+                sc[S.IN_SIGMA_MOD], sc[S.IN_KAPPA_E], ec_norm, leak)
+        k_s = sc[S.IN_LEADER_KS] if root else sc[S.IN_KS]
+        alpha, beta1 = 0.0, 0.0
+        if code == _INNER_NN:  # the controller of [15]
+            tb0 = nn_comparison_torque_terms(f0, ec0, k_s)
+            tb1 = nn_comparison_torque_terms(f1, ec1, k_s)
+        else:  # NN/RISE (20)-(21), beta1 (30), alpha (Section IV), ||e|| = 0
+            acc = inner[e, j, 0] * inner[e, j, 0]
+            for k in range(1, 2 * Nh):
+                acc = acc + inner[e, j, k] * inner[e, j, k]
+            W_norm = math.sqrt(acc)
+            W_term = W_norm
+            if sc[S.IN_WTERM_WDOT] != 0.0:
+                accd = inner[e, j, iwd] * inner[e, j, iwd]
+                for k in range(1, 2 * Nh):
+                    accd = accd + inner[e, j, iwd + k] * inner[e, j, iwd + k]
+                W_term = math.sqrt(accd)
+            if sc[S.IN_ALPHA_PRINTED] != 0.0:
+                alpha = alpha_terms(ec_norm, 0.0, W_term, sc[S.IN_F], math.sqrt(Nh), sc[S.IN_BETA2], sc[S.IN_ALPHA0],
+                                    sc[S.IN_KW], sc[S.IN_KE], sc[S.IN_KWE], sc[S.IN_KEC])
+            else:
+                alpha = sc[S.IN_ALPHA0]
+            beta1 = beta1_terms(W_norm, 0.0, ec_norm, sc[S.IN_KBETA], sc[S.IN_KW], sc[S.IN_KE], sc[S.IN_KWE],
+                                sc[S.IN_KEC], sc[S.IN_HAS_B1MAX] != 0.0, sc[S.IN_B1MAX])
+            tb0 = rise_torque_terms(f0, rise_feedback_terms(ec0, inner[e, j, i0], inner[e, j, ir], k_s))
+            tb1 = rise_torque_terms(f1, rise_feedback_terms(ec1, inner[e, j, i0 + 1], inner[e, j, ir + 1], k_s))
+        u0, u1 = wheel_torque_pair(tb0, tb1, R, r)
+        sat = torque_saturated_terms(u0, u1, tau_max, tau_max)
+        if not (sat and sc[S.IN_ANTIWINDUP] != 0.0):
+            if code != _INNER_NN:
+                has_phi = sc[S.IN_HAS_PHI] != 0.0
+                b2, phi = sc[S.IN_BETA2], sc[S.IN_PHI]
+                inner[e, j, ir] = rise_integral_terms(inner[e, j, ir], ec0, alpha, beta1, b2, k_s, dt, has_phi, phi)
+                inner[e, j, ir + 1] = rise_integral_terms(inner[e, j, ir + 1], ec1, alpha, beta1, b2, k_s, dt, has_phi,
+                                                          phi)
+            for k in range(2 * Nh):
+                inner[e, j, k] = nn_weight_step_terms(inner[e, j, k], inner[e, j, iwd + k], dt)
+        return clip(u0, -tau_max, tau_max), clip(u1, -tau_max, tau_max), sat
+
+    @_stage
+    def _plant_env(e, actions, q, vel, steps, last_tau, pi_int, inner, keys, sat_steps, work, br, P, sc):
+        """Robots of environment ``e``: held inputs, disturbances, inner loop (PI or torque law), RK4
+        (``FormationCore.step``)."""
         N = q.shape[1]
         dt = sc[S.DT]
         n_sub = int(sc[S.SUBSTEPS])
         tau_max = sc[S.TAU_MAX]
         velmode = sc[S.VELMODE] != 0.0
+        torque_inner = sc[S.INNER] != 0.0
+        fresh = steps[e] == 0
         dist = sc[S.DIST_ON] != 0.0
         dstd = sc[S.DIST_STD]
         pe = _row(P, e)
@@ -327,10 +449,15 @@ if HAVE_NUMBA:
             sat = False
             tau0, tau1 = a0, a1
             iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
-            for _ in range(0 if _ABLATE & ABLATE_DYNAMICS else n_sub):
+            root = P[pe, j, PP.ROOT] != 0.0
+            for k in range(0 if _ABLATE & ABLATE_DYNAMICS else n_sub):
                 if velmode:
-                    tau0, tau1, iv, iw, s_ = pi_velocity_loop(a0, a1, v, w, iv, iw, m, m22, R, r, sc[S.KP], sc[S.KI],
-                                                              dt, tau_max)
+                    if torque_inner:
+                        tau0, tau1, s_ = _torque_inner(e, j, fresh and k == 0, a0, a1, wrap_angle(th), v, w, m, m22, a,
+                                                       R, r, mu1, mu2, mu3, mu4, root, inner, sc)
+                    else:
+                        tau0, tau1, iv, iw, s_ = pi_velocity_loop(a0, a1, v, w, iv, iw, m, m22, R, r, sc[S.KP],
+                                                                  sc[S.KI], dt, tau_max)
                     sat = sat or s_
                 else:
                     sat = sat or abs(tau0) >= tau_max or abs(tau1) >= tau_max
@@ -640,7 +767,7 @@ if HAVE_NUMBA:
     # ------------------------------------------------------------------
     # One environment, and the batch
     # ------------------------------------------------------------------
-    def _kernel_impl(mode, mask, actions, q, vel, ref, t, steps, last_tau, pi_int, keys, done, div_at, sat_steps,
+    def _kernel_impl(mode, mask, actions, q, vel, ref, t, steps, last_tau, pi_int, inner, keys, done, div_at, sat_steps,
                      order, axis, work, cwork, P, parent, sc, ev, turns, circ, ppts, pcum, pdir, walls,
                      obs, reward, fr, br, pose, velo, tauo, tarr, referr, be, cause):
         """The fused kernel. ``mode == 0``: one control sample of every environment
@@ -657,7 +784,7 @@ if HAVE_NUMBA:
                         br[B.SATURATED, e, j] = False
                 else:
                     active = not done[e]
-                    _plant_env(e, actions, q, vel, steps, last_tau, pi_int, keys, sat_steps, work, br, P, sc)
+                    _plant_env(e, actions, q, vel, steps, last_tau, pi_int, inner, keys, sat_steps, work, br, P, sc)
                     _reference_env(e, ref, t, ev, turns, sc)
                     steps[e] += 1
                 nbase, re0, re1, re2 = _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc,
@@ -681,7 +808,7 @@ if HAVE_NUMBA:
 
         Args:
             actions: ``(E, N, 2)`` float64 actions (clipped to the action space here).
-            state: :meth:`FormationCore.kernel_state` (15 arrays, updated in place).
+            state: :meth:`FormationCore.kernel_state` (16 arrays, updated in place).
             params: :meth:`FormationCore.kernel_params` (10 arrays).
             out: ``tuple(FormationCore.new_raw())`` (11 arrays, overwritten).
         """
@@ -694,7 +821,7 @@ if HAVE_NUMBA:
 
 
 #: the compiled functions of this module that the kernel calls (rebuilt by :func:`ablated_serial_kernel`)
-_KERNEL_FUNCTIONS = ("_normals", "_row", "_draw_env", "_turn_rate", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
+_KERNEL_FUNCTIONS = ("_normals", "_row", "_draw_env", "_turn_rate", "_torque_inner", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
                      "_obstacle_edges_env", "_robot_edges_env", "_measure_env", "_outputs_env", "_sense_env",
                      "_finish_env", "_kernel_serial")
 
