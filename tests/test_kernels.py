@@ -44,6 +44,17 @@ CASES = [
     ("paper_scenario1", {"termination.max_speed": 5.3}),  # runaway -> divergence, termination
     ("paper_scenario1", {"formation.separation": 0.3, "termination.on_collision": False}),  # collisions
     ("paper_scenario1", {"noise": False, "disturbance": False, "friction": False}),
+    # the torque inner loops of velocity mode (action.inner_loop), each variant kind once
+    ("rl_followers_nn_rise", {"physics_steps_per_action": 3}),  # NN/RISE, constant alpha, bounded beta, sat, leakage
+    ("paper_scenario1", {"action_mode": "velocity", "physics_steps_per_action": 2, "action.inner_loop": "nn_rise",
+                         "action.inner_params": {"N_h": 3, "kappa_e": 0.1}}),  # printed alpha (||W_dot||), sgn
+    ("paper_scenario1", {"action_mode": "velocity", "physics_steps_per_action": 2, "action.inner_loop": "nn_rise",
+                         "action.inner_variant": "alpha_w_norm"}),  # alpha with ||W||
+    ("paper_scenario1", {"action_mode": "velocity", "physics_steps_per_action": 2, "action.inner_loop": "nn",
+                         "action.inner_variant": "stabilised_high_gain"}),  # [15], anti-windup
+    ("paper_scenario1", {"action_mode": "velocity", "physics_steps_per_action": 2, "action.inner_loop": "nn"}),
+    ("paper_scenario1", {"action_mode": "velocity", "physics_steps_per_action": 2,
+                         "action.inner_loop": "computed_torque", "robot.com_offset": 0.05, "robot.com_inertia": 1.2}),
 ]
 
 
@@ -86,6 +97,9 @@ def test_numba_matches_numpy_reference(scenario, overrides):
             _assert_close(inn[k], inp[k], f"info[{k!r}], step {step}")
     for name in ("q", "vel", "ref_pose", "t", "pi_int", "last_tau", "diverged_at"):
         np.testing.assert_allclose(getattr(cn, name), getattr(cp, name), rtol=RTOL, atol=ATOL, err_msg=name)
+    if cn.inner_layout is not None:  # the torque inner loop's state (W, V, RISE integral, e_c(0); not the scratch)
+        k = cn.inner_layout.sig
+        np.testing.assert_allclose(cn.inner_state[..., :k], cp.inner_state[..., :k], rtol=RTOL, atol=ATOL)
     for name in ("steps", "done", "saturated_steps", "keys"):
         assert np.array_equal(getattr(cn, name), getattr(cp, name)), name
 

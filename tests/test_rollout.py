@@ -94,3 +94,21 @@ def test_supports_names_what_cannot_fuse():
     assert "numpy" in rollout.supports(env_np, controllers.make("nn_rise", env_np, backend="numba"))
     with pytest.raises(ValueError, match="cannot fuse"):
         rollout.run_episode(env, pol, 0, list(env.possible_agents), "L", [])
+
+
+@pytest.mark.parametrize("inner,variant", [("nn_rise", "stabilised_high_gain"), ("nn", "paper"),
+                                           ("computed_torque", "paper")])
+def test_torque_inner_loop_in_the_fused_step(inner, variant):
+    """The velocity-mode torque inner loop (action.inner_loop) runs inside the fused step as in env.step,
+    its state (W, V, RISE integral) included."""
+    overrides = {"action.inner_loop": inner, "action.inner_variant": variant}
+    h_step, h_fused, *_ , env = _pair("rl_followers_nn_rise", "nn_rise", "stabilised_high_gain", max_cycles=150,
+                                      normalize_actions=False, **overrides)
+    inner_fused = env.core.inner_state.copy()
+    assert h_step.ended == "horizon"
+    _assert_same(h_step, h_fused)
+    evaluation.record_episodes(env, controllers.make("nn_rise", env, variant="stabilised_high_gain",
+                                                     backend="numba"), [0], pose_stride=7, fuse=False)
+    lay = env.core.inner_layout
+    k = lay.sig if lay is not None else 0
+    np.testing.assert_array_equal(env.core.inner_state[..., :k], inner_fused[..., :k])
