@@ -36,7 +36,7 @@ follower's own kinematics (eq. 2, the front-point unicycle
   and gives that up).
 
 The first input ``(v_c, ω_c)`` of the plan is held until the next solve and
-tracked by the inner loop: in ``action_mode: velocity`` the env's PI loop, in
+tracked by the inner loop: in ``action_mode: velocity`` the env's (``action.inner_loop``), in
 torque mode the NN/RISE torque law of :class:`.policies.NNRISEPolicy` (eqs.
 (19)-(21), (30), (31), with the switches of ``nn_rise``'s
 ``stabilised_high_gain``): this class *is* that policy with its follower

@@ -39,7 +39,9 @@ One control sample (followers; the root uses (32)-(33) instead of (7)-(10)):
    then reports the divergence in its infos).
 
 In ``action_mode: velocity`` the policy returns the kinematic control
-velocity ``v_c`` instead (clipped), and the env's inner loop tracks it.
+velocity ``v_c`` instead (clipped), and the env's inner loop tracks it
+(``action.inner_loop``: the PI loop, or one of these torque laws run by the
+env at every physics step on the held command, :mod:`rise_formation_env.sim.tracking_laws`).
 """
 
 from __future__ import annotations

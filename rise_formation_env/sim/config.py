@@ -277,7 +277,8 @@ class ActionConfig:
 
     Attributes:
         mode: ``torque`` (wheel torques ``(tau_R, tau_L)`` in N m) or
-            ``velocity`` (commanded ``(v_c, omega_c)``, tracked by a built-in PI loop).
+            ``velocity`` (commanded ``(v_c, omega_c)``, tracked by the built-in inner loop
+            ``inner_loop``: a PI loop by default).
         v_max: bound of ``v_c`` in velocity mode, m/s, > 0.
         omega_max: bound of ``omega_c`` in velocity mode, rad/s, > 0.
         inner_kp: PI proportional gain of the velocity loop, 1/s, > 0
