@@ -251,3 +251,32 @@ def test_law_10_with_the_nn_rise_inner_loop_completes_rl_followers():
     assert n == env.config.sim.max_cycles and not info["F1"]["diverged"]
     half = n // 2
     assert np.all(np.mean(sep[half:], axis=0) < 0.15) and np.all(np.mean(brg[half:], axis=0) < 0.1)
+
+
+def test_evaluate_command_and_shipped_velocity_models_on_the_inner_loop_scenario(tmp_path, capsys):
+    """``rise-formation evaluate --scenario rl_followers_nn_rise`` runs law (10) over the NN/RISE inner loop, and
+    every shipped model folder trained in velocity mode passes its interface check there (same observation
+    and action layouts: the inner loop is not part of a model's interface)."""
+    import glob
+    import json
+    import os
+
+    from rise_formation_env.cli import main
+    from rise_formation_env.learning import model_folders
+
+    js = tmp_path / "r.json"
+    assert main(["evaluate", "--scenario", "rl_followers_nn_rise", "--controller", "nn_rise", "--max-cycles", "100",
+                 "--seeds", "0", "--json", str(js), "--quiet"]) == 0
+    assert "nn_rise [stabilised_high_gain] on rl_followers_nn_rise" in capsys.readouterr().out
+    data = json.loads(js.read_text())
+    assert data["scenario_config"]["action"]["inner_loop"] == "nn_rise"  # the result records the inner loop
+    assert data["completed_seeds"] == [0] and data["diverged"]["count"] == 0
+    env = rfe.parallel_env("rl_followers_nn_rise")
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "baselines", "models")
+    checked = 0
+    for meta_path in sorted(glob.glob(os.path.join(root, "*", "meta.json"))):
+        meta = model_folders.read_meta(os.path.dirname(meta_path))
+        if meta.action_mode == "velocity":
+            model_folders.check_compatible(meta, env)
+            checked += 1
+    assert checked >= 1 or not os.path.isdir(root)
