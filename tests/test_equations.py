@@ -86,6 +86,10 @@ CASES = {
                                                            _u(-1, 1), _u(-1, 1))),
     "reward_terms": (outcomes.reward_terms, lambda: (_u(0, 5), _u(-5, 5), _u(-5, 5), R.uniform(size=N) < .3, _u(1, 30),
                                                      _u(0, 2), _u(0, 1), _u(0, 10))),
+    "error_runaway": (outcomes.error_runaway, lambda: (R.uniform(size=N) < .3, _u(-9, 9), _u(-9, 9), _u(-9, 9),
+                                                       _u(0, 8))),
+    "observation_row": (outcomes.observation_row, lambda: (R.uniform(size=N) < .3, R.uniform(size=N) < .3,
+                                                           *(_u(-5, 5) for _ in range(23)))),
     "divergence_code": (outcomes.divergence_code, lambda: tuple(R.uniform(size=N) < p for p in (.8, .3, .3, .3))),
     "slot_reading": (knn_sensing.slot_reading, lambda: (R.uniform(size=N) < .7, _u(-1, 5), np.cos(t := _u(-4, 4)),
                                                         np.sin(t), *(_u(-1, 1) for _ in range(4)), _u(-4, 4),
@@ -273,3 +277,38 @@ def test_layouts_are_generated_from_their_tables():
 
     assert core.RAW_FLOAT_FIELDS == kernels.FR_FIELDS == layouts.FR.names()
     assert kernels.BR_FIELDS == ("collision", "saturated")
+
+
+def test_observation_row_fills_the_documented_columns():
+    """Each value lands in its field of layouts.OBSERVATION_FIELDS; the root gets no leader values (0, its own
+    heading), only robot 0 the reference error, is_root 1/0."""
+    from rise_formation_env.sim.layouts import OBS
+
+    args = dict(L_m=1.5, psi_m=-0.3, L_d=2.0, psi_d=0.7, v_m=4.9, w_m=0.2, theta=0.1, lv_m=5.1, lw_m=-0.1, ltheta=0.05,
+                ltau_r=12.0, ltau_l=-8.0, s_j=3.5, theta_s=-1.2, e1=0.01, e2=-0.02, e3=0.03, v_r=5.0, w_r=0.4,
+                vd_r=0.0, wd_r=0.05, vdd_r=0.0, wdd_r=-0.01)
+    lay = OBS.slices()
+
+    def row(root, first):
+        r = np.array(outcomes.observation_row(root, first, *args.values()), dtype=float)
+        assert r.shape == (OBS.n,)
+        return {name: r[sl].tolist() for name, sl in lay.items()}
+
+    f = row(False, False)
+    assert f["separation"] == [1.5] and f["bearing"] == [-0.3] and f["separation_d"] == [2.0]
+    assert f["bearing_d"] == [0.7] and f["v"] == [4.9] and f["omega"] == [0.2] and f["theta"] == [0.1]
+    assert f["leader_v"] == [5.1] and f["leader_omega"] == [-0.1] and f["leader_theta"] == [0.05]
+    assert f["leader_tau"] == [12.0, -8.0] and f["obstacle_distance"] == [3.5] and f["obstacle_angle"] == [-1.2]
+    assert f["ref_error"] == [0.0, 0.0, 0.0] and f["ref_velocity"] == [5.0, 0.4]
+    assert f["ref_acceleration"] == [0.0, 0.05] and f["ref_jerk"] == [0.0, -0.01] and f["is_root"] == [0.0]
+    r = row(True, True)
+    assert r["separation"] == [0.0] and r["bearing"] == [0.0] and r["leader_v"] == [0.0] and r["leader_omega"] == [0.0]
+    assert r["leader_theta"] == [0.1] and r["leader_tau"] == [0.0, 0.0] and r["is_root"] == [1.0]
+    assert r["ref_error"] == [0.01, -0.02, 0.03] and r["v"] == [4.9]
+
+
+def test_error_runaway_hand_worked():
+    """The leader's |(e1, e2)| and a follower's |L_d - L| against the limit; NaN does not count."""
+    assert bool(outcomes.error_runaway(True, 3.0, 4.0, 99.0, 4.9)) and not outcomes.error_runaway(True, 3.0, 4.0, 99.0, 5.0)
+    assert bool(outcomes.error_runaway(False, 99.0, 99.0, -2.5, 2.0)) and not outcomes.error_runaway(False, 99.0, 99.0, 1.0, 2.0)
+    assert not outcomes.error_runaway(False, 0.0, 0.0, float("nan"), 2.0)

@@ -25,7 +25,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from ..sim.core import RawStep, info_dict
+from ..sim.core import RawStep, info_dict, info_entries
 from ..sim.layouts import FR
 from ..sim.outcomes import CAUSE_NONE
 from .numeric_infos import numeric_batch_infos
@@ -155,41 +155,22 @@ class InfoBuilder:
         ``controlled``); every value is fresh (nothing aliases the core's buffers)."""
         if not agents:
             return {}
-        c = self.select(raw, 0)
         if self.mode == "numeric":
-            return self._numeric_dicts(raw, c, agents)
-        # one tolist per packed block, then one dict display per agent (the hot path of step())
-        frl = (c.fr if _FR_ORDER is None else c.fr[_FR_ORDER]).T.tolist()
-        brl = c.br.T.tolist()
-        t = float(raw.t[0])
-        diverged = bool(raw.be[0, 0])
+            return self._numeric_dicts(raw, self.select(raw, 0), agents)
+        fr, br, pose, vel, tau, ref_err = self.select(raw, 0)
+        # one tolist per packed block, then one info_entries dict per agent
+        frl = (fr if _FR_ORDER is None else fr[_FR_ORDER]).T.tolist()
+        brl = br.T.tolist()
+        t = raw.t.item(0)  # Python scalars of environment 0 (item: no numpy scalar on the way)
+        diverged = raw.be.item(0)  # be[0, 0]
         cause = self.core.cause_name(raw.cause[0]) if diverged else ""
-        d_at = float(self.core.diverged_at[0])
+        d_at = self.core.diverged_at.item(0)
         d_at = None if d_at != d_at else d_at
-        out = {}
-        for a, (sep, brg, co, cr, rf, re_, rc), (coll, sat), pose, vel, tau, ref_err in zip(
-                agents, frl, brl, c.pose, c.velocity, c.tau, c.ref_error):
-            out[a] = {
-                "t": t,
-                "separation_error": sep,
-                "bearing_error": brg,
-                "ref_error": ref_err,
-                "pose": pose,
-                "velocity": vel,
-                "tau": tau,
-                "clearance": cr if cr < co else co,  # = min(co, cr), also with a NaN
-                "clearance_obstacles": co,
-                "clearance_robots": cr,
-                "collision": coll,
-                "saturated": sat,
-                "diverged": diverged,
-                "divergence_cause": cause,
-                "divergence_time": d_at,
-                "reward_formation": rf,
-                "reward_effort": re_,
-                "reward_collision": rc,
-            }
-        return out
+        entry = info_entries
+        return {a: entry(t, sep, brg, ref_err, pose, vel, tau, cr if cr < co else co,  # = min(co, cr), also with a NaN
+                         co, cr, coll, sat, diverged, cause, d_at, rf, re_, rc)
+                for a, (sep, brg, co, cr, rf, re_, rc), (coll, sat), pose, vel, tau, ref_err in zip(
+                    agents, frl, brl, pose, vel, tau, ref_err)}
 
     def _numeric_dicts(self, raw: RawStep, c: AgentColumns, agents: Sequence[str]) -> dict[str, dict]:
         """Numeric mode of :meth:`agent_dicts`: 0-d / ``(k,)`` numpy values (numeric_infos.py)."""

@@ -15,6 +15,7 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -28,8 +29,12 @@ from ..sim.core import OBS_DIM, OBSERVATION_FIELDS, observation_layout  # noqa: 
 from .face import CoreFace, TrailRendering
 from ..sim.rng import check_seed
 
-_isfinite = np.isfinite
-_all = np.logical_and.reduce
+# step()'s fast path: ndarrays of these dtypes (native float32/float64, compared by identity) and shape
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_SHAPE2 = (2,)
+_ndarray = np.ndarray
+_fsum = math.fsum
+_isfinite = math.isfinite
 
 __all__ = ["FormationParallelEnv", "raw_env", "parallel_env", "env", "validate_action", "real_array"]
 
@@ -322,30 +327,15 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         return obs, infos
 
     def step(self, actions: dict[str, Any]):
-        if not self._reset_called:
-            raise RuntimeError("step() called before reset(); call env.reset(seed=...) first")
-        if not self.agents:
-            named = f" (actions given for finished agents {sorted(actions)})" if isinstance(actions, dict) and actions else ""
-            raise RuntimeError(f"step() called after the episode ended{named}; call env.reset()")
-        if not isinstance(actions, dict):
-            raise TypeError(f"actions: a dict agent -> action, got {type(actions).__name__}")
-        if actions.keys() != self._live:  # slow path only to name what is wrong
-            for a in actions:
-                if a not in self._agent_index:
-                    raise KeyError(f"actions: unknown agent {a!r}; agents are {self.possible_agents}")
-                if a not in self.agents:
-                    raise KeyError(f"actions: agent {a!r} is done; live agents are {self.agents}")
-            missing = [a for a in self.agents if a not in actions]
-            if missing:
-                raise KeyError(f"actions: missing actions for agents {missing}")
+        live = self._live  # the agents as a set: empty before reset() and after the episode's end
+        if type(actions) is not dict or not live or actions.keys() != live:
+            self._check_actions(actions)  # raises naming what is wrong
         act = self._actions
-        row = act[0]
-        idx = self._agent_index
-        xs = [actions[a] for a in self.agents]
-        ndarray = np.ndarray
+        agents = self.agents
+        xs = [actions[a] for a in agents]
         fast = True
-        for x in xs:  # fast path: float ndarrays of shape (2,), finiteness checked at once
-            if type(x) is not ndarray or x.shape != (2,) or x.dtype.kind != "f":
+        for x in xs:  # fast path: float32/float64 ndarrays of shape (2,), finiteness checked at once
+            if type(x) is not _ndarray or x.shape != _SHAPE2 or x.dtype not in _FAST_DTYPES:
                 fast = False
                 break
         if fast:
@@ -353,13 +343,19 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
             if self._rows_in_order:  # one copy of all agents' actions into the robots' rows
                 np.concatenate(xs, out=flat)
             else:
-                for a, x in zip(self.agents, xs):
+                row, idx = act[0], self._agent_index
+                for a, x in zip(agents, xs):
                     row[idx[a]] = x
-            # finiteness before any arithmetic on the values: a product with ±inf would warn
-            # ("invalid value") before the clear error of the reference check below
-            fast = bool(_all(_isfinite(flat)))
+            # finite iff their exact sum is (math.fsum: NaN/inf propagate, no numpy arithmetic that would
+            # warn ahead of the clear error below); an overflowing sum of huge finite actions takes the
+            # reference check too
+            try:
+                fast = _isfinite(_fsum(flat.tolist()))
+            except (OverflowError, ValueError):  # a finite sum beyond the float range, or inf - inf
+                fast = False
         if not fast:  # the reference check, agent by agent, names the first offending agent
-            for a in self.agents:
+            row, idx = act[0], self._agent_index
+            for a in agents:
                 row[idx[a]] = validate_action(a, actions[a])
         if self.action_map.normalized:  # agents' rows: [-1, 1] -> physical (sim/action_map.py)
             act[0, self._ctrl] = self.action_map.to_physical(act[0, self._ctrl])
@@ -368,7 +364,6 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         raw = self.core.step_raw(act)
         if self.render_mode is not None:
             self._record_trail()
-        agents = self.agents
         if self._ctrl_all:  # _agent_obs inlined: one copy of the rows, one row per agent
             obs = dict(zip(agents, raw.obs[0].copy()))
             rewards = dict(zip(agents, raw.reward.tolist()[0]))
@@ -388,6 +383,25 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
+
+    def _check_actions(self, actions: Any) -> None:
+        """The checks of :meth:`step` off its fast path: raises naming what is wrong with ``actions``
+        (before ``reset()``, after the episode's end, not a dict, unknown, finished or missing agents)."""
+        if not self._reset_called:
+            raise RuntimeError("step() called before reset(); call env.reset(seed=...) first")
+        if not self.agents:
+            named = f" (actions given for finished agents {sorted(actions)})" if isinstance(actions, dict) and actions else ""
+            raise RuntimeError(f"step() called after the episode ended{named}; call env.reset()")
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions: a dict agent -> action, got {type(actions).__name__}")
+        for a in actions:
+            if a not in self._agent_index:
+                raise KeyError(f"actions: unknown agent {a!r}; agents are {self.possible_agents}")
+            if a not in self.agents:
+                raise KeyError(f"actions: agent {a!r} is done; live agents are {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"actions: missing actions for agents {missing}")
 
     def finish_raw(self, raw, before: tuple | None = None) -> None:
         """Adopt control samples computed outside :meth:`step` (a fused rollout of

@@ -46,7 +46,7 @@ from .formation import (FormationGraph, build_graph, desired_positions, leader_s
 from .obstacles import ObstacleArrays, circle_positions, circle_velocities, compile_obstacles, nearest_obstacle
 from .reference import ReferenceProfile, compile_reference, reference_rk4
 
-__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "RAW_FLOAT_FIELDS",
+__all__ = ["OBSERVATION_FIELDS", "observation_layout", "FormationCore", "StepResult", "RawStep", "info_entries", "RAW_FLOAT_FIELDS",
            "info_dict",
            "BACKENDS", "default_backend", "MAX_ROBOT_SLOTS", "memory_estimate"]
 
@@ -81,7 +81,6 @@ def observation_layout() -> dict[str, slice]:
 
 
 OBS_DIM = layouts.OBS.n  # the always-present fields; a scenario's width: FormationCore.obs_layout.n
-_LAYOUT = observation_layout()
 
 
 @dataclass
@@ -110,15 +109,43 @@ _FR_CLEARANCE = np.array([_F.CLEARANCE_OBSTACLES, _F.CLEARANCE_ROBOTS])
 _FR_FINITE = np.array([k for k in range(layouts.FR.n) if k not in _FR_CLEARANCE])
 
 
+def info_entries(t, separation_error, bearing_error, ref_error, pose, velocity, tau, clearance, clearance_obstacles,
+                 clearance_robots, collision, saturated, diverged, divergence_cause, divergence_time,
+                 reward_formation, reward_effort, reward_collision) -> dict:
+    """The info keys of a step in their documented order, each the value of its argument: the one place
+    the keys are listed (:func:`info_dict` over arrays; the ParallelEnv's per-agent dicts over scalars,
+    :meth:`rise_formation_env.envs.infos.InfoBuilder.agent_dicts`)."""
+    return {
+        "t": t,
+        "separation_error": separation_error,
+        "bearing_error": bearing_error,
+        "ref_error": ref_error,
+        "pose": pose,
+        "velocity": velocity,
+        "tau": tau,
+        "clearance": clearance,
+        "clearance_obstacles": clearance_obstacles,
+        "clearance_robots": clearance_robots,
+        "collision": collision,
+        "saturated": saturated,
+        "diverged": diverged,
+        "divergence_cause": divergence_cause,
+        "divergence_time": divergence_time,
+        "reward_formation": reward_formation,
+        "reward_effort": reward_effort,
+        "reward_collision": reward_collision,
+    }
+
+
 def info_dict(fr: np.ndarray, br: np.ndarray, *, t, ref_error, pose, velocity, tau, diverged, divergence_cause,
               divergence_time=None) -> dict:
-    """The info keys of a step in their documented order, from its packed blocks.
+    """The info keys of a step in their documented order (:func:`info_entries`), from its packed blocks.
 
     Args:
         fr: ``(FR.n, ...)`` float fields (:data:`.layouts.FR`); br: ``(BR.n, ...)`` bool fields
             (:data:`.layouts.BR`); ``...`` is ``(E, N)``, ``(E, A)`` or ``(A,)`` (the rows are views).
         t, ref_error, pose, velocity, tau, diverged, divergence_cause: the other values, as they are.
-        divergence_time: added after ``divergence_cause`` when given (the faces' infos).
+        divergence_time: kept after ``divergence_cause`` when given (the faces' infos), else left out.
 
     Returns:
         ``t``, ``separation_error``, ``bearing_error``, ``ref_error``, ``pose``, ``velocity``, ``tau``,
@@ -126,27 +153,12 @@ def info_dict(fr: np.ndarray, br: np.ndarray, *, t, ref_error, pose, velocity, t
         ``collision``, ``saturated``, ``diverged``, ``divergence_cause`` [, ``divergence_time``],
         ``reward_formation``, ``reward_effort``, ``reward_collision``.
     """
-    info = {
-        "t": t,
-        "separation_error": fr[_F.SEPARATION_ERROR],
-        "bearing_error": fr[_F.BEARING_ERROR],
-        "ref_error": ref_error,
-        "pose": pose,
-        "velocity": velocity,
-        "tau": tau,
-        "clearance": np.minimum(fr[_F.CLEARANCE_OBSTACLES], fr[_F.CLEARANCE_ROBOTS]),
-        "clearance_obstacles": fr[_F.CLEARANCE_OBSTACLES],
-        "clearance_robots": fr[_F.CLEARANCE_ROBOTS],
-        "collision": br[_B.COLLISION],
-        "saturated": br[_B.SATURATED],
-        "diverged": diverged,
-        "divergence_cause": divergence_cause,
-    }
-    if divergence_time is not None:
-        info["divergence_time"] = divergence_time
-    info["reward_formation"] = fr[_F.REWARD_FORMATION]
-    info["reward_effort"] = fr[_F.REWARD_EFFORT]
-    info["reward_collision"] = fr[_F.REWARD_COLLISION]
+    co, cr = fr[_F.CLEARANCE_OBSTACLES], fr[_F.CLEARANCE_ROBOTS]
+    info = info_entries(t, fr[_F.SEPARATION_ERROR], fr[_F.BEARING_ERROR], ref_error, pose, velocity, tau,
+                        np.minimum(co, cr), co, cr, br[_B.COLLISION], br[_B.SATURATED], diverged, divergence_cause,
+                        divergence_time, fr[_F.REWARD_FORMATION], fr[_F.REWARD_EFFORT], fr[_F.REWARD_COLLISION])
+    if divergence_time is None:
+        del info["divergence_time"]
     return info
 
 
@@ -494,34 +506,21 @@ class FormationCore:
         else:
             v_m, w_m, L_m, psi_m = vel[..., 0], vel[..., 1], L, psi
         refv = self.reference.velocities(self.t)  # (E, 6)
-        obs = np.empty((E, N, self.obs_dim))
-        lay = _LAYOUT
-        obs[..., lay["separation"]] = L_m[..., None]
-        obs[..., lay["bearing"]] = psi_m[..., None]
-        obs[..., lay["separation_d"]] = self.sep_d[..., None]
-        obs[..., lay["bearing_d"]] = self.brg_d[..., None]
-        obs[..., lay["v"]] = v_m[..., None]
-        obs[..., lay["omega"]] = w_m[..., None]
         thw = wrap_angle(th)
-        obs[..., lay["theta"]] = thw[..., None]
-        obs[..., lay["leader_v"]] = np.where(self.is_root, 0.0, v_m[:, self.parent_safe])[..., None]
-        obs[..., lay["leader_omega"]] = np.where(self.is_root, 0.0, w_m[:, self.parent_safe])[..., None]
-        obs[..., lay["leader_theta"]] = np.where(self.is_root, thw, thw[:, self.parent_safe])[..., None]
-        obs[..., lay["leader_tau"]] = np.where(self.is_root[:, None], 0.0, tau[:, self.parent_safe])
-        obs[..., lay["obstacle_distance"]] = near.distance[..., None]
-        obs[..., lay["obstacle_angle"]] = near.angle[..., None]
-        obs[..., lay["ref_error"]] = 0.0
-        obs[:, 0, lay["ref_error"]] = ref_err
-        obs[..., lay["ref_velocity"]] = refv[:, None, 0:2]
-        obs[..., lay["ref_acceleration"]] = refv[:, None, 2:4]
-        obs[..., lay["ref_jerk"]] = refv[:, None, 4:6]
-        obs[..., lay["is_root"]] = self.is_root[:, None]
+        ps, first = self.parent_safe, np.arange(N) == 0
+        row = outcomes.observation_row(self.is_root, first, L_m, psi_m, self.sep_d, self.brg_d, v_m, w_m, thw,
+                                       v_m[:, ps], w_m[:, ps], thw[:, ps], tau[:, ps, 0], tau[:, ps, 1], near.distance,
+                                       near.angle, ref_err[:, None, 0], ref_err[:, None, 1], ref_err[:, None, 2],
+                                       *(refv[:, None, k] for k in range(6)))
+        obs = np.empty((E, N, self.obs_dim))
+        for k, value in enumerate(row):  # the columns of layouts.OBS
+            obs[..., k] = value
         self._sense_extra(obs)
         # reward terms
         tau = np.asarray(tau, dtype=np.float64)
         collided = near.collision
         rw = cfg.reward
-        form = outcomes.formation_error(np.arange(N) == 0, ref_err[:, None, 0], ref_err[:, None, 1], ref_err[:, None, 2],
+        form = outcomes.formation_error(first, ref_err[:, None, 0], ref_err[:, None, 1], ref_err[:, None, 2],
                                         sep_err, brg_err)
         r_form, r_effort, r_coll = outcomes.reward_terms(form, tau[..., 0], tau[..., 1], collided, self.tau_max**2,
                                                          rw.formation, rw.effort, rw.collision)
@@ -532,8 +531,7 @@ class FormationCore:
         runaway_v = np.any(np.abs(vel[..., 0]) > tc.max_speed, axis=-1)
         runaway_w = np.any(np.abs(vel[..., 1]) > tc.max_omega, axis=-1)
         scale = outcomes.divergence_scale(tc.max_error_factor, self.is_root, self.sep_d)
-        runaway_e = (np.any(np.abs(sep_err) > scale, axis=-1)
-                     | (np.sqrt(ref_err[:, 0] * ref_err[:, 0] + ref_err[:, 1] * ref_err[:, 1]) > scale[..., 0]))
+        runaway_e = np.any(outcomes.error_runaway(first, ref_err[:, None, 0], ref_err[:, None, 1], sep_err, scale), axis=-1)
         cause = outcomes.divergence_code(finite, runaway_v, runaway_w, runaway_e)
         diverged = (cause != outcomes.CAUSE_NONE) & active
         newly = diverged & np.isnan(self.diverged_at)
@@ -581,8 +579,8 @@ class FormationCore:
     def _end_step(self, out: RawStep) -> None:
         """The end of every step (:meth:`step_raw`, :meth:`finish_raw`): diverged environments keep their
         last finite state (:meth:`_hold_last_finite`); this step's outputs are the next one's last finite state."""
-        be0 = out.be[0]
-        if be0[0] if self._single else be0.any():  # some environment diverged: rare, never the hot path
+        be = out.be
+        if be.item(0) if self._single else be[0].any():  # some environment diverged: rare, never the hot path
             self._hold_last_finite(out)
         self._finite_ref = (out.pose, out.velocity, out.fr)  # fresh arrays: a reference, no copy
         self._finite_overlay = []

@@ -1,9 +1,14 @@
-"""What a step yields besides the state: named reward terms and the divergence test, written once.
+"""What a step yields besides the state: the observation row, named reward terms and the divergence
+test, written once.
 
 The numpy backend (:class:`~rise_formation_env.sim.core.FormationCore`) calls
 the :func:`~rise_formation_env.sim.elementwise.jitable` functions below on
 ``(E, N)`` arrays, the compiled step (:mod:`.step_kernel`) on the scalars of one
 robot or environment.
+
+Observation: :func:`observation_row` puts one robot's measured and broadcast values in the order of
+:data:`.layouts.OBSERVATION_FIELDS` (the root's leader fields and a follower's reference error are
+the constants the table documents).
 
 Rewards (per robot, every control sample)::
 
@@ -30,7 +35,8 @@ import numpy as np
 from .elementwise import jitable, select
 
 __all__ = ["CAUSE_NONE", "CAUSE_NONFINITE", "CAUSE_SPEED", "CAUSE_OMEGA", "CAUSE_ERROR", "DIVERGENCE_CAUSES",
-           "cause_texts", "divergence_code", "divergence_scale", "formation_error", "reward_terms"]
+           "cause_texts", "divergence_code", "divergence_scale", "error_runaway", "formation_error", "observation_row",
+           "reward_terms"]
 
 #: divergence cause codes (``RawStep.cause``; 0: not diverged)
 CAUSE_NONE, CAUSE_NONFINITE, CAUSE_SPEED, CAUSE_OMEGA, CAUSE_ERROR = 0, 1, 2, 3, 4
@@ -63,6 +69,14 @@ def divergence_code(finite, speed, omega, error):
                   CAUSE_NONFINITE)
 
 
+@jitable
+def error_runaway(leader, e1, e2, sep_err, scale):
+    """The formation-error test of :func:`divergence_code` for one robot: the ``leader``'s ``|(e_1, e_2)|``
+    of (32), a follower's ``|L_d - L|`` (m), beyond its :func:`divergence_scale` ``scale``. Element-wise; a NaN
+    error does not count (the finiteness test names it)."""
+    return select(leader, np.sqrt(e1 * e1 + e2 * e2), np.abs(sep_err)) > scale
+
+
 def divergence_scale(max_error_factor: float, is_root: np.ndarray, sep_d: np.ndarray) -> np.ndarray:
     """The formation-error divergence limit of every robot, ``(..., N)`` (m).
 
@@ -89,3 +103,27 @@ def reward_terms(form, tau_r, tau_l, collided, tau_max_sq, w_f, w_e, w_c):
     (``form`` = :func:`formation_error`); the reward is their sum. Element-wise."""
     effort = (tau_r * tau_r + tau_l * tau_l) / tau_max_sq
     return -w_f * form, -w_e * effort, -w_c * select(collided, 1.0, 0.0)
+
+
+@jitable
+def observation_row(root, first, L_m, psi_m, L_d, psi_d, v_m, w_m, theta, lv_m, lw_m, ltheta, ltau_r, ltau_l, s_j,
+                    theta_s, e1, e2, e3, v_r, w_r, vd_r, wd_r, vdd_r, wdd_r):
+    """One robot's observation: the 24 fields of :data:`.layouts.OBSERVATION_FIELDS`, in that order.
+
+    Args (element-wise, any broadcastable shapes): ``root`` (the formation leader) and ``first`` (robot 0,
+    whose row carries the reference error) flags; the measured separation and bearing ``L_m``, ``psi_m``
+    to the own leader (eqs. 5-6, noisy; replaced by 0 for the root), the desired ``L_d``, ``psi_d``; the
+    own measured ``v_m``, ``w_m`` and wrapped heading ``theta``; the leader's broadcast ``lv_m``, ``lw_m``,
+    ``ltheta`` and last torques ``ltau_r``, ``ltau_l`` (Remark 3; replaced by 0, and by the own heading,
+    for the root); the sensed obstacle ``s_j``, ``theta_s``; the leader's error ``(e1, e2, e3)`` to the
+    virtual reference (32) (0 in the other rows); the reference's ``(v_r, w_r)`` and their first and
+    second derivatives.
+
+    Returns:
+        a tuple of the 24 values (float), ``separation`` ... ``is_root``.
+    """
+    return (select(root, 0.0, L_m), select(root, 0.0, psi_m), L_d, psi_d, v_m, w_m, theta,
+            select(root, 0.0, lv_m), select(root, 0.0, lw_m), select(root, theta, ltheta),
+            select(root, 0.0, ltau_r), select(root, 0.0, ltau_l), s_j, theta_s,
+            select(first, e1, 0.0), select(first, e2, 0.0), select(first, e3, 0.0),
+            v_r, w_r, vd_r, wd_r, vdd_r, wdd_r, select(root, 1.0, 0.0))

@@ -70,7 +70,7 @@ from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
 from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
 from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
-from .outcomes import divergence_code, formation_error, reward_terms
+from .outcomes import divergence_code, error_runaway, formation_error, observation_row, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
 from .rng import mix, normal_pair, stream_base, uniform_at
 
@@ -111,8 +111,8 @@ FR_FIELDS = layouts.FR.names()
 BR_FIELDS = layouts.BR.names()
 
 # column offsets (namedtuples of ints: numba compile-time constants)
-S, PP, EVC, CC, W, O, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
-                              layouts.OBS.at, layouts.FR.at, layouts.BR.at)
+S, PP, EVC, CC, W, F, B = (layouts.SC.at, layouts.P.at, layouts.EV.at, layouts.CIRC.at, layouts.WORK.at,
+                           layouts.FR.at, layouts.BR.at)
 #: the observation columns the kernel writes (and keeps finite); optional fields after them are written by
 #: their own pass after the kernel (``layouts.OPTIONAL_OBSERVATION_FIELDS``)
 OBS_BASE = layouts.OBS.n
@@ -523,7 +523,7 @@ if HAVE_NUMBA:
         finite = True
         run_v = False
         run_w = False
-        run_e = math.sqrt(re0 * re0 + re1 * re1) > P[pe, 0, PP.SCALE]
+        run_e = False
         rows_ok = True
         for j in range(N):
             root = P[pe, j, PP.ROOT] != 0.0
@@ -544,25 +544,17 @@ if HAVE_NUMBA:
             if noise and not root:  # sensor noise on L and Psi (drawn by _draw_env)
                 L_m, psi_m = L + sc[S.NS] * work[e, j, W.Z + 4], psi + sc[S.NB] * work[e, j, W.Z + 5]
             if not (_ABLATE & ABLATE_OBSERVATION):
-                obs[e, j, O.SEPARATION], obs[e, j, O.BEARING] = L_m, psi_m
-                obs[e, j, O.SEPARATION_D], obs[e, j, O.BEARING_D] = P[pe, j, PP.SEP], P[pe, j, PP.BRG]
-                obs[e, j, O.V], obs[e, j, O.OMEGA], obs[e, j, O.THETA] = work[e, j, W.VM], work[e, j, W.WM], work[e, j, W.THW]
-                if root:
-                    obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA], obs[e, j, O.LEADER_THETA] = 0.0, 0.0, work[e, j, W.THW]
-                    obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = 0.0, 0.0
-                else:
-                    obs[e, j, O.LEADER_V], obs[e, j, O.LEADER_OMEGA] = work[e, pj, W.VM], work[e, pj, W.WM]
-                    obs[e, j, O.LEADER_THETA] = work[e, pj, W.THW]
-                    obs[e, j, O.LEADER_TAU], obs[e, j, O.LEADER_TAU + 1] = work[e, pj, W.TAU], work[e, pj, W.TAU + 1]
-                obs[e, j, O.OBSTACLE_DISTANCE], obs[e, j, O.OBSTACLE_ANGLE] = s_j, ang
-                if j == 0:
-                    obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = re0, re1, re2
-                else:
-                    obs[e, j, O.REF_ERROR], obs[e, j, O.REF_ERROR + 1], obs[e, j, O.REF_ERROR + 2] = 0.0, 0.0, 0.0
-                obs[e, j, O.REF_VELOCITY], obs[e, j, O.REF_VELOCITY + 1] = v_r, w_r
-                obs[e, j, O.REF_ACCELERATION], obs[e, j, O.REF_ACCELERATION + 1] = 0.0, wd_r
-                obs[e, j, O.REF_JERK], obs[e, j, O.REF_JERK + 1] = 0.0, wdd_r
-                obs[e, j, O.IS_ROOT] = P[pe, j, PP.ROOT]
+                # the 24 columns of layouts.OBS, unpacked at constant indices (straight stores)
+                (obs[e, j, 0], obs[e, j, 1], obs[e, j, 2], obs[e, j, 3], obs[e, j, 4], obs[e, j, 5], obs[e, j, 6],
+                 obs[e, j, 7], obs[e, j, 8], obs[e, j, 9], obs[e, j, 10], obs[e, j, 11], obs[e, j, 12], obs[e, j, 13],
+                 obs[e, j, 14], obs[e, j, 15], obs[e, j, 16], obs[e, j, 17], obs[e, j, 18], obs[e, j, 19], obs[e, j, 20],
+                 obs[e, j, 21], obs[e, j, 22], obs[e, j, 23]) = observation_row(
+                    root, j == 0, L_m, psi_m, P[pe, j, PP.SEP], P[pe, j, PP.BRG], work[e, j, W.VM], work[e, j, W.WM],
+                    work[e, j, W.THW], work[e, pj, W.VM], work[e, pj, W.WM], work[e, pj, W.THW], work[e, pj, W.TAU],
+                    work[e, pj, W.TAU + 1], s_j, ang, re0, re1, re2, v_r, w_r, 0.0, wd_r, 0.0, wdd_r)
+                for k in range(OBS_BASE):
+                    if not math.isfinite(obs[e, j, k]):
+                        rows_ok = False
             rf, re_, rc = 0.0, 0.0, 0.0
             t0_, t1_ = work[e, j, W.TAU], work[e, j, W.TAU + 1]
             if not (_ABLATE & ABLATE_REWARDS):
@@ -585,11 +577,7 @@ if HAVE_NUMBA:
                                      and math.isfinite(vel[e, j, 0]) and math.isfinite(vel[e, j, 1]))
                 run_v = run_v or abs(vel[e, j, 0]) > sc[S.MAX_V]
                 run_w = run_w or abs(vel[e, j, 1]) > sc[S.MAX_W]
-                run_e = run_e or abs(sep_err) > P[pe, j, PP.SCALE]
-            if not (_ABLATE & ABLATE_OBSERVATION):
-                for k in range(OBS_BASE):
-                    if not math.isfinite(obs[e, j, k]):
-                        rows_ok = False
+                run_e = run_e or error_runaway(j == 0, re0, re1, sep_err, P[pe, j, PP.SCALE])
         return any_coll, finite, run_v, run_w, run_e, rows_ok
 
     @_stage
