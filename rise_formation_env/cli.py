@@ -524,7 +524,7 @@ def _version() -> str:
         return __version__
 
 
-_EVALUATE_EXAMPLES = """examples:
+_EVALUATE_EXAMPLES = """\
   rise-formation evaluate --scenario paper_scenario1 --controller nn_rise --variant stabilised --seeds 0-7 --paper
   rise-formation evaluate --scenario paper_scenario2 --controller nn_rise --variant stabilised \\
       --obstacles moving --seeds 0-3 --json out/moving.json --plot out/moving.png
@@ -532,26 +532,93 @@ _EVALUATE_EXAMPLES = """examples:
       --param alpha0=10 --max-cycles 5000
 """
 
-_REPRODUCE_EXAMPLES = """examples:
+_REPRODUCE_EXAMPLES = """\
   rise-formation reproduce --out reproduce_out                 # the full plan (minutes; see docs/reproduction.md)
   rise-formation reproduce --quick --out check_out             # one-minute check that an install works
   rise-formation reproduce --seeds-i 0-3 --seeds-ii 0-1 --out quick_out
   rise-formation reproduce --max-cycles 300 --out smoke_out   # smoke test: every episode cut to 0.3 s
 """
 
-_LIST_EXAMPLES = """examples:
+_LIST_EXAMPLES = """\
   rise-formation list
   python -c "import rise_formation_env as rfe; print(rfe.available_scenarios())"
 """
 
+#: each subcommand's one-line summary (the command list), the description of its help page and its examples
+#: (shown after its options under ``examples:``), for :func:`_subcommand`
+_SUBCOMMANDS = {
+    "evaluate": (
+        "evaluate one controller on one scenario (Table II metrics)",
+        "Evaluate one controller on one scenario over some seeds and print a table\n"
+        "like Table II (errors from the true geometry), with the verdict the\n"
+        "reproduction report applies to such a run.",
+        _EVALUATE_EXAMPLES,
+    ),
+    "reproduce": (
+        "re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report",
+        "Re-run the paper's Section IV (Scenario I and II, printed and stabilised\n"
+        "laws, NN [15], computed torque): tables beside Table II, figures like\n"
+        "Figs. 5-7, reproduce.json and the reproduction report.",
+        _REPRODUCE_EXAMPLES,
+    ),
+    "sweep": (
+        "a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
+        "Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
+        "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
+        "from it (rise_formation_env.bench.sweep).",
+        "  rise-formation sweep configs/sweeps/example.yaml --out sweep_out/local\n"
+        "  rise-formation sweep configs/sweeps/example.yaml --engine ray --out sweep_out/ray\n"
+        "  rise-formation sweep configs/sweeps/example.yaml --engine ray --address HEAD_IP:6379",
+    ),
+    "tune": (
+        "tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
+        "Optuna TPE over a controller's gains; objective = mean separation + mean\n"
+        "bearing error over the followers, diverged/colliding trials penalised\n"
+        "(rise_formation_env.bench.tune). Writes best.json, trials.csv and tune.png.",
+        "  rise-formation tune --controller nn_rise --variant stabilised "
+        "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
+        "--trials 30 --max-cycles 20000 --out tune_out\n"
+        "  rise-formation tune --report docs/tuning.md",
+    ),
+    "stress": (
+        "obstacle stress suite: generated layouts by family and speed",
+        "Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.bench.stress):\n"
+        "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
+        "stalls (formation error > 5 L_d) and least clearances; optional JSON and heatmap.",
+        "  rise-formation stress --controller nn_rise --variant stabilised_high_gain "
+        "--layouts 2 --plot stress.png\n"
+        "  rise-formation stress --controller computed_torque --variant stabilised "
+        "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json",
+    ),
+    "replay": (
+        "a self-contained HTML replay page of an evaluate --json ... --record result",
+    ),
+    "demos": (
+        "expert rollouts of a controller as a Minari dataset (the 'demos' extra)",
+        "Roll out a reference controller and export the episodes as a Minari dataset\n"
+        "(one episode per rollout and agent; rise_formation_env.learning.imitation).",
+        "  rise-formation demos --episodes 10 --out demos\n"
+        "  rise-formation demos --controller nn_rise --variant stabilised_high_gain "
+        "--episodes 20 \\\n      --action-noise 0.2 0.2 --out demos\n"
+        "  MINARI_DATASETS_PATH=demos python -c \"import minari; print(minari.list_local_datasets())\"",
+    ),
+    "list": (
+        "scenarios, controllers and variants",
+        "List the shipped scenarios and the controllers with their variants.", _LIST_EXAMPLES,
+    ),
+}
+
+
+def _subcommand(sub, name: str):
+    """The parser of subcommand ``name`` with its texts from :data:`_SUBCOMMANDS`."""
+    summary, description, examples = (_SUBCOMMANDS[name] + (None, None))[:3]
+    return sub.add_parser(name, help=summary, description=description, formatter_class=_HelpFormatter,
+                          epilog="examples:\n" + examples if examples else None)
+
 
 def _add_evaluate_parser(sub) -> None:
     """The ``evaluate`` subcommand (one controller on one scenario)."""
-    e = sub.add_parser("evaluate", help="evaluate one controller on one scenario (Table II metrics)",
-                       description="Evaluate one controller on one scenario over some seeds and print a table\n"
-                                   "like Table II (errors from the true geometry), with the verdict the\n"
-                                   "reproduction report applies to such a run.",
-                       formatter_class=_HelpFormatter, epilog=_EVALUATE_EXAMPLES)
+    e = _subcommand(sub, "evaluate")
     e.add_argument("--scenario", default="paper_scenario1", help="scenario name (see 'list') or YAML path")
     e.add_argument("--controller", default="nn_rise", help="controller: nn_rise, nn or computed_torque")
     e.add_argument("--policy", default=None, metavar="MODEL_DIR",
@@ -599,11 +666,7 @@ def _add_evaluate_parser(sub) -> None:
 
 def _add_reproduce_parser(sub) -> None:
     """The ``reproduce`` subcommand (Section IV re-run)."""
-    r = sub.add_parser("reproduce", help="re-run Section IV: tables vs Table II, Figs. 5-7, JSON, report",
-                       description="Re-run the paper's Section IV (Scenario I and II, printed and stabilised\n"
-                                   "laws, NN [15], computed torque): tables beside Table II, figures like\n"
-                                   "Figs. 5-7, reproduce.json and the reproduction report.",
-                       formatter_class=_HelpFormatter, epilog=_REPRODUCE_EXAMPLES)
+    r = _subcommand(sub, "reproduce")
     r.add_argument("--out", default="reproduce_out", help="output folder")
     r.add_argument("--report", default=None, metavar="PATH", help="report path (default: OUT/reproduction.md)")
     from .report.reproduce import DEFAULT_SEEDS_I, DEFAULT_SEEDS_II
@@ -628,14 +691,7 @@ def _add_reproduce_parser(sub) -> None:
 
 def _add_sweep_parser(sub) -> None:
     """The ``sweep`` subcommand (a sweep file's grid)."""
-    w = sub.add_parser("sweep", help="a grid of evaluations (SWEEP.yaml) on local cores or Ray; resumable",
-                       description="Run a sweep file's cells (one evaluate call each) on this machine's cores or\n"
-                                   "as Ray tasks; lines stream into OUT/results.jsonl and a stopped sweep resumes\n"
-                                   "from it (rise_formation_env.bench.sweep).",
-                       formatter_class=_HelpFormatter,
-                       epilog="examples:\n  rise-formation sweep configs/sweeps/example.yaml --out sweep_out/local\n"
-                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --out sweep_out/ray\n"
-                              "  rise-formation sweep configs/sweeps/example.yaml --engine ray --address HEAD_IP:6379")
+    w = _subcommand(sub, "sweep")
     w.add_argument("spec", metavar="SWEEP.yaml", help="sweep file (rise_formation_env.bench.sweep.SweepSpec)")
     w.add_argument("--out", default=None, help="output folder (default: sweep_out/NAME); the same folder resumes")
     _add_engine_options(w)
@@ -645,15 +701,7 @@ def _add_sweep_parser(sub) -> None:
 
 def _add_tune_parser(sub) -> None:
     """The ``tune`` subcommand (gain tuning)."""
-    t = sub.add_parser("tune", help="tune controller gains with Optuna (TPE) on local cores or Ray (extra 'tune')",
-                       description="Optuna TPE over a controller's gains; objective = mean separation + mean\n"
-                                   "bearing error over the followers, diverged/colliding trials penalised\n"
-                                   "(rise_formation_env.bench.tune). Writes best.json, trials.csv and tune.png.",
-                       formatter_class=_HelpFormatter,
-                       epilog="examples:\n  rise-formation tune --controller nn_rise --variant stabilised "
-                              "--scenario paper_scenario1 \\\n      --params k_s=10:500:log,beta2=1:60:log "
-                              "--trials 30 --max-cycles 20000 --out tune_out\n"
-                              "  rise-formation tune --report docs/tuning.md")
+    t = _subcommand(sub, "tune")
     _add_controller_options(t, param_help="fixed controller parameter")
     t.add_argument("--scenario", default=None, help="scenario name or YAML path")
     t.add_argument("--params", default=None, metavar="NAME=LOW:HIGH[:log][:int],...", help="the tuned gains")
@@ -672,15 +720,7 @@ def _add_tune_parser(sub) -> None:
 
 def _add_stress_parser(sub) -> None:
     """The ``stress`` subcommand (the obstacle stress suite)."""
-    st = sub.add_parser("stress", help="obstacle stress suite: generated layouts by family and speed",
-                        description="Evaluate a controller on seeded procedural obstacle layouts (rise_formation_env.bench.stress):\n"
-                                    "per family and speed, layouts collision- AND divergence-free over all seeds,\n"
-                                    "stalls (formation error > 5 L_d) and least clearances; optional JSON and heatmap.",
-                        formatter_class=_HelpFormatter,
-                        epilog="examples:\n  rise-formation stress --controller nn_rise --variant stabilised_high_gain "
-                               "--layouts 2 --plot stress.png\n"
-                               "  rise-formation stress --controller computed_torque --variant stabilised "
-                               "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json")
+    st = _subcommand(sub, "stress")
     _add_controller_options(st, required=True, variant="paper", param_help="controller parameter")
     st.add_argument("--families", default=None, help="comma-separated families (default: all)")
     st.add_argument("--speeds", default="1,2,3,5", help="reference speeds, m/s")
@@ -702,7 +742,7 @@ def _add_stress_parser(sub) -> None:
 
 def _add_replay_parser(sub) -> None:
     """The ``replay`` subcommand (the HTML replay page)."""
-    rp = sub.add_parser("replay", help="a self-contained HTML replay page of an evaluate --json ... --record result")
+    rp = _subcommand(sub, "replay")
     rp.add_argument("run", metavar="RUN.json", help="result of rise-formation evaluate --json RUN.json --record")
     rp.add_argument("--out", default="replay.html", help="output HTML file (default replay.html)")
     rp.add_argument("--title", default=None, help="page title (default: controller, variant, scenario)")
@@ -710,14 +750,7 @@ def _add_replay_parser(sub) -> None:
 
 def _add_demos_parser(sub) -> None:
     """The ``demos`` subcommand (expert demonstrations)."""
-    dm = sub.add_parser("demos", help="expert rollouts of a controller as a Minari dataset (the 'demos' extra)",
-                        description="Roll out a reference controller and export the episodes as a Minari dataset\n"
-                                    "(one episode per rollout and agent; rise_formation_env.learning.imitation).",
-                        formatter_class=_HelpFormatter,
-                        epilog="examples:\n  rise-formation demos --episodes 10 --out demos\n"
-                               "  rise-formation demos --controller nn_rise --variant stabilised_high_gain "
-                               "--episodes 20 \\\n      --action-noise 0.2 0.2 --out demos\n"
-                               "  MINARI_DATASETS_PATH=demos python -c \"import minari; print(minari.list_local_datasets())\"")
+    dm = _subcommand(sub, "demos")
     dm.add_argument("--controller", default="nn_rise", help="the expert: nn_rise, nn or computed_torque")
     dm.add_argument("--variant", default="stabilised_high_gain", help="its variant (default stabilised_high_gain)")
     dm.add_argument("--scenario", default="rl_followers", help="scenario (default rl_followers)")
@@ -735,9 +768,7 @@ def _add_demos_parser(sub) -> None:
 
 def _add_list_parser(sub) -> None:
     """The ``list`` subcommand (the listing)."""
-    sub.add_parser("list", help="scenarios, controllers and variants",
-                   description="List the shipped scenarios and the controllers with their variants.",
-                   formatter_class=_HelpFormatter, epilog=_LIST_EXAMPLES)
+    _subcommand(sub, "list")
 
 
 def build_parser() -> argparse.ArgumentParser:
