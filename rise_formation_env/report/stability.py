@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import astuple, dataclass
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ import numpy as np
 from ..controllers import laws
 
 __all__ = [
+    "HeadingLoop",
     "heading_loop_matrix",
     "heading_loop_poles",
     "critical_alpha",
@@ -47,22 +49,30 @@ __all__ = [
 ]
 
 
-def heading_loop_matrix(
-    alpha: float,
-    k_s: float = 35.0,
-    v_i: float = 5.0,
-    d: float = 0.4,
-    k2: float = 5.0,
-    k3: float = 16.5,
-    M22: float = 2.2,
-) -> np.ndarray:
+@dataclass(frozen=True)
+class HeadingLoop:
+    """The linearisation point and gains of the follower heading loop (the Section IV values):
+    the NN/RISE gain ``k_s``, the leader speed ``v_i`` (m/s), the front-point offset ``d`` (m), the
+    kinematic gains ``k2``, ``k3`` of (10) and the inertia entry ``M̄_22`` (kg m^2) of (3)."""
+
+    k_s: float = 35.0
+    v_i: float = 5.0
+    d: float = 0.4
+    k2: float = 5.0
+    k3: float = 16.5
+    M22: float = 2.2
+
+
+def heading_loop_matrix(alpha: float, **loop: float) -> np.ndarray:
     """State matrix of the linearised follower heading loop (straight leader).
 
     State ``x = (e_2, θ_j, θ_jr, ω_j, z)`` with the leader heading 0, ``ω_i = 0``:
     ``ė_2 = -v_i θ_j - d ω_j`` (9), ``θ̇_jr = (-v_i θ_jr + k2 e_2)/d`` (8),
     ``ω_c = (-v_i θ_jr + k2 e_2 + k3 (θ_jr - θ_j))/d`` (10),
-    ``M̄_22 ω̇_j = (k_s+1)(ω_c - ω_j) + z``, ``ż = (k_s+1) α (ω_c - ω_j)`` (21).
+    ``M̄_22 ω̇_j = (k_s+1)(ω_c - ω_j) + z``, ``ż = (k_s+1) α (ω_c - ω_j)`` (21);
+    ``loop``: fields of :class:`HeadingLoop` that differ from the Section IV values.
     """
+    k_s, v_i, d, k2, k3, M22 = astuple(HeadingLoop(**loop))
     kp, ki = k_s + 1.0, (k_s + 1.0) * alpha
     # rows: de2, dth, dthr, dw, dz ; columns: e2, th, thr, w, z
     wc = np.array([k2 / d, -k3 / d, (k3 - v_i) / d, 0.0, 0.0])
@@ -94,16 +104,7 @@ def _expm(M: np.ndarray) -> np.ndarray:
     return E
 
 
-def sampled_heading_loop_matrix(
-    alpha: float,
-    dt: float = 0.001,
-    k_s: float = 35.0,
-    v_i: float = 5.0,
-    d: float = 0.4,
-    k2: float = 5.0,
-    k3: float = 16.5,
-    M22: float = 2.2,
-) -> np.ndarray:
+def sampled_heading_loop_matrix(alpha: float, dt: float = 0.001, **loop: float) -> np.ndarray:
     """Transition matrix over one control step ``dt`` (s) of the heading loop of
     :func:`heading_loop_matrix` as the simulation runs it.
 
@@ -113,8 +114,9 @@ def sampled_heading_loop_matrix(
     controller computes ``ω_c`` (10) and ``τ̄_2 = (k_s+1)(ω_c - ω_j) + z`` from
     the sampled state and integrates ``θ_jr`` (8) and the RISE integral
     ``z`` (21) by forward Euler, as the policies do. Stable iff every
-    eigenvalue lies inside the unit circle.
+    eigenvalue lies inside the unit circle. ``loop`` as in :func:`heading_loop_matrix`.
     """
+    k_s, v_i, d, k2, k3, M22 = astuple(HeadingLoop(**loop))
     kp, ki = k_s + 1.0, (k_s + 1.0) * alpha
     Ap = np.array([[0.0, -v_i, -d], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
     Bp = np.array([0.0, 0.0, 1.0 / M22])
