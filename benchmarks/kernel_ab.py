@@ -24,10 +24,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from alternated import finish, parse_or_work, worker_round  # noqa: E402
 
 SCENARIO = "paper_scenario2"
 
@@ -97,15 +99,11 @@ def main(argv=None) -> int:
     p.add_argument("--envs", default="1,1024,4096")
     p.add_argument("--seconds", type=float, default=2.0, help="CPU seconds per row and process (default 2)")
     p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--json", default=None, metavar="PATH")
-    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.worker:
-        print(json.dumps(_worker(json.loads(args.worker))))
+    args = parse_or_work(p, argv, _worker)
+    if args is None:
         return 0
     if not args.against:
         p.error("--against REV is required")
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from throughput import _extract_revision
 
     envs = [int(x) for x in args.envs.split(",")]
@@ -121,12 +119,10 @@ def main(argv=None) -> int:
             if tree:
                 env["PYTHONPATH"] = tree + os.pathsep + env.get("PYTHONPATH", "")
                 env["NUMBA_CACHE_DIR"] = cache
-            print(f"  round {r + 1}: {which} ...", file=sys.stderr, flush=True)
-            cp = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", spec], env=env,
-                                capture_output=True, text=True, timeout=1800)
-            if cp.returncode != 0:
-                raise SystemExit(f"{which}: {cp.stderr.strip()[-1500:]}")
-            runs[which].append(json.loads(cp.stdout.strip().splitlines()[-1]))
+            out, err = worker_round(__file__, spec, f"round {r + 1}: {which}", env, timeout=1800)
+            if out is None:
+                raise SystemExit(f"{which}: {err[-1500:]}")
+            runs[which].append(out)
     lines = [f"{'row':16s} {'now (CPU ns/env-step)':>22s} {'@ ' + args.against:>16s} {'now/REV speed':>14s}"]
     res = {"rows": {}, "runs": runs}
     for E in envs:
@@ -137,13 +133,7 @@ def main(argv=None) -> int:
             lines.append(f"{key[:-3] + ' ' + str(E):16s} {a:>22,.0f} {b:>16,.0f} {b / a:>14.3f}")
     lines.append(f"best of {args.repeat} alternated processes each; load average before {load0:.2f}, after "
                  f"{os.getloadavg()[0]:.2f}")
-    res["loadavg"] = [load0, os.getloadavg()[0]]
-    print("\n".join(lines))
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=1)
-    return 0
+    return finish(lines, res, args.json, load0)
 
 
 if __name__ == "__main__":

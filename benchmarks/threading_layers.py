@@ -29,10 +29,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import threading
 import time
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from alternated import finish, parse_or_work, worker_round  # noqa: E402
 
 SCENARIO = "paper_scenario2"
 LAYERS = ("tbb", "workqueue")
@@ -134,11 +136,8 @@ def main(argv=None) -> int:
     p.add_argument("--seconds", type=float, default=2.0, help="measuring time per row and process (default 2)")
     p.add_argument("--repeat", type=int, default=2, help="alternate the layers this many times (default 2)")
     p.add_argument("--envs", default="1024,4096", help="batch sizes of the one-thread rows")
-    p.add_argument("--json", default=None, metavar="PATH")
-    p.add_argument("--worker", default=None, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.worker:
-        print(json.dumps(_worker(json.loads(args.worker))))
+    args = parse_or_work(p, argv, _worker)
+    if args is None:
         return 0
     envs = [int(x) for x in args.envs.split(",")]
     spec = json.dumps({"envs": envs, "seconds": args.seconds})
@@ -147,14 +146,12 @@ def main(argv=None) -> int:
     for r in range(args.repeat):
         for layer in LAYERS:
             env = dict(os.environ, NUMBA_THREADING_LAYER=layer)
-            print(f"  round {r + 1}: {layer} ...", file=sys.stderr, flush=True)
-            cp = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", spec], env=env,
-                                capture_output=True, text=True, timeout=900)
-            if cp.returncode != 0:
-                if layer == "tbb" and "TBB" in cp.stderr:
+            out, err = worker_round(__file__, spec, f"round {r + 1}: {layer}", env, timeout=900)
+            if out is None:
+                if layer == "tbb" and "TBB" in err:
                     raise SystemExit("tbb: numba cannot load TBB here (pip install tbb: numba needs >= 2021.6)")
-                raise SystemExit(f"{layer}: exit {cp.returncode}: {cp.stderr.strip().splitlines()[-1:]}")
-            runs[layer].append(json.loads(cp.stdout.strip().splitlines()[-1]))
+                raise SystemExit(f"{layer}: {err.splitlines()[-1:]}")
+            runs[layer].append(out)
     rows = [f"single_{E}" for E in envs] + ["two_threads_128"]
     labels = {f"single_{E}": f"1 thread, {E} envs, prange" for E in envs}
     labels["two_threads_128"] = "2 threads x 128 envs (aggregate)"
@@ -174,13 +171,7 @@ def main(argv=None) -> int:
     lines.append(f"active layers: {sorted({x['layer'] for v in runs.values() for x in v})}; load average before "
                  f"{load0:.2f}, after {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
     res["guard_ns"] = gns
-    res["loadavg"] = [load0, os.getloadavg()[0]]
-    print("\n".join(lines))
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=1)
-    return 0
+    return finish(lines, res, args.json, load0)
 
 
 if __name__ == "__main__":

@@ -134,20 +134,18 @@ def _vector_module():
         return importlib.import_module("rise_formation_env" + ".vector")
 
 
-def _ours_parallel(seconds: float, **_):
+def _parallel_rate(make, seconds: float, warm_steps: int) -> dict:
+    """Steps/s of a PettingZoo ParallelEnv made by ``make()`` (the ours and mpe2 rows): a warm-up env
+    first (numba kernels loaded or compiled), then random actions uniform over each agent's action space
+    from a pre-drawn pool of ``POOL`` (cycled), finished episodes reset, ``warm_steps`` untimed steps."""
     import numpy as np
 
-    import rise_formation_env as rfe
-
-    def make():
-        return rfe.parallel_env(SCENARIO)
-
-    w = make()  # warm-up: numba kernels loaded/compiled
+    w = make()
     w.reset(seed=0)
-    w.step({a: np.zeros(2, np.float32) for a in w.agents})
+    w.step({a: np.zeros(w.action_space(a).shape, np.float32) for a in w.agents})
     rng = np.random.default_rng(0)
-    hi = w.action_space("L").high
-    pool = [{a: rng.uniform(-hi, hi).astype(np.float32) for a in w.possible_agents} for _ in range(POOL)]
+    sp = w.action_space(w.possible_agents[0])
+    pool = [{a: rng.uniform(sp.low, sp.high).astype(np.float32) for a in w.possible_agents} for _ in range(POOL)]
     base = _rss_bytes()
     env = make()
     env.reset(seed=0)
@@ -159,10 +157,16 @@ def _ours_parallel(seconds: float, **_):
         if not env.agents:
             env.reset()
 
-    for _ in range(200):
+    for _ in range(warm_steps):
         step()
-    n, dt, cpu = _timed(step, seconds, 200)
+    n, dt, cpu = _timed(step, seconds, warm_steps)
     return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base)
+
+
+def _ours_parallel(seconds: float, **_):
+    import rise_formation_env as rfe
+
+    return _parallel_rate(lambda: rfe.parallel_env(SCENARIO), seconds, 200)
 
 
 def _ours_batched(seconds: float, num_envs: int, threads: int | None = None, n_robots: int = 6, **_):
@@ -247,35 +251,11 @@ def _version(dist: str) -> str | None:
 
 
 def _mpe2(seconds: float, **_):
-    import numpy as np
-
     name = latest_env_module("mpe2", "simple_spread")
     simple_spread = importlib.import_module(name)
-
-    def make():
-        return simple_spread.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=25)
-
-    w = make()
-    w.reset(seed=0)
-    rng = np.random.default_rng(0)
-    sp = w.action_space(w.possible_agents[0])
-    pool = [{a: rng.uniform(sp.low, sp.high).astype(np.float32) for a in w.possible_agents} for _ in range(POOL)]
-    base = _rss_bytes()
-    env = make()
-    env.reset(seed=0)
-    k = [0]
-
-    def step():
-        env.step(pool[k[0] % POOL])
-        k[0] += 1
-        if not env.agents:
-            env.reset()
-
-    for _ in range(50):
-        step()
-    n, dt, cpu = _timed(step, seconds, 50)
-    return dict(steps=n, seconds=dt, cpu_seconds=cpu, num_envs=1, agents=len(env.possible_agents), rss_base=base,
-                env_module=name, peer_version=_version("mpe2"))
+    res = _parallel_rate(lambda: simple_spread.parallel_env(N=N_AGENTS, continuous_actions=True, max_cycles=25),
+                         seconds, 50)
+    return dict(res, env_module=name, peer_version=_version("mpe2"))
 
 
 def _vmas_scenario():
