@@ -429,6 +429,9 @@ def main(argv: list[str] | None = None) -> str:
         if rel_fig else "",
         f"Regenerate: `{command}` ({time.perf_counter() - t0:.0f} s).",
     ]).rstrip() + "\n"
+    from baselines.generalisation import generalisation_section  # the held-out test set (its own module)
+
+    doc += generalisation_section(_models(), args.seeds, args.max_cycles, command=command)
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(doc)

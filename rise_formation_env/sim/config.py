@@ -21,7 +21,9 @@ at construction:
 
 A scenario may start from another one with ``base: <name>``; its keys are then
 merged over the base, recursively. Named scenarios are the YAML files of the
-``configs/`` folder, shipped as package data (``load_scenario("paper_scenario1")``).
+``configs/`` folder, shipped as package data (``load_scenario("paper_scenario1")``),
+and those of its subfolders :data:`SCENARIO_FOLDERS`, named with the folder
+(``load_scenario("heldout/sinusoid")``, the held-out test set).
 
 Overrides: :func:`load_scenario` takes keyword overrides with dotted names
 (``{"formation.separation": 1.5}``) and the short aliases of :data:`ALIASES`
@@ -68,6 +70,7 @@ __all__ = [
     "ScenarioConfig",
     "load_scenario",
     "available_scenarios",
+    "SCENARIO_FOLDERS",
     "from_dict",
     "to_dict",
     "ALIASES",
@@ -878,23 +881,50 @@ ALIASES = {
 }
 
 
+#: Subfolders of ``configs/`` whose scenarios are shipped too, named ``<folder>/<file stem>``:
+#: ``heldout``, the test set of held-out variants of ``rl_followers`` that no training uses
+#: (the leaderboard's generalisation table).
+SCENARIO_FOLDERS = ("heldout",)
+
+
 def available_scenarios() -> list[str]:
-    """Names of the scenarios shipped in ``configs/``."""
+    """Names of the scenarios shipped in ``configs/``: the files of the folder (``rl_followers``) and
+    those of its :data:`SCENARIO_FOLDERS` (``heldout/sinusoid``)."""
     root = importlib.resources.files("rise_formation_env.configs")
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    names = [p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml")]
+    for folder in SCENARIO_FOLDERS:
+        sub = root / folder
+        if sub.is_dir():
+            names += [f"{folder}/{p.name[:-5]}" for p in sub.iterdir() if p.name.endswith(".yaml")]
+    return sorted(names)
+
+
+def _shipped(name: str) -> Any:
+    """The package resource of the shipped scenario ``name`` (``"rl_followers"``, ``"heldout/sinusoid"``),
+    or ``None``."""
+    parts = name.split("/")
+    if len(parts) > 2 or (len(parts) == 2 and parts[0] not in SCENARIO_FOLDERS) or not all(parts):
+        return None
+    res = importlib.resources.files("rise_formation_env.configs")
+    for p in parts[:-1]:
+        res = res / p
+    res = res / f"{parts[-1]}.yaml"
+    return res if res.is_file() else None
 
 
 def _read_raw(name_or_path: str | os.PathLike, _seen: tuple[str, ...] = ()) -> dict:
     s = os.fspath(name_or_path)
-    if s.endswith((".yaml", ".yml")) or os.sep in s or os.path.exists(s):
+    is_file = s.endswith((".yaml", ".yml")) or os.path.exists(s)
+    res = None if is_file else _shipped(s)
+    in_folder = s.split("/", 1)[0] in SCENARIO_FOLDERS  # "heldout/..." names a shipped scenario
+    if res is None and (is_file or (os.sep in s and not in_folder)):
         if not os.path.exists(s):
             raise ConfigError(f"scenario: no such file {s!r}")
         with open(s, encoding="utf-8") as fh:
             text = fh.read()
         base_dir = os.path.dirname(os.path.abspath(s))
     else:
-        res = importlib.resources.files("rise_formation_env.configs") / f"{s}.yaml"
-        if not res.is_file():
+        if res is None:
             avail = available_scenarios()
             raise ConfigError(f"scenario: unknown scenario {s!r}{did_you_mean(s, avail)}; available: {avail}")
         text = res.read_text(encoding="utf-8")
