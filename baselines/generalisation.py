@@ -189,7 +189,7 @@ def measure(folders: Sequence[str] | None = None, seeds: str = "100-104", max_cy
     progress(f"generalisation: {len(rows)} rows x {len(variants)} held-out variants, seeds {seeds}: "
              f"{len(tasks)} evaluations on {workers} worker(s)")
     cells: dict[str, dict[str, Any]] = {r["label"]: {} for r in rows}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _cpu_s()
     for done, (i, value) in enumerate(run_tasks(evaluate_task, tasks, workers=workers), 1):
         if isinstance(value, BaseException):
             value = {"not_evaluated": f"not evaluated ({type(value).__name__}: {value})"}
@@ -199,8 +199,16 @@ def measure(folders: Sequence[str] | None = None, seeds: str = "100-104", max_cy
                     next(iter(value.values()))[:100]))
     return {"rows": rows, "variants": variants, "seeds": seeds, "n_seeds": len(seed_list),
             "descriptions": {v: rfe.load_scenario(v).description for v in variants},
-            "followers": size, "cells": cells, "wall_time_s": time.perf_counter() - t0, "workers": workers,
-            "tasks": len(tasks)}
+            "followers": size, "cells": cells, "wall_time_s": time.perf_counter() - t0, "cpu_time_s": _cpu_s() - cpu0,
+            "workers": workers, "tasks": len(tasks)}
+
+
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and of its ended child processes (the pool's workers)."""
+    import resource
+
+    return sum(getattr(resource.getrusage(who), f) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+               for f in ("ru_utime", "ru_stime"))
 
 
 def _evaluated(results: Mapping[str, Any]) -> list[dict[str, Any]]:
@@ -275,7 +283,8 @@ def targets(results: Mapping[str, Any]) -> list[tuple[str, bool | None, str]]:
         out.append((what, ok, ev))
 
     what = (f"at least one learned model is below the reference's mean separation error on at least "
-            f"{BELOW_REFERENCE_FRACTION:.0%} of the variants (every seed completed)")
+            f"{BELOW_REFERENCE_FRACTION:.0%} of the variants (on a variant: every seed completed, and the "
+            "reference's error larger or undefined because it completed no seed)")
     if not learned:
         out.append((what, None, "no learned model evaluated" + note))
     else:
@@ -398,10 +407,13 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
         "the followers and the completed seeds (none when no seed completed); \"vs reference\" divides by "
         f"`{REFERENCE}` on the same variant. The five-follower models drive the seven followers of "
         "`column_8` and the 23 of `large_wedge_24` with one network on each follower's own observation "
-        "(`shared_policy` in `meta.json`).")
+        "(`shared_policy` in `meta.json`). In velocity mode the analytic rows all return the kinematic command "
+        "of eq. (10), tracked by the env's PI loop, so they agree up to their avoidance settings.")
+    cpu = results.get("cpu_time_s")
     timing = (f"Regenerated with the rest of this page by {cmd}: {results['tasks']} evaluations on "
-              f"{results['workers']} worker process(es) in {results['wall_time_s']:.0f} s "
-              f"({os.cpu_count()} CPUs).")
+              f"{results['workers']} worker process(es) in {results['wall_time_s']:.0f} s wall"
+              + ("" if cpu is None else f", {cpu:.0f} CPU-s") + f" ({os.cpu_count()} CPUs; a machine shared "
+              "with other jobs makes the wall time longer than the CPU time over the workers).")
     return "\n\n".join([
         "## Generalisation: the held-out test set", intro, "\n".join(listing),
         "### Targets of the generalisation table", "\n".join(tg),

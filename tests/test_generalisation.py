@@ -85,7 +85,7 @@ def test_every_shipped_model_accepts_every_heldout_scenario(name):
 def test_a_five_follower_model_drives_the_larger_formations_and_a_mismatch_is_refused():
     pytest.importorskip("torch")
     pytest.importorskip("safetensors")
-    from rise_formation_env import vector
+    from rise_formation_env.envs import vector
 
     folder = os.path.join(MODELS, "ppo_turns")
     assert len(learned.read_meta(folder).agents) == 5
@@ -177,7 +177,7 @@ def test_the_table_and_its_targets_are_computed_from_the_cells():
     assert ("| res | 3/5 | 1/5 | 1 | 0.0800 | 0.80x | 0.0500 | 1 collision (first at 0.9 s: F6, F7); "
             "1 diverged (first at 2.5 s: |omega| > 50.0 rad/s) |") in text
     assert "| `heldout/column_8` | 7 | a column. |" in text
-    assert "6 evaluations on 2 worker process(es) in 3 s" in text
+    assert "6 evaluations on 2 worker process(es) in 3 s wall" in text
     # a missed target says so
     res["cells"]["scr"]["heldout/a"] = dict(res["cells"]["scr"]["heldout/a"], completed=3)
     assert next(ok for what, ok, _ in gen.targets(res) if "from-scratch" in what) is False
