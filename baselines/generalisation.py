@@ -129,7 +129,6 @@ def _robot_order(name: str) -> tuple[int, int]:
 def evaluate_task(task: Task) -> dict[str, Any]:
     """Run one cell (in a worker): :func:`cell_summary` of its evaluation; a model the env refuses
     (``ModelMismatchError``) gives ``{"refused": message}``, a missing library ``{"not_evaluated": why}``."""
-    _one_torch_thread()
     import rise_formation_env as rfe
     from rise_formation_env.learning.model_folders import ModelMismatchError, load_policy
 
@@ -138,6 +137,7 @@ def evaluate_task(task: Task) -> dict[str, Any]:
         res = rfe.evaluate(task.controller, task.scenario, seeds=list(task.seeds), variant=task.variant,
                            keep_histories=False, **kw)
     else:
+        _one_torch_thread()
         try:
             res = rfe.evaluate(load_policy(task.folder), task.scenario, seeds=list(task.seeds), keep_histories=False,
                                **kw)
