@@ -292,7 +292,8 @@ def targets(results: Mapping[str, Any]) -> list[tuple[str, bool | None, str]]:
         need = BELOW_REFERENCE_FRACTION * len(variants)
         best = max(below, key=lambda k: (len(below[k]), k))
         ok = len(below[best]) >= need
-        ev = f"best `{best}`: {len(below[best])}/{len(variants)} ({', '.join(_short(v) for v in below[best]) or 'none'}); " \
+        which = ", ".join(_short(v) for v in below[best]) or "none"
+        ev = f"best `{best}`: {len(below[best])}/{len(variants)} ({which}); " \
             + ", ".join(f"`{k}` {len(v)}/{len(variants)}" for k, v in sorted(below.items()) if k != best) + note
         out.append((what, ok, ev))
 
@@ -376,7 +377,8 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
         tg.append(f"| {what} | {'not evaluated' if ok is None else '**met**' if ok else '**missed**'} | {ev} |")
     listing = ["| variant | followers | what it changes |", "|---|---|---|"]
     for v in variants:
-        listing.append(f"| `{v}` | {results['followers'][v]} | {results['descriptions'][v].removeprefix('Held-out: ')} |")
+        what = results["descriptions"][v].removeprefix("Held-out: ")
+        listing.append(f"| `{v}` | {results['followers'][v]} | {what} |")
     per_variant = []
     for v in variants:
         ref = _cell(results, REFERENCE, v)
@@ -445,7 +447,8 @@ def main(argv: list[str] | None = None) -> str:
     args = p.parse_args(argv)
     variants = None if not args.variants else [v.strip() for v in args.variants.split(",") if v.strip()]
     results = measure(None, args.seeds, args.max_cycles, args.workers, variants)
-    text = section(results, "python baselines/generalisation.py " + " ".join(argv if argv is not None else sys.argv[1:]))
+    command = "python baselines/generalisation.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    text = section(results, command.rstrip())
     if args.out:
         with open(args.out, "w", encoding="utf-8") as fh:
             fh.write(text)

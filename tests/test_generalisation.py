@@ -143,7 +143,8 @@ def _fake_results():
             dict(label="res", kind="residual", folder="y", agents=5),
             dict(label="ma", kind="benchmarl", folder="z", agents=5, not_evaluated="not evaluated (needs the "
                  "'benchmarl' extra: pip install \"rise-formation-env[benchmarl]\")")]
-    cells = {"nn_rise/stabilised_high_gain": {"heldout/a": cell(5, 0.10), "heldout/column_8": cell(0, None, early=[coll] * 5)},
+    cells = {"nn_rise/stabilised_high_gain": {"heldout/a": cell(5, 0.10),
+                                              "heldout/column_8": cell(0, None, early=[coll] * 5)},
              "scr": {"heldout/a": cell(5, 0.05), "heldout/column_8": cell(4, 0.3, early=[coll])},
              "res": {"heldout/a": cell(3, 0.08, early=[coll, div]), "heldout/column_8": {"refused": "model 'res' ..."}},
              "ma": {}}
