@@ -36,7 +36,7 @@ AT_START = {"noise": False, "obstacles.circles": [
     {"center": [3.0, 5.0], "radius": 0.5, "velocity": [0.0, -1.0]},
 ]}
 
-STATE = ("W", "V", "rise_int", "ec0", "theta_jr", "vc_prev", "vc_prev2", "av_int", "av_side", "s_prev",
+STATE = ("W", "V", "rise_int", "ec0", "theta_jr", "theta_t", "vc_prev", "vc_prev2", "av_int", "av_side", "s_prev",
          "ths_prev", "av_active", "fresh")
 
 
@@ -96,6 +96,11 @@ CASES = [
      {"avoidance": "stabilised"}, True),
     ("paper_scenario2", "nn", "stabilised", 2500, NEAR_OBSTACLES,
      {"avoidance": "stabilised", "safety": "speed_cap"}, True),
+    # the trailing slot (laws.trailing_slot_terms): a column (Psi_d = 180 deg), and the wedge avoiding
+    ("column_8", "nn_rise", "stabilised_chain", 1500, None, {}, False),
+    ("column_8", "computed_torque", "stabilised_chain", 1000, None, {}, False),
+    ("paper_scenario2", "nn", "stabilised_chain", 2500, NEAR_OBSTACLES, {}, True),
+    ("paper_scenario2", "nn_rise", "paper", 2000, AT_START, {"trailing_slot": True}, True),
 ]
 
 

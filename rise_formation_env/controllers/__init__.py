@@ -94,6 +94,10 @@ _REGISTRY = {"nn_rise": NNRISEPolicy, "nn": NNPolicy, "computed_torque": Compute
 #: identical to law (10) away from obstacles and robots)
 _STABLE_AVOID = {"avoidance": "auto_stabilised"}
 
+#: the kinematic switch of the *_chain variants: (7)-(10), (8) about the trailing slot
+#: (laws.trailing_slot_terms), string-stable down a deep formation tree (columns, long wedge arms)
+_CHAIN = {"trailing_slot": True}
+
 #: the torque-law switches of the stabilised NN/RISE variants with the kinematic side's avoidance
 _STABLE_RISE = {**_tracking.STABLE_RISE, **_STABLE_AVOID}
 _TL = _tracking.TORQUE_LAW_VARIANTS  # the torque-law part of every variant (shared with action.inner_loop)
@@ -107,13 +111,17 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "stabilised": {**_TL["nn_rise"]["stabilised"], **_STABLE_AVOID},
         # knn_avoidance: only acts with obstacles.sensing k_nearest (NNRISEPolicy docstring)
         "stabilised_high_gain": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True},
+        "stabilised_chain": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True,
+                             **_CHAIN},
     },
     "nn": {
         **{k: dict(v) for k, v in _TL["nn"].items()},
         "stabilised": {**_TL["nn"]["stabilised"], **_STABLE_AVOID},
         "stabilised_high_gain": {**_TL["nn"]["stabilised_high_gain"], **_STABLE_AVOID},
+        "stabilised_chain": {**_TL["nn"]["stabilised_high_gain"], **_STABLE_AVOID, **_CHAIN},
     },
-    "computed_torque": {**{k: dict(v) for k, v in _TL["computed_torque"].items()}, "stabilised": dict(_STABLE_AVOID)},
+    "computed_torque": {**{k: dict(v) for k, v in _TL["computed_torque"].items()}, "stabilised": dict(_STABLE_AVOID),
+                        "stabilised_chain": {**_STABLE_AVOID, **_CHAIN}},
     # one variant: "paper" is the package's default-variant name; the MPC is not in the paper. Its inner
     # torque law is nn_rise with stabilised_high_gain's switches (the printed one diverges), no avoidance
     # law (the MPC keeps the clearance itself)

@@ -32,7 +32,8 @@ Contents
 --------
 Cores (``*_terms``)
     :func:`follower_velocity_terms` (10), :func:`follower_velocity_rate_terms`
-    ((8)-(10)), :func:`leader_velocity_terms` (33),
+    ((8)-(10)), :func:`trailing_slot_terms` (the slot (5) of a string-stable chain, not in the
+    paper), :func:`leader_velocity_terms` (33),
     :func:`leader_velocity_rate_terms` ((32)-(33)),
     :func:`leader_velocity_second_rate_terms`, :func:`backward_difference_terms`
     (18), :func:`wheel_torque_terms`, :func:`beta1_terms` (30),
@@ -114,6 +115,7 @@ __all__ = [
     "follower_velocity_terms",
     "follower_error_rate_terms",
     "follower_velocity_rate_terms",
+    "trailing_slot_terms",
     "leader_velocity_terms",
     "leader_velocity_rate_terms",
     "leader_velocity_second_rate_terms",
@@ -257,6 +259,49 @@ def follower_velocity_rate_terms(v_j, omega_j, v_i, omega_i, L_d, c, s, cos_ij, 
     dvc1 = -(v_i * sin_ij + omega_i * L_d * c) * dth_ij + k1 * de1
     dvc2 = (-omega_i * L_d * s * dth_ij + v_i * cos_ijr * dth_ijr + k2 * de2 + k3 * de3) / d
     return dvc1, dvc2, dth_jr
+
+
+@jitable
+def trailing_slot_terms(theta_t, theta_i, v_i, omega_i, L_d, psi_d, dt):
+    """The slot of eq. (5) turned with a *trailing* heading ``θ_t`` instead of the leader's ``θ_i``
+    (``trailing_slot = True``; not in the paper). Scalars or broadcastable ``(...)``.
+
+    The part of the slot behind the leader's axle, ``ℓ = L_d max(0, -cos Ψ_d)`` (m), hangs on a
+    virtual trailer of length ``ℓ`` hitched to the axle: ``θ̇_t = (|v_i| / ℓ) wrap(θ_i - θ_t)``
+    (the linearised trailer kinematics; exact discretisation over ``Δt``). Law (10) and (8) then
+    act about the slot at bearing ``Ψ_t = Ψ_d + wrap(θ_t - θ_i)`` from the leader's heading, which
+    turns at ``ω_t = θ̇_t`` in place of ``ω_i`` (the slot's rotation rate, the only role of ``ω_i``
+    in (8) and (10)). Where ``ℓ = 0`` (a slot level with or ahead of the axle) it is the printed
+    slot: ``Ψ_t = Ψ_d``, ``ω_t = ω_i``, ``θ_t = θ_i``.
+
+    Why: with the rigid slot, a follower that tracks it turns ``L_d |cos Ψ_d| / d`` times as
+    fast as its leader at high frequency (the slot swings on the lever ``L_d``, the follower
+    steers its front point on the lever ``d``); for ``L_d |cos Ψ_d| > d`` every tier of the
+    tree amplifies heading and lateral motion (3.75 per tier for a column at ``L_d = 1.5 m``,
+    ``d = 0.4 m``). Linearised about straight motion at speed ``v``, exact slot tracking gives
+    ``θ_j / θ_i = (v - ℓ s) / (v + d s)`` with the rigid slot and ``v / ((1 + ℓ s / v)(v + d s))``
+    with the trailing one: a low pass of gain at most 1 at every frequency, whatever the depth.
+    The price: in a steady turn at ``ω`` the slot lags by ``≈ ω ℓ / v`` (rad) of bearing.
+
+    Args:
+        theta_t: the trailing heading of the last sample (rad; ``θ_t(0) = θ_i(0)``).
+        theta_i, v_i, omega_i: the leader's broadcast heading (rad), speed (m/s), turn rate (rad/s).
+        L_d, psi_d: desired separation (m) and bearing (rad) of (5).
+        dt: control sample (s).
+
+    Returns:
+        ``(Ψ_t, ω_t, θ_t(next))``: the bearing (rad, not wrapped: its sign stays that of ``Ψ_d``)
+        and the rotation rate (rad/s) of the slot for (7)-(10) and (8) this sample, and the
+        trailing heading of the next sample (wrapped).
+    """
+    ell = L_d * maximum(-np.cos(psi_d), 0.0)
+    on = ell > 0.0
+    rate = np.abs(v_i) / select(on, ell, 1.0)
+    lag = wrap_angle(theta_t - theta_i)
+    psi_t = select(on, psi_d + lag, psi_d)
+    omega_t = select(on, -rate * lag, omega_i)
+    theta_next = select(on, wrap_angle(theta_t - (1.0 - np.exp(-rate * dt)) * lag), theta_i)
+    return psi_t, omega_t, theta_next
 
 
 @jitable

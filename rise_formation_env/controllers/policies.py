@@ -98,6 +98,9 @@ KINEMATIC_GAINS: dict[str, Any] = {
     # the leader's v_ddot: "analytic" (Section II-D: from (33) with v_i_dot = 0,
     # using the reference jerk) or "difference" ((18) as for the followers)
     "leader_vddot": "analytic",
+    # followers: (7)-(10) and (8) about the slot on a virtual trailer behind the leader's axle
+    # (laws.trailing_slot_terms; not in the paper): the string-stable chain of the *_chain variants
+    "trailing_slot": False,
     "seed": 0,
 }
 
@@ -199,7 +202,7 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
+_BOOLS = ("vddot_divide_by_dt2", "trailing_slot", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
           "knn_keep_encounter")
 
 #: parameters that may be 0 (all others must be > 0)
@@ -394,6 +397,7 @@ class FormationPolicy:
         self.rise_int = z2()
         self.ec0 = z2()
         self.theta_jr = np.zeros((E, K))
+        self.theta_t = np.zeros((E, K))
         self.vc_prev = z2()
         self.vc_prev2 = z2()
         self.av_int = z2()
@@ -464,7 +468,7 @@ class FormationPolicy:
                 n = int(self.n_in[k])
                 V[k, :n] = self._gens[e].uniform(-1.0, 1.0, (n, self.N_h)) / np.sqrt(n)
             self.V[e] = V
-        for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
+        for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.theta_t, self.vc_prev, self.vc_prev2, self.av_int,
                     self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
                     self.av_block, self.av_p_prev, self.av_pdot, self.av_lead):
             arr[idx] = 0.0
@@ -529,14 +533,18 @@ class FormationPolicy:
         th_jr = self.theta_jr
         th_ij = wrap_angle(th_i - th)
         th_ijr = wrap_angle(th_i - th_jr)
+        w_s = w_i  # the slot's rotation rate in (8) and (10): the leader's turn rate, or the trailing slot's
+        if p["trailing_slot"]:  # (5) turned by the trailing heading theta_t (theta_t(0) = theta_i(0))
+            psi_d, w_s, self.theta_t = laws.trailing_slot_terms(np.where(fresh, th_i, self.theta_t), th_i, v_i, w_i,
+                                                                L_d, psi_d, dt)
         e_f = kinematic_error(L_d, psi_d, L, psi, th_ij, th_jr - th)
-        vc_f = laws.follower_control_velocity(v_i, w_i, L_d, psi_d, th_ij, th_ijr, e_f, d, k1, k2, k3)
+        vc_f = laws.follower_control_velocity(v_i, w_s, L_d, psi_d, th_ij, th_ijr, e_f, d, k1, k2, k3)
         L_ds, psi_ds, e_s = L_d, psi_d, e_f
         if self.avoidance is not None:
-            vc_f, e_f, L_ds, psi_ds, e_s = self._avoid(obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh)
-        vcd_f = laws.follower_control_velocity_rate(v, w, v_i, w_i, L_ds, psi_ds, th_ij, th_ijr, e_s, d, k1, k2, k3)
+            vc_f, e_f, L_ds, psi_ds, e_s = self._avoid(obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh, psi_d, w_s)
+        vcd_f = laws.follower_control_velocity_rate(v, w, v_i, w_s, L_ds, psi_ds, th_ij, th_ijr, e_s, d, k1, k2, k3)
         # theta_jr update by (8) (about the shifted set point while avoiding)
-        dth_jr = reference_heading_rate(v_i, w_i, L_ds, psi_ds, th_ij, th_ijr, e_s[..., 1], d, k2)
+        dth_jr = reference_heading_rate(v_i, w_s, L_ds, psi_ds, th_ij, th_ijr, e_s[..., 1], d, k2)
         # --- leader, (32)-(33)
         e_l = f("ref_error")
         vr, ar, jr = f("ref_velocity"), f("ref_acceleration"), f("ref_jerk")
@@ -562,15 +570,16 @@ class FormationPolicy:
         return dict(v=v, w=w, th=th, v_i=v_i, w_i=w_i, th_i=th_i, tau_i=f("leader_tau"),
                     e=e, v_c=v_c, vcd=vcd, vcdd=vcdd)
 
-    def _avoid(self, obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh):
+    def _avoid(self, obs, vc_f, e_f, th_ij, th_ijr, th_jr, fresh, psi_d, w_i):
         """Section III for the followers: returns the follower ``v_c`` and the
-        error/set point used for ``v̇_c``, (8) and the NN input."""
+        error/set point used for ``v̇_c``, (8) and the NN input. ``psi_d``, ``w_i``: the slot's
+        bearing and rotation rate (the observed ``bearing_d``, ``leader_omega``, or the trailing slot's)."""
         if self.avoidance == "stabilised":
-            return self._avoid_stabilised(obs, th_ij, th_ijr, th_jr, fresh)
+            return self._avoid_stabilised(obs, th_ij, th_ijr, th_jr, fresh, psi_d, w_i)
         p, d = self.params, self.d
         f = lambda n: self._field(obs, n)
-        L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
-        w, th, v_i, w_i = f("omega"), f("theta"), f("leader_v"), f("leader_omega")
+        L, psi, L_d = f("separation"), f("bearing"), f("separation_d")
+        w, th, v_i = f("omega"), f("theta"), f("leader_v")
         s, ths = f("obstacle_distance"), f("obstacle_angle")
         capped = p["shift_max"] is not None
         vc1, vc2, L_dt, psi_dt, _c, _s, e1, e2, e3, active, side, I1, I2 = sample_steps.printed_avoidance_terms(
@@ -589,7 +598,7 @@ class FormationPolicy:
         self.ths_prev = ths
         return vc, e_s, L_dt, psi_dt, e_s
 
-    def _avoid_stabilised(self, obs, th_ij, th_ijr, th_jr, fresh):
+    def _avoid_stabilised(self, obs, th_ij, th_ijr, th_jr, fresh, psi_d, w_i):
         """``avoidance="stabilised"``: the follower obstacle avoidance of the
         ``stabilised*`` variants (not in the paper; replaces (37)-(46), keeps
         their structure: a shifted set point tracked by the kinematic law).
@@ -655,8 +664,8 @@ class FormationPolicy:
         """
         p, dt, d = self.params, self.dt, self.d
         f = lambda n: self._field(obs, n)
-        L, psi, L_d, psi_d = f("separation"), f("bearing"), f("separation_d"), f("bearing_d")
-        v, w, th, v_i, w_i = f("v"), f("omega"), f("theta"), f("leader_v"), f("leader_omega")
+        L, psi, L_d = f("separation"), f("bearing"), f("separation_d")
+        v, w, th, v_i = f("v"), f("omega"), f("theta"), f("leader_v")
         s, ths = f("obstacle_distance"), f("obstacle_angle")
         follower = ~self.is_root
         # 1. edge point and its velocity relative to the formation
@@ -683,7 +692,7 @@ class FormationPolicy:
         shift = delta
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
             # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
-            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
+            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, f("bearing_d")), 0.0)
             lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
             lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
             self.av_lead = lead

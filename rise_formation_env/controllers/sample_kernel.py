@@ -161,6 +161,7 @@ _STATE = (
     ("rise_int", "SRISE", 2, "RISE integral of (21)"),
     ("ec0", "SEC0", 2, "e_c(0) of (21)"),
     ("theta_jr", "STHJR", 1, "reference heading theta_jr of (8)"),
+    ("theta_t", "STHT", 1, "trailing_slot: the slot's trailing heading theta_t (laws.trailing_slot_terms)"),
     ("vc_prev", "SVC1", 2, "v_c one sample ago, for (18)"),
     ("vc_prev2", "SVC2", 2, "v_c two samples ago, for (18)"),
     ("av_int", "SAVINT", 2, "integral of (46)"),
@@ -191,6 +192,7 @@ _SWITCHES = (
     ("ANTIWINDUP", "anti_windup"),
     ("LEAK", "sigma- or e-modification on"),
     ("DIV_DT2", "vddot_divide_by_dt2"),
+    ("TRAIL", "trailing_slot"),
     ("LEADER_ANALYTIC", "leader_vddot analytic"),
     ("HAS_SHIFTMAX", "shift_max set"),
     ("SAFETY_PROJ", "safety projection (else speed_cap)"),
@@ -264,7 +266,7 @@ _AVOID_CODE = {None: AVOID_NONE, "paper": AVOID_PAPER, "shifted_setpoint": AVOID
 _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": POLICY_CT}
 #: every policy parameter the kernel implements (the others make :func:`unsupported` say so)
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
-    "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
+    "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "trailing_slot", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
     "knn_keep_encounter",
 }
@@ -323,6 +325,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
     I[I_ANTIWINDUP] = bool(p.get("anti_windup", False))
     I[I_LEAK] = (p.get("sigma_mod", 0.0) != 0) or (p.get("kappa_e", 0.0) != 0)
     I[I_DIV_DT2] = bool(p["vddot_divide_by_dt2"])
+    I[I_TRAIL] = bool(p.get("trailing_slot", False))
     I[I_LEADER_ANALYTIC] = p["leader_vddot"] == "analytic"
     I[I_HAS_SHIFTMAX] = p.get("shift_max") is not None
     I[I_SAFETY_PROJ] = p.get("safety", "projection") == "projection"
@@ -614,19 +617,24 @@ def _kinematic_loop(ob, o, st, B, P, I, e, k, fresh, root, lead_raw):
     sij = math.sin(th_ij)
     e3 = wrap_angle(th_jr - th)
     sin_ijr = math.sin(wrap_angle(th_ijr))
+    w_s = w_i  # the slot's rotation rate in (8) and (10): the leader's turn rate, or the trailing slot's
+    if I[I_TRAIL] != 0:  # (5) turned by the trailing heading theta_t (theta_t(0) = theta_i(0))
+        psi_d, w_s, th_t = laws.trailing_slot_terms(th_i if fresh else st[I[I_STHT]], th_i, v_i, w_i, L_d, psi_d,
+                                                    dt)
+        st[I[I_STHT]] = th_t
     es1, es2, es3, cs, ss = _steps.setpoint_error_terms(L, psi, L_d, psi_d, th_ij, e3)
-    vc0, vc1 = laws.follower_velocity_terms(v_i, w_i, L_d, cs, ss, cij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
+    vc0, vc1 = laws.follower_velocity_terms(v_i, w_s, L_d, cs, ss, cij, sin_ijr, es1, es2, es3, d, k1, k2, k3)
     Ls = L_d
     if avoid == AVOID_PAPER or avoid == AVOID_SHIFTED:
         vc0, vc1, Ls, cs, ss, es1, es2, es3 = _avoid_printed(
-            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_i, w_i, w, th_ij, cij, sij, sin_ijr, e3,
+            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_i, w_s, w, th_ij, cij, sij, sin_ijr, e3,
             vc0, vc1)
     elif avoid == AVOID_STABILISED:
         vc0, vc1, Ls, cs, ss, es1, es2, es3 = _avoid_stabilised(
-            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_i, th_ij, cij, sin_ijr, e3,
+            ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v, w, v_i, w_s, th_ij, cij, sin_ijr, e3,
             lead_raw)
     # ---- v_c_dot (analytic, v_i_dot = 0) and (8)
-    vcd0, vcd1, dth_jr = laws.follower_velocity_rate_terms(v, w, v_i, w_i, Ls, cs, ss, cij, sij, sin_ijr,
+    vcd0, vcd1, dth_jr = laws.follower_velocity_rate_terms(v, w, v_i, w_s, Ls, cs, ss, cij, sij, sin_ijr,
                                                            math.cos(th_ijr), es1, es2, d, k1, k2, k3)
     en0 = es1
     en1 = es2
