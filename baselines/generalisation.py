@@ -38,6 +38,8 @@ HELDOUT = "heldout"
 ANALYTIC = (
     ("nn_rise/stabilised", "nn_rise", "stabilised"),
     ("nn_rise/stabilised_high_gain", "nn_rise", "stabilised_high_gain"),
+    # the trailing slot: string-stable in deep formation trees (column_8, large_wedge_24)
+    ("nn_rise/stabilised_chain", "nn_rise", "stabilised_chain"),
     ("nn/stabilised_high_gain", "nn", "stabilised_high_gain"),
     ("computed_torque/stabilised", "computed_torque", "stabilised"),
 )
@@ -410,7 +412,10 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
         f"`{REFERENCE}` on the same variant. The five-follower models drive the seven followers of "
         "`column_8` and the 23 of `large_wedge_24` with one network on each follower's own observation "
         "(`shared_policy` in `meta.json`). In velocity mode the analytic rows all return the kinematic command "
-        "of eq. (10), tracked by the env's PI loop, so they agree up to their avoidance settings.")
+        "of eq. (10), tracked by the env's PI loop, so they agree up to their avoidance settings and the slot "
+        "they track (`nn_rise/stabilised_chain`: the trailing slot, string-stable in a deep formation tree; "
+        "the others: the slot (5) as printed, whose every tier amplifies heading motion in `column_8` and "
+        "`large_wedge_24`, see docs/controllers.md).")
     cpu = results.get("cpu_time_s")
     timing = (f"Regenerated with the rest of this page by {cmd}: {results['tasks']} evaluations on "
               f"{results['workers']} worker process(es) in {results['wall_time_s']:.0f} s wall"

@@ -516,3 +516,39 @@ def test_heading_loop_analysis_backs_the_variants():
     p100 = analysis.heading_loop_poles(5.0, k_s=100.0)
     osc = p100[np.abs(p100.imag) > 1]
     assert np.all(-osc.real / np.abs(osc) > 0.35)     # k_s = 100: zeta 0.41
+
+
+def test_tier_heading_gain_backs_the_chain_variants():
+    # report.stability.tier_heading_response: hand-worked values (column_8: v = 3 m/s, l = L_d = 1.5 m, d = 0.4 m)
+    from rise_formation_env.report import stability as analysis
+
+    col = {"v": 3.0, "L_d": 1.5, "psi_d_deg": 180.0}
+    # printed slot: |H|^2 = (v^2 + l^2 w^2) / (v^2 + d^2 w^2) = (9 + 2.25 * 56.25) / (9 + 0.16 * 56.25) at w = 7.5
+    assert math.isclose(abs(analysis.tier_heading_response(7.5, **col)), math.sqrt(135.5625 / 18.0), rel_tol=1e-12)
+    # trailing slot: |H| = v / (|1 + j w l / v| |v + j w d|) = 3 / (sqrt(2) sqrt(9.64)) at w = 2
+    assert math.isclose(abs(analysis.tier_heading_response(2.0, trailing=True, **col)),
+                        3.0 / math.sqrt(2.0 * 9.64), rel_tol=1e-12)
+    # peaks: l / d with the printed slot (3.75 for the column, 2 cos 60 deg / 0.4 = 2.5 for the paper's wedge), 1 trailing
+    assert 3.74 < analysis.tier_heading_gain_peak(**col) <= 3.75
+    assert 2.49 < analysis.tier_heading_gain_peak() <= 2.5
+    assert analysis.tier_heading_gain_peak(trailing=True, **col) <= 1.0
+    assert analysis.tier_heading_gain_peak(trailing=True) <= 1.0
+    # ... and the laws do this: eq. (8) integrated for a follower holding theta_jr, its leader driving straight at
+    # v while its heading swings by 0.01 sin(w t): the amplitude ratio of theta_jr is |H(j w)|
+    w = np.array([1.0, 5.0, 20.0])
+    dt, T, d, L_d, psi_d, v = 4e-4, 10.0, 0.4, 1.5, math.pi, 3.0
+    for trailing in (False, True):
+        th_jr, th_t = np.zeros(3), np.zeros(3)
+        peak = np.zeros(3)
+        for n in range(int(T / dt)):
+            t = n * dt
+            th_i, w_i = 0.01 * np.sin(w * t), 0.01 * w * np.cos(w * t)
+            psi_s, w_s = np.full(3, psi_d), w_i
+            if trailing:
+                psi_s, w_s, th_t = laws.trailing_slot_terms(th_t, th_i, v, w_i, L_d, psi_d, dt)
+            dth = reference_heading_rate(v, w_s, L_d, psi_s, th_i - th_jr, th_i - th_jr, 0.0, d, 5.0)
+            th_jr = th_jr + dt * dth
+            if t > T - 2.0 * math.pi / w[0]:   # the last period of the slowest swing (the transients gone)
+                peak = np.maximum(peak, np.abs(th_jr))
+        expect = np.abs(analysis.tier_heading_response(w, trailing=trailing, **{"v": v, "L_d": L_d, "psi_d_deg": 180.0}))
+        np.testing.assert_allclose(peak / 0.01, expect, rtol=0.03, err_msg=f"trailing={trailing}")

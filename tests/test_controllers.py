@@ -346,3 +346,34 @@ def test_stabilised_avoidance_clears_the_first_obstacle():
     assert ts[-1] == pytest.approx(7.0) and not last["L"]["diverged"]
     k1 = env.possible_agents.index("F1")
     assert act[:, k1].any() and clr[:, k1].min() > 0.05
+
+
+def test_a_column_of_six_holds_together_with_the_trailing_slot():
+    # A column (Psi_d = 180 deg, L_d = 1.5 m, d = 0.4 m; column_8 with its noise and disturbances): with the printed
+    # slot (5) a follower turns up to L_d / d = 3.75 times as fast as its leader (report.stability.
+    # tier_heading_gain_peak), and six tiers of stabilised_high_gain diverge within a fraction of a second;
+    # stabilised_chain (the trailing slot, laws.trailing_slot_terms) holds the column.
+    out = {}
+    for variant in ("stabilised_high_gain", "stabilised_chain"):
+        env = rfe.parallel_env("column_8", max_cycles=1500, **{"formation.n_followers": 6})
+        pol = controllers.make("nn_rise", env, variant=variant)
+        obs, infos = env.reset(seed=100)
+        pol.reset(seed=100)
+        followers = [a for a in env.possible_agents if a != "L"]
+        w_max, collided, last = np.zeros(len(followers)), False, infos
+        while env.agents:
+            obs, _, _, _, infos = env.step(pol.act(obs))
+            if not infos:
+                break
+            last = infos
+            w_max = np.maximum(w_max, [abs(infos[a]["velocity"][1]) for a in followers])
+            collided |= any(bool(infos[a]["collision"]) for a in env.possible_agents)
+        err = np.array([abs(last[a]["separation_error"]) + abs(last[a]["bearing_error"]) for a in followers])
+        out[variant] = (last["L"]["t"], bool(last["L"]["diverged"]), collided, w_max, err)
+    t, diverged, collided, w_max, _ = out["stabilised_high_gain"]
+    assert (diverged or collided) and t < 1.0, out  # the instability this variant is for
+    assert w_max[-1] > 10 * w_max[0], out            # ... grown tier by tier
+    t, diverged, collided, w_max, err = out["stabilised_chain"]
+    assert t == pytest.approx(1.5) and not diverged and not collided, out
+    assert np.all(w_max < 3.0) and w_max[-1] < 2 * w_max[0], out  # turn rates do not grow down the chain
+    assert np.all(err < 0.15), out                    # every follower near its slot (started within 0.2 m)

@@ -23,6 +23,7 @@ LAWS = {
     "follower_velocity_terms (10)": (laws.follower_velocity_terms, "xxpxxxxxxxpxxx"),
     "follower_velocity_rate_terms (8)-(10)": (laws.follower_velocity_rate_terms, "xxxxpxxxxxxxxpxxx"),
     "follower_error_rate_terms (8)-(9)": (laws.follower_error_rate_terms, "xxxxpxxxxxxxpp"),
+    "trailing_slot_terms (5)": (laws.trailing_slot_terms, "xxxxpxp"),
     "leader_velocity_terms (33)": (laws.leader_velocity_terms, "xxxxxxxxx"),
     "leader_velocity_rate_terms (32)-(33)": (laws.leader_velocity_rate_terms, "xxxxxxxxxxxxx"),
     "leader_velocity_second_rate_terms (33)": (laws.leader_velocity_second_rate_terms, "xxxxxxxxxxxxxxx"),
@@ -198,6 +199,21 @@ def test_hand_worked_values():
     # Section IV alpha at zero error and W_term = 0: 5 + (10*10 + 15*8)/20 = 16
     assert laws.alpha_terms(0.0, 0.0, 0.0, 10.0, math.sqrt(5), 20.0, 5.0, 8.0, 15.0, 8.0, 10.0) == 16.0
     assert jitable.sigmoid(0.0) == 0.5 and jitable.smoothstep(0.5) == 0.5 and jitable.smoothstep(2.0) == 1.0
+
+
+def test_trailing_slot_hand_worked_values():
+    # a column (Psi_d = 180 deg, L_d = 1.5 m): a trailer of l = 1.5 m; at |v_i| = 3 m/s it turns at 2 1/s;
+    # the trailing heading 0.1 rad left of the leader's: the slot's bearing Psi_d + 0.1, its rotation
+    # rate -2 * 0.1, and over dt = 0.02 s the lag decays by exp(-0.04) (exact discretisation)
+    psi_t, w_t, th_next = laws.trailing_slot_terms(0.1, 0.0, -3.0, 0.7, 1.5, math.pi, 0.02)
+    assert psi_t == math.pi + 0.1 and math.isclose(w_t, -0.2) and math.isclose(th_next, 0.1 * math.exp(-0.04))
+    # Psi_d = 120 deg, L_d = 2: l = 2 cos 60 deg = 1 m (rate 5 1/s at 5 m/s), wrapped lag across +-pi
+    psi_t, w_t, th_next = laws.trailing_slot_terms(math.pi - 0.05, -math.pi + 0.05, 5.0, 0.0, 2.0, 2 * math.pi / 3, 0.01)
+    assert math.isclose(psi_t, 2 * math.pi / 3 - 0.1) and math.isclose(w_t, 0.5)
+    assert math.isclose(th_next, math.pi - 0.05 + 0.1 * (1 - math.exp(-0.05)))
+    # a slot level with or ahead of the axle (line abreast, Psi_d = +-90 deg; ahead): the printed slot, exactly
+    for psi_d in (math.pi / 2, -math.pi / 2, 0.3):
+        assert laws.trailing_slot_terms(0.4, 0.1, 3.0, 0.7, 1.5, psi_d, 0.02) == (psi_d, 0.7, 0.1)
 
 
 def test_layout_tables():

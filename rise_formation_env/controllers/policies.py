@@ -868,6 +868,20 @@ class NNRISEPolicy(FormationPolicy):
         ``obstacles.sensing: k_nearest`` it also uses the k nearest points
         (``knn_avoidance``; how: the Notes of the ``NNRISEPolicy``
         docstring).
+    ``stabilised_chain``
+        ``stabilised_high_gain`` with ``trailing_slot``: (7)-(10) and (8)
+        about the slot (5) turned with the heading of a virtual trailer
+        behind the leader's axle (:func:`.laws.trailing_slot_terms`) instead
+        of the leader's own. With the printed slot every tier behind its
+        leader's axle amplifies the leader's heading motion by up to
+        ``L_d |cos Ψ_d| / d`` (3.75 in a column at ``L_d = 1.5 m``;
+        :func:`rise_formation_env.report.stability.tier_heading_gain_peak`),
+        and a column or long wedge arms diverge within half a second; the
+        trailing slot's gain is at most 1. Costs a bearing lag of about
+        ``ω ℓ / v`` in turns, so on the two-tier wedge of the paper
+        ``stabilised_high_gain`` stays the recommended variant. The variant
+        for formation trees more than two tiers deep (``column_8``,
+        ``large_wedge_24``).
 
     Notes:
         *Avoidance with ``obstacles.sensing: k_nearest``* (switch
@@ -974,6 +988,9 @@ class NNPolicy(FormationPolicy):
         ``nn_rise``'s ``stabilised``.
     ``stabilised_high_gain``
         ``stabilised`` with ``k_s = 100``.
+    ``stabilised_chain``
+        ``stabilised_high_gain`` with the trailing slot (``trailing_slot``),
+        as ``nn_rise``'s ``stabilised_chain``: for deep formation trees.
     """
 
     name = "nn"
@@ -1005,6 +1022,9 @@ class ComputedTorquePolicy(FormationPolicy):
     ``stabilised``
         ``avoidance = "stabilised"`` where the scenario has obstacles, as in
         ``nn_rise``'s ``stabilised``.
+    ``stabilised_chain``
+        ``stabilised`` with the trailing slot (``trailing_slot``), as
+        ``nn_rise``'s ``stabilised_chain``: for deep formation trees.
     """
 
     name = "computed_torque"

@@ -11,7 +11,13 @@
    controller's states integrated by forward Euler at the control step
    (:func:`sampled_heading_loop_matrix`), and its critical ``α``; the damping
    ratio of the heading mode (:func:`heading_mode_damping`);
-2. one closed-loop run per controller/variant on a scenario (time to
+2. the heading gain from one tier of the formation tree to the next
+   (:func:`tier_heading_response`, :func:`tier_heading_gain_peak`): with the
+   printed slot (5) above 1 whenever ``L_d |cos Ψ_d| > d``, so a deep tree
+   amplifies its leader's heading motion tier by tier; with the trailing slot
+   of the ``*_chain`` variants (:func:`rise_formation_env.controllers.laws.trailing_slot_terms`)
+   at most 1;
+3. one closed-loop run per controller/variant on a scenario (time to
    divergence, per-follower errors, peak wheel torque).
 
 ``python -m rise_formation_env.report.stability --scenario2`` instead runs
@@ -42,6 +48,8 @@ __all__ = [
     "critical_alpha",
     "sampled_heading_loop_matrix",
     "heading_mode_damping",
+    "tier_heading_response",
+    "tier_heading_gain_peak",
     "closed_loop_summary",
     "scenario2_summary",
     "SCENARIO2_RUNS",
@@ -168,6 +176,40 @@ def critical_alpha(lo: float = 0.1, hi: float = 1e4, dt: float | None = None, **
         else:
             hi = mid
     return lo
+
+
+def tier_heading_response(omega: np.ndarray | float, v: float = 5.0, L_d: float = 2.0,
+                          psi_d_deg: float = 120.0, d: float = 0.4, trailing: bool = False) -> np.ndarray:
+    """Heading transfer ``θ_jr / θ_i (jω)`` from a leader to its follower, one tier of the tree.
+
+    Eq. (8) linearised about straight motion at speed ``v`` with zero formation error
+    (``e_2 = 0``; law (10) then holds ``θ_j`` at ``θ_jr``): the slot swings on the lever
+    ``ℓ = L_d max(0, -cos Ψ_d)`` behind the leader's axle, the follower steers its front point on
+    the lever ``d``, ``d θ̇_jr = -ℓ θ̇_s + v (θ_i - θ_jr)`` with the slot's heading ``θ_s``: the
+    leader's (the printed slot, ``H = (v - ℓ s) / (v + d s)``, ``|H| -> ℓ / d`` at high
+    frequency) or the trailing one of :func:`~rise_formation_env.controllers.laws.trailing_slot_terms`
+    (``θ_s = θ_i / (1 + ℓ s / v)``, ``H = v / ((1 + ℓ s / v)(v + d s))``, ``|H| <= 1``).
+    The same holds for exact slot tracking by any controller: it is a property of the slot (5).
+
+    Args:
+        omega: frequencies (rad/s), any shape.
+        v: leader speed (m/s, > 0); L_d (m), psi_d_deg (degrees): the slot; d: front-point offset (m).
+        trailing: the trailing slot instead of the printed one.
+
+    Returns:
+        complex ``H(jω)``, the shape of ``omega``.
+    """
+    s = 1j * np.asarray(omega, dtype=float)
+    ell = L_d * max(0.0, -float(np.cos(np.radians(psi_d_deg))))
+    if trailing:
+        return v / ((1.0 + ell * s / v) * (v + d * s))
+    return (v - ell * s) / (v + d * s)
+
+
+def tier_heading_gain_peak(**kw: Any) -> float:
+    """``max_ω |H(jω)|`` of :func:`tier_heading_response` over ``ω`` in ``[1e-3, 1e4]`` rad/s (log grid;
+    same keywords): above 1, a tree ``n`` tiers deep amplifies heading motion up to this to the ``n``-th."""
+    return float(np.max(np.abs(tier_heading_response(np.logspace(-3, 4, 2001), **kw))))
 
 
 def closed_loop_summary(
@@ -359,6 +401,10 @@ def main(argv: list[str] | None = None) -> None:
               f"{critical_alpha(dt=0.001, k_s=ks):.2f} (sampled at 1 ms, torque held)")
     for a_ in (5.0, 10.0, 15.0):
         print(f"heading-mode damping ratio, k_s=35, alpha={a_:5.1f}: {heading_mode_damping(a_):.3f}")
+    for label, geom in (("wedge of Scenario I (L_d = 2 m, Psi_d = 120 deg, 5 m/s)", {}),
+                        ("column_8 (L_d = 1.5 m, Psi_d = 180 deg, 3 m/s)", {"v": 3.0, "L_d": 1.5, "psi_d_deg": 180.0})):
+        print(f"tier heading gain, {label}: peak {tier_heading_gain_peak(**geom):.3f} per tier with the printed slot, "
+              f"{tier_heading_gain_peak(trailing=True, **geom):.3f} with the trailing slot")
     over = {} if a.tau_max is None else {"robot.tau_max": a.tau_max}
     for r in a.runs:
         name, variant = r.split("/")
