@@ -59,6 +59,14 @@ def test_scenario1_fused_equals_step_loop(controller, variant):
         np.testing.assert_array_equal(a, b)
 
 
+def test_column_with_the_trailing_slot_fused_equals_step_loop():
+    h_step, h_fused, s_step, s_fused, _ = _pair("column_8", "nn_rise", "stabilised_chain", max_cycles=400)
+    assert h_step.ended == "horizon" and len(h_step.t) == 401
+    _assert_same(h_step, h_fused)
+    for a, b in zip(s_step, s_fused):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("max_speed", [4.0, 5.05])
 def test_obstacles_and_early_termination(max_speed):
     """Scenario II with the printed avoidance (46) and a speed limit that ends the episode early
