@@ -9,11 +9,25 @@ mean anything.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import subprocess
 import sys
 from typing import Callable
+
+
+def package_module(path: str, flat: str):
+    """The module ``rise_formation_env.<path>`` of the package this process imports, or its flat name
+    ``rise_formation_env.<flat>`` when that package is a revision from before the subpackages (an
+    extracted ``--against REV`` tree: decided by its folders, since an editable install of the current
+    tree would otherwise answer for the subpackage)."""
+    import rise_formation_env
+
+    root = os.path.dirname(os.path.abspath(rise_formation_env.__file__))
+    if os.path.isdir(os.path.join(root, path.split(".")[0])):
+        return importlib.import_module(f"rise_formation_env.{path}")
+    return importlib.import_module(f"rise_formation_env.{flat}")
 
 
 def parse_or_work(p: argparse.ArgumentParser, argv, worker: Callable[[dict], dict]) -> argparse.Namespace | None:

@@ -29,7 +29,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from alternated import finish, parse_or_work, worker_round  # noqa: E402
+from alternated import finish, package_module, parse_or_work, worker_round  # noqa: E402
 
 SCENARIO = "paper_scenario2"
 
@@ -37,14 +37,9 @@ SCENARIO = "paper_scenario2"
 def _worker(spec: dict) -> dict:
     import numpy as np
 
-    import importlib
-
-    try:
-        from rise_formation_env.envs import vector
-        from rise_formation_env.sim import step_kernel as kernels
-    except ImportError:  # REV is a revision from before the subpackages: its own flat modules
-        kernels = importlib.import_module("rise_formation_env" + ".kernels")
-        vector = importlib.import_module("rise_formation_env" + ".vector")
+    # REV may be a revision from before the subpackages: its own flat modules
+    vector = package_module("envs.vector", "vector")
+    kernels = package_module("sim.step_kernel", "kernels")
 
     out = {}
     clock = time.thread_time

@@ -127,11 +127,11 @@ def _timed(step, seconds: float, min_steps: int) -> tuple[int, float, float]:
 
 def _vector_module():
     """``rise_formation_env.envs.vector``, or the flat ``rise_formation_env.vector`` of a revision from
-    before the subpackages (``--against REV``)."""
-    try:
-        return importlib.import_module("rise_formation_env.envs.vector")
-    except ImportError:
-        return importlib.import_module("rise_formation_env" + ".vector")
+    before the subpackages (``--against REV``; :func:`alternated.package_module`)."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from alternated import package_module
+
+    return package_module("envs.vector", "vector")
 
 
 def _parallel_rate(make, seconds: float, warm_steps: int) -> dict:
