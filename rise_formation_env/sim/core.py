@@ -277,7 +277,8 @@ class FormationCore:
         self.inner_loop = ac.inner_loop if self.velocity_mode else "pi"
         #: the torque inner loop's effective parameters (Section IV, its variant, ``action.inner_params``)
         self.inner_gains = tracking_laws.resolve_inner_loop(self.inner_loop, ac.inner_variant, ac.inner_params)
-        self._inner_code = tracking_laws.INNER_LOOP_CODES[self.inner_loop]
+        #: its code (:data:`.tracking_laws.INNER_LOOP_CODES`; 0: the PI loop, or torque mode)
+        self.inner_code = tracking_laws.INNER_LOOP_CODES[self.inner_loop]
         uses_nn = self.inner_loop in ("nn_rise", "nn")
         self.inner_layout = tracking_laws.InnerState(self.inner_gains["N_h"]) if uses_nn else None
         # -- state
@@ -435,7 +436,7 @@ class FormationCore:
         first = (self.steps == 0)[:, None]  # the first physics step of an episode (e_c(0) of a torque inner loop)
         for k in range(self.substeps):
             if self.velocity_mode:
-                if self._inner_code:
+                if self.inner_code:
                     tau, sat = self._torque_inner_loop(a, q, vel, first & (k == 0))
                 else:
                     tau, sat = self._inner_loop(a, vel)
@@ -472,7 +473,7 @@ class FormationCore:
         step: the held command ``vc`` ``(E, N, 2)`` tracked with the true ``q``, ``vel``; ``first`` ``(E, 1)``."""
         p = self.params
         t0, t1, sat = tracking_laws.torque_inner_step(
-            self._inner_code, self.inner_gains, self.inner_state, first, vc[..., 0], vc[..., 1], wrap_angle(q[..., 2]),
+            self.inner_code, self.inner_gains, self.inner_state, first, vc[..., 0], vc[..., 1], wrap_angle(q[..., 2]),
             vel[..., 0], vel[..., 1], p.m, p.m22, p.a, p.R, p.r, p.mu, self.is_root, self.tau_max, self.dt)
         return np.stack((t0, t1), axis=-1), sat
 

@@ -209,7 +209,7 @@ def pack_params(core) -> dict:
 def _pack_inner(sc: np.ndarray, core) -> None:
     """The torque inner loop's code, offsets and resolved parameters (``core.inner_gains``) into ``sc``."""
     g = core.inner_gains
-    sc[S.INNER] = core._inner_code if core.velocity_mode else 0
+    sc[S.INNER] = core.inner_code if core.velocity_mode else 0
     lay = core.inner_layout
     if lay is not None:
         sc[S.IN_NH], sc[S.IN_V], sc[S.IN_RISE], sc[S.IN_EC0] = lay.N_h, lay.v, lay.rise, lay.ec0
