@@ -188,13 +188,15 @@ def test_composition_on_the_compiled_backend():
     np.testing.assert_allclose(W_env, W_pol, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("backend,E", [(b, 3) for b in BACKENDS]
+                         + ([("numba", step_kernel.PARALLEL_MIN_ENVS + 3)] if "numba" in BACKENDS else []))
 @pytest.mark.parametrize("inner", ["nn_rise", "nn", "computed_torque"])
-def test_env_k_of_a_batch_is_a_single_env(backend, inner):
+def test_env_k_of_a_batch_is_a_single_env(backend, E, inner):
+    """Serial and (numba, E >= PARALLEL_MIN_ENVS) prange kernels: environment k is the single environment."""
     cfg = load_scenario("paper_scenario1", **VEL, physics_steps_per_action=2, max_cycles=50,
                         **{"action.inner_loop": inner, "action.inner_variant": "paper"})
     T = 12
-    batch, _ = _rollout(cfg, backend, [20, 21, 22], T)
+    batch, _ = _rollout(cfg, backend, list(range(20, 20 + E)), T)
     single, core = _rollout(cfg, backend, [21], T)
     for (pb, vb, tb, ob), (ps, vs, ts, os_) in zip(batch, single):
         assert np.array_equal(pb[1], ps[0]) and np.array_equal(tb[1], ts[0]) and np.array_equal(ob[1], os_[0])
