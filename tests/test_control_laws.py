@@ -528,7 +528,8 @@ def test_tier_heading_gain_backs_the_chain_variants():
     # trailing slot: |H| = v / (|1 + j w l / v| |v + j w d|) = 3 / (sqrt(2) sqrt(9.64)) at w = 2
     assert math.isclose(abs(analysis.tier_heading_response(2.0, trailing=True, **col)),
                         3.0 / math.sqrt(2.0 * 9.64), rel_tol=1e-12)
-    # peaks: l / d with the printed slot (3.75 for the column, 2 cos 60 deg / 0.4 = 2.5 for the paper's wedge), 1 trailing
+    # peaks: l / d with the printed slot (3.75 for the column, 2 cos 60 deg / 0.4 = 2.5 for the paper's wedge),
+    # 1 with the trailing one
     assert 3.74 < analysis.tier_heading_gain_peak(**col) <= 3.75
     assert 2.49 < analysis.tier_heading_gain_peak() <= 2.5
     assert analysis.tier_heading_gain_peak(trailing=True, **col) <= 1.0
@@ -550,5 +551,5 @@ def test_tier_heading_gain_backs_the_chain_variants():
             th_jr = th_jr + dt * dth
             if t > T - 2.0 * math.pi / w[0]:   # the last period of the slowest swing (the transients gone)
                 peak = np.maximum(peak, np.abs(th_jr))
-        expect = np.abs(analysis.tier_heading_response(w, trailing=trailing, **{"v": v, "L_d": L_d, "psi_d_deg": 180.0}))
+        expect = np.abs(analysis.tier_heading_response(w, trailing=trailing, **col))
         np.testing.assert_allclose(peak / 0.01, expect, rtol=0.03, err_msg=f"trailing={trailing}")

@@ -208,7 +208,8 @@ def test_trailing_slot_hand_worked_values():
     psi_t, w_t, th_next = laws.trailing_slot_terms(0.1, 0.0, -3.0, 0.7, 1.5, math.pi, 0.02)
     assert psi_t == math.pi + 0.1 and math.isclose(w_t, -0.2) and math.isclose(th_next, 0.1 * math.exp(-0.04))
     # Psi_d = 120 deg, L_d = 2: l = 2 cos 60 deg = 1 m (rate 5 1/s at 5 m/s), wrapped lag across +-pi
-    psi_t, w_t, th_next = laws.trailing_slot_terms(math.pi - 0.05, -math.pi + 0.05, 5.0, 0.0, 2.0, 2 * math.pi / 3, 0.01)
+    psi_t, w_t, th_next = laws.trailing_slot_terms(math.pi - 0.05, -math.pi + 0.05, 5.0, 0.0, 2.0, 2 * math.pi / 3,
+                                                   0.01)
     assert math.isclose(psi_t, 2 * math.pi / 3 - 0.1) and math.isclose(w_t, 0.5)
     assert math.isclose(th_next, math.pi - 0.05 + 0.1 * (1 - math.exp(-0.05)))
     # a slot level with or ahead of the axle (line abreast, Psi_d = +-90 deg; ahead): the printed slot, exactly

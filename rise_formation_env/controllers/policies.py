@@ -202,8 +202,8 @@ _CHOICES = {
 }
 
 
-_BOOLS = ("vddot_divide_by_dt2", "trailing_slot", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
-          "knn_keep_encounter")
+_BOOLS = ("vddot_divide_by_dt2", "trailing_slot", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate",
+          "cbf_robots", "knn_keep_encounter")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -468,8 +468,8 @@ class FormationPolicy:
                 n = int(self.n_in[k])
                 V[k, :n] = self._gens[e].uniform(-1.0, 1.0, (n, self.N_h)) / np.sqrt(n)
             self.V[e] = V
-        for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.theta_t, self.vc_prev, self.vc_prev2, self.av_int,
-                    self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
+        for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.theta_t, self.vc_prev, self.vc_prev2,
+                    self.av_int, self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
                     self.av_block, self.av_p_prev, self.av_pdot, self.av_lead):
             arr[idx] = 0.0
         self.av_active[idx] = False

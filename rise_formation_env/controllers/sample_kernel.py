@@ -266,9 +266,9 @@ _AVOID_CODE = {None: AVOID_NONE, "paper": AVOID_PAPER, "shifted_setpoint": AVOID
 _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": POLICY_CT}
 #: every policy parameter the kernel implements (the others make :func:`unsupported` say so)
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
-    "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "trailing_slot", "leader_vddot", "avoidance", "safety",
+    "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
-    "knn_keep_encounter",
+    "knn_keep_encounter", "trailing_slot",
 }
 
 
