@@ -5,13 +5,24 @@ action                 ``u = clip(u_ref(o) + b ⊙ clip(c(x), -1, 1), -u_max, u_
 ``u_ref``              a reference policy of :func:`rise_formation_env.controllers.make`
                        acting on the same observations (stateful; reset with the episode)
 ``c``                  the learned correction, ``(B, F') -> (B, 2)`` in ``[-1, 1]``
-``b``                  the bound ``(Δv, Δω)`` (m/s, rad/s), :attr:`ResidualPolicy.bound`
+``b``                  the bound in the action mode's units, :attr:`ResidualPolicy.bound`:
+                       ``(Δv, Δω)`` (m/s, rad/s) in velocity mode, ``(Δτ_R, Δτ_L)`` (N m)
+                       in torque mode; at most the action bound ``u_max``
 ``x``                  :func:`correction_input`: the network's observation ``(B, F)``
                        followed by the reference command scaled by ``u_max`` ``(B, 2)``
 =====================  ===============================================================
 
 With ``c ≡ 0`` the policy is the reference policy bit for bit (``u_ref`` is
 already clipped to the action space, and ``u_ref + 0`` is exact in float32).
+
+The composition is the same in both action modes; only the units differ. In velocity
+mode ``u`` is the command ``(v_c, ω_c)`` tracked by the env's inner loop; in torque mode
+(the ``rl_torque`` track) ``u`` is the wheel torques ``τ = (τ_R, τ_L)`` of the reference's
+torque law (NN/RISE (19)–(21), NN, computed torque) computed every control sample and held
+over it, ``u_max = (τ_max, τ_max)``, and the correction adds at most ``b`` N m per wheel. The
+reference keeps its own state (the RISE integral of (21), the NN weights of (31)), updated
+from the observations exactly as when it runs alone; the correction changes only the torques
+applied to the plant (which the reference then sees through the measured velocities).
 
 The same composition serves training and evaluation:
 
@@ -34,7 +45,8 @@ import numpy as np
 
 from ..sim import action_map as _action_map
 
-__all__ = ["ResidualPolicy", "ResidualSpec", "HoldLeaderPolicy", "correction_input", "learner_vec_env", "zero_correction"]
+__all__ = ["ResidualPolicy", "ResidualSpec", "HoldLeaderPolicy", "check_bound", "correction_input", "learner_vec_env",
+           "zero_correction"]
 
 
 def correction_input(x: np.ndarray, u_ref: np.ndarray, action_high: np.ndarray) -> np.ndarray:
@@ -57,11 +69,15 @@ class ResidualSpec:
     Args:
         controller: reference controller name (``controllers.available()``).
         variant: its variant.
-        bound: ``(Δv, Δω)`` > 0, the largest correction (action units: m/s, rad/s
-            in velocity mode).
+        bound: ``(2,)`` > 0, the largest correction in the action mode's units:
+            ``(Δv, Δω)`` m/s, rad/s in velocity mode, ``(Δτ_R, Δτ_L)`` N m in torque mode.
+        params: gain/switch overrides of the reference (``controllers.make(..., **params)``,
+            e.g. tuned gains), checked by ``controllers.validate_controller``; ``None``: the
+            variant's own. Written to ``meta.json`` only when given.
     """
 
-    def __init__(self, controller: str, variant: str, bound: Sequence[float]):
+    def __init__(self, controller: str, variant: str, bound: Sequence[float],
+                 params: Mapping[str, Any] | None = None):
         from .. import controllers
 
         avail = controllers.available()
@@ -71,28 +87,38 @@ class ResidualSpec:
             raise ValueError(f"residual.variant: one of {avail[controller]} for {controller}, got {variant!r}")
         b = np.asarray(bound, dtype=np.float64)
         if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
-            raise ValueError(f"residual.bound: two finite numbers > 0 (dv, domega), got {bound!r}")
-        self.controller, self.variant, self.bound = controller, variant, b
+            raise ValueError(f"residual.bound: two finite numbers > 0 (action units: m/s, rad/s or N m), "
+                             f"got {bound!r}")
+        if params is not None and not isinstance(params, Mapping):
+            raise ValueError(f"residual.params: a mapping of parameter overrides, got {params!r}")
+        params = dict(params or {})
+        if params:
+            controllers.validate_controller(controller, variant, params, field="residual.params")
+        self.controller, self.variant, self.bound, self.params = controller, variant, b, params
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ResidualSpec":
-        allowed = {"controller", "variant", "bound"}
+        required = {"controller", "variant", "bound"}
+        allowed = required | {"params"}
         unknown = sorted(set(d) - allowed)
         if unknown:
             raise ValueError(f"residual: unknown keys {unknown}; allowed: {sorted(allowed)}")
-        missing = sorted(allowed - set(d))
+        missing = sorted(required - set(d))
         if missing:
             raise ValueError(f"residual: missing keys {missing}")
-        return cls(d["controller"], d["variant"], d["bound"])
+        return cls(d["controller"], d["variant"], d["bound"], d.get("params"))
 
     def to_dict(self) -> dict:
-        return {"controller": self.controller, "variant": self.variant, "bound": [float(x) for x in self.bound]}
+        d = {"controller": self.controller, "variant": self.variant, "bound": [float(x) for x in self.bound]}
+        if self.params:
+            d["params"] = dict(self.params)
+        return d
 
     def make_reference(self, env: Any) -> Any:
         """The reference policy for ``env`` (its agents), built by ``controllers.make``."""
         from .. import controllers
 
-        return controllers.make(self.controller, env, variant=self.variant, physical_actions=True)
+        return controllers.make(self.controller, env, variant=self.variant, physical_actions=True, **self.params)
 
 
 class ResidualPolicy:
@@ -103,7 +129,8 @@ class ResidualPolicy:
             e.g. ``controllers.make("nn_rise", env, variant="stabilised_high_gain")``.
         correction: ``(raw obs (B, D), u_ref (B, 2)) -> (B, 2)`` in ``[-1, 1]`` (values
             outside are clipped).
-        bound: ``(2,)`` largest correction per action channel.
+        bound: ``(2,)`` largest correction per action channel (physical units of the action
+            mode, at most ``action_high``).
         action_high: ``(2,)`` physical action bound (the result is clipped to it).
         action_map: the env's :class:`~rise_formation_env.sim.action_map.ActionMap`
             (``None``: physical actions); on a normalised env the composed physical
@@ -123,6 +150,7 @@ class ResidualPolicy:
         self.correction = correction
         self.bound = np.asarray(bound, dtype=np.float64)
         self.action_high = np.asarray(action_high, dtype=np.float64)
+        check_bound(self.bound, self.action_high)
         self.agents = list(reference.agents)
         self.variant = f"{getattr(reference, 'name', 'reference')}/{getattr(reference, 'variant', '')}"
 
@@ -156,6 +184,14 @@ class ResidualPolicy:
         return {a: out[k] for k, a in enumerate(names)}
 
 
+def check_bound(bound: np.ndarray, action_high: np.ndarray) -> None:
+    """Refuse a residual bound outside ``(0, u_max]`` per channel (a wider correction could only
+    ever be clipped by the action bound), naming both."""
+    b, h = np.asarray(bound, np.float64), np.asarray(action_high, np.float64)
+    if b.shape != h.shape or np.any(b <= 0) or np.any(b > h):
+        raise ValueError(f"residual.bound: each in (0, action bound {h.tolist()}], got {b.tolist()}")
+
+
 def zero_correction(raw: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
     """The correction ``c ≡ 0`` (``(B, D), (B, 2) -> (B, 2)``): the hold-the-reference baseline."""
     return np.zeros((raw.shape[0], 2))
@@ -172,7 +208,8 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
     ``[-1, 1]^2`` becomes the physical ``clip(u_ref + bound ⊙ a)``, handed to the
     env in its action space (``/ u_max`` under ``action.normalize``). The reference policy is built on the batched env
     (every agent of every environment), acts on the raw observations inside
-    ``step_async`` and is reset for each environment that auto-resets.
+    ``step_async`` and is reset for each environment that auto-resets. Both action
+    modes: the bound is in the mode's physical units (N m per wheel in torque mode).
 
     ``infos[i]["terminal_observation"]`` is transformed too; with a residual its
     reference part is the last command (the reference's state cannot be advanced
@@ -196,6 +233,8 @@ def learner_vec_env(venv: Any, transform: Callable[[np.ndarray], np.ndarray],
             self.action_map = inner.action_map
             self.action_high = inner.action_map.high  # physical bound
             self.residual = residual
+            if residual is not None:
+                check_bound(residual.bound, self.action_high)
             self.reference = residual.make_reference(inner) if residual is not None else None
             probe = transform(np.zeros((1, inner.single_observation_space.shape[0])))
             F = probe.shape[-1] + (2 if residual is not None else 0)

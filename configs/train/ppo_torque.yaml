@@ -1,0 +1,21 @@
+# From-scratch PPO on the torque track (rl_torque): no reference controller in the loop, the
+# followers' actions are their wheel torques every 5 ms (the learner acts in [-1, 1]^2, the env
+# maps a to tau_max * a, tau_max = 300 N m), one network shared by the five followers, on the
+# rotation-invariant features of rise_formation_env.learning.features.
+#   python baselines/train_sb3.py --config configs/train/ppo_torque.yaml --out runs/ppo_torque
+# log_std_init -2.5: SB3's Gaussian starts with a 0.08 * 300 = 25 N m spread per wheel (the
+# analytic laws' RMS torque is 40-70 N m); gamma 0.99 at 5 ms is a 0.5 s horizon.
+algorithm: ppo
+scenario: rl_torque
+eval_scenario: rl_torque
+observation: features
+residual: null
+timesteps: 3000000
+num_envs: 16
+seed: 0
+alive_bonus: 1.0
+normalize: true
+torch_threads: 1
+algo_kwargs: {learning_rate: 3.0e-4, n_steps: 128, batch_size: 1280, n_epochs: 5, gamma: 0.99, gae_lambda: 0.95}
+policy_kwargs: {net_arch: [64, 64], log_std_init: -2.5}
+reward: {}
