@@ -7,12 +7,12 @@ scenario: rl_torque
 eval_scenario: rl_torque
 observation: features
 expert: {controller: nn_rise, variant: stabilised_high_gain}
-episodes: 8
+episodes: 16
 action_noise: [20.0, 20.0]
 seed: 0
 hidden: [128, 128]
 activation: tanh
-epochs: 10
+epochs: 20
 batch_size: 1024
 learning_rate: 1.0e-3
 torch_threads: 1
