@@ -43,7 +43,8 @@ class BCConfig:
         observation: network observation (``learned.OBSERVATION_TRANSFORMS``).
         expert: ``{controller, variant}`` of the reference controller imitated.
         episodes: expert rollouts (each gives ``n_agents * max_cycles`` samples), >= 1.
-        action_noise: ``[σ_v, σ_ω]`` >= 0, exploration noise on the executed command.
+        action_noise: ``[σ_1, σ_2]`` >= 0, exploration noise on the executed command, in the action
+            mode's physical units (``[σ_v, σ_ω]`` m/s, rad/s; torque mode ``[σ_τR, σ_τL]`` N m).
         seed: run seed in ``[0, 999]`` (rollout seeds, noise, network initialisation).
         hidden, activation: the MLP.
         epochs, batch_size, learning_rate: Adam on the mean squared error.
@@ -83,7 +84,7 @@ class BCConfig:
             raise ValueError(f"expert: a controller/variant of {avail}, got {dict(self.expert)}")
         if len(self.action_noise) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float)) or x < 0
                                               for x in self.action_noise):
-            raise ValueError(f"action_noise: [sigma_v, sigma_omega] >= 0, got {self.action_noise!r}")
+            raise ValueError(f"action_noise: two numbers >= 0 (the action mode's units), got {self.action_noise!r}")
         if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
             raise ValueError(f"hidden: a list of layer sizes >= 1, got {self.hidden!r}")
         if self.activation not in ("tanh", "relu"):

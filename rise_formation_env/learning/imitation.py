@@ -96,9 +96,10 @@ def collect_expert(scenario: Any, controller: str = "nn_rise", variant: str = "s
         scenario: scenario name, path, mapping or config (its controlled agents are recorded).
         controller, variant: the expert, as for ``controllers.make``.
         seeds: reset seeds, one rollout each.
-        action_noise: ``(σ_v, σ_ω)``: Gaussian noise added to the executed command (DART
-            exploration; clipped to the action space); the labels are the expert's own
-            commands. ``(0, 0)``: the expert's rollouts exactly.
+        action_noise: ``(σ_1, σ_2)`` in the action mode's physical units (``(σ_v, σ_ω)`` m/s,
+            rad/s; torque mode ``(σ_τR, σ_τL)`` N m): Gaussian noise added to the executed
+            command (DART exploration; clipped to the action space); the labels are the
+            expert's own commands. ``(0, 0)``: the expert's rollouts exactly.
         noise_seed: seed of the noise generator.
         **overrides: env overrides (``max_cycles`` ...).
     """
