@@ -10,7 +10,7 @@ scenario: rl_torque
 eval_scenario: rl_torque
 observation: features
 residual: null
-timesteps: 7000000
+timesteps: 5000000
 num_envs: 16
 seed: 0
 alive_bonus: 1.0
