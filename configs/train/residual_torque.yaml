@@ -2,7 +2,9 @@
 # nn_rise/stabilised_high_gain's torques plus a learned correction bounded by
 # 50 N m per wheel (a sixth of tau_max = 300 N m); with a zero correction the
 # policy is the reference, bit for bit. PPO, one network shared by the five followers,
-# on the raw observation followed by the reference torques / tau_max.
+# on the raw observation followed by the reference torques / tau_max (VecNormalize).
+# Tried (seed 0, same budget): the features without a normaliser and gamma 0.995, as for
+# ppo_torque, completed 5/5 too with a larger mean separation error than these settings.
 #   python baselines/train_sb3.py --config configs/train/residual_torque.yaml --out runs/residual_torque
 algorithm: ppo
 scenario: rl_torque
