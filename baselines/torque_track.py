@@ -47,6 +47,20 @@ ANALYTIC = (
 #: the row the learned targets compare with (paper gains, the recommended variant).
 REFERENCE = "nn_rise/stabilised_high_gain"
 
+
+def _tuned_params() -> dict:
+    """The tuned NN/RISE gains the ``residual_torque_tuned`` model wraps (its training config's
+    ``residual.params``: the best of ``rise-formation tune`` on rl_torque, training seeds 0-3)."""
+    import yaml
+
+    with open(os.path.join(HERE, os.pardir, "configs", "train", "residual_torque_tuned.yaml"), encoding="utf-8") as fh:
+        return dict(yaml.safe_load(fh)["residual"]["params"])
+
+
+#: the tuned reference row: ``nn_rise/stabilised_high_gain`` with :func:`_tuned_params`.
+TUNED_REFERENCE = "nn_rise/stabilised_high_gain (tuned)"
+TUNED_PARAMS = _tuned_params()
+
 #: (label, model folder under baselines/models, training config, what it is).
 MODELS = (
     ("residual_torque", "residual_torque", "configs/train/residual_torque.yaml",
@@ -55,13 +69,16 @@ MODELS = (
      "PPO from scratch on the wheel torques (no reference controller in the loop)"),
     ("bc_torque", "bc_torque", "configs/train/bc_torque.yaml",
      "behaviour cloning of nn_rise/stabilised_high_gain's wheel torques"),
+    ("residual_torque_tuned", "residual_torque_tuned", "configs/train/residual_torque_tuned.yaml",
+     "the tuned nn_rise/stabilised_high_gain's wheel torques plus a PPO correction bounded by 25 N m per wheel"),
 )
 
-#: label -> (seeds completed out of 5, largest mean-separation ratio to REFERENCE or None: stated only).
+#: label -> (seeds completed out of 5, largest mean-separation ratio or None: stated only, the row compared with).
 TARGETS = {
-    "residual_torque": (5, 0.9),
-    "ppo_torque": (5, None),
-    "bc_torque": (5, None),
+    "residual_torque": (5, 0.9, TUNED_REFERENCE),
+    "residual_torque_tuned": (5, 0.9, TUNED_REFERENCE),
+    "ppo_torque": (5, None, TUNED_REFERENCE),
+    "bc_torque": (5, None, REFERENCE),
 }
 
 
@@ -81,11 +98,16 @@ def model_folder(folder: str) -> str:
 
 
 #: the machine-readable rows: name, kind (``analytic`` | ``residual_zero`` | ``learned``), controller,
-#: variant, model folder (relative to the repository root) and the evaluate command.
+#: variant (and ``params`` for the tuned row), model folder (relative to the repository root) and the
+#: evaluate command.
 ROWS: tuple[dict, ...] = tuple(
     [{"name": label, "kind": "analytic", "controller": c, "variant": v, "model": None,
       "command": f"rise-formation evaluate --scenario {SCENARIO} --controller {c} --variant {v} --seeds {SEEDS}"}
      for label, c, v in ANALYTIC]
+    + [{"name": TUNED_REFERENCE, "kind": "analytic", "controller": "nn_rise", "variant": "stabilised_high_gain",
+        "params": TUNED_PARAMS, "model": None,
+        "command": (f"rise-formation evaluate --scenario {SCENARIO} --controller nn_rise --variant stabilised_high_gain "
+                    f"--seeds {SEEDS} " + " ".join(f"--param {k}={v!r}" for k, v in TUNED_PARAMS.items()))}]
     + [{"name": "residual_torque (zero correction)", "kind": "residual_zero", "controller": "nn_rise",
         "variant": "stabilised_high_gain", "model": None, "command": None}]
     + [{"name": label, "kind": "learned", "controller": None, "variant": None,

@@ -143,6 +143,9 @@ def test_track_rows_name_existing_controllers_and_folders():
             assert os.path.isfile(os.path.join(ROOT, row["model"], "meta.json")), row["model"]
             assert os.path.isfile(os.path.join(ROOT, row["train_config"])), row["train_config"]
     assert set(torque_track.TARGETS) == {label for label, *_ in torque_track.MODELS}
+    assert {against for _, _, against in torque_track.TARGETS.values()} <= set(names)
+    assert torque_track.TUNED_PARAMS and set(torque_track.TUNED_PARAMS) <= set(controllers.validate_controller(
+        "nn_rise", "stabilised_high_gain", torque_track.TUNED_PARAMS))
 
 
 @pytest.mark.parametrize("label", [m[0] for m in torque_track.MODELS])
@@ -188,3 +191,20 @@ def test_residual_spec_params_reach_the_reference_and_are_checked():
     assert np.all(spec.make_reference(venv).k_s == 60.0)
     with pytest.raises(ValueError, match=r"residual.params: .*k_z"):
         ResidualSpec(*REF, BOUND, params={"k_z": 1.0})
+
+
+def test_zero_residual_on_the_tuned_reference_equals_the_tuned_law():
+    """A residual whose spec carries the tuned gains (``residual.params``) is, with a zero correction,
+    the tuned NN/RISE bit for bit (and differs from the paper-gain one)."""
+    spec = ResidualSpec(*REF, BOUND, params=torque_track.TUNED_PARAMS)
+
+    def factory(env):
+        return ResidualPolicy(spec.make_reference(env), zero_correction, spec.bound, env.action_map.high,
+                              action_map=env.action_map)
+
+    kw = dict(seeds=[2], max_cycles=300)
+    a = rfe.evaluate(REF[0], "rl_torque", variant=REF[1], params=torque_track.TUNED_PARAMS, **kw)
+    b = rfe.evaluate(factory, "rl_torque", **kw)
+    c = rfe.evaluate(REF[0], "rl_torque", variant=REF[1], **kw)
+    np.testing.assert_array_equal(a.histories[0].separation_error, b.histories[0].separation_error)
+    assert not np.array_equal(a.histories[0].separation_error, c.histories[0].separation_error)
