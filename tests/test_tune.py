@@ -123,3 +123,23 @@ def test_cli_tune_reports_missing_arguments(capsys):
 
     assert main(["tune", "--controller", "nn", "--quiet"]) == 2
     assert "missing --variant, --scenario, --params, --trials" in capsys.readouterr().err
+
+
+def test_kinematic_gains_tune_in_velocity_mode_and_record_the_budget(tmp_path):
+    """Law (10)'s gains k1, k2, k3 tune on a velocity-mode scenario (2 trials of 20 control samples);
+    best.json states the budget (trials x seeds x samples x agents) and the wall time."""
+    res = tn.tune("nn_rise", "stabilised_high_gain", "rl_followers", "k1=1:10:log,k2=1:10:log,k3=1:30:log", 2,
+                  seeds="0-1", overrides={"max_cycles": 20}, batch=2, workers=1, out_dir=tmp_path, command="pytest")
+    assert len(res.trials) == 2 and res.best_params and set(res.best_params) == {"k1", "k2", "k3"}
+    assert res.budget == {"trials": 2, "seeds": 2, "episode_samples": 20, "agents": 5, "agent_steps": 2 * 2 * 20 * 5,
+                          "cpus": __import__("os").cpu_count()}
+    data = json.loads((tmp_path / "best.json").read_text())
+    assert data["budget"] == res.budget and data["wall_time_s"] > 0
+    # the gains act: the two trials' errors differ (law (10) with other gains is another command)
+    a, b = res.trials
+    assert a["params"] != b["params"] and a["separation_m"] != b["separation_m"]
+
+
+def test_torque_gains_are_refused_in_velocity_mode():
+    with pytest.raises(ConfigError, match=r"\['k_s'\] are torque-law gains of 'nn_rise', unused in velocity mode"):
+        tn.tune("nn_rise", "stabilised", "rl_followers", "k_s=10:100,k3=1:20", 2, overrides={"max_cycles": 5})

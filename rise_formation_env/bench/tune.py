@@ -159,6 +159,33 @@ def objective(line: Mapping[str, Any]) -> tuple[float, str]:
     return float(sum(sep) / len(sep) + sum(brg) / len(brg)), "ok"
 
 
+def _agent_count(cfg: Any) -> int:
+    """Robots acting in a trial: the scenario's ``controlled`` agents, or every robot (N followers + leader)."""
+    if cfg.controlled is not None:
+        return len(cfg.controlled)
+    return (len(cfg.formation.followers) or int(cfg.formation.n_followers)) + 1
+
+
+def torque_gains() -> set[str]:
+    """The gains of the torque laws (NN (19), RISE (20)-(21), (30), computed torque): unused in velocity mode."""
+    from ..controllers import policies as pol
+
+    return {k for t in (pol.NN_GAINS, pol.RISE_GAINS, pol.CT_GAINS) for k in t}
+
+
+def _check_space_acts(space: Mapping[str, ParamRange], cfg: Any, controller: str) -> None:
+    """In velocity mode an analytic controller returns the kinematic command of (10) and the env's
+    velocity loop tracks it: a torque-law gain changes nothing there, so tuning one is refused."""
+    if getattr(cfg.action, "mode", "torque") != "velocity":
+        return
+    dead = sorted(set(space) & torque_gains())
+    if dead:
+        raise ConfigError(
+            f"params: {dead} are torque-law gains of {controller!r}, unused in velocity mode (scenario "
+            f"{cfg.name!r}: action.mode velocity, the analytic controllers return the kinematic command of "
+            f"(10)); tune the kinematic gains instead, e.g. k1, k2, k3")
+
+
 def _guarded_eval(cell: Cell) -> dict[str, Any]:
     from .sweep import guarded
 
@@ -176,6 +203,10 @@ class TuneResult:
         trials: one row per trial: ``number``, ``value``, ``status``, ``params``,
             ``separation_m``, ``bearing_rad`` (means over followers), ``wall_time_s``.
         paths: ``best``, ``trials``, ``plot`` output paths (when written).
+        wall_time_s: wall time of the whole study (s).
+        budget: the compute budget: ``trials``, ``seeds`` per trial, ``episode_samples`` (control samples
+            of a trial's episode), ``agents`` (controlled robots), ``agent_steps`` (their product:
+            the unit a learned model's training budget is stated in), ``cpus``.
     """
 
     controller: str
@@ -189,6 +220,8 @@ class TuneResult:
     best_trial: int | None
     trials: list[dict[str, Any]]
     paths: dict[str, str] = field(default_factory=dict)
+    wall_time_s: float | None = None
+    budget: dict[str, Any] = field(default_factory=dict)
 
 
 def _follower_means(line: Mapping[str, Any]) -> tuple[float | None, float | None]:
@@ -240,7 +273,8 @@ def tune(controller: str, variant: str, scenario: str, space: str | Mapping[str,
     probe = Cell(scenario, controller, variant, seeds, dict(overrides or {}), fixed)  # validates seeds/overrides
     from ..sim.config import load_scenario
 
-    load_scenario(scenario, **dict(probe.overrides))
+    cfg = load_scenario(scenario, **dict(probe.overrides))
+    _check_space_acts(rng, cfg, controller)
     from .. import controllers as ctl
 
     if variant not in ctl.available().get(controller, []):
@@ -291,6 +325,11 @@ def tune(controller: str, variant: str, scenario: str, space: str | Mapping[str,
     res = TuneResult(controller, variant, scenario, list(probe.seeds), dict(probe.overrides), rng,
                      dict(best["params"]) if best else {}, best["value"] if best else None,
                      best["number"] if best else None, rows)
+    res.wall_time_s = time.perf_counter() - t0
+    agents = _agent_count(cfg)
+    res.budget = {"trials": len(rows), "seeds": len(probe.seeds), "episode_samples": int(cfg.sim.max_cycles),
+                  "agents": agents, "agent_steps": None if agents is None else
+                  len(rows) * len(probe.seeds) * int(cfg.sim.max_cycles) * agents, "cpus": os.cpu_count()}
     if out_dir is not None:
         res.paths = write_outputs(res, out_dir, fixed, command, engine, sampler_seed, n_batch)
     return res
@@ -313,7 +352,7 @@ def write_outputs(res: TuneResult, out_dir: str | os.PathLike, fixed: Mapping[st
         "best_bearing_rad": best_row["bearing_rad"] if best_row else None,
         "trials": len(res.trials), "failed_trials": sum(1 for r in res.trials if r["status"] != "ok"),
         "sampler": {"name": "TPESampler", "seed": sampler_seed, "batch": batch}, "engine": engine,
-        "command": command,
+        "command": command, "wall_time_s": res.wall_time_s, "budget": res.budget,
     }
     paths = {"best": os.path.join(out_dir, "best.json"), "trials": os.path.join(out_dir, "trials.csv"),
              "plot": os.path.join(out_dir, "tune.png")}

@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from ..bench.comparison import per_follower_below
 from ..bench.evaluation import EvaluationResult
 from ..bench.formatting import number_text, small_number_text
 from ..bench.metrics import FINAL_WINDOW_S  # the final window (s) of the convergence criteria
@@ -130,6 +131,10 @@ def boundedness_verdict(res: EvaluationResult) -> tuple[str, str]:
     return "bounded", f"ran to the end, not growing: {w['levels']}"
 
 
+def _errors(res: EvaluationResult) -> dict[str, Any]:
+    return {"per_follower": res.per_follower, "completed_seeds": res.completed_seeds}
+
+
 def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, list[str], list[str]]:
     """Is ``a`` (NN/RISE) below ``b`` (NN) for every follower, both errors?
 
@@ -139,23 +144,10 @@ def comparison_verdict(a: EvaluationResult, b: EvaluationResult) -> tuple[str, l
     if not a.completed_seeds or not b.completed_seeds:
         return "undefined", [], []
     fails, sig = [], []
-    for f in a.per_follower:
-        ok_all = True
-        sig_all = True
-        for key in ("separation_error_m", "bearing_error_rad"):
-            ma, mb = a.per_follower[f][key], b.per_follower[f][key]
-            sa, sb = a.per_follower[f][key + "_std"] or 0.0, b.per_follower[f][key + "_std"] or 0.0
-            if ma is None or mb is None:
-                ok_all = sig_all = False
-                continue
-            if not ma < mb:
-                ok_all = False
-            se = math.sqrt(sa**2 / max(len(a.completed_seeds), 1) + sb**2 / max(len(b.completed_seeds), 1))
-            if not (mb - ma) > 2 * se:
-                sig_all = False
-        if not ok_all:
+    for f, c in per_follower_below(_errors(a), _errors(b)).items():  # a missing mean is a failure here
+        if not all(x["below"] for x in c.values()):
             fails.append(f)
-        if ok_all and sig_all:
+        elif all(x["significant"] for x in c.values()):
             sig.append(f)
     return ("holds" if not fails else "fails"), fails, sig
 
