@@ -143,3 +143,28 @@ def test_kinematic_gains_tune_in_velocity_mode_and_record_the_budget(tmp_path):
 def test_torque_gains_are_refused_in_velocity_mode():
     with pytest.raises(ConfigError, match=r"\['k_s'\] are torque-law gains of 'nn_rise', unused in velocity mode"):
         tn.tune("nn_rise", "stabilised", "rl_followers", "k_s=10:100,k3=1:20", 2, overrides={"max_cycles": 5})
+
+
+def _eval_line(cells, n=5):
+    pf = {f: {"separation_error_m": s, "separation_error_m_std": 0.0, "bearing_error_rad": b,
+              "bearing_error_rad_std": 0.0} for f, (s, b) in cells.items()}
+    return {"status": "ok", "per_follower": pf, "completed_seeds": list(range(n))}
+
+
+def test_claim2_section_states_the_verdict_per_follower_and_names_the_variant():
+    nn = _eval_line({"F1": (0.02, 0.01), "F2": (0.02, 0.01)})
+    good = _eval_line({"F1": (0.01, 0.005), "F2": (0.015, 0.009)})
+    bad = _eval_line({"F1": (0.01, 0.005), "F2": (0.03, 0.009)})   # F2 separation 1.5x NN's
+    lines = tn.claim2_section([("[good]", good, nn), ("[bad]", bad, nn), ("[paper]", None, None)])
+    text = "\n".join(lines)
+    assert "| [good] | 4/4 | **holds** | — | F1, F2 |" in lines
+    assert "| [bad] | 3/4 | **fails** | F2 separation | F1 |" in lines
+    assert "| [paper] | — | undefined | no tuned gains or a failed run | — |" in lines
+    # the per-follower rows: both errors, the ratio and the cell's verdict
+    assert ("| F2 | 0.03000 ± 0.00000 | 0.02000 ± 0.00000 | 1.500 | not below | 0.00900 ± 0.00000 | "
+            "0.01000 ± 0.00000 | 0.900 | **below** (significant) |") in lines
+    assert lines[-1] == "The claim holds on every follower, separation and bearing, for: [good]."
+    only_bad = tn.claim2_section([("[bad]", bad, nn)])
+    assert only_bad[-1].startswith("The claim holds on every follower for none of the tuned variants; the closest "
+                                   "is [bad] (3/4 cells)")
+    assert "F2 separation" in text

@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 from ..sim.config import ConfigError
-from .formatting import fixed_text
+from .formatting import fixed_text, mean_std_text
 from .sweep import Cell, evaluate_cell, ray_session, require_extra, run_tasks
 
 __all__ = ["ParamRange", "parse_space", "objective", "FAILURE_PENALTY", "TuneResult", "tune", "tuning_report",
@@ -427,8 +427,61 @@ REPORT_SPACE = "k_s=10:500:log,beta2=1:60:log,K_beta=1:60:log,alpha0=1:30:log"
 REPORT_TRIALS = 30
 REPORT_TUNE_SEEDS = "0-1"
 REPORT_TUNE_CYCLES = 20000   # 20 s of the 40 s episode
-REPORT_EVAL_SEEDS = "100-103"  # held out: never seen while tuning
+REPORT_EVAL_SEEDS = "100-104"  # held out: never seen while tuning
 REPORT_COMMAND = "rise-formation tune --report docs/tuning.md"
+
+
+def _cell_text(c: Mapping[str, Any]) -> str:
+    if c["below"] is None:
+        return "undefined"
+    return ("**below**" + (" (significant)" if c["significant"] else "")) if c["below"] else "not below"
+
+
+def claim2_section(pairs: Sequence[tuple[str, Mapping[str, Any] | None, Mapping[str, Any] | None]]) -> list[str]:
+    """Markdown lines of Claim 2 per follower: for each ``(label, nn_rise_line, nn_line)`` (evaluation
+    results as dicts, ``None`` when there is no such run), a summary row (cells below out of ten, the
+    verdict, where it fails) and a table with both errors of every follower, NN/RISE against NN [15],
+    their ratio and whether NN/RISE is below (:func:`rise_formation_env.bench.comparison.per_follower_below`).
+    Ends with the sentence naming the variants for which the claim holds on every cell, or the closest."""
+    from .comparison import ERRORS, claim_holds, per_follower_below
+
+    summary = ["| NN/RISE variant (tuned) vs NN [15] at equal gains | cells below | verdict | not below | "
+               "significant for |", "|---|---|---|---|---|"]
+    detail: list[str] = []
+    scored: list[tuple[int, int, str]] = []
+    for label, a, b in pairs:
+        if a is None or b is None or a.get("status", "ok") != "ok" or b.get("status", "ok") != "ok":
+            summary.append(f"| {label} | — | undefined | no tuned gains or a failed run | — |")
+            continue
+        cells = per_follower_below(a, b)
+        verdict, fails, sig, held, total = claim_holds(cells)
+        scored.append((held, total, label))
+        missing = [f"{f} {name}" for f, c in cells.items() for name, x in c.items() if not x["below"]]
+        summary.append(f"| {label} | {held}/{total} | **{verdict}** | {', '.join(missing) or '—'} | "
+                       f"{', '.join(sig) or '—'} |")
+        detail += ["", f"**{label}** against NN [15] at equal gains, means ± std over seeds "
+                   f"(NN/RISE / NN [15] = ratio):", "",
+                   "| follower | " + " | ".join(f"{n} NN/RISE ({u}) | {n} NN [15] ({u}) | ratio | {n}"
+                                                 for _, n, u in ERRORS) + " |",
+                   "|---|" + "---|---|---|---|" * len(ERRORS)]
+        for f, c in cells.items():
+            parts = []
+            for key, n, _ in ERRORS:
+                x = c[n]
+                parts.append(f"{mean_std_text(x['a'], a['per_follower'][f].get(key + '_std'), 5)} | "
+                             f"{mean_std_text(x['b'], b['per_follower'][f].get(key + '_std'), 5)} | "
+                             f"{fixed_text(x['ratio'], 3)} | {_cell_text(x)}")
+            detail.append(f"| {f} | " + " | ".join(parts) + " |")
+    all_ten = [lab for held, total, lab in scored if held == total]
+    if all_ten:
+        close = f"The claim holds on every follower, separation and bearing, for: {', '.join(all_ten)}."
+    elif scored:
+        held, total, lab = max(scored, key=lambda t: t[0] / t[1])
+        close = (f"The claim holds on every follower for none of the tuned variants; the closest is {lab} "
+                 f"({held}/{total} cells), the cells not below are in its table.")
+    else:
+        close = "No tuned variant completed its run, so the claim is undefined for every one."
+    return summary + detail + ["", close]
 
 
 def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "local", address: str | None = None,
@@ -504,6 +557,8 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
         f"(Section IV, noise and disturbances on), gains `{REPORT_SPACE}` (`low:high`, log-uniform), "
         f"{trials} trials each, Optuna TPE (seed 0, rounds of 2 trials), each trial one `evaluate` over seeds "
         f"{REPORT_TUNE_SEEDS} cut to {REPORT_TUNE_CYCLES} control samples ({REPORT_TUNE_CYCLES / 1000:g} s).",
+        "* Budget of one study: trials × seeds × control samples × robots; the wall time of each study is "
+        "in the studies table.",
         "* Objective J = mean over F1..F5 of the steady-state separation error (m) + mean over F1..F5 of the "
         f"bearing error (rad) (Table II's two rows, unit weights). A trial with a diverged seed or a collision "
         f"is a hard failure: J = {FAILURE_PENALTY:g} + failed seeds (never best).",
@@ -523,14 +578,27 @@ def tuning_report(path: str, *, trials: int = REPORT_TRIALS, engine: str = "loca
         L.append(row(f"NN/RISE [{var}], default gains", f"nn_rise/{var} default"))
         L.append(row(f"NN/RISE [{var}], tuned", f"nn_rise/{var} tuned"))
         L.append(row(f"NN [15] [paper] at the NN/RISE [{var}] gains", f"nn/paper at {var} gains"))
+    L += ["", "## Claim 2 per follower: tuned NN/RISE below NN [15] at equal gains",
+          "", "The paper's Table II claims NN/RISE below NN [15] for every follower on both errors (ten cells for "
+          f"five followers). Here: each tuned variant against NN [15] at the gains it shares, Scenario I with "
+          f"noise and disturbances, 1 ms control, held-out seeds {REPORT_EVAL_SEEDS}. A cell is **below** when "
+          "the NN/RISE mean over the seeds is strictly below NN [15]'s, *significant* when the difference "
+          "exceeds two standard errors over the seeds (the reproduction report's criterion).", ""]
+    L += claim2_section([(f"[{var}]", recs[cells[f"nn_rise/{var} tuned"].id].line
+                          if f"nn_rise/{var} tuned" in cells else None,
+                          recs[cells[f"nn/paper at {var} gains"].id].line
+                          if f"nn/paper at {var} gains" in cells else None) for var in REPORT_VARIANTS])
     L += ["", "## Studies (tuning seeds, shortened horizon)", "",
-          "| variant | trials | failed (diverged/collided) | best J | best trial | best gains |",
-          "|---|---|---|---|---|---|"]
+          "| variant | trials | failed (diverged/collided) | best J | best trial | best gains | budget | wall time |",
+          "|---|---|---|---|---|---|---|---|"]
     for var, st in studies.items():
         nfail = sum(1 for r in st.trials if r["status"] != "ok")
         gains = ", ".join(f"{k} = {v:.4g}" for k, v in st.best_params.items()) or "—"
+        bd = st.budget
         L.append(f"| `{var}` | {len(st.trials)} | {nfail} | {fixed_text(st.best_value, 5)} | "
-                 f"{st.best_trial if st.best_trial is not None else '—'} | {gains} |")
+                 f"{st.best_trial if st.best_trial is not None else '—'} | {gains} | {bd['trials']} × "
+                 f"{bd['seeds']} × {bd['episode_samples']} × {bd['agents']} = {bd['agent_steps']:,} robot-steps | "
+                 f"{st.wall_time_s:.0f} s |")
     L += ["", "Per study: `best.json`, `trials.csv` and `tune.png` in "
           f"`{out_dir}/<variant>/` of the run (not committed). One study alone:", "",
           "```",
