@@ -1,24 +1,26 @@
-"""The leaderboard: analytic controllers and every shipped learned policy on the same metrics.
+"""The leaderboard: the paper's analytic controllers, tuned and at their printed gains, and every shipped
+learned policy, track by track, on the same metrics.
 
-One maintainer command regenerates ``docs/leaderboard.md``, the learning-curve
-figure and (with ``--readme``) the README's generated ``leaderboard`` block::
+One maintainer command regenerates ``docs/leaderboard.md``, the learning-curve figure and (with
+``--readme``) the README's generated ``leaderboard`` block::
 
     python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md
 
-Rows: the analytic controllers (``nn_rise`` stabilised and stabilised_high_gain,
-``nn``, ``computed_torque``), the zero-correction residual (the reference it
-wraps, through the residual code path), a no-feedback baseline (every follower
-holds its leader's velocity) and every model folder under ``baselines/models/``.
-All run on ``--scenario`` (default ``rl_followers``) and ``--seeds`` (default
-``100-104``), which training never used (checked against each model's
-``meta.json``). The learned baselines' targets (:func:`targets`: completion, errors against the
-reference, training budget) are evaluated from these numbers.
+Tracks (:data:`TRACKS`, a table of :class:`Track` and :class:`RowSpec`): the kinematic track, in which
+the followers command ``(v_c, ω_c)`` and an inner loop tracks it (the env's PI loop, or a torque law of
+the paper), and the torque track, in which they command wheel torques. Each track has its scenario, its
+rows (analytic controllers at the paper's gains, the same controllers at gains tuned by
+``rise-formation tune`` on training seeds, shipped in ``configs/tuned/``, baselines) and every model
+folder under ``baselines/models/`` whose action mode is the track's. All run on ``--seeds`` (default
+``100-104``), which neither training nor tuning used (checked against each model's ``meta.json`` and
+each tuned file's seeds). The targets of each track (:func:`targets`) are stated against its tuned row.
 
-The model rows need the extra their folders need (``rise_formation_env.learning.model_folders.
-model_requirements``: ``rl``, torch and safetensors, for the weights-only folders shipped here; an
-older-format folder its library's extra); the command prints them first, and a row whose extra is
-missing is marked "not evaluated (needs the X extra: pip install ...)" in the tables while every other
-row is evaluated.
+A tuned row reads its gains from its file and never retunes; the file names the command that wrote it
+(:attr:`RowSpec.tune_command`), its seeds, budget and wall time. A row whose file is missing, a track
+whose scenario or inner loop does not exist in this checkout, and a model row whose extra is not
+installed are marked "not evaluated (...)" with the reason, and every other row is evaluated. The model
+rows need the extra their folders need (``rise_formation_env.learning.model_folders.model_requirements``:
+``rl``, torch and safetensors, for the weights-only folders shipped here); the command prints them first.
 """
 
 from __future__ import annotations
@@ -26,29 +28,164 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import os
+import re
 import shlex
 import sys
 import time
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
 MODELS = os.path.join(HERE, "models")
 
-from rise_formation_env.bench.formatting import mean_std_text  # noqa: E402  (the package beside this folder)
+from rise_formation_env.bench.formatting import fixed_text, mean_std_text  # noqa: E402  (the package beside this folder)
 
-#: (label, controller, variant) of the analytic rows.
-ANALYTIC = (
-    ("nn_rise/stabilised", "nn_rise", "stabilised"),
-    ("nn_rise/stabilised_high_gain", "nn_rise", "stabilised_high_gain"),
-    ("nn/stabilised_high_gain", "nn", "stabilised_high_gain"),
-    ("computed_torque/stabilised", "computed_torque", "stabilised"),
-)
-#: the reference the targets compare with.
-REFERENCE = "nn_rise/stabilised_high_gain"
-#: training budget of a headline model, s (a target: a shipped model trains within it).
+#: training (or tuning) budget of a headline row, s (a target: it trains or tunes within it).
 WALL_LIMIT_S = 30 * 60
+
+
+@dataclass(frozen=True)
+class RowSpec:
+    """One row of a track that is not a model folder.
+
+    Attributes:
+        label: the row's name in the tables.
+        kind: ``"analytic"`` (paper or variant gains), ``"tuned"`` (gains from ``tuned``) or ``"baseline"``.
+        controller, variant: the analytic controller (``kind`` analytic or tuned).
+        tuned: path of the tuned-gains file (``best.json`` of ``rise-formation tune``), repository-relative.
+        tune_command: the command that writes ``tuned`` (named in the table when the file is missing).
+        factory: key of :data:`FACTORIES` (``kind`` baseline): ``env -> policy``.
+    """
+
+    label: str
+    kind: str
+    controller: str | None = None
+    variant: str | None = None
+    tuned: str | None = None
+    tune_command: str | None = None
+    factory: str | None = None
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """A target of a track: ``check`` is a key of :data:`TARGET_CHECKS`, ``ratio`` its bound."""
+
+    check: str
+    ratio: float | None = None
+
+
+@dataclass(frozen=True)
+class Track:
+    """One leaderboard section.
+
+    Attributes:
+        key, title: identifier and section title.
+        scenario: the scenario every row runs on; ``overrides`` env overrides of every row (dotted
+            config fields, e.g. the inner loop).
+        action_mode: the ``meta.json`` action mode of the model folders on this track.
+        rows: the non-model rows, in table order.
+        reference: label of the paper-gain row the tuned row is compared with.
+        tuned_reference: label of the tuned row the targets are stated against.
+        targets: the track's targets.
+        note: what the track is (one paragraph).
+        robustness: also run the reference, the tuned row and the models on ``--robustness-seeds``.
+    """
+
+    key: str
+    title: str
+    scenario: str
+    action_mode: str
+    rows: tuple[RowSpec, ...]
+    reference: str
+    tuned_reference: str | None
+    targets: tuple[TargetSpec, ...]
+    note: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    robustness: bool = False
+
+
+def _tune_cmd(controller: str, variant: str, scenario: str, space: str, trials: int, seeds: str, out: str,
+              extra: str = "") -> str:
+    return (f"nice -n 5 rise-formation tune --controller {controller} --variant {variant} --scenario {scenario} "
+            f"{extra}--params {space} --trials {trials} --seeds {seeds} --batch 2 --workers 2 --out {out}")
+
+
+LAW10_SPACE = "k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log"
+RISE_SPACE = ("k_s=10:1000:log,beta2=1:100:log,K_beta=1:100:log,alpha0=0.5:30:log,"
+              "k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log")
+NN_SPACE = "k_s=10:1000:log,k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log"
+CT_SPACE = "K_ct=2:200:log,k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log"
+
+_KINEMATIC_BASELINES = (
+    RowSpec("residual, zero correction", "baseline", factory="zero_residual"),
+    RowSpec("hold leader velocity (no feedback)", "baseline", factory="hold"),
+)
+_KINEMATIC_TARGETS = (TargetSpec("scratch_per_follower", 3.0), TargetSpec("residual_mean", 0.9),
+                      TargetSpec("bc_complete"), TargetSpec("best_both", 0.8))
+
+#: The tracks of the leaderboard, in document order.
+TRACKS: tuple[Track, ...] = (
+    Track(
+        key="kinematic_pi", title="Kinematic track, PI inner loop", scenario="rl_followers",
+        action_mode="velocity",
+        rows=(RowSpec("law (10), paper gains", "analytic", "nn_rise", "stabilised_high_gain"),
+              RowSpec("law (10), tuned", "tuned", "nn_rise", "stabilised_high_gain",
+                      tuned="configs/tuned/kinematic_pi_law10.json",
+                      tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_followers", LAW10_SPACE, 100,
+                                             "0-5", "tune_out/kinematic_pi")),
+              *_KINEMATIC_BASELINES),
+        reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
+        note=("Scenario `rl_followers`: the followers command `(v_c, ω_c)` every 20 ms and the env's PI loop "
+              "tracks it at the 1 ms physics step. Every analytic controller returns the kinematic command of "
+              "eq. (10) here (the torque laws are not used), so the analytic rows are law (10) at the paper's "
+              "gains (k1 = k2 = 5, k3 = 16.5) and at the tuned gains."),
+        robustness=True),
+    Track(
+        key="kinematic_nn_rise", title="Kinematic track, NN/RISE inner loop", scenario="rl_followers",
+        overrides={"action.inner_loop": "nn_rise"}, action_mode="velocity",
+        rows=(RowSpec("law (10), paper gains", "analytic", "nn_rise", "stabilised_high_gain"),
+              RowSpec("law (10), tuned", "tuned", "nn_rise", "stabilised_high_gain",
+                      tuned="configs/tuned/kinematic_nn_rise_law10.json",
+                      tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_followers", LAW10_SPACE, 100,
+                                             "0-5", "tune_out/kinematic_nn_rise",
+                                             "--set action.inner_loop=nn_rise ")),
+              *_KINEMATIC_BASELINES),
+        reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
+        note=("Scenario `rl_followers` with `action.inner_loop: nn_rise`: the commanded `(v_c, ω_c)` is "
+              "tracked at every physics step by the NN/RISE torque law (19)-(21), (30), (31), as the paper "
+              "composes its kinematic controller (10) with its torque controller. The analytic outer loop is "
+              "law (10) at the paper's and at tuned gains; the learned velocity policies drive the same "
+              "torque loop.")),
+    Track(
+        key="torque", title="Torque track", scenario="rl_torque", action_mode="torque",
+        rows=(RowSpec("nn_rise/stabilised_high_gain", "analytic", "nn_rise", "stabilised_high_gain"),
+              RowSpec("nn_rise/stabilised_high_gain, tuned", "tuned", "nn_rise", "stabilised_high_gain",
+                      tuned="configs/tuned/torque_nn_rise.json",
+                      tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_torque", RISE_SPACE, 80, "0-3",
+                                             "tune_out/torque_nn_rise")),
+              RowSpec("nn_rise/stabilised", "analytic", "nn_rise", "stabilised"),
+              RowSpec("nn_rise/paper", "analytic", "nn_rise", "paper"),
+              RowSpec("nn/stabilised_high_gain", "analytic", "nn", "stabilised_high_gain"),
+              RowSpec("nn/stabilised_high_gain, tuned", "tuned", "nn", "stabilised_high_gain",
+                      tuned="configs/tuned/torque_nn.json",
+                      tune_command=_tune_cmd("nn", "stabilised_high_gain", "rl_torque", NN_SPACE, 60, "0-3",
+                                             "tune_out/torque_nn")),
+              RowSpec("nn/paper", "analytic", "nn", "paper"),
+              RowSpec("computed_torque/paper", "analytic", "computed_torque", "paper"),
+              RowSpec("computed_torque/paper, tuned", "tuned", "computed_torque", "paper",
+                      tuned="configs/tuned/torque_computed_torque.json",
+                      tune_command=_tune_cmd("computed_torque", "paper", "rl_torque", CT_SPACE, 60, "0-3",
+                                             "tune_out/torque_computed_torque"))),
+        reference="nn_rise/stabilised_high_gain", tuned_reference="nn_rise/stabilised_high_gain, tuned",
+        targets=(TargetSpec("residual_mean", 0.9), TargetSpec("scratch_complete"), TargetSpec("bc_complete")),
+        note=("Scenario `rl_torque`: the followers command their wheel torques `(τ_R, τ_L)` every 5 ms (held "
+              "between samples), noise and disturbances as in Scenario I, the paper's own action level. The "
+              "analytic torque laws run at the same 5 ms control period.")),
+)
 
 
 def _zero_residual(env):
@@ -65,15 +202,79 @@ def _hold(env):
     return HoldLeaderPolicy(env)
 
 
-def _mean_sep(r: dict) -> float | None:
-    vals = [r["per_follower"][f]["separation_error_m"] for f in sorted(r["per_follower"])]
-    return None if any(v is None for v in vals) else float(sum(vals) / len(vals))
+#: ``RowSpec.factory`` -> ``env -> policy``.
+FACTORIES: dict[str, Callable[[Any], Any]] = {"zero_residual": _zero_residual, "hold": _hold}
 
 
-def _completed(r: dict) -> int:
+def track(key: str) -> Track:
+    """The track named ``key`` (one of :data:`TRACKS`)."""
+    for t in TRACKS:
+        if t.key == key:
+            return t
+    raise SystemExit(f"leaderboard: unknown track {key!r}; choose from {[t.key for t in TRACKS]}")
+
+
+# ---------------------------------------------------------------------------
+# numbers of a row
+# ---------------------------------------------------------------------------
+
+def _completed(r: Mapping[str, Any]) -> int:
     """Seeds that ran the whole horizon (an episode ended early by a collision or divergence did not)."""
     return len(r["completed_seeds"])
 
+
+def _mean_err(r: Mapping[str, Any], key: str = "separation_error_m") -> float | None:
+    """Mean over followers of a per-follower error (``None`` if a follower has none)."""
+    vals = [r["per_follower"][f][key] for f in sorted(r["per_follower"])]
+    return None if any(v is None for v in vals) else float(sum(vals) / len(vals))
+
+
+def _mean_sep(r: Mapping[str, Any]) -> float | None:
+    return _mean_err(r, "separation_error_m")
+
+
+def _seed_spread(r: Mapping[str, Any], key: str) -> float | None:
+    """Standard deviation over seeds of the per-seed mean over followers (seeds with every error)."""
+    per = []
+    for p in r.get("per_seed") or ():
+        v = p.get(key) or {}
+        if v and all(x is not None for x in v.values()):
+            per.append(sum(v.values()) / len(v))
+    if len(per) < 2:
+        return None
+    m = sum(per) / len(per)
+    return math.sqrt(sum((x - m) ** 2 for x in per) / len(per))
+
+
+def _follower_mean(d: Mapping[str, Any] | None) -> float | None:
+    if not d:
+        return None
+    vals = [v for v in d.values() if v is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def _least_clearance(r: Mapping[str, Any]) -> float | None:
+    mc = r.get("min_clearance_m") or {}
+    vals = [v for v in (mc.get("robots"), mc.get("obstacles")) if v is not None]
+    return min(vals) if vals else None
+
+
+def _first_divergence(r: Mapping[str, Any]) -> float | None:
+    return min((p["time_s"] for p in r["diverged"]["per_seed"] if p["diverged"] and p["time_s"] is not None),
+               default=None)
+
+
+def _ratio(x: float | None, y: float | None) -> float | None:
+    return None if x is None or not y else x / y
+
+
+def _ratio_text(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}x"
+
+
+# ---------------------------------------------------------------------------
+# evaluation
+# ---------------------------------------------------------------------------
 
 def _models() -> list[str]:
     if not os.path.isdir(MODELS):
@@ -119,92 +320,159 @@ def evaluated(rows: list[dict]) -> list[dict]:
     return [r for r in rows if not r.get("not_evaluated")]
 
 
-def evaluate_rows(scenario: str, seeds: str, max_cycles: int | None, progress=print) -> list[dict]:
-    """Every row's evaluation (the JSON of ``EvaluationResult``) plus ``label``, ``kind`` and ``meta``.
+def read_tuned(spec: RowSpec, tr: Track, used: set[int]) -> dict[str, Any]:
+    """The tuned file of ``spec``, checked against the track: same controller, variant, scenario and
+    overrides (but the episode length), and no tuning seed among the evaluation seeds ``used``.
 
-    A model row whose extra is not installed (or whose loading raises ``ImportError``) is not
-    evaluated: its row holds ``not_evaluated`` (which extra, and the install command) instead."""
+    Raises:
+        FileNotFoundError: no such file.
+        SystemExit: the file does not belong to this row or tuned on an evaluation seed.
+    """
+    path = os.path.join(ROOT, spec.tuned)
+    with open(path, encoding="utf-8") as fh:
+        data = json.load(fh)
+    want = {"controller": spec.controller, "variant": spec.variant, "scenario": tr.scenario}
+    got = {k: data.get(k) for k in want}
+    over = {k: v for k, v in (data.get("overrides") or {}).items() if k != "max_cycles"}
+    if got != want or over != {k: v for k, v in tr.overrides.items()}:
+        raise SystemExit(f"leaderboard: {spec.tuned} tuned {got} with overrides {over}, not the row "
+                         f"{spec.label!r} of track {tr.key} ({want}, overrides {dict(tr.overrides)})")
+    clash = sorted(set(data.get("seeds") or ()) & used)
+    if clash:
+        raise SystemExit(f"leaderboard: {spec.tuned}: evaluation seeds {clash} were tuning seeds")
+    if not data.get("best_params"):
+        raise SystemExit(f"leaderboard: {spec.tuned}: no best gains (every trial failed)")
+    return data
+
+
+def track_problem(tr: Track) -> str | None:
+    """Why ``tr`` cannot run in this checkout (its scenario or overrides do not load), or ``None``."""
+    from rise_formation_env.sim.config import ConfigError, load_scenario
+
+    try:
+        load_scenario(tr.scenario, **dict(tr.overrides))
+    except (ConfigError, FileNotFoundError, KeyError, ValueError, TypeError) as exc:
+        return f"not evaluated (scenario {tr.scenario!r} with {dict(tr.overrides) or 'no overrides'}: {exc})"
+    return None
+
+
+def _eligible_models(tr: Track) -> list[str]:
+    from rise_formation_env.learning.model_folders import read_meta
+
+    return [f for f in _models() if read_meta(f).action_mode == tr.action_mode]
+
+
+def evaluate_rows(tr: Track, seeds: str, max_cycles: int | None, progress=print) -> list[dict]:
+    """Every row of ``tr``: the JSON of ``EvaluationResult`` plus ``label``, ``kind`` and ``meta`` (a
+    model's ``meta.json``; for a tuned row its tuned file as ``tuned``).
+
+    A row that cannot be evaluated (its track's scenario, its tuned file or its model's extra missing) holds
+    ``not_evaluated`` (the reason, with the install or tune command) instead."""
     import rise_formation_env as rfe
     from rise_formation_env.bench.evaluation import parse_seeds
     from rise_formation_env.learning.model_folders import load_policy, missing_extra, read_meta
 
-    kw = {} if max_cycles is None else {"max_cycles": max_cycles}
-    rows = []
-    for label, name, variant in ANALYTIC:
-        progress(f"  {label}")
-        r = json.loads(rfe.evaluate(name, scenario, seeds=seeds, variant=variant, keep_histories=False,
-                                    **kw).to_json())
-        rows.append(dict(r, label=label, kind="analytic", meta=None))
-    for label, fac, kind in (("residual, zero correction", _zero_residual, "baseline"),
-                             ("hold leader velocity (no feedback)", _hold, "baseline")):
-        progress(f"  {label}")
-        r = json.loads(rfe.evaluate(fac, scenario, seeds=seeds, keep_histories=False, **kw).to_json())
-        rows.append(dict(r, label=label, kind=kind, meta=None))
+    kw = dict(tr.overrides)
+    if max_cycles is not None:
+        kw["max_cycles"] = max_cycles
     used = set(parse_seeds(seeds))
-    for folder in _models():
+    problem = track_problem(tr)
+    rows: list[dict] = []
+    for spec in tr.rows:
+        head = dict(label=spec.label, kind=spec.kind, meta=None)
+        if problem:
+            rows.append(_not_evaluated(problem, **head))
+            continue
+        params: dict[str, Any] = {}
+        if spec.kind == "tuned":
+            try:
+                data = read_tuned(spec, tr, used)
+            except FileNotFoundError:
+                rows.append(_not_evaluated(f"not evaluated (no tuned gains: {spec.tuned} is missing; "
+                                           f"`{spec.tune_command}` writes it as best.json in its --out folder)", **head))
+                continue
+            params = dict(data.get("fixed_params") or {}, **data["best_params"])
+            head.update(tuned=data, tuned_path=spec.tuned)
+        progress(f"  [{tr.key}] {spec.label}")
+        target = FACTORIES[spec.factory] if spec.kind == "baseline" else spec.controller
+        extra = {} if spec.kind == "baseline" else {"variant": spec.variant, "params": params}
+        r = json.loads(rfe.evaluate(target, tr.scenario, seeds=seeds, keep_histories=False, **extra, **kw).to_json())
+        rows.append(dict(r, **head))
+    for folder in _eligible_models(tr):
         meta = read_meta(folder)
         clash = _train_seed_clash(meta, used)
         if clash:
             raise SystemExit(f"leaderboard: {folder}: evaluation seeds {sorted(clash)} were training seeds")
         head = dict(label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder)
+        if problem:
+            rows.append(_not_evaluated(problem, **head))
+            continue
         miss = missing_extra(meta)
         if miss:
             why = f"not evaluated (needs the '{miss[0]}' extra: {_install_hint(miss[0])})"
-            progress(f"  {meta.name} ({meta.kind}/{meta.algorithm}): {why}")
+            progress(f"  [{tr.key}] {meta.name} ({meta.kind}/{meta.algorithm}): {why}")
             rows.append(_not_evaluated(why, **head))
             continue
-        progress(f"  {meta.name} ({meta.kind}/{meta.algorithm})")
+        progress(f"  [{tr.key}] {meta.name} ({meta.kind}/{meta.algorithm})")
         try:
-            r = json.loads(rfe.evaluate(load_policy(folder), scenario, seeds=seeds, keep_histories=False,
+            r = json.loads(rfe.evaluate(load_policy(folder), tr.scenario, seeds=seeds, keep_histories=False,
                                         **kw).to_json())
         except ImportError as exc:  # e.g. an installed but incompatible release of the extra
             why = f"not evaluated ({exc})"
-            progress(f"  {meta.name}: {why}")
+            progress(f"  [{tr.key}] {meta.name}: {why}")
             rows.append(_not_evaluated(why, **head))
             continue
         rows.append(dict(r, **head))
     return rows
 
 
-def robustness(rows: list[dict], scenario: str, seeds: str, max_cycles: int | None) -> str:
-    """The reference and every shipped model on further unseen seeds: completed episodes and mean separation."""
+def robustness(tr: Track, rows: list[dict], seeds: str, max_cycles: int | None) -> str:
+    """The reference, the tuned row and every model of ``tr`` on further unseen seeds."""
     import rise_formation_env as rfe
     from rise_formation_env.bench.evaluation import parse_seeds
-    from rise_formation_env.learning.model_folders import load_policy
+    from rise_formation_env.learning.model_folders import load_policy, read_meta
 
-    kw = {} if max_cycles is None else {"max_cycles": max_cycles}
+    kw = dict(tr.overrides)
+    if max_cycles is not None:
+        kw["max_cycles"] = max_cycles
     used = set(parse_seeds(seeds))
-    t = [f"| policy | completed on seeds {seeds} | diverged (first at) | mean separation (m) | vs reference |",
-         "|---|---|---|---|---|"]
-    ref_mean = None
-    for r in [next(r for r in rows if r["label"] == REFERENCE)] + [r for r in rows if r["meta"] is not None]:
-        from rise_formation_env.learning.model_folders import read_meta
-
+    t = [f"| policy | completed on seeds {seeds} | diverged (first at) | mean separation (m) | "
+         f"mean bearing (rad) | separation vs tuned |", "|---|---|---|---|---|---|"]
+    keep = [r for r in rows if r["label"] in (tr.reference, tr.tuned_reference) or r["meta"] is not None]
+    results: list[tuple[dict, dict | None]] = []
+    for r in keep:
         if r.get("not_evaluated"):
-            t.append(f"| {r['label']} | {r['not_evaluated']} | | | |")
+            results.append((r, None))
             continue
         if r["meta"] is None:
-            res = rfe.evaluate("nn_rise", scenario, seeds=seeds, variant="stabilised_high_gain", keep_histories=False,
-                               **kw)
+            spec = next(s for s in tr.rows if s.label == r["label"])
+            params = {}
+            if spec.kind == "tuned":
+                data = read_tuned(spec, tr, used)
+                params = dict(data.get("fixed_params") or {}, **data["best_params"])
+            res = rfe.evaluate(spec.controller, tr.scenario, seeds=seeds, variant=spec.variant, params=params,
+                               keep_histories=False, **kw)
         else:
             if _train_seed_clash(read_meta(r["folder"]), used):
                 raise SystemExit(f"leaderboard: {r['folder']}: robustness seeds overlap its training seeds")
-            res = rfe.evaluate(load_policy(r["folder"]), scenario, seeds=seeds, keep_histories=False, **kw)
-        d = json.loads(res.to_json())
+            res = rfe.evaluate(load_policy(r["folder"]), tr.scenario, seeds=seeds, keep_histories=False, **kw)
+        results.append((r, json.loads(res.to_json())))
+    tuned = next((d for r, d in results if r["label"] == tr.tuned_reference), None)
+    tuned_mean = None if tuned is None else _mean_sep(tuned)
+    for r, d in results:
+        if d is None:
+            t.append(f"| {r['label']} | {r['not_evaluated']} | | | | |")
+            continue
+        first = _first_divergence(d)
         m = _mean_sep(d)
-        ref_mean = m if ref_mean is None else ref_mean
-        first = min((p["time_s"] for p in d["diverged"]["per_seed"] if p["diverged"] and p["time_s"] is not None),
-                    default=None)
         t.append(f"| {r['label']} | {_completed(d)}/{len(d['seeds'])} | {d['diverged']['count']}"
                  f"{'' if first is None else f' ({first:.1f} s)'} | {mean_std_text(m)} | "
-                 f"{'—' if m is None or ref_mean is None else f'{m / ref_mean:.2f}x'} |")
+                 f"{mean_std_text(_mean_err(d, 'bearing_error_rad'))} | {_ratio_text(_ratio(m, tuned_mean))} |")
     return "\n".join(t)
 
 
 def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
     """Evaluation seeds inside the training seed range written in ``meta.train_seeds``."""
-    import re
-
     m = re.search(r"seeds (\d+)-(\d+)", meta.train_seeds)
     if not m:
         return set()
@@ -212,92 +480,236 @@ def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
     return {s for s in used if lo <= s <= hi}
 
 
-def targets(rows: list[dict]) -> list[tuple[str, bool | None, str]]:
-    """The learned baselines' targets: ``(target, met, evidence)``, computed from the rows (``met`` is
-    ``None`` for a row that was not evaluated)."""
-    by = {r["label"]: r for r in rows}
-    ref = by[REFERENCE]
-    ref_sep = {f: v["separation_error_m"] for f, v in ref["per_follower"].items()}
-    ref_mean = _mean_sep(ref)
-    learned = [r for r in evaluated(rows) if r["meta"] is not None]
-    out = [(f"`{r['label']}` ({r['kind']}): its targets", None, r["not_evaluated"])
-           for r in rows if r.get("not_evaluated")]
+# ---------------------------------------------------------------------------
+# targets
+# ---------------------------------------------------------------------------
+
+def _by_label(rows: list[dict], label: str | None) -> dict | None:
+    r = next((r for r in rows if r["label"] == label), None)
+    return None if r is None or r.get("not_evaluated") else r
+
+
+def _against(tr: Track, rows: list[dict]) -> tuple[dict | None, str]:
+    """The row the targets compare with (the tuned row; the paper-gain reference when it is missing)."""
+    tuned = _by_label(rows, tr.tuned_reference)
+    if tuned is not None:
+        return tuned, f"the tuned `{tr.tuned_reference}`"
+    return _by_label(rows, tr.reference), f"`{tr.reference}` (no tuned row evaluated)"
+
+
+def _check_scratch_per_follower(tr, rows, learned, base, name, spec):
+    out = []
     scratch = [r for r in learned if r["kind"] == "sb3"]
+    paper = _by_label(rows, tr.reference)
+    what = f"5/5 complete, separation <= {spec.ratio:g}x {name} for every follower"
     if not scratch:
-        out.append(("from-scratch PPO/SAC: 5/5 complete, separation <= 3x the reference for every follower",
-                    False, "no from-scratch model is shipped"))
+        return [(f"from-scratch PPO/SAC: {what}", False, "no from-scratch model is shipped")]
     for r in scratch:
         n = len(r["seeds"])
-        ratios = {f: (None if v["separation_error_m"] is None else v["separation_error_m"] / ref_sep[f])
+        ratios = {f: _ratio(v["separation_error_m"], base["per_follower"][f]["separation_error_m"])
                   for f, v in r["per_follower"].items()}
-        ok = _completed(r) == n and all(x is not None and x <= 3.0 for x in ratios.values())
-        ev = f"{_completed(r)}/{n} complete; separation / reference: " + ", ".join(
-            f"{f} {'—' if x is None else f'{x:.2f}x'}" for f, x in sorted(ratios.items()))
-        out.append((f"from-scratch `{r['label']}`: 5/5 complete, separation <= 3x the reference for every follower",
-                    ok, ev))
-    for r in [r for r in learned if r["kind"] == "residual"]:
-        n, m = len(r["seeds"]), _mean_sep(r)
-        ratio = None if m is None else m / ref_mean
-        ok = _completed(r) == n and ratio is not None and ratio <= 0.9
-        out.append((f"residual `{r['label']}`: 5/5 complete, mean separation over F1..F5 <= 0.9x the reference",
-                    ok, f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs "
-                        f"{mean_std_text(ref_mean)} m = {'—' if ratio is None else f'{ratio:.3f}x'}"))
-    if not any(r["kind"] == "residual" for r in learned):
-        out.append(("residual: 5/5 complete, mean separation <= 0.9x the reference", False, "no residual model"))
-    bcs = [r for r in learned if r["kind"] == "bc"]
-    for r in bcs:
-        n = len(r["seeds"])
-        out.append((f"behaviour-cloned `{r['label']}`: 5/5 complete", _completed(r) == n,
-                    f"{_completed(r)}/{n} complete"))
-    if not bcs:
-        out.append(("behaviour-cloned: 5/5 complete", False, "no bc model"))
-    for r in learned:
-        w = r["meta"]["train_wall_time_s"]
-        out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
-                    f"{w:.0f} s = {w / 60:.1f} min"))
+        ok = _completed(r) == n and all(x is not None and x <= spec.ratio for x in ratios.values())
+        ev = f"{_completed(r)}/{n} complete; separation / tuned: " + ", ".join(
+            f"{f} {_ratio_text(x)}" for f, x in sorted(ratios.items()))
+        if paper is not None and paper is not base:
+            ev += f" (mean vs paper gains {_ratio_text(_ratio(_mean_sep(r), _mean_sep(paper)))})"
+        out.append((f"from-scratch `{r['label']}`: {what}", ok, ev))
     return out
 
 
-def tables(rows: list[dict], seeds: str) -> dict[str, str]:
-    """Markdown tables: ``summary``, ``separation``, ``bearing``, ``targets``."""
-    followers = sorted(evaluated(rows)[0]["per_follower"])
-    ref_mean = _mean_sep(next(r for r in rows if r["label"] == REFERENCE))
-    head = ("| policy | kind | completed | diverged (first at) | collisions | mean separation (m) | vs reference "
-            "| training budget |\n|---|---|---|---|---|---|---|---|")
+def _check_residual_mean(tr, rows, learned, base, name, spec):
+    res = [r for r in learned if r["kind"] == "residual"]
+    what = f"5/5 complete, mean separation over F1..F5 <= {spec.ratio:g}x {name}"
+    if not res:
+        return [(f"residual: {what}", False, "no residual model is shipped for this track")]
+    out = []
+    ref_mean = _mean_sep(base)
+    paper = _by_label(rows, tr.reference)
+    for r in res:
+        n, m = len(r["seeds"]), _mean_sep(r)
+        ratio = _ratio(m, ref_mean)
+        ok = _completed(r) == n and ratio is not None and ratio <= spec.ratio
+        ev = (f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs {mean_std_text(ref_mean)} m "
+              f"= {'—' if ratio is None else f'{ratio:.3f}x'}")
+        if paper is not None and paper is not base:
+            ev += f" (vs paper gains {_ratio_text(_ratio(m, _mean_sep(paper)))})"
+        out.append((f"residual `{r['label']}`: {what}", ok, ev))
+    return out
+
+
+def _check_complete(kind: str, title: str):
+    def check(tr, rows, learned, base, name, spec):
+        got = [r for r in learned if r["kind"] == kind]
+        if not got:
+            return [(f"{title}: 5/5 complete", False, f"no {title} model is shipped for this track")]
+        out = []
+        for r in got:
+            n, m = len(r["seeds"]), _mean_sep(r)
+            ev = f"{_completed(r)}/{n} complete; mean separation {_ratio_text(_ratio(m, _mean_sep(base)))} {name}"
+            out.append((f"{title} `{r['label']}`: 5/5 complete", _completed(r) == n, ev))
+        return out
+    return check
+
+
+def _check_best_both(tr, rows, learned, base, name, spec):
+    """The best learned policy (least mean separation + bearing among the complete ones) within ``ratio``
+    of ``base`` on the mean separation AND the mean bearing error, 5/5 complete."""
+    what = (f"the best learned policy <= {spec.ratio:g}x {name} on mean separation and on mean bearing error, "
+            "5/5 complete")
+    full = [r for r in learned if _completed(r) == len(r["seeds"]) and _mean_sep(r) is not None
+            and _mean_err(r, "bearing_error_rad") is not None]
+    if not full:
+        return [(what, False, "no learned policy completed every seed" if learned else "no learned policy")]
+    bs, bb = _mean_sep(base), _mean_err(base, "bearing_error_rad")
+
+    def score(r):
+        return (_mean_sep(r) or 0.0) / bs + (_mean_err(r, "bearing_error_rad") or 0.0) / bb
+
+    best = min(full, key=score)
+    rs, rb = _ratio(_mean_sep(best), bs), _ratio(_mean_err(best, "bearing_error_rad"), bb)
+    ok = rs is not None and rb is not None and rs <= spec.ratio and rb <= spec.ratio
+    ev = (f"best `{best['label']}`: {_completed(best)}/{len(best['seeds'])} complete; separation "
+          f"{fixed_text(_mean_sep(best))} m vs {fixed_text(bs)} m = {_ratio_text(rs)}, bearing "
+          f"{fixed_text(_mean_err(best, 'bearing_error_rad'))} rad vs {fixed_text(bb)} rad = {_ratio_text(rb)}")
+    if not ok:
+        miss = [w for w, x in (("separation", rs), ("bearing", rb)) if x is None or x > spec.ratio]
+        ev += f"; missed on {' and '.join(miss)}"
+    return [(what, ok, ev)]
+
+
+#: ``TargetSpec.check`` -> ``(track, rows, learned rows, compared row, its name, spec) -> [(target, met, evidence)]``.
+TARGET_CHECKS: dict[str, Callable[..., list[tuple[str, bool | None, str]]]] = {
+    "scratch_per_follower": _check_scratch_per_follower,
+    "residual_mean": _check_residual_mean,
+    "bc_complete": _check_complete("bc", "behaviour-cloned"),
+    "scratch_complete": _check_complete("sb3", "from-scratch"),
+    "best_both": _check_best_both,
+}
+
+
+def targets(tr: Track, rows: list[dict]) -> list[tuple[str, bool | None, str]]:
+    """The targets of ``tr``: ``(target, met, evidence)``, computed from the rows (``met`` is ``None``
+    when the row or its comparison row was not evaluated). Stated against the track's tuned row."""
+    base, name = _against(tr, rows)
+    out = [(f"`{r['label']}` ({r['kind']}): its targets", None, r["not_evaluated"])
+           for r in rows if r.get("not_evaluated") and r["kind"] != "tuned"]
+    if base is None:
+        return out + [(f"{s.check}", None, "not evaluated: no reference row") for s in tr.targets]
+    learned = [r for r in evaluated(rows) if r["meta"] is not None]
+    for spec in tr.targets:
+        out += TARGET_CHECKS[spec.check](tr, rows, learned, base, name, spec)
+    return out
+
+
+def budget_targets(all_rows: Sequence[dict]) -> list[tuple[str, bool | None, str]]:
+    """Every shipped model trains, and every tuning ran, in <= 30 min wall (``meta.json``, tuned files)."""
+    out, seen = [], set()
+    for r in all_rows:
+        if r["meta"] is not None and r["label"] not in seen:
+            seen.add(r["label"])
+            w = r["meta"]["train_wall_time_s"]
+            out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
+                        f"{w:.0f} s = {w / 60:.1f} min"))
+        elif r.get("tuned") is not None and r["label"] + r["tuned"]["scenario"] not in seen:
+            seen.add(r["label"] + r["tuned"]["scenario"])
+            w = r["tuned"].get("wall_time_s")
+            out.append((f"tuning of `{r['label']}` ({r['tuned']['scenario']}) runs in <= 30 min wall",
+                        None if w is None else w <= WALL_LIMIT_S,
+                        "wall time not recorded" if w is None else f"{w:.0f} s = {w / 60:.1f} min"))
+    return out
+
+
+# ---------------------------------------------------------------------------
+# tables
+# ---------------------------------------------------------------------------
+
+def _budget_text(r: Mapping[str, Any]) -> str:
+    if r["meta"]:
+        mt = r["meta"]
+        return f"{mt['agent_steps']:,} agent-steps, {mt['train_wall_time_s'] / 60:.1f} min"
+    if r.get("tuned") is not None:
+        b, w = r["tuned"].get("budget") or {}, r["tuned"].get("wall_time_s")
+        steps = f"{b['agent_steps']:,} agent-steps" if b.get("agent_steps") else f"{r['tuned']['trials']} trials"
+        return f"tuned: {steps}" + ("" if w is None else f", {w / 60:.1f} min")
+    return "— (analytic)" if r["kind"] == "analytic" else "— (no training)"
+
+
+def _kind_text(r: Mapping[str, Any]) -> str:
+    return r["kind"] if not r["meta"] else r["kind"] + "/" + r["meta"]["algorithm"]
+
+
+def tables(tr: Track, rows: list[dict]) -> dict[str, str]:
+    """Markdown tables of one track: ``summary``, ``separation``, ``bearing``, ``targets``."""
+    ev = evaluated(rows)
+    followers = sorted(ev[0]["per_follower"]) if ev else []
+    base, _ = _against(tr, rows)
+    bs = None if base is None else _mean_sep(base)
+    bb = None if base is None else _mean_err(base, "bearing_error_rad")
+    head = ("| policy | kind | completed | diverged (first at) | collisions | least clearance (m) "
+            "| mean separation (m) | mean bearing (rad) | vs tuned: separation, bearing | saturation (s) "
+            "| RMS wheel torque (N m) | training or tuning budget |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         if r.get("not_evaluated"):
-            lines.append(f"| {r['label']} | {r['kind']}/{r['meta']['algorithm']} | {r['not_evaluated']} "
-                         "| | | | | |")
+            lines.append(f"| {r['label']} | {_kind_text(r)} | {r['not_evaluated']} |" + " |" * 9)
             continue
         n, d = len(r["seeds"]), r["diverged"]
-        first = min((p["time_s"] for p in d["per_seed"] if p["diverged"] and p["time_s"] is not None), default=None)
-        m = _mean_sep(r)
-        if r["meta"]:
-            mt = r["meta"]
-            budget = f"{mt['agent_steps']:,} agent-steps, {mt['train_wall_time_s'] / 60:.1f} min"
-        else:
-            budget = "— (analytic)" if r["kind"] == "analytic" else "— (no training)"
-        lines.append(f"| {r['label']} | {r['kind'] if not r['meta'] else r['kind'] + '/' + r['meta']['algorithm']} "
-                     f"| {_completed(r)}/{n} | {d['count']}/{n}"
-                     f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | "
-                     f"{mean_std_text(m)} | {'—' if m is None else f'{m / ref_mean:.2f}x'} | {budget} |")
+        first = _first_divergence(r)
+        ms, mb = _mean_sep(r), _mean_err(r, "bearing_error_rad")
+        sat = _follower_mean(r.get("saturation_time_s"))
+        eff = _follower_mean((r.get("control_effort") or {}).get("rms_wheel_torque_Nm"))
+        lines.append(
+            f"| {r['label']} | {_kind_text(r)} | {_completed(r)}/{n} | {d['count']}/{n}"
+            f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | "
+            f"{fixed_text(_least_clearance(r), 3)} | "
+            f"{mean_std_text(ms, _seed_spread(r, 'separation_error_m'))} | "
+            f"{mean_std_text(mb, _seed_spread(r, 'bearing_error_rad'))} | "
+            f"{_ratio_text(_ratio(ms, bs))}, {_ratio_text(_ratio(mb, bb))} | {fixed_text(sat, 3)} | "
+            f"{fixed_text(eff, 1)} | {_budget_text(r)} |")
     out = {"summary": "\n".join(lines)}
-    for key, name, unit in (("separation", "separation_error_m", "m"), ("bearing", "bearing_error_rad", "rad")):
-        t = [f"| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
+    for key, name in (("separation", "separation_error_m"), ("bearing", "bearing_error_rad")):
+        t = ["| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
         for r in rows:
             if r.get("not_evaluated"):
-                t.append(f"| {r['label']} | {r['not_evaluated']} |" + " |" * (len(followers) - 1))
+                t.append(f"| {r['label']} | {r['not_evaluated']} |" + " |" * max(len(followers) - 1, 0))
                 continue
             pf = r["per_follower"]
             t.append(f"| {r['label']} | "
-                     + " | ".join(mean_std_text(pf[f][name], pf[f][name + "_std"]) for f in followers) + " |")
+                     + " | ".join(mean_std_text(pf[f][name], pf[f].get(name + "_std")) for f in followers) + " |")
         out[key] = "\n".join(t)
-    tg = ["| target | met | measured |", "|---|---|---|"]
-    for what, ok, ev in targets(rows):
-        tg.append(f"| {what} | {'not evaluated' if ok is None else '**met**' if ok else '**missed**'} | {ev} |")
-    out["targets"] = "\n".join(tg)
+    out["targets"] = targets_table(targets(tr, rows))
     return out
+
+
+def targets_table(items: Sequence[tuple[str, bool | None, str]]) -> str:
+    tg = ["| target | met | measured |", "|---|---|---|"]
+    for what, ok, ev in items:
+        tg.append(f"| {what} | {'not evaluated' if ok is None else '**met**' if ok else '**missed**'} | {ev} |")
+    return "\n".join(tg)
+
+
+def tuning_budgets(all_rows: Sequence[dict]) -> str:
+    """One line per tuned row: gains, seeds, budget, wall time and the command that wrote its file."""
+    t = ["| row | scenario | file | tuned gains | tuning seeds | trials × seeds × samples × agents | wall time "
+         "| command |", "|---|---|---|---|---|---|---|---|"]
+    seen = set()
+    for r in all_rows:
+        d = r.get("tuned")
+        if d is None or (r["label"], d["scenario"], json.dumps(d.get("overrides"))) in seen:
+            continue
+        seen.add((r["label"], d["scenario"], json.dumps(d.get("overrides"))))
+        b = d.get("budget") or {}
+        gains = ", ".join(f"{k} = {v:.4g}" for k, v in d["best_params"].items())
+        seeds = d["seeds"]
+        seed_text = f"{min(seeds)}-{max(seeds)}" if seeds == list(range(min(seeds), max(seeds) + 1)) else str(seeds)
+        over = {k: v for k, v in (d.get("overrides") or {}).items()}
+        steps = (f"{b['trials']} × {b['seeds']} × {b['episode_samples']} × {b['agents']} = {b['agent_steps']:,}"
+                 if b.get("agent_steps") else f"{d['trials']} trials")
+        w = d.get("wall_time_s")
+        t.append(f"| {r['label']} | {d['scenario']}{f' {over}' if over else ''} | `{r.get('tuned_path', '')}` | "
+                 f"{gains} | {seed_text} | {steps} | {'—' if w is None else f'{w:.0f} s'} | `{d['command']}` |")
+    return "\n".join(t)
 
 
 def learning_curves(rows: list[dict], path: str) -> str | None:
@@ -370,16 +782,34 @@ def write_readme_block(path: str, text: str) -> None:
     replace_block(path, "leaderboard", text)
 
 
+def track_section(tr: Track, rows: list[dict], seeds: str, robust: str, robust_seeds: str) -> list[str]:
+    """The markdown of one track: note, targets, summary, per-follower tables, robustness."""
+    t = tables(tr, rows)
+    _, name = _against(tr, rows)
+    against = (f"Targets are stated against {name}; the ratios in the summary are to that row "
+               "(separation, bearing).")
+    return [f"## {tr.title}", tr.note, against,
+            "### Targets", t["targets"],
+            "### Summary", t["summary"],
+            "### Separation error per follower (m)", t["separation"],
+            "### Bearing error per follower (rad)", t["bearing"],
+            *(["### Robustness: further unseen seeds",
+               f"The reference, the tuned row and the learned models on seeds {robust_seeds} (not training or "
+               "tuning seeds either; the targets above use the leaderboard seeds only).", robust] if robust else [])]
+
+
 def main(argv: list[str] | None = None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="docs/leaderboard.md", help="the leaderboard file (default docs/leaderboard.md)")
     p.add_argument("--figure", default=None, help="learning-curve PNG (default: figures/learning_curves.png beside --out)")
     p.add_argument("--readme", default=None, help="also rewrite this README's leaderboard block")
-    p.add_argument("--scenario", default="rl_followers")
-    p.add_argument("--seeds", default="100-104", help="evaluation seeds (never training seeds; default 100-104)")
+    p.add_argument("--tracks", default=",".join(t.key for t in TRACKS),
+                   help=f"comma-separated tracks (default all: {', '.join(t.key for t in TRACKS)})")
+    p.add_argument("--seeds", default="100-104", help="evaluation seeds (never training or tuning seeds; default 100-104)")
     p.add_argument("--max-cycles", type=int, default=None, help="shorter episodes (smoke tests only)")
     p.add_argument("--robustness-seeds", default="105-119",
-                   help="further unseen seeds for the reference and the learned models ('' for none)")
+                   help="further unseen seeds for the reference, tuned and learned rows of the tracks that "
+                        "have a robustness table ('' for none)")
     args = p.parse_args(argv)
     from rise_formation_env.learning.model_folders import source_commit
 
@@ -387,45 +817,58 @@ def main(argv: list[str] | None = None) -> str:
     command = "python baselines/leaderboard.py " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     commit = source_commit(HERE)
-    print(f"leaderboard: {args.scenario}, seeds {args.seeds}")
+    chosen = [track(k.strip()) for k in args.tracks.split(",") if k.strip()]
+    print(f"leaderboard: tracks {', '.join(t.key for t in chosen)}, seeds {args.seeds}")
     print("the learned rows need these extras (the analytic rows none):\n" + extras_note())
-    rows = evaluate_rows(args.scenario, args.seeds, args.max_cycles)
-    skipped = [r for r in rows if r.get("not_evaluated")]
-    t = tables(rows, args.seeds)
-    robust = robustness(rows, args.scenario, args.robustness_seeds, args.max_cycles) if args.robustness_seeds else ""
+    per_track: list[tuple[Track, list[dict]]] = []
+    sections: list[str] = []
+    for tr in chosen:
+        rows = evaluate_rows(tr, args.seeds, args.max_cycles)
+        per_track.append((tr, rows))
+        robust = (robustness(tr, rows, args.robustness_seeds, args.max_cycles)
+                  if tr.robustness and args.robustness_seeds and not track_problem(tr) else "")
+        sections += track_section(tr, rows, args.seeds, robust, args.robustness_seeds)
+    all_rows = [r for _, rows in per_track for r in rows]
+    skipped = [(tr, r) for tr, rows in per_track for r in rows if r.get("not_evaluated")]
     fig = args.figure or os.path.join(os.path.dirname(os.path.abspath(args.out)), "figures", "learning_curves.png")
-    fig_written = learning_curves(rows, fig)
+    models_once = list({r["label"]: r for r in all_rows if r["meta"] is not None
+                        and not r.get("not_evaluated")}.values())
+    fig_written = learning_curves(models_once, fig)
     rel_fig = os.path.relpath(fig, os.path.dirname(os.path.abspath(args.out))) if fig_written else None
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     header = (f"*Generated by `{command}` at source commit `{commit}` on {stamp} ({os.cpu_count()} CPUs); "
               "do not edit by hand.*")
-    seeds_note = (f"Scenario `{args.scenario}`, evaluation seeds {args.seeds}: training never used them "
-                  "(each model's training seeds are in its `meta.json` and in the table below). Errors: "
-                  "steady-state means (last half of the run) over the seeds, ± the standard deviation over "
-                  "seeds; a diverged seed has no errors and is excluded from the means.")
-    velocity_note = ("In velocity mode (`rl_followers`) every analytic controller returns the kinematic "
-                     "command `v_c` of eq. (10) and the env's PI loop tracks it; the torque laws (NN/RISE, NN, "
-                     "computed torque) are not used, so the analytic rows agree up to their avoidance settings.")
-    budgets = ["| model | trained on | training seeds | agent-steps | wall time | command |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        if r["meta"]:
-            m = r["meta"]
-            budgets.append(f"| {m['name']} | {m['scenario']} | {m['train_seeds']} | {m['agent_steps']:,} | "
-                           f"{m['train_wall_time_s']:.0f} s | `{m['command']}` |")
+    seeds_note = (f"Evaluation seeds {args.seeds}: neither training nor tuning used them (each model's training "
+                  "seeds are in its `meta.json`, each tuned row's in its file; both in the budget tables below). "
+                  "Errors: steady-state means (last half of the run) of the absolute separation error "
+                  "`|L_d − L|` (m) and bearing error `|Ψ_d − Ψ|` (rad), ± the standard deviation over seeds "
+                  "(in the summary: of each seed's mean over the followers); a diverged seed has no errors "
+                  "and is excluded from the means. Saturation: mean time per follower at the wheel-torque "
+                  "bound (s); RMS wheel torque: mean over the followers.")
+    tuned_note = ("Tuned rows: the same controller with gains found by `rise-formation tune` (Optuna TPE, "
+                  "objective = mean separation (m) + mean bearing error (rad) over the followers, a diverged or "
+                  "colliding trial a hard failure) on training seeds of the track's scenario only, within a "
+                  "budget comparable to a learned model's (agent-steps = trials × seeds × control samples × "
+                  "agents, and wall time, beside the models' in the tables). The gains are read from the tuned "
+                  "file in `configs/tuned/`; regenerating the leaderboard never retunes.")
+    budgets = ["| model | trained on | training seeds | agent-steps | wall time | command |",
+               "|---|---|---|---|---|---|"]
+    for r in models_once:
+        m = r["meta"]
+        budgets.append(f"| {m['name']} | {m['scenario']} | {m['train_seeds']} | {m['agent_steps']:,} | "
+                       f"{m['train_wall_time_s']:.0f} s | `{m['command']}` |")
     machine = ("Wall times were measured on a 2-core machine shared with other jobs, so they are upper bounds "
                "(each `meta.json` records the load average at the end of training).")
+    overview = overview_table(per_track)
     doc = "\n\n".join([
-        "# Leaderboard: learned policies against the analytic controllers", header, seeds_note, velocity_note,
-        "## Targets of the learned baselines", t["targets"],
-        "## Summary", t["summary"],
-        "## Separation error per follower (m)", t["separation"],
-        "## Bearing error per follower (rad)", t["bearing"],
-        *(["## Robustness: further unseen seeds",
-            f"The reference and the learned models on seeds {args.robustness_seeds} (not training seeds either; "
-            "the targets above use the leaderboard seeds only).", robust] if robust else []),
+        "# Leaderboard: learned policies against the analytic controllers, by track", header, seeds_note,
+        tuned_note, "## Overview", overview,
+        "## Budgets (all tracks)", targets_table(budget_targets(all_rows)),
+        *sections,
+        "## Tuning budgets", tuning_budgets(all_rows),
         "## Training budgets", "\n".join(budgets), machine,
         ("## Learning curves\n\n" + f"![learning curves]({rel_fig})\n\nFrom each model's `progress.csv` "
-         "(SB3's CSV log; for behaviour cloning the training loss per epoch).\n\n" + curve_notes(rows))
+         "(SB3's CSV log; for behaviour cloning the training loss per epoch).\n\n" + curve_notes(models_once))
         if rel_fig else "",
         f"Regenerate: `{command}` ({time.perf_counter() - t0:.0f} s).",
     ]).rstrip() + "\n"
@@ -435,15 +878,47 @@ def main(argv: list[str] | None = None) -> str:
     print(f"wrote {args.out}" + (f", {fig}" if fig_written else ""))
     if skipped:
         print(f"leaderboard: {len(skipped)} row(s) not evaluated, marked so in {args.out} (incomplete): "
-              + "; ".join(f"{r['label']}: {r['not_evaluated']}" for r in skipped), file=sys.stderr)
+              + "; ".join(f"[{tr.key}] {r['label']}: {r['not_evaluated']}" for tr, r in skipped), file=sys.stderr)
     if args.readme:
-        block = "\n\n".join([header, seeds_note, t["targets"], t["summary"],
-                             f"Per-follower errors, budgets and learning curves: "
-                             f"[{os.path.relpath(args.out, os.path.dirname(os.path.abspath(args.readme)))}]"
-                             f"({os.path.relpath(args.out, os.path.dirname(os.path.abspath(args.readme)))})."])
+        rel = os.path.relpath(args.out, os.path.dirname(os.path.abspath(args.readme)))
+        block = "\n\n".join([header, seeds_note, overview,
+                             f"Per-track targets, per-follower errors, budgets and learning curves: [{rel}]({rel})."])
         write_readme_block(args.readme, block)
         print(f"wrote the leaderboard block of {args.readme}")
     return doc
+
+
+def overview_table(per_track: Sequence[tuple[Track, list[dict]]]) -> str:
+    """One line per track: its paper-gain and tuned rows, its best learned row, and its targets met."""
+    t = ["| track | scenario | paper gains: separation, bearing | tuned: separation, bearing | best learned "
+         "(complete): separation, bearing | vs tuned | targets met |", "|---|---|---|---|---|---|---|"]
+
+    def pair(r):
+        return "—" if r is None else (f"{fixed_text(_mean_sep(r))} m, "
+                                      f"{fixed_text(_mean_err(r, 'bearing_error_rad'))} rad")
+
+    for tr, rows in per_track:
+        problem = track_problem(tr)
+        if problem:
+            t.append(f"| {tr.title} | `{tr.scenario}` | {problem} | | | | |")
+            continue
+        paper, tuned = _by_label(rows, tr.reference), _by_label(rows, tr.tuned_reference)
+        base = tuned or paper
+        full = [r for r in evaluated(rows) if r["meta"] is not None and _completed(r) == len(r["seeds"])
+                and _mean_sep(r) is not None and _mean_err(r, "bearing_error_rad") is not None]
+        best = None
+        if full and base is not None:
+            best = min(full, key=lambda r: _mean_sep(r) / _mean_sep(base)
+                       + _mean_err(r, "bearing_error_rad") / _mean_err(base, "bearing_error_rad"))
+        vs = "—" if best is None else (f"{_ratio_text(_ratio(_mean_sep(best), _mean_sep(base)))}, "
+                                       f"{_ratio_text(_ratio(_mean_err(best, 'bearing_error_rad'), _mean_err(base, 'bearing_error_rad')))}")
+        tg = targets(tr, rows)
+        met = sum(1 for _, ok, _ in tg if ok)
+        judged = sum(1 for _, ok, _ in tg if ok is not None)
+        t.append(f"| {tr.title} | `{tr.scenario}`{' ' + str(dict(tr.overrides)) if tr.overrides else ''} | "
+                 f"{pair(paper)} | {pair(tuned) if tuned else 'not evaluated'} | "
+                 f"{'—' if best is None else best['label'] + ': ' + pair(best)} | {vs} | {met}/{judged} |")
+    return "\n".join(t)
 
 
 if __name__ == "__main__":

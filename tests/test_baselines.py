@@ -304,30 +304,117 @@ def test_sb3_policy_batched_equals_dict_form():
         np.testing.assert_array_equal(by_dict[a], batched[k])
 
 
-def test_leaderboard_targets_are_computed_from_the_rows():
-    from baselines import leaderboard
+def _lb_row(label, kind, seps, brgs=None, diverged=0, wall=None, collided=0, tuned=None):
+    """A fake leaderboard row (the JSON of an evaluation over seeds 100-104 plus label, kind, meta)."""
+    brgs = brgs or [s / 2 for s in seps]
+    seeds = [100, 101, 102, 103, 104]
+    pf = {f"F{k + 1}": {"separation_error_m": s, "separation_error_m_std": 0.001, "bearing_error_rad": b,
+                        "bearing_error_rad_std": 0.002} for k, (s, b) in enumerate(zip(seps, brgs))}
+    meta = None if wall is None else {"train_wall_time_s": wall, "algorithm": "ppo", "agent_steps": 1000,
+                                      "name": label}
+    done = seeds[diverged + collided:]
+    per_seed = [{"seed": s, "separation_error_m": {f: v["separation_error_m"] * (1 + 0.1 * (k - 2))
+                                                   for f, v in pf.items()},
+                 "bearing_error_rad": {f: v["bearing_error_rad"] for f, v in pf.items()}} for k, s in enumerate(seeds)]
+    return {"label": label, "kind": kind, "per_follower": pf, "seeds": seeds, "completed_seeds": done,
+            "diverged": {"count": diverged, "per_seed": [{"seed": s, "diverged": k < diverged,
+                                                          "time_s": 1.5 if k < diverged else None}
+                                                         for k, s in enumerate(seeds)]},
+            "collisions": {"total": collided}, "min_clearance_m": {"robots": 1.25, "obstacles": None},
+            "saturation_time_s": {f"F{k + 1}": 0.1 * k for k in range(len(seps))},
+            "control_effort": {"rms_wheel_torque_Nm": {f"F{k + 1}": 10.0 for k in range(len(seps))}},
+            "per_seed": per_seed, "meta": meta, **({"tuned": tuned} if tuned else {})}
 
-    def row(label, kind, seps, diverged=0, wall=None, collided=0):
-        pf = {f"F{k + 1}": {"separation_error_m": s} for k, s in enumerate(seps)}
-        meta = None if wall is None else {"train_wall_time_s": wall, "algorithm": "ppo"}
-        seeds = [100, 101, 102, 103, 104]
-        return {"label": label, "kind": kind, "per_follower": pf, "seeds": seeds,
-                "completed_seeds": seeds[diverged + collided:], "diverged": {"count": diverged}, "meta": meta}
 
-    ref = row(leaderboard.REFERENCE, "analytic", [0.1, 0.1, 0.2, 0.2, 0.2])
-    rows = [ref, row("res", "residual", [0.09, 0.09, 0.18, 0.18, 0.16], wall=100.0),     # 0.14 / 0.16 = 0.875x: met
-            row("bc", "bc", [0.1] * 5, collided=1, wall=2000.0),                      # 4/5 (a collision ended one), 33 min: missed
-            row("scr", "sb3", [0.29, 0.31, 0.5, 0.5, 0.5], wall=60.0)]                # F2 3.1x: missed
-    got = {what: (ok, ev) for what, ok, ev in leaderboard.targets(rows)}
+def _lb_track(leaderboard, targets):
+    return leaderboard.Track(
+        key="fake", title="Fake track", scenario="rl_followers", action_mode="velocity",
+        rows=(leaderboard.RowSpec("law (10), paper gains", "analytic", "nn_rise", "stabilised_high_gain"),
+              leaderboard.RowSpec("law (10), tuned", "tuned", "nn_rise", "stabilised_high_gain",
+                                  tuned="configs/tuned/x.json")),
+        reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=targets, note="A fake track.")
+
+
+TUNED_FILE = {"scenario": "rl_followers", "best_params": {"k1": 3.0, "k3": 1.5}, "seeds": [0, 1, 2, 3, 4, 5],
+              "trials": 100, "wall_time_s": 336.0, "command": "rise-formation tune ...", "overrides": {},
+              "budget": {"trials": 100, "seeds": 6, "episode_samples": 2000, "agents": 5, "agent_steps": 6000000}}
+
+
+def test_leaderboard_targets_are_computed_against_the_tuned_row():
+    from baselines import leaderboard as lb
+
+    tr = _lb_track(lb, (lb.TargetSpec("scratch_per_follower", 3.0), lb.TargetSpec("residual_mean", 0.9),
+                        lb.TargetSpec("bc_complete"), lb.TargetSpec("best_both", 0.8)))
+    paper = _lb_row("law (10), paper gains", "analytic", [0.2, 0.2, 0.4, 0.4, 0.4])
+    tuned = _lb_row("law (10), tuned", "tuned", [0.1, 0.1, 0.2, 0.2, 0.2], tuned=TUNED_FILE)
+    rows = [paper, tuned,
+            _lb_row("res", "residual", [0.09, 0.09, 0.18, 0.18, 0.16], wall=100.0),    # 0.14 / 0.16 = 0.875x: met
+            _lb_row("bc", "bc", [0.1] * 5, collided=1, wall=2000.0),                    # 4/5, 33 min: missed
+            _lb_row("scr", "sb3", [0.29, 0.31, 0.5, 0.5, 0.5], wall=60.0),             # F2 3.1x the tuned: missed
+            _lb_row("good", "sb3", [0.07, 0.07, 0.15, 0.15, 0.15], [0.05, 0.05, 0.1, 0.1, 0.1], wall=60.0)]
+    got = {what: (ok, ev) for what, ok, ev in lb.targets(tr, rows)}
     res = next(v for k, v in got.items() if k.startswith("residual"))
-    assert res[0] and "0.875x" in res[1]
+    assert res[0] and "0.875x" in res[1] and "(vs paper gains 0.44x)" in res[1]
     assert not next(v for k, v in got.items() if k.startswith("behaviour"))[0]
-    scr = next(v for k, v in got.items() if k.startswith("from-scratch"))
+    scr = next(v for k, v in got.items() if k.startswith("from-scratch `scr`"))
     assert not scr[0] and "F2 3.10x" in scr[1] and "F1 2.90x" in scr[1]
-    walls = {k: v[0] for k, v in got.items() if "30 min" in k}
-    assert walls == {"`res` trains in <= 30 min wall (meta.json)": True,
+    # best learned: 'good', separation 0.118 / 0.16 = 0.74x, bearing 0.08 / 0.08 = 1.00x: missed on bearing
+    best = next(v for k, v in got.items() if k.startswith("the best learned"))
+    assert not best[0] and "best `good`" in best[1] and "= 0.74x" in best[1] and "= 1.00x" in best[1]
+    assert best[1].endswith("missed on bearing")
+    walls = {k: ok for k, ok, _ in lb.budget_targets(rows)}
+    assert walls == {"tuning of `law (10), tuned` (rl_followers) runs in <= 30 min wall": True,
+                     "`res` trains in <= 30 min wall (meta.json)": True,
                      "`bc` trains in <= 30 min wall (meta.json)": False,
-                     "`scr` trains in <= 30 min wall (meta.json)": True}
+                     "`scr` trains in <= 30 min wall (meta.json)": True,
+                     "`good` trains in <= 30 min wall (meta.json)": True}
+
+
+def test_leaderboard_track_tables_build_from_a_tiny_fake_result_set():
+    from baselines import leaderboard as lb
+
+    tr = _lb_track(lb, (lb.TargetSpec("best_both", 0.8),))
+    rows = [_lb_row("law (10), paper gains", "analytic", [0.2] * 5),
+            _lb_row("law (10), tuned", "tuned", [0.1] * 5, tuned=TUNED_FILE),
+            _lb_row("ppo", "sb3", [0.05] * 5, [0.02] * 5, wall=60.0),
+            lb._not_evaluated("not evaluated (needs the 'rl' extra: pip install ...)", label="bc", kind="bc",
+                              meta={"algorithm": "bc"})]
+    t = lb.tables(tr, rows)
+    summary = t["summary"].splitlines()
+    assert summary[0].startswith("| policy | kind | completed | diverged (first at) | collisions | least clearance")
+    # mean separation 0.05 m, its spread over seeds (per-seed means 0.04, 0.045, 0.05, 0.055, 0.06: std 0.00707),
+    # bearing 0.02 (no spread), ratios to the tuned row (0.1 m, 0.05 rad), saturation mean 0.2 s, 10 N m
+    assert ("| ppo | sb3/ppo | 5/5 | 0/5 | 0 | 1.250 | 0.0500 ± 0.0071 | 0.0200 ± 0.0000 | 0.50x, 0.40x | 0.200 | "
+            "10.0 | 1,000 agent-steps, 1.0 min |") in summary
+    assert "| law (10), tuned | tuned | 5/5 | 0/5 | 0 | 1.250 |" in t["summary"]
+    assert "tuned: 6,000,000 agent-steps, 5.6 min |" in t["summary"]
+    assert "| bc | bc/bc | not evaluated (needs the 'rl' extra: pip install ...) |" in t["summary"]
+    assert "| ppo | 0.0500 ± 0.0010 | 0.0500 ± 0.0010 |" in t["separation"]
+    assert "| ppo | 0.0200 ± 0.0020 |" in t["bearing"]
+    assert "**met** | best `ppo`" in t["targets"]
+    budgets = lb.tuning_budgets(rows)
+    assert "| law (10), tuned | rl_followers |" in budgets and "100 × 6 × 2000 × 5 = 6,000,000" in budgets
+    assert "k1 = 3, k3 = 1.5 | 0-5 |" in budgets
+    ov = lb.overview_table([(tr, rows)])
+    assert "| Fake track | `rl_followers` | 0.2000 m, 0.1000 rad | 0.1000 m, 0.0500 rad | ppo: 0.0500 m, 0.0200 rad " \
+           "| 0.50x, 0.40x | 1/1 |" in ov
+
+
+def test_every_track_of_the_leaderboard_is_well_formed():
+    from baselines import leaderboard as lb
+
+    assert len({t.key for t in lb.TRACKS}) == len(lb.TRACKS)
+    for tr in lb.TRACKS:
+        labels = [r.label for r in tr.rows]
+        assert len(set(labels)) == len(labels) and tr.reference in labels
+        assert tr.tuned_reference in labels and all(s.check in lb.TARGET_CHECKS for s in tr.targets)
+        for r in tr.rows:
+            assert (r.factory in lb.FACTORIES) if r.kind == "baseline" else r.controller is not None
+            if r.kind == "tuned":
+                assert r.tuned.startswith("configs/tuned/") and "rise-formation tune" in r.tune_command
+                if os.path.exists(os.path.join(lb.ROOT, r.tuned)):   # a shipped file belongs to its row
+                    data = lb.read_tuned(r, tr, {100, 101, 102, 103, 104})
+                    assert data["budget"]["agent_steps"] > 0 and data["wall_time_s"] <= lb.WALL_LIMIT_S
 
 
 def test_train_bc_writes_a_weights_only_folder(tmp_path):
@@ -360,13 +447,14 @@ def test_leaderboard_says_which_extras_and_marks_rows_it_cannot_evaluate(tmp_pat
     monkeypatch.setattr(learned, "model_requirements", lambda meta: ("benchmarl", ("no_such_module_xyz",))
                         if meta.kind == "benchmarl" else real(meta))
     out = tmp_path / "lb.md"
-    doc = leaderboard.main(["--out", str(out), "--seeds", "100", "--max-cycles", "5", "--robustness-seeds", ""])
+    doc = leaderboard.main(["--out", str(out), "--seeds", "100", "--max-cycles", "5", "--robustness-seeds", "",
+                            "--tracks", "kinematic_pi"])
     cap = capsys.readouterr()
     assert "extra 'benchmarl' for mappo: MISSING here (no_such_module_xyz)" in cap.out
     assert "extra 'rl' for bc: installed" in cap.out
     hint = "not evaluated (needs the 'benchmarl' extra: pip install \"rise-formation-env[benchmarl]\")"
     assert out.read_text(encoding="utf-8") == doc
-    summary = doc.split("## Summary", 1)[1].split("##", 1)[0]
+    summary = doc.split("### Summary", 1)[1].split("##", 1)[0]
     assert f"| mappo | benchmarl/mappo | {hint} |" in summary
-    assert "| bc | bc/bc | 1/1 |" in summary and "| nn_rise/stabilised_high_gain | analytic | 1/1 |" in summary
+    assert "| bc | bc/bc | 1/1 |" in summary and "| law (10), paper gains | analytic | 1/1 |" in summary
     assert "1 row(s) not evaluated" in cap.err and "mappo" in cap.err
