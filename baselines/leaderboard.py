@@ -120,6 +120,10 @@ RISE_SPACE = ("k_s=10:1000:log,beta2=1:100:log,K_beta=1:100:log,alpha0=0.5:30:lo
 NN_SPACE = "k_s=10:1000:log,k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log"
 CT_SPACE = "K_ct=2:200:log,k1=0.5:50:log,k2=0.5:50:log,k3=0.5:50:log"
 
+#: the NN/RISE inner loop of the kinematic track: the torque law of ``stabilised_high_gain`` (the printed
+#: law, ``inner_variant: paper``, diverges in this plant as it does at the torque level).
+INNER_NN_RISE = {"action.inner_loop": "nn_rise", "action.inner_variant": "stabilised_high_gain"}
+
 _KINEMATIC_BASELINES = (
     RowSpec("residual, zero correction", "baseline", factory="zero_residual"),
     RowSpec("hold leader velocity (no feedback)", "baseline", factory="hold"),
@@ -146,16 +150,18 @@ TRACKS: tuple[Track, ...] = (
         robustness=True),
     Track(
         key="kinematic_nn_rise", title="Kinematic track, NN/RISE inner loop", scenario="rl_followers",
-        overrides={"action.inner_loop": "nn_rise"}, action_mode="velocity",
+        overrides=INNER_NN_RISE, action_mode="velocity",
         rows=(RowSpec("law (10), paper gains", "analytic", "nn_rise", "stabilised_high_gain"),
               RowSpec("law (10), tuned", "tuned", "nn_rise", "stabilised_high_gain",
                       tuned="configs/tuned/kinematic_nn_rise_law10.json",
                       tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_followers", LAW10_SPACE, 100,
                                              "0-5", "tune_out/kinematic_nn_rise",
-                                             "--set action.inner_loop=nn_rise ")),
+                                             "--set action.inner_loop=nn_rise "
+                                             "--set action.inner_variant=stabilised_high_gain ")),
               *_KINEMATIC_BASELINES),
         reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
-        note=("Scenario `rl_followers` with `action.inner_loop: nn_rise`: the commanded `(v_c, ω_c)` is "
+        note=("Scenario `rl_followers` with `action.inner_loop: nn_rise` (`inner_variant: stabilised_high_gain`): "
+              "the commanded `(v_c, ω_c)` is "
               "tracked at every physics step by the NN/RISE torque law (19)-(21), (30), (31), as the paper "
               "composes its kinematic controller (10) with its torque controller. The analytic outer loop is "
               "law (10) at the paper's and at tuned gains; the learned velocity policies drive the same "

@@ -183,7 +183,8 @@ def _check_space_acts(space: Mapping[str, ParamRange], cfg: Any, controller: str
         raise ConfigError(
             f"params: {dead} are torque-law gains of {controller!r}, unused in velocity mode (scenario "
             f"{cfg.name!r}: action.mode velocity, the analytic controllers return the kinematic command of "
-            f"(10)); tune the kinematic gains instead, e.g. k1, k2, k3")
+            f"(10), tracked by the inner loop of action.inner_loop, whose gains are action.inner_params); tune the "
+            f"kinematic gains instead, e.g. k1, k2, k3")
 
 
 def _guarded_eval(cell: Cell) -> dict[str, Any]:
