@@ -185,7 +185,8 @@ TRACKS: tuple[Track, ...] = (
               RowSpec("computed_torque/paper, tuned", "tuned", "computed_torque", "paper",
                       tuned="configs/tuned/torque_computed_torque.json",
                       tune_command=_tune_cmd("computed_torque", "paper", "rl_torque", CT_SPACE, 60, "0-3",
-                                             "tune_out/torque_computed_torque"))),
+                                             "tune_out/torque_computed_torque")),
+              RowSpec("residual, zero correction", "baseline", factory="torque_zero_residual")),
         reference="nn_rise/stabilised_high_gain", tuned_reference="nn_rise/stabilised_high_gain, tuned",
         targets=(TargetSpec("residual_mean", 0.9), TargetSpec("scratch_complete"), TargetSpec("bc_complete")),
         note=("Scenario `rl_torque`: the followers command their wheel torques `(τ_R, τ_L)` every 5 ms (held "
@@ -208,8 +209,15 @@ def _hold(env):
     return HoldLeaderPolicy(env)
 
 
+def _torque_zero_residual(env):
+    from baselines.torque_track import zero_residual
+
+    return zero_residual(env)
+
+
 #: ``RowSpec.factory`` -> ``env -> policy``.
-FACTORIES: dict[str, Callable[[Any], Any]] = {"zero_residual": _zero_residual, "hold": _hold}
+FACTORIES: dict[str, Callable[[Any], Any]] = {"zero_residual": _zero_residual, "hold": _hold,
+                                              "torque_zero_residual": _torque_zero_residual}
 
 
 def track(key: str) -> Track:
