@@ -13,8 +13,10 @@ Runs, in order, the commands that write the tracked results:
   default set);
 * ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
-* ``leaderboard``: ``docs/leaderboard.md`` and ``docs/figures/learning_curves.png``, from the shipped models in ``baselines/models/`` (about a minute; retraining a
-  model is its own step, with the command in its ``meta.json``).
+* ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
+  ``leaderboard`` block, every track, from the shipped models in ``baselines/models/`` and the tuned gains
+  in ``configs/tuned/`` (retraining a model or retuning a row is its own step, with the command in its
+  ``meta.json`` or tuned file).
 
 Usage::
 
@@ -62,7 +64,7 @@ STEPS: dict[str, list[str]] = {
         "python benchmarks/soak.py --readme docs/performance.md",
     ],
     "leaderboard": [
-        "python baselines/leaderboard.py --out docs/leaderboard.md",
+        "python baselines/leaderboard.py --out docs/leaderboard.md --readme README.md",
     ],
     "stress": [
         "python benchmarks/stress_suite.py --json benchmarks/results/stress.json",
