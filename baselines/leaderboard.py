@@ -184,7 +184,7 @@ TRACKS: tuple[Track, ...] = (
               RowSpec("computed_torque/paper", "analytic", "computed_torque", "paper"),
               RowSpec("computed_torque/paper, tuned", "tuned", "computed_torque", "paper",
                       tuned="configs/tuned/torque_computed_torque.json",
-                      tune_command=_tune_cmd("computed_torque", "paper", "rl_torque", CT_SPACE, 60, "0-3",
+                      tune_command=_tune_cmd("computed_torque", "paper", "rl_torque", CT_SPACE, 40, "0-3",
                                              "tune_out/torque_computed_torque")),
               RowSpec("residual, zero correction", "baseline", factory="torque_zero_residual")),
         reference="nn_rise/stabilised_high_gain", tuned_reference="nn_rise/stabilised_high_gain, tuned",
