@@ -160,7 +160,8 @@ TRACKS: tuple[Track, ...] = (
                                              "--set action.inner_variant=stabilised_high_gain ")),
               *_KINEMATIC_BASELINES),
         reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
-        note=("Scenario `rl_followers` with `action.inner_loop: nn_rise` (`inner_variant: stabilised_high_gain`): "
+        note=("Scenario `rl_followers` with `action.inner_loop: nn_rise` (`inner_variant: stabilised_high_gain`, "
+              "the configuration of the shipped scenario `rl_followers_nn_rise`): "
               "the commanded `(v_c, ω_c)` is "
               "tracked at every physics step by the NN/RISE torque law (19)-(21), (30), (31), as the paper "
               "composes its kinematic controller (10) with its torque controller. The analytic outer loop is "
@@ -624,10 +625,10 @@ def budget_targets(all_rows: Sequence[dict]) -> list[tuple[str, bool | None, str
             w = r["meta"]["train_wall_time_s"]
             out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
                         f"{w:.0f} s = {w / 60:.1f} min"))
-        elif r.get("tuned") is not None and r["label"] + r["tuned"]["scenario"] not in seen:
-            seen.add(r["label"] + r["tuned"]["scenario"])
+        elif r.get("tuned") is not None and r.get("tuned_path") not in seen:
+            seen.add(r.get("tuned_path"))
             w = r["tuned"].get("wall_time_s")
-            out.append((f"tuning of `{r['label']}` ({r['tuned']['scenario']}) runs in <= 30 min wall",
+            out.append((f"tuning of `{r['label']}` (`{r.get('tuned_path')}`) runs in <= 30 min wall",
                         None if w is None else w <= WALL_LIMIT_S,
                         "wall time not recorded" if w is None else f"{w:.0f} s = {w / 60:.1f} min"))
     return out

@@ -346,7 +346,9 @@ def test_leaderboard_targets_are_computed_against_the_tuned_row():
     tr = _lb_track(lb, (lb.TargetSpec("scratch_per_follower", 3.0), lb.TargetSpec("residual_mean", 0.9),
                         lb.TargetSpec("bc_complete"), lb.TargetSpec("best_both", 0.8)))
     paper = _lb_row("law (10), paper gains", "analytic", [0.2, 0.2, 0.4, 0.4, 0.4])
-    tuned = _lb_row("law (10), tuned", "tuned", [0.1, 0.1, 0.2, 0.2, 0.2], tuned=TUNED_FILE)
+    tuned = dict(_lb_row("law (10), tuned", "tuned", [0.1, 0.1, 0.2, 0.2, 0.2], tuned=TUNED_FILE),
+                 tuned_path="configs/tuned/x.json")
+    other = dict(tuned, tuned_path="configs/tuned/y.json", tuned=dict(TUNED_FILE, wall_time_s=2400.0))
     rows = [paper, tuned,
             _lb_row("res", "residual", [0.09, 0.09, 0.18, 0.18, 0.16], wall=100.0),    # 0.14 / 0.16 = 0.875x: met
             _lb_row("bc", "bc", [0.1] * 5, collided=1, wall=2000.0),                    # 4/5, 33 min: missed
@@ -362,8 +364,9 @@ def test_leaderboard_targets_are_computed_against_the_tuned_row():
     best = next(v for k, v in got.items() if k.startswith("the best learned"))
     assert not best[0] and "best `good`" in best[1] and "= 0.74x" in best[1] and "= 1.00x" in best[1]
     assert best[1].endswith("missed on bearing")
-    walls = {k: ok for k, ok, _ in lb.budget_targets(rows)}
-    assert walls == {"tuning of `law (10), tuned` (rl_followers) runs in <= 30 min wall": True,
+    walls = {k: ok for k, ok, _ in lb.budget_targets(rows + [other])}   # one line per tuned file
+    assert walls == {"tuning of `law (10), tuned` (`configs/tuned/x.json`) runs in <= 30 min wall": True,
+                     "tuning of `law (10), tuned` (`configs/tuned/y.json`) runs in <= 30 min wall": False,
                      "`res` trains in <= 30 min wall (meta.json)": True,
                      "`bc` trains in <= 30 min wall (meta.json)": False,
                      "`scr` trains in <= 30 min wall (meta.json)": True,
