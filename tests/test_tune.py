@@ -123,3 +123,48 @@ def test_cli_tune_reports_missing_arguments(capsys):
 
     assert main(["tune", "--controller", "nn", "--quiet"]) == 2
     assert "missing --variant, --scenario, --params, --trials" in capsys.readouterr().err
+
+
+def test_kinematic_gains_tune_in_velocity_mode_and_record_the_budget(tmp_path):
+    """Law (10)'s gains k1, k2, k3 tune on a velocity-mode scenario (2 trials of 20 control samples);
+    best.json states the budget (trials x seeds x samples x agents) and the wall time."""
+    res = tn.tune("nn_rise", "stabilised_high_gain", "rl_followers", "k1=1:10:log,k2=1:10:log,k3=1:30:log", 2,
+                  seeds="0-1", overrides={"max_cycles": 20}, batch=2, workers=1, out_dir=tmp_path, command="pytest")
+    assert len(res.trials) == 2 and res.best_params and set(res.best_params) == {"k1", "k2", "k3"}
+    assert res.budget == {"trials": 2, "seeds": 2, "episode_samples": 20, "agents": 5, "agent_steps": 2 * 2 * 20 * 5,
+                          "cpus": __import__("os").cpu_count()}
+    data = json.loads((tmp_path / "best.json").read_text())
+    assert data["budget"] == res.budget and data["wall_time_s"] > 0
+    # the gains act: the two trials' errors differ (law (10) with other gains is another command)
+    a, b = res.trials
+    assert a["params"] != b["params"] and a["separation_m"] != b["separation_m"]
+
+
+def test_torque_gains_are_refused_in_velocity_mode():
+    with pytest.raises(ConfigError, match=r"\['k_s'\] are torque-law gains of 'nn_rise', unused in velocity mode"):
+        tn.tune("nn_rise", "stabilised", "rl_followers", "k_s=10:100,k3=1:20", 2, overrides={"max_cycles": 5})
+
+
+def _eval_line(cells, n=5):
+    pf = {f: {"separation_error_m": s, "separation_error_m_std": 0.0, "bearing_error_rad": b,
+              "bearing_error_rad_std": 0.0} for f, (s, b) in cells.items()}
+    return {"status": "ok", "per_follower": pf, "completed_seeds": list(range(n))}
+
+
+def test_claim2_section_states_the_verdict_per_follower_and_names_the_variant():
+    nn = _eval_line({"F1": (0.02, 0.01), "F2": (0.02, 0.01)})
+    good = _eval_line({"F1": (0.01, 0.005), "F2": (0.015, 0.009)})
+    bad = _eval_line({"F1": (0.01, 0.005), "F2": (0.03, 0.009)})   # F2 separation 1.5x NN's
+    lines = tn.claim2_section([("[good]", good, nn), ("[bad]", bad, nn), ("[paper]", None, None)])
+    text = "\n".join(lines)
+    assert "| [good] | 4/4 | **holds** | — | F1, F2 |" in lines
+    assert "| [bad] | 3/4 | **fails** | F2 separation | F1 |" in lines
+    assert "| [paper] | — | undefined | no tuned gains or a failed run | — |" in lines
+    # the per-follower rows: both errors, the ratio and the cell's verdict
+    assert ("| F2 | 0.03000 ± 0.00000 | 0.02000 ± 0.00000 | 1.500 | not below | 0.00900 ± 0.00000 | "
+            "0.01000 ± 0.00000 | 0.900 | **below** (significant) |") in lines
+    assert lines[-1] == "The claim holds on every follower, separation and bearing, for: [good]."
+    only_bad = tn.claim2_section([("[bad]", bad, nn)])
+    assert only_bad[-1].startswith("The claim holds on every follower for none of the tuned variants; the closest "
+                                   "is [bad] (3/4 cells)")
+    assert "F2 separation" in text
