@@ -828,6 +828,12 @@ def main(argv: list[str] | None = None) -> str:
     args = p.parse_args(argv)
     from rise_formation_env.learning.model_folders import source_commit
 
+    try:  # the learned rows' small networks: one torch thread (torch's default is ~10x slower on 2 cores)
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:  # no 'rl' extra: the learned rows are marked "not evaluated"
+        pass
+
     t0 = time.perf_counter()
     command = "python baselines/leaderboard.py " + " ".join(
         shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
