@@ -11,6 +11,11 @@ Usage::
 
     python benchmarks/stress_suite.py --json benchmarks/results/stress.json
     python benchmarks/stress_suite.py --layouts 1 --families head_on,cluster --speeds 2,5 --json /tmp/s.json
+    python benchmarks/stress_suite.py --layouts 0 --graded 40 --json /tmp/g.json   # the graded suite only
+
+With ``--graded N`` (default 200) it also runs the graded suite (:mod:`rise_formation_env.bench.graded`:
+N layouts spread over a difficulty measure, ``--graded-seeds`` seeds each) for the same runs and
+stores it under ``"graded"`` in the JSON (the reproduction report's Claim 3 section renders it).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import os
 import sys
 
 import rise_formation_env as rfe
-from rise_formation_env.bench import stress
+from rise_formation_env.bench import graded, stress
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,14 +38,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--k", type=int, default=4)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs", default=None, help="controller/variant/sensing,... (default: the suite's runs)")
+    p.add_argument("--graded", type=int, default=200, help="graded-suite layouts (0: none)")
+    p.add_argument("--graded-seeds", type=int, default=2, help="seeds 0..N-1 per graded layout")
     p.add_argument("--json", default=None, metavar="OUT")
     a = p.parse_args(argv)
     runs = stress.SUITE_RUNS if not a.runs else [tuple(r.split("/")) for r in a.runs.split(",")]
     prov = rfe.provenance()  # before anything is written: the tree is still the one measured
-    doc = stress.run_suite(runs, a.families.split(","), [float(v) for v in a.speeds.split(",")], a.layouts,
-                           range(a.seeds), k=a.k, workers=a.workers, progress=lambda m: print(m, flush=True))
+    say = lambda m: print(m, flush=True)  # noqa: E731
+    if a.layouts > 0:
+        doc = stress.run_suite(runs, a.families.split(","), [float(v) for v in a.speeds.split(",")], a.layouts,
+                               range(a.seeds), k=a.k, workers=a.workers, progress=say)
+        print(stress.stress_markdown(doc))
+    else:
+        doc = {"runs": []}
+    if a.graded > 0:
+        doc["graded"] = graded.run_graded_suite(runs, a.graded, range(a.graded_seeds), k=a.k, workers=a.workers,
+                                                progress=say)
+        print(graded.graded_markdown(doc["graded"]))
     doc["provenance"] = prov
-    print(stress.stress_markdown(doc))
     if a.json:
         os.makedirs(os.path.dirname(os.path.abspath(a.json)), exist_ok=True)
         with open(a.json, "w", encoding="utf-8") as fh:

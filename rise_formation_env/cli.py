@@ -421,6 +421,8 @@ def _cmd_stress(args) -> int:
         if args.layouts < 1:
             raise ValueError(f"--layouts: >= 1, got {args.layouts}")
         prog = _Progress(enabled=not args.quiet)
+        if args.graded:
+            return _graded(args, prog)
         rep = run_stress(args.controller, args.variant, fams, speeds, args.layouts, parse_seeds(args.seeds),
                          layout_seed=args.layout_seed, params=dict(args.param or []), engine=args.engine,
                          address=args.address, workers=args.workers,
@@ -435,6 +437,31 @@ def _cmd_stress(args) -> int:
     if args.plot:
         plot_heatmap(rep, args.plot)
         print(f"heatmap: {args.plot}")
+    return 0
+
+
+def _graded(args, prog) -> int:
+    """``rise-formation stress --graded N``: the graded suite (rise_formation_env.bench.graded) for one run."""
+    import json
+
+    from .bench.evaluation import parse_seeds
+    from .bench.graded import graded_markdown, plot_pass_rate, run_graded
+
+    if args.graded < 1:
+        raise ValueError(f"--graded: >= 1 layouts, got {args.graded}")
+    run = run_graded(args.controller, args.variant, args.graded, parse_seeds(args.seeds), args.layout_seed,
+                     params=dict(args.param or []), sensing=args.sensing, k=args.k, engine=args.engine,
+                     address=args.address, workers=args.workers, progress=lambda d, n: prog.steps(d, n, "layouts"))
+    doc = {"suite": {"layouts": args.graded, "seeds": run["seeds"], "layout_seed": args.layout_seed, "k": args.k},
+           "runs": [run], "wall_time_s": run["wall_time_s"]}
+    print(graded_markdown(doc))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            fh.write(json.dumps({"graded": doc}, indent=1, allow_nan=False, default=lambda x: None) + "\n")
+        print(f"json: {args.json}")
+    if args.plot:
+        plot_pass_rate(doc, args.plot)
+        print(f"pass rate plot: {args.plot}")
     return 0
 
 
@@ -680,7 +707,9 @@ def _add_stress_parser(sub) -> None:
                         epilog="examples:\n  rise-formation stress --controller nn_rise --variant stabilised_high_gain "
                                "--layouts 2 --plot stress.png\n"
                                "  rise-formation stress --controller computed_torque --variant stabilised "
-                               "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json")
+                               "--families head_on,cluster --speeds 2,5 --seeds 0-3 --json ct.json\n"
+                               "  rise-formation stress --controller nn_rise --variant stabilised_high_gain "
+                               "--sensing k_nearest --graded 200 --seeds 0 --plot graded.png")
     _add_controller_options(st, required=True, variant="paper", param_help="controller parameter")
     st.add_argument("--families", default=None, help="comma-separated families (default: all)")
     st.add_argument("--speeds", default="1,2,3,5", help="reference speeds, m/s")
@@ -694,8 +723,11 @@ def _add_stress_parser(sub) -> None:
 
     st.add_argument("--base", default=BASE_SCENARIO, metavar="SCENARIO",
                     help="scenario name or YAML path every layout is built on (its circles replaced)")
+    st.add_argument("--graded", type=int, default=0, metavar="N",
+                    help="instead of the families: the graded suite's first N layouts (difficulty per layout, "
+                         "pass rate against it; rise_formation_env.bench.graded)")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
-    st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap")
+    st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap (--graded: the pass rate)")
     _add_engine_options(st)
     _add_quiet_option(st)
 

@@ -151,12 +151,14 @@ def test_numba_matches_numpy_avoidance_switches(name, variant, params):
 
 #: NEAR_OBSTACLES (a mover included) sensed by the k_nearest channels, noise on
 KNN_OBSTACLES = {**NEAR_OBSTACLES, "obstacles.sensing": "k_nearest", "obstacles.k": 4}
-KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev", "av_pdot", "av_lead")
+KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev", "av_pdot", "av_lead", "av_own")
 
 
 @pytest.mark.parametrize("params", [{}, {"knn_compensate": False, "cbf_robots": False, "cbf_sweeps": 3,
-                                         "knn_keep_encounter": True, "speed_k": 1.0, "speed_margin": 0.6}],
-                         ids=["default", "switches-filter-binding"])
+                                         "knn_keep_encounter": True, "speed_k": 1.0, "speed_margin": 0.6},
+                                    {"knn_gap": True, "gap_radius": 1.0, "gap_tie": 0.0, "gap_cap": 2.0,
+                                     "gap_horizon": 0.5, "gap_still": 2.0, "gap_tau": 0.05}],
+                         ids=["default", "switches-filter-binding", "gap-switches"])
 def test_numba_matches_numpy_k_nearest_avoidance(params):
     """stabilised_high_gain's k_nearest path (threat from the obstacle channel, leaders' deviation
     compensation, CBF filter at the _command_filter hook) on both backends."""
@@ -177,6 +179,8 @@ def test_numba_matches_numpy_k_nearest_avoidance(params):
         np.testing.assert_allclose(getattr(pol, n), getattr(ref, n), rtol=RTOL, atol=ATOL, err_msg=n)
     if params.get("knn_compensate", True):  # the compensation ran (a leader deviated from its slot)
         assert lead > 0.05
+    if params.get("knn_gap", True):  # the free-lane path (knn_gap) ran: its low-passed own position moved
+        assert float(np.max(np.abs(ref.av_own))) > 0.05
     else:  # the CBF filter cut the forward speed (a tight barrier)
         assert block > 0.3
 

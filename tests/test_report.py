@@ -77,3 +77,20 @@ def test_stress_suite_json_gives_summary_and_cells(two_runs, tmp_path):
     assert "| head_on | 2 | 1/2 | 1 | 0 | 0 | 0.012 | — | 0 |" in text
     assert "commit `abc123`; 12 s wall" in text
     assert "holds in no family; not in head_on." in text
+
+
+def test_graded_suite_in_the_stress_json_gives_its_section(two_runs, tmp_path):
+    """The ``graded`` part of the stress JSON: pass rate per difficulty bin and the targets under Claim 3."""
+    runs, results = two_runs
+    row = {"index": 0, "speed": 2.0, "circles": [], "density": 0.2, "gap": 3.0, "mover": 0.0, "difficulty": 0.7,
+           "collided_seeds": 0, "diverged_seeds": 0, "stalled_seeds": 1, "outcome": "stall",
+           "min_clearance_obstacles_m": 0.1, "min_clearance_robots_m": 0.5, "causes": ["formation error > 5.0 L_d"]}
+    graded = {"suite": {"layouts": 1, "seeds": [0], "layout_seed": 0, "k": 4},
+              "runs": [{"controller": "nn_rise", "variant": "stabilised_high_gain", "sensing": "k_nearest", "k": 4,
+                        "seeds": [0], "layout_seed": 0, "layouts": [row], "wall_time_s": 5.0}], "wall_time_s": 5.0}
+    suite = {"suite": {"families": ["head_on"], "speeds": [2.0], "layouts": 2, "seeds": [0, 1], "layout_seed": 0,
+                       "k": 4}, "runs": [dict(STRESS, sensing="nearest")], "wall_time_s": 12.0, "graded": graded}
+    text = render_report(results, runs, {}, str(tmp_path), META, stress=suite)
+    assert text.index("### Stress suite") < text.index("### Graded suite") < text.index("## The variants")
+    assert "| `nn_rise` `stabilised_high_gain`, k_nearest | — | 0/1 |" in text
+    assert "0 / 0 / 1; 0 / 0 / 1" in text and "missed (layouts 0)" in text and "5 s wall for the graded suite" in text

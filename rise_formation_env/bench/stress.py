@@ -35,8 +35,8 @@ that the start-up transient has settled):
 :func:`rise_formation_env.evaluate`) on the engine of
 :func:`rise_formation_env.bench.sweep.run_tasks` and aggregates per family and
 speed: layouts that are collision-free **and** divergence-free in every seed
-(a divergence is a failure, never "no collision"), stalls (a run ended by
-``formation error > 5 L_d``: a follower held up and left behind), least
+(a divergence is a failure, never "no collision"), stalls (a seed ended by
+``formation error > 5 L_d`` without any collision: a follower held up and left behind), least
 obstacle/robot clearances. :func:`plot_heatmap` draws the pass fractions.
 """
 
@@ -61,6 +61,9 @@ __all__ = [
     "generate_layout",
     "generate_layouts",
     "robot_start_discs",
+    "start_discs",
+    "follower_lanes",
+    "static_lane_free",
     "layout_valid",
     "run_layout",
     "run_stress",
@@ -138,15 +141,22 @@ def robot_start_discs(base: str = BASE_SCENARIO) -> tuple[np.ndarray, float, flo
 _DISCS: dict[str, tuple[np.ndarray, float, float]] = {}
 
 
-def _discs(base: str) -> tuple[np.ndarray, float, float]:
+def start_discs(base: str = BASE_SCENARIO) -> tuple[np.ndarray, float, float]:
+    """:func:`robot_start_discs` of ``base``, computed once per process."""
     if base not in _DISCS:
         _DISCS[base] = robot_start_discs(base)
     return _DISCS[base]
 
 
+def follower_lanes(base: str = BASE_SCENARIO) -> tuple[np.ndarray, float]:
+    """The followers' lanes (lateral start offsets ``y`` of F1.. in formation order, m) and the body radius (m)."""
+    c, r, _dt = start_discs(base)
+    return c[1:, 1].copy(), r
+
+
 def layout_valid(layout: Layout, base: str = BASE_SCENARIO, clear_start: float = CLEAR_START) -> bool:
     """No obstacle edge within ``clear_start`` m of any robot's start disc centre at ``t = 0``."""
-    c = _discs(base)[0]
+    c = start_discs(base)[0]
     for o in layout.circles:
         p = np.asarray(o["center"], float)
         if np.min(np.hypot(*(c - p).T)) - o["radius"] < clear_start:
@@ -156,7 +166,7 @@ def layout_valid(layout: Layout, base: str = BASE_SCENARIO, clear_start: float =
 
 def _lanes(base: str) -> np.ndarray:
     """Lateral offsets ``y`` (m) of the followers' start discs (index 0 = the leader's)."""
-    return _discs(base)[0][:, 1]
+    return start_discs(base)[0][:, 1]
 
 
 def _rng(family: str, speed: float, index: int, seed: int) -> np.random.Generator:
@@ -254,8 +264,8 @@ def _draw(family: str, v: float, rng: np.random.Generator, base: str
     raise ValueError(f"family: one of {list(FAMILIES)}, got {family!r}")
 
 
-def _static_ok(layout_circles: Sequence[Mapping[str, Any]], turns: Sequence[Any]) -> bool:
-    """Static obstacles of a straight run keep the leader's lane free."""
+def static_lane_free(layout_circles: Sequence[Mapping[str, Any]], turns: Sequence[Any]) -> bool:
+    """Static obstacles of a straight run keep the leader's lane (half-width ``LANE``) free (Remark 6)."""
     if turns:
         return True
     return all(_off_lane(o["center"][1], o["radius"]) for o in layout_circles
@@ -284,8 +294,8 @@ def generate_layout(family: str, speed: float, index: int, seed: int = 0, base: 
         circles, turns, t_met = _draw(family, float(speed), rng, base)
         t_end = t_met + max(3.0, 6.0 / speed)  # the formation passes the layout and regroups
         lay = Layout(family, float(speed), int(index), int(seed), tuple(circles), tuple(turns),
-                     int(round(t_end / _discs(base)[2])))
-        if circles and _static_ok(circles, turns) and layout_valid(lay, base):
+                     int(round(t_end / start_discs(base)[2])))
+        if circles and static_lane_free(circles, turns) and layout_valid(lay, base):
             return lay
     raise RuntimeError(f"generate_layout: no valid {family} layout in {tries} tries (speed {speed}, index {index})")
 
@@ -310,14 +320,16 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
     r = evaluate(task["controller"], scen, seeds=list(task["seeds"]),
                  variant=task["variant"], params=dict(task.get("params") or {}), keep_histories=False)
     per = r.diverged["per_seed"]
+    hits = list(r.collisions["per_seed"])
     causes = [p["cause"] for p in per if p["diverged"]]
-    stalls = sum(STALL_CAUSE in c for c in causes)
-    collided_seeds = sum(1 for c in r.collisions["per_seed"] if c > 0)
-    diverged = len(causes)
+    # a stall: the run ended by the formation-error runaway (STALL_CAUSE) in a seed without any collision
+    stalls = sum(1 for p, c in zip(per, hits) if p["diverged"] and STALL_CAUSE in p["cause"] and c == 0)
+    other = sum(1 for p, c in zip(per, hits) if p["diverged"] and not (STALL_CAUSE in p["cause"] and c == 0))
+    collided_seeds = sum(1 for c in hits if c > 0)
     return {
         "family": lay.family, "speed": lay.speed, "index": lay.index,
-        "seeds": len(per), "collided_seeds": collided_seeds, "diverged_seeds": diverged - stalls,
-        "stalled_seeds": stalls, "ok": collided_seeds == 0 and diverged == 0,
+        "seeds": len(per), "collided_seeds": collided_seeds, "diverged_seeds": other,
+        "stalled_seeds": stalls, "ok": collided_seeds == 0 and not causes,
         "min_clearance_obstacles_m": r.min_clearance_m["obstacles"],
         "min_clearance_robots_m": r.min_clearance_m["robots"],
         "causes": sorted(set(causes)),

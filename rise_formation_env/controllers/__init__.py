@@ -115,7 +115,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "anti_windup": {"anti_windup": True},
         "stabilised": dict(_STABLE_RISE),
         # knn_avoidance: only acts with obstacles.sensing k_nearest (NNRISEPolicy docstring)
-        "stabilised_high_gain": dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0, knn_avoidance=True),
+        "stabilised_high_gain": dict(_STABLE_RISE, k_s=100.0, leader_k_s=100.0, knn_avoidance=True, knn_gap=True),
     },
     "nn": {
         "paper": {},

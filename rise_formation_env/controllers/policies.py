@@ -182,6 +182,22 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     # (side, latched level, extra shift); an encounter starts when the threat level engages.
     # Opt-in: helps some slow stress-suite layouts, hurts some fast ones (NNRISEPolicy, Notes)
     "knn_keep_encounter": False,
+    # k_nearest: passing side and shift from the free lanes among all k sensed points
+    # (sample_steps.gap_lane_terms): each point the edge of a disc of radius gap_radius (m) behind it, at
+    # its closest approach over gap_horizon (s) (static below gap_still m/s), relevant from gap_back (m) behind to gap_ahead (m) ahead;
+    # a lane is free gap_margin (m) beyond the body radius; the own lateral position from the lane is
+    # low-passed with gap_tau (s); a side wins by more than gap_tie (m); the
+    # shift toward the free lane is at most gap_cap (m)
+    "knn_gap": False,
+    "gap_radius": 0.6,
+    "gap_margin": 0.25,
+    "gap_horizon": 1.5,
+    "gap_still": 0.75,
+    "gap_back": 0.3,
+    "gap_ahead": 4.0,
+    "gap_tie": 0.5,
+    "gap_tau": 0.2,
+    "gap_cap": 3.5,
 }
 
 #: NN of Section IV (MODEL.md): N_h = 5, F = 10, tuning (31) with opt-in leakage.
@@ -231,11 +247,11 @@ _CHOICES = {
 
 
 _BOOLS = ("vddot_divide_by_dt2", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots",
-          "knn_keep_encounter")
+          "knn_keep_encounter", "knn_gap")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
-            "side_flip_margin", "speed_margin")
+            "side_flip_margin", "speed_margin", "gap_margin", "gap_back", "gap_tie")
 
 
 #: upper bound of every numeric gain/parameter (far above any useful value; keeps products finite)
@@ -439,6 +455,7 @@ class FormationPolicy:
         self.av_p_prev = z2()
         self.av_pdot = z2()
         self.av_lead = np.zeros((E, K))
+        self.av_own = np.zeros((E, K))
         self.fresh = np.ones(E, dtype=bool)
         self._gens = [np.random.default_rng(None if self._seed is None else [int(self._seed), e]) for e in range(E)]
         if self.backend == "numba":  # the state attributes become views into the kernel's packed buffers
@@ -497,7 +514,7 @@ class FormationPolicy:
             self.V[e] = V
         for arr in (self.W, self.rise_int, self.ec0, self.theta_jr, self.vc_prev, self.vc_prev2, self.av_int,
                     self.av_side, self.s_prev, self.ths_prev, self.av_shift, self.av_level, self.av_extra,
-                    self.av_block, self.av_p_prev, self.av_pdot, self.av_lead):
+                    self.av_block, self.av_p_prev, self.av_pdot, self.av_lead, self.av_own):
             arr[idx] = 0.0
         self.av_active[idx] = False
         self.fresh[idx] = True
@@ -691,8 +708,14 @@ class FormationPolicy:
         s, ths = f("obstacle_distance"), f("obstacle_angle")
         follower = ~self.is_root
         # 1. edge point and its velocity relative to the formation
+        gap = self.knn and bool(p["knn_gap"])
+        if self.knn and p["knn_compensate"]:  # each robot's measured lateral deviation from its slot
+            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
+            # ... summed up the chain of its leaders (leader-aligned axes), low-passed
+            lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
+            lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
         if self.knn:  # k_nearest: the obstacle point of least predicted distance, its measured velocity
-            pe, raw, s, ths = self._knn_threat(obs, v, w, v_i, th_ij)
+            pe, raw, s, ths, near = self._knn_threat(obs, v, w, v_i, th_ij)
             p1, p2 = pe[..., 0], pe[..., 1]
             # knn_keep_encounter: the (noisy) threat point's jumps do not restart the encounter
             pd1, pd2, restart = sample_steps.sensed_edge_rate_terms(
@@ -704,19 +727,28 @@ class FormationPolicy:
                 fresh, self.s_prev, self.ths_prev, self.av_p_prev[..., 0], self.av_p_prev[..., 1],
                 self.av_pdot[..., 0], self.av_pdot[..., 1], s, ths, v, w, v_i, w_i, th_ij, self.body_ahead, dt,
                 p["rate_tau"], p["obstacle_jump_distance"], p["obstacle_jump_angle"])
+        if gap:  # the free lanes left and right among all k sensed points (sample_steps.gap_lane_terms)
+            own = laws.lateral_deviation_terms(L, psi, L_d, psi_d)  # own position from the slot lane ...
+            if p["knn_compensate"]:
+                own = own + lead  # ... from the lane the set point keeps (the leaders' swerve compensated)
+            own = np.where(fresh, own, laws.lowpass_step(self.av_own, own, dt, p["gap_tau"]))  # (L, Ψ noise)
+            self.av_own = own
+            px_, py_, dx_, dy_, ok = (np.moveaxis(a, -1, 0) for a in near)
+            g_left, g_right = sample_steps.gap_lane_terms(own, px_, py_, dx_, dy_, ok, p["gap_radius"],
+                                                          self.body_radius + p["gap_margin"], p["gap_back"],
+                                                          p["gap_ahead"])
+        else:
+            g_left = g_right = 0.0
         # 2.-4. threat level, passing side, latched level, lateral shift
         delta, engaged, side, level, extra = sample_steps.stabilised_shift_terms(
             follower, restart, self.av_active, self.av_side, self.av_level, self.av_extra, self.av_block,
             self.av_shift, p1, p2, pd1, pd2, psi_d, v_i, dt, p["look_ahead"], p["s_d"], p["s_full"], p["side_tie"],
             p["side_flip_margin"], p["shift_lateral_max"], p["shift_lateral_cap"], p["shift_block_rate"],
-            p["shift_rate_max"], p["shift_rate_speed"], p["shift_tau_attack"], p["shift_tau_release"])
+            p["shift_rate_max"], p["shift_rate_speed"], p["shift_tau_attack"], p["shift_tau_release"], gap, g_left,
+            g_right, p["gap_tie"], p["gap_cap"])
         # 5. law (10) about the laterally shifted set point
         shift = delta
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
-            # each robot's measured lateral deviation from its slot (leader-aligned axes), summed up the chain
-            dev = np.where(follower, laws.lateral_deviation_terms(L, psi, L_d, psi_d), 0.0)
-            lead = np.sum(dev[:, None, :] * self.ancestors[None], axis=-1)
-            lead = np.where(fresh, lead, laws.lowpass_step(self.av_lead, lead, dt, p["lead_tau"]))
             self.av_lead = lead
             shift = delta - lead
         vc1, vc2, L_dt, psi_dt, _c, _s, e1, e2, e3 = sample_steps.stabilised_command_terms(
@@ -752,9 +784,11 @@ class FormationPolicy:
 
     def _knn_threat(self, obs, v, w, v_i, th_ij):
         """The obstacle point (``k_nearest`` obstacle channel; robots are left to the filter) of least
-        predicted distance: ``(p, ṗ, s, θ_s)``, ``p``/``ṗ`` in the leader-aligned axes (ṗ relative to the
+        predicted distance: ``(p, ṗ, s, θ_s, near)``, ``p``/``ṗ`` in the leader-aligned axes (ṗ relative to the
         formation: the point's measured ground velocity minus ``(v_i, 0)``), ``s``/``θ_s`` its range
-        and bearing (sensing range / 0 when nothing is sensed)."""
+        and bearing (sensing range / 0 when nothing is sensed); ``near = (p_x, p_y, d_x, d_y, valid)``, each
+        ``(E, K, k)``: every sensed point and its displacement to its closest approach over ``gap_horizon``
+        (:func:`.sample_steps.closest_approach_terms`, for ``knn_gap``)."""
         p = self.params
         x, y, rvx, rvy, ok = self._knn_points(obs, "obstacles")
         s_k, ang, pe0, pe1, pd0, pd1 = laws.sensed_point_terms(x, y, rvx, rvy, v[..., None], w[..., None],
@@ -771,7 +805,10 @@ class FormationPolicy:
         far = laws.stack2(srange + 0.0 * v, 0.0 * v)
         pe_b = np.where(seen[..., None], pe_b, far)
         pd_b = np.where(seen[..., None], pd_b, 0.0)
-        return pe_b, pd_b, np.where(seen, pick(s_k), srange), np.where(seen, pick(ang), 0.0)
+        qx, qy = sample_steps.closest_approach_terms(pe0, pe1, pd0, pd1, v_i[..., None], p["gap_horizon"],
+                                                     p["gap_still"])
+        return (pe_b, pd_b, np.where(seen, pick(s_k), srange), np.where(seen, pick(ang), 0.0),
+                (pe0, pe1, qx - pe0, qy - pe1, ok))
 
     def _knn_filter(self, obs, vc, v, w, s_stop):
         """CBF safety filter (:func:`.safety.filter_control_velocity`) over both ``k_nearest`` channels."""

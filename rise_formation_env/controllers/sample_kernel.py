@@ -173,6 +173,7 @@ _STATE = (
     ("av_p_prev", "SPPREV", 2, "stabilised: previous edge point"),
     ("av_pdot", "SPDOT", 2, "stabilised: filtered edge-point velocity"),
     ("av_lead", "SLEAD", 1, "k_nearest: low-passed lateral deviation of the leaders up the chain"),
+    ("av_own", "SOWN", 1, "knn_gap: low-passed own lateral position from the kept lane"),
     ("last_alpha", "SALPHA", 1, "nn_rise: alpha(t) of the last sample"),
     ("last_beta1", "SBETA1", 1, "nn_rise: beta1(t) of the last sample"),
 )
@@ -202,6 +203,7 @@ _SWITCHES = (
     ("CBF_ROBOTS", "k_nearest: the robots channel in the CBF filter (cbf_robots)"),
     ("CBF_SWEEPS", "k_nearest: QP sweeps of the CBF filter (cbf_sweeps)"),
     ("KNN_KEEP", "k_nearest: knn_keep_encounter (a jump of the threat point does not restart the encounter)"),
+    ("KNN_GAP", "k_nearest: knn_gap (passing side and shift from the free lanes among all k points)"),
     ("ONOP", "k_nearest: offset of near_obstacles_position in the observation"),
     ("ONOV", "k_nearest: offset of near_obstacles_velocity"),
     ("ONOK", "k_nearest: offset of near_obstacles_valid"),
@@ -242,6 +244,15 @@ _PARAMS = (
     ("OMAX", "cbf_omega_max", "k_nearest: bound of the filtered turn rate (rad/s)"),
     ("SMIN", "s_min", "k_nearest: range floor obstacles.min_distance (m)"),
     ("SRANGE", "sensing_range", "k_nearest: obstacles.sensing_range (m)"),
+    ("GAP_R", "gap_radius", "knn_gap: assumed obstacle radius behind a sensed point (m)"),
+    ("GAP_M", "gap_margin", "knn_gap: lane clearance beyond the body radius (m)"),
+    ("GAP_H", "gap_horizon", "knn_gap: closest-approach horizon (s)"),
+    ("GAP_S", "gap_still", "knn_gap: a point slower than this is static (m/s)"),
+    ("GAP_B", "gap_back", "knn_gap: relevant from this far behind (m)"),
+    ("GAP_A", "gap_ahead", "knn_gap: relevant up to this far ahead (m)"),
+    ("GAP_TIE", "gap_tie", "knn_gap: side preference margin (m)"),
+    ("GAP_CAP", "gap_cap", "knn_gap: bound of the shift toward the free lane (m)"),
+    ("GAP_TAU", "gap_tau", "knn_gap: low pass of the own lateral position (s)"),
 )
 _P_NAMES = tuple(f[1] for f in _PARAMS)
 _FLOATS = Layout("P_", ((f[0], 1, "", f[2]) for f in _PARAMS))
@@ -265,7 +276,7 @@ _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": P
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
     "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
-    "knn_keep_encounter",
+    "knn_keep_encounter", "knn_gap",
 }
 
 
@@ -335,6 +346,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
         I[I_CBF_ROBOTS] = bool(p["cbf_robots"])
         I[I_CBF_SWEEPS] = int(p["cbf_sweeps"])
         I[I_KNN_KEEP] = bool(p["knn_keep_encounter"])
+        I[I_KNN_GAP] = bool(p["knn_gap"])
         for slot, name in ((I_ONOP, "near_obstacles_position"), (I_ONOV, "near_obstacles_velocity"),
                            (I_ONOK, "near_obstacles_valid"), (I_ONRP, "near_robots_position"),
                            (I_ONRV, "near_robots_velocity"), (I_ONRK, "near_robots_valid")):
@@ -401,10 +413,12 @@ def _avoid_printed(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d, v_
 
 
 @_jit
-def _knn_threat(ob, P, I, v, w, v_i, th_ij):
+def _knn_threat(ob, P, I, v, w, v_i, th_ij, qx, qy, qdx, qdy, qok):
     """``k_nearest`` step 1 (``FormationPolicy._knn_threat``): the obstacle point of least predicted
     distance (``laws.sensed_point_terms``, ``laws.predicted_distance_terms``; the first on ties) as
-    ``(p_x, p_y, ṗ_x, ṗ_y, s, θ_s)``; ``(sensing_range, 0, 0, 0, sensing_range, 0)`` when none is sensed."""
+    ``(p_x, p_y, ṗ_x, ṗ_y, s, θ_s)``; ``(sensing_range, 0, 0, 0, sensing_range, 0)`` when none is sensed.
+    Fills ``qx, qy, qdx, qdy, qok`` ``(k,)`` with every point, its displacement to its closest approach
+    over ``gap_horizon`` (:func:`.sample_steps.closest_approach_terms`) and its validity (``knn_gap``)."""
     op = I[I_ONOP]
     ov = I[I_ONOV]
     ok = I[I_ONOK]
@@ -412,11 +426,17 @@ def _knn_threat(ob, P, I, v, w, v_i, th_ij):
     best_sp = np.inf
     px = py = pd0 = pd1 = s = ths = 0.0
     for j in range(I[I_KNN_K]):
-        if not ob[ok + j] > 0.5:
-            continue
         s_j, a_j, x_j, y_j, d0, d1 = laws.sensed_point_terms(
             ob[op + 2 * j], ob[op + 2 * j + 1], ob[ov + 2 * j], ob[ov + 2 * j + 1], v, w, v_i, th_ij,
             P[P_BODY_AHEAD], P[P_SMIN])
+        cx, cy = _steps.closest_approach_terms(x_j, y_j, d0, d1, v_i, P[P_GAP_H], P[P_GAP_S])
+        qx[j] = x_j
+        qy[j] = y_j
+        qdx[j] = cx - x_j
+        qdy[j] = cy - y_j
+        qok[j] = ob[ok + j]
+        if not ob[ok + j] > 0.5:
+            continue
         sp = laws.predicted_distance_terms(x_j, y_j, d0, d1, P[P_LOOK])
         if best < 0 or sp < best_sp:
             best = j
@@ -428,19 +448,33 @@ def _knn_threat(ob, P, I, v, w, v_i, th_ij):
 
 
 @_jit
-def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I):
+def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i, w_i, th_ij, I, own):
     """``avoidance="stabilised"`` steps 1-4 (``FormationPolicy._avoid_stabilised``): edge point and its
     formation-relative velocity (:func:`.sample_steps.stabilised_edge_terms`; ``k_nearest``:
     :func:`_knn_threat`), then the encounter's state machine :func:`.sample_steps.stabilised_shift_terms`
     (threat level, passing side, latched level, lateral shift ``δ``).
 
+    ``own``: the follower's lateral position from the lane its set point keeps (``knn_gap``).
     Returns ``(δ, engaged, extra)``; writes the side, level, shift, edge point and rate states.
     """
     dt = P[P_DT]
     i_pp = I[I_SPPREV]
     i_pd = I[I_SPDOT]
+    gap = I[I_KNN] != 0 and I[I_KNN_GAP] != 0
+    g_left = 0.0
+    g_right = 0.0
     if I[I_KNN] != 0:  # k_nearest: the threatening obstacle point, its measured velocity
-        px, py, raw0, raw1, s, ths = _knn_threat(ob, P, I, v, w, v_i, th_ij)
+        kk = I[I_KNN_K]
+        qx = np.empty(kk)
+        qy = np.empty(kk)
+        qdx = np.empty(kk)
+        qdy = np.empty(kk)
+        qok = np.empty(kk)
+        px, py, raw0, raw1, s, ths = _knn_threat(ob, P, I, v, w, v_i, th_ij, qx, qy, qdx, qdy, qok)
+        if gap:  # the free lanes left and right among all k sensed points
+            g_left, g_right = _steps.gap_lane_terms(own, qx, qy, qdx, qdy, qok, P[P_GAP_R],
+                                                    P[P_BODY_RADIUS] + P[P_GAP_M],
+                                                    P[P_GAP_B], P[P_GAP_A])
         pd0, pd1, restart = _steps.sensed_edge_rate_terms(fresh, I[I_KNN_KEEP] != 0, st[i_pp], st[i_pp + 1], st[i_pd],
                                                           st[i_pd + 1], px, py, raw0, raw1, dt, P[P_RATE_TAU],
                                                           P[P_JUMP_D])
@@ -451,7 +485,8 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
     delta, engaged, side, level, extra = _steps.stabilised_shift_terms(
         follower, restart, B[e, k], st[I[I_SAVSIDE]], st[I[I_SLEVEL]], st[I[I_SEXTRA]], st[I[I_SBLOCK]],
         st[I[I_SSHIFT]], px, py, pd0, pd1, psi_d, v_i, dt, P[P_LOOK], P[P_SD], P[P_SFULL], P[P_TIE], P[P_FLIP],
-        P[P_SHLAT], P[P_SHCAP], P[P_SHBLOCK], P[P_SHRATE], P[P_SHRSPD], P[P_TAU_ATT], P[P_TAU_REL])
+        P[P_SHLAT], P[P_SHCAP], P[P_SHBLOCK], P[P_SHRATE], P[P_SHRSPD], P[P_TAU_ATT], P[P_TAU_REL], gap, g_left,
+        g_right, P[P_GAP_TIE], P[P_GAP_CAP])
     B[e, k] = engaged
     st[I[I_SAVSIDE]] = side
     st[I[I_SLEVEL]] = level
@@ -480,13 +515,21 @@ def _avoid_stabilised(ob, o, st, B, P, I, e, k, fresh, root, L, psi, L_d, psi_d,
     follower = not root
     s = ob[o[F_OBSTACLE_DISTANCE]]
     ths = ob[o[F_OBSTACLE_ANGLE]]
-    delta, engaged, extra = _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
-                                              w_i, th_ij, I)
     knn = I[I_KNN] != 0
-    # 5. law (10) about the laterally shifted set point, saturated position error
-    if knn and I[I_KNN_COMP] != 0:  # k_nearest: the leaders' measured lateral deviation is not passed on
+    comp = knn and I[I_KNN_COMP] != 0
+    lead = 0.0
+    own = 0.0
+    if comp:  # k_nearest: the leaders' measured lateral deviation (low-passed), not passed on below
         lead = lead_raw if fresh else laws.lowpass_terms(st[I[I_SLEAD]], lead_raw, P[P_DT], P[P_LEAD_TAU])
         st[I[I_SLEAD]] = lead
+    if knn and I[I_KNN_GAP] != 0:  # own lateral position from the lane the set point keeps, low-passed
+        own = laws.lateral_deviation_terms(L, psi, L_d, psi_d) + lead
+        own = own if fresh else laws.lowpass_terms(st[I[I_SOWN]], own, P[P_DT], P[P_GAP_TAU])
+        st[I[I_SOWN]] = own
+    delta, engaged, extra = _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, v_i,
+                                              w_i, th_ij, I, own)
+    # 5. law (10) about the laterally shifted set point, saturated position error
+    if comp:
         delta = delta - lead
     vc0, vc1, Ls, _psis, cs, ss, es1, es2, es3 = _steps.stabilised_command_terms(
         L, psi, L_d, psi_d, delta, th_ij, cij, sin_ijr, e3, v_i, w_i, P[P_D], P[P_K1], P[P_K2], P[P_K3],

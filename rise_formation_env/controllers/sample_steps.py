@@ -43,6 +43,9 @@ __all__ = [
     "stabilised_command_terms",
     "safety_term_terms",
     "blocked_fraction_terms",
+    "closest_approach_terms",
+    "gap_lane_terms",
+    "gap_side_terms",
 ]
 
 #: length of the NN input ``x̂`` of (19): a follower's (the leader's 10 are zero padded to it)
@@ -157,10 +160,70 @@ def sensed_edge_rate_terms(fresh, keep_encounter, p1_prev, p2_prev, pdot1_prev, 
 
 
 @jitable
+def closest_approach_terms(px, py, vx, vy, v_i, horizon, still):
+    """The point of least distance over ``[0, T]`` at constant velocity ``ṗ`` relative to the formation,
+    ``p + ṗ τ*`` with ``τ* = clip(-p·ṗ / |ṗ|², 0, T)`` (the point of :func:`.laws.predicted_distance_terms`).
+    A point whose ground velocity ``ṗ + (v_i, 0)`` is slower than ``still`` (m/s) is taken as static,
+    ``ṗ = (-v_i, 0)``, so that the velocity noise does not move a static obstacle sideways.
+    Returns ``(q_x, q_y)``; element-wise."""
+    gx = vx + v_i
+    static = gx * gx + vy * vy < still * still
+    vx = select(static, -v_i, vx)
+    vy = select(static, 0.0, vy)
+    vv = vx * vx + vy * vy
+    tau = clip(-(px * vx + py * vy) / select(vv > 0.0, vv, 1.0), 0.0, horizon)
+    return px + vx * tau, py + vy * tau
+
+
+@jitable
+def gap_lane_terms(offset, px, py, dx, dy, valid, radius, clearance, x_back, x_ahead):
+    """The free lanes left and right of the follower's own lane among all ``k`` sensed obstacle points
+    (``knn_gap``; not in the paper): the lateral set-point shifts ``(δ_left >= 0, δ_right <= 0)`` (m) of
+    the nearest lanes, parallel to the leader's heading, that pass every relevant point on that side.
+
+    Each sensed point ``p_i`` (leader-aligned axes, from the own disc centre) is taken as the
+    nearest edge point of a disc of assumed radius ``ρ = radius`` behind it, centre
+    ``c_i = p_i + ρ p_i / |p_i| + d_i``, moved by ``d_i`` to where it is closest to the follower
+    (:func:`closest_approach_terms` minus ``p_i``): exact in direction for a circle, and for a point
+    beside the follower (``p_x = 0``) the blocked band below is exact whatever the true radius, so a
+    larger obstacle is followed along its edge. A lane at lateral offset ``δ`` from the follower's slot
+    lane is blocked by ``i`` when ``|δ - y_i| < ρ + clearance`` with ``y_i = offset + c_{i,y}``
+    (``offset``: the follower's own lateral position relative to its slot lane) and ``i`` is
+    relevant: ``valid`` and its disc overlaps ``-x_back <= x <= x_ahead`` ahead of the follower.
+    ``δ_left`` starts at 0 and is pushed to ``y_i + ρ + clearance`` past every blocking band,
+    ``δ_right`` the same to the right; ``k`` passes over the ``k`` points reach the fixed point (each
+    pass clears at least the next band). Constraint axis first: ``px, py, dx, dy, valid`` ``(k,)``
+    (numba) or ``(k, ...)`` (numpy); ``offset`` scalar or ``(...)``. Returns ``(δ_left, δ_right)``.
+    """
+    k = px.shape[0]
+    half = radius + clearance
+    left = 0.0 * offset
+    right = 0.0 * offset
+    for _ in range(k):
+        for i in range(k):
+            dist = np.sqrt(px[i] * px[i] + py[i] * py[i])
+            scale = 1.0 + radius / maximum(dist, 1e-6)
+            cx = px[i] * scale + dx[i]
+            cy = offset + py[i] * scale + dy[i]
+            near = (valid[i] > 0.5) & (cx + radius >= -x_back) & (cx - radius <= x_ahead)
+            left = select(near & (np.abs(left - cy) < half), cy + half, left)
+            right = select(near & (np.abs(right - cy) < half), cy - half, right)
+    return left, right
+
+
+@jitable
+def gap_side_terms(side, left, right, tie):
+    """``knn_gap`` passing side at the start of an encounter: toward the free lane of the smaller
+    shift (:func:`gap_lane_terms`) when it is smaller by more than ``tie`` (m), else ``side`` (the
+    rule of :func:`.laws.passing_side_terms`)."""
+    return select(left + tie < -right, 1.0, select(-right + tie < left, -1.0, side))
+
+
+@jitable
 def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev, extra_prev, block_prev, delta_prev,
                            p1, p2, pd1, pd2, psi_d, v_i, dt, look_ahead, s_d, s_full, tie, flip_margin,
                            shift_lateral_max, shift_lateral_cap, shift_block_rate, shift_rate_max, shift_rate_speed,
-                           tau_attack, tau_release):
+                           tau_attack, tau_release, gap, gap_left, gap_right, gap_tie, gap_cap):
     """``avoidance="stabilised"`` steps 2-4, the encounter's state machine, from the edge point ``p``
     and its formation-relative velocity ``ṗ`` (step 1).
 
@@ -175,14 +238,23 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
        shift_lateral_max``; the lateral shift ``δ`` toward ``side (shift_lateral_max λ + extra)``
        (:func:`.laws.lateral_shift_terms`, rate ``<= min(shift_rate_max, shift_rate_speed |v_i|)``).
 
+    With ``gap`` (``knn_gap``: the free lanes ``gap_left``/``gap_right`` of :func:`gap_lane_terms`
+    over all k sensed points), the side at the start of an encounter is the one of the smaller
+    free-lane shift (:func:`gap_side_terms`, ties within ``gap_tie`` to the rule above), and the
+    shift's target is at least the free lane on the kept side: ``side max(shift_lateral_max λ +
+    extra, |δ_side|)``, at most ``gap_cap`` m -- a cluster or a large obstacle is passed on a lane
+    clear of all its points instead of by a fixed shift that can end in front of one of them.
+
     Returns ``(δ, engaged, side, level, extra)``.
     """
     s_p = laws.predicted_distance_terms(p1, p2, pd1, pd2, look_ahead)
     lam = select(follower, laws.threat_level_terms(s_p, s_d, s_full), 0.0)
     engaged = lam > 0.0
     start = engaged & (np.logical_not(was_engaged) | restart)
-    side = select(start | (side_prev == 0.0), laws.passing_side_terms(p2, psi_d, tie),
-                  laws.keep_side_terms(side_prev, p2, flip_margin))
+    first = laws.passing_side_terms(p2, psi_d, tie)
+    if gap:  # the side of the nearer free lane; within gap_tie the kept side (a restart), else the rule
+        first = gap_side_terms(select(side_prev != 0.0, side_prev, first), gap_left, gap_right, gap_tie)
+    side = select(start | (side_prev == 0.0), first, laws.keep_side_terms(side_prev, p2, flip_margin))
     side = select(engaged, side, 0.0)
     coming = (p1 > 0.0) & (pd1 < 0.0)  # ahead and coming back along the formation
     level = select(start | np.logical_not(coming), lam, maximum(level_prev, lam))
@@ -191,6 +263,9 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     extra = select(same, extra_prev + dt * shift_block_rate * block_prev, 0.0)
     extra = minimum(extra, shift_lateral_cap - shift_lateral_max)
     target = side * (shift_lateral_max * level + extra)
+    if gap:  # at least the free lane on the kept side
+        lane = select(side > 0.0, gap_left, -gap_right)
+        target = side * minimum(maximum(side * target, lane), gap_cap)
     rate = minimum(shift_rate_max, shift_rate_speed * np.abs(v_i))  # |delta_dot| bound
     delta = select(follower, laws.lateral_shift_terms(delta_prev, target, dt, tau_attack, tau_release, rate), 0.0)
     return delta, engaged, side, level, extra

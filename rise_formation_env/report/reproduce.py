@@ -171,6 +171,15 @@ def reproduce(out_dir: str = "reproduce_out", report: str | None = None, seeds_i
             figures_for_report[k] = dst
     else:
         figures_for_report = dict(figures)
+    if isinstance(stress, Mapping) and stress.get("graded"):  # the graded suite's pass rate against difficulty
+        from ..bench.graded import plot_pass_rate
+
+        fig_dir = os.path.join(report_dir, "figures") if os.path.abspath(report_dir) != os.path.abspath(out_dir) \
+            else out_dir
+        os.makedirs(fig_dir, exist_ok=True)
+        path = os.path.join(fig_dir, "fig_graded_pass_rate.png")
+        plot_pass_rate(stress["graded"], path)
+        figures_for_report["fig_graded_pass_rate"] = path
     from .._provenance import physics_fingerprint, provenance
     from ..sim.config import load_scenario
 

@@ -428,6 +428,17 @@ def _stress_context(stress: Any) -> list[dict[str, Any]]:
     return [dict(s) for s in (stress if isinstance(stress, (list, tuple)) else [stress])]
 
 
+def _graded_summary(stress: Any) -> dict[str, Any] | None:
+    """The graded suite's tables (:func:`rise_formation_env.bench.graded.graded_markdown`) from the ``graded``
+    part of the stress JSON, or ``None`` without it."""
+    if not isinstance(stress, Mapping) or not stress.get("graded"):
+        return None
+    from ..bench.graded import graded_markdown
+
+    g = stress["graded"]
+    return {"markdown": graded_markdown(g), "wall_time_s": g.get("wall_time_s")}
+
+
 def _stress_summary(stress: Any) -> dict[str, Any] | None:
     """Summary tables and verdict lines of the stress suite (:func:`rise_formation_env.bench.stress.stress_markdown`) and where
     the numbers come from (the suite JSON's provenance), or ``None`` without stress results."""
@@ -435,6 +446,8 @@ def _stress_summary(stress: Any) -> dict[str, Any] | None:
         return None
     from ..bench.stress import stress_markdown
 
+    if isinstance(stress, Mapping) and "runs" in stress and not stress["runs"]:  # the graded suite only
+        return None
     prov = stress.get("provenance", {}) if isinstance(stress, Mapping) else {}
     source = f"commit `{prov['commit']}`" if prov.get("commit") else ""
     wall = stress.get("wall_time_s") if isinstance(stress, Mapping) else None
@@ -501,6 +514,7 @@ def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run],
         "claim3": _claim3_context(R, V, fol, cmd),
         "stress": _stress_context(stress),
         "stress_summary": _stress_summary(stress),
+        "graded_summary": _graded_summary(stress),
         "stress_hint": STRESS_HINT,
         "budget_note": budget_note(meta),
         "smoke": {"quick": bool(meta.get("quick")), "max_cycles": meta["max_cycles_override"]} if smoke else None,

@@ -1,0 +1,370 @@
+"""Graded obstacle suite: seeded layouts spread over a difficulty measure.
+
+The stress suite (:mod:`.stress`) asks "does each family pass?"; this one asks "up to which difficulty
+does a controller pass?". :func:`generate_graded_layout` draws layout ``index`` of the suite from
+``np.random.default_rng([seed, crc32("graded"), index])`` -- the same arguments give the same layout,
+bit for bit -- with a number of static circles, their radii and one optional mover that grow with
+``index mod 4`` (the *level*), so that a suite of consecutive indices is spread over the measure below.
+Every layout keeps the stress suite's validity rules (:func:`.stress.layout_valid`: no obstacle edge
+within 3 m of a start disc; a static circle keeps the leader's lane ``|y| < 0.6 m`` free, Remark 6),
+and its circles do not overlap.
+
+Difficulty (:func:`difficulty`), from the layout and the formation's start geometry only (``r_b``:
+body radius; ``y_j``: the followers' lanes, the lateral start offsets of F1..F5; ``v``: reference speed):
+
+* **density** ``ρ = (1/N_f) Σ_o Σ_j [ |y_o - y_j| < r_o + r_b ]``: obstacles whose disc, grown by
+  the body radius, covers a follower's lane, per follower (a mover counts on every lane its path
+  crosses);
+* **narrowest gap** ``γ = min_{o≠o'} (|c_o - c_o'| - r_o - r_o') / (2 r_b)``: the least edge-to-edge
+  distance of two static circles near the lanes (``|y_o| - r_o < max_j |y_j| + 2 r_b``), in body
+  diameters (``None`` with fewer than two);
+* **mover speed** ``μ = max_o |u_o| / v``: the fastest obstacle's ground speed over the formation's;
+* **difficulty** ``D = ρ + 2 max(0, 1 - γ/4) + min(μ, 1)`` (the gap term 0 without a gap, 2 for
+  touching circles, 0 beyond 4 body diameters).
+
+A layout's outcome over its seeds (:func:`run_graded`) is one of ``pass`` (every seed collision- and
+divergence-free), ``collision`` (a seed collided), ``divergence`` (a seed diverged otherwise) or
+``stall`` (a seed ended by the formation-error runaway, a follower's separation error above
+``termination.max_error_factor = 5`` times ``L_d``, without any collision: a follower held up and left
+behind), in that order of precedence; the seeds of each kind are counted apart.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import stress
+from .formatting import seeds_text
+
+__all__ = [
+    "GRADED_FAMILY",
+    "DIFFICULTY_BINS",
+    "GAP_BINS",
+    "difficulty",
+    "generate_graded_layout",
+    "generate_graded_suite",
+    "run_graded",
+    "graded_markdown",
+    "plot_pass_rate",
+]
+
+#: the ``family`` of a graded layout (:class:`.stress.Layout`)
+GRADED_FAMILY = "graded"
+#: lower edges of the difficulty bins of the tables (the last is open)
+DIFFICULTY_BINS: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
+#: narrowest-gap bins (body diameters): upper edges, then "wider / none"
+GAP_BINS: tuple[float, ...] = (1.0, 2.0, 4.0)
+#: the reference speeds a graded layout draws from (m/s)
+SPEEDS: tuple[float, ...] = (1.5, 2.0, 3.0, 4.0, 5.0)
+#: least edge-to-edge distance of two generated circles (m)
+MIN_EDGE_GAP = 0.2
+
+
+def difficulty(layout: stress.Layout | Mapping[str, Any], lanes: Sequence[float] | None = None,
+               body_radius: float | None = None, base: str = stress.BASE_SCENARIO) -> dict[str, Any]:
+    """Density ``ρ``, narrowest gap ``γ`` (body diameters, ``None`` without two circles), mover speed
+    ``μ`` and difficulty ``D`` of a layout (module docstring).
+
+    Args:
+        layout: a :class:`.stress.Layout` or its :meth:`~.stress.Layout.to_dict`.
+        lanes: the followers' lateral lanes ``y_j`` (m); default: ``base``'s start discs (F1..F5).
+        body_radius: ``r_b`` (m); default: ``base``'s.
+    """
+    d = layout.to_dict() if isinstance(layout, stress.Layout) else dict(layout)
+    if lanes is None or body_radius is None:
+        ln, rb = stress.follower_lanes(base)
+        lanes = ln if lanes is None else lanes
+        body_radius = rb if body_radius is None else body_radius
+    y = np.asarray(lanes, float)
+    rb = float(body_radius)
+    v = float(d["speed"])
+    rho = 0.0
+    mu = 0.0
+    static = []
+    for o in d["circles"]:
+        cx, cy = (float(a) for a in o["center"])
+        r = float(o["radius"])
+        if "path" in o:  # a pingpong mover: every lane its path crosses
+            ys = [float(p[1]) for p in o["path"]]
+            lo, hi = min(ys) - r - rb, max(ys) + r + rb
+            rho += float(np.sum((y > lo) & (y < hi)))
+            mu = max(mu, float(o.get("speed", 0.0)) / v)
+        else:
+            rho += float(np.sum(np.abs(cy - y) < r + rb))
+            if "velocity" in o:
+                mu = max(mu, math.hypot(*(float(a) for a in o["velocity"])) / v)
+            else:
+                static.append((cx, cy, r))
+    rho /= max(len(y), 1)
+    band = float(np.max(np.abs(y))) + 2.0 * rb
+    near = [o for o in static if abs(o[1]) - o[2] < band]
+    gaps = [math.hypot(a[0] - b[0], a[1] - b[1]) - a[2] - b[2] for i, a in enumerate(near) for b in near[i + 1:]]
+    gamma = min(gaps) / (2.0 * rb) if gaps else None
+    gap_term = 0.0 if gamma is None else 2.0 * max(0.0, 1.0 - gamma / 4.0)
+    return {"density": rho, "gap": gamma, "mover": mu, "difficulty": rho + gap_term + min(mu, 1.0)}
+
+
+def _rng(index: int, seed: int) -> np.random.Generator:
+    return np.random.default_rng([int(seed), zlib.crc32(GRADED_FAMILY.encode()), int(index)])
+
+
+def _no_overlap(circles: Sequence[Mapping[str, Any]]) -> bool:
+    st = [(o["center"][0], o["center"][1], o["radius"]) for o in circles if "velocity" not in o and "path" not in o]
+    return all(math.hypot(a[0] - b[0], a[1] - b[1]) - a[2] - b[2] >= MIN_EDGE_GAP
+               for i, a in enumerate(st) for b in st[i + 1:])
+
+
+def _draw(index: int, rng: np.random.Generator, base: str) -> tuple[float, list[dict[str, Any]], float]:
+    """One candidate: speed, circles, time (s) by which the formation has met the layout."""
+    lanes, rb = stress.follower_lanes(base)
+    ymax = float(np.max(np.abs(lanes)))
+    level = index % 4
+    v = float(rng.choice(SPEEDS))
+    x_enc = max(8.0, 4.0 * v)
+    n = int(rng.integers(1 + level, 3 + 2 * level))  # 1-2, 2-4, 3-6, 4-8 static circles
+    span = min(12.0, 3.0 * n)
+    circles: list[dict[str, Any]] = []
+    for _ in range(n):
+        r = float(rng.uniform(0.3, 0.6 + 0.2 * level))
+        side = 1.0 if rng.uniform() < 0.5 else -1.0
+        circles.append({"center": [float(x_enc + rng.uniform(0.0, span)),
+                                   float(side * rng.uniform(stress.LANE + r, ymax + 1.0))], "radius": r})
+    t_met = (x_enc + span) / v
+    if rng.uniform() < 0.15 + 0.1 * level:  # one mover: head-on, overtaken or crossing an arm
+        kind = int(rng.integers(0, 3))
+        r = float(rng.uniform(0.3, 0.6))
+        lane = float(rng.choice(lanes[np.abs(lanes) >= 1.0]))
+        if kind < 2:
+            u = -float(rng.uniform(0.5, 2.0)) if kind == 0 else float(rng.uniform(0.2, 0.6)) * v
+            x_meet = x_enc + float(rng.uniform(0.0, span))
+            x0 = x_meet - u * x_meet / v
+            circles.append({"center": [float(x0), lane], "radius": r, "velocity": [u, 0.0]})
+            if u > 0:
+                t_met = max(t_met, x_meet / v + 6.0 / (v - u))
+        else:
+            u = float(rng.uniform(0.3, 1.0))
+            side = 1.0 if rng.uniform() < 0.5 else -1.0
+            x_c = x_enc + float(rng.uniform(0.0, span))
+            y_arm = side * ymax
+            y0 = y_arm + side * min(u * x_c / v, 4.0)
+            path = [[float(x_c), float(y0)], [float(x_c), float(side * (stress.LANE + r))]]
+            circles.append({"center": [float(x_c), float(y0)], "radius": r, "path": path, "speed": u,
+                            "path_mode": "pingpong"})
+    return v, circles, t_met
+
+
+def generate_graded_layout(index: int, seed: int = 0, base: str = stress.BASE_SCENARIO,
+                           tries: int = 64) -> stress.Layout:
+    """Layout ``index`` of the graded suite (family ``"graded"``); deterministic in ``(index, seed)``.
+
+    Candidates are drawn until one is valid (:func:`.stress.layout_valid`, leader lane free, circles
+    at least ``MIN_EDGE_GAP`` apart). Raises ``ValueError`` for a negative index, ``RuntimeError``
+    when no candidate is valid."""
+    if isinstance(index, bool) or int(index) != index or index < 0:
+        raise ValueError(f"index: an integer >= 0, got {index!r}")
+    rng = _rng(int(index), int(seed))
+    _c, _r, dt = stress.start_discs(base)
+    for _ in range(tries):
+        v, circles, t_met = _draw(int(index), rng, base)
+        t_end = t_met + max(3.0, 6.0 / v)
+        lay = stress.Layout(GRADED_FAMILY, v, int(index), int(seed), tuple(circles), (), int(round(t_end / dt)))
+        if stress.static_lane_free(circles, ()) and _no_overlap(circles) and stress.layout_valid(lay, base):
+            return lay
+    raise RuntimeError(f"generate_graded_layout: no valid layout in {tries} tries (index {index})")
+
+
+def generate_graded_suite(layouts: int = 200, seed: int = 0, base: str = stress.BASE_SCENARIO
+                          ) -> list[stress.Layout]:
+    """Layouts ``0 .. layouts-1`` of the graded suite (:func:`generate_graded_layout`)."""
+    if isinstance(layouts, bool) or int(layouts) != layouts or layouts < 1:
+        raise ValueError(f"layouts: an integer >= 1, got {layouts!r}")
+    return [generate_graded_layout(i, seed, base) for i in range(int(layouts))]
+
+
+def _outcome(row: Mapping[str, Any]) -> str:
+    if row["collided_seeds"]:
+        return "collision"
+    if row["diverged_seeds"]:
+        return "divergence"
+    if row["stalled_seeds"]:
+        return "stall"
+    return "pass"
+
+
+def run_graded(controller: str, variant: str = "paper", layouts: int = 200, seeds: Iterable[int] = (0, 1),
+               layout_seed: int = 0, params: Mapping[str, Any] | None = None, sensing: str = "nearest", k: int = 4,
+               engine: str = "local", address: str | None = None, workers: int | None = None,
+               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Evaluate ``controller``/``variant`` on the graded suite (one :func:`.stress.run_layout` task per layout).
+
+    Returns a JSON-native run: ``controller, variant, sensing, k, seeds, layout_seed, wall_time_s`` and
+    ``layouts``: per layout its index, speed, circles, ``density/gap/mover/difficulty``
+    (:func:`difficulty`), ``outcome`` and the seeds that collided / diverged / stalled, least clearances.
+    """
+    from .sweep import run_tasks
+
+    t0 = time.perf_counter()
+    seeds = [int(s) for s in seeds]
+    lays = generate_graded_suite(layouts, layout_seed)
+    items = [{"layout": lay.to_dict(), "controller": controller, "variant": variant, "seeds": seeds,
+              "params": dict(params or {}), "sensing": sensing, "k": int(k)} for lay in lays]
+    rows: list[dict[str, Any] | None] = [None] * len(items)
+    done = 0
+    for i, res in run_tasks(stress.run_layout, items, engine=engine, address=address, workers=workers):
+        if isinstance(res, BaseException):
+            raise RuntimeError(f"graded: layout {i}: {res}")
+        row = {"index": lays[i].index, "speed": lays[i].speed, "circles": [dict(c) for c in lays[i].circles],
+               **difficulty(lays[i])}
+        row.update({key: res[key] for key in ("collided_seeds", "diverged_seeds", "stalled_seeds",
+                                              "min_clearance_obstacles_m", "min_clearance_robots_m", "causes")})
+        row["outcome"] = _outcome(row)
+        rows[i] = row
+        done += 1
+        if progress is not None:
+            progress(done, len(items))
+    return {"controller": controller, "variant": variant, "sensing": sensing, "k": int(k), "seeds": seeds,
+            "layout_seed": int(layout_seed), "layouts": [r for r in rows if r is not None],
+            "wall_time_s": time.perf_counter() - t0}
+
+
+def _bin_label(i: int) -> str:
+    lo = DIFFICULTY_BINS[i]
+    return f"{lo:g}–{DIFFICULTY_BINS[i + 1]:g}" if i + 1 < len(DIFFICULTY_BINS) else f"≥ {lo:g}"
+
+
+def _bin_of(D: float) -> int:
+    return max(i for i, lo in enumerate(DIFFICULTY_BINS) if D >= lo)
+
+
+def _gap_label(i: int) -> str:
+    if i == 0:
+        return f"≤ {GAP_BINS[0]:g}"
+    if i < len(GAP_BINS):
+        return f"{GAP_BINS[i - 1]:g}–{GAP_BINS[i]:g}"
+    return f"> {GAP_BINS[-1]:g} or none"
+
+
+def _gap_of(g: float | None) -> int:
+    if g is None:
+        return len(GAP_BINS)
+    for i, hi in enumerate(GAP_BINS):
+        if g <= hi:
+            return i
+    return len(GAP_BINS)
+
+
+def run_label(r: Mapping[str, Any]) -> str:
+    """``controller`` [variant], sensing -- the row label of the graded tables."""
+    law = "printed law (46)" if r["variant"] == "paper" else f"`{r['variant']}`"
+    return f"`{r['controller']}` {law}, {'k_nearest' if r.get('sensing') == 'k_nearest' else 'paper sensing'}"
+
+
+def graded_summary(run: Mapping[str, Any]) -> dict[str, Any]:
+    """Pass rate per difficulty bin and per gap bin, the outcome counts and the two targets of a run."""
+    rows = run["layouts"]
+    by_d = [[r for r in rows if _bin_of(r["difficulty"]) == i] for i in range(len(DIFFICULTY_BINS))]
+    by_g = [[r for r in rows if _gap_of(r["gap"]) == i] for i in range(len(GAP_BINS) + 1)]
+    count = {o: sum(r["outcome"] == o for r in rows) for o in ("pass", "collision", "divergence", "stall")}
+    wide_stalls = [r["index"] for r in rows if r["stalled_seeds"] and (r["gap"] is None or r["gap"] > 2.0)]
+    n = len(rows)
+    return {"n": n, "counts": count, "pass_rate": count["pass"] / max(n, 1),
+            "by_difficulty": [(sum(r["outcome"] == "pass" for r in b), len(b)) for b in by_d],
+            "by_gap": [(sum(r["outcome"] == "pass" for r in b), len(b)) for b in by_g],
+            "stall_seeds": sum(r["stalled_seeds"] for r in rows),
+            "collision_seeds": sum(r["collided_seeds"] for r in rows),
+            "divergence_seeds": sum(r["diverged_seeds"] for r in rows),
+            "wide_gap_stalls": wide_stalls}
+
+
+def graded_markdown(doc: Mapping[str, Any]) -> str:
+    """The graded suite's tables (markdown) from its JSON (``{"suite": ..., "runs": [...]}``, the
+    ``graded`` part of the stress JSON): pass rate per difficulty bin and per narrowest-gap bin for
+    every run, outcomes counted apart, and the targets (>= 98 % pass; no stall where the narrowest gap
+    is wider than 2 body diameters) met or missed. Numbers only from ``doc``."""
+    su = doc["suite"]
+    runs = list(doc["runs"])
+    sums = [graded_summary(r) for r in runs]
+    n_bins = [sum(1 for r in runs[0]["layouts"] if _bin_of(r["difficulty"]) == i)
+              for i in range(len(DIFFICULTY_BINS))] if runs else []
+    lines = [
+        f"Graded suite: {su['layouts']} generated layouts (generator seed {su['layout_seed']}), seeds "
+        f"{seeds_text(su['seeds'])} each, noise on; difficulty `D = ρ + 2 max(0, 1 - γ/4) + min(μ, 1)` "
+        f"(`ρ` obstacles on a follower's lane per follower, `γ` narrowest gap in body diameters, `μ` mover "
+        f"speed over the formation's). Pass rate (layouts passed / layouts) per difficulty bin:",
+        "",
+        "| run | " + " | ".join(f"D {_bin_label(i)} ({n_bins[i]})" for i in range(len(DIFFICULTY_BINS)))
+        + " | all | collision / divergence / stall (layouts; seeds) |",
+        "|---|" + "---:|" * (len(DIFFICULTY_BINS) + 1) + "---|",
+    ]
+    for r, s in zip(runs, sums):
+        cells = [f"{p}/{n}" if n else "—" for p, n in s["by_difficulty"]]
+        c = s["counts"]
+        lines.append(f"| {run_label(r)} | " + " | ".join(cells)
+                     + f" | **{c['pass']}/{s['n']}** ({100.0 * s['pass_rate']:.1f} %) | {c['collision']} / "
+                       f"{c['divergence']} / {c['stall']}; {s['collision_seeds']} / {s['divergence_seeds']} / "
+                       f"{s['stall_seeds']} |")
+    lines += ["", "Pass rate per narrowest gap `γ` (body diameters):", "",
+              "| run | " + " | ".join(f"γ {_gap_label(i)}" for i in range(len(GAP_BINS) + 1)) + " |",
+              "|---|" + "---:|" * (len(GAP_BINS) + 1)]
+    for r, s in zip(runs, sums):
+        lines.append(f"| {run_label(r)} | " + " | ".join(f"{p}/{n}" if n else "—" for p, n in s["by_gap"]) + " |")
+    lines += ["", "Targets (≥ 98 % of layouts pass; no stall in a layout whose narrowest gap is wider than 2 body "
+                  "diameters):", ""]
+    for r, s in zip(runs, sums):
+        t1 = "met" if s["pass_rate"] >= 0.98 else "missed"
+        ws = s["wide_gap_stalls"]
+        t2 = "met" if not ws else f"missed (layouts {', '.join(map(str, ws[:12]))}{' …' if len(ws) > 12 else ''})"
+        lines.append(f"- {run_label(r)}: {100.0 * s['pass_rate']:.1f} % pass ({t1}); stalls beyond 2 body "
+                     f"diameters: {t2}; {r['wall_time_s']:.0f} s wall.")
+    return "\n".join(lines) + "\n"
+
+
+def plot_pass_rate(doc: Mapping[str, Any], path: str) -> None:
+    """PNG: pass rate against difficulty (bins of :data:`DIFFICULTY_BINS`), one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    x = np.arange(len(DIFFICULTY_BINS))
+    for r in doc["runs"]:
+        s = graded_summary(r)
+        y = [p / n if n else np.nan for p, n in s["by_difficulty"]]
+        ax.plot(x, y, marker="o", label=run_label(r).replace("`", ""))
+    ax.set_xticks(x, [_bin_label(i) for i in range(len(DIFFICULTY_BINS))])
+    ax.set_xlabel("difficulty D (bin)")
+    ax.set_ylabel("layouts passed (fraction)")
+    ax.set_ylim(-0.03, 1.03)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="lower left")
+    su = doc["suite"]
+    ax.set_title(f"graded suite: {su['layouts']} layouts, {len(su['seeds'])} seeds each", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run_graded_suite(runs: Iterable[tuple[str, str, str]] = stress.SUITE_RUNS, layouts: int = 200,
+                     seeds: Iterable[int] = (0, 1), layout_seed: int = 0, k: int = 4, engine: str = "local",
+                     workers: int | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Every ``(controller, variant, sensing)`` of ``runs`` on the same graded layouts (:func:`run_graded`).
+
+    Returns ``{"suite": {layouts, seeds, layout_seed, k, bins}, "runs": [...], "wall_time_s"}``."""
+    t0 = time.perf_counter()
+    sd = [int(s) for s in seeds]
+    out = []
+    for c, v, sens in runs:
+        r = run_graded(c, v, layouts, sd, layout_seed, sensing=sens, k=k, engine=engine, workers=workers)
+        out.append(r)
+        if progress is not None:
+            s = graded_summary(r)
+            progress(f"graded {c}/{v} [{sens}]: {s['counts']['pass']}/{s['n']} pass, {r['wall_time_s']:.0f} s")
+    return {"suite": {"layouts": int(layouts), "seeds": sd, "layout_seed": int(layout_seed), "k": int(k),
+                      "difficulty_bins": list(DIFFICULTY_BINS), "gap_bins": list(GAP_BINS)},
+            "runs": out, "wall_time_s": time.perf_counter() - t0}
