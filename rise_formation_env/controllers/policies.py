@@ -980,6 +980,16 @@ class NNRISEPolicy(FormationPolicy):
            (``python benchmarks/stress_suite.py`` measures both), so it is
            not the default.
 
+        5. *Free lanes among all k points* (``knn_gap``, on in
+           ``stabilised_high_gain``): when an encounter starts, the passing side
+           is the one of the nearer free lane among all k sensed obstacle points
+           (:func:`.sample_steps.gap_lane_terms`, :func:`.sample_steps.gap_side_terms`:
+           each point the edge of a disc of radius ``gap_radius``, at its closest
+           approach over ``gap_horizon``), and the shift is at least that lane
+           (at most ``gap_cap``): a cluster or a large obstacle is passed on a lane
+           clear of all its points, not by a fixed shift that can end in front of
+           the next one (docs/controllers.md).
+
         Both backends run these: the numba policy kernel calls the same
         equations (``laws.sensed_point_terms``, ``laws.lateral_deviation_terms``,
         ``safety.filter_control_velocity``; the filter at the kernel's
