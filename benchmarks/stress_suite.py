@@ -39,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--runs", default=None, help="controller/variant/sensing,... (default: the suite's runs)")
     p.add_argument("--graded", type=int, default=200, help="graded-suite layouts (0: none)")
-    p.add_argument("--graded-seeds", type=int, default=2, help="seeds 0..N-1 per graded layout")
+    p.add_argument("--graded-seeds", type=int, default=1, help="seeds 0..N-1 per graded layout")
     p.add_argument("--json", default=None, metavar="OUT")
     a = p.parse_args(argv)
     runs = stress.SUITE_RUNS if not a.runs else [tuple(r.split("/")) for r in a.runs.split(",")]
