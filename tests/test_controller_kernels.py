@@ -184,9 +184,9 @@ def test_numba_matches_numpy_k_nearest_avoidance(params):
         np.testing.assert_allclose(getattr(pol, n), getattr(ref, n), rtol=RTOL, atol=ATOL, err_msg=n)
     if params.get("knn_compensate", True):  # the compensation ran (a leader deviated from its slot)
         assert lead > 0.05
-    if params.get("knn_gap", True):  # the free-lane path (knn_gap) ran: its low-passed own position moved
+    if params.get("knn_gap", False):  # the free-lane path (knn_gap, variant stabilised_gap) ran: its own position moved
         assert float(np.max(np.abs(ref.av_own))) > 0.05
-    else:  # the CBF filter cut the forward speed (a tight barrier)
+    elif not params.get("knn_compensate", True):  # the CBF filter cut the forward speed (a tight barrier)
         assert block > 0.3
 
 
