@@ -939,7 +939,7 @@ def overview_table(per_track: Sequence[tuple[Track, list[dict]]]) -> str:
         tg = targets(tr, rows)
         met = sum(1 for _, ok, _ in tg if ok)
         judged = sum(1 for _, ok, _ in tg if ok is not None)
-        over = "".join(" with " + ", ".join(f"`{k}: {v}`" for k, v in tr.overrides.items()) if tr.overrides else "")
+        over = (" with " + ", ".join(f"`{k}: {v}`" for k, v in tr.overrides.items())) if tr.overrides else ""
         t.append(f"| {tr.title} | `{tr.scenario}`{over} | "
                  f"{pair(paper)} | {pair(tuned) if tuned else 'not evaluated'} | "
                  f"{'—' if best is None else best['label'] + ': ' + pair(best)} | {vs} | {met}/{judged} |")
