@@ -76,10 +76,16 @@ def test_no_training_used_a_heldout_scenario():
 
 @pytest.mark.parametrize("name", HELDOUT)
 def test_every_shipped_model_accepts_every_heldout_scenario(name):
-    """check_compatible passes (per-agent layout, action mode and bounds; shared policies on 7 and 23)."""
+    """check_compatible passes for every shipped velocity-mode model (per-agent layout, action mode and
+    bounds; shared policies on 7 and 23); a torque-mode model is refused, naming the action mode."""
     env = rfe.parallel_env(name)
     for folder in _shipped_models():
-        learned.check_compatible(learned.read_meta(folder), env)
+        meta = learned.read_meta(folder)
+        if meta.action_mode == "velocity":
+            learned.check_compatible(meta, env)
+        else:
+            with pytest.raises(learned.ModelMismatchError, match="action mode"):
+                learned.check_compatible(meta, env)
 
 
 def test_a_five_follower_model_drives_the_larger_formations_and_a_mismatch_is_refused():
