@@ -2,10 +2,11 @@
 # scenarios: trained on rl_train_turns_nn_rise (rl_train_turns with action.inner_loop: nn_rise,
 # action.inner_variant: stabilised_high_gain) and evaluated on rl_followers_nn_rise (seeds 100-104).
 # One network shared by the five followers, rotation-invariant features, velocity mode in [-1, 1]^2.
-# Measured (seed 0, 3M agent-steps, rise-formation evaluate --policy baselines/models/ppo_turns_nn_rise
+# Measured (research run, seed 0, 3M agent-steps, 177 s; evaluated with rise-formation evaluate --policy OUT
 # --scenario rl_followers_nn_rise --seeds 100-104): 5/5 complete, mean separation 0.58x the tuned law (10)
-# but mean bearing 1.21x (a steady bearing bias on F2 and F4): ppo_turns, trained with the PI inner loop,
-# does better on bearing there (0.92x). configs/train/ppo_turns_nn_rise_decay.yaml is the follow-up run.
+# but mean bearing 1.21x (a steady bearing bias on F2 and F4); ppo_turns, trained with the PI inner loop,
+# does better on bearing there (0.92x). Not shipped: the shipped model of this setting is
+# baselines/models/ppo_turns_nn_rise_decay (configs/train/ppo_turns_nn_rise_decay.yaml).
 #   python baselines/train_sb3.py --config configs/train/ppo_turns_nn_rise.yaml --out baselines/models/ppo_turns_nn_rise --work-dir runs/ppo_turns_nn_rise_work --no-progress
 algorithm: ppo
 scenario: rl_train_turns_nn_rise
