@@ -63,11 +63,18 @@ def heldout_scenarios() -> list[str]:
 
 
 def model_folders() -> list[str]:
-    """The shipped model folders (``baselines/models/*`` with a ``meta.json``)."""
+    """The shipped velocity-mode model folders (``baselines/models/*`` with a ``meta.json``): the
+    held-out variants are velocity-mode scenarios, so the torque track's models have no cell here."""
     if not os.path.isdir(MODELS):
         return []
-    return sorted(os.path.join(MODELS, d) for d in os.listdir(MODELS)
-                  if os.path.isfile(os.path.join(MODELS, d, "meta.json")))
+    out = []
+    for d in sorted(os.listdir(MODELS)):
+        meta = os.path.join(MODELS, d, "meta.json")
+        if os.path.isfile(meta):
+            with open(meta, encoding="utf-8") as fh:
+                if json.load(fh).get("action_mode", "velocity") == "velocity":
+                    out.append(os.path.join(MODELS, d))
+    return out
 
 
 @dataclass(frozen=True)

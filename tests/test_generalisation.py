@@ -197,3 +197,13 @@ def test_heldout_files_are_package_data():
     for f in os.listdir(os.path.join(ROOT, "configs", "heldout")):
         with open(os.path.join(ROOT, "configs", "heldout", f), encoding="utf-8") as fh:
             assert yaml.safe_load(fh)["base"] == "rl_followers", f
+
+
+def test_the_table_takes_the_velocity_mode_models_only():
+    """The held-out variants are velocity-mode scenarios: the torque track's folders get no cells."""
+    from baselines import generalisation as gen
+
+    names = {os.path.basename(f) for f in gen.model_folders()}
+    assert "ppo_turns" in names and "residual" in names
+    torque = {d for d in os.listdir(MODELS) if learned.read_meta(os.path.join(MODELS, d)).action_mode == "torque"}
+    assert torque and not names & torque
