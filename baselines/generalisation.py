@@ -158,7 +158,7 @@ def evaluate_task(task: Task) -> dict[str, Any]:
 
 
 def rows_for(folders: Sequence[str]) -> list[dict[str, Any]]:
-    """The table's rows: the analytic ones, then one per model folder (``label``, ``kind``, ``folder``,
+    """The table's rows: the analytic ones, then one per velocity-mode model folder (``label``, ``kind``, ``folder``,
     ``agents``; ``not_evaluated`` when the extra its folder needs is missing here)."""
     from rise_formation_env.learning.model_folders import missing_extra, read_meta
 
@@ -166,6 +166,8 @@ def rows_for(folders: Sequence[str]) -> list[dict[str, Any]]:
             for label, name, variant in ANALYTIC]
     for folder in folders:
         meta = read_meta(folder)
+        if meta.action_mode != "velocity":  # the torque track's models: no cell on a velocity-mode variant
+            continue
         row = dict(label=meta.name, kind=meta.kind, algorithm=meta.algorithm, folder=folder, controller=None,
                    variant=None, agents=len(meta.agents), scenario=meta.scenario)
         miss = missing_extra(meta)

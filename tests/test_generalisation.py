@@ -207,3 +207,5 @@ def test_the_table_takes_the_velocity_mode_models_only():
     assert "ppo_turns" in names and "residual" in names
     torque = {d for d in os.listdir(MODELS) if learned.read_meta(os.path.join(MODELS, d)).action_mode == "torque"}
     assert torque and not names & torque
+    rows = {r["label"] for r in gen.rows_for([os.path.join(MODELS, d) for d in sorted(os.listdir(MODELS))])}
+    assert "ppo_turns" in rows and not rows & torque
