@@ -28,14 +28,14 @@ STEPS = ("nn_input_terms", "setpoint_error_terms", "printed_avoidance_terms", "s
 #: argument kinds by name: per-element state flags, configuration switches (one bool), angles, distances
 #: around s_d, values the generator fixes (s_d = 1.5 > s_full, cap >= lateral max); other gains positive
 FLAGS = {"root", "follower", "fresh", "was_active", "restart", "was_engaged", "engaged"}
-SWITCHES = {"paper", "capped", "no_reverse", "keep_encounter", "projection"}
+SWITCHES = {"paper", "capped", "no_reverse", "keep_encounter", "projection", "gap"}
 ANGLES = {"ths", "ths_prev", "psi", "psi_d", "theta_ij", "theta", "theta_i", "e3"}
 DISTANCES = {"s", "s_prev"}
 FIXED = {"s_d": 1.5, "s_full": 0.5, "shift_lateral_max": 1.2, "shift_lateral_cap": 3.0, "dt": 0.01}
 POSITIVE = {"L", "L_d", "d", "k1", "k2", "k3", "K_L", "K_psi", "shift_max", "hysteresis", "jump_distance",
             "jump_angle", "G", "kappa", "beta_o", "ahead", "rate_tau", "look_ahead", "tie", "flip_margin",
             "shift_block_rate", "shift_rate_max", "shift_rate_speed", "tau_attack", "tau_release",
-            "error_max_along", "error_max_across", "L_s", "k_v", "s_stop"}
+            "error_max_along", "error_max_across", "L_s", "k_v", "s_stop", "gap_tie", "gap_cap", "gap_left"}
 
 
 def _args(name: str, rng: np.random.Generator, n: int, switch: bool) -> list:
@@ -129,7 +129,8 @@ def test_hand_worked_properties():
     # stabilised shift: an edge point far away (s_p >= s_d) is no threat; the shift releases toward 0
     gains = dict(psi_d=-0.5, v_i=5.0, dt=0.01, look_ahead=0.5, s_d=1.5, s_full=0.5, tie=0.1, flip_margin=0.4,
                  shift_lateral_max=1.2, shift_lateral_cap=3.0, shift_block_rate=2.0, shift_rate_max=5.0,
-                 shift_rate_speed=1.0, tau_attack=0.05, tau_release=0.6)
+                 shift_rate_speed=1.0, tau_attack=0.05, tau_release=0.6,
+                 gap=False, gap_left=0.0, gap_right=0.0, gap_tie=0.5, gap_cap=3.5)
     delta, engaged, side, level, extra = sample_steps.stabilised_shift_terms(
         True, False, True, 1.0, 1.0, 0.5, 1.0, 0.8, 5.0, 0.0, 0.0, 0.0, **gains)
     assert not engaged and side == level == extra == 0.0 and 0.0 < delta < 0.8

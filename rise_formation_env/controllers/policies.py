@@ -919,6 +919,14 @@ class NNRISEPolicy(FormationPolicy):
         ``stabilised_high_gain`` stays the recommended variant. The variant
         for formation trees more than two tiers deep (``column_8``,
         ``large_wedge_24``).
+    ``stabilised_gap``
+        ``stabilised_high_gain`` with ``knn_gap``: with ``obstacles.sensing:
+        k_nearest`` the passing side and the lateral shift come from the free
+        lanes among all k sensed points (``sample_steps.gap_lane_terms``), so
+        a cluster or a large obstacle is passed on a lane clear of all of
+        them. Inert with the paper's sensing. Opt-in: it reduces stalls in
+        clusters without removing them in gaps narrower than about two body
+        diameters.
 
     Notes:
         *Avoidance with ``obstacles.sensing: k_nearest``* (switch
