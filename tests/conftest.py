@@ -33,6 +33,16 @@ def stack_agents(d: dict, agents) -> np.ndarray:
     return np.stack([np.asarray(d[a], dtype=float) for a in agents])
 
 
+def assert_same_evaluation(a, b) -> None:
+    """Two ``rfe.evaluate`` results ran the same trajectories: per-step separation and bearing
+    errors equal bit for bit, and the same per-follower metrics."""
+    assert len(a.histories) == len(b.histories)
+    for ha, hb in zip(a.histories, b.histories):
+        np.testing.assert_array_equal(ha.separation_error, hb.separation_error)
+        np.testing.assert_array_equal(ha.bearing_error, hb.bearing_error)
+    assert a.per_follower == b.per_follower
+
+
 @pytest.fixture
 def make_env():
     """Factory of parallel envs that closes them at the end of the test."""

@@ -14,6 +14,7 @@ from rise_formation_env import controllers
 from rise_formation_env.envs import vector
 from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError, SB3Policy, load_policy
 from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
+from conftest import assert_same_evaluation
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "train")
@@ -37,10 +38,7 @@ def test_zero_residual_equals_reference_through_evaluate(batched):
     a = rfe.evaluate(REF[0], "rl_followers", variant=REF[1], **kw)
     b = rfe.evaluate(_zero_residual, "rl_followers", **kw)
     assert b.controller == "residual"
-    for ha, hb in zip(a.histories, b.histories):
-        np.testing.assert_array_equal(ha.separation_error, hb.separation_error)
-        np.testing.assert_array_equal(ha.bearing_error, hb.bearing_error)
-    assert a.per_follower == b.per_follower
+    assert_same_evaluation(a, b)
 
 
 def test_zero_correction_in_the_training_env_equals_reference_steps():

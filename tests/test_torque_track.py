@@ -13,6 +13,7 @@ import rise_formation_env as rfe
 from rise_formation_env import controllers
 from rise_formation_env.envs import vector
 from rise_formation_env.learning.residual import ResidualPolicy, ResidualSpec, zero_correction
+from conftest import assert_same_evaluation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -62,10 +63,7 @@ def test_zero_torque_residual_equals_nn_rise_bit_for_bit():
     for batched in (True, False):
         b = rfe.evaluate(torque_track.zero_residual, "rl_torque", batched=batched, **kw)
         assert b.controller == "residual"
-        for ha, hb in zip(a.histories, b.histories):
-            np.testing.assert_array_equal(ha.separation_error, hb.separation_error)
-            np.testing.assert_array_equal(ha.bearing_error, hb.bearing_error)
-        assert a.per_follower == b.per_follower
+        assert_same_evaluation(a, b)
 
 
 def test_zero_torque_residual_in_the_training_env_steps_the_reference():
