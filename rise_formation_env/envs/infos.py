@@ -21,6 +21,7 @@ The keys and their meaning are documented on
 from __future__ import annotations
 
 import functools
+import inspect
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -47,6 +48,9 @@ _F = FR.at
 _FR_ROWS = (_F.SEPARATION_ERROR, _F.BEARING_ERROR, _F.CLEARANCE_OBSTACLES, _F.CLEARANCE_ROBOTS, _F.REWARD_FORMATION,
             _F.REWARD_EFFORT, _F.REWARD_COLLISION)
 _FR_ORDER = None if _FR_ROWS == tuple(range(FR.n)) else np.array(_FR_ROWS)
+# the keys of one agent's info dict in their documented order (info_entries), every value stored by
+# InfoBuilder.agent_dicts (test_infos checks every key's type)
+_AGENT_INFO = info_entries(*[None] * len(inspect.signature(info_entries).parameters))
 
 
 class AgentColumns(NamedTuple):
@@ -158,19 +162,41 @@ class InfoBuilder:
         if self.mode == "numeric":
             return self._numeric_dicts(raw, self.select(raw, 0), agents)
         fr, br, pose, vel, tau, ref_err = self.select(raw, 0)
-        # one tolist per packed block, then one info_entries dict per agent
-        frl = (fr if _FR_ORDER is None else fr[_FR_ORDER]).T.tolist()
-        brl = br.T.tolist()
+        # one tolist per packed block: a list per field, zipped over the agents with their array rows
+        frl = (fr if _FR_ORDER is None else fr[_FR_ORDER]).tolist()
+        brl = br.tolist()
         t = raw.t.item(0)  # Python scalars of environment 0 (item: no numpy scalar on the way)
         diverged = raw.be.item(0)  # be[0, 0]
         cause = self.core.cause_name(raw.cause[0]) if diverged else ""
         d_at = self.core.diverged_at.item(0)
         d_at = None if d_at != d_at else d_at
-        entry = info_entries
-        return {a: entry(t, sep, brg, ref_err, pose, vel, tau, cr if cr < co else co,  # = min(co, cr), also with a NaN
-                         co, cr, coll, sat, diverged, cause, d_at, rf, re_, rc)
-                for a, (sep, brg, co, cr, rf, re_, rc), (coll, sat), pose, vel, tau, ref_err in zip(
-                    agents, frl, brl, pose, vel, tau, ref_err)}
+        # Each agent's dict is a copy of _AGENT_INFO (the keys in info_entries' order) with every value
+        # stored: about a third cheaper than a dict display of the 18 keys (this runs every step).
+        new = _AGENT_INFO.copy
+        infos = {}
+        for a, sep, brg, co, cr, rf, re_, rc, coll, sat, p, v, ta, r in zip(agents, *frl, *brl, pose, vel, tau,
+                                                                            ref_err):
+            d = new()
+            d["t"] = t
+            d["separation_error"] = sep
+            d["bearing_error"] = brg
+            d["ref_error"] = r
+            d["pose"] = p
+            d["velocity"] = v
+            d["tau"] = ta
+            d["clearance"] = cr if cr < co else co  # = min(co, cr), also with a NaN
+            d["clearance_obstacles"] = co
+            d["clearance_robots"] = cr
+            d["collision"] = coll
+            d["saturated"] = sat
+            d["diverged"] = diverged
+            d["divergence_cause"] = cause
+            d["divergence_time"] = d_at
+            d["reward_formation"] = rf
+            d["reward_effort"] = re_
+            d["reward_collision"] = rc
+            infos[a] = d
+        return infos
 
     def _numeric_dicts(self, raw: RawStep, c: AgentColumns, agents: Sequence[str]) -> dict[str, dict]:
         """Numeric mode of :meth:`agent_dicts`: 0-d / ``(k,)`` numpy values (numeric_infos.py)."""

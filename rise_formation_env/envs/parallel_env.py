@@ -16,6 +16,7 @@ State space            ``Box(-inf, inf, (5 N + 4,), float64)``
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -305,9 +306,16 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (core.state_dim,), np.float64)
         self._reset_called = False
         self._actions = np.zeros((1, core.n_robots, 2))
-        # step() fast path: the agents' rows in robot order, the live set
+        core.bind_actions(self._actions)  # step_raw(self._actions) takes the kernel call bound to this buffer
+        # step() fast path: the agents' rows in robot order, the live set, the agents' actions as a tuple,
+        # the flat view of the action buffer (made again by __setstate__), the terminations of a step that
+        # ends nothing (copied: every step returns its own dicts)
         self._rows_in_order = bool(np.array_equal(self._ctrl, np.arange(core.n_robots)))
         self._live: set[str] = set()
+        self._pick = operator.itemgetter(*self.possible_agents, *self.possible_agents[:1])  # + a dummy: a tuple always
+        self._flat = self._actions.reshape(-1)
+        self._normalized = self.action_map.normalized
+        self._no_end = dict.fromkeys(self.possible_agents, False)
         self.info_mode: str = self.config.info.mode  # "default" | "numeric" (numeric_infos.py)
 
     # -- API ----------------------------------------------------------------
@@ -330,16 +338,17 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         live = self._live  # the agents as a set: empty before reset() and after the episode's end
         if type(actions) is not dict or not live or actions.keys() != live:
             self._check_actions(actions)  # raises naming what is wrong
+        # live: every agent is (an episode ends for all of them), so agents == possible_agents
         act = self._actions
         agents = self.agents
-        xs = [actions[a] for a in agents]
+        xs = self._pick(actions)[:-1]
         fast = True
         for x in xs:  # fast path: float32/float64 ndarrays of shape (2,), finiteness checked at once
             if type(x) is not _ndarray or x.shape != _SHAPE2 or x.dtype not in _FAST_DTYPES:
                 fast = False
                 break
         if fast:
-            flat = act.reshape(-1)  # a view (not stored: copies and pickles would break the aliasing)
+            flat = self._flat
             if self._rows_in_order:  # one copy of all agents' actions into the robots' rows
                 np.concatenate(xs, out=flat)
             else:
@@ -357,11 +366,11 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
             row, idx = act[0], self._agent_index
             for a in agents:
                 row[idx[a]] = validate_action(a, actions[a])
-        if self.action_map.normalized:  # agents' rows: [-1, 1] -> physical (sim/action_map.py)
+        if self._normalized:  # agents' rows: [-1, 1] -> physical (sim/action_map.py)
             act[0, self._ctrl] = self.action_map.to_physical(act[0, self._ctrl])
         if self._builtin_robots:
             self._builtin_actions(act, self.core.obs)
-        raw = self.core.step_raw(act)
+        raw = self.core.step_raw(act)  # the call bound to this buffer (FormationCore.bind_actions)
         if self.render_mode is not None:
             self._record_trail()
         if self._ctrl_all:  # _agent_obs inlined: one copy of the rows, one row per agent
@@ -372,14 +381,13 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
             rewards = dict(zip(agents, raw.reward[0, self._ctrl].tolist()))
         infos = self._info_builder.agent_dicts(raw, agents)
         be = raw.be
-        term, trunc = be.item(1), be.item(2)  # be[1, 0], be[2, 0] as Python bools (E = 1)
-        if term or trunc:
-            terms = dict.fromkeys(agents, term)
-            truncs = dict.fromkeys(agents, trunc)
+        if be.item(1) or be.item(2):  # be[1, 0], be[2, 0]: terminated, truncated (E = 1)
+            terms = dict.fromkeys(agents, be.item(1))
+            truncs = dict.fromkeys(agents, be.item(2))
             self._end_episode()
         else:  # two distinct dicts, as always
-            terms = dict.fromkeys(agents, False)
-            truncs = terms.copy()
+            terms = self._no_end.copy()
+            truncs = self._no_end.copy()
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terms, truncs, infos
@@ -415,6 +423,11 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
     def _end_episode(self) -> None:
         self.agents = []
         self._live = set()
+
+    def __setstate__(self, state: dict) -> None:
+        """A copy's or unpickled env's flat action view aliases its own action buffer again."""
+        super().__setstate__(state)
+        self._flat = self._actions.reshape(-1)
 
     def state(self) -> np.ndarray:
         """Global state ``(x, y, theta, v, omega)`` of every robot, the reference pose and time."""

@@ -324,6 +324,9 @@ class FormationCore:
         self.recycle_outputs = False
         self._ring: list | None = None
         self._ring_k = 0
+        # the serial kernel's calls bound to a face's own action buffer (bind_actions; not pickled)
+        self._bound_actions: np.ndarray | None = None
+        self._bound: tuple | None = None
         self._single = E == 1
         if backend == "numba":
             self._init_numba()
@@ -755,6 +758,7 @@ class FormationCore:
         self._raw_reset = False
 
     def _pack_kernel_params(self) -> None:
+        self._bound = None  # the bound calls hold the parameter arrays: bound again at the next step
         self._kp = kernels.pack_params(self)
         self._kparams = tuple(self._kp[k] for k in ("P", "parent", "sc", "ev", "turns", "circ", "ppts", "pcum", "pdir",
                                                      "walls"))
@@ -929,7 +933,57 @@ class FormationCore:
         self._last_info = None
         self._last_raw = out
 
+    def bind_actions(self, actions: np.ndarray) -> None:
+        """Let :meth:`step_raw` take ``actions`` (the face's own ``(E, N, 2)`` C-contiguous float64 buffer,
+        written in place before every step) by a call bound once: the serial kernel's compiled entry
+        point with its argument tuple per output block, without the dispatcher's type resolution of the
+        kernel's 40 arguments on every call (what a one-environment face pays per step). Only with
+        :attr:`recycle_outputs` on the numba backend and the serial kernel (no variant tuner); otherwise,
+        or for another ``actions`` array, :meth:`step_raw` takes the general path. Same results bit for
+        bit: the same compiled function on the same arrays."""
+        E, N = self.num_envs, self.n_robots
+        if type(actions) is not np.ndarray or actions.dtype != np.float64 or actions.shape != (E, N, 2) \
+                or not actions.flags.c_contiguous:
+            raise ValueError(f"bind_actions: a C-contiguous float64 array of shape ({E}, {N}, 2), got {actions!r}")
+        self._bound_actions = actions
+        self._bound = None
+
+    def _bind_serial(self) -> tuple | bool:
+        """``(entry, args, out)`` of both output blocks for the bound action buffer (:meth:`bind_actions`),
+        or ``False`` where the bound path does not apply (it then stays off until rebound)."""
+        if not (self.recycle_outputs and self.backend == "numba" and self._tuner is None):
+            return False
+        if self._ring is None:
+            self._ring = [self._new_outputs(), self._new_outputs()]
+        fn, pre = kernels.step_serial.func, kernels.step_serial.args
+        calls = []
+        for out in self._ring:
+            args = (*pre, self._bound_actions, *self._state_arrays(), *self._kparams, *out)
+            try:  # the overload a dispatched call would run for exactly these argument types
+                entry = fn.compile(tuple(fn.typeof_pyval(x) for x in args))
+            except AttributeError:  # not a numba dispatcher (NUMBA_DISABLE_JIT): no bound path
+                return False
+            calls.append((entry, args, out))
+        return tuple(calls)
+
+    def __getstate__(self) -> dict:
+        """Copies and pickles leave the bound kernel calls behind (compiled entry points); the next
+        step binds them again on the copy's own arrays."""
+        state = self.__dict__.copy()
+        state["_bound"] = None
+        return state
+
     def _step_numba(self, actions: np.ndarray) -> RawStep:
+        if actions is self._bound_actions:  # the face's own buffer (bind_actions): one bound call
+            bound = self._bound
+            if bound is None:
+                bound = self._bound = self._bind_serial()
+            if bound:
+                k = self._ring_k = self._ring_k ^ 1
+                entry, args, out = bound[k]
+                entry(*args)
+                self._finish_numba(out)
+                return out
         E, N = self.num_envs, self.n_robots
         a = np.ascontiguousarray(actions, dtype=np.float64)
         if a.shape != (E, N, 2):
