@@ -170,14 +170,19 @@ class InfoBuilder:
         cause = self.core.cause_name(raw.cause[0]) if diverged else ""
         d_at = self.core.diverged_at.item(0)
         d_at = None if d_at != d_at else d_at
-        # Each agent's dict is a copy of _AGENT_INFO (the keys in info_entries' order) with every value
-        # stored: about a third cheaper than a dict display of the 18 keys (this runs every step).
-        new = _AGENT_INFO.copy
+        # Each agent's dict is a copy of this step's template (_AGENT_INFO, the keys in info_entries'
+        # order, with the environment's values) with its own values stored: about a third cheaper than a
+        # dict display of the 18 keys (this runs every step)
+        step_info = _AGENT_INFO.copy()
+        step_info["t"] = t
+        step_info["diverged"] = diverged
+        step_info["divergence_cause"] = cause
+        step_info["divergence_time"] = d_at
+        new = step_info.copy
         infos = {}
         for a, sep, brg, co, cr, rf, re_, rc, coll, sat, p, v, ta, r in zip(agents, *frl, *brl, pose, vel, tau,
                                                                             ref_err):
             d = new()
-            d["t"] = t
             d["separation_error"] = sep
             d["bearing_error"] = brg
             d["ref_error"] = r
@@ -189,9 +194,6 @@ class InfoBuilder:
             d["clearance_robots"] = cr
             d["collision"] = coll
             d["saturated"] = sat
-            d["diverged"] = diverged
-            d["divergence_cause"] = cause
-            d["divergence_time"] = d_at
             d["reward_formation"] = rf
             d["reward_effort"] = re_
             d["reward_collision"] = rc

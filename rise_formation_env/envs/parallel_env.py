@@ -343,25 +343,28 @@ class FormationParallelEnv(CoreFace, TrailRendering, ParallelEnv):
         agents = self.agents
         xs = self._pick(actions)[:-1]
         fast = True
-        for x in xs:  # fast path: float32/float64 ndarrays of shape (2,), finiteness checked at once
+        vals: list = []  # fast path: float32/float64 ndarrays of shape (2,) read into one list of floats
+        put = vals.extend
+        for x in xs:
             if type(x) is not _ndarray or x.shape != _SHAPE2 or x.dtype not in _FAST_DTYPES:
                 fast = False
                 break
+            put(x.tolist())
         if fast:
-            flat = self._flat
-            if self._rows_in_order:  # one copy of all agents' actions into the robots' rows
-                np.concatenate(xs, out=flat)
-            else:
-                row, idx = act[0], self._agent_index
-                for a, x in zip(agents, xs):
-                    row[idx[a]] = x
             # finite iff their exact sum is (math.fsum: NaN/inf propagate, no numpy arithmetic that would
             # warn ahead of the clear error below); an overflowing sum of huge finite actions takes the
             # reference check too
             try:
-                fast = _isfinite(_fsum(flat.tolist()))
+                fast = _isfinite(_fsum(vals))
             except (OverflowError, ValueError):  # a finite sum beyond the float range, or inf - inf
                 fast = False
+            if fast:
+                if self._rows_in_order:  # one copy of all agents' actions into the robots' rows
+                    self._flat[:] = vals
+                else:
+                    row, idx = act[0], self._agent_index
+                    for a, x in zip(agents, xs):
+                        row[idx[a]] = x
         if not fast:  # the reference check, agent by agent, names the first offending agent
             row, idx = act[0], self._agent_index
             for a in agents:
