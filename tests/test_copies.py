@@ -65,6 +65,9 @@ def test_parallel_env_copy_continues_through_reset(how, overrides):
     twin = COPIERS[how](env)
     if twin._builtin is not None:
         _views_alias(twin._builtin)
+    # the copy's core steps from the copy's own action buffer (bound kernel call, flat view of it)
+    assert twin.core._bound_actions is twin._actions and np.shares_memory(twin._flat, twin._actions)
+    assert not np.shares_memory(twin._actions, env._actions)
     # 30 steps: the episodes truncate at 12 and are reset (unseeded) twice
     a, b = _parallel_run(env, 30), _parallel_run(twin, 30)
     assert len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))

@@ -194,3 +194,32 @@ def test_step_envs_callable_from_other_njit_code_matches_core_steps():
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.obs, b.obs)
     assert a.last_info["t"].tolist() == b.last_info["t"].tolist()
+
+
+@pytest.mark.parametrize("scenario", ["paper_scenario2", "rl_train_turns"])  # rl_train_turns: randomize repacks
+def test_bound_serial_call_equals_the_dispatched_one(scenario):
+    """``FormationCore.bind_actions``: stepping from the bound buffer (the compiled entry point called with
+    the cached argument tuple) gives bit for bit what the dispatched call on another array gives, through
+    episode ends and resets that repack the parameters; another array still takes the dispatched path."""
+    cfg = load_scenario(scenario, max_cycles=40)
+    bound, plain = FormationCore(cfg, 1, backend="numba"), FormationCore(cfg, 1, backend="numba")
+    for c in (bound, plain):
+        c.recycle_outputs = True
+    buf = np.zeros((1, bound.n_robots, 2))
+    bound.bind_actions(buf)
+    rng = np.random.default_rng(5)
+    for c in (bound, plain):
+        c.reset_raw(seeds=[11])
+    for step in range(100):
+        buf[...] = rng.uniform(-30, 30, buf.shape)
+        rb, rp = bound.step_raw(buf), plain.step_raw(buf.copy())
+        assert bound._bound and plain._bound is None  # the bound path ran (and only for the bound buffer)
+        for name, x, y in zip(rb._fields, rb, rp):
+            assert np.array_equal(x, y, equal_nan=True), f"{name}, step {step}"
+        if rb.be[1:, 0].any():
+            for c in (bound, plain):
+                c.reset_raw()
+    other = bound.step_raw(buf.copy())  # not the bound buffer: the dispatched call
+    assert other is bound.last_raw
+    with pytest.raises(ValueError, match="bind_actions"):
+        bound.bind_actions(np.zeros((1, bound.n_robots, 2), np.float32))
