@@ -1,8 +1,8 @@
 """The obstacle stress suite (maintainer step ``python benchmarks/regenerate_docs.py stress``).
 
 Runs :data:`rise_formation_env.bench.stress.SUITE_RUNS` (the printed law, ``stabilised``,
-``stabilised_high_gain`` and ``computed_torque/stabilised``, each with the paper's
-sensing and with ``obstacles.sensing: k_nearest``) on the same generated layouts,
+``stabilised_high_gain`` and ``computed_torque/stabilised`` with the paper's sensing,
+``stabilised_high_gain`` and ``stabilised_gap`` with ``obstacles.sensing: k_nearest``) on the same generated layouts,
 writes the stress JSON (``--json``) and prints the markdown tables
 (:func:`rise_formation_env.bench.stress.stress_markdown`; the reproduction report's
 stress section renders the same JSON).

@@ -77,3 +77,36 @@ def test_hand_built_cluster_stalls_without_gap_selection_and_passes_with_it():
     assert old["stalled_seeds"] == 1 and old["collided_seeds"] == 0  # a follower held up and left behind
     new = _outcome(True, 1)
     assert new["ok"] and new["min_clearance_obstacles_m"] > 0.0
+
+
+def test_committed_side_is_measured_from_the_own_position():
+    # free lanes +2.3 / -2.4 from the slot lane: a tie from the slot lane, but a follower already 1.5 m to
+    # the left is 0.8 m from the left lane and 3.9 m from the right one
+    assert sample_steps.gap_side_terms(-1.0, 2.3, -2.4, 0.5) == -1.0
+    assert sample_steps.gap_committed_side_terms(-1.0, -1.0, 2.3, -2.4, 1.5, 0.0, 0.5, 0.1) == 1.0
+    # a tie from the own position: the kept side, else the sign of the previous shift, else the rule
+    assert sample_steps.gap_committed_side_terms(-1.0, 1.0, 1.0, -1.2, 0.0, 0.5, 0.5, 0.1) == -1.0
+    assert sample_steps.gap_committed_side_terms(0.0, -1.0, 1.0, -1.2, 0.0, 0.5, 0.5, 0.1) == 1.0
+    assert sample_steps.gap_committed_side_terms(0.0, -1.0, 1.0, -1.2, 0.0, 0.05, 0.5, 0.1) == -1.0
+    assert controllers.VARIANTS["nn_rise"]["stabilised_gap"]["gap_commit"] is True
+    assert controllers.policies.AVOIDANCE_GAINS["gap_commit"] is False
+
+
+#: two circles 0.82 m apart edge to edge (narrower than a body diameter plus the CBF margins) on and
+#: beside F4's lane (y = -3.46), a third on F1's side, an overtaken mover on F4's lane; 5 m/s. Choosing
+#: the side from the slot lane, F4 starts left into the narrow gap, passes the upper circle on its left,
+#: and is sent back right across it when the encounter restarts: it is held in the gap and left behind
+NARROW = stress.Layout("hand", 5.0, 1, 0, (
+    {"center": [22.066, -1.674], "radius": 0.407}, {"center": [26.039, 2.285], "radius": 0.347},
+    {"center": [22.009, -3.482], "radius": 0.580},
+    {"center": [16.406, -3.464], "radius": 0.396, "velocity": [1.543, 0.0]}), (), 9500)
+
+
+def test_narrow_gap_stall_without_commit_passes_with_it():
+    def run(commit):
+        return stress.run_layout({"layout": NARROW.to_dict(), "controller": "nn_rise", "variant": "stabilised_gap",
+                                  "seeds": [0], "params": {"gap_commit": commit}, "sensing": "k_nearest", "k": 4})
+    old = run(False)
+    assert old["stalled_seeds"] == 1 and old["collided_seeds"] == 0
+    new = run(True)
+    assert new["ok"] and new["min_clearance_obstacles_m"] > 0.0

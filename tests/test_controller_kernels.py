@@ -162,8 +162,9 @@ KNN_STATE = STATE + ("av_shift", "av_level", "av_extra", "av_block", "av_p_prev"
 @pytest.mark.parametrize("params", [{}, {"knn_compensate": False, "cbf_robots": False, "cbf_sweeps": 3,
                                          "knn_keep_encounter": True, "speed_k": 1.0, "speed_margin": 0.6},
                                     {"knn_gap": True, "gap_radius": 1.0, "gap_tie": 0.0, "gap_cap": 2.0,
-                                     "gap_horizon": 0.5, "gap_still": 2.0, "gap_tau": 0.05}],
-                         ids=["default", "switches-filter-binding", "gap-switches"])
+                                     "gap_horizon": 0.5, "gap_still": 2.0, "gap_tau": 0.05},
+                                    {"knn_gap": True, "gap_commit": True, "gap_tie": 0.8, "gap_hold": 0.05}],
+                         ids=["default", "switches-filter-binding", "gap-switches", "gap-commit"])
 def test_numba_matches_numpy_k_nearest_avoidance(params):
     """stabilised_high_gain's k_nearest path (threat from the obstacle channel, leaders' deviation
     compensation, CBF filter at the _command_filter hook) on both backends."""

@@ -130,7 +130,8 @@ def test_hand_worked_properties():
     gains = dict(psi_d=-0.5, v_i=5.0, dt=0.01, look_ahead=0.5, s_d=1.5, s_full=0.5, tie=0.1, flip_margin=0.4,
                  shift_lateral_max=1.2, shift_lateral_cap=3.0, shift_block_rate=2.0, shift_rate_max=5.0,
                  shift_rate_speed=1.0, tau_attack=0.05, tau_release=0.6,
-                 gap=False, gap_left=0.0, gap_right=0.0, gap_tie=0.5, gap_cap=3.5)
+                 gap=False, gap_left=0.0, gap_right=0.0, gap_tie=0.5, gap_cap=3.5, gap_commit=False, gap_own=0.0,
+                 gap_hold=0.1)
     delta, engaged, side, level, extra = sample_steps.stabilised_shift_terms(
         True, False, True, 1.0, 1.0, 0.5, 1.0, 0.8, 5.0, 0.0, 0.0, 0.0, **gains)
     assert not engaged and side == level == extra == 0.0 and 0.0 < delta < 0.8

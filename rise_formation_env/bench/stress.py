@@ -524,14 +524,15 @@ def plot_heatmap(report: StressReport, path: str) -> None:
 
 
 #: the runs of the maintainer's stress suite (``python benchmarks/regenerate_docs.py stress``):
-#: ``(controller, variant, sensing)``; the printed law first
-#: ``(controller, variant, sensing)``; the printed law first. Only ``stabilised_high_gain`` reads the
-#: ``k_nearest`` channels (``knn_avoidance``); the others' trajectories with ``k_nearest`` are exactly those
-#: with the paper's sensing (the first 24 columns and their noise do not change; tested), so they run once.
+#: ``(controller, variant, sensing)``; the printed law first. Only the ``knn_avoidance`` variants
+#: (``stabilised_high_gain``, ``stabilised_gap``) read the ``k_nearest`` channels; the others' trajectories
+#: with ``k_nearest`` are exactly those with the paper's sensing (the first 24 columns and their noise do
+#: not change; tested), so they run once, and ``stabilised_gap`` (inert with the paper's sensing) runs with
+#: ``k_nearest`` only.
 SUITE_RUNS: tuple[tuple[str, str, str], ...] = (
     ("nn_rise", "paper", "nearest"), ("nn_rise", "stabilised", "nearest"),
     ("nn_rise", "stabilised_high_gain", "nearest"), ("computed_torque", "stabilised", "nearest"),
-    ("nn_rise", "stabilised_high_gain", "k_nearest"))
+    ("nn_rise", "stabilised_high_gain", "k_nearest"), ("nn_rise", "stabilised_gap", "k_nearest"))
 
 
 def run_suite(runs: Iterable[tuple[str, str, str]] = SUITE_RUNS, families: Iterable[str] = FAMILIES,
@@ -622,9 +623,9 @@ def stress_markdown(doc: Mapping[str, Any]) -> str:
         lines.append(f"| {_run_label(r)} | {least('min_clearance_obstacles_m')} | {least('min_clearance_robots_m')} | "
                      f"{sum(c['stalled'] for c in cells)} | {'; '.join(bad) if bad else 'none'} |")
     if any(r.get("sensing") == "k_nearest" for r in runs):
-        lines += ["", "Only `stabilised_high_gain` reads the `k_nearest` channels; the other controllers' "
-                      "trajectories with `k_nearest` are exactly those with the paper's sensing (the paper's "
-                      "24 observation columns and their noise are unchanged), so they are run once."]
+        lines += ["", "Only `stabilised_high_gain` and `stabilised_gap` read the `k_nearest` channels; the other "
+                      "controllers' trajectories with `k_nearest` are exactly those with the paper's sensing (the "
+                      "paper's 24 observation columns and their noise are unchanged), so they are run once."]
     lines += ["", "Where Claim 3 holds on these layouts (every layout of the family passed at every speed):", ""]
     for r in runs:
         ok_f = [f for f in fams if all(c["ok"] == c["layouts"] for c in r["cells"] if c["family"] == f)]

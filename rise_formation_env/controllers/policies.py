@@ -203,6 +203,10 @@ AVOIDANCE_GAINS: dict[str, Any] = {
     "gap_tie": 0.5,
     "gap_tau": 0.2,
     "gap_cap": 3.5,
+    # knn_gap: the side of the free lane nearer the follower's own lateral position (not its slot lane);
+    # on a tie the side it is on (its previous shift beyond gap_hold m keeps it through a restart)
+    "gap_commit": False,
+    "gap_hold": 0.1,
 }
 
 # NN_GAINS, RISE_GAINS, CT_GAINS: the torque laws' Section IV constants, defined with the laws
@@ -219,7 +223,7 @@ _CHOICES = {
 
 
 _BOOLS = ("vddot_divide_by_dt2", "trailing_slot", "anti_windup", "no_reverse", "knn_avoidance", "knn_compensate",
-          "cbf_robots", "knn_keep_encounter", "knn_gap")
+          "cbf_robots", "knn_keep_encounter", "knn_gap", "gap_commit")
 
 #: parameters that may be 0 (all others must be > 0)
 _ZERO_OK = ("side_hysteresis", "sigma_mod", "kappa_e", "look_ahead", "shift_block_rate", "side_tie",
@@ -716,14 +720,14 @@ class FormationPolicy:
                                                           self.body_radius + p["gap_margin"], p["gap_back"],
                                                           p["gap_ahead"])
         else:
-            g_left = g_right = 0.0
+            g_left = g_right = own = 0.0
         # 2.-4. threat level, passing side, latched level, lateral shift
         delta, engaged, side, level, extra = sample_steps.stabilised_shift_terms(
             follower, restart, self.av_active, self.av_side, self.av_level, self.av_extra, self.av_block,
             self.av_shift, p1, p2, pd1, pd2, psi_d, v_i, dt, p["look_ahead"], p["s_d"], p["s_full"], p["side_tie"],
             p["side_flip_margin"], p["shift_lateral_max"], p["shift_lateral_cap"], p["shift_block_rate"],
             p["shift_rate_max"], p["shift_rate_speed"], p["shift_tau_attack"], p["shift_tau_release"], gap, g_left,
-            g_right, p["gap_tie"], p["gap_cap"])
+            g_right, p["gap_tie"], p["gap_cap"], gap and bool(p["gap_commit"]), own, p["gap_hold"])
         # 5. law (10) about the laterally shifted set point
         shift = delta
         if self.knn and p["knn_compensate"]:  # the leader's swerve is not passed on
@@ -924,9 +928,11 @@ class NNRISEPolicy(FormationPolicy):
         k_nearest`` the passing side and the lateral shift come from the free
         lanes among all k sensed points (``sample_steps.gap_lane_terms``), so
         a cluster or a large obstacle is passed on a lane clear of all of
-        them. Inert with the paper's sensing. Opt-in: it reduces stalls in
-        clusters without removing them in gaps narrower than about two body
-        diameters.
+        them; with ``gap_commit`` the side is that of the free lane nearer
+        the follower's own lateral position, kept on a tie
+        (``sample_steps.gap_committed_side_terms``), so a restarted encounter
+        does not send it back across a circle into a narrow gap. Inert with
+        the paper's sensing. Opt-in.
 
     Notes:
         *Avoidance with ``obstacles.sensing: k_nearest``* (switch
@@ -981,9 +987,11 @@ class NNRISEPolicy(FormationPolicy):
            not the default.
 
         5. *Free lanes among all k points* (``knn_gap``, on in
-           ``stabilised_high_gain``): when an encounter starts, the passing side
+           ``stabilised_gap``): when an encounter starts, the passing side
            is the one of the nearer free lane among all k sensed obstacle points
-           (:func:`.sample_steps.gap_lane_terms`, :func:`.sample_steps.gap_side_terms`:
+           (:func:`.sample_steps.gap_lane_terms`, :func:`.sample_steps.gap_side_terms`;
+           with ``gap_commit`` nearer the follower's own lateral position,
+           :func:`.sample_steps.gap_committed_side_terms`:
            each point the edge of a disc of radius ``gap_radius``, at its closest
            approach over ``gap_horizon``), and the shift is at least that lane
            (at most ``gap_cap``): a cluster or a large obstacle is passed on a lane

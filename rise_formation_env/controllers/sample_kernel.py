@@ -207,6 +207,7 @@ _SWITCHES = (
     ("CBF_SWEEPS", "k_nearest: QP sweeps of the CBF filter (cbf_sweeps)"),
     ("KNN_KEEP", "k_nearest: knn_keep_encounter (a jump of the threat point does not restart the encounter)"),
     ("KNN_GAP", "k_nearest: knn_gap (passing side and shift from the free lanes among all k points)"),
+    ("GAP_COMMIT", "k_nearest: gap_commit (knn_gap side from the free lane nearer the own position)"),
     ("ONOP", "k_nearest: offset of near_obstacles_position in the observation"),
     ("ONOV", "k_nearest: offset of near_obstacles_velocity"),
     ("ONOK", "k_nearest: offset of near_obstacles_valid"),
@@ -256,6 +257,7 @@ _PARAMS = (
     ("GAP_TIE", "gap_tie", "knn_gap: side preference margin (m)"),
     ("GAP_CAP", "gap_cap", "knn_gap: bound of the shift toward the free lane (m)"),
     ("GAP_TAU", "gap_tau", "knn_gap: low pass of the own lateral position (s)"),
+    ("GAP_HOLD", "gap_hold", "gap_commit: a previous shift beyond this keeps its side on a tie (m)"),
 )
 _P_NAMES = tuple(f[1] for f in _PARAMS)
 _FLOATS = Layout("P_", ((f[0], 1, "", f[2]) for f in _PARAMS))
@@ -279,7 +281,7 @@ _POLICY_CODE = {"nn_rise": POLICY_NN_RISE, "nn": POLICY_NN, "computed_torque": P
 _KNOWN_PARAMS = frozenset(_P_NAMES) | {
     "alpha_mode", "alpha_weight_term", "anti_windup", "vddot_divide_by_dt2", "leader_vddot", "avoidance", "safety",
     "N_h", "seed", "k_s", "leader_k_s", "no_reverse", "knn_avoidance", "knn_compensate", "cbf_robots", "cbf_sweeps",
-    "knn_keep_encounter", "trailing_slot", "knn_gap",
+    "knn_keep_encounter", "trailing_slot", "knn_gap", "gap_commit",
 }
 
 
@@ -351,6 +353,7 @@ def pack_params(policy: Any) -> tuple[np.ndarray, np.ndarray]:
         I[I_CBF_SWEEPS] = int(p["cbf_sweeps"])
         I[I_KNN_KEEP] = bool(p["knn_keep_encounter"])
         I[I_KNN_GAP] = bool(p["knn_gap"])
+        I[I_GAP_COMMIT] = bool(p["gap_commit"])
         for slot, name in ((I_ONOP, "near_obstacles_position"), (I_ONOV, "near_obstacles_velocity"),
                            (I_ONOK, "near_obstacles_valid"), (I_ONRP, "near_robots_position"),
                            (I_ONRV, "near_robots_velocity"), (I_ONRK, "near_robots_valid")):
@@ -491,7 +494,7 @@ def _stabilised_shift(ob, st, B, P, e, k, fresh, follower, s, ths, psi_d, v, w, 
         follower, restart, B[e, k], st[I[I_SAVSIDE]], st[I[I_SLEVEL]], st[I[I_SEXTRA]], st[I[I_SBLOCK]],
         st[I[I_SSHIFT]], px, py, pd0, pd1, psi_d, v_i, dt, P[P_LOOK], P[P_SD], P[P_SFULL], P[P_TIE], P[P_FLIP],
         P[P_SHLAT], P[P_SHCAP], P[P_SHBLOCK], P[P_SHRATE], P[P_SHRSPD], P[P_TAU_ATT], P[P_TAU_REL], gap, g_left,
-        g_right, P[P_GAP_TIE], P[P_GAP_CAP])
+        g_right, P[P_GAP_TIE], P[P_GAP_CAP], I[I_GAP_COMMIT] != 0, own, P[P_GAP_HOLD])
     B[e, k] = engaged
     st[I[I_SAVSIDE]] = side
     st[I[I_SLEVEL]] = level

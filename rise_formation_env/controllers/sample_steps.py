@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim.dynamics import point_velocity
-from ..sim.elementwise import clip, jitable, maximum, minimum, select, wrap_angle
+from ..sim.elementwise import clip, jitable, maximum, minimum, select, sign, wrap_angle
 from ..sim.formation import kinematic_error_terms
 from . import laws
 
@@ -46,6 +46,7 @@ __all__ = [
     "closest_approach_terms",
     "gap_lane_terms",
     "gap_side_terms",
+    "gap_committed_side_terms",
 ]
 
 # the NN input of (19) and its sizes are defined with the torque laws (the env's inner loop builds it too)
@@ -204,10 +205,28 @@ def gap_side_terms(side, left, right, tie):
 
 
 @jitable
+def gap_committed_side_terms(side_prev, rule, left, right, own, delta_prev, tie, hold):
+    """``gap_commit`` passing side at the start of an encounter (``knn_gap``; not in the paper): toward
+    the free lane (:func:`gap_lane_terms`) nearer the follower's **own** lateral position ``own`` (m,
+    from its slot lane), ``+1`` if ``|δ_left - own| + tie < |δ_right - own|``, ``-1`` the other way
+    round; within ``tie`` the side it is on: ``side_prev`` when not 0, else ``sgn(δ_prev)`` while the
+    previous shift ``|δ_prev| > hold`` (m; an encounter that ended a moment ago and restarts, or a
+    short disengagement by a noisy threat point), else ``rule`` (:func:`.laws.passing_side_terms`).
+
+    Measured from the slot lane (:func:`gap_side_terms`) a follower already half past an obstacle can
+    be sent back across it; from its own position the side it has committed to stays the cheaper one."""
+    kept = select(side_prev != 0.0, side_prev, select(np.abs(delta_prev) > hold, sign(delta_prev), rule))
+    to_left = np.abs(left - own)
+    to_right = np.abs(right - own)
+    return select(to_left + tie < to_right, 1.0, select(to_right + tie < to_left, -1.0, kept))
+
+
+@jitable
 def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev, extra_prev, block_prev, delta_prev,
                            p1, p2, pd1, pd2, psi_d, v_i, dt, look_ahead, s_d, s_full, tie, flip_margin,
                            shift_lateral_max, shift_lateral_cap, shift_block_rate, shift_rate_max, shift_rate_speed,
-                           tau_attack, tau_release, gap, gap_left, gap_right, gap_tie, gap_cap):
+                           tau_attack, tau_release, gap, gap_left, gap_right, gap_tie, gap_cap, gap_commit, gap_own,
+                           gap_hold):
     """``avoidance="stabilised"`` steps 2-4, the encounter's state machine, from the edge point ``p``
     and its formation-relative velocity ``ṗ`` (step 1).
 
@@ -227,7 +246,10 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     free-lane shift (:func:`gap_side_terms`, ties within ``gap_tie`` to the rule above), and the
     shift's target is at least the free lane on the kept side: ``side max(shift_lateral_max λ +
     extra, |δ_side|)``, at most ``gap_cap`` m -- a cluster or a large obstacle is passed on a lane
-    clear of all its points instead of by a fixed shift that can end in front of one of them.
+    clear of all its points instead of by a fixed shift that can end in front of one of them. With
+    ``gap_commit`` as well, the side is the one of the free lane nearer the follower's own lateral
+    position ``gap_own`` (:func:`gap_committed_side_terms`; ties: the side it is on, while its previous
+    shift exceeds ``gap_hold`` m), so a restart of the encounter does not send it back across.
 
     Returns ``(δ, engaged, side, level, extra)``.
     """
@@ -236,7 +258,10 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     engaged = lam > 0.0
     start = engaged & (np.logical_not(was_engaged) | restart)
     first = laws.passing_side_terms(p2, psi_d, tie)
-    if gap:  # the side of the nearer free lane; within gap_tie the kept side (a restart), else the rule
+    if gap and gap_commit:  # the free lane nearer the own position; ties: the side it is on
+        first = gap_committed_side_terms(side_prev, first, gap_left, gap_right, gap_own, delta_prev, gap_tie,
+                                         gap_hold)
+    elif gap:  # the side of the nearer free lane; within gap_tie the kept side (a restart), else the rule
         first = gap_side_terms(select(side_prev != 0.0, side_prev, first), gap_left, gap_right, gap_tie)
     side = select(start | (side_prev == 0.0), first, laws.keep_side_terms(side_prev, p2, flip_margin))
     side = select(engaged, side, 0.0)
