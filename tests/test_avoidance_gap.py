@@ -88,7 +88,7 @@ def test_committed_side_is_measured_from_the_own_position():
     assert sample_steps.gap_committed_side_terms(-1.0, 1.0, 1.0, -1.2, 0.0, 0.5, 0.5, 0.1) == -1.0
     assert sample_steps.gap_committed_side_terms(0.0, -1.0, 1.0, -1.2, 0.0, 0.5, 0.5, 0.1) == 1.0
     assert sample_steps.gap_committed_side_terms(0.0, -1.0, 1.0, -1.2, 0.0, 0.05, 0.5, 0.1) == -1.0
-    assert controllers.VARIANTS["nn_rise"]["stabilised_gap"]["gap_commit"] is True
+    assert "gap_commit" not in controllers.VARIANTS["nn_rise"]["stabilised_gap"]  # opt-in (--param gap_commit=true)
     assert controllers.policies.AVOIDANCE_GAINS["gap_commit"] is False
 
 
@@ -102,7 +102,7 @@ NARROW = stress.Layout("hand", 5.0, 1, 0, (
     {"center": [16.406, -3.464], "radius": 0.396, "velocity": [1.543, 0.0]}), (), 9500)
 
 
-def test_narrow_gap_stall_without_commit_passes_with_it():
+def test_narrow_gap_stall_without_commit_passes_with_it():  # stabilised_gap, then with --param gap_commit=true
     def run(commit):
         return stress.run_layout({"layout": NARROW.to_dict(), "controller": "nn_rise", "variant": "stabilised_gap",
                                   "seeds": [0], "params": {"gap_commit": commit}, "sensing": "k_nearest", "k": 4})

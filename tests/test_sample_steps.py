@@ -28,14 +28,15 @@ STEPS = ("nn_input_terms", "setpoint_error_terms", "printed_avoidance_terms", "s
 #: argument kinds by name: per-element state flags, configuration switches (one bool), angles, distances
 #: around s_d, values the generator fixes (s_d = 1.5 > s_full, cap >= lateral max); other gains positive
 FLAGS = {"root", "follower", "fresh", "was_active", "restart", "was_engaged", "engaged"}
-SWITCHES = {"paper", "capped", "no_reverse", "keep_encounter", "projection", "gap"}
+SWITCHES = {"paper", "capped", "no_reverse", "keep_encounter", "projection", "gap", "gap_commit"}
 ANGLES = {"ths", "ths_prev", "psi", "psi_d", "theta_ij", "theta", "theta_i", "e3"}
 DISTANCES = {"s", "s_prev"}
 FIXED = {"s_d": 1.5, "s_full": 0.5, "shift_lateral_max": 1.2, "shift_lateral_cap": 3.0, "dt": 0.01}
 POSITIVE = {"L", "L_d", "d", "k1", "k2", "k3", "K_L", "K_psi", "shift_max", "hysteresis", "jump_distance",
             "jump_angle", "G", "kappa", "beta_o", "ahead", "rate_tau", "look_ahead", "tie", "flip_margin",
             "shift_block_rate", "shift_rate_max", "shift_rate_speed", "tau_attack", "tau_release",
-            "error_max_along", "error_max_across", "L_s", "k_v", "s_stop", "gap_tie", "gap_cap", "gap_left"}
+            "error_max_along", "error_max_across", "L_s", "k_v", "s_stop", "gap_tie", "gap_cap", "gap_left",
+            "gap_hold"}
 
 
 def _args(name: str, rng: np.random.Generator, n: int, switch: bool) -> list:

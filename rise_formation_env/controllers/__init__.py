@@ -113,10 +113,9 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
         "stabilised_high_gain": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True},
         "stabilised_chain": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True,
                              **_CHAIN},
-        # knn_gap: passing side and shift from the free lanes among all k sensed points (k_nearest only),
-        # gap_commit: the side of the free lane nearer the follower's own position, kept on a tie
+        # knn_gap: passing side and shift from the free lanes among all k sensed points (k_nearest only)
         "stabilised_gap": {**_TL["nn_rise"]["stabilised_high_gain"], **_STABLE_AVOID, "knn_avoidance": True,
-                           "knn_gap": True, "gap_commit": True},
+                           "knn_gap": True},
     },
     "nn": {
         **{k: dict(v) for k, v in _TL["nn"].items()},

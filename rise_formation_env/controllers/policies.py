@@ -928,11 +928,14 @@ class NNRISEPolicy(FormationPolicy):
         k_nearest`` the passing side and the lateral shift come from the free
         lanes among all k sensed points (``sample_steps.gap_lane_terms``), so
         a cluster or a large obstacle is passed on a lane clear of all of
-        them; with ``gap_commit`` the side is that of the free lane nearer
-        the follower's own lateral position, kept on a tie
+        them. With the further opt-in switch ``gap_commit`` (``--param
+        gap_commit=true``) the side is that of the free lane nearer the
+        follower's own lateral position, kept on a tie
         (``sample_steps.gap_committed_side_terms``), so a restarted encounter
-        does not send it back across a circle into a narrow gap. Inert with
-        the paper's sensing. Opt-in.
+        does not send it back across a circle into a narrow gap; not on by
+        default (on the graded suite's first layouts it removes one stall
+        and adds another, docs/controllers.md). Inert with the paper's
+        sensing. Opt-in.
 
     Notes:
         *Avoidance with ``obstacles.sensing: k_nearest``* (switch

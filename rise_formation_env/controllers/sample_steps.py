@@ -211,7 +211,9 @@ def gap_committed_side_terms(side_prev, rule, left, right, own, delta_prev, tie,
     from its slot lane), ``+1`` if ``|δ_left - own| + tie < |δ_right - own|``, ``-1`` the other way
     round; within ``tie`` the side it is on: ``side_prev`` when not 0, else ``sgn(δ_prev)`` while the
     previous shift ``|δ_prev| > hold`` (m; an encounter that ended a moment ago and restarts, or a
-    short disengagement by a noisy threat point), else ``rule`` (:func:`.laws.passing_side_terms`).
+    short disengagement by a noisy threat point), else ``rule`` (:func:`stabilised_shift_terms` passes
+    the outward side ``sgn(Ψ_d)``: within the tie the point is about dead ahead, where the sign of
+    its noisy lateral position would flip the side from one restart to the next).
 
     Measured from the slot lane (:func:`gap_side_terms`) a follower already half past an obstacle can
     be sent back across it; from its own position the side it has committed to stays the cheaper one."""
@@ -249,7 +251,8 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     clear of all its points instead of by a fixed shift that can end in front of one of them. With
     ``gap_commit`` as well, the side is the one of the free lane nearer the follower's own lateral
     position ``gap_own`` (:func:`gap_committed_side_terms`; ties: the side it is on, while its previous
-    shift exceeds ``gap_hold`` m), so a restart of the encounter does not send it back across.
+    shift exceeds ``gap_hold`` m, else outward ``sgn(Ψ_d)``), so a restart of the encounter does not
+    send it back across.
 
     Returns ``(δ, engaged, side, level, extra)``.
     """
@@ -258,8 +261,9 @@ def stabilised_shift_terms(follower, restart, was_engaged, side_prev, level_prev
     engaged = lam > 0.0
     start = engaged & (np.logical_not(was_engaged) | restart)
     first = laws.passing_side_terms(p2, psi_d, tie)
-    if gap and gap_commit:  # the free lane nearer the own position; ties: the side it is on
-        first = gap_committed_side_terms(side_prev, first, gap_left, gap_right, gap_own, delta_prev, gap_tie,
+    if gap and gap_commit:  # the free lane nearer the own position; ties: the side it is on, else outward
+        outward = select(sign(psi_d) != 0.0, sign(psi_d), 1.0)  # not -sgn(p_y): a tie is a point dead ahead
+        first = gap_committed_side_terms(side_prev, outward, gap_left, gap_right, gap_own, delta_prev, gap_tie,
                                          gap_hold)
     elif gap:  # the side of the nearer free lane; within gap_tie the kept side (a restart), else the rule
         first = gap_side_terms(select(side_prev != 0.0, side_prev, first), gap_left, gap_right, gap_tie)
