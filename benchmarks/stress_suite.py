@@ -15,7 +15,10 @@ Usage::
 
 With ``--graded N`` (default 200) it also runs the graded suite (:mod:`rise_formation_env.bench.graded`:
 N layouts spread over a difficulty measure, ``--graded-seeds`` seeds each) for the same runs and
-stores it under ``"graded"`` in the JSON (the reproduction report's Claim 3 section renders it).
+stores it under ``"graded"`` in the JSON (the reproduction report's Claim 3 section renders it),
+followed by the model-predictive reference (``mpc`` with ``k_nearest``, the ``mpc`` extra) on every
+``--graded-mpc-every``-th layout (default 7: 29 of 200 layouts), seed 0, with its solve times and
+failures; without the extra that run is skipped and the JSON says so.
 """
 
 from __future__ import annotations
@@ -40,6 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default=None, help="controller/variant/sensing,... (default: the suite's runs)")
     p.add_argument("--graded", type=int, default=200, help="graded-suite layouts (0: none)")
     p.add_argument("--graded-seeds", type=int, default=1, help="seeds 0..N-1 per graded layout")
+    p.add_argument("--graded-mpc-every", type=int, default=graded.MPC_EVERY,
+                   help="the model-predictive run (mpc extra) on every N-th graded layout, seed 0 (0: none)")
     p.add_argument("--json", default=None, metavar="OUT")
     a = p.parse_args(argv)
     runs = stress.SUITE_RUNS if not a.runs else [tuple(r.split("/")) for r in a.runs.split(",")]
@@ -53,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
         doc = {"runs": []}
     if a.graded > 0:
         doc["graded"] = graded.run_graded_suite(runs, a.graded, range(a.graded_seeds), k=a.k, workers=a.workers,
-                                                progress=say)
+                                                progress=say, mpc=graded.MPC_RUN if a.graded_mpc_every > 0 else None,
+                                                mpc_every=max(a.graded_mpc_every, 1))
         print(graded.graded_markdown(doc["graded"]))
     doc["provenance"] = prov
     if a.json:

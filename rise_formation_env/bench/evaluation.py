@@ -717,6 +717,7 @@ def format_table(
                      f" (fell back), QP {1e3 * (sv.get('qp_time_mean_s') or 0):.1f} ms mean /"
                      f" {1e3 * (sv.get('qp_time_max_s') or 0):.1f} ms max, per solve sample"
                      f" {1e3 * (sv.get('sample_time_mean_s') or 0):.1f} ms mean /"
+                     f" {1e3 * (sv.get('sample_time_p95_s') or 0):.1f} ms p95 /"
                      f" {1e3 * (sv.get('sample_time_max_s') or 0):.1f} ms max")
     lines.append(f"  simulated {res.sim_time_s:.1f} s in {res.wall_time_s:.1f} s wall"
                  f" ({'batched' if res.batched else 'sequential'})")

@@ -27,6 +27,11 @@ divergence-free), ``collision`` (a seed collided), ``divergence`` (a seed diverg
 ``stall`` (a seed ended by the formation-error runaway, a follower's separation error above
 ``termination.max_error_factor = 5`` times ``L_d``, without any collision: a follower held up and left
 behind), in that order of precedence; the seeds of each kind are counted apart.
+
+The model-predictive reference (``controllers.make("mpc", env)``, the ``mpc`` extra) runs a QP per
+follower at every solve sample, in Python, so :func:`run_graded_suite` runs it on a stated subset
+(:data:`MPC_RUN` on every :data:`MPC_EVERY`-th layout, seed 0) and reports, besides its outcomes, the
+other runs' outcomes on exactly those layouts and its solver's cost and failures (:func:`solver_summary`).
 """
 
 from __future__ import annotations
@@ -49,8 +54,14 @@ __all__ = [
     "generate_graded_layout",
     "generate_graded_suite",
     "run_graded",
+    "run_graded_suite",
+    "graded_summary",
+    "solver_summary",
     "graded_markdown",
     "plot_pass_rate",
+    "MPC_RUN",
+    "MPC_EVERY",
+    "MPC_SEEDS",
 ]
 
 #: the ``family`` of a graded layout (:class:`.stress.Layout`)
@@ -199,18 +210,25 @@ def _outcome(row: Mapping[str, Any]) -> str:
 def run_graded(controller: str, variant: str = "paper", layouts: int = 200, seeds: Iterable[int] = (0, 1),
                layout_seed: int = 0, params: Mapping[str, Any] | None = None, sensing: str = "nearest", k: int = 4,
                engine: str = "local", address: str | None = None, workers: int | None = None,
-               progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+               progress: Callable[[int, int], None] | None = None, every: int = 1) -> dict[str, Any]:
     """Evaluate ``controller``/``variant`` on the graded suite (one :func:`.stress.run_layout` task per layout).
 
-    Returns a JSON-native run: ``controller, variant, sensing, k, seeds, layout_seed, wall_time_s`` and
+    ``every``: run only the layouts ``0, every, 2 every, ...`` of the ``layouts`` (a subset for a slow
+    controller, e.g. ``mpc``; with ``every`` coprime to 4 the subset covers every level of the generator).
+
+    Returns a JSON-native run: ``controller, variant, sensing, k, seeds, layout_seed, every, wall_time_s`` and
     ``layouts``: per layout its index, speed, circles, ``density/gap/mover/difficulty``
-    (:func:`difficulty`), ``outcome`` and the seeds that collided / diverged / stalled, least clearances.
+    (:func:`difficulty`), ``outcome`` and the seeds that collided / diverged / stalled, least clearances,
+    the evaluation's ``wall_time_s`` and ``sim_time_s`` and, for a controller with an online solver
+    (``mpc``), its ``solver`` statistics (:meth:`.MPCPolicy.solver_stats`).
     """
     from .sweep import run_tasks
 
+    if isinstance(every, bool) or int(every) != every or every < 1:
+        raise ValueError(f"every: an integer >= 1, got {every!r}")
     t0 = time.perf_counter()
     seeds = [int(s) for s in seeds]
-    lays = generate_graded_suite(layouts, layout_seed)
+    lays = generate_graded_suite(layouts, layout_seed)[::int(every)]
     items = [{"layout": lay.to_dict(), "controller": controller, "variant": variant, "seeds": seeds,
               "params": dict(params or {}), "sensing": sensing, "k": int(k)} for lay in lays]
     rows: list[dict[str, Any] | None] = [None] * len(items)
@@ -221,14 +239,15 @@ def run_graded(controller: str, variant: str = "paper", layouts: int = 200, seed
         row = {"index": lays[i].index, "speed": lays[i].speed, "circles": [dict(c) for c in lays[i].circles],
                **difficulty(lays[i])}
         row.update({key: res[key] for key in ("collided_seeds", "diverged_seeds", "stalled_seeds",
-                                              "min_clearance_obstacles_m", "min_clearance_robots_m", "causes")})
+                                              "min_clearance_obstacles_m", "min_clearance_robots_m", "causes",
+                                              "wall_time_s", "sim_time_s", "solver") if key in res})
         row["outcome"] = _outcome(row)
         rows[i] = row
         done += 1
         if progress is not None:
             progress(done, len(items))
     return {"controller": controller, "variant": variant, "sensing": sensing, "k": int(k), "seeds": seeds,
-            "layout_seed": int(layout_seed), "layouts": [r for r in rows if r is not None],
+            "layout_seed": int(layout_seed), "every": int(every), "layouts": [r for r in rows if r is not None],
             "wall_time_s": time.perf_counter() - t0}
 
 
@@ -259,9 +278,67 @@ def _gap_of(g: float | None) -> int:
 
 
 def run_label(r: Mapping[str, Any]) -> str:
-    """``controller`` [variant], sensing -- the row label of the graded tables."""
-    law = "printed law (46)" if r["variant"] == "paper" else f"`{r['variant']}`"
-    return f"`{r['controller']}` {law}, {'k_nearest' if r.get('sensing') == 'k_nearest' else 'paper sensing'}"
+    """``controller`` [variant], sensing [, the subset] -- the row label of the graded tables."""
+    if r["controller"] == "mpc":
+        law = "(receding-horizon QP, OSQP)" if r["variant"] == "paper" else f"`{r['variant']}`"
+    else:
+        law = "printed law (46)" if r["variant"] == "paper" else f"`{r['variant']}`"
+    every = int(r.get("every", 1))
+    sub = f", every {every}th layout, seed{'' if len(r['seeds']) == 1 else 's'} {seeds_text(r['seeds'])}" \
+        if every > 1 else ""
+    return f"`{r['controller']}` {law}, {'k_nearest' if r.get('sensing') == 'k_nearest' else 'paper sensing'}{sub}"
+
+
+#: the graded suite's model-predictive run (``run_graded_suite``): controller, variant, sensing -- the MPC
+#: plans around the k nearest obstacle points and robots (with the paper's single reading it sees a
+#: neighbour's obstacle too late, docs/controllers.md)
+MPC_RUN: tuple[str, str, str] = ("mpc", "paper", "k_nearest")
+#: ... on every ``MPC_EVERY``-th layout (coprime to the generator's 4 levels: every level and difficulty bin
+#: is covered; 29 of the 200 layouts, about 350 simulated seconds), seed 0
+MPC_EVERY = 7
+MPC_SEEDS: tuple[int, ...] = (0,)
+
+
+def solver_summary(run: Mapping[str, Any]) -> dict[str, Any] | None:
+    """A run's online-solver statistics over its layouts (``None`` for a controller without a solver):
+    ``layouts``, ``qps``, ``samples``, ``failures`` by kind (summed), ``slack_active``, ``inaccurate``;
+    per solve sample (all followers at one solve) the wall time's ``sample_mean_s`` (weighted by samples),
+    ``sample_p95_worst_s`` (the largest per-layout 95th percentile) and ``sample_max_s``, the thread's
+    CPU time ``sample_cpu_mean_s``; per QP ``qp_mean_s``, ``qp_max_s``; per layout ``wall_mean_s``,
+    ``wall_max_s``, and ``wall_per_sim_s`` (wall over simulated seconds, all layouts)."""
+    rows = [r for r in run["layouts"] if r.get("solver")]
+    if not rows:
+        return None
+    sv = [r["solver"] for r in rows]
+
+    def wmean(key: str, weight: str) -> float | None:
+        pairs = [(s[key], s[weight]) for s in sv if s.get(key) is not None and s.get(weight)]
+        n = sum(w for _, w in pairs)
+        return sum(v * w for v, w in pairs) / n if n else None
+
+    def most(key: str) -> float | None:
+        vals = [s[key] for s in sv if s.get(key) is not None]
+        return max(vals) if vals else None
+
+    kinds: dict[str, int] = {}
+    for s in sv:
+        for kind, n in (s.get("failures_by_kind") or {}).items():
+            kinds[kind] = kinds.get(kind, 0) + int(n)
+    walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s") is not None]
+    sim = sum(float(r.get("sim_time_s") or 0.0) for r in rows)
+    return {"solver": sv[0].get("solver"), "layouts": len(rows), "qps": sum(int(s.get("solves", 0)) for s in sv),
+            "samples": sum(int(s.get("samples", 0)) for s in sv), "failures": sum(kinds.values()),
+            "failures_by_kind": kinds, "slack_active": sum(int(s.get("slack_active", 0)) for s in sv),
+            "inaccurate": sum(int(s.get("inaccurate", 0)) for s in sv),
+            "sample_mean_s": wmean("sample_time_mean_s", "samples"), "sample_p95_worst_s": most("sample_time_p95_s"),
+            "sample_max_s": most("sample_time_max_s"), "sample_cpu_mean_s": wmean("sample_cpu_time_mean_s", "samples"),
+            "qp_mean_s": wmean("qp_time_mean_s", "solves"), "qp_max_s": most("qp_time_max_s"),
+            "wall_mean_s": sum(walls) / len(walls) if walls else None, "wall_max_s": max(walls) if walls else None,
+            "wall_per_sim_s": sum(walls) / sim if walls and sim > 0 else None}
+
+
+def _ms(x: float | None) -> str:
+    return "—" if x is None else f"{1e3 * x:.1f}"
 
 
 def graded_summary(run: Mapping[str, Any]) -> dict[str, Any]:
@@ -278,7 +355,7 @@ def graded_summary(run: Mapping[str, Any]) -> dict[str, Any]:
             "stall_seeds": sum(r["stalled_seeds"] for r in rows),
             "collision_seeds": sum(r["collided_seeds"] for r in rows),
             "divergence_seeds": sum(r["diverged_seeds"] for r in rows),
-            "wide_gap_stalls": wide_stalls}
+            "wide_gap_stalls": wide_stalls, "solver": solver_summary(run)}
 
 
 def graded_markdown(doc: Mapping[str, Any]) -> str:
@@ -321,7 +398,57 @@ def graded_markdown(doc: Mapping[str, Any]) -> str:
         t2 = "met" if not ws else f"missed (layouts {', '.join(map(str, ws[:12]))}{' …' if len(ws) > 12 else ''})"
         lines.append(f"- {run_label(r)}: {100.0 * s['pass_rate']:.1f} % pass ({t1}); stalls beyond 2 body "
                      f"diameters: {t2}; {r['wall_time_s']:.0f} s wall.")
+    lines += _solver_markdown(doc, runs, sums)
     return "\n".join(lines) + "\n"
+
+
+def _solver_markdown(doc: Mapping[str, Any], runs: Sequence[Mapping[str, Any]],
+                     sums: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The online-solver runs (``mpc``): the analytic runs on the same layouts, the solver's cost and failures;
+    or why the MPC run is missing (``doc["mpc_skipped"]``)."""
+    lines: list[str] = []
+    if doc.get("mpc_skipped"):
+        lines += ["", f"Model-predictive reference: not run ({doc['mpc_skipped']})."]
+    solved = [(r, s) for r, s in zip(runs, sums) if s.get("solver")]
+    if not solved:
+        return lines
+    full = [(r, s) for r, s in zip(runs, sums) if not s.get("solver")]
+    for r, s in solved:
+        idx = {row["index"] for row in r["layouts"]}
+        lines += ["", f"{run_label(r)} runs on {len(idx)} of the {doc['suite']['layouts']} layouts (indices "
+                      f"{', '.join(map(str, sorted(idx)[:6]))}{', …' if len(idx) > 6 else ''}). Every run on exactly "
+                      f"these layouts and seeds:", "",
+                  "| run | passed | collision / divergence / stall (layouts) | least clearance to obstacles (m) | "
+                  "to robots (m) |", "|---|---:|---|---:|---:|"]
+        for rr, _ in [(r, s)] + full:
+            if list(rr["seeds"]) != list(r["seeds"]):
+                continue
+            sub = [row for row in rr["layouts"] if row["index"] in idx]
+            if len(sub) != len(idx):
+                continue
+            cnt = {o: sum(row["outcome"] == o for row in sub) for o in ("pass", "collision", "divergence", "stall")}
+
+            def least(key: str) -> str:
+                vals = [row[key] for row in sub if row.get(key) is not None]
+                return f"{min(vals):.3f}" if vals else "—"
+
+            lines.append(f"| {run_label(rr)} | {cnt['pass']}/{len(sub)} | {cnt['collision']} / {cnt['divergence']} / "
+                         f"{cnt['stall']} | {least('min_clearance_obstacles_m')} | {least('min_clearance_robots_m')} |")
+        v = s["solver"]
+        fk = v["failures_by_kind"]
+        infeasible = fk.get("primal_infeasible", 0) + fk.get("dual_infeasible", 0)
+        other = v["failures"] - infeasible - fk.get("max_iter", 0) - fk.get("time_limit", 0)
+        lines += ["", f"Its solver ({v['solver']}), over those {v['layouts']} layouts: {v['qps']} QPs in "
+                      f"{v['samples']} solve samples (one QP per follower per sample); wall time per solve sample "
+                      f"{_ms(v['sample_mean_s'])} ms mean, {_ms(v['sample_p95_worst_s'])} ms p95 (the worst "
+                      f"layout's), {_ms(v['sample_max_s'])} ms max ({_ms(v['sample_cpu_mean_s'])} ms CPU mean); per "
+                      f"QP {_ms(v['qp_mean_s'])} ms mean, {_ms(v['qp_max_s'])} ms max; failures (each fell back on "
+                      f"the previous plan): {v['failures']} — {infeasible} infeasible, {fk.get('max_iter', 0)} "
+                      f"iteration cap, {fk.get('time_limit', 0)} time limit, {other} other; {v['slack_active']} "
+                      f"solves needed clearance slack. Wall time per layout {v['wall_mean_s']:.1f} s mean, "
+                      f"{v['wall_max_s']:.1f} s max ({v['wall_per_sim_s']:.1f} s per simulated second); "
+                      f"{r['wall_time_s']:.0f} s for the run."]
+    return lines
 
 
 def plot_pass_rate(doc: Mapping[str, Any], path: str) -> None:
@@ -352,19 +479,41 @@ def plot_pass_rate(doc: Mapping[str, Any], path: str) -> None:
 
 def run_graded_suite(runs: Iterable[tuple[str, str, str]] = stress.SUITE_RUNS, layouts: int = 200,
                      seeds: Iterable[int] = (0, 1), layout_seed: int = 0, k: int = 4, engine: str = "local",
-                     workers: int | None = None, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Every ``(controller, variant, sensing)`` of ``runs`` on the same graded layouts (:func:`run_graded`).
+                     workers: int | None = None, progress: Callable[[str], None] | None = None,
+                     mpc: tuple[str, str, str] | None = MPC_RUN, mpc_every: int = MPC_EVERY,
+                     mpc_seeds: Iterable[int] = MPC_SEEDS) -> dict[str, Any]:
+    """Every ``(controller, variant, sensing)`` of ``runs`` on the same graded layouts (:func:`run_graded`),
+    then the model-predictive run ``mpc`` (``None``: none) on every ``mpc_every``-th layout, ``mpc_seeds``.
+    Without the ``mpc`` extra the MPC run is skipped and ``mpc_skipped`` says why.
 
-    Returns ``{"suite": {layouts, seeds, layout_seed, k, bins}, "runs": [...], "wall_time_s"}``."""
+    Returns ``{"suite": {layouts, seeds, layout_seed, k, bins}, "runs": [...], "wall_time_s"}`` (and
+    ``mpc_skipped``)."""
     t0 = time.perf_counter()
     sd = [int(s) for s in seeds]
+    todo = [(c, v, sens, 1, sd) for c, v, sens in runs]
+    skipped = None
+    if mpc is not None:
+        from ..controllers.mpc import require_osqp
+
+        try:
+            require_osqp()
+            todo.append((*mpc, int(mpc_every), [int(s) for s in mpc_seeds]))
+        except ImportError as exc:
+            skipped = str(exc)
+            if progress is not None:
+                progress(f"graded {mpc[0]}: skipped ({skipped})")
     out = []
-    for c, v, sens in runs:
-        r = run_graded(c, v, layouts, sd, layout_seed, sensing=sens, k=k, engine=engine, workers=workers)
+    for c, v, sens, every, sds in todo:
+        r = run_graded(c, v, layouts, sds, layout_seed, sensing=sens, k=k, engine=engine, workers=workers,
+                       every=every)
         out.append(r)
         if progress is not None:
             s = graded_summary(r)
-            progress(f"graded {c}/{v} [{sens}]: {s['counts']['pass']}/{s['n']} pass, {r['wall_time_s']:.0f} s")
-    return {"suite": {"layouts": int(layouts), "seeds": sd, "layout_seed": int(layout_seed), "k": int(k),
-                      "difficulty_bins": list(DIFFICULTY_BINS), "gap_bins": list(GAP_BINS)},
-            "runs": out, "wall_time_s": time.perf_counter() - t0}
+            progress(f"graded {c}/{v} [{sens}{f', every {every}th layout' if every > 1 else ''}]: "
+                     f"{s['counts']['pass']}/{s['n']} pass, {r['wall_time_s']:.0f} s")
+    doc = {"suite": {"layouts": int(layouts), "seeds": sd, "layout_seed": int(layout_seed), "k": int(k),
+                     "difficulty_bins": list(DIFFICULTY_BINS), "gap_bins": list(GAP_BINS)},
+           "runs": out, "wall_time_s": time.perf_counter() - t0}
+    if skipped:
+        doc["mpc_skipped"] = skipped
+    return doc

@@ -310,7 +310,8 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
     """One layout on all its seeds (a :func:`rise_formation_env.bench.sweep.run_tasks` task).
 
     ``task``: ``layout`` (:meth:`Layout.to_dict`), ``controller``, ``variant``, ``seeds``,
-    ``params``. Returns the per-layout outcome (JSON-native).
+    ``params``. Returns the per-layout outcome (JSON-native), with the evaluation's ``wall_time_s`` and,
+    for a controller with an online solver (``mpc``), its ``solver`` statistics.
     """
     from .evaluation import evaluate
 
@@ -336,6 +337,9 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
         "divergence_times_s": [p["time_s"] for p in per if p["diverged"]],
         # some robot came within s_d of an obstacle (otherwise "no collision" is vacuous)
         "engaged": bool(r.min_clearance_m["obstacles"] is not None and r.min_clearance_m["obstacles"] < ENGAGED_M),
+        "wall_time_s": float(r.wall_time_s), "sim_time_s": float(r.sim_time_s),
+        # a controller with an online solver (mpc): its solver_stats() over the layout's seeds
+        **({"solver": dict(r.solver)} if getattr(r, "solver", None) else {}),
     }
 
 

@@ -231,6 +231,7 @@ class MPCPolicy(NNRISEPolicy):
         """Zero :attr:`stats`."""
         self._qp_times: list[float] = []
         self._sample_times: list[float] = []
+        self._sample_cpu: list[float] = []
         self._fail = {"primal_infeasible": 0, "dual_infeasible": 0, "max_iter": 0, "time_limit": 0,
                       "non_finite": 0, "other": 0}
         self._inaccurate = 0
@@ -244,10 +245,12 @@ class MPCPolicy(NNRISEPolicy):
     def solver_stats(self) -> dict[str, Any]:
         """``solves`` (QPs), ``failures`` (total, each fell back), ``failures_by_kind``, ``inaccurate``
         (OSQP's "solved inaccurate", used), ``slack_active`` (solves whose clearance needed slack > 1 mm),
-        ``qp_time_mean_s``/``qp_time_max_s`` (one follower's QP: build + solve, wall), ``sample_time_mean_s``
-        /``sample_time_max_s`` (all followers of all environments at one solve sample), ``solves_per_s`` (1/dt),
+        ``qp_time_mean_s``/``qp_time_p95_s``/``qp_time_max_s`` (one follower's QP: build + solve, wall),
+        ``sample_time_mean_s``/``sample_time_p95_s``/``sample_time_max_s`` (all followers of one environment at
+        one solve sample, wall), ``sample_cpu_time_mean_s`` (the same, CPU time of the solving thread: the
+        better guide on a shared machine), ``samples`` (solve samples), ``solves_per_s`` (1/dt),
         ``horizon``, ``dt_s``, ``solver``."""
-        q, s = self._qp_times, self._sample_times
+        q, s, c = self._qp_times, self._sample_times, self._sample_cpu
         return {
             "solver": f"osqp {getattr(self._osqp, '__version__', '?')}",
             "horizon": self.N if hasattr(self, "N") else None,
@@ -258,10 +261,14 @@ class MPCPolicy(NNRISEPolicy):
             "failures_by_kind": dict(self._fail),
             "inaccurate": self._inaccurate,
             "slack_active": self._slack_active,
+            "samples": len(s),
             "qp_time_mean_s": float(np.mean(q)) if q else None,
+            "qp_time_p95_s": float(np.percentile(q, 95)) if q else None,
             "qp_time_max_s": float(np.max(q)) if q else None,
             "sample_time_mean_s": float(np.mean(s)) if s else None,
+            "sample_time_p95_s": float(np.percentile(s, 95)) if s else None,
             "sample_time_max_s": float(np.max(s)) if s else None,
+            "sample_cpu_time_mean_s": float(np.mean(c)) if c else None,
         }
 
     def _allocate(self, E: int) -> None:
@@ -308,11 +315,12 @@ class MPCPolicy(NNRISEPolicy):
         """``(E, K, 2)``: the held commands, re-planned where a solve is due."""
         due = fresh | (self.mpc_count >= self.n_hold)
         for e in np.flatnonzero(due):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             for j in range(self.K):
                 if not self.is_root[j]:
                     self.mpc_cmd[e, j] = self._solve(e, j, obs[e, j])
             self._sample_times.append(time.perf_counter() - t0)
+            self._sample_cpu.append(time.thread_time() - c0)
             self.mpc_count[e] = 0
         self.mpc_count += 1
         return self.mpc_cmd
