@@ -20,7 +20,7 @@ from ..bench.evaluation import EvaluationResult, evaluate, parse_seeds
 
 __all__ = ["PAPER_TABLE_II", "Run", "plan", "run_plan", "execute", "warm_up", "eta_text", "TimeLeft", "obstacle_subset",
            "DEFAULT_SEEDS_I", "DEFAULT_SEEDS_II", "QUICK_SEEDS", "QUICK_MAX_CYCLES", "ALPHA_SWEEP",
-           "SWEEP_HORIZON_S"]
+           "SWEEP_HORIZON_S", "MPC_COMPARE", "MPC_PEER", "MPC_SEEDS", "mpc_available"]
 
 
 #: Table II of the paper, as printed ("average steady-state formation errors").
@@ -103,7 +103,8 @@ class Run:
         from ..sim.config import load_scenario
 
         cfg = load_scenario(self.scenario, **self.overrides)
-        return float(cfg.sim.max_cycles) * (1.0 + 0.15 * len(self.seeds))
+        per_seed = MPC_COST_FACTOR if self.controller == "mpc" else 0.15  # the MPC does not batch its solves
+        return float(cfg.sim.max_cycles) * (1.0 + per_seed * len(self.seeds))
 
 
 def _variants(controller: str) -> list[str]:
@@ -145,14 +146,45 @@ SCENARIO_II_RUNS = (
 )
 
 
+#: The model-predictive reference beside NN/RISE (group ``mpc_compare``, the ``mpc`` extra):
+#: ``(tag, scenario, env overrides, label)``; each runs ``mpc`` and :data:`MPC_PEER` on the first
+#: :data:`MPC_SEEDS` seeds of its scenario.
+MPC_COMPARE: tuple[tuple[str, str, Mapping[str, Any], str], ...] = (
+    ("I", "paper_scenario1", {}, "Scenario I with noise and disturbances"),
+    ("II", "paper_scenario2", {}, "Scenario II, the paper's sensing"),
+    ("II_knn", "paper_scenario2", {"obstacles.sensing": "k_nearest"}, "Scenario II, `obstacles.sensing: k_nearest`"),
+)
+#: the NN/RISE run the MPC is compared with (the recommended variant)
+MPC_PEER = ("nn_rise", "stabilised_high_gain")
+#: seeds of the MPC comparison (the first ones of each scenario's): the MPC solves its QPs in Python, about
+#: 1-2 CPU seconds per simulated second, so that the plan still fits in 10 minutes on 2 cores
+MPC_SEEDS = 2
+#: relative cost of an MPC run per simulated step (scheduling, the time-left estimate)
+MPC_COST_FACTOR = 40.0
+
+
+def mpc_available() -> bool:
+    """Whether the ``mpc`` extra (OSQP, SciPy) is importable here."""
+    from ..controllers.mpc import require_osqp
+
+    try:
+        require_osqp()
+    except ImportError:
+        return False
+    return True
+
+
 def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequence[int] = DEFAULT_SEEDS_II,
-         max_cycles: int | None = None, overrides: Mapping[str, Any] | None = None) -> list[Run]:
+         max_cycles: int | None = None, overrides: Mapping[str, Any] | None = None,
+         mpc: bool | None = None) -> list[Run]:
     """The runs of ``rise-formation reproduce``.
 
     Args:
         seeds_i: seeds of Scenario I; seeds_ii: seeds of Scenario II.
         max_cycles: shorten every run to this many control samples (smoke tests only).
         overrides: env overrides applied to every run (``--set`` of ``reproduce``).
+        mpc: add the model-predictive comparison (:data:`MPC_COMPARE`); default: when the ``mpc`` extra
+            is installed (the report says so when it is not).
     """
     s1 = tuple(parse_seeds(seeds_i))
     s2 = tuple(parse_seeds(seeds_ii))
@@ -186,6 +218,17 @@ def plan(seeds_i: str | Sequence[int] = DEFAULT_SEEDS_I, seeds_ii: str | Sequenc
                 label=f"nn_rise [{var}{tag}], Scenario II, {which} obstacles",
                 history=(which == "both") or (var == "paper"),
             ))
+    if mpc is None:
+        mpc = mpc_available()
+    if mpc:
+        for tag, scen, extra_ov, label in MPC_COMPARE:
+            seeds = (s1 if scen == "paper_scenario1" else s2)[:MPC_SEEDS]
+            for ctrl, var in (("mpc", "paper"), MPC_PEER):
+                runs.append(Run(
+                    key=f"mpc_compare/{tag}/{ctrl}", group="mpc_compare", scenario=scen, controller=ctrl,
+                    variant=var, overrides={**mc, **dict(extra_ov)}, seeds=seeds,
+                    label=f"{ctrl} [{var}], {label}",
+                ))
     sweep_cycles = int(round(SWEEP_HORIZON_S / 0.001)) if max_cycles is None else int(max_cycles)
     for a0 in ALPHA_SWEEP:
         runs.append(Run(

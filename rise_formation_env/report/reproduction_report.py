@@ -409,6 +409,87 @@ def _claim3_context(R, V, fol, cmd) -> dict[str, list]:
     return {"rows": rows}
 
 
+def _mean_follower(r: EvaluationResult, key: str) -> float | None:
+    vals = [pf.get(key) for pf in r.per_follower.values()]
+    vals = [float(v) for v in vals if v is not None and np.isfinite(v)]
+    return float(np.mean(vals)) if vals else None
+
+
+def _ratio_word(a: float, b: float) -> str:
+    """``"2.3x smaller"``-style comparison of ``a`` against ``b`` (both > 0)."""
+    return f"{b / a:.1f}x smaller" if a < b else f"{a / b:.1f}x larger"
+
+
+def _mpc_sentence(label: str, m: EvaluationResult, n: EvaluationResult) -> str:
+    """Where the MPC (``m``) and NN/RISE (``n``) are each better on one setting, from their numbers only."""
+    parts = []
+    cm, cn = m.collisions["total"], n.collisions["total"]
+    sm = sum(1 for c in m.collisions["per_seed"] if c)
+    sn = sum(1 for c in n.collisions["per_seed"] if c)
+    if cm or cn:
+        if cm != cn:
+            worse, ws, wc, better = ("the MPC", sm, cm, "NN/RISE") if cm > cn else ("NN/RISE", sn, cn, "the MPC")
+            parts.append(f"{worse} collides ({wc} contacts in {ws} of {len(m.seeds)} seeds), {better} "
+                         f"{'does not' if min(cm, cn) == 0 else f'less ({min(cm, cn)} contacts)'}")
+        else:
+            parts.append(f"both collide ({cm} contacts each)")
+    else:
+        parts.append("neither collides")
+    dm, dn = m.diverged["count"], n.diverged["count"]
+    if dm or dn:
+        parts.append(f"episodes ended early: MPC {dm}, NN/RISE {dn}")
+    for key, what, unit in (("separation_error_m", "separation error", "m"), ("bearing_error_rad", "bearing error",
+                                                                              "rad")):
+        a, b = _mean_follower(m, key), _mean_follower(n, key)
+        if a is None or b is None or a <= 0 or b <= 0:
+            continue
+        who = "the MPC" if a < b else "NN/RISE"
+        lo, hi = min(a, b), max(a, b)
+        parts.append(f"{who} has the smaller mean {what} ({_num(lo, 4)} vs {_num(hi, 4)} {unit}, "
+                     f"{hi / lo:.1f}x)")
+    for key, what in (("obstacles", "obstacles"), ("robots", "other robots")):
+        a, b = m.min_clearance_m.get(key), n.min_clearance_m.get(key)
+        if a is None or b is None or not (np.isfinite(a) and np.isfinite(b)) or key == "obstacles" and min(a, b) > 5:
+            continue
+        who = "the MPC" if a > b else "NN/RISE"
+        parts.append(f"{who} keeps more clearance to {what} ({_num(max(a, b), 3)} vs {_num(min(a, b), 3)} m)")
+    wm, wn = m.wall_time_s / max(len(m.seeds), 1), n.wall_time_s / max(len(n.seeds), 1)
+    parts.append(f"NN/RISE costs less ({_num(wn, 1)} vs {_num(wm, 1)} s wall per episode)" if wn < wm else
+                 f"the MPC costs less ({_num(wm, 1)} vs {_num(wn, 1)} s wall per episode)")
+    return f"{label}: " + "; ".join(parts) + "."
+
+
+def _mpc_context(R: Mapping[str, EvaluationResult], fol: Sequence[str], cmd) -> dict[str, Any]:
+    """The model-predictive reference beside NN/RISE (plan group ``mpc_compare``): one table row per run,
+    one generated sentence per setting; ``rows`` empty when the plan had no MPC runs."""
+    from .reproduction_plan import MPC_COMPARE, MPC_PEER, MPC_SEEDS
+
+    rows, sentences = [], []
+    for tag, _scen, _ov, label in MPC_COMPARE:
+        m, n = R.get(f"mpc_compare/{tag}/mpc"), R.get(f"mpc_compare/{tag}/{MPC_PEER[0]}")
+        for name, r, key in (("MPC", m, f"mpc_compare/{tag}/mpc"),
+                             (f"NN/RISE [{MPC_PEER[1]}]", n, f"mpc_compare/{tag}/{MPC_PEER[0]}")):
+            if r is None:
+                continue
+            sv = r.solver or {}
+            solve = (f"{1e3 * sv['sample_time_mean_s']:.1f} / {1e3 * sv['sample_time_p95_s']:.1f} / "
+                     f"{1e3 * sv['sample_time_max_s']:.1f}" if sv.get("sample_time_mean_s") is not None else "—")
+            fails = (f"{sv['failures']} of {sv['solves']} ("
+                     + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sv["failures_by_kind"].items() if v)
+                     + ")" if sv.get("failures") else f"0 of {sv['solves']}") if sv.get("solves") else "—"
+            rows.append([label, name, _seed_text(r.seeds),
+                         ", ".join(_num(r.per_follower[f].get("separation_error_m"), 3) for f in fol),
+                         _num(_mean_follower(r, "separation_error_m"), 4),
+                         ", ".join(_num(r.per_follower[f].get("bearing_error_rad"), 3) for f in fol),
+                         _num(_mean_follower(r, "bearing_error_rad"), 4),
+                         f"{r.collisions['total']} ({sum(1 for c in r.collisions['per_seed'] if c)} seeds)",
+                         _num(r.min_clearance_m["obstacles"], 3), _num(r.min_clearance_m["robots"], 3), solve, fails,
+                         _num(r.wall_time_s / max(len(r.seeds), 1), 1), cmd(key)])
+        if m is not None and n is not None:
+            sentences.append(_mpc_sentence(label, m, n))
+    return {"rows": rows, "sentences": sentences, "seeds": MPC_SEEDS}
+
+
 def _variant_docs_context() -> list[tuple[str, str, str]]:
     """``(controller, its variants as markdown, the docstring's Variants part as a quote)``."""
     out = []
@@ -512,6 +593,8 @@ def report_context(results: Mapping[str, EvaluationResult], runs: Sequence[Run],
         "claim1": _claim1_context(R, V, nn_rise_vars, nn_vars),
         "claim2": _claim2_context(R, V, fol, nn_rise_vars, nn_vars),
         "claim3": _claim3_context(R, V, fol, cmd),
+        "mpc": _mpc_context(R, fol, cmd),
+        "mpc_extra": 'pip install "rise-formation-env[mpc]"',
         "stress": _stress_context(stress),
         "stress_summary": _stress_summary(stress),
         "graded_summary": _graded_summary(stress),
