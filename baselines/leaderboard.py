@@ -59,6 +59,9 @@ class RowSpec:
         tuned: path of the tuned-gains file (``best.json`` of ``rise-formation tune``), repository-relative.
         tune_command: the command that writes ``tuned`` (named in the table when the file is missing).
         factory: key of :data:`FACTORIES` (``kind`` baseline): ``env -> policy``.
+        params: controller parameters of an analytic row (e.g. the MPC's solve period).
+        extra: the optional extra the row needs (a key of :data:`ROW_EXTRAS`); without it the row is
+            "not evaluated" with the install command.
     """
 
     label: str
@@ -68,6 +71,8 @@ class RowSpec:
     tuned: str | None = None
     tune_command: str | None = None
     factory: str | None = None
+    params: Mapping[str, Any] = field(default_factory=dict)
+    extra: str | None = None
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,10 @@ _KINEMATIC_BASELINES = (
     RowSpec("residual, zero correction", "baseline", factory="zero_residual"),
     RowSpec("hold leader velocity (no feedback)", "baseline", factory="hold"),
 )
+#: the model-predictive reference on the kinematic PI track (the ``mpc`` extra): one QP per follower every
+#: 40 ms (two control samples of ``rl_followers``), 25 steps = 1 s ahead, its command tracked by the PI loop
+MPC_ROW = RowSpec("MPC (receding-horizon QP)", "analytic", "mpc", "paper", params={"dt": 0.04, "horizon": 25},
+                  extra="mpc")
 _KINEMATIC_TARGETS = (TargetSpec("scratch_per_follower", 3.0), TargetSpec("residual_mean", 0.9),
                       TargetSpec("bc_complete"), TargetSpec("best_both", 0.8))
 
@@ -141,12 +150,14 @@ TRACKS: tuple[Track, ...] = (
                       tuned="configs/tuned/kinematic_pi_law10.json",
                       tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_followers", LAW10_SPACE, 100,
                                              "0-5", "tune_out/kinematic_pi")),
-              *_KINEMATIC_BASELINES),
+              MPC_ROW, *_KINEMATIC_BASELINES),
         reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
         note=("Scenario `rl_followers`: the followers command `(v_c, ω_c)` every 20 ms and the env's PI loop "
               "tracks it at the 1 ms physics step. Every analytic controller returns the kinematic command of "
               "eq. (10) here (the torque laws are not used), so the analytic rows are law (10) at the paper's "
-              "gains (k1 = k2 = 5, k3 = 16.5) and at the tuned gains."),
+              "gains (k1 = k2 = 5, k3 = 16.5) and at the tuned gains. The MPC row (the `mpc` extra, not a "
+              "controller of the paper) replaces law (10) by a receding-horizon QP per follower, solved every "
+              "40 ms over 1 s ahead (`--param dt=0.04 --param horizon=25`), tracked by the same PI loop."),
         robustness=True),
     Track(
         key="kinematic_nn_rise", title="Kinematic track, NN/RISE inner loop", scenario="rl_followers",
@@ -302,25 +313,59 @@ def _install_hint(extra: str) -> str:
     return f'pip install "rise-formation-env[{extra}]"'
 
 
+def _mpc_missing() -> str | None:
+    from rise_formation_env.controllers.mpc import require_osqp
+
+    try:
+        require_osqp()
+    except ImportError as exc:
+        return str(exc)
+    return None
+
+
+#: ``RowSpec.extra`` -> ``() -> None`` when importable, else what is missing.
+ROW_EXTRAS: dict[str, Callable[[], str | None]] = {"mpc": _mpc_missing}
+
+
+def row_extra_missing(spec: RowSpec) -> str | None:
+    """Why the extra of an analytic row is not importable here, or ``None`` (no extra, or installed)."""
+    return None if spec.extra is None else ROW_EXTRAS[spec.extra]()
+
+
+def _extra_rows() -> dict[str, list[str]]:
+    out: dict[str, list[str]] = {}
+    for tr in TRACKS:
+        for spec in tr.rows:
+            if spec.extra and f"{spec.label} ({tr.key})" not in out.get(spec.extra, []):
+                out.setdefault(spec.extra, []).append(f"{spec.label} ({tr.key})")
+    return out
+
+
 def required_extras() -> dict[str, list[str]]:
-    """``extra -> labels of the shipped model rows that need it`` (the analytic rows need none)."""
+    """``extra -> labels of the rows that need it``: the shipped model rows, and the analytic rows with an
+    extra (:attr:`RowSpec.extra`, e.g. the MPC's ``mpc``; the paper's laws need none)."""
     from rise_formation_env.learning.model_folders import model_requirements, read_meta
 
     out: dict[str, list[str]] = {}
     for folder in _models():
         meta = read_meta(folder)
         out.setdefault(model_requirements(meta)[0] or "?", []).append(meta.name)
+    for extra, labels in _extra_rows().items():
+        out.setdefault(extra, []).extend(labels)
     return out
 
 
 def extras_note() -> str:
-    """One line per extra the model rows need, and whether it is importable here."""
+    """One line per extra the rows need, and whether it is importable here."""
     from rise_formation_env.learning.model_folders import missing_extra, read_meta
 
     lines = []
     metas = [read_meta(f) for f in _models()]
+    analytic = _extra_rows()
     for extra, labels in sorted(required_extras().items()):
         miss = sorted({m for meta in metas if meta.name in labels for m in (missing_extra(meta) or ("", []))[1]})
+        if extra in analytic and ROW_EXTRAS[extra]() is not None:
+            miss.append(extra)
         state = f"MISSING here ({', '.join(miss)}): {_install_hint(extra)}" if miss else "installed"
         lines.append(f"  extra '{extra}' for {', '.join(labels)}: {state}")
     return "\n".join(lines)
@@ -408,6 +453,13 @@ def evaluate_rows(tr: Track, seeds: str, max_cycles: int | None, progress=print)
                 continue
             params = dict(data.get("fixed_params") or {}, **data["best_params"])
             head.update(tuned=data, tuned_path=spec.tuned)
+        elif spec.kind == "analytic":
+            params = dict(spec.params)
+            if row_extra_missing(spec):
+                why = f"not evaluated (needs the '{spec.extra}' extra: {_install_hint(spec.extra)})"
+                progress(f"  [{tr.key}] {spec.label}: {why}")
+                rows.append(_not_evaluated(why, extra_missing=True, **head))
+                continue
         progress(f"  [{tr.key}] {spec.label}")
         target = FACTORIES[spec.factory] if spec.kind == "baseline" else spec.controller
         extra = {} if spec.kind == "baseline" else {"variant": spec.variant, "params": params}
@@ -607,7 +659,7 @@ def targets(tr: Track, rows: list[dict]) -> list[tuple[str, bool | None, str]]:
     when the row or its comparison row was not evaluated). Stated against the track's tuned row."""
     base, name = _against(tr, rows)
     out = [(f"`{r['label']}` ({r['kind']}): its targets", None, r["not_evaluated"])
-           for r in rows if r.get("not_evaluated") and r["kind"] != "tuned"]
+           for r in rows if r.get("not_evaluated") and r["kind"] != "tuned" and not r.get("extra_missing")]
     if base is None:
         return out + [(f"{s.check}", None, "not evaluated: no reference row") for s in tr.targets]
     learned = [r for r in evaluated(rows) if r["meta"] is not None]
@@ -840,7 +892,7 @@ def main(argv: list[str] | None = None) -> str:
     commit = source_commit(HERE)
     chosen = [track(k.strip()) for k in args.tracks.split(",") if k.strip()]
     print(f"leaderboard: tracks {', '.join(t.key for t in chosen)}, seeds {args.seeds}")
-    print("the learned rows need these extras (the analytic rows none):\n" + extras_note())
+    print("the rows need these extras (the paper's analytic laws none):\n" + extras_note())
     per_track: list[tuple[Track, list[dict]]] = []
     sections: list[str] = []
     for tr in chosen:

@@ -1,6 +1,7 @@
 """The learned baselines: residual policies, behaviour cloning, the Minari export, the
 training scripts end to end, and the model folder's loading errors."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -461,3 +462,26 @@ def test_leaderboard_says_which_extras_and_marks_rows_it_cannot_evaluate(tmp_pat
     assert f"| mappo | benchmarl/mappo | {hint} |" in summary
     assert "| bc | bc/bc | 1/1 |" in summary and "| law (10), paper gains | analytic | 1/1 |" in summary
     assert "1 row(s) not evaluated" in cap.err and "mappo" in cap.err
+
+
+def test_leaderboard_mpc_row_is_evaluated_with_its_extra_and_marked_without(monkeypatch):
+    """The kinematic PI track's MPC row: evaluated like law (10) when the `mpc` extra is there (its solver
+    statistics in the row), 'not evaluated (needs the 'mpc' extra: pip install ...)' without it, and named
+    by the extras note either way."""
+    from baselines import leaderboard as lb
+
+    tr = lb.track("kinematic_pi")
+    assert lb.MPC_ROW in tr.rows
+    small = dataclasses.replace(tr, rows=(lb.MPC_ROW,))
+    monkeypatch.setattr(lb, "_models", lambda: [])
+    assert "MPC (receding-horizon QP) (kinematic_pi)" in lb.required_extras()["mpc"]
+    monkeypatch.setitem(lb.ROW_EXTRAS, "mpc", lambda: "no module named osqp")
+    (row,) = lb.evaluate_rows(small, "100", 4, progress=lambda m: None)
+    assert row["not_evaluated"] == "not evaluated (needs the 'mpc' extra: pip install \"rise-formation-env[mpc]\")"
+    assert "extra 'mpc' for MPC (receding-horizon QP) (kinematic_pi): MISSING here (mpc)" in lb.extras_note()
+    assert not [t for t in lb.targets(small, [row]) if "MPC" in t[0]]  # no "its targets" line for it
+    pytest.importorskip("osqp")
+    monkeypatch.setitem(lb.ROW_EXTRAS, "mpc", lambda: None)
+    (row,) = lb.evaluate_rows(small, "100", 6, progress=lambda m: None)
+    assert not row.get("not_evaluated") and row["controller"] == "mpc"
+    assert row["params"]["dt"] == 0.04 and row["solver"]["solves"] == 5 * 3  # 5 followers, 6 samples / 2
