@@ -76,3 +76,54 @@ def test_markdown_counts_outcomes_apart_and_states_the_targets():
     assert s["wide_gap_stalls"] == [1]
     md = graded.graded_markdown(doc)
     assert "**1/3** (33.3 %)" in md and "missed (layouts 1)" in md
+
+
+def _tiny_suite(layouts, seed=0, base=stress.BASE_SCENARIO):
+    """Three hand-built 0.3 s layouts (one circle 3-4 m ahead of a follower's lane; two circles; none near)."""
+    lays = [[{"center": [3.0, 1.8], "radius": 0.4}],
+            [{"center": [3.5, -1.8], "radius": 0.4}, {"center": [4.5, -3.4], "radius": 0.4}],
+            [{"center": [30.0, 6.0], "radius": 0.5}]]
+    return [stress.Layout("graded", 5.0, i, seed, tuple(c), (), 300) for i, c in enumerate(lays)][:layouts]
+
+
+def test_graded_suite_mpc_row_on_tiny_layouts(monkeypatch):
+    """The graded suite's MPC run: on its subset (every 2nd layout here: 0 and 2), seed 0, its solver's
+    QPs, solve times and failures per layout and summed; the markdown compares every run on the MPC's
+    layouts and states the solver's cost and failures by kind."""
+    pytest.importorskip("osqp")
+    monkeypatch.setattr(graded, "generate_graded_suite", _tiny_suite)
+    doc = graded.run_graded_suite([("nn_rise", "stabilised_high_gain", "k_nearest")], layouts=3, seeds=[0],
+                                  workers=1, mpc_every=2)
+    full, mpc = doc["runs"]
+    assert [r["index"] for r in full["layouts"]] == [0, 1, 2]
+    assert (mpc["controller"], mpc["sensing"], mpc["every"], mpc["seeds"]) == ("mpc", "k_nearest", 2, [0])
+    assert [r["index"] for r in mpc["layouts"]] == [0, 2] and "mpc_skipped" not in doc
+    for row in mpc["layouts"]:
+        sv = row["solver"]
+        assert sv["samples"] == 6 and sv["solves"] == 5 * 6  # 0.3 s at 20 Hz, five followers
+        assert 0 < sv["sample_time_mean_s"] <= sv["sample_time_p95_s"] <= sv["sample_time_max_s"]
+        assert row["wall_time_s"] > 0 and row["sim_time_s"] == pytest.approx(0.3)
+    assert "solver" not in full["layouts"][0]
+    s = graded.solver_summary(mpc)
+    assert s["layouts"] == 2 and s["qps"] == 60 and s["samples"] == 12
+    assert s["failures"] == sum(s["failures_by_kind"].values())
+    assert s["sample_max_s"] == max(r["solver"]["sample_time_max_s"] for r in mpc["layouts"])
+    md = graded.graded_markdown(doc)
+    assert "every 2nd layout, seed 0" in md and "runs on 2 of the 3 layouts (indices 0, 2)" in md
+    assert "| `nn_rise` `stabilised_high_gain`, k_nearest | " in md.split("runs on 2 of the 3")[1]
+    assert f"{s['qps']} QPs in 12 solve samples" in md and "iteration cap" in md and "time limit" in md
+    json.dumps(doc, allow_nan=False)
+
+
+def test_graded_suite_without_the_mpc_extra_says_so(monkeypatch):
+    import rise_formation_env.controllers.mpc as mpc_mod
+
+    def missing():
+        raise ImportError(f"controller 'mpc' needs OSQP and SciPy: {mpc_mod.MPC_EXTRA} (no module named osqp)")
+
+    monkeypatch.setattr(graded, "generate_graded_suite", _tiny_suite)
+    monkeypatch.setattr(mpc_mod, "require_osqp", missing)
+    doc = graded.run_graded_suite([("nn_rise", "stabilised_high_gain", "k_nearest")], layouts=1, seeds=[0],
+                                  workers=1)
+    assert len(doc["runs"]) == 1 and 'pip install "rise-formation-env[mpc]"' in doc["mpc_skipped"]
+    assert "Model-predictive reference: not run (controller 'mpc' needs OSQP" in graded.graded_markdown(doc)

@@ -101,7 +101,9 @@ def test_single_obstacle_feasible_clearance_kept_solve_times_recorded():
     assert st["solves"] == math.ceil(4.0 / 0.05)  # one follower, one QP per 50 ms
     assert st["failures"] == 0, st["failures_by_kind"]
     assert st["qp_time_mean_s"] > 0 and st["qp_time_max_s"] >= st["qp_time_mean_s"]
-    assert st["sample_time_max_s"] > 0
+    assert st["sample_time_max_s"] > 0 and st["samples"] == st["solves"]
+    assert st["sample_time_mean_s"] <= st["sample_time_max_s"] and st["sample_time_p95_s"] <= st["sample_time_max_s"]
+    assert 0 < st["sample_cpu_time_mean_s"] and st["qp_time_p95_s"] <= st["qp_time_max_s"]
     # it passed the obstacle and came back to its slot
     assert abs(rows[-1]["separation_error"]) < 0.3 and abs(rows[-1]["bearing_error"]) < 0.15
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.resources
 
+import numpy as np
 import pytest
 
 from rise_formation_env.report import reproduce as rp
@@ -94,3 +95,33 @@ def test_graded_suite_in_the_stress_json_gives_its_section(two_runs, tmp_path):
     assert text.index("### Stress suite") < text.index("### Graded suite") < text.index("## The variants")
     assert "| `nn_rise` `stabilised_high_gain`, k_nearest | — | 0/1 |" in text
     assert "0 / 0 / 1; 0 / 0 / 1" in text and "missed (layouts 0)" in text and "5 s wall for the graded suite" in text
+
+
+def test_mpc_beside_nn_rise_table_and_sentences(two_runs, tmp_path):
+    """The plan's MPC comparison (group mpc_compare: Scenario I, II, II with k_nearest; MPC and NN/RISE
+    stabilised_high_gain on the same seeds) renders as a table with solve times and a sentence per setting
+    built from the numbers; without the runs (no mpc extra) the report says what to install."""
+    pytest.importorskip("osqp")
+    runs, results = two_runs
+    full = rp.plan("0", "0", max_cycles=100, mpc=True)
+    mpc_runs = [r for r in full if r.group == "mpc_compare"]
+    assert [r.key for r in mpc_runs] == [f"mpc_compare/{t}/{c}" for t in ("I", "II", "II_knn") for c in ("mpc", "nn_rise")]
+    assert all(r.seeds == (0,) for r in mpc_runs) and mpc_runs[-2].overrides["obstacles.sensing"] == "k_nearest"
+    assert not [r for r in rp.plan("0", "0", max_cycles=100, mpc=False) if r.group == "mpc_compare"]
+    res = dict(results)
+    res.update({r.key: rp.execute(r) for r in mpc_runs})
+    text = render_report(res, runs + mpc_runs, {}, str(tmp_path), META)
+    part = text.split("### Model-predictive reference beside NN/RISE", 1)[1].split("###", 1)[0]
+    table = [ln for ln in part.splitlines() if ln.startswith("| Scenario")]
+    assert len(table) == 6 and all("rise-formation evaluate" in ln for ln in table)
+    sv = res["mpc_compare/II/mpc"].solver
+    assert f"{1e3 * sv['sample_time_mean_s']:.1f} / {1e3 * sv['sample_time_p95_s']:.1f} / " in part
+    sentences = [ln for ln in part.splitlines() if ln.startswith("- Scenario")]
+    assert len(sentences) == 3 and all("s wall per episode" in ln for ln in sentences)
+    m, n = res["mpc_compare/I/mpc"], res["mpc_compare/I/nn_rise"]
+    ms = np.mean([v["separation_error_m"] for v in m.per_follower.values()])
+    ns = np.mean([v["separation_error_m"] for v in n.per_follower.values()])
+    assert ("the MPC has the smaller mean separation error" if ms < ns else
+            "NN/RISE has the smaller mean separation error") in sentences[0]
+    none = render_report(results, runs, {}, str(tmp_path), META)
+    assert "Not in this report: its runs were not in the plan; they need the `mpc` extra" in none

@@ -277,6 +277,12 @@ def _gap_of(g: float | None) -> int:
     return len(GAP_BINS)
 
 
+def _nth(n: int) -> str:
+    """``2nd``, ``7th``, ``21st`` ..."""
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def run_label(r: Mapping[str, Any]) -> str:
     """``controller`` [variant], sensing [, the subset] -- the row label of the graded tables."""
     if r["controller"] == "mpc":
@@ -284,7 +290,7 @@ def run_label(r: Mapping[str, Any]) -> str:
     else:
         law = "printed law (46)" if r["variant"] == "paper" else f"`{r['variant']}`"
     every = int(r.get("every", 1))
-    sub = f", every {every}th layout, seed{'' if len(r['seeds']) == 1 else 's'} {seeds_text(r['seeds'])}" \
+    sub = f", every {_nth(every)} layout, seed{'' if len(r['seeds']) == 1 else 's'} {seeds_text(r['seeds'])}" \
         if every > 1 else ""
     return f"`{r['controller']}` {law}, {'k_nearest' if r.get('sensing') == 'k_nearest' else 'paper sensing'}{sub}"
 
@@ -509,7 +515,7 @@ def run_graded_suite(runs: Iterable[tuple[str, str, str]] = stress.SUITE_RUNS, l
         out.append(r)
         if progress is not None:
             s = graded_summary(r)
-            progress(f"graded {c}/{v} [{sens}{f', every {every}th layout' if every > 1 else ''}]: "
+            progress(f"graded {c}/{v} [{sens}{f', every {_nth(every)} layout' if every > 1 else ''}]: "
                      f"{s['counts']['pass']}/{s['n']} pass, {r['wall_time_s']:.0f} s")
     doc = {"suite": {"layouts": int(layouts), "seeds": sd, "layout_seed": int(layout_seed), "k": int(k),
                      "difficulty_bins": list(DIFFICULTY_BINS), "gap_bins": list(GAP_BINS)},
