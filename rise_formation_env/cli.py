@@ -449,9 +449,12 @@ def _graded(args, prog) -> int:
 
     if args.graded < 1:
         raise ValueError(f"--graded: >= 1 layouts, got {args.graded}")
+    if args.graded_every < 1:
+        raise ValueError(f"--graded-every: >= 1, got {args.graded_every}")
     run = run_graded(args.controller, args.variant, args.graded, parse_seeds(args.seeds), args.layout_seed,
                      params=dict(args.param or []), sensing=args.sensing, k=args.k, engine=args.engine,
-                     address=args.address, workers=args.workers, progress=lambda d, n: prog.steps(d, n, "layouts"))
+                     address=args.address, workers=args.workers, progress=lambda d, n: prog.steps(d, n, "layouts"),
+                     every=args.graded_every)
     doc = {"suite": {"layouts": args.graded, "seeds": run["seeds"], "layout_seed": args.layout_seed, "k": args.k},
            "runs": [run], "wall_time_s": run["wall_time_s"]}
     print(graded_markdown(doc))
@@ -764,6 +767,9 @@ def _add_stress_parser(sub) -> None:
     st.add_argument("--graded", type=int, default=0, metavar="N",
                     help="instead of the families: the graded suite's first N layouts (difficulty per layout, "
                          "pass rate against it; rise_formation_env.bench.graded)")
+    st.add_argument("--graded-every", type=int, default=1, metavar="K",
+                    help="with --graded: only every K-th of the N layouts (a subset for a slow controller, e.g. "
+                         "--controller mpc --graded 200 --graded-every 7)")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap (--graded: the pass rate)")
     _add_engine_options(st)
