@@ -17,7 +17,7 @@ With ``--graded N`` (default 200) it also runs the graded suite (:mod:`rise_form
 N layouts spread over a difficulty measure, ``--graded-seeds`` seeds each) for the same runs and
 stores it under ``"graded"`` in the JSON (the reproduction report's Claim 3 section renders it),
 followed by the model-predictive reference (``mpc`` with ``k_nearest``, the ``mpc`` extra) on every
-``--graded-mpc-every``-th layout (default 7: 29 of 200 layouts), seed 0, with its solve times and
+``--graded-mpc-every``-th layout (default 11: 19 of 200 layouts), seed 0, with its solve times and
 failures; without the extra that run is skipped and the JSON says so.
 """
 

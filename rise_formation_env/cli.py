@@ -769,7 +769,7 @@ def _add_stress_parser(sub) -> None:
                          "pass rate against it; rise_formation_env.bench.graded)")
     st.add_argument("--graded-every", type=int, default=1, metavar="K",
                     help="with --graded: only every K-th of the N layouts (a subset for a slow controller, e.g. "
-                         "--controller mpc --graded 200 --graded-every 7)")
+                         "--controller mpc --graded 200 --graded-every 11)")
     st.add_argument("--json", default=None, metavar="OUT", help="write the per-layout results and the table")
     st.add_argument("--plot", default=None, metavar="OUT.png", help="write the heatmap (--graded: the pass rate)")
     _add_engine_options(st)

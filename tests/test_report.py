@@ -123,5 +123,8 @@ def test_mpc_beside_nn_rise_table_and_sentences(two_runs, tmp_path):
     ns = np.mean([v["separation_error_m"] for v in n.per_follower.values()])
     assert ("the MPC has the smaller mean separation error" if ms < ns else
             "NN/RISE has the smaller mean separation error") in sentences[0]
+    ep = res["mpc_compare/II/mpc"].wall_time_s
+    assert f"Target: one Scenario II episode of the MPC in <= 120 s wall: **{'met' if ep <= 120 else 'missed'}**" \
+        in part and "episodes cut or ended early" in part
     none = render_report(results, runs, {}, str(tmp_path), META)
     assert "Not in this report: its runs were not in the plan; they need the `mpc` extra" in none

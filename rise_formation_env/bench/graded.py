@@ -240,7 +240,8 @@ def run_graded(controller: str, variant: str = "paper", layouts: int = 200, seed
                **difficulty(lays[i])}
         row.update({key: res[key] for key in ("collided_seeds", "diverged_seeds", "stalled_seeds",
                                               "min_clearance_obstacles_m", "min_clearance_robots_m", "causes",
-                                              "wall_time_s", "sim_time_s", "solver") if key in res})
+                                              "wall_time_s", "sim_time_s", "cpu_time_s", "solver")
+                                              if key in res})
         row["outcome"] = _outcome(row)
         rows[i] = row
         done += 1
@@ -299,9 +300,9 @@ def run_label(r: Mapping[str, Any]) -> str:
 #: plans around the k nearest obstacle points and robots (with the paper's single reading it sees a
 #: neighbour's obstacle too late, docs/controllers.md)
 MPC_RUN: tuple[str, str, str] = ("mpc", "paper", "k_nearest")
-#: ... on every ``MPC_EVERY``-th layout (coprime to the generator's 4 levels: every level and difficulty bin
-#: is covered; 29 of the 200 layouts, about 350 simulated seconds), seed 0
-MPC_EVERY = 7
+#: ... on every ``MPC_EVERY``-th layout (coprime to the generator's 4 levels: every level, difficulty bin and
+#: gap bin is covered; 19 of the 200 layouts, about 210 simulated seconds), seed 0
+MPC_EVERY = 11
 MPC_SEEDS: tuple[int, ...] = (0,)
 
 
@@ -311,7 +312,8 @@ def solver_summary(run: Mapping[str, Any]) -> dict[str, Any] | None:
     per solve sample (all followers at one solve) the wall time's ``sample_mean_s`` (weighted by samples),
     ``sample_p95_worst_s`` (the largest per-layout 95th percentile) and ``sample_max_s``, the thread's
     CPU time ``sample_cpu_mean_s``; per QP ``qp_mean_s``, ``qp_max_s``; per layout ``wall_mean_s``,
-    ``wall_max_s``, and ``wall_per_sim_s`` (wall over simulated seconds, all layouts)."""
+    ``wall_max_s``, and ``wall_per_sim_s`` (wall over simulated seconds, all layouts); ``sim_s``, ``cpu_s``
+    (the evaluating processes' CPU time, summed) and ``cpu_per_sim_s``."""
     rows = [r for r in run["layouts"] if r.get("solver")]
     if not rows:
         return None
@@ -331,6 +333,7 @@ def solver_summary(run: Mapping[str, Any]) -> dict[str, Any] | None:
         for kind, n in (s.get("failures_by_kind") or {}).items():
             kinds[kind] = kinds.get(kind, 0) + int(n)
     walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s") is not None]
+    cpus = [float(r["cpu_time_s"]) for r in rows if r.get("cpu_time_s") is not None]
     sim = sum(float(r.get("sim_time_s") or 0.0) for r in rows)
     return {"solver": sv[0].get("solver"), "layouts": len(rows), "qps": sum(int(s.get("solves", 0)) for s in sv),
             "samples": sum(int(s.get("samples", 0)) for s in sv), "failures": sum(kinds.values()),
@@ -340,7 +343,9 @@ def solver_summary(run: Mapping[str, Any]) -> dict[str, Any] | None:
             "sample_max_s": most("sample_time_max_s"), "sample_cpu_mean_s": wmean("sample_cpu_time_mean_s", "samples"),
             "qp_mean_s": wmean("qp_time_mean_s", "solves"), "qp_max_s": most("qp_time_max_s"),
             "wall_mean_s": sum(walls) / len(walls) if walls else None, "wall_max_s": max(walls) if walls else None,
-            "wall_per_sim_s": sum(walls) / sim if walls and sim > 0 else None}
+            "wall_per_sim_s": sum(walls) / sim if walls and sim > 0 else None,
+            "sim_s": sim, "cpu_s": sum(cpus) if cpus else None,
+            "cpu_per_sim_s": sum(cpus) / sim if cpus and sim > 0 else None}
 
 
 def _ms(x: float | None) -> str:
@@ -453,7 +458,9 @@ def _solver_markdown(doc: Mapping[str, Any], runs: Sequence[Mapping[str, Any]],
                       f"iteration cap, {fk.get('time_limit', 0)} time limit, {other} other; {v['slack_active']} "
                       f"solves needed clearance slack. Wall time per layout {v['wall_mean_s']:.1f} s mean, "
                       f"{v['wall_max_s']:.1f} s max ({v['wall_per_sim_s']:.1f} s per simulated second); "
-                      f"{r['wall_time_s']:.0f} s for the run."]
+                      + (f"CPU time {v['cpu_s']:.0f} s for {v['sim_s']:.0f} simulated seconds "
+                         f"({v['cpu_per_sim_s']:.2f} s per simulated second); " if v.get("cpu_s") else "")
+                      + f"{r['wall_time_s']:.0f} s wall for the run."]
     return lines
 
 

@@ -318,6 +318,7 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
     d = dict(task["layout"])
     lay = Layout(**{**d, "circles": tuple(d["circles"]), "turns": tuple(d["turns"])})
     scen = lay.scenario(task.get("base", BASE_SCENARIO), task.get("sensing", "nearest"), int(task.get("k", 4)))
+    cpu0 = time.process_time()
     r = evaluate(task["controller"], scen, seeds=list(task["seeds"]),
                  variant=task["variant"], params=dict(task.get("params") or {}), keep_histories=False)
     per = r.diverged["per_seed"]
@@ -338,6 +339,7 @@ def run_layout(task: Mapping[str, Any]) -> dict[str, Any]:
         # some robot came within s_d of an obstacle (otherwise "no collision" is vacuous)
         "engaged": bool(r.min_clearance_m["obstacles"] is not None and r.min_clearance_m["obstacles"] < ENGAGED_M),
         "wall_time_s": float(r.wall_time_s), "sim_time_s": float(r.sim_time_s),
+        "cpu_time_s": time.process_time() - cpu0,  # this process's (the evaluation runs in it)
         # a controller with an online solver (mpc): its solver_stats() over the layout's seeds
         **({"solver": dict(r.solver)} if getattr(r, "solver", None) else {}),
     }

@@ -487,7 +487,21 @@ def _mpc_context(R: Mapping[str, EvaluationResult], fol: Sequence[str], cmd) -> 
                          _num(r.wall_time_s / max(len(r.seeds), 1), 1), cmd(key)])
         if m is not None and n is not None:
             sentences.append(_mpc_sentence(label, m, n))
-    return {"rows": rows, "sentences": sentences, "seeds": MPC_SEEDS}
+    ep = [(label, R[f"mpc_compare/{tag}/mpc"]) for tag, scen, _ov, label in MPC_COMPARE
+          if scen == "paper_scenario2" and f"mpc_compare/{tag}/mpc" in R]
+    target = None
+    if ep:
+        worst = max(r.wall_time_s / max(len(r.seeds), 1) for _, r in ep)
+        full = all("max_cycles" not in (r.overrides or {}) and not r.diverged["count"] for _, r in ep)
+        target = (f"one Scenario II episode of the MPC in <= {MPC_EPISODE_TARGET_S:.0f} s wall: "
+                  + ("**met**" if worst <= MPC_EPISODE_TARGET_S else "**missed**")
+                  + " (" + ", ".join(f"{lab}: {_num(r.wall_time_s / max(len(r.seeds), 1), 1)} s" for lab, r in ep)
+                  + " per episode" + ("" if full else "; episodes cut or ended early, not the full 20 s") + ")")
+    return {"rows": rows, "sentences": sentences, "seeds": MPC_SEEDS, "target": target}
+
+
+#: the MPC's cost target: one full Scenario II episode (20 s simulated), wall seconds
+MPC_EPISODE_TARGET_S = 120.0
 
 
 def _variant_docs_context() -> list[tuple[str, str, str]]:
