@@ -11,7 +11,8 @@ Runs, in order, the commands that write the tracked results:
 * ``gif``: the README's and the site's picture ``docs/media/formation.gif`` (``benchmarks/make_readme_gif.py``);
 * ``soak``: the soak block of ``docs/performance.md`` (10^6 steps per setup, a few minutes; not in the
   default set);
-* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite
+* ``stress``: ``benchmarks/results/stress.json``, the obstacle stress suite and its graded suite, with the
+  model-predictive reference on a subset of the graded layouts when the ``mpc`` extra is installed
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png`` and the README's
   ``leaderboard`` block, every track, from the shipped models in ``baselines/models/`` and the tuned gains
