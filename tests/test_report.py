@@ -105,7 +105,8 @@ def test_mpc_beside_nn_rise_table_and_sentences(two_runs, tmp_path):
     runs, results = two_runs
     full = rp.plan("0", "0", max_cycles=100, mpc=True)
     mpc_runs = [r for r in full if r.group == "mpc_compare"]
-    assert [r.key for r in mpc_runs] == [f"mpc_compare/{t}/{c}" for t in ("I", "II", "II_knn") for c in ("mpc", "nn_rise")]
+    assert [r.key for r in mpc_runs] == [f"mpc_compare/{t}/{c}" for t in ("I", "II", "II_knn")
+                                         for c in ("mpc", "nn_rise")]
     assert all(r.seeds == (0,) for r in mpc_runs) and mpc_runs[-2].overrides["obstacles.sensing"] == "k_nearest"
     assert not [r for r in rp.plan("0", "0", max_cycles=100, mpc=False) if r.group == "mpc_compare"]
     res = dict(results)

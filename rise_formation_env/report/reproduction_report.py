@@ -497,7 +497,10 @@ def _mpc_context(R: Mapping[str, EvaluationResult], fol: Sequence[str], cmd) -> 
                   + ("**met**" if worst <= MPC_EPISODE_TARGET_S else "**missed**")
                   + " (" + ", ".join(f"{lab}: {_num(r.wall_time_s / max(len(r.seeds), 1), 1)} s" for lab, r in ep)
                   + " per episode" + ("" if full else "; episodes cut or ended early, not the full 20 s") + ")")
-    return {"rows": rows, "sentences": sentences, "seeds": MPC_SEEDS, "target": target}
+    from ..controllers.mpc import MPC_GAINS
+
+    return {"rows": rows, "sentences": sentences, "seeds": MPC_SEEDS, "target": target,
+            "dt_ms": f"{1e3 * MPC_GAINS['dt']:g}", "horizon": MPC_GAINS["horizon"]}
 
 
 #: the MPC's cost target: one full Scenario II episode (20 s simulated), wall seconds
