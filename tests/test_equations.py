@@ -61,8 +61,7 @@ CASES = {
     "pi_velocity_loop": (dynamics.pi_velocity_loop, lambda: (_u(-5, 5), _u(-2, 2), _u(-5, 5), _u(-2, 2), _u(-1, 1),
                                                              _u(-1, 1), _u(5, 12), _u(1, 3), _u(.1, .3), _u(.03, .08),
                                                              _u(1, 20), _u(0, 10), _u(1e-3, 1e-2), _u(.5, 20))),
-    "sincos_2pi": (rng.sincos_2pi, lambda: (np.concatenate((_u(0, 1, N - 6), [0.0, .125, .25, .5, .75, 1.0])),)),
-    "normal_pair": (rng.normal_pair, lambda: (_u(1e-12, 1), _u(0, 1))),
+    "ziggurat_tail": (rng.ziggurat_tail, lambda: (_u(1e-12, 1), _u(1e-12, 1))),
     "bump_turn": (reference.bump_turn, lambda: (_u(-1, 12), _u(0, 5), _u(.5, 4), _u(-2, 2))),
     "sine_turn": (reference.sine_turn, lambda: (_u(0, 40), _u(-1, 1), _u(1, 20), _u(-3, 3))),
     "reference_rk4": (reference.reference_rk4, lambda: (_u(-9, 9), _u(-9, 9), _u(-4, 4), *(_u(0, 6) for _ in range(3)),
@@ -158,23 +157,14 @@ def test_mix_is_splitmix64():
         assert int(_compiled(rng.mix)(np.uint64(0))) == 0xE220A8397B1DCDAF
 
 
-def test_normal_stream_uses_both_box_muller_outputs():
+def test_normal_stream_is_normal_at_of_the_stream_base():
     keys = np.array([rng.seed_key(s) for s in range(4)])
     ctr = np.arange(4, dtype=np.uint64)
     z = rng.normal(keys, ctr, rng.STREAM_DISTURBANCE, 7)
-    u = rng.uniform(keys, ctr, rng.STREAM_DISTURBANCE, 8)
-    z0, z1 = rng.normal_pair(u[:, 0::2], u[:, 1::2])
-    np.testing.assert_array_equal(z[:, 0::2], z0)
-    np.testing.assert_array_equal(z[:, 1::2], z1[:, :3])
-
-
-def test_normal_stream_statistics():
-    keys = np.array([rng.seed_key(s) for s in range(8)])
-    z = rng.normal(keys, np.zeros(8, dtype=np.uint64), rng.STREAM_NOISE, 40_000)
-    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01
-    # the two outputs of a pair are uncorrelated; 4th moment of a normal is 3
-    assert abs(np.corrcoef(z[:, 0::2].ravel(), z[:, 1::2].ravel())[0, 1]) < 0.01
-    assert abs(np.mean(z**4) - 3.0) < 0.05
+    with np.errstate(over="ignore"):
+        base = rng.stream_base(keys, ctr, np.uint64(rng.STREAM_DISTURBANCE))
+    np.testing.assert_array_equal(z, rng.normal_at(base[:, None], np.arange(7, dtype=np.uint64)))
+    np.testing.assert_array_equal(z[:, 3], rng.normal_at(base, np.uint64(3)))
 
 
 def test_hand_worked_values():
@@ -214,10 +204,10 @@ def test_hand_worked_values():
     t0, t1, iv, iw, sat = dynamics.pi_velocity_loop(100.0, 0.0, 0.0, 0.0, 0.3, 0.0, 10.0, 2.0, 0.2, 0.05,
                                                     10.0, 1.0, 0.01, 5.0)
     assert sat and (t0, t1, iv, iw) == (5.0, 5.0, 0.3, 0.0)
-    s, c = rng.sincos_2pi(0.125)
-    assert (s, c) == pytest.approx((math.sqrt(0.5), math.sqrt(0.5)), abs=2e-16)
-    assert rng.sincos_2pi(0.25)[0] == 1.0 and abs(rng.sincos_2pi(0.25)[1]) < 1e-16
-    assert rng.normal_pair(math.exp(-0.5), 0.0) == pytest.approx((1.0, 0.0))
+    # ziggurat tail: u1 = 1 gives R itself; accepted iff -2 log u2 > x^2
+    assert rng.ziggurat_tail(1.0, 0.5) == (rng._ZIG_R, True)
+    x = math.log(2.0) / rng._ZIG_R
+    assert rng.ziggurat_tail(0.5, math.exp(-0.5 * x * x) * 0.999)[1] and not rng.ziggurat_tail(0.5, math.exp(-0.5 * x * x) * 1.001)[1]
     # a bump turn turns by its angle
     tt = np.linspace(1.0, 3.0, 20001)
     w = reference.bump_turn(tt, 1.0, 2.0, 0.7)[0]

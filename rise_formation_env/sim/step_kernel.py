@@ -9,7 +9,7 @@ divergence and termination.
 calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions of
 :mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
 inner loop's laws: ``velocity_tracking_error_terms``, ``nn_hidden_terms``, ``rise_feedback_terms`` ...),
-:mod:`.rng` (``stream_base``, ``uniform_at``, ``normal_pair``),
+:mod:`.rng` (``stream_base``, ``normal_at``: the ziggurat's equations),
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
 :mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
 ``reference_error``) and :mod:`.obstacles` (``circle_edge``, ``wall_edge``,
@@ -73,7 +73,7 @@ from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_e
 from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
 from .outcomes import divergence_code, error_runaway, formation_error, observation_row, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
-from .rng import mix, normal_pair, stream_base, uniform_at
+from .rng import mix, normal_at, stream_base
 from .tracking_laws import (INNER_LOOP_CODES, alpha_terms, beta1_terms, computed_torque_terms, nn_comparison_torque_terms,
                             nn_hidden_terms, nn_input_terms, nn_weight_rate_terms, nn_weight_step_terms,
                             rise_feedback_terms, rise_integral_terms, rise_torque_terms, torque_saturated_terms,
@@ -271,11 +271,11 @@ if HAVE_NUMBA:
         return mix(z)
 
     @_jit
-    def _normals(base, k):
-        """Normals ``2k`` and ``2k + 1`` of ``rng.normal`` (one Box-Muller pair of uniforms ``2k``, ``2k + 1``)."""
+    def _normal(base, i):
+        """Normal ``i`` of ``rng.normal`` (:func:`.rng.normal_at`, the ziggurat) of a stream base."""
         if _ABLATE & ABLATE_NORMALS:
-            return 0.0, 0.0
-        return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
+            return 0.0
+        return normal_at(base, np.uint64(i))
 
     @_stage
     def _row(a, e):
@@ -309,24 +309,24 @@ if HAVE_NUMBA:
         """Every standard normal of environment ``e``'s sample into the work columns ``z``: the
         disturbance pair of each robot (stream ``STREAM_DISTURBANCE`` at the step index before the
         step), its velocity-noise pair and, for followers, its (L, Psi)-noise pair (``STREAM_NOISE`` at
-        the step index after it). The same draws as when each stage drew its own, in independent
-        short loops: the ``log``/``sqrt`` latencies of the Box-Muller pairs overlap."""
+        the step index after it): normals ``2j, 2j + 1`` of the disturbance stream and ``4j .. 4j + 3``
+        of the noise stream, as ``rng.normal`` numbers them."""
         N = work.shape[1]
         if stepping and sc[S.DIST_ON] != 0.0:
             dbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_DISTURBANCE)
             for j in range(N):
-                z0, z1 = _normals(dbase, j)
-                work[e, j, W.Z], work[e, j, W.Z + 1] = z0, z1
+                work[e, j, W.Z] = _normal(dbase, 2 * j)
+                work[e, j, W.Z + 1] = _normal(dbase, 2 * j + 1)
         if sc[S.NOISE_ON] != 0.0:
             nbase = stream_base(keys[e], np.uint64(steps[e] + 1 if stepping else steps[e]), _STREAM_NOISE)
             for j in range(N):
-                z0, z1 = _normals(nbase, 2 * j)
-                work[e, j, W.Z + 2], work[e, j, W.Z + 3] = z0, z1
+                work[e, j, W.Z + 2] = _normal(nbase, 4 * j)
+                work[e, j, W.Z + 3] = _normal(nbase, 4 * j + 1)
             pe = _row(P, e)
             for j in range(N):
                 if P[pe, j, PP.ROOT] == 0.0:
-                    z2, z3 = _normals(nbase, 2 * j + 1)
-                    work[e, j, W.Z + 4], work[e, j, W.Z + 5] = z2, z3
+                    work[e, j, W.Z + 4] = _normal(nbase, 4 * j + 2)
+                    work[e, j, W.Z + 5] = _normal(nbase, 4 * j + 3)
 
     # ------------------------------------------------------------------
     # Stage 1: plant and reference over the substeps of one control sample
@@ -809,7 +809,7 @@ if HAVE_NUMBA:
 
 
 #: the compiled functions of this module that the kernel calls (rebuilt by :func:`ablated_serial_kernel`)
-_KERNEL_FUNCTIONS = ("_normals", "_row", "_draw_env", "_turn_rate", "_torque_inner", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
+_KERNEL_FUNCTIONS = ("_normal", "_row", "_draw_env", "_turn_rate", "_torque_inner", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
                      "_obstacle_edges_env", "_robot_edges_env", "_measure_env", "_outputs_env", "_sense_env",
                      "_finish_env", "_kernel_serial")
 
