@@ -19,7 +19,7 @@ so that results do not depend on the batch size (bit for bit).
 The equations themselves are the :func:`~rise_formation_env.elementwise.jitable`
 scalar functions :func:`point_velocity` (2), :func:`coriolis_terms`,
 :func:`friction_terms`, :func:`body_inputs`, :func:`wheel_torque_pair`,
-:func:`body_acceleration` (3), :func:`plant_rates` (2)-(3), :func:`rk4_plant`
+:func:`body_acceleration` (3), :func:`plant_rates` (2)-(3), :func:`rk4_plant`, :func:`rk4_plant_heading`
 and :func:`pi_velocity_loop`:
 the array functions below call them on arrays, the compiled kernel
 (:mod:`.step_kernel`) on scalars.
@@ -54,6 +54,7 @@ __all__ = [
     "wheel_torque_pair",
     "body_acceleration",
     "rk4_plant",
+    "rk4_plant_heading",
     "pi_velocity_loop",
 ]
 
@@ -124,18 +125,20 @@ def plant_rates(s, c, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4
 
 
 @jitable(inline=True)
-def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
-    """One classical RK4 step of (2)-(3) with the inputs held; element-wise.
+def rk4_plant_heading(x, y, th, s1, c1, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
+    """One classical RK4 step of (2)-(3) with the inputs held, given ``(s1, c1) = (sin th, cos th)``;
+    element-wise.
 
-    Args: pose ``(x, y, th)`` (m, m, rad), body velocities ``(v, w)``, input
-    ``tau_bar = (tb0, tb1)`` and disturbance ``(td0, td1)`` (N, N m), plant
-    parameters (:class:`PlantParams`), step ``dt`` (s).
+    Args: pose ``(x, y, th)`` (m, m, rad) and the sin and cos of ``th``, body velocities ``(v, w)``,
+    input ``tau_bar = (tb0, tb1)`` and disturbance ``(td0, td1)`` (N, N m), plant parameters
+    (:class:`PlantParams`), step ``dt`` (s).
 
     Returns:
-        ``(x, y, th, v, w)`` after ``dt`` (heading not wrapped).
+        ``(x, y, th, v, w, sin th, cos th)`` after ``dt`` (heading not wrapped; its sin and cos by
+        :func:`~.elementwise.sincos_near` from ``(s1, c1)``: the next step's, and the sensing's, without
+        another ``sin``/``cos`` in the compiled kernel).
     """
     h = 0.5 * dt
-    s1, c1 = np.sin(th), np.cos(th)
     xa, ya, ta, va, wa = plant_rates(s1, c1, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4)
     s2, c2 = sincos_near(s1, c1, th, th + h * ta)
     xb, yb, tb, vb, wb = plant_rates(s2, c2, v + h * va, w + h * wa, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3,
@@ -147,9 +150,27 @@ def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, m
     xd, yd, td, vd, wd = plant_rates(s4, c4, v + dt * vc, w + dt * wc, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2,
                                      mu3, mu4)
     k = dt / 6.0
-    return (x + k * (xa + 2.0 * xb + 2.0 * xc + xd), y + k * (ya + 2.0 * yb + 2.0 * yc + yd),
-            th + k * (ta + 2.0 * tb + 2.0 * tc + td), v + k * (va + 2.0 * vb + 2.0 * vc + vd),
-            w + k * (wa + 2.0 * wb + 2.0 * wc + wd))
+    th_n = th + k * (ta + 2.0 * tb + 2.0 * tc + td)
+    s_n, c_n = sincos_near(s1, c1, th, th_n)
+    return (x + k * (xa + 2.0 * xb + 2.0 * xc + xd), y + k * (ya + 2.0 * yb + 2.0 * yc + yd), th_n,
+            v + k * (va + 2.0 * vb + 2.0 * vc + vd), w + k * (wa + 2.0 * wb + 2.0 * wc + wd), s_n, c_n)
+
+
+@jitable(inline=True)
+def rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt):
+    """One classical RK4 step of (2)-(3) with the inputs held; element-wise: :func:`rk4_plant_heading`
+    with ``sin th``, ``cos th``.
+
+    Args: pose ``(x, y, th)`` (m, m, rad), body velocities ``(v, w)``, input
+    ``tau_bar = (tb0, tb1)`` and disturbance ``(td0, td1)`` (N, N m), plant
+    parameters (:class:`PlantParams`), step ``dt`` (s).
+
+    Returns:
+        ``(x, y, th, v, w)`` after ``dt`` (heading not wrapped).
+    """
+    x, y, th, v, w, _, _ = rk4_plant_heading(x, y, th, np.sin(th), np.cos(th), v, w, tb0, tb1, td0, td1, m, m22, a,
+                                             d, mu1, mu2, mu3, mu4, dt)
+    return x, y, th, v, w
 
 
 @jitable

@@ -7,7 +7,7 @@ divergence and termination.
 
 **One source per equation.** The kernel holds no equation of its own: it
 calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions of
-:mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
+:mod:`.dynamics` (``rk4_plant_heading``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
 inner loop's laws: ``velocity_tracking_error_terms``, ``nn_hidden_terms``, ``rise_feedback_terms`` ...),
 :mod:`.rng` (``stream_base``, ``normal_at``: the ziggurat's equations),
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
@@ -66,7 +66,7 @@ import numpy as np
 
 from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng, tracking_laws
 from .backends import run_variant
-from .dynamics import body_inputs, coriolis_coefficient, friction_terms, pi_velocity_loop, rk4_plant, wheel_torque_pair
+from .dynamics import body_inputs, coriolis_coefficient, friction_terms, pi_velocity_loop, rk4_plant_heading, wheel_torque_pair
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
 from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
@@ -450,6 +450,7 @@ if HAVE_NUMBA:
             tau0, tau1 = a0, a1
             iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
             root = P[pe, j, PP.ROOT] != 0.0
+            sn, cs = math.sin(th), math.cos(th)
             for k in range(0 if _ABLATE & ABLATE_DYNAMICS else n_sub):
                 if velmode:
                     if torque_inner:
@@ -462,8 +463,10 @@ if HAVE_NUMBA:
                 else:
                     sat = sat or abs(tau0) >= tau_max or abs(tau1) >= tau_max
                 tb0, tb1 = body_inputs(tau0, tau1, R, r)
-                x, y, th, v, w = rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt)
+                x, y, th, v, w, sn, cs = rk4_plant_heading(x, y, th, sn, cs, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1,
+                                                           mu2, mu3, mu4, dt)
             q[e, j, 0], q[e, j, 1], q[e, j, 2] = x, y, th
+            work[e, j, W.COS], work[e, j, W.SIN] = cs, sn  # the sensing's (_measure_env)
             vel[e, j, 0], vel[e, j, 1] = v, w
             pi_int[e, j, 0], pi_int[e, j, 1] = iv, iw
             last_tau[e, j, 0], last_tau[e, j, 1] = tau0, tau1
@@ -612,8 +615,10 @@ if HAVE_NUMBA:
                 work[e, j, W.EDGE_V + 1] = work[e, rk, W.CY] - py
 
     @_stage
-    def _measure_env(e, q, vel, keys, steps, work, sc):
-        """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities."""
+    def _measure_env(e, stepped, q, vel, keys, steps, work, sc):
+        """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities. After a step
+        (``stepped``) the heading's cos and sin are the plant's (:func:`.dynamics.rk4_plant_heading`),
+        already in ``work``; after a reset they are computed here."""
         N = q.shape[1]
         bo = sc[S.BODY_OFF]
         noise = sc[S.NOISE_ON] != 0.0
@@ -621,8 +626,11 @@ if HAVE_NUMBA:
         nv = sc[S.NV]
         for j in range(N):
             th = q[e, j, 2]
-            c, s = math.cos(th), math.sin(th)
-            work[e, j, W.COS], work[e, j, W.SIN] = c, s
+            if stepped:
+                c, s = work[e, j, W.COS], work[e, j, W.SIN]
+            else:
+                c, s = math.cos(th), math.sin(th)
+                work[e, j, W.COS], work[e, j, W.SIN] = c, s
             work[e, j, W.CX], work[e, j, W.CY] = point_behind(q[e, j, 0], q[e, j, 1], c, s, bo)
             work[e, j, W.THETA] = th
             work[e, j, W.THW] = wrap_angle(th)
@@ -708,12 +716,13 @@ if HAVE_NUMBA:
         return any_coll, finite, run_v, run_w, run_e, rows_ok
 
     @_stage
-    def _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir, walls):
+    def _sense_env(e, stepped, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir,
+                   walls):
         """Measurements of environment ``e`` after its state update: headings, disc centres, noisy velocities,
         the leader's error (32), obstacle and robot edges. Returns ``(noise stream base, e_i)``."""
         if _ABLATE & ABLATE_SENSING:
             return stream_base(keys[e], np.uint64(steps[e]), _STREAM_NOISE), 0.0, 0.0, 0.0
-        nbase = _measure_env(e, q, vel, keys, steps, work, sc)
+        nbase = _measure_env(e, stepped, q, vel, keys, steps, work, sc)
         re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
                                         work[e, 0, W.COS], work[e, 0, W.SIN], P[_row(P, e), 0, PP.D])
         _circles_env(e, t[e], circ, ppts, pcum, pdir, cwork)
@@ -775,8 +784,8 @@ if HAVE_NUMBA:
                     _plant_env(e, actions, q, vel, steps, last_tau, pi_int, inner, keys, sat_steps, work, br, P, sc)
                     _reference_env(e, ref, t, ev, turns, sc)
                     steps[e] += 1
-                nbase, re0, re1, re2 = _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc,
-                                                  circ, ppts, pcum, pdir, walls)
+                nbase, re0, re1, re2 = _sense_env(e, mode == 0, q, vel, ref, t, steps, keys, order, axis, work, cwork,
+                                                  P, sc, circ, ppts, pcum, pdir, walls)
                 tests = _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward,
                                      fr, br, pose, velo, tauo)
                 _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be,
