@@ -96,6 +96,8 @@ CASES = {
                                                         _u(0, .1), _u(0, .2), _u(4, 6))),
     "wrap_angle": (elementwise.wrap_angle, lambda: (np.concatenate((_u(-20, 20, N - 4), [np.pi, -np.pi, 3 * np.pi,
                                                                                         0.0])),)),
+    "atan2_terms": (elementwise.atan2_terms, lambda: (np.concatenate((_u(-3, 3, N - 4), [0.0, 1.0, 0.0, -2.0])),
+                                                      np.concatenate((_u(-3, 3, N - 4), [0.0, 0.0, -1.0, -2.0])))),
     "sign": (elementwise.sign, lambda: (np.concatenate((_u(-2, 2, N - 3), [0.0, -0.0, np.nan])),)),
     "clip": (elementwise.clip, lambda: (_u(-3, 3), _u(-2, 0), _u(0, 2))),
     "sincos_near": (elementwise.sincos_near, lambda: (np.sin(t := _u(-4, 4)), np.cos(t), t, t + _u(-.2, .2))),
@@ -155,6 +157,28 @@ def test_mix_is_splitmix64():
     with np.errstate(over="ignore"):
         assert int(rng.mix(np.uint64(0))) == 0xE220A8397B1DCDAF
         assert int(_compiled(rng.mix)(np.uint64(0))) == 0xE220A8397B1DCDAF
+
+
+def test_atan2_is_within_one_ulp_of_libm_and_identical_compiled():
+    r = np.random.default_rng(7)
+    n = 200_000
+    y = r.normal(size=n) * np.exp(r.uniform(-30, 30, n))
+    x = r.normal(size=n) * np.exp(r.uniform(-30, 30, n))
+    y[:4], x[:4] = (0.0, 1.0, -1.0, 0.0), (2.0, 0.0, 0.0, -3.0)
+    a = elementwise.atan2(y, x)
+    want = np.arctan2(y, x)
+    assert (np.abs(a - want) <= np.spacing(np.abs(want))).all()
+    assert (np.abs(a) <= np.pi).all() and a[3] == np.pi and a[0] == 0.0
+    assert np.isnan(elementwise.atan2(np.array([np.nan, 1.0]), np.array([1.0, np.nan]))).all()
+
+    @numba.njit(error_model="numpy")
+    def compiled(y, x, out):
+        for i in range(y.size):
+            out[i] = elementwise.atan2(y[i], x[i])
+
+    out = np.empty(n)
+    compiled(y, x, out)
+    np.testing.assert_array_equal(out, a)
 
 
 def test_normal_stream_is_normal_at_of_the_stream_base():

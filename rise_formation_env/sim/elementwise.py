@@ -16,6 +16,7 @@ by ``numba.extending.overload`` (branchy, cheaper, same value):
 =====================  ==========================================  ======================================
 helper                 numpy (arrays, plain Python)                compiled scalar
 =====================  ==========================================  ======================================
+``atan2(y, x)``        :func:`atan2_terms` (no division warnings)  :func:`atan2_terms` (fdlibm's method)
 ``wrap_angle(a)``      ``arctan2(sin a, cos a)``                   identity on ``[-pi, pi]``, else atan2
 ``sign(x)``            ``np.sign``                                 ``1.0 / -1.0 / x`` (0, -0, nan kept)
 ``clip(x, lo, hi)``    ``np.minimum(np.maximum(x, lo), hi)``       two comparisons
@@ -55,7 +56,7 @@ import math
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "jitable", "wrap_angle", "sign", "minimum", "maximum", "clip", "select", "sincos_near",
+__all__ = ["HAVE_NUMBA", "jitable", "atan2", "atan2_terms", "wrap_angle", "sign", "minimum", "maximum", "clip", "select", "sincos_near",
            "sigmoid", "smoothstep"]
 
 try:
@@ -136,6 +137,48 @@ def sincos_near(s, c, th, th2):
     return np.sin(th2), np.cos(th2)
 
 
+# fdlibm's s_atan.c: atan(x) = atanhi[k] + atan((x - c_k) / (1 + c_k x)) on four intervals, and the
+# odd polynomial of degree 21 on |u| < 7/16
+_ATAN_HI = (4.63647609000806093515e-01, 7.85398163397448278999e-01, 9.82793723247329054082e-01,
+            1.57079632679489655800e+00)
+_ATAN_LO = (2.26987774529616870924e-17, 3.06161699786838301793e-17, 1.39033110312309984516e-17,
+            6.12323399573676603587e-17)
+_AT0, _AT1, _AT2, _AT3 = 3.33333333333329318027e-01, -1.99999999998764832476e-01, 1.42857142725034663711e-01, \
+    -1.11111104054623557880e-01
+_AT4, _AT5, _AT6, _AT7 = 9.09088713343650656196e-02, -7.69187620504482999495e-02, 6.66107313738753120669e-02, \
+    -5.83357013379057348645e-02
+_AT8, _AT9, _AT10 = 4.97687799461593236017e-02, -3.65315727442169155270e-02, 1.62858201153657823623e-02
+_PI_HI, _PI_LO = 3.1415926535897931160e+00, 1.2246467991473531772e-16
+
+
+def atan2_terms(y, x):
+    """``atan2(y, x)`` in ``[-pi, pi]`` (rad), element-wise: fdlibm's method, branch-free (the equation of
+    :func:`atan2`, which numpy calls with its division warnings off).
+
+    ``t = |y| / |x|`` (0 when ``y = 0``), fdlibm's ``atan(t)`` (reduction to ``|u| < 7/16`` by one
+    of ``(2t - 1)/(2 + t)``, ``(t - 1)/(t + 1)``, ``(t - 1.5)/(1 + 1.5 t)``, ``-1/t``, then its
+    polynomial and the table ``atanhi + atanlo``), then the quadrant. Within 2 ulp of libm's
+    ``atan2``; the same arithmetic in both backends, so numpy and the compiled kernels agree bit for
+    bit, at a fraction of libm's cost in the kernels (no call, no slow path). ``nan`` propagates;
+    ``atan2(+-0, x)`` is 0 for ``x >= 0`` and ``pi`` for ``x < 0``; two infinite arguments give ``nan``.
+    """
+    ax, ay = np.abs(x), np.abs(y)
+    t = ay / select(ay == 0.0, 1.0 + ax, ax)
+    r0, r1, r2, r3 = t < 0.4375, t < 0.6875, t < 1.1875, t < 2.4375
+    num = select(r0, t, select(r1, 2.0 * t - 1.0, select(r2, t - 1.0, select(r3, t - 1.5, -1.0))))
+    den = select(r0, 1.0, select(r1, 2.0 + t, select(r2, t + 1.0, select(r3, 1.0 + 1.5 * t, t))))
+    hi = select(r0, 0.0, select(r1, _ATAN_HI[0], select(r2, _ATAN_HI[1], select(r3, _ATAN_HI[2], _ATAN_HI[3]))))
+    lo = select(r0, 0.0, select(r1, _ATAN_LO[0], select(r2, _ATAN_LO[1], select(r3, _ATAN_LO[2], _ATAN_LO[3]))))
+    u = num / den
+    z = u * u
+    w = z * z
+    s1 = z * (_AT0 + w * (_AT2 + w * (_AT4 + w * (_AT6 + w * (_AT8 + w * _AT10)))))
+    s2 = w * (_AT1 + w * (_AT3 + w * (_AT5 + w * (_AT7 + w * _AT9))))
+    a = hi - ((u * (s1 + s2) - lo) - u)  # fdlibm: atanhi - ((u (s1 + s2) - atanlo) - u); u - u (s1 + s2) on the first
+    a = select(x < 0.0, _PI_HI - (a - _PI_LO), a)
+    return select(y < 0.0, -a, a)
+
+
 def sigmoid(x):
     """Logistic sigmoid ``0.5 (1 + tanh(x/2))`` (overflow-safe); any shape."""
     return 0.5 * (1.0 + np.tanh(0.5 * x))
@@ -145,6 +188,17 @@ def smoothstep(x):
     """``S(x) = x^2 (3 - 2x)`` on ``[0, 1]``, clipped outside (C^1, ``S(0) = 0``, ``S(1) = 1``); any shape."""
     x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
+
+
+atan2_terms = jitable(atan2_terms)
+
+
+def atan2(y, x):
+    """``atan2(y, x)`` (rad) by :func:`atan2_terms` (fdlibm's method): numpy without the division warnings
+    of ``y / 0``; the compiled scalar form calls the same equation. Bit-identical in both backends,
+    within 1 ulp of libm's in tests."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return atan2_terms(y, x)
 
 
 if HAVE_NUMBA:
@@ -160,6 +214,13 @@ if HAVE_NUMBA:
                 if a >= -_PI and a <= _PI:
                     return a
                 return math.atan2(math.sin(a), math.cos(a))
+            return impl
+
+    @_overload(atan2, jit_options=_JIT_OPTIONS)
+    def _atan2_scalar(y, x):
+        if _scalar(y, x):
+            def impl(y, x):
+                return atan2_terms(y, x)
             return impl
 
     @_overload(sign, jit_options=_JIT_OPTIONS)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .elementwise import jitable, wrap_angle
+from .elementwise import atan2, jitable, wrap_angle
 
 __all__ = [
     "point_behind",
@@ -58,11 +58,11 @@ def leader_separation_bearing(fx, fy, lx, ly, lth, lc, ls, dl):
 
     From the follower's front point ``(fx, fy)`` to the leader's axle centre
     (front point ``(lx, ly)``, heading ``lth`` with ``(lc, ls) = (cos lth, sin lth)``,
-    front-point distance ``dl``): ``L = |f - a|``, ``Psi = wrap(atan2(f - a) - lth)``.
+    front-point distance ``dl``): ``L = |f - a|``, ``Psi = wrap(atan2(f - a) - lth)`` (:func:`.elementwise.atan2`).
     """
     ax, ay = point_behind(lx, ly, lc, ls, dl)
     dx, dy = fx - ax, fy - ay
-    return np.sqrt(dx * dx + dy * dy), wrap_angle(np.arctan2(dy, dx) - lth)
+    return np.sqrt(dx * dx + dy * dy), wrap_angle(atan2(dy, dx) - lth)
 
 
 @jitable

@@ -47,7 +47,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .elementwise import clip, jitable, select, wrap_angle
+from .elementwise import atan2, clip, jitable, select, wrap_angle
 
 __all__ = [
     "circle_edge",
@@ -546,10 +546,11 @@ def wall_edge(px, py, xmin, xmax, ymin, ymax):
 @jitable
 def sensed_reading(edge, vx, vy, heading, sensing_range, min_distance):
     """``(s_j, theta_js)`` of the nearest edge (Fig. 3): within range ``(max(edge, min_distance),
-    wrap(atan2(v) - heading))``, else ``(sensing_range, 0)``; element-wise (m, rad)."""
+    wrap(atan2(v) - heading))``, else ``(sensing_range, 0)``; element-wise (m, rad); ``atan2``:
+    :func:`.elementwise.atan2`."""
     sensed = edge <= sensing_range
     return (select(sensed, np.maximum(edge, min_distance), sensing_range),
-            select(sensed, wrap_angle(np.arctan2(vy, vx) - heading), 0.0))
+            select(sensed, wrap_angle(atan2(vy, vx) - heading), 0.0))
 
 
 @jitable
