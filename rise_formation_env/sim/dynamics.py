@@ -109,10 +109,13 @@ def wheel_torque_pair(f, n, R, r):
 
 @jitable
 def body_acceleration(v, w, tb0, tb1, td0, td1, m, m22, a, mu1, mu2, mu3, mu4):
-    """Eq. (3) solved for ``vbar_dot``: ``Mbar^-1 (tau_bar - tau_d - Vm vbar - F)`` (m/s^2, rad/s^2)."""
+    """Eq. (3) solved for ``vbar_dot``: ``Mbar^-1 (tau_bar - tau_d - Vm vbar - F)`` (m/s^2, rad/s^2).
+
+    ``Mbar^-1 = diag(1/m, 1/m22)`` as written: the compiled RK4 step computes the two reciprocals once
+    for its four stages (the same expression, hoisted), not eight divisions."""
     c0, c1 = coriolis_terms(v, w, m, a)
     f0, f1 = friction_terms(v, w, mu1, mu2, mu3, mu4)
-    return (tb0 - td0 - c0 - f0) / m, (tb1 - td1 - c1 - f1) / m22
+    return (tb0 - td0 - c0 - f0) * (1.0 / m), (tb1 - td1 - c1 - f1) * (1.0 / m22)
 
 
 @jitable(inline=True)
