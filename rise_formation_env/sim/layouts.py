@@ -208,6 +208,9 @@ WORK = Layout("work", (
     ("clr_obs", 1, "m", "disc edge to nearest obstacle edge"),
     ("clr_rob", 1, "m", "disc edge to nearest other robot's disc edge"),
     ("z", 6, "", "standard normals of this sample: disturbance pair, velocity-noise pair, (L, Psi)-noise pair"),
+    ("sep", 1, "m", "true separation L_ij to own leader (eq. 6); 0 for the root"),
+    ("brg", 1, "rad", "true bearing Psi_ij to own leader; 0 for the root"),
+    ("sensed", 2, "m, rad", "sensed obstacle reading (s_j, theta_js)"),
 ))
 
 #: ``(name, size, unit, description)`` of every observation field, in order.

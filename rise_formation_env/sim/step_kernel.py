@@ -660,6 +660,18 @@ if HAVE_NUMBA:
         run_w = False
         run_e = False
         rows_ok = True
+        if not (_ABLATE & ABLATE_OBSERVATION):
+            # the geometry first, in short loops of independent iterations: the latencies of the
+            # square roots, divisions and atan2 polynomials of several robots overlap
+            for j in range(N):
+                pj = parent[j]
+                L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
+                                                   work[e, pj, W.COS], work[e, pj, W.SIN], P[pe, pj, PP.D])
+                work[e, j, W.SEP], work[e, j, W.BRG] = L, psi
+            for j in range(N):
+                work[e, j, W.SENSED], work[e, j, W.SENSED + 1] = sensed_reading(
+                    work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1], work[e, j, W.THETA],
+                    sc[S.RANGE], sc[S.MIN_DIST])
         for j in range(N):
             root = P[pe, j, PP.ROOT] != 0.0
             pj = parent[j]
@@ -667,12 +679,10 @@ if HAVE_NUMBA:
             s_j, ang = 0.0, 0.0
             if not (_ABLATE & ABLATE_OBSERVATION):
                 if not root:  # true separation / bearing, eqs. (5)-(6)
-                    L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
-                                                       work[e, pj, W.COS], work[e, pj, W.SIN], P[pe, pj, PP.D])
+                    L, psi = work[e, j, W.SEP], work[e, j, W.BRG]
                     sep_err = P[pe, j, PP.SEP] - L
                     brg_err = wrap_angle(P[pe, j, PP.BRG] - psi)
-                s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
-                                          work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
+                s_j, ang = work[e, j, W.SENSED], work[e, j, W.SENSED + 1]
             clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
             coll = min(clr_obs, clr_rob) <= 0.0
             L_m, psi_m = L, psi
