@@ -7,9 +7,9 @@ divergence and termination.
 
 **One source per equation.** The kernel holds no equation of its own: it
 calls the :func:`~rise_formation_env.sim.elementwise.jitable` scalar functions of
-:mod:`.dynamics` (``rk4_plant``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
+:mod:`.dynamics` (``rk4_plant_heading``, ``pi_velocity_loop``, ``body_inputs``), :mod:`.tracking_laws` (the torque
 inner loop's laws: ``velocity_tracking_error_terms``, ``nn_hidden_terms``, ``rise_feedback_terms`` ...),
-:mod:`.rng` (``stream_base``, ``uniform_at``, ``normal_pair``),
+:mod:`.rng` (``stream_base``, ``normal_at``: the ziggurat's equations),
 :mod:`.reference` (``bump_turn``, ``sine_turn``, ``reference_rk4``),
 :mod:`.formation` (``point_behind``, ``leader_separation_bearing``,
 ``reference_error``) and :mod:`.obstacles` (``circle_edge``, ``wall_edge``,
@@ -66,14 +66,14 @@ import numpy as np
 
 from . import dynamics, elementwise, formation, layouts, obstacles, outcomes, reference, rng, tracking_laws
 from .backends import run_variant
-from .dynamics import body_inputs, coriolis_coefficient, friction_terms, pi_velocity_loop, rk4_plant, wheel_torque_pair
+from .dynamics import body_inputs, coriolis_coefficient, friction_terms, pi_velocity_loop, rk4_plant_heading, wheel_torque_pair
 from .elementwise import clip, wrap_angle
 from .formation import leader_separation_bearing, point_behind, reference_error
 from .obstacles import circle_edge, path_arc, path_point, sensed_reading, wall_edge
 from .outcomes import CAUSE_ERROR, CAUSE_NONE, CAUSE_NONFINITE, CAUSE_OMEGA, CAUSE_SPEED  # noqa: F401  (re-exported)
 from .outcomes import divergence_code, error_runaway, formation_error, observation_row, reward_terms
 from .reference import bump_turn, reference_rk4, sine_turn
-from .rng import mix, normal_pair, stream_base, uniform_at
+from .rng import mix, normal_at, stream_base
 from .tracking_laws import (INNER_LOOP_CODES, alpha_terms, beta1_terms, computed_torque_terms, nn_comparison_torque_terms,
                             nn_hidden_terms, nn_input_terms, nn_weight_rate_terms, nn_weight_step_terms,
                             rise_feedback_terms, rise_integral_terms, rise_torque_terms, torque_saturated_terms,
@@ -271,11 +271,11 @@ if HAVE_NUMBA:
         return mix(z)
 
     @_jit
-    def _normals(base, k):
-        """Normals ``2k`` and ``2k + 1`` of ``rng.normal`` (one Box-Muller pair of uniforms ``2k``, ``2k + 1``)."""
+    def _normal(base, i):
+        """Normal ``i`` of ``rng.normal`` (:func:`.rng.normal_at`, the ziggurat) of a stream base."""
         if _ABLATE & ABLATE_NORMALS:
-            return 0.0, 0.0
-        return normal_pair(uniform_at(base, np.uint64(2 * k)), uniform_at(base, np.uint64(2 * k + 1)))
+            return 0.0
+        return normal_at(base, np.uint64(i))
 
     @_stage
     def _row(a, e):
@@ -309,24 +309,24 @@ if HAVE_NUMBA:
         """Every standard normal of environment ``e``'s sample into the work columns ``z``: the
         disturbance pair of each robot (stream ``STREAM_DISTURBANCE`` at the step index before the
         step), its velocity-noise pair and, for followers, its (L, Psi)-noise pair (``STREAM_NOISE`` at
-        the step index after it). The same draws as when each stage drew its own, in independent
-        short loops: the ``log``/``sqrt`` latencies of the Box-Muller pairs overlap."""
+        the step index after it): normals ``2j, 2j + 1`` of the disturbance stream and ``4j .. 4j + 3``
+        of the noise stream, as ``rng.normal`` numbers them."""
         N = work.shape[1]
         if stepping and sc[S.DIST_ON] != 0.0:
             dbase = stream_base(keys[e], np.uint64(steps[e]), _STREAM_DISTURBANCE)
             for j in range(N):
-                z0, z1 = _normals(dbase, j)
-                work[e, j, W.Z], work[e, j, W.Z + 1] = z0, z1
+                work[e, j, W.Z] = _normal(dbase, 2 * j)
+                work[e, j, W.Z + 1] = _normal(dbase, 2 * j + 1)
         if sc[S.NOISE_ON] != 0.0:
             nbase = stream_base(keys[e], np.uint64(steps[e] + 1 if stepping else steps[e]), _STREAM_NOISE)
             for j in range(N):
-                z0, z1 = _normals(nbase, 2 * j)
-                work[e, j, W.Z + 2], work[e, j, W.Z + 3] = z0, z1
+                work[e, j, W.Z + 2] = _normal(nbase, 4 * j)
+                work[e, j, W.Z + 3] = _normal(nbase, 4 * j + 1)
             pe = _row(P, e)
             for j in range(N):
                 if P[pe, j, PP.ROOT] == 0.0:
-                    z2, z3 = _normals(nbase, 2 * j + 1)
-                    work[e, j, W.Z + 4], work[e, j, W.Z + 5] = z2, z3
+                    work[e, j, W.Z + 4] = _normal(nbase, 4 * j + 2)
+                    work[e, j, W.Z + 5] = _normal(nbase, 4 * j + 3)
 
     # ------------------------------------------------------------------
     # Stage 1: plant and reference over the substeps of one control sample
@@ -450,6 +450,7 @@ if HAVE_NUMBA:
             tau0, tau1 = a0, a1
             iv, iw = pi_int[e, j, 0], pi_int[e, j, 1]
             root = P[pe, j, PP.ROOT] != 0.0
+            sn, cs = math.sin(th), math.cos(th)
             for k in range(0 if _ABLATE & ABLATE_DYNAMICS else n_sub):
                 if velmode:
                     if torque_inner:
@@ -462,8 +463,10 @@ if HAVE_NUMBA:
                 else:
                     sat = sat or abs(tau0) >= tau_max or abs(tau1) >= tau_max
                 tb0, tb1 = body_inputs(tau0, tau1, R, r)
-                x, y, th, v, w = rk4_plant(x, y, th, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1, mu2, mu3, mu4, dt)
+                x, y, th, v, w, sn, cs = rk4_plant_heading(x, y, th, sn, cs, v, w, tb0, tb1, td0, td1, m, m22, a, d, mu1,
+                                                           mu2, mu3, mu4, dt)
             q[e, j, 0], q[e, j, 1], q[e, j, 2] = x, y, th
+            work[e, j, W.COS], work[e, j, W.SIN] = cs, sn  # the sensing's (_measure_env)
             vel[e, j, 0], vel[e, j, 1] = v, w
             pi_int[e, j, 0], pi_int[e, j, 1] = iv, iw
             last_tau[e, j, 0], last_tau[e, j, 1] = tau0, tau1
@@ -612,8 +615,10 @@ if HAVE_NUMBA:
                 work[e, j, W.EDGE_V + 1] = work[e, rk, W.CY] - py
 
     @_stage
-    def _measure_env(e, q, vel, keys, steps, work, sc):
-        """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities."""
+    def _measure_env(e, stepped, q, vel, keys, steps, work, sc):
+        """Pass 1 over the robots of ``e``: headings, disc centres, noisy velocities. After a step
+        (``stepped``) the heading's cos and sin are the plant's (:func:`.dynamics.rk4_plant_heading`),
+        already in ``work``; after a reset they are computed here."""
         N = q.shape[1]
         bo = sc[S.BODY_OFF]
         noise = sc[S.NOISE_ON] != 0.0
@@ -621,8 +626,11 @@ if HAVE_NUMBA:
         nv = sc[S.NV]
         for j in range(N):
             th = q[e, j, 2]
-            c, s = math.cos(th), math.sin(th)
-            work[e, j, W.COS], work[e, j, W.SIN] = c, s
+            if stepped:
+                c, s = work[e, j, W.COS], work[e, j, W.SIN]
+            else:
+                c, s = math.cos(th), math.sin(th)
+                work[e, j, W.COS], work[e, j, W.SIN] = c, s
             work[e, j, W.CX], work[e, j, W.CY] = point_behind(q[e, j, 0], q[e, j, 1], c, s, bo)
             work[e, j, W.THETA] = th
             work[e, j, W.THW] = wrap_angle(th)
@@ -652,6 +660,18 @@ if HAVE_NUMBA:
         run_w = False
         run_e = False
         rows_ok = True
+        if not (_ABLATE & ABLATE_OBSERVATION):
+            # the geometry first, in short loops of independent iterations: the latencies of the
+            # square roots, divisions and atan2 polynomials of several robots overlap
+            for j in range(N):
+                pj = parent[j]
+                L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
+                                                   work[e, pj, W.COS], work[e, pj, W.SIN], P[pe, pj, PP.D])
+                work[e, j, W.SEP], work[e, j, W.BRG] = L, psi
+            for j in range(N):
+                work[e, j, W.SENSED], work[e, j, W.SENSED + 1] = sensed_reading(
+                    work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1], work[e, j, W.THETA],
+                    sc[S.RANGE], sc[S.MIN_DIST])
         for j in range(N):
             root = P[pe, j, PP.ROOT] != 0.0
             pj = parent[j]
@@ -659,12 +679,10 @@ if HAVE_NUMBA:
             s_j, ang = 0.0, 0.0
             if not (_ABLATE & ABLATE_OBSERVATION):
                 if not root:  # true separation / bearing, eqs. (5)-(6)
-                    L, psi = leader_separation_bearing(q[e, j, 0], q[e, j, 1], q[e, pj, 0], q[e, pj, 1], q[e, pj, 2],
-                                                       work[e, pj, W.COS], work[e, pj, W.SIN], P[pe, pj, PP.D])
+                    L, psi = work[e, j, W.SEP], work[e, j, W.BRG]
                     sep_err = P[pe, j, PP.SEP] - L
                     brg_err = wrap_angle(P[pe, j, PP.BRG] - psi)
-                s_j, ang = sensed_reading(work[e, j, W.EDGE], work[e, j, W.EDGE_V], work[e, j, W.EDGE_V + 1],
-                                          work[e, j, W.THETA], sc[S.RANGE], sc[S.MIN_DIST])
+                s_j, ang = work[e, j, W.SENSED], work[e, j, W.SENSED + 1]
             clr_obs, clr_rob = work[e, j, W.CLR_OBS], work[e, j, W.CLR_ROB]
             coll = min(clr_obs, clr_rob) <= 0.0
             L_m, psi_m = L, psi
@@ -708,12 +726,13 @@ if HAVE_NUMBA:
         return any_coll, finite, run_v, run_w, run_e, rows_ok
 
     @_stage
-    def _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir, walls):
+    def _sense_env(e, stepped, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc, circ, ppts, pcum, pdir,
+                   walls):
         """Measurements of environment ``e`` after its state update: headings, disc centres, noisy velocities,
         the leader's error (32), obstacle and robot edges. Returns ``(noise stream base, e_i)``."""
         if _ABLATE & ABLATE_SENSING:
             return stream_base(keys[e], np.uint64(steps[e]), _STREAM_NOISE), 0.0, 0.0, 0.0
-        nbase = _measure_env(e, q, vel, keys, steps, work, sc)
+        nbase = _measure_env(e, stepped, q, vel, keys, steps, work, sc)
         re0, re1, re2 = reference_error(ref[e, 0], ref[e, 1], ref[e, 2], q[e, 0, 0], q[e, 0, 1], q[e, 0, 2],
                                         work[e, 0, W.COS], work[e, 0, W.SIN], P[_row(P, e), 0, PP.D])
         _circles_env(e, t[e], circ, ppts, pcum, pdir, cwork)
@@ -775,8 +794,8 @@ if HAVE_NUMBA:
                     _plant_env(e, actions, q, vel, steps, last_tau, pi_int, inner, keys, sat_steps, work, br, P, sc)
                     _reference_env(e, ref, t, ev, turns, sc)
                     steps[e] += 1
-                nbase, re0, re1, re2 = _sense_env(e, q, vel, ref, t, steps, keys, order, axis, work, cwork, P, sc,
-                                                  circ, ppts, pcum, pdir, walls)
+                nbase, re0, re1, re2 = _sense_env(e, mode == 0, q, vel, ref, t, steps, keys, order, axis, work, cwork,
+                                                  P, sc, circ, ppts, pcum, pdir, walls)
                 tests = _outputs_env(e, nbase, re0, re1, re2, q, vel, t, ev, turns, work, P, parent, sc, obs, reward,
                                      fr, br, pose, velo, tauo)
                 _finish_env(e, active, tests, re0, re1, re2, t, steps, done, div_at, sc, obs, reward, tarr, referr, be,
@@ -809,7 +828,7 @@ if HAVE_NUMBA:
 
 
 #: the compiled functions of this module that the kernel calls (rebuilt by :func:`ablated_serial_kernel`)
-_KERNEL_FUNCTIONS = ("_normals", "_row", "_draw_env", "_turn_rate", "_torque_inner", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
+_KERNEL_FUNCTIONS = ("_normal", "_row", "_draw_env", "_turn_rate", "_torque_inner", "_plant_env", "_reference_env", "_circles_env", "_sweep_order_env",
                      "_obstacle_edges_env", "_robot_edges_env", "_measure_env", "_outputs_env", "_sense_env",
                      "_finish_env", "_kernel_serial")
 
