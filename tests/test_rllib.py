@@ -56,16 +56,30 @@ def test_registered_env_is_the_parallel_env_of_the_followers():
     ref.close()
 
 
-def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
+def _run(tmp_path, *extra):
     args = train_rllib.build_parser().parse_args([
-        "--iterations", "1", "--env-runners", "1", "--train-batch", "200", "--minibatch", "100", "--epochs", "1",
+        "--iterations", "1", "--train-batch", "200", "--minibatch", "100", "--epochs", "1",
         "--max-cycles", "40", "--eval-seeds", "1000-1001", "--eval-max-cycles", "30", "--out", str(tmp_path / "m"),
-        "--quiet"])
-    out = train_rllib.train(args, command="pytest")
+        "--quiet", *extra])
+    return train_rllib.train(args, command="pytest")
+
+
+def _module_of(tmp_path):
+    from ray.rllib.core.rl_module.rl_module import RLModule
+
+    return RLModule.from_checkpoint(str(tmp_path / "m" / "work" / "checkpoint" / "learner_group" / "learner"
+                                        / "rl_module" / train_rllib.POLICY_ID))
+
+
+def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
+    """Raw observations, no normaliser, RLlib's own log-std start, one env runner as a Ray worker."""
+    out = _run(tmp_path, "--env-runners", "1", "--envs-per-runner", "1", "--observation", "raw",
+               "--no-normalize-obs", "--alive-bonus", "0")
     assert len(out["history"]) == 1 and out["history"][0]["agent_steps"] >= 200 * 5
     meta = learned.read_meta(tmp_path / "m")
     assert meta.kind == "rllib" and meta.algorithm == "ppo" and meta.agents == ("F1", "F2", "F3", "F4", "F5")
-    assert meta.action_mode == "velocity" and meta.observation_dim == 24
+    assert meta.action_mode == "velocity" and meta.observation_dim == 24 and meta.network.normalizer is None
+    assert meta.extra["train_cpu_time_s"] > 0 and meta.extra["train_seed"] == 0
     # weights only in the folder; RLlib's checkpoint (pickles) in the work directory
     assert meta.network is not None and meta.shared_policy and not (tmp_path / "m" / "checkpoint").exists()
     assert learned.pickled_files(str(tmp_path / "m"), meta) == []
@@ -85,10 +99,7 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
         sp = env.action_space(a)
         assert np.all(a1[a] >= sp.low) and np.all(a1[a] <= sp.high)
     # the rebuilt network acts exactly as RLlib's own RLModule from the checkpoint
-    from ray.rllib.core.rl_module.rl_module import RLModule
-
-    module = RLModule.from_checkpoint(str(tmp_path / "m" / "work" / "checkpoint" / "learner_group" / "learner"
-                                          / "rl_module" / train_rllib.POLICY_ID))
+    module = _module_of(tmp_path)
     sp = env.action_space("F1")
     theirs = learned._rllib_predict(learned._rllib_module_mean(module), sp.low.astype(np.float64),
                                     sp.high.astype(np.float64), True, False)
@@ -100,6 +111,57 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
     again = rfe.evaluate(learned.load_policy(tmp_path / "m"), "rl_followers", "1000-1001", max_cycles=30,
                          keep_histories=False)
     assert again.per_follower == res.per_follower
+    env.close()
+
+
+def test_features_normaliser_and_log_std_reach_the_model_folder(ray_local, tmp_path):
+    """The defaults (features, shared observation normaliser, log-std -1, alive bonus, envs in the driver):
+    the folder's network with meta.json's normaliser is RLlib's module on RLlib's normalised input."""
+    from rise_formation_env.learning.features import FEATURE_DIM, FeatureTransform
+
+    out = _run(tmp_path, "--log-std-init", "-1.5")
+    meta = learned.read_meta(tmp_path / "m")
+    assert meta.observation == "features" and meta.observation_dim == FEATURE_DIM
+    assert [f for f, _ in meta.network.input_layout][:2] == ["formation_error", "separation_error"]
+    norm = meta.network.normalizer
+    assert norm is not None and norm["clip"] == 10.0
+    # the statistics are those of every follower's features pooled: the desired slot's sin Psi_d
+    # differs between the followers, so its pooled variance is > 0 (a per-agent filter would make it 0)
+    columns = [f for f, n in meta.network.input_layout for _ in range(n)]
+    sin_psi_d = columns.index("desired") + 1
+    assert norm["var"][sin_psi_d] > 0.1
+    assert meta.extra["obs_normalizer_count"] >= 200 * 5
+    assert meta.extra["alive_bonus"] == 1.0 and meta.extra["reward_scale"] == 0.1
+    assert meta.extra["log_std_init"] == -1.5
+    module = _module_of(tmp_path)
+    env = rfe.parallel_env("rl_followers", max_cycles=30)
+    raw = np.random.default_rng(1).normal(scale=2.0, size=(32, 24))
+    feats = FeatureTransform.for_env(env)(raw)
+    z = np.clip((feats - np.asarray(norm["mean"])) / np.sqrt(np.asarray(norm["var"]) + norm["epsilon"]), -10, 10)
+    sp = env.action_space("F1")
+    theirs = learned._rllib_predict(learned._rllib_module_mean(module), sp.low.astype(np.float64),
+                                    sp.high.astype(np.float64), True, False)
+    pol = learned.load_policy(tmp_path / "m")(env)
+    np.testing.assert_allclose(pol._predict(raw), theirs(z.astype(np.float32)).astype(np.float32), rtol=1e-5,
+                               atol=1e-6)
+    # one iteration of SGD moves the log-std head little from its start (state-independent at -1.5)
+    import torch
+
+    with torch.no_grad():
+        logits = module.forward_inference({"obs": torch.from_numpy(z.astype(np.float32))})["action_dist_inputs"]
+    assert np.allclose(logits[:, 2:].numpy(), -1.5, atol=0.05)
+    # the training reward: the env creator's wrapper gives scale * (the env's reward + bonus)
+    plain = train_rllib.make_env({"overrides": {"max_cycles": 5}})
+    bonus = train_rllib.make_env({"overrides": {"max_cycles": 5}, "alive_bonus": 1.0, "reward_scale": 0.5,
+                                  "observation": "features"})
+    plain.reset(seed=3)
+    o, _ = bonus.reset(seed=3)
+    assert o["F1"].shape == (FEATURE_DIM,)
+    acts = {a: np.zeros(2, np.float32) for a in plain.possible_agents}
+    r0, r1 = plain.step(acts)[1], bonus.step(acts)[1]
+    assert all(r1[a] == pytest.approx(0.5 * (r0[a] + 1.0)) for a in r0)
+    with pytest.raises(ValueError, match="reward_scale"):
+        train_rllib.make_env({"reward_scale": 0.0})
     env.close()
 
 
