@@ -38,7 +38,7 @@ evaluated with the same ``rise_formation_env.evaluate`` and metrics as the refer
 (``rise_formation_env.learning.model_folders.load_policy(OUT)``: the RLModule's
 deterministic action, mapped to the action bounds as RLlib's env runners map it)::
 
-    python baselines/train_rllib.py --iterations 120 --lr-decay --out runs/rllib
+    python baselines/train_rllib.py --iterations 130 --lr-decay --out runs/rllib_ppo  # the shipped rllib_ppo
     python baselines/train_rllib.py --iterations 200 --env-runners 8 --address auto --out runs/rllib  # cluster
 
 Needs the ``ray`` extra (``pip install "rise-formation-env[ray]"``, torch installed first).
