@@ -207,6 +207,15 @@ def _shared_normalizer_class() -> type:
             return {"mean": mean.copy(), "var": m2 / max(n, 1.0), "clip": self.clip, "epsilon": self.epsilon,
                     "count": n}
 
+        def update(self, x: Any) -> None:
+            """Add the rows of ``x`` ``(N, F)`` to the statistics (and to this runner's delta)."""
+            x = np.asarray(x, np.float64)
+            self._ensure(x.shape[-1])
+            m = x.mean(axis=0)
+            part = (float(len(x)), m, ((x - m) ** 2).sum(axis=0))
+            self._total = combine(self._total, part)
+            self._delta = combine(self._delta, part)
+
         def normalize(self, x: Any) -> Any:
             n, mean, m2 = self._total
             return np.clip((x - mean) / np.sqrt(m2 / max(n, 1.0) + self.epsilon), -self.clip, self.clip)
@@ -218,12 +227,9 @@ def _shared_normalizer_class() -> type:
                 return batch
             obs = [np.asarray(e.get_observations(indices=-1), np.float64) for e in eps]
             x = np.stack(obs)
-            self._ensure(x.shape[-1])
             if self.update_stats:
-                m = x.mean(axis=0)
-                part = (float(len(x)), m, ((x - m) ** 2).sum(axis=0))
-                self._total = combine(self._total, part)
-                self._delta = combine(self._delta, part)
+                self.update(x)
+            self._ensure(x.shape[-1])
             y = self.normalize(x)
             for e, row, o in zip(eps, y, obs):
                 e.set_observations(at_indices=-1, new_data=row.astype(o.dtype))

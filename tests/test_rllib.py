@@ -165,6 +165,34 @@ def test_features_normaliser_and_log_std_reach_the_model_folder(ray_local, tmp_p
     env.close()
 
 
+def test_shared_normaliser_merges_env_runners_without_double_counting():
+    """Two env runners' statistics merged by the driver equal the pooled moments of all their rows;
+    after the broadcast a second merge adds only what is new."""
+    cls = train_rllib._shared_normalizer_class()
+    rng = np.random.default_rng(0)
+    xa, xb, xc = rng.normal(1.0, 2.0, (50, 3)), rng.normal(-1.0, 0.5, (30, 3)), rng.normal(0.0, 1.0, (20, 3))
+    driver, a, b = cls(), cls(), cls()
+    a.update(xa)
+    b.update(xb)
+    state = driver.merge_states([a.get_state(), b.get_state()])
+    for r in (a, b):
+        r.set_state(state)  # the broadcast: totals replaced, deltas cleared
+    st = driver.statistics()
+    both = np.concatenate([xa, xb])
+    assert st["count"] == 80
+    np.testing.assert_allclose(st["mean"], both.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(st["var"], both.var(axis=0), rtol=1e-12)
+    b.update(xc)
+    driver.merge_states([a.get_state(), b.get_state()])
+    every = np.concatenate([xa, xb, xc])
+    assert driver.statistics()["count"] == 100
+    np.testing.assert_allclose(driver.statistics()["var"], every.var(axis=0), rtol=1e-12)
+    # the formula of the model folder's normaliser (SB3's VecNormalize)
+    z = driver.normalize(every)
+    np.testing.assert_allclose(z, np.clip((every - every.mean(0)) / np.sqrt(every.var(0) + 1e-8), -10, 10),
+                               rtol=1e-10)
+
+
 def test_loading_an_rllib_folder_without_its_checkpoint_names_the_file(tmp_path):
     env = rfe.parallel_env("rl_followers", max_cycles=5)
     meta = learned.meta_for(env, name="x", kind="rllib", algorithm="ppo", scenario="rl_followers",
