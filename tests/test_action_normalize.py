@@ -207,9 +207,9 @@ def test_network_convention_read_from_meta():
             m = read_meta(os.path.join(MODELS, d))
             kinds[m.kind] = network_acts_normalized(m)
     # SB3/BC/residual: action_scale (the network acts in [-1, 1]); RLlib: normalize_actions;
-    # BenchMARL: the exported affine maps to the physical box
+    # BenchMARL: trained on the normalised action space (extra.action_normalized, affine loc 0, scale 1)
     assert kinds.get("sb3") is True and kinds.get("bc") is True and kinds.get("rllib") is True
-    assert kinds.get("benchmarl") is False
+    assert kinds.get("benchmarl") is True
 
 
 @pytest.mark.parametrize("model", ["ppo_scratch", "mappo", "rllib_ppo", "bc", "residual"])

@@ -9,9 +9,10 @@ Tasks                    ``FormationTask.RL_FOLLOWERS`` (the five followers of
                          ``rise_formation_env/envs/benchmarl_tasks/``
 Env                      :class:`~rise_formation_env.envs.torchrl_env.FormationTorchRLEnv`: BenchMARL's
                          ``num_envs`` formations in one batched env (no ``SerialEnv``)
-Group                    ``"agents"``; observation ``(A, 24)``, continuous actions ``(A, 2)``,
-                         ``state`` ``(5 N + 4,)`` for centralised critics (MAPPO, MASAC),
-                         numeric infos under ``("agents", "info")``
+Group                    ``"agents"``; observation ``(A, 24)`` (``observation: features``:
+                         ``(A, 27)``, optionally normalised), continuous actions ``(A, 2)``,
+                         ``state`` ``(5 N + 4,)`` for centralised critics (MAPPO, MASAC;
+                         ``state: false`` drops it), numeric infos under ``("agents", "info")``
 =======================  ===================================================================
 
 Use it as any BenchMARL task::
@@ -52,7 +53,7 @@ except ImportError as exc:  # pragma: no cover - exercised without the extra
     raise ImportError(f"rise_formation_env.envs.benchmarl_task needs benchmarl: {_EXTRA_HINT} ({exc})") from None
 
 from ..sim.config import ConfigError, load_scenario
-from .torchrl_env import GROUP, FormationTorchRLEnv
+from .torchrl_env import GROUP, FormationTorchRLEnv, ObservationRunningNorm
 
 __all__ = ["FormationTaskConfig", "FormationTaskClass", "FormationTask", "make_task", "task_names", "ENV_NAME"]
 
@@ -74,14 +75,39 @@ class FormationTaskConfig:
             BenchMARL's evaluation (a TorchRL ``RewardScaling(loc=alive_bonus)``
             transform), finite. The env's reward is ``-formation error - ...``, so
             without it ending an episode early by divergence pays; 0 disables it.
+        reward_scale: every agent's training reward is ``(reward + alive_bonus) * reward_scale``
+            (> 0; BenchMARL's PPO normalises no returns, so a scale that keeps returns O(10)
+            eases the critic's regression); 1 leaves it.
+        observation: ``"raw"`` (the env's 24 values per agent) or ``"features"``
+            (:func:`rise_formation_env.learning.features.formation_features`: 27
+            rotation-invariant values per agent, each O(1)).
+        normalize_observations: normalise each agent's observation with running
+            statistics shared by all agents (:class:`~rise_formation_env.envs.torchrl_env.ObservationRunningNorm`,
+            SB3's ``VecNormalize`` formula; the trainer stores the final statistics in
+            the model folder's ``network.normalizer``).
+        state: give centralised critics (MAPPO, MASAC) the global ``state``
+            ``(5 N + 4,)`` (raw poses and velocities); ``False``: no ``state``, so their
+            critics read every agent's (normalised) observation instead.
     """
 
     scenario: Any = "rl_followers"
     max_steps: int = 2000
     overrides: Mapping[str, Any] = field(default_factory=dict)
     alive_bonus: float = 1.0
+    reward_scale: float = 1.0
+    observation: str = "raw"
+    normalize_observations: bool = False
+    state: bool = True
 
     def __post_init__(self) -> None:
+        if self.observation not in ("raw", "features"):
+            raise ConfigError(f"observation: 'raw' or 'features', got {self.observation!r}")
+        if isinstance(self.reward_scale, bool) or not isinstance(self.reward_scale, (int, float)) \
+                or not math.isfinite(self.reward_scale) or self.reward_scale <= 0:
+            raise ConfigError(f"reward_scale: a finite number > 0, got {self.reward_scale!r}")
+        for name in ("normalize_observations", "state"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name}: true or false, got {getattr(self, name)!r}")
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ConfigError(f"max_steps: an integer >= 1, got {self.max_steps!r}")
         if isinstance(self.alive_bonus, bool) or not isinstance(self.alive_bonus, (int, float)) \
@@ -142,7 +168,7 @@ class FormationTaskClass(TaskClass):
         scenario = cfg.scenario_config()
 
         def make() -> EnvBase:
-            env = FormationTorchRLEnv(scenario, num_envs, device=device)
+            env = FormationTorchRLEnv(scenario, num_envs, device=device, observation=cfg.observation)
             if seed is not None:
                 env.set_seed(seed)
             return env
@@ -150,12 +176,17 @@ class FormationTaskClass(TaskClass):
         return make
 
     def get_env_transforms(self, env: EnvBase) -> list:
-        bonus = float(self.formation_config().alive_bonus)
-        if bonus == 0:
-            return []
-        from torchrl.envs import RewardScaling
+        cfg = self.formation_config()
+        out = []
+        if cfg.normalize_observations:
+            dim = env.full_observation_spec_unbatched[GROUP, "observation"].shape[-1]
+            out.append(ObservationRunningNorm(dim))
+        if cfg.alive_bonus != 0 or cfg.reward_scale != 1:
+            from torchrl.envs import RewardScaling
 
-        return [RewardScaling(loc=bonus, scale=1.0, in_keys=[(GROUP, "reward")])]
+            s = float(cfg.reward_scale)
+            out.append(RewardScaling(loc=float(cfg.alive_bonus) * s, scale=s, in_keys=[(GROUP, "reward")]))
+        return out
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -185,6 +216,8 @@ class FormationTaskClass(TaskClass):
         return spec
 
     def state_spec(self, env: EnvBase) -> Composite | None:
+        if not self.formation_config().state:
+            return None
         return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
 
     def action_spec(self, env: EnvBase) -> Composite:

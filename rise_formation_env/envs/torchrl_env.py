@@ -43,13 +43,14 @@ try:
     from tensordict import TensorDict, TensorDictBase
     from torchrl.data import Bounded, Categorical, Composite, Unbounded
     from torchrl.envs import EnvBase
+    from torchrl.envs.transforms import Transform
 except ImportError as exc:  # pragma: no cover - exercised without the extra
     raise ImportError(f"rise_formation_env.envs.torchrl_env needs torchrl and tensordict: {_EXTRA_HINT} ({exc})") from None
 
 from .numeric_infos import INFO_DTYPES
 from .vector import AGENT_INFO_KEYS, ENV_INFO_KEYS, FormationVectorEnv
 
-__all__ = ["FormationTorchRLEnv", "make", "pettingzoo_wrapper", "GROUP"]
+__all__ = ["FormationTorchRLEnv", "ObservationRunningNorm", "make", "pettingzoo_wrapper", "GROUP"]
 
 #: Name of the one agent group.
 GROUP = "agents"
@@ -66,6 +67,9 @@ class FormationTorchRLEnv(EnvBase):
             default, what torch models take; ``torch.float64`` for exact comparisons).
         backend: ``"numba"``/``"numpy"``/``None``, as for ``vector.make``.
         device: torch device of the returned tensors (the simulation runs on the CPU).
+        observation: ``"raw"`` (default: the env's ``(E, A, 24)`` observation) or ``"features"``
+            (:func:`rise_formation_env.learning.features.formation_features` of it, ``(E, A, 27)``:
+            rotation-invariant, O(1)-scaled; what a model folder with ``"observation": "features"`` reads).
         **overrides: config overrides (``max_cycles``, ``noise``, dotted names...);
             ``info_mode`` is always ``"numeric"``.
     """
@@ -73,7 +77,10 @@ class FormationTorchRLEnv(EnvBase):
     batch_locked = True
 
     def __init__(self, scenario: Any = "rl_followers", num_envs: int = 1, *, dtype: torch.dtype = torch.float32,
-                 backend: str | None = None, device: Any = "cpu", **overrides: Any):
+                 backend: str | None = None, device: Any = "cpu", observation: str = "raw",
+                 **overrides: Any):
+        if observation not in ("raw", "features"):
+            raise ValueError(f"observation: 'raw' or 'features', got {observation!r}")
         if overrides.get("info_mode", "numeric") != "numeric":
             raise ValueError(f"info_mode: the TorchRL env reads numeric infos only, got {overrides['info_mode']!r}")
         overrides["info_mode"] = "numeric"
@@ -87,6 +94,14 @@ class FormationTorchRLEnv(EnvBase):
         self.config = self.venv.config
         self._dtype = dtype
         self._ever_reset = False
+        self.observation = observation
+        self._features = None
+        obs_dim = self.venv.single_observation_space.shape[0]
+        if observation == "features":
+            from ..learning.features import FEATURE_DIM, FeatureTransform
+
+            self._features = FeatureTransform.for_env(self.venv)
+            obs_dim = FEATURE_DIM
         dev = self.device
         info = {}
         for k in AGENT_INFO_KEYS + ENV_INFO_KEYS:
@@ -95,7 +110,7 @@ class FormationTorchRLEnv(EnvBase):
         self.full_observation_spec = Composite(
             {
                 GROUP: Composite(
-                    {"observation": Unbounded(shape=(E, A, self.venv.single_observation_space.shape[0]), dtype=dtype,
+                    {"observation": Unbounded(shape=(E, A, obs_dim), dtype=dtype,
                                               device=dev),
                      "info": Composite(info, shape=(E, A), device=dev)},
                     shape=(E, A), device=dev),
@@ -129,6 +144,8 @@ class FormationTorchRLEnv(EnvBase):
             if k in ENV_INFO_KEYS:
                 v = np.broadcast_to(v[:, None], (E, A))
             info[k] = self._tensor(v, self._dtype if INFO_DTYPES[k].kind == "f" else torch.int8)
+        if self._features is not None:
+            obs = self._features(obs)
         return TensorDict({"observation": self._tensor(obs, self._dtype),
                            "info": TensorDict(info, batch_size=(E, A), device=self.device)},
                           batch_size=(E, A), device=self.device)
@@ -164,6 +181,90 @@ class FormationTorchRLEnv(EnvBase):
         # as TorchRL's PettingZooWrapper: a seeded reset now, formation k gets seed + k
         self.venv.reset(seed=seed)
         self._ever_reset = True
+
+
+class ObservationRunningNorm(Transform):
+    """Observation normalisation with running statistics, as SB3's ``VecNormalize`` does it.
+
+    ``x -> clip((x - mean) / sqrt(var + epsilon), -clip, clip)`` on ``in_key``
+    ``(..., F)``, one ``(F,)`` mean and variance shared by every leading index
+    (formations, agents: a parameter-shared policy sees one input scale). While
+    not :meth:`freeze`-d, each observation the env returns (reset and step)
+    first updates the statistics (Chan et al.'s parallel mean/variance update,
+    in ``float64``; a partial reset counts only the formations it resets).
+    :meth:`stats` gives them in the form of a model folder's
+    ``network.normalizer`` (:class:`rise_formation_env.learning.networks.NetworkSpec`),
+    which :class:`rise_formation_env.learning.model_folders.ObservationNormalizer`
+    applies with the same formula at evaluation.
+
+    Args:
+        dim: ``F``, the last axis of the observation.
+        in_key: the normalised key (default ``("agents", "observation")``).
+        clip: bound of the normalised value, > 0 (SB3's default 10).
+        epsilon: added to the variance, >= 0 (SB3's default 1e-8).
+    """
+
+    def __init__(self, dim: int, in_key: Any = (GROUP, "observation"), clip: float = 10.0, epsilon: float = 1e-8):
+        if not (clip > 0) or not (epsilon >= 0):
+            raise ValueError(f"ObservationRunningNorm: clip > 0 and epsilon >= 0, got clip={clip!r}, "
+                             f"epsilon={epsilon!r}")
+        super().__init__(in_keys=[in_key], out_keys=[in_key])
+        self.clip, self.epsilon, self.frozen = float(clip), float(epsilon), False
+        self.register_buffer("mean", torch.zeros(int(dim), dtype=torch.float64))
+        self.register_buffer("var", torch.ones(int(dim), dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))  # SB3's RunningMeanStd start
+
+    def freeze(self) -> "ObservationRunningNorm":
+        """Stop updating the statistics (normalisation continues)."""
+        self.frozen = True
+        return self
+
+    def unfreeze(self) -> "ObservationRunningNorm":
+        self.frozen = False
+        return self
+
+    def update(self, x: torch.Tensor) -> None:
+        """Fold ``x`` ``(..., F)`` into the running mean and variance."""
+        x = x.detach().reshape(-1, self.mean.shape[0]).to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean, b_var = x.mean(0), x.var(0, unbiased=False)
+        tot = self.count + n
+        delta = b_mean - self.mean
+        m2 = self.var * self.count + b_var * n + delta.square() * self.count * n / tot
+        self.mean.copy_(self.mean + delta * n / tot)
+        self.var.copy_(m2 / tot)
+        self.count.copy_(tot)
+
+    def _normalise(self, x: torch.Tensor) -> torch.Tensor:
+        y = (x.to(torch.float64) - self.mean) / torch.sqrt(self.var + self.epsilon)
+        return y.clamp(-self.clip, self.clip).to(x.dtype)
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._normalise(obs)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        key = self.in_keys[0]
+        x = next_tensordict.get(key)
+        if not self.frozen:
+            self.update(x)
+        next_tensordict.set(key, self._normalise(x))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        key = self.in_keys[0]
+        x = tensordict_reset.get(key)
+        if not self.frozen:
+            mask = None if tensordict is None else tensordict.get("_reset", None)
+            self.update(x if mask is None else x[mask.reshape(-1).to(torch.bool)])
+        tensordict_reset.set(key, self._normalise(x))
+        return tensordict_reset
+
+    def stats(self) -> dict:
+        """``{"mean": [F], "var": [F], "clip", "epsilon"}``: a model folder's ``network.normalizer``."""
+        return {"mean": [float(v) for v in self.mean], "var": [float(v) for v in self.var],
+                "clip": self.clip, "epsilon": self.epsilon}
 
 
 def make(scenario: Any = "rl_followers", num_envs: int = 1, **kwargs: Any) -> FormationTorchRLEnv:
