@@ -79,6 +79,12 @@ class BenchMARLTrainConfig:
         entropy_coef, clip_epsilon: PPO's (on-policy); normalize_advantage: PPO's advantages
             standardised per minibatch (as SB3's PPO does; BenchMARL's default off).
         max_grad_norm: gradient-norm clip of every optimiser step (BenchMARL's default 5; SB3's 0.5).
+        actor_head_gain: scale the actor's initial output layer by this (weights times it, bias 0), so that
+            every observation starts at the mean action 0 and the standard deviation ``std_init``, as SB3's
+            orthogonal initialisation with gain 0.01 does (``None``: PyTorch's default initialisation).
+        share_critic: one critic network for all agents (BenchMARL's ``share_param_critic``). MAPPO's
+            centralised critic then gives every agent the same value although each follower's reward is its
+            own; ``False``: one centralised critic per agent.
         reward_scale: the task's (training reward ``(reward + alive_bonus) * reward_scale``; ``None``: the
             task's, 1); the returns in ``progress.csv`` are unscaled.
         observation: ``raw`` or ``features``; ``normalize_observations``: running statistics;
@@ -107,6 +113,8 @@ class BenchMARLTrainConfig:
     clip_epsilon: float = 0.2
     normalize_advantage: bool = False
     max_grad_norm: float = 5.0
+    actor_head_gain: float | None = None
+    share_critic: bool = True
     reward_scale: float | None = None
     observation: str | None = None
     normalize_observations: bool | None = None
@@ -133,7 +141,10 @@ class BenchMARLTrainConfig:
             raise ValueError(f"lr_schedule: 'constant' or 'linear', got {self.lr_schedule!r}")
         if self.activation not in ("tanh", "relu"):
             raise ValueError(f"activation: 'tanh' or 'relu', got {self.activation!r}")
-        for name in ("normalize_advantage",):
+        if self.actor_head_gain is not None and (isinstance(self.actor_head_gain, bool) or not isinstance(
+                self.actor_head_gain, (int, float)) or not self.actor_head_gain > 0):
+            raise ValueError(f"actor_head_gain: a number > 0 or null, got {self.actor_head_gain!r}")
+        for name in ("normalize_advantage", "share_critic"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: true or false, got {getattr(self, name)!r}")
         for name, lo, hi in (("max_grad_norm", 0.0, None), ("lr", 0.0, None), ("gamma", 0.0, 1.0), ("lmbda", 0.0, 1.0), ("std_init", 0.01, None),
@@ -179,6 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--normalize-advantage", default=None, action=argparse.BooleanOptionalAction,
                    help="standardise PPO's advantages per minibatch (default off)")
     p.add_argument("--max-grad-norm", type=float, default=None, help="gradient-norm clip (default 5)")
+    p.add_argument("--actor-head-gain", type=float, default=None, help="initial output-layer scale (default: none)")
+    p.add_argument("--share-critic", default=None, action=argparse.BooleanOptionalAction,
+                   help="one critic for all agents (default on)")
     p.add_argument("--reward-scale", type=float, default=None, help="training reward scale (default: the task's, 1)")
     p.add_argument("--observation", default=None, choices=("raw", "features"), help="default: the task's (raw)")
     p.add_argument("--normalize-observations", default=None, action=argparse.BooleanOptionalAction,
@@ -242,6 +256,7 @@ def _algorithm_config(c: BenchMARLTrainConfig):
 
     algo = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig}[c.algorithm].get_from_yaml()
     algo.scale_mapping = f"biased_softplus_{float(c.std_init)}"
+    algo.share_param_critic = c.share_critic
     if c.on_policy:
         algo.lmbda = c.lmbda
         algo.entropy_coef = c.entropy_coef
@@ -268,8 +283,9 @@ except ImportError:  # pragma: no cover - main() names the extra
 class TrainingLog(_Callback):
     """Per collected batch: a row of the training curve; with ``lr_schedule: linear`` the decayed rate."""
 
-    def __init__(self, c: BenchMARLTrainConfig, n_agents: int, reward_scale: float = 1.0):
+    def __init__(self, c: BenchMARLTrainConfig, n_agents: int, reward_scale: float = 1.0, path: str | None = None):
         super().__init__()
+        self.path = path  # progress.csv rewritten after every batch (a run can be watched)
         self.c, self.n_agents, self.rows, self.reward_scale = c, n_agents, [], float(reward_scale)
         self.t0 = self.cpu0 = None
         self.steps = None  # per formation: steps of the running episode
@@ -322,7 +338,22 @@ class TrainingLog(_Callback):
             "formation/abs_separation_error": sep,
             "train/learning_rate": lr,
         })
+        if self.path is not None:
+            write_progress(os.path.dirname(self.path), self.rows)
 
+
+
+def scale_actor_head(actor, gain: float) -> None:
+    """Multiply the initial weights of the actor's output layer by ``gain`` and zero its bias (in place:
+    the collector's policy is the same module)."""
+    import torch
+    from torchrl.modules.models.multiagent import MultiAgentMLP
+
+    mlp = next(m for m in actor.modules() if isinstance(m, MultiAgentMLP))
+    last = max(k for k, m in enumerate(mlp._empty_net) if isinstance(m, torch.nn.Linear))
+    with torch.no_grad():
+        mlp.params[str(last)]["weight"].mul_(gain)
+        mlp.params[str(last)]["bias"].zero_()
 
 
 def _find_normaliser(exp):
@@ -385,10 +416,13 @@ def main(argv: list[str] | None = None) -> dict:
     seeds = training_script.train_seed_range(c.seed, c.num_envs)
     probe = rfe.parallel_env(scenario)
     n_agents = len(probe.possible_agents)
-    log = TrainingLog(c, n_agents, task_cfg.reward_scale)
+    os.makedirs(out, exist_ok=True)
+    log = TrainingLog(c, n_agents, task_cfg.reward_scale, os.path.join(out, PROGRESS_FILE))
     load0 = os.getloadavg()
     exp = Experiment(task=task, algorithm_config=_algorithm_config(c), model_config=_model_config(c),
                      critic_model_config=_model_config(c), seed=seeds.start, config=cfg, callbacks=[log])
+    if c.actor_head_gain is not None:
+        scale_actor_head(exp.policy, c.actor_head_gain)
     if c.on_policy and c.normalize_advantage:
         for loss in exp.losses.values():
             loss.normalize_advantage = True  # torchrl's ClipPPOLoss option (BenchMARL builds it with False)

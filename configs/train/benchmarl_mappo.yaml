@@ -1,7 +1,10 @@
 # MAPPO (BenchMARL) on rl_followers with what made SB3's PPO learn (configs/train/ppo_features_lr_decay.yaml):
 # the rotation-invariant features, running observation normalisation, gamma 0.98, GAE 0.95, [64, 64] tanh,
 # initial action std 0.37 (SB3's log_std_init -1) in the normalised action space, linear learning-rate decay.
-# The centralised critic reads every follower's normalised features (state: false), not the raw poses.
+# The centralised critics read every follower's normalised features (state: false), not the raw poses, one
+# critic per follower (share_critic: false): each follower's reward is its own, and BenchMARL's shared
+# centralised critic gives all five the same value (with it, a first run collapsed after 0.35M agent-steps
+# and ended 0/5 complete).
 #   python baselines/train_benchmarl.py --config configs/train/benchmarl_mappo.yaml --out baselines/models/mappo
 algorithm: mappo
 task: rl_followers
@@ -25,3 +28,4 @@ seed: 0
 reward_scale: 0.1          # SB3 normalised rewards (VecNormalize); BenchMARL does not: a fixed scale instead
 normalize_advantage: true  # SB3's PPO standardises advantages per minibatch
 max_grad_norm: 0.5         # SB3's
+share_critic: false
