@@ -142,7 +142,8 @@ TRACKS: tuple[Track, ...] = (
                       tune_command=_tune_cmd("nn_rise", "stabilised_high_gain", "rl_followers", LAW10_SPACE, 100,
                                              "0-5", "tune_out/kinematic_pi")),
               *_KINEMATIC_BASELINES),
-        reference="law (10), paper gains", tuned_reference="law (10), tuned", targets=_KINEMATIC_TARGETS,
+        reference="law (10), paper gains", tuned_reference="law (10), tuned",
+        targets=_KINEMATIC_TARGETS + (TargetSpec("marl_mean", 1.5),),
         note=("Scenario `rl_followers`: the followers command `(v_c, ω_c)` every 20 ms and the env's PI loop "
               "tracks it at the 1 ms physics step. Every analytic controller returns the kinematic command of "
               "eq. (10) here (the torque laws are not used), so the analytic rows are law (10) at the paper's "
@@ -566,6 +567,27 @@ def _check_complete(kind: str, title: str):
     return check
 
 
+def _check_marl_mean(tr, rows, learned, base, name, spec):
+    """Every BenchMARL model (MAPPO, IPPO, MASAC): 5/5 complete, mean separation over the followers within
+    ``ratio`` of the track's paper-gain reference row (not the tuned one)."""
+    paper = _by_label(rows, tr.reference)
+    got = [r for r in learned if r["kind"] == "benchmarl"]
+    what = f"5/5 complete, mean separation <= {spec.ratio:g}x `{tr.reference}`"
+    if not got:
+        return [(f"BenchMARL: {what}", False, "no BenchMARL model is shipped for this track")]
+    if paper is None:
+        return [(f"BenchMARL `{r['label']}`: {what}", None, "not evaluated: no reference row") for r in got]
+    out = []
+    for r in got:
+        n, m = len(r["seeds"]), _mean_sep(r)
+        ratio = _ratio(m, _mean_sep(paper))
+        ok = _completed(r) == n and ratio is not None and ratio <= spec.ratio
+        ev = (f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs "
+              f"{mean_std_text(_mean_sep(paper))} m = {'—' if ratio is None else f'{ratio:.3f}x'}")
+        out.append((f"BenchMARL `{r['label']}` ({r['meta']['algorithm']}): {what}", ok, ev))
+    return out
+
+
 def _check_best_both(tr, rows, learned, base, name, spec):
     """The best learned policy (least mean separation + bearing among the complete ones) within ``ratio``
     of ``base`` on the mean separation AND the mean bearing error, 5/5 complete."""
@@ -599,6 +621,7 @@ TARGET_CHECKS: dict[str, Callable[..., list[tuple[str, bool | None, str]]]] = {
     "bc_complete": _check_complete("bc", "behaviour-cloned"),
     "scratch_complete": _check_complete("sb3", "from-scratch"),
     "best_both": _check_best_both,
+    "marl_mean": _check_marl_mean,
 }
 
 

@@ -9,7 +9,7 @@ noise); the leaderboard scores the deterministic policy of the final model.
 Usage::
 
     python baselines/plot_benchmarl_curves.py --out docs/figures/benchmarl_curves.png \\
-        baselines/models/mappo baselines/models/ippo runs/benchmarl/masac
+        baselines/models/mappo baselines/models/ippo docs/figures/data/benchmarl_mappo_shared_critic.csv
 """
 
 from __future__ import annotations
@@ -21,8 +21,9 @@ import os
 
 
 def read_progress(folder: str) -> list[dict]:
-    """The rows of ``folder/progress.csv`` (``SystemExit`` naming the file if it is missing)."""
-    path = os.path.join(folder, "progress.csv")
+    """The rows of ``folder/progress.csv`` (or of ``folder`` itself, a ``.csv`` kept from a run that
+    was not shipped); ``SystemExit`` naming the file if it is missing."""
+    path = folder if folder.endswith(".csv") else os.path.join(folder, "progress.csv")
     if not os.path.isfile(path):
         raise SystemExit(f"plot_benchmarl_curves: {path}: missing (written by baselines/train_benchmarl.py)")
     with open(path, newline="", encoding="utf-8") as fh:
@@ -30,6 +31,8 @@ def read_progress(folder: str) -> list[dict]:
 
 
 def _label(folder: str) -> str:
+    if folder.endswith(".csv"):
+        return os.path.splitext(os.path.basename(folder))[0] + " (not shipped)"
     name = os.path.basename(os.path.normpath(folder))
     try:
         with open(os.path.join(folder, "meta.json"), encoding="utf-8") as fh:
@@ -74,7 +77,7 @@ def plot(folders: list[str], out: str, smooth: int = 5) -> str:
 
 def main(argv: list[str] | None = None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("folders", nargs="+", help="model folders with a progress.csv")
+    p.add_argument("folders", nargs="+", help="model folders with a progress.csv, or such .csv files")
     p.add_argument("--out", default="docs/figures/benchmarl_curves.png")
     p.add_argument("--smooth", type=int, default=5, help="moving average over this many batches (default 5)")
     args = p.parse_args(argv)

@@ -340,6 +340,25 @@ TUNED_FILE = {"scenario": "rl_followers", "best_params": {"k1": 3.0, "k3": 1.5},
               "budget": {"trials": 100, "seeds": 6, "episode_samples": 2000, "agents": 5, "agent_steps": 6000000}}
 
 
+def test_leaderboard_benchmarl_target_is_stated_against_the_paper_gain_row():
+    """MAPPO/IPPO/MASAC: 5/5 complete and mean separation <= 1.5x the paper-gain reference (not the tuned row)."""
+    from baselines import leaderboard as lb
+
+    tr = _lb_track(lb, (lb.TargetSpec("marl_mean", 1.5),))
+    paper = _lb_row("law (10), paper gains", "analytic", [0.2, 0.2, 0.4, 0.4, 0.4])            # mean 0.32
+    tuned = dict(_lb_row("law (10), tuned", "tuned", [0.1] * 5, tuned=TUNED_FILE), tuned_path="configs/tuned/x.json")
+    rows = [paper, tuned,
+            _lb_row("mappo", "benchmarl", [0.4, 0.4, 0.5, 0.5, 0.6], wall=60.0),                # 0.48 = 1.5x: met
+            _lb_row("ippo", "benchmarl", [0.4, 0.4, 0.5, 0.5, 0.61], wall=60.0),               # 1.506x: missed
+            _lb_row("masac", "benchmarl", [0.1] * 5, diverged=1, wall=60.0)]                   # 4/5: missed
+    got = {what: (ok, ev) for what, ok, ev in lb.targets(tr, rows)}
+    met = {k.split("`")[1]: v for k, v in got.items()}
+    assert met["mappo"][0] is True and "= 1.500x" in met["mappo"][1]
+    assert met["ippo"][0] is False and "= 1.506x" in met["ippo"][1]
+    assert met["masac"][0] is False and met["masac"][1].startswith("4/5 complete")
+    assert lb.targets(tr, [paper, tuned])[0][1] is False  # no BenchMARL model shipped: missed, said so
+
+
 def test_leaderboard_targets_are_computed_against_the_tuned_row():
     from baselines import leaderboard as lb
 
