@@ -135,6 +135,19 @@ def test_ippo_and_masac_train_on_the_task(tmp_path, algorithm):
     exp.run()
     assert exp.total_frames == 200
     assert any(not torch.equal(a, b) for a, b in zip(before, exp.policy.parameters()))  # the actor was trained
+    # the exported weights-only network computes the actor's deterministic action (what evaluation uses)
+    from tensordict import TensorDict
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from rise_formation_env.learning.benchmarl_policy import export_actor
+    from rise_formation_env.learning.networks import build_mlp, mlp_predict
+
+    spec, tensors = export_actor(exp.policy)
+    obs = torch.randn(7, 5, 24, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        want = exp.policy(TensorDict({("agents", "observation"): obs}, batch_size=[7])).get(("agents", "action"))
+    got = mlp_predict(spec, build_mlp(spec, tensors))(obs.reshape(-1, 24).numpy())
+    np.testing.assert_allclose(got, want.reshape(-1, 2).numpy(), atol=1e-6)
 
 
 def test_mappo_preset_features_normalised_end_to_end(tmp_path):

@@ -1,8 +1,9 @@
 # MASAC (BenchMARL) on rl_followers: the features observation (already O(1); no running normalisation, whose
 # drifting statistics would make the replay buffer's old observations stale), gamma 0.98, [64, 64] tanh,
 # initial action std 0.37 in the normalised action space; the centralised Q-critics read every follower's
-# features (state: false). 64 gradient steps of 256 frames (1280 agent samples) per 2048 collected frames.
-#   python baselines/train_benchmarl.py --config configs/train/benchmarl_masac.yaml --out runs/benchmarl/masac
+# features (state: false), one critic per follower (share_critic: false, as for MAPPO: each follower's reward
+# is its own). 64 gradient steps of 256 frames (1280 agent samples) per 2048 collected frames.
+#   python baselines/train_benchmarl.py --config configs/train/benchmarl_masac.yaml --out baselines/models/masac
 algorithm: masac
 task: rl_followers
 observation: features
@@ -20,3 +21,4 @@ activation: tanh
 std_init: 0.37
 alive_bonus: 1.0
 seed: 0
+share_critic: false
