@@ -26,6 +26,19 @@ def _check_controller(name, variant, params, field="params"):
 
 
 _register_controller_check(_check_controller)
+from .envs.observations import register_observation_transform as _register_observation_transform
+
+
+def _features_transform(config):
+    """``observation="features"`` of the batched faces: :func:`rise_formation_env.learning.features.formation_features`
+    (imported on first use; the environment layer does not import the learning layer)."""
+    from .learning.features import FEATURE_DIM, FeatureTransform
+
+    return FeatureTransform(config.robot.front_distance), FEATURE_DIM
+
+
+_register_observation_transform("features", _features_transform)
+
 from .sim.core import OBSERVATION_FIELDS, FormationCore, observation_layout
 from .envs.parallel_env import FormationParallelEnv, env, parallel_env, raw_env
 from .envs.numeric_infos import DIVERGENCE_CAUSES, divergence_cause

@@ -65,7 +65,7 @@ def test_tasks_yaml_specs_and_validation():
         make_task("rl_leaders")
     with pytest.raises(ConfigError, match="noisy"):
         make_task("rl_followers", overrides={"effects.noisy": False})
-    with pytest.raises(ConfigError, match="observation: 'raw' or 'features'"):
+    with pytest.raises(ConfigError, match=r"observation: one of \['raw', 'features'\], got 'pixels'"):
         make_task("rl_followers", observation="pixels")
     with pytest.raises(ConfigError, match="reward_scale: a finite number > 0"):
         make_task("rl_followers", reward_scale=0)

@@ -53,6 +53,7 @@ except ImportError as exc:  # pragma: no cover - exercised without the extra
     raise ImportError(f"rise_formation_env.envs.benchmarl_task needs benchmarl: {_EXTRA_HINT} ({exc})") from None
 
 from ..sim.config import ConfigError, load_scenario
+from .observations import observation_names
 from .torchrl_env import GROUP, FormationTorchRLEnv, ObservationRunningNorm
 
 __all__ = ["FormationTaskConfig", "FormationTaskClass", "FormationTask", "make_task", "task_names", "ENV_NAME"]
@@ -100,8 +101,8 @@ class FormationTaskConfig:
     state: bool = True
 
     def __post_init__(self) -> None:
-        if self.observation not in ("raw", "features"):
-            raise ConfigError(f"observation: 'raw' or 'features', got {self.observation!r}")
+        if self.observation not in observation_names():
+            raise ConfigError(f"observation: one of {observation_names()}, got {self.observation!r}")
         if isinstance(self.reward_scale, bool) or not isinstance(self.reward_scale, (int, float)) \
                 or not math.isfinite(self.reward_scale) or self.reward_scale <= 0:
             raise ConfigError(f"reward_scale: a finite number > 0, got {self.reward_scale!r}")

@@ -48,6 +48,7 @@ except ImportError as exc:  # pragma: no cover - exercised without the extra
     raise ImportError(f"rise_formation_env.envs.torchrl_env needs torchrl and tensordict: {_EXTRA_HINT} ({exc})") from None
 
 from .numeric_infos import INFO_DTYPES
+from .observations import observation_transform
 from .vector import AGENT_INFO_KEYS, ENV_INFO_KEYS, FormationVectorEnv
 
 __all__ = ["FormationTorchRLEnv", "ObservationRunningNorm", "make", "pettingzoo_wrapper", "GROUP"]
@@ -67,7 +68,8 @@ class FormationTorchRLEnv(EnvBase):
             default, what torch models take; ``torch.float64`` for exact comparisons).
         backend: ``"numba"``/``"numpy"``/``None``, as for ``vector.make``.
         device: torch device of the returned tensors (the simulation runs on the CPU).
-        observation: ``"raw"`` (default: the env's ``(E, A, 24)`` observation) or ``"features"``
+        observation: ``"raw"`` (default: the env's ``(E, A, 24)`` observation) or a name of
+            :mod:`rise_formation_env.envs.observations`: ``"features"``
             (:func:`rise_formation_env.learning.features.formation_features` of it, ``(E, A, 27)``:
             rotation-invariant, O(1)-scaled; what a model folder with ``"observation": "features"`` reads).
         **overrides: config overrides (``max_cycles``, ``noise``, dotted names...);
@@ -79,8 +81,6 @@ class FormationTorchRLEnv(EnvBase):
     def __init__(self, scenario: Any = "rl_followers", num_envs: int = 1, *, dtype: torch.dtype = torch.float32,
                  backend: str | None = None, device: Any = "cpu", observation: str = "raw",
                  **overrides: Any):
-        if observation not in ("raw", "features"):
-            raise ValueError(f"observation: 'raw' or 'features', got {observation!r}")
         if overrides.get("info_mode", "numeric") != "numeric":
             raise ValueError(f"info_mode: the TorchRL env reads numeric infos only, got {overrides['info_mode']!r}")
         overrides["info_mode"] = "numeric"
@@ -95,13 +95,8 @@ class FormationTorchRLEnv(EnvBase):
         self._dtype = dtype
         self._ever_reset = False
         self.observation = observation
-        self._features = None
-        obs_dim = self.venv.single_observation_space.shape[0]
-        if observation == "features":
-            from ..learning.features import FEATURE_DIM, FeatureTransform
-
-            self._features = FeatureTransform.for_env(self.venv)
-            obs_dim = FEATURE_DIM
+        made = observation_transform(observation, self.venv.config)
+        self._features, obs_dim = made if made is not None else (None, self.venv.single_observation_space.shape[0])
         dev = self.device
         info = {}
         for k in AGENT_INFO_KEYS + ENV_INFO_KEYS:
