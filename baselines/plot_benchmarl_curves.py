@@ -78,7 +78,7 @@ def plot(folders: list[str], out: str, smooth: int = 5) -> str:
 def main(argv: list[str] | None = None) -> str:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("folders", nargs="+", help="model folders with a progress.csv, or such .csv files")
-    p.add_argument("--out", default="docs/figures/benchmarl_curves.png")
+    p.add_argument("--out", default="runs/benchmarl_curves.png", help="PNG (default runs/benchmarl_curves.png)")
     p.add_argument("--smooth", type=int, default=5, help="moving average over this many batches (default 5)")
     args = p.parse_args(argv)
     path = plot(args.folders, args.out, args.smooth)
