@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
     over = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
     name = os.path.basename(os.path.normpath(out))
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     demos = collect_expert(cfg.scenario, cfg.expert["controller"], cfg.expert["variant"], cfg.train_seeds(),
                            cfg.action_noise, noise_seed=TRAIN_SEED_BASE + cfg.seed, **over)
     t_collect = time.perf_counter() - t0
@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     net = train_bc(norm(X), Y / high, cfg.hidden, cfg.activation, cfg.epochs, cfg.batch_size, cfg.learning_rate,
                    seed=cfg.seed, log=log)
-    train_s = time.perf_counter() - t0
+    train_s, train_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     sizes, act, tensors = from_torch_sequential(list(net)[:-1], list(net)[-1], where="bc MLP")
     net_spec = write_network(out, NetworkSpec(
         tuple(sizes), act, "none", source="bc", input_layout=tuple(network_input_layout(cfg.observation, probe)),
@@ -180,9 +180,11 @@ def main(argv: list[str] | None = None) -> dict:
         train_seeds=(f"expert rollouts with reset seeds {s[0]}-{s[-1]}; evaluation seeds {cfg.eval_seeds} never "
                      "used"),
         command=command, network=net_spec, shared_policy=True,
+        **training_script.replicate_fields(name, cfg.seed),
         # the network is trained on the expert's commands / high: it acts in [-1, 1] whatever the env's space
         extra={"config": cfg.to_dict(), "action_scale": [float(x) for x in high], "action_normalized": True,
                "eval_seeds": cfg.eval_seeds, "collect_wall_time_s": t_collect, "final_loss": rows[-1][2],
+               "train_cpu_time_s": train_cpu_s,
                "machine": training_script.machine_text()}))
     probe.close()
     _, metrics = training_script.evaluate_folder(out, cfg.eval_scenario, cfg.eval_seeds, max_cycles=args.max_cycles)

@@ -290,9 +290,9 @@ def main(argv: list[str] | None = None) -> dict:
     callbacks = [CheckpointCallback(save_freq=max(1, every // venv.num_envs), save_path=os.path.join(work, "checkpoints"),
                                     name_prefix=name, save_vecnormalize=cfg.normalize)]
     progress = not args.no_progress and _have("tqdm", "rich")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=cfg.timesteps, callback=callbacks, progress_bar=progress)
-    train_s = time.perf_counter() - t0
+    train_s, train_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     logger.close()
 
     model.save(os.path.join(work, "model"))  # SB3's zip (pickles), for continuing training; not read by evaluation
@@ -313,14 +313,16 @@ def main(argv: list[str] | None = None) -> dict:
     # the network acts in the env's action space: [-1, 1] under action.normalize (the loader maps it once)
     extra = {"config": cfg.to_dict(), "action_scale": [float(x) for x in inner.action_map.high],
              "action_normalized": bool(inner.action_map.normalized),
-             "eval_seeds": cfg.eval_seeds, "machine": training_script.machine_text()}
+             "eval_seeds": cfg.eval_seeds, "train_cpu_time_s": train_cpu_s,
+             "machine": training_script.machine_text()}
     if spec is not None:
         extra["residual"] = spec.to_dict()
     write_meta(out, meta_for(
         inner, name=name, kind="residual" if spec else "sb3", algorithm=cfg.algorithm, scenario=cfg.scenario,
         observation=cfg.observation, observation_dim=int(venv.observation_space.shape[0]),
         agent_steps=int(model.num_timesteps), train_wall_time_s=train_s, train_seeds=cfg.train_seed_text(),
-        command=command, extra=extra, network=net_spec, shared_policy=True))
+        command=command, extra=extra, network=net_spec, shared_policy=True,
+        **training_script.replicate_fields(name, cfg.seed)))
     venv.close()
 
     _, metrics = training_script.evaluate_folder(out, cfg.eval_scenario, cfg.eval_seeds,

@@ -21,12 +21,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import shlex
 import sys
 from typing import Any, Mapping, Sequence
 
 __all__ = ["TRAIN_SEED_BASE", "SEED_STRIDE", "DEFAULT_EVAL_SEEDS", "train_seed_range", "check_run_counts",
-           "load_config",
+           "replicate_fields", "load_config",
            "command_line", "machine_text", "evaluate_folder"]
 
 #: first training reset seed; evaluation seeds (leaderboard: 100-104) stay far below it.
@@ -41,6 +42,16 @@ def train_seed_range(seed: int, n: int) -> range:
     """The ``n`` training reset seeds of run seed ``seed``."""
     start = TRAIN_SEED_BASE + SEED_STRIDE * seed
     return range(start, start + n)
+
+
+def replicate_fields(name: str, seed: int) -> dict:
+    """``meta.json``'s ``train_seed`` and ``replicate_of`` for the model folder ``name`` trained with run
+    seed ``seed``: a folder named ``<model>-seed<k>`` trained with ``--seed k`` is a replicate of
+    ``<model>`` (the shipped run, seed 0), which the leaderboard aggregates into one row; any other
+    name is a run of its own (``replicate_of`` ``None``)."""
+    m = re.fullmatch(r"(.+)-seed(\d+)", name)
+    of = m.group(1) if m is not None and int(m.group(2)) == seed and seed != 0 else None
+    return {"train_seed": int(seed), "replicate_of": of}
 
 
 def check_run_counts(config: Any, minimums: Mapping[str, int], runs: str) -> None:

@@ -151,6 +151,11 @@ class ModelMeta:
             pickles (loaded only with ``trust_model=True``).
         shared_policy: one network acts on each agent's own observation, so the model may
             drive another agent set with the same per-agent interface (:func:`check_compatible`).
+        train_seed: the training run's seed (network initialisation and training reset seeds);
+            ``None`` in folders that do not record it.
+        replicate_of: the name of the shipped model this folder is another training seed of
+            (``baselines/models/<name>-seed<k>``, ``train_seed`` ``k``); ``None`` for a shipped run.
+            The leaderboard shows a model and its replicates as one row, the mean over training seeds.
     """
 
     name: str
@@ -172,6 +177,8 @@ class ModelMeta:
     extra: Mapping[str, Any] = field(default_factory=dict)
     network: Any = None
     shared_policy: bool = False
+    train_seed: int | None = None
+    replicate_of: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("name", "kind", "algorithm", "scenario", "observation", "action_mode"):
@@ -194,6 +201,12 @@ class ModelMeta:
                 object.__setattr__(self, "network", NetworkSpec.from_dict(self.network))
         if not isinstance(self.shared_policy, bool):
             raise ValueError(f"meta.json: shared_policy: true or false, got {self.shared_policy!r}")
+        ts = self.train_seed
+        if ts is not None and (isinstance(ts, bool) or not isinstance(ts, int) or ts < 0):
+            raise ValueError(f"meta.json: train_seed: an integer >= 0 or null, got {ts!r}")
+        rep = self.replicate_of
+        if rep is not None and (not isinstance(rep, str) or not rep or rep == self.name):
+            raise ValueError(f"meta.json: replicate_of: null or the name of another model, got {rep!r}")
         object.__setattr__(self, "agents", tuple(str(a) for a in self.agents))
         object.__setattr__(self, "train_wall_time_s", float(self.train_wall_time_s))
         object.__setattr__(self, "extra", dict(self.extra))
