@@ -160,6 +160,7 @@ def evaluate_task(task: Task) -> dict[str, Any]:
 def rows_for(folders: Sequence[str]) -> list[dict[str, Any]]:
     """The table's rows: the analytic ones, then one per velocity-mode model folder (``label``, ``kind``, ``folder``,
     ``agents``; ``not_evaluated`` when the extra its folder needs is missing here)."""
+    from baselines.replicates import train_seed_of
     from rise_formation_env.learning.model_folders import missing_extra, read_meta
 
     rows = [dict(label=label, kind="analytic", controller=name, variant=variant, folder=None, agents=None)
@@ -169,7 +170,8 @@ def rows_for(folders: Sequence[str]) -> list[dict[str, Any]]:
         if meta.action_mode != "velocity":  # the torque track's models: no cell on a velocity-mode variant
             continue
         row = dict(label=meta.name, kind=meta.kind, algorithm=meta.algorithm, folder=folder, controller=None,
-                   variant=None, agents=len(meta.agents), scenario=meta.scenario)
+                   variant=None, agents=len(meta.agents), scenario=meta.scenario,
+                   replicate_of=meta.replicate_of, train_seed=train_seed_of(meta))
         miss = missing_extra(meta)
         if miss:
             row["not_evaluated"] = (f"not evaluated (needs the '{miss[0]}' extra: "
@@ -208,10 +210,69 @@ def measure(folders: Sequence[str] | None = None, seeds: str = "100-104", max_cy
         progress(f"  [{done}/{len(tasks)}] {tasks[i].label} on {tasks[i].scenario}: "
                  + (f"{value['completed']}/{value['seeds']} completed" if "completed" in value else
                     next(iter(value.values()))[:100]))
+    rows, cells = merge_replicates(rows, cells, variants)
     return {"rows": rows, "variants": variants, "seeds": seeds, "n_seeds": len(seed_list),
             "descriptions": {v: rfe.load_scenario(v).description for v in variants},
             "followers": size, "cells": cells, "wall_time_s": time.perf_counter() - t0, "cpu_time_s": _cpu_s() - cpu0,
             "workers": workers, "tasks": len(tasks)}
+
+
+def merge_cells(cells: Sequence[Mapping[str, Any]], train_seeds: Sequence[int | None]) -> dict[str, Any]:
+    """One cell from the cells of a model's training runs on one variant (:func:`cell_summary` each, the
+    shipped run first): episodes, completions, divergences and collisions summed over the runs, the
+    errors the mean over training runs (``None`` when a run has none), the early-ended episodes with
+    their seed as ``"t<k>/<seed>"``. A refused or not-evaluated run's cell is the result."""
+    bad = next((c for c in cells if "completed" not in c), None)
+    if bad is not None:
+        return dict(bad)
+    out = dict(cells[0])
+    for k in ("seeds", "completed", "diverged", "collisions"):
+        out[k] = sum(int(c[k]) for c in cells)
+    for k in ("separation_m", "bearing_rad"):
+        out[k] = _mean([c[k] for c in cells])
+    out["early"] = [dict(e, seed=f"t{'?' if t is None else t}/{e['seed']}") for c, t in zip(cells, train_seeds)
+                    for e in c["early"]]
+    out["wall_time_s"] = sum(float(c["wall_time_s"]) for c in cells)
+    out["train_runs"] = len(cells)
+    return out
+
+
+def merge_replicates(rows: Sequence[dict[str, Any]], cells: Mapping[str, Mapping[str, Any]],
+                     variants: Sequence[str]) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
+    """One row per model: the rows of a model's replicate training runs (``replicate_of``, see
+    :mod:`baselines.replicates`) folded into its shipped run's row, whose cells become
+    :func:`merge_cells` of the runs' (the mean over training seeds); the row gets ``runs`` (the run
+    labels, shipped first). Rows without replicates are unchanged (``runs`` of one)."""
+    members: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        if r.get("replicate_of"):
+            members.setdefault(r["replicate_of"], []).append(r)
+    labels = {r["label"] for r in rows}
+    orphans = sorted(set(members) - labels)
+    if orphans:
+        raise SystemExit(f"generalisation: replicates of {orphans}, which are not among the model folders")
+    out_rows, out_cells = [], {}
+    for r in rows:
+        if r.get("replicate_of"):
+            continue
+        runs = [r] + sorted(members.get(r["label"], []), key=lambda x: (x["train_seed"] is None, x["train_seed"] or 0))
+        row = dict(r, runs=[x["label"] for x in runs])
+        bad = next((x for x in runs if x.get("not_evaluated")), None)
+        if bad is not None:
+            row["not_evaluated"] = bad["not_evaluated"]
+        out_rows.append(row)
+        if len(runs) == 1:
+            out_cells[r["label"]] = dict(cells.get(r["label"], {}))
+            continue
+        out_cells[r["label"]] = {v: merge_cells([cells[x["label"]][v] for x in runs], [x["train_seed"] for x in runs])
+                                 for v in variants if all(v in cells.get(x["label"], {}) for x in runs)}
+    return out_rows, out_cells
+
+
+def _row_name(r: Mapping[str, Any]) -> str:
+    """A row's name in the tables: ``"x (mean over 3 training seeds)"`` for a model with replicates."""
+    n = len(r.get("runs") or ())
+    return r["label"] + (f" (mean over {n} training seeds)" if n > 1 else "")
 
 
 def _cpu_s() -> float:
@@ -271,12 +332,15 @@ def targets(results: Mapping[str, Any]) -> list[tuple[str, bool | None, str]]:
     note = ("" if not skipped else " (not evaluated here: " + ", ".join(f"`{r['label']}`" for r in skipped) + ")")
     out = []
 
+    runs = {r["label"]: len(r.get("runs") or ()) or 1 for r in results["rows"]}
+
     def completion(label: str) -> tuple[int, int]:
         done = total = 0
         for v in variants:
             c = results["cells"].get(label, {}).get(v)
-            total += results["n_seeds"]  # a refused cell's episodes count as not completed
-            done += c["completed"] if c is not None and "completed" in c else 0
+            ok = c is not None and "completed" in c
+            total += c["seeds"] if ok else results["n_seeds"] * runs[label]  # a refused cell: not completed
+            done += c["completed"] if ok else 0
         return done, total
 
     scratch = [r for r in learned if r["kind"] in FROM_SCRATCH_KINDS]
@@ -365,9 +429,9 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
         lines = [head]
         for r in rows:
             if r.get("not_evaluated"):
-                lines.append(f"| {r['label']} | {r['not_evaluated']} |" + " |" * (len(variants) - 1))
+                lines.append(f"| {_row_name(r)} | {r['not_evaluated']} |" + " |" * (len(variants) - 1))
                 continue
-            lines.append(f"| {r['label']} | " + " | ".join(fmt(r, v) for v in variants) + " |")
+            lines.append(f"| {_row_name(r)} | " + " | ".join(fmt(r, v) for v in variants) + " |")
         return "\n".join(lines)
 
     def sep_cell(r: dict[str, Any], v: str) -> str:
@@ -400,10 +464,10 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
             raw = results["cells"].get(r["label"], {}).get(v)
             if r.get("not_evaluated") or raw is None or "completed" not in raw:
                 why = r.get("not_evaluated") or (raw or {}).get("refused") or (raw or {}).get("not_evaluated") or "—"
-                t.append(f"| {r['label']} | {why} | | | | | | |")
+                t.append(f"| {_row_name(r)} | {why} | | | | | | |")
                 continue
             c = raw
-            t.append(f"| {r['label']} | {c['completed']}/{c['seeds']} | {c['diverged']}/{c['seeds']} | "
+            t.append(f"| {_row_name(r)} | {c['completed']}/{c['seeds']} | {c['diverged']}/{c['seeds']} | "
                      f"{c['collisions']} | {_num(c['separation_m'])} | "
                      f"{_ratio(c['separation_m'], ref and ref['separation_m'])} | {_num(c['bearing_rad'])} | "
                      f"{_ended_text(c) or '—'} |")
@@ -418,7 +482,10 @@ def section(results: Mapping[str, Any], command: str | None = None) -> str:
         f"accepts it. Seeds {results['seeds']}, one episode each. An episode is completed when it runs its whole "
         "horizon: a collision or a divergence ends it. Errors: steady-state means (last half of the run) over "
         "the followers and the completed seeds (none when no seed completed); \"vs reference\" divides by "
-        f"`{REFERENCE}` on the same variant. The five-follower models drive the seven followers of "
+        f"`{REFERENCE}` on the same variant. A model trained from several training seeds (its shipped folder "
+        "and the replicates `<name>-seed<k>`) is one row, \"mean over k training seeds\": its episodes are "
+        "every (training seed, evaluation seed) pair, its errors the mean over the runs of each run's, and the "
+        "targets are judged on it. The five-follower models drive the seven followers of "
         "`column_8` and the 23 of `large_wedge_24` with one network on each follower's own observation "
         "(`shared_policy` in `meta.json`). In velocity mode the analytic rows all return the kinematic command "
         "of eq. (10), tracked by the env's PI loop, so they agree up to their avoidance settings and the slot "

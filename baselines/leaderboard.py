@@ -279,6 +279,53 @@ def _first_divergence(r: Mapping[str, Any]) -> float | None:
                default=None)
 
 
+def _mean_cell(r: Mapping[str, Any], what: str, spread: bool = False) -> str:
+    """The mean over followers of the separation (``what`` ``"separation"``) or bearing error of a row:
+    for a model with replicate training runs the mean over training seeds with its 95 % bootstrap
+    interval, ``"m [lo, hi]"``; else ``"m"`` (``spread``: ``"m ± std over seeds"``)."""
+    key = {"separation": "separation_error_m", "bearing": "bearing_error_rad"}[what]
+    m = _mean_err(r, key)
+    ci = (r.get("replicates") or {}).get(what)
+    if ci is not None:
+        if m is None:
+            return "—"
+        if ci.get("low") is None:
+            return fixed_text(m)
+        return f"{fixed_text(m)} [{fixed_text(ci['low'])}, {fixed_text(ci['high'])}]"
+    return mean_std_text(m, _seed_spread(r, key) if spread else None)
+
+
+def training_seeds_text(r: Mapping[str, Any]) -> str:
+    """How many training runs a model row stands for, its shipped run named: ``"3 (shipped `x`, seed 0;
+    `x-seed1`, `x-seed2`)"``; ``"1 (seed 0)"`` without replicates; ``"—"`` for a row that is not a model."""
+    runs = r.get("runs")
+    if not runs:
+        return "—" if r.get("meta") is None else "1"
+
+    def seed(run):
+        return "seed not recorded" if run["train_seed"] is None else f"seed {run['train_seed']}"
+
+    if len(runs) == 1:
+        return f"1 ({seed(runs[0])})"
+    return (f"{len(runs)} (shipped `{runs[0]['label']}`, {seed(runs[0])}; "
+            + ", ".join(f"`{x['label']}`" for x in runs[1:]) + ")")
+
+
+def _completed_text(r: Mapping[str, Any]) -> str:
+    """``"5/5 complete"``; for a model with replicates ``"15/15 complete (3 training seeds x 5 evaluation
+    seeds)"``: 5/5 complete on the mean over training seeds means every run completes every seed."""
+    n = len(r["seeds"])
+    k = (r.get("replicates") or {}).get("n")
+    tail = f" ({k} training seeds × {n // k} evaluation seeds)" if k else ""
+    return f"{_completed(r)}/{n} complete{tail}"
+
+
+def _who(r: Mapping[str, Any]) -> str:
+    """A model row's name in a target, ``"`x` (mean over 3 training seeds)"`` when it has replicates."""
+    n = (r.get("replicates") or {}).get("n")
+    return f"`{r['label']}`" + (f" (mean over {n} training seeds)" if n else "")
+
+
 def _ratio(x: float | None, y: float | None) -> float | None:
     return None if x is None or not y else x / y
 
@@ -413,6 +460,7 @@ def evaluate_rows(tr: Track, seeds: str, max_cycles: int | None, progress=print)
         extra = {} if spec.kind == "baseline" else {"variant": spec.variant, "params": params}
         r = json.loads(rfe.evaluate(target, tr.scenario, seeds=seeds, keep_histories=False, **extra, **kw).to_json())
         rows.append(dict(r, **head))
+    model_rows: dict[str, dict] = {}
     for folder in _eligible_models(tr):
         meta = read_meta(folder)
         clash = _train_seed_clash(meta, used)
@@ -420,13 +468,13 @@ def evaluate_rows(tr: Track, seeds: str, max_cycles: int | None, progress=print)
             raise SystemExit(f"leaderboard: {folder}: evaluation seeds {sorted(clash)} were training seeds")
         head = dict(label=meta.name, kind=meta.kind, meta=meta.to_dict(), folder=folder)
         if problem:
-            rows.append(_not_evaluated(problem, **head))
+            model_rows[folder] = _not_evaluated(problem, **head)
             continue
         miss = missing_extra(meta)
         if miss:
             why = f"not evaluated (needs the '{miss[0]}' extra: {_install_hint(miss[0])})"
             progress(f"  [{tr.key}] {meta.name} ({meta.kind}/{meta.algorithm}): {why}")
-            rows.append(_not_evaluated(why, **head))
+            model_rows[folder] = _not_evaluated(why, **head)
             continue
         progress(f"  [{tr.key}] {meta.name} ({meta.kind}/{meta.algorithm})")
         try:
@@ -435,15 +483,44 @@ def evaluate_rows(tr: Track, seeds: str, max_cycles: int | None, progress=print)
         except ImportError as exc:  # e.g. an installed but incompatible release of the extra
             why = f"not evaluated ({exc})"
             progress(f"  [{tr.key}] {meta.name}: {why}")
-            rows.append(_not_evaluated(why, **head))
+            model_rows[folder] = _not_evaluated(why, **head)
             continue
-        rows.append(dict(r, **head))
-    return rows
+        model_rows[folder] = dict(r, **head)
+    return rows + group_model_rows(model_rows)
+
+
+def group_model_rows(model_rows: Mapping[str, dict]) -> list[dict]:
+    """One row per model from the rows of its training runs (``folder -> row``, each a model folder's):
+    a model without replicates keeps its row; one with replicates (``meta.json`` ``replicate_of``,
+    :mod:`baselines.replicates`) gets :func:`baselines.replicates.aggregate` of its runs' rows, the mean
+    over training seeds with bootstrap intervals, under the shipped run's label, kind, ``meta`` and
+    ``folder``. Every row gets ``runs``: ``[{label, folder, meta, train_seed}]`` of its training runs,
+    the shipped one first. A model with a run that was not evaluated is not evaluated (that run's reason)."""
+    from baselines import replicates
+    from rise_formation_env.learning.model_folders import ModelMeta
+
+    groups = replicates.group_folders(list(model_rows), lambda f: ModelMeta.from_dict(model_rows[f]["meta"]))
+    out = []
+    for g in groups:
+        rows = [model_rows[r.folder] for r in g.runs]
+        runs = [dict(label=r.meta.name, folder=r.folder, meta=model_rows[r.folder]["meta"], train_seed=r.train_seed)
+                for r in g.runs]
+        head = {k: rows[0][k] for k in ("label", "kind", "meta", "folder")}
+        bad = next((x for x in rows if x.get("not_evaluated")), None)
+        if len(rows) == 1 or bad is not None:
+            row = dict(rows[0]) if bad is None else _not_evaluated(
+                bad["not_evaluated"] + ("" if bad is rows[0] else f" (training run `{bad['label']}`)"), **head)
+        else:
+            row = dict(replicates.aggregate(rows, [r.train_seed for r in g.runs], [r.meta.name for r in g.runs]),
+                       **head)
+        out.append(dict(row, runs=runs))
+    return out
 
 
 def robustness(tr: Track, rows: list[dict], seeds: str, max_cycles: int | None) -> str:
     """The reference, the tuned row and every model of ``tr`` on further unseen seeds."""
     import rise_formation_env as rfe
+    from baselines import replicates
     from rise_formation_env.bench.evaluation import parse_seeds
     from rise_formation_env.learning.model_folders import load_policy, read_meta
 
@@ -467,10 +544,17 @@ def robustness(tr: Track, rows: list[dict], seeds: str, max_cycles: int | None) 
                 params = dict(data.get("fixed_params") or {}, **data["best_params"])
             res = rfe.evaluate(spec.controller, tr.scenario, seeds=seeds, variant=spec.variant, params=params,
                                keep_histories=False, **kw)
-        else:
-            if _train_seed_clash(read_meta(r["folder"]), used):
-                raise SystemExit(f"leaderboard: {r['folder']}: robustness seeds overlap its training seeds")
-            res = rfe.evaluate(load_policy(r["folder"]), tr.scenario, seeds=seeds, keep_histories=False, **kw)
+        else:  # every training run of the model (its replicates too), one row as in the summary
+            runs = r.get("runs") or [dict(label=r["label"], folder=r["folder"], train_seed=None)]
+            got = []
+            for run in runs:
+                if _train_seed_clash(read_meta(run["folder"]), used):
+                    raise SystemExit(f"leaderboard: {run['folder']}: robustness seeds overlap its training seeds")
+                got.append(json.loads(rfe.evaluate(load_policy(run["folder"]), tr.scenario, seeds=seeds,
+                                                   keep_histories=False, **kw).to_json()))
+            results.append((r, got[0] if len(got) == 1 else replicates.aggregate(
+                got, [run["train_seed"] for run in runs], [run["label"] for run in runs])))
+            continue
         results.append((r, json.loads(res.to_json())))
     tuned = next((d for r, d in results if r["label"] == tr.tuned_reference), None)
     tuned_mean = None if tuned is None else _mean_sep(tuned)
@@ -481,8 +565,8 @@ def robustness(tr: Track, rows: list[dict], seeds: str, max_cycles: int | None) 
         first = _first_divergence(d)
         m = _mean_sep(d)
         t.append(f"| {r['label']} | {_completed(d)}/{len(d['seeds'])} | {d['diverged']['count']}"
-                 f"{'' if first is None else f' ({first:.1f} s)'} | {mean_std_text(m)} | "
-                 f"{mean_std_text(_mean_err(d, 'bearing_error_rad'))} | {_ratio_text(_ratio(m, tuned_mean))} |")
+                 f"{'' if first is None else f' ({first:.1f} s)'} | {_mean_cell(d, 'separation')} | "
+                 f"{_mean_cell(d, 'bearing')} | {_ratio_text(_ratio(m, tuned_mean))} |")
     return "\n".join(t)
 
 
@@ -524,11 +608,11 @@ def _check_scratch_per_follower(tr, rows, learned, base, name, spec):
         ratios = {f: _ratio(v["separation_error_m"], base["per_follower"][f]["separation_error_m"])
                   for f, v in r["per_follower"].items()}
         ok = _completed(r) == n and all(x is not None and x <= spec.ratio for x in ratios.values())
-        ev = f"{_completed(r)}/{n} complete; separation / tuned: " + ", ".join(
+        ev = f"{_completed_text(r)}; separation / tuned: " + ", ".join(
             f"{f} {_ratio_text(x)}" for f, x in sorted(ratios.items()))
         if paper is not None and paper is not base:
             ev += f" (mean vs paper gains {_ratio_text(_ratio(_mean_sep(r), _mean_sep(paper)))})"
-        out.append((f"from-scratch `{r['label']}`: {what}", ok, ev))
+        out.append((f"from-scratch {_who(r)}: {what}", ok, ev))
     return out
 
 
@@ -544,11 +628,11 @@ def _check_residual_mean(tr, rows, learned, base, name, spec):
         n, m = len(r["seeds"]), _mean_sep(r)
         ratio = _ratio(m, ref_mean)
         ok = _completed(r) == n and ratio is not None and ratio <= spec.ratio
-        ev = (f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs {mean_std_text(ref_mean)} m "
-              f"= {'—' if ratio is None else f'{ratio:.3f}x'}")
+        ev = (f"{_completed_text(r)}; mean separation {_mean_cell(r, 'separation')} m vs "
+              f"{mean_std_text(ref_mean)} m = {'—' if ratio is None else f'{ratio:.3f}x'}")
         if paper is not None and paper is not base:
             ev += f" (vs paper gains {_ratio_text(_ratio(m, _mean_sep(paper)))})"
-        out.append((f"residual `{r['label']}`: {what}", ok, ev))
+        out.append((f"residual {_who(r)}: {what}", ok, ev))
     return out
 
 
@@ -560,8 +644,8 @@ def _check_complete(kind: str, title: str):
         out = []
         for r in got:
             n, m = len(r["seeds"]), _mean_sep(r)
-            ev = f"{_completed(r)}/{n} complete; mean separation {_ratio_text(_ratio(m, _mean_sep(base)))} {name}"
-            out.append((f"{title} `{r['label']}`: 5/5 complete", _completed(r) == n, ev))
+            ev = f"{_completed_text(r)}; mean separation {_ratio_text(_ratio(m, _mean_sep(base)))} {name}"
+            out.append((f"{title} {_who(r)}: 5/5 complete", _completed(r) == n, ev))
         return out
     return check
 
@@ -583,9 +667,9 @@ def _check_best_both(tr, rows, learned, base, name, spec):
     best = min(full, key=score)
     rs, rb = _ratio(_mean_sep(best), bs), _ratio(_mean_err(best, "bearing_error_rad"), bb)
     ok = rs is not None and rb is not None and rs <= spec.ratio and rb <= spec.ratio
-    ev = (f"best `{best['label']}`: {_completed(best)}/{len(best['seeds'])} complete; separation "
-          f"{fixed_text(_mean_sep(best))} m vs {fixed_text(bs)} m = {_ratio_text(rs)}, bearing "
-          f"{fixed_text(_mean_err(best, 'bearing_error_rad'))} rad vs {fixed_text(bb)} rad = {_ratio_text(rb)}")
+    ev = (f"best {_who(best)}: {_completed_text(best)}; separation "
+          f"{_mean_cell(best, 'separation')} m vs {fixed_text(bs)} m = {_ratio_text(rs)}, bearing "
+          f"{_mean_cell(best, 'bearing')} rad vs {fixed_text(bb)} rad = {_ratio_text(rb)}")
     if not ok:
         miss = [w for w, x in (("separation", rs), ("bearing", rb)) if x is None or x > spec.ratio]
         ev += f"; missed on {' and '.join(miss)}"
@@ -622,9 +706,16 @@ def budget_targets(all_rows: Sequence[dict]) -> list[tuple[str, bool | None, str
     for r in all_rows:
         if r["meta"] is not None and r["label"] not in seen:
             seen.add(r["label"])
-            w = r["meta"]["train_wall_time_s"]
-            out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
-                        f"{w:.0f} s = {w / 60:.1f} min"))
+            runs = r.get("runs") or [dict(label=r["label"], meta=r["meta"])]
+            walls = [run["meta"]["train_wall_time_s"] for run in runs]
+            w = max(walls)
+            if len(runs) == 1:
+                out.append((f"`{r['label']}` trains in <= 30 min wall (meta.json)", w <= WALL_LIMIT_S,
+                            f"{w:.0f} s = {w / 60:.1f} min"))
+            else:
+                out.append((f"`{r['label']}` trains in <= 30 min wall, every training seed (meta.json)",
+                            w <= WALL_LIMIT_S, f"longest {w:.0f} s = {w / 60:.1f} min; " + ", ".join(
+                                f"`{run['label']}` {x:.0f} s" for run, x in zip(runs, walls))))
         elif r.get("tuned") is not None and r.get("tuned_path") not in seen:
             seen.add(r.get("tuned_path"))
             w = r["tuned"].get("wall_time_s")
@@ -662,12 +753,13 @@ def tables(tr: Track, rows: list[dict]) -> dict[str, str]:
     bb = None if base is None else _mean_err(base, "bearing_error_rad")
     head = ("| policy | kind | completed | diverged (first at) | collisions | least clearance (m) "
             "| mean separation (m) | mean bearing (rad) | vs tuned: separation, bearing | saturation (s) "
-            "| RMS wheel torque (N m) | training or tuning budget |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| RMS wheel torque (N m) | training or tuning budget | training seeds |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for r in rows:
         if r.get("not_evaluated"):
-            lines.append(f"| {r['label']} | {_kind_text(r)} | {r['not_evaluated']} |" + " |" * 9)
+            lines.append(f"| {r['label']} | {_kind_text(r)} | {r['not_evaluated']} |" + " |" * 9
+                         + f" {training_seeds_text(r)} |")
             continue
         n, d = len(r["seeds"]), r["diverged"]
         first = _first_divergence(r)
@@ -678,10 +770,9 @@ def tables(tr: Track, rows: list[dict]) -> dict[str, str]:
             f"| {r['label']} | {_kind_text(r)} | {_completed(r)}/{n} | {d['count']}/{n}"
             f"{'' if first is None else f' ({first:.1f} s)'} | {r['collisions']['total']} | "
             f"{fixed_text(_least_clearance(r), 3)} | "
-            f"{mean_std_text(ms, _seed_spread(r, 'separation_error_m'))} | "
-            f"{mean_std_text(mb, _seed_spread(r, 'bearing_error_rad'))} | "
+            f"{_mean_cell(r, 'separation', spread=True)} | {_mean_cell(r, 'bearing', spread=True)} | "
             f"{_ratio_text(_ratio(ms, bs))}, {_ratio_text(_ratio(mb, bb))} | {fixed_text(sat, 3)} | "
-            f"{fixed_text(eff, 1)} | {_budget_text(r)} |")
+            f"{fixed_text(eff, 1)} | {_budget_text(r)} | {training_seeds_text(r)} |")
     out = {"summary": "\n".join(lines)}
     for key, name in (("separation", "separation_error_m"), ("bearing", "bearing_error_rad")):
         t = ["| policy | " + " | ".join(followers) + " |", "|---|" + "---|" * len(followers)]
@@ -740,23 +831,30 @@ def learning_curves(rows: list[dict], path: str) -> str | None:
         return None
     fig, axes = plt.subplots(1, len(learned), figsize=(4.2 * len(learned), 3.2), squeeze=False)
     for ax, r in zip(axes[0], learned):
-        with open(os.path.join(r["folder"], "progress.csv"), newline="", encoding="utf-8") as fh:
-            data = list(csv.DictReader(fh))
-        if r["kind"] == "bc":
-            x = [int(d["epoch"]) for d in data]
-            y = [float(d["train/loss"]) for d in data]
-            ax.semilogy(x, y, "o-", ms=3)
-            ax.set_xlabel("epoch")
-            ax.set_ylabel("MSE of the scaled command")
-        else:
-            pts = [(int(float(d["time/total_timesteps"])), float(d["rollout/ep_rew_mean"])) for d in data
-                   if d.get("rollout/ep_rew_mean") not in (None, "")]
-            ax.plot([p[0] for p in pts], [p[1] for p in pts])
-            ax.set_xlabel("agent-steps")
-            ax.set_ylabel("training episode return")
+        runs = [run for run in (r.get("runs") or [r]) if os.path.isfile(os.path.join(run["folder"], "progress.csv"))]
+        for run in runs:  # the shipped run first (solid), its replicates thinner
+            with open(os.path.join(run["folder"], "progress.csv"), newline="", encoding="utf-8") as fh:
+                data = list(csv.DictReader(fh))
+            seed = run.get("train_seed")
+            style = dict(lw=1.5 if run is runs[0] else 0.8, alpha=1.0 if run is runs[0] else 0.7,
+                         label=f"seed {'?' if seed is None else seed}" + (" (shipped)" if run is runs[0] else ""))
+            if r["kind"] == "bc":
+                x = [int(d["epoch"]) for d in data]
+                y = [float(d["train/loss"]) for d in data]
+                ax.semilogy(x, y, "o-", ms=3 if run is runs[0] else 2, **style)
+                ax.set_xlabel("epoch")
+                ax.set_ylabel("MSE of the scaled command")
+            else:
+                pts = [(int(float(d["time/total_timesteps"])), float(d["rollout/ep_rew_mean"])) for d in data
+                       if d.get("rollout/ep_rew_mean") not in (None, "")]
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], **style)
+                ax.set_xlabel("agent-steps")
+                ax.set_ylabel("training episode return")
+        if len(runs) > 1:
+            ax.legend(fontsize=7)
         mt = r["meta"]
-        ax.set_title(f"{r['label']} ({mt['kind']}/{mt['algorithm']}, {mt['train_wall_time_s'] / 60:.1f} min)",
-                     fontsize=9)
+        ax.set_title(f"{r['label']} ({mt['kind']}/{mt['algorithm']}, {mt['train_wall_time_s'] / 60:.1f} min"
+                     + (f", {len(runs)} training seeds" if len(runs) > 1 else "") + ")", fontsize=9)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -797,15 +895,63 @@ def write_readme_block(path: str, text: str) -> None:
     replace_block(path, "leaderboard", text)
 
 
+#: What a row with replicate training runs shows (the text of every track that has one).
+REPLICATES_NOTE = (
+    "A model trained from several training seeds is one row: the shipped model folder `<name>` (training "
+    "seed 0, named as trained, not the best run picked afterwards) and its replicates `<name>-seed<k>`, "
+    "trained with the same command and `--seed k` (each `meta.json` has `train_seed` and `replicate_of`). "
+    "Its row shows the mean over training seeds (each run's mean over its completed evaluation seeds, "
+    "averaged over the runs) with a 95 % stratified-bootstrap percentile interval in brackets (the training "
+    "runs resampled within each evaluation seed, as rliable does with its tasks; 10,000 samples; with three "
+    "runs the interval only reflects the spread of those three), and the per-follower tables show the mean ± "
+    "the standard deviation over training seeds. Its counts (completed, diverged, collisions) are over "
+    "every (training seed, evaluation seed) episode. The targets are judged on these means, so a target "
+    "that asks for 5/5 completed episodes holds only if every training run completes every seed. "
+    "Below, each run by itself, and the interquartile mean (IQM, rliable's aggregate: the mean of the middle "
+    "half of the episodes, an episode that ended early counted as an infinite error) with its interval. "
+    "Rows of a single run state 1 training seed.")
+
+
+def replicate_table(rows: Sequence[dict]) -> str:
+    """One line per training run of every model row with replicates (empty without any): its completed
+    episodes and mean errors, then the model's mean and IQM over training seeds with their intervals."""
+    t = ["| model | training run | training seed | completed | mean separation (m) | mean bearing (rad) |",
+         "|---|---|---|---|---|---|"]
+    any_rep = False
+    for r in rows:
+        rep = r.get("replicates")
+        if not rep or r.get("not_evaluated"):
+            continue
+        any_rep = True
+        for i, run in enumerate(rep["runs"]):
+            t.append(f"| {r['label']} | `{run['name']}`{' (shipped)' if i == 0 else ''} | "
+                     f"{'—' if run['train_seed'] is None else run['train_seed']} | {run['completed']}/{run['seeds']} | "
+                     f"{fixed_text(run['separation_m'])} | {fixed_text(run['bearing_rad'])} |")
+
+        def iv(d, a, lo, hi):
+            if d.get(a) is None:
+                return "∞ (more than a quarter of the episodes ended early)" if a == "iqm" else "—"
+            return fixed_text(d[a]) + ("" if d.get(lo) is None else f" [{fixed_text(d[lo])}, {fixed_text(d[hi])}]")
+
+        sep, brg = rep["separation"], rep["bearing"]
+        t.append(f"| {r['label']} | **mean over {rep['n']} training seeds** | | {_completed(r)}/{len(r['seeds'])} | "
+                 f"{iv(sep, 'mean', 'low', 'high')} | {iv(brg, 'mean', 'low', 'high')} |")
+        t.append(f"| {r['label']} | IQM over {len(r['seeds'])} episodes | | | {iv(sep, 'iqm', 'iqm_low', 'iqm_high')} | "
+                 f"{iv(brg, 'iqm', 'iqm_low', 'iqm_high')} |")
+    return "\n".join(t) if any_rep else ""
+
+
 def track_section(tr: Track, rows: list[dict], seeds: str, robust: str, robust_seeds: str) -> list[str]:
     """The markdown of one track: note, targets, summary, per-follower tables, robustness."""
     t = tables(tr, rows)
     _, name = _against(tr, rows)
     against = (f"Targets are stated against {name}; the ratios in the summary are to that row "
                "(separation, bearing).")
+    reps = replicate_table(rows)
     return [f"## {tr.title}", tr.note, against,
             "### Targets", t["targets"],
             "### Summary", t["summary"],
+            *(["### Training seeds", REPLICATES_NOTE, reps] if reps else []),
             "### Separation error per follower (m)", t["separation"],
             "### Bearing error per follower (rad)", t["bearing"],
             *(["### Robustness: further unseen seeds",
@@ -874,8 +1020,7 @@ def main(argv: list[str] | None = None) -> str:
                   "file in `configs/tuned/`; regenerating the leaderboard never retunes.")
     budgets = ["| model | trained on | training seeds | agent-steps | wall time | command |",
                "|---|---|---|---|---|---|"]
-    for r in models_once:
-        m = r["meta"]
+    for m in (run["meta"] for r in models_once for run in (r.get("runs") or [r])):
         budgets.append(f"| {m['name']} | {m['scenario']} | {m['train_seeds']} | {m['agent_steps']:,} | "
                        f"{m['train_wall_time_s']:.0f} s | `{m['command']}` |")
     machine = ("Wall times were measured on a 2-core machine shared with other jobs, so they are upper bounds "

@@ -388,7 +388,7 @@ def test_leaderboard_track_tables_build_from_a_tiny_fake_result_set():
     # mean separation 0.05 m, its spread over seeds (per-seed means 0.04, 0.045, 0.05, 0.055, 0.06: std 0.00707),
     # bearing 0.02 (no spread), ratios to the tuned row (0.1 m, 0.05 rad), saturation mean 0.2 s, 10 N m
     assert ("| ppo | sb3/ppo | 5/5 | 0/5 | 0 | 1.250 | 0.0500 ± 0.0071 | 0.0200 ± 0.0000 | 0.50x, 0.40x | 0.200 | "
-            "10.0 | 1,000 agent-steps, 1.0 min |") in summary
+            "10.0 | 1,000 agent-steps, 1.0 min | 1 |") in summary
     assert "| law (10), tuned | tuned | 5/5 | 0/5 | 0 | 1.250 |" in t["summary"]
     assert "tuned: 6,000,000 agent-steps, 5.6 min |" in t["summary"]
     assert "| bc | bc/bc | not evaluated (needs the 'rl' extra: pip install ...) |" in t["summary"]
