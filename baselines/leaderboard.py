@@ -21,6 +21,12 @@ whose scenario or inner loop does not exist in this checkout, and a model row wh
 installed are marked "not evaluated (...)" with the reason, and every other row is evaluated. The model
 rows need the extra their folders need (``rise_formation_env.learning.model_folders.model_requirements``:
 ``rl``, torch and safetensors, for the weights-only folders shipped here); the command prints them first.
+
+A model trained from several training seeds (the shipped folder ``<name>`` and its replicates
+``<name>-seed<k>``, ``meta.json`` ``replicate_of``; :mod:`baselines.replicates`) is one row: every run is
+evaluated, the row shows the mean over training seeds with a 95 % stratified-bootstrap interval, the
+number of training seeds and the shipped run (:func:`group_model_rows`), and the targets are judged on
+that mean; a table per track lists the runs one by one (:func:`replicate_table`).
 """
 
 from __future__ import annotations
