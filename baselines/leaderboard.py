@@ -1016,8 +1016,11 @@ def main(argv: list[str] | None = None) -> str:
                   "Errors: steady-state means (last half of the run) of the absolute separation error "
                   "`|L_d − L|` (m) and bearing error `|Ψ_d − Ψ|` (rad), ± the standard deviation over seeds "
                   "(in the summary: of each seed's mean over the followers); a diverged seed has no errors "
-                  "and is excluded from the means. Saturation: mean time per follower at the wheel-torque "
-                  "bound (s); RMS wheel torque: mean over the followers.")
+                  "and is excluded from the means. A model trained from several training seeds is one row "
+                  "showing the mean over training seeds with its 95 % bootstrap interval in brackets, its "
+                  "targets judged on that mean (each track's \"Training seeds\" table lists the runs). "
+                  "Saturation: mean time per follower at the wheel-torque bound (s); RMS wheel torque: mean "
+                  "over the followers.")
     tuned_note = ("Tuned rows: the same controller with gains found by `rise-formation tune` (Optuna TPE, "
                   "objective = mean separation (m) + mean bearing error (rad) over the followers, a diverged or "
                   "colliding trial a hard failure) on training seeds of the track's scenario only, within a "
