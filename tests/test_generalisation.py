@@ -205,7 +205,8 @@ def test_the_table_takes_the_velocity_mode_models_only():
 
     names = {os.path.basename(f) for f in gen.model_folders()}
     assert "ppo_turns" in names and "residual" in names
-    torque = {d for d in os.listdir(MODELS) if learned.read_meta(os.path.join(MODELS, d)).action_mode == "torque"}
+    folders = _shipped_models()   # folders with a meta.json (not one a training is still writing)
+    torque = {os.path.basename(f) for f in folders if learned.read_meta(f).action_mode == "torque"}
     assert torque and not names & torque
-    rows = {r["label"] for r in gen.rows_for([os.path.join(MODELS, d) for d in sorted(os.listdir(MODELS))])}
+    rows = {r["label"] for r in gen.rows_for(folders)}
     assert "ppo_turns" in rows and not rows & torque
