@@ -710,23 +710,25 @@ def _check_complete(kind: str, title: str):
 
 
 def _check_marl_mean(tr, rows, learned, base, name, spec):
-    """Every BenchMARL model (MAPPO, IPPO, MASAC): 5/5 complete, mean separation over the followers within
-    ``ratio`` of the track's paper-gain reference row (not the tuned one)."""
+    """Every multi-agent trainer's model (BenchMARL MAPPO, IPPO, MASAC; RLlib PPO): 5/5 complete, mean
+    separation over the followers within ``ratio`` of the track's paper-gain reference row (not the tuned
+    one); a model with replicate training runs is judged on the mean over its training seeds."""
     paper = _by_label(rows, tr.reference)
-    got = [r for r in learned if r["kind"] == "benchmarl"]
+    got = [r for r in learned if r["kind"] in ("benchmarl", "rllib")]
     what = f"5/5 complete, mean separation <= {spec.ratio:g}x `{tr.reference}`"
     if not got:
-        return [(f"BenchMARL: {what}", False, "no BenchMARL model is shipped for this track")]
+        return [(f"BenchMARL / RLlib: {what}", False, "no BenchMARL or RLlib model is shipped for this track")]
+    trainer = {"benchmarl": "BenchMARL", "rllib": "RLlib"}
     if paper is None:
-        return [(f"BenchMARL `{r['label']}`: {what}", None, "not evaluated: no reference row") for r in got]
+        return [(f"{trainer[r['kind']]} {_who(r)}: {what}", None, "not evaluated: no reference row") for r in got]
     out = []
     for r in got:
         n, m = len(r["seeds"]), _mean_sep(r)
         ratio = _ratio(m, _mean_sep(paper))
         ok = _completed(r) == n and ratio is not None and ratio <= spec.ratio
-        ev = (f"{_completed(r)}/{n} complete; mean separation {mean_std_text(m)} m vs "
+        ev = (f"{_completed_text(r)}; mean separation {mean_std_text(m)} m vs "
               f"{mean_std_text(_mean_sep(paper))} m = {'—' if ratio is None else f'{ratio:.3f}x'}")
-        out.append((f"BenchMARL `{r['label']}` ({r['meta']['algorithm']}): {what}", ok, ev))
+        out.append((f"{trainer[r['kind']]} {_who(r)} ({r['meta']['algorithm']}): {what}", ok, ev))
     return out
 
 

@@ -367,15 +367,6 @@ def _find_normaliser(exp):
     return None
 
 
-def _replicate_of(out: str, seed: int) -> str | None:
-    """``<model>`` for a folder named ``<model>-seed<k>`` trained with seed ``k`` > 0 (a replicate of the
-    shipped run ``<model>``, seed 0), else ``None``."""
-    import re
-
-    m = re.fullmatch(r"(.+)-seed(\d+)", os.path.basename(os.path.normpath(out)))
-    return m.group(1) if m is not None and int(m.group(2)) == seed and seed != 0 else None
-
-
 def write_progress(folder: str, rows: list[dict]) -> str:
     """``folder/progress.csv`` of the training rows (the columns of the first row)."""
     path = os.path.join(folder, PROGRESS_FILE)
@@ -455,8 +446,9 @@ def main(argv: list[str] | None = None) -> dict:
         train_seeds=f"training reset seeds {seeds.start}-{seeds.stop - 1} (formation k: {seeds.start} + k, then "
                     "its continuing key sequence)",
         command=cmd, network=net_spec, shared_policy=True,
+        **training_script.replicate_fields(os.path.basename(os.path.normpath(out)), c.seed),
         extra={"task": c.task, "task_config": json.loads(json.dumps(task.config)), "frames": frames,
-               "config": resolved, "train_seed": c.seed, "replicate_of": _replicate_of(out, c.seed),
+               "config": resolved,
                "train_cpu_time_s": train_cpu_s,
                "machine": training_script.machine_text() + f"; load average at the start {load0[0]:.2f} "
                           f"{load0[1]:.2f} {load0[2]:.2f}",

@@ -558,10 +558,11 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
                      f"index ({args.envs_per_runner} envs per runner), later episodes continue each env's "
                      f"generator; evaluation seeds {args.eval_seeds}"),
         command=command, network=net_spec, shared_policy=True,
+        **training_script.replicate_fields(os.path.basename(out.rstrip(os.sep)), args.seed),
         extra={"policy_id": POLICY_ID, "normalize_actions": True, "clip_actions": False,
                "action_normalized": True,  # RLlib's normalize_actions, or the env's action.normalize
                "action_high": [float(x) for x in env.action_map.high],
-               "train_seed": args.seed, "iterations": args.iterations, "env_runners": args.env_runners,
+               "iterations": args.iterations, "env_runners": args.env_runners,
                "envs_per_runner": args.envs_per_runner, "train_batch": args.train_batch,
                "minibatch": args.minibatch, "epochs": args.epochs, "lr": args.lr, "lr_decay": bool(args.lr_decay),
                "gamma": args.gamma, "lambda": args.lam, "hidden": list(hidden), "log_std_init": args.log_std_init,

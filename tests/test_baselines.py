@@ -340,7 +340,7 @@ TUNED_FILE = {"scenario": "rl_followers", "best_params": {"k1": 3.0, "k3": 1.5},
 
 
 def test_leaderboard_benchmarl_target_is_stated_against_the_paper_gain_row():
-    """MAPPO/IPPO/MASAC: 5/5 complete and mean separation <= 1.5x the paper-gain reference (not the tuned row)."""
+    """MAPPO/IPPO/MASAC and RLlib PPO: 5/5 complete and mean separation <= 1.5x the paper-gain reference (not the tuned row)."""
     from baselines import leaderboard as lb
 
     tr = _lb_track(lb, (lb.TargetSpec("marl_mean", 1.5),))
@@ -349,12 +349,14 @@ def test_leaderboard_benchmarl_target_is_stated_against_the_paper_gain_row():
     rows = [paper, tuned,
             _lb_row("mappo", "benchmarl", [0.4, 0.4, 0.5, 0.5, 0.6], wall=60.0),                # 0.48 = 1.5x: met
             _lb_row("ippo", "benchmarl", [0.4, 0.4, 0.5, 0.5, 0.61], wall=60.0),               # 1.506x: missed
-            _lb_row("masac", "benchmarl", [0.1] * 5, diverged=1, wall=60.0)]                   # 4/5: missed
+            _lb_row("masac", "benchmarl", [0.1] * 5, diverged=1, wall=60.0),                   # 4/5: missed
+            _lb_row("rllib_ppo", "rllib", [0.3] * 5, wall=60.0)]                               # 0.9375x: met
     got = {what: (ok, ev) for what, ok, ev in lb.targets(tr, rows)}
     met = {k.split("`")[1]: v for k, v in got.items()}
     assert met["mappo"][0] is True and "= 1.500x" in met["mappo"][1]
     assert met["ippo"][0] is False and "= 1.506x" in met["ippo"][1]
     assert met["masac"][0] is False and met["masac"][1].startswith("4/5 complete")
+    assert met["rllib_ppo"][0] is True and "= 0.938x" in met["rllib_ppo"][1]
     assert lb.targets(tr, [paper, tuned])[0][1] is False  # no BenchMARL model shipped: missed, said so
 
 
