@@ -16,7 +16,8 @@ Runs, in order, the commands that write the tracked results:
   (``benchmarks/stress_suite.py``; the reproduction report's stress section reads it; not in the default set);
 * ``leaderboard``: ``docs/leaderboard.md``, ``docs/figures/learning_curves.png``, the BenchMARL curves
   ``docs/figures/benchmarl_curves.png`` (``baselines/plot_benchmarl_curves.py``, from the models'
-  ``progress.csv`` and the curves of unshipped runs in ``docs/figures/data/``) and the README's
+  ``progress.csv`` and the curves of unshipped runs in ``docs/figures/data/``), the RLlib curve
+  ``docs/figures/rllib_ppo_curve.png`` (``baselines/rllib_curve.py``) and the README's
   ``leaderboard`` block, every track, from the shipped models in ``baselines/models/`` and the tuned gains
   in ``configs/tuned/`` (retraining a model or retuning a row is its own step, with the command in its
   ``meta.json`` or tuned file).
@@ -71,6 +72,7 @@ STEPS: dict[str, list[str]] = {
         "python baselines/plot_benchmarl_curves.py --out docs/figures/benchmarl_curves.png baselines/models/mappo "
         "baselines/models/ippo docs/figures/data/benchmarl_mappo_shared_critic.csv "
         "docs/figures/data/benchmarl_masac.csv",
+        "python baselines/rllib_curve.py baselines/models/rllib_ppo --out docs/figures/rllib_ppo_curve.png",
     ],
     "stress": [
         "python benchmarks/stress_suite.py --json benchmarks/results/stress.json",
