@@ -630,8 +630,9 @@ def robustness(tr: Track, rows: list[dict], seeds: str, max_cycles: int | None) 
 
 
 def _train_seed_clash(meta: Any, used: set[int]) -> set[int]:
-    """Evaluation seeds inside the training seed range written in ``meta.train_seeds``."""
-    m = re.search(r"seeds (\d+)-(\d+)", meta.train_seeds)
+    """Evaluation seeds inside the training seed range written in ``meta.train_seeds`` (the first range
+    that is not the evaluation seeds' own)."""
+    m = re.search(r"(?<!evaluation )seeds (\d+)-(\d+)", meta.train_seeds)
     if not m:
         return set()
     lo, hi = int(m.group(1)), int(m.group(2))

@@ -554,9 +554,10 @@ def train(args: argparse.Namespace, command: str = "") -> dict[str, Any]:
         env, name=os.path.basename(out.rstrip(os.sep)) or "rllib", kind="rllib", algorithm="ppo",
         scenario=str(args.scenario), observation=args.observation, observation_dim=obs_dim,
         agent_steps=int(history[-1]["agent_steps"]) if history else 0, train_wall_time_s=wall,
-        train_seeds=(f"RLlib seed {args.seed}: each env's first reset seeded {args.seed} + env-runner index + env "
-                     f"index ({args.envs_per_runner} envs per runner), later episodes continue each env's "
-                     f"generator; evaluation seeds {args.eval_seeds}"),
+        train_seeds=(f"RLlib seed {args.seed}: reset seeds {first_resets.start}-{first_resets.stop - 1} (each env's "
+                     f"first reset seeded {args.seed} + env-runner index + env index, {args.envs_per_runner} envs "
+                     f"per runner; later episodes continue each env's generator); evaluation seeds "
+                     f"{args.eval_seeds} never used"),
         command=command, network=net_spec, shared_policy=True,
         **training_script.replicate_fields(os.path.basename(out.rstrip(os.sep)), args.seed),
         extra={"policy_id": POLICY_ID, "normalize_actions": True, "clip_actions": False,

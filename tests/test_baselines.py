@@ -504,3 +504,18 @@ def test_leaderboard_mpc_row_is_evaluated_with_its_extra_and_marked_without(monk
     (row,) = lb.evaluate_rows(small, "100", 6, progress=lambda m: None)
     assert not row.get("not_evaluated") and row["controller"] == "mpc"
     assert row["params"]["dt"] == 0.04 and row["solver"]["solves"] == 5 * 3  # 5 followers, 6 samples / 2
+
+
+def test_training_seed_clash_reads_the_training_range_not_the_evaluation_seeds():
+    """A model's ``train_seeds`` text names its reset seeds and, often, the evaluation seeds it never
+    used: only the former can clash with the leaderboard's evaluation seeds."""
+    from types import SimpleNamespace
+
+    from baselines import leaderboard as lb
+
+    used = {100, 101, 102, 103, 104}
+    text = lambda s: SimpleNamespace(train_seeds=s)  # noqa: E731
+    assert lb._train_seed_clash(text("RLlib seed 0: reset seeds 0-8 (...); evaluation seeds 100-104 never used"),
+                                used) == set()
+    assert lb._train_seed_clash(text("evaluation seeds 100-104 never used"), used) == set()
+    assert lb._train_seed_clash(text("reset seeds 90-102; evaluation seeds 100-104"), used) == {100, 101, 102}
