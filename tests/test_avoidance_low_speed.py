@@ -10,7 +10,7 @@ import rise_formation_env as rfe
 FAR = {"base": "paper_scenario2", "name": "far_obstacle", "sim": {"max_cycles": 1500},
        "reference": {"kind": "constant", "v": 2.0, "omega": 0.0},
        "obstacles": {"circles": [{"center": [200.0, 0.0], "radius": 0.5}]}}
-SEED = 14  # diverges at 1.25 s without the fix (|omega| > 50 rad/s); seed 3 did with the earlier noise stream
+SEED = 20  # diverges at 1.21 s without the fix (ziggurat noise stream; seeds 3 and 14 did with earlier streams)
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])

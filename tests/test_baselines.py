@@ -238,8 +238,13 @@ def test_train_configs_are_validated(tmp_path):
             import yaml
 
             data = yaml.safe_load(open(os.path.join(CONFIGS, name)))
-            (train_sb3.TrainConfig if "algorithm" in data else __import__(
-                "baselines.train_bc", fromlist=["BCConfig"]).BCConfig)(**data)
+            if name.startswith("benchmarl_"):
+                from baselines.train_benchmarl import BenchMARLTrainConfig as config_class
+            elif "algorithm" in data:
+                config_class = train_sb3.TrainConfig
+            else:
+                from baselines.train_bc import BCConfig as config_class
+            config_class(**data)
 
 
 def test_training_script_skeleton(tmp_path):

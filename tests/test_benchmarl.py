@@ -167,7 +167,7 @@ def test_mappo_preset_features_normalised_end_to_end(tmp_path):
     assert sorted(os.listdir(out)) == ["meta.json", "metrics.json", "progress.csv", "weights.safetensors"]
     meta = read_meta(out)
     assert (meta.observation, meta.observation_dim, meta.network.sizes) == ("features", 27, (27, 64, 64, 4))
-    assert meta.extra["train_seed"] == 1 and meta.extra["replicate_of"] == "mappo"
+    assert meta.train_seed == 1 and meta.replicate_of == "mappo"
     assert meta.train_seeds.startswith("training reset seeds 1001000-1001002")
     assert meta.extra["config"]["lr_schedule"] == "linear" and meta.extra["task_config"]["state"] is False
     with open(out / "progress.csv", encoding="utf-8") as fh:

@@ -79,7 +79,7 @@ def test_one_ppo_iteration_then_evaluate_the_checkpoint(ray_local, tmp_path):
     meta = learned.read_meta(tmp_path / "m")
     assert meta.kind == "rllib" and meta.algorithm == "ppo" and meta.agents == ("F1", "F2", "F3", "F4", "F5")
     assert meta.action_mode == "velocity" and meta.observation_dim == 24 and meta.network.normalizer is None
-    assert meta.extra["train_cpu_time_s"] > 0 and meta.extra["train_seed"] == 0
+    assert meta.extra["train_cpu_time_s"] > 0 and meta.train_seed == 0
     # weights only in the folder; RLlib's checkpoint (pickles) in the work directory
     assert meta.network is not None and meta.shared_policy and not (tmp_path / "m" / "checkpoint").exists()
     assert learned.pickled_files(str(tmp_path / "m"), meta) == []

@@ -135,8 +135,8 @@ def test_cbf_sweeps_checked(bad):
 
 
 def test_k_nearest_follower_held_in_a_cluster_gets_round():
-    """Regression (knn_keep_encounter): stress suite cluster 1 m/s layout 1, seed 0 -- F3 is held against
-    an obstacle from ~13 s on; with the noisy threat point restarting the encounter (side re-chosen, extra
+    """Regression (knn_keep_encounter): stress suite cluster 1 m/s layout 1, seed 1 (seed 0 with the
+    earlier noise stream) -- F3 is held against an obstacle; with the noisy threat point restarting the encounter (side re-chosen, extra
     shift reset) it never gets round it (left behind, the suite's stall); with the encounter kept it does
     and is back near its slot by 17 s."""
     from rise_formation_env import evaluate
@@ -146,7 +146,7 @@ def test_k_nearest_follower_held_in_a_cluster_gets_round():
     scen["sim"]["max_cycles"] = 17000
     ends = {}
     for keep in (True, False):
-        r = evaluate("nn_rise", scen, seeds=[0], variant="stabilised_high_gain",
+        r = evaluate("nn_rise", scen, seeds=[1], variant="stabilised_high_gain",
                      params={"knn_keep_encounter": keep}, keep_histories=True)
         h = r.histories[0]
         assert not h.diverged and not h.collision.any()
