@@ -43,6 +43,28 @@ def assert_same_evaluation(a, b) -> None:
     assert a.per_follower == b.per_follower
 
 
+def residual_learner_and_reference(scenario: str, ref: tuple, bound, num_envs: int, max_cycles: int, seed: int):
+    """A residual learner's SB3 VecEnv (``learner_vec_env``, identity normaliser) beside a batched env
+    stepped by the reference policy ``ref = (controller, variant)``, both reset with ``seed``.
+
+    Returns ``(learner_env, x, ref_env, policy, obs)``: ``x`` the learner's first observations
+    ``(num_envs * n_agents, dim)``, ``obs`` the reference env's ``(num_envs, n_agents, dim)``.
+    """
+    from rise_formation_env import controllers
+    from rise_formation_env.envs import vector
+    from rise_formation_env.learning.residual import ResidualSpec, learner_vec_env
+
+    base = vector.make_sb3_vec_env(scenario, num_envs=num_envs, max_cycles=max_cycles)
+    env = learner_vec_env(base, lambda x: x, ResidualSpec(*ref, bound))
+    env.seed(seed)
+    x = env.reset()
+    venv = vector.make(scenario, num_envs=num_envs, max_cycles=max_cycles)
+    policy = controllers.make(ref[0], venv, variant=ref[1])
+    obs, _ = venv.reset(seed=seed)
+    policy.reset_batch(np.ones(num_envs, bool), None, num_envs=num_envs)
+    return env, x, venv, policy, obs
+
+
 @pytest.fixture
 def make_env():
     """Factory of parallel envs that closes them at the end of the test."""

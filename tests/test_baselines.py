@@ -15,7 +15,7 @@ from rise_formation_env import controllers
 from rise_formation_env.envs import vector
 from rise_formation_env.learning.model_folders import ModelFileError, ModelMismatchError, SB3Policy, load_policy
 from rise_formation_env.learning.residual import ResidualPolicy, zero_correction
-from conftest import assert_same_evaluation
+from conftest import assert_same_evaluation, residual_learner_and_reference
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 CONFIGS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "configs", "train")
@@ -45,17 +45,8 @@ def test_zero_residual_equals_reference_through_evaluate(batched):
 def test_zero_correction_in_the_training_env_equals_reference_steps():
     """learner_vec_env with a = 0 steps exactly the reference's trajectory, across an auto-reset."""
     pytest.importorskip("stable_baselines3")
-    from rise_formation_env.learning.residual import ResidualSpec, learner_vec_env
-
     E, T = 2, 25
-    base = vector.make_sb3_vec_env("rl_followers", num_envs=E, max_cycles=T)
-    env = learner_vec_env(base, lambda x: x, ResidualSpec(*REF, (0.3, 0.5)))
-    env.seed(7)
-    x = env.reset()
-    venv = vector.make("rl_followers", num_envs=E, max_cycles=T)
-    ref = controllers.make(REF[0], venv, variant=REF[1])
-    obs, _ = venv.reset(seed=7)
-    ref.reset_batch(np.ones(E, bool), None, num_envs=E)
+    env, x, venv, ref, obs = residual_learner_and_reference("rl_followers", REF, (0.3, 0.5), E, T, seed=7)
     K = venv.n_agents
     for t in range(2 * T + 5):  # two episode ends (auto-resets)
         np.testing.assert_array_equal(x[:, :obs.shape[-1]], obs.reshape(E * K, -1))

@@ -13,7 +13,7 @@ import rise_formation_env as rfe
 from rise_formation_env import controllers
 from rise_formation_env.envs import vector
 from rise_formation_env.learning.residual import ResidualPolicy, ResidualSpec, zero_correction
-from conftest import assert_same_evaluation
+from conftest import assert_same_evaluation, residual_learner_and_reference
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -70,17 +70,8 @@ def test_zero_torque_residual_in_the_training_env_steps_the_reference():
     """learner_vec_env on rl_torque with a = 0 sends exactly the reference torques; with a = ±1
     the torques move by exactly the bound (N m) before the clip to tau_max."""
     pytest.importorskip("stable_baselines3")
-    from rise_formation_env.learning.residual import learner_vec_env
-
     E, T = 2, 20
-    base = vector.make_sb3_vec_env("rl_torque", num_envs=E, max_cycles=T)
-    env = learner_vec_env(base, lambda x: x, ResidualSpec(*REF, BOUND))
-    env.seed(7)
-    x = env.reset()
-    venv = vector.make("rl_torque", num_envs=E, max_cycles=T)
-    ref = controllers.make(REF[0], venv, variant=REF[1])
-    obs, _ = venv.reset(seed=7)
-    ref.reset_batch(np.ones(E, bool), None, num_envs=E)
+    env, x, venv, ref, obs = residual_learner_and_reference("rl_torque", REF, BOUND, E, T, seed=7)
     K = venv.n_agents
     for _ in range(2 * T + 3):  # across two auto-resets
         np.testing.assert_array_equal(x[:, :obs.shape[-1]], obs.reshape(E * K, -1))
